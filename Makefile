@@ -1,0 +1,39 @@
+# Set-up, demo and test entry points of ofc (see README.md).
+# Everything runs from the project's own virtual environment in .venv; nothing is installed
+# into the system Python.
+
+PYTHON ?= python3.11
+VENV := .venv
+VPY := $(VENV)/bin/python
+PIP := $(VPY) -m pip --disable-pip-version-check --require-virtualenv --timeout 60 --retries 5
+STAMP := $(VENV)/.stamp
+TEST_TIMEOUT ?= 600
+
+.PHONY: venv demo test clean distclean
+
+venv: $(STAMP)
+
+# Rebuilt only when one of its inputs changes, so a second `make venv` does nothing.
+# The editable install uses --use-pep517: a legacy `setup.py develop` would put the console
+# scripts in $(VENV)/lib/ofc (setup.cfg's colcon layout) instead of $(VENV)/bin.
+$(STAMP): requirements.txt setup.py setup.cfg package.xml
+	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' \
+		|| { echo '$(VENV) is not Python 3.11: run make distclean and retry' >&2; exit 1; }
+	$(PIP) install -r requirements.txt
+	$(PIP) install --no-deps --no-build-isolation --use-pep517 -e .
+	touch $@
+
+demo: venv
+	$(VENV)/bin/ofc-sim --scenario paper-1 --out results/paper-1
+	$(VENV)/bin/ofc-sim --scenario paper-2 --out results/paper-2
+
+test: venv
+	$(VPY) -m pytest -q test --timeout=$(TEST_TIMEOUT)
+
+clean:
+	rm -rf results build install log .pytest_cache *.egg-info
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
+
+distclean: clean
+	rm -rf $(VENV)

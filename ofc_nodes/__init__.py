@@ -1,0 +1,1 @@
+"""ROS 2 nodes wrapping the ofc_robot library."""

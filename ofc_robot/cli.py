@@ -1,0 +1,50 @@
+"""``ofc-sim``: simulate a scenario offline; write trajectory.csv, summary.json and plots."""
+
+import argparse
+import sys
+
+from ofc_robot.report import write_outputs
+from ofc_robot.scenario import load_scenario
+from ofc_robot.simulation import MODES, simulate
+
+
+def build_parser():
+    """Return the argument parser of ``ofc-sim``."""
+    parser = argparse.ArgumentParser(
+        prog='ofc-sim', description='Simulate the output-feedback controller of Do, Jiang and '
+        'Pan (2004) offline and write trajectory.csv, summary.json and PNG plots.')
+    parser.add_argument('--scenario', required=True,
+                        help='paper-1, paper-2, a YAML file name in config/, or a path')
+    parser.add_argument('--mode', choices=MODES, default='continuous')
+    parser.add_argument('--rate', type=float, default=None,
+                        help='control rate of the sampled mode [Hz] (scenario default)')
+    parser.add_argument('--observer-method', default=None,
+                        help='observer discretization of the sampled mode: euler, rk4-zoh or '
+                        'rk4-foh (scenario default)')
+    parser.add_argument('--duration', type=float, default=None,
+                        help='simulated time [s] (scenario default)')
+    parser.add_argument('--out', required=True, help='output folder')
+    return parser
+
+
+def main(argv=None):
+    """Run ``ofc-sim``; return the exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario)
+        if args.mode == 'continuous' and (args.rate or args.observer_method):
+            raise ValueError('--rate and --observer-method apply to --mode sampled only')
+        result = simulate(scenario, args.mode, args.rate, args.observer_method, args.duration)
+    except (ValueError, FileNotFoundError) as error:
+        print(f'ofc-sim: error: {error}', file=sys.stderr)
+        return 2
+    summary = write_outputs(result, args.out)
+    print(f'{scenario.name}: {result.mode} run of {summary["duration"]:g} s in '
+          f'{result.wall_time:.2f} s; final error norm {summary["final"]["err_norm"]:.3g}')
+    for path in summary['files']:
+        print(f'  wrote {path}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

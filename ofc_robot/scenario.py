@@ -1,0 +1,354 @@
+"""
+Scenarios: a robot, gains, a reference, initial conditions and scheduled pose perturbations.
+
+A scenario file is a ROS 2 parameter file, so that one YAML file configures ``ofc-sim`` and the
+ROS nodes alike: the ``/**`` section holds what every node shares, and the ``plant_simulator``,
+``observer``, ``controller`` and ``reference`` sections hold each node's own parameters. Nested
+mappings stand for ROS's dotted names (``robot: {r: 0.15}`` is ``robot.r``).
+"""
+
+from dataclasses import dataclass, field, fields, replace
+import math
+
+from ofc_robot.controller import ControllerGains
+from ofc_robot.model import (checked_keys, require_finite, require_finite_vector,
+                             require_positive, RobotModel, RobotParameters)
+from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
+from ofc_robot.reference import make_profile, VirtualRobot
+import yaml
+
+POSE_FIELDS = ('x', 'y', 'phi')
+EVENT_MODES = ('set', 'add')
+
+
+@dataclass(frozen=True)
+class PoseEvent:
+    """
+    A scheduled perturbation of the plant's pose, such as the impact at ``t_m`` of Section V.
+
+    Attributes
+    ----------
+    time : float
+        When it happens [s].
+    field : str
+        ``x``, ``y`` or ``phi``.
+    value : float
+        New value (``set``) or increment (``add``) [m or rad].
+    mode : str
+        ``set`` or ``add``.
+
+    """
+
+    time: float
+    field: str
+    value: float
+    mode: str = 'set'
+
+    def __post_init__(self):
+        """Validate the event."""
+        object.__setattr__(self, 'time', require_finite('events.time', self.time))
+        if self.time < 0.0:
+            raise ValueError(f'events.time must be >= 0, got {self.time!r}')
+        if self.field not in POSE_FIELDS:
+            raise ValueError(f'events.field must be one of {POSE_FIELDS}, got {self.field!r}')
+        if self.mode not in EVENT_MODES:
+            raise ValueError(f'events.mode must be one of {EVENT_MODES}, got {self.mode!r}')
+        object.__setattr__(self, 'value', require_finite('events.value', self.value))
+
+    def apply(self, state):
+        """
+        Return the plant state with the perturbation applied.
+
+        Parameters
+        ----------
+        state : sequence of float
+            ``(x, y, phi, omega_1, omega_2)``.
+
+        Returns
+        -------
+        tuple of float
+            The perturbed state.
+
+        """
+        index = POSE_FIELDS.index(self.field)
+        values = list(state)
+        values[index] = self.value if self.mode == 'set' else values[index] + self.value
+        return tuple(values)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """
+    Everything needed to simulate one closed loop.
+
+    Attributes
+    ----------
+    name : str
+        Scenario name.
+    robot : RobotParameters
+        Physical parameters.
+    observer_gains : ObserverGains
+        Observer gains.
+    controller_gains : ControllerGains
+        Controller gains.
+    profile : dict
+        Reference profile, as accepted by :func:`ofc_robot.reference.make_profile`.
+    reference_pose : tuple of float
+        Initial pose of the virtual robot [m, m, rad].
+    initial_pose : tuple of float
+        Initial robot pose ``eta(0)`` [m, m, rad].
+    initial_wheel_speeds : tuple of float
+        Initial ``omega(0)`` [rad/s].
+    initial_estimate : tuple of float
+        Initial observer state ``(eta_hat(0), X_hat(0))``.
+    duration : float
+        Simulated time [s].
+    rate_hz : float
+        Control rate of the sampled loop [Hz].
+    observer_method : str
+        Observer discretization in the sampled loop, one of ``OBSERVER_METHODS``.
+    max_substep : float
+        Largest RK4 substep of the plant in the sampled loop [s].
+    events : tuple of PoseEvent
+        Scheduled pose perturbations.
+
+    """
+
+    name: str = 'custom'
+    robot: RobotParameters = field(default_factory=RobotParameters)
+    observer_gains: ObserverGains = field(default_factory=ObserverGains)
+    controller_gains: ControllerGains = field(default_factory=ControllerGains)
+    profile: dict = field(default_factory=lambda: {'type': 'parking'})
+    reference_pose: tuple = (0.0, 0.0, 0.0)
+    initial_pose: tuple = (0.0, 0.0, 0.0)
+    initial_wheel_speeds: tuple = (0.0, 0.0)
+    initial_estimate: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)
+    duration: float = 60.0
+    rate_hz: float = 100.0
+    observer_method: str = 'rk4-foh'
+    max_substep: float = 1e-3
+    events: tuple = ()
+
+    def __post_init__(self):
+        """Validate every field, naming the one that is wrong."""
+        object.__setattr__(self, 'reference_pose',
+                           require_finite_vector('reference_pose', self.reference_pose, 3))
+        object.__setattr__(self, 'initial_pose',
+                           require_finite_vector('initial_pose', self.initial_pose, 3))
+        object.__setattr__(self, 'initial_wheel_speeds', require_finite_vector(
+            'initial_wheel_speeds', self.initial_wheel_speeds, 2))
+        object.__setattr__(self, 'initial_estimate',
+                           require_finite_vector('initial_estimate', self.initial_estimate, 5))
+        object.__setattr__(self, 'duration', require_positive('duration', self.duration))
+        object.__setattr__(self, 'rate_hz', require_positive('rate_hz', self.rate_hz))
+        object.__setattr__(self, 'max_substep',
+                           require_positive('max_substep', self.max_substep))
+        if self.observer_method not in OBSERVER_METHODS:
+            raise ValueError(f'observer_method must be one of {OBSERVER_METHODS}, '
+                             f'got {self.observer_method!r}')
+        events = tuple(sorted(self.events, key=lambda event: event.time))
+        object.__setattr__(self, 'events', events)
+        # Building the parts validates the profile and the gains together (|k(t)| < 1, (13)).
+        self.controller_gains.check_k_bound(self.make_profile().v_d_max)
+
+    def make_profile(self):
+        """Build the reference profile."""
+        return make_profile(dict(self.profile))
+
+    def make_reference(self):
+        """Build the virtual robot."""
+        return VirtualRobot(self.make_profile(), self.reference_pose)
+
+    def make_model(self):
+        """Build the robot model."""
+        return RobotModel(self.robot)
+
+    def make_observer(self):
+        """Build the observer, checking (13)."""
+        return PassiveObserver(self.make_model(), self.observer_gains)
+
+    def with_changes(self, **changes):
+        """Return a copy with some fields changed, validated again."""
+        return replace(self, **changes)
+
+    def to_dict(self):
+        """Return the scenario as plain data, for summary.json."""
+        data = {}
+        for item in fields(self):
+            value = getattr(self, item.name)
+            if hasattr(value, '__dataclass_fields__'):
+                value = {f.name: getattr(value, f.name) for f in fields(value)}
+            elif item.name == 'events':
+                value = [{f.name: getattr(e, f.name) for f in fields(e)} for e in value]
+            data[item.name] = value
+        return data
+
+
+def paper_scenario(number):
+    """
+    Return a simulation of Section V, with exactly the paper's values.
+
+    Parameters
+    ----------
+    number : int
+        1 (tracking then parking, impact at ``t_m = 30``) or 2 (turning on the spot).
+
+    Returns
+    -------
+    Scenario
+        The scenario.
+
+    """
+    common = {'initial_pose': (-2.0, 2.0, -0.5), 'initial_wheel_speeds': (0.0, 0.0),
+              'initial_estimate': (0.0, 0.0, 0.0, 0.0, 0.0), 'reference_pose': (0.0, 0.0, 0.0)}
+    if number == 1:
+        return Scenario(name='paper-1', profile={'type': 'tanh_stop', 'speed': 0.5, 't_s': 20.0},
+                        duration=60.0, events=(PoseEvent(30.0, 'y', 1.5, 'set'),), **common)
+    if number == 2:
+        return Scenario(name='paper-2', profile={'type': 'spin', 'yaw_rate': 0.2},
+                        duration=100.0, **common)
+    raise ValueError(f'the paper has simulations 1 and 2, not {number!r}')
+
+
+BUILT_IN = {'paper-1': lambda: paper_scenario(1), 'paper-2': lambda: paper_scenario(2)}
+
+_NODE_SECTIONS = ('/**', 'plant_simulator', 'observer', 'controller', 'reference')
+
+
+def scenario_from_parameters(document, source='<mapping>'):
+    """
+    Build a scenario from a ROS 2 parameter document (see the module docstring).
+
+    Parameters
+    ----------
+    document : dict
+        The parsed YAML.
+    source : str
+        Where it came from, for error messages.
+
+    Returns
+    -------
+    Scenario
+        The scenario.
+
+    """
+    if not isinstance(document, dict):
+        raise ValueError(f'{source}: expected a mapping of node names, got '
+                         f'{type(document).__name__}')
+    unknown = sorted(set(document) - set(_NODE_SECTIONS))
+    if unknown:
+        raise ValueError(f'{source}: unknown section(s) {unknown}; allowed: '
+                         f'{list(_NODE_SECTIONS)}')
+    sections = {}
+    for name in _NODE_SECTIONS:
+        body = document.get(name) or {}
+        if not isinstance(body, dict) or set(body) - {'ros__parameters'}:
+            raise ValueError(f'{source}: section {name!r} must hold only ros__parameters')
+        parameters = body.get('ros__parameters') or {}
+        if not isinstance(parameters, dict):
+            raise ValueError(f'{source}: {name}.ros__parameters must be a mapping')
+        sections[name] = parameters
+    try:
+        return _scenario_from_sections(sections)
+    except (ValueError, TypeError) as error:
+        raise ValueError(f'{source}: {error}') from None
+
+
+def _take(section, section_name, allowed):
+    """Return ``section`` after checking that its keys are among ``allowed``."""
+    unknown = sorted(set(section) - set(allowed))
+    if unknown:
+        raise ValueError(f'unknown parameter(s) {[f"{section_name}.{u}" for u in unknown]}; '
+                         f'allowed: {sorted(allowed)}')
+    return section
+
+
+# Parameters that the nodes take but that do not change the simulated closed loop.
+SHARED_NODE_ONLY = {'odom_frame', 'base_frame', 'use_sim_time', 'clock_mode'}
+PLANT_NODE_ONLY = {'joints', 'pose_noise_std', 'noise_seed', 'publish_odometry'}
+REFERENCE_NODE_ONLY = {'horizon', 'publish_period'}
+
+
+def _scenario_from_sections(sections):
+    """Map the parameter sections onto a :class:`Scenario`."""
+    shared = _take(sections['/**'], '/**', {'robot', 'scenario', 'rate_hz'} | SHARED_NODE_ONLY)
+    plant = _take(sections['plant_simulator'], 'plant_simulator',
+                  {'initial_pose', 'initial_wheel_speeds', 'max_substep', 'events'}
+                  | PLANT_NODE_ONLY)
+    observer = _take(sections['observer'], 'observer',
+                     {'gains', 'initial_estimate', 'method', 'init_mode'})
+    controller = _take(sections['controller'], 'controller', {'gains'})
+    reference = _take(sections['reference'], 'reference',
+                      {'profile', 'initial_pose'} | REFERENCE_NODE_ONLY)
+    meta = _take(shared.get('scenario') or {}, 'scenario', {'name', 'duration'})
+    values = {
+        'robot': RobotParameters.from_mapping(shared.get('robot')),
+        'observer_gains': ObserverGains(**checked_keys(ObserverGains, observer.get('gains'),
+                                                       'observer.gains')),
+        'controller_gains': ControllerGains(**checked_keys(
+            ControllerGains, controller.get('gains'), 'controller.gains')),
+        'events': _events(plant.get('events')),
+    }
+    if 'profile' in reference:
+        values['profile'] = dict(reference['profile'])
+    pairs = (('name', meta, 'name'), ('duration', meta, 'duration'),
+             ('rate_hz', shared, 'rate_hz'), ('initial_pose', plant, 'initial_pose'),
+             ('initial_wheel_speeds', plant, 'initial_wheel_speeds'),
+             ('max_substep', plant, 'max_substep'),
+             ('initial_estimate', observer, 'initial_estimate'),
+             ('observer_method', observer, 'method'),
+             ('reference_pose', reference, 'initial_pose'))
+    for target, section, key in pairs:
+        if key in section:
+            values[target] = section[key]
+    return Scenario(**values)
+
+
+def _events(spec):
+    """Parse ``events: {time: [...], field: [...], value: [...], mode: [...]}``."""
+    if not spec:
+        return ()
+    if not isinstance(spec, dict):
+        raise ValueError('plant_simulator.events must be a mapping of equal-length lists '
+                         'time, field, value and mode')
+    _take(spec, 'plant_simulator.events', {'time', 'field', 'value', 'mode'})
+    times = list(spec.get('time') or [])
+    columns = {key: list(spec.get(key) or []) for key in ('field', 'value')}
+    modes = list(spec.get('mode') or ['set'] * len(times))
+    if any(len(c) != len(times) for c in columns.values()) or len(modes) != len(times):
+        raise ValueError('plant_simulator.events: time, field, value and mode must have the '
+                         'same length')
+    return tuple(PoseEvent(t, f, v, m) for t, f, v, m in
+                 zip(times, columns['field'], columns['value'], modes))
+
+
+def load_scenario(name_or_path):
+    """
+    Load a built-in scenario by name or a scenario YAML file (a name in config/ or a path).
+
+    Parameters
+    ----------
+    name_or_path : str or pathlib.Path
+        ``paper-1``, ``paper-2``, the stem of a file in config/, or a path to a YAML file.
+
+    Returns
+    -------
+    Scenario
+        The scenario.
+
+    """
+    if str(name_or_path) in BUILT_IN:
+        return BUILT_IN[str(name_or_path)]()
+    from ofc_robot.resources import resolve_config
+
+    path = resolve_config(name_or_path)
+    try:
+        document = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise ValueError(f'{path}: malformed YAML: {error}') from None
+    return scenario_from_parameters(document, str(path))
+
+
+def nan_free(values):
+    """Return True when every value is finite."""
+    return all(math.isfinite(v) for v in values)

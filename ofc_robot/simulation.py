@@ -1,0 +1,399 @@
+"""
+Offline closed-loop simulation: plant (1), observer (12) and controller (22)-(30).
+
+Two modes:
+
+- ``continuous``: plant, observer and controller as one ODE, solved by DOP853 with
+  ``rtol = 1e-10``; the observer sees the pose continuously and the torque is continuous.
+- ``sampled``: what a ROS loop does. At each sample ``t_k`` the pose is measured, the observer
+  is advanced from ``t_(k-1)`` with the torque held over that period, the controller computes
+  ``tau_k``, and the plant integrates (RK4 substeps) under ``tau_k`` held until ``t_(k+1)``.
+
+Times of the sampled loop are integer nanoseconds (``t_k = k dt_ns``), as on a ROS clock, so
+that the ROS nodes, which call the same functions, reproduce this loop to round-off.
+"""
+
+from dataclasses import dataclass
+import math
+import time
+
+import numpy as np
+from ofc_robot.controller import control_law
+from ofc_robot.model import plant_derivative, plant_step
+from ofc_robot.observer import observer_derivative, observer_step, velocity_estimate
+from ofc_robot.transform import q_entries
+from scipy.integrate import solve_ivp
+
+TRAJECTORY_COLUMNS = (
+    't', 'x', 'y', 'phi', 'x_d', 'y_d', 'phi_d', 'x_e', 'y_e', 'phi_e', 'err_norm',
+    'obs_err_norm', 'v', 'w', 'v_hat', 'w_hat', 'tau_1', 'tau_2', 'omega_1', 'omega_2',
+    'x_hat', 'y_hat', 'phi_hat', 'X_hat_1', 'X_hat_2', 'phibar_e', 'vbar', 'wbar', 'k')
+
+MODES = ('continuous', 'sampled')
+
+
+def period_ns(rate_hz):
+    """
+    Return the sample period in integer nanoseconds.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Rate [Hz], > 0.
+
+    Returns
+    -------
+    int
+        The period [ns].
+
+    """
+    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f'rate_hz must be a finite positive number, got {rate_hz!r}')
+    return int(round(1e9 / rate_hz))
+
+
+def ns_to_s(nanoseconds):
+    """Convert integer nanoseconds to seconds, as ``rclpy.time.Time.nanoseconds / 1e9``."""
+    return nanoseconds / 1e9
+
+
+def advance_plant(state, tau, start_ns, end_ns, model, events, max_substep):
+    """
+    Integrate the plant from ``start_ns`` to ``end_ns`` under a held torque, with events.
+
+    An event at ``t_e`` with ``start < t_e <= end`` splits the step and is applied at
+    ``t_e``, so a measurement at ``t_e`` sees the perturbed pose.
+
+    Parameters
+    ----------
+    state : sequence of float
+        ``(x, y, phi, omega_1, omega_2)`` at ``start_ns``.
+    tau : sequence of float
+        Wheel torques held over the step [N m].
+    start_ns, end_ns : int
+        Times [ns].
+    model : RobotModel
+        The robot.
+    events : sequence of PoseEvent
+        Perturbations, sorted by time.
+    max_substep : float
+        Largest RK4 substep [s].
+
+    Returns
+    -------
+    tuple of float
+        State at ``end_ns``.
+
+    """
+    position = start_ns
+    for event in events:
+        event_ns = int(round(event.time * 1e9))
+        if start_ns < event_ns <= end_ns:
+            state = plant_step(ns_to_s(position), state, tau, ns_to_s(event_ns - position),
+                               model, max_substep)
+            state = event.apply(state)
+            position = event_ns
+    if position < end_ns:
+        state = plant_step(ns_to_s(position), state, tau, ns_to_s(end_ns - position), model,
+                           max_substep)
+    return tuple(state)
+
+
+def apply_initial_events(state, events):
+    """Apply the events scheduled at or before time zero."""
+    for event in events:
+        if event.time <= 0.0:
+            state = event.apply(state)
+    return tuple(state)
+
+
+@dataclass
+class SimulationResult:
+    """
+    A simulated run.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        What was simulated.
+    mode : str
+        ``continuous`` or ``sampled``.
+    rate_hz : float or None
+        Control rate of a sampled run [Hz].
+    columns : dict of numpy.ndarray
+        One array per name of ``TRAJECTORY_COLUMNS``.
+    wall_time : float
+        Wall-clock time of the simulation [s].
+
+    """
+
+    scenario: object
+    mode: str
+    rate_hz: object
+    columns: dict
+    wall_time: float
+
+    def value_at(self, name, t):
+        """
+        Value of a column at the logged time nearest to ``t``.
+
+        Parameters
+        ----------
+        name : str
+            Column name.
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        float
+            The value.
+
+        """
+        index = int(np.argmin(np.abs(self.columns['t'] - t)))
+        return float(self.columns[name][index])
+
+    def write_csv(self, path):
+        """
+        Write the trajectory as CSV with a header row.
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            Output file.
+
+        """
+        data = np.column_stack([self.columns[name] for name in TRAJECTORY_COLUMNS])
+        np.savetxt(path, data, delimiter=',', header=','.join(TRAJECTORY_COLUMNS),
+                   comments='', fmt='%.17g')
+
+
+def read_csv(path):
+    """
+    Read a trajectory CSV written by :meth:`SimulationResult.write_csv`.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+
+    Returns
+    -------
+    dict of numpy.ndarray
+        One array per column.
+
+    """
+    data = np.genfromtxt(path, delimiter=',', names=True)
+    return {name: np.asarray(data[name], dtype=float) for name in data.dtype.names}
+
+
+def _row(t, plant, x_hat, ref, output, v_hat, w_hat, model):
+    """One logged row, in the order of ``TRAJECTORY_COLUMNS``."""
+    x, y, phi, omega_1, omega_2 = plant
+    v, w = model.wheel_to_body(omega_1, omega_2)
+    q11, q12, q21, q22 = q_entries(phi, model)
+    big_x_1 = q11 * omega_1 + q12 * omega_2
+    big_x_2 = q21 * omega_1 + q22 * omega_2
+    obs_err = math.sqrt((x - x_hat[0]) ** 2 + (y - x_hat[1]) ** 2 + (phi - x_hat[2]) ** 2
+                        + (big_x_1 - x_hat[3]) ** 2 + (big_x_2 - x_hat[4]) ** 2)
+    # Errors of the true pose: in sampled mode the controller's own come from the measurement.
+    cos_p, sin_p = math.cos(phi), math.sin(phi)
+    x_e = cos_p * (x - ref.x_d) + sin_p * (y - ref.y_d)
+    y_e = -sin_p * (x - ref.x_d) + cos_p * (y - ref.y_d)
+    phi_e = phi - ref.phi_d
+    return (t, x, y, phi, ref.x_d, ref.y_d, ref.phi_d, x_e, y_e, phi_e,
+            math.sqrt(x_e * x_e + y_e * y_e + phi_e * phi_e), obs_err, v, w, v_hat, w_hat,
+            output.tau_1, output.tau_2, omega_1, omega_2) + tuple(x_hat) + (
+            output.phibar_e, output.vbar, output.wbar, output.k)
+
+
+def _columns(rows):
+    """Turn rows into named columns."""
+    data = np.array(rows, dtype=float)
+    return {name: data[:, i] for i, name in enumerate(TRAJECTORY_COLUMNS)}
+
+
+def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None,
+                     measure=None):
+    """
+    Simulate the sampled loop: zero-order hold on the torque, as a ROS loop.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to simulate.
+    rate_hz : float, optional
+        Control rate [Hz]; the scenario's by default.
+    observer_method : str, optional
+        Observer discretization; the scenario's by default.
+    duration : float, optional
+        Simulated time [s]; the scenario's by default.
+    measure : callable, optional
+        ``measure(t, eta) -> eta_measured``, what the sensor reports for the true pose
+        (noise, wrapping the yaw and unwrapping it again, ...). The identity by default.
+
+    Returns
+    -------
+    SimulationResult
+        One row per control period.
+
+    """
+    rate_hz = scenario.rate_hz if rate_hz is None else rate_hz
+    method = observer_method or scenario.observer_method
+    duration = scenario.duration if duration is None else duration
+    step_ns = period_ns(rate_hz)
+    steps = int(round(duration * 1e9 / step_ns))
+    model = scenario.make_model()
+    observer = scenario.make_observer()
+    reference = scenario.make_reference()
+    gains = scenario.controller_gains
+    events = scenario.events
+    plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds, events)
+    x_hat = scenario.initial_estimate
+    dt = ns_to_s(step_ns)
+    rows = []
+    started = time.perf_counter()
+    eta_prev = tau_prev = None
+    for k in range(steps + 1):
+        t = ns_to_s(k * step_ns)
+        eta = plant[0:3] if measure is None else tuple(measure(t, plant[0:3]))
+        if k > 0:
+            x_hat = observer_step(x_hat, eta_prev, eta, tau_prev, dt, observer, method)
+        _, _, v_hat, w_hat = velocity_estimate(eta[2], x_hat, model)
+        ref = reference.sample(t)
+        output = control_law(t, eta, v_hat, w_hat, ref, gains, model)
+        rows.append(_row(t, plant, x_hat, ref, output, v_hat, w_hat, model))
+        tau_prev = (output.tau_1, output.tau_2)
+        eta_prev = eta
+        if k < steps:
+            plant = advance_plant(plant, tau_prev, k * step_ns, (k + 1) * step_ns, model,
+                                  events, scenario.max_substep)
+    return SimulationResult(scenario, 'sampled', rate_hz, _columns(rows),
+                            time.perf_counter() - started)
+
+
+def closed_loop_rhs(t, z, u, params):
+    """
+    Right-hand side of the continuous closed loop: plant (1), observer (12), law (22)-(30).
+
+    Parameters
+    ----------
+    t : float
+        Time [s].
+    z : sequence of float
+        ``(x, y, phi, omega_1, omega_2, x_hat, y_hat, phi_hat, X_hat_1, X_hat_2)``.
+    u : None
+        No external input (the reference is part of ``params``).
+    params : tuple
+        ``(model, observer, gains, reference)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The derivative.
+
+    """
+    model, observer, gains, reference = params
+    eta = (z[0], z[1], z[2])
+    x_hat = (z[5], z[6], z[7], z[8], z[9])
+    _, _, v_hat, w_hat = velocity_estimate(z[2], x_hat, model)
+    output = control_law(t, eta, v_hat, w_hat, reference.sample(t), gains, model)
+    tau = (output.tau_1, output.tau_2)
+    return np.array(plant_derivative(model, z[2], z[3], z[4], tau[0], tau[1])
+                    + observer_derivative(observer, x_hat, eta, tau))
+
+
+def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, atol=1e-10):
+    """
+    Simulate the continuous closed loop with a tight adaptive solver (DOP853).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to simulate.
+    duration : float, optional
+        Simulated time [s]; the scenario's by default.
+    output_step : float
+        Spacing of the logged rows [s].
+    rtol, atol : float
+        Solver tolerances.
+
+    Returns
+    -------
+    SimulationResult
+        One row every ``output_step``.
+
+    """
+    duration = scenario.duration if duration is None else duration
+    model = scenario.make_model()
+    observer = scenario.make_observer()
+    reference = scenario.make_reference()
+    gains = scenario.controller_gains
+    params = (model, observer, gains, reference)
+    count = int(round(duration / output_step))
+    grid = np.arange(count + 1) * output_step
+    plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds,
+                                 scenario.events)
+    z = np.array(plant + scenario.initial_estimate)
+    cuts = sorted({e.time for e in scenario.events if 0.0 < e.time < duration})
+    bounds = [0.0] + cuts + [duration]
+    states = np.empty((count + 1, 10))
+    started = time.perf_counter()
+    for start, end in zip(bounds[:-1], bounds[1:]):
+        last = end == duration
+        mask = (grid >= start) & ((grid <= end) if last else (grid < end))
+        logged = int(mask.sum())
+        t_eval = grid[mask] if last else np.append(grid[mask], end)
+        solution = solve_ivp(closed_loop_rhs, (start, end), z, method='DOP853', t_eval=t_eval,
+                             rtol=rtol, atol=atol, args=(None, params))
+        if not solution.success:
+            raise RuntimeError(f'{scenario.name}: solver failed at t={solution.t[-1]}: '
+                               f'{solution.message}')
+        states[mask] = solution.y[:, :logged].T
+        if not last:
+            plant = tuple(solution.y[0:5, -1])
+            for event in scenario.events:
+                if event.time == end:
+                    plant = event.apply(plant)
+            z = np.concatenate([plant, solution.y[5:10, -1]])
+    wall = time.perf_counter() - started
+    rows = []
+    for t, state in zip(grid, states):
+        eta = tuple(state[0:3])
+        x_hat = tuple(state[5:10])
+        _, _, v_hat, w_hat = velocity_estimate(state[2], x_hat, model)
+        ref = reference.sample(float(t))
+        output = control_law(float(t), eta, v_hat, w_hat, ref, gains, model)
+        rows.append(_row(float(t), tuple(state[0:5]), x_hat, ref, output, v_hat, w_hat,
+                         model))
+    return SimulationResult(scenario, 'continuous', None, _columns(rows), wall)
+
+
+def simulate(scenario, mode='continuous', rate_hz=None, observer_method=None, duration=None):
+    """
+    Simulate a scenario in either mode.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to simulate.
+    mode : str
+        ``continuous`` or ``sampled``.
+    rate_hz : float, optional
+        Control rate of the sampled mode [Hz].
+    observer_method : str, optional
+        Observer discretization of the sampled mode.
+    duration : float, optional
+        Simulated time [s].
+
+    Returns
+    -------
+    SimulationResult
+        The run.
+
+    """
+    if mode == 'continuous':
+        return simulate_continuous(scenario, duration=duration)
+    if mode == 'sampled':
+        return simulate_sampled(scenario, rate_hz, observer_method, duration)
+    raise ValueError(f'mode must be one of {MODES}, got {mode!r}')

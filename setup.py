@@ -1,0 +1,38 @@
+from glob import glob
+import os
+
+from setuptools import find_packages
+from setuptools import setup
+
+package_name = 'ofc'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages',
+            ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        (os.path.join('share', package_name, 'config'),
+            sorted(glob('config/*.yaml') + glob('config/*.xml'))),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='ofc maintainers',
+    maintainer_email='ofc@example.com',
+    description='Output-feedback controller of Do, Jiang and Pan (2004) for a '
+                'differential-drive robot.',
+    license='Apache License 2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'ofc-sim = ofc_robot.cli:main',
+            'ofc-loop = ofc_nodes.loop:main',
+            'plant_simulator = ofc_nodes.plant_simulator:main',
+            'observer = ofc_nodes.observer:main',
+            'controller = ofc_nodes.controller:main',
+            'reference = ofc_nodes.reference:main',
+        ],
+    },
+)

@@ -1,0 +1,134 @@
+"""Tests of the robot model (1) and the coordinate change (6)-(10)."""
+
+import math
+
+import numpy as np
+from ofc_robot.model import plant_rhs, plant_step, RobotModel, RobotParameters
+from ofc_robot.transform import (d_eta, q_derivative, q_inverse, q_matrix, unwrap_angle,
+                                 wrap_angle)
+import pytest
+
+MODEL = RobotModel()
+
+
+def bracket_residual(q_function, phi, omega, model):
+    """Return ``Q_dot omega - Q M^-1 C(eta_dot) omega`` of (7), Q_dot by central differences."""
+    phi_dot = model.params.r * (omega[0] - omega[1]) / (2.0 * model.params.b)
+    h = 1e-6
+    q_dot = (q_function(phi + h) - q_function(phi - h)) / (2.0 * h) * phi_dot
+    return q_dot @ omega - q_function(phi) @ model.M_inv @ model.C(phi_dot) @ omega
+
+
+def printed_q(phi, model):
+    """Q(eta) of (10) exactly as printed, with the argument a delta phi."""
+    angle = model.params.a * model.delta * phi
+    n11, n12, delta = model.n11, model.n12, model.delta
+    return np.array([[n11 * math.cos(angle), delta * math.sin(angle) - n12 * math.cos(angle)],
+                     [n11 * math.sin(angle), -n12 * math.sin(angle) - delta * math.cos(angle)]])
+
+
+def test_derived_quantities_of_section_v():
+    assert MODEL.m == pytest.approx(32.0)
+    assert MODEL.I == pytest.approx(30 * 0.09 + 2 * 0.5625 + 15.625 + 0.005)
+    assert MODEL.m11 == pytest.approx(0.37955)
+    assert MODEL.m12 == pytest.approx(-0.01455)
+    assert MODEL.c == pytest.approx(0.135)
+    np.testing.assert_allclose(MODEL.M @ MODEL.M_inv, np.eye(2), atol=1e-14)
+    assert MODEL.delta == pytest.approx(math.sqrt(MODEL.n11 ** 2 - MODEL.n12 ** 2))
+
+
+def test_wheel_one_is_the_right_wheel():
+    v, w = MODEL.wheel_to_body(2.0, 1.0)
+    assert w > 0.0, 'a faster wheel 1 must turn counter-clockwise'
+    np.testing.assert_allclose(MODEL.body_to_wheel(v, w), (2.0, 1.0))
+    np.testing.assert_allclose(MODEL.B @ np.array([v, w]), (2.0, 1.0))
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_q_cancels_the_quadratic_velocity_terms(seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(20):
+        phi = rng.uniform(-30.0, 30.0)
+        omega = rng.normal(scale=5.0, size=2)
+        residual = bracket_residual(lambda p: q_matrix(p, MODEL), phi, omega, MODEL)
+        np.testing.assert_allclose(residual, 0.0, atol=1e-7)
+
+
+def test_printed_q_with_a_delta_phi_does_not_cancel_them():
+    omega = np.array([3.0, -1.0])
+    residual = bracket_residual(lambda p: printed_q(p, MODEL), 0.7, omega, MODEL)
+    assert np.linalg.norm(residual) > 1e-2
+
+
+@pytest.mark.parametrize('phi', [-20.0, -3.0, 0.0, 0.4, 7.5, 19.0])
+def test_q_inverse_derivative_and_d_eta(phi):
+    np.testing.assert_allclose(q_matrix(phi, MODEL) @ q_inverse(phi, MODEL), np.eye(2),
+                               atol=1e-13)
+    assert np.linalg.det(q_matrix(phi, MODEL)) == pytest.approx(-MODEL.n11 * MODEL.delta)
+    h = 1e-6
+    numeric = (q_matrix(phi + h, MODEL) - q_matrix(phi - h, MODEL)) / (2 * h)
+    np.testing.assert_allclose(q_derivative(phi, MODEL), numeric, atol=1e-8)
+    n = np.array([[-MODEL.n12, MODEL.n11], [-MODEL.n11, MODEL.n12]])
+    np.testing.assert_allclose(q_derivative(phi, MODEL), MODEL.c * q_matrix(phi, MODEL) @ n,
+                               atol=1e-12)
+    expected = q_matrix(phi, MODEL) @ MODEL.M_inv @ MODEL.D @ q_inverse(phi, MODEL)
+    np.testing.assert_allclose(d_eta(phi, MODEL), expected)
+    # The eigenvalues of D_eta are those of M^-1 D: positive.
+    assert np.all(np.linalg.eigvals(d_eta(phi, MODEL)).real > 0.0)
+
+
+def test_q_is_not_two_pi_periodic():
+    """Q must see the continuous yaw: a wrapped yaw gives another matrix."""
+    difference = q_matrix(2.0 * math.pi + 0.1, MODEL) - q_matrix(0.1, MODEL)
+    assert np.abs(difference).max() > 0.1
+    period = 2.0 * math.pi / MODEL.q_rate
+    np.testing.assert_allclose(q_matrix(0.1 + period, MODEL), q_matrix(0.1, MODEL),
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize('angle', [0.0, 1.0, math.pi, -math.pi, 3 * math.pi + 0.2, -20.0])
+def test_wrap_and_unwrap(angle):
+    wrapped = wrap_angle(angle)
+    assert -math.pi < wrapped <= math.pi
+    assert math.isclose(math.cos(wrapped), math.cos(angle), abs_tol=1e-12)
+    assert unwrap_angle(angle - 0.3, wrapped) == pytest.approx(angle, abs=1e-12)
+
+
+def test_plant_rhs_matches_the_matrix_form():
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        x = rng.normal(size=5)
+        u = rng.normal(size=2)
+        phi_dot = MODEL.params.r * (x[3] - x[4]) / (2 * MODEL.params.b)
+        omega_dot = MODEL.M_inv @ (u - MODEL.C(phi_dot) @ x[3:5] - MODEL.D @ x[3:5])
+        expected = np.concatenate([MODEL.J(x[2]) @ x[3:5], omega_dot])
+        np.testing.assert_allclose(plant_rhs(0.0, x, u, MODEL), expected, atol=1e-12)
+
+
+def test_plant_step_converges_at_fourth_order():
+    x0 = (0.0, 0.0, 0.3, 5.0, 2.0)
+    tau = (3.0, -1.0)
+    fine = plant_step(0.0, x0, tau, 0.1, MODEL, max_substep=1e-5)
+    errors = [np.abs(np.subtract(plant_step(0.0, x0, tau, 0.1, MODEL, max_substep=h), fine)).max()
+              for h in (0.005, 0.0025)]
+    assert errors[0] / errors[1] == pytest.approx(16.0, rel=0.1)
+
+
+@pytest.mark.parametrize('name, value', [('m_c', 0.0), ('m_w', -1.0), ('b', 0.0), ('r', -0.1),
+                                         ('I_c', 0.0), ('d11', 0.0), ('a', math.nan),
+                                         ('I_w', math.inf)])
+def test_bad_parameters_are_rejected_by_name(name, value):
+    with pytest.raises(ValueError, match=name):
+        RobotParameters(**{name: value})
+
+
+def test_unknown_parameter_is_rejected():
+    with pytest.raises(ValueError, match='mass'):
+        RobotParameters.from_mapping({'mass': 3.0})
+
+
+def test_non_finite_state_is_rejected_by_name():
+    with pytest.raises(ValueError, match='omega_2'):
+        plant_step(0.0, (0.0, 0.0, 0.0, 1.0, math.nan), (0.0, 0.0), 0.01, MODEL)
+    with pytest.raises(ValueError, match='tau_1'):
+        plant_step(0.0, (0.0, 0.0, 0.0, 1.0, 1.0), (math.inf, 0.0), 0.01, MODEL)
