@@ -24,9 +24,15 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	$(PIP) install --no-deps --no-build-isolation --use-pep517 -e .
 	touch $@
 
+# The main job: both simulations of Section V through the four-node ROS 2 loop in lockstep
+# (each compared with the library's sampled run), then the library's continuous runs.
 demo: venv
-	$(VENV)/bin/ofc-sim --scenario paper-1 --out results/paper-1
-	$(VENV)/bin/ofc-sim --scenario paper-2 --out results/paper-2
+	$(VENV)/bin/ofc-loop --scenario paper-1 --out results/paper-1/loop
+	$(VENV)/bin/ofc-loop --scenario paper-2 --out results/paper-2/loop
+	$(VENV)/bin/ofc-sim --scenario paper-1 --out results/paper-1/continuous
+	$(VENV)/bin/ofc-sim --scenario paper-2 --out results/paper-2/continuous
+	@echo 'Results: results/paper-1 and results/paper-2 (loop/: ROS 2 loop and bag;' \
+		'continuous/: library). Compare loop/summary.json "versus_library_sampled".'
 
 test: venv
 	$(VPY) -m pytest -q test --timeout=$(TEST_TIMEOUT)

@@ -5,10 +5,10 @@
       name: circle
       duration: 60.0
     rate_hz: 200.0
-plant_simulator:
+/**/plant_simulator:
   ros__parameters:
     initial_pose: [1.0, -1.0, 1.0]
-reference:
+/**/reference:
   ros__parameters:
     initial_pose: [0.0, 0.0, 0.0]
     profile:

@@ -5,10 +5,10 @@
     scenario:
       name: expression
       duration: 40.0
-plant_simulator:
+/**/plant_simulator:
   ros__parameters:
     initial_pose: [-1.0, 0.5, 0.0]
-reference:
+/**/reference:
   ros__parameters:
     profile:
       type: expression

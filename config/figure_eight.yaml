@@ -5,10 +5,10 @@
       name: figure-eight
       duration: 80.0
     rate_hz: 200.0
-plant_simulator:
+/**/plant_simulator:
   ros__parameters:
     initial_pose: [0.5, -0.5, 0.5]
-reference:
+/**/reference:
   ros__parameters:
     profile:
       type: figure_eight

@@ -4,10 +4,10 @@
     scenario:
       name: line
       duration: 40.0
-plant_simulator:
+/**/plant_simulator:
   ros__parameters:
     initial_pose: [0.0, 1.0, 0.0]
-reference:
+/**/reference:
   ros__parameters:
     profile:
       type: line

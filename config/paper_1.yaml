@@ -1,6 +1,6 @@
 # Section V, first simulation: track v_d = 0.5 (tanh(t_s - t) + 1), then park; an impact sets
-# y = 1.5 at t_m = 30 s. A ROS 2 parameter file: `/**` is shared by every node, each other
-# section belongs to one node. ofc-sim reads the same file.
+# y = 1.5 at t_m = 30 s. A ROS 2 parameter file: `/**` is shared by every node, each
+# `/**/NAME` section belongs to the node NAME in any namespace. ofc-sim reads the same file.
 /**:
   ros__parameters:
     scenario:
@@ -18,7 +18,7 @@
       I_m: 0.0025
       d11: 10.0
       d22: 10.0
-plant_simulator:
+/**/plant_simulator:
   ros__parameters:
     initial_pose: [-2.0, 2.0, -0.5]
     initial_wheel_speeds: [0.0, 0.0]
@@ -28,7 +28,7 @@ plant_simulator:
       field: ['y']
       value: [1.5]
       mode: ['set']
-observer:
+/**/observer:
   ros__parameters:
     method: rk4-foh
     initial_estimate: [0.0, 0.0, 0.0, 0.0, 0.0]
@@ -36,7 +36,7 @@ observer:
       k01: [1.0, 1.0, 1.0]
       p01: [1.0, 1.0, 1.0]
       p02: [1.0, 1.0]
-controller:
+/**/controller:
   ros__parameters:
     gains:
       c1: 2.0
@@ -48,7 +48,7 @@ controller:
       lambda1: 0.5
       lambda2: 0.1
       lambda3: 0.5
-reference:
+/**/reference:
   ros__parameters:
     initial_pose: [0.0, 0.0, 0.0]
     profile:

@@ -1,6 +1,6 @@
 # Section V, second simulation: v_d = 0, w_d = 0.2, the reference turns on the spot (C2).
-# A ROS 2 parameter file: `/**` is shared by every node, each other section belongs to one
-# node. ofc-sim reads the same file.
+# A ROS 2 parameter file: `/**` is shared by every node, each `/**/NAME` section belongs to the
+# node NAME in any namespace. ofc-sim reads the same file.
 /**:
   ros__parameters:
     scenario:
@@ -18,12 +18,12 @@
       I_m: 0.0025
       d11: 10.0
       d22: 10.0
-plant_simulator:
+/**/plant_simulator:
   ros__parameters:
     initial_pose: [-2.0, 2.0, -0.5]
     initial_wheel_speeds: [0.0, 0.0]
     max_substep: 0.001
-observer:
+/**/observer:
   ros__parameters:
     method: rk4-foh
     initial_estimate: [0.0, 0.0, 0.0, 0.0, 0.0]
@@ -31,7 +31,7 @@ observer:
       k01: [1.0, 1.0, 1.0]
       p01: [1.0, 1.0, 1.0]
       p02: [1.0, 1.0]
-controller:
+/**/controller:
   ros__parameters:
     gains:
       c1: 2.0
@@ -43,7 +43,7 @@ controller:
       lambda1: 0.5
       lambda2: 0.1
       lambda3: 0.5
-reference:
+/**/reference:
   ros__parameters:
     initial_pose: [0.0, 0.0, 0.0]
     profile:

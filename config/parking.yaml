@@ -4,10 +4,10 @@
     scenario:
       name: parking
       duration: 120.0
-plant_simulator:
+/**/plant_simulator:
   ros__parameters:
     initial_pose: [1.0, 1.0, 1.5707963267948966]
-reference:
+/**/reference:
   ros__parameters:
     profile:
       type: parking

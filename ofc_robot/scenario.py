@@ -2,9 +2,10 @@
 Scenarios: a robot, gains, a reference, initial conditions and scheduled pose perturbations.
 
 A scenario file is a ROS 2 parameter file, so that one YAML file configures ``ofc-sim`` and the
-ROS nodes alike: the ``/**`` section holds what every node shares, and the ``plant_simulator``,
-``observer``, ``controller`` and ``reference`` sections hold each node's own parameters. Nested
-mappings stand for ROS's dotted names (``robot: {r: 0.15}`` is ``robot.r``).
+ROS nodes alike: the ``/**`` section holds what every node shares, and the sections
+``/**/plant_simulator``, ``/**/observer``, ``/**/controller`` and ``/**/reference`` (or the bare
+node names) hold each node's own parameters, in any namespace. Nested mappings stand for ROS's
+dotted names (``robot: {r: 0.15}`` is ``robot.r``).
 """
 
 from dataclasses import dataclass, field, fields, replace
@@ -235,13 +236,16 @@ def scenario_from_parameters(document, source='<mapping>'):
     if not isinstance(document, dict):
         raise ValueError(f'{source}: expected a mapping of node names, got '
                          f'{type(document).__name__}')
-    unknown = sorted(set(document) - set(_NODE_SECTIONS))
-    if unknown:
-        raise ValueError(f'{source}: unknown section(s) {unknown}; allowed: '
-                         f'{list(_NODE_SECTIONS)}')
+    by_node = {}
+    for key in document:
+        node = key if key == '/**' else str(key).rsplit('/', 1)[-1]
+        if node not in _NODE_SECTIONS or node in by_node:
+            raise ValueError(f'{source}: unknown or repeated section {key!r}; allowed: '
+                             f'{list(_NODE_SECTIONS)}, optionally as /**/NAME')
+        by_node[node] = document[key]
     sections = {}
     for name in _NODE_SECTIONS:
-        body = document.get(name) or {}
+        body = by_node.get(name) or {}
         if not isinstance(body, dict) or set(body) - {'ros__parameters'}:
             raise ValueError(f'{source}: section {name!r} must hold only ros__parameters')
         parameters = body.get('ros__parameters') or {}

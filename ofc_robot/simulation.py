@@ -187,8 +187,33 @@ def read_csv(path):
     return {name: np.asarray(data[name], dtype=float) for name in data.dtype.names}
 
 
-def _row(t, plant, x_hat, ref, output, v_hat, w_hat, model):
-    """One logged row, in the order of ``TRAJECTORY_COLUMNS``."""
+def trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model):
+    """
+    Return one logged row, in the order of ``TRAJECTORY_COLUMNS``.
+
+    Parameters
+    ----------
+    t : float
+        Time [s].
+    plant : sequence of float
+        True state ``(x, y, phi, omega_1, omega_2)``.
+    x_hat : sequence of float
+        Observer state.
+    ref : ReferenceSample
+        Reference at ``t``.
+    output : ControlOutput
+        Controller output at ``t``.
+    v_hat, w_hat : float
+        Velocity estimates [m/s, rad/s].
+    model : RobotModel
+        The robot.
+
+    Returns
+    -------
+    tuple of float
+        The row.
+
+    """
     x, y, phi, omega_1, omega_2 = plant
     v, w = model.wheel_to_body(omega_1, omega_2)
     q11, q12, q21, q22 = q_entries(phi, model)
@@ -207,8 +232,8 @@ def _row(t, plant, x_hat, ref, output, v_hat, w_hat, model):
             output.phibar_e, output.vbar, output.wbar, output.k)
 
 
-def _columns(rows):
-    """Turn rows into named columns."""
+def trajectory_columns(rows):
+    """Turn rows of :func:`trajectory_row` into named columns."""
     data = np.array(rows, dtype=float)
     return {name: data[:, i] for i, name in enumerate(TRAJECTORY_COLUMNS)}
 
@@ -262,13 +287,13 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
         _, _, v_hat, w_hat = velocity_estimate(eta[2], x_hat, model)
         ref = reference.sample(t)
         output = control_law(t, eta, v_hat, w_hat, ref, gains, model)
-        rows.append(_row(t, plant, x_hat, ref, output, v_hat, w_hat, model))
+        rows.append(trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model))
         tau_prev = (output.tau_1, output.tau_2)
         eta_prev = eta
         if k < steps:
             plant = advance_plant(plant, tau_prev, k * step_ns, (k + 1) * step_ns, model,
                                   events, scenario.max_substep)
-    return SimulationResult(scenario, 'sampled', rate_hz, _columns(rows),
+    return SimulationResult(scenario, 'sampled', rate_hz, trajectory_columns(rows),
                             time.perf_counter() - started)
 
 
@@ -364,9 +389,9 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
         _, _, v_hat, w_hat = velocity_estimate(state[2], x_hat, model)
         ref = reference.sample(float(t))
         output = control_law(float(t), eta, v_hat, w_hat, ref, gains, model)
-        rows.append(_row(float(t), tuple(state[0:5]), x_hat, ref, output, v_hat, w_hat,
-                         model))
-    return SimulationResult(scenario, 'continuous', None, _columns(rows), wall)
+        rows.append(trajectory_row(float(t), tuple(state[0:5]), x_hat, ref, output, v_hat,
+                                   w_hat, model))
+    return SimulationResult(scenario, 'continuous', None, trajectory_columns(rows), wall)
 
 
 def simulate(scenario, mode='continuous', rate_hz=None, observer_method=None, duration=None):

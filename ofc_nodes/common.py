@@ -1,0 +1,353 @@
+"""
+What the four nodes share: parameters, message conversions, QoS and the main loop.
+
+Parameters follow one pattern: each node lists :class:`ParameterSpec` entries; they are
+declared with a :class:`~rcl_interfaces.msg.ParameterDescriptor` (description with the unit,
+range where one applies), read once into a frozen configuration dataclass, and every change at
+run time builds a new configuration first, so that a rejected change changes nothing.
+"""
+
+from dataclasses import dataclass
+import math
+import sys
+
+from builtin_interfaces.msg import Time
+from ofc_robot.model import RobotParameters
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# Reliable and volatile. Deep enough (10 s at 100 Hz) that a slow subscriber, such as the
+# recorder of ofc-loop, catches up instead of losing messages.
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+# The reference is latched so that a controller that starts late still gets it.
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+CLOCK_MODES = ('lockstep', 'realtime')
+DEFAULT_JOINTS = ['right_wheel_joint', 'left_wheel_joint']
+
+# Topics, all relative so that a namespace isolates a robot.
+POSE_TOPIC = 'pose'
+GROUND_TRUTH_TOPIC = 'ground_truth/odom'
+TORQUE_COMMAND_TOPIC = 'effort_controller/commands'
+TORQUE_STAMPED_TOPIC = 'wheel_torque'
+ESTIMATE_TOPIC = 'state_estimate'
+OBSERVER_STATE_TOPIC = 'observer_state'
+REFERENCE_TOPIC = 'reference_trajectory'
+
+OBSERVER_STATE_LABELS = ('x_hat', 'y_hat', 'phi_hat', 'X_hat_1', 'X_hat_2', 'omega_hat_1',
+                         'omega_hat_2', 'stamp_sec', 'stamp_nanosec')
+
+
+class ConfigurationError(Exception):
+    """A parameter is missing, unknown, of the wrong type or out of range at start-up."""
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """
+    One declared parameter.
+
+    Attributes
+    ----------
+    name : str
+        Dotted name, e.g. ``robot.r``.
+    default : object
+        Default value, or a ``rclpy.parameter.Parameter.Type`` for an array without default.
+    description : str
+        What it is.
+    unit : str
+        SI unit, or ``''``.
+    low, high : float or None
+        Inclusive range of a scalar number.
+    read_only : bool
+        Whether it can change after start-up.
+
+    """
+
+    name: str
+    default: object
+    description: str
+    unit: str = ''
+    low: object = None
+    high: object = None
+    read_only: bool = False
+
+    def descriptor(self):
+        """Return the ROS descriptor of this parameter."""
+        text = f'{self.description} [{self.unit}]' if self.unit else self.description
+        descriptor = ParameterDescriptor(name=self.name, description=text,
+                                         read_only=self.read_only)
+        if self.low is not None or self.high is not None:
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(-1e300 if self.low is None else self.low),
+                to_value=float(1e300 if self.high is None else self.high), step=0.0)]
+        return descriptor
+
+
+def robot_specs():
+    """Return the specs of the robot parameters (1), shared by plant, observer and controller."""
+    units = {'r': ('wheel radius', 'm'), 'b': ('half the wheel separation', 'm'),
+             'a': ('axle midpoint to centre of mass, forward', 'm'),
+             'm_c': ('body mass', 'kg'), 'm_w': ('mass of one wheel with its motor', 'kg'),
+             'I_c': ('body inertia about the vertical axis', 'kg m^2'),
+             'I_w': ('wheel inertia about its axle', 'kg m^2'),
+             'I_m': ('wheel inertia about a diameter', 'kg m^2'),
+             'd11': ('damping of the right wheel', 'N m s'),
+             'd22': ('damping of the left wheel', 'N m s')}
+    defaults = RobotParameters()
+    return [ParameterSpec(f'robot.{name}', float(getattr(defaults, name)), text, unit,
+                          low=None if name == 'a' else 0.0, high=1e6)
+            for name, (text, unit) in units.items()]
+
+
+def shared_specs():
+    """Return the specs that every node declares: frames, clock mode, rate, scenario."""
+    return [
+        ParameterSpec('odom_frame', 'odom', 'fixed frame of poses (REP 105)', read_only=True),
+        ParameterSpec('base_frame', 'base_link', 'robot body frame (REP 105)', read_only=True),
+        ParameterSpec('clock_mode', 'lockstep', f'one of {CLOCK_MODES}', read_only=True),
+        ParameterSpec('rate_hz', 100.0, 'control rate', 'Hz', 0.1, 10000.0, read_only=True),
+        ParameterSpec('scenario.name', 'custom', 'scenario name, for logs', read_only=True),
+        ParameterSpec('scenario.duration', 60.0, 'scenario length (the plant stops there in '
+                      'lockstep; 0 runs forever)', 's', 0.0, 1e9, read_only=True),
+        ParameterSpec('discovery.timeout', 20.0, 'longest wait for the expected subscribers '
+                      'before the first message', 's', 0.0, 600.0, read_only=True),
+    ]
+
+
+# Names that a shared `/**` section may set although one node does not use them.
+SHARED_NAMES = frozenset(s.name for s in robot_specs() + shared_specs()) | {'use_sim_time'}
+
+
+def params_files(args):
+    """Return the ``--params-file`` arguments in ``args`` (for error messages)."""
+    args = list(sys.argv if args is None else args)
+    return [args[i + 1] for i, a in enumerate(args[:-1]) if a == '--params-file']
+
+
+def declare(node, specs, args=None):
+    """
+    Declare parameters and return their values by name.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node.
+    specs : list of ParameterSpec
+        What to declare.
+    args : list of str, optional
+        The node's command line, to name the parameter file in errors.
+
+    Returns
+    -------
+    dict
+        Values by name; an array declared by type only and not set is ``[]``.
+
+    Raises
+    ------
+    ConfigurationError
+        If a value has the wrong type or is out of range, or if a parameter file sets a
+        parameter that this node does not know.
+
+    """
+    where = ', '.join(params_files(args)) or 'the command line'
+    values = {}
+    for spec in specs:
+        try:
+            node.declare_parameter(spec.name, spec.default, spec.descriptor())
+            try:
+                values[spec.name] = node.get_parameter(spec.name).value
+            except ParameterUninitializedException:
+                values[spec.name] = []  # an array declared by type only and not set
+        except Exception as error:  # noqa: B902 rclpy raises several unrelated types here
+            raise ConfigurationError(f'parameter {spec.name!r} from {where}: {error}') from None
+    declared = set(values) | SHARED_NAMES
+    unknown = sorted(set(node._parameter_overrides) - declared)
+    if unknown:
+        raise ConfigurationError(f'unknown parameter(s) {unknown} for node '
+                                 f'{node.get_name()!r} in {where}')
+    return values
+
+
+def on_parameter_change(node, build, apply):
+    """
+    Validate every run-time change by building a new configuration first.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node.
+    build : callable
+        ``build(values) -> config``; raises ``ValueError`` with the reason to reject.
+    apply : callable
+        ``apply(config)``, called with the new configuration once it is accepted.
+
+    """
+    def callback(parameters):
+        values = {name: p.value for name, p in node._parameters.items()}
+        for parameter in parameters:
+            values[parameter.name] = parameter.value
+        try:
+            config = build(values)
+        except (ValueError, TypeError) as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        apply(config)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(callback)
+
+
+def robot_parameters(values):
+    """Build :class:`RobotParameters` from declared values."""
+    return RobotParameters(**{spec.name.split('.', 1)[1]: values[spec.name]
+                              for spec in robot_specs()})
+
+
+def require_choice(name, value, choices):
+    """Return ``value`` if it is one of ``choices``, else raise ``ValueError`` naming it."""
+    if value not in choices:
+        raise ValueError(f'{name} must be one of {list(choices)}, got {value!r}')
+    return value
+
+
+def yaw_to_quaternion(yaw):
+    """
+    Return the quaternion ``(x, y, z, w)`` of a rotation by ``yaw`` about z.
+
+    Parameters
+    ----------
+    yaw : float
+        Yaw [rad], any branch.
+
+    Returns
+    -------
+    tuple of float
+        The unit quaternion.
+
+    """
+    return (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+
+
+def quaternion_to_yaw(q):
+    """
+    Return the yaw in ``(-pi, pi]`` of an orientation quaternion.
+
+    Parameters
+    ----------
+    q : geometry_msgs.msg.Quaternion
+        Orientation; need not be normalised.
+
+    Returns
+    -------
+    float
+        Yaw [rad].
+
+    Raises
+    ------
+    ValueError
+        If the quaternion is not finite or has (nearly) zero norm.
+
+    """
+    x, y, z, w = q.x, q.y, q.z, q.w
+    norm_sq = x * x + y * y + z * z + w * w
+    if not math.isfinite(norm_sq) or norm_sq < 1e-12:
+        raise ValueError(f'orientation quaternion ({x}, {y}, {z}, {w}) is not a rotation')
+    return math.atan2(2.0 * (w * z + x * y), norm_sq - 2.0 * (y * y + z * z))
+
+
+def stamp_to_ns(stamp):
+    """Return a ``builtin_interfaces/Time`` as integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def ns_to_stamp(nanoseconds):
+    """Return integer nanoseconds as a ``builtin_interfaces/Time``."""
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def all_finite(values):
+    """Return whether every value is a finite number."""
+    return all(math.isfinite(v) for v in values)
+
+
+def spin_node(node_class, args=None):
+    """
+    Create a node and spin it until shutdown, as in the ros2/examples jazzy nodes.
+
+    Parameters
+    ----------
+    node_class : type
+        The node class; called with ``args``.
+    args : list of str, optional
+        Command line arguments.
+
+    Returns
+    -------
+    int
+        The exit code: 0, or 2 for a configuration error.
+
+    """
+    rclpy.init(args=args)
+    try:
+        node = node_class(args=args)
+    except ConfigurationError as error:
+        print(f'[{node_class.__name__}] configuration error: {error}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+class PeerGate:
+    """
+    Hold back a node's first messages until its publishers have their subscribers, bounded.
+
+    DDS drops what is published before a subscriber is discovered; in lockstep a lost message
+    stalls the loop, so each node waits (at most ``timeout``) for the peers it expects.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node, for its logger.
+    expected : list of tuple
+        ``(publisher, count)`` pairs.
+    timeout : float
+        Longest wait [s] (steady clock), after which the gate opens with a warning.
+
+    """
+
+    def __init__(self, node, expected, timeout):
+        self.node = node
+        self.expected = [(p, n) for p, n in expected if n > 0]
+        self.deadline = Clock(clock_type=ClockType.STEADY_TIME).now().nanoseconds + int(
+            timeout * 1e9)
+        self.open = not self.expected
+
+    def ready(self):
+        """Return whether the node may publish; once open, the gate stays open."""
+        if self.open:
+            return True
+        missing = [(p.topic_name, p.get_subscription_count(), n) for p, n in self.expected
+                   if p.get_subscription_count() < n]
+        if not missing:
+            self.open = True
+            return True
+        if Clock(clock_type=ClockType.STEADY_TIME).now().nanoseconds > self.deadline:
+            self.node.get_logger().warn(f'starting without all subscribers: {missing} '
+                                        '(topic, matched, expected)')
+            self.open = True
+        return self.open

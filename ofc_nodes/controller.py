@@ -1,0 +1,291 @@
+"""
+Controller node: the output-feedback law (22)-(30) on ROS topics.
+
+Subscribes to the measured ``pose`` (``geometry_msgs/PoseStamped``), the observer's
+``state_estimate`` (``nav_msgs/Odometry``; only ``twist.linear.x = v_hat`` and
+``twist.angular.z = w_hat`` are used) and ``reference_trajectory``
+(``trajectory_msgs/MultiDOFJointTrajectory``, see :mod:`ofc_nodes.reference_message`).
+For each pose whose estimate has arrived it publishes the wheel torques twice:
+
+- ``effort_controller/commands`` (``std_msgs/Float64MultiArray``, in the order of ``joints``),
+  for ros2_control's effort group controller or the plant simulator in real time;
+- ``wheel_torque`` (``sensor_msgs/JointState``, ``effort`` by joint name, stamped with the pose
+  it was computed from), for the observer and for the plant simulator in lockstep.
+
+The reference is taken at the pose's stamp: exactly when a point has that stamp, otherwise
+interpolated linearly between the two points around it.
+"""
+
+import bisect
+from dataclasses import dataclass
+import math
+import sys
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from ofc_nodes.common import (ConfigurationError, declare, DEFAULT_JOINTS, ESTIMATE_TOPIC,
+                              LATCHED_QOS, ns_to_stamp, on_parameter_change, ParameterSpec,
+                              PeerGate, POSE_TOPIC, quaternion_to_yaw, REFERENCE_TOPIC,
+                              robot_parameters, robot_specs, shared_specs, spin_node,
+                              stamp_to_ns, STREAM_QOS, TORQUE_COMMAND_TOPIC,
+                              TORQUE_STAMPED_TOPIC)
+from ofc_nodes.reference_message import from_message
+from ofc_robot.controller import control_law, ControllerGains, ReferenceSample
+from ofc_robot.model import require_positive, RobotModel
+from ofc_robot.transform import unwrap_angle
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+GAIN_NAMES = ('c1', 'c2', 'c3', 'c4', 'delta_v', 'delta_w', 'lambda1', 'lambda2', 'lambda3')
+GAIN_UNITS = {'c1': 'm/s', 'c2': '1/s', 'c3': '1/s', 'c4': '1/s', 'delta_v': 's/m^2',
+              'delta_w': 's/m^2', 'lambda1': 's/m', 'lambda2': '1', 'lambda3': 'rad/s'}
+# How long a reference point is kept after the last pose that could use it.
+REFERENCE_MEMORY_NS = 2_000_000_000
+
+
+def controller_specs():
+    """Return the parameters of the controller node."""
+    defaults = ControllerGains()
+    return shared_specs() + robot_specs() + [
+        ParameterSpec(f'gains.{name}', float(getattr(defaults, name)), f'gain {name} of '
+                      '(26), (28), (30)', GAIN_UNITS[name], 0.0, 1e6) for name in GAIN_NAMES
+    ] + [
+        ParameterSpec('v_d_max', 1.0, 'largest |v_d| the gains are checked for: lambda1 '
+                      'v_d_max + lambda2 < 1; a faster reference is rejected', 'm/s', 0.0,
+                      1e3),
+        ParameterSpec('joints', list(DEFAULT_JOINTS), 'joint names in the order of the '
+                      'torque array', read_only=True),
+        ParameterSpec('right_wheel_joint', DEFAULT_JOINTS[0], 'name of the right wheel joint',
+                      read_only=True),
+        ParameterSpec('left_wheel_joint', DEFAULT_JOINTS[1], 'name of the left wheel joint',
+                      read_only=True),
+        ParameterSpec('expected_subscribers.wheel_torque', 0, 'wheel_torque subscribers to '
+                      'wait for before the first torque', low=0, high=100, read_only=True),
+    ]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Validated configuration of the controller node."""
+
+    model: RobotModel
+    gains: ControllerGains
+    v_d_max: float
+    joints: tuple
+    torque_order: tuple
+    wait_for_reference: bool
+    expected_torque_subscribers: int
+    discovery_timeout: float
+
+
+def build_config(values):
+    """Build the controller configuration; raises ``ValueError`` naming the bad parameter."""
+    gains = ControllerGains(**{name: values[f'gains.{name}'] for name in GAIN_NAMES})
+    v_d_max = require_positive('v_d_max', values['v_d_max'])
+    gains.check_k_bound(v_d_max)
+    joints = list(values['joints'])
+    sides = [values['right_wheel_joint'], values['left_wheel_joint']]
+    if sorted(joints) != sorted(sides) or len(set(joints)) != 2:
+        raise ValueError(f'joints {joints} must list right_wheel_joint and left_wheel_joint '
+                         f'{sides} once each')
+    return ControllerConfig(
+        model=RobotModel(robot_parameters(values)), gains=gains, v_d_max=v_d_max,
+        joints=tuple(joints), torque_order=tuple(sides.index(j) for j in joints),
+        wait_for_reference=values['clock_mode'] == 'lockstep',
+        expected_torque_subscribers=int(values['expected_subscribers.wheel_torque']),
+        discovery_timeout=values['discovery.timeout'])
+
+
+class ReferenceBuffer:
+    """Reference points by absolute stamp, with the yaw kept continuous."""
+
+    def __init__(self):
+        self.start_ns = None
+        self.stamps = []
+        self.points = {}
+
+    def add(self, start_ns, times_ns, samples):
+        """Add decoded points; a new reference start time replaces everything."""
+        if start_ns != self.start_ns:
+            self.start_ns, self.stamps, self.points = start_ns, [], {}
+        for time_ns, sample in zip(times_ns, samples):
+            stamp = start_ns + time_ns
+            if stamp not in self.points:
+                bisect.insort(self.stamps, stamp)
+            self.points[stamp] = (time_ns, sample)
+
+    def forget_before(self, stamp_ns):
+        """Drop the points that no later pose can need."""
+        cut = bisect.bisect_left(self.stamps, stamp_ns - REFERENCE_MEMORY_NS)
+        for stamp in self.stamps[:cut]:
+            del self.points[stamp]
+        del self.stamps[:cut]
+
+    def at(self, stamp_ns):
+        """
+        Return ``(t, sample)`` at an absolute stamp, or ``None`` outside the known points.
+
+        ``t`` is the reference time [s]; the sample's yaw is the wire's, wrapped.
+        """
+        if stamp_ns in self.points:
+            time_ns, sample = self.points[stamp_ns]
+            return time_ns / 1e9, sample
+        index = bisect.bisect_left(self.stamps, stamp_ns)
+        if index == 0 or index == len(self.stamps):
+            return None
+        low, high = self.stamps[index - 1], self.stamps[index]
+        weight = (stamp_ns - low) / (high - low)
+        (t_low, a), (_, b) = self.points[low], self.points[high]
+        values = [x + weight * (y - x) for x, y in zip(a, b)]
+        values[2] = a.phi_d + weight * math.remainder(b.phi_d - a.phi_d, 2.0 * math.pi)
+        return (t_low + weight * (high - low)) / 1e9, ReferenceSample(*values)
+
+
+class ControllerNode(Node):
+    """The law (22)-(30) as a ROS node."""
+
+    def __init__(self, args=None, **kwargs):
+        super().__init__('controller', **kwargs)
+        try:
+            self.config = build_config(declare(self, controller_specs(), args))
+        except ValueError as error:
+            raise ConfigurationError(str(error)) from None
+        on_parameter_change(self, build_config, self._apply_config)
+        self.poses = {}
+        self.estimates = {}
+        self.reference = ReferenceBuffer()
+        self.last_stamp = None
+        self.last_messages = None
+        self.phi = None
+        self.phi_d = None
+        self.warned_estimated = False
+        self.command_publisher = self.create_publisher(Float64MultiArray,
+                                                       TORQUE_COMMAND_TOPIC, STREAM_QOS)
+        self.torque_publisher = self.create_publisher(JointState, TORQUE_STAMPED_TOPIC,
+                                                      STREAM_QOS)
+        self.create_subscription(MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference,
+                                 LATCHED_QOS)
+        self.create_subscription(Odometry, ESTIMATE_TOPIC, self._on_estimate, STREAM_QOS)
+        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, STREAM_QOS)
+        self.gate = PeerGate(self, [(self.torque_publisher,
+                                     self.config.expected_torque_subscribers)],
+                             self.config.discovery_timeout)
+        self.create_timer(0.01, self._compute_ready,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info('controller ready')
+
+    def _apply_config(self, config):
+        self.config = config
+
+    def _on_reference(self, message):
+        try:
+            start_ns, times, samples, estimated = from_message(message)
+        except ValueError as error:
+            self.get_logger().error(f'rejected reference: {error}')
+            return
+        if estimated and not self.warned_estimated:
+            self.get_logger().warn(f'reference lacks {estimated}: estimating them by '
+                                   'differences between its points')
+            self.warned_estimated = True
+        too_fast = [s.v_d for s in samples if abs(s.v_d) > self.config.v_d_max]
+        if too_fast:
+            self.get_logger().error(f'rejected reference: |v_d| up to {max(map(abs, too_fast))}'
+                                    f' exceeds v_d_max = {self.config.v_d_max}')
+            return
+        self.reference.add(start_ns, times, samples)
+        self._compute_ready()
+
+    def _on_estimate(self, message):
+        stamp = stamp_to_ns(message.header.stamp)
+        self.estimates[stamp] = (message.twist.twist.linear.x, message.twist.twist.angular.z)
+        self._after_input(stamp)
+
+    def _on_pose(self, message):
+        stamp = stamp_to_ns(message.header.stamp)
+        try:
+            yaw = quaternion_to_yaw(message.pose.orientation)
+        except ValueError as error:
+            self.get_logger().error(f'rejected pose: {error}')
+            return
+        self.poses[stamp] = (message.pose.position.x, message.pose.position.y, yaw)
+        self._after_input(stamp)
+
+    def _after_input(self, stamp):
+        if stamp == self.last_stamp and self.last_messages is not None:
+            # A lockstep peer asks again for the newest torque: answer with the same one.
+            self.command_publisher.publish(self.last_messages[0])
+            self.torque_publisher.publish(self.last_messages[1])
+            return
+        self._compute_ready()
+
+    def _compute_ready(self):
+        if not self.gate.ready():
+            return
+        ready = sorted(set(self.poses) & set(self.estimates))
+        for stamp in ready:
+            if self.last_stamp is not None and stamp <= self.last_stamp:
+                self._forget(stamp)
+                continue
+            reference = self.reference.at(stamp)
+            if reference is None:
+                if self.config.wait_for_reference:
+                    return
+                self.get_logger().warn('no reference for the pose at '
+                                       f'{stamp / 1e9:.3f} s: skipped',
+                                       throttle_duration_sec=1.0)
+                self._forget(stamp)
+                continue
+            self._compute(stamp, *reference)
+            self._forget(stamp)
+
+    def _forget(self, stamp):
+        for buffer in (self.poses, self.estimates):
+            for old in [s for s in buffer if s <= stamp]:
+                del buffer[old]
+        self.reference.forget_before(stamp)
+
+    def _compute(self, stamp, t, sample):
+        x, y, yaw = self.poses[stamp]
+        v_hat, w_hat = self.estimates[stamp]
+        if self.phi is None:
+            # The first pose starts the continuous yaw; the reference takes the branch nearest
+            # to it, so that |phi_e| <= pi at the start.
+            self.phi = yaw
+            self.phi_d = unwrap_angle(yaw, sample.phi_d)
+        else:
+            self.phi = unwrap_angle(self.phi, yaw)
+            self.phi_d = unwrap_angle(self.phi_d, sample.phi_d)
+        reference = sample._replace(phi_d=self.phi_d)
+        try:
+            output = control_law(t, (x, y, self.phi), v_hat, w_hat, reference,
+                                 self.config.gains, self.config.model)
+            torque = (output.tau_1, output.tau_2)
+        except ValueError as error:
+            self.get_logger().error(f'no valid torque at {stamp / 1e9:.3f} s ({error}): '
+                                    'commanding zero torque', throttle_duration_sec=1.0)
+            torque = (0.0, 0.0)
+        self._publish(stamp, torque)
+
+    def _publish(self, stamp, torque):
+        ordered = [torque[side] for side in self.config.torque_order]
+        command = Float64MultiArray(data=ordered)
+        stamped = JointState()
+        stamped.header.stamp = ns_to_stamp(stamp)
+        stamped.name = list(self.config.joints)
+        stamped.effort = ordered
+        self.command_publisher.publish(command)
+        self.torque_publisher.publish(stamped)
+        self.last_stamp = stamp
+        self.last_messages = (command, stamped)
+
+
+def main(args=None):
+    """Run the controller node."""
+    return spin_node(ControllerNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

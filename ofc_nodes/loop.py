@@ -1,0 +1,226 @@
+"""
+``ofc-loop``: run a scenario through the real four-node loop and write what ``ofc-sim`` writes.
+
+It starts the plant simulator, observer, controller and reference nodes as four processes
+talking over DDS (localhost only, on their own domain), records every topic into an mcap bag,
+and at the end writes trajectory.csv, summary.json and the plots, with the distance to the
+library's sampled simulation at the same rate.
+"""
+
+import argparse
+import os
+import pathlib
+import sys
+import time
+
+import numpy as np
+from ofc_nodes.processes import allocate_domain_id, ProcessGroup, ros_environment
+from ofc_robot.report import write_outputs
+from ofc_robot.resources import resolve_config
+from ofc_robot.scenario import load_scenario
+from ofc_robot.simulation import simulate_sampled, SimulationResult
+
+# Started in this order and stopped in the reverse one: the plant stops first.
+NODES = ('reference', 'controller', 'observer', 'plant_simulator')
+COMPARED_COLUMNS = ('x', 'y', 'phi', 'v', 'w', 'v_hat', 'w_hat', 'tau_1', 'tau_2',
+                    'err_norm', 'obs_err_norm', 'x_hat', 'y_hat', 'X_hat_1', 'X_hat_2')
+
+
+def build_parser():
+    """Return the argument parser of ``ofc-loop``."""
+    parser = argparse.ArgumentParser(
+        prog='ofc-loop', description='Run a scenario through the ROS 2 loop of four nodes '
+        '(plant simulator, observer, controller, reference) and write trajectory.csv, '
+        'summary.json, plots and an mcap bag.')
+    parser.add_argument('--scenario', required=True,
+                        help='paper-1, paper-2, a YAML file name in config/, or a path')
+    parser.add_argument('--rate', type=float, default=None, help='control rate [Hz]')
+    parser.add_argument('--clock', choices=('lockstep', 'realtime'), default='lockstep')
+    parser.add_argument('--namespace', default='', help='namespace of the robot, e.g. robot1')
+    parser.add_argument('--duration', type=float, default=None, help='simulated time [s]')
+    parser.add_argument('--out', required=True, help='output folder')
+    parser.add_argument('--domain-id', type=int, default=None,
+                        help='ROS domain id (default: derived from the output folder)')
+    parser.add_argument('--timeout', type=float, default=None,
+                        help='wall-clock limit of the run [s] (default: from the duration)')
+    parser.add_argument('--quiet', action='store_true', help='no progress lines')
+    return parser
+
+
+def node_command(node, params_file, overrides, namespace):
+    """
+    Return the command line that starts one node.
+
+    Parameters
+    ----------
+    node : str
+        Module name in ofc_nodes.
+    params_file : pathlib.Path
+        The scenario's parameter file.
+    overrides : dict
+        Parameters set on the command line (they win over the file).
+    namespace : str
+        Namespace, or ''.
+
+    Returns
+    -------
+    list of str
+        The command.
+
+    """
+    command = [sys.executable, '-m', f'ofc_nodes.{node}', '--ros-args', '--params-file',
+               str(params_file)]
+    for name, value in overrides.items():
+        text = repr(float(value)) if isinstance(value, float) else (
+            str(value).lower() if isinstance(value, bool) else str(value))
+        command += ['-p', f'{name}:={text}']
+    ns = namespace.strip('/')
+    if ns:
+        command += ['-r', f'__ns:=/{ns}', '-r', f'/clock:=/{ns}/clock']
+    return command
+
+
+def node_overrides(clock, rate, duration):
+    """Return the command-line parameters of each node for one run."""
+    shared = {'clock_mode': clock, 'rate_hz': float(rate), 'scenario.duration': float(duration)}
+    lockstep = clock == 'lockstep'
+    sim_time = {'use_sim_time': lockstep}
+    # Each node waits for the peers it must not lose a message to, the recorder included.
+    return {
+        'plant_simulator': dict(shared, **{'expected_subscribers.pose': 3,
+                                           'expected_subscribers.ground_truth': 1}),
+        'observer': dict(shared, **sim_time, **{'expected_subscribers.state_estimate': 2,
+                                                'expected_subscribers.observer_state': 1}),
+        'controller': dict(shared, **sim_time, **{'expected_subscribers.wheel_torque': 3}),
+        'reference': dict(shared, **sim_time),
+    }
+
+
+def compare(ros_columns, library_columns):
+    """Return the largest absolute difference per column over the common stamps."""
+    ros_t = np.round(ros_columns['t'] * 1e9).astype(np.int64)
+    lib_t = np.round(library_columns['t'] * 1e9).astype(np.int64)
+    common, ros_index, lib_index = np.intersect1d(ros_t, lib_t, return_indices=True)
+    differences = {name: float(np.max(np.abs(ros_columns[name][ros_index]
+                                             - library_columns[name][lib_index])))
+                   for name in COMPARED_COLUMNS} if common.size else {}
+    return {'rows_compared': int(common.size), 'rows_library': int(lib_t.size),
+            'max_abs_difference': max(differences.values()) if differences else None,
+            'by_column': differences}
+
+
+def main(argv=None):
+    """Run ``ofc-loop``; return the exit code."""
+    args = build_parser().parse_args(argv)
+    out = pathlib.Path(args.out).resolve()
+    try:
+        params_file = resolve_config(args.scenario)
+        scenario = load_scenario(args.scenario)
+    except (ValueError, FileNotFoundError) as error:
+        print(f'ofc-loop: error: {error}', file=sys.stderr)
+        return 2
+    rate = args.rate or scenario.rate_hz
+    duration = args.duration or scenario.duration
+    scenario = scenario.with_changes(rate_hz=rate, duration=duration)
+    domain_id = args.domain_id if args.domain_id is not None else allocate_domain_id(
+        str(out), 0, 232)
+    env = ros_environment(domain_id)
+    # This process's own participant (the recorder) joins the same domain.
+    os.environ.update({k: v for k, v in env.items() if k.startswith(('ROS_', 'FASTRTPS'))})
+    steps = int(round(duration * rate))
+    timeout = args.timeout or 120.0 + steps / 40.0
+    out.mkdir(parents=True, exist_ok=True)
+    logs = out / 'logs'
+    bag_path = out / 'bag'
+    if bag_path.exists():
+        for child in sorted(bag_path.iterdir()):
+            child.unlink()
+        bag_path.rmdir()
+    return run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeout)
+
+
+def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeout):
+    """Start the nodes, record until the end of the scenario, and write the outputs."""
+    import rclpy
+    import rclpy.executors
+
+    from ofc_nodes.common import DEFAULT_JOINTS
+    from ofc_nodes.recorder import Recorder
+
+    say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
+    rate, duration = scenario.rate_hz, scenario.duration
+    rclpy.init(args=[])
+    recorder = Recorder(args.namespace, bag_path, tuple(DEFAULT_JOINTS))
+    overrides = node_overrides(args.clock, rate, duration)
+    final_ns = int(round(duration * 1e9))
+    started = time.monotonic()
+    status = 'timeout'
+    say(f'ofc-loop: {scenario.name}, {args.clock} at {rate:g} Hz for {duration:g} s, '
+        f'domain {domain_id}, namespace {args.namespace or "(none)"}')
+    try:
+        with ProcessGroup(log_dir=logs, env=env, wall_limit=timeout + 30.0) as group:
+            for node in NODES:
+                group.start(node, node_command(node, params_file, overrides[node],
+                                               args.namespace))
+            executor = rclpy.executors.SingleThreadedExecutor()
+            executor.add_node(recorder)
+            last_report = last_check = started
+            while time.monotonic() - started < timeout:
+                executor.spin_once(timeout_sec=0.05)
+                first, last = recorder.first_torque_ns, recorder.last_torque_ns
+                if last is not None and last - (0 if args.clock == 'lockstep' else first) \
+                        >= final_ns:
+                    status = 'complete'
+                    break
+                now = time.monotonic()
+                if now - last_check >= 0.5:
+                    last_check = now
+                    dead = [p.name for p in group if not p.running]
+                    if dead:
+                        status = f'node(s) {dead} exited early'
+                        break
+                if now - last_report >= 2.0:
+                    last_report = now
+                    sim = 0.0 if last is None else (last - first) / 1e9
+                    say(f'  t = {sim:7.2f} / {duration:g} s   wall {now - started:6.1f} s   '
+                        f'{len(recorder.torques) / (now - started):7.0f} steps/s')
+            # Take what is still in flight before the nodes stop.
+            drain_until = time.monotonic() + 0.5
+            while time.monotonic() < drain_until:
+                executor.spin_once(timeout_sec=0.02)
+            executor.remove_node(recorder)
+    finally:
+        recorder.close()
+    wall = time.monotonic() - started
+    start_ns = 0 if args.clock == 'lockstep' else (min(recorder.poses) if recorder.poses else 0)
+    columns = recorder.columns(scenario.make_model(), scenario.controller_gains, start_ns)
+    counts = dict(recorder.counts)
+    recorder.destroy_node()
+    rclpy.try_shutdown()
+    if columns is None:
+        print(f'ofc-loop: error: no complete step was recorded ({status}); logs in {logs}',
+              file=sys.stderr)
+        return 1
+    result = SimulationResult(scenario, f'ros-{args.clock}', rate, columns, wall)
+    extra = {'status': status, 'clock': args.clock, 'namespace': args.namespace,
+             'domain_id': domain_id, 'bag': str(bag_path), 'logs': str(logs),
+             'messages': counts, 'steps_per_second': columns['t'].size / wall}
+    if args.clock == 'lockstep':
+        library = simulate_sampled(scenario, rate)
+        extra['versus_library_sampled'] = compare(columns, library.columns)
+    summary = write_outputs(result, out, extra)
+    say(f'ofc-loop: {status}: {columns["t"].size} steps in {wall:.1f} s '
+        f'({extra["steps_per_second"]:.0f} steps/s); final error norm '
+        f'{summary["final"]["err_norm"]:.3g}')
+    if 'versus_library_sampled' in extra:
+        comparison = extra['versus_library_sampled']
+        say(f'  versus ofc-sim --mode sampled --rate {rate:g}: largest difference '
+            f'{comparison["max_abs_difference"]:.3g} over {comparison["rows_compared"]} of '
+            f'{comparison["rows_library"]} rows')
+    for path in summary['files'] + [str(bag_path), str(logs)]:
+        say(f'  wrote {path}')
+    return 0 if status == 'complete' else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,238 @@
+"""
+Observer node: the passive observer (12) fed by the measured pose and the applied torque.
+
+Subscribes to ``pose`` (``geometry_msgs/PoseStamped``) and ``wheel_torque``
+(``sensor_msgs/JointState``: ``effort`` holds the torque that the controller computed from the
+pose with the same stamp). Publishes, with the stamp of the pose they belong to:
+
+- ``state_estimate`` (``nav_msgs/Odometry``): ``pose`` = ``eta_hat`` (``x_hat``, ``y_hat``,
+  ``phi_hat`` as a quaternion), ``twist.linear.x`` = ``v_hat`` and ``twist.angular.z`` =
+  ``w_hat`` of (18), in ``base_frame``;
+- ``observer_state`` (``std_msgs/Float64MultiArray``): ``x_hat, y_hat, phi_hat`` (continuous
+  yaw), ``X_hat_1, X_hat_2``, ``omega_hat_1, omega_hat_2`` (16) and the pose's stamp as
+  ``sec, nanosec`` (both exact in a double), with these labels in ``layout.dim[0].label``.
+
+The yaw on the wire wraps at pi; the node unwraps it into a continuous yaw, since ``Q(eta)``
+is not 2 pi periodic. Between two poses the torque is held: in lockstep the node waits for the
+torque computed from the previous pose, in real time it uses the last one received.
+"""
+
+from dataclasses import dataclass
+import math
+import sys
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from ofc_nodes.common import (ConfigurationError, declare, DEFAULT_JOINTS, ESTIMATE_TOPIC,
+                              OBSERVER_STATE_LABELS, OBSERVER_STATE_TOPIC,
+                              on_parameter_change, ParameterSpec, PeerGate, POSE_TOPIC,
+                              quaternion_to_yaw, require_choice, robot_parameters,
+                              robot_specs, shared_specs, spin_node, stamp_to_ns, STREAM_QOS,
+                              TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
+from ofc_robot.model import require_finite_vector, RobotModel
+from ofc_robot.observer import (OBSERVER_METHODS, observer_step, ObserverGains,
+                                PassiveObserver, velocity_estimate)
+from ofc_robot.transform import unwrap_angle
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+INIT_MODES = ('given', 'first_pose')
+
+
+def observer_specs():
+    """Return the parameters of the observer node."""
+    return shared_specs() + robot_specs() + [
+        ParameterSpec('gains.k01', [1.0, 1.0, 1.0], 'diagonal of K01 for (x, y, yaw)', '1/s'),
+        ParameterSpec('gains.p01', [1.0, 1.0, 1.0], 'diagonal of P01 (Lyapunov weight of the '
+                      'pose error)'),
+        ParameterSpec('gains.p02', [1.0, 1.0], 'diagonal of P02 (Lyapunov weight of the X '
+                      'error)'),
+        ParameterSpec('method', 'rk4-foh', f'discretization, one of {OBSERVER_METHODS}'),
+        ParameterSpec('init_mode', 'given', f'initial estimate, one of {INIT_MODES}: '
+                      'initial_estimate, or the first pose with X_hat = 0', read_only=True),
+        ParameterSpec('initial_estimate', [0.0, 0.0, 0.0, 0.0, 0.0], 'initial (x_hat, y_hat, '
+                      'phi_hat, X_hat_1, X_hat_2) for init_mode given', 'm, m, rad, -, -',
+                      read_only=True),
+        ParameterSpec('right_wheel_joint', DEFAULT_JOINTS[0], 'name of the right wheel joint',
+                      read_only=True),
+        ParameterSpec('left_wheel_joint', DEFAULT_JOINTS[1], 'name of the left wheel joint',
+                      read_only=True),
+        ParameterSpec('expected_subscribers.state_estimate', 0, 'state_estimate subscribers '
+                      'to wait for before the first estimate', low=0, high=100, read_only=True),
+        ParameterSpec('expected_subscribers.observer_state', 0, 'observer_state subscribers '
+                      'to wait for before the first estimate', low=0, high=100, read_only=True),
+    ]
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    """Validated configuration of the observer node."""
+
+    observer: PassiveObserver
+    method: str
+    wait_for_torque: bool
+    init_mode: str
+    initial_estimate: tuple
+    joints: tuple
+    odom_frame: str
+    base_frame: str
+    expected_subscribers: tuple
+    discovery_timeout: float
+
+
+def build_config(values):
+    """Build the observer configuration; raises ``ValueError`` naming the bad parameter."""
+    gains = ObserverGains(k01=values['gains.k01'], p01=values['gains.p01'],
+                          p02=values['gains.p02'])
+    return ObserverConfig(
+        observer=PassiveObserver(RobotModel(robot_parameters(values)), gains),
+        method=require_choice('method', values['method'], OBSERVER_METHODS),
+        wait_for_torque=values['clock_mode'] == 'lockstep',
+        init_mode=require_choice('init_mode', values['init_mode'], INIT_MODES),
+        initial_estimate=require_finite_vector('initial_estimate', values['initial_estimate'],
+                                               5),
+        joints=(values['right_wheel_joint'], values['left_wheel_joint']),
+        odom_frame=values['odom_frame'], base_frame=values['base_frame'],
+        expected_subscribers=(int(values['expected_subscribers.state_estimate']),
+                              int(values['expected_subscribers.observer_state'])),
+        discovery_timeout=values['discovery.timeout'])
+
+
+class ObserverNode(Node):
+    """The observer (12) as a ROS node."""
+
+    def __init__(self, args=None, **kwargs):
+        super().__init__('observer', **kwargs)
+        try:
+            self.config = build_config(declare(self, observer_specs(), args))
+        except ValueError as error:
+            raise ConfigurationError(str(error)) from None
+        on_parameter_change(self, build_config, self._apply_config)
+        self.estimate = None
+        self.last_pose = None  # (stamp_ns, eta with continuous yaw)
+        self.pending = []  # poses waiting for the torque of the previous period (lockstep)
+        self.torques = {}  # stamp_ns -> (tau_1, tau_2)
+        self.latest_torque = (0.0, 0.0)
+        self.estimate_publisher = self.create_publisher(Odometry, ESTIMATE_TOPIC, STREAM_QOS)
+        self.state_publisher = self.create_publisher(Float64MultiArray, OBSERVER_STATE_TOPIC,
+                                                     STREAM_QOS)
+        # The torque subscription comes first: when both are ready it is taken first.
+        self.create_subscription(JointState, TORQUE_STAMPED_TOPIC, self._on_torque,
+                                 STREAM_QOS)
+        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, STREAM_QOS)
+        self.last_messages = None
+        self.gate = PeerGate(self, list(zip((self.estimate_publisher, self.state_publisher),
+                                            self.config.expected_subscribers)),
+                             self.config.discovery_timeout)
+        self.create_timer(0.01, self._process_pending,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f'observer ready: method {self.config.method}, decay rate '
+                               f'{self.config.observer.decay_rate:.3g} 1/s')
+
+    def _apply_config(self, config):
+        self.config = config
+
+    def _on_torque(self, message):
+        try:
+            efforts = dict(zip(message.name, message.effort))
+            torque = tuple(float(efforts[j]) for j in self.config.joints)
+        except KeyError:
+            self.get_logger().error(f'wheel_torque lacks joints {self.config.joints}: '
+                                    f'{list(message.name)}')
+            return
+        if not all(math.isfinite(t) for t in torque):
+            self.get_logger().error(f'rejected non-finite torque {torque}')
+            return
+        stamp = stamp_to_ns(message.header.stamp)
+        self.torques[stamp] = torque
+        self.latest_torque = torque
+        # Keep only torques that a pending or future pose can still need.
+        if self.last_pose is not None:
+            for old in [s for s in self.torques if s < self.last_pose[0]]:
+                del self.torques[old]
+        self._process_pending()
+
+    def _on_pose(self, message):
+        stamp = stamp_to_ns(message.header.stamp)
+        if self.last_pose is not None and stamp <= self.last_pose[0]:
+            # A repeat of the newest pose is answered again (a lockstep peer lost the
+            # estimate); an older pose is ignored: the estimate has moved past it.
+            if stamp == self.last_pose[0] and self.last_messages is not None:
+                for publisher, sent in zip((self.estimate_publisher, self.state_publisher),
+                                           self.last_messages):
+                    publisher.publish(sent)
+            return
+        try:
+            yaw = quaternion_to_yaw(message.pose.orientation)
+            require_finite_vector('pose', (message.pose.position.x, message.pose.position.y),
+                                  2)
+        except ValueError as error:
+            self.get_logger().error(f'rejected pose: {error}')
+            return
+        self.pending.append((stamp, message.pose.position.x, message.pose.position.y, yaw))
+        self.pending.sort()
+        self._process_pending()
+
+    def _process_pending(self):
+        while self.pending and self.gate.ready():
+            stamp, x, y, yaw = self.pending[0]
+            if self.last_pose is None:
+                eta = (x, y, yaw)
+                self._initialize(eta)
+            else:
+                previous_stamp, previous_eta = self.last_pose
+                torque = self.torques.get(previous_stamp)
+                if torque is None:
+                    if self.config.wait_for_torque:
+                        return
+                    torque = self.latest_torque
+                eta = (x, y, unwrap_angle(previous_eta[2], yaw))
+                dt = (stamp - previous_stamp) / 1e9
+                self.estimate = observer_step(self.estimate, previous_eta, eta, torque, dt,
+                                              self.config.observer, self.config.method)
+            self.pending.pop(0)
+            self.last_pose = (stamp, eta)
+            self._publish(stamp, eta)
+
+    def _initialize(self, eta):
+        if self.config.init_mode == 'first_pose':
+            self.estimate = (eta[0], eta[1], eta[2], 0.0, 0.0)
+        else:
+            self.estimate = self.config.initial_estimate
+        self.get_logger().info(f'initialized at the first pose {eta}: estimate {self.estimate}')
+
+    def _publish(self, stamp_ns, eta):
+        config = self.config
+        omega_1, omega_2, v_hat, w_hat = velocity_estimate(eta[2], self.estimate,
+                                                           config.observer.model)
+        message = Odometry()
+        message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp_ns,
+                                                                        1_000_000_000)
+        message.header.frame_id = config.odom_frame
+        message.child_frame_id = config.base_frame
+        message.pose.pose.position.x = self.estimate[0]
+        message.pose.pose.position.y = self.estimate[1]
+        q = message.pose.pose.orientation
+        q.x, q.y, q.z, q.w = yaw_to_quaternion(self.estimate[2])
+        message.twist.twist.linear.x = v_hat
+        message.twist.twist.angular.z = w_hat
+        state = Float64MultiArray()
+        state.layout.dim = [MultiArrayDimension(label=','.join(OBSERVER_STATE_LABELS),
+                                                size=len(OBSERVER_STATE_LABELS),
+                                                stride=len(OBSERVER_STATE_LABELS))]
+        state.data = list(self.estimate) + [omega_1, omega_2] + [
+            float(v) for v in divmod(stamp_ns, 1_000_000_000)]
+        self.estimate_publisher.publish(message)
+        self.state_publisher.publish(state)
+        self.last_messages = (message, state)
+
+
+def main(args=None):
+    """Run the observer node."""
+    return spin_node(ObserverNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

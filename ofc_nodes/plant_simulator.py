@@ -1,0 +1,345 @@
+"""
+Plant simulator: integrates the robot model (1) under the last wheel torque it received.
+
+Publishes the measured pose (``pose``, ``geometry_msgs/PoseStamped``, optionally noisy) and the
+true state (``ground_truth/odom``, ``nav_msgs/Odometry``, for evaluation only). Takes wheel
+torques on ``effort_controller/commands`` (``std_msgs/Float64MultiArray`` in the order of the
+``joints`` parameter, as ros2_control's effort group controller does) in real time. In
+lockstep it takes the controller's stamped copy ``wheel_torque`` (``sensor_msgs/JointState``)
+instead: the stamp says which step a torque belongs to, which an unstamped array cannot.
+
+Clock modes:
+
+- ``lockstep``: the plant owns simulated time and publishes ``/clock``. It advances one
+  period only when the torque for the current period has arrived, so the loop reproduces
+  ``ofc-sim --mode sampled`` whatever the machine's speed.
+- ``realtime``: a timer at ``rate_hz`` on the node's clock; torques apply from the moment they
+  arrive, as on a real robot.
+
+Run-time perturbation: a pose on ``~/set_pose`` (``geometry_msgs/PoseStamped``) moves the robot
+there at the next step, and the ``~/reset`` service (``std_srvs/Trigger``) restores the initial
+state.
+"""
+
+from dataclasses import dataclass
+import sys
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from ofc_nodes.common import (CLOCK_MODES, ConfigurationError, declare, DEFAULT_JOINTS,
+                              GROUND_TRUTH_TOPIC, ns_to_stamp, on_parameter_change,
+                              ParameterSpec, PeerGate, POSE_TOPIC, quaternion_to_yaw,
+                              require_choice,
+                              robot_parameters, robot_specs, shared_specs, spin_node,
+                              stamp_to_ns, STREAM_QOS, TORQUE_COMMAND_TOPIC,
+                              TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
+from ofc_robot.model import require_finite_vector, require_positive, RobotModel
+from ofc_robot.scenario import EVENT_MODES, PoseEvent
+from ofc_robot.simulation import advance_plant, apply_initial_events, period_ns
+from ofc_robot.transform import unwrap_angle
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMessage
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+
+def plant_specs():
+    """Return the parameters of the plant simulator."""
+    return shared_specs() + robot_specs() + [
+        ParameterSpec('initial_pose', [0.0, 0.0, 0.0], 'initial (x, y, yaw)', 'm, m, rad',
+                      read_only=True),
+        ParameterSpec('initial_wheel_speeds', [0.0, 0.0], 'initial (right, left) wheel '
+                      'speeds', 'rad/s', read_only=True),
+        ParameterSpec('max_substep', 1e-3, 'largest RK4 substep', 's', 1e-6, 0.1),
+        ParameterSpec('events.time', Parameter.Type.DOUBLE_ARRAY, 'times of scheduled pose '
+                      'perturbations', 's', read_only=True),
+        ParameterSpec('events.field', Parameter.Type.STRING_ARRAY, 'perturbed field of each '
+                      'event: x, y or phi', read_only=True),
+        ParameterSpec('events.value', Parameter.Type.DOUBLE_ARRAY, 'new value (set) or '
+                      'increment (add) of each event', 'm or rad', read_only=True),
+        ParameterSpec('events.mode', Parameter.Type.STRING_ARRAY, f'mode of each event, one '
+                      f'of {EVENT_MODES} (default set)', read_only=True),
+        ParameterSpec('joints', list(DEFAULT_JOINTS), 'joint names in the order of the '
+                      'torque array', read_only=True),
+        ParameterSpec('right_wheel_joint', DEFAULT_JOINTS[0], 'name of the right wheel joint',
+                      read_only=True),
+        ParameterSpec('left_wheel_joint', DEFAULT_JOINTS[1], 'name of the left wheel joint',
+                      read_only=True),
+        ParameterSpec('pose_noise_std', [0.0, 0.0, 0.0], 'standard deviation of the Gaussian '
+                      'noise added to the measured (x, y, yaw)', 'm, m, rad'),
+        ParameterSpec('noise_seed', 0, 'seed of the measurement noise', read_only=True),
+        ParameterSpec('expected_subscribers.pose', 2, 'pose subscribers to wait for before '
+                      'the first step (lockstep)', low=0, high=100, read_only=True),
+        ParameterSpec('expected_subscribers.ground_truth', 0, 'ground-truth subscribers to '
+                      'wait for before the first step (lockstep)', low=0, high=100,
+                      read_only=True),
+        ParameterSpec('lockstep.resend_period', 1.0, 'publish the current pose again after '
+                      'this long without a torque (lockstep)', 's', 0.01, 60.0),
+    ]
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Validated configuration of the plant simulator."""
+
+    model: RobotModel
+    clock_mode: str
+    step_ns: int
+    duration_ns: int
+    initial_state: tuple
+    max_substep: float
+    events: tuple
+    torque_order: tuple
+    joints: tuple
+    joint_names: tuple
+    pose_noise_std: tuple
+    noise_seed: int
+    expected_pose_subscribers: int
+    expected_truth_subscribers: int
+    discovery_timeout: float
+    resend_period: float
+    odom_frame: str
+    base_frame: str
+
+
+def build_config(values):
+    """
+    Build the plant configuration from parameter values.
+
+    Parameters
+    ----------
+    values : dict
+        Parameter values by name.
+
+    Returns
+    -------
+    PlantConfig
+        The configuration; raises ``ValueError`` naming the bad parameter.
+
+    """
+    times = list(values['events.time'])
+    fields = list(values['events.field'])
+    event_values = list(values['events.value'])
+    modes = list(values['events.mode']) or ['set'] * len(times)
+    if not (len(times) == len(fields) == len(event_values) == len(modes)):
+        raise ValueError('events.time, events.field, events.value and events.mode must have '
+                         'the same length')
+    events = tuple(sorted((PoseEvent(*e) for e in zip(times, fields, event_values, modes)),
+                          key=lambda e: e.time))
+    joints = list(values['joints'])
+    sides = [values['right_wheel_joint'], values['left_wheel_joint']]
+    if sorted(joints) != sorted(sides) or len(set(joints)) != 2:
+        raise ValueError(f'joints {joints} must list right_wheel_joint and left_wheel_joint '
+                         f'{sides} once each')
+    noise = require_finite_vector('pose_noise_std', values['pose_noise_std'], 3)
+    if min(noise) < 0.0:
+        raise ValueError(f'pose_noise_std must be >= 0, got {list(noise)}')
+    pose = require_finite_vector('initial_pose', values['initial_pose'], 3)
+    speeds = require_finite_vector('initial_wheel_speeds', values['initial_wheel_speeds'], 2)
+    return PlantConfig(
+        model=RobotModel(robot_parameters(values)),
+        clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
+        step_ns=period_ns(values['rate_hz']),
+        duration_ns=int(round(values['scenario.duration'] * 1e9)),
+        initial_state=apply_initial_events(pose + speeds, events),
+        max_substep=require_positive('max_substep', values['max_substep']),
+        events=events,
+        torque_order=tuple(sides.index(j) for j in joints),
+        joints=tuple(joints),
+        joint_names=tuple(sides),
+        pose_noise_std=noise,
+        noise_seed=int(values['noise_seed']),
+        expected_pose_subscribers=int(values['expected_subscribers.pose']),
+        expected_truth_subscribers=int(values['expected_subscribers.ground_truth']),
+        discovery_timeout=values['discovery.timeout'],
+        resend_period=values['lockstep.resend_period'],
+        odom_frame=values['odom_frame'],
+        base_frame=values['base_frame'])
+
+
+class PlantSimulator(Node):
+    """The robot (1) as a ROS node."""
+
+    def __init__(self, args=None, **kwargs):
+        super().__init__('plant_simulator', **kwargs)
+        try:
+            self.config = build_config(declare(self, plant_specs(), args))
+        except ValueError as error:
+            raise ConfigurationError(str(error)) from None
+        on_parameter_change(self, build_config, self._apply_config)
+        config = self.config
+        self.state = config.initial_state
+        self.torque = (0.0, 0.0)
+        self.step = 0
+        self.started = False
+        self.finished = False
+        self.pending_pose = None
+        self.rng = np.random.default_rng(config.noise_seed)
+        self.pose_publisher = self.create_publisher(PoseStamped, POSE_TOPIC, STREAM_QOS)
+        self.truth_publisher = self.create_publisher(Odometry, GROUND_TRUTH_TOPIC, STREAM_QOS)
+        self.create_subscription(Float64MultiArray, TORQUE_COMMAND_TOPIC, self._on_command,
+                                 STREAM_QOS)
+        self.create_subscription(JointState, TORQUE_STAMPED_TOPIC, self._on_stamped_torque,
+                                 STREAM_QOS)
+        self.create_subscription(PoseStamped, '~/set_pose', self._on_set_pose, STREAM_QOS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if config.clock_mode == 'lockstep':
+            self.clock_publisher = self.create_publisher(ClockMessage, '/clock', STREAM_QOS)
+            self.last_publish = steady.now()
+            self.steady = steady
+            self.gate = PeerGate(self, [(self.pose_publisher, config.expected_pose_subscribers),
+                                        (self.truth_publisher,
+                                         config.expected_truth_subscribers)],
+                                 config.discovery_timeout)
+            self.create_timer(0.01, self._lockstep_watchdog, clock=steady)
+        else:
+            self.start_ns = self.get_clock().now().nanoseconds
+            self.position_ns = 0
+            self.create_timer(config.step_ns / 1e9, self._realtime_tick)
+        self.get_logger().info(
+            f'plant simulator ready: {config.clock_mode}, {1e9 / config.step_ns:g} Hz, '
+            f'initial state {config.initial_state}')
+
+    def _apply_config(self, config):
+        self.config = config
+
+    # -- lockstep ------------------------------------------------------------------------
+    def _lockstep_watchdog(self):
+        if self.finished:
+            return
+        if not self.started:
+            if not self.gate.ready():
+                return
+            self.started = True
+            self.get_logger().info('subscribers matched: starting at t = 0')
+            self._publish_measurement()
+            return
+        waited = (self.steady.now() - self.last_publish).nanoseconds / 1e9
+        if waited > self.config.resend_period:
+            self.get_logger().warn(f'no torque for {waited:.2f} s at step {self.step}: '
+                                   'publishing the pose again')
+            self._publish_measurement()
+
+    def _on_stamped_torque(self, message):
+        """Lockstep: advance one period on the torque computed for the current step."""
+        if not self.started or self.finished:
+            return
+        if stamp_to_ns(message.header.stamp) != self.step * self.config.step_ns:
+            return  # a repeat of an earlier step's torque
+        efforts = dict(zip(message.name, message.effort))
+        names = self.config.joint_names
+        if not all(n in efforts for n in names):
+            self.get_logger().error(f'wheel_torque lacks joints {names}: {list(message.name)}')
+            return
+        torque = (float(efforts[names[0]]), float(efforts[names[1]]))
+        self.torque = torque
+        start_ns = self.step * self.config.step_ns
+        end_ns = start_ns + self.config.step_ns
+        self.state = advance_plant(self.state, torque, start_ns, end_ns, self.config.model,
+                                   self.config.events, self.config.max_substep)
+        self.step += 1
+        self._apply_pending_pose()
+        if self.config.duration_ns and end_ns > self.config.duration_ns:
+            self.finished = True
+            self.get_logger().info(f'finished at t = {start_ns / 1e9:g} s')
+            return
+        self._publish_measurement()
+
+    def _on_command(self, message):
+        """Real time: apply an effort command from the moment it arrives."""
+        if self.config.clock_mode != 'realtime':
+            return
+        data = list(message.data)
+        if len(data) != 2:
+            self.get_logger().error(f'torque command needs 2 values for joints '
+                                    f'{list(self.config.joints)}, got {data}')
+            return
+        ordered = [0.0, 0.0]
+        for index, side in enumerate(self.config.torque_order):
+            ordered[side] = data[index]
+        self._advance_realtime_to_now()
+        self.torque = tuple(ordered)
+
+    # -- realtime ------------------------------------------------------------------------
+    def _advance_realtime_to_now(self):
+        now_ns = self.get_clock().now().nanoseconds - self.start_ns
+        if now_ns > self.position_ns:
+            self.state = advance_plant(self.state, self.torque, self.position_ns, now_ns,
+                                       self.config.model, self.config.events,
+                                       self.config.max_substep)
+            self.position_ns = now_ns
+        return now_ns
+
+    def _realtime_tick(self):
+        self._advance_realtime_to_now()
+        self._apply_pending_pose()
+        self._publish_measurement(self.start_ns + self.position_ns)
+
+    # -- shared --------------------------------------------------------------------------
+    def _publish_measurement(self, stamp_ns=None):
+        config = self.config
+        if stamp_ns is None:
+            stamp_ns = self.step * config.step_ns
+            self.clock_publisher.publish(ClockMessage(clock=ns_to_stamp(stamp_ns)))
+            self.last_publish = self.steady.now()
+        stamp = ns_to_stamp(stamp_ns)
+        x, y, phi, omega_1, omega_2 = self.state
+        measured = (x, y, phi)
+        if any(config.pose_noise_std):
+            measured = tuple(np.add(measured, self.rng.normal(0.0, config.pose_noise_std)))
+        pose = PoseStamped()
+        pose.header.stamp = stamp
+        pose.header.frame_id = config.odom_frame
+        pose.pose.position.x, pose.pose.position.y = measured[0], measured[1]
+        q = pose.pose.orientation
+        q.x, q.y, q.z, q.w = yaw_to_quaternion(measured[2])
+        self.pose_publisher.publish(pose)
+        truth = Odometry()
+        truth.header.stamp = stamp
+        truth.header.frame_id = config.odom_frame
+        truth.child_frame_id = config.base_frame
+        truth.pose.pose.position.x, truth.pose.pose.position.y = x, y
+        q = truth.pose.pose.orientation
+        q.x, q.y, q.z, q.w = yaw_to_quaternion(phi)
+        v, w = config.model.wheel_to_body(omega_1, omega_2)
+        truth.twist.twist.linear.x = v
+        truth.twist.twist.angular.z = w
+        self.truth_publisher.publish(truth)
+
+    def _on_set_pose(self, message):
+        try:
+            yaw = quaternion_to_yaw(message.pose.orientation)
+            pose = require_finite_vector('set_pose', (message.pose.position.x,
+                                                      message.pose.position.y, yaw), 3)
+        except ValueError as error:
+            self.get_logger().error(f'rejected ~/set_pose: {error}')
+            return
+        self.pending_pose = pose
+        self.get_logger().info(f'pose will be set to {pose} at the next step')
+
+    def _apply_pending_pose(self):
+        if self.pending_pose is not None:
+            x, y, yaw = self.pending_pose
+            self.state = (x, y, unwrap_angle(self.state[2], yaw)) + tuple(self.state[3:5])
+            self.pending_pose = None
+
+    def _on_reset(self, request, response):
+        self.state = self.config.initial_state
+        response.success = True
+        response.message = f'state reset to {self.state}'
+        self.get_logger().info(response.message)
+        return response
+
+
+def main(args=None):
+    """Run the plant simulator node."""
+    return spin_node(PlantSimulator, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,198 @@
+"""
+Recorder of a loop's topics: an mcap bag, and the rows of trajectory.csv.
+
+Used by ``ofc-loop`` in its own process; it subscribes to every topic of one robot, writes
+each message as it arrives into a ROS 2 bag (mcap, through the ``rosbags`` library) and keeps
+what trajectory.csv needs, matched by stamp.
+"""
+
+import math
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from ofc_nodes.common import (ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC, LATCHED_QOS,
+                              OBSERVER_STATE_TOPIC, POSE_TOPIC, quaternion_to_yaw,
+                              REFERENCE_TOPIC, stamp_to_ns, STREAM_QOS, TORQUE_COMMAND_TOPIC,
+                              TORQUE_STAMPED_TOPIC)
+from ofc_nodes.controller import ReferenceBuffer
+from ofc_nodes.reference_message import from_message
+from ofc_robot.controller import control_law
+from ofc_robot.simulation import trajectory_columns, trajectory_row
+from ofc_robot.transform import unwrap_angle
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+
+def recorded_topics(namespace):
+    """Return ``(topic, type, qos)`` of everything a loop publishes, under ``namespace``."""
+    prefix = f'/{namespace.strip("/")}/' if namespace.strip('/') else '/'
+    return [(prefix + POSE_TOPIC, PoseStamped, STREAM_QOS),
+            (prefix + GROUND_TRUTH_TOPIC, Odometry, STREAM_QOS),
+            (prefix + ESTIMATE_TOPIC, Odometry, STREAM_QOS),
+            (prefix + OBSERVER_STATE_TOPIC, Float64MultiArray, STREAM_QOS),
+            (prefix + TORQUE_STAMPED_TOPIC, JointState, STREAM_QOS),
+            (prefix + TORQUE_COMMAND_TOPIC, Float64MultiArray, STREAM_QOS),
+            (prefix + REFERENCE_TOPIC, MultiDOFJointTrajectory, LATCHED_QOS),
+            (prefix + 'clock' if prefix != '/' else '/clock', Clock, STREAM_QOS)]
+
+
+def type_name(message_type):
+    """Return the ROS name of a message class, e.g. ``geometry_msgs/msg/PoseStamped``."""
+    module = message_type.__module__.split('.')[0]
+    return f'{module}/msg/{message_type.__name__}'
+
+
+class Recorder(Node):
+    """
+    Subscribe to one robot's topics, write them to a bag and keep them by stamp.
+
+    Parameters
+    ----------
+    namespace : str
+        The robot's namespace ('' for none).
+    bag_path : pathlib.Path
+        Folder of the bag to create.
+    joints : tuple of str
+        Names of the right and left wheel joints.
+
+    """
+
+    def __init__(self, namespace, bag_path, joints):
+        super().__init__('ofc_loop_recorder')
+        self.joints = joints
+        self.truth = {}
+        self.poses = {}
+        self.estimates = {}
+        self.observer_states = {}
+        self.torques = {}
+        self.reference = ReferenceBuffer()
+        self.latest_clock_ns = 0
+        self.first_torque_ns = None
+        self.last_torque_ns = None
+        self.counts = {}
+        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        self.writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.subscriptions_by_topic = {}
+        for topic, message_type, qos in recorded_topics(namespace):
+            connection = self.writer.add_connection(topic, type_name(message_type),
+                                                    typestore=self.typestore)
+            self.counts[topic] = 0
+            self.subscriptions_by_topic[topic] = self.create_subscription(
+                message_type, topic, self._callback(topic, message_type, connection), qos,
+                raw=True)
+
+    def _callback(self, topic, message_type, connection):
+        handle = getattr(self, '_keep_' + message_type.__name__.lower(), None)
+        short = topic.rsplit('/', 1)[-1]
+
+        def callback(raw):
+            self.counts[topic] += 1
+            message = deserialize_message(raw, message_type)
+            stamp = self.latest_clock_ns or self.get_clock().now().nanoseconds
+            self.writer.write(connection, stamp, raw)
+            if short == 'clock':
+                self.latest_clock_ns = stamp_to_ns(message.clock)
+            elif handle is not None:
+                handle(topic, message)
+
+        return callback
+
+    def close(self):
+        """Finish the bag."""
+        self.writer.close()
+
+    def _keep_posestamped(self, topic, message):
+        self.poses[stamp_to_ns(message.header.stamp)] = (
+            message.pose.position.x, message.pose.position.y,
+            quaternion_to_yaw(message.pose.orientation))
+
+    def _keep_odometry(self, topic, message):
+        stamp = stamp_to_ns(message.header.stamp)
+        if topic.endswith(GROUND_TRUTH_TOPIC):
+            self.truth[stamp] = (message.pose.pose.position.x, message.pose.pose.position.y,
+                                 quaternion_to_yaw(message.pose.pose.orientation),
+                                 message.twist.twist.linear.x, message.twist.twist.angular.z)
+        else:
+            self.estimates[stamp] = (message.twist.twist.linear.x,
+                                     message.twist.twist.angular.z)
+
+    def _keep_float64multiarray(self, topic, message):
+        if topic.endswith(OBSERVER_STATE_TOPIC):
+            data = list(message.data)
+            stamp = int(data[-2]) * 1_000_000_000 + int(data[-1])
+            self.observer_states[stamp] = tuple(data[0:5])
+
+    def _keep_jointstate(self, topic, message):
+        efforts = dict(zip(message.name, message.effort))
+        stamp = stamp_to_ns(message.header.stamp)
+        self.torques[stamp] = tuple(efforts[j] for j in self.joints)
+        if self.first_torque_ns is None:
+            self.first_torque_ns = stamp
+        self.last_torque_ns = max(stamp, self.last_torque_ns or stamp)
+
+    def _keep_multidofjointtrajectory(self, topic, message):
+        start_ns, times, samples, _ = from_message(message)
+        self.reference.add(start_ns, times, samples)
+
+    def complete_stamps(self):
+        """Return the stamps for which every part of a row has arrived, in order."""
+        stamps = set(self.poses) & set(self.truth) & set(self.estimates) & set(
+            self.observer_states) & set(self.torques)
+        return sorted(s for s in stamps if self.reference.at(s) is not None)
+
+    def columns(self, model, gains, start_ns=0):
+        """
+        Build the trajectory columns, as ``ofc-sim`` writes them.
+
+        Parameters
+        ----------
+        model : RobotModel
+            The robot.
+        gains : ControllerGains
+            The controller's gains, to recompute its internal signals.
+        start_ns : int
+            Stamp of time zero [ns].
+
+        Returns
+        -------
+        dict of numpy.ndarray
+            The columns of ``TRAJECTORY_COLUMNS``.
+
+        """
+        rows = []
+        phi = phi_measured = phi_d = None
+        for stamp in self.complete_stamps():
+            x, y, yaw, v, w = self.truth[stamp]
+            mx, my, measured_yaw = self.poses[stamp]
+            t, sample = self.reference.at(stamp)
+            if phi is None:
+                phi, phi_measured = yaw, measured_yaw
+                phi_d = unwrap_angle(measured_yaw, sample.phi_d)
+            else:
+                phi = unwrap_angle(phi, yaw)
+                phi_measured = unwrap_angle(phi_measured, measured_yaw)
+                phi_d = unwrap_angle(phi_d, sample.phi_d)
+            ref = sample._replace(phi_d=phi_d)
+            v_hat, w_hat = self.estimates[stamp]
+            x_hat = self.observer_states[stamp]
+            try:
+                output = control_law(t, (mx, my, phi_measured), v_hat, w_hat, ref, gains,
+                                     model)
+            except ValueError:
+                continue
+            tau = self.torques[stamp]
+            output = output._replace(tau_1=tau[0], tau_2=tau[1])
+            # The observer's yaw branch may differ from the truth's by whole turns.
+            x_hat = x_hat[:2] + (x_hat[2] + 2.0 * math.pi * round((phi - x_hat[2]) /
+                                                                  (2.0 * math.pi)),) + x_hat[3:]
+            omega = model.body_to_wheel(v, w)
+            rows.append(trajectory_row((stamp - start_ns) / 1e9, (x, y, phi) + omega, x_hat,
+                                       ref, output, v_hat, w_hat, model))
+        return trajectory_columns(rows) if rows else None

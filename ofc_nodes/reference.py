@@ -1,0 +1,148 @@
+"""
+Reference node: publishes the virtual robot (2) of a profile as a trajectory preview.
+
+Every ``publish_period`` (real time), or whenever the simulated clock nears the end of what
+was sent (lockstep), it publishes on ``reference_trajectory`` the points of the next
+``horizon`` seconds on the grid of ``rate_hz``, latched. The message format is in
+:mod:`ofc_nodes.reference_message`.
+
+Profiles (``profile.type``): ``tanh_stop`` (``speed``, ``t_s``: Section V, first simulation),
+``line`` (``speed``), ``circle`` (``speed``, ``radius``), ``spin`` (``yaw_rate``: Section V,
+second simulation), ``parking`` (hold ``initial_pose``), ``figure_eight`` (``speed``,
+``period``) and ``expression`` (``v_d`` and ``w_d``: formulas in ``t``, differentiated
+symbolically).
+"""
+
+from dataclasses import dataclass
+import sys
+
+from ofc_nodes.common import (CLOCK_MODES, ConfigurationError, declare, LATCHED_QOS,
+                              on_parameter_change, ParameterSpec, REFERENCE_TOPIC,
+                              require_choice, shared_specs, spin_node)
+from ofc_nodes.reference_message import to_message
+from ofc_robot.model import require_finite_vector, require_positive
+from ofc_robot.reference import make_profile, PROFILE_TYPES, VirtualRobot
+from ofc_robot.simulation import period_ns
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+# The parameters that each profile type takes, besides its type.
+PROFILE_FIELDS = {'tanh_stop': ('speed', 't_s'), 'line': ('speed',),
+                  'circle': ('speed', 'radius'), 'spin': ('yaw_rate',), 'parking': (),
+                  'figure_eight': ('speed', 'period'), 'expression': ('v_d', 'w_d')}
+
+
+def reference_specs():
+    """Return the parameters of the reference node."""
+    return shared_specs() + [
+        ParameterSpec('profile.type', 'parking', f'profile, one of {PROFILE_TYPES}'),
+        ParameterSpec('profile.speed', 0.5, 'speed (tanh_stop: half the initial speed)',
+                      'm/s', -100.0, 100.0),
+        ParameterSpec('profile.t_s', 20.0, 'tanh_stop: time at which it slows down', 's',
+                      -1e6, 1e6),
+        ParameterSpec('profile.radius', 2.0, 'circle: radius, > 0 turns left', 'm', -1e6,
+                      1e6),
+        ParameterSpec('profile.yaw_rate', 0.2, 'spin: yaw rate', 'rad/s', -100.0, 100.0),
+        ParameterSpec('profile.period', 40.0, 'figure_eight: time of one lap', 's', 0.0, 1e6),
+        ParameterSpec('profile.v_d', '0', 'expression: v_d as a formula in t', 'm/s'),
+        ParameterSpec('profile.w_d', '0', 'expression: w_d as a formula in t', 'rad/s'),
+        ParameterSpec('initial_pose', [0.0, 0.0, 0.0], 'pose of the virtual robot at t = 0',
+                      'm, m, rad'),
+        ParameterSpec('horizon', 0.5, 'span of each published preview', 's', 0.01, 60.0),
+        ParameterSpec('publish_period', 0.1, 'time between previews in real time', 's',
+                      0.001, 60.0),
+        ParameterSpec('start_time', -1.0, 'clock time at which t = 0; negative: when the node '
+                      'starts (real time) or 0 (lockstep)', 's', -1.0, 1e10, read_only=True),
+    ]
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """Validated configuration of the reference node."""
+
+    robot: VirtualRobot
+    step_ns: int
+    horizon_ns: int
+    publish_period: float
+    lockstep: bool
+    start_time: float
+    frame_id: str
+
+
+def build_config(values):
+    """Build the reference configuration; raises ``ValueError`` naming the bad parameter."""
+    kind = require_choice('profile.type', values['profile.type'], PROFILE_TYPES)
+    spec = {'type': kind}
+    spec.update({name: values[f'profile.{name}'] for name in PROFILE_FIELDS[kind]})
+    robot = VirtualRobot(make_profile(spec),
+                         require_finite_vector('initial_pose', values['initial_pose'], 3))
+    step_ns = period_ns(values['rate_hz'])
+    horizon_ns = int(round(require_positive('horizon', values['horizon']) * 1e9))
+    return ReferenceConfig(
+        robot=robot, step_ns=step_ns, horizon_ns=max(horizon_ns, 2 * step_ns),
+        publish_period=require_positive('publish_period', values['publish_period']),
+        lockstep=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES) == 'lockstep',
+        start_time=values['start_time'], frame_id=values['odom_frame'])
+
+
+class ReferenceNode(Node):
+    """The virtual robot (2) as a ROS node."""
+
+    def __init__(self, args=None, **kwargs):
+        super().__init__('reference', **kwargs)
+        try:
+            self.config = build_config(declare(self, reference_specs(), args))
+        except ValueError as error:
+            raise ConfigurationError(str(error)) from None
+        on_parameter_change(self, build_config, self._apply_config)
+        config = self.config
+        if config.start_time >= 0.0:
+            self.start_ns = int(round(config.start_time * 1e9))
+        else:
+            self.start_ns = 0 if config.lockstep else self.get_clock().now().nanoseconds
+        self.sent_until_ns = None
+        self.publisher = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC,
+                                               LATCHED_QOS)
+        if config.lockstep and not self.get_parameter('use_sim_time').value:
+            self.get_logger().warn('lockstep without use_sim_time: the previews follow the '
+                                   'wall clock, not the plant')
+        if config.lockstep:
+            # Steady polling of the simulated clock: it publishes as soon as the loop nears
+            # the end of the last preview, however fast the loop runs.
+            self.create_timer(0.005, self._lockstep_tick,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        else:
+            self.create_timer(config.publish_period, self._publish_from_now)
+        self.get_logger().info(f'reference ready: {config.robot.profile.__class__.__name__}, '
+                               f't = 0 at {self.start_ns / 1e9:.3f} s')
+
+    def _apply_config(self, config):
+        self.config = config
+        self.sent_until_ns = None
+        self._publish_from_now()
+
+    def _lockstep_tick(self):
+        now_ns = self.get_clock().now().nanoseconds
+        if self.sent_until_ns is None or now_ns + self.config.horizon_ns // 2 >= \
+                self.start_ns + self.sent_until_ns:
+            self._publish_from_now()
+
+    def _publish_from_now(self):
+        config = self.config
+        elapsed = max(self.get_clock().now().nanoseconds - self.start_ns, 0)
+        first = max(elapsed // config.step_ns - 1, 0)
+        count = config.horizon_ns // config.step_ns + 2
+        times = [(first + i) * config.step_ns for i in range(count)]
+        samples = [config.robot.sample(t / 1e9) for t in times]
+        self.publisher.publish(to_message(self.start_ns, times, samples, config.frame_id))
+        self.sent_until_ns = times[-1]
+
+
+def main(args=None):
+    """Run the reference node."""
+    return spin_node(ReferenceNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

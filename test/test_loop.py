@@ -1,0 +1,82 @@
+"""
+Multi-process closed-loop tests: ``ofc-loop`` starts the four nodes over DDS.
+
+Each test has its own ROS domain, discovery stays on this host, and every process is stopped
+by pid within a bound (``ofc_nodes.processes``).
+"""
+
+import json
+import sys
+
+from ofc_nodes.processes import allocate_domain_id, ManagedProcess, ros_environment
+import pytest
+from rosbags.rosbag2 import Reader
+
+
+def start_loop(tmp_path, name, domain_id, *options, wall_limit):
+    """Start ``ofc-loop`` in its own process and return it with its output folder."""
+    out = tmp_path / name
+    command = [sys.executable, '-m', 'ofc_nodes.loop', *options, '--out', str(out),
+               '--domain-id', str(domain_id), '--timeout', str(wall_limit - 20)]
+    process = ManagedProcess(name, command, env=ros_environment(domain_id),
+                             log_dir=tmp_path / 'logs', wall_limit=wall_limit)
+    return process.start(), out
+
+
+def finish(process, out, wall_limit):
+    """Wait for ``ofc-loop`` to end and return its summary."""
+    code = process.wait(wall_limit)
+    process.stop(timeout=5.0)
+    assert code == 0, process.log_text()
+    return json.loads((out / 'summary.json').read_text())
+
+
+def run_loop(tmp_path, request, name, *options, wall_limit):
+    domain_id = allocate_domain_id(request.node.nodeid, 140, 232)
+    process, out = start_loop(tmp_path, name, domain_id, *options, wall_limit=wall_limit)
+    return finish(process, out, wall_limit), out
+
+
+@pytest.mark.parametrize('scenario, rows', [('paper-1', 6001), ('paper-2', 10001)])
+def test_lockstep_loop_matches_the_library_sampled_run(tmp_path, request, scenario, rows):
+    summary, out = run_loop(tmp_path, request, scenario, '--scenario', scenario, '--quiet',
+                            wall_limit=600)
+    comparison = summary['versus_library_sampled']
+    assert summary['status'] == 'complete'
+    assert comparison['rows_compared'] == comparison['rows_library'] == rows
+    assert comparison['max_abs_difference'] < 1e-9, comparison['by_column']
+    assert summary['all_finite']
+    for name in ('trajectory.csv', 'path.png', 'errors.png', 'errors_log.png', 'torques.png'):
+        assert (out / name).stat().st_size > 0
+    with Reader(out / 'bag') as bag:
+        counts = {c.topic: c.msgcount for c in bag.connections}
+    assert counts['/pose'] == rows and counts['/wheel_torque'] == rows
+    assert counts['/reference_trajectory'] > 0
+
+
+def test_realtime_loop_at_200_hz_converges(tmp_path, request):
+    summary, _ = run_loop(tmp_path, request, 'realtime', '--scenario', 'paper-1', '--clock',
+                          'realtime', '--rate', '200', '--duration', '12', '--quiet',
+                          wall_limit=120)
+    assert summary['status'] == 'complete'
+    assert summary['rows'] > 0.9 * 12 * 200
+    errors = summary['err_norm_at']
+    assert errors['10'] < 0.1 * errors['1']
+    assert summary['final']['err_norm'] < 0.1
+    assert summary['all_finite']
+
+
+def test_two_robots_in_two_namespaces_do_not_talk_to_each_other(tmp_path, request):
+    domain_id = allocate_domain_id(request.node.nodeid, 140, 232)
+    runs = [start_loop(tmp_path, name, domain_id, '--scenario', scenario, '--namespace', name,
+                       '--duration', '4', '--quiet', wall_limit=240)
+            for name, scenario in (('robot1', 'paper-1'), ('robot2', 'paper-2'))]
+    for process, out in runs:
+        summary = finish(process, out, 240)
+        assert summary['namespace'] == out.name
+        comparison = summary['versus_library_sampled']
+        assert comparison['rows_compared'] == 401
+        assert comparison['max_abs_difference'] < 1e-9
+        with Reader(out / 'bag') as bag:
+            topics = {c.topic for c in bag.connections}
+        assert f'/{out.name}/pose' in topics and f'/{out.name}/clock' in topics

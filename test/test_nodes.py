@@ -1,0 +1,251 @@
+"""In-process tests of each node: publish into one node, check what it publishes."""
+
+import math
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from ofc_nodes.common import (ConfigurationError, LATCHED_QOS, ns_to_stamp, quaternion_to_yaw,
+                              STREAM_QOS, yaw_to_quaternion)
+from ofc_nodes.controller import ControllerNode
+from ofc_nodes.observer import ObserverNode
+from ofc_nodes.plant_simulator import PlantSimulator
+from ofc_nodes.reference import ReferenceNode
+from ofc_nodes.reference_message import from_message, to_message
+from ofc_robot.controller import control_law
+from ofc_robot.observer import observer_step, velocity_estimate
+from ofc_robot.resources import resolve_config
+from ofc_robot.scenario import paper_scenario
+from ofc_robot.simulation import advance_plant
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+PAPER_1 = str(resolve_config('paper_1'))
+SCENARIO = paper_scenario(1)
+
+
+class Harness:
+    """One node under test, a probe node that talks to it, and a bounded executor."""
+
+    def __init__(self, node_class, overrides=None, params_file=PAPER_1):
+        args = ['--ros-args']
+        if params_file:
+            args += ['--params-file', params_file]
+        for name, value in (overrides or {}).items():
+            args += ['-p', f'{name}:={value}']
+        self.args = args
+        self.context = rclpy.Context()
+        rclpy.init(args=args, context=self.context)
+        self.node = node_class(args=args, context=self.context)
+        self.probe = rclpy.create_node('probe', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.probe)
+        self.received = {}
+
+    def listen(self, message_type, topic, qos=STREAM_QOS):
+        self.received[topic] = []
+        self.probe.create_subscription(message_type, topic, self.received[topic].append, qos)
+
+    def publisher(self, message_type, topic, qos=STREAM_QOS):
+        return self.probe.create_publisher(message_type, topic, qos)
+
+    def spin_until(self, condition, timeout=5.0):
+        """Spin until ``condition()`` holds, for at most ``timeout`` seconds of spinning."""
+        for _ in range(int(timeout / 0.01)):
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return condition()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.probe.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def harness(ros_domain):
+    made = []
+
+    def make(node_class, overrides=None, params_file=PAPER_1):
+        made.append(Harness(node_class, overrides, params_file))
+        return made[-1]
+
+    yield make
+    for item in made:
+        item.close()
+
+
+def pose_message(stamp_ns, x, y, yaw):
+    message = PoseStamped()
+    message.header.stamp = ns_to_stamp(stamp_ns)
+    message.header.frame_id = 'odom'
+    message.pose.position.x, message.pose.position.y = x, y
+    q = message.pose.orientation
+    q.x, q.y, q.z, q.w = yaw_to_quaternion(yaw)
+    return message
+
+
+def torque_message(stamp_ns, tau):
+    message = JointState()
+    message.header.stamp = ns_to_stamp(stamp_ns)
+    message.name = ['right_wheel_joint', 'left_wheel_joint']
+    message.effort = list(tau)
+    return message
+
+
+def wire_yaw(yaw):
+    """Return the yaw as it comes back from a quaternion."""
+    q = PoseStamped().pose.orientation
+    q.x, q.y, q.z, q.w = yaw_to_quaternion(yaw)
+    return quaternion_to_yaw(q)
+
+
+def test_observer_node_runs_the_library_observer(harness):
+    h = harness(ObserverNode, {'clock_mode': 'lockstep'})
+    h.listen(Odometry, 'state_estimate')
+    poses = h.publisher(PoseStamped, 'pose')
+    torques = h.publisher(JointState, 'wheel_torque')
+    estimates = h.received['state_estimate']
+    eta_0 = (-2.0, 2.0, -0.5)
+    eta_1 = (-1.99, 2.01, -0.49)
+    tau = (3.0, -1.0)
+    poses.publish(pose_message(0, *eta_0))
+    assert h.spin_until(lambda: len(estimates) == 1)
+    # In lockstep the next pose waits for the torque computed from the previous one.
+    poses.publish(pose_message(10_000_000, *eta_1))
+    assert not h.spin_until(lambda: len(estimates) == 2, timeout=0.3)
+    torques.publish(torque_message(0, tau))
+    assert h.spin_until(lambda: len(estimates) == 2)
+    observer = SCENARIO.make_observer()
+    eta_0w = eta_0[:2] + (wire_yaw(eta_0[2]),)
+    eta_1w = eta_1[:2] + (wire_yaw(eta_1[2]),)
+    expected = observer_step(SCENARIO.initial_estimate, eta_0w, eta_1w, tau, 0.01, observer)
+    _, _, v_hat, w_hat = velocity_estimate(eta_1w[2], expected, observer.model)
+    message = estimates[1]
+    assert message.header.stamp.nanosec == 10_000_000
+    assert message.twist.twist.linear.x == v_hat
+    assert message.twist.twist.angular.z == w_hat
+    assert (message.pose.pose.position.x, message.pose.pose.position.y) == expected[:2]
+    # A repeated pose gets the same estimate again; an older one gets nothing.
+    poses.publish(pose_message(10_000_000, *eta_1))
+    assert h.spin_until(lambda: len(estimates) == 3)
+    assert estimates[2].twist.twist.linear.x == v_hat
+    poses.publish(pose_message(0, *eta_0))
+    assert not h.spin_until(lambda: len(estimates) == 4, timeout=0.3)
+
+
+def test_controller_node_runs_the_library_law(harness):
+    h = harness(ControllerNode, {'clock_mode': 'lockstep'})
+    h.listen(JointState, 'wheel_torque')
+    reference = h.publisher(MultiDOFJointTrajectory, 'reference_trajectory', LATCHED_QOS)
+    poses = h.publisher(PoseStamped, 'pose')
+    estimates = h.publisher(Odometry, 'state_estimate')
+    robot = SCENARIO.make_reference()
+    times = [i * 10_000_000 for i in range(50)]
+    reference.publish(to_message(0, times, [robot.sample(t / 1e9) for t in times], 'odom'))
+    stamp = 200_000_000
+    eta = (-1.5, 1.7, -0.3)
+    poses.publish(pose_message(stamp, *eta))
+    estimate = Odometry()
+    estimate.header.stamp = ns_to_stamp(stamp)
+    estimate.twist.twist.linear.x, estimate.twist.twist.angular.z = 0.4, -0.1
+    estimates.publish(estimate)
+    torques = h.received['wheel_torque']
+    assert h.spin_until(lambda: len(torques) == 1)
+    sample = robot.sample(0.2)
+    sample = sample._replace(phi_d=wire_yaw(sample.phi_d))
+    expected = control_law(0.2, eta[:2] + (wire_yaw(eta[2]),), 0.4, -0.1, sample,
+                           SCENARIO.controller_gains, SCENARIO.make_model())
+    np.testing.assert_allclose(torques[0].effort, (expected.tau_1, expected.tau_2),
+                               rtol=1e-15)
+    assert torques[0].header.stamp.nanosec == stamp
+
+
+def test_reference_node_publishes_the_profile(harness):
+    h = harness(ReferenceNode, {'clock_mode': 'lockstep', 'horizon': 0.2, 'use_sim_time': 'true'})
+    h.listen(MultiDOFJointTrajectory, 'reference_trajectory', LATCHED_QOS)
+    received = h.received['reference_trajectory']
+    assert h.spin_until(lambda: len(received) >= 1)
+    start_ns, times, samples, estimated = from_message(received[0])
+    assert start_ns == 0 and estimated == []
+    assert times[0] == 0 and np.all(np.diff(times) == 10_000_000)
+    assert times[-1] >= 200_000_000
+    robot = SCENARIO.make_reference()
+    for time_ns, sample in zip(times, samples):
+        expected = robot.sample(time_ns / 1e9)
+        np.testing.assert_allclose(sample, expected._replace(phi_d=wire_yaw(expected.phi_d)),
+                                   rtol=1e-15, atol=1e-15)
+
+
+def test_reference_without_derivatives_is_estimated_and_said(harness):
+    h = harness(ControllerNode, {'clock_mode': 'lockstep'})
+    robot = SCENARIO.make_reference()
+    times = [i * 10_000_000 for i in range(5)]
+    message = to_message(0, times, [robot.sample(t / 1e9) for t in times], 'odom')
+    for point in message.points:
+        point.accelerations = []
+    _, _, samples, estimated = from_message(message)
+    assert estimated == ['v_d_dot', 'w_d_dot', 'v_d_ddot']
+    assert samples[2].v_d_dot == pytest.approx(robot.sample(0.02).v_d_dot, rel=1e-3)
+    h.node._on_reference(message)
+    assert h.node.warned_estimated
+
+
+def test_plant_steps_only_on_the_torque_of_the_current_step(harness):
+    h = harness(PlantSimulator, {'clock_mode': 'lockstep', 'expected_subscribers.pose': 1})
+    h.listen(PoseStamped, 'pose')
+    torques = h.publisher(JointState, 'wheel_torque')
+    poses = h.received['pose']
+    assert h.spin_until(lambda: len(poses) == 1)
+    assert poses[0].pose.position.x == -2.0
+    tau = (20.0, 5.0)
+    torques.publish(torque_message(0, tau))
+    assert h.spin_until(lambda: len(poses) == 2)
+    expected = advance_plant(SCENARIO.initial_pose + SCENARIO.initial_wheel_speeds, tau, 0,
+                             10_000_000, SCENARIO.make_model(), SCENARIO.events,
+                             SCENARIO.max_substep)
+    assert (poses[1].pose.position.x, poses[1].pose.position.y) == expected[:2]
+    assert quaternion_to_yaw(poses[1].pose.orientation) == pytest.approx(expected[2],
+                                                                         abs=1e-15)
+    torques.publish(torque_message(0, tau))  # a repeat of the step-0 torque: no step
+    assert not h.spin_until(lambda: len(poses) == 3, timeout=0.3)
+
+
+def test_run_time_changes_are_validated_and_a_rejected_one_changes_nothing(harness):
+    h = harness(ControllerNode, {'clock_mode': 'lockstep'})
+    before = h.node.config
+    results = h.node.set_parameters([Parameter('gains.lambda1', value=0.95)])
+    assert not results[0].successful
+    assert 'k* =' in results[0].reason
+    assert h.node.config is before
+    assert h.node.get_parameter('gains.lambda1').value == 0.5
+    results = h.node.set_parameters([Parameter('gains.c1', value=3.0)])
+    assert results[0].successful
+    assert h.node.config.gains.c1 == 3.0
+
+
+def test_unknown_parameter_stops_the_node_and_names_the_file(harness, tmp_path):
+    path = tmp_path / 'typo.yaml'
+    path.write_text('controller:\n  ros__parameters:\n    gains:\n      c9: 1.0\n')
+    with pytest.raises(ConfigurationError, match=r'gains\.c9.*typo\.yaml'):
+        harness(ControllerNode, params_file=str(path))
+
+
+def test_wrong_type_stops_the_node_and_names_the_parameter(harness, tmp_path):
+    path = tmp_path / 'int.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    rate_hz: 200\n')
+    with pytest.raises(ConfigurationError, match=r'rate_hz.*int\.yaml'):
+        harness(ObserverNode, params_file=str(path))
+
+
+@pytest.mark.parametrize('yaw', [0.0, 1.0, math.pi, -math.pi + 1e-9, 3.0, -2.5])
+def test_quaternion_round_trip(yaw):
+    assert wire_yaw(yaw) == pytest.approx(math.remainder(yaw, 2 * math.pi), abs=1e-15) or \
+        abs(abs(yaw) - math.pi) < 1e-6

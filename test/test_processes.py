@@ -1,0 +1,225 @@
+"""
+Tests of ofc_nodes.processes and ofc_nodes.discovery with real ROS 2 processes.
+
+The test process itself never imports rclpy: every ROS participant runs in a child started
+with ManagedProcess, on a domain id of its own and with discovery limited to localhost.
+"""
+
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ElementTree
+
+from ofc_nodes.processes import allocate_domain_id
+from ofc_nodes.processes import BOOTSTRAP_GUARD
+from ofc_nodes.processes import ManagedProcess
+from ofc_nodes.processes import ProcessGroup
+from ofc_nodes.processes import profile_path
+from ofc_nodes.processes import ros_environment
+import pytest
+
+pytestmark = pytest.mark.timeout(60)
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+TEST_DOMAIN_RANGE = (100, 139)
+PEER_TIMEOUT = 10.0
+
+TALKER = """
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from std_msgs.msg import String
+from ofc_nodes.discovery import wait_for_peers
+
+rclpy.init()
+node = rclpy.create_node('talker')
+pub = node.create_publisher(String, 'chatter', 10)
+count = [0]
+
+
+def tick():
+    count[0] += 1
+    pub.publish(String(data=f'hello {count[0]}'))
+
+
+try:
+    waited = wait_for_peers(node, [pub], timeout=%(timeout)s)
+    print(f'matched after {waited:.3f} s', flush=True)
+    node.create_timer(0.05, tick)
+    rclpy.spin(node)
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+finally:
+    node.destroy_node()
+    rclpy.try_shutdown()
+"""
+
+LISTENER = """
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from std_msgs.msg import String
+
+rclpy.init()
+node = rclpy.create_node('listener')
+node.create_subscription(String, 'chatter', lambda m: print('heard', m.data, flush=True), 10)
+print('listening', flush=True)
+try:
+    rclpy.spin(node)
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+finally:
+    node.destroy_node()
+    rclpy.try_shutdown()
+"""
+
+LONELY = """
+import rclpy
+from std_msgs.msg import String
+from ofc_nodes.discovery import wait_for_peers
+
+rclpy.init()
+node = rclpy.create_node('lonely')
+pub = node.create_publisher(String, 'nobody_listens', 10)
+try:
+    wait_for_peers(node, [pub], timeout=0.3)
+    print('unexpected match', flush=True)
+except TimeoutError as error:
+    print('timeout:', error, flush=True)
+finally:
+    node.destroy_node()
+    rclpy.try_shutdown()
+"""
+
+IGNORES_SIGINT = """
+import signal
+import time
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+print('ignoring SIGINT', flush=True)
+time.sleep(60)
+"""
+
+SLEEPER = 'import time; print("sleeping", flush=True); time.sleep(60)'
+
+
+def python(code):
+    return [sys.executable, '-c', code]
+
+
+def child_env(request, **extra):
+    domain_id = allocate_domain_id(request.node.nodeid, *TEST_DOMAIN_RANGE)
+    return ros_environment(domain_id, extra={'PYTHONPATH': str(REPO_ROOT), **extra})
+
+
+def test_profile_is_valid_and_fast():
+    root = ElementTree.parse(profile_path()).getroot()
+    ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    participant = root.find('f:profiles/f:participant', ns)
+    assert participant.get('is_default_profile') == 'true'
+    config = participant.find('f:rtps/f:builtin/f:discovery_config', ns)
+    assert config.findtext('f:initialAnnouncements/f:count', namespaces=ns) == '10'
+    assert config.findtext(
+        'f:initialAnnouncements/f:period/f:nanosec', namespaces=ns) == '50000000'
+    assert config.findtext('f:leaseAnnouncement/f:nanosec', namespaces=ns) == '500000000'
+
+
+def test_ros_environment():
+    base = {BOOTSTRAP_GUARD: '1', 'ROS_LOCALHOST_ONLY': '1', 'KEEP': 'x', 'DROP': 'y'}
+    env = ros_environment(117, base_env=base, extra={'DROP': None, 'ADDED': 3})
+    assert env['ROS_DOMAIN_ID'] == '117'
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert Path(env['FASTRTPS_DEFAULT_PROFILES_FILE']).is_file()
+    assert BOOTSTRAP_GUARD not in env and 'ROS_LOCALHOST_ONLY' not in env
+    assert 'DROP' not in env and env['KEEP'] == 'x' and env['ADDED'] == '3'
+    assert BOOTSTRAP_GUARD in base, 'base_env must not be modified'
+    for bad in (-1, 233, 'x'):
+        with pytest.raises(ValueError):
+            ros_environment(bad, base_env={})
+
+
+def test_allocate_domain_id(monkeypatch):
+    monkeypatch.delenv('OFC_DOMAIN_ID_RANGE', raising=False)
+    ids = [allocate_domain_id(f'test_{i}', 100, 139) for i in range(200)]
+    assert ids == [allocate_domain_id(f'test_{i}', 100, 139) for i in range(200)]
+    assert set(ids) == set(range(100, 140))
+    assert allocate_domain_id('x', 7, 7) == 7
+    monkeypatch.setenv('OFC_DOMAIN_ID_RANGE', '200-201')
+    assert allocate_domain_id('anything') in (200, 201)
+    for env_value in ('200', '5-300', 'a-b'):
+        monkeypatch.setenv('OFC_DOMAIN_ID_RANGE', env_value)
+        with pytest.raises(ValueError):
+            allocate_domain_id('anything')
+    with pytest.raises(ValueError):
+        allocate_domain_id('x', 10, 9)
+
+
+def test_processes_module_does_not_import_rclpy():
+    code = 'import sys, ofc_nodes.processes; sys.exit("rclpy" in sys.modules)'
+    result = subprocess.run(python(code), cwd=REPO_ROOT, timeout=30, check=False)
+    assert result.returncode == 0
+
+
+def test_talker_listener_and_clean_sigint_stop(request, tmp_path):
+    env = child_env(request)
+    started = time.monotonic()
+    with ProcessGroup(tmp_path, env=env, wall_limit=30.0, stop_timeout=5.0) as group:
+        listener = group.start('listener', python(LISTENER))
+        talker = group.start('talker', python(TALKER % {'timeout': PEER_TIMEOUT}))
+        heard = listener.wait_for_output('heard hello', timeout=PEER_TIMEOUT + 5.0)
+        assert heard, f'talker:\n{talker.log_text()}\nlistener:\n{listener.log_text()}'
+        assert 'matched after' in talker.log_text('stdout')
+        codes = group.stop_all()
+    assert codes == {'talker': 0, 'listener': 0}, group.processes
+    assert not talker.killed and not listener.killed
+    for process in (talker, listener):
+        assert 'XMLPARSER' not in process.log_text('stderr'), 'Fast DDS profile failed'
+        assert 'Traceback' not in process.log_text('stderr')
+    assert time.monotonic() - started < 15.0
+
+
+def test_wait_for_peers_timeout_names_topic(request, tmp_path):
+    with ManagedProcess('lonely', python(LONELY), env=child_env(request), log_dir=tmp_path,
+                        wall_limit=30.0) as lonely:
+        assert lonely.wait(20.0) == 0, lonely.log_text()
+    out = lonely.log_text('stdout')
+    assert 'timeout:' in out and "publisher on '/nobody_listens'" in out, out
+
+
+def test_sigkill_fallback(tmp_path):
+    process = ManagedProcess('stubborn', python(IGNORES_SIGINT), log_dir=tmp_path,
+                             wall_limit=30.0).start()
+    assert process.wait_for_output('ignoring SIGINT', timeout=10.0)
+    started = time.monotonic()
+    assert process.stop(timeout=0.5) == -signal.SIGKILL
+    assert process.killed and not process.running
+    assert time.monotonic() - started < 3.0
+    assert process.stop() == -signal.SIGKILL, 'stop() is idempotent'
+
+
+def test_wall_limit_stops_process(tmp_path):
+    process = ManagedProcess('sleeper', python(SLEEPER), log_dir=tmp_path, wall_limit=0.5,
+                             stop_timeout=1.0).start()
+    assert process.wait(10.0) is not None
+    assert process.timed_out and not process.killed
+    assert process.returncode == -signal.SIGINT  # uncaught KeyboardInterrupt
+    assert process.log_text('stdout') == 'sleeping\n'
+
+
+def test_group_stops_in_reverse_order_on_exception(tmp_path, monkeypatch):
+    order = []
+    original_stop = ManagedProcess.stop
+
+    def recording_stop(self, timeout=None, signum=signal.SIGINT):
+        order.append(self.name)
+        return original_stop(self, timeout, signum)
+
+    monkeypatch.setattr(ManagedProcess, 'stop', recording_stop)
+    with pytest.raises(RuntimeError, match='boom'):
+        with ProcessGroup(tmp_path, wall_limit=30.0, stop_timeout=2.0) as group:
+            for name in ('first', 'second', 'third'):
+                group.start(name, python(SLEEPER))
+            group['third'].wait_for_output('sleeping', timeout=10.0)
+            raise RuntimeError('boom')
+    assert order == ['third', 'second', 'first']
+    assert all(p.returncode is not None for p in group)
+    assert group.log_dir == tmp_path and (tmp_path / 'first.stdout.log').is_file()
