@@ -20,17 +20,30 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-# Reliable and volatile. Deep enough (10 s at 100 Hz) that a slow subscriber, such as the
-# recorder of ofc-loop, catches up instead of losing messages.
+# Reliable and volatile. In lockstep, deep enough (10 s at 100 Hz) that a slow subscriber,
+# such as the recorder of ofc-loop, catches up instead of losing messages; in real time,
+# shallow, so that a late subscriber gets fresh messages instead of a queue of stale ones.
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-# The reference is latched so that a controller that starts late still gets it.
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+REALTIME_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+
+
+def stream_qos(clock_mode):
+    """Return the QoS of the pose, estimate and torque streams for a clock mode."""
+    return STREAM_QOS if clock_mode == 'lockstep' else REALTIME_QOS
+
+
+# The reference is latched so that a controller that starts late still gets it, and a few
+# previews deep so that a slow reader (the recorder) gets every one instead of the newest.
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 CLOCK_MODES = ('lockstep', 'realtime')
+EXECUTORS = ('single', 'events')
 DEFAULT_JOINTS = ['right_wheel_joint', 'left_wheel_joint']
 
 # Topics, all relative so that a namespace isolates a robot.
@@ -118,6 +131,9 @@ def shared_specs():
         ParameterSpec('scenario.name', 'custom', 'scenario name, for logs', read_only=True),
         ParameterSpec('scenario.duration', 60.0, 'scenario length (the plant stops there in '
                       'lockstep; 0 runs forever)', 's', 0.0, 1e9, read_only=True),
+        ParameterSpec('executor', 'single', f"executor, one of {EXECUTORS}: rclpy's "
+                      'SingleThreadedExecutor, or the faster experimental EventsExecutor',
+                      read_only=True),
         ParameterSpec('discovery.timeout', 20.0, 'longest wait for the expected subscribers '
                       'before the first message', 's', 0.0, 600.0, read_only=True),
     ]
@@ -303,7 +319,16 @@ def spin_node(node_class, args=None):
         rclpy.try_shutdown()
         return 2
     try:
-        rclpy.spin(node)
+        if node.get_parameter('executor').value == 'events':
+            from rclpy.experimental import EventsExecutor
+
+            # EventsExecutor.spin() never returns on shutdown; spin_once() does.
+            executor = EventsExecutor()
+            executor.add_node(node)
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+        else:
+            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -23,11 +23,13 @@ import sys
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (ConfigurationError, declare, DEFAULT_JOINTS, ESTIMATE_TOPIC,
+from ofc_nodes.common import (CLOCK_MODES, ConfigurationError, declare, DEFAULT_JOINTS,
+                              ESTIMATE_TOPIC,
                               LATCHED_QOS, ns_to_stamp, on_parameter_change, ParameterSpec,
                               PeerGate, POSE_TOPIC, quaternion_to_yaw, REFERENCE_TOPIC,
+                              require_choice,
                               robot_parameters, robot_specs, shared_specs, spin_node,
-                              stamp_to_ns, STREAM_QOS, TORQUE_COMMAND_TOPIC,
+                              stamp_to_ns, stream_qos, TORQUE_COMMAND_TOPIC,
                               TORQUE_STAMPED_TOPIC)
 from ofc_nodes.reference_message import from_message
 from ofc_robot.controller import control_law, ControllerGains, ReferenceSample
@@ -76,6 +78,7 @@ class ControllerConfig:
     v_d_max: float
     joints: tuple
     torque_order: tuple
+    clock_mode: str
     wait_for_reference: bool
     expected_torque_subscribers: int
     discovery_timeout: float
@@ -94,6 +97,7 @@ def build_config(values):
     return ControllerConfig(
         model=RobotModel(robot_parameters(values)), gains=gains, v_d_max=v_d_max,
         joints=tuple(joints), torque_order=tuple(sides.index(j) for j in joints),
+        clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         wait_for_reference=values['clock_mode'] == 'lockstep',
         expected_torque_subscribers=int(values['expected_subscribers.wheel_torque']),
         discovery_timeout=values['discovery.timeout'])
@@ -154,6 +158,7 @@ class ControllerNode(Node):
         except ValueError as error:
             raise ConfigurationError(str(error)) from None
         on_parameter_change(self, build_config, self._apply_config)
+        self.qos = stream_qos(self.config.clock_mode)
         self.poses = {}
         self.estimates = {}
         self.reference = ReferenceBuffer()
@@ -163,13 +168,13 @@ class ControllerNode(Node):
         self.phi_d = None
         self.warned_estimated = False
         self.command_publisher = self.create_publisher(Float64MultiArray,
-                                                       TORQUE_COMMAND_TOPIC, STREAM_QOS)
+                                                       TORQUE_COMMAND_TOPIC, self.qos)
         self.torque_publisher = self.create_publisher(JointState, TORQUE_STAMPED_TOPIC,
-                                                      STREAM_QOS)
+                                                      self.qos)
         self.create_subscription(MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference,
                                  LATCHED_QOS)
-        self.create_subscription(Odometry, ESTIMATE_TOPIC, self._on_estimate, STREAM_QOS)
-        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, STREAM_QOS)
+        self.create_subscription(Odometry, ESTIMATE_TOPIC, self._on_estimate, self.qos)
+        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos)
         self.gate = PeerGate(self, [(self.torque_publisher,
                                      self.config.expected_torque_subscribers)],
                              self.config.discovery_timeout)

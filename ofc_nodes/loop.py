@@ -43,6 +43,9 @@ def build_parser():
                         help='ROS domain id (default: derived from the output folder)')
     parser.add_argument('--timeout', type=float, default=None,
                         help='wall-clock limit of the run [s] (default: from the duration)')
+    parser.add_argument('--executor', choices=('events', 'single'), default='events',
+                        help="executor of the nodes (default: events, rclpy's experimental "
+                        'EventsExecutor, about three times faster)')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
     return parser
 
@@ -80,9 +83,10 @@ def node_command(node, params_file, overrides, namespace):
     return command
 
 
-def node_overrides(clock, rate, duration):
+def node_overrides(clock, rate, duration, executor='events'):
     """Return the command-line parameters of each node for one run."""
-    shared = {'clock_mode': clock, 'rate_hz': float(rate), 'scenario.duration': float(duration)}
+    shared = {'clock_mode': clock, 'rate_hz': float(rate), 'scenario.duration': float(duration),
+              'executor': executor}
     lockstep = clock == 'lockstep'
     sim_time = {'use_sim_time': lockstep}
     # Each node waits for the peers it must not lose a message to, the recorder included.
@@ -92,7 +96,8 @@ def node_overrides(clock, rate, duration):
         'observer': dict(shared, **sim_time, **{'expected_subscribers.state_estimate': 2,
                                                 'expected_subscribers.observer_state': 1}),
         'controller': dict(shared, **sim_time, **{'expected_subscribers.wheel_torque': 3}),
-        'reference': dict(shared, **sim_time),
+        'reference': dict(shared, **sim_time, **({} if lockstep else {
+            'preview_step': 0.02, 'horizon': 0.3})),
     }
 
 
@@ -142,7 +147,7 @@ def main(argv=None):
 def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeout):
     """Start the nodes, record until the end of the scenario, and write the outputs."""
     import rclpy
-    import rclpy.executors
+    from rclpy.experimental import EventsExecutor
 
     from ofc_nodes.common import DEFAULT_JOINTS
     from ofc_nodes.recorder import Recorder
@@ -151,7 +156,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     rate, duration = scenario.rate_hz, scenario.duration
     rclpy.init(args=[])
     recorder = Recorder(args.namespace, bag_path, tuple(DEFAULT_JOINTS))
-    overrides = node_overrides(args.clock, rate, duration)
+    overrides = node_overrides(args.clock, rate, duration, args.executor)
     final_ns = int(round(duration * 1e9))
     started = time.monotonic()
     status = 'timeout'
@@ -162,7 +167,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
             for node in NODES:
                 group.start(node, node_command(node, params_file, overrides[node],
                                                args.namespace))
-            executor = rclpy.executors.SingleThreadedExecutor()
+            executor = EventsExecutor()
             executor.add_node(recorder)
             last_report = last_check = started
             while time.monotonic() - started < timeout:
@@ -189,6 +194,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
             while time.monotonic() < drain_until:
                 executor.spin_once(timeout_sec=0.02)
             executor.remove_node(recorder)
+        exits = {p.name: 'killed' if p.killed else p.returncode for p in group}
     finally:
         recorder.close()
     wall = time.monotonic() - started
@@ -204,7 +210,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     result = SimulationResult(scenario, f'ros-{args.clock}', rate, columns, wall)
     extra = {'status': status, 'clock': args.clock, 'namespace': args.namespace,
              'domain_id': domain_id, 'bag': str(bag_path), 'logs': str(logs),
-             'messages': counts, 'steps_per_second': columns['t'].size / wall}
+             'messages': counts, 'steps_per_second': columns['t'].size / wall,
+             'node_exit_codes': exits}
     if args.clock == 'lockstep':
         library = simulate_sampled(scenario, rate)
         extra['versus_library_sampled'] = compare(columns, library.columns)

@@ -23,11 +23,12 @@ import sys
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (ConfigurationError, declare, DEFAULT_JOINTS, ESTIMATE_TOPIC,
+from ofc_nodes.common import (CLOCK_MODES, ConfigurationError, declare, DEFAULT_JOINTS,
+                              ESTIMATE_TOPIC,
                               OBSERVER_STATE_LABELS, OBSERVER_STATE_TOPIC,
                               on_parameter_change, ParameterSpec, PeerGate, POSE_TOPIC,
                               quaternion_to_yaw, require_choice, robot_parameters,
-                              robot_specs, shared_specs, spin_node, stamp_to_ns, STREAM_QOS,
+                              robot_specs, shared_specs, spin_node, stamp_to_ns, stream_qos,
                               TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
 from ofc_robot.model import require_finite_vector, RobotModel
 from ofc_robot.observer import (OBSERVER_METHODS, observer_step, ObserverGains,
@@ -72,6 +73,7 @@ class ObserverConfig:
 
     observer: PassiveObserver
     method: str
+    clock_mode: str
     wait_for_torque: bool
     init_mode: str
     initial_estimate: tuple
@@ -89,6 +91,7 @@ def build_config(values):
     return ObserverConfig(
         observer=PassiveObserver(RobotModel(robot_parameters(values)), gains),
         method=require_choice('method', values['method'], OBSERVER_METHODS),
+        clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         wait_for_torque=values['clock_mode'] == 'lockstep',
         init_mode=require_choice('init_mode', values['init_mode'], INIT_MODES),
         initial_estimate=require_finite_vector('initial_estimate', values['initial_estimate'],
@@ -110,18 +113,19 @@ class ObserverNode(Node):
         except ValueError as error:
             raise ConfigurationError(str(error)) from None
         on_parameter_change(self, build_config, self._apply_config)
+        self.qos = stream_qos(self.config.clock_mode)
         self.estimate = None
         self.last_pose = None  # (stamp_ns, eta with continuous yaw)
         self.pending = []  # poses waiting for the torque of the previous period (lockstep)
         self.torques = {}  # stamp_ns -> (tau_1, tau_2)
         self.latest_torque = (0.0, 0.0)
-        self.estimate_publisher = self.create_publisher(Odometry, ESTIMATE_TOPIC, STREAM_QOS)
+        self.estimate_publisher = self.create_publisher(Odometry, ESTIMATE_TOPIC, self.qos)
         self.state_publisher = self.create_publisher(Float64MultiArray, OBSERVER_STATE_TOPIC,
-                                                     STREAM_QOS)
+                                                     self.qos)
         # The torque subscription comes first: when both are ready it is taken first.
         self.create_subscription(JointState, TORQUE_STAMPED_TOPIC, self._on_torque,
-                                 STREAM_QOS)
-        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, STREAM_QOS)
+                                 self.qos)
+        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos)
         self.last_messages = None
         self.gate = PeerGate(self, list(zip((self.estimate_publisher, self.state_publisher),
                                             self.config.expected_subscribers)),

@@ -21,8 +21,10 @@ there at the next step, and the ``~/reset`` service (``std_srvs/Trigger``) resto
 state.
 """
 
+import collections
 from dataclasses import dataclass
 import sys
+import time
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
@@ -32,7 +34,7 @@ from ofc_nodes.common import (CLOCK_MODES, ConfigurationError, declare, DEFAULT_
                               ParameterSpec, PeerGate, POSE_TOPIC, quaternion_to_yaw,
                               require_choice,
                               robot_parameters, robot_specs, shared_specs, spin_node,
-                              stamp_to_ns, STREAM_QOS, TORQUE_COMMAND_TOPIC,
+                              stamp_to_ns, stream_qos, TORQUE_COMMAND_TOPIC,
                               TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.scenario import EVENT_MODES, PoseEvent
@@ -45,6 +47,51 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
+
+
+class LoopTiming:
+    """
+    Pose-to-torque latency and missed periods of a real-time loop, seen from the plant.
+
+    The latency of a pose is the time from its publication to the arrival of the torque
+    computed from it; a period is missed when no torque for its pose arrived before the next
+    pose was published.
+    """
+
+    def __init__(self, keep=1_000_000):
+        self.sent = {}
+        self.latencies = collections.deque(maxlen=keep)
+        self.poses = 0
+        self.missed = 0
+        self.previous = None
+
+    def pose_published(self, stamp_ns):
+        """Note a pose going out, and whether the previous one got its torque in time."""
+        # Counting starts with the first torque: before it the loop is still starting.
+        if self.latencies and self.previous in self.sent:
+            self.missed += 1  # its torque may still come: its latency is counted then
+        if len(self.sent) > 1000:
+            # Forget the oldest poses, which will never get a torque.
+            for stamp in sorted(self.sent)[:500]:
+                del self.sent[stamp]
+        self.sent[stamp_ns] = time.monotonic_ns()
+        self.previous = stamp_ns
+        self.poses += 1 if self.latencies else 0
+
+    def torque_arrived(self, stamp_ns):
+        """Note the torque computed from the pose with that stamp."""
+        sent = self.sent.pop(stamp_ns, None)
+        if sent is not None:
+            self.latencies.append(time.monotonic_ns() - sent)
+
+    def report(self):
+        """Return a one-line summary (parsed by bench/loop_bench.py)."""
+        if not self.latencies:
+            return f'realtime timing: {self.poses} poses, no torque received'
+        values = np.array(self.latencies) / 1e3
+        return (f'realtime timing: {self.poses} poses, latency p50 '
+                f'{np.percentile(values, 50):.1f} us p99 {np.percentile(values, 99):.1f} us, '
+                f'missed {self.missed} ({100.0 * self.missed / max(self.poses, 1):.2f} %)')
 
 
 def plant_specs():
@@ -171,6 +218,7 @@ class PlantSimulator(Node):
         except ValueError as error:
             raise ConfigurationError(str(error)) from None
         on_parameter_change(self, build_config, self._apply_config)
+        self.qos = stream_qos(self.config.clock_mode)
         config = self.config
         self.state = config.initial_state
         self.torque = (0.0, 0.0)
@@ -179,17 +227,17 @@ class PlantSimulator(Node):
         self.finished = False
         self.pending_pose = None
         self.rng = np.random.default_rng(config.noise_seed)
-        self.pose_publisher = self.create_publisher(PoseStamped, POSE_TOPIC, STREAM_QOS)
-        self.truth_publisher = self.create_publisher(Odometry, GROUND_TRUTH_TOPIC, STREAM_QOS)
+        self.pose_publisher = self.create_publisher(PoseStamped, POSE_TOPIC, self.qos)
+        self.truth_publisher = self.create_publisher(Odometry, GROUND_TRUTH_TOPIC, self.qos)
         self.create_subscription(Float64MultiArray, TORQUE_COMMAND_TOPIC, self._on_command,
-                                 STREAM_QOS)
+                                 self.qos)
         self.create_subscription(JointState, TORQUE_STAMPED_TOPIC, self._on_stamped_torque,
-                                 STREAM_QOS)
-        self.create_subscription(PoseStamped, '~/set_pose', self._on_set_pose, STREAM_QOS)
+                                 self.qos)
+        self.create_subscription(PoseStamped, '~/set_pose', self._on_set_pose, self.qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if config.clock_mode == 'lockstep':
-            self.clock_publisher = self.create_publisher(ClockMessage, '/clock', STREAM_QOS)
+            self.clock_publisher = self.create_publisher(ClockMessage, '/clock', self.qos)
             self.last_publish = steady.now()
             self.steady = steady
             self.gate = PeerGate(self, [(self.pose_publisher, config.expected_pose_subscribers),
@@ -200,6 +248,7 @@ class PlantSimulator(Node):
         else:
             self.start_ns = self.get_clock().now().nanoseconds
             self.position_ns = 0
+            self.timing = LoopTiming()
             self.create_timer(config.step_ns / 1e9, self._realtime_tick)
         self.get_logger().info(
             f'plant simulator ready: {config.clock_mode}, {1e9 / config.step_ns:g} Hz, '
@@ -216,6 +265,7 @@ class PlantSimulator(Node):
             if not self.gate.ready():
                 return
             self.started = True
+            self.lockstep_started = time.monotonic()
             self.get_logger().info('subscribers matched: starting at t = 0')
             self._publish_measurement()
             return
@@ -227,6 +277,9 @@ class PlantSimulator(Node):
 
     def _on_stamped_torque(self, message):
         """Lockstep: advance one period on the torque computed for the current step."""
+        if self.config.clock_mode == 'realtime':
+            self.timing.torque_arrived(stamp_to_ns(message.header.stamp))
+            return
         if not self.started or self.finished:
             return
         if stamp_to_ns(message.header.stamp) != self.step * self.config.step_ns:
@@ -246,7 +299,9 @@ class PlantSimulator(Node):
         self._apply_pending_pose()
         if self.config.duration_ns and end_ns > self.config.duration_ns:
             self.finished = True
-            self.get_logger().info(f'finished at t = {start_ns / 1e9:g} s')
+            wall = time.monotonic() - self.lockstep_started
+            self.get_logger().info(f'finished at t = {start_ns / 1e9:g} s: {self.step} steps in '
+                                   f'{wall:.3f} s wall, {self.step / wall:.1f} steps/s')
             return
         self._publish_measurement()
 
@@ -278,7 +333,15 @@ class PlantSimulator(Node):
     def _realtime_tick(self):
         self._advance_realtime_to_now()
         self._apply_pending_pose()
-        self._publish_measurement(self.start_ns + self.position_ns)
+        stamp_ns = self.start_ns + self.position_ns
+        self.timing.pose_published(stamp_ns)
+        self._publish_measurement(stamp_ns)
+
+    def destroy_node(self):
+        """Log the loop timing before the node goes."""
+        if self.config.clock_mode == 'realtime':
+            self.get_logger().info(self.timing.report())
+        return super().destroy_node()
 
     # -- shared --------------------------------------------------------------------------
     def _publish_measurement(self, stamp_ns=None):

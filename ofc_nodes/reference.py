@@ -50,6 +50,9 @@ def reference_specs():
         ParameterSpec('initial_pose', [0.0, 0.0, 0.0], 'pose of the virtual robot at t = 0',
                       'm, m, rad'),
         ParameterSpec('horizon', 0.5, 'span of each published preview', 's', 0.01, 60.0),
+        ParameterSpec('preview_step', 0.0, 'spacing of the preview points; 0: the control '
+                      'period (lockstep needs it: the controller then finds each period '
+                      'exactly)', 's', 0.0, 10.0),
         ParameterSpec('publish_period', 0.1, 'time between previews in real time', 's',
                       0.001, 60.0),
         ParameterSpec('start_time', -1.0, 'clock time at which t = 0; negative: when the node '
@@ -63,6 +66,7 @@ class ReferenceConfig:
 
     robot: VirtualRobot
     step_ns: int
+    preview_ns: int
     horizon_ns: int
     publish_period: float
     lockstep: bool
@@ -79,8 +83,10 @@ def build_config(values):
                          require_finite_vector('initial_pose', values['initial_pose'], 3))
     step_ns = period_ns(values['rate_hz'])
     horizon_ns = int(round(require_positive('horizon', values['horizon']) * 1e9))
+    preview_ns = int(round(values['preview_step'] * 1e9)) or step_ns
     return ReferenceConfig(
-        robot=robot, step_ns=step_ns, horizon_ns=max(horizon_ns, 2 * step_ns),
+        robot=robot, step_ns=step_ns, preview_ns=max(preview_ns, step_ns),
+        horizon_ns=max(horizon_ns, 2 * step_ns),
         publish_period=require_positive('publish_period', values['publish_period']),
         lockstep=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES) == 'lockstep',
         start_time=values['start_time'], frame_id=values['odom_frame'])
@@ -131,9 +137,9 @@ class ReferenceNode(Node):
     def _publish_from_now(self):
         config = self.config
         elapsed = max(self.get_clock().now().nanoseconds - self.start_ns, 0)
-        first = max(elapsed // config.step_ns - 1, 0)
-        count = config.horizon_ns // config.step_ns + 2
-        times = [(first + i) * config.step_ns for i in range(count)]
+        first = max(elapsed // config.preview_ns - 1, 0)
+        count = config.horizon_ns // config.preview_ns + 2
+        times = [(first + i) * config.preview_ns for i in range(count)]
         samples = [config.robot.sample(t / 1e9) for t in times]
         self.publisher.publish(to_message(self.start_ns, times, samples, config.frame_id))
         self.sent_until_ns = times[-1]
