@@ -7,15 +7,20 @@ range where one applies), read once into a frozen configuration dataclass, and e
 run time builds a new configuration first, so that a rejected change changes nothing.
 """
 
+from collections import Counter
 from dataclasses import dataclass
 import math
 import sys
+import time
+import traceback
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from ofc_robot.model import RobotParameters
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
+import rclpy.executors
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -41,6 +46,10 @@ def stream_qos(clock_mode):
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The emergency stop is latched too: a node that starts while it is pressed sees it.
+STOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 CLOCK_MODES = ('lockstep', 'realtime')
 EXECUTORS = ('single', 'events')
@@ -48,12 +57,15 @@ DEFAULT_JOINTS = ['right_wheel_joint', 'left_wheel_joint']
 
 # Topics, all relative so that a namespace isolates a robot.
 POSE_TOPIC = 'pose'
+# Where the plant publishes when a fault injector sits between it and the other nodes.
+RAW_POSE_TOPIC = 'pose_raw'
 GROUND_TRUTH_TOPIC = 'ground_truth/odom'
 TORQUE_COMMAND_TOPIC = 'effort_controller/commands'
 TORQUE_STAMPED_TOPIC = 'wheel_torque'
 ESTIMATE_TOPIC = 'state_estimate'
 OBSERVER_STATE_TOPIC = 'observer_state'
 REFERENCE_TOPIC = 'reference_trajectory'
+EMERGENCY_STOP_TOPIC = 'emergency_stop'
 
 OBSERVER_STATE_LABELS = ('x_hat', 'y_hat', 'phi_hat', 'X_hat_1', 'X_hat_2', 'omega_hat_1',
                          'omega_hat_2', 'stamp_sec', 'stamp_nanosec')
@@ -311,7 +323,12 @@ def spin_node(node_class, args=None):
         The exit code: 0, or 2 for a configuration error.
 
     """
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as error:  # noqa: B902 rcl reports a malformed parameter file so
+        print(f'[{node_class.__name__}] configuration error: cannot read the arguments or '
+              f'parameter file(s) {params_files(args)}: {error}', file=sys.stderr)
+        return 2
     try:
         node = node_class(args=args)
     except ConfigurationError as error:
@@ -319,16 +336,22 @@ def spin_node(node_class, args=None):
         rclpy.try_shutdown()
         return 2
     try:
-        if node.get_parameter('executor').value == 'events':
+        if node.has_parameter('executor') and node.get_parameter('executor').value == 'events':
             from rclpy.experimental import EventsExecutor
 
             # EventsExecutor.spin() never returns on shutdown; spin_once() does.
             executor = EventsExecutor()
-            executor.add_node(node)
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
         else:
-            rclpy.spin(node)
+            executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception:  # noqa: B902 one bad callback must not stop the robot's loop
+                node.get_logger().error(f'callback failed, node goes on:\n'
+                                        f'{traceback.format_exc()}')
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -376,3 +399,100 @@ class PeerGate:
                                         '(topic, matched, expected)')
             self.open = True
         return self.open
+
+
+class NodeDiagnostics:
+    """
+    Publish a node's health on ``/diagnostics``: input rates and ages, rejections, state.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node.
+    inputs : sequence of str
+        Names of the inputs whose rate and age are reported.
+    period : float
+        Publication period [s] (steady clock).
+
+    """
+
+    def __init__(self, node, inputs, period=1.0):
+        self.node = node
+        self.publisher = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.counts = dict.fromkeys(inputs, 0)
+        self.reported = dict(self.counts)
+        self.last_arrival = dict.fromkeys(inputs)
+        self.rejected = Counter()
+        self.values = {}
+        self.state = ('starting', DiagnosticStatus.OK)
+        self.period = period
+        node.create_timer(period, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def arrived(self, name):
+        """Note that an input arrived."""
+        self.counts[name] += 1
+        self.last_arrival[name] = time.monotonic()
+
+    def age(self, name):
+        """Return the seconds since an input last arrived, or infinity if it never did."""
+        last = self.last_arrival[name]
+        return math.inf if last is None else time.monotonic() - last
+
+    def reject(self, reason):
+        """Count a rejected message, and log it (throttled)."""
+        self.rejected[reason] += 1
+        self.node.get_logger().warn(f'rejected: {reason} ({self.rejected[reason]} so far)',
+                                    throttle_duration_sec=1.0)
+
+    def set_state(self, text, level=DiagnosticStatus.OK):
+        """Set the state line (for example the watchdog's) and its level."""
+        if (text, level) != self.state:
+            # rclpy wants one severity per logging call site, hence two calls.
+            if level == DiagnosticStatus.OK:
+                self.node.get_logger().info(f'state: {text}')
+            else:
+                self.node.get_logger().warn(f'state: {text}')
+        self.state = (text, level)
+
+    def publish(self):
+        """Publish one DiagnosticArray."""
+        text, level = self.state
+        if level == DiagnosticStatus.OK and self.rejected:
+            level = DiagnosticStatus.WARN
+        status = DiagnosticStatus(level=level, name=self.node.get_fully_qualified_name(),
+                                  message=text, hardware_id='ofc')
+        values = []
+        for name, count in self.counts.items():
+            rate = (count - self.reported[name]) / self.period
+            values.append(KeyValue(key=f'{name} rate [Hz]', value=f'{rate:.1f}'))
+            values.append(KeyValue(key=f'{name} age [s]', value=f'{self.age(name):.3f}'))
+            values.append(KeyValue(key=f'{name} received', value=str(count)))
+        self.reported = dict(self.counts)
+        for reason, count in sorted(self.rejected.items()):
+            values.append(KeyValue(key=f'rejected: {reason}', value=str(count)))
+        for key, value in self.values.items():
+            values.append(KeyValue(key=key, value=str(value)))
+        status.values = values
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.node.get_clock().now().to_msg()
+        self.publisher.publish(array)
+
+
+def guard_specs():
+    """Return the parameters of the pose checks (observer and controller)."""
+    return [
+        ParameterSpec('max_pose_jump', 2.0, 'largest believable change of position between '
+                      'two poses; larger jumps are rejected until confirmations poses agree '
+                      '(0: no check)', 'm', 0.0, 1e6),
+        ParameterSpec('jump_confirmations', 3, 'poses that must agree before a jump is '
+                      'believed', low=0, high=1000),
+        ParameterSpec('max_future_stamp', 0.5, 'largest lead of a stamp over the node clock; '
+                      'poses further in the future are rejected (0: no check)', 's', 0.0,
+                      1e6),
+    ]
+
+
+def torque_limit_spec():
+    """Return the parameter of the per-wheel torque limit (controller and plant)."""
+    return ParameterSpec('torque_limit', 200.0, 'per-wheel torque limit: every torque sent '
+                         '(controller) or applied (plant) is clipped to it', 'N m', 1e-6, 1e6)

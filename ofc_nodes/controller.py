@@ -21,24 +21,25 @@ from dataclasses import dataclass
 import math
 import sys
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (CLOCK_MODES, ConfigurationError, declare, DEFAULT_JOINTS,
-                              ESTIMATE_TOPIC,
-                              LATCHED_QOS, ns_to_stamp, on_parameter_change, ParameterSpec,
+from ofc_nodes.common import (all_finite, CLOCK_MODES, ConfigurationError, declare, DEFAULT_JOINTS,
+                              EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, guard_specs, LATCHED_QOS,
+                              NodeDiagnostics, ns_to_stamp, on_parameter_change, ParameterSpec,
                               PeerGate, POSE_TOPIC, quaternion_to_yaw, REFERENCE_TOPIC,
-                              require_choice,
-                              robot_parameters, robot_specs, shared_specs, spin_node,
-                              stamp_to_ns, stream_qos, TORQUE_COMMAND_TOPIC,
-                              TORQUE_STAMPED_TOPIC)
+                              require_choice, robot_parameters, robot_specs, shared_specs,
+                              spin_node, stamp_to_ns, STOP_QOS, stream_qos, TORQUE_COMMAND_TOPIC,
+                              torque_limit_spec, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.reference_message import from_message
+from ofc_nodes.safety import PoseGuard, TorqueShaper
 from ofc_robot.controller import control_law, ControllerGains, ReferenceSample
 from ofc_robot.model import require_positive, RobotModel
 from ofc_robot.transform import unwrap_angle
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Bool, Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 GAIN_NAMES = ('c1', 'c2', 'c3', 'c4', 'delta_v', 'delta_w', 'lambda1', 'lambda2', 'lambda3')
@@ -66,7 +67,13 @@ def controller_specs():
                       read_only=True),
         ParameterSpec('expected_subscribers.wheel_torque', 0, 'wheel_torque subscribers to '
                       'wait for before the first torque', low=0, high=100, read_only=True),
-    ]
+        torque_limit_spec(),
+        ParameterSpec('pose_timeout', 0.1, 'real time: with no pose or estimate for this '
+                      'long, command zero torque until they return (0: never)', 's', 0.0,
+                      60.0),
+        ParameterSpec('resume_ramp', 0.5, 'after a dropout or an emergency stop, fade the '
+                      'torque back in over this time', 's', 0.0, 60.0),
+    ] + guard_specs()
 
 
 @dataclass(frozen=True)
@@ -82,6 +89,12 @@ class ControllerConfig:
     wait_for_reference: bool
     expected_torque_subscribers: int
     discovery_timeout: float
+    torque_limit: float
+    pose_timeout: float
+    resume_ramp: float
+    max_pose_jump: float
+    jump_confirmations: int
+    max_future_stamp: float
 
 
 def build_config(values):
@@ -100,7 +113,12 @@ def build_config(values):
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         wait_for_reference=values['clock_mode'] == 'lockstep',
         expected_torque_subscribers=int(values['expected_subscribers.wheel_torque']),
-        discovery_timeout=values['discovery.timeout'])
+        discovery_timeout=values['discovery.timeout'],
+        torque_limit=require_positive('torque_limit', values['torque_limit']),
+        pose_timeout=values['pose_timeout'], resume_ramp=values['resume_ramp'],
+        max_pose_jump=values['max_pose_jump'],
+        jump_confirmations=int(values['jump_confirmations']),
+        max_future_stamp=values['max_future_stamp'])
 
 
 class ReferenceBuffer:
@@ -175,6 +193,14 @@ class ControllerNode(Node):
                                  LATCHED_QOS)
         self.create_subscription(Odometry, ESTIMATE_TOPIC, self._on_estimate, self.qos)
         self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos)
+        self.guard = PoseGuard(self.config.max_pose_jump, self.config.jump_confirmations,
+                               self.config.max_future_stamp)
+        self.shaper = TorqueShaper(self.config.torque_limit, self.config.resume_ramp)
+        self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
+                                                  'reference_trajectory'))
+        self.create_subscription(Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
+        if self.config.clock_mode == 'realtime':
+            self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.gate = PeerGate(self, [(self.torque_publisher,
                                      self.config.expected_torque_subscribers)],
                              self.config.discovery_timeout)
@@ -184,12 +210,47 @@ class ControllerNode(Node):
 
     def _apply_config(self, config):
         self.config = config
+        self.shaper.limit = config.torque_limit
+        self.shaper.ramp_ns = int(config.resume_ramp * 1e9)
+
+    def _on_stop(self, message):
+        self.shaper.emergency_stop = bool(message.data)
+        if self.shaper.emergency_stop:
+            self.diagnostics.set_state('emergency stop: zero torque', DiagnosticStatus.ERROR)
+            if self.config.clock_mode == 'realtime':
+                self._publish_safe()
+        else:
+            self.diagnostics.set_state('emergency stop released: resuming')
+
+    def _watchdog(self):
+        """Real time: command zero torque while the inputs are stale or the stop is on."""
+        if self.shaper.emergency_stop:
+            self._publish_safe()
+            return
+        timeout = self.config.pose_timeout
+        if not timeout or self.last_stamp is None:
+            return
+        stale = [name for name in ('pose', 'state_estimate')
+                 if self.diagnostics.age(name) > timeout]
+        if stale:
+            self.diagnostics.set_state(f'no fresh {" or ".join(stale)} for {timeout:g} s: '
+                                       'zero torque', DiagnosticStatus.ERROR)
+            self._publish_safe()
+        elif self.shaper.held:
+            self.diagnostics.set_state('inputs fresh again: resuming')
+
+    def _publish_safe(self):
+        self.shaper.hold()
+        self._send(self.get_clock().now().nanoseconds, (0.0, 0.0), remember=False)
 
     def _on_reference(self, message):
+        self.diagnostics.arrived('reference_trajectory')
         try:
             start_ns, times, samples, estimated = from_message(message)
+            if not all(all_finite(sample) for sample in samples):
+                raise ValueError('non-finite value in a reference point')
         except ValueError as error:
-            self.get_logger().error(f'rejected reference: {error}')
+            self.diagnostics.reject(f'reference: {error}')
             return
         if estimated and not self.warned_estimated:
             self.get_logger().warn(f'reference lacks {estimated}: estimating them by '
@@ -197,25 +258,37 @@ class ControllerNode(Node):
             self.warned_estimated = True
         too_fast = [s.v_d for s in samples if abs(s.v_d) > self.config.v_d_max]
         if too_fast:
-            self.get_logger().error(f'rejected reference: |v_d| up to {max(map(abs, too_fast))}'
-                                    f' exceeds v_d_max = {self.config.v_d_max}')
+            self.diagnostics.reject(f'reference: |v_d| = {max(map(abs, too_fast)):g} above '
+                                    f'v_d_max = {self.config.v_d_max:g}')
             return
         self.reference.add(start_ns, times, samples)
         self._compute_ready()
 
     def _on_estimate(self, message):
+        self.diagnostics.arrived('state_estimate')
         stamp = stamp_to_ns(message.header.stamp)
-        self.estimates[stamp] = (message.twist.twist.linear.x, message.twist.twist.angular.z)
+        estimate = (message.twist.twist.linear.x, message.twist.twist.angular.z)
+        if not all_finite(estimate):
+            self.diagnostics.reject('non-finite estimate')
+            return
+        self.estimates[stamp] = estimate
         self._after_input(stamp)
 
     def _on_pose(self, message):
+        self.diagnostics.arrived('pose')
         stamp = stamp_to_ns(message.header.stamp)
         try:
             yaw = quaternion_to_yaw(message.pose.orientation)
         except ValueError as error:
-            self.get_logger().error(f'rejected pose: {error}')
+            self.diagnostics.reject(str(error))
             return
-        self.poses[stamp] = (message.pose.position.x, message.pose.position.y, yaw)
+        x, y = message.pose.position.x, message.pose.position.y
+        if stamp != self.last_stamp:
+            reason = self.guard.check(stamp, x, y, yaw, self.get_clock().now().nanoseconds)
+            if reason is not None:
+                self.diagnostics.reject(reason)
+                return
+        self.poses[stamp] = (x, y, yaw)
         self._after_input(stamp)
 
     def _after_input(self, stamp):
@@ -269,12 +342,18 @@ class ControllerNode(Node):
                                  self.config.gains, self.config.model)
             torque = (output.tau_1, output.tau_2)
         except ValueError as error:
-            self.get_logger().error(f'no valid torque at {stamp / 1e9:.3f} s ({error}): '
-                                    'commanding zero torque', throttle_duration_sec=1.0)
+            self.diagnostics.reject(f'no valid torque ({error}): zero torque')
+            self.shaper.hold()
             torque = (0.0, 0.0)
-        self._publish(stamp, torque)
+        now = stamp if self.config.clock_mode == 'lockstep' else \
+            self.get_clock().now().nanoseconds
+        self._send(stamp, self.shaper.shape(torque, now))
+        if not self.shaper.emergency_stop:
+            self.diagnostics.set_state('tracking')
+        self.diagnostics.values['saturated torques'] = self.shaper.saturated
 
-    def _publish(self, stamp, torque):
+    def _send(self, stamp, torque, remember=True):
+        """Publish a torque on both topics; ``remember`` it as the answer for that stamp."""
         ordered = [torque[side] for side in self.config.torque_order]
         command = Float64MultiArray(data=ordered)
         stamped = JointState()
@@ -283,8 +362,9 @@ class ControllerNode(Node):
         stamped.effort = ordered
         self.command_publisher.publish(command)
         self.torque_publisher.publish(stamped)
-        self.last_stamp = stamp
-        self.last_messages = (command, stamped)
+        if remember:
+            self.last_stamp = stamp
+            self.last_messages = (command, stamped)
 
 
 def main(args=None):

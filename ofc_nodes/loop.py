@@ -46,6 +46,16 @@ def build_parser():
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
                         help="executor of the nodes (default: events, rclpy's experimental "
                         'EventsExecutor, about three times faster)')
+    parser.add_argument('--faults', default=None,
+                        help='parameter file of a fault injector put between the plant and '
+                        'the other nodes (see ofc_nodes/fault_injector.py)')
+    parser.add_argument('--restart', action='append', default=[], metavar='NODE@T+DOWN',
+                        help='stop NODE when the loop reaches T seconds and start it again '
+                        'DOWN seconds (wall clock) later; may be repeated')
+    parser.add_argument('--estop', action='append', default=[], metavar='T+LENGTH',
+                        help='press the emergency stop at T seconds for LENGTH seconds')
+    parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
+                        help='set a parameter of one node, e.g. controller.torque_limit=30.0')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
     return parser
 
@@ -98,7 +108,30 @@ def node_overrides(clock, rate, duration, executor='events'):
         'controller': dict(shared, **sim_time, **{'expected_subscribers.wheel_torque': 3}),
         'reference': dict(shared, **sim_time, **({} if lockstep else {
             'preview_step': 0.02, 'horizon': 0.3})),
+        'fault_injector': {'executor': executor},
     }
+
+
+def parse_timed(text, option):
+    """Parse ``A+B`` (two times in seconds) of --restart and --estop."""
+    try:
+        start, length = (float(part) for part in text.split('+'))
+    except ValueError:
+        raise ValueError(f'{option} takes T+LENGTH in seconds, got {text!r}') from None
+    return start, length
+
+
+def parse_settings(settings):
+    """Parse the --set options into ``{node: {parameter: value}}``."""
+    result = {}
+    for setting in settings:
+        name, _, value = setting.partition('=')
+        node, _, parameter = name.partition('.')
+        if not value or node not in NODES + ('fault_injector',) or not parameter:
+            raise ValueError(f'--set takes NODE.PARAM=VALUE with NODE one of {list(NODES)}, '
+                             f'got {setting!r}')
+        result.setdefault(node, {})[parameter] = value
+    return result
 
 
 def compare(ros_columns, library_columns):
@@ -121,6 +154,19 @@ def main(argv=None):
     try:
         params_file = resolve_config(args.scenario)
         scenario = load_scenario(args.scenario)
+    except (ValueError, FileNotFoundError) as error:
+        print(f'ofc-loop: error: {error}', file=sys.stderr)
+        return 2
+    try:
+        args.settings = parse_settings(args.set)
+        args.restarts = []
+        for text in args.restart:
+            node, _, timing = text.partition('@')
+            if node not in NODES:
+                raise ValueError(f'--restart: unknown node {node!r}; one of {list(NODES)}')
+            args.restarts.append((node,) + parse_timed(timing, '--restart'))
+        args.stops = [parse_timed(text, '--estop') for text in args.estop]
+        args.faults = str(resolve_config(args.faults)) if args.faults else None
     except (ValueError, FileNotFoundError) as error:
         print(f'ofc-loop: error: {error}', file=sys.stderr)
         return 2
@@ -149,14 +195,31 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     import rclpy
     from rclpy.experimental import EventsExecutor
 
-    from ofc_nodes.common import DEFAULT_JOINTS
+    from ofc_nodes.common import DEFAULT_JOINTS, EMERGENCY_STOP_TOPIC, RAW_POSE_TOPIC, STOP_QOS
     from ofc_nodes.recorder import Recorder
+    from std_msgs.msg import Bool
 
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
     rate, duration = scenario.rate_hz, scenario.duration
     rclpy.init(args=[])
     recorder = Recorder(args.namespace, bag_path, tuple(DEFAULT_JOINTS))
     overrides = node_overrides(args.clock, rate, duration, args.executor)
+    for node, values in args.settings.items():
+        overrides.setdefault(node, {}).update(values)
+    remaps = {}
+    if args.faults:
+        remaps = {'plant_simulator': ['-r', f'pose:={RAW_POSE_TOPIC}'],
+                  'fault_injector': ['-r', f'pose_in:={RAW_POSE_TOPIC}', '-r', 'pose_out:=pose']}
+    stop_publisher = recorder.create_publisher(Bool, EMERGENCY_STOP_TOPIC, STOP_QOS)
+    stop_events = sorted([(start, True) for start, _ in args.stops]
+                         + [(start + length, False) for start, length in args.stops])
+    restart_events = sorted(args.restarts, key=lambda item: item[1])
+    restarted = []
+
+    def command(node, extra=None):
+        params = args.faults if node == 'fault_injector' else params_file
+        values = dict(overrides.get(node, {}), **(extra or {}))
+        return node_command(node, params, values, args.namespace) + remaps.get(node, [])
     final_ns = int(round(duration * 1e9))
     started = time.monotonic()
     status = 'timeout'
@@ -164,9 +227,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         f'domain {domain_id}, namespace {args.namespace or "(none)"}')
     try:
         with ProcessGroup(log_dir=logs, env=env, wall_limit=timeout + 30.0) as group:
-            for node in NODES:
-                group.start(node, node_command(node, params_file, overrides[node],
-                                               args.namespace))
+            for node in NODES + (('fault_injector',) if args.faults else ()):
+                group.start(node, command(node))
             executor = EventsExecutor()
             executor.add_node(recorder)
             last_report = last_check = started
@@ -177,10 +239,27 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                         >= final_ns:
                     status = 'complete'
                     break
+                sim_s = 0.0 if last is None else (last - (0 if args.clock == 'lockstep'
+                                                          else first)) / 1e9
+                while stop_events and sim_s >= stop_events[0][0]:
+                    stop_publisher.publish(Bool(data=stop_events.pop(0)[1]))
+                while restart_events and sim_s >= restart_events[0][1]:
+                    node, at, down = restart_events.pop(0)
+                    group[node].stop(timeout=5.0)
+                    restarted.append({'node': node, 'stopped_at': sim_s, 'down': down,
+                                      'wall': time.monotonic() + down})
+                for item in restarted:
+                    if 'restarted_at' not in item and time.monotonic() >= item['wall']:
+                        # A restarted observer starts from the first pose it sees.
+                        extra = {'init_mode': 'first_pose'} if item['node'] == 'observer' \
+                            else {}
+                        group.start(f'{item["node"]}-restarted', command(item['node'], extra))
+                        item['restarted_at'] = sim_s
                 now = time.monotonic()
                 if now - last_check >= 0.5:
                     last_check = now
-                    dead = [p.name for p in group if not p.running]
+                    stopped = {item['node'] for item in restarted}
+                    dead = [p.name for p in group if not p.running and p.name not in stopped]
                     if dead:
                         status = f'node(s) {dead} exited early'
                         break
@@ -211,7 +290,12 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     extra = {'status': status, 'clock': args.clock, 'namespace': args.namespace,
              'domain_id': domain_id, 'bag': str(bag_path), 'logs': str(logs),
              'messages': counts, 'steps_per_second': columns['t'].size / wall,
-             'node_exit_codes': exits}
+             'node_exit_codes': exits,
+             'non_finite_published': {t: n for t, n in recorder.non_finite.items()
+                                      if not (args.faults and t.endswith('/pose'))},
+             'diagnostics': recorder.diagnostics,
+             'restarts': [{k: v for k, v in item.items() if k != 'wall'} for item in restarted],
+             'emergency_stops': args.stops, 'faults': args.faults}
     if args.clock == 'lockstep':
         library = simulate_sampled(scenario, rate)
         extra['versus_library_sampled'] = compare(columns, library.columns)

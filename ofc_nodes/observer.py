@@ -18,18 +18,18 @@ torque computed from the previous pose, in real time it uses the last one receiv
 """
 
 from dataclasses import dataclass
-import math
 import sys
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (CLOCK_MODES, ConfigurationError, declare, DEFAULT_JOINTS,
-                              ESTIMATE_TOPIC,
+from ofc_nodes.common import (all_finite, CLOCK_MODES, ConfigurationError, declare,
+                              DEFAULT_JOINTS, ESTIMATE_TOPIC, guard_specs, NodeDiagnostics,
                               OBSERVER_STATE_LABELS, OBSERVER_STATE_TOPIC,
                               on_parameter_change, ParameterSpec, PeerGate, POSE_TOPIC,
                               quaternion_to_yaw, require_choice, robot_parameters,
                               robot_specs, shared_specs, spin_node, stamp_to_ns, stream_qos,
                               TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
+from ofc_nodes.safety import PoseGuard
 from ofc_robot.model import require_finite_vector, RobotModel
 from ofc_robot.observer import (OBSERVER_METHODS, observer_step, ObserverGains,
                                 PassiveObserver, velocity_estimate)
@@ -64,7 +64,10 @@ def observer_specs():
                       'to wait for before the first estimate', low=0, high=100, read_only=True),
         ParameterSpec('expected_subscribers.observer_state', 0, 'observer_state subscribers '
                       'to wait for before the first estimate', low=0, high=100, read_only=True),
-    ]
+        ParameterSpec('max_gap', 0.5, 'after a gap between poses longer than this, start '
+                      'again from the pose (init as first_pose) instead of integrating across '
+                      'it', 's', 1e-3, 1e6),
+    ] + guard_specs()
 
 
 @dataclass(frozen=True)
@@ -82,6 +85,10 @@ class ObserverConfig:
     base_frame: str
     expected_subscribers: tuple
     discovery_timeout: float
+    max_gap: float
+    max_pose_jump: float
+    jump_confirmations: int
+    max_future_stamp: float
 
 
 def build_config(values):
@@ -100,7 +107,10 @@ def build_config(values):
         odom_frame=values['odom_frame'], base_frame=values['base_frame'],
         expected_subscribers=(int(values['expected_subscribers.state_estimate']),
                               int(values['expected_subscribers.observer_state'])),
-        discovery_timeout=values['discovery.timeout'])
+        discovery_timeout=values['discovery.timeout'], max_gap=values['max_gap'],
+        max_pose_jump=values['max_pose_jump'],
+        jump_confirmations=int(values['jump_confirmations']),
+        max_future_stamp=values['max_future_stamp'])
 
 
 class ObserverNode(Node):
@@ -127,6 +137,9 @@ class ObserverNode(Node):
                                  self.qos)
         self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos)
         self.last_messages = None
+        self.guard = PoseGuard(self.config.max_pose_jump, self.config.jump_confirmations,
+                               self.config.max_future_stamp)
+        self.diagnostics = NodeDiagnostics(self, ('pose', 'wheel_torque'))
         self.gate = PeerGate(self, list(zip((self.estimate_publisher, self.state_publisher),
                                             self.config.expected_subscribers)),
                              self.config.discovery_timeout)
@@ -139,15 +152,15 @@ class ObserverNode(Node):
         self.config = config
 
     def _on_torque(self, message):
+        self.diagnostics.arrived('wheel_torque')
         try:
             efforts = dict(zip(message.name, message.effort))
             torque = tuple(float(efforts[j]) for j in self.config.joints)
         except KeyError:
-            self.get_logger().error(f'wheel_torque lacks joints {self.config.joints}: '
-                                    f'{list(message.name)}')
+            self.diagnostics.reject(f'wheel_torque without joints {list(self.config.joints)}')
             return
-        if not all(math.isfinite(t) for t in torque):
-            self.get_logger().error(f'rejected non-finite torque {torque}')
+        if not all_finite(torque):
+            self.diagnostics.reject('non-finite torque')
             return
         stamp = stamp_to_ns(message.header.stamp)
         self.torques[stamp] = torque
@@ -159,6 +172,7 @@ class ObserverNode(Node):
         self._process_pending()
 
     def _on_pose(self, message):
+        self.diagnostics.arrived('pose')
         stamp = stamp_to_ns(message.header.stamp)
         if self.last_pose is not None and stamp <= self.last_pose[0]:
             # A repeat of the newest pose is answered again (a lockstep peer lost the
@@ -170,12 +184,15 @@ class ObserverNode(Node):
             return
         try:
             yaw = quaternion_to_yaw(message.pose.orientation)
-            require_finite_vector('pose', (message.pose.position.x, message.pose.position.y),
-                                  2)
         except ValueError as error:
-            self.get_logger().error(f'rejected pose: {error}')
+            self.diagnostics.reject(str(error))
             return
-        self.pending.append((stamp, message.pose.position.x, message.pose.position.y, yaw))
+        x, y = message.pose.position.x, message.pose.position.y
+        reason = self.guard.check(stamp, x, y, yaw, self.get_clock().now().nanoseconds)
+        if reason is not None:
+            self.diagnostics.reject(reason)
+            return
+        self.pending.append((stamp, x, y, yaw))
         self.pending.sort()
         self._process_pending()
 
@@ -194,8 +211,13 @@ class ObserverNode(Node):
                     torque = self.latest_torque
                 eta = (x, y, unwrap_angle(previous_eta[2], yaw))
                 dt = (stamp - previous_stamp) / 1e9
-                self.estimate = observer_step(self.estimate, previous_eta, eta, torque, dt,
-                                              self.config.observer, self.config.method)
+                if dt > self.config.max_gap:
+                    self.diagnostics.reject(f'gap of {dt:.3f} s between poses: started again')
+                    self.estimate = (eta[0], eta[1], eta[2], 0.0, 0.0)
+                else:
+                    self.estimate = observer_step(self.estimate, previous_eta, eta, torque, dt,
+                                                  self.config.observer, self.config.method)
+                self.diagnostics.set_state('estimating')
             self.pending.pop(0)
             self.last_pose = (stamp, eta)
             self._publish(stamp, eta)

@@ -26,16 +26,18 @@ from dataclasses import dataclass
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from ofc_nodes.common import (CLOCK_MODES, ConfigurationError, declare, DEFAULT_JOINTS,
-                              GROUND_TRUTH_TOPIC, ns_to_stamp, on_parameter_change,
-                              ParameterSpec, PeerGate, POSE_TOPIC, quaternion_to_yaw,
-                              require_choice,
-                              robot_parameters, robot_specs, shared_specs, spin_node,
-                              stamp_to_ns, stream_qos, TORQUE_COMMAND_TOPIC,
+from ofc_nodes.common import (all_finite, CLOCK_MODES, ConfigurationError, declare, DEFAULT_JOINTS,
+                              EMERGENCY_STOP_TOPIC, GROUND_TRUTH_TOPIC, NodeDiagnostics,
+                              ns_to_stamp, on_parameter_change, ParameterSpec, PeerGate,
+                              POSE_TOPIC, quaternion_to_yaw, require_choice, robot_parameters,
+                              robot_specs, shared_specs, spin_node, stamp_to_ns, STOP_QOS,
+                              stream_qos, TORQUE_COMMAND_TOPIC, torque_limit_spec,
                               TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
+from ofc_nodes.safety import saturate
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.scenario import EVENT_MODES, PoseEvent
 from ofc_robot.simulation import advance_plant, apply_initial_events, period_ns
@@ -45,7 +47,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
 
 
@@ -124,6 +126,9 @@ def plant_specs():
         ParameterSpec('expected_subscribers.ground_truth', 0, 'ground-truth subscribers to '
                       'wait for before the first step (lockstep)', low=0, high=100,
                       read_only=True),
+        torque_limit_spec(),
+        ParameterSpec('command_timeout', 0.2, 'real time: with no effort command for this '
+                      'long, apply zero torque until one comes (0: never)', 's', 0.0, 60.0),
         ParameterSpec('lockstep.resend_period', 1.0, 'publish the current pose again after '
                       'this long without a torque (lockstep)', 's', 0.01, 60.0),
     ]
@@ -149,6 +154,8 @@ class PlantConfig:
     expected_truth_subscribers: int
     discovery_timeout: float
     resend_period: float
+    torque_limit: float
+    command_timeout: float
     odom_frame: str
     base_frame: str
 
@@ -204,6 +211,8 @@ def build_config(values):
         expected_truth_subscribers=int(values['expected_subscribers.ground_truth']),
         discovery_timeout=values['discovery.timeout'],
         resend_period=values['lockstep.resend_period'],
+        torque_limit=require_positive('torque_limit', values['torque_limit']),
+        command_timeout=values['command_timeout'],
         odom_frame=values['odom_frame'],
         base_frame=values['base_frame'])
 
@@ -227,6 +236,10 @@ class PlantSimulator(Node):
         self.finished = False
         self.pending_pose = None
         self.rng = np.random.default_rng(config.noise_seed)
+        self.emergency_stop = False
+        self.last_command = None
+        self.diagnostics = NodeDiagnostics(self, ('effort_commands', 'wheel_torque'))
+        self.create_subscription(Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
         self.pose_publisher = self.create_publisher(PoseStamped, POSE_TOPIC, self.qos)
         self.truth_publisher = self.create_publisher(Odometry, GROUND_TRUTH_TOPIC, self.qos)
         self.create_subscription(Float64MultiArray, TORQUE_COMMAND_TOPIC, self._on_command,
@@ -250,6 +263,8 @@ class PlantSimulator(Node):
             self.position_ns = 0
             self.timing = LoopTiming()
             self.create_timer(config.step_ns / 1e9, self._realtime_tick)
+            self.create_timer(0.02, self._command_watchdog,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'plant simulator ready: {config.clock_mode}, {1e9 / config.step_ns:g} Hz, '
             f'initial state {config.initial_state}')
@@ -275,8 +290,40 @@ class PlantSimulator(Node):
                                    'publishing the pose again')
             self._publish_measurement()
 
+    def _on_stop(self, message):
+        self.emergency_stop = bool(message.data)
+        if self.emergency_stop:
+            if self.config.clock_mode == 'realtime':
+                self._advance_realtime_to_now()
+            self.torque = (0.0, 0.0)
+            self.diagnostics.set_state('emergency stop: zero torque applied',
+                                       DiagnosticStatus.ERROR)
+        else:
+            self.diagnostics.set_state('emergency stop released')
+
+    def _applied(self, torque):
+        """Return the torque that the motors apply: zero while stopped, saturated."""
+        if self.emergency_stop:
+            return (0.0, 0.0)
+        clipped = saturate(torque, self.config.torque_limit)
+        if clipped != tuple(torque):
+            self.diagnostics.values['saturated commands'] = \
+                self.diagnostics.values.get('saturated commands', 0) + 1
+        return clipped
+
+    def _command_watchdog(self):
+        timeout = self.config.command_timeout
+        if not timeout or self.last_command is None or self.emergency_stop:
+            return
+        if time.monotonic() - self.last_command > timeout and self.torque != (0.0, 0.0):
+            self._advance_realtime_to_now()
+            self.torque = (0.0, 0.0)
+            self.diagnostics.set_state(f'no effort command for {timeout:g} s: zero torque',
+                                       DiagnosticStatus.ERROR)
+
     def _on_stamped_torque(self, message):
         """Lockstep: advance one period on the torque computed for the current step."""
+        self.diagnostics.arrived('wheel_torque')
         if self.config.clock_mode == 'realtime':
             self.timing.torque_arrived(stamp_to_ns(message.header.stamp))
             return
@@ -290,6 +337,10 @@ class PlantSimulator(Node):
             self.get_logger().error(f'wheel_torque lacks joints {names}: {list(message.name)}')
             return
         torque = (float(efforts[names[0]]), float(efforts[names[1]]))
+        if not all_finite(torque):
+            self.diagnostics.reject('non-finite torque: zero torque applied')
+            torque = (0.0, 0.0)
+        torque = self._applied(torque)
         self.torque = torque
         start_ns = self.step * self.config.step_ns
         end_ns = start_ns + self.config.step_ns
@@ -309,16 +360,22 @@ class PlantSimulator(Node):
         """Real time: apply an effort command from the moment it arrives."""
         if self.config.clock_mode != 'realtime':
             return
+        self.diagnostics.arrived('effort_commands')
         data = list(message.data)
         if len(data) != 2:
-            self.get_logger().error(f'torque command needs 2 values for joints '
-                                    f'{list(self.config.joints)}, got {data}')
+            self.diagnostics.reject(f'effort command of {len(data)} values, not 2')
+            return
+        if not all_finite(data):
+            self.diagnostics.reject('non-finite effort command')
             return
         ordered = [0.0, 0.0]
         for index, side in enumerate(self.config.torque_order):
             ordered[side] = data[index]
         self._advance_realtime_to_now()
-        self.torque = tuple(ordered)
+        self.torque = self._applied(ordered)
+        self.last_command = time.monotonic()
+        if not self.emergency_stop:
+            self.diagnostics.set_state('running')
 
     # -- realtime ------------------------------------------------------------------------
     def _advance_realtime_to_now(self):

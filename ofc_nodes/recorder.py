@@ -8,12 +8,13 @@ what trajectory.csv needs, matched by stamp.
 
 import math
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC, LATCHED_QOS,
-                              OBSERVER_STATE_TOPIC, POSE_TOPIC, quaternion_to_yaw,
-                              REFERENCE_TOPIC, stamp_to_ns, STREAM_QOS, TORQUE_COMMAND_TOPIC,
-                              TORQUE_STAMPED_TOPIC)
+from ofc_nodes.common import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
+                              LATCHED_QOS, OBSERVER_STATE_TOPIC, POSE_TOPIC, quaternion_to_yaw,
+                              RAW_POSE_TOPIC, REFERENCE_TOPIC, stamp_to_ns, STOP_QOS, STREAM_QOS,
+                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.controller import ReferenceBuffer
 from ofc_nodes.reference_message import from_message
 from ofc_robot.controller import control_law
@@ -25,21 +26,42 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Bool, Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 
-def recorded_topics(namespace):
+def recorded_topics(namespace, qos=STREAM_QOS):
     """Return ``(topic, type, qos)`` of everything a loop publishes, under ``namespace``."""
     prefix = f'/{namespace.strip("/")}/' if namespace.strip('/') else '/'
-    return [(prefix + POSE_TOPIC, PoseStamped, STREAM_QOS),
-            (prefix + GROUND_TRUTH_TOPIC, Odometry, STREAM_QOS),
-            (prefix + ESTIMATE_TOPIC, Odometry, STREAM_QOS),
-            (prefix + OBSERVER_STATE_TOPIC, Float64MultiArray, STREAM_QOS),
-            (prefix + TORQUE_STAMPED_TOPIC, JointState, STREAM_QOS),
-            (prefix + TORQUE_COMMAND_TOPIC, Float64MultiArray, STREAM_QOS),
+    return [(prefix + POSE_TOPIC, PoseStamped, qos),
+            (prefix + RAW_POSE_TOPIC, PoseStamped, qos),
+            (prefix + GROUND_TRUTH_TOPIC, Odometry, qos),
+            (prefix + ESTIMATE_TOPIC, Odometry, qos),
+            (prefix + OBSERVER_STATE_TOPIC, Float64MultiArray, qos),
+            (prefix + TORQUE_STAMPED_TOPIC, JointState, qos),
+            (prefix + TORQUE_COMMAND_TOPIC, Float64MultiArray, qos),
             (prefix + REFERENCE_TOPIC, MultiDOFJointTrajectory, LATCHED_QOS),
-            (prefix + 'clock' if prefix != '/' else '/clock', Clock, STREAM_QOS)]
+            (prefix + EMERGENCY_STOP_TOPIC, Bool, STOP_QOS),
+            (prefix + 'clock' if prefix != '/' else '/clock', Clock, qos),
+            ('/diagnostics', DiagnosticArray, qos)]
+
+
+def numbers_of(message):
+    """Return the floating-point numbers that a recorded message carries."""
+    if isinstance(message, PoseStamped):
+        p, q = message.pose.position, message.pose.orientation
+        return (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+    if isinstance(message, Odometry):
+        p, q = message.pose.pose.position, message.pose.pose.orientation
+        v, w = message.twist.twist.linear, message.twist.twist.angular
+        return (p.x, p.y, p.z, q.x, q.y, q.z, q.w, v.x, v.y, v.z, w.x, w.y, w.z)
+    if isinstance(message, Float64MultiArray):
+        return tuple(message.data)
+    if isinstance(message, JointState):
+        return tuple(message.position) + tuple(message.velocity) + tuple(message.effort)
+    if isinstance(message, MultiDOFJointTrajectory):
+        return tuple(value for sample in from_message(message)[2] for value in sample)
+    return ()
 
 
 def type_name(message_type):
@@ -63,7 +85,7 @@ class Recorder(Node):
 
     """
 
-    def __init__(self, namespace, bag_path, joints):
+    def __init__(self, namespace, bag_path, joints, qos=STREAM_QOS):
         super().__init__('ofc_loop_recorder')
         self.joints = joints
         self.truth = {}
@@ -76,17 +98,21 @@ class Recorder(Node):
         self.first_torque_ns = None
         self.last_torque_ns = None
         self.counts = {}
+        self.non_finite = {}
+        self.undecodable = {}
+        self.diagnostics = {}
+        self.stop_changes = []
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
         self.subscriptions_by_topic = {}
-        for topic, message_type, qos in recorded_topics(namespace):
+        for topic, message_type, topic_qos in recorded_topics(namespace, qos):
             connection = self.writer.add_connection(topic, type_name(message_type),
                                                     typestore=self.typestore)
             self.counts[topic] = 0
             self.subscriptions_by_topic[topic] = self.create_subscription(
-                message_type, topic, self._callback(topic, message_type, connection), qos,
-                raw=True)
+                message_type, topic, self._callback(topic, message_type, connection),
+                topic_qos, raw=True)
 
     def _callback(self, topic, message_type, connection):
         handle = getattr(self, '_keep_' + message_type.__name__.lower(), None)
@@ -97,10 +123,21 @@ class Recorder(Node):
             message = deserialize_message(raw, message_type)
             stamp = self.latest_clock_ns or self.get_clock().now().nanoseconds
             self.writer.write(connection, stamp, raw)
+            try:
+                numbers = numbers_of(message)
+            except ValueError:
+                numbers = (math.nan,)  # a reference that does not even decode
+            if not all(math.isfinite(v) for v in numbers):
+                self.non_finite[topic] = self.non_finite.get(topic, 0) + 1
+                if short == POSE_TOPIC:
+                    return  # a broken pose (from the fault injector) is not kept
             if short == 'clock':
                 self.latest_clock_ns = stamp_to_ns(message.clock)
             elif handle is not None:
-                handle(topic, message)
+                try:
+                    handle(topic, message)
+                except ValueError:
+                    self.undecodable[topic] = self.undecodable.get(topic, 0) + 1
 
         return callback
 
@@ -108,7 +145,19 @@ class Recorder(Node):
         """Finish the bag."""
         self.writer.close()
 
+    def _keep_diagnosticarray(self, topic, message):
+        for status in message.status:
+            self.diagnostics[status.name] = {
+                'level': int.from_bytes(status.level, 'little') if isinstance(
+                    status.level, bytes) else int(status.level),
+                'message': status.message, **{kv.key: kv.value for kv in status.values}}
+
+    def _keep_bool(self, topic, message):
+        self.stop_changes.append((self.get_clock().now().nanoseconds, bool(message.data)))
+
     def _keep_posestamped(self, topic, message):
+        if topic.endswith('/' + RAW_POSE_TOPIC):
+            return
         self.poses[stamp_to_ns(message.header.stamp)] = (
             message.pose.position.x, message.pose.position.y,
             quaternion_to_yaw(message.pose.orientation))
