@@ -20,9 +20,8 @@ from ofc_robot.model import RobotParameters
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
-import rclpy.executors
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 # Reliable and volatile. In lockstep, deep enough (10 s at 100 Hz) that a slow subscriber,
@@ -342,7 +341,7 @@ def spin_node(node_class, args=None):
             # EventsExecutor.spin() never returns on shutdown; spin_once() does.
             executor = EventsExecutor()
         else:
-            executor = rclpy.executors.SingleThreadedExecutor()
+            executor = SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok():
             try:
