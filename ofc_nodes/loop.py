@@ -112,6 +112,18 @@ def node_overrides(clock, rate, duration, executor='events'):
     }
 
 
+def process_usage(pid):
+    """Return ``(resident memory [kB], CPU time [s])`` of a process, from /proc."""
+    try:
+        with open(f'/proc/{pid}/status') as status:
+            rss = next(int(line.split()[1]) for line in status if line.startswith('VmRSS:'))
+        with open(f'/proc/{pid}/stat') as stat:
+            fields = stat.read().rsplit(')', 1)[1].split()
+        return rss, (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    except (OSError, StopIteration, ValueError, IndexError):
+        return None
+
+
 def parse_timed(text, option):
     """Parse ``A+B`` (two times in seconds) of --restart and --estop."""
     try:
@@ -223,6 +235,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     final_ns = int(round(duration * 1e9))
     started = time.monotonic()
     status = 'timeout'
+    usage = {}
     say(f'ofc-loop: {scenario.name}, {args.clock} at {rate:g} Hz for {duration:g} s, '
         f'domain {domain_id}, namespace {args.namespace or "(none)"}')
     try:
@@ -231,7 +244,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                 group.start(node, command(node))
             executor = EventsExecutor()
             executor.add_node(recorder)
-            last_report = last_check = started
+            last_report = last_check = last_usage = started
             while time.monotonic() - started < timeout:
                 executor.spin_once(timeout_sec=0.05)
                 first, last = recorder.first_torque_ns, recorder.last_torque_ns
@@ -256,6 +269,13 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                         group.start(f'{item["node"]}-restarted', command(item['node'], extra))
                         item['restarted_at'] = sim_s
                 now = time.monotonic()
+                if now - last_usage >= 5.0:
+                    last_usage = now
+                    for process in group:
+                        sample = process_usage(process.pid) if process.running else None
+                        if sample is not None:
+                            usage.setdefault(process.name, []).append(
+                                (round(now - started, 2),) + sample)
                 if now - last_check >= 0.5:
                     last_check = now
                     stopped = {item['node'] for item in restarted}
@@ -295,7 +315,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                                       if not (args.faults and t.endswith('/pose'))},
              'diagnostics': recorder.diagnostics,
              'restarts': [{k: v for k, v in item.items() if k != 'wall'} for item in restarted],
-             'emergency_stops': args.stops, 'faults': args.faults}
+             'emergency_stops': args.stops, 'faults': args.faults,
+             'resources': {'columns': ['wall_s', 'rss_kb', 'cpu_s'], **usage}}
     if args.clock == 'lockstep':
         library = simulate_sampled(scenario, rate)
         extra['versus_library_sampled'] = compare(columns, library.columns)

@@ -465,3 +465,31 @@ class VirtualRobot:
         x_d, y_d, phi_d = self.pose(t)
         v, v_dot, v_ddot, w, w_dot = self.profile.evaluate(t)
         return ReferenceSample(x_d, y_d, phi_d, v, w, v_dot, v_ddot, w_dot)
+
+
+class NearestBranch:
+    """
+    The virtual robot with its yaw moved by whole turns to the branch nearest the robot's.
+
+    The law lives on R: started with ``phi(0) - phi_d(0) = 2 pi - 0.5`` it would unwind a whole
+    turn. Like the controller node, which sees both yaws wrapped, the simulators take the
+    reference on the branch nearest the robot's initial yaw, so that ``|phi_e(0)| <= pi``.
+
+    Parameters
+    ----------
+    robot : VirtualRobot
+        The virtual robot.
+    yaw : float
+        The robot's initial yaw [rad].
+
+    """
+
+    def __init__(self, robot, yaw):
+        self.robot = robot
+        turns = round((yaw - robot.pose(0.0)[2]) / (2.0 * math.pi))
+        self.offset = 2.0 * math.pi * turns
+
+    def sample(self, t):
+        """Return :meth:`VirtualRobot.sample` on the chosen branch."""
+        sample = self.robot.sample(t)
+        return sample._replace(phi_d=sample.phi_d + self.offset) if self.offset else sample

@@ -21,6 +21,7 @@ import numpy as np
 from ofc_robot.controller import control_law
 from ofc_robot.model import plant_derivative, plant_step
 from ofc_robot.observer import observer_derivative, observer_step, velocity_estimate
+from ofc_robot.reference import NearestBranch
 from ofc_robot.transform import q_entries
 from scipy.integrate import solve_ivp
 
@@ -270,10 +271,10 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     steps = int(round(duration * 1e9 / step_ns))
     model = scenario.make_model()
     observer = scenario.make_observer()
-    reference = scenario.make_reference()
     gains = scenario.controller_gains
     events = scenario.events
     plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds, events)
+    reference = NearestBranch(scenario.make_reference(), plant[2])
     x_hat = scenario.initial_estimate
     dt = ns_to_s(step_ns)
     rows = []
@@ -352,13 +353,13 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
     duration = scenario.duration if duration is None else duration
     model = scenario.make_model()
     observer = scenario.make_observer()
-    reference = scenario.make_reference()
     gains = scenario.controller_gains
-    params = (model, observer, gains, reference)
     count = int(round(duration / output_step))
     grid = np.arange(count + 1) * output_step
     plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds,
                                  scenario.events)
+    reference = NearestBranch(scenario.make_reference(), plant[2])
+    params = (model, observer, gains, reference)
     z = np.array(plant + scenario.initial_estimate)
     cuts = sorted({e.time for e in scenario.events if 0.0 < e.time < duration})
     bounds = [0.0] + cuts + [duration]

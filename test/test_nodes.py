@@ -1,6 +1,8 @@
 """In-process tests of each node: publish into one node, check what it publishes."""
 
 import math
+import re
+import sys
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
@@ -9,6 +11,7 @@ from ofc_nodes.common import (ConfigurationError, LATCHED_QOS, ns_to_stamp, quat
                               STREAM_QOS, yaw_to_quaternion)
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.observer import ObserverNode
+from ofc_nodes.processes import ManagedProcess, ros_environment
 from ofc_nodes.plant_simulator import PlantSimulator
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message
@@ -249,3 +252,23 @@ def test_wrong_type_stops_the_node_and_names_the_parameter(harness, tmp_path):
 def test_quaternion_round_trip(yaw):
     assert wire_yaw(yaw) == pytest.approx(math.remainder(yaw, 2 * math.pi), abs=1e-15) or \
         abs(abs(yaw) - math.pi) < 1e-6
+
+
+@pytest.mark.parametrize('text, expected', [
+    ('controller:\n  ros__parameters:\n    gains: {c1: [1.0,\n', 'bad.yaml'),
+    ('/**/controller:\n  ros__parameters:\n    gains:\n      c1: -2.0\n', 'gains.c1'),
+    ('/**/controller:\n  ros__parameters:\n    gains:\n      lambda1: 0.95\n', 'k\\* ='),
+    ('/**/controller:\n  ros__parameters:\n    gians:\n      c1: 2.0\n', 'gians.c1'),
+])
+def test_a_bad_configuration_stops_the_node_at_start_up_with_a_reason(tmp_path, ros_domain,
+                                                                       text, expected):
+    path = tmp_path / 'bad.yaml'
+    path.write_text(text)
+    process = ManagedProcess('controller', [sys.executable, '-m', 'ofc_nodes.controller',
+                                            '--ros-args', '--params-file', str(path)],
+                             env=ros_environment(ros_domain), log_dir=tmp_path, wall_limit=60)
+    process.start()
+    code = process.wait(50)
+    process.stop(timeout=5.0)
+    assert code == 2, process.log_text()
+    assert re.search(expected, process.log_text('stderr')), process.log_text()

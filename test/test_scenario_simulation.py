@@ -161,3 +161,15 @@ def test_ofc_sim_reports_bad_input(tmp_path, capsys):
     path.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'robot': {'b': 0.0}}}}))
     assert cli.main(['--scenario', str(path), '--out', str(tmp_path / 'o')]) == 2
     assert 'b must be > 0' in capsys.readouterr().err
+
+
+def test_reference_is_taken_on_the_branch_nearest_the_robot():
+    """Starting a whole turn away, the robot does not unwind that turn."""
+    near = paper_scenario(1).with_changes(duration=10.0)
+    far = near.with_changes(initial_pose=(-2.0, 2.0, 2 * math.pi - 0.5))
+    a, b = simulate_sampled(near, 100.0), simulate_sampled(far, 100.0)
+    assert np.abs(b.columns['phi_e']).max() < math.pi
+    assert b.columns['phi'].min() > math.pi
+    # Only the observer's start differs (Q is not 2 pi periodic), so the motions are close.
+    np.testing.assert_allclose(b.columns['phi_e'], a.columns['phi_e'], atol=0.05)
+    assert b.columns['err_norm'][-1] < 0.05

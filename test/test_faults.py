@@ -1,0 +1,124 @@
+"""
+Faults injected into the real multi-process loop (real time, 200 Hz).
+
+The loop must keep working, never publish an unsafe torque or a non-finite number, and say
+what went wrong.
+
+Every test runs ``ofc-loop --clock realtime`` with a fault, then reads its summary and bag.
+"""
+
+import math
+
+from ofc_nodes import bag_tools
+from ofc_nodes.processes import allocate_domain_id
+import pytest
+from test_loop import finish, start_loop
+
+RATE = '200'
+
+
+def run_faulty(tmp_path, request, duration, *options, wall_limit=150):
+    domain_id = allocate_domain_id(request.node.nodeid, 140, 232)
+    process, out = start_loop(tmp_path, 'run', domain_id, '--scenario', 'paper-1', '--clock',
+                              'realtime', '--rate', RATE, '--duration', str(duration),
+                              '--quiet', *options, wall_limit=wall_limit)
+    summary = finish(process, out, wall_limit)
+    assert summary['status'] == 'complete'
+    assert summary['non_finite_published'] == {}, 'a node published a non-finite number'
+    assert all(code == 0 for code in summary['node_exit_codes'].values()), summary
+    return summary, out
+
+
+def torques(out):
+    """Return ``(stamp [s], right, left)`` of every wheel_torque message in the bag."""
+    return bag_tools.torques(out / 'bag')
+
+
+def start_stamp(out):
+    """Return the stamp of the first pose the plant published [s]."""
+    return bag_tools.first_pose_stamp(out / 'bag')
+
+
+def rejected(summary, node):
+    """Return the rejection counts of a node's last diagnostics, by reason."""
+    status = summary['diagnostics'][f'/{node}']
+    return {k[len('rejected: '):]: int(v) for k, v in status.items()
+            if k.startswith('rejected: ')}
+
+
+def write_faults(tmp_path, text):
+    path = tmp_path / 'faults.yaml'
+    path.write_text('/**/fault_injector:\n  ros__parameters:\n' + text)
+    return path
+
+
+def test_pose_dropout_falls_to_zero_torque_and_resumes_without_a_spike(tmp_path, request):
+    faults = write_faults(tmp_path, '    dropout:\n      start: 4.0\n      duration: 1.0\n')
+    summary, out = run_faulty(tmp_path, request, 12, '--faults', str(faults))
+    t0 = start_stamp(out)
+    rows = [(t - t0, a, b) for t, a, b in torques(out)]
+    # Within the pose timeout (0.1 s) plus a watchdog period, zero torque goes out.
+    zeros = [t for t, a, b in rows if 4.0 < t < 5.0 and a == 0.0 and b == 0.0]
+    assert zeros and zeros[0] - 4.0 < 0.2, zeros[:3]
+    before = max(max(abs(a), abs(b)) for t, a, b in rows if 3.0 < t < 4.0)
+    after = max(max(abs(a), abs(b)) for t, a, b in rows if 5.0 < t < 5.6)
+    assert after <= max(before, 10.0), (before, after)  # faded back in, no spike
+    assert summary['final']['err_norm'] < 0.1
+    assert summary['err_norm_at']['10'] < 0.2 * summary['err_norm_at']['1']
+
+
+def test_bad_values_are_rejected_counted_and_never_published(tmp_path, request):
+    faults = write_faults(tmp_path, ''.join(
+        f'    {name}:\n      times: [{at}]\n' for name, at in
+        (('nan', 3.0), ('inf', 3.5), ('zero_quaternion', 4.0), ('jump', 4.5),
+         ('future', 5.0))))
+    summary, _ = run_faulty(tmp_path, request, 10, '--faults', str(faults))
+    for node in ('controller', 'observer'):
+        counts = rejected(summary, node)
+        assert counts.get('non-finite pose', 0) >= 2, counts
+        assert counts.get('pose jump', 0) >= 1, counts
+        assert counts.get('pose stamped in the future', 0) >= 1, counts
+        assert any('quaternion' in reason for reason in counts), counts
+    assert summary['final']['err_norm'] < 0.1
+
+
+def test_lost_jittered_and_duplicated_poses_still_converge(tmp_path, request):
+    faults = write_faults(tmp_path, '    drop_probability: 0.2\n    jitter_max: 0.003\n'
+                                    '    duplicate_probability: 0.05\n    seed: 7\n')
+    summary, _ = run_faulty(tmp_path, request, 12, '--faults', str(faults))
+    assert summary['final']['err_norm'] < 0.1
+    assert rejected(summary, 'controller').get('pose older than the last one', 0) >= 1
+
+
+def test_emergency_stop_forces_zero_torque_until_released(tmp_path, request):
+    summary, out = run_faulty(tmp_path, request, 12, '--estop', '4+2')
+    t0 = start_stamp(out)
+    rows = [(t - t0, a, b) for t, a, b in torques(out)]
+    during = [(a, b) for t, a, b in rows if 4.1 < t < 5.9]
+    assert during and all(a == 0.0 and b == 0.0 for a, b in during)
+    assert any(a != 0.0 for t, a, b in rows if t > 6.2)
+    assert summary['final']['err_norm'] < 0.1
+
+
+def test_torque_limit_is_honoured_by_every_torque(tmp_path, request):
+    # Below the start's 160 N m peak, above the 67 N m that 1 m/s needs against the damping.
+    limit = 90.0
+    summary, out = run_faulty(tmp_path, request, 20, '--set',
+                              f'controller.torque_limit={limit}', '--set',
+                              f'plant_simulator.torque_limit={limit}')
+    efforts = [abs(v) for _, a, b in torques(out) for v in (a, b)]
+    assert max(efforts) <= limit
+    assert max(efforts) == pytest.approx(limit)  # it did saturate
+    assert int(summary['diagnostics']['/controller']['saturated torques']) > 100
+    errors = summary['err_norm_at']
+    assert errors['1'] > errors['5'] > errors['10'] > errors['20']
+    assert summary['final']['err_norm'] < 0.1
+
+
+@pytest.mark.parametrize('node', ['observer', 'controller', 'reference'])
+def test_a_node_killed_and_restarted_mid_run_recovers(tmp_path, request, node):
+    summary, _ = run_faulty(tmp_path, request, 14, '--restart', f'{node}@4+1')
+    restart = summary['restarts'][0]
+    assert restart['node'] == node and 'restarted_at' in restart
+    assert summary['final']['err_norm'] < 0.15
+    assert all(math.isfinite(v) for v in summary['err_norm_at'].values())
