@@ -11,8 +11,8 @@ from ofc_nodes.common import (ConfigurationError, LATCHED_QOS, ns_to_stamp, quat
                               STREAM_QOS, yaw_to_quaternion)
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.observer import ObserverNode
-from ofc_nodes.processes import ManagedProcess, ros_environment
 from ofc_nodes.plant_simulator import PlantSimulator
+from ofc_nodes.processes import ManagedProcess, ros_environment
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message
 from ofc_robot.controller import control_law
@@ -260,8 +260,8 @@ def test_quaternion_round_trip(yaw):
     ('/**/controller:\n  ros__parameters:\n    gains:\n      lambda1: 0.95\n', 'k\\* ='),
     ('/**/controller:\n  ros__parameters:\n    gians:\n      c1: 2.0\n', 'gians.c1'),
 ])
-def test_a_bad_configuration_stops_the_node_at_start_up_with_a_reason(tmp_path, ros_domain,
-                                                                       text, expected):
+def test_a_bad_configuration_stops_the_node_at_start_up_with_a_reason(
+        tmp_path, ros_domain, text, expected):
     path = tmp_path / 'bad.yaml'
     path.write_text(text)
     process = ManagedProcess('controller', [sys.executable, '-m', 'ofc_nodes.controller',
