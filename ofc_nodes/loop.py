@@ -252,8 +252,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                         >= final_ns:
                     status = 'complete'
                     break
-                sim_s = 0.0 if last is None else (last - (0 if args.clock == 'lockstep'
-                                                          else first)) / 1e9
+                # Simulated time from the plant's poses: torques stop when a node is down.
+                sim_s = recorder.elapsed_s(args.clock == 'lockstep')
                 while stop_events and sim_s >= stop_events[0][0]:
                     stop_publisher.publish(Bool(data=stop_events.pop(0)[1]))
                 while restart_events and sim_s >= restart_events[0][1]:
@@ -263,9 +263,13 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                                       'wall': time.monotonic() + down})
                 for item in restarted:
                     if 'restarted_at' not in item and time.monotonic() >= item['wall']:
-                        # A restarted observer starts from the first pose it sees.
-                        extra = {'init_mode': 'first_pose'} if item['node'] == 'observer' \
-                            else {}
+                        # A restarted observer starts from the first pose it sees; a restarted
+                        # reference goes on with the same trajectory (the same t = 0).
+                        extra = {}
+                        if item['node'] == 'observer':
+                            extra = {'init_mode': 'first_pose'}
+                        elif item['node'] == 'reference' and recorder.reference.start_ns:
+                            extra = {'start_time': recorder.reference.start_ns / 1e9}
                         group.start(f'{item["node"]}-restarted', command(item['node'], extra))
                         item['restarted_at'] = sim_s
                 now = time.monotonic()

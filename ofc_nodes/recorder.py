@@ -96,6 +96,8 @@ class Recorder(Node):
         self.reference = ReferenceBuffer()
         self.latest_clock_ns = 0
         self.first_torque_ns = None
+        self.first_truth_ns = None
+        self.last_truth_ns = None
         self.last_torque_ns = None
         self.counts = {}
         self.non_finite = {}
@@ -141,6 +143,12 @@ class Recorder(Node):
 
         return callback
 
+    def elapsed_s(self, from_zero):
+        """Return the time of the newest true state, from 0 or from the first one [s]."""
+        if self.last_truth_ns is None:
+            return 0.0
+        return (self.last_truth_ns - (0 if from_zero else self.first_truth_ns)) / 1e9
+
     def close(self):
         """Finish the bag."""
         self.writer.close()
@@ -165,6 +173,9 @@ class Recorder(Node):
     def _keep_odometry(self, topic, message):
         stamp = stamp_to_ns(message.header.stamp)
         if topic.endswith(GROUND_TRUTH_TOPIC):
+            if self.first_truth_ns is None:
+                self.first_truth_ns = stamp
+            self.last_truth_ns = max(stamp, self.last_truth_ns or stamp)
             self.truth[stamp] = (message.pose.pose.position.x, message.pose.pose.position.y,
                                  quaternion_to_yaw(message.pose.pose.orientation),
                                  message.twist.twist.linear.x, message.twist.twist.angular.z)

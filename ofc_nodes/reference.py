@@ -55,8 +55,9 @@ def reference_specs():
                       'exactly)', 's', 0.0, 10.0),
         ParameterSpec('publish_period', 0.1, 'time between previews in real time', 's',
                       0.001, 60.0),
-        ParameterSpec('start_time', -1.0, 'clock time at which t = 0; negative: when the node '
-                      'starts (real time) or 0 (lockstep)', 's', -1.0, 1e10, read_only=True),
+        ParameterSpec('start_time', -1.0, 'clock time at which t = 0, to the millisecond; '
+                      'negative: when the node starts (real time) or 0 (lockstep)', 's', -1.0,
+                      1e10, read_only=True),
     ]
 
 
@@ -103,10 +104,13 @@ class ReferenceNode(Node):
             raise ConfigurationError(str(error)) from None
         on_parameter_change(self, build_config, self._apply_config)
         config = self.config
+        # t = 0 lies on whole milliseconds, so that it survives a trip through a double in
+        # seconds: a restarted node given the same start_time finds the same instant.
         if config.start_time >= 0.0:
-            self.start_ns = int(round(config.start_time * 1e9))
+            self.start_ns = int(round(config.start_time * 1e3)) * 1_000_000
         else:
-            self.start_ns = 0 if config.lockstep else self.get_clock().now().nanoseconds
+            self.start_ns = 0 if config.lockstep else \
+                self.get_clock().now().nanoseconds // 1_000_000 * 1_000_000
         self.sent_until_ns = None
         self.publisher = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC,
                                                LATCHED_QOS)
