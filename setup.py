@@ -19,7 +19,7 @@ setup(
             sorted(glob('config/*.yaml') + glob('config/*.xml'))),
     ],
     install_requires=['setuptools'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='ofc maintainers',
     maintainer_email='ofc@example.com',
     description='Output-feedback controller of Do, Jiang and Pan (2004) for a '
@@ -30,6 +30,8 @@ setup(
         'console_scripts': [
             'ofc-sim = ofc_robot.cli:main',
             'ofc-loop = ofc_nodes.loop:main',
+            'ofc-compose = ofc_nodes.compose:main',
+            'fault_injector = ofc_nodes.fault_injector:main',
             'plant_simulator = ofc_nodes.plant_simulator:main',
             'observer = ofc_nodes.observer:main',
             'controller = ofc_nodes.controller:main',

@@ -334,27 +334,52 @@ def spin_node(node_class, args=None):
         print(f'[{node_class.__name__}] configuration error: {error}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    kind = node.get_parameter('executor').value if node.has_parameter('executor') else 'single'
+    return spin_nodes([node], kind)
+
+
+def spin_nodes(nodes, kind):
+    """
+    Spin nodes in one executor until shutdown, then destroy them.
+
+    Parameters
+    ----------
+    nodes : list of rclpy.node.Node
+        The nodes.
+    kind : str
+        ``single`` (``SingleThreadedExecutor``) or ``events`` (``EventsExecutor``).
+
+    Returns
+    -------
+    int
+        The exit code, 0.
+
+    """
     try:
-        if node.has_parameter('executor') and node.get_parameter('executor').value == 'events':
+        if kind == 'events':
             from rclpy.experimental import EventsExecutor
 
             # EventsExecutor.spin() never returns on shutdown; spin_once() does.
             executor = EventsExecutor()
         else:
             executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         while rclpy.ok():
             try:
                 executor.spin_once(timeout_sec=0.1)
             except (KeyboardInterrupt, ExternalShutdownException):
                 raise
             except Exception:  # noqa: B902 one bad callback must not stop the robot's loop
-                node.get_logger().error(f'callback failed, node goes on:\n'
-                                        f'{traceback.format_exc()}')
+                if not rclpy.ok():
+                    break  # a callback that raced the shutdown
+                nodes[0].get_logger().error(f'callback failed, spinning on:\n'
+                                            f'{traceback.format_exc()}')
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        for node in nodes:
+            node.destroy_node()
         rclpy.try_shutdown()
     return 0
 

@@ -93,19 +93,42 @@ def node_command(node, params_file, overrides, namespace):
     return command
 
 
-def node_overrides(clock, rate, duration, executor='events'):
-    """Return the command-line parameters of each node for one run."""
+def node_overrides(clock, rate, duration, executor='events', recorded=True):
+    """
+    Return the command-line parameters of each node for one run.
+
+    Parameters
+    ----------
+    clock : str
+        ``lockstep`` or ``realtime``.
+    rate : float
+        Control rate [Hz].
+    duration : float
+        ``scenario.duration`` [s].
+    executor : str
+        ``events`` or ``single``.
+    recorded : bool
+        Whether a recorder (ofc-loop's) subscribes too: each node then waits for it as well.
+
+    Returns
+    -------
+    dict
+        Parameters by node name.
+
+    """
     shared = {'clock_mode': clock, 'rate_hz': float(rate), 'scenario.duration': float(duration),
               'executor': executor}
     lockstep = clock == 'lockstep'
     sim_time = {'use_sim_time': lockstep}
-    # Each node waits for the peers it must not lose a message to, the recorder included.
+    extra = 1 if recorded else 0
+    # Each node waits for the peers it must not lose a message to.
     return {
-        'plant_simulator': dict(shared, **{'expected_subscribers.pose': 3,
-                                           'expected_subscribers.ground_truth': 1}),
-        'observer': dict(shared, **sim_time, **{'expected_subscribers.state_estimate': 2,
-                                                'expected_subscribers.observer_state': 1}),
-        'controller': dict(shared, **sim_time, **{'expected_subscribers.wheel_torque': 3}),
+        'plant_simulator': dict(shared, **{'expected_subscribers.pose': 2 + extra,
+                                           'expected_subscribers.ground_truth': extra}),
+        'observer': dict(shared, **sim_time, **{'expected_subscribers.state_estimate': 1 + extra,
+                                                'expected_subscribers.observer_state': extra}),
+        'controller': dict(shared, **sim_time,
+                           **{'expected_subscribers.wheel_torque': 2 + extra}),
         'reference': dict(shared, **sim_time, **({} if lockstep else {
             'preview_step': 0.02, 'horizon': 0.3})),
         'fault_injector': {'executor': executor},
