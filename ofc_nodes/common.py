@@ -204,6 +204,42 @@ def declare(node, specs, args=None):
     return values
 
 
+def configure(node, specs, build, apply, args=None):
+    """
+    Declare a node's parameters, build its configuration, and validate later changes.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node.
+    specs : list of ParameterSpec
+        Its parameters.
+    build : callable
+        ``build(values) -> config``; raises ``ValueError`` naming the bad parameter.
+    apply : callable
+        ``apply(config)`` for an accepted change at run time.
+    args : list of str, optional
+        The node's command line, to name the parameter file in errors.
+
+    Returns
+    -------
+    object
+        The configuration.
+
+    Raises
+    ------
+    ConfigurationError
+        If a parameter is bad at start-up.
+
+    """
+    try:
+        config = build(declare(node, specs, args))
+    except ValueError as error:
+        raise ConfigurationError(str(error)) from None
+    on_parameter_change(node, build, apply)
+    return config
+
+
 def on_parameter_change(node, build, apply):
     """
     Validate every run-time change by building a new configuration first.

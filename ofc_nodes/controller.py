@@ -24,9 +24,9 @@ import sys
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (all_finite, CLOCK_MODES, ConfigurationError, declare, DEFAULT_JOINTS,
+from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, DEFAULT_JOINTS,
                               EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, guard_specs, LATCHED_QOS,
-                              NodeDiagnostics, ns_to_stamp, on_parameter_change, ParameterSpec,
+                              NodeDiagnostics, ns_to_stamp, ParameterSpec,
                               PeerGate, POSE_TOPIC, quaternion_to_yaw, REFERENCE_TOPIC,
                               require_choice, robot_parameters, robot_specs, shared_specs,
                               spin_node, stamp_to_ns, STOP_QOS, stream_qos, TORQUE_COMMAND_TOPIC,
@@ -171,11 +171,7 @@ class ControllerNode(Node):
 
     def __init__(self, args=None, **kwargs):
         super().__init__('controller', **kwargs)
-        try:
-            self.config = build_config(declare(self, controller_specs(), args))
-        except ValueError as error:
-            raise ConfigurationError(str(error)) from None
-        on_parameter_change(self, build_config, self._apply_config)
+        self.config = configure(self, controller_specs(), build_config, self._apply_config, args)
         self.qos = stream_qos(self.config.clock_mode)
         self.poses = {}
         self.estimates = {}

@@ -22,10 +22,10 @@ import sys
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (all_finite, CLOCK_MODES, ConfigurationError, declare,
+from ofc_nodes.common import (all_finite, CLOCK_MODES, configure,
                               DEFAULT_JOINTS, ESTIMATE_TOPIC, guard_specs, NodeDiagnostics,
                               OBSERVER_STATE_LABELS, OBSERVER_STATE_TOPIC,
-                              on_parameter_change, ParameterSpec, PeerGate, POSE_TOPIC,
+                              ParameterSpec, PeerGate, POSE_TOPIC,
                               quaternion_to_yaw, require_choice, robot_parameters,
                               robot_specs, shared_specs, spin_node, stamp_to_ns, stream_qos,
                               TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
@@ -118,11 +118,7 @@ class ObserverNode(Node):
 
     def __init__(self, args=None, **kwargs):
         super().__init__('observer', **kwargs)
-        try:
-            self.config = build_config(declare(self, observer_specs(), args))
-        except ValueError as error:
-            raise ConfigurationError(str(error)) from None
-        on_parameter_change(self, build_config, self._apply_config)
+        self.config = configure(self, observer_specs(), build_config, self._apply_config, args)
         self.qos = stream_qos(self.config.clock_mode)
         self.estimate = None
         self.last_pose = None  # (stamp_ns, eta with continuous yaw)

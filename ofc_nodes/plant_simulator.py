@@ -30,9 +30,9 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from ofc_nodes.common import (all_finite, CLOCK_MODES, ConfigurationError, declare, DEFAULT_JOINTS,
+from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, DEFAULT_JOINTS,
                               EMERGENCY_STOP_TOPIC, GROUND_TRUTH_TOPIC, NodeDiagnostics,
-                              ns_to_stamp, on_parameter_change, ParameterSpec, PeerGate,
+                              ns_to_stamp, ParameterSpec, PeerGate,
                               POSE_TOPIC, quaternion_to_yaw, require_choice, robot_parameters,
                               robot_specs, shared_specs, spin_node, stamp_to_ns, STOP_QOS,
                               stream_qos, TORQUE_COMMAND_TOPIC, torque_limit_spec,
@@ -222,11 +222,7 @@ class PlantSimulator(Node):
 
     def __init__(self, args=None, **kwargs):
         super().__init__('plant_simulator', **kwargs)
-        try:
-            self.config = build_config(declare(self, plant_specs(), args))
-        except ValueError as error:
-            raise ConfigurationError(str(error)) from None
-        on_parameter_change(self, build_config, self._apply_config)
+        self.config = configure(self, plant_specs(), build_config, self._apply_config, args)
         self.qos = stream_qos(self.config.clock_mode)
         config = self.config
         self.state = config.initial_state

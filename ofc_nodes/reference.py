@@ -16,8 +16,8 @@ symbolically).
 from dataclasses import dataclass
 import sys
 
-from ofc_nodes.common import (CLOCK_MODES, ConfigurationError, declare, LATCHED_QOS,
-                              on_parameter_change, ParameterSpec, REFERENCE_TOPIC,
+from ofc_nodes.common import (CLOCK_MODES, configure, LATCHED_QOS,
+                              ParameterSpec, REFERENCE_TOPIC,
                               require_choice, shared_specs, spin_node)
 from ofc_nodes.reference_message import to_message
 from ofc_robot.model import require_finite_vector, require_positive
@@ -98,11 +98,7 @@ class ReferenceNode(Node):
 
     def __init__(self, args=None, **kwargs):
         super().__init__('reference', **kwargs)
-        try:
-            self.config = build_config(declare(self, reference_specs(), args))
-        except ValueError as error:
-            raise ConfigurationError(str(error)) from None
-        on_parameter_change(self, build_config, self._apply_config)
+        self.config = configure(self, reference_specs(), build_config, self._apply_config, args)
         config = self.config
         # t = 0 lies on whole milliseconds, so that it survives a trip through a double in
         # seconds: a restarted node given the same start_time finds the same instant.
