@@ -105,6 +105,7 @@ def main(argv=None):
     """Run all cases and print the Markdown table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--soak', type=float, default=60.0, help='soak length [s]')
+    parser.add_argument('--only', nargs='*', default=None, help='run only these cases (keys)')
     parser.add_argument('--json', default=None)
     args = parser.parse_args(argv)
     lines = ['| fault | measured (real time, 200 Hz) | non-finite published | test |',
@@ -114,12 +115,17 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         workdir = Path(tmp)
         for title, key, duration, options, test in CASES:
+            if args.only is not None and key not in args.only:
+                continue
             summary, out = run(key, duration, options, workdir)
             non_finite = sum(summary['non_finite_published'].values())
             total_non_finite += non_finite
             text = figures(key, summary, out)
             report[key] = {'figures': text, 'non_finite': non_finite}
             lines.append(f'| {title} | {text} | {non_finite} | `{test}` |')
+        if args.only is not None and 'soak' not in args.only:
+            print('\n'.join(lines))
+            return 0
         summary, out = run('soak', args.soak, [], workdir, scenario='circle')
         growth = []
         for node, samples in summary['resources'].items():

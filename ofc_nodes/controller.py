@@ -307,9 +307,12 @@ class ControllerNode(Node):
             if reference is None:
                 if self.config.wait_for_reference:
                     return
-                self.get_logger().warn('no reference for the pose at '
-                                       f'{stamp / 1e9:.3f} s: skipped',
-                                       throttle_duration_sec=1.0)
+                # Real time: no reference for this pose (the reference node is late or
+                # down) is a dropout like a stale pose.
+                if self.last_stamp is not None:
+                    self.diagnostics.set_state('no reference for the newest pose: zero torque',
+                                               DiagnosticStatus.ERROR)
+                    self._publish_safe()
                 self._forget(stamp)
                 continue
             self._compute(stamp, *reference)

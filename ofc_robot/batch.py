@@ -25,7 +25,7 @@ import time
 import numpy as np
 from ofc_robot.model import require_finite_vector, RobotModel, RobotParameters, substep_count
 from ofc_robot.observer import OBSERVER_METHODS, OBSERVER_STATE_NAMES, PassiveObserver
-from ofc_robot.reference import ConstantTwist, log_cosh, TanhStop
+from ofc_robot.reference import ConstantTwist, log_cosh, NearestBranch, TanhStop
 from ofc_robot.scenario import POSE_FIELDS, Scenario
 from ofc_robot.simulation import (apply_initial_events, ns_to_s, period_ns, SimulationResult,
                                   TRAJECTORY_COLUMNS)
@@ -39,6 +39,7 @@ VECTORIZE_REFERENCES_FROM = 4
 NOISE_BLOCK = 256
 _LOG_2 = math.log(2.0)
 # Constants as 0-d arrays: numpy multiplies by them faster than by Python floats.
+_HALF = np.array(0.5)
 _ONE = np.array(1.0)
 _TWO = np.array(2.0)
 _THREE = np.array(3.0)
@@ -119,7 +120,8 @@ class BatchResult:
         Sample times [s], shape ``(n_steps + 1,)``, shared by every run.
     columns : dict of numpy.ndarray
         The recorded columns of ``TRAJECTORY_COLUMNS`` (``t`` excepted), each of shape
-        ``(n_runs, n_steps + 1)``; row ``i`` is run ``i``.
+        ``(n_runs, n_steps + 1)``; row ``i`` is run ``i``. They are transposed views of
+        time-major arrays: ``np.ascontiguousarray`` makes a row contiguous.
     wall_time : float
         Wall-clock time of the whole batch [s].
     failures : dict
@@ -184,14 +186,27 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
         computed.
     on_non_finite : str
         ``raise`` (the default): raise ``ValueError`` naming the run, the field and the time as
-        soon as a run's state or torque is not finite. ``flag``: let that run go on as NaN
-        (the others are not affected), report it in ``BatchResult.failures`` and set its
-        columns to NaN from that sample on.
+        soon as a run's plant state, measured pose, estimate or torque is not finite (NaN never
+        propagates silently). ``flag``: report the run in ``BatchResult.failures`` instead, set
+        its columns to NaN from that sample on, and let it go on with its non-finite state,
+        estimate or torque replaced by zeros (so that it costs no more than the others); the
+        other runs are not affected.
 
     Returns
     -------
     BatchResult
         One row per run, one column per control period.
+
+    Notes
+    -----
+    With a mismatched plant (``BatchRun.plant_robot``), ``v`` and ``w`` are the true body
+    velocities (the plant's ``r`` and ``b``), and ``obs_err_norm`` compares ``X_hat`` with
+    ``Q(phi) omega`` for the observer's model, the quantity that the observer estimates. Without
+    mismatch every column is the one of :func:`simulate_sampled`.
+
+    Every period costs about 1300 numpy operations whatever the number of runs, so the batch
+    pays from about ten runs on; 1000 runs of paper-1 at 200 Hz take about 25 s on one core
+    (``bench/batch_bench.py``).
 
     """
     runs = tuple(run if isinstance(run, BatchRun) else BatchRun(run) for run in runs)
@@ -278,7 +293,9 @@ class _ModelArrays:
         self.inv_r = _per_run([1.0 / m.params.r for m in models])
         self.neg_n12 = _per_run([-m.n12 for m in models])
         self.inv_det = _per_run([-1.0 / (m.n11 * m.delta) for m in models])
+        self.neg_inv_det = _per_run([1.0 / (m.n11 * m.delta) for m in models])
         self.det = _per_run([-m.n11 * m.delta for m in models])
+        self.neg_det = _per_run([m.n11 * m.delta for m in models])
 
     def subset(self, index):
         """Return the parameters of the runs ``index``."""
@@ -293,11 +310,12 @@ class _ReferenceBank:
     The virtual robots of a batch, sampled together.
 
     Runs whose profile spec and reference pose are equal share one virtual robot (a group).
-    ``sample(t)`` returns an array of shape ``(8, n)`` (or ``(8, 1)`` for a single group) in
-    the order of :class:`ReferenceSample` (eight 0-d arrays for a single group).
+    ``sample(t)`` returns eight rows in the order of :class:`ReferenceSample`, each of shape
+    ``(n,)`` (0-d for a single group). As :class:`NearestBranch` in simulate_sampled, the yaw
+    of each run is then moved by the whole turns that bring it nearest the run's initial yaw.
     """
 
-    def __init__(self, scenarios):
+    def __init__(self, scenarios, yaws):
         keys = {}
         self.group_of_run = []
         robots = []
@@ -330,6 +348,9 @@ class _ReferenceBank:
         self.looped = [(g, robots[g]) for g in range(len(robots)) if g not in vectorized]
         # One group: 0-d views of its column, which numpy broadcasts faster than (1,) arrays.
         self.views = tuple(self.values[i, 0:1].reshape(()) for i in range(8))
+        offsets = [NearestBranch(robots[g], yaw).offset
+                   for g, yaw in zip(self.group_of_run, yaws)]
+        self.offsets = np.array(offsets) if any(offsets) else None
 
     @staticmethod
     def _columns(robots, groups):
@@ -372,7 +393,11 @@ class _ReferenceBank:
             values[2, d['groups']] = phi
         for group, robot in self.looped:
             values[:, group] = robot.sample(t)
-        return self.views if self.single else values[:, self.group_of_run]
+        rows = self.views if self.single else values[:, self.group_of_run]
+        if self.offsets is None:
+            return rows
+        # NearestBranch adds the offset where it is not zero; x + 0.0 is x.
+        return rows[0], rows[1], rows[2] + self.offsets, *rows[3:]
 
     def _sample_tanh(self, t, d):
         """Fill the groups of :class:`TanhStop` profiles (its evaluate and pose, vectorized)."""
@@ -393,11 +418,9 @@ class _ReferenceBank:
         values[6, groups] = d['neg_2_speed'] * tanh * sech_sq
 
 
-class _EtaTerms:
-    """Everything of the observer (12) and the law that depends on the measured pose only."""
-
-    __slots__ = ('x', 'y', 'phi', 'cos_p', 'sin_p', 'i11', 'i12', 'i21', 'i22', 'q11', 'q12',
-                 'q21', 'q22', 'planar_x', 'planar_y', 'u_1', 'u_2', 's_1', 's_2')
+# Order of the pose-dependent terms returned by _BatchLoop._eta_terms.
+_ETA_TERMS = ('x', 'y', 'phi', 'cos_p', 'sin_p', 'i11', 'i12', 'i21', 'i22', 'q11', 'q12',
+              'q21', 'q22', 'planar_x', 'planar_y', 'u_1', 'u_2', 's_1', 's_2')
 
 
 class _BatchLoop:
@@ -424,23 +447,25 @@ class _BatchLoop:
             models.append(cache[key].model)
         plant_models = {}
         for run in runs:
-            plant_models.setdefault(run.plant, RobotModel(run.plant))
+            if run.plant not in plant_models:
+                plant_models[run.plant] = RobotModel(run.plant)
         self.model = _ModelArrays(models)
         self.plant_model = _ModelArrays([plant_models[run.plant] for run in runs])
-        self.mismatch = any(run.plant != run.scenario.robot for run in runs)
         self._set_gains(scenarios)
-        self.reference = _ReferenceBank(scenarios)
         self.plant = np.array([apply_initial_events(s.initial_pose + s.initial_wheel_speeds,
                                                     s.events) for s in scenarios]).T.copy()
+        self.reference = _ReferenceBank(scenarios, [float(yaw) for yaw in self.plant[2]])
         self.x_hat = np.array([s.initial_estimate for s in scenarios]).T.copy()
         self._set_events(scenarios)
         self._set_noise()
         self.record = record
         self.buffers = {name: np.empty((steps + 1, self.n)) for name in record}
-        self.plant_work = {}
-        self.observer_scratch = np.empty((14, self.n))
+        self.plant_stepper = _PlantStepper(self.plant_model, self.n, max_substep)
+        self.observer_rates = _observer_rates_function(self.model, self, np.empty((14, self.n)))
         self.observer_k = np.empty((4, 5, self.n))
+        self.observer_k_rows = tuple(tuple(k) for k in self.observer_k)
         self.observer_stage = np.empty((5, self.n))
+        self.observer_stage_rows = tuple(self.observer_stage)
 
     def _set_gains(self, scenarios):
         """Collect the observer and controller gains as per-run values."""
@@ -503,26 +528,25 @@ class _BatchLoop:
                 if block == 0:
                     self._draw_noise(min(NOISE_BLOCK, self.steps + 1 - k))
                 eta = self.plant[0:3] + self.noise[block]
-            terms = self._eta_terms(eta)
+            terms = self._eta_terms(eta[0], eta[1], eta[2])
             if k > 0:
                 self.x_hat = self._observer_step(self.x_hat, previous, terms, tau, dt)
             ref = self.reference.sample(t)
             output = self._control(t, terms, ref)
             tau = output['tau']
-            self._check(k, t, tau, eta)
-            self._record(k, terms, ref, output)
+            self._check_torque(k, t, tau, eta)
+            self._record(k, ref, output)
             previous = terms
             if k < self.steps:
                 self.plant = self._advance_plant(self.plant, tau, k)
+                self._check_plant(k + 1, ns_to_s((k + 1) * step_ns))
 
-    def _eta_terms(self, eta):
-        """Compute the pose-dependent terms of (12) and (16) for a measured pose."""
+    def _eta_terms(self, x, y, phi):
+        """Return the pose-dependent terms of (12) and (16), in the order of _ETA_TERMS."""
         m = self.model
-        e = _EtaTerms()
-        e.x, e.y, e.phi = eta[0], eta[1], eta[2]
-        e.cos_p = np.cos(e.phi)
-        e.sin_p = np.sin(e.phi)
-        angle = m.q_rate * e.phi
+        cos_p = np.cos(phi)
+        sin_p = np.sin(phi)
+        angle = m.q_rate * phi
         cos_a = np.cos(angle)
         sin_a = np.sin(angle)
         # q_entries, then q_inverse_entries, then _q_from_inverse, as the scalar code.
@@ -530,101 +554,70 @@ class _BatchLoop:
         q12 = m.delta * sin_a - m.n12 * cos_a
         q21 = m.n11 * sin_a
         q22 = m.neg_n12 * sin_a - m.delta * cos_a
-        e.i11 = q22 * m.inv_det
-        e.i12 = -q12 * m.inv_det
-        e.i21 = -q21 * m.inv_det
-        e.i22 = q11 * m.inv_det
-        e.q11 = e.i22 * m.det
-        e.q12 = -e.i12 * m.det
-        e.q21 = -e.i21 * m.det
-        e.q22 = e.i11 * m.det
-        e.planar_x = e.cos_p * self.p01_0
-        e.planar_y = e.sin_p * self.p01_1
-        half_r = m.half_r
-        e.u_1 = half_r * (e.i11 + e.i21)
-        e.u_2 = half_r * (e.i12 + e.i22)
-        e.s_1 = half_r * (e.i11 - e.i21) / m.b
-        e.s_2 = half_r * (e.i12 - e.i22) / m.b
-        return e
-
-    def _mid_terms(self, prev, now):
-        """Return the terms at the midpoint pose of rk4-foh."""
-        eta = [0.5 * (prev.x + now.x), 0.5 * (prev.y + now.y), 0.5 * (prev.phi + now.phi)]
-        return self._eta_terms(eta)
-
-    def _observer_rates(self, s, e, tau, out):
-        """Vectorized observer_derivative into ``out``, with the pose terms precomputed."""
-        m = self.model
-        mul, add, sub = np.multiply, np.add, np.subtract
-        o_1, o_2, v_hat, w_hat, e_x, e_y, e_phi, f_1, f_2, g_1, g_2, planar, heading, w = \
-            self.observer_scratch
-        mul(e.i11, s[3], out=o_1)
-        add(o_1, mul(e.i12, s[4], out=w), out=o_1)
-        mul(e.i21, s[3], out=o_2)
-        add(o_2, mul(e.i22, s[4], out=w), out=o_2)
-        mul(m.half_r, add(o_1, o_2, out=v_hat), out=v_hat)
-        np.divide(mul(m.half_r, sub(o_1, o_2, out=w_hat), out=w_hat), m.b, out=w_hat)
-        sub(e.x, s[0], out=e_x)
-        sub(e.y, s[1], out=e_y)
-        sub(e.phi, s[2], out=e_phi)
-        sub(tau[0], mul(m.d11, o_1, out=f_1), out=f_1)
-        sub(tau[1], mul(m.d22, o_2, out=f_2), out=f_2)
-        add(mul(m.n11, f_1, out=g_1), mul(m.n12, f_2, out=w), out=g_1)
-        add(mul(m.n12, f_1, out=g_2), mul(m.n11, f_2, out=w), out=g_2)
-        add(mul(e.planar_x, e_x, out=planar), mul(e.planar_y, e_y, out=w), out=planar)
-        mul(self.p01_2, e_phi, out=heading)
-        add(mul(e.cos_p, v_hat, out=out[0]), mul(self.k01_0, e_x, out=w), out=out[0])
-        add(mul(e.sin_p, v_hat, out=out[1]), mul(self.k01_1, e_y, out=w), out=out[1])
-        add(w_hat, mul(self.k01_2, e_phi, out=out[2]), out=out[2])
-        # f_1 and f_2 are free again: q11 g_1 + q12 g_2 + (u_1 planar + s_1 heading) / p02_0.
-        add(mul(e.q11, g_1, out=out[3]), mul(e.q12, g_2, out=w), out=out[3])
-        add(mul(e.u_1, planar, out=w), mul(e.s_1, heading, out=f_1), out=w)
-        add(out[3], np.divide(w, self.p02_0, out=w), out=out[3])
-        add(mul(e.q21, g_1, out=out[4]), mul(e.q22, g_2, out=w), out=out[4])
-        add(mul(e.u_2, planar, out=w), mul(e.s_2, heading, out=f_2), out=w)
-        add(out[4], np.divide(w, self.p02_1, out=w), out=out[4])
-        return out
+        # (-a) b = a (-b) exactly: the negations are folded into the constants.
+        i11 = q22 * m.inv_det
+        i12 = q12 * m.neg_inv_det
+        i21 = q21 * m.neg_inv_det
+        i22 = q11 * m.inv_det
+        half_r, b = m.half_r, m.b
+        return (x, y, phi, cos_p, sin_p, i11, i12, i21, i22,
+                i22 * m.det, i12 * m.neg_det, i21 * m.neg_det, i11 * m.det,
+                cos_p * self.p01_0, sin_p * self.p01_1,
+                half_r * (i11 + i21), half_r * (i12 + i22),
+                half_r * (i11 - i21) / b, half_r * (i12 - i22) / b)
 
     def _observer_step(self, s, prev, now, tau, dt):
         """Vectorized observer_step for the batch's method; return a new state array."""
-        f = self._observer_rates
+        f = self.observer_rates
         k1, k2, k3, k4 = self.observer_k
-        stage = self.observer_stage
+        r1, r2, r3, r4 = self.observer_k_rows
+        stage, stage_rows = self.observer_stage, self.observer_stage_rows
+        tau_1, tau_2 = tau
         mul, add = np.multiply, np.add
         h = np.array(dt)
         if self.method == 'euler':
-            return add(s, mul(h, f(s, prev, tau, k1), out=stage))
+            f(tuple(s), prev, tau_1, tau_2, r1)
+            return add(s, mul(h, k1, out=stage))
         if self.method == 'rk4-zoh':
             mid = end = prev
         else:
-            mid = self._mid_terms(prev, now)
+            half = _HALF
+            mid = self._eta_terms(half * (prev[0] + now[0]), half * (prev[1] + now[1]),
+                                  half * (prev[2] + now[2]))
             end = now
         half_h = np.array(0.5 * dt)
-        f(s, prev, tau, k1)
-        f(add(s, mul(half_h, k1, out=stage), out=stage), mid, tau, k2)
-        f(add(s, mul(half_h, k2, out=stage), out=stage), mid, tau, k3)
-        f(add(s, mul(h, k3, out=stage), out=stage), end, tau, k4)
+        f(tuple(s), prev, tau_1, tau_2, r1)
+        add(s, mul(half_h, k1, out=stage), out=stage)
+        f(stage_rows, mid, tau_1, tau_2, r2)
+        add(s, mul(half_h, k2, out=stage), out=stage)
+        f(stage_rows, mid, tau_1, tau_2, r3)
+        add(s, mul(h, k3, out=stage), out=stage)
+        f(stage_rows, end, tau_1, tau_2, r4)
         return add(s, _rk4_increment(k1, k2, k3, k4, np.array(dt / 6.0), stage))
 
     def _control(self, t, e, ref):
         """Vectorized velocity_estimate and _control_law; return the signals as a dict."""
         m = self.model
-        x1, x2 = self.x_hat[3], self.x_hat[4]
-        omega_1 = e.i11 * x1 + e.i12 * x2
-        omega_2 = e.i21 * x1 + e.i22 * x2
-        v_hat = m.half_r * (omega_1 + omega_2)
-        w_hat = m.half_r * (omega_1 - omega_2) / m.b
+        x, y, phi, cos_p, sin_p, i11, i12, i21, i22 = e[:9]
+        big_x_1, big_x_2 = self.x_hat[3], self.x_hat[4]
+        omega_1 = i11 * big_x_1 + i12 * big_x_2
+        omega_2 = i21 * big_x_1 + i22 * big_x_2
+        half_r = m.half_r
+        v_hat = half_r * (omega_1 + omega_2)
+        w_hat = half_r * (omega_1 - omega_2) / m.b
         x_d, y_d, phi_d, v_d, w_d, v_d_dot, v_d_ddot, w_d_dot = ref
         # tracking_errors
-        dx = e.x - x_d
-        dy = e.y - y_d
-        x_e = e.cos_p * dx + e.sin_p * dy
-        y_e = -e.sin_p * dx + e.cos_p * dy
-        phi_e = e.phi - phi_d
+        dx = x - x_d
+        dy = y - y_d
+        x_e = cos_p * dx + sin_p * dy
+        y_e = -sin_p * dx + cos_p * dy
+        phi_e = phi - phi_d
         cos_e = np.cos(phi_e)
         sin_e = np.sin(phi_e)
-        dx_e = v_hat - v_d * cos_e + y_e * w_hat
-        dy_e = v_d * sin_e - x_e * w_hat
+        v_d_cos_e = v_d * cos_e
+        v_d_sin_e = v_d * sin_e
+        dx_e = v_hat - v_d_cos_e + y_e * w_hat
+        dy_e = v_d_sin_e - x_e * w_hat
         dphi_e = w_hat - w_d
         # alpha_v_and_rate
         c1 = self.c1
@@ -633,10 +626,11 @@ class _BatchLoop:
         w1_sq = _ONE + x2 + y2
         w1 = np.sqrt(w1_sq)
         # (x dx + y dy) / w1 here and 0.5 (2 (x dx + y dy)) / w1 in alpha_w round the same.
-        dw1 = (x_e * dx_e + y_e * dy_e) / w1
-        alpha_v = self.neg_c1 * x_e / w1 + v_d * cos_e
+        radial = x_e * dx_e + y_e * dy_e
+        dw1 = radial / w1
+        alpha_v = self.neg_c1 * x_e / w1 + v_d_cos_e
         rate_v = (self.neg_c1 * dx_e / w1 + c1 * x_e * dw1 / (w1 * w1) + v_d_dot * cos_e
-                  - v_d * sin_e * dphi_e)
+                  - v_d_sin_e * dphi_e)
         # alpha_w_and_rate with direction (dx_e, dy_e, dphi_e, v_d_dot, v_d_ddot, w_d_dot, 1)
         lam_t = self.lambda3 * t
         cos_l = np.cos(lam_t)
@@ -646,7 +640,7 @@ class _BatchLoop:
         dk = np.asarray(self.lambda1 * v_d_dot - self.l2_l3 * sin_l)
         k_dot = dk
         dk_dot = np.asarray(self.lambda1 * v_d_ddot - self.l2_l3_l3 * cos_l)
-        dw1_sq = _TWO * (x_e * dx_e + y_e * dy_e)
+        dw1_sq = _TWO * radial
         one_k2 = np.asarray(_ONE - k * k)
         w2 = np.sqrt(_ONE + x2 + one_k2 * y2)
         dw2 = (x_e * dx_e + one_k2 * y_e * dy_e - k * dk * y2) / w2
@@ -664,16 +658,19 @@ class _BatchLoop:
         df_2 = (c1 * (dk * x2 * y_e + _TWO * k * x_e * dx_e * y_e + k * x2 * dy_e) / w1_cube
                 - _THREE * f_2 * dw1 / w1)
         one_x2 = _ONE + x2
-        f_3 = k * v_d * one_x2 * sin_e / w1_sq
+        k_v_d_one_x2 = k * v_d * one_x2
+        f_3 = k_v_d_one_x2 * sin_e / w1_sq
         df_3 = ((dk * v_d * one_x2 * sin_e + k * v_d_dot * one_x2 * sin_e
-                 + _TWO * k * v_d * x_e * dx_e * sin_e + k * v_d * one_x2 * cos_e * dphi_e)
+                 + _TWO * k * v_d * x_e * dx_e * sin_e + k_v_d_one_x2 * cos_e * dphi_e)
                 / w1_sq - f_3 * dw1_sq / w1_sq)
         f = f_1 + f_2 + f_3
         df = df_1 + df_2 + df_3
-        denominator = _ONE - k * x_e / w2
-        d_denominator = -(dk * x_e + k * dx_e) / w2 + k * x_e * dw2 / (w2 * w2)
+        k_x_e = k * x_e
+        w2_sq = w2 * w2
+        denominator = _ONE - k_x_e / w2
+        d_denominator = -(dk * x_e + k * dx_e) / w2 + k_x_e * dw2 / w2_sq
         numerator = -damping + w_d - f / w2
-        d_numerator = -d_damping + w_d_dot - df / w2 + f * dw2 / (w2 * w2)
+        d_numerator = -d_damping + w_d_dot - df / w2 + f * dw2 / w2_sq
         alpha_w = numerator / denominator
         rate_w = (d_numerator - alpha_w * d_denominator) / denominator
         # _control_law
@@ -681,71 +678,43 @@ class _BatchLoop:
         wbar = w_hat - alpha_w
         speed_sq = v_hat * v_hat + w_hat * w_hat
         tau_vc = (self.neg_c3 * vbar + rate_v - self.delta_v * speed_sq * vbar
-                  + k * x_e * y_e * phibar / (w2 * w1 * w1))
+                  + k_x_e * y_e * phibar / (w2 * w1 * w1))
         tau_wc = (self.neg_c4 * wbar + rate_w - denominator * phibar
                   - self.delta_w * speed_sq * wbar)
         # torque_from_inputs
         inv_r = m.inv_r
         b = m.b
-        o_1 = (v_hat + b * w_hat) * inv_r
-        o_2 = (v_hat - b * w_hat) * inv_r
-        a_1 = (tau_vc + b * tau_wc) * inv_r
-        a_2 = (tau_vc - b * tau_wc) * inv_r
+        b_w_hat = b * w_hat
+        b_tau_wc = b * tau_wc
+        o_1 = (v_hat + b_w_hat) * inv_r
+        o_2 = (v_hat - b_w_hat) * inv_r
+        a_1 = (tau_vc + b_tau_wc) * inv_r
+        a_2 = (tau_vc - b_tau_wc) * inv_r
         scale = m.c * w_hat
         b_1 = a_1 - scale * (m.n12 * o_1 - m.n11 * o_2)
         b_2 = a_2 - scale * (m.n11 * o_1 - m.n12 * o_2)
         tau = np.empty((2, self.n))
-        tau[0] = m.m11 * b_1 + m.m12 * b_2 + m.d11 * o_1
-        tau[1] = m.m12 * b_1 + m.m11 * b_2 + m.d22 * o_2
+        np.add(m.m11 * b_1 + m.m12 * b_2, m.d11 * o_1, out=tau[0])
+        np.add(m.m12 * b_1 + m.m11 * b_2, m.d22 * o_2, out=tau[1])
         return {'tau': tau, 'v_hat': v_hat, 'w_hat': w_hat, 'x_e': x_e, 'y_e': y_e,
                 'phi_e': phi_e, 'phibar_e': phibar, 'vbar': vbar, 'wbar': wbar, 'k': k}
-
-    def _plant_step(self, state, tau, dt, pm):
-        """Vectorized plant_step: RK4 substeps of (1) under a held torque; a new array."""
-        count = substep_count(dt, self.max_substep)
-        h = dt / count
-        half_h, full_h, sixth_h = np.array(0.5 * h), np.array(h), np.array(h / 6.0)
-        work = self._plant_work(state.shape[1])
-        k1, k2, k3, k4 = work['k']
-        stage, rest, tmp = work['stage'], work['rest'], work['tmp']
-        tau_1, tau_2 = tau[0], tau[1]
-        mul, add = np.multiply, np.add
-        s = state.copy()
-        for _ in range(count):
-            _plant_rates(pm, s[2], s[3], s[4], tau_1, tau_2, k1, tmp)
-            add(s[2:5], mul(half_h, k1[2:5], out=stage), out=stage)
-            _plant_rates(pm, stage[0], stage[1], stage[2], tau_1, tau_2, k2, tmp)
-            add(s[2:5], mul(half_h, k2[2:5], out=stage), out=stage)
-            _plant_rates(pm, stage[0], stage[1], stage[2], tau_1, tau_2, k3, tmp)
-            add(s[2:5], mul(full_h, k3[2:5], out=stage), out=stage)
-            _plant_rates(pm, stage[0], stage[1], stage[2], tau_1, tau_2, k4, tmp)
-            add(s, _rk4_increment(k1, k2, k3, k4, sixth_h, rest), out=s)
-        return s
-
-    def _plant_work(self, size):
-        """Return scratch arrays for the plant step of ``size`` runs."""
-        if size not in self.plant_work:
-            self.plant_work[size] = {'k': np.empty((4, 5, size)),
-                                     'stage': np.empty((3, size)),
-                                     'rest': np.empty((5, size)),
-                                     'tmp': np.empty((6, size))}
-        return self.plant_work[size]
 
     def _advance_plant(self, state, tau, k):
         """Vectorized advance_plant from sample ``k`` to ``k + 1``, with the events."""
         start = k * self.step_ns
         end = start + self.step_ns
-        result = self._plant_step(state, tau, ns_to_s(self.step_ns), self.plant_model)
+        result = self.plant_stepper.step(state, tau, ns_to_s(self.step_ns))
         for times, members in self.events.get(k, {}).items():
             index = np.array([run_index for run_index, _ in members])
             sub = state[:, index]
             sub_tau = tau[:, index]
-            pm = self.plant_model.subset(index)
+            stepper = _PlantStepper(self.plant_model.subset(index), len(index),
+                                    self.max_substep)
             position = start
             for j, event_ns in enumerate(times):
                 # Two events at the same time: no zero-length step between them.
                 if event_ns > position:
-                    sub = self._plant_step(sub, sub_tau, ns_to_s(event_ns - position), pm)
+                    sub = stepper.step(sub, sub_tau, ns_to_s(event_ns - position))
                 for row, (_, events) in enumerate(members):
                     event = events[j]
                     column = POSE_FIELDS.index(event.field)
@@ -755,73 +724,83 @@ class _BatchLoop:
                         sub[column, row] = sub[column, row] + event.value
                 position = event_ns
             if position < end:
-                sub = self._plant_step(sub, sub_tau, ns_to_s(end - position), pm)
+                sub = stepper.step(sub, sub_tau, ns_to_s(end - position))
             result[:, index] = sub
         return result
 
     # -- checks and logging --------------------------------------------------------------
-    def _check(self, k, t, tau, eta):
-        """Raise or flag the runs whose torque (hence state or estimate) is not finite."""
+    def _check_torque(self, k, t, tau, eta):
+        """Raise or flag the runs whose torque (so estimate or measurement) is not finite."""
         finite = np.isfinite(tau[0] + tau[1])
         if finite.all():
             return
-        for index in np.flatnonzero(~finite):
+        bad = np.flatnonzero(~finite)
+        named = ([(f'measured {n}', eta[i]) for i, n in enumerate(POSE_FIELDS)]
+                 + [(f'observer state {n}', self.x_hat[i])
+                    for i, n in enumerate(OBSERVER_STATE_NAMES)]
+                 + [('torque tau_1', tau[0]), ('torque tau_2', tau[1])])
+        self._fail(bad, k, t, named, 'tau_1 + tau_2 overflows')
+        # A flagged run goes on from zero estimate and torque, so that it stays cheap.
+        self.x_hat[:, bad] = 0.0
+        tau[:, bad] = 0.0
+
+    def _check_plant(self, k, t):
+        """Raise or flag the runs whose plant state is not finite at sample ``k``."""
+        finite = np.isfinite(self.plant)
+        if finite.all():
+            return
+        bad = np.flatnonzero(~finite.all(axis=0))
+        named = [(f'plant state {n}', self.plant[i]) for i, n in enumerate(PLANT_COLUMNS)]
+        self._fail(bad, k, t, named, 'non-finite')
+        self.plant[:, bad] = 0.0
+
+    def _fail(self, bad, k, t, named, fallback):
+        """Raise for the first run of ``bad``, or flag those that were not flagged yet."""
+        for index in bad:
             index = int(index)
             if index in self.failures:
                 continue
-            message = self._diagnose(index, t, tau, eta)
+            name = self.runs[index].scenario.name
+            message = f'run {index} ({name}): {fallback} at t={t!r} s'
+            for what, values in named:
+                value = float(values[index])
+                if not math.isfinite(value):
+                    message = (f'run {index} ({name}): {what} is not finite ({value!r}) at '
+                               f't={t!r} s')
+                    break
             if self.strict:
                 raise ValueError(message)
             self.failures[index] = message
             self.first_bad[index] = k
 
-    def _diagnose(self, index, t, tau, eta):
-        """Name the first non-finite quantity of run ``index`` at ``t``."""
-        named = ([(f'plant state {n}', self.plant[i]) for i, n in enumerate(PLANT_COLUMNS)]
-                 + [(f'measured {n}', eta[i]) for i, n in enumerate(POSE_FIELDS)]
-                 + [(f'observer state {n}', self.x_hat[i])
-                    for i, n in enumerate(OBSERVER_STATE_NAMES)]
-                 + [('torque tau_1', tau[0]), ('torque tau_2', tau[1])])
-        name = self.runs[index].scenario.name
-        for what, values in named:
-            value = float(values[index])
-            if not math.isfinite(value):
-                return f'run {index} ({name}): {what} is not finite ({value!r}) at t={t!r} s'
-        return f'run {index} ({name}): tau_1 + tau_2 overflows at t={t!r} s'
-
-    def _record(self, k, e, ref, output):
+    def _record(self, k, ref, output):
         """Store row ``k`` of the recorded columns, computing only what they need."""
-        if not self.record:
+        wanted = self.record
+        if not wanted:
             return
-        plant = self.plant
-        x, y, phi, omega_1, omega_2 = plant
+        x, y, phi, omega_1, omega_2 = plant = self.plant
         values = dict(zip(PLANT_COLUMNS, plant))
-        values.update(zip(('x_hat', 'y_hat', 'phi_hat', 'X_hat_1', 'X_hat_2'), self.x_hat))
+        values.update(zip(OBSERVER_STATE_NAMES, self.x_hat))
+        values.update(output)
         values.update({'x_d': ref[0], 'y_d': ref[1], 'phi_d': ref[2],
                        'tau_1': output['tau'][0], 'tau_2': output['tau'][1]})
-        for name in ('v_hat', 'w_hat', 'phibar_e', 'vbar', 'wbar', 'k'):
-            values[name] = output[name]
-        wanted = self.record
-        buffers = self.buffers
-        if {'x_e', 'y_e', 'phi_e', 'err_norm'} & set(wanted):
-            if self.noise is None:
-                # The measured pose is the true one: the law's errors are those of the log.
-                x_e, y_e, phi_e = output['x_e'], output['y_e'], output['phi_e']
-            else:
-                cos_p, sin_p = np.cos(phi), np.sin(phi)
-                dx, dy = x - ref[0], y - ref[1]
-                x_e = cos_p * dx + sin_p * dy
-                y_e = -sin_p * dx + cos_p * dy
-                phi_e = phi - ref[2]
-            values.update({'x_e': x_e, 'y_e': y_e, 'phi_e': phi_e})
-            if 'err_norm' in wanted:
-                values['err_norm'] = np.sqrt(x_e * x_e + y_e * y_e + phi_e * phi_e)
+        if self.noise is not None and not {'x_e', 'y_e', 'phi_e', 'err_norm'}.isdisjoint(wanted):
+            # trajectory_row's errors are those of the true pose, not of the measured one.
+            cos_p, sin_p = np.cos(phi), np.sin(phi)
+            dx, dy = x - ref[0], y - ref[1]
+            values['x_e'] = cos_p * dx + sin_p * dy
+            values['y_e'] = -sin_p * dx + cos_p * dy
+            values['phi_e'] = phi - ref[2]
+        if 'err_norm' in wanted:
+            x_e, y_e, phi_e = values['x_e'], values['y_e'], values['phi_e']
+            values['err_norm'] = np.sqrt(x_e * x_e + y_e * y_e + phi_e * phi_e)
         if 'obs_err_norm' in wanted:
             values['obs_err_norm'] = self._observation_error(x, y, phi, omega_1, omega_2)
         if 'v' in wanted or 'w' in wanted:
             pm = self.plant_model
             values['v'] = pm.half_r * (omega_1 + omega_2)
             values['w'] = pm.half_r * (omega_1 - omega_2) / pm.b
+        buffers = self.buffers
         for name in wanted:
             buffers[name][k] = values[name]
 
@@ -841,6 +820,58 @@ class _BatchLoop:
                        + (big_x_1 - h[3]) ** 2 + (big_x_2 - h[4]) ** 2)
 
 
+class _PlantStepper:
+    """
+    Vectorized plant_step for a fixed set of runs, with its own scratch arrays.
+
+    The state is written alternately into two arrays, so that the views of the state of the
+    previous sample (the previous measured pose) stay valid for one more step.
+    """
+
+    def __init__(self, pm, size, max_substep):
+        self.max_substep = max_substep
+        self.k = np.empty((4, 5, size))
+        self.k_rows = tuple(tuple(k) for k in self.k)
+        self.k_tails = tuple(k[2:5] for k in self.k)
+        self.stage = np.empty((3, size))
+        self.stage_rows = tuple(self.stage)
+        self.rest = np.empty((5, size))
+        self.states = (np.empty((5, size)), np.empty((5, size)))
+        self.state_rows = tuple((tuple(s), s[2:5]) for s in self.states)
+        self.flip = 0
+        self.constants = {}
+        self.rates = _plant_rates_function(pm, np.empty((6, size)))
+
+    def step(self, state, tau, dt):
+        """Return the state after ``dt`` under the held torque ``tau`` (RK4 substeps)."""
+        if dt not in self.constants:
+            count = substep_count(dt, self.max_substep)
+            h = dt / count
+            self.constants[dt] = (count, np.array(0.5 * h), np.array(h), np.array(h / 6.0))
+        count, half_h, full_h, sixth_h = self.constants[dt]
+        s = self.states[self.flip]
+        (_, _, phi, omega_1, omega_2), tail = self.state_rows[self.flip]
+        self.flip = 1 - self.flip
+        np.copyto(s, state)
+        k1, k2, k3, k4 = self.k
+        r1, r2, r3, r4 = self.k_rows
+        t1, t2, t3, _ = self.k_tails
+        stage, rest, rates = self.stage, self.rest, self.rates
+        stage_phi, stage_1, stage_2 = self.stage_rows
+        tau_1, tau_2 = tau
+        mul, add = np.multiply, np.add
+        for _ in range(count):
+            rates(phi, omega_1, omega_2, tau_1, tau_2, r1)
+            add(tail, mul(half_h, t1, out=stage), out=stage)
+            rates(stage_phi, stage_1, stage_2, tau_1, tau_2, r2)
+            add(tail, mul(half_h, t2, out=stage), out=stage)
+            rates(stage_phi, stage_1, stage_2, tau_1, tau_2, r3)
+            add(tail, mul(full_h, t3, out=stage), out=stage)
+            rates(stage_phi, stage_1, stage_2, tau_1, tau_2, r4)
+            add(s, _rk4_increment(k1, k2, k3, k4, sixth_h, rest), out=s)
+        return s
+
+
 def _rk4_increment(k1, k2, k3, k4, sixth_h, out):
     """Return ``h / 6 (k1 + 2 k2 + 2 k3 + k4)`` in ``out``, summed in the scalar code's order."""
     mul, add = np.multiply, np.add
@@ -850,20 +881,72 @@ def _rk4_increment(k1, k2, k3, k4, sixth_h, out):
     return mul(sixth_h, out, out=out)
 
 
-def _plant_rates(pm, phi, omega_1, omega_2, tau_1, tau_2, out, tmp):
-    """Vectorized plant_derivative into ``out`` (5, m); ``tmp`` is scratch of shape (6, m)."""
-    mul, add, sub = np.multiply, np.add, np.subtract
-    v, diff, coriolis, f_1, f_2, w = tmp
-    mul(pm.half_r, add(omega_1, omega_2, out=v), out=v)
-    np.divide(mul(pm.half_r, sub(omega_1, omega_2, out=diff), out=diff), pm.b, out=out[2])
-    mul(pm.c, out[2], out=coriolis)
-    # M omega_dot = tau - C omega - D omega, as plant_derivative.
-    sub(sub(tau_1, mul(coriolis, omega_2, out=f_1), out=f_1), mul(pm.d11, omega_1, out=w),
-        out=f_1)
-    sub(add(tau_2, mul(coriolis, omega_1, out=f_2), out=f_2), mul(pm.d22, omega_2, out=w),
-        out=f_2)
-    add(mul(pm.n11, f_1, out=w), mul(pm.n12, f_2, out=out[3]), out=out[3])
-    add(mul(pm.n12, f_1, out=w), mul(pm.n11, f_2, out=out[4]), out=out[4])
-    mul(np.cos(phi, out=w), v, out=out[0])
-    mul(np.sin(phi, out=w), v, out=out[1])
-    return out
+def _plant_rates_function(pm, scratch):
+    """
+    Return the vectorized plant_derivative of some runs, writing into row views.
+
+    The parameters and the scratch rows are bound once: the function is called 20 times per
+    200 Hz sample, and attribute look-ups would cost a tenth of its time.
+    """
+    half_r, b, c, d11, d22, n11, n12 = pm.half_r, pm.b, pm.c, pm.d11, pm.d22, pm.n11, pm.n12
+    v, diff, coriolis, f_1, f_2, w = scratch
+    mul, add, sub, div, cos, sin = np.multiply, np.add, np.subtract, np.divide, np.cos, np.sin
+
+    def rates(phi, omega_1, omega_2, tau_1, tau_2, out):
+        x_dot, y_dot, phi_dot, omega_1_dot, omega_2_dot = out
+        mul(half_r, add(omega_1, omega_2, out=v), out=v)
+        div(mul(half_r, sub(omega_1, omega_2, out=diff), out=diff), b, out=phi_dot)
+        mul(c, phi_dot, out=coriolis)
+        # M omega_dot = tau - C omega - D omega, as plant_derivative.
+        sub(sub(tau_1, mul(coriolis, omega_2, out=f_1), out=f_1), mul(d11, omega_1, out=w),
+            out=f_1)
+        sub(add(tau_2, mul(coriolis, omega_1, out=f_2), out=f_2), mul(d22, omega_2, out=w),
+            out=f_2)
+        add(mul(n11, f_1, out=w), mul(n12, f_2, out=omega_1_dot), out=omega_1_dot)
+        add(mul(n12, f_1, out=w), mul(n11, f_2, out=omega_2_dot), out=omega_2_dot)
+        mul(cos(phi, out=w), v, out=x_dot)
+        mul(sin(phi, out=w), v, out=y_dot)
+
+    return rates
+
+
+def _observer_rates_function(m, gains, scratch):
+    """Return the vectorized observer_derivative of the batch, writing into row views."""
+    half_r, b, d11, d22, n11, n12 = m.half_r, m.b, m.d11, m.d22, m.n11, m.n12
+    k01_0, k01_1, k01_2 = gains.k01_0, gains.k01_1, gains.k01_2
+    p01_2, p02_0, p02_1 = gains.p01_2, gains.p02_0, gains.p02_1
+    o_1, o_2, v_hat, w_hat, e_x, e_y, e_phi, f_1, f_2, g_1, g_2, planar, heading, w = scratch
+    mul, add, sub, div = np.multiply, np.add, np.subtract, np.divide
+
+    def rates(s, e, tau_1, tau_2, out):
+        x_hat, y_hat, phi_hat, big_x_1, big_x_2 = s
+        (x, y, phi, cos_p, sin_p, i11, i12, i21, i22, q11, q12, q21, q22, planar_x, planar_y,
+         u_1, u_2, s_1, s_2) = e
+        d_x, d_y, d_phi, d_1, d_2 = out
+        # omega_hat = Q^-1 X_hat (16) and (18).
+        add(mul(i11, big_x_1, out=o_1), mul(i12, big_x_2, out=w), out=o_1)
+        add(mul(i21, big_x_1, out=o_2), mul(i22, big_x_2, out=w), out=o_2)
+        mul(half_r, add(o_1, o_2, out=v_hat), out=v_hat)
+        div(mul(half_r, sub(o_1, o_2, out=w_hat), out=w_hat), b, out=w_hat)
+        sub(x, x_hat, out=e_x)
+        sub(y, y_hat, out=e_y)
+        sub(phi, phi_hat, out=e_phi)
+        # Q M^-1 (tau - D omega_hat).
+        sub(tau_1, mul(d11, o_1, out=f_1), out=f_1)
+        sub(tau_2, mul(d22, o_2, out=f_2), out=f_2)
+        add(mul(n11, f_1, out=g_1), mul(n12, f_2, out=w), out=g_1)
+        add(mul(n12, f_1, out=g_2), mul(n11, f_2, out=w), out=g_2)
+        add(mul(planar_x, e_x, out=planar), mul(planar_y, e_y, out=w), out=planar)
+        mul(p01_2, e_phi, out=heading)
+        add(mul(cos_p, v_hat, out=d_x), mul(k01_0, e_x, out=w), out=d_x)
+        add(mul(sin_p, v_hat, out=d_y), mul(k01_1, e_y, out=w), out=d_y)
+        add(w_hat, mul(k01_2, e_phi, out=d_phi), out=d_phi)
+        # f_1 and f_2 are free again: q11 g_1 + q12 g_2 + (u_1 planar + s_1 heading) / p02_0.
+        add(mul(q11, g_1, out=d_1), mul(q12, g_2, out=w), out=d_1)
+        add(mul(u_1, planar, out=w), mul(s_1, heading, out=f_1), out=w)
+        add(d_1, div(w, p02_0, out=w), out=d_1)
+        add(mul(q21, g_1, out=d_2), mul(q22, g_2, out=w), out=d_2)
+        add(mul(u_2, planar, out=w), mul(s_2, heading, out=f_2), out=w)
+        add(d_2, div(w, p02_1, out=w), out=d_2)
+
+    return rates

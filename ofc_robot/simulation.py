@@ -90,8 +90,9 @@ def advance_plant(state, tau, start_ns, end_ns, model, events, max_substep):
     for event in events:
         event_ns = int(round(event.time * 1e9))
         if start_ns < event_ns <= end_ns:
-            state = plant_step(ns_to_s(position), state, tau, ns_to_s(event_ns - position),
-                               model, max_substep)
+            if event_ns > position:  # two events at one instant need no step between them
+                state = plant_step(ns_to_s(position), state, tau,
+                                   ns_to_s(event_ns - position), model, max_substep)
             state = event.apply(state)
             position = event_ns
     if position < end_ns:

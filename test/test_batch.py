@@ -1,0 +1,248 @@
+"""
+Tests of the batch simulator: each run must be simulate_sampled of its scenario, to round-off.
+
+Why round-off is the only possible difference: the batch evaluates, for every run, the same
+sequence of IEEE operations as the scalar code (same operands, same order, same association),
+on numpy arrays instead of Python floats; ``+ - * / sqrt`` are correctly rounded in both, and
+the only functions that may differ (by an ulp) are the transcendental ones (numpy's ``cos``,
+``sin``, ``arcsin``, ``tanh``, ``exp``, ``log1p`` against ``math``'s). On this machine numpy
+calls the same libm and most columns agree bit for bit; the tolerance 1e-10 leaves room for
+another libm or for SIMD implementations of these functions.
+"""
+
+import math
+
+import numpy as np
+from ofc_robot import simulation
+from ofc_robot.batch import BatchRun, simulate_batch, VECTORIZE_REFERENCES_FROM
+from ofc_robot.controller import ControllerGains
+from ofc_robot.model import RobotModel, RobotParameters
+from ofc_robot.observer import ObserverGains
+from ofc_robot.scenario import paper_scenario, PoseEvent, Scenario
+from ofc_robot.simulation import simulate_sampled, TRAJECTORY_COLUMNS
+import pytest
+
+RATE_HZ = 200.0
+TOLERANCE = {'rtol': 1e-10, 'atol': 1e-10}
+
+
+def single_robot(run, rate_hz, duration, monkeypatch, observer_method=None):
+    """Return simulate_sampled of a BatchRun: mismatched plant and noise as the batch does."""
+    rng = np.random.default_rng(run.noise_seed)
+
+    def noisy(t, eta):
+        # The plant simulator node's noise: one draw of three per sample, in order.
+        return tuple(np.add(eta, rng.normal(0.0, run.pose_noise_std)))
+
+    measure = noisy if run.noisy else None
+    with monkeypatch.context() as patch:
+        if run.plant_robot is not None:
+            original = simulation.advance_plant
+            plant = RobotModel(run.plant_robot)
+
+            def advance_plant(state, tau, start_ns, end_ns, model, events, max_substep):
+                return original(state, tau, start_ns, end_ns, plant, events, max_substep)
+
+            # simulate_sampled looks advance_plant up in its module at every step.
+            patch.setattr(simulation, 'advance_plant', advance_plant)
+        result = simulate_sampled(run.scenario, rate_hz, observer_method, duration, measure)
+    if run.plant_robot is not None:
+        # The logged true velocities are the plant's; simulate_sampled logs the nominal
+        # model's (it knows of one model only).
+        v, w = plant.wheel_to_body(result.columns['omega_1'], result.columns['omega_2'])
+        result.columns['v'], result.columns['w'] = v, w
+    return result
+
+
+def assert_same_runs(batch, runs, rate_hz, duration, monkeypatch, observer_method=None):
+    """Compare every column of every run of ``batch`` with the single-robot simulator."""
+    for index, run in enumerate(runs):
+        expected = single_robot(run, rate_hz, duration, monkeypatch, observer_method).columns
+        got = batch.run(index).columns
+        assert set(got) == set(TRAJECTORY_COLUMNS)
+        for name in TRAJECTORY_COLUMNS:
+            np.testing.assert_allclose(got[name], expected[name], **TOLERANCE,
+                                       err_msg=f'run {index}, column {name}')
+
+
+def varied_paper_1_runs():
+    """Return runs of paper-1 that differ in everything a batch allows."""
+    base = paper_scenario(1)
+    return [
+        BatchRun(base),
+        BatchRun(base.with_changes(initial_pose=(-1.0, 1.5, 0.4),
+                                   initial_estimate=(-0.5, 0.5, 0.1, 0.2, -0.1),
+                                   reference_pose=(0.5, -0.2, 0.1))),
+        BatchRun(base.with_changes(
+            initial_wheel_speeds=(1.0, -0.5),
+            controller_gains=ControllerGains(c1=1.5, c2=2.5, c3=3.0, c4=1.0, delta_v=0.2,
+                                             delta_w=0.05, lambda1=0.6, lambda2=0.2,
+                                             lambda3=0.8),
+            reference_pose=(0.0, 1.0, -0.3))),
+        BatchRun(base.with_changes(
+            observer_gains=ObserverGains(k01=(2.0, 1.5, 1.0), p01=(1.0, 2.0, 1.0),
+                                         p02=(1.0, 1.1)),
+            profile={'type': 'tanh_stop', 'speed': 0.4, 't_s': 3.0})),
+        BatchRun(base.with_changes(robot=RobotParameters(m_c=28.0, I_c=14.0, d11=9.0,
+                                                         d22=11.0),
+                                   reference_pose=(-0.5, 0.0, 0.2))),
+        # Model mismatch: the plant is heavier and more damped than the observer believes.
+        BatchRun(base, plant_robot=RobotParameters(m_c=33.0, d11=11.0, d22=10.5)),
+        BatchRun(base, pose_noise_std=(0.01, 0.02, 0.005), noise_seed=7),
+        # An event inside a sample period (the step is split) and two in the same period.
+        BatchRun(base.with_changes(events=(PoseEvent(1.2345, 'phi', 0.3, 'add'),
+                                           PoseEvent(2.0, 'x', -1.0, 'set'),
+                                           PoseEvent(3.0012, 'y', 0.2, 'add'),
+                                           PoseEvent(3.0031, 'x', 0.1, 'add'))),
+                 pose_noise_std=0.003, noise_seed=11),
+    ]
+
+
+def test_every_run_of_a_batch_is_the_single_robot_simulation(monkeypatch):
+    runs = varied_paper_1_runs()
+    batch = simulate_batch(runs, rate_hz=RATE_HZ, duration=5.0)
+    assert batch.t.shape == (1001,)
+    assert batch.columns['err_norm'].shape == (len(runs), 1001)
+    assert not batch.failures
+    assert_same_runs(batch, runs, RATE_HZ, 5.0, monkeypatch)
+
+
+@pytest.mark.parametrize('method', ['euler', 'rk4-zoh'])
+def test_other_observer_methods_match_too(monkeypatch, method):
+    runs = varied_paper_1_runs()[:3]
+    batch = simulate_batch(runs, rate_hz=RATE_HZ, observer_method=method, duration=1.0)
+    assert batch.observer_method == method
+    assert_same_runs(batch, runs, RATE_HZ, 1.0, monkeypatch, method)
+
+
+def test_tracking_parking_and_the_impact_match_in_a_short_paper_1(monkeypatch):
+    # paper-1 compressed in time: slows down at 1.5 s, impact on y at 2.5 s, default 100 Hz.
+    base = paper_scenario(1).with_changes(
+        profile={'type': 'tanh_stop', 'speed': 0.5, 't_s': 1.5},
+        events=(PoseEvent(2.5, 'y', 1.5, 'set'),), duration=4.0)
+    runs = [BatchRun(base), BatchRun(base.with_changes(initial_pose=(-1.0, 2.5, 0.5)))]
+    batch = simulate_batch(runs)
+    assert batch.rate_hz == base.rate_hz
+    assert_same_runs(batch, runs, None, None, monkeypatch)
+    y = batch.columns['y'][:, batch.t.searchsorted(2.5)]
+    np.testing.assert_array_equal(y, [1.5, 1.5])
+
+
+def test_vectorized_references_match_virtual_robot_sample(monkeypatch):
+    base = Scenario(duration=2.0, initial_pose=(-0.5, 0.5, 0.3))
+    profiles = [{'type': 'line', 'speed': 0.3}, {'type': 'circle', 'speed': 0.4, 'radius': 2.0},
+                {'type': 'circle', 'speed': 0.3, 'radius': -1.5},
+                {'type': 'spin', 'yaw_rate': 0.2}, {'type': 'parking'},
+                {'type': 'figure_eight', 'speed': 0.3, 'period': 20.0},
+                {'type': 'tanh_stop', 'speed': 0.4, 't_s': 1.0}]
+    runs = [BatchRun(base.with_changes(profile=p, reference_pose=(0.1 * i, -0.1 * i, 0.2 * i)))
+            for i, p in enumerate(profiles)]
+    assert sum(p['type'] in ('line', 'circle', 'spin', 'parking') for p in profiles) \
+        >= VECTORIZE_REFERENCES_FROM
+    batch = simulate_batch(runs)
+    assert_same_runs(batch, runs, None, None, monkeypatch)
+
+
+def test_the_reference_yaw_is_taken_on_the_branch_nearest_the_robot(monkeypatch):
+    # As simulate_sampled (NearestBranch): whole turns between the initial yaws are dropped.
+    base = paper_scenario(1).with_changes(duration=1.0)
+    runs = [BatchRun(base.with_changes(initial_pose=(-2.0, 2.0, yaw)))
+            for yaw in (-0.5 + 2.0 * math.pi, 4.0, -0.5, -9.0)]
+    shared = simulate_batch(runs)
+    assert_same_runs(shared, runs, None, None, monkeypatch)
+    assert abs(shared.columns['phi_e'][0, 0] + 0.5) < 1e-12
+    # The same with one reference per run (the vectorized closed forms).
+    runs = [BatchRun(run.scenario.with_changes(reference_pose=(0.0, 0.1 * i, 0.0)))
+            for i, run in enumerate(runs)]
+    assert_same_runs(simulate_batch(runs), runs, None, None, monkeypatch)
+
+
+def test_record_keeps_only_the_columns_asked_for():
+    runs = varied_paper_1_runs()[:2]
+    batch = simulate_batch(runs, rate_hz=RATE_HZ, duration=0.5, record=('err_norm', 'tau_1'))
+    assert set(batch.columns) == {'err_norm', 'tau_1'}
+    full = simulate_batch(runs, rate_hz=RATE_HZ, duration=0.5)
+    for name in ('err_norm', 'tau_1'):
+        np.testing.assert_array_equal(batch.columns[name], full.columns[name])
+    result = batch.run(1)
+    assert set(result.columns) == {'t', 'err_norm', 'tau_1'}
+    assert result.mode == 'sampled' and result.scenario is runs[1].scenario
+    assert len(batch) == 2
+
+
+def test_a_run_does_not_depend_on_the_others():
+    runs = varied_paper_1_runs()
+    alone = simulate_batch(runs[6:7], rate_hz=RATE_HZ, duration=1.0)
+    together = simulate_batch(runs, rate_hz=RATE_HZ, duration=1.0)
+    for name in TRAJECTORY_COLUMNS[1:]:
+        np.testing.assert_allclose(together.columns[name][6], alone.columns[name][0],
+                                   **TOLERANCE)
+
+
+def diverging_runs():
+    """Return three runs of which the second overflows in its first plant step."""
+    base = paper_scenario(1).with_changes(duration=0.1)
+    return [base, base.with_changes(initial_wheel_speeds=(1e160, -1e160)), base]
+
+
+def test_a_non_finite_run_raises_naming_the_run_and_the_field():
+    with pytest.raises(ValueError, match=r'run 1 \(paper-1\): plant state .* is not finite'):
+        simulate_batch(diverging_runs(), rate_hz=RATE_HZ)
+
+
+def test_a_non_finite_run_can_be_flagged_instead():
+    runs = diverging_runs()
+    batch = simulate_batch(runs, rate_hz=RATE_HZ, on_non_finite='flag')
+    assert list(batch.failures) == [1]
+    assert 'plant state' in batch.failures[1]
+    assert np.isnan(batch.columns['x'][1, 1:]).all()
+    assert np.isfinite(batch.columns['x'][1, 0])
+    good = simulate_batch([runs[0]], rate_hz=RATE_HZ)
+    for index in (0, 2):
+        np.testing.assert_array_equal(batch.columns['err_norm'][index],
+                                      good.columns['err_norm'][0])
+
+
+@pytest.mark.parametrize('name, change', [
+    ('rate_hz', {'rate_hz': 50.0}), ('duration', {'duration': 3.0}),
+    ('observer_method', {'observer_method': 'euler'}), ('max_substep', {'max_substep': 2e-3})])
+def test_runs_must_share_the_time_grid(name, change):
+    base = paper_scenario(1)
+    with pytest.raises(ValueError, match=f'{name} must be the same for every run.*run 1'):
+        simulate_batch([base, base.with_changes(**change)])
+
+
+def test_an_override_lifts_the_shared_field_check():
+    base = paper_scenario(1)
+    batch = simulate_batch([base, base.with_changes(rate_hz=50.0)], rate_hz=RATE_HZ,
+                           duration=0.05, record=('x',))
+    assert batch.columns['x'].shape == (2, 11)
+
+
+@pytest.mark.parametrize('kwargs, message', [
+    ({'record': ('err_norm', 'nope')}, 'unknown column'),
+    ({'on_non_finite': 'ignore'}, 'on_non_finite'),
+    ({'observer_method': 'rk2'}, 'observer_method'),
+    ({'duration': -1.0}, 'duration'),
+    ({'rate_hz': 0.0}, 'rate_hz')])
+def test_bad_arguments_are_named(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        simulate_batch([paper_scenario(1)], **kwargs)
+
+
+def test_an_empty_batch_is_refused():
+    with pytest.raises(ValueError, match='at least one'):
+        simulate_batch([])
+
+
+@pytest.mark.parametrize('kwargs, message', [
+    ({'scenario': 'paper-1'}, 'scenario must be a Scenario'),
+    ({'plant_robot': {'m_c': 30.0}}, 'plant_robot'),
+    ({'pose_noise_std': -0.1}, 'pose_noise_std'),
+    ({'pose_noise_std': (0.1, 0.1)}, 'pose_noise_std'),
+    ({'pose_noise_std': 0.1}, 'noise_seed'),
+    ({'pose_noise_std': 0.1, 'noise_seed': -3}, 'noise_seed')])
+def test_bad_runs_are_named(kwargs, message):
+    kwargs.setdefault('scenario', paper_scenario(1))
+    with pytest.raises(ValueError, match=message):
+        BatchRun(**kwargs)
