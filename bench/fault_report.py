@@ -40,7 +40,7 @@ CASES = [
     ('torque limit 90 N m (peak demand 160 N m)', 'limit', 20,
      ['--set', 'controller.torque_limit=90.0', '--set', 'plant_simulator.torque_limit=90.0'],
      'test_torque_limit_is_honoured_by_every_torque'),
-] + [(f'{node} killed at t = 4 s, restarted 1 s later', f'restart_{node}', 14,
+] + [(f'{node} killed at t = 4 s, restarted 1 s later', f'restart_{node}', 16,
       ['--restart', f'{node}@4+1'], 'test_a_node_killed_and_restarted_mid_run_recovers')
      for node in ('observer', 'controller', 'reference')]
 

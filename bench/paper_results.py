@@ -405,7 +405,8 @@ def yaw_table(rate=100.0):
     def wrapped_difference(phi, phi_d):
         return phi_d + wrap_angle(phi - phi_d)
 
-    variants = (('continuous yaw, phi_e on R (library)', reals, reals),
+    variants = (('continuous yaw, phi_e on R (the raw law, phi_d not moved to the nearest '
+                 'branch)', reals, reals),
                 ('wrapped yaw to the observer (Q) only', wrapped, reals),
                 ('wrapped yaw to the controller only', reals, wrapped),
                 ('wrapped yaw everywhere', wrapped, wrapped),

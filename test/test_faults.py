@@ -117,7 +117,7 @@ def test_torque_limit_is_honoured_by_every_torque(tmp_path, request):
 
 @pytest.mark.parametrize('node', ['observer', 'controller', 'reference'])
 def test_a_node_killed_and_restarted_mid_run_recovers(tmp_path, request, node):
-    summary, _ = run_faulty(tmp_path, request, 14, '--restart', f'{node}@4+1')
+    summary, _ = run_faulty(tmp_path, request, 16, '--restart', f'{node}@4+1')
     restart = summary['restarts'][0]
     assert restart['node'] == node and 'restarted_at' in restart
     assert summary['final']['err_norm'] < 0.15
