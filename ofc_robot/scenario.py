@@ -9,8 +9,6 @@ dotted names (``robot: {r: 0.15}`` is ``robot.r``).
 """
 
 from dataclasses import dataclass, field, fields, replace
-import math
-
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import (checked_keys, require_finite, require_finite_vector,
                              require_positive, RobotModel, RobotParameters)
@@ -267,10 +265,19 @@ def _take(section, section_name, allowed):
     return section
 
 
-# Parameters that the nodes take but that do not change the simulated closed loop.
-SHARED_NODE_ONLY = {'odom_frame', 'base_frame', 'use_sim_time', 'clock_mode'}
-PLANT_NODE_ONLY = {'joints', 'pose_noise_std', 'noise_seed', 'publish_odometry'}
-REFERENCE_NODE_ONLY = {'horizon', 'publish_period'}
+# Parameters that the nodes take but that do not change the simulated closed loop: ofc-sim
+# accepts and ignores them (nested names by their first part, as in the YAML files).
+SHARED_NODE_ONLY = {'odom_frame', 'base_frame', 'use_sim_time', 'clock_mode', 'executor',
+                    'discovery'}
+JOINT_NAMES = {'joints', 'right_wheel_joint', 'left_wheel_joint'}
+GUARD_NAMES = {'max_pose_jump', 'jump_confirmations', 'max_future_stamp'}
+PLANT_NODE_ONLY = JOINT_NAMES | {'pose_noise_std', 'noise_seed', 'expected_subscribers',
+                                 'lockstep', 'torque_limit', 'command_timeout'}
+OBSERVER_NODE_ONLY = {'right_wheel_joint', 'left_wheel_joint', 'expected_subscribers',
+                      'max_gap'} | GUARD_NAMES
+CONTROLLER_NODE_ONLY = JOINT_NAMES | GUARD_NAMES | {
+    'v_d_max', 'expected_subscribers', 'torque_limit', 'pose_timeout', 'resume_ramp'}
+REFERENCE_NODE_ONLY = {'horizon', 'publish_period', 'preview_step', 'start_time'}
 
 
 def _scenario_from_sections(sections):
@@ -280,8 +287,8 @@ def _scenario_from_sections(sections):
                   {'initial_pose', 'initial_wheel_speeds', 'max_substep', 'events'}
                   | PLANT_NODE_ONLY)
     observer = _take(sections['observer'], 'observer',
-                     {'gains', 'initial_estimate', 'method', 'init_mode'})
-    controller = _take(sections['controller'], 'controller', {'gains'})
+                     {'gains', 'initial_estimate', 'method', 'init_mode'} | OBSERVER_NODE_ONLY)
+    controller = _take(sections['controller'], 'controller', {'gains'} | CONTROLLER_NODE_ONLY)
     reference = _take(sections['reference'], 'reference',
                       {'profile', 'initial_pose'} | REFERENCE_NODE_ONLY)
     meta = _take(shared.get('scenario') or {}, 'scenario', {'name', 'duration'})
@@ -351,8 +358,3 @@ def load_scenario(name_or_path):
     except yaml.YAMLError as error:
         raise ValueError(f'{path}: malformed YAML: {error}') from None
     return scenario_from_parameters(document, str(path))
-
-
-def nan_free(values):
-    """Return True when every value is finite."""
-    return all(math.isfinite(v) for v in values)

@@ -8,7 +8,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from ofc_nodes.common import (ConfigurationError, LATCHED_QOS, ns_to_stamp, quaternion_to_yaw,
-                              STREAM_QOS, yaw_to_quaternion)
+                              robot_specs, shared_specs, STREAM_QOS, yaw_to_quaternion)
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.plant_simulator import PlantSimulator
@@ -18,7 +18,7 @@ from ofc_nodes.reference_message import from_message, to_message
 from ofc_robot.controller import control_law
 from ofc_robot.observer import observer_step, velocity_estimate
 from ofc_robot.resources import resolve_config
-from ofc_robot.scenario import paper_scenario
+from ofc_robot.scenario import paper_scenario, scenario_from_parameters
 from ofc_robot.simulation import advance_plant
 import pytest
 import rclpy
@@ -272,3 +272,23 @@ def test_a_bad_configuration_stops_the_node_at_start_up_with_a_reason(
     process.stop(timeout=5.0)
     assert code == 2, process.log_text()
     assert re.search(expected, process.log_text('stderr')), process.log_text()
+
+
+@pytest.mark.parametrize('node, specs', [
+    ('plant_simulator', 'plant_specs'), ('observer', 'observer_specs'),
+    ('controller', 'controller_specs'), ('reference', 'reference_specs')])
+def test_ofc_sim_accepts_every_node_parameter(node, specs):
+    """One scenario file serves both: ofc-sim must not reject a parameter that a node takes."""
+    import importlib
+
+    module = importlib.import_module(f'ofc_nodes.{node}')
+    names = {spec.name.split('.', 1)[0] for spec in getattr(module, specs)()}
+    shared = {spec.name.split('.', 1)[0] for spec in shared_specs() + robot_specs()}
+    section = {name: None for name in names - shared}
+    document = {f'/**/{node}': {'ros__parameters': {}}}
+    for name in sorted(section):
+        document[f'/**/{node}']['ros__parameters'] = {name: section[name]}
+        try:
+            scenario_from_parameters(document, 'all.yaml')
+        except ValueError as error:
+            assert 'unknown parameter' not in str(error), (node, name, str(error))
