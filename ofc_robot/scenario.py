@@ -9,6 +9,7 @@ dotted names (``robot: {r: 0.15}`` is ``robot.r``).
 """
 
 from dataclasses import dataclass, field, fields, replace
+
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import (checked_keys, require_finite, require_finite_vector,
                              require_positive, RobotModel, RobotParameters)

@@ -284,10 +284,9 @@ def test_ofc_sim_accepts_every_node_parameter(node, specs):
     module = importlib.import_module(f'ofc_nodes.{node}')
     names = {spec.name.split('.', 1)[0] for spec in getattr(module, specs)()}
     shared = {spec.name.split('.', 1)[0] for spec in shared_specs() + robot_specs()}
-    section = {name: None for name in names - shared}
     document = {f'/**/{node}': {'ros__parameters': {}}}
-    for name in sorted(section):
-        document[f'/**/{node}']['ros__parameters'] = {name: section[name]}
+    for name in sorted(names - shared):
+        document[f'/**/{node}']['ros__parameters'] = {name: None}
         try:
             scenario_from_parameters(document, 'all.yaml')
         except ValueError as error:
