@@ -315,10 +315,15 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                     sim = 0.0 if last is None else (last - first) / 1e9
                     say(f'  t = {sim:7.2f} / {duration:g} s   wall {now - started:6.1f} s   '
                         f'{len(recorder.torques) / (now - started):7.0f} steps/s')
-            # Take what is still in flight before the nodes stop.
-            drain_until = time.monotonic() + 0.5
+            # The recorder may lag behind the loop (it deserializes and writes every message).
+            # In lockstep, before the nodes stop, it takes every stream up to the last stamp;
+            # in real time the streams never end, so it takes what is in flight.
+            lockstep_done = status == 'complete' and args.clock == 'lockstep'
+            drain_until = time.monotonic() + (30.0 if lockstep_done else 0.5)
             while time.monotonic() < drain_until:
                 executor.spin_once(timeout_sec=0.02)
+                if lockstep_done and recorder.has_everything_at(recorder.last_torque_ns):
+                    break
             executor.remove_node(recorder)
         exits = {p.name: 'killed' if p.killed else p.returncode for p in group}
     finally:

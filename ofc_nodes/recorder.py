@@ -201,6 +201,11 @@ class Recorder(Node):
         start_ns, times, samples, _ = from_message(message)
         self.reference.add(start_ns, times, samples)
 
+    def has_everything_at(self, stamp):
+        """Return whether every stream of a row has arrived for that stamp."""
+        return all(stamp in stream for stream in (self.poses, self.truth, self.estimates,
+                                                  self.observer_states, self.torques))
+
     def complete_stamps(self):
         """Return the stamps for which every part of a row has arrived, in order."""
         stamps = set(self.poses) & set(self.truth) & set(self.estimates) & set(

@@ -61,8 +61,12 @@ def test_pose_dropout_falls_to_zero_torque_and_resumes_without_a_spike(tmp_path,
     zeros = [t for t, a, b in rows if 4.0 < t < 5.0 and a == 0.0 and b == 0.0]
     assert zeros and zeros[0] - 4.0 < 0.2, zeros[:3]
     before = max(max(abs(a), abs(b)) for t, a, b in rows if 3.0 < t < 4.0)
-    after = max(max(abs(a), abs(b)) for t, a, b in rows if 5.0 < t < 5.6)
-    assert after <= max(before, 10.0), (before, after)  # faded back in, no spike
+    resumed = [(a, b) for t, a, b in rows if 5.0 < t < 5.6 and (a or b)]
+    # Faded back in from zero over resume_ramp (0.5 s): no jump to the law's full torque.
+    assert max(map(abs, resumed[0])) < 0.2 * before, (resumed[:3], before)
+    pairs = zip(resumed, resumed[1:])
+    jumps = [max(abs(a2 - a1), abs(b2 - b1)) for (a1, b1), (a2, b2) in pairs]
+    assert max(jumps) < 0.25 * before, (max(jumps), before)
     assert summary['final']['err_norm'] < 0.1
     assert summary['err_norm_at']['10'] < 0.2 * summary['err_norm_at']['1']
 
