@@ -20,15 +20,14 @@ the machine and Markdown tables. Run from the repository root::
 """
 
 import argparse
-import datetime
 import os
 from pathlib import Path
-import platform
 import resource
 import statistics
 import sys
 import time
 
+from machine_info import machine
 import numpy as np
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -59,25 +58,6 @@ def scenarios(count, seed, duration=None):
 def peak_rss_mib():
     """Return the peak resident set size of this process [MiB]."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
-def machine():
-    """Return a description of the machine and the software."""
-    model_name = 'unknown'
-    try:
-        with open('/proc/cpuinfo') as cpuinfo:
-            for line in cpuinfo:
-                if line.startswith('model name'):
-                    model_name = line.split(':', 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    load = ', '.join(f'{v:.2f}' for v in os.getloadavg())
-    return [f'date: {datetime.datetime.now().astimezone().isoformat(timespec="seconds")}',
-            f'nproc: {len(os.sched_getaffinity(0))} (CPU: {model_name})',
-            f'load average at start: {load}',
-            f'python: {platform.python_version()} ({platform.python_implementation()}), '
-            f'numpy: {np.__version__}']
 
 
 def time_batch(runs, rate, record):

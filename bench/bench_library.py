@@ -19,14 +19,12 @@ Prints the machine and a Markdown table. Run from the repository root::
 """
 
 import argparse
-import datetime
-import os
-import platform
 import statistics
 import sys
 import time
 import timeit
 
+from machine_info import machine
 import numpy as np
 from ofc_robot.controller import control_law
 from ofc_robot.model import plant_step
@@ -304,26 +302,6 @@ def simulation_walls(runs):
         rows.append((label, statistics.median(totals), statistics.median(loops)))
         print(f'paper-1 {label}: {statistics.median(totals):.2f} s', file=sys.stderr)
     return rows
-
-
-def machine():
-    """Return a description of the machine and the software."""
-    model_name = 'unknown'
-    try:
-        with open('/proc/cpuinfo') as cpuinfo:
-            for line in cpuinfo:
-                if line.startswith('model name'):
-                    model_name = line.split(':', 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    load = ', '.join(f'{v:.2f}' for v in os.getloadavg())
-    return [f'date: {datetime.datetime.now().astimezone().isoformat(timespec="seconds")}',
-            f'nproc: {len(os.sched_getaffinity(0))} (CPU: {model_name})',
-            f'load average at start: {load}',
-            f'python: {platform.python_version()} ({platform.python_implementation()}), '
-            f'numpy: {np.__version__}',
-            f'OPENBLAS_CORETYPE: {os.environ.get("OPENBLAS_CORETYPE", "(unset)")}']
 
 
 def main(argv=None):

@@ -552,6 +552,17 @@ def guard_specs():
     ]
 
 
+def joint_specs(with_order=True):
+    """Return the wheel joint names, and the order of the torque array if ``with_order``."""
+    order = [ParameterSpec('joints', list(DEFAULT_JOINTS), 'joint names in the order of the '
+                           'torque array', read_only=True)] if with_order else []
+    return order + [
+        ParameterSpec('right_wheel_joint', DEFAULT_JOINTS[0], 'name of the right wheel joint',
+                      read_only=True),
+        ParameterSpec('left_wheel_joint', DEFAULT_JOINTS[1], 'name of the left wheel joint',
+                      read_only=True)]
+
+
 def torque_limit_spec():
     """Return the parameter of the per-wheel torque limit (controller and plant)."""
     return ParameterSpec('torque_limit', 200.0, 'per-wheel torque limit: every torque sent '

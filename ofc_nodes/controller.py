@@ -24,13 +24,13 @@ import sys
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, DEFAULT_JOINTS,
-                              EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, guard_specs, LATCHED_QOS,
-                              NodeDiagnostics, ns_to_stamp, ParameterSpec,
-                              PeerGate, POSE_TOPIC, quaternion_to_yaw, REFERENCE_TOPIC,
-                              require_choice, robot_parameters, robot_specs, shared_specs,
-                              spin_node, stamp_to_ns, STOP_QOS, stream_qos, TORQUE_COMMAND_TOPIC,
-                              torque_limit_spec, TORQUE_STAMPED_TOPIC)
+from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, EMERGENCY_STOP_TOPIC,
+                              ESTIMATE_TOPIC, guard_specs, joint_specs, LATCHED_QOS,
+                              NodeDiagnostics, ns_to_stamp, ParameterSpec, PeerGate, POSE_TOPIC,
+                              quaternion_to_yaw, REFERENCE_TOPIC, require_choice, robot_parameters,
+                              robot_specs, shared_specs, spin_node, stamp_to_ns, STOP_QOS,
+                              stream_qos, TORQUE_COMMAND_TOPIC, torque_limit_spec,
+                              TORQUE_STAMPED_TOPIC)
 from ofc_nodes.reference_message import from_message
 from ofc_nodes.safety import PoseGuard, TorqueShaper
 from ofc_robot.controller import control_law, ControllerGains, ReferenceSample
@@ -59,12 +59,7 @@ def controller_specs():
         ParameterSpec('v_d_max', 1.0, 'largest |v_d| the gains are checked for: lambda1 '
                       'v_d_max + lambda2 < 1; a faster reference is rejected', 'm/s', 0.0,
                       1e3),
-        ParameterSpec('joints', list(DEFAULT_JOINTS), 'joint names in the order of the '
-                      'torque array', read_only=True),
-        ParameterSpec('right_wheel_joint', DEFAULT_JOINTS[0], 'name of the right wheel joint',
-                      read_only=True),
-        ParameterSpec('left_wheel_joint', DEFAULT_JOINTS[1], 'name of the left wheel joint',
-                      read_only=True),
+        *joint_specs(),
         ParameterSpec('expected_subscribers.wheel_torque', 0, 'wheel_torque subscribers to '
                       'wait for before the first torque', low=0, high=100, read_only=True),
         torque_limit_spec(),

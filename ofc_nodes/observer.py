@@ -22,12 +22,11 @@ import sys
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (all_finite, CLOCK_MODES, configure,
-                              DEFAULT_JOINTS, ESTIMATE_TOPIC, guard_specs, NodeDiagnostics,
-                              OBSERVER_STATE_LABELS, OBSERVER_STATE_TOPIC,
-                              ParameterSpec, PeerGate, POSE_TOPIC,
-                              quaternion_to_yaw, require_choice, robot_parameters,
-                              robot_specs, shared_specs, spin_node, stamp_to_ns, stream_qos,
+from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, ESTIMATE_TOPIC, guard_specs,
+                              joint_specs, NodeDiagnostics, OBSERVER_STATE_LABELS,
+                              OBSERVER_STATE_TOPIC, ParameterSpec, PeerGate, POSE_TOPIC,
+                              quaternion_to_yaw, require_choice, robot_parameters, robot_specs,
+                              shared_specs, spin_node, stamp_to_ns, stream_qos,
                               TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
 from ofc_nodes.safety import PoseGuard
 from ofc_robot.model import require_finite_vector, RobotModel
@@ -56,10 +55,7 @@ def observer_specs():
         ParameterSpec('initial_estimate', [0.0, 0.0, 0.0, 0.0, 0.0], 'initial (x_hat, y_hat, '
                       'phi_hat, X_hat_1, X_hat_2) for init_mode given', 'm, m, rad, -, -',
                       read_only=True),
-        ParameterSpec('right_wheel_joint', DEFAULT_JOINTS[0], 'name of the right wheel joint',
-                      read_only=True),
-        ParameterSpec('left_wheel_joint', DEFAULT_JOINTS[1], 'name of the left wheel joint',
-                      read_only=True),
+        *joint_specs(with_order=False),
         ParameterSpec('expected_subscribers.state_estimate', 0, 'state_estimate subscribers '
                       'to wait for before the first estimate', low=0, high=100, read_only=True),
         ParameterSpec('expected_subscribers.observer_state', 0, 'observer_state subscribers '

@@ -30,13 +30,12 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, DEFAULT_JOINTS,
-                              EMERGENCY_STOP_TOPIC, GROUND_TRUTH_TOPIC, NodeDiagnostics,
-                              ns_to_stamp, ParameterSpec, PeerGate,
-                              POSE_TOPIC, quaternion_to_yaw, require_choice, robot_parameters,
-                              robot_specs, shared_specs, spin_node, stamp_to_ns, STOP_QOS,
-                              stream_qos, TORQUE_COMMAND_TOPIC, torque_limit_spec,
-                              TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
+from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, EMERGENCY_STOP_TOPIC,
+                              GROUND_TRUTH_TOPIC, joint_specs, NodeDiagnostics, ns_to_stamp,
+                              ParameterSpec, PeerGate, POSE_TOPIC, quaternion_to_yaw,
+                              require_choice, robot_parameters, robot_specs, shared_specs,
+                              spin_node, stamp_to_ns, STOP_QOS, stream_qos, TORQUE_COMMAND_TOPIC,
+                              torque_limit_spec, TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
 from ofc_nodes.safety import saturate
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.scenario import EVENT_MODES, PoseEvent
@@ -112,12 +111,7 @@ def plant_specs():
                       'increment (add) of each event', 'm or rad', read_only=True),
         ParameterSpec('events.mode', Parameter.Type.STRING_ARRAY, f'mode of each event, one '
                       f'of {EVENT_MODES} (default set)', read_only=True),
-        ParameterSpec('joints', list(DEFAULT_JOINTS), 'joint names in the order of the '
-                      'torque array', read_only=True),
-        ParameterSpec('right_wheel_joint', DEFAULT_JOINTS[0], 'name of the right wheel joint',
-                      read_only=True),
-        ParameterSpec('left_wheel_joint', DEFAULT_JOINTS[1], 'name of the left wheel joint',
-                      read_only=True),
+        *joint_specs(),
         ParameterSpec('pose_noise_std', [0.0, 0.0, 0.0], 'standard deviation of the Gaussian '
                       'noise added to the measured (x, y, yaw)', 'm, m, rad'),
         ParameterSpec('noise_seed', 0, 'seed of the measurement noise', read_only=True),

@@ -103,7 +103,6 @@ class Recorder(Node):
         self.non_finite = {}
         self.undecodable = {}
         self.diagnostics = {}
-        self.stop_changes = []
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
@@ -159,9 +158,6 @@ class Recorder(Node):
                 'level': int.from_bytes(status.level, 'little') if isinstance(
                     status.level, bytes) else int(status.level),
                 'message': status.message, **{kv.key: kv.value for kv in status.values}}
-
-    def _keep_bool(self, topic, message):
-        self.stop_changes.append((self.get_clock().now().nanoseconds, bool(message.data)))
 
     def _keep_posestamped(self, topic, message):
         if topic.endswith('/' + RAW_POSE_TOPIC):

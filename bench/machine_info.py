@@ -1,0 +1,27 @@
+"""The machine and software a benchmark ran on, for BENCHMARKS.md."""
+
+import datetime
+import os
+import platform
+
+import numpy as np
+
+
+def machine():
+    """Return a description of the machine and the software, one line per item."""
+    model_name = 'unknown'
+    try:
+        with open('/proc/cpuinfo') as cpuinfo:
+            for line in cpuinfo:
+                if line.startswith('model name'):
+                    model_name = line.split(':', 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    load = ', '.join(f'{v:.2f}' for v in os.getloadavg())
+    return [f'date: {datetime.datetime.now().astimezone().isoformat(timespec="seconds")}',
+            f'nproc: {len(os.sched_getaffinity(0))} (CPU: {model_name})',
+            f'load average at start: {load}',
+            f'python: {platform.python_version()} ({platform.python_implementation()}), '
+            f'numpy: {np.__version__}',
+            f'OPENBLAS_CORETYPE: {os.environ.get("OPENBLAS_CORETYPE", "(unset)")}']
