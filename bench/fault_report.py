@@ -69,8 +69,10 @@ def figures(key, summary, out):
     zero = [t for t, a, b in rows if a == 0.0 and b == 0.0]
     parts = []
     if key in ('dropout', 'estop'):
-        start = 4.0
-        end = 5.0 if key == 'dropout' else 6.0
+        start, end = 4.0, 6.0
+        if key == 'dropout':
+            # Where the poses that reached the controller stop and start again.
+            start, end = (t - t0 for t in bag_tools.longest_gap(out / 'bag', '/pose'))
         first_zero = min((t for t in zero if t > start), default=None)
         resumed = min((t for t, a, b in rows if t > end and (a or b)), default=None)
         parts.append(f'zero torque {1e3 * (first_zero - start):.0f} ms after the fault'

@@ -48,3 +48,11 @@ def first_pose_stamp(bag_path, namespace=''):
         if poses:
             return min(seconds(m.header.stamp) for m in poses)
     raise ValueError(f'no pose in {bag_path}')
+
+
+def longest_gap(bag_path, topic):
+    """Return ``(start, end)`` stamps [s] of the longest gap between messages of a topic."""
+    stamps = sorted(seconds(m.header.stamp) for m in read_topic(bag_path, topic))
+    gaps = [(b - a, a, b) for a, b in zip(stamps, stamps[1:])]
+    _, start, end = max(gaps)
+    return start, end

@@ -55,13 +55,16 @@ def write_faults(tmp_path, text):
 def test_pose_dropout_falls_to_zero_torque_and_resumes_without_a_spike(tmp_path, request):
     faults = write_faults(tmp_path, '    dropout:\n      start: 4.0\n      duration: 1.0\n')
     summary, out = run_faulty(tmp_path, request, 12, '--faults', str(faults))
-    t0 = start_stamp(out)
-    rows = [(t - t0, a, b) for t, a, b in torques(out)]
+    # The injector counts from the first pose it gets, a little after the plant's first:
+    # the dropout is where the poses that reached the controller stop.
+    last_pose, next_pose = bag_tools.longest_gap(out / 'bag', '/pose')
+    assert next_pose - last_pose > 0.9
+    rows = torques(out)
     # Within the pose timeout (0.1 s) plus a watchdog period, zero torque goes out.
-    zeros = [t for t, a, b in rows if 4.0 < t < 5.0 and a == 0.0 and b == 0.0]
-    assert zeros and zeros[0] - 4.0 < 0.2, zeros[:3]
-    before = max(max(abs(a), abs(b)) for t, a, b in rows if 3.0 < t < 4.0)
-    resumed = [(a, b) for t, a, b in rows if 5.0 < t < 5.6 and (a or b)]
+    zeros = [t for t, a, b in rows if last_pose < t < next_pose and a == 0.0 and b == 0.0]
+    assert zeros and zeros[0] - last_pose < 0.2, (zeros[:3], last_pose)
+    before = max(max(abs(a), abs(b)) for t, a, b in rows if last_pose - 1.0 < t < last_pose)
+    resumed = [(a, b) for t, a, b in rows if next_pose < t < next_pose + 0.6 and (a or b)]
     # Faded back in from zero over resume_ramp (0.5 s): no jump to the law's full torque.
     assert max(map(abs, resumed[0])) < 0.2 * before, (resumed[:3], before)
     pairs = zip(resumed, resumed[1:])
