@@ -21,7 +21,6 @@ there at the next step, and the ``~/reset`` service (``std_srvs/Trigger``) resto
 state.
 """
 
-import collections
 from dataclasses import dataclass
 import sys
 import time
@@ -59,9 +58,14 @@ class LoopTiming:
     pose was published.
     """
 
-    def __init__(self, keep=1_000_000):
+    # Latencies go into 10 us bins up to 1 s, so that the memory stays fixed however long
+    # the loop runs (a soak shows no growth).
+    BIN_NS = 10_000
+    BINS = 100_000
+
+    def __init__(self):
         self.sent = {}
-        self.latencies = collections.deque(maxlen=keep)
+        self.histogram = np.zeros(self.BINS + 1, dtype=np.int64)
         self.poses = 0
         self.missed = 0
         self.previous = None
@@ -69,7 +73,8 @@ class LoopTiming:
     def pose_published(self, stamp_ns):
         """Note a pose going out, and whether the previous one got its torque in time."""
         # Counting starts with the first torque: before it the loop is still starting.
-        if self.latencies and self.previous in self.sent:
+        started = self.histogram.any()
+        if started and self.previous in self.sent:
             self.missed += 1  # its torque may still come: its latency is counted then
         if len(self.sent) > 1000:
             # Forget the oldest poses, which will never get a torque.
@@ -77,22 +82,27 @@ class LoopTiming:
                 del self.sent[stamp]
         self.sent[stamp_ns] = time.monotonic_ns()
         self.previous = stamp_ns
-        self.poses += 1 if self.latencies else 0
+        self.poses += 1 if started else 0
 
     def torque_arrived(self, stamp_ns):
         """Note the torque computed from the pose with that stamp."""
         sent = self.sent.pop(stamp_ns, None)
         if sent is not None:
-            self.latencies.append(time.monotonic_ns() - sent)
+            self.histogram[min((time.monotonic_ns() - sent) // self.BIN_NS, self.BINS)] += 1
+
+    def percentile(self, q):
+        """Return the q-th percentile of the latency [us], to the bin."""
+        cumulative = np.cumsum(self.histogram)
+        index = int(np.searchsorted(cumulative, q / 100.0 * cumulative[-1]))
+        return (index + 0.5) * self.BIN_NS / 1e3
 
     def report(self):
         """Return a one-line summary (parsed by bench/loop_bench.py)."""
-        if not self.latencies:
+        if not self.histogram.any():
             return f'realtime timing: {self.poses} poses, no torque received'
-        values = np.array(self.latencies) / 1e3
-        return (f'realtime timing: {self.poses} poses, latency p50 '
-                f'{np.percentile(values, 50):.1f} us p99 {np.percentile(values, 99):.1f} us, '
-                f'missed {self.missed} ({100.0 * self.missed / max(self.poses, 1):.2f} %)')
+        return (f'realtime timing: {self.poses} poses, latency p50 {self.percentile(50):.1f} us '
+                f'p99 {self.percentile(99):.1f} us, missed {self.missed} '
+                f'({100.0 * self.missed / max(self.poses, 1):.2f} %)')
 
 
 def plant_specs():
