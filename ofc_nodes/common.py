@@ -142,9 +142,9 @@ def shared_specs():
         ParameterSpec('scenario.name', 'custom', 'scenario name, for logs', read_only=True),
         ParameterSpec('scenario.duration', 60.0, 'scenario length (the plant stops there in '
                       'lockstep; 0 runs forever)', 's', 0.0, 1e9, read_only=True),
-        ParameterSpec('executor', 'single', f"executor, one of {EXECUTORS}: rclpy's "
-                      'SingleThreadedExecutor, or the faster experimental EventsExecutor',
-                      read_only=True),
+        ParameterSpec('executor', 'events', f"executor, one of {EXECUTORS}: rclpy's "
+                      'experimental EventsExecutor driven by spin_once (about three times '
+                      'faster, bench/ring.py), or the SingleThreadedExecutor', read_only=True),
         ParameterSpec('discovery.timeout', 20.0, 'longest wait for the expected subscribers '
                       'before the first message', 's', 0.0, 600.0, read_only=True),
     ]
