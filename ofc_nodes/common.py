@@ -326,6 +326,43 @@ def quaternion_to_yaw(q):
     return math.atan2(2.0 * (w * z + x * y), norm_sq - 2.0 * (y * y + z * z))
 
 
+def accept_pose(message, guard, diagnostics, now_ns, check=True):
+    """
+    Decode a pose message and check it, counting a rejection on ``/diagnostics``.
+
+    Parameters
+    ----------
+    message : geometry_msgs.msg.PoseStamped
+        The pose.
+    guard : ofc_nodes.safety.PoseGuard
+        The checks for finite values, stamps and jumps.
+    diagnostics : NodeDiagnostics
+        Where a rejection is counted.
+    now_ns : int
+        The node's clock [ns].
+    check : bool
+        Whether to run the guard (not for a repeat of the newest pose).
+
+    Returns
+    -------
+    tuple of float or None
+        ``(x, y, yaw)`` with the wrapped yaw, or ``None`` if the pose was rejected.
+
+    """
+    try:
+        yaw = quaternion_to_yaw(message.pose.orientation)
+    except ValueError as error:
+        diagnostics.reject(str(error))
+        return None
+    x, y = message.pose.position.x, message.pose.position.y
+    if check:
+        reason = guard.check(stamp_to_ns(message.header.stamp), x, y, yaw, now_ns)
+        if reason is not None:
+            diagnostics.reject(reason)
+            return None
+    return x, y, yaw
+
+
 def stamp_to_ns(stamp):
     """Return a ``builtin_interfaces/Time`` as integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec

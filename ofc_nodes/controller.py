@@ -24,10 +24,10 @@ import sys
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, EMERGENCY_STOP_TOPIC,
-                              ESTIMATE_TOPIC, guard_specs, joint_specs, LATCHED_QOS,
-                              NodeDiagnostics, ns_to_stamp, ParameterSpec, PeerGate, POSE_TOPIC,
-                              quaternion_to_yaw, REFERENCE_TOPIC, require_choice, robot_parameters,
+from ofc_nodes.common import (accept_pose, all_finite, CLOCK_MODES, configure,
+                              EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, guard_specs, joint_specs,
+                              LATCHED_QOS, NodeDiagnostics, ns_to_stamp, ParameterSpec, PeerGate,
+                              POSE_TOPIC, REFERENCE_TOPIC, require_choice, robot_parameters,
                               robot_specs, shared_specs, spin_node, stamp_to_ns, STOP_QOS,
                               stream_qos, TORQUE_COMMAND_TOPIC, torque_limit_spec,
                               TORQUE_STAMPED_TOPIC)
@@ -268,19 +268,11 @@ class ControllerNode(Node):
     def _on_pose(self, message):
         self.diagnostics.arrived('pose')
         stamp = stamp_to_ns(message.header.stamp)
-        try:
-            yaw = quaternion_to_yaw(message.pose.orientation)
-        except ValueError as error:
-            self.diagnostics.reject(str(error))
-            return
-        x, y = message.pose.position.x, message.pose.position.y
-        if stamp != self.last_stamp:
-            reason = self.guard.check(stamp, x, y, yaw, self.get_clock().now().nanoseconds)
-            if reason is not None:
-                self.diagnostics.reject(reason)
-                return
-        self.poses[stamp] = (x, y, yaw)
-        self._after_input(stamp)
+        pose = accept_pose(message, self.guard, self.diagnostics,
+                           self.get_clock().now().nanoseconds, check=stamp != self.last_stamp)
+        if pose is not None:
+            self.poses[stamp] = pose
+            self._after_input(stamp)
 
     def _after_input(self, stamp):
         if stamp == self.last_stamp and self.last_messages is not None:

@@ -22,12 +22,12 @@ import sys
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, ESTIMATE_TOPIC, guard_specs,
-                              joint_specs, NodeDiagnostics, OBSERVER_STATE_LABELS,
+from ofc_nodes.common import (accept_pose, all_finite, CLOCK_MODES, configure, ESTIMATE_TOPIC,
+                              guard_specs, joint_specs, NodeDiagnostics, OBSERVER_STATE_LABELS,
                               OBSERVER_STATE_TOPIC, ParameterSpec, PeerGate, POSE_TOPIC,
-                              quaternion_to_yaw, require_choice, robot_parameters, robot_specs,
-                              shared_specs, spin_node, stamp_to_ns, stream_qos,
-                              TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
+                              require_choice, robot_parameters, robot_specs, shared_specs,
+                              spin_node, stamp_to_ns, stream_qos, TORQUE_STAMPED_TOPIC,
+                              yaw_to_quaternion)
 from ofc_nodes.safety import PoseGuard
 from ofc_robot.model import require_finite_vector, RobotModel
 from ofc_robot.observer import (OBSERVER_METHODS, observer_step, ObserverGains,
@@ -174,17 +174,11 @@ class ObserverNode(Node):
                                            self.last_messages):
                     publisher.publish(sent)
             return
-        try:
-            yaw = quaternion_to_yaw(message.pose.orientation)
-        except ValueError as error:
-            self.diagnostics.reject(str(error))
+        pose = accept_pose(message, self.guard, self.diagnostics,
+                           self.get_clock().now().nanoseconds)
+        if pose is None:
             return
-        x, y = message.pose.position.x, message.pose.position.y
-        reason = self.guard.check(stamp, x, y, yaw, self.get_clock().now().nanoseconds)
-        if reason is not None:
-            self.diagnostics.reject(reason)
-            return
-        self.pending.append((stamp, x, y, yaw))
+        self.pending.append((stamp,) + pose)
         self.pending.sort()
         self._process_pending()
 
