@@ -312,8 +312,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                         break
                 if now - last_report >= 2.0:
                     last_report = now
-                    sim = 0.0 if last is None else (last - first) / 1e9
-                    say(f'  t = {sim:7.2f} / {duration:g} s   wall {now - started:6.1f} s   '
+                    say(f'  t = {sim_s:7.2f} / {duration:g} s   wall {now - started:6.1f} s   '
                         f'{len(recorder.torques) / (now - started):7.0f} steps/s')
             # The recorder may lag behind the loop (it deserializes and writes every message).
             # In lockstep, before the nodes stop, it takes every stream up to the last stamp;
