@@ -16,6 +16,7 @@ import traceback
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from ofc_nodes.wire import WireError
 from ofc_robot.model import RobotParameters
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 import rclpy
@@ -319,21 +320,25 @@ def quaternion_to_yaw(q):
         If the quaternion is not finite or has (nearly) zero norm.
 
     """
-    x, y, z, w = q.x, q.y, q.z, q.w
+    return yaw_of_quaternion(q.x, q.y, q.z, q.w)
+
+
+def yaw_of_quaternion(x, y, z, w):
+    """Return the yaw [rad] in ``(-pi, pi]`` of the quaternion (x, y, z, w), as above."""
     norm_sq = x * x + y * y + z * z + w * w
     if not math.isfinite(norm_sq) or norm_sq < 1e-12:
         raise ValueError(f'orientation quaternion ({x}, {y}, {z}, {w}) is not a rotation')
     return math.atan2(2.0 * (w * z + x * y), norm_sq - 2.0 * (y * y + z * z))
 
 
-def accept_pose(message, guard, diagnostics, now_ns, check=True):
+def accept_pose(pose, guard, diagnostics, now_ns, check=True):
     """
-    Decode a pose message and check it, counting a rejection on ``/diagnostics``.
+    Check a decoded pose, counting a rejection on ``/diagnostics``.
 
     Parameters
     ----------
-    message : geometry_msgs.msg.PoseStamped
-        The pose.
+    pose : ofc_nodes.wire.Pose
+        The pose, as :func:`ofc_nodes.wire.decode_pose` returns it.
     guard : ofc_nodes.safety.PoseGuard
         The checks for finite values, stamps and jumps.
     diagnostics : NodeDiagnostics
@@ -350,17 +355,33 @@ def accept_pose(message, guard, diagnostics, now_ns, check=True):
 
     """
     try:
-        yaw = quaternion_to_yaw(message.pose.orientation)
+        yaw = yaw_of_quaternion(pose.qx, pose.qy, pose.qz, pose.qw)
     except ValueError as error:
         diagnostics.reject(str(error))
         return None
-    x, y = message.pose.position.x, message.pose.position.y
     if check:
-        reason = guard.check(stamp_to_ns(message.header.stamp), x, y, yaw, now_ns)
+        reason = guard.check(pose.stamp_ns, pose.x, pose.y, yaw, now_ns)
         if reason is not None:
             diagnostics.reject(reason)
             return None
-    return x, y, yaw
+    return pose.x, pose.y, yaw
+
+
+def decode_or_reject(decode, data, diagnostics):
+    """
+    Decode a raw message with one of :mod:`ofc_nodes.wire`'s decoders.
+
+    Returns
+    -------
+    tuple or None
+        The decoded message, or ``None`` (the reason counted on ``/diagnostics``).
+
+    """
+    try:
+        return decode(data)
+    except WireError as error:
+        diagnostics.reject(str(error))
+        return None
 
 
 def stamp_to_ns(stamp):
@@ -371,6 +392,11 @@ def stamp_to_ns(stamp):
 def ns_to_stamp(nanoseconds):
     """Return integer nanoseconds as a ``builtin_interfaces/Time``."""
     return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def set_stamp(stamp, nanoseconds):
+    """Write integer nanoseconds into a ``builtin_interfaces/Time`` in place."""
+    stamp.sec, stamp.nanosec = divmod(nanoseconds, 1_000_000_000)
 
 
 def all_finite(values):

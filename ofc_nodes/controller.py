@@ -25,14 +25,15 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.common import (accept_pose, all_finite, CLOCK_MODES, configure,
-                              EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, guard_specs, joint_specs,
-                              LATCHED_QOS, NodeDiagnostics, ns_to_stamp, ParameterSpec, PeerGate,
-                              POSE_TOPIC, REFERENCE_TOPIC, require_choice, robot_parameters,
-                              robot_specs, shared_specs, spin_node, stamp_to_ns, STOP_QOS,
-                              stream_qos, TORQUE_COMMAND_TOPIC, torque_limit_spec,
-                              TORQUE_STAMPED_TOPIC)
-from ofc_nodes.reference_message import from_message
+                              decode_or_reject, EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC,
+                              guard_specs, joint_specs, LATCHED_QOS, NodeDiagnostics,
+                              ParameterSpec, PeerGate, POSE_TOPIC, REFERENCE_TOPIC,
+                              require_choice, robot_parameters, robot_specs, shared_specs,
+                              spin_node, STOP_QOS, stream_qos, TORQUE_COMMAND_TOPIC,
+                              torque_limit_spec, TORQUE_STAMPED_TOPIC)
+from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, TorqueShaper
+from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
 from ofc_robot.controller import control_law, ControllerGains, ReferenceSample
 from ofc_robot.model import require_positive, RobotModel
 from ofc_robot.transform import unwrap_angle
@@ -181,9 +182,10 @@ class ControllerNode(Node):
         self.torque_publisher = self.create_publisher(JointState, TORQUE_STAMPED_TOPIC,
                                                       self.qos)
         self.create_subscription(MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference,
-                                 LATCHED_QOS)
-        self.create_subscription(Odometry, ESTIMATE_TOPIC, self._on_estimate, self.qos)
-        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos)
+                                 LATCHED_QOS, raw=True)
+        self.create_subscription(Odometry, ESTIMATE_TOPIC, self._on_estimate, self.qos,
+                                 raw=True)
+        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos, raw=True)
         self.guard = PoseGuard(self.config.max_pose_jump, self.config.jump_confirmations,
                                self.config.max_future_stamp)
         self.shaper = TorqueShaper(self.config.torque_limit, self.config.resume_ramp)
@@ -234,10 +236,10 @@ class ControllerNode(Node):
         self.shaper.hold()
         self._send(self.get_clock().now().nanoseconds, (0.0, 0.0), remember=False)
 
-    def _on_reference(self, message):
+    def _on_reference(self, data):
         self.diagnostics.arrived('reference_trajectory')
         try:
-            start_ns, times, samples, estimated = from_message(message)
+            start_ns, times, samples, estimated = from_payload(data)
             if not all(all_finite(sample) for sample in samples):
                 raise ValueError('non-finite value in a reference point')
         except ValueError as error:
@@ -255,19 +257,25 @@ class ControllerNode(Node):
         self.reference.add(start_ns, times, samples)
         self._compute_ready()
 
-    def _on_estimate(self, message):
+    def _on_estimate(self, data):
         self.diagnostics.arrived('state_estimate')
-        stamp = stamp_to_ns(message.header.stamp)
-        estimate = (message.twist.twist.linear.x, message.twist.twist.angular.z)
+        message = decode_or_reject(decode_estimate, data, self.diagnostics)
+        if message is None:
+            return
+        stamp = message.stamp_ns
+        estimate = (message.vx, message.wz)
         if not all_finite(estimate):
             self.diagnostics.reject('non-finite estimate')
             return
         self.estimates[stamp] = estimate
         self._after_input(stamp)
 
-    def _on_pose(self, message):
+    def _on_pose(self, data):
         self.diagnostics.arrived('pose')
-        stamp = stamp_to_ns(message.header.stamp)
+        message = decode_or_reject(decode_pose, data, self.diagnostics)
+        if message is None:
+            return
+        stamp = message.stamp_ns
         pose = accept_pose(message, self.guard, self.diagnostics,
                            self.get_clock().now().nanoseconds, check=stamp != self.last_stamp)
         if pose is not None:
@@ -277,8 +285,7 @@ class ControllerNode(Node):
     def _after_input(self, stamp):
         if stamp == self.last_stamp and self.last_messages is not None:
             # A lockstep peer asks again for the newest torque: answer with the same one.
-            self.command_publisher.publish(self.last_messages[0])
-            self.torque_publisher.publish(self.last_messages[1])
+            self._publish_torque(*self.last_messages)
             return
         self._compute_ready()
 
@@ -341,16 +348,21 @@ class ControllerNode(Node):
     def _send(self, stamp, torque, remember=True):
         """Publish a torque on both topics; ``remember`` it as the answer for that stamp."""
         ordered = [torque[side] for side in self.config.torque_order]
-        command = Float64MultiArray(data=ordered)
-        stamped = JointState()
-        stamped.header.stamp = ns_to_stamp(stamp)
-        stamped.name = list(self.config.joints)
-        stamped.effort = ordered
-        self.command_publisher.publish(command)
-        self.torque_publisher.publish(stamped)
+        # Encoded here, not by rclpy: see ofc_nodes.wire.
+        command = encode_float64_array(ordered)
+        stamped = encode_joints(stamp, self.config.joints, ordered)
+        self._publish_torque(command, stamped)
         if remember:
             self.last_stamp = stamp
             self.last_messages = (command, stamped)
+
+    def _publish_torque(self, command, stamped):
+        command_wanted = self.command_publisher.get_subscription_count() > 0
+        if self.config.clock_mode == 'realtime' and command_wanted:
+            self.command_publisher.publish(command)
+        self.torque_publisher.publish(stamped)
+        if self.config.clock_mode == 'lockstep' and command_wanted:
+            self.command_publisher.publish(command)
 
 
 def main(args=None):

@@ -22,13 +22,14 @@ import sys
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (accept_pose, all_finite, CLOCK_MODES, configure, ESTIMATE_TOPIC,
-                              guard_specs, joint_specs, NodeDiagnostics, OBSERVER_STATE_LABELS,
-                              OBSERVER_STATE_TOPIC, ParameterSpec, PeerGate, POSE_TOPIC,
-                              require_choice, robot_parameters, robot_specs, shared_specs,
-                              spin_node, stamp_to_ns, stream_qos, TORQUE_STAMPED_TOPIC,
-                              yaw_to_quaternion)
+from ofc_nodes.common import (accept_pose, all_finite, CLOCK_MODES, configure,
+                              decode_or_reject, ESTIMATE_TOPIC, guard_specs, joint_specs,
+                              NodeDiagnostics, OBSERVER_STATE_LABELS, OBSERVER_STATE_TOPIC,
+                              ParameterSpec, PeerGate, POSE_TOPIC, require_choice,
+                              robot_parameters, robot_specs, shared_specs, spin_node, stream_qos,
+                              TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
 from ofc_nodes.safety import PoseGuard
+from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_float64_array
 from ofc_robot.model import require_finite_vector, RobotModel
 from ofc_robot.observer import (OBSERVER_METHODS, observer_step, ObserverGains,
                                 PassiveObserver, velocity_estimate)
@@ -36,7 +37,7 @@ from ofc_robot.transform import unwrap_angle
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 
 INIT_MODES = ('given', 'first_pose')
 
@@ -126,8 +127,8 @@ class ObserverNode(Node):
                                                      self.qos)
         # The torque subscription comes first: when both are ready it is taken first.
         self.create_subscription(JointState, TORQUE_STAMPED_TOPIC, self._on_torque,
-                                 self.qos)
-        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos)
+                                 self.qos, raw=True)
+        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos, raw=True)
         self.last_messages = None
         self.guard = PoseGuard(self.config.max_pose_jump, self.config.jump_confirmations,
                                self.config.max_future_stamp)
@@ -143,8 +144,11 @@ class ObserverNode(Node):
     def _apply_config(self, config):
         self.config = config
 
-    def _on_torque(self, message):
+    def _on_torque(self, data):
         self.diagnostics.arrived('wheel_torque')
+        message = decode_or_reject(decode_joints, data, self.diagnostics)
+        if message is None:
+            return
         try:
             efforts = dict(zip(message.name, message.effort))
             torque = tuple(float(efforts[j]) for j in self.config.joints)
@@ -154,7 +158,7 @@ class ObserverNode(Node):
         if not all_finite(torque):
             self.diagnostics.reject('non-finite torque')
             return
-        stamp = stamp_to_ns(message.header.stamp)
+        stamp = message.stamp_ns
         self.torques[stamp] = torque
         self.latest_torque = torque
         # Keep only torques that a pending or future pose can still need.
@@ -163,16 +167,17 @@ class ObserverNode(Node):
                 del self.torques[old]
         self._process_pending()
 
-    def _on_pose(self, message):
+    def _on_pose(self, data):
         self.diagnostics.arrived('pose')
-        stamp = stamp_to_ns(message.header.stamp)
+        message = decode_or_reject(decode_pose, data, self.diagnostics)
+        if message is None:
+            return
+        stamp = message.stamp_ns
         if self.last_pose is not None and stamp <= self.last_pose[0]:
             # A repeat of the newest pose is answered again (a lockstep peer lost the
             # estimate); an older pose is ignored: the estimate has moved past it.
             if stamp == self.last_pose[0] and self.last_messages is not None:
-                for publisher, sent in zip((self.estimate_publisher, self.state_publisher),
-                                           self.last_messages):
-                    publisher.publish(sent)
+                self._send(*self.last_messages)
             return
         pose = accept_pose(message, self.guard, self.diagnostics,
                            self.get_clock().now().nanoseconds)
@@ -219,26 +224,23 @@ class ObserverNode(Node):
         config = self.config
         omega_1, omega_2, v_hat, w_hat = velocity_estimate(eta[2], self.estimate,
                                                            config.observer.model)
-        message = Odometry()
-        message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp_ns,
-                                                                        1_000_000_000)
-        message.header.frame_id = config.odom_frame
-        message.child_frame_id = config.base_frame
-        message.pose.pose.position.x = self.estimate[0]
-        message.pose.pose.position.y = self.estimate[1]
-        q = message.pose.pose.orientation
-        q.x, q.y, q.z, q.w = yaw_to_quaternion(self.estimate[2])
-        message.twist.twist.linear.x = v_hat
-        message.twist.twist.angular.z = w_hat
-        state = Float64MultiArray()
-        state.layout.dim = [MultiArrayDimension(label=','.join(OBSERVER_STATE_LABELS),
-                                                size=len(OBSERVER_STATE_LABELS),
-                                                stride=len(OBSERVER_STATE_LABELS))]
-        state.data = list(self.estimate) + [omega_1, omega_2] + [
-            float(v) for v in divmod(stamp_ns, 1_000_000_000)]
-        self.estimate_publisher.publish(message)
-        self.state_publisher.publish(state)
-        self.last_messages = (message, state)
+        # Encoded here, not by rclpy: see ofc_nodes.wire. The estimate goes first.
+        estimate = encode_estimate(stamp_ns, config.odom_frame, config.base_frame,
+                                   (self.estimate[0], self.estimate[1], 0.0,
+                                    *yaw_to_quaternion(self.estimate[2])),
+                                   (v_hat, 0.0, 0.0, 0.0, 0.0, w_hat))
+        state = encode_float64_array(
+            list(self.estimate) + [omega_1, omega_2] + [
+                float(v) for v in divmod(stamp_ns, 1_000_000_000)],
+            [(','.join(OBSERVER_STATE_LABELS), len(OBSERVER_STATE_LABELS),
+              len(OBSERVER_STATE_LABELS))])
+        self._send(estimate, state)
+        self.last_messages = (estimate, state)
+
+    def _send(self, estimate, state):
+        self.estimate_publisher.publish(estimate)
+        if self.state_publisher.get_subscription_count():
+            self.state_publisher.publish(state)
 
 
 def main(args=None):

@@ -29,13 +29,16 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, EMERGENCY_STOP_TOPIC,
-                              GROUND_TRUTH_TOPIC, joint_specs, NodeDiagnostics, ns_to_stamp,
-                              ParameterSpec, PeerGate, POSE_TOPIC, quaternion_to_yaw,
-                              require_choice, robot_parameters, robot_specs, shared_specs,
-                              spin_node, stamp_to_ns, STOP_QOS, stream_qos, TORQUE_COMMAND_TOPIC,
-                              torque_limit_spec, TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
+from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, decode_or_reject,
+                              EMERGENCY_STOP_TOPIC, GROUND_TRUTH_TOPIC, joint_specs,
+                              NodeDiagnostics, ParameterSpec, PeerGate, POSE_TOPIC,
+                              quaternion_to_yaw, require_choice, robot_parameters, robot_specs,
+                              shared_specs, spin_node, STOP_QOS, stream_qos,
+                              TORQUE_COMMAND_TOPIC, torque_limit_spec, TORQUE_STAMPED_TOPIC,
+                              yaw_to_quaternion)
 from ofc_nodes.safety import saturate
+from ofc_nodes.wire import (decode_float64_array, decode_joints, encode_clock, encode_estimate,
+                            encode_pose)
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.scenario import EVENT_MODES, PoseEvent
 from ofc_robot.simulation import advance_plant, apply_initial_events, period_ns
@@ -135,6 +138,9 @@ def plant_specs():
                       'long, apply zero torque until one comes (0: never)', 's', 0.0, 60.0),
         ParameterSpec('lockstep.resend_period', 1.0, 'publish the current pose again after '
                       'this long without a torque (lockstep)', 's', 0.01, 60.0),
+        ParameterSpec('lockstep.clock_period', 0.05, 'simulated time between /clock '
+                      'messages in lockstep (0: every step); each one costs a delivery to '
+                      'every use_sim_time node', 's', 0.0, 10.0),
     ]
 
 
@@ -158,6 +164,7 @@ class PlantConfig:
     expected_truth_subscribers: int
     discovery_timeout: float
     resend_period: float
+    clock_period_ns: int
     torque_limit: float
     command_timeout: float
     odom_frame: str
@@ -215,6 +222,7 @@ def build_config(values):
         expected_truth_subscribers=int(values['expected_subscribers.ground_truth']),
         discovery_timeout=values['discovery.timeout'],
         resend_period=values['lockstep.resend_period'],
+        clock_period_ns=int(round(values['lockstep.clock_period'] * 1e9)),
         torque_limit=require_positive('torque_limit', values['torque_limit']),
         command_timeout=values['command_timeout'],
         odom_frame=values['odom_frame'],
@@ -242,10 +250,13 @@ class PlantSimulator(Node):
         self.create_subscription(Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
         self.pose_publisher = self.create_publisher(PoseStamped, POSE_TOPIC, self.qos)
         self.truth_publisher = self.create_publisher(Odometry, GROUND_TRUTH_TOPIC, self.qos)
-        self.create_subscription(Float64MultiArray, TORQUE_COMMAND_TOPIC, self._on_command,
-                                 self.qos)
+        self.clock_sent_ns = None
+        if config.clock_mode == 'realtime':
+            # In lockstep the stamped copy drives the plant; the array is not needed.
+            self.create_subscription(Float64MultiArray, TORQUE_COMMAND_TOPIC, self._on_command,
+                                     self.qos, raw=True)
         self.create_subscription(JointState, TORQUE_STAMPED_TOPIC, self._on_stamped_torque,
-                                 self.qos)
+                                 self.qos, raw=True)
         self.create_subscription(PoseStamped, '~/set_pose', self._on_set_pose, self.qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -288,7 +299,7 @@ class PlantSimulator(Node):
         if waited > self.config.resend_period:
             self.get_logger().warn(f'no torque for {waited:.2f} s at step {self.step}: '
                                    'publishing the pose again')
-            self._publish_measurement()
+            self._publish_measurement(force_clock=True)
 
     def _on_stop(self, message):
         self.emergency_stop = bool(message.data)
@@ -321,15 +332,18 @@ class PlantSimulator(Node):
             self.diagnostics.set_state(f'no effort command for {timeout:g} s: zero torque',
                                        DiagnosticStatus.ERROR)
 
-    def _on_stamped_torque(self, message):
+    def _on_stamped_torque(self, data):
         """Lockstep: advance one period on the torque computed for the current step."""
         self.diagnostics.arrived('wheel_torque')
+        message = decode_or_reject(decode_joints, data, self.diagnostics)
+        if message is None:
+            return
         if self.config.clock_mode == 'realtime':
-            self.timing.torque_arrived(stamp_to_ns(message.header.stamp))
+            self.timing.torque_arrived(message.stamp_ns)
             return
         if not self.started or self.finished:
             return
-        if stamp_to_ns(message.header.stamp) != self.step * self.config.step_ns:
+        if message.stamp_ns != self.step * self.config.step_ns:
             return  # a repeat of an earlier step's torque
         efforts = dict(zip(message.name, message.effort))
         names = self.config.joint_names
@@ -356,12 +370,12 @@ class PlantSimulator(Node):
             return
         self._publish_measurement()
 
-    def _on_command(self, message):
+    def _on_command(self, payload):
         """Real time: apply an effort command from the moment it arrives."""
-        if self.config.clock_mode != 'realtime':
-            return
         self.diagnostics.arrived('effort_commands')
-        data = list(message.data)
+        data = decode_or_reject(decode_float64_array, payload, self.diagnostics)
+        if data is None:
+            return
         if len(data) != 2:
             self.diagnostics.reject(f'effort command of {len(data)} values, not 2')
             return
@@ -401,35 +415,41 @@ class PlantSimulator(Node):
         return super().destroy_node()
 
     # -- shared --------------------------------------------------------------------------
-    def _publish_measurement(self, stamp_ns=None):
+    def _publish_clock(self, stamp_ns, force):
+        """Publish /clock every ``clock_period`` of simulated time, or now if ``force``."""
+        due = self.clock_sent_ns is None or \
+            stamp_ns - self.clock_sent_ns >= self.config.clock_period_ns
+        if (force or due) and self.clock_publisher.get_subscription_count():
+            self.clock_publisher.publish(encode_clock(stamp_ns))
+            self.clock_sent_ns = stamp_ns
+
+    def _publish_measurement(self, stamp_ns=None, force_clock=False):
+        """
+        Publish the pose (and /clock in lockstep, and the true state if anyone listens).
+
+        ``force_clock`` sends /clock even between periods: when the loop stalls, a node that
+        waits for the simulated time to move (the reference) must see the newest.
+        """
         config = self.config
-        if stamp_ns is None:
+        lockstep = stamp_ns is None
+        if lockstep:
             stamp_ns = self.step * config.step_ns
-            self.clock_publisher.publish(ClockMessage(clock=ns_to_stamp(stamp_ns)))
             self.last_publish = self.steady.now()
-        stamp = ns_to_stamp(stamp_ns)
         x, y, phi, omega_1, omega_2 = self.state
         measured = (x, y, phi)
         if any(config.pose_noise_std):
             measured = tuple(np.add(measured, self.rng.normal(0.0, config.pose_noise_std)))
-        pose = PoseStamped()
-        pose.header.stamp = stamp
-        pose.header.frame_id = config.odom_frame
-        pose.pose.position.x, pose.pose.position.y = measured[0], measured[1]
-        q = pose.pose.orientation
-        q.x, q.y, q.z, q.w = yaw_to_quaternion(measured[2])
-        self.pose_publisher.publish(pose)
-        truth = Odometry()
-        truth.header.stamp = stamp
-        truth.header.frame_id = config.odom_frame
-        truth.child_frame_id = config.base_frame
-        truth.pose.pose.position.x, truth.pose.pose.position.y = x, y
-        q = truth.pose.pose.orientation
-        q.x, q.y, q.z, q.w = yaw_to_quaternion(phi)
-        v, w = config.model.wheel_to_body(omega_1, omega_2)
-        truth.twist.twist.linear.x = v
-        truth.twist.twist.angular.z = w
-        self.truth_publisher.publish(truth)
+        # The pose goes first: it is the one the loop waits for.
+        self.pose_publisher.publish(encode_pose(stamp_ns, config.odom_frame, measured[0],
+                                                measured[1], 0.0,
+                                                *yaw_to_quaternion(measured[2])))
+        if lockstep:
+            self._publish_clock(stamp_ns, force_clock)
+        if self.truth_publisher.get_subscription_count():
+            v, w = config.model.wheel_to_body(omega_1, omega_2)
+            self.truth_publisher.publish(encode_estimate(
+                stamp_ns, config.odom_frame, config.base_frame,
+                (x, y, 0.0, *yaw_to_quaternion(phi)), (v, 0.0, 0.0, 0.0, 0.0, w)))
 
     def _on_set_pose(self, message):
         try:

@@ -6,17 +6,20 @@ each message as it arrives into a ROS 2 bag (mcap, through the ``rosbags`` libra
 what trajectory.csv needs, matched by stamp.
 """
 
+from collections import namedtuple
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.common import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
-                              LATCHED_QOS, OBSERVER_STATE_TOPIC, POSE_TOPIC, quaternion_to_yaw,
-                              RAW_POSE_TOPIC, REFERENCE_TOPIC, stamp_to_ns, STOP_QOS, STREAM_QOS,
-                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
+                              LATCHED_QOS, OBSERVER_STATE_TOPIC, POSE_TOPIC, RAW_POSE_TOPIC,
+                              REFERENCE_TOPIC, STOP_QOS, STREAM_QOS, TORQUE_COMMAND_TOPIC,
+                              TORQUE_STAMPED_TOPIC, yaw_of_quaternion)
 from ofc_nodes.controller import ReferenceBuffer
-from ofc_nodes.reference_message import from_message
+from ofc_nodes.reference_message import from_payload
+from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_joints, decode_pose,
+                            Estimate, header_stamp_ns, Joints, Pose)
 from ofc_robot.controller import control_law
 from ofc_robot.simulation import trajectory_columns, trajectory_row
 from ofc_robot.transform import unwrap_angle
@@ -28,6 +31,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+# How far a header stamp may run ahead of the newest /clock and still time its bag entry.
+CLOCK_LEAD_LIMIT_NS = 1_000_000_000
 
 
 def recorded_topics(namespace, qos=STREAM_QOS):
@@ -48,20 +54,30 @@ def recorded_topics(namespace, qos=STREAM_QOS):
 
 def numbers_of(message):
     """Return the floating-point numbers that a recorded message carries."""
-    if isinstance(message, PoseStamped):
-        p, q = message.pose.position, message.pose.orientation
-        return (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
-    if isinstance(message, Odometry):
-        p, q = message.pose.pose.position, message.pose.pose.orientation
-        v, w = message.twist.twist.linear, message.twist.twist.angular
-        return (p.x, p.y, p.z, q.x, q.y, q.z, q.w, v.x, v.y, v.z, w.x, w.y, w.z)
-    if isinstance(message, Float64MultiArray):
-        return tuple(message.data)
-    if isinstance(message, JointState):
+    if isinstance(message, Pose):
+        return message[2:]
+    if isinstance(message, Estimate):
+        return message[3:]
+    if isinstance(message, Joints):
         return tuple(message.position) + tuple(message.velocity) + tuple(message.effort)
-    if isinstance(message, MultiDOFJointTrajectory):
-        return tuple(value for sample in from_message(message)[2] for value in sample)
+    if isinstance(message, list):  # a Float64MultiArray's data
+        return tuple(message)
+    if isinstance(message, DecodedReference):
+        return tuple(value for sample in message.samples for value in sample)
     return ()
+
+
+DecodedReference = namedtuple('DecodedReference', 'start_ns times samples estimated')
+
+
+# The streams are decoded by ofc_nodes.wire, the rest by rclpy.
+WIRE_DECODERS = {PoseStamped: decode_pose, Odometry: decode_estimate, JointState: decode_joints,
+                 Float64MultiArray: decode_float64_array,
+                 MultiDOFJointTrajectory: lambda raw: DecodedReference(*from_payload(raw))}
+HANDLERS = {PoseStamped: '_keep_pose', Odometry: '_keep_odometry', JointState: '_keep_joints',
+            Float64MultiArray: '_keep_float64_array',
+            MultiDOFJointTrajectory: '_keep_reference', DiagnosticArray: '_keep_diagnostics'}
+HEADER_TYPES = (PoseStamped, Odometry, JointState, MultiDOFJointTrajectory, DiagnosticArray)
 
 
 def type_name(message_type):
@@ -106,6 +122,7 @@ class Recorder(Node):
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
+        self.pending = []
         self.subscriptions_by_topic = {}
         for topic, message_type, topic_qos in recorded_topics(namespace, qos):
             connection = self.writer.add_connection(topic, type_name(message_type),
@@ -116,31 +133,54 @@ class Recorder(Node):
                 topic_qos, raw=True)
 
     def _callback(self, topic, message_type, connection):
-        handle = getattr(self, '_keep_' + message_type.__name__.lower(), None)
-        short = topic.rsplit('/', 1)[-1]
+        has_header = message_type in HEADER_TYPES
+        is_clock = message_type is Clock
 
         def callback(raw):
+            # Only what cannot wait: the bag entry. Decoding is batched in process_pending,
+            # so that the subscriptions keep up with a fast lockstep loop and DDS drops
+            # nothing from its history.
             self.counts[topic] += 1
-            message = deserialize_message(raw, message_type)
             stamp = self.latest_clock_ns or self.get_clock().now().nanoseconds
+            own = header_stamp_ns(raw) if has_header or is_clock else None
+            if is_clock and own is not None:
+                self.latest_clock_ns = stamp = own
+            elif self.latest_clock_ns and own is not None and \
+                    stamp < own <= stamp + CLOCK_LEAD_LIMIT_NS:
+                # /clock comes every lockstep.clock_period only: a stamped message is logged
+                # at its own time when that is newer (and plausible: not a faulty stamp).
+                stamp = own
             self.writer.write(connection, stamp, raw)
-            try:
-                numbers = numbers_of(message)
-            except ValueError:
-                numbers = (math.nan,)  # a reference that does not even decode
-            if not all(math.isfinite(v) for v in numbers):
-                self.non_finite[topic] = self.non_finite.get(topic, 0) + 1
-                if short == POSE_TOPIC:
-                    return  # a broken pose (from the fault injector) is not kept
-            if short == 'clock':
-                self.latest_clock_ns = stamp_to_ns(message.clock)
-            elif handle is not None:
-                try:
-                    handle(topic, message)
-                except ValueError:
-                    self.undecodable[topic] = self.undecodable.get(topic, 0) + 1
+            self.pending.append((topic, message_type, raw))
 
         return callback
+
+    def process_pending(self):
+        """Decode and keep every message received since the last call."""
+        pending, self.pending = self.pending, []
+        for topic, message_type, raw in pending:
+            self._keep(topic, message_type, raw)
+
+    def _keep(self, topic, message_type, raw):
+        short = topic.rsplit('/', 1)[-1]
+        decode = WIRE_DECODERS.get(message_type)
+        try:
+            message = decode(raw) if decode else deserialize_message(raw, message_type)
+        except ValueError:
+            # Counted as non-finite too: a reference with a NaN yaw does not even decode.
+            self.undecodable[topic] = self.undecodable.get(topic, 0) + 1
+            self.non_finite[topic] = self.non_finite.get(topic, 0) + 1
+            return
+        if not all(math.isfinite(v) for v in numbers_of(message)):
+            self.non_finite[topic] = self.non_finite.get(topic, 0) + 1
+            if short == POSE_TOPIC:
+                return  # a broken pose (from the fault injector) is not kept
+        handle = HANDLERS.get(message_type)
+        if handle is not None:
+            try:
+                getattr(self, handle)(topic, message)
+            except ValueError:
+                self.undecodable[topic] = self.undecodable.get(topic, 0) + 1
 
     def elapsed_s(self, from_zero):
         """Return the time of the newest true state, from 0 or from the first one [s]."""
@@ -152,50 +192,47 @@ class Recorder(Node):
         """Finish the bag."""
         self.writer.close()
 
-    def _keep_diagnosticarray(self, topic, message):
+    def _keep_diagnostics(self, topic, message):
         for status in message.status:
             self.diagnostics[status.name] = {
                 'level': int.from_bytes(status.level, 'little') if isinstance(
                     status.level, bytes) else int(status.level),
                 'message': status.message, **{kv.key: kv.value for kv in status.values}}
 
-    def _keep_posestamped(self, topic, message):
+    def _keep_pose(self, topic, pose):
         if topic.endswith('/' + RAW_POSE_TOPIC):
             return
-        self.poses[stamp_to_ns(message.header.stamp)] = (
-            message.pose.position.x, message.pose.position.y,
-            quaternion_to_yaw(message.pose.orientation))
+        self.poses[pose.stamp_ns] = (pose.x, pose.y,
+                                     yaw_of_quaternion(pose.qx, pose.qy, pose.qz, pose.qw))
 
-    def _keep_odometry(self, topic, message):
-        stamp = stamp_to_ns(message.header.stamp)
+    def _keep_odometry(self, topic, odometry):
+        stamp = odometry.stamp_ns
         if topic.endswith(GROUND_TRUTH_TOPIC):
             if self.first_truth_ns is None:
                 self.first_truth_ns = stamp
             self.last_truth_ns = max(stamp, self.last_truth_ns or stamp)
-            self.truth[stamp] = (message.pose.pose.position.x, message.pose.pose.position.y,
-                                 quaternion_to_yaw(message.pose.pose.orientation),
-                                 message.twist.twist.linear.x, message.twist.twist.angular.z)
+            self.truth[stamp] = (odometry.x, odometry.y,
+                                 yaw_of_quaternion(odometry.qx, odometry.qy, odometry.qz,
+                                                   odometry.qw),
+                                 odometry.vx, odometry.wz)
         else:
-            self.estimates[stamp] = (message.twist.twist.linear.x,
-                                     message.twist.twist.angular.z)
+            self.estimates[stamp] = (odometry.vx, odometry.wz)
 
-    def _keep_float64multiarray(self, topic, message):
+    def _keep_float64_array(self, topic, data):
         if topic.endswith(OBSERVER_STATE_TOPIC):
-            data = list(message.data)
             stamp = int(data[-2]) * 1_000_000_000 + int(data[-1])
             self.observer_states[stamp] = tuple(data[0:5])
 
-    def _keep_jointstate(self, topic, message):
-        efforts = dict(zip(message.name, message.effort))
-        stamp = stamp_to_ns(message.header.stamp)
+    def _keep_joints(self, topic, joints):
+        efforts = dict(zip(joints.name, joints.effort))
+        stamp = joints.stamp_ns
         self.torques[stamp] = tuple(efforts[j] for j in self.joints)
         if self.first_torque_ns is None:
             self.first_torque_ns = stamp
         self.last_torque_ns = max(stamp, self.last_torque_ns or stamp)
 
-    def _keep_multidofjointtrajectory(self, topic, message):
-        start_ns, times, samples, _ = from_message(message)
-        self.reference.add(start_ns, times, samples)
+    def _keep_reference(self, topic, reference):
+        self.reference.add(reference.start_ns, reference.times, reference.samples)
 
     def has_everything_at(self, stamp):
         """Return whether every stream of a row has arrived for that stamp."""

@@ -19,7 +19,7 @@ import sys
 from ofc_nodes.common import (CLOCK_MODES, configure, LATCHED_QOS,
                               ParameterSpec, REFERENCE_TOPIC,
                               require_choice, shared_specs, spin_node)
-from ofc_nodes.reference_message import to_message
+from ofc_nodes.reference_message import to_payload
 from ofc_robot.model import require_finite_vector, require_positive
 from ofc_robot.reference import make_profile, PROFILE_TYPES, VirtualRobot
 from ofc_robot.simulation import period_ns
@@ -132,16 +132,20 @@ class ReferenceNode(Node):
         now_ns = self.get_clock().now().nanoseconds
         if self.sent_until_ns is None or now_ns + self.config.horizon_ns // 2 >= \
                 self.start_ns + self.sent_until_ns:
-            self._publish_from_now()
+            self._publish_from_now(follow_on=True)
 
-    def _publish_from_now(self):
+    def _publish_from_now(self, follow_on=False):
         config = self.config
         elapsed = max(self.get_clock().now().nanoseconds - self.start_ns, 0)
         first = max(elapsed // config.preview_ns - 1, 0)
+        if follow_on and self.sent_until_ns is not None:
+            # The controller keeps the points it has: go on from the last one sent, so
+            # that each point crosses the wire once (twice, with overlapping previews).
+            first = max(first, self.sent_until_ns // config.preview_ns)
         count = config.horizon_ns // config.preview_ns + 2
         times = [(first + i) * config.preview_ns for i in range(count)]
         samples = [config.robot.sample(t / 1e9) for t in times]
-        self.publisher.publish(to_message(self.start_ns, times, samples, config.frame_id))
+        self.publisher.publish(to_payload(self.start_ns, times, samples, config.frame_id))
         self.sent_until_ns = times[-1]
 
 

@@ -18,24 +18,23 @@ A reader that gets no ``accelerations`` or no second entry estimates the missing
 by differences between neighbouring points, and says so once.
 """
 
-from geometry_msgs.msg import Transform, Twist
-from ofc_nodes.common import quaternion_to_yaw, yaw_to_quaternion
+from ofc_nodes.common import yaw_of_quaternion, yaw_to_quaternion
+from ofc_nodes.wire import decode_trajectory, encode_trajectory, TrajectoryPoint
 from ofc_robot.controller import ReferenceSample
-from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+from rclpy.serialization import deserialize_message, serialize_message
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 REFERENCE_JOINTS = ('virtual_robot', 'virtual_robot_rate')
+IDENTITY = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 
 
 def _twist(linear_x, angular_z):
-    twist = Twist()
-    twist.linear.x = float(linear_x)
-    twist.angular.z = float(angular_z)
-    return twist
+    return (float(linear_x), 0.0, 0.0, 0.0, 0.0, float(angular_z))
 
 
-def to_message(start_ns, times_ns, samples, frame_id):
+def to_payload(start_ns, times_ns, samples, frame_id):
     """
-    Encode reference samples.
+    Encode reference samples as a serialized message.
 
     Parameters
     ----------
@@ -50,42 +49,33 @@ def to_message(start_ns, times_ns, samples, frame_id):
 
     Returns
     -------
-    trajectory_msgs.msg.MultiDOFJointTrajectory
-        The message.
+    bytes
+        The ``trajectory_msgs/MultiDOFJointTrajectory``, serialized (publish it as is).
 
     """
-    message = MultiDOFJointTrajectory()
-    message.header.stamp.sec, message.header.stamp.nanosec = divmod(start_ns, 1_000_000_000)
-    message.header.frame_id = frame_id
-    message.joint_names = list(REFERENCE_JOINTS)
-    identity = Transform()
-    identity.rotation.w = 1.0
     points = []
     for time_ns, s in zip(times_ns, samples):
-        point = MultiDOFJointTrajectoryPoint()
-        pose = Transform()
-        pose.translation.x, pose.translation.y = float(s.x_d), float(s.y_d)
-        q = pose.rotation
-        q.x, q.y, q.z, q.w = yaw_to_quaternion(s.phi_d)
         acceleration = _twist(s.v_d_dot, s.w_d_dot)
-        point.transforms = [pose, identity]
-        point.velocities = [_twist(s.v_d, s.w_d), acceleration]
-        point.accelerations = [acceleration, _twist(s.v_d_ddot, 0.0)]
-        point.time_from_start.sec, point.time_from_start.nanosec = divmod(time_ns,
-                                                                          1_000_000_000)
-        points.append(point)
-    message.points = points
-    return message
+        points.append(TrajectoryPoint(
+            time_ns, [(float(s.x_d), float(s.y_d), 0.0, *yaw_to_quaternion(s.phi_d)), IDENTITY],
+            [_twist(s.v_d, s.w_d), acceleration], [acceleration, _twist(s.v_d_ddot, 0.0)]))
+    return encode_trajectory(start_ns, frame_id, REFERENCE_JOINTS, points)
 
 
-def from_message(message):
+def to_message(start_ns, times_ns, samples, frame_id):
+    """Return :func:`to_payload` as a ``trajectory_msgs/MultiDOFJointTrajectory`` object."""
+    return deserialize_message(to_payload(start_ns, times_ns, samples, frame_id),
+                               MultiDOFJointTrajectory)
+
+
+def from_payload(data):
     """
-    Decode a reference message.
+    Decode a serialized reference message.
 
     Parameters
     ----------
-    message : trajectory_msgs.msg.MultiDOFJointTrajectory
-        The message.
+    data : bytes
+        The ``trajectory_msgs/MultiDOFJointTrajectory``, serialized.
 
     Returns
     -------
@@ -96,25 +86,22 @@ def from_message(message):
     Raises
     ------
     ValueError
-        If a point has no pose or velocity, a non-rotation quaternion, or the times do not
-        increase.
+        If the payload is not a trajectory, a point has no pose or velocity, a quaternion is
+        not a rotation, or the times do not increase.
 
     """
-    start_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+    trajectory = decode_trajectory(data)
     times, poses, twists, accelerations, jerks = [], [], [], [], []
-    for index, point in enumerate(message.points):
+    for index, point in enumerate(trajectory.points):
         if not point.transforms or not point.velocities:
             raise ValueError(f'reference point {index} has no transform or velocity')
-        pose = point.transforms[0]
-        poses.append((pose.translation.x, pose.translation.y,
-                      quaternion_to_yaw(pose.rotation)))
-        twists.append((point.velocities[0].linear.x, point.velocities[0].angular.z))
-        accelerations.append((point.accelerations[0].linear.x,
-                              point.accelerations[0].angular.z)
+        pose, twist = point.transforms[0], point.velocities[0]
+        poses.append((pose[0], pose[1], yaw_of_quaternion(*pose[3:7])))
+        twists.append((twist[0], twist[5]))
+        accelerations.append((point.accelerations[0][0], point.accelerations[0][5])
                              if point.accelerations else None)
-        jerks.append(point.accelerations[1].linear.x if len(point.accelerations) > 1 else None)
-        times.append(point.time_from_start.sec * 1_000_000_000
-                     + point.time_from_start.nanosec)
+        jerks.append(point.accelerations[1][0] if len(point.accelerations) > 1 else None)
+        times.append(point.time_ns)
     if any(b <= a for a, b in zip(times, times[1:])):
         raise ValueError('reference point times must increase')
     estimated = []
@@ -127,7 +114,12 @@ def from_message(message):
         jerks = _differences(times, [a[0] for a in accelerations])
     samples = [ReferenceSample(p[0], p[1], p[2], v[0], v[1], a[0], j, a[1])
                for p, v, a, j in zip(poses, twists, accelerations, jerks)]
-    return start_ns, times, samples, estimated
+    return trajectory.stamp_ns, times, samples, estimated
+
+
+def from_message(message):
+    """Decode a ``trajectory_msgs/MultiDOFJointTrajectory`` object as :func:`from_payload`."""
+    return from_payload(serialize_message(message))
 
 
 def _differences(times_ns, values):

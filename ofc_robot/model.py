@@ -460,19 +460,49 @@ def plant_step(t, x, u, dt, params, max_substep=1e-3):
     """
     count = substep_count(dt, max_substep)
     h = dt / count
+    half_h, sixth_h = 0.5 * h, h / 6.0
     tau_1, tau_2 = float(u[0]), float(u[1])
-    s = tuple(float(v) for v in x)
-    derivative = plant_derivative
+    px, py, phi, w1, w2 = (float(v) for v in x)
+    # plant_derivative unrolled over the RK4 stages (the same operations in the same order,
+    # so the result is bit-identical): function calls and tuples were most of its cost.
+    p = params.params
+    half_r, b, c, d11, d22 = 0.5 * p.r, p.b, params.c, p.d11, p.d22
+    n11, n12 = params.n11, params.n12
+    cos, sin = math.cos, math.sin
     for _ in range(count):
-        k1 = derivative(params, s[2], s[3], s[4], tau_1, tau_2)
-        s2 = [s[i] + 0.5 * h * k1[i] for i in range(5)]
-        k2 = derivative(params, s2[2], s2[3], s2[4], tau_1, tau_2)
-        s3 = [s[i] + 0.5 * h * k2[i] for i in range(5)]
-        k3 = derivative(params, s3[2], s3[3], s3[4], tau_1, tau_2)
-        s4 = [s[i] + h * k3[i] for i in range(5)]
-        k4 = derivative(params, s4[2], s4[3], s4[4], tau_1, tau_2)
-        s = tuple(s[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-                  for i in range(5))
+        v = half_r * (w1 + w2)
+        k1_phi = half_r * (w1 - w2) / b
+        f_1 = tau_1 - c * k1_phi * w2 - d11 * w1
+        f_2 = tau_2 + c * k1_phi * w1 - d22 * w2
+        k1_x, k1_y = cos(phi) * v, sin(phi) * v
+        k1_w1, k1_w2 = n11 * f_1 + n12 * f_2, n12 * f_1 + n11 * f_2
+        phi_s, w1_s, w2_s = phi + half_h * k1_phi, w1 + half_h * k1_w1, w2 + half_h * k1_w2
+        v = half_r * (w1_s + w2_s)
+        k2_phi = half_r * (w1_s - w2_s) / b
+        f_1 = tau_1 - c * k2_phi * w2_s - d11 * w1_s
+        f_2 = tau_2 + c * k2_phi * w1_s - d22 * w2_s
+        k2_x, k2_y = cos(phi_s) * v, sin(phi_s) * v
+        k2_w1, k2_w2 = n11 * f_1 + n12 * f_2, n12 * f_1 + n11 * f_2
+        phi_s, w1_s, w2_s = phi + half_h * k2_phi, w1 + half_h * k2_w1, w2 + half_h * k2_w2
+        v = half_r * (w1_s + w2_s)
+        k3_phi = half_r * (w1_s - w2_s) / b
+        f_1 = tau_1 - c * k3_phi * w2_s - d11 * w1_s
+        f_2 = tau_2 + c * k3_phi * w1_s - d22 * w2_s
+        k3_x, k3_y = cos(phi_s) * v, sin(phi_s) * v
+        k3_w1, k3_w2 = n11 * f_1 + n12 * f_2, n12 * f_1 + n11 * f_2
+        phi_s, w1_s, w2_s = phi + h * k3_phi, w1 + h * k3_w1, w2 + h * k3_w2
+        v = half_r * (w1_s + w2_s)
+        k4_phi = half_r * (w1_s - w2_s) / b
+        f_1 = tau_1 - c * k4_phi * w2_s - d11 * w1_s
+        f_2 = tau_2 + c * k4_phi * w1_s - d22 * w2_s
+        k4_x, k4_y = cos(phi_s) * v, sin(phi_s) * v
+        k4_w1, k4_w2 = n11 * f_1 + n12 * f_2, n12 * f_1 + n11 * f_2
+        px += sixth_h * (k1_x + 2.0 * k2_x + 2.0 * k3_x + k4_x)
+        py += sixth_h * (k1_y + 2.0 * k2_y + 2.0 * k3_y + k4_y)
+        phi += sixth_h * (k1_phi + 2.0 * k2_phi + 2.0 * k3_phi + k4_phi)
+        w1 += sixth_h * (k1_w1 + 2.0 * k2_w1 + 2.0 * k3_w1 + k4_w1)
+        w2 += sixth_h * (k1_w2 + 2.0 * k2_w2 + 2.0 * k3_w2 + k4_w2)
+    s = (px, py, phi, w1, w2)
     if not all(map(math.isfinite, s)):
         check_state('plant state', x, PLANT_STATE_NAMES)
         check_state('torque', u, ('tau_1', 'tau_2'))

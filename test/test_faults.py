@@ -90,7 +90,8 @@ def test_bad_values_are_rejected_counted_and_never_published(tmp_path, request):
 
 
 def test_lost_jittered_and_duplicated_poses_still_converge(tmp_path, request):
-    faults = write_faults(tmp_path, '    drop_probability: 0.2\n    jitter_max: 0.003\n'
+    # A jitter above the 5 ms period reorders poses: some arrive after a newer one.
+    faults = write_faults(tmp_path, '    drop_probability: 0.2\n    jitter_max: 0.008\n'
                                     '    duplicate_probability: 0.05\n    seed: 7\n')
     summary, _ = run_faulty(tmp_path, request, 12, '--faults', str(faults))
     assert summary['final']['err_norm'] < 0.1

@@ -24,6 +24,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -197,7 +198,7 @@ def test_reference_without_derivatives_is_estimated_and_said(harness):
     _, _, samples, estimated = from_message(message)
     assert estimated == ['v_d_dot', 'w_d_dot', 'v_d_ddot']
     assert samples[2].v_d_dot == pytest.approx(robot.sample(0.02).v_d_dot, rel=1e-3)
-    h.node._on_reference(message)
+    h.node._on_reference(serialize_message(message))
     assert h.node.warned_estimated
 
 
