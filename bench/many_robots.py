@@ -5,7 +5,9 @@ How many robots fit on this machine in real time at 100 Hz with under 1 % missed
 Two ways to run each robot's four nodes (each robot in its own namespace, one DDS domain):
 
 - ``processes``: one process per node, as ``ofc-loop`` starts them;
-- ``composed``: one process per robot holding its four nodes in one executor (``ofc-compose``).
+- ``composed``: one process per robot holding its four nodes in one executor (``ofc-compose``);
+- ``packed``: ``--processes`` processes (default 2: one per core), each holding the nodes of
+  an equal share of the robots in one executor (``ofc-compose --robots K``).
 
 For each N it runs the robots for ``--seconds``, then reads every plant's timing line (missed
 periods, pose-to-torque latency). Run from the repository root::
@@ -35,7 +37,7 @@ TIMING = re.compile(r'realtime timing: (\d+) poses, latency p50 ([\d.]+) us p99 
                     r'missed (\d+)')
 
 
-def run(mode, robots, seconds, rate, scenario):
+def run(mode, robots, seconds, rate, scenario, processes=2):
     """Run ``robots`` robots and return the timing of every plant."""
     params = resolve_config(scenario)
     env = ros_environment(allocate_domain_id(f'many-{mode}-{robots}-{time.time()}', 100, 139))
@@ -48,15 +50,20 @@ def run(mode, robots, seconds, rate, scenario):
                     for node in NODES:
                         group.start(f'{namespace}-{node}',
                                     node_command(node, params, overrides[node], namespace))
-                else:
-                    group.start(namespace, [sys.executable, '-m', 'ofc_nodes.compose',
-                                            '--scenario', scenario, '--robots', '1', '--first',
-                                            str(index), '--rate', str(rate)])
+                elif mode == 'composed':
+                    group.start(namespace, compose_command(scenario, index, 1, rate))
+            if mode == 'packed':
+                shares = [len(range(i, robots, processes)) for i in range(processes)]
+                first = 0
+                for share in (s for s in shares if s):
+                    group.start(f'robots{first}', compose_command(scenario, first, share, rate))
+                    first += share
             # Start-up of many Python processes on two cores takes a while; timing counts
             # from each plant's first torque.
             time.sleep(seconds + 3.0 * robots)
-        lines = [TIMING.search(p.read_text()) for p in Path(logs).glob('*.stderr.log')]
-    plants = [m for m in lines if m]
+        # One line per plant; a packed process logs several.
+        plants = [m for p in Path(logs).glob('*.stderr.log')
+                  for m in TIMING.finditer(p.read_text())]
     poses = [int(m[1]) for m in plants]
     missed = [int(m[4]) for m in plants]
     return {'robots': robots, 'plants_reporting': len(plants),
@@ -67,6 +74,12 @@ def run(mode, robots, seconds, rate, scenario):
             'p99_us': max(float(m[3]) for m in plants) if plants else None}
 
 
+def compose_command(scenario, first, robots, rate):
+    """Return the ``ofc-compose`` command for robots ``first`` .. ``first + robots - 1``."""
+    return [sys.executable, '-m', 'ofc_nodes.compose', '--scenario', scenario, '--robots',
+            str(robots), '--first', str(first), '--rate', str(rate)]
+
+
 def main(argv=None):
     """Sweep the number of robots in both modes and print a Markdown table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
@@ -74,14 +87,15 @@ def main(argv=None):
     parser.add_argument('--rate', type=float, default=100.0)
     parser.add_argument('--scenario', default='circle')
     parser.add_argument('--counts', type=int, nargs='*', default=[1, 2, 3, 4, 6, 8, 10, 12])
-    parser.add_argument('--modes', nargs='*', default=['processes', 'composed'])
+    parser.add_argument('--modes', nargs='*', default=['processes', 'composed', 'packed'])
+    parser.add_argument('--processes', type=int, default=2, help='processes in packed mode')
     parser.add_argument('--json', default=None)
     args = parser.parse_args(argv)
     results = {}
     for mode in args.modes:
         results[mode] = []
         for robots in args.counts:
-            result = run(mode, robots, args.seconds, args.rate, args.scenario)
+            result = run(mode, robots, args.seconds, args.rate, args.scenario, args.processes)
             results[mode].append(result)
             print(json.dumps({mode: result}), flush=True)
             if result['plants_reporting'] < robots or result['worst_missed_percent'] >= 5.0:

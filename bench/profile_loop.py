@@ -82,6 +82,8 @@ def main(argv=None):
     parser.add_argument('--clock', default='lockstep', choices=('lockstep', 'realtime'))
     parser.add_argument('--top', type=int, default=12)
     parser.add_argument('--keep', default=None, help='folder to keep the raw profiles in')
+    parser.add_argument('--composed', action='store_true',
+                        help='the four nodes in one process (ofc-compose), not four')
     args = parser.parse_args(argv)
     py_spy = shutil.which('py-spy') or str(Path(sys.executable).parent / 'py-spy')
     duration = 1000.0 if args.clock == 'lockstep' else args.seconds + 10.0
@@ -92,17 +94,25 @@ def main(argv=None):
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as logs:
         with ProcessGroup(log_dir=logs, env=env, wall_limit=args.seconds + 120) as group:
-            for node in NODES:
-                group.start(node, node_command(node, params, per_node[node], ''))
+            if args.composed:
+                processes = ['composed']
+                group.start('composed', [sys.executable, '-m', 'ofc_nodes.compose',
+                                         '--scenario', 'paper_1', '--clock', args.clock,
+                                         '--rate', str(args.rate), '--duration',
+                                         str(duration)])
+            else:
+                processes = list(NODES)
+                for node in NODES:
+                    group.start(node, node_command(node, params, per_node[node], ''))
             time.sleep(4.0)
             recorders = [subprocess.Popen(
                 [py_spy, 'record', '--pid', str(group[node].pid), '--rate',
                  str(SAMPLE_RATE_HZ), '--duration', str(int(args.seconds)), '--format', 'raw',
                  '--output', str(out_dir / f'{node}.txt'), '--nonblocking'],
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for node in NODES]
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for node in processes]
             for recorder in recorders:
                 recorder.wait(timeout=args.seconds + 60)
-    for node in NODES:
+    for node in processes:
         print(f'== {node}: ', end='')
         print('\n'.join(summarize(out_dir / f'{node}.txt', int(args.seconds), args.top)))
     print(f'raw profiles in {out_dir}')

@@ -31,6 +31,11 @@ def build_parser():
     parser.add_argument('--clock', choices=('lockstep', 'realtime'), default='realtime')
     parser.add_argument('--rate', type=float, default=None, help='control rate [Hz]')
     parser.add_argument('--duration', type=float, default=None, help='scenario.duration [s]')
+    parser.add_argument('--nodes', nargs='+', choices=tuple(NODE_CLASSES),
+                        default=list(NODE_CLASSES),
+                        help='the nodes of each robot that this process hosts (default: all '
+                             'four); e.g. observer controller, with the plant and the '
+                             'reference in processes of their own')
     return parser
 
 
@@ -59,6 +64,8 @@ def main(argv=None):
             base, overrides = node_arguments(params_file, namespace, args.clock,
                                              args.rate or 100.0, args.duration)
             for name, node_class in NODE_CLASSES.items():
+                if name not in args.nodes:
+                    continue
                 values = overrides[name]
                 node_args = list(base)
                 for key, value in values.items():

@@ -262,8 +262,7 @@ class PlantSimulator(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if config.clock_mode == 'lockstep':
             self.clock_publisher = self.create_publisher(ClockMessage, '/clock', self.qos)
-            self.last_publish = steady.now()
-            self.steady = steady
+            self.last_publish = time.monotonic()
             self.gate = PeerGate(self, [(self.pose_publisher, config.expected_pose_subscribers),
                                         (self.truth_publisher,
                                          config.expected_truth_subscribers)],
@@ -295,7 +294,7 @@ class PlantSimulator(Node):
             self.get_logger().info('subscribers matched: starting at t = 0')
             self._publish_measurement()
             return
-        waited = (self.steady.now() - self.last_publish).nanoseconds / 1e9
+        waited = time.monotonic() - self.last_publish
         if waited > self.config.resend_period:
             self.get_logger().warn(f'no torque for {waited:.2f} s at step {self.step}: '
                                    'publishing the pose again')
@@ -434,7 +433,7 @@ class PlantSimulator(Node):
         lockstep = stamp_ns is None
         if lockstep:
             stamp_ns = self.step * config.step_ns
-            self.last_publish = self.steady.now()
+            self.last_publish = time.monotonic()
         x, y, phi, omega_1, omega_2 = self.state
         measured = (x, y, phi)
         if any(config.pose_noise_std):
