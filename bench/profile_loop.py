@@ -32,6 +32,8 @@ from ofc_nodes.processes import ros_environment  # noqa: E402
 from ofc_robot.resources import resolve_config  # noqa: E402
 
 SAMPLE_RATE_HZ = 1000
+OWN_MODULES = ('ofc_', 'plant_', 'observer', 'controller', 'reference', 'common', 'safety',
+               'model', 'transform', 'wire', 'compose')
 
 
 def frame_name(frame):
@@ -66,9 +68,7 @@ def summarize(raw_file, seconds, top):
         lines.append(f'    {100.0 * count / max(busy, 1):5.1f} %  {name}')
     lines.append('  including callees (ofc code):')
     own = [(name, count) for name, count in total_samples.most_common()
-           if any(module in name for module in ('ofc_', 'plant_', 'observer', 'controller',
-                                                  'reference', 'common', 'safety',
-                                                  'model', 'transform'))]
+           if any(module in name for module in OWN_MODULES)]
     for name, count in own[:top]:
         lines.append(f'    {100.0 * count / max(busy, 1):5.1f} %  {name}')
     return lines

@@ -9,6 +9,7 @@ run time builds a new configuration first, so that a rejected change changes not
 
 from collections import Counter
 from dataclasses import dataclass
+import gc
 import math
 import sys
 import time
@@ -465,6 +466,9 @@ def spin_nodes(nodes, kind):
             executor = SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)
+        # What start-up allocated (rclpy, numpy, sympy, the nodes) lives as long as the
+        # process: out of the collector's sight, a full collection no longer walks it.
+        gc.freeze()
         while rclpy.ok():
             try:
                 # rclpy.ok() costs 3 us, a tenth of a callback; after a shutdown spin_once
