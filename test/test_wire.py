@@ -120,8 +120,8 @@ def test_trajectory_both_ways(rng):
             transforms = [tuple(values(rng, 7)) for _ in range(rng.randint(0, 2))]
             velocities = [tuple(values(rng, 6)) for _ in range(rng.randint(0, 2))]
             accelerations = [tuple(values(rng, 6)) for _ in range(rng.randint(0, 2))]
-            for numbers, item in zip(transforms, _filled(point.transforms, Transform,
-                                                          len(transforms))):
+            filled = _filled(point.transforms, Transform, len(transforms))
+            for numbers, item in zip(transforms, filled):
                 (item.translation.x, item.translation.y, item.translation.z, item.rotation.x,
                  item.rotation.y, item.rotation.z, item.rotation.w) = numbers
             for items, target in ((velocities, point.velocities),
