@@ -77,6 +77,18 @@ def _string_at(data, offset):
     return data[offset + 4:end - 1].decode('utf-8'), end
 
 
+def _strings_at(data, offset):
+    """Return ``(list of str, offset after)`` for the string sequence at ``offset``."""
+    offset = _aligned(offset, 4)
+    (count,) = UINT32.unpack_from(data, offset)
+    offset += 4
+    texts = []
+    for _ in range(count):
+        text, offset = _string_at(data, offset)
+        texts.append(text)
+    return texts, offset
+
+
 def _header_at_start(data):
     """Return ``(stamp_ns, frame_id, offset after the header)``."""
     sec, nanosec, length = STAMP_AND_LENGTH.unpack_from(data, ENCAPSULATION_SIZE)
@@ -272,13 +284,7 @@ def decode_joints(data):
     """
     def decode(data):
         stamp, frame, offset = _header_at_start(data)
-        offset = _aligned(offset, 4)
-        (count,) = UINT32.unpack_from(data, offset)
-        offset += 4
-        names = []
-        for _ in range(count):
-            name, offset = _string_at(data, offset)
-            names.append(name)
+        names, offset = _strings_at(data, offset)
         position, offset = _doubles_at(data, offset)
         velocity, offset = _doubles_at(data, offset)
         effort, _ = _doubles_at(data, offset)
@@ -402,13 +408,7 @@ def decode_trajectory(data):
     """
     def decode(data):
         stamp, frame, offset = _header_at_start(data)
-        offset = _aligned(offset, 4)
-        (count,) = UINT32.unpack_from(data, offset)
-        offset += 4
-        names = []
-        for _ in range(count):
-            name, offset = _string_at(data, offset)
-            names.append(name)
+        names, offset = _strings_at(data, offset)
         offset = _aligned(offset, 4)
         (count,) = UINT32.unpack_from(data, offset)
         offset += 4
