@@ -333,7 +333,7 @@ def yaw_of_quaternion(x, y, z, w):
     return math.atan2(2.0 * (w * z + x * y), norm_sq - 2.0 * (y * y + z * z))
 
 
-def accept_pose(pose, guard, diagnostics, now_ns, check=True):
+def accept_pose(pose, guard, diagnostics, clock_ns, check=True):
     """
     Check a decoded pose, counting a rejection on ``/diagnostics``.
 
@@ -345,8 +345,8 @@ def accept_pose(pose, guard, diagnostics, now_ns, check=True):
         The checks for finite values, stamps and jumps.
     diagnostics : NodeDiagnostics
         Where a rejection is counted.
-    now_ns : int
-        The node's clock [ns].
+    clock_ns : callable
+        Returns the node's clock [ns] (read only when a stamp may be in the future).
     check : bool
         Whether to run the guard (not for a repeat of the newest pose).
 
@@ -362,7 +362,7 @@ def accept_pose(pose, guard, diagnostics, now_ns, check=True):
         diagnostics.reject(str(error))
         return None
     if check:
-        reason = guard.check(pose.stamp_ns, pose.x, pose.y, yaw, now_ns)
+        reason = guard.check(pose.stamp_ns, pose.x, pose.y, yaw, clock_ns)
         if reason is not None:
             diagnostics.reject(reason)
             return None
@@ -403,7 +403,7 @@ def set_stamp(stamp, nanoseconds):
 
 def all_finite(values):
     """Return whether every value is a finite number."""
-    return all(math.isfinite(v) for v in values)
+    return all(map(math.isfinite, values))
 
 
 def spin_node(node_class, args=None):

@@ -201,6 +201,9 @@ class ControllerNode(Node):
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info('controller ready')
 
+    def _clock_ns(self):
+        return self.get_clock().now().nanoseconds
+
     def _apply_config(self, config):
         self.config = config
         self.shaper.limit = config.torque_limit
@@ -276,8 +279,8 @@ class ControllerNode(Node):
         if message is None:
             return
         stamp = message.stamp_ns
-        pose = accept_pose(message, self.guard, self.diagnostics,
-                           self.get_clock().now().nanoseconds, check=stamp != self.last_stamp)
+        pose = accept_pose(message, self.guard, self.diagnostics, self._clock_ns,
+                           check=stamp != self.last_stamp)
         if pose is not None:
             self.poses[stamp] = pose
             self._after_input(stamp)

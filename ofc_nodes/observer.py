@@ -141,6 +141,9 @@ class ObserverNode(Node):
         self.get_logger().info(f'observer ready: method {self.config.method}, decay rate '
                                f'{self.config.observer.decay_rate:.3g} 1/s')
 
+    def _clock_ns(self):
+        return self.get_clock().now().nanoseconds
+
     def _apply_config(self, config):
         self.config = config
 
@@ -179,8 +182,7 @@ class ObserverNode(Node):
             if stamp == self.last_pose[0] and self.last_messages is not None:
                 self._send(*self.last_messages)
             return
-        pose = accept_pose(message, self.guard, self.diagnostics,
-                           self.get_clock().now().nanoseconds)
+        pose = accept_pose(message, self.guard, self.diagnostics, self._clock_ns)
         if pose is None:
             return
         self.pending.append((stamp,) + pose)

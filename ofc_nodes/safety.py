@@ -26,7 +26,7 @@ def saturate(torque, limit):
         The clipped torques.
 
     """
-    return tuple(max(-limit, min(limit, t)) for t in torque)
+    return tuple([max(-limit, min(limit, t)) for t in torque])
 
 
 class PoseGuard:
@@ -52,11 +52,12 @@ class PoseGuard:
         self.max_jump = max_jump
         self.confirmations = confirmations
         self.max_future_ns = int(max_future * 1e9)
+        self.clock_reading_ns = -math.inf  # the node's clock when last read [ns]
         self.last = None  # (stamp_ns, x, y)
         self.candidate = []
         self.rejected = Counter()
 
-    def check(self, stamp_ns, x, y, yaw, now_ns=None):
+    def check(self, stamp_ns, x, y, yaw, clock_ns=None):
         """
         Return ``None`` if the pose is accepted, else the reason for rejecting it.
 
@@ -66,8 +67,10 @@ class PoseGuard:
             Stamp of the pose [ns].
         x, y, yaw : float
             The pose [m, m, rad].
-        now_ns : int, optional
-            The node's clock [ns], for the check on future stamps.
+        clock_ns : callable, optional
+            Returns the node's clock [ns], for the check on future stamps. It is called only
+            when the stamp leads the last reading by more than ``max_future``: the clock does
+            not run backwards, so a stamp within that bound passes whatever it reads now.
 
         Returns
         -------
@@ -75,18 +78,21 @@ class PoseGuard:
             The reason, also counted in ``rejected``.
 
         """
-        reason = self._reason(stamp_ns, x, y, yaw, now_ns)
+        reason = self._reason(stamp_ns, x, y, yaw, clock_ns)
         if reason is None:
             self.last = (stamp_ns, x, y)
         else:
             self.rejected[reason] += 1
         return reason
 
-    def _reason(self, stamp_ns, x, y, yaw, now_ns):
+    def _reason(self, stamp_ns, x, y, yaw, clock_ns):
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
             return 'non-finite pose'
-        if self.max_future_ns and now_ns is not None and stamp_ns - now_ns > self.max_future_ns:
-            return 'pose stamped in the future'
+        if self.max_future_ns and clock_ns is not None and \
+                stamp_ns - self.clock_reading_ns > self.max_future_ns:
+            self.clock_reading_ns = clock_ns()
+            if stamp_ns - self.clock_reading_ns > self.max_future_ns:
+                return 'pose stamped in the future'
         if self.last is None:
             return None
         if stamp_ns < self.last[0]:

@@ -17,6 +17,7 @@ serializer, both ways.
 """
 
 from collections import namedtuple
+import functools
 import struct
 
 from geometry_msgs.msg import PoseStamped
@@ -110,6 +111,7 @@ def _doubles_at(data, offset):
     return list(struct.unpack_from(f'<{count}d', data, offset)), offset + 8 * count
 
 
+@functools.lru_cache(maxsize=256)
 def _string_bytes(text, size):
     """Return the CDR bytes of a string whose length field starts ``size`` bytes in."""
     encoded = text.encode('utf-8') + b'\x00'
