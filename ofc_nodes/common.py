@@ -396,11 +396,6 @@ def ns_to_stamp(nanoseconds):
     return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
-def set_stamp(stamp, nanoseconds):
-    """Write integer nanoseconds into a ``builtin_interfaces/Time`` in place."""
-    stamp.sec, stamp.nanosec = divmod(nanoseconds, 1_000_000_000)
-
-
 def all_finite(values):
     """Return whether every value is a finite number."""
     return all(map(math.isfinite, values))

@@ -231,18 +231,18 @@ class ObserverNode(Node):
                                    (self.estimate[0], self.estimate[1], 0.0,
                                     *yaw_to_quaternion(self.estimate[2])),
                                    (v_hat, 0.0, 0.0, 0.0, 0.0, w_hat))
-        state = encode_float64_array(
-            list(self.estimate) + [omega_1, omega_2] + [
-                float(v) for v in divmod(stamp_ns, 1_000_000_000)],
-            [(','.join(OBSERVER_STATE_LABELS), len(OBSERVER_STATE_LABELS),
-              len(OBSERVER_STATE_LABELS))])
+        state = list(self.estimate) + [omega_1, omega_2] + [
+            float(v) for v in divmod(stamp_ns, 1_000_000_000)]
         self._send(estimate, state)
         self.last_messages = (estimate, state)
 
     def _send(self, estimate, state):
+        """Publish an encoded estimate, and the state values if anyone listens."""
         self.estimate_publisher.publish(estimate)
         if self.state_publisher.get_subscription_count():
-            self.state_publisher.publish(state)
+            self.state_publisher.publish(encode_float64_array(
+                state, [(','.join(OBSERVER_STATE_LABELS), len(OBSERVER_STATE_LABELS),
+                         len(OBSERVER_STATE_LABELS))]))
 
 
 def main(args=None):

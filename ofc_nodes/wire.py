@@ -54,7 +54,6 @@ class WireError(ValueError):
     """A payload that is not a message of the expected type."""
 
 
-STAMP_AND_LENGTH = struct.Struct('<iII')
 UINT32 = struct.Struct('<I')
 POSE = struct.Struct('<7d')
 TWIST = struct.Struct('<6d')
@@ -92,12 +91,9 @@ def _strings_at(data, offset):
 
 def _header_at_start(data):
     """Return ``(stamp_ns, frame_id, offset after the header)``."""
-    sec, nanosec, length = STAMP_AND_LENGTH.unpack_from(data, ENCAPSULATION_SIZE)
-    end = ENCAPSULATION_SIZE + 12 + length
-    if length == 0 or end > len(data):
-        raise WireError(f'frame_id of length {length}')
-    return (sec * 1_000_000_000 + nanosec,
-            data[ENCAPSULATION_SIZE + 12:end - 1].decode('utf-8'), end)
+    sec, nanosec = STAMP.unpack_from(data, ENCAPSULATION_SIZE)
+    frame_id, end = _string_at(data, ENCAPSULATION_SIZE + STAMP.size)
+    return sec * 1_000_000_000 + nanosec, frame_id, end
 
 
 def _doubles_at(data, offset):
