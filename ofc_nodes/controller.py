@@ -26,11 +26,11 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.common import (accept_pose, all_finite, CLOCK_MODES, configure,
                               decode_or_reject, EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC,
-                              guard_specs, joint_specs, LATCHED_QOS, NodeDiagnostics,
+                              guard_specs, joint_specs, latched_qos, NodeDiagnostics,
                               ParameterSpec, PeerGate, POSE_TOPIC, REFERENCE_TOPIC,
                               require_choice, robot_parameters, robot_specs, shared_specs,
-                              spin_node, STOP_QOS, stream_qos, TORQUE_COMMAND_TOPIC,
-                              torque_limit_spec, TORQUE_STAMPED_TOPIC)
+                              spin_node, STOP_QOS, stream_qos, StreamPublisher,
+                              TORQUE_COMMAND_TOPIC, torque_limit_spec, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, TorqueShaper
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
@@ -177,12 +177,11 @@ class ControllerNode(Node):
         self.phi = None
         self.phi_d = None
         self.warned_estimated = False
-        self.command_publisher = self.create_publisher(Float64MultiArray,
-                                                       TORQUE_COMMAND_TOPIC, self.qos)
-        self.torque_publisher = self.create_publisher(JointState, TORQUE_STAMPED_TOPIC,
-                                                      self.qos)
+        self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
+                                                 self.qos)
+        self.torque_publisher = StreamPublisher(self, JointState, TORQUE_STAMPED_TOPIC, self.qos)
         self.create_subscription(MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference,
-                                 LATCHED_QOS, raw=True)
+                                 latched_qos(self.config.clock_mode), raw=True)
         self.create_subscription(Odometry, ESTIMATE_TOPIC, self._on_estimate, self.qos,
                                  raw=True)
         self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos, raw=True)

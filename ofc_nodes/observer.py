@@ -27,7 +27,7 @@ from ofc_nodes.common import (accept_pose, all_finite, CLOCK_MODES, configure,
                               NodeDiagnostics, OBSERVER_STATE_LABELS, OBSERVER_STATE_TOPIC,
                               ParameterSpec, PeerGate, POSE_TOPIC, require_choice,
                               robot_parameters, robot_specs, shared_specs, spin_node, stream_qos,
-                              TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
+                              StreamPublisher, TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
 from ofc_nodes.safety import PoseGuard
 from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_float64_array
 from ofc_robot.model import require_finite_vector, RobotModel
@@ -122,9 +122,9 @@ class ObserverNode(Node):
         self.pending = []  # poses waiting for the torque of the previous period (lockstep)
         self.torques = {}  # stamp_ns -> (tau_1, tau_2)
         self.latest_torque = (0.0, 0.0)
-        self.estimate_publisher = self.create_publisher(Odometry, ESTIMATE_TOPIC, self.qos)
-        self.state_publisher = self.create_publisher(Float64MultiArray, OBSERVER_STATE_TOPIC,
-                                                     self.qos)
+        self.estimate_publisher = StreamPublisher(self, Odometry, ESTIMATE_TOPIC, self.qos)
+        self.state_publisher = StreamPublisher(self, Float64MultiArray, OBSERVER_STATE_TOPIC,
+                                               self.qos)
         # The torque subscription comes first: when both are ready it is taken first.
         self.create_subscription(JointState, TORQUE_STAMPED_TOPIC, self._on_torque,
                                  self.qos, raw=True)

@@ -33,7 +33,7 @@ from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, decode_or_reje
                               EMERGENCY_STOP_TOPIC, GROUND_TRUTH_TOPIC, joint_specs,
                               NodeDiagnostics, ParameterSpec, PeerGate, POSE_TOPIC,
                               quaternion_to_yaw, require_choice, robot_parameters, robot_specs,
-                              shared_specs, spin_node, STOP_QOS, stream_qos,
+                              shared_specs, spin_node, STOP_QOS, stream_qos, StreamPublisher,
                               TORQUE_COMMAND_TOPIC, torque_limit_spec, TORQUE_STAMPED_TOPIC,
                               yaw_to_quaternion)
 from ofc_nodes.safety import saturate
@@ -248,8 +248,8 @@ class PlantSimulator(Node):
         self.last_command = None
         self.diagnostics = NodeDiagnostics(self, ('effort_commands', 'wheel_torque'))
         self.create_subscription(Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
-        self.pose_publisher = self.create_publisher(PoseStamped, POSE_TOPIC, self.qos)
-        self.truth_publisher = self.create_publisher(Odometry, GROUND_TRUTH_TOPIC, self.qos)
+        self.pose_publisher = StreamPublisher(self, PoseStamped, POSE_TOPIC, self.qos)
+        self.truth_publisher = StreamPublisher(self, Odometry, GROUND_TRUTH_TOPIC, self.qos)
         self.clock_sent_ns = None
         if config.clock_mode == 'realtime':
             # In lockstep the stamped copy drives the plant; the array is not needed.
@@ -261,7 +261,7 @@ class PlantSimulator(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if config.clock_mode == 'lockstep':
-            self.clock_publisher = self.create_publisher(ClockMessage, '/clock', self.qos)
+            self.clock_publisher = StreamPublisher(self, ClockMessage, '/clock', self.qos)
             self.last_publish = time.monotonic()
             self.gate = PeerGate(self, [(self.pose_publisher, config.expected_pose_subscribers),
                                         (self.truth_publisher,

@@ -13,9 +13,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.common import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
-                              LATCHED_QOS, OBSERVER_STATE_TOPIC, POSE_TOPIC, RAW_POSE_TOPIC,
-                              REFERENCE_TOPIC, STOP_QOS, STREAM_QOS, TORQUE_COMMAND_TOPIC,
-                              TORQUE_STAMPED_TOPIC, yaw_of_quaternion)
+                              LOCKSTEP_LATCHED_QOS, OBSERVER_STATE_TOPIC, POSE_TOPIC,
+                              RAW_POSE_TOPIC, REFERENCE_TOPIC, STOP_QOS, STREAM_QOS,
+                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC, yaw_of_quaternion)
 from ofc_nodes.controller import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_joints, decode_pose,
@@ -46,7 +46,7 @@ def recorded_topics(namespace, qos=STREAM_QOS):
             (prefix + OBSERVER_STATE_TOPIC, Float64MultiArray, qos),
             (prefix + TORQUE_STAMPED_TOPIC, JointState, qos),
             (prefix + TORQUE_COMMAND_TOPIC, Float64MultiArray, qos),
-            (prefix + REFERENCE_TOPIC, MultiDOFJointTrajectory, LATCHED_QOS),
+            (prefix + REFERENCE_TOPIC, MultiDOFJointTrajectory, LOCKSTEP_LATCHED_QOS),
             (prefix + EMERGENCY_STOP_TOPIC, Bool, STOP_QOS),
             (prefix + 'clock' if prefix != '/' else '/clock', Clock, qos),
             ('/diagnostics', DiagnosticArray, qos)]

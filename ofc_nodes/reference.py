@@ -16,9 +16,8 @@ symbolically).
 from dataclasses import dataclass
 import sys
 
-from ofc_nodes.common import (CLOCK_MODES, configure, LATCHED_QOS,
-                              ParameterSpec, REFERENCE_TOPIC,
-                              require_choice, shared_specs, spin_node)
+from ofc_nodes.common import (CLOCK_MODES, configure, latched_qos, ParameterSpec,
+                              REFERENCE_TOPIC, require_choice, shared_specs, spin_node)
 from ofc_nodes.reference_message import to_payload
 from ofc_robot.model import require_finite_vector, require_positive
 from ofc_robot.reference import make_profile, PROFILE_TYPES, VirtualRobot
@@ -108,8 +107,9 @@ class ReferenceNode(Node):
             self.start_ns = 0 if config.lockstep else \
                 self.get_clock().now().nanoseconds // 1_000_000 * 1_000_000
         self.sent_until_ns = None
-        self.publisher = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC,
-                                               LATCHED_QOS)
+        self.publisher = self.create_publisher(
+            MultiDOFJointTrajectory, REFERENCE_TOPIC,
+            latched_qos('lockstep' if config.lockstep else 'realtime'))
         if config.lockstep and not self.get_parameter('use_sim_time').value:
             self.get_logger().warn('lockstep without use_sim_time: the previews follow the '
                                    'wall clock, not the plant')

@@ -1,0 +1,110 @@
+"""
+A slow subscriber of a lockstep stream gets every message: the publisher waits for it.
+
+Multi-process: the subscriber runs in its own process, as the recorder of ``ofc-loop`` does,
+and takes each message slowly, so that the publisher runs a whole DDS history ahead of it.
+With the KEEP_LAST history that the streams had before, the writer overwrote what the reader
+had not taken yet and this subscriber lost most of the messages.
+"""
+
+import sys
+
+from ofc_nodes.common import RCLError, STREAM_QOS, StreamPublisher
+from ofc_nodes.discovery import wait_for_peers
+from ofc_nodes.processes import ManagedProcess, ros_environment
+from ofc_nodes.wire import encode_float64_array
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import Float64MultiArray
+
+TOPIC = 'backpressure'
+# More than a default Fast DDS writer history plus a reader history (5000 each) can hold.
+MESSAGES = 12000
+SUBSCRIBER = f"""
+import sys, time
+import rclpy
+from ofc_nodes.common import STREAM_QOS
+from ofc_nodes.wire import decode_float64_array
+from rclpy.experimental import EventsExecutor
+from std_msgs.msg import Float64MultiArray
+
+rclpy.init()
+node = rclpy.create_node('slow_subscriber')
+numbers = []
+
+def take(raw):
+    numbers.append(int(decode_float64_array(raw)[0]))
+    time.sleep(float(sys.argv[1]))
+
+node.create_subscription(Float64MultiArray, {TOPIC!r}, take, STREAM_QOS, raw=True)
+executor = EventsExecutor()
+executor.add_node(node)
+deadline = time.monotonic() + float(sys.argv[2])
+while len(numbers) < {MESSAGES} and time.monotonic() < deadline:
+    executor.spin_once(timeout_sec=0.1)
+in_order = numbers == list(range(len(numbers)))
+print(f'received {{len(numbers)}} in order {{in_order}}', flush=True)
+"""
+
+
+class FailingPublisher:
+    """Stands in for an rclpy publisher whose writer is full for the first `failures` tries."""
+
+    topic_name = '/full'
+
+    def __init__(self, failures):
+        self.failures = failures
+        self.published = []
+
+    def get_subscription_count(self):
+        return 1
+
+    def publish(self, message):
+        if self.failures:
+            self.failures -= 1
+            raise RCLError('Failed to publish: cannot publish data')
+        self.published.append(message)
+
+
+@pytest.fixture
+def node(ros_domain):
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    made = rclpy.create_node('publisher_under_test', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(made)  # wait_for_peers spins the node's executor
+    yield made
+    executor.shutdown()
+    made.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
+def test_a_full_writer_is_tried_again_until_it_takes_the_message(node):
+    stream = StreamPublisher(node, Float64MultiArray, TOPIC, STREAM_QOS)
+    stream.publisher = FailingPublisher(failures=3)
+    stream.publish(b'payload')
+    assert stream.publisher.published == [b'payload']
+    assert stream.waits == 3
+
+
+def test_a_reader_that_never_takes_loses_the_message_loudly(node):
+    stream = StreamPublisher(node, Float64MultiArray, TOPIC, STREAM_QOS, patience=0.05)
+    stream.publisher = FailingPublisher(failures=10 ** 9)
+    with pytest.raises(RuntimeError, match='no subscriber took a message for 0.05 s'):
+        stream.publish(b'payload')
+    assert stream.publisher.published == []
+
+
+def test_a_slow_subscriber_in_another_process_gets_every_message(node, ros_domain, tmp_path):
+    with ManagedProcess('slow_subscriber',
+                        [sys.executable, '-c', SUBSCRIBER, '0.0003', '90'],
+                        env=ros_environment(ros_domain), log_dir=tmp_path,
+                        wall_limit=120) as subscriber:
+        stream = StreamPublisher(node, Float64MultiArray, TOPIC, STREAM_QOS)
+        wait_for_peers(node, [stream.publisher], timeout=20.0)
+        for number in range(MESSAGES):
+            stream.publish(encode_float64_array([float(number), 0.0]))
+        assert subscriber.wait(110) == 0, subscriber.log_text()
+        output = subscriber.log_text('stdout')
+    assert f'received {MESSAGES} in order True' in output, output
