@@ -22,8 +22,8 @@ from ofc_robot.simulation import simulate_sampled, SimulationResult
 
 # Started in this order and stopped in the reverse one: the plant stops first.
 NODES = ('reference', 'controller', 'observer', 'plant_simulator')
-# The recorder's callbacks run this long [s] before their messages are decoded in one batch.
-RECORDER_BATCH = 0.02
+# How long the recorder sleeps when it found no message waiting [s].
+RECORDER_IDLE = 0.005
 COMPARED_COLUMNS = ('x', 'y', 'phi', 'v', 'w', 'v_hat', 'w_hat', 'tau_1', 'tau_2',
                     'err_norm', 'obs_err_norm', 'x_hat', 'y_hat', 'X_hat_1', 'X_hat_2')
 
@@ -230,7 +230,6 @@ def main(argv=None):
 def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeout):
     """Start the nodes, record until the end of the scenario, and write the outputs."""
     import rclpy
-    from rclpy.experimental import EventsExecutor
 
     from ofc_nodes.common import DEFAULT_JOINTS, EMERGENCY_STOP_TOPIC, RAW_POSE_TOPIC, STOP_QOS
     from ofc_nodes.recorder import Recorder
@@ -267,15 +266,9 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         with ProcessGroup(log_dir=logs, env=env, wall_limit=timeout + 30.0) as group:
             for node in NODES + (('fault_injector',) if args.faults else ()):
                 group.start(node, command(node))
-            executor = EventsExecutor()
-            executor.add_node(recorder)
             last_report = last_check = last_usage = started
             while time.monotonic() - started < timeout:
-                # Callbacks for a while, then their messages in one batch.
-                batch_end = time.monotonic() + RECORDER_BATCH
-                while time.monotonic() < batch_end:
-                    executor.spin_once(timeout_sec=RECORDER_BATCH)
-                recorder.process_pending()
+                recorder.poll(RECORDER_IDLE)
                 first, last = recorder.first_torque_ns, recorder.last_torque_ns
                 if last is not None and last - (0 if args.clock == 'lockstep' else first) \
                         >= final_ns:
@@ -326,12 +319,10 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
             lockstep_done = status == 'complete' and args.clock == 'lockstep'
             drain_until = time.monotonic() + (30.0 if lockstep_done else 0.5)
             while time.monotonic() < drain_until:
-                executor.spin_once(timeout_sec=0.02)
-                recorder.process_pending()
+                recorder.poll(RECORDER_IDLE)
                 if lockstep_done and recorder.has_everything_at(recorder.last_torque_ns):
                     break
-            executor.remove_node(recorder)
-            recorder.process_pending()
+            recorder.poll(0.0)
         exits = {p.name: 'killed' if p.killed else p.returncode for p in group}
     finally:
         recorder.close()

@@ -292,6 +292,7 @@ class PlantSimulator(Node):
             self.started = True
             self.lockstep_started = time.monotonic()
             self.get_logger().info('subscribers matched: starting at t = 0')
+            self.diagnostics.set_state('running (lockstep)')
             self._publish_measurement()
             return
         waited = time.monotonic() - self.last_publish
@@ -363,6 +364,7 @@ class PlantSimulator(Node):
         self._apply_pending_pose()
         if self.config.duration_ns and end_ns > self.config.duration_ns:
             self.finished = True
+            self.diagnostics.set_state(f'finished at t = {start_ns / 1e9:g} s')
             wall = time.monotonic() - self.lockstep_started
             self.get_logger().info(f'finished at t = {start_ns / 1e9:g} s: {self.step} steps in '
                                    f'{wall:.3f} s wall, {self.step / wall:.1f} steps/s')

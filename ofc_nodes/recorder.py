@@ -2,12 +2,13 @@
 Recorder of a loop's topics: an mcap bag, and the rows of trajectory.csv.
 
 Used by ``ofc-loop`` in its own process; it subscribes to every topic of one robot, writes
-each message as it arrives into a ROS 2 bag (mcap, through the ``rosbags`` library) and keeps
-what trajectory.csv needs, matched by stamp.
+each message into a ROS 2 bag (mcap, through the ``rosbags`` library) as it takes it, and keeps
+what trajectory.csv needs, matched by stamp. It is polled (:meth:`Recorder.poll`), not spun.
 """
 
 from collections import namedtuple
 import math
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
@@ -154,6 +155,35 @@ class Recorder(Node):
             self.pending.append((topic, message_type, raw))
 
         return callback
+
+    def poll(self, idle):
+        """
+        Take every message waiting in the subscriptions, write it and keep it.
+
+        The recorder is polled, not spun. rclpy's EventsExecutor takes exactly as many
+        messages as the middleware announced; in one loaded run here, spun by it, the
+        recorder missed 3566 of the 10001 messages of one topic although no publish failed.
+        Taking until each reader is empty does not depend on those counts, and in batches it
+        is also cheaper than one callback per message.
+
+        Parameters
+        ----------
+        idle : float
+            How long to sleep when no message was waiting [s].
+
+        """
+        taken = 0
+        for subscription in self.subscriptions_by_topic.values():
+            handle, callback = subscription.handle, subscription.callback
+            with handle:
+                taken_message = handle.take_message(subscription.msg_type, True)
+                while taken_message is not None:
+                    callback(taken_message[0])
+                    taken += 1
+                    taken_message = handle.take_message(subscription.msg_type, True)
+        if not taken and idle > 0.0:
+            time.sleep(idle)
+        self.process_pending()
 
     def process_pending(self):
         """Decode and keep every message received since the last call."""

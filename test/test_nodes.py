@@ -209,6 +209,7 @@ def test_plant_steps_only_on_the_torque_of_the_current_step(harness):
     poses = h.received['pose']
     assert h.spin_until(lambda: len(poses) == 1)
     assert poses[0].pose.position.x == -2.0
+    assert h.node.diagnostics.state[0] == 'running (lockstep)'
     tau = (20.0, 5.0)
     torques.publish(torque_message(0, tau))
     assert h.spin_until(lambda: len(poses) == 2)
