@@ -102,8 +102,8 @@ class Recorder(Node):
 
     """
 
-    def __init__(self, namespace, bag_path, joints, qos=STREAM_QOS):
-        super().__init__('ofc_loop_recorder')
+    def __init__(self, namespace, bag_path, joints, qos=STREAM_QOS, **kwargs):
+        super().__init__('ofc_loop_recorder', **kwargs)
         self.joints = joints
         self.truth = {}
         self.poses = {}

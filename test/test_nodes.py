@@ -7,12 +7,15 @@ import sys
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from ofc_nodes.common import (ConfigurationError, LATCHED_QOS, ns_to_stamp, quaternion_to_yaw,
-                              robot_specs, shared_specs, STREAM_QOS, yaw_to_quaternion)
+from ofc_nodes.common import (ConfigurationError, DEFAULT_JOINTS, LATCHED_QOS, ns_to_stamp,
+                              quaternion_to_yaw, robot_specs, shared_specs, STREAM_QOS,
+                              yaw_to_quaternion)
 from ofc_nodes.controller import ControllerNode
+from ofc_nodes.discovery import wait_for_peers
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.plant_simulator import PlantSimulator
 from ofc_nodes.processes import ManagedProcess, ros_environment
+from ofc_nodes.recorder import Recorder
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message
 from ofc_robot.controller import control_law
@@ -293,3 +296,31 @@ def test_ofc_sim_accepts_every_node_parameter(node, specs):
             scenario_from_parameters(document, 'all.yaml')
         except ValueError as error:
             assert 'unknown parameter' not in str(error), (node, name, str(error))
+
+
+def test_the_recorder_is_polled_and_takes_every_waiting_message(ros_domain, tmp_path):
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    recorder = Recorder('', tmp_path / 'bag', tuple(DEFAULT_JOINTS), context=context)
+    probe = rclpy.create_node('probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)  # only the probe: nothing spins the recorder
+    try:
+        publisher = probe.create_publisher(PoseStamped, 'pose', STREAM_QOS)
+        wait_for_peers(probe, [publisher], timeout=10.0)
+        stamps = [10_000_000 * k for k in range(300)]
+        for stamp in stamps:
+            publisher.publish(pose_message(stamp, 0.001 * stamp / 1e7, 0.0, 0.1))
+        for _ in range(500):
+            recorder.poll(0.01)
+            if len(recorder.poses) == len(stamps):
+                break
+        assert sorted(recorder.poses) == stamps
+        assert recorder.counts['/pose'] == len(stamps)
+        assert recorder.poses[stamps[-1]] == pytest.approx((0.299, 0.0, 0.1))
+    finally:
+        recorder.close()
+        executor.shutdown()
+        probe.destroy_node()
+        recorder.destroy_node()
+        rclpy.try_shutdown(context=context)
