@@ -224,7 +224,13 @@ def main(argv=None):
         for child in sorted(bag_path.iterdir()):
             child.unlink()
         bag_path.rmdir()
-    return run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeout)
+    try:
+        return run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeout)
+    except KeyboardInterrupt:
+        # The nodes are stopped and the bag is closed on the way out of run().
+        print(f'ofc-loop: interrupted; the nodes are stopped, the bag so far is in {bag_path}, '
+              f'logs in {logs}', file=sys.stderr)
+        return 130
 
 
 def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeout):

@@ -6,7 +6,10 @@ by pid within a bound (``ofc_nodes.processes``).
 """
 
 import json
+import re
+import signal
 import sys
+import time
 
 from ofc_nodes.processes import allocate_domain_id, ManagedProcess, ros_environment
 import pytest
@@ -80,3 +83,22 @@ def test_two_robots_in_two_namespaces_do_not_talk_to_each_other(tmp_path, reques
         with Reader(out / 'bag') as bag:
             topics = {c.topic for c in bag.connections}
         assert f'/{out.name}/pose' in topics and f'/{out.name}/clock' in topics
+
+
+def test_ctrl_c_stops_the_nodes_and_keeps_the_bag(tmp_path, request):
+    domain_id = allocate_domain_id(request.node.nodeid, 140, 232)
+    process, out = start_loop(tmp_path, 'interrupted', domain_id, '--scenario', 'paper-2',
+                              wall_limit=120)
+    for _ in range(600):  # until the loop has run a second of simulated time, at most 60 s
+        if re.search(r't = +[1-9]', process.log_text('stdout')) or not process.running:
+            break
+        time.sleep(0.1)
+    assert process.running, process.log_text()
+    process.send_signal(signal.SIGINT)
+    code = process.wait(30)
+    process.stop(timeout=5.0)
+    assert code == 130, process.log_text()
+    assert 'interrupted; the nodes are stopped' in process.log_text('stderr')
+    with Reader(out / 'bag') as bag:
+        counts = {c.topic: c.msgcount for c in bag.connections}
+    assert counts['/pose'] > 0
