@@ -26,7 +26,7 @@ import sys, time
 import rclpy
 from ofc_nodes.common import STREAM_QOS
 from ofc_nodes.wire import decode_float64_array
-from rclpy.experimental import EventsExecutor
+from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float64MultiArray
 
 rclpy.init()
@@ -38,7 +38,8 @@ def take(raw):
     time.sleep(float(sys.argv[1]))
 
 node.create_subscription(Float64MultiArray, {TOPIC!r}, take, STREAM_QOS, raw=True)
-executor = EventsExecutor()
+# A wait set, which sees any waiting message, rather than the EventsExecutor's counts.
+executor = SingleThreadedExecutor()
 executor.add_node(node)
 deadline = time.monotonic() + float(sys.argv[2])
 while len(numbers) < {MESSAGES} and time.monotonic() < deadline:
