@@ -138,9 +138,8 @@ class Recorder(Node):
         is_clock = message_type is Clock
 
         def callback(raw):
-            # Only what cannot wait: the bag entry. Decoding is batched in process_pending,
-            # so that the subscriptions keep up with a fast lockstep loop and DDS drops
-            # nothing from its history.
+            # Only what cannot wait: the bag entry. Decoding is batched in _process_pending:
+            # a lockstep loop waits for its slowest reader, so the recorder must be quick.
             self.counts[topic] += 1
             stamp = self.latest_clock_ns or self.get_clock().now().nanoseconds
             own = header_stamp_ns(raw) if has_header or is_clock else None
@@ -183,9 +182,9 @@ class Recorder(Node):
                     taken_message = handle.take_message(subscription.msg_type, True)
         if not taken and idle > 0.0:
             time.sleep(idle)
-        self.process_pending()
+        self._process_pending()
 
-    def process_pending(self):
+    def _process_pending(self):
         """Decode and keep every message received since the last call."""
         pending, self.pending = self.pending, []
         for topic, message_type, raw in pending:

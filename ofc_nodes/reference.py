@@ -69,9 +69,14 @@ class ReferenceConfig:
     preview_ns: int
     horizon_ns: int
     publish_period: float
-    lockstep: bool
+    clock_mode: str
     start_time: float
     frame_id: str
+
+    @property
+    def lockstep(self):
+        """Whether the previews follow the plant's simulated clock."""
+        return self.clock_mode == 'lockstep'
 
 
 def build_config(values):
@@ -88,7 +93,7 @@ def build_config(values):
         robot=robot, step_ns=step_ns, preview_ns=max(preview_ns, step_ns),
         horizon_ns=max(horizon_ns, 2 * step_ns),
         publish_period=require_positive('publish_period', values['publish_period']),
-        lockstep=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES) == 'lockstep',
+        clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         start_time=values['start_time'], frame_id=values['odom_frame'])
 
 
@@ -107,9 +112,8 @@ class ReferenceNode(Node):
             self.start_ns = 0 if config.lockstep else \
                 self.get_clock().now().nanoseconds // 1_000_000 * 1_000_000
         self.sent_until_ns = None
-        self.publisher = self.create_publisher(
-            MultiDOFJointTrajectory, REFERENCE_TOPIC,
-            latched_qos('lockstep' if config.lockstep else 'realtime'))
+        self.publisher = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC,
+                                               latched_qos(config.clock_mode))
         if config.lockstep and not self.get_parameter('use_sim_time').value:
             self.get_logger().warn('lockstep without use_sim_time: the previews follow the '
                                    'wall clock, not the plant')
