@@ -32,8 +32,9 @@ from ofc_nodes.processes import ros_environment  # noqa: E402
 from ofc_robot.resources import resolve_config  # noqa: E402
 
 SAMPLE_RATE_HZ = 1000
-OWN_MODULES = ('ofc_', 'plant_', 'observer', 'controller', 'reference', 'common', 'safety',
-               'model', 'transform', 'wire', 'compose')
+OWN_MODULES = ('ofc_', 'plant_', 'observer', 'controller', 'reference', 'parameters', 'qos',
+               'messages', 'diagnostics', 'spinning', 'safety', 'model', 'transform', 'wire',
+               'compose')
 
 
 def frame_name(frame):

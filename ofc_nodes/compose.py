@@ -10,11 +10,12 @@ as ``ofc-loop --namespace`` gives it in separate processes.
 import argparse
 import sys
 
-from ofc_nodes.common import ConfigurationError, spin_nodes
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.observer import ObserverNode
+from ofc_nodes.parameters import ConfigurationError
 from ofc_nodes.plant_simulator import PlantSimulator
 from ofc_nodes.reference import ReferenceNode
+from ofc_nodes.spinning import spin_nodes
 from ofc_robot.resources import resolve_config
 import rclpy
 

@@ -24,15 +24,17 @@ import sys
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (accept_pose, all_finite, CLOCK_MODES, configure,
-                              decode_or_reject, EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC,
-                              guard_specs, joint_specs, latched_qos, NodeDiagnostics,
-                              ParameterSpec, PeerGate, POSE_TOPIC, REFERENCE_TOPIC,
-                              require_choice, robot_parameters, robot_specs, shared_specs,
-                              spin_node, STOP_QOS, stream_qos, StreamPublisher,
-                              TORQUE_COMMAND_TOPIC, torque_limit_spec, TORQUE_STAMPED_TOPIC)
+from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject
+from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
+                                  require_choice, robot_parameters, robot_specs, shared_specs,
+                                  torque_limit_spec)
+from ofc_nodes.qos import latched_qos, PeerGate, STOP_QOS, stream_qos, StreamPublisher
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, TorqueShaper
+from ofc_nodes.spinning import spin_node
+from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC,
+                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
 from ofc_robot.controller import control_law, ControllerGains, ReferenceSample
 from ofc_robot.model import require_positive, RobotModel

@@ -15,8 +15,10 @@ import sys
 import time
 
 from geometry_msgs.msg import PoseStamped
-from ofc_nodes.common import (ConfigurationError, declare, ParameterSpec, REALTIME_QOS,
-                              spin_node, stamp_to_ns)
+from ofc_nodes.messages import stamp_to_ns
+from ofc_nodes.parameters import ConfigurationError, declare, ParameterSpec
+from ofc_nodes.qos import REALTIME_QOS
+from ofc_nodes.spinning import spin_node
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter

@@ -211,7 +211,7 @@ def main(argv=None):
     duration = args.duration or scenario.duration
     scenario = scenario.with_changes(rate_hz=rate, duration=duration)
     domain_id = args.domain_id if args.domain_id is not None else allocate_domain_id(
-        str(out), 0, 232)
+        str(out))
     env = ros_environment(domain_id)
     # This process's own participant (the recorder) joins the same domain.
     os.environ.update({k: v for k, v in env.items() if k.startswith(('ROS_', 'FASTRTPS'))})
@@ -237,8 +237,10 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     """Start the nodes, record until the end of the scenario, and write the outputs."""
     import rclpy
 
-    from ofc_nodes.common import DEFAULT_JOINTS, EMERGENCY_STOP_TOPIC, RAW_POSE_TOPIC, STOP_QOS
+    from ofc_nodes.parameters import DEFAULT_JOINTS
+    from ofc_nodes.qos import STOP_QOS
     from ofc_nodes.recorder import Recorder
+    from ofc_nodes.topics import EMERGENCY_STOP_TOPIC, RAW_POSE_TOPIC
     from std_msgs.msg import Bool
 
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))

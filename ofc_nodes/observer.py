@@ -22,13 +22,15 @@ import sys
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (accept_pose, all_finite, CLOCK_MODES, configure,
-                              decode_or_reject, ESTIMATE_TOPIC, guard_specs, joint_specs,
-                              NodeDiagnostics, OBSERVER_STATE_LABELS, OBSERVER_STATE_TOPIC,
-                              ParameterSpec, PeerGate, POSE_TOPIC, require_choice,
-                              robot_parameters, robot_specs, shared_specs, spin_node, stream_qos,
-                              StreamPublisher, TORQUE_STAMPED_TOPIC, yaw_to_quaternion)
+from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_to_quaternion
+from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
+                                  require_choice, robot_parameters, robot_specs, shared_specs)
+from ofc_nodes.qos import PeerGate, stream_qos, StreamPublisher
 from ofc_nodes.safety import PoseGuard
+from ofc_nodes.spinning import spin_node
+from ofc_nodes.topics import (ESTIMATE_TOPIC, OBSERVER_STATE_LABELS, OBSERVER_STATE_TOPIC,
+                              POSE_TOPIC, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_float64_array
 from ofc_robot.model import require_finite_vector, RobotModel
 from ofc_robot.observer import (OBSERVER_METHODS, observer_step, ObserverGains,

@@ -29,14 +29,16 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from ofc_nodes.common import (all_finite, CLOCK_MODES, configure, decode_or_reject,
-                              EMERGENCY_STOP_TOPIC, GROUND_TRUTH_TOPIC, joint_specs,
-                              NodeDiagnostics, ParameterSpec, PeerGate, POSE_TOPIC,
-                              quaternion_to_yaw, require_choice, robot_parameters, robot_specs,
-                              shared_specs, spin_node, STOP_QOS, stream_qos, StreamPublisher,
-                              TORQUE_COMMAND_TOPIC, torque_limit_spec, TORQUE_STAMPED_TOPIC,
-                              yaw_to_quaternion)
+from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.messages import all_finite, decode_or_reject, quaternion_to_yaw, yaw_to_quaternion
+from ofc_nodes.parameters import (CLOCK_MODES, configure, joint_specs, ParameterSpec,
+                                  require_choice, robot_parameters, robot_specs, shared_specs,
+                                  torque_limit_spec)
+from ofc_nodes.qos import PeerGate, STOP_QOS, stream_qos, StreamPublisher
 from ofc_nodes.safety import saturate
+from ofc_nodes.spinning import spin_node
+from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, GROUND_TRUTH_TOPIC, POSE_TOPIC,
+                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import (decode_float64_array, decode_joints, encode_clock, encode_estimate,
                             encode_pose)
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel

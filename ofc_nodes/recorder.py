@@ -13,12 +13,13 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.common import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
-                              LOCKSTEP_LATCHED_QOS, OBSERVER_STATE_TOPIC, POSE_TOPIC,
-                              RAW_POSE_TOPIC, REFERENCE_TOPIC, STOP_QOS, STREAM_QOS,
-                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC, yaw_of_quaternion)
 from ofc_nodes.controller import ReferenceBuffer
+from ofc_nodes.messages import yaw_of_quaternion
+from ofc_nodes.qos import LOCKSTEP_LATCHED_QOS, STOP_QOS, STREAM_QOS
 from ofc_nodes.reference_message import from_payload
+from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
+                              OBSERVER_STATE_TOPIC, POSE_TOPIC, RAW_POSE_TOPIC, REFERENCE_TOPIC,
+                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_joints, decode_pose,
                             Estimate, header_stamp_ns, Joints, Pose)
 from ofc_robot.controller import control_law

@@ -16,9 +16,12 @@ symbolically).
 from dataclasses import dataclass
 import sys
 
-from ofc_nodes.common import (CLOCK_MODES, configure, latched_qos, ParameterSpec,
-                              REFERENCE_TOPIC, require_choice, shared_specs, spin_node)
+from ofc_nodes.parameters import (CLOCK_MODES, configure, ParameterSpec, require_choice,
+                                  shared_specs)
+from ofc_nodes.qos import latched_qos
 from ofc_nodes.reference_message import to_payload
+from ofc_nodes.spinning import spin_node
+from ofc_nodes.topics import REFERENCE_TOPIC
 from ofc_robot.model import require_finite_vector, require_positive
 from ofc_robot.reference import make_profile, PROFILE_TYPES, VirtualRobot
 from ofc_robot.simulation import period_ns

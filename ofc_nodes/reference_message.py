@@ -18,7 +18,7 @@ A reader that gets no ``accelerations`` or no second entry estimates the missing
 by differences between neighbouring points, and says so once.
 """
 
-from ofc_nodes.common import yaw_of_quaternion, yaw_to_quaternion
+from ofc_nodes.messages import yaw_of_quaternion, yaw_to_quaternion
 from ofc_nodes.wire import decode_trajectory, encode_trajectory, TrajectoryPoint
 from ofc_robot.controller import ReferenceSample
 from rclpy.serialization import deserialize_message, serialize_message

@@ -1,9 +1,16 @@
-"""Test set-up: DDS stays on this host, and every test that uses ROS gets its own domain."""
+"""
+Test set-up: DDS stays on this host, and every test that uses ROS gets its own domain.
+
+Domain ids come from ``OFC_DOMAIN_ID_RANGE`` (``LOW-HIGH``; 140-232 when it is unset), so two
+suites on one machine, each given its own range, never share a domain.
+"""
 
 import os
 
-from ofc_nodes.processes import allocate_domain_id, ros_environment
+from ofc_nodes.processes import allocate_domain_id, DOMAIN_ID_RANGE_VARIABLE, ros_environment
 import pytest
+
+os.environ.setdefault(DOMAIN_ID_RANGE_VARIABLE, '140-232')
 
 # Set once for the whole session: Fast DDS reads its profile when the first participant of
 # the process is made.
@@ -14,7 +21,7 @@ os.environ.update({k: v for k, v in ros_environment(0).items()
 @pytest.fixture
 def ros_domain(request, monkeypatch):
     """Give the test its own ROS domain id (in the environment) and return it."""
-    domain_id = allocate_domain_id(request.node.nodeid, 140, 232)
+    domain_id = allocate_domain_id(request.node.nodeid)
     for key, value in ros_environment(domain_id).items():
         if key.startswith(('ROS_', 'FASTRTPS')):
             monkeypatch.setenv(key, value)

@@ -18,7 +18,7 @@ RATE = '200'
 
 
 def run_faulty(tmp_path, request, duration, *options, wall_limit=150):
-    domain_id = allocate_domain_id(request.node.nodeid, 140, 232)
+    domain_id = allocate_domain_id(request.node.nodeid)
     process, out = start_loop(tmp_path, 'run', domain_id, '--scenario', 'paper-1', '--clock',
                               'realtime', '--rate', RATE, '--duration', str(duration),
                               '--quiet', *options, wall_limit=wall_limit)

@@ -35,7 +35,7 @@ def finish(process, out, wall_limit):
 
 
 def run_loop(tmp_path, request, name, *options, wall_limit):
-    domain_id = allocate_domain_id(request.node.nodeid, 140, 232)
+    domain_id = allocate_domain_id(request.node.nodeid)
     process, out = start_loop(tmp_path, name, domain_id, *options, wall_limit=wall_limit)
     return finish(process, out, wall_limit), out
 
@@ -70,7 +70,7 @@ def test_realtime_loop_at_200_hz_converges(tmp_path, request):
 
 
 def test_two_robots_in_two_namespaces_do_not_talk_to_each_other(tmp_path, request):
-    domain_id = allocate_domain_id(request.node.nodeid, 140, 232)
+    domain_id = allocate_domain_id(request.node.nodeid)
     runs = [start_loop(tmp_path, name, domain_id, '--scenario', scenario, '--namespace', name,
                        '--duration', '4', '--quiet', wall_limit=240)
             for name, scenario in (('robot1', 'paper-1'), ('robot2', 'paper-2'))]
@@ -86,7 +86,7 @@ def test_two_robots_in_two_namespaces_do_not_talk_to_each_other(tmp_path, reques
 
 
 def test_ctrl_c_stops_the_nodes_and_keeps_the_bag(tmp_path, request):
-    domain_id = allocate_domain_id(request.node.nodeid, 140, 232)
+    domain_id = allocate_domain_id(request.node.nodeid)
     process, out = start_loop(tmp_path, 'interrupted', domain_id, '--scenario', 'paper-2',
                               wall_limit=120)
     for _ in range(600):  # until the loop has run a second of simulated time, at most 60 s

@@ -7,14 +7,14 @@ import sys
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from ofc_nodes.common import (ConfigurationError, DEFAULT_JOINTS, LATCHED_QOS, ns_to_stamp,
-                              quaternion_to_yaw, robot_specs, shared_specs, STREAM_QOS,
-                              yaw_to_quaternion)
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.discovery import wait_for_peers
+from ofc_nodes.messages import ns_to_stamp, quaternion_to_yaw, yaw_to_quaternion
 from ofc_nodes.observer import ObserverNode
+from ofc_nodes.parameters import ConfigurationError, DEFAULT_JOINTS, robot_specs, shared_specs
 from ofc_nodes.plant_simulator import PlantSimulator
 from ofc_nodes.processes import ManagedProcess, ros_environment
+from ofc_nodes.qos import LATCHED_QOS, STREAM_QOS
 from ofc_nodes.recorder import Recorder
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message

@@ -23,7 +23,6 @@ import pytest
 pytestmark = pytest.mark.timeout(60)
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
-TEST_DOMAIN_RANGE = (100, 139)
 PEER_TIMEOUT = 10.0
 
 TALKER = """
@@ -107,7 +106,7 @@ def python(code):
 
 
 def child_env(request, **extra):
-    domain_id = allocate_domain_id(request.node.nodeid, *TEST_DOMAIN_RANGE)
+    domain_id = allocate_domain_id(request.node.nodeid)
     return ros_environment(domain_id, extra={'PYTHONPATH': str(REPO_ROOT), **extra})
 
 

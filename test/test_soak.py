@@ -9,7 +9,7 @@ DURATION = 60
 
 
 def test_one_minute_at_200_hz_shows_no_growth_and_no_drift(tmp_path, request):
-    domain_id = allocate_domain_id(request.node.nodeid, 140, 232)
+    domain_id = allocate_domain_id(request.node.nodeid)
     process, out = start_loop(tmp_path, 'soak', domain_id, '--scenario', 'circle', '--clock',
                               'realtime', '--rate', '200', '--duration', str(DURATION),
                               '--quiet', wall_limit=DURATION + 120)

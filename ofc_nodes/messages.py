@@ -1,0 +1,123 @@
+"""Conversions between messages and the library's numbers: quaternions, stamps, poses."""
+
+import math
+
+from builtin_interfaces.msg import Time
+from ofc_nodes.wire import WireError
+
+
+def yaw_to_quaternion(yaw):
+    """
+    Return the quaternion ``(x, y, z, w)`` of a rotation by ``yaw`` about z.
+
+    Parameters
+    ----------
+    yaw : float
+        Yaw [rad], any branch.
+
+    Returns
+    -------
+    tuple of float
+        The unit quaternion.
+
+    """
+    return (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+
+
+def quaternion_to_yaw(q):
+    """
+    Return the yaw in ``(-pi, pi]`` of an orientation quaternion.
+
+    Parameters
+    ----------
+    q : geometry_msgs.msg.Quaternion
+        Orientation; need not be normalised.
+
+    Returns
+    -------
+    float
+        Yaw [rad].
+
+    Raises
+    ------
+    ValueError
+        If the quaternion is not finite or has (nearly) zero norm.
+
+    """
+    return yaw_of_quaternion(q.x, q.y, q.z, q.w)
+
+
+def yaw_of_quaternion(x, y, z, w):
+    """Return the yaw [rad] in ``(-pi, pi]`` of the quaternion (x, y, z, w), as above."""
+    norm_sq = x * x + y * y + z * z + w * w
+    if not math.isfinite(norm_sq) or norm_sq < 1e-12:
+        raise ValueError(f'orientation quaternion ({x}, {y}, {z}, {w}) is not a rotation')
+    return math.atan2(2.0 * (w * z + x * y), norm_sq - 2.0 * (y * y + z * z))
+
+
+def accept_pose(pose, guard, diagnostics, clock_ns, check=True):
+    """
+    Check a decoded pose, counting a rejection on ``/diagnostics``.
+
+    Parameters
+    ----------
+    pose : ofc_nodes.wire.Pose
+        The pose, as :func:`ofc_nodes.wire.decode_pose` returns it.
+    guard : ofc_nodes.safety.PoseGuard
+        The checks for finite values, stamps and jumps.
+    diagnostics : NodeDiagnostics
+        Where a rejection is counted.
+    clock_ns : callable
+        Returns the node's clock [ns] (read only when a stamp may be in the future).
+    check : bool
+        Whether to run the guard (not for a repeat of the newest pose).
+
+    Returns
+    -------
+    tuple of float or None
+        ``(x, y, yaw)`` with the wrapped yaw, or ``None`` if the pose was rejected.
+
+    """
+    try:
+        yaw = yaw_of_quaternion(pose.qx, pose.qy, pose.qz, pose.qw)
+    except ValueError as error:
+        diagnostics.reject(str(error))
+        return None
+    if check:
+        reason = guard.check(pose.stamp_ns, pose.x, pose.y, yaw, clock_ns)
+        if reason is not None:
+            diagnostics.reject(reason)
+            return None
+    return pose.x, pose.y, yaw
+
+
+def decode_or_reject(decode, data, diagnostics):
+    """
+    Decode a raw message with one of :mod:`ofc_nodes.wire`'s decoders.
+
+    Returns
+    -------
+    tuple or None
+        The decoded message, or ``None`` (the reason counted on ``/diagnostics``).
+
+    """
+    try:
+        return decode(data)
+    except WireError as error:
+        diagnostics.reject(str(error))
+        return None
+
+
+def stamp_to_ns(stamp):
+    """Return a ``builtin_interfaces/Time`` as integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def ns_to_stamp(nanoseconds):
+    """Return integer nanoseconds as a ``builtin_interfaces/Time``."""
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def all_finite(values):
+    """Return whether every value is a finite number."""
+    return all(map(math.isfinite, values))

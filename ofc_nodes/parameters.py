@@ -1,0 +1,261 @@
+"""
+Node parameters: specs, declaration, the configuration dataclass, live changes.
+
+Parameters follow one pattern: each node lists :class:`ParameterSpec` entries; they are
+declared with a :class:`~rcl_interfaces.msg.ParameterDescriptor` (description with the unit,
+range where one applies), read once into a frozen configuration dataclass, and every change at
+run time builds a new configuration first, so that a rejected change changes nothing.
+"""
+
+from dataclasses import dataclass
+import sys
+
+from ofc_robot.model import RobotParameters
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterUninitializedException
+
+CLOCK_MODES = ('lockstep', 'realtime')
+EXECUTORS = ('single', 'events')
+DEFAULT_JOINTS = ['right_wheel_joint', 'left_wheel_joint']
+
+
+class ConfigurationError(Exception):
+    """A parameter is missing, unknown, of the wrong type or out of range at start-up."""
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """
+    One declared parameter.
+
+    Attributes
+    ----------
+    name : str
+        Dotted name, e.g. ``robot.r``.
+    default : object
+        Default value, or a ``rclpy.parameter.Parameter.Type`` for an array without default.
+    description : str
+        What it is.
+    unit : str
+        SI unit, or ``''``.
+    low, high : float or None
+        Inclusive range of a scalar number.
+    read_only : bool
+        Whether it can change after start-up.
+
+    """
+
+    name: str
+    default: object
+    description: str
+    unit: str = ''
+    low: object = None
+    high: object = None
+    read_only: bool = False
+
+    def descriptor(self):
+        """Return the ROS descriptor of this parameter."""
+        text = f'{self.description} [{self.unit}]' if self.unit else self.description
+        descriptor = ParameterDescriptor(name=self.name, description=text,
+                                         read_only=self.read_only)
+        if self.low is not None or self.high is not None:
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(-1e300 if self.low is None else self.low),
+                to_value=float(1e300 if self.high is None else self.high), step=0.0)]
+        return descriptor
+
+
+def robot_specs():
+    """Return the specs of the robot parameters (1), shared by plant, observer and controller."""
+    units = {'r': ('wheel radius', 'm'), 'b': ('half the wheel separation', 'm'),
+             'a': ('axle midpoint to centre of mass, forward', 'm'),
+             'm_c': ('body mass', 'kg'), 'm_w': ('mass of one wheel with its motor', 'kg'),
+             'I_c': ('body inertia about the vertical axis', 'kg m^2'),
+             'I_w': ('wheel inertia about its axle', 'kg m^2'),
+             'I_m': ('wheel inertia about a diameter', 'kg m^2'),
+             'd11': ('damping of the right wheel', 'N m s'),
+             'd22': ('damping of the left wheel', 'N m s')}
+    defaults = RobotParameters()
+    return [ParameterSpec(f'robot.{name}', float(getattr(defaults, name)), text, unit,
+                          low=None if name == 'a' else 0.0, high=1e6)
+            for name, (text, unit) in units.items()]
+
+
+def shared_specs():
+    """Return the specs that every node declares: frames, clock mode, rate, scenario."""
+    return [
+        ParameterSpec('odom_frame', 'odom', 'fixed frame of poses (REP 105)', read_only=True),
+        ParameterSpec('base_frame', 'base_link', 'robot body frame (REP 105)', read_only=True),
+        ParameterSpec('clock_mode', 'lockstep', f'one of {CLOCK_MODES}', read_only=True),
+        ParameterSpec('rate_hz', 100.0, 'control rate', 'Hz', 0.1, 10000.0, read_only=True),
+        ParameterSpec('scenario.name', 'custom', 'scenario name, for logs', read_only=True),
+        ParameterSpec('scenario.duration', 60.0, 'scenario length (the plant stops there in '
+                      'lockstep; 0 runs forever)', 's', 0.0, 1e9, read_only=True),
+        ParameterSpec('executor', 'events', f"executor, one of {EXECUTORS}: rclpy's "
+                      'experimental EventsExecutor driven by spin_once (about three times '
+                      'faster, bench/ring.py), or the SingleThreadedExecutor', read_only=True),
+        ParameterSpec('discovery.timeout', 20.0, 'longest wait for the expected subscribers '
+                      'before the first message', 's', 0.0, 600.0, read_only=True),
+    ]
+
+
+# Names that a shared `/**` section may set although one node does not use them.
+SHARED_NAMES = frozenset(s.name for s in robot_specs() + shared_specs()) | {'use_sim_time'}
+
+
+def params_files(args):
+    """Return the ``--params-file`` arguments in ``args`` (for error messages)."""
+    args = list(sys.argv if args is None else args)
+    return [args[i + 1] for i, a in enumerate(args[:-1]) if a == '--params-file']
+
+
+def declare(node, specs, args=None):
+    """
+    Declare parameters and return their values by name.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node.
+    specs : list of ParameterSpec
+        What to declare.
+    args : list of str, optional
+        The node's command line, to name the parameter file in errors.
+
+    Returns
+    -------
+    dict
+        Values by name; an array declared by type only and not set is ``[]``.
+
+    Raises
+    ------
+    ConfigurationError
+        If a value has the wrong type or is out of range, or if a parameter file sets a
+        parameter that this node does not know.
+
+    """
+    where = ', '.join(params_files(args)) or 'the command line'
+    values = {}
+    for spec in specs:
+        try:
+            node.declare_parameter(spec.name, spec.default, spec.descriptor())
+            try:
+                values[spec.name] = node.get_parameter(spec.name).value
+            except ParameterUninitializedException:
+                values[spec.name] = []  # an array declared by type only and not set
+        except Exception as error:  # noqa: B902 rclpy raises several unrelated types here
+            raise ConfigurationError(f'parameter {spec.name!r} from {where}: {error}') from None
+    declared = set(values) | SHARED_NAMES
+    unknown = sorted(set(node._parameter_overrides) - declared)
+    if unknown:
+        raise ConfigurationError(f'unknown parameter(s) {unknown} for node '
+                                 f'{node.get_name()!r} in {where}')
+    return values
+
+
+def configure(node, specs, build, apply, args=None):
+    """
+    Declare a node's parameters, build its configuration, and validate later changes.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node.
+    specs : list of ParameterSpec
+        Its parameters.
+    build : callable
+        ``build(values) -> config``; raises ``ValueError`` naming the bad parameter.
+    apply : callable
+        ``apply(config)`` for an accepted change at run time.
+    args : list of str, optional
+        The node's command line, to name the parameter file in errors.
+
+    Returns
+    -------
+    object
+        The configuration.
+
+    Raises
+    ------
+    ConfigurationError
+        If a parameter is bad at start-up.
+
+    """
+    try:
+        config = build(declare(node, specs, args))
+    except ValueError as error:
+        raise ConfigurationError(str(error)) from None
+    on_parameter_change(node, build, apply)
+    return config
+
+
+def on_parameter_change(node, build, apply):
+    """
+    Validate every run-time change by building a new configuration first.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node.
+    build : callable
+        ``build(values) -> config``; raises ``ValueError`` with the reason to reject.
+    apply : callable
+        ``apply(config)``, called with the new configuration once it is accepted.
+
+    """
+    def callback(parameters):
+        values = {name: p.value for name, p in node._parameters.items()}
+        for parameter in parameters:
+            values[parameter.name] = parameter.value
+        try:
+            config = build(values)
+        except (ValueError, TypeError) as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        apply(config)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(callback)
+
+
+def robot_parameters(values):
+    """Build :class:`RobotParameters` from declared values."""
+    return RobotParameters(**{spec.name.split('.', 1)[1]: values[spec.name]
+                              for spec in robot_specs()})
+
+
+def require_choice(name, value, choices):
+    """Return ``value`` if it is one of ``choices``, else raise ``ValueError`` naming it."""
+    if value not in choices:
+        raise ValueError(f'{name} must be one of {list(choices)}, got {value!r}')
+    return value
+
+
+def guard_specs():
+    """Return the parameters of the pose checks (observer and controller)."""
+    return [
+        ParameterSpec('max_pose_jump', 2.0, 'largest believable change of position between '
+                      'two poses; larger jumps are rejected until confirmations poses agree '
+                      '(0: no check)', 'm', 0.0, 1e6),
+        ParameterSpec('jump_confirmations', 3, 'poses that must agree before a jump is '
+                      'believed', low=0, high=1000),
+        ParameterSpec('max_future_stamp', 0.5, 'largest lead of a stamp over the node clock; '
+                      'poses further in the future are rejected (0: no check)', 's', 0.0,
+                      1e6),
+    ]
+
+
+def joint_specs(with_order=True):
+    """Return the wheel joint names, and the order of the torque array if ``with_order``."""
+    order = [ParameterSpec('joints', list(DEFAULT_JOINTS), 'joint names in the order of the '
+                           'torque array', read_only=True)] if with_order else []
+    return order + [
+        ParameterSpec('right_wheel_joint', DEFAULT_JOINTS[0], 'name of the right wheel joint',
+                      read_only=True),
+        ParameterSpec('left_wheel_joint', DEFAULT_JOINTS[1], 'name of the left wheel joint',
+                      read_only=True)]
+
+
+def torque_limit_spec():
+    """Return the parameter of the per-wheel torque limit (controller and plant)."""
+    return ParameterSpec('torque_limit', 200.0, 'per-wheel torque limit: every torque sent '
+                         '(controller) or applied (plant) is clipped to it', 'N m', 1e-6, 1e6)

@@ -1,0 +1,15 @@
+"""Topic names, all relative so that a namespace isolates a robot."""
+
+POSE_TOPIC = 'pose'
+# Where the plant publishes when a fault injector sits between it and the other nodes.
+RAW_POSE_TOPIC = 'pose_raw'
+GROUND_TRUTH_TOPIC = 'ground_truth/odom'
+TORQUE_COMMAND_TOPIC = 'effort_controller/commands'
+TORQUE_STAMPED_TOPIC = 'wheel_torque'
+ESTIMATE_TOPIC = 'state_estimate'
+OBSERVER_STATE_TOPIC = 'observer_state'
+REFERENCE_TOPIC = 'reference_trajectory'
+EMERGENCY_STOP_TOPIC = 'emergency_stop'
+
+OBSERVER_STATE_LABELS = ('x_hat', 'y_hat', 'phi_hat', 'X_hat_1', 'X_hat_2', 'omega_hat_1',
+                         'omega_hat_2', 'stamp_sec', 'stamp_nanosec')
