@@ -29,7 +29,8 @@ from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject
 from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
                                   require_choice, robot_parameters, robot_specs, shared_specs,
                                   torque_limit_spec)
-from ofc_nodes.qos import latched_qos, PeerGate, STOP_QOS, stream_qos, StreamPublisher
+from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, STOP_QOS, stream_qos,
+                           stream_subscription_qos, StreamPublisher)
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, TorqueShaper
 from ofc_nodes.spinning import spin_node
@@ -182,17 +183,17 @@ class ControllerNode(Node):
         self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
                                                  self.qos)
         self.torque_publisher = StreamPublisher(self, JointState, TORQUE_STAMPED_TOPIC, self.qos)
-        self.create_subscription(MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference,
-                                 latched_qos(self.config.clock_mode), raw=True)
-        self.create_subscription(Odometry, ESTIMATE_TOPIC, self._on_estimate, self.qos,
-                                 raw=True)
-        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos, raw=True)
+        create_subscription(self, MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference,
+                            latched_qos(self.config.clock_mode), raw=True)
+        inputs = stream_subscription_qos(self.config.clock_mode)
+        create_subscription(self, Odometry, ESTIMATE_TOPIC, self._on_estimate, inputs, raw=True)
+        create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose, inputs, raw=True)
         self.guard = PoseGuard(self.config.max_pose_jump, self.config.jump_confirmations,
                                self.config.max_future_stamp)
         self.shaper = TorqueShaper(self.config.torque_limit, self.config.resume_ramp)
         self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
                                                   'reference_trajectory'))
-        self.create_subscription(Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
+        create_subscription(self, Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
         if self.config.clock_mode == 'realtime':
             self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.gate = PeerGate(self, [(self.torque_publisher,
@@ -305,9 +306,14 @@ class ControllerNode(Node):
             if reference is None:
                 if self.config.wait_for_reference:
                     return
-                # Real time: no reference for this pose (the reference node is late or
-                # down) is a dropout like a stale pose.
-                if self.last_stamp is not None:
+                # Real time: no reference for this pose. Before the first torque the
+                # reference has not started (docs/interfaces.md, time origin): zero torque,
+                # and no ramp after it. Later (a reset, or the reference node late or down)
+                # it is a dropout like a stale pose.
+                if self.last_stamp is None:
+                    self.diagnostics.set_state('waiting for the reference to start: zero torque')
+                    self._send(stamp, (0.0, 0.0), remember=False)
+                else:
                     self.diagnostics.set_state('no reference for the newest pose: zero torque',
                                                DiagnosticStatus.ERROR)
                     self._publish_safe()

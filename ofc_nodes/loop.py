@@ -299,7 +299,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                         if item['node'] == 'observer':
                             extra = {'init_mode': 'first_pose'}
                         elif item['node'] == 'reference' and recorder.reference.start_ns:
-                            extra = {'start_time': recorder.reference.start_ns / 1e9}
+                            extra = {'start_mode': 'start_time',
+                                     'start_time': recorder.reference.start_ns / 1e9}
                         group.start(f'{item["node"]}-restarted', command(item['node'], extra))
                         item['restarted_at'] = sim_s
                 now = time.monotonic()

@@ -26,7 +26,8 @@ from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_to_quaternion
 from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
                                   require_choice, robot_parameters, robot_specs, shared_specs)
-from ofc_nodes.qos import PeerGate, stream_qos, StreamPublisher
+from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
+                           StreamPublisher)
 from ofc_nodes.safety import PoseGuard
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ESTIMATE_TOPIC, OBSERVER_STATE_LABELS, OBSERVER_STATE_TOPIC,
@@ -128,9 +129,10 @@ class ObserverNode(Node):
         self.state_publisher = StreamPublisher(self, Float64MultiArray, OBSERVER_STATE_TOPIC,
                                                self.qos)
         # The torque subscription comes first: when both are ready it is taken first.
-        self.create_subscription(JointState, TORQUE_STAMPED_TOPIC, self._on_torque,
-                                 self.qos, raw=True)
-        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos, raw=True)
+        inputs = stream_subscription_qos(self.config.clock_mode)
+        create_subscription(self, JointState, TORQUE_STAMPED_TOPIC, self._on_torque, inputs,
+                            raw=True)
+        create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose, inputs, raw=True)
         self.last_messages = None
         self.guard = PoseGuard(self.config.max_pose_jump, self.config.jump_confirmations,
                                self.config.max_future_stamp)

@@ -17,6 +17,8 @@ from rclpy.exceptions import ParameterUninitializedException
 CLOCK_MODES = ('lockstep', 'realtime')
 EXECUTORS = ('single', 'events')
 DEFAULT_JOINTS = ['right_wheel_joint', 'left_wheel_joint']
+# rclpy's QoS override parameters (ofc_nodes.qos): declared with each publisher and subscription.
+QOS_OVERRIDES_PREFIX = 'qos_overrides.'
 
 
 class ConfigurationError(Exception):
@@ -86,7 +88,7 @@ def shared_specs():
     return [
         ParameterSpec('odom_frame', 'odom', 'fixed frame of poses (REP 105)', read_only=True),
         ParameterSpec('base_frame', 'base_link', 'robot body frame (REP 105)', read_only=True),
-        ParameterSpec('clock_mode', 'lockstep', f'one of {CLOCK_MODES}', read_only=True),
+        ParameterSpec('clock_mode', 'realtime', f'one of {CLOCK_MODES}', read_only=True),
         ParameterSpec('rate_hz', 100.0, 'control rate', 'Hz', 0.1, 10000.0, read_only=True),
         ParameterSpec('scenario.name', 'custom', 'scenario name, for logs', read_only=True),
         ParameterSpec('scenario.duration', 60.0, 'scenario length (the plant stops there in '
@@ -146,7 +148,8 @@ def declare(node, specs, args=None):
         except Exception as error:  # noqa: B902 rclpy raises several unrelated types here
             raise ConfigurationError(f'parameter {spec.name!r} from {where}: {error}') from None
     declared = set(values) | SHARED_NAMES
-    unknown = sorted(set(node._parameter_overrides) - declared)
+    unknown = sorted(name for name in set(node._parameter_overrides) - declared
+                     if not name.startswith(QOS_OVERRIDES_PREFIX))
     if unknown:
         raise ConfigurationError(f'unknown parameter(s) {unknown} for node '
                                  f'{node.get_name()!r} in {where}')
@@ -204,6 +207,8 @@ def on_parameter_change(node, build, apply):
 
     """
     def callback(parameters):
+        if all(p.name.startswith(QOS_OVERRIDES_PREFIX) for p in parameters):
+            return SetParametersResult(successful=True)  # rclpy's, declared by create_*
         values = {name: p.value for name, p in node._parameters.items()}
         for parameter in parameters:
             values[parameter.name] = parameter.value

@@ -34,7 +34,8 @@ from ofc_nodes.messages import all_finite, decode_or_reject, quaternion_to_yaw, 
 from ofc_nodes.parameters import (CLOCK_MODES, configure, joint_specs, ParameterSpec,
                                   require_choice, robot_parameters, robot_specs, shared_specs,
                                   torque_limit_spec)
-from ofc_nodes.qos import PeerGate, STOP_QOS, stream_qos, StreamPublisher
+from ofc_nodes.qos import (create_subscription, PeerGate, STOP_QOS, stream_qos,
+                           stream_subscription_qos, StreamPublisher)
 from ofc_nodes.safety import saturate
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, GROUND_TRUTH_TOPIC, POSE_TOPIC,
@@ -249,17 +250,18 @@ class PlantSimulator(Node):
         self.emergency_stop = False
         self.last_command = None
         self.diagnostics = NodeDiagnostics(self, ('effort_commands', 'wheel_torque'))
-        self.create_subscription(Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
+        create_subscription(self, Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
         self.pose_publisher = StreamPublisher(self, PoseStamped, POSE_TOPIC, self.qos)
         self.truth_publisher = StreamPublisher(self, Odometry, GROUND_TRUTH_TOPIC, self.qos)
         self.clock_sent_ns = None
+        inputs = stream_subscription_qos(config.clock_mode)
         if config.clock_mode == 'realtime':
             # In lockstep the stamped copy drives the plant; the array is not needed.
-            self.create_subscription(Float64MultiArray, TORQUE_COMMAND_TOPIC, self._on_command,
-                                     self.qos, raw=True)
-        self.create_subscription(JointState, TORQUE_STAMPED_TOPIC, self._on_stamped_torque,
-                                 self.qos, raw=True)
-        self.create_subscription(PoseStamped, '~/set_pose', self._on_set_pose, self.qos)
+            create_subscription(self, Float64MultiArray, TORQUE_COMMAND_TOPIC, self._on_command,
+                                inputs, raw=True)
+        create_subscription(self, JointState, TORQUE_STAMPED_TOPIC, self._on_stamped_torque,
+                            inputs, raw=True)
+        create_subscription(self, PoseStamped, '~/set_pose', self._on_set_pose, self.qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if config.clock_mode == 'lockstep':

@@ -4,13 +4,21 @@ QoS profiles and the publishing helpers that depend on them.
 QoS profiles of the streams, the latched topics and the emergency stop, and the two publishing
 helpers that depend on them: :class:`StreamPublisher` (back-pressure) and :class:`PeerGate`
 (hold the first message until the subscribers are matched).
+
+Every publisher and subscription of the nodes is made by :func:`create_publisher` or
+:func:`create_subscription`, which let the user override its QoS with rclpy's standard
+parameters ``qos_overrides.<topic>.<publisher|subscription>.<policy>`` (``<topic>`` fully
+qualified, e.g. ``/pose``; policies ``reliability``, ``history``, ``depth``, ``durability``).
 """
 
+import copy
 import time
 
 from rclpy.clock import Clock, ClockType
 from rclpy.impl.implementation_singleton import rclpy_implementation
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile,
+                       ReliabilityPolicy)
+from rclpy.qos_overriding_options import QoSOverridingOptions
 
 # What rcl raises when a publish fails, for example when a KEEP_ALL writer is full.
 RCLError = rclpy_implementation.RCLError
@@ -27,6 +35,12 @@ STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000,
 REALTIME_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
+# What the nodes subscribe with in real time: best effort matches both reliable and
+# best-effort publishers (many drivers publish with rclpy's sensor-data QoS, which is best
+# effort), and a late sample is worth nothing to a control loop. Depth 5 as sensor data.
+REALTIME_SUBSCRIPTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                                       durability=DurabilityPolicy.VOLATILE)
 
 # The reference is latched so that a controller that starts late still gets it, and several
 # previews deep so that a slow reader (the recorder) gets every one instead of the newest.
@@ -44,9 +58,32 @@ STOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+# The policies that a user may override per topic (rclpy's defaults, and the durability).
+OVERRIDABLE = QoSOverridingOptions((QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH,
+                                    QoSPolicyKind.RELIABILITY, QoSPolicyKind.DURABILITY))
+
+
 def stream_qos(clock_mode):
-    """Return the QoS of the pose, estimate and torque streams for a clock mode."""
+    """Return the publishers' QoS of the pose, estimate and torque streams for a clock mode."""
     return STREAM_QOS if clock_mode == 'lockstep' else REALTIME_QOS
+
+
+def stream_subscription_qos(clock_mode):
+    """Return the subscriptions' QoS of the streams: lockstep's, or best effort in real time."""
+    return STREAM_QOS if clock_mode == 'lockstep' else REALTIME_SUBSCRIPTION_QOS
+
+
+def create_publisher(node, message_type, topic, qos):
+    """Create a publisher whose QoS the ``qos_overrides`` parameters can change."""
+    # rclpy writes the overrides into the profile it is given: hand it a copy.
+    return node.create_publisher(message_type, topic, copy.copy(qos),
+                                 qos_overriding_options=OVERRIDABLE)
+
+
+def create_subscription(node, message_type, topic, callback, qos, raw=False):
+    """Create a subscription whose QoS the ``qos_overrides`` parameters can change."""
+    return node.create_subscription(message_type, topic, callback, copy.copy(qos), raw=raw,
+                                    qos_overriding_options=OVERRIDABLE)
 
 
 def latched_qos(clock_mode):
@@ -81,7 +118,7 @@ class StreamPublisher:
 
     def __init__(self, node, message_type, topic, qos, patience=30.0):
         self.node = node
-        self.publisher = node.create_publisher(message_type, topic, qos)
+        self.publisher = create_publisher(node, message_type, topic, qos)
         self.get_subscription_count = self.publisher.get_subscription_count
         self.topic_name = self.publisher.topic_name
         self.patience = patience
