@@ -5,7 +5,9 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from ofc_nodes.qos import create_publisher
 from rclpy.clock import Clock, ClockType
+from rclpy.qos import QoSProfile
 
 
 class NodeDiagnostics:
@@ -25,7 +27,8 @@ class NodeDiagnostics:
 
     def __init__(self, node, inputs, period=1.0):
         self.node = node
-        self.publisher = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.publisher = create_publisher(node, DiagnosticArray, '/diagnostics',
+                                          QoSProfile(depth=10))
         self.counts = dict.fromkeys(inputs, 0)
         self.reported = dict(self.counts)
         self.last_arrival = dict.fromkeys(inputs)

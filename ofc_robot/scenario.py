@@ -278,7 +278,7 @@ OBSERVER_NODE_ONLY = {'right_wheel_joint', 'left_wheel_joint', 'expected_subscri
                       'max_gap'} | GUARD_NAMES
 CONTROLLER_NODE_ONLY = JOINT_NAMES | GUARD_NAMES | {
     'v_d_max', 'expected_subscribers', 'torque_limit', 'pose_timeout', 'resume_ramp'}
-REFERENCE_NODE_ONLY = {'horizon', 'publish_period', 'preview_step', 'start_time'}
+REFERENCE_NODE_ONLY = {'horizon', 'publish_period', 'preview_step', 'start_mode', 'start_time'}
 
 
 def _scenario_from_sections(sections):
