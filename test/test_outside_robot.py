@@ -17,18 +17,35 @@ of its state at each pose stamp and the reference at that stamp (t = stamp - the
 t = 0, which the reference publishes), so a loaded machine changes what is compared only
 through what it does to the loop itself.
 
-Why 5 % holds, and what would break it: run in the library, paper-1 at 100 Hz changes these
-error norms by about 0.9 % per 10 ms of pose-to-torque latency, and by about 0.9 % for one
-period without torque at the start (the first pose reaches the controller before the first
-reference preview does, so it gets zero torque; see ``latency_sensitivity`` below, which the
-test recomputes). The test measures the latency (pose published to command arrived, on the
-robot's clock) and reports it with the errors when it fails: a failure with a p50 latency well
-below 40 ms is a real defect, not load.
+Why 5 % holds, and what would break it. The loop differs from the library's sampled run in
+three ways: each torque applies a pose-to-torque latency after its pose instead of at it; the
+first pose may get zero torque (it reaches the controller at the same time as the reference,
+which starts on it, so its preview may come second); and the poses are sampled on a jittery
+timer. Run in the library (:func:`library_with_latency`), paper-1 at 100 Hz moves these error
+norms by 0.7-1.1 % per 10 ms of latency, and by 0.6-1.2 % for one period of zero torque at the
+start; jitter is taken care of by comparing at the stamps. So 5 % leaves room for about 40 ms
+of latency. The test measures the latency (from the last pose published to the command's
+arrival, on the robot's clock) and, when it fails, reports it with the deviation that the
+library predicts for it: a failure that the latency does not explain is a defect, not load.
+
+What 5 % cannot absorb is a watchdog dropout. On a starved machine (load 10-14 on 2 cores)
+a robot process of normal priority was descheduled for 100-400 ms, about once per run: with no
+pose for ``pose_timeout`` (0.1 s) the controller commands zero torque and fades the torque back
+in over ``resume_ramp`` (0.5 s), as it must on a real robot, and the error norm after it
+departed from the library's by 25 % to 130 % (at t = 5 s) while the latency (p50 2-4 ms)
+explained less than 0.5 %. A real robot's hardware loop does not run at normal priority
+(ros2_control's runs SCHED_FIFO), so the robot here runs SCHED_FIFO too where the system
+permits it (``chrt``); the three nodes keep normal priority. That removed the stalls at the same
+load. A run that had a dropout anyway is not the loop the library describes, so it is not
+compared: the test counts the zero commands that the robot received after tracking began, runs
+again (at most ``ATTEMPTS`` runs) while there were any, and fails, with every run's report, if no
+run was free of them. A run without dropouts must meet 5 %.
 """
 
 import argparse
 import math
 import pathlib
+import subprocess
 import sys
 import time
 
@@ -36,7 +53,7 @@ import numpy as np
 import pytest
 
 if __name__ != '__main__':
-    from ofc_nodes.processes import ProcessGroup, ros_environment
+    from ofc_nodes.processes import allocate_domain_id, ProcessGroup, ros_environment
     from ofc_robot.reference import NearestBranch
     from ofc_robot.resources import resolve_config
     from ofc_robot.scenario import load_scenario
@@ -46,6 +63,21 @@ RATE_HZ = 100.0
 CHECK_TIMES = (1.0, 2.0, 5.0, 10.0)
 RUN_AFTER_FIRST_POSE = 10.6  # [s] of the robot's clock
 TOLERANCE = 0.05
+# Runs tried until one has no watchdog dropout (see the module's docstring).
+ATTEMPTS = 3
+
+
+def realtime_priority():
+    """Return the command prefix that runs the robot SCHED_FIFO, or [] where not permitted."""
+    command = ['chrt', '--fifo', '20']
+    try:
+        allowed = subprocess.run(command + ['true'], capture_output=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return []
+    return command if allowed.returncode == 0 else []
+
+
+REALTIME_PRIORITY = realtime_priority() if __name__ != '__main__' else []
 NODES = ('reference', 'controller', 'observer')
 
 
@@ -171,6 +203,54 @@ def run_robot(argv):
 
 
 # -- the test -------------------------------------------------------------------------------
+def library_with_latency(scenario, latency_ns, duration):
+    """
+    Return the error norms of the library's sampled loop with each torque applied late.
+
+    As :func:`ofc_robot.simulation.simulate_sampled`, except that the torque computed from the
+    pose at ``t_k`` applies from ``t_k + latency_ns`` (the previous one until then).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        Times [s] and error norms at the samples.
+
+    """
+    from ofc_robot.controller import control_law
+    from ofc_robot.observer import observer_step, velocity_estimate
+    from ofc_robot.simulation import advance_plant, period_ns
+
+    step_ns = period_ns(RATE_HZ)
+    model, observer = scenario.make_model(), scenario.make_observer()
+    plant = scenario.initial_pose + scenario.initial_wheel_speeds
+    reference = NearestBranch(scenario.make_reference(), plant[2])
+    x_hat, applied, eta_previous, tau_previous = scenario.initial_estimate, (0.0, 0.0), None, None
+    times, errors, pending = [], [], []  # pending: (when [ns], torque) not yet applied
+    for k in range(int(round(duration * RATE_HZ)) + 1):
+        t_ns = k * step_ns
+        eta = plant[:3]
+        if k:
+            x_hat = observer_step(x_hat, eta_previous, eta, tau_previous, step_ns / 1e9,
+                                  observer, scenario.observer_method)
+        _, _, v_hat, w_hat = velocity_estimate(eta[2], x_hat, model)
+        sample = reference.sample(t_ns / 1e9)
+        output = control_law(t_ns / 1e9, eta, v_hat, w_hat, sample, scenario.controller_gains,
+                             model)
+        times.append(t_ns / 1e9)
+        errors.append(error_norm(plant, sample))
+        tau_previous, eta_previous = (output.tau_1, output.tau_2), eta
+        pending.append((t_ns + latency_ns, tau_previous))
+        position = t_ns
+        while pending and pending[0][0] < t_ns + step_ns:
+            due_ns, tau = pending.pop(0)
+            if due_ns > position:
+                plant = advance_plant(plant, applied, position, due_ns, model, (), 1e-3)
+                position = due_ns
+            applied = tau
+        plant = advance_plant(plant, applied, position, t_ns + step_ns, model, (), 1e-3)
+    return np.array(times), np.array(errors)
+
+
 def error_norm(state, sample):
     """Return sqrt(x_e^2 + y_e^2 + phi_e^2) of the true state against a reference sample."""
     x, y, phi = state[:3]
@@ -212,21 +292,30 @@ def reference_start_ns(domain_id, timeout=30.0):
     return stamps[0]
 
 
-@pytest.mark.parametrize('reliability', ['best_effort', 'reliable'])
-def test_an_outside_robot_is_driven_as_the_library_predicts(tmp_path, ros_domain, reliability):
+def drive_once(folder, domain_id, reliability):
+    """
+    Run the robot and the three nodes once; return what is compared and a report.
+
+    Returns
+    -------
+    tuple
+        ``(results, dropouts, report)``: ``(t, error, library, relative difference)`` per
+        check time, the number of zero commands after tracking began, and a text.
+
+    """
     params_file = str(resolve_config('paper_1'))
-    log_file = tmp_path / 'robot.npz'
-    env = ros_environment(ros_domain)
-    with ProcessGroup(log_dir=tmp_path, env=env, wall_limit=240) as group:
+    folder.mkdir()
+    log_file = folder / 'robot.npz'
+    with ProcessGroup(log_dir=folder, env=ros_environment(domain_id), wall_limit=240) as group:
         for node in NODES:
             group.start(node, [sys.executable, '-m', f'ofc_nodes.{node}', '--ros-args',
                                '--params-file', params_file])
-        robot = group.start('robot', [sys.executable, __file__, '--reliability', reliability,
-                                      '--params-file', params_file, '--out', str(log_file)])
+        robot = group.start('robot', REALTIME_PRIORITY + [
+            sys.executable, __file__, '--reliability', reliability, '--params-file',
+            params_file, '--out', str(log_file)])
         code = robot.wait(200)
-        logs = '\n'.join(p.log_text() for p in group)
-        assert code == 0, logs
-        start_ns = reference_start_ns(ros_domain)
+        assert code == 0, '\n'.join(p.log_text() for p in group)
+        start_ns = reference_start_ns(domain_id)
     record = np.load(log_file)
     stamps, states = record['stamp'], record['state']
     # t = 0 is the stamp of the first pose that the reference got, to the microsecond below.
@@ -243,11 +332,39 @@ def test_an_outside_robot_is_driven_as_the_library_predicts(tmp_path, ros_domain
         expected = float(np.interp(t, library['t'], library['err_norm']))
         results.append((round(t, 4), round(measured, 5), round(expected, 5),
                         round(measured / expected - 1.0, 4)))
-    report = (f'{reliability}: (t, error, library, relative difference) {results}; latency '
-              f'pose to command p50 {np.median(latency_ms):.1f} ms, p99 '
-              f'{np.percentile(latency_ms, 99):.1f} ms over {latency_ms.size} commands')
+    torques = record['torque']
+    tracking = np.flatnonzero(np.any(torques != 0.0, axis=1))
+    dropouts = int(np.sum(np.all(torques[tracking[0]:] == 0.0, axis=1))) if tracking.size else 0
+    report = (f'{reliability} (robot priority {" ".join(REALTIME_PRIORITY) or "normal"}): '
+              f'(t, error, library, relative difference) {results}; latency '
+              f'from the last pose to the command p50 {np.median(latency_ms):.1f} ms, p99 '
+              f'{np.percentile(latency_ms, 99):.1f} ms over {latency_ms.size} commands; '
+              f'largest gap between poses {np.diff(stamps).max() / 1e6:.0f} ms, between '
+              f'commands {np.diff(record["command_ns"]).max() / 1e6:.0f} ms; {dropouts} zero '
+              'commands after tracking began (watchdog dropouts)')
+    if not all(abs(r[3]) < TOLERANCE for r in results):
+        times, late = library_with_latency(scenario, int(np.median(latency_ms) * 1e6),
+                                           CHECK_TIMES[-1] + 0.1)
+        predicted = [round(float(np.interp(r[0], times, late)) / r[2] - 1.0, 4)
+                     for r in results]
+        report += f'; the library with that p50 latency predicts {predicted}'
     print(report)
-    assert all(abs(r[3]) < TOLERANCE for r in results), report
+    return results, dropouts, report
+
+
+@pytest.mark.parametrize('reliability', ['best_effort', 'reliable'])
+def test_an_outside_robot_is_driven_as_the_library_predicts(tmp_path, request, reliability):
+    reports = []
+    for attempt in range(ATTEMPTS):
+        domain_id = allocate_domain_id(f'{request.node.nodeid}-{attempt}')
+        results, dropouts, report = drive_once(tmp_path / str(attempt), domain_id, reliability)
+        reports.append(report)
+        if not dropouts:
+            break
+    else:
+        pytest.fail('every run had watchdog dropouts (the machine starved the loop), none '
+                    'compares with the library:\n' + '\n'.join(reports))
+    assert all(abs(r[3]) < TOLERANCE for r in results), '\n'.join(reports)
 
 
 if __name__ == '__main__':
