@@ -312,3 +312,13 @@ def test_the_torque_command_connects_to_an_effort_controller(harness):
     command = endpoint_qos(h, '/effort_controller/commands', 'publisher')
     assert command.reliability == ReliabilityPolicy.RELIABLE
     assert command.durability == DurabilityPolicy.VOLATILE
+
+
+def test_qos_overrides_in_a_parameter_file_as_docs_interfaces_shows(harness, tmp_path):
+    path = tmp_path / 'qos.yaml'
+    path.write_text(open(PAPER_1).read() + '/**/controller:\n  ros__parameters:\n'
+                    '    qos_overrides:\n      /pose:\n        subscription:\n'
+                    '          reliability: reliable\n')
+    h = harness(ControllerNode, params_file=str(path))
+    assert endpoint_qos(h, '/pose', 'subscription').reliability == ReliabilityPolicy.RELIABLE
+    assert h.node.config.gains.c1 == 2.0  # the scenario's own parameters still apply
