@@ -20,6 +20,7 @@ import bisect
 from dataclasses import dataclass
 import math
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
@@ -27,11 +28,11 @@ from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject
 from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
-                                  require_choice, robot_parameters, robot_specs, shared_specs,
-                                  torque_limit_spec)
+                                  pose_limits, require_choice, robot_parameters, robot_specs,
+                                  shared_specs, torque_limit_spec)
 from ofc_nodes.qos import latched_qos, PeerGate, STOP_QOS, stream_qos, StreamPublisher
 from ofc_nodes.reference_message import from_payload
-from ofc_nodes.safety import PoseGuard, TorqueShaper
+from ofc_nodes.safety import PoseGuard, PoseLimits, TorqueShaper
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC,
                               TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
@@ -90,9 +91,8 @@ class ControllerConfig:
     torque_limit: float
     pose_timeout: float
     resume_ramp: float
-    max_pose_jump: float
-    jump_confirmations: int
-    max_future_stamp: float
+    odom_frame: str
+    pose_limits: PoseLimits
 
 
 def build_config(values):
@@ -114,9 +114,7 @@ def build_config(values):
         discovery_timeout=values['discovery.timeout'],
         torque_limit=require_positive('torque_limit', values['torque_limit']),
         pose_timeout=values['pose_timeout'], resume_ramp=values['resume_ramp'],
-        max_pose_jump=values['max_pose_jump'],
-        jump_confirmations=int(values['jump_confirmations']),
-        max_future_stamp=values['max_future_stamp'])
+        odom_frame=values['odom_frame'], pose_limits=pose_limits(values))
 
 
 class ReferenceBuffer:
@@ -176,6 +174,7 @@ class ControllerNode(Node):
         self.reference = ReferenceBuffer()
         self.last_stamp = None
         self.last_messages = None
+        self.newest_estimate = -1  # stamp of the newest estimate [ns]
         self.phi = None
         self.phi_d = None
         self.warned_estimated = False
@@ -187,11 +186,13 @@ class ControllerNode(Node):
         self.create_subscription(Odometry, ESTIMATE_TOPIC, self._on_estimate, self.qos,
                                  raw=True)
         self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos, raw=True)
-        self.guard = PoseGuard(self.config.max_pose_jump, self.config.jump_confirmations,
-                               self.config.max_future_stamp)
+        self.guard = PoseGuard(self.config.pose_limits)
         self.shaper = TorqueShaper(self.config.torque_limit, self.config.resume_ramp)
         self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
                                                   'reference_trajectory'))
+        # When a pose or estimate with a new stamp last arrived (time.monotonic, as the
+        # diagnostics' arrivals): what the watchdog calls fresh. A repeat does not count.
+        self.fresh_since = {'pose': None, 'state_estimate': None}
         self.create_subscription(Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
         if self.config.clock_mode == 'realtime':
             self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -207,6 +208,7 @@ class ControllerNode(Node):
 
     def _apply_config(self, config):
         self.config = config
+        self.guard.configure(config.pose_limits)
         self.shaper.limit = config.torque_limit
         self.shaper.ramp_ns = int(config.resume_ramp * 1e9)
 
@@ -227,8 +229,9 @@ class ControllerNode(Node):
         timeout = self.config.pose_timeout
         if not timeout or self.last_stamp is None:
             return
-        stale = [name for name in ('pose', 'state_estimate')
-                 if self.diagnostics.age(name) > timeout]
+        now = time.monotonic()
+        stale = [name for name, since in self.fresh_since.items()
+                 if since is None or now - since > timeout]
         if stale:
             self.diagnostics.set_state(f'no fresh {" or ".join(stale)} for {timeout:g} s: '
                                        'zero torque', DiagnosticStatus.ERROR)
@@ -267,12 +270,22 @@ class ControllerNode(Node):
         if message is None:
             return
         stamp = message.stamp_ns
+        if stamp == self.newest_estimate:
+            # In real time a repeat comes from a frozen sender: counted, answered with nothing.
+            if self.config.clock_mode == 'realtime':
+                self.diagnostics.reject('repeated estimate')
+            else:
+                self._answer_again(stamp)
+            return
         estimate = (message.vx, message.wz)
         if not all_finite(estimate):
             self.diagnostics.reject('non-finite estimate')
             return
+        if stamp > self.newest_estimate:
+            self.newest_estimate = stamp
+            self.fresh_since['state_estimate'] = self.diagnostics.last_arrival['state_estimate']
         self.estimates[stamp] = estimate
-        self._after_input(stamp)
+        self._compute_ready()
 
     def _on_pose(self, data):
         self.diagnostics.arrived('pose')
@@ -280,18 +293,35 @@ class ControllerNode(Node):
         if message is None:
             return
         stamp = message.stamp_ns
-        pose = accept_pose(message, self.guard, self.diagnostics, self._clock_ns,
-                           check=stamp != self.last_stamp)
-        if pose is not None:
-            self.poses[stamp] = pose
-            self._after_input(stamp)
-
-    def _after_input(self, stamp):
-        if stamp == self.last_stamp and self.last_messages is not None:
-            # A lockstep peer asks again for the newest torque: answer with the same one.
-            self._publish_torque(*self.last_messages)
+        if self.config.clock_mode == 'lockstep' and self.guard.last is not None and \
+                stamp == self.guard.last[0]:
+            self._answer_again(stamp)
             return
+        pose = accept_pose(message, self.guard, self.diagnostics, self._clock_ns,
+                           self.config.odom_frame)
+        if pose is None:
+            return
+        self.fresh_since['pose'] = self.diagnostics.last_arrival['pose']
+        if self.guard.replaced is not None:
+            self._drop_after(stamp)
+        self.poses[stamp] = pose
         self._compute_ready()
+
+    def _answer_again(self, stamp):
+        """Lockstep: a repeat of the newest pose or estimate asks for the same torque again."""
+        if stamp == self.last_stamp and self.last_messages is not None:
+            self._publish_torque(*self.last_messages)
+
+    def _drop_after(self, stamp):
+        """Forget what came from a future-stamped pose that the guard replaced by ``stamp``."""
+        for buffer in (self.poses, self.estimates):
+            for newer in [s for s in buffer if s > stamp]:
+                del buffer[newer]
+        self.newest_estimate = min(self.newest_estimate, stamp - 1)
+        if self.last_stamp is not None and self.last_stamp >= stamp:
+            # The outlier's torque answers no resend; poses from ``stamp`` on are computed.
+            self.last_stamp = stamp - 1
+            self.last_messages = None
 
     def _compute_ready(self):
         if not self.gate.ready():

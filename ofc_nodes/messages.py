@@ -3,6 +3,7 @@
 import math
 
 from builtin_interfaces.msg import Time
+from ofc_nodes.safety import REPLACED
 from ofc_nodes.wire import WireError
 
 
@@ -55,7 +56,7 @@ def yaw_of_quaternion(x, y, z, w):
     return math.atan2(2.0 * (w * z + x * y), norm_sq - 2.0 * (y * y + z * z))
 
 
-def accept_pose(pose, guard, diagnostics, clock_ns, check=True):
+def accept_pose(pose, guard, diagnostics, clock_ns, frame_id):
     """
     Check a decoded pose, counting a rejection on ``/diagnostics``.
 
@@ -64,30 +65,35 @@ def accept_pose(pose, guard, diagnostics, clock_ns, check=True):
     pose : ofc_nodes.wire.Pose
         The pose, as :func:`ofc_nodes.wire.decode_pose` returns it.
     guard : ofc_nodes.safety.PoseGuard
-        The checks for finite values, stamps and jumps.
+        The checks for finite values, stamps, repeats, jumps and the yaw rate.
     diagnostics : NodeDiagnostics
-        Where a rejection is counted.
+        Where a rejection is counted, and a future-stamped pose that the guard replaced.
     clock_ns : callable
         Returns the node's clock [ns] (read only when a stamp may be in the future).
-    check : bool
-        Whether to run the guard (not for a repeat of the newest pose).
+    frame_id : str
+        The frame that poses must be in (``odom_frame``).
 
     Returns
     -------
     tuple of float or None
-        ``(x, y, yaw)`` with the wrapped yaw, or ``None`` if the pose was rejected.
+        ``(x, y, yaw)`` with the wrapped yaw, or ``None`` if the pose was rejected. When the
+        pose replaced a future-stamped one, ``guard.replaced`` holds that one's stamp.
 
     """
+    if pose.frame_id != frame_id:
+        diagnostics.reject(f'pose not in odom_frame {frame_id!r}')
+        return None
     try:
         yaw = yaw_of_quaternion(pose.qx, pose.qy, pose.qz, pose.qw)
     except ValueError as error:
         diagnostics.reject(str(error))
         return None
-    if check:
-        reason = guard.check(pose.stamp_ns, pose.x, pose.y, yaw, clock_ns)
-        if reason is not None:
-            diagnostics.reject(reason)
-            return None
+    reason = guard.check(pose.stamp_ns, pose.x, pose.y, yaw, clock_ns)
+    if reason is not None:
+        diagnostics.reject(reason)
+        return None
+    if guard.replaced is not None:
+        diagnostics.reject(REPLACED)
     return pose.x, pose.y, yaw
 
 

@@ -25,9 +25,10 @@ from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_to_quaternion
 from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
-                                  require_choice, robot_parameters, robot_specs, shared_specs)
+                                  pose_limits, require_choice, robot_parameters, robot_specs,
+                                  shared_specs)
 from ofc_nodes.qos import PeerGate, stream_qos, StreamPublisher
-from ofc_nodes.safety import PoseGuard
+from ofc_nodes.safety import PoseGuard, PoseLimits
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ESTIMATE_TOPIC, OBSERVER_STATE_LABELS, OBSERVER_STATE_TOPIC,
                               POSE_TOPIC, TORQUE_STAMPED_TOPIC)
@@ -85,9 +86,7 @@ class ObserverConfig:
     expected_subscribers: tuple
     discovery_timeout: float
     max_gap: float
-    max_pose_jump: float
-    jump_confirmations: int
-    max_future_stamp: float
+    pose_limits: PoseLimits
 
 
 def build_config(values):
@@ -107,9 +106,7 @@ def build_config(values):
         expected_subscribers=(int(values['expected_subscribers.state_estimate']),
                               int(values['expected_subscribers.observer_state'])),
         discovery_timeout=values['discovery.timeout'], max_gap=values['max_gap'],
-        max_pose_jump=values['max_pose_jump'],
-        jump_confirmations=int(values['jump_confirmations']),
-        max_future_stamp=values['max_future_stamp'])
+        pose_limits=pose_limits(values))
 
 
 class ObserverNode(Node):
@@ -121,6 +118,7 @@ class ObserverNode(Node):
         self.qos = stream_qos(self.config.clock_mode)
         self.estimate = None
         self.last_pose = None  # (stamp_ns, eta with continuous yaw)
+        self.before_last = (None, None)  # (last_pose, estimate) before the last pose
         self.pending = []  # poses waiting for the torque of the previous period (lockstep)
         self.torques = {}  # stamp_ns -> (tau_1, tau_2)
         self.latest_torque = (0.0, 0.0)
@@ -132,8 +130,7 @@ class ObserverNode(Node):
                                  self.qos, raw=True)
         self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos, raw=True)
         self.last_messages = None
-        self.guard = PoseGuard(self.config.max_pose_jump, self.config.jump_confirmations,
-                               self.config.max_future_stamp)
+        self.guard = PoseGuard(self.config.pose_limits)
         self.diagnostics = NodeDiagnostics(self, ('pose', 'wheel_torque'))
         self.gate = PeerGate(self, list(zip((self.estimate_publisher, self.state_publisher),
                                             self.config.expected_subscribers)),
@@ -148,6 +145,7 @@ class ObserverNode(Node):
 
     def _apply_config(self, config):
         self.config = config
+        self.guard.configure(config.pose_limits)
 
     def _on_torque(self, data):
         self.diagnostics.arrived('wheel_torque')
@@ -178,22 +176,36 @@ class ObserverNode(Node):
         if message is None:
             return
         stamp = message.stamp_ns
-        if self.last_pose is not None and stamp <= self.last_pose[0]:
-            # A repeat of the newest pose is answered again (a lockstep peer lost the
-            # estimate); an older pose is ignored: the estimate has moved past it.
-            if stamp == self.last_pose[0] and self.last_messages is not None:
+        if self.config.clock_mode == 'lockstep' and self.guard.last is not None and \
+                stamp == self.guard.last[0]:
+            # A lockstep peer lost the estimate of the newest pose: answer again. In real time
+            # the guard rejects a repeat: it must refresh nothing.
+            if self.last_pose is not None and stamp == self.last_pose[0] and \
+                    self.last_messages is not None:
                 self._send(*self.last_messages)
             return
-        pose = accept_pose(message, self.guard, self.diagnostics, self._clock_ns)
+        pose = accept_pose(message, self.guard, self.diagnostics, self._clock_ns,
+                           self.config.odom_frame)
         if pose is None:
             return
+        if self.guard.replaced is not None:
+            self._drop_after(stamp)
         self.pending.append((stamp,) + pose)
         self.pending.sort()
         self._process_pending()
 
+    def _drop_after(self, stamp):
+        """Forget a future-stamped pose that the guard replaced by ``stamp``, and its step."""
+        self.pending = [p for p in self.pending if p[0] < stamp]
+        if self.last_pose is not None and self.last_pose[0] >= stamp:
+            # The guard only replaces poses newer than the one accepted before the outlier,
+            # so one step back is enough.
+            self.last_pose, self.estimate = self.before_last
+
     def _process_pending(self):
         while self.pending and self.gate.ready():
             stamp, x, y, yaw = self.pending[0]
+            before = (self.last_pose, self.estimate)
             if self.last_pose is None:
                 eta = (x, y, yaw)
                 self._initialize(eta)
@@ -214,6 +226,7 @@ class ObserverNode(Node):
                                                   self.config.observer, self.config.method)
                 self.diagnostics.set_state('estimating')
             self.pending.pop(0)
+            self.before_last = before
             self.last_pose = (stamp, eta)
             self._publish(stamp, eta)
 

@@ -10,6 +10,7 @@ run time builds a new configuration first, so that a rejected change changes not
 from dataclasses import dataclass
 import sys
 
+from ofc_nodes.safety import PoseLimits
 from ofc_robot.model import RobotParameters
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterUninitializedException
@@ -233,15 +234,33 @@ def require_choice(name, value, choices):
 def guard_specs():
     """Return the parameters of the pose checks (observer and controller)."""
     return [
-        ParameterSpec('max_pose_jump', 2.0, 'largest believable change of position between '
-                      'two poses; larger jumps are rejected until confirmations poses agree '
-                      '(0: no check)', 'm', 0.0, 1e6),
-        ParameterSpec('jump_confirmations', 3, 'poses that must agree before a jump is '
-                      'believed', low=0, high=1000),
-        ParameterSpec('max_future_stamp', 0.5, 'largest lead of a stamp over the node clock; '
-                      'poses further in the future are rejected (0: no check)', 's', 0.0,
-                      1e6),
+        ParameterSpec('max_pose_jump', PoseLimits.max_jump, 'largest believable change of '
+                      'position between two poses; larger jumps are rejected until '
+                      'confirmations poses agree (0: no check)', 'm', 0.0, 1e6),
+        ParameterSpec('jump_confirmations', PoseLimits.confirmations, 'poses that must agree '
+                      'before a jump, or older poses before a future-stamped outlier is '
+                      'replaced, are believed', low=0, high=1000),
+        ParameterSpec('max_future_stamp', PoseLimits.max_future, 'largest lead of a stamp '
+                      'over the node clock; poses further in the future are rejected (0: no '
+                      'check)', 's', 0.0, 1e6),
+        # Default: the paper's robot at the default 200 N m limit turns at most at about
+        # 4 rad/s (wheel speeds up to torque_limit / d = 20 rad/s, yaw rate r (w1 - w2) / 2b),
+        # and the scenarios in config/ at 1.4 rad/s; 10 rad/s leaves a margin for yaw noise
+        # and still rejects a glitch of more than 0.05 rad in one 5 ms period.
+        ParameterSpec('max_yaw_rate', PoseLimits.max_yaw_rate, 'largest believable yaw rate '
+                      'between two poses (wrapped change of yaw over the time between their '
+                      'stamps; set it above the fastest turn of the robot); faster changes '
+                      'are rejected until jump_confirmations poses agree (0: no check)',
+                      'rad/s', 0.0, 1e6),
     ]
+
+
+def pose_limits(values):
+    """Build the pose guard's limits from the declared values of :func:`guard_specs`."""
+    return PoseLimits(max_jump=values['max_pose_jump'],
+                      confirmations=int(values['jump_confirmations']),
+                      max_future=values['max_future_stamp'],
+                      max_yaw_rate=values['max_yaw_rate'])
 
 
 def joint_specs(with_order=True):

@@ -6,7 +6,10 @@ Every check names what it rejected, so that the nodes can count it and report it
 """
 
 from collections import Counter
+from dataclasses import dataclass
 import math
+
+TAU = 2.0 * math.pi
 
 
 def saturate(torque, limit):
@@ -29,33 +32,104 @@ def saturate(torque, limit):
     return tuple([max(-limit, min(limit, t)) for t in torque])
 
 
-class PoseGuard:
+# Reasons for rejecting a pose, as counted on ``/diagnostics``.
+NON_FINITE = 'non-finite pose'
+FUTURE = 'pose stamped in the future'
+REPEATED = 'repeated pose'
+OLDER = 'pose older than the last one'
+JUMP = 'pose jump'
+YAW_RATE = 'yaw rate above max_yaw_rate'
+# Counted when poses older than the newest accepted one show that it was a future-stamped outlier.
+REPLACED = 'replaced a pose stamped ahead of the poses after it'
+
+
+@dataclass(frozen=True)
+class PoseLimits:
     """
-    Accept a pose only if it is finite, newer than the last one and not absurdly far from it.
+    Limits of the pose checks (the parameters of :func:`ofc_nodes.parameters.guard_specs`).
 
-    A jump larger than ``max_jump`` is rejected, unless the next ``confirmations`` poses agree
-    with it (within ``max_jump`` of each other): then the robot really is there (an impact,
-    a relocalization) and the guard follows.
-
-    Parameters
+    Attributes
     ----------
     max_jump : float
         Largest plausible change of position between two poses [m]; 0 disables the check.
     confirmations : int
-        Poses that must agree before a jump is believed.
+        Poses that must agree before a jump, or a replacement of a future-stamped pose, is
+        believed.
     max_future : float
         Largest amount by which a stamp may lead the node's clock [s]; 0 disables the check.
+    max_yaw_rate : float
+        Largest plausible yaw rate between two poses [rad/s]; 0 disables the check.
 
     """
 
-    def __init__(self, max_jump, confirmations, max_future):
-        self.max_jump = max_jump
-        self.confirmations = confirmations
-        self.max_future_ns = int(max_future * 1e9)
+    max_jump: float = 2.0
+    confirmations: int = 3
+    max_future: float = 0.5
+    max_yaw_rate: float = 10.0
+
+
+class PoseGuard:
+    """
+    Accept a pose only if it is finite, new, not from the future and plausible after the last.
+
+    The checks, in order, each with its reason (the module's constants):
+
+    - ``NON_FINITE``: NaN or Inf in the position or yaw.
+    - ``FUTURE``: the stamp leads the node's clock by more than ``max_future``.
+    - ``REPEATED``: the stamp of the newest accepted pose again (a frozen sensor re-sending
+      its last message). Freshness comes from new stamps: a repeat changes nothing. A node in
+      lockstep answers it as a resend request before asking the guard.
+    - ``OLDER``: a stamp before the newest accepted pose (late, reordered).
+    - ``JUMP``: the position moved more than ``max_jump`` from the newest accepted pose.
+    - ``YAW_RATE``: the yaw changed faster than ``max_yaw_rate`` since the newest accepted
+      pose: the change is the wrapped difference of the two yaws (in ``[-pi, pi]``, the branch
+      that the nodes' unwrapping takes) over the time between the two stamps. Without it, a
+      glitch of +120 degrees and then +240 degrees passes as three steps of +120 degrees, and
+      the unwrapped yaw slips by 2 pi.
+
+    A jump or a yaw-rate violation is believed once ``confirmations`` further poses agree with
+    it: each newer than the one before and plausible after it (position and yaw-rate bounds
+    between the two). Then the robot really is there (an impact, a relocalization) and the
+    guard follows. Any plausible pose in between ends the run.
+
+    A pose stamped ahead of the real ones, but within ``max_future``, would otherwise be
+    accepted and then shut out every real pose as ``OLDER`` until the real stamps pass it.
+    The guard replaces it (counted as ``REPLACED``) when all of these hold:
+
+    - ``confirmations`` + 1 consecutive older poses agree with each other (strictly newer
+      stamps, plausible one after the other, as for a jump);
+    - they are newer than the pose accepted before the outlier, so time never goes back past
+      a pose that nothing contradicted (nor does a replay of old poses pass);
+    - the outlier is still ahead of the node's clock when they agree (read once then): a real
+      measurement cannot come from the future. A pose that turns out to be behind the clock is
+      believed, and the older poses stay rejected.
+
+    The last of the agreeing poses becomes the newest accepted pose; :attr:`replaced` holds
+    the stamp of the pose that it replaced, so that the node drops what it computed from it.
+    Only the newest accepted pose can be replaced: two outliers in a row are not undone.
+
+    Parameters
+    ----------
+    limits : PoseLimits
+        The limits; :meth:`configure` changes them at run time.
+
+    """
+
+    def __init__(self, limits):
+        self.configure(limits)
         self.clock_reading_ns = -math.inf  # the node's clock when last read [ns]
-        self.last = None  # (stamp_ns, x, y)
-        self.candidate = []
+        self.last = None  # (stamp_ns, x, y, yaw) of the newest accepted pose
+        self.before_last = None  # the pose accepted before it
+        self.replaced = None  # stamp of the pose that the last accepted one replaced
+        self.jump_run = []  # newer poses that jumped, agreeing with each other
+        self.older_run = []  # older poses, agreeing with each other
         self.rejected = Counter()
+
+    def configure(self, limits):
+        """Apply new limits; the accepted poses and the runs being confirmed are kept."""
+        self.limits = limits
+        self.max_future_ns = int(limits.max_future * 1e9)
+        self.max_yaw_rate_per_ns = limits.max_yaw_rate / 1e9
 
     def check(self, stamp_ns, x, y, yaw, clock_ns=None):
         """
@@ -68,9 +142,10 @@ class PoseGuard:
         x, y, yaw : float
             The pose [m, m, rad].
         clock_ns : callable, optional
-            Returns the node's clock [ns], for the check on future stamps. It is called only
-            when the stamp leads the last reading by more than ``max_future``: the clock does
-            not run backwards, so a stamp within that bound passes whatever it reads now.
+            Returns the node's clock [ns]. It is called only when the stamp leads the last
+            reading by more than ``max_future`` (the clock does not run backwards, so a stamp
+            within that bound passes whatever it reads now), and when older poses agree
+            against a newest pose that may be a future-stamped outlier.
 
         Returns
         -------
@@ -78,36 +153,75 @@ class PoseGuard:
             The reason, also counted in ``rejected``.
 
         """
-        reason = self._reason(stamp_ns, x, y, yaw, clock_ns)
-        if reason is None:
-            self.last = (stamp_ns, x, y)
-        else:
+        reason = self._reason((stamp_ns, x, y, yaw), clock_ns)
+        if reason is not None:
             self.rejected[reason] += 1
         return reason
 
-    def _reason(self, stamp_ns, x, y, yaw, clock_ns):
+    def _reason(self, pose, clock_ns):
+        stamp_ns, x, y, yaw = pose
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
-            return 'non-finite pose'
+            return NON_FINITE
         if self.max_future_ns and clock_ns is not None and \
                 stamp_ns - self.clock_reading_ns > self.max_future_ns:
             self.clock_reading_ns = clock_ns()
             if stamp_ns - self.clock_reading_ns > self.max_future_ns:
-                return 'pose stamped in the future'
-        if self.last is None:
-            return None
-        if stamp_ns < self.last[0]:
-            return 'pose older than the last one'
-        if not self.max_jump or math.hypot(x - self.last[1], y - self.last[2]) <= self.max_jump:
-            self.candidate = []
-            return None
-        if self.candidate and math.hypot(x - self.candidate[-1][0],
-                                         y - self.candidate[-1][1]) > self.max_jump:
-            self.candidate = []
-        self.candidate.append((x, y))
-        if len(self.candidate) > self.confirmations:
-            self.candidate = []
-            return None
-        return 'pose jump'
+                return FUTURE
+        last = self.last
+        if last is None:
+            return self._accept(pose)
+        if stamp_ns == last[0]:
+            return REPEATED
+        if stamp_ns < last[0]:
+            return self._older(pose, clock_ns)
+        reason = self._implausible(last, pose)
+        if reason is None or self._confirmed(self.jump_run, pose):
+            return self._accept(pose)
+        return reason
+
+    def _implausible(self, earlier, pose):
+        """Return why ``pose`` cannot follow ``earlier`` (a newer stamp), or ``None``."""
+        max_jump = self.limits.max_jump
+        if max_jump and math.hypot(pose[1] - earlier[1], pose[2] - earlier[2]) > max_jump:
+            return JUMP
+        if self.max_yaw_rate_per_ns and abs(math.remainder(pose[3] - earlier[3], TAU)) > \
+                self.max_yaw_rate_per_ns * (pose[0] - earlier[0]):
+            return YAW_RATE
+        return None
+
+    def _confirmed(self, run, pose):
+        """Add ``pose`` to a run of poses that agree; return whether the run now confirms it."""
+        if run and (pose[0] <= run[-1][0] or self._implausible(run[-1], pose) is not None):
+            run.clear()
+        run.append(pose)
+        return len(run) > self.limits.confirmations
+
+    def _accept(self, pose):
+        self.before_last, self.last = self.last, pose
+        self.replaced = None
+        self.jump_run.clear()
+        self.older_run.clear()
+        return None
+
+    def _older(self, pose, clock_ns):
+        """Reject an older pose, unless it and the ones before it show the newest was wrong."""
+        if self.before_last is not None and pose[0] <= self.before_last[0]:
+            return OLDER
+        if not self._confirmed(self.older_run, pose) or \
+                not self._ahead_of_clock(self.last[0], clock_ns):
+            return OLDER
+        self.replaced = self.last[0]
+        self.last = pose
+        self.jump_run.clear()
+        self.older_run.clear()
+        return None
+
+    def _ahead_of_clock(self, stamp_ns, clock_ns):
+        """Return whether a stamp leads the node's clock (read only if the last reading does)."""
+        if clock_ns is None or stamp_ns <= self.clock_reading_ns:
+            return False
+        self.clock_reading_ns = clock_ns()
+        return stamp_ns > self.clock_reading_ns
 
 
 class TorqueShaper:

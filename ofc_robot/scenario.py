@@ -271,7 +271,7 @@ def _take(section, section_name, allowed):
 SHARED_NODE_ONLY = {'odom_frame', 'base_frame', 'use_sim_time', 'clock_mode', 'executor',
                     'discovery'}
 JOINT_NAMES = {'joints', 'right_wheel_joint', 'left_wheel_joint'}
-GUARD_NAMES = {'max_pose_jump', 'jump_confirmations', 'max_future_stamp'}
+GUARD_NAMES = {'max_pose_jump', 'jump_confirmations', 'max_future_stamp', 'max_yaw_rate'}
 PLANT_NODE_ONLY = JOINT_NAMES | {'pose_noise_std', 'noise_seed', 'expected_subscribers',
                                  'lockstep', 'torque_limit', 'command_timeout'}
 OBSERVER_NODE_ONLY = {'right_wheel_joint', 'left_wheel_joint', 'expected_subscribers',

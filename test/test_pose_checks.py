@@ -1,0 +1,207 @@
+"""
+In-process tests of the pose checks in the controller and observer nodes (issue #13).
+
+Most poses are handed to the node's callback as serialized bytes, as rclpy hands them over
+(``raw=True`` subscriptions): the checks are then deterministic. Where a timer must run (the
+controller's watchdog) the executor is spun with a bound, and the test waits for an event.
+"""
+
+import math
+
+from nav_msgs.msg import Odometry
+from ofc_nodes.controller import ControllerNode
+from ofc_nodes.messages import ns_to_stamp
+from ofc_nodes.observer import ObserverNode
+from ofc_nodes.qos import REALTIME_QOS
+from ofc_nodes.reference_message import to_message
+from ofc_robot.scenario import paper_scenario
+import pytest
+from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from test_nodes import harness, pose_message  # noqa: F401 (harness is a fixture)
+
+PERIOD_NS = 5_000_000  # 200 Hz
+SCENARIO = paper_scenario(1)
+
+
+def raw_pose(stamp_ns, x, y, yaw, frame='odom'):
+    message = pose_message(stamp_ns, x, y, yaw)
+    message.header.frame_id = frame
+    return serialize_message(message)
+
+
+def raw_estimate(stamp_ns, v_hat=0.3, w_hat=0.0):
+    message = Odometry()
+    message.header.stamp = ns_to_stamp(stamp_ns)
+    message.header.frame_id = 'odom'
+    message.twist.twist.linear.x, message.twist.twist.angular.z = v_hat, w_hat
+    return serialize_message(message)
+
+
+def clock_ns(node):
+    return node.get_clock().now().nanoseconds
+
+
+def realtime_controller(harness, overrides=None):  # noqa: F811
+    """Return a real-time controller with a reference covering 10 s around its clock's now."""
+    h = harness(ControllerNode, {'clock_mode': 'realtime', **(overrides or {})})
+    start_ns = clock_ns(h.node) - 5_000_000_000
+    robot = SCENARIO.make_reference()
+    times = [i * 10_000_000 for i in range(1000)]
+    h.node._on_reference(serialize_message(to_message(
+        start_ns, times, [robot.sample(t / 1e9) for t in times], 'odom')))
+    return h
+
+
+def feed(node, stamp_ns, x, y, yaw, estimate=True):
+    """Hand a pose, and the observer's estimate of it, to the controller."""
+    node._on_pose(raw_pose(stamp_ns, x, y, yaw))
+    if estimate:
+        node._on_estimate(raw_estimate(stamp_ns))
+
+
+def test_controller_in_real_time_ignores_repeated_poses_and_goes_to_zero(harness):  # noqa: F811
+    h = realtime_controller(harness)
+    h.listen(JointState, 'wheel_torque', REALTIME_QOS)
+    torques = h.received['wheel_torque']
+    assert h.spin_until(lambda: h.node.torque_publisher.get_subscription_count() == 1)
+    stamp = clock_ns(h.node)
+    feed(h.node, stamp, -2.0, 2.0, -0.5)
+    assert h.spin_until(lambda: len(torques) == 1)
+    assert any(torques[0].effort)
+    # A frozen sensor (and an observer answering it) re-sends the same pose at 200 Hz: no
+    # torque may answer it, and the watchdog must still see the pose go stale.
+    for _ in range(2000):
+        feed(h.node, stamp, -2.0, 2.0, -0.5)
+        h.executor.spin_once(timeout_sec=PERIOD_NS / 1e9)
+        if any(not any(t.effort) for t in torques):
+            break
+    zeros = [t for t in torques if not any(t.effort)]
+    assert zeros, f'{len(torques)} torques, none zero'
+    assert [t.header.stamp for t in torques].count(ns_to_stamp(stamp)) == 1
+    assert h.node.diagnostics.rejected['repeated pose'] >= 1
+    assert h.node.diagnostics.state[0].startswith('no fresh pose')
+
+
+def test_controller_in_lockstep_answers_a_repeat_with_the_same_torque(harness):  # noqa: F811
+    h = harness(ControllerNode, {'clock_mode': 'lockstep'})
+    robot = SCENARIO.make_reference()
+    times = [i * 10_000_000 for i in range(50)]
+    h.node._on_reference(serialize_message(to_message(
+        0, times, [robot.sample(t / 1e9) for t in times], 'odom')))
+    sent = []
+    h.node._publish_torque = lambda command, stamped: sent.append(stamped)
+    feed(h.node, 100_000_000, -2.0, 2.0, -0.5)
+    assert len(sent) == 1
+    h.node._on_pose(raw_pose(100_000_000, -2.0, 2.0, -0.5))
+    assert sent == [sent[0]] * 2
+    assert not h.node.diagnostics.rejected
+
+
+def test_observer_in_real_time_answers_no_repeat_and_counts_old_poses(harness):  # noqa: F811
+    h = harness(ObserverNode, {'clock_mode': 'realtime', 'init_mode': 'first_pose'})
+    sent = []
+    h.node._send = lambda estimate, state: sent.append(state[-2:])
+    base = clock_ns(h.node) - 1_000_000_000
+    h.node._on_pose(raw_pose(base, -2.0, 2.0, -0.5))
+    h.node._on_pose(raw_pose(base + PERIOD_NS, -2.0, 2.0, -0.5))
+    assert len(sent) == 2
+    h.node._on_pose(raw_pose(base + PERIOD_NS, -2.0, 2.0, -0.5))  # a repeat
+    h.node._on_pose(raw_pose(base, -2.0, 2.0, -0.5))  # an older pose
+    assert len(sent) == 2
+    assert h.node.diagnostics.rejected['repeated pose'] == 1
+    assert h.node.diagnostics.rejected['pose older than the last one'] == 1
+
+
+@pytest.mark.parametrize('node_class', [ControllerNode, ObserverNode])
+def test_pose_in_another_frame_is_rejected_and_counted(harness, node_class):  # noqa: F811
+    h = harness(node_class, {'clock_mode': 'realtime'})
+    stamp = clock_ns(h.node)
+    h.node._on_pose(raw_pose(stamp, -2.0, 2.0, -0.5, frame='map'))
+    assert h.node.guard.last is None
+    assert h.node.diagnostics.rejected["pose not in odom_frame 'odom'"] == 1
+    h.node._on_pose(raw_pose(stamp, -2.0, 2.0, -0.5))
+    assert h.node.guard.last is not None
+
+
+@pytest.mark.parametrize('node_class', [ControllerNode, ObserverNode])
+def test_guard_parameters_take_effect_at_run_time(harness, node_class):  # noqa: F811
+    h = harness(node_class, {'clock_mode': 'realtime'})
+    node = h.node
+    stamp = clock_ns(node) - 1_000_000_000
+    node._on_pose(raw_pose(stamp, 0.0, 0.0, 0.0))
+    assert node.set_parameters([Parameter('max_pose_jump', value=0.3)])[0].successful
+    node._on_pose(raw_pose(stamp + PERIOD_NS, 1.0, 0.0, 0.0))
+    assert node.diagnostics.rejected['pose jump'] == 1
+    # With no confirmation asked for, the guard follows the jump at once.
+    assert node.set_parameters([Parameter('jump_confirmations', value=0)])[0].successful
+    node._on_pose(raw_pose(stamp + 2 * PERIOD_NS, 1.0, 0.0, 0.0))
+    assert node.diagnostics.rejected['pose jump'] == 1
+    assert node.set_parameters([Parameter('max_future_stamp', value=0.01)])[0].successful
+    ahead = clock_ns(node) + 1_000_000_000
+    node._on_pose(raw_pose(ahead, 1.0, 0.0, 0.0))
+    assert node.diagnostics.rejected['pose stamped in the future'] == 1
+    results = node.set_parameters([Parameter('jump_confirmations', value=3),
+                                   Parameter('max_yaw_rate', value=1.0)])
+    assert all(result.successful for result in results)
+    node._on_pose(raw_pose(stamp + 3 * PERIOD_NS, 1.0, 0.0, 0.1))  # 20 rad/s
+    assert node.diagnostics.rejected['yaw rate above max_yaw_rate'] == 1
+
+
+# Right position, yaw off by +120 degrees and then +240 degrees: each step, wrapped, is +120
+# degrees, so an unwrapping that follows them turns a full circle.
+GLITCH = (2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0)
+
+
+def continuous_yaw(node):
+    return node.phi if isinstance(node, ControllerNode) else node.last_pose[1][2]
+
+
+@pytest.mark.parametrize('node_class', [ControllerNode, ObserverNode])
+def test_a_yaw_glitch_does_not_turn_the_continuous_yaw(harness, node_class):  # noqa: F811
+    if node_class is ControllerNode:
+        h = realtime_controller(harness)
+    else:
+        h = harness(node_class, {'clock_mode': 'realtime', 'init_mode': 'first_pose'})
+    base = clock_ns(h.node) - 1_000_000_000
+    yaw = 0.5
+    offsets = [0.0] * 5 + list(GLITCH) + [0.0] * 5
+    for k, offset in enumerate(offsets):
+        feed(h.node, base + k * PERIOD_NS, 1.0, 0.0, yaw + offset,
+             estimate=node_class is ControllerNode)
+    assert continuous_yaw(h.node) == pytest.approx(yaw, abs=1e-9)
+    assert h.node.diagnostics.rejected['yaw rate above max_yaw_rate'] == 2
+
+
+@pytest.mark.parametrize('node_class', [ControllerNode, ObserverNode])
+def test_a_future_stamped_outlier_does_not_lock_out_the_sensor(harness, node_class):  # noqa: F811
+    # The real poses start 0.5 s behind the node's clock and the outlier leads them by 1.5 s
+    # (inside max_future_stamp = 5 s): it stays ahead of the clock unless this test stalls
+    # for 1 s, and the controller keeps the reference points that the real poses need (it
+    # forgets those 2 s before its newest pose).
+    overrides = {'max_future_stamp': 5.0}
+    if node_class is ControllerNode:
+        h = realtime_controller(harness, overrides)
+    else:
+        h = harness(node_class, {'clock_mode': 'realtime', 'init_mode': 'first_pose',
+                                 **overrides})
+    node = h.node
+    base = clock_ns(node) - 500_000_000
+    real = [(base + k * PERIOD_NS, 0.001 * k) for k in range(30)]
+    for stamp, x in real[:10]:
+        feed(node, stamp, x, 0.0, 0.0, estimate=node_class is ControllerNode)
+    feed(node, real[9][0] + 1_500_000_000, 0.01, 0.0, 0.0,
+         estimate=node_class is ControllerNode)
+    for stamp, x in real[10:]:
+        feed(node, stamp, x, 0.0, 0.0, estimate=node_class is ControllerNode)
+    if node_class is ControllerNode:
+        assert node.last_stamp == real[-1][0]
+    else:
+        assert node.last_pose[0] == real[-1][0]
+        assert all(map(math.isfinite, node.estimate))
+    # The first real poses after the outlier are rejected until jump_confirmations of them
+    # and one more agree.
+    rejected = node.diagnostics.rejected
+    assert rejected['pose older than the last one'] == node.guard.limits.confirmations
+    assert rejected['replaced a pose stamped ahead of the poses after it'] == 1
