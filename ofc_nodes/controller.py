@@ -293,8 +293,7 @@ class ControllerNode(Node):
         if message is None:
             return
         stamp = message.stamp_ns
-        if self.config.clock_mode == 'lockstep' and self.guard.last is not None and \
-                stamp == self.guard.last[0]:
+        if self.config.clock_mode == 'lockstep' and self.guard.is_newest(stamp):
             self._answer_again(stamp)
             return
         pose = accept_pose(message, self.guard, self.diagnostics, self._clock_ns,

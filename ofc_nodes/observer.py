@@ -176,8 +176,7 @@ class ObserverNode(Node):
         if message is None:
             return
         stamp = message.stamp_ns
-        if self.config.clock_mode == 'lockstep' and self.guard.last is not None and \
-                stamp == self.guard.last[0]:
+        if self.config.clock_mode == 'lockstep' and self.guard.is_newest(stamp):
             # A lockstep peer lost the estimate of the newest pose: answer again. In real time
             # the guard rejects a repeat: it must refresh nothing.
             if self.last_pose is not None and stamp == self.last_pose[0] and \

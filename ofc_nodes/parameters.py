@@ -245,8 +245,9 @@ def guard_specs():
                       'check)', 's', 0.0, 1e6),
         # Default: the paper's robot at the default 200 N m limit turns at most at about
         # 4 rad/s (wheel speeds up to torque_limit / d = 20 rad/s, yaw rate r (w1 - w2) / 2b),
-        # and the scenarios in config/ at 1.4 rad/s; 10 rad/s leaves a margin for yaw noise
-        # and still rejects a glitch of more than 0.05 rad in one 5 ms period.
+        # and the scenarios in config/ at 1.37 rad/s (docs/reliability.md); 10 rad/s leaves a
+        # margin for yaw noise and still rejects a glitch of more than 0.05 rad in one 5 ms
+        # period.
         ParameterSpec('max_yaw_rate', PoseLimits.max_yaw_rate, 'largest believable yaw rate '
                       'between two poses (wrapped change of yaw over the time between their '
                       'stamps; set it above the fastest turn of the robot); faster changes '

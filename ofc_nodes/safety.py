@@ -131,6 +131,10 @@ class PoseGuard:
         self.max_future_ns = int(limits.max_future * 1e9)
         self.max_yaw_rate_per_ns = limits.max_yaw_rate / 1e9
 
+    def is_newest(self, stamp_ns):
+        """Return whether ``stamp_ns`` is the stamp of the newest accepted pose."""
+        return self.last is not None and stamp_ns == self.last[0]
+
     def check(self, stamp_ns, x, y, yaw, clock_ns=None):
         """
         Return ``None`` if the pose is accepted, else the reason for rejecting it.
