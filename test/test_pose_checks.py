@@ -7,6 +7,7 @@ controller's watchdog) the executor is spun with a bound, and the test waits for
 """
 
 import math
+import time
 
 from nav_msgs.msg import Odometry
 from ofc_nodes.controller import ControllerNode
@@ -43,10 +44,11 @@ def clock_ns(node):
     return node.get_clock().now().nanoseconds
 
 
-def realtime_controller(harness, overrides=None):  # noqa: F811
-    """Return a real-time controller with a reference covering 10 s around its clock's now."""
+def realtime_controller(harness, overrides=None, start_ns=None):  # noqa: F811
+    """Return a real-time controller with a reference of 10 s from ``start_ns``."""
     h = harness(ControllerNode, {'clock_mode': 'realtime', **(overrides or {})})
-    start_ns = clock_ns(h.node) - 5_000_000_000
+    if start_ns is None:  # 5 s before the node's clock
+        start_ns = clock_ns(h.node) - 5_000_000_000
     robot = SCENARIO.make_reference()
     times = [i * 10_000_000 for i in range(1000)]
     h.node._on_reference(serialize_message(to_message(
@@ -181,27 +183,37 @@ def test_a_future_stamped_outlier_does_not_lock_out_the_sensor(harness, node_cla
     # for 1 s, and the controller keeps the reference points that the real poses need (it
     # forgets those 2 s before its newest pose).
     overrides = {'max_future_stamp': 5.0}
-    if node_class is ControllerNode:
-        h = realtime_controller(harness, overrides)
-    else:
-        h = harness(node_class, {'clock_mode': 'realtime', 'init_mode': 'first_pose',
-                                 **overrides})
-    node = h.node
+    is_controller = node_class is ControllerNode
+    start_ns = time.time_ns() - 5_000_000_000
+
+    def make():
+        if is_controller:
+            return realtime_controller(harness, overrides, start_ns).node
+        return harness(node_class, {'clock_mode': 'realtime', 'init_mode': 'first_pose',
+                                    **overrides}).node
+
+    node, clean = make(), make()
     base = clock_ns(node) - 500_000_000
     real = [(base + k * PERIOD_NS, 0.001 * k) for k in range(30)]
     for stamp, x in real[:10]:
-        feed(node, stamp, x, 0.0, 0.0, estimate=node_class is ControllerNode)
-    feed(node, real[9][0] + 1_500_000_000, 0.01, 0.0, 0.0,
-         estimate=node_class is ControllerNode)
+        feed(node, stamp, x, 0.0, 0.0, estimate=is_controller)
+    feed(node, real[9][0] + 1_500_000_000, 0.01, 0.0, 0.0, estimate=is_controller)
     for stamp, x in real[10:]:
-        feed(node, stamp, x, 0.0, 0.0, estimate=node_class is ControllerNode)
-    if node_class is ControllerNode:
-        assert node.last_stamp == real[-1][0]
-    else:
-        assert node.last_pose[0] == real[-1][0]
-        assert all(map(math.isfinite, node.estimate))
+        feed(node, stamp, x, 0.0, 0.0, estimate=is_controller)
     # The first real poses after the outlier are rejected until jump_confirmations of them
-    # and one more agree.
+    # and one more agree; from then on the node computes what it would have computed
+    # without the outlier and the rejected poses.
+    confirmations = 3
+    for stamp, x in real[:10] + real[10 + confirmations:]:
+        feed(clean, stamp, x, 0.0, 0.0, estimate=is_controller)
+    if is_controller:
+        assert node.last_stamp == real[-1][0]
+        assert node.last_messages == clean.last_messages
+    else:
+        assert node.last_pose == clean.last_pose
+        assert node.last_pose[0] == real[-1][0]
+        assert node.estimate == clean.estimate
     rejected = node.diagnostics.rejected
-    assert rejected['pose older than the last one'] == node.guard.limits.confirmations
+    assert node.guard.limits.confirmations == confirmations
+    assert rejected['pose older than the last one'] == confirmations
     assert rejected['replaced a pose stamped ahead of the poses after it'] == 1

@@ -1,9 +1,12 @@
 """Unit tests of the pose checks and the torque shaper (ofc_nodes.safety, no ROS)."""
 
+from collections import Counter
 import math
 
+from ofc_nodes.messages import accept_pose, yaw_to_quaternion
 from ofc_nodes.safety import (FUTURE, JUMP, NON_FINITE, OLDER, PoseGuard, PoseLimits, REPEATED,
-                              saturate, TorqueShaper, YAW_RATE)
+                              REPLACED, saturate, TorqueShaper, YAW_RATE)
+from ofc_nodes.wire import Pose
 import pytest
 
 PERIOD = 5_000_000  # 200 Hz [ns]
@@ -199,6 +202,46 @@ def test_older_poses_that_disagree_do_not_replace_the_outlier():
     guard.check(clock.now + 400_000_000, 0.0, 0.0, 0.0, clock)
     scattered = [(clock.now + (2 + k) * PERIOD, 5.0 * (k % 2), 0.0, 0.0) for k in range(6)]
     assert run(guard, scattered, clock) == [OLDER] * 6
+
+
+class Rejections:
+    """Stands for NodeDiagnostics: counts what accept_pose rejects."""
+
+    def __init__(self):
+        self.rejected = Counter()
+
+    def reject(self, reason):
+        self.rejected[reason] += 1
+
+
+def wire_pose(stamp, x, yaw, frame='odom'):
+    return Pose(stamp, frame, x, 0.0, 0.0, *yaw_to_quaternion(yaw))
+
+
+def test_accept_pose_checks_the_frame_and_the_quaternion_before_the_guard():
+    guard, diagnostics = PoseGuard(PoseLimits()), Rejections()
+    clock = FakeClock(100 * SECOND)
+    assert accept_pose(wire_pose(clock.now, 0.0, 0.0, frame='map'), guard, diagnostics, clock,
+                       'odom') is None
+    zero = Pose(clock.now, 'odom', 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert accept_pose(zero, guard, diagnostics, clock, 'odom') is None
+    assert guard.last is None and clock.readings == 0
+    assert diagnostics.rejected["pose not in odom_frame 'odom'"] == 1
+    assert [r for r in diagnostics.rejected if 'quaternion' in r]
+    assert accept_pose(wire_pose(clock.now, 1.0, 0.5), guard, diagnostics, clock,
+                       'odom') == pytest.approx((1.0, 0.0, 0.5))
+
+
+def test_accept_pose_counts_the_guard_reasons_and_a_replaced_outlier():
+    guard, diagnostics = PoseGuard(PoseLimits(confirmations=1)), Rejections()
+    clock = FakeClock(100 * SECOND)
+    stamps = [clock.now + k * PERIOD for k in range(4)]
+    outlier = clock.now + SECOND // 4
+    for stamp in [stamps[0], stamps[1], stamps[1], outlier, stamps[0], stamps[2], stamps[3]]:
+        accept_pose(wire_pose(stamp, 0.0, 0.0), guard, diagnostics, clock, 'odom')
+    # stamps[0] is older than the pose before the outlier: it cannot replace it.
+    assert diagnostics.rejected == {REPEATED: 1, OLDER: 2, REPLACED: 1}
+    assert guard.last[0] == stamps[3] and guard.replaced == outlier
 
 
 def test_torque_shaper_saturates_and_counts():
