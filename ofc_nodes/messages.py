@@ -85,8 +85,10 @@ def accept_pose(pose, guard, diagnostics, clock_ns, frame_id):
         return None
     try:
         yaw = yaw_of_quaternion(pose.qx, pose.qy, pose.qz, pose.qw)
-    except ValueError as error:
-        diagnostics.reject(str(error))
+    except ValueError:
+        # One reason for all such poses, not one per value: a flood of junk must not grow
+        # the counts without bound.
+        diagnostics.reject('orientation quaternion is not a rotation')
         return None
     reason = guard.check(pose.stamp_ns, pose.x, pose.y, yaw, clock_ns)
     if reason is not None:

@@ -227,7 +227,7 @@ def test_accept_pose_checks_the_frame_and_the_quaternion_before_the_guard():
     assert accept_pose(zero, guard, diagnostics, clock, 'odom') is None
     assert guard.last is None and clock.readings == 0
     assert diagnostics.rejected["pose not in odom_frame 'odom'"] == 1
-    assert [r for r in diagnostics.rejected if 'quaternion' in r]
+    assert diagnostics.rejected['orientation quaternion is not a rotation'] == 1
     assert accept_pose(wire_pose(clock.now, 1.0, 0.5), guard, diagnostics, clock,
                        'odom') == pytest.approx((1.0, 0.0, 0.5))
 
