@@ -1,9 +1,14 @@
 """
 Observer node: the passive observer (12) fed by the measured pose and the applied torque.
 
-Subscribes to ``pose`` (``geometry_msgs/PoseStamped``) and ``wheel_torque``
-(``sensor_msgs/JointState``: ``effort`` holds the torque that the controller computed from the
-pose with the same stamp). Publishes, with the stamp of the pose they belong to:
+Subscribes to ``pose`` (``geometry_msgs/PoseStamped``) and, by ``torque_source``, to the
+torque the robot applied: ``command`` takes ``wheel_torque`` (``sensor_msgs/JointState``:
+the controller's torque after its limits, stamped with the pose it was computed from, and its
+zero torques, stamped with its clock); ``joint_states`` takes the measured ``effort`` of the
+``sensor_msgs/JointState`` that ros2_control's joint_state_broadcaster publishes. Each torque
+is clipped to ``torque_limit`` and holds from its stamp until the next one
+(:class:`ofc_nodes.torque_input.AppliedTorque`). Publishes, with the stamp of the pose they
+belong to:
 
 - ``state_estimate`` (``nav_msgs/Odometry``): ``pose`` = ``eta_hat`` (``x_hat``, ``y_hat``,
   ``phi_hat`` as a quaternion), ``twist.linear.x`` = ``v_hat`` and ``twist.angular.z`` =
@@ -13,8 +18,9 @@ pose with the same stamp). Publishes, with the stamp of the pose they belong to:
   ``sec, nanosec`` (both exact in a double), with these labels in ``layout.dim[0].label``.
 
 The yaw on the wire wraps at pi; the node unwraps it into a continuous yaw, since ``Q(eta)``
-is not 2 pi periodic. Between two poses the torque is held: in lockstep the node waits for the
-torque computed from the previous pose, in real time it uses the last one received.
+is not 2 pi periodic. Between two poses the observer integrates the torque piece by piece: in
+lockstep it waits for the torque stamped at the previous pose, in real time it uses the torques
+received so far.
 """
 
 from dataclasses import dataclass
@@ -25,14 +31,16 @@ from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_to_quaternion
 from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
-                                  require_choice, robot_parameters, robot_specs, shared_specs)
+                                  require_choice, robot_parameters, robot_specs, shared_specs,
+                                  torque_limit_spec)
 from ofc_nodes.qos import PeerGate, stream_qos, StreamPublisher
-from ofc_nodes.safety import PoseGuard
+from ofc_nodes.safety import PoseGuard, saturate
 from ofc_nodes.spinning import spin_node
-from ofc_nodes.topics import (ESTIMATE_TOPIC, OBSERVER_STATE_LABELS, OBSERVER_STATE_TOPIC,
-                              POSE_TOPIC, TORQUE_STAMPED_TOPIC)
+from ofc_nodes.topics import (ESTIMATE_TOPIC, JOINT_STATES_TOPIC, OBSERVER_STATE_LABELS,
+                              OBSERVER_STATE_TOPIC, POSE_TOPIC, TORQUE_STAMPED_TOPIC)
+from ofc_nodes.torque_input import AppliedTorque
 from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_float64_array
-from ofc_robot.model import require_finite_vector, RobotModel
+from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.observer import (OBSERVER_METHODS, observer_step, ObserverGains,
                                 PassiveObserver, velocity_estimate)
 from ofc_robot.transform import unwrap_angle
@@ -42,6 +50,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 INIT_MODES = ('given', 'first_pose')
+# torque_source -> the topic it is read from.
+TORQUE_SOURCES = {'command': TORQUE_STAMPED_TOPIC, 'joint_states': JOINT_STATES_TOPIC}
 
 
 def observer_specs():
@@ -66,6 +76,10 @@ def observer_specs():
         ParameterSpec('max_gap', 0.5, 'after a gap between poses longer than this, start '
                       'again from the pose (init as first_pose) instead of integrating across '
                       'it', 's', 1e-3, 1e6),
+        torque_limit_spec(),
+        ParameterSpec('torque_source', 'command', 'torque integrated, one of '
+                      f"{tuple(TORQUE_SOURCES)}: the controller's command (wheel_torque) or "
+                      'the effort measured by the robot (joint_states)', read_only=True),
     ] + guard_specs()
 
 
@@ -88,6 +102,8 @@ class ObserverConfig:
     max_pose_jump: float
     jump_confirmations: int
     max_future_stamp: float
+    torque_limit: float
+    torque_source: str
 
 
 def build_config(values):
@@ -109,7 +125,10 @@ def build_config(values):
         discovery_timeout=values['discovery.timeout'], max_gap=values['max_gap'],
         max_pose_jump=values['max_pose_jump'],
         jump_confirmations=int(values['jump_confirmations']),
-        max_future_stamp=values['max_future_stamp'])
+        max_future_stamp=values['max_future_stamp'],
+        torque_limit=require_positive('torque_limit', values['torque_limit']),
+        torque_source=require_choice('torque_source', values['torque_source'],
+                                     tuple(TORQUE_SOURCES)))
 
 
 class ObserverNode(Node):
@@ -122,19 +141,20 @@ class ObserverNode(Node):
         self.estimate = None
         self.last_pose = None  # (stamp_ns, eta with continuous yaw)
         self.pending = []  # poses waiting for the torque of the previous period (lockstep)
-        self.torques = {}  # stamp_ns -> (tau_1, tau_2)
-        self.latest_torque = (0.0, 0.0)
+        self.applied = AppliedTorque()
         self.estimate_publisher = StreamPublisher(self, Odometry, ESTIMATE_TOPIC, self.qos)
         self.state_publisher = StreamPublisher(self, Float64MultiArray, OBSERVER_STATE_TOPIC,
                                                self.qos)
         # The torque subscription comes first: when both are ready it is taken first.
-        self.create_subscription(JointState, TORQUE_STAMPED_TOPIC, self._on_torque,
-                                 self.qos, raw=True)
+        self.torque_topic = TORQUE_SOURCES[self.config.torque_source]
+        self.create_subscription(JointState, self.torque_topic, self._on_torque, self.qos,
+                                 raw=True)
         self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos, raw=True)
         self.last_messages = None
         self.guard = PoseGuard(self.config.max_pose_jump, self.config.jump_confirmations,
                                self.config.max_future_stamp)
-        self.diagnostics = NodeDiagnostics(self, ('pose', 'wheel_torque'))
+        self.diagnostics = NodeDiagnostics(self, ('pose', self.torque_topic))
+        self.diagnostics.values['clipped torques'] = 0
         self.gate = PeerGate(self, list(zip((self.estimate_publisher, self.state_publisher),
                                             self.config.expected_subscribers)),
                              self.config.discovery_timeout)
@@ -150,7 +170,7 @@ class ObserverNode(Node):
         self.config = config
 
     def _on_torque(self, data):
-        self.diagnostics.arrived('wheel_torque')
+        self.diagnostics.arrived(self.torque_topic)
         message = decode_or_reject(decode_joints, data, self.diagnostics)
         if message is None:
             return
@@ -158,18 +178,23 @@ class ObserverNode(Node):
             efforts = dict(zip(message.name, message.effort))
             torque = tuple(float(efforts[j]) for j in self.config.joints)
         except KeyError:
-            self.diagnostics.reject(f'wheel_torque without joints {list(self.config.joints)}')
+            self.diagnostics.reject(f'{self.torque_topic} without the effort of joints '
+                                    f'{list(self.config.joints)}')
             return
         if not all_finite(torque):
             self.diagnostics.reject('non-finite torque')
             return
-        stamp = message.stamp_ns
-        self.torques[stamp] = torque
-        self.latest_torque = torque
+        clipped = saturate(torque, self.config.torque_limit)
+        if clipped != torque:
+            # The robot cannot apply more: integrating it would throw the estimate far off.
+            self.diagnostics.values['clipped torques'] += 1
+            self.get_logger().warn(f'torque {torque} above torque_limit '
+                                   f'{self.config.torque_limit:g} N m: clipped',
+                                   throttle_duration_sec=1.0)
+        self.applied.add(message.stamp_ns, clipped)
         # Keep only torques that a pending or future pose can still need.
         if self.last_pose is not None:
-            for old in [s for s in self.torques if s < self.last_pose[0]]:
-                del self.torques[old]
+            self.applied.forget_before(self.last_pose[0])
         self._process_pending()
 
     def _on_pose(self, data):
@@ -199,23 +224,36 @@ class ObserverNode(Node):
                 self._initialize(eta)
             else:
                 previous_stamp, previous_eta = self.last_pose
-                torque = self.torques.get(previous_stamp)
-                if torque is None:
-                    if self.config.wait_for_torque:
-                        return
-                    torque = self.latest_torque
+                newest = self.applied.newest_stamp
+                if self.config.wait_for_torque and (newest is None or newest < previous_stamp):
+                    return
                 eta = (x, y, unwrap_angle(previous_eta[2], yaw))
                 dt = (stamp - previous_stamp) / 1e9
                 if dt > self.config.max_gap:
                     self.diagnostics.reject(f'gap of {dt:.3f} s between poses: started again')
                     self.estimate = (eta[0], eta[1], eta[2], 0.0, 0.0)
                 else:
-                    self.estimate = observer_step(self.estimate, previous_eta, eta, torque, dt,
-                                                  self.config.observer, self.config.method)
+                    self.estimate = self._integrate(previous_stamp, previous_eta, stamp, eta)
                 self.diagnostics.set_state('estimating')
             self.pending.pop(0)
             self.last_pose = (stamp, eta)
             self._publish(stamp, eta)
+
+    def _integrate(self, start_ns, start_eta, end_ns, end_eta):
+        """Advance the estimate over a period, one step per torque applied in it."""
+        def pose_at(time_ns):
+            # The ends exactly, so that one piece is exactly one observer step.
+            if time_ns in (start_ns, end_ns):
+                return start_eta if time_ns == start_ns else end_eta
+            weight = (time_ns - start_ns) / (end_ns - start_ns)
+            return tuple(a + weight * (b - a) for a, b in zip(start_eta, end_eta))
+
+        estimate = self.estimate
+        for begin, end, torque in self.applied.pieces(start_ns, end_ns):
+            estimate = observer_step(estimate, pose_at(begin), pose_at(end), torque,
+                                     (end - begin) / 1e9, self.config.observer,
+                                     self.config.method)
+        return estimate
 
     def _initialize(self, eta):
         if self.config.init_mode == 'first_pose':

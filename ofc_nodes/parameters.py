@@ -256,6 +256,7 @@ def joint_specs(with_order=True):
 
 
 def torque_limit_spec():
-    """Return the parameter of the per-wheel torque limit (controller and plant)."""
+    """Return the parameter of the per-wheel torque limit (controller, observer, plant)."""
     return ParameterSpec('torque_limit', 200.0, 'per-wheel torque limit: every torque sent '
-                         '(controller) or applied (plant) is clipped to it', 'N m', 1e-6, 1e6)
+                         '(controller), integrated (observer) or applied (plant) is clipped '
+                         'to it', 'N m', 1e-6, 1e6)

@@ -6,6 +6,8 @@ RAW_POSE_TOPIC = 'pose_raw'
 GROUND_TRUTH_TOPIC = 'ground_truth/odom'
 TORQUE_COMMAND_TOPIC = 'effort_controller/commands'
 TORQUE_STAMPED_TOPIC = 'wheel_torque'
+# ros2_control's joint_state_broadcaster: the measured joint states, effort included.
+JOINT_STATES_TOPIC = 'joint_states'
 ESTIMATE_TOPIC = 'state_estimate'
 OBSERVER_STATE_TOPIC = 'observer_state'
 REFERENCE_TOPIC = 'reference_trajectory'

@@ -269,13 +269,13 @@ def _take(section, section_name, allowed):
 # Parameters that the nodes take but that do not change the simulated closed loop: ofc-sim
 # accepts and ignores them (nested names by their first part, as in the YAML files).
 SHARED_NODE_ONLY = {'odom_frame', 'base_frame', 'use_sim_time', 'clock_mode', 'executor',
-                    'discovery'}
+                    'discovery', 'torque_limit'}
 JOINT_NAMES = {'joints', 'right_wheel_joint', 'left_wheel_joint'}
 GUARD_NAMES = {'max_pose_jump', 'jump_confirmations', 'max_future_stamp'}
 PLANT_NODE_ONLY = JOINT_NAMES | {'pose_noise_std', 'noise_seed', 'expected_subscribers',
-                                 'lockstep', 'torque_limit', 'command_timeout'}
+                                 'lockstep', 'torque_limit', 'command_timeout', 'command_input'}
 OBSERVER_NODE_ONLY = {'right_wheel_joint', 'left_wheel_joint', 'expected_subscribers',
-                      'max_gap'} | GUARD_NAMES
+                      'max_gap', 'torque_limit', 'torque_source'} | GUARD_NAMES
 CONTROLLER_NODE_ONLY = JOINT_NAMES | GUARD_NAMES | {
     'v_d_max', 'expected_subscribers', 'torque_limit', 'pose_timeout', 'resume_ramp'}
 REFERENCE_NODE_ONLY = {'horizon', 'publish_period', 'preview_step', 'start_time'}

@@ -1,0 +1,169 @@
+"""
+The robot's inputs and outputs: the torque the observer integrates, the plant's stale commands.
+
+In-process tests in the style of ``test_nodes.py`` (one node, a probe, a bounded executor).
+"""
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from ofc_nodes.observer import ObserverNode
+from ofc_nodes.torque_input import AppliedTorque, stale_command
+from ofc_robot.observer import observer_step, velocity_estimate
+from ofc_robot.scenario import paper_scenario
+import pytest
+from sensor_msgs.msg import JointState
+from test_nodes import harness, pose_message, torque_message, wire_yaw  # noqa: F401
+
+SCENARIO = paper_scenario(1)
+MS = 1_000_000
+TORQUE_LIMIT = 200.0  # the default of torque_limit
+
+
+def library_estimate(pieces, eta_0, eta_1):
+    """Return the library observer's estimate over [0, 10 ms], one step per torque piece."""
+    observer = SCENARIO.make_observer()
+    eta_0 = eta_0[:2] + (wire_yaw(eta_0[2]),)
+    eta_1 = eta_1[:2] + (wire_yaw(eta_1[2]),)
+    estimate = SCENARIO.initial_estimate
+    for begin, end, tau in pieces:
+        at = [tuple(a + (t / (10 * MS)) * (b - a) for a, b in zip(eta_0, eta_1))
+              if 0 < t < 10 * MS else (eta_0 if t == 0 else eta_1) for t in (begin, end)]
+        estimate = observer_step(estimate, at[0], at[1], tau, (end - begin) / 1e9, observer)
+    return estimate, velocity_estimate(eta_1[2], estimate, observer.model)
+
+
+ETA_0 = (-2.0, 2.0, -0.5)
+ETA_1 = (-1.99, 2.01, -0.49)
+
+
+def run_observer(h, torque_topic, torques):
+    """Publish pose 0, the torques (stamp offset [ns], message), pose 1; return estimate 1."""
+    h.listen(Odometry, 'state_estimate')
+    poses = h.probe.create_publisher(PoseStamped, 'pose', 10)
+    torque_publisher = h.probe.create_publisher(JointState, torque_topic, 10)
+    estimates = h.received['state_estimate']
+    base = h.node.get_clock().now().nanoseconds - 500 * MS
+    assert h.spin_until(lambda: poses.get_subscription_count() > 0
+                        and torque_publisher.get_subscription_count() > 0)
+    poses.publish(pose_message(base, *ETA_0))
+    assert h.spin_until(lambda: len(estimates) == 1)
+    for offset, message in torques:
+        message.header.stamp.sec, message.header.stamp.nanosec = divmod(base + offset,
+                                                                        1_000_000_000)
+        torque_publisher.publish(message)
+    # Real time integrates with the torques received so far: all of them must be in first.
+    assert h.spin_until(lambda: h.node.diagnostics.counts[torque_topic] == len(torques))
+    poses.publish(pose_message(base + 10 * MS, *ETA_1))
+    assert h.spin_until(lambda: len(estimates) == 2)
+    return estimates[1]
+
+
+def assert_estimate(message, expected):
+    estimate, (_, _, v_hat, w_hat) = expected
+    assert (message.pose.pose.position.x, message.pose.pose.position.y) == pytest.approx(
+        estimate[:2], rel=1e-12, abs=1e-12)
+    assert message.twist.twist.linear.x == pytest.approx(v_hat, rel=1e-12, abs=1e-12)
+    assert message.twist.twist.angular.z == pytest.approx(w_hat, rel=1e-12, abs=1e-12)
+
+
+def diagnostic_value(h, key):
+    """Spin until the node's /diagnostics carries ``key``; return its value."""
+    h.listen(DiagnosticArray, '/diagnostics')
+    found = {}
+
+    def look():
+        for array in h.received['/diagnostics']:
+            for value in array.status[0].values:
+                if value.key == key:
+                    found['value'] = value.value
+        return 'value' in found
+
+    assert h.spin_until(look, timeout=5.0), f'{key} not on /diagnostics'
+    return found['value']
+
+
+def test_observer_clips_an_absurd_torque_and_counts_it(harness):  # noqa: F811
+    """#13.3: one torque of 1e9 N m must not throw v_hat to 1e4 m/s."""
+    h = harness(ObserverNode, {'clock_mode': 'realtime'})
+    message = run_observer(h, 'wheel_torque', [(0, torque_message(0, (1e9, -1e9)))])
+    expected = library_estimate([(0, 10 * MS, (TORQUE_LIMIT, -TORQUE_LIMIT))], ETA_0, ETA_1)
+    assert_estimate(message, expected)
+    # What a torque at the limit for one period can give: far below 1e4 m/s.
+    assert abs(message.twist.twist.linear.x) < 1.0
+    assert h.node.diagnostics.values['clipped torques'] == 1
+    assert diagnostic_value(h, 'clipped torques') == '1'
+
+
+def test_observer_applies_the_watchdogs_zero_from_its_stamp(harness):  # noqa: F811
+    """#9.5: a zero stamped with the controller's clock inside a period applies from then."""
+    h = harness(ObserverNode, {'clock_mode': 'realtime'})
+    tau = (30.0, -10.0)
+    message = run_observer(h, 'wheel_torque', [(0, torque_message(0, tau)),
+                                               (4 * MS, torque_message(0, (0.0, 0.0)))])
+    expected = library_estimate([(0, 4 * MS, tau), (4 * MS, 10 * MS, (0.0, 0.0))],
+                                ETA_0, ETA_1)
+    assert_estimate(message, expected)
+    unchanged = library_estimate([(0, 10 * MS, tau)], ETA_0, ETA_1)
+    assert message.twist.twist.linear.x != pytest.approx(unchanged[1][2], rel=1e-9)
+
+
+def joint_states(effort, junk_position=True):
+    """Return a joint_state_broadcaster message: positions, velocities and efforts."""
+    message = JointState()
+    message.name = ['left_wheel_joint', 'right_wheel_joint']  # its own order, by name
+    message.position = [1.0, 2.0] if junk_position else []
+    message.velocity = [0.1, 0.2]
+    message.effort = [effort[1], effort[0]]
+    return message
+
+
+def test_observer_can_integrate_the_measured_effort_of_joint_states(harness):  # noqa: F811
+    """#9.5: torque_source joint_states takes the broadcaster's effort, not wheel_torque."""
+    h = harness(ObserverNode, {'clock_mode': 'realtime', 'torque_source': 'joint_states'})
+    commanded = h.probe.create_publisher(JointState, 'wheel_torque', 10)
+    commanded.publish(torque_message(0, (150.0, 150.0)))  # ignored: not the source
+    measured_0, measured_1 = (20.0, -5.0), (25.0, -2.0)
+    message = run_observer(h, 'joint_states', [(-1 * MS, joint_states(measured_0)),
+                                               (3 * MS, joint_states(measured_1))])
+    expected = library_estimate([(0, 3 * MS, measured_0), (3 * MS, 10 * MS, measured_1)],
+                                ETA_0, ETA_1)
+    assert_estimate(message, expected)
+
+
+def test_observer_counts_joint_states_without_effort(harness):  # noqa: F811
+    h = harness(ObserverNode, {'clock_mode': 'realtime', 'torque_source': 'joint_states'})
+    publisher = h.probe.create_publisher(JointState, 'joint_states', 10)
+    message = joint_states((1.0, 1.0))
+    message.effort = []
+    assert h.spin_until(lambda: publisher.get_subscription_count() > 0)
+    publisher.publish(message)
+    assert h.spin_until(lambda: sum(h.node.diagnostics.rejected.values()) == 1)
+    assert 'effort' in next(iter(h.node.diagnostics.rejected))
+
+
+def test_applied_torque_pieces():
+    applied = AppliedTorque()
+    assert applied.pieces(0, 10) == [(0, 10, (0.0, 0.0))]
+    applied.add(0, (1.0, 1.0))
+    applied.add(4, (0.0, 0.0))  # the watchdog's zero
+    applied.add(2, (2.0, 2.0))  # computed from an older pose, arrived after the zero
+    applied.add(12, (3.0, 3.0))
+    assert applied.pieces(0, 10) == [(0, 4, (1.0, 1.0)), (4, 10, (2.0, 2.0))]
+    assert applied.pieces(5, 20) == [(5, 12, (2.0, 2.0)), (12, 20, (3.0, 3.0))]
+    assert applied.newest_stamp == 12
+    applied.forget_before(5)
+    assert applied.starts == [4, 12]
+    assert applied.pieces(10, 12) == [(10, 12, (2.0, 2.0))]
+
+
+@pytest.mark.parametrize('stamp, torque, clock, dropped', [
+    (20, (1.0, 1.0), 25, None),
+    (10, (1.0, 1.0), 25, 'not newer'),  # released out of order
+    (15, (1.0, 1.0), 25, 'not newer'),  # a repeat
+    (16, (1.0, 1.0), 30, 'older than command_timeout'),  # held back by a link
+    (5, (0.0, 0.0), 100, None),  # zero is always applied
+])
+def test_stale_command(stamp, torque, clock, dropped):
+    reason = stale_command(stamp, torque, 15, clock, 10)
+    assert reason is None if dropped is None else dropped in reason
