@@ -14,7 +14,8 @@ import sys
 import time
 
 import numpy as np
-from ofc_nodes.processes import allocate_domain_id, ProcessGroup, ros_environment
+from ofc_nodes.processes import (allocate_domain_id, DISCOVERY_RANGE_VARIABLE, DISCOVERY_RANGES,
+                                 ProcessGroup, ros_environment)
 from ofc_robot.report import write_outputs
 from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario
@@ -58,6 +59,11 @@ def build_parser():
                         help='press the emergency stop at T seconds for LENGTH seconds')
     parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                         help='set a parameter of one node, e.g. controller.torque_limit=30.0')
+    parser.add_argument('--discovery-range', type=str.upper, default=None,
+                        choices=DISCOVERY_RANGES,
+                        help='ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (default: '
+                        f'${DISCOVERY_RANGE_VARIABLE}, else LOCALHOST: nothing leaves this '
+                        'host)')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
     return parser
 
@@ -212,7 +218,11 @@ def main(argv=None):
     scenario = scenario.with_changes(rate_hz=rate, duration=duration)
     domain_id = args.domain_id if args.domain_id is not None else allocate_domain_id(
         str(out))
-    env = ros_environment(domain_id)
+    try:
+        env = ros_environment(domain_id, discovery=args.discovery_range)
+    except ValueError as error:
+        print(f'ofc-loop: error: {error}', file=sys.stderr)
+        return 2
     # This process's own participant (the recorder) joins the same domain.
     os.environ.update({k: v for k, v in env.items() if k.startswith(('ROS_', 'FASTRTPS'))})
     steps = int(round(duration * rate))

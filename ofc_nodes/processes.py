@@ -5,8 +5,10 @@ This module does not import rclpy, so a test runner (or any parent process) can 
 without creating a DDS participant of its own.
 
 Every child gets an environment from :func:`ros_environment`: its own ``ROS_DOMAIN_ID``,
-discovery limited to this host, and the Fast DDS profile shipped next to this module
-(``fastdds_profile.xml``), which shortens discovery from up to ~3 s to well under a second.
+discovery limited to this host unless chosen otherwise (:func:`discovery_range`:
+``OFC_DISCOVERY_RANGE``, or ``ofc-loop --discovery-range``), and the Fast DDS profile
+shipped next to this module (``fastdds_profile.xml``), which shortens discovery from up to
+~3 s to well under a second.
 
 Examples
 --------
@@ -36,6 +38,9 @@ BOOTSTRAP_GUARD = '_ROS_WHEELS_BOOTSTRAP_COMPLETE'
 DOMAIN_ID_LIMITS = (0, 232)
 DEFAULT_DOMAIN_ID_RANGE = (100, 139)
 DOMAIN_ID_RANGE_VARIABLE = 'OFC_DOMAIN_ID_RANGE'
+DISCOVERY_RANGE_VARIABLE = 'OFC_DISCOVERY_RANGE'
+# The values of ROS_AUTOMATIC_DISCOVERY_RANGE (rmw), the safe one first.
+DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
 DEFAULT_WALL_LIMIT = 60.0
 DEFAULT_STOP_TIMEOUT = 5.0
 PR_SET_PDEATHSIG = 1
@@ -76,7 +81,38 @@ def profile_path():
         'add it to package_data in setup.py')
 
 
-def ros_environment(domain_id, base_env=None, extra=None):
+def discovery_range(value=None, base_env=None):
+    """
+    Return the ``ROS_AUTOMATIC_DISCOVERY_RANGE`` for the children.
+
+    ``value`` if given, else ``OFC_DISCOVERY_RANGE`` from the environment, else ``LOCALHOST``.
+    A ``ROS_AUTOMATIC_DISCOVERY_RANGE`` already in the environment is not taken: a shell set up
+    for a robot network would otherwise put every test and benchmark on that network.
+
+    Parameters
+    ----------
+    value : str, optional
+        One of ``DISCOVERY_RANGES`` (any case).
+    base_env : mapping, optional
+        Environment to read ``OFC_DISCOVERY_RANGE`` from; ``os.environ`` if omitted.
+
+    Raises
+    ------
+    ValueError
+        If the range is not one of ``DISCOVERY_RANGES``, naming where it came from.
+
+    """
+    env = os.environ if base_env is None else base_env
+    source = 'discovery range'
+    if value is None:
+        value, source = env.get(DISCOVERY_RANGE_VARIABLE) or DISCOVERY_RANGES[0], \
+            DISCOVERY_RANGE_VARIABLE
+    if str(value).upper() not in DISCOVERY_RANGES:
+        raise ValueError(f'{source} {value!r} is not one of {", ".join(DISCOVERY_RANGES)}')
+    return str(value).upper()
+
+
+def ros_environment(domain_id, base_env=None, extra=None, discovery=None):
     """
     Build the environment for a ROS 2 child process.
 
@@ -89,11 +125,15 @@ def ros_environment(domain_id, base_env=None, extra=None):
     extra : mapping, optional
         Variables set last, overriding everything else. A value of ``None`` removes the
         variable.
+    discovery : str, optional
+        ``ROS_AUTOMATIC_DISCOVERY_RANGE`` for the child; see :func:`discovery_range`
+        (default: ``OFC_DISCOVERY_RANGE``, else ``LOCALHOST``).
 
     Returns
     -------
     dict
-        The environment: ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``,
+        The environment: ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (``LOCALHOST``
+        unless chosen otherwise),
         ``FASTRTPS_DEFAULT_PROFILES_FILE`` pointing at :func:`profile_path`,
         ``PYTHONUNBUFFERED=1`` and ``RCUTILS_COLORIZED_OUTPUT=0`` unless already set (so log
         files are complete and readable), without ``ROS_LOCALHOST_ONLY`` (deprecated, it
@@ -103,7 +143,7 @@ def ros_environment(domain_id, base_env=None, extra=None):
     Raises
     ------
     ValueError
-        If `domain_id` is not an integer in 0-232.
+        If `domain_id` is not an integer in 0-232, or the discovery range is unknown.
 
     """
     domain_id = _check_domain_id(domain_id)
@@ -111,7 +151,7 @@ def ros_environment(domain_id, base_env=None, extra=None):
     env.pop(BOOTSTRAP_GUARD, None)
     env.pop('ROS_LOCALHOST_ONLY', None)
     env['ROS_DOMAIN_ID'] = str(domain_id)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range(discovery, env)
     env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile_path())
     env.setdefault('PYTHONUNBUFFERED', '1')
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')

@@ -7,7 +7,9 @@ In-process tests in the style of ``test_nodes.py`` (one node, a probe, a bounded
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
+from ofc_nodes.loop import build_parser
 from ofc_nodes.observer import ObserverNode
+from ofc_nodes.processes import DISCOVERY_RANGE_VARIABLE, ros_environment
 from ofc_nodes.torque_input import AppliedTorque, stale_command
 from ofc_robot.observer import observer_step, velocity_estimate
 from ofc_robot.scenario import paper_scenario
@@ -167,3 +169,21 @@ def test_applied_torque_pieces():
 def test_stale_command(stamp, torque, clock, dropped):
     reason = stale_command(stamp, torque, 15, clock, 10)
     assert reason is None if dropped is None else dropped in reason
+
+
+def test_discovery_range_is_localhost_unless_the_user_chooses():
+    """#9: processes.py forced LOCALHOST; the user chooses by OFC_DISCOVERY_RANGE or a flag."""
+    robot_shell = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
+    assert ros_environment(71, base_env=robot_shell)['ROS_AUTOMATIC_DISCOVERY_RANGE'] == \
+        'LOCALHOST'
+    chosen = {DISCOVERY_RANGE_VARIABLE: 'subnet'}
+    assert ros_environment(71, base_env=chosen)['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
+    assert ros_environment(71, base_env=chosen, discovery='OFF')[
+        'ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'OFF'
+    with pytest.raises(ValueError, match=DISCOVERY_RANGE_VARIABLE):
+        ros_environment(71, base_env={DISCOVERY_RANGE_VARIABLE: 'LAN'})
+    args = build_parser().parse_args(['--scenario', 'paper-1', '--out', 'x',
+                                      '--discovery-range', 'subnet'])
+    assert args.discovery_range == 'SUBNET'
+    assert build_parser().parse_args(['--scenario', 'paper-1', '--out', 'x']).discovery_range \
+        is None
