@@ -2,11 +2,15 @@
 Plant simulator: integrates the robot model (1) under the last wheel torque it received.
 
 Publishes the measured pose (``pose``, ``geometry_msgs/PoseStamped``, optionally noisy) and the
-true state (``ground_truth/odom``, ``nav_msgs/Odometry``, for evaluation only). Takes wheel
-torques on ``effort_controller/commands`` (``std_msgs/Float64MultiArray`` in the order of the
-``joints`` parameter, as ros2_control's effort group controller does) in real time. In
-lockstep it takes the controller's stamped copy ``wheel_torque`` (``sensor_msgs/JointState``)
-instead: the stamp says which step a torque belongs to, which an unstamped array cannot.
+true state (``ground_truth/odom``, ``nav_msgs/Odometry``, for evaluation only). Takes the
+controller's stamped wheel torques ``wheel_torque`` (``sensor_msgs/JointState``): the stamp
+says which step a torque belongs to (lockstep), and in real time which commands are stale: a
+torque not newer than the newest one applied, or computed from a pose older than
+``command_timeout`` (held back by a link and released late), is dropped and counted
+(:func:`ofc_nodes.torque_input.stale_command`). With ``command_input: array`` the real-time
+plant takes ``effort_controller/commands`` (``std_msgs/Float64MultiArray`` in the order of the
+``joints`` parameter) instead, as ros2_control's effort group controller does: unstamped, every
+command that arrives is applied.
 
 Clock modes:
 
@@ -39,6 +43,7 @@ from ofc_nodes.safety import saturate
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, GROUND_TRUTH_TOPIC, POSE_TOPIC,
                               TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
+from ofc_nodes.torque_input import stale_command
 from ofc_nodes.wire import (decode_float64_array, decode_joints, encode_clock, encode_estimate,
                             encode_pose)
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
@@ -53,14 +58,24 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
 
+# command_input: the stamped copy wheel_torque, or the unstamped effort_controller/commands.
+COMMAND_INPUTS = ('stamped', 'array')
+
 
 class LoopTiming:
     """
     Pose-to-torque latency and missed periods of a real-time loop, seen from the plant.
 
-    The latency of a pose is the time from its publication to the arrival of the torque
-    computed from it; a period is missed when no torque for its pose arrived before the next
-    pose was published.
+    - latency: from the publication of a pose to the arrival of the torque computed from it
+      (the stamped copy ``wheel_torque``), on the steady clock;
+    - missed period: a period of the plant (from one pose to the next) in which no torque
+      computed from a pose not answered before arrived, so that the robot held an older
+      torque for the whole period. A loop whose latency is longer than a period but steady
+      misses none: it runs that much behind, and ``late`` counts it;
+    - late: torques that arrived more than one period after their pose;
+    - unanswered: poses whose torque had not arrived 1 s after them (lost, or not computed).
+
+    Counting starts with the first torque: before it the loop is still starting.
     """
 
     # Latencies go into 10 us bins up to 1 s, so that the memory stays fixed however long
@@ -68,32 +83,39 @@ class LoopTiming:
     BIN_NS = 10_000
     BINS = 100_000
 
-    def __init__(self):
+    def __init__(self, period_ns, clock_ns=time.monotonic_ns):
+        self.period_ns = period_ns
+        self.clock_ns = clock_ns
         self.sent = {}
         self.histogram = np.zeros(self.BINS + 1, dtype=np.int64)
         self.poses = 0
+        self.answered = 0
         self.missed = 0
-        self.previous = None
+        self.late = 0
+        self.new_torque = False
 
     def pose_published(self, stamp_ns):
-        """Note a pose going out, and whether the previous one got its torque in time."""
-        # Counting starts with the first torque: before it the loop is still starting.
+        """Note a pose going out, and whether a new torque came in the period before it."""
         started = self.histogram.any()
-        if started and self.previous in self.sent:
-            self.missed += 1  # its torque may still come: its latency is counted then
+        if started:
+            self.missed += 0 if self.new_torque else 1
+            self.poses += 1
+        self.new_torque = False
         if len(self.sent) > 1000:
             # Forget the oldest poses, which will never get a torque.
             for stamp in sorted(self.sent)[:500]:
                 del self.sent[stamp]
-        self.sent[stamp_ns] = time.monotonic_ns()
-        self.previous = stamp_ns
-        self.poses += 1 if started else 0
+        self.sent[stamp_ns] = (self.clock_ns(), started)
 
     def torque_arrived(self, stamp_ns):
         """Note the torque computed from the pose with that stamp."""
-        sent = self.sent.pop(stamp_ns, None)
+        sent, counted = self.sent.pop(stamp_ns, (None, False))
         if sent is not None:
-            self.histogram[min((time.monotonic_ns() - sent) // self.BIN_NS, self.BINS)] += 1
+            latency = self.clock_ns() - sent
+            self.histogram[min(latency // self.BIN_NS, self.BINS)] += 1
+            self.new_torque = True
+            self.late += latency > self.period_ns
+            self.answered += counted
 
     def percentile(self, q):
         """Return the q-th percentile of the latency [us], to the bin."""
@@ -105,9 +127,18 @@ class LoopTiming:
         """Return a one-line summary (parsed by bench/loop_bench.py)."""
         if not self.histogram.any():
             return f'realtime timing: {self.poses} poses, no torque received'
+        now = self.clock_ns()
+        in_flight = sum(1 for sent, counted in self.sent.values()
+                        if counted and now - sent < 1_000_000_000)
+        unanswered = self.poses - self.answered - in_flight
         return (f'realtime timing: {self.poses} poses, latency p50 {self.percentile(50):.1f} us '
                 f'p99 {self.percentile(99):.1f} us, missed {self.missed} '
-                f'({100.0 * self.missed / max(self.poses, 1):.2f} %)')
+                f'({self._percent(self.missed)} %) periods without a new torque, late '
+                f'{self.late} ({self._percent(self.late)} %) torques more than one period '
+                f'after their pose, unanswered {unanswered} poses')
+
+    def _percent(self, count):
+        return f'{100.0 * count / max(self.poses, 1):.2f}'
 
 
 def plant_specs():
@@ -137,7 +168,12 @@ def plant_specs():
                       read_only=True),
         torque_limit_spec(),
         ParameterSpec('command_timeout', 0.2, 'real time: with no effort command for this '
-                      'long, apply zero torque until one comes (0: never)', 's', 0.0, 60.0),
+                      'long, apply zero torque until one comes (0: never); a stamped torque '
+                      'computed from a pose older than this is dropped', 's', 0.0, 60.0),
+        ParameterSpec('command_input', 'stamped', 'real time: the torques applied, one of '
+                      f'{COMMAND_INPUTS}: wheel_torque (stale ones dropped) or '
+                      'effort_controller/commands (unstamped: every one applied)',
+                      read_only=True),
         ParameterSpec('lockstep.resend_period', 1.0, 'publish the current pose again after '
                       'this long without a torque (lockstep)', 's', 0.01, 60.0),
         ParameterSpec('lockstep.clock_period', 0.05, 'simulated time between /clock '
@@ -169,6 +205,7 @@ class PlantConfig:
     clock_period_ns: int
     torque_limit: float
     command_timeout: float
+    command_input: str
     odom_frame: str
     base_frame: str
 
@@ -227,6 +264,7 @@ def build_config(values):
         clock_period_ns=int(round(values['lockstep.clock_period'] * 1e9)),
         torque_limit=require_positive('torque_limit', values['torque_limit']),
         command_timeout=values['command_timeout'],
+        command_input=require_choice('command_input', values['command_input'], COMMAND_INPUTS),
         odom_frame=values['odom_frame'],
         base_frame=values['base_frame'])
 
@@ -248,13 +286,14 @@ class PlantSimulator(Node):
         self.rng = np.random.default_rng(config.noise_seed)
         self.emergency_stop = False
         self.last_command = None
+        self.newest_applied_ns = None  # stamp of the newest non-zero stamped torque applied
         self.diagnostics = NodeDiagnostics(self, ('effort_commands', 'wheel_torque'))
         self.create_subscription(Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
         self.pose_publisher = StreamPublisher(self, PoseStamped, POSE_TOPIC, self.qos)
         self.truth_publisher = StreamPublisher(self, Odometry, GROUND_TRUTH_TOPIC, self.qos)
         self.clock_sent_ns = None
-        if config.clock_mode == 'realtime':
-            # In lockstep the stamped copy drives the plant; the array is not needed.
+        if config.clock_mode == 'realtime' and config.command_input == 'array':
+            # Otherwise the stamped copy drives the plant; the array is not needed.
             self.create_subscription(Float64MultiArray, TORQUE_COMMAND_TOPIC, self._on_command,
                                      self.qos, raw=True)
         self.create_subscription(JointState, TORQUE_STAMPED_TOPIC, self._on_stamped_torque,
@@ -273,7 +312,7 @@ class PlantSimulator(Node):
         else:
             self.start_ns = self.get_clock().now().nanoseconds
             self.position_ns = 0
-            self.timing = LoopTiming()
+            self.timing = LoopTiming(config.step_ns)
             self.create_timer(config.step_ns / 1e9, self._realtime_tick)
             self.create_timer(0.02, self._command_watchdog,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -334,25 +373,33 @@ class PlantSimulator(Node):
             self.diagnostics.set_state(f'no effort command for {timeout:g} s: zero torque',
                                        DiagnosticStatus.ERROR)
 
+    def _torque_of(self, message):
+        """Return the (right, left) torque of a JointState, or ``None`` without them."""
+        efforts = dict(zip(message.name, message.effort))
+        names = self.config.joint_names
+        if not all(n in efforts for n in names):
+            self.get_logger().error(f'wheel_torque lacks joints {names}: {list(message.name)}')
+            return None
+        return (float(efforts[names[0]]), float(efforts[names[1]]))
+
     def _on_stamped_torque(self, data):
-        """Lockstep: advance one period on the torque computed for the current step."""
+        """Advance one period on the torque for the current step (lockstep), or apply it."""
         self.diagnostics.arrived('wheel_torque')
         message = decode_or_reject(decode_joints, data, self.diagnostics)
         if message is None:
             return
         if self.config.clock_mode == 'realtime':
             self.timing.torque_arrived(message.stamp_ns)
+            if self.config.command_input == 'stamped':
+                self._on_realtime_stamped(message)
             return
         if not self.started or self.finished:
             return
         if message.stamp_ns != self.step * self.config.step_ns:
             return  # a repeat of an earlier step's torque
-        efforts = dict(zip(message.name, message.effort))
-        names = self.config.joint_names
-        if not all(n in efforts for n in names):
-            self.get_logger().error(f'wheel_torque lacks joints {names}: {list(message.name)}')
+        torque = self._torque_of(message)
+        if torque is None:
             return
-        torque = (float(efforts[names[0]]), float(efforts[names[1]]))
         if not all_finite(torque):
             self.diagnostics.reject('non-finite torque: zero torque applied')
             torque = (0.0, 0.0)
@@ -388,8 +435,30 @@ class PlantSimulator(Node):
         ordered = [0.0, 0.0]
         for index, side in enumerate(self.config.torque_order):
             ordered[side] = data[index]
+        self._apply_command(ordered)
+
+    def _on_realtime_stamped(self, message):
+        """Real time: apply a stamped torque from the moment it arrives, unless stale."""
+        torque = self._torque_of(message)
+        if torque is None:
+            return
+        if not all_finite(torque):
+            self.diagnostics.reject('non-finite torque')
+            return
+        stale = stale_command(message.stamp_ns, torque, self.newest_applied_ns,
+                              self.get_clock().now().nanoseconds,
+                              int(self.config.command_timeout * 1e9))
+        if stale is not None:
+            self.diagnostics.reject(stale)
+            return
+        if any(torque):
+            self.newest_applied_ns = message.stamp_ns
+        self._apply_command(torque)
+
+    def _apply_command(self, torque):
+        """Real time: apply a (right, left) torque from now on."""
         self._advance_realtime_to_now()
-        self.torque = self._applied(ordered)
+        self.torque = self._applied(torque)
         self.last_command = time.monotonic()
         if not self.emergency_stop:
             self.diagnostics.set_state('running')

@@ -9,12 +9,14 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.loop import build_parser
 from ofc_nodes.observer import ObserverNode
+from ofc_nodes.plant_simulator import LoopTiming, PlantSimulator
 from ofc_nodes.processes import DISCOVERY_RANGE_VARIABLE, ros_environment
 from ofc_nodes.torque_input import AppliedTorque, stale_command
 from ofc_robot.observer import observer_step, velocity_estimate
 from ofc_robot.scenario import paper_scenario
 import pytest
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from test_nodes import harness, pose_message, torque_message, wire_yaw  # noqa: F401
 
 SCENARIO = paper_scenario(1)
@@ -187,3 +189,96 @@ def test_discovery_range_is_localhost_unless_the_user_chooses():
     assert args.discovery_range == 'SUBNET'
     assert build_parser().parse_args(['--scenario', 'paper-1', '--out', 'x']).discovery_range \
         is None
+
+
+def stamped_torque(stamp_ns, tau):
+    return torque_message(stamp_ns, tau)
+
+
+def test_realtime_plant_drops_stale_torques(harness):  # noqa: F811
+    """#9: after a link outage a burst of stale torques must not reach the wheels."""
+    h = harness(PlantSimulator, {'clock_mode': 'realtime'})
+    torques = h.probe.create_publisher(JointState, 'wheel_torque', 50)
+    assert h.spin_until(lambda: torques.get_subscription_count() > 0)
+    rejected = h.node.diagnostics.rejected
+    now = h.node.get_clock().now().nanoseconds
+    # Released by the link 2 s late: computed from poses older than command_timeout (0.2 s).
+    # One by one: the plant's queue is 5 deep (a burst overflows it, which hides the check).
+    for k in range(32):
+        torques.publish(stamped_torque(now - 2_000 * MS + k * 10 * MS, (100.0 + k, 100.0)))
+        assert h.spin_until(lambda: h.node.diagnostics.counts['wheel_torque'] == k + 1)
+    assert sum(rejected.values()) == 32
+    assert h.node.torque == (0.0, 0.0)
+    assert rejected['torque computed from a pose older than command_timeout: dropped'] == 32
+    fresh = (30.0, -10.0)
+    now = h.node.get_clock().now().nanoseconds
+    torques.publish(stamped_torque(now - 10 * MS, fresh))
+    assert h.spin_until(lambda: h.node.torque == fresh)
+    # Released out of order, and a repeat: not newer than the newest applied.
+    torques.publish(stamped_torque(now - 20 * MS, (50.0, 50.0)))
+    assert h.spin_until(lambda: sum(rejected.values()) == 33)
+    torques.publish(stamped_torque(now - 10 * MS, (60.0, 60.0)))
+    assert h.spin_until(lambda: sum(rejected.values()) == 34)
+    assert h.node.torque in (fresh, (0.0, 0.0))  # zero if the command watchdog ran
+    # The zeros of the controller's watchdog carry its clock: always applied.
+    torques.publish(stamped_torque(now - 1_000 * MS, fresh))
+    assert h.spin_until(lambda: sum(rejected.values()) == 35)
+    torques.publish(stamped_torque(now - 5_000 * MS, (0.0, 0.0)))
+    assert h.spin_until(lambda: h.node.diagnostics.counts['wheel_torque'] == 37)
+    assert h.spin_until(lambda: h.node.torque == (0.0, 0.0))
+    assert sum(rejected.values()) == 35
+
+
+def test_realtime_plant_can_take_the_unstamped_array(harness):  # noqa: F811
+    h = harness(PlantSimulator, {'clock_mode': 'realtime', 'command_input': 'array'})
+    commands = h.probe.create_publisher(Float64MultiArray, 'effort_controller/commands', 10)
+    assert h.spin_until(lambda: commands.get_subscription_count() > 0)
+    commands.publish(Float64MultiArray(data=[12.0, -3.0]))  # joints: right, left
+    assert h.spin_until(lambda: h.node.torque == (12.0, -3.0))
+
+
+class FakeClock:
+
+    def __init__(self):
+        self.now = 0
+
+    def __call__(self):
+        return self.now
+
+
+@pytest.mark.parametrize('latency_ms, missed, late', [(3, 0, 0), (12, 0, 100), (25, 0, 100)])
+def test_loop_timing_counts_a_steady_delay_as_late_not_missed(latency_ms, missed, late):
+    """#9: with 5 ms each way at 100 Hz every period was reported missed, but none is."""
+    clock = FakeClock()
+    timing = LoopTiming(10 * MS, clock)
+    events = []
+    for k in range(100):
+        events += [(k * 10 * MS, 'pose', k), (k * 10 * MS + latency_ms * MS, 'torque', k)]
+    for time_ns, kind, k in sorted(events, key=lambda e: (e[0], e[1] == 'pose')):
+        clock.now = time_ns
+        if kind == 'pose':
+            timing.pose_published(k)
+        else:
+            timing.torque_arrived(k)
+    counted = timing.poses
+    assert timing.missed == missed
+    assert timing.late == pytest.approx(late / 100 * counted, abs=3)
+    report = timing.report()
+    assert f'latency p50 {latency_ms * 1000 + 5:.1f} us' in report
+    assert 'unanswered 0 poses' in report
+
+
+def test_loop_timing_counts_the_periods_without_a_new_torque():
+    clock = FakeClock()
+    timing = LoopTiming(10 * MS, clock)
+    for k in range(50):
+        clock.now = k * 10 * MS
+        timing.pose_published(k)
+        if not 20 <= k < 30:  # ten poses lost on the way
+            clock.now += 4 * MS
+            timing.torque_arrived(k)
+    clock.now = 2_000 * MS
+    assert timing.missed == 10
+    assert timing.late == 0
+    assert 'unanswered 10 poses' in timing.report()
+    assert 'missed 10 (20.41 %) periods without a new torque' in timing.report()
