@@ -10,7 +10,10 @@ torque not newer than the newest one applied, or computed from a pose older than
 (:func:`ofc_nodes.torque_input.stale_command`). With ``command_input: array`` the real-time
 plant takes ``effort_controller/commands`` (``std_msgs/Float64MultiArray`` in the order of the
 ``joints`` parameter) instead, as ros2_control's effort group controller does: unstamped, every
-command that arrives is applied.
+command that arrives is applied. In real time it also publishes, at each period and while it
+has a subscriber, ``joint_states`` (``sensor_msgs/JointState``, ``effort`` only) with the
+torque it applies at the pose's stamp, as ros2_control's joint_state_broadcaster does for a
+robot with effort state interfaces.
 
 Clock modes:
 
@@ -41,11 +44,11 @@ from ofc_nodes.parameters import (CLOCK_MODES, configure, joint_specs, Parameter
 from ofc_nodes.qos import PeerGate, STOP_QOS, stream_qos, StreamPublisher
 from ofc_nodes.safety import saturate
 from ofc_nodes.spinning import spin_node
-from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, GROUND_TRUTH_TOPIC, POSE_TOPIC,
-                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
+from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, GROUND_TRUTH_TOPIC, JOINT_STATES_TOPIC,
+                              POSE_TOPIC, TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.torque_input import stale_command
 from ofc_nodes.wire import (decode_float64_array, decode_joints, encode_clock, encode_estimate,
-                            encode_pose)
+                            encode_joints, encode_pose)
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.scenario import EVENT_MODES, PoseEvent
 from ofc_robot.simulation import advance_plant, apply_initial_events, period_ns
@@ -313,6 +316,8 @@ class PlantSimulator(Node):
             self.start_ns = self.get_clock().now().nanoseconds
             self.position_ns = 0
             self.timing = LoopTiming(config.step_ns)
+            self.joint_state_publisher = StreamPublisher(self, JointState, JOINT_STATES_TOPIC,
+                                                         self.qos)
             self.create_timer(config.step_ns / 1e9, self._realtime_tick)
             self.create_timer(0.02, self._command_watchdog,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -479,6 +484,9 @@ class PlantSimulator(Node):
         stamp_ns = self.start_ns + self.position_ns
         self.timing.pose_published(stamp_ns)
         self._publish_measurement(stamp_ns)
+        if self.joint_state_publisher.get_subscription_count():
+            self.joint_state_publisher.publish(encode_joints(stamp_ns, self.config.joint_names,
+                                                             self.torque))
 
     def destroy_node(self):
         """Log the loop timing before the node goes."""

@@ -17,6 +17,7 @@ from ofc_robot.scenario import paper_scenario
 import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from test_loop import run_loop
 from test_nodes import harness, pose_message, torque_message, wire_yaw  # noqa: F401
 
 SCENARIO = paper_scenario(1)
@@ -282,3 +283,20 @@ def test_loop_timing_counts_the_periods_without_a_new_torque():
     assert timing.late == 0
     assert 'unanswered 10 poses' in timing.report()
     assert 'missed 10 (20.41 %) periods without a new torque' in timing.report()
+
+
+def test_realtime_loop_converges_on_the_measured_effort(tmp_path, request):
+    """#9.5: the observer on the plant's joint_states effort, as a ros2_control robot has it."""
+    summary, _ = run_loop(tmp_path, request, 'effort', '--scenario', 'paper-1', '--clock',
+                          'realtime', '--rate', '100', '--duration', '12', '--quiet', '--set',
+                          'observer.torque_source=joint_states', '--set',
+                          # The observer does not take wheel_torque then: do not wait for it.
+                          'controller.expected_subscribers.wheel_torque=2', wall_limit=120)
+    assert summary['status'] == 'complete'
+    observer = summary['diagnostics']['/observer']
+    assert int(observer['joint_states received']) > 0.9 * 12 * 100, observer
+    assert 'wheel_torque received' not in observer
+    errors = summary['err_norm_at']
+    assert errors['10'] < 0.1 * errors['1']
+    assert summary['final']['err_norm'] < 0.1
+    assert summary['all_finite']
