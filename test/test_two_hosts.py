@@ -138,12 +138,11 @@ def test_robot_and_controller_on_two_hosts_converge_and_recover_from_a_link_cut(
         hosts.remove()
     seen = json.loads(out.read_text())
     errors = seen['errors']
-    start = seen['reference_start_ns']
     before = [e for s, e in errors if s < cut_ns]
     after = [(s, e) for s, e in errors if s > up_ns]
-    # Converges before the cut: the error of the first second falls by half by the cut.
-    first_second = [e for s, e in errors if s - start < 1e9]
-    assert before and first_second, logs['probe']
+    # Converges before the cut: the error of the first second of tracking falls by half.
+    first_second = [e for _, e in errors[:int(RATE)]]
+    assert len(before) >= CUT_AT_POSES, logs['probe']
     assert before[-1] < 0.5 * max(first_second), (before[-1], max(first_second))
     # During the cut the controller's watchdog sends zero torque, stamped within the cut...
     torques = seen['torques']
@@ -162,6 +161,8 @@ def test_robot_and_controller_on_two_hosts_converge_and_recover_from_a_link_cut(
     assert after[-1][1] < 0.1, after[-1]
     resumed = min(t[1] for t in torques if t[0] > up_ns and (t[2], t[3]) != (0.0, 0.0))
     timing = next(line for line in plant_log.split('\n') if 'realtime timing' in line)
+    dropped = [line for line in plant_log.split('\n') if 'dropped' in line]
     print(f'error {before[-1]:.3f} m at the cut, {after[0][1]:.3f} m when the link came back, '
           f'{after[-1][1]:.4f} m {len(after) / RATE:.1f} s later; first torque '
-          f'{(resumed - up_ns) / 1e6:.0f} ms after the link came back; {timing}')
+          f'{(resumed - up_ns) / 1e6:.0f} ms after the link came back; {timing}; '
+          f'stale torques dropped: {dropped}')
