@@ -228,7 +228,7 @@ def test_real_time_inputs_take_best_effort_and_reliable_publishers(harness, qos)
     poses.publish(pose_message(stamp, -2.0, 2.0, -0.5))
     assert h.spin_until(lambda: estimates)
     torques.publish(torque_message(stamp, (1.0, 2.0)))
-    assert h.spin_until(lambda: h.node.latest_torque == (1.0, 2.0))
+    assert h.spin_until(lambda: h.node.diagnostics.counts['wheel_torque'] == 1)
 
 
 INPUTS = [(ObserverNode, '/pose'), (ObserverNode, '/wheel_torque'), (ControllerNode, '/pose'),
@@ -238,7 +238,8 @@ INPUTS = [(ObserverNode, '/pose'), (ObserverNode, '/wheel_torque'), (ControllerN
 
 @pytest.mark.parametrize('node_class, topic', INPUTS)
 def test_real_time_inputs_are_best_effort(harness, node_class, topic):
-    h = harness(node_class)
+    # The plant takes the array (as ros2_control does) only when told to.
+    h = harness(node_class, {'command_input': 'array'} if topic.endswith('commands') else {})
     assert endpoint_qos(h, topic, 'subscription').reliability == ReliabilityPolicy.BEST_EFFORT
     own = own_qos(h, topic, 'subscription')  # history and depth are not in the graph
     assert own.history == HistoryPolicy.KEEP_LAST and own.depth == 5
