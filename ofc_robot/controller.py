@@ -172,7 +172,7 @@ class ControlOutput(NamedTuple):
     tau_wc: float
 
 
-def tracking_errors(eta, ref):
+def tracking_errors(eta, ref, xp=math):
     """
     Tracking errors (23).
 
@@ -182,6 +182,8 @@ def tracking_errors(eta, ref):
         Robot pose ``(x, y, phi)`` with continuous yaw [m, m, rad].
     ref : ReferenceSample
         Virtual robot.
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays (one entry per robot).
 
     Returns
     -------
@@ -189,12 +191,12 @@ def tracking_errors(eta, ref):
         ``(x_e, y_e, phi_e)``; ``phi_e`` is the difference of continuous yaws, not wrapped.
 
     """
-    cos_p, sin_p = math.cos(eta[2]), math.sin(eta[2])
+    cos_p, sin_p = xp.cos(eta[2]), xp.sin(eta[2])
     dx, dy = eta[0] - ref.x_d, eta[1] - ref.y_d
     return cos_p * dx + sin_p * dy, -sin_p * dx + cos_p * dy, eta[2] - ref.phi_d
 
 
-def alpha_v_and_rate(x_e, y_e, phi_e, v_d, dx_e, dy_e, dphi_e, dv_d, gains):
+def alpha_v_and_rate(x_e, y_e, phi_e, v_d, dx_e, dy_e, dphi_e, dv_d, gains, xp=math):
     """
     Virtual control ``alpha_v`` of (26) and its derivative along a direction.
 
@@ -208,6 +210,8 @@ def alpha_v_and_rate(x_e, y_e, phi_e, v_d, dx_e, dy_e, dphi_e, dv_d, gains):
         Rates of ``x_e, y_e, phi_e, v_d`` along which to differentiate.
     gains : ControllerGains
         The gains.
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
 
     Returns
     -------
@@ -216,15 +220,15 @@ def alpha_v_and_rate(x_e, y_e, phi_e, v_d, dx_e, dy_e, dphi_e, dv_d, gains):
 
     """
     c1 = gains.c1
-    w1 = math.sqrt(1.0 + x_e * x_e + y_e * y_e)
+    w1 = xp.sqrt(1.0 + x_e * x_e + y_e * y_e)
     dw1 = (x_e * dx_e + y_e * dy_e) / w1
-    cos_e, sin_e = math.cos(phi_e), math.sin(phi_e)
+    cos_e, sin_e = xp.cos(phi_e), xp.sin(phi_e)
     alpha = -c1 * x_e / w1 + v_d * cos_e
     rate = -c1 * dx_e / w1 + c1 * x_e * dw1 / (w1 * w1) + dv_d * cos_e - v_d * sin_e * dphi_e
     return alpha, rate
 
 
-def alpha_w_and_rate(t, x_e, y_e, phi_e, v_d, v_d_dot, w_d, direction, gains):
+def alpha_w_and_rate(t, x_e, y_e, phi_e, v_d, v_d_dot, w_d, direction, gains, xp=math):
     """
     Virtual control ``alpha_w`` of (28), its derivative along a direction, and its parts.
 
@@ -244,6 +248,8 @@ def alpha_w_and_rate(t, x_e, y_e, phi_e, v_d, v_d_dot, w_d, direction, gains):
         derivative in time and 0 to leave out the explicit time dependence.
     gains : ControllerGains
         The gains.
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
 
     Returns
     -------
@@ -253,29 +259,29 @@ def alpha_w_and_rate(t, x_e, y_e, phi_e, v_d, v_d_dot, w_d, direction, gains):
     """
     dx, dy, dp, dvd, dvdd, dwd, dt = direction
     g = gains
-    cos_l, sin_l = math.cos(g.lambda3 * t), math.sin(g.lambda3 * t)
+    cos_l, sin_l = xp.cos(g.lambda3 * t), xp.sin(g.lambda3 * t)
     k = g.lambda1 * v_d + g.lambda2 * cos_l
     dk = g.lambda1 * dvd - g.lambda2 * g.lambda3 * sin_l * dt
     k_dot = g.lambda1 * v_d_dot - g.lambda2 * g.lambda3 * sin_l
     dk_dot = g.lambda1 * dvdd - g.lambda2 * g.lambda3 * g.lambda3 * cos_l * dt
     x2, y2 = x_e * x_e, y_e * y_e
     w1_sq = 1.0 + x2 + y2
-    w1 = math.sqrt(w1_sq)
+    w1 = xp.sqrt(w1_sq)
     dw1_sq = 2.0 * (x_e * dx + y_e * dy)
     dw1 = 0.5 * dw1_sq / w1
     one_k2 = 1.0 - k * k
-    w2 = math.sqrt(1.0 + x2 + one_k2 * y2)
+    w2 = xp.sqrt(1.0 + x2 + one_k2 * y2)
     dw2 = (x_e * dx + one_k2 * y_e * dy - k * dk * y2) / w2
     # alpha_phi_e = -asin(s) with s = k y_e / varpi_1, and sqrt(1 - s^2) = varpi_2 / varpi_1.
     s = k * y_e / w1
     ds = (dk * y_e + k * dy) / w1 - s * dw1 / w1
-    phibar = phi_e + math.asin(s)
+    phibar = phi_e + xp.asin(s)
     dphibar = dp + ds * w1 / w2
-    root = math.sqrt(1.0 + phibar * phibar)
+    root = xp.sqrt(1.0 + phibar * phibar)
     damping = g.c2 * phibar / root
     d_damping = g.c2 * dphibar / (root * root * root)
     # F = k_dot y_e + k c1 varpi_1^-3 x_e^2 y_e + k v_d varpi_1^-2 (1 + x_e^2) sin(phi_e).
-    cos_e, sin_e = math.cos(phi_e), math.sin(phi_e)
+    cos_e, sin_e = xp.cos(phi_e), xp.sin(phi_e)
     w1_cube = w1_sq * w1
     f_1 = k_dot * y_e
     df_1 = dk_dot * y_e + k_dot * dy
@@ -324,7 +330,7 @@ def control_law(t, eta, v_hat, w_hat, ref, gains, model):
 
     """
     try:
-        output = _control_law(t, eta, v_hat, w_hat, ref, gains, model)
+        output = control_signals(t, eta, v_hat, w_hat, ref, gains, model)
     except (ValueError, ZeroDivisionError, OverflowError):
         output = None
     if output is None or not (math.isfinite(output.tau_1) and math.isfinite(output.tau_2)):
@@ -332,19 +338,45 @@ def control_law(t, eta, v_hat, w_hat, ref, gains, model):
     return output
 
 
-def _control_law(t, eta, v_hat, w_hat, ref, gains, model):
-    """Evaluate :func:`control_law` without the checks for bad input."""
-    x_e, y_e, phi_e = tracking_errors(eta, ref)
-    cos_e, sin_e = math.cos(phi_e), math.sin(phi_e)
+def control_signals(t, eta, v_hat, w_hat, ref, gains, model, xp=math):
+    """
+    :func:`control_law` without the checks for bad input: for floats or numpy arrays.
+
+    Parameters
+    ----------
+    t : float
+        Time since the reference started [s].
+    eta : sequence
+        Measured pose ``(x, y, phi)``, continuous yaw: floats, or arrays of one entry per
+        robot.
+    v_hat, w_hat : float or numpy.ndarray
+        Observer estimates (18) [m/s, rad/s].
+    ref : ReferenceSample
+        Virtual robot at ``t`` (its fields floats or arrays).
+    gains : ControllerGains
+        The gains (or the same attributes as arrays).
+    model : RobotModel
+        The robot (or the same attributes as arrays).
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
+
+    Returns
+    -------
+    ControlOutput
+        The torques and the intermediate signals; non-finite values are not checked.
+
+    """
+    x_e, y_e, phi_e = tracking_errors(eta, ref, xp)
+    cos_e, sin_e = xp.cos(phi_e), xp.sin(phi_e)
     # Rates of the errors along (24) with the unknown estimation errors set to zero.
     dx_e = v_hat - ref.v_d * cos_e + y_e * w_hat
     dy_e = ref.v_d * sin_e - x_e * w_hat
     dphi_e = w_hat - ref.w_d
     alpha_v, rate_v = alpha_v_and_rate(x_e, y_e, phi_e, ref.v_d, dx_e, dy_e, dphi_e,
-                                       ref.v_d_dot, gains)
+                                       ref.v_d_dot, gains, xp)
     direction = (dx_e, dy_e, dphi_e, ref.v_d_dot, ref.v_d_ddot, ref.w_d_dot, 1.0)
     alpha_w, rate_w, k, w1, w2, phibar = alpha_w_and_rate(
-        t, x_e, y_e, phi_e, ref.v_d, ref.v_d_dot, ref.w_d, direction, gains)
+        t, x_e, y_e, phi_e, ref.v_d, ref.v_d_dot, ref.w_d, direction, gains, xp)
     vbar = v_hat - alpha_v
     wbar = w_hat - alpha_w
     speed_sq = v_hat * v_hat + w_hat * w_hat

@@ -378,35 +378,38 @@ def plant_rhs(t, x, u, params):
     return np.array(plant_derivative(params, x[2], x[3], x[4], u[0], u[1]))
 
 
-def plant_derivative(model, phi, omega_1, omega_2, tau_1, tau_2):
+def plant_derivative(model, phi, omega_1, omega_2, tau_1, tau_2, xp=math):
     """
-    Scalar form of :func:`plant_rhs`, for the fixed-step integrators.
+    Model (1) in components: the one implementation, for floats and for numpy arrays.
 
     Parameters
     ----------
     model : RobotModel
-        The robot.
-    phi : float
+        The robot (or an object with the same attributes holding arrays, one entry per robot).
+    phi : float or numpy.ndarray
         Yaw [rad].
-    omega_1, omega_2 : float
+    omega_1, omega_2 : float or numpy.ndarray
         Right and left wheel angular velocities [rad/s].
-    tau_1, tau_2 : float
+    tau_1, tau_2 : float or numpy.ndarray
         Right and left wheel torques [N m].
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays: only its ``cos`` and ``sin`` are used.
 
     Returns
     -------
-    tuple of float
+    tuple
         ``(x_dot, y_dot, phi_dot, omega_1_dot, omega_2_dot)``.
 
     """
     p = model.params
-    v = 0.5 * p.r * (omega_1 + omega_2)
-    phi_dot = 0.5 * p.r * (omega_1 - omega_2) / p.b
+    half_r = 0.5 * p.r
+    v = half_r * (omega_1 + omega_2)
+    phi_dot = half_r * (omega_1 - omega_2) / p.b
     coriolis = model.c * phi_dot
     # M omega_dot = tau - C(eta_dot) omega - D omega, with C = c phi_dot [[0, 1], [-1, 0]].
     f_1 = tau_1 - coriolis * omega_2 - p.d11 * omega_1
     f_2 = tau_2 + coriolis * omega_1 - p.d22 * omega_2
-    return (math.cos(phi) * v, math.sin(phi) * v, phi_dot,
+    return (xp.cos(phi) * v, xp.sin(phi) * v, phi_dot,
             model.n11 * f_1 + model.n12 * f_2, model.n12 * f_1 + model.n11 * f_2)
 
 
@@ -459,56 +462,57 @@ def plant_step(t, x, u, dt, params, max_substep=1e-3):
 
     """
     count = substep_count(dt, max_substep)
-    h = dt / count
-    half_h, sixth_h = 0.5 * h, h / 6.0
-    tau_1, tau_2 = float(u[0]), float(u[1])
-    px, py, phi, w1, w2 = (float(v) for v in x)
-    # plant_derivative unrolled over the RK4 stages (the same operations in the same order,
-    # so the result is bit-identical): function calls and tuples were most of its cost.
-    p = params.params
-    half_r, b, c, d11, d22 = 0.5 * p.r, p.b, params.c, p.d11, p.d22
-    n11, n12 = params.n11, params.n12
-    cos, sin = math.cos, math.sin
-    for _ in range(count):
-        v = half_r * (w1 + w2)
-        k1_phi = half_r * (w1 - w2) / b
-        f_1 = tau_1 - c * k1_phi * w2 - d11 * w1
-        f_2 = tau_2 + c * k1_phi * w1 - d22 * w2
-        k1_x, k1_y = cos(phi) * v, sin(phi) * v
-        k1_w1, k1_w2 = n11 * f_1 + n12 * f_2, n12 * f_1 + n11 * f_2
-        phi_s, w1_s, w2_s = phi + half_h * k1_phi, w1 + half_h * k1_w1, w2 + half_h * k1_w2
-        v = half_r * (w1_s + w2_s)
-        k2_phi = half_r * (w1_s - w2_s) / b
-        f_1 = tau_1 - c * k2_phi * w2_s - d11 * w1_s
-        f_2 = tau_2 + c * k2_phi * w1_s - d22 * w2_s
-        k2_x, k2_y = cos(phi_s) * v, sin(phi_s) * v
-        k2_w1, k2_w2 = n11 * f_1 + n12 * f_2, n12 * f_1 + n11 * f_2
-        phi_s, w1_s, w2_s = phi + half_h * k2_phi, w1 + half_h * k2_w1, w2 + half_h * k2_w2
-        v = half_r * (w1_s + w2_s)
-        k3_phi = half_r * (w1_s - w2_s) / b
-        f_1 = tau_1 - c * k3_phi * w2_s - d11 * w1_s
-        f_2 = tau_2 + c * k3_phi * w1_s - d22 * w2_s
-        k3_x, k3_y = cos(phi_s) * v, sin(phi_s) * v
-        k3_w1, k3_w2 = n11 * f_1 + n12 * f_2, n12 * f_1 + n11 * f_2
-        phi_s, w1_s, w2_s = phi + h * k3_phi, w1 + h * k3_w1, w2 + h * k3_w2
-        v = half_r * (w1_s + w2_s)
-        k4_phi = half_r * (w1_s - w2_s) / b
-        f_1 = tau_1 - c * k4_phi * w2_s - d11 * w1_s
-        f_2 = tau_2 + c * k4_phi * w1_s - d22 * w2_s
-        k4_x, k4_y = cos(phi_s) * v, sin(phi_s) * v
-        k4_w1, k4_w2 = n11 * f_1 + n12 * f_2, n12 * f_1 + n11 * f_2
-        px += sixth_h * (k1_x + 2.0 * k2_x + 2.0 * k3_x + k4_x)
-        py += sixth_h * (k1_y + 2.0 * k2_y + 2.0 * k3_y + k4_y)
-        phi += sixth_h * (k1_phi + 2.0 * k2_phi + 2.0 * k3_phi + k4_phi)
-        w1 += sixth_h * (k1_w1 + 2.0 * k2_w1 + 2.0 * k3_w1 + k4_w1)
-        w2 += sixth_h * (k1_w2 + 2.0 * k2_w2 + 2.0 * k3_w2 + k4_w2)
-    s = (px, py, phi, w1, w2)
+    s = rk4_substeps(params, tuple(map(float, x)), float(u[0]), float(u[1]), dt / count, count)
     if not all(map(math.isfinite, s)):
         check_state('plant state', x, PLANT_STATE_NAMES)
         check_state('torque', u, ('tau_1', 'tau_2'))
         raise ValueError(f'plant state became non-finite over dt={dt!r} from x={tuple(x)!r} '
                          f'under tau={tuple(u)!r}')
     return s
+
+
+def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math):
+    """
+    Advance model (1) by ``count`` classical RK4 substeps of ``h`` under a held torque.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The robot (or the same attributes as arrays, one entry per robot).
+    state : sequence
+        ``(x, y, phi, omega_1, omega_2)``: floats, or arrays of one entry per robot.
+    tau_1, tau_2 : float or numpy.ndarray
+        Right and left wheel torques [N m].
+    h : float
+        Substep [s].
+    count : int
+        Number of substeps.
+    xp : module
+        ``math`` or ``numpy``, as for :func:`plant_derivative`.
+
+    Returns
+    -------
+    tuple
+        The state after ``count h``.
+
+    """
+    half_h, sixth_h = 0.5 * h, h / 6.0
+    px, py, phi, w1, w2 = state
+    f = plant_derivative
+    for _ in range(count):
+        x_1, y_1, p_1, a_1, b_1 = f(model, phi, w1, w2, tau_1, tau_2, xp)
+        x_2, y_2, p_2, a_2, b_2 = f(model, phi + half_h * p_1, w1 + half_h * a_1,
+                                    w2 + half_h * b_1, tau_1, tau_2, xp)
+        x_3, y_3, p_3, a_3, b_3 = f(model, phi + half_h * p_2, w1 + half_h * a_2,
+                                    w2 + half_h * b_2, tau_1, tau_2, xp)
+        x_4, y_4, p_4, a_4, b_4 = f(model, phi + h * p_3, w1 + h * a_3, w2 + h * b_3,
+                                    tau_1, tau_2, xp)
+        px = px + sixth_h * (x_1 + 2.0 * x_2 + 2.0 * x_3 + x_4)
+        py = py + sixth_h * (y_1 + 2.0 * y_2 + 2.0 * y_3 + y_4)
+        phi = phi + sixth_h * (p_1 + 2.0 * p_2 + 2.0 * p_3 + p_4)
+        w1 = w1 + sixth_h * (a_1 + 2.0 * a_2 + 2.0 * a_3 + a_4)
+        w2 = w2 + sixth_h * (b_1 + 2.0 * b_2 + 2.0 * b_3 + b_4)
+    return (px, py, phi, w1, w2)
 
 
 PLANT_STATE_NAMES = ('x', 'y', 'phi', 'omega_1', 'omega_2')

@@ -17,7 +17,7 @@ import numpy as np
 
 from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_finite_vector
 from ofc_robot.model import RobotModel
-from ofc_robot.transform import q_inverse, q_inverse_entries, q_matrix
+from ofc_robot.transform import d_eta, q_inverse_entries
 
 OBSERVER_METHODS = ('euler', 'rk4-zoh', 'rk4-foh')
 
@@ -85,8 +85,8 @@ class PassiveObserver:
         period = 2.0 * math.pi / model.q_rate
         smallest = math.inf
         for phi in np.linspace(0.0, period, 721):
-            d_eta = q_matrix(phi, model) @ model.M_inv @ model.D @ q_inverse(phi, model)
-            q02 = d_eta.T @ p02 + p02 @ d_eta
+            d_eta_phi = d_eta(phi, model)
+            q02 = d_eta_phi.T @ p02 + p02 @ d_eta_phi
             smallest = min(smallest, float(np.linalg.eigvalsh(q02).min()))
         if smallest <= 0.0:
             raise ValueError('p02: D_eta^T P02 + P02 D_eta is not positive definite for every '
@@ -113,8 +113,108 @@ class PassiveObserver:
             The 2x3 gain.
 
         """
-        jq = self.model.J(phi) @ q_inverse(phi, self.model)
-        return np.diag(1.0 / np.array(self.gains.p02)) @ jq.T @ np.diag(self.gains.p01)
+        terms = pose_terms(self, (0.0, 0.0, phi))
+        planar_x, planar_y, u_1, u_2, s_1, s_2 = terms[13:19]
+        heading = self.gains.p01[2]
+        p02 = self.gains.p02
+        return np.array([[u_1 * planar_x, u_1 * planar_y, s_1 * heading],
+                         [u_2 * planar_x, u_2 * planar_y, s_2 * heading]]) / np.array(p02)[:, None]
+
+
+# Order of the terms returned by pose_terms.
+POSE_TERMS = ('x', 'y', 'phi', 'cos_p', 'sin_p', 'i11', 'i12', 'i21', 'i22', 'q11', 'q12', 'q21',
+              'q22', 'planar_x', 'planar_y', 'u_1', 'u_2', 's_1', 's_2')
+
+
+def pose_terms(observer, eta, xp=math):
+    """
+    Return the terms of (12) that depend on the measured pose only (once per pose).
+
+    ``K02 = P02^-1 (J Q^-1)^T P01`` of (13) is kept as factors: ``J Q^-1`` has the rows
+    ``(cos phi u, sin phi u, s)`` with ``u = r/2`` times the column sums of ``Q^-1`` and
+    ``s = r/(2b)`` times their differences, so ``(K02 e)_j = (u_j (cos phi p01_x e_x +
+    sin phi p01_y e_y) + s_j p01_phi e_phi) / p02_j``.
+
+    Parameters
+    ----------
+    observer : PassiveObserver
+        Model and gains (or the same attributes as arrays, one entry per observer).
+    eta : sequence
+        Measured pose ``(x, y, phi)`` [m, m, rad], continuous yaw: floats or arrays.
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays (its ``cos`` and ``sin``).
+
+    Returns
+    -------
+    tuple
+        The terms named by ``POSE_TERMS``: the pose, ``cos phi``, ``sin phi``, the entries
+        of ``Q^-1`` and of ``Q``, and the factors of ``K02``.
+
+    """
+    model = observer.model
+    p = model.params
+    p01 = observer.gains.p01
+    phi = eta[2]
+    i11, i12, i21, i22 = q_inverse_entries(phi, model, xp)
+    det = -model.n11 * model.delta
+    # Q from Q^-1, since det Q^-1 = -1 / (n11 delta).
+    q11, q12, q21, q22 = i22 * det, -i12 * det, -i21 * det, i11 * det
+    cos_p, sin_p = xp.cos(phi), xp.sin(phi)
+    half_r = 0.5 * p.r
+    return (eta[0], eta[1], phi, cos_p, sin_p, i11, i12, i21, i22, q11, q12, q21, q22,
+            cos_p * p01[0], sin_p * p01[1], half_r * (i11 + i21), half_r * (i12 + i22),
+            half_r * (i11 - i21) / p.b, half_r * (i12 - i22) / p.b)
+
+
+def wheel_estimate(i11, i12, i21, i22, x_hat):
+    """Return ``omega_hat = Q^-1 X_hat`` of (16) from the entries of ``Q^-1``."""
+    big_x_1, big_x_2 = x_hat[3], x_hat[4]
+    return i11 * big_x_1 + i12 * big_x_2, i21 * big_x_1 + i22 * big_x_2
+
+
+def derivative_from_terms(observer, x_hat, terms, tau):
+    """
+    Right-hand side of (12) from the pose terms of :func:`pose_terms`; floats or arrays.
+
+    Parameters
+    ----------
+    observer : PassiveObserver
+        Model and gains (or the same attributes as arrays).
+    x_hat : sequence
+        Observer state ``(x_hat, y_hat, phi_hat, X_hat_1, X_hat_2)``.
+    terms : tuple
+        :func:`pose_terms` of the measured pose.
+    tau : sequence
+        Wheel torques ``(tau_1, tau_2)`` [N m].
+
+    Returns
+    -------
+    tuple
+        The derivative of the observer state.
+
+    """
+    model = observer.model
+    p = model.params
+    gains = observer.gains
+    (x, y, phi, cos_p, sin_p, i11, i12, i21, i22, q11, q12, q21, q22, planar_x, planar_y,
+     u_1, u_2, s_1, s_2) = terms
+    omega_1, omega_2 = wheel_estimate(i11, i12, i21, i22, x_hat)
+    # J Q^-1 X_hat = (cos phi v_hat, sin phi v_hat, w_hat).
+    v_hat, w_hat = model.wheel_to_body(omega_1, omega_2)
+    e_x, e_y, e_phi = x - x_hat[0], y - x_hat[1], phi - x_hat[2]
+    k01, p02 = gains.k01, gains.p02
+    # -D_eta X_hat + Q M^-1 tau = Q M^-1 (tau - D omega_hat), D_eta = Q M^-1 D Q^-1 (11).
+    f_1 = tau[0] - p.d11 * omega_1
+    f_2 = tau[1] - p.d22 * omega_2
+    g_1 = model.n11 * f_1 + model.n12 * f_2
+    g_2 = model.n12 * f_1 + model.n11 * f_2
+    planar = planar_x * e_x + planar_y * e_y
+    heading = gains.p01[2] * e_phi
+    return (cos_p * v_hat + k01[0] * e_x,
+            sin_p * v_hat + k01[1] * e_y,
+            w_hat + k01[2] * e_phi,
+            q11 * g_1 + q12 * g_2 + (u_1 * planar + s_1 * heading) / p02[0],
+            q21 * g_1 + q22 * g_2 + (u_2 * planar + s_2 * heading) / p02[1])
 
 
 def observer_derivative(observer, x_hat, eta, tau):
@@ -138,43 +238,7 @@ def observer_derivative(observer, x_hat, eta, tau):
         The derivative of the observer state.
 
     """
-    model = observer.model
-    p = model.params
-    gains = observer.gains
-    phi = eta[2]
-    i11, i12, i21, i22 = q_inverse_entries(phi, model)
-    x1, x2 = x_hat[3], x_hat[4]
-    # omega_hat = Q^-1 X_hat (16); J Q^-1 X_hat = (cos phi v_hat, sin phi v_hat, w_hat).
-    omega_1 = i11 * x1 + i12 * x2
-    omega_2 = i21 * x1 + i22 * x2
-    half_r = 0.5 * p.r
-    v_hat = half_r * (omega_1 + omega_2)
-    w_hat = half_r * (omega_1 - omega_2) / p.b
-    cos_p, sin_p = math.cos(phi), math.sin(phi)
-    e_x, e_y, e_phi = eta[0] - x_hat[0], eta[1] - x_hat[1], phi - x_hat[2]
-    k01, p01, p02 = gains.k01, gains.p01, gains.p02
-    # -D_eta X_hat + Q M^-1 tau = Q M^-1 (tau - D omega_hat).
-    f_1 = tau[0] - p.d11 * omega_1
-    f_2 = tau[1] - p.d22 * omega_2
-    g_1 = model.n11 * f_1 + model.n12 * f_2
-    g_2 = model.n12 * f_1 + model.n11 * f_2
-    q11, q12, q21, q22 = _q_from_inverse(i11, i12, i21, i22, model)
-    # (J Q^-1)^T P01 e = rows u = r/2 (Q^-1 row sums), s = r/(2b) (Q^-1 row differences).
-    planar = cos_p * p01[0] * e_x + sin_p * p01[1] * e_y
-    heading = p01[2] * e_phi
-    u_1, u_2 = half_r * (i11 + i21), half_r * (i12 + i22)
-    s_1, s_2 = half_r * (i11 - i21) / p.b, half_r * (i12 - i22) / p.b
-    return (cos_p * v_hat + k01[0] * e_x,
-            sin_p * v_hat + k01[1] * e_y,
-            w_hat + k01[2] * e_phi,
-            q11 * g_1 + q12 * g_2 + (u_1 * planar + s_1 * heading) / p02[0],
-            q21 * g_1 + q22 * g_2 + (u_2 * planar + s_2 * heading) / p02[1])
-
-
-def _q_from_inverse(i11, i12, i21, i22, model):
-    """Return the entries of ``Q`` from those of ``Q^-1`` (``det Q^-1 = -1 / (n11 delta)``)."""
-    det = -model.n11 * model.delta
-    return (i22 * det, -i12 * det, -i21 * det, i11 * det)
+    return derivative_from_terms(observer, x_hat, pose_terms(observer, eta), tau)
 
 
 def observer_rhs(t, x, u, params):
@@ -236,26 +300,68 @@ def observer_step(x_hat, eta_prev, eta_now, tau, dt, params, method='rk4-foh'):
         Observer state at the end of the period.
 
     """
-    s = tuple(x_hat)
-    f = observer_derivative
-    if method == 'euler':
-        k1 = f(params, s, eta_prev, tau)
-        return _checked(tuple(s[i] + dt * k1[i] for i in range(5)), s, eta_prev, eta_now, tau)
-    if method == 'rk4-zoh':
-        eta_mid = eta_end = eta_prev
-    elif method == 'rk4-foh':
-        eta_mid = [0.5 * (eta_prev[i] + eta_now[i]) for i in range(3)]
-        eta_end = eta_now
-    else:
+    if method not in OBSERVER_METHODS:
         raise ValueError(f'observer method must be one of {OBSERVER_METHODS}, got {method!r}')
-    h = dt
-    k1 = f(params, s, eta_prev, tau)
-    k2 = f(params, [s[i] + 0.5 * h * k1[i] for i in range(5)], eta_mid, tau)
-    k3 = f(params, [s[i] + 0.5 * h * k2[i] for i in range(5)], eta_mid, tau)
-    k4 = f(params, [s[i] + h * k3[i] for i in range(5)], eta_end, tau)
-    result = tuple(s[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-                   for i in range(5))
+    s = tuple(x_hat)
+    now = pose_terms(params, eta_now) if method == 'rk4-foh' else None
+    result = advance(params, s, pose_terms(params, eta_prev), now, tau, dt, method)
     return _checked(result, s, eta_prev, eta_now, tau)
+
+
+def advance(observer, x_hat, prev, now, tau, dt, method, xp=math):
+    """
+    Take the step of :func:`observer_step` from the pose terms at both ends (floats or arrays).
+
+    Parameters
+    ----------
+    observer : PassiveObserver
+        Model and gains (or the same attributes as arrays).
+    x_hat : sequence
+        Observer state at the start of the period.
+    prev, now : tuple
+        :func:`pose_terms` of the pose at the start and at the end of the period (``now``
+        is used by ``rk4-foh`` only).
+    tau : sequence
+        Wheel torques applied over the period [N m].
+    dt : float
+        Period [s].
+    method : str
+        One of ``OBSERVER_METHODS``.
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
+
+    Returns
+    -------
+    tuple
+        Observer state at the end of the period.
+
+    """
+    f = derivative_from_terms
+    s_x, s_y, s_phi, s_1, s_2 = x_hat
+    a_x, a_y, a_phi, a_1, a_2 = f(observer, x_hat, prev, tau)
+    if method == 'euler':
+        return (s_x + dt * a_x, s_y + dt * a_y, s_phi + dt * a_phi, s_1 + dt * a_1,
+                s_2 + dt * a_2)
+    if method == 'rk4-zoh':
+        mid = end = prev
+    else:
+        mid = pose_terms(observer, (0.5 * (prev[0] + now[0]), 0.5 * (prev[1] + now[1]),
+                                    0.5 * (prev[2] + now[2])), xp)
+        end = now
+    h = 0.5 * dt
+    b_x, b_y, b_phi, b_1, b_2 = f(observer, (s_x + h * a_x, s_y + h * a_y, s_phi + h * a_phi,
+                                             s_1 + h * a_1, s_2 + h * a_2), mid, tau)
+    c_x, c_y, c_phi, c_1, c_2 = f(observer, (s_x + h * b_x, s_y + h * b_y, s_phi + h * b_phi,
+                                             s_1 + h * b_1, s_2 + h * b_2), mid, tau)
+    h = dt
+    d_x, d_y, d_phi, d_1, d_2 = f(observer, (s_x + h * c_x, s_y + h * c_y, s_phi + h * c_phi,
+                                             s_1 + h * c_1, s_2 + h * c_2), end, tau)
+    h = dt / 6.0
+    return (s_x + h * (a_x + 2.0 * b_x + 2.0 * c_x + d_x),
+            s_y + h * (a_y + 2.0 * b_y + 2.0 * c_y + d_y),
+            s_phi + h * (a_phi + 2.0 * b_phi + 2.0 * c_phi + d_phi),
+            s_1 + h * (a_1 + 2.0 * b_1 + 2.0 * c_1 + d_1),
+            s_2 + h * (a_2 + 2.0 * b_2 + 2.0 * c_2 + d_2))
 
 
 OBSERVER_STATE_NAMES = ('x_hat', 'y_hat', 'phi_hat', 'X_hat_1', 'X_hat_2')
@@ -272,18 +378,20 @@ def _checked(result, x_hat, eta_prev, eta_now, tau):
     raise ValueError('observer state became non-finite from finite inputs')
 
 
-def velocity_estimate(phi, x_hat, model):
+def velocity_estimate(phi, x_hat, model, xp=math):
     """
     Velocity estimates (16) and (18) from ``X_hat`` and the measured yaw.
 
     Parameters
     ----------
-    phi : float
+    phi : float or numpy.ndarray
         Measured continuous yaw [rad].
-    x_hat : sequence of float
+    x_hat : sequence
         Observer state; only ``X_hat = x_hat[3:5]`` is used.
     model : RobotModel
-        The robot.
+        The robot (or the same attributes as arrays).
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
 
     Returns
     -------
@@ -291,8 +399,6 @@ def velocity_estimate(phi, x_hat, model):
         ``(omega_hat_1, omega_hat_2, v_hat, w_hat)`` [rad/s, rad/s, m/s, rad/s].
 
     """
-    i11, i12, i21, i22 = q_inverse_entries(phi, model)
-    omega_1 = i11 * x_hat[3] + i12 * x_hat[4]
-    omega_2 = i21 * x_hat[3] + i22 * x_hat[4]
+    omega_1, omega_2 = wheel_estimate(*q_inverse_entries(phi, model, xp), x_hat)
     v_hat, w_hat = model.wheel_to_body(omega_1, omega_2)
     return omega_1, omega_2, v_hat, w_hat

@@ -20,14 +20,16 @@ _LOG = logging.getLogger(__name__)
 BESSEL_J0_FIRST_ZERO = 2.404825557695773
 
 
-def log_cosh(z):
+def log_cosh(z, xp=math):
     """
     Return ``log(cosh(z))`` without overflow.
 
     Parameters
     ----------
-    z : float
+    z : float or numpy.ndarray
         Argument.
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
 
     Returns
     -------
@@ -36,7 +38,7 @@ def log_cosh(z):
 
     """
     z = abs(z)
-    return z + math.log1p(math.exp(-2.0 * z)) - math.log(2.0)
+    return z + xp.log1p(xp.exp(-2.0 * z)) - math.log(2.0)
 
 
 class VelocityProfile:
@@ -108,17 +110,62 @@ class TanhStop(VelocityProfile):
 
     def evaluate(self, t):
         """Velocities at ``t``; see :meth:`VelocityProfile.evaluate`."""
-        tanh = math.tanh(self.t_s - t)
-        sech_sq = 1.0 - tanh * tanh
-        s = self.speed
-        return (s * (tanh + 1.0), -s * sech_sq, -2.0 * s * tanh * sech_sq, 0.0, 0.0)
+        return tanh_stop_velocities(self.speed, self.t_s, t)
 
     def pose(self, t, initial_pose):
         """Closed-form pose; see :meth:`VelocityProfile.pose`."""
-        x0, y0, phi0 = initial_pose
-        # integral of tanh(t_s - u) du from 0 to t = log cosh(t_s) - log cosh(t_s - t).
-        distance = self.speed * (t + log_cosh(self.t_s) - log_cosh(self.t_s - t))
-        return (x0 + distance * math.cos(phi0), y0 + distance * math.sin(phi0), phi0)
+        return tanh_stop_pose(self.speed, self.t_s, t, initial_pose)
+
+
+def tanh_stop_velocities(speed, t_s, t, xp=math):
+    """
+    :meth:`TanhStop.evaluate` for floats, or for arrays of profiles (one entry each).
+
+    Parameters
+    ----------
+    speed, t_s : float or numpy.ndarray
+        Parameters of :class:`TanhStop` [m/s, s].
+    t : float
+        Time since the start [s].
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
+
+    Returns
+    -------
+    tuple
+        ``(v_d, v_d_dot, v_d_ddot, w_d, w_d_dot)``.
+
+    """
+    tanh = xp.tanh(t_s - t)
+    sech_sq = 1.0 - tanh * tanh
+    return (speed * (tanh + 1.0), -speed * sech_sq, -2.0 * speed * tanh * sech_sq, 0.0, 0.0)
+
+
+def tanh_stop_pose(speed, t_s, t, initial_pose, xp=math):
+    """
+    :meth:`TanhStop.pose` for floats, or for arrays of profiles and initial poses.
+
+    Parameters
+    ----------
+    speed, t_s : float or numpy.ndarray
+        Parameters of :class:`TanhStop` [m/s, s].
+    t : float
+        Time since the start [s].
+    initial_pose : tuple
+        ``(x_d, y_d, phi_d)`` at ``t = 0``.
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
+
+    Returns
+    -------
+    tuple
+        ``(x_d, y_d, phi_d)`` at ``t``.
+
+    """
+    x0, y0, phi0 = initial_pose
+    # integral of tanh(t_s - u) du from 0 to t = log cosh(t_s) - log cosh(t_s - t).
+    distance = speed * (t + log_cosh(t_s, xp) - log_cosh(t_s - t, xp))
+    return (x0 + distance * xp.cos(phi0), y0 + distance * xp.sin(phi0), phi0)
 
 
 class ConstantTwist(VelocityProfile):
@@ -145,13 +192,39 @@ class ConstantTwist(VelocityProfile):
 
     def pose(self, t, initial_pose):
         """Closed-form pose; see :meth:`VelocityProfile.pose`."""
-        x0, y0, phi0 = initial_pose
-        phi = phi0 + self.w_d * t
-        if self.w_d == 0.0:
-            return (x0 + self.v_d * t * math.cos(phi0), y0 + self.v_d * t * math.sin(phi0), phi)
-        radius = self.v_d / self.w_d
-        return (x0 + radius * (math.sin(phi) - math.sin(phi0)),
-                y0 - radius * (math.cos(phi) - math.cos(phi0)), phi)
+        return constant_twist_pose(self.v_d, self.w_d, t, initial_pose, self.w_d == 0.0)
+
+
+def constant_twist_pose(v_d, w_d, t, initial_pose, straight, xp=math):
+    """
+    :meth:`ConstantTwist.pose` for floats, or for arrays of profiles and initial poses.
+
+    Parameters
+    ----------
+    v_d, w_d : float or numpy.ndarray
+        Parameters of :class:`ConstantTwist` [m/s, rad/s].
+    t : float
+        Time since the start [s].
+    initial_pose : tuple
+        ``(x_d, y_d, phi_d)`` at ``t = 0``.
+    straight : bool
+        Whether ``w_d`` is zero (for every profile of the arrays).
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
+
+    Returns
+    -------
+    tuple
+        ``(x_d, y_d, phi_d)`` at ``t``.
+
+    """
+    x0, y0, phi0 = initial_pose
+    phi = phi0 + w_d * t
+    if straight:
+        return (x0 + v_d * t * xp.cos(phi0), y0 + v_d * t * xp.sin(phi0), phi)
+    radius = v_d / w_d
+    return (x0 + radius * (xp.sin(phi) - xp.sin(phi0)),
+            y0 - radius * (xp.cos(phi) - xp.cos(phi0)), phi)
 
 
 class FigureEight(VelocityProfile):

@@ -189,7 +189,7 @@ def read_csv(path):
     return {name: np.asarray(data[name], dtype=float) for name in data.dtype.names}
 
 
-def trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model):
+def trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model, xp=math):
     """
     Return one logged row, in the order of ``TRAJECTORY_COLUMNS``.
 
@@ -209,6 +209,8 @@ def trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model):
         Velocity estimates [m/s, rad/s].
     model : RobotModel
         The robot.
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays of one entry per robot (the batch).
 
     Returns
     -------
@@ -218,18 +220,18 @@ def trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model):
     """
     x, y, phi, omega_1, omega_2 = plant
     v, w = model.wheel_to_body(omega_1, omega_2)
-    q11, q12, q21, q22 = q_entries(phi, model)
+    q11, q12, q21, q22 = q_entries(phi, model, xp)
     big_x_1 = q11 * omega_1 + q12 * omega_2
     big_x_2 = q21 * omega_1 + q22 * omega_2
-    obs_err = math.sqrt((x - x_hat[0]) ** 2 + (y - x_hat[1]) ** 2 + (phi - x_hat[2]) ** 2
-                        + (big_x_1 - x_hat[3]) ** 2 + (big_x_2 - x_hat[4]) ** 2)
+    obs_err = xp.sqrt((x - x_hat[0]) ** 2 + (y - x_hat[1]) ** 2 + (phi - x_hat[2]) ** 2
+                      + (big_x_1 - x_hat[3]) ** 2 + (big_x_2 - x_hat[4]) ** 2)
     # Errors of the true pose: in sampled mode the controller's own come from the measurement.
-    cos_p, sin_p = math.cos(phi), math.sin(phi)
+    cos_p, sin_p = xp.cos(phi), xp.sin(phi)
     x_e = cos_p * (x - ref.x_d) + sin_p * (y - ref.y_d)
     y_e = -sin_p * (x - ref.x_d) + cos_p * (y - ref.y_d)
     phi_e = phi - ref.phi_d
     return (t, x, y, phi, ref.x_d, ref.y_d, ref.phi_d, x_e, y_e, phi_e,
-            math.sqrt(x_e * x_e + y_e * y_e + phi_e * phi_e), obs_err, v, w, v_hat, w_hat,
+            xp.sqrt(x_e * x_e + y_e * y_e + phi_e * phi_e), obs_err, v, w, v_hat, w_hat,
             output.tau_1, output.tau_2, omega_1, omega_2) + tuple(x_hat) + (
             output.phibar_e, output.vbar, output.wbar, output.k)
 

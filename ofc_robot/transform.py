@@ -16,16 +16,18 @@ import math
 import numpy as np
 
 
-def q_entries(phi, model):
+def q_entries(phi, model, xp=math):
     """
     Entries of ``Q(eta)`` of (10), with the argument ``c delta phi``.
 
     Parameters
     ----------
-    phi : float
+    phi : float or numpy.ndarray
         Continuous (unwrapped) yaw [rad].
     model : RobotModel
-        The robot.
+        The robot (or the same attributes as arrays, one entry per robot).
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays (its ``cos`` and ``sin``).
 
     Returns
     -------
@@ -34,23 +36,25 @@ def q_entries(phi, model):
 
     """
     angle = model.q_rate * phi
-    cos_a = math.cos(angle)
-    sin_a = math.sin(angle)
+    cos_a = xp.cos(angle)
+    sin_a = xp.sin(angle)
     n11, n12, delta = model.n11, model.n12, model.delta
     return (n11 * cos_a, delta * sin_a - n12 * cos_a,
             n11 * sin_a, -n12 * sin_a - delta * cos_a)
 
 
-def q_inverse_entries(phi, model):
+def q_inverse_entries(phi, model, xp=math):
     """
     Entries of ``Q(eta)^-1``; ``det Q = -n11 delta`` for every yaw.
 
     Parameters
     ----------
-    phi : float
+    phi : float or numpy.ndarray
         Continuous (unwrapped) yaw [rad].
     model : RobotModel
-        The robot.
+        The robot (or the same attributes as arrays, one entry per robot).
+    xp : module
+        ``math`` or ``numpy``, as for :func:`q_entries`.
 
     Returns
     -------
@@ -58,7 +62,7 @@ def q_inverse_entries(phi, model):
         ``(p11, p12, p21, p22)`` of the inverse.
 
     """
-    q11, q12, q21, q22 = q_entries(phi, model)
+    q11, q12, q21, q22 = q_entries(phi, model, xp)
     inv_det = -1.0 / (model.n11 * model.delta)
     return (q22 * inv_det, -q12 * inv_det, -q21 * inv_det, q11 * inv_det)
 

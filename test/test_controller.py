@@ -121,9 +121,9 @@ def test_printed_30_without_the_time_derivative_breaks_31(monkeypatch):
     z = random_state(rng)
     original = law.alpha_w_and_rate
 
-    def without_time(t, x_e, y_e, phi_e, v_d, v_d_dot, w_d, direction, gains):
+    def without_time(t, x_e, y_e, phi_e, v_d, v_d_dot, w_d, direction, gains, xp=math):
         return original(t, x_e, y_e, phi_e, v_d, v_d_dot, w_d, tuple(direction[:6]) + (0.0,),
-                        gains)
+                        gains, xp)
 
     expected_right = closed_loop_29_31(loop, t, z)['wbar']
     assert loop.rate('wbar', t, z) == pytest.approx(expected_right, rel=1e-7, abs=1e-8)
@@ -132,7 +132,7 @@ def test_printed_30_without_the_time_derivative_breaks_31(monkeypatch):
     assert abs(loop.rate('wbar', t, z) - expected) > 1e-3
 
 
-def printed_alpha_w_and_rate(t, x_e, y_e, phi_e, v_d, v_d_dot, w_d, direction, gains):
+def printed_alpha_w_and_rate(t, x_e, y_e, phi_e, v_d, v_d_dot, w_d, direction, gains, xp=math):
     """(28) as printed, dividing by sqrt(1 + phi_e^2); its rate by central differences."""
     def alpha(t, x_e, y_e, phi_e, v_d, v_d_dot, w_d):
         g = gains
