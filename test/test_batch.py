@@ -13,7 +13,7 @@ another libm or for SIMD implementations of these functions.
 import math
 
 import numpy as np
-from ofc_robot import simulation
+from ofc_robot import controller, model, observer, simulation, transform
 from ofc_robot.batch import BatchRun, simulate_batch, VECTORIZE_REFERENCES_FROM
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import RobotModel, RobotParameters
@@ -113,6 +113,28 @@ def test_other_observer_methods_match_too(monkeypatch, method):
     batch = simulate_batch(runs, rate_hz=RATE_HZ, observer_method=method, duration=1.0)
     assert batch.observer_method == method
     assert_same_runs(batch, runs, RATE_HZ, 1.0, monkeypatch, method)
+
+
+def scaled(function, factor):
+    """Return ``function`` with every entry of its tuple result multiplied by ``factor``."""
+    def changed(*args, **kwargs):
+        return tuple(factor * value for value in function(*args, **kwargs))
+    return changed
+
+
+@pytest.mark.parametrize('module, name', [
+    (controller, 'torque_from_inputs'), (controller, 'alpha_v_and_rate'),
+    (observer, 'derivative_from_terms'), (model, 'plant_derivative'),
+    (transform, 'q_entries')])
+def test_a_change_to_an_equation_reaches_the_batch_and_the_scalar_loop(monkeypatch, module,
+                                                                       name):
+    # One implementation of each equation: changed in one place, both simulators follow.
+    runs = varied_paper_1_runs()[:2]
+    before = simulate_batch(runs, rate_hz=RATE_HZ, duration=0.5)
+    monkeypatch.setattr(module, name, scaled(getattr(module, name), 0.9))
+    batch = simulate_batch(runs, rate_hz=RATE_HZ, duration=0.5)
+    assert np.abs(batch.columns['x'] - before.columns['x']).max() > 1e-6
+    assert_same_runs(batch, runs, RATE_HZ, 0.5, monkeypatch)
 
 
 def test_tracking_parking_and_the_impact_match_in_a_short_paper_1(monkeypatch):

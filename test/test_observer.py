@@ -57,6 +57,27 @@ def test_k02_solves_13():
                                0.0, atol=1e-12)
 
 
+@pytest.mark.parametrize('seed', range(3))
+def test_derivative_is_12_in_matrix_form_with_unequal_gains(seed):
+    # The components (K02 as factors, D_eta folded into Q M^-1 (tau - D omega_hat)) against
+    # (12) written with the matrices of (10), (11) and (13).
+    gains = ObserverGains(k01=(1.0, 2.0, 3.0), p01=(1.0, 2.0, 0.5), p02=(2.0, 3.0))
+    observer = PassiveObserver(MODEL, gains)
+    rng = np.random.default_rng(40 + seed)
+    state = rng.normal(size=5) * [1, 1, 3, 5, 5]
+    eta = state[0:3] + rng.normal(size=3)
+    tau = rng.normal(size=2) * 5
+    phi = eta[2]
+    e = eta - state[0:3]
+    jq = MODEL.J(phi) @ q_inverse(phi, MODEL)
+    expected = np.concatenate([
+        jq @ state[3:5] + np.diag(gains.k01) @ e,
+        -d_eta(phi, MODEL) @ state[3:5] + q_matrix(phi, MODEL) @ MODEL.M_inv @ tau
+        + observer.k02(phi) @ e])
+    np.testing.assert_allclose(observer_derivative(observer, state, eta, tau), expected,
+                               rtol=1e-12, atol=1e-12)
+
+
 def test_papers_decay_rate():
     # Q01 = 2 I and the smallest eigenvalue of Q02 is about 50: V0 decays as exp(-2 t).
     assert OBSERVER.decay_rate == pytest.approx(1.0)
