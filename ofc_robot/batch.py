@@ -6,8 +6,10 @@ Batch simulation: many sampled closed loops advanced together, one numpy operati
 discretization, same control law, same reference) for ``n`` robots at once. It implements no
 equation itself: it calls the library's functions (:func:`~ofc_robot.model.rk4_substeps`,
 :func:`~ofc_robot.observer.pose_terms` and :func:`~ofc_robot.observer.advance`,
-:func:`~ofc_robot.observer.velocity_estimate`, :func:`~ofc_robot.controller.control_signals`,
-:func:`~ofc_robot.simulation.trajectory_row`, the profiles' pose and velocity functions) with
+:func:`~ofc_robot.observer.wheel_estimate`, :func:`~ofc_robot.controller.control_signals`,
+:func:`~ofc_robot.controller.tracking_errors` and
+:func:`~ofc_robot.simulation.observation_error_norm` for the logged columns, the profiles' pose
+and velocity functions) with
 ``xp=numpy`` and arrays of shape ``(n,)`` where the scalar loop passes ``math`` and floats.
 So each run reproduces ``simulate_sampled`` of its scenario to round-off: the same IEEE
 operations in the same order, ``+ - * / sqrt`` correctly rounded in both, and only ``cos``,
@@ -28,16 +30,17 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
-from ofc_robot.controller import control_signals, ControllerGains, ReferenceSample
+from ofc_robot.controller import (control_signals, ControllerGains, ReferenceSample,
+                                   tracking_errors)
 from ofc_robot.model import (require_finite_vector, rk4_substeps, RobotModel, RobotParameters,
                              substep_count)
 from ofc_robot.observer import (advance, OBSERVER_METHODS, OBSERVER_STATE_NAMES,
-                                PassiveObserver, pose_terms, velocity_estimate)
+                                PassiveObserver, pose_terms, wheel_estimate)
 from ofc_robot.reference import (constant_twist_pose, ConstantTwist, NearestBranch,
                                  tanh_stop_pose, tanh_stop_velocities, TanhStop)
 from ofc_robot.scenario import POSE_FIELDS, Scenario
 from ofc_robot.simulation import (apply_initial_events, ns_to_s, period_ns, SimulationResult,
-                                  TRAJECTORY_COLUMNS, trajectory_row)
+                                  observation_error_norm, TRAJECTORY_COLUMNS)
 
 NON_FINITE_POLICIES = ('raise', 'flag')
 PLANT_COLUMNS = ('x', 'y', 'phi', 'omega_1', 'omega_2')
@@ -487,7 +490,8 @@ class _BatchLoop:
             if k > 0:
                 self.x_hat = np.array(advance(observer, tuple(self.x_hat), previous, terms, tau,
                                               dt, self.method, np))
-            _, _, v_hat, w_hat = velocity_estimate(eta[2], self.x_hat, model, np)
+            # velocity_estimate, with the Q^-1 of the pose terms.
+            v_hat, w_hat = model.wheel_to_body(*wheel_estimate(*terms[5:9], self.x_hat))
             ref = self.reference.sample(t)
             output = control_signals(t, eta, v_hat, w_hat, ref, gains, model, np)
             tau = np.array((output.tau_1, output.tau_2))
@@ -578,15 +582,25 @@ class _BatchLoop:
             self.first_bad[index] = k
 
     def _record(self, k, t, ref, output, v_hat, w_hat):
-        """Store row ``k`` of the recorded columns: trajectory_row on arrays."""
+        """Store row ``k`` of the recorded columns, computing only what they need."""
         wanted = self.record
         if not wanted:
             return
-        row = dict(zip(TRAJECTORY_COLUMNS, trajectory_row(
-            t, self.plant, self.x_hat, ref, output, v_hat, w_hat, self.model, np)))
-        if self.mismatched:
-            # The true body velocities are the plant's (its r and b).
-            row['v'], row['w'] = self.plant_model.wheel_to_body(self.plant[3], self.plant[4])
+        plant = self.plant
+        row = dict(zip(PLANT_COLUMNS, plant))
+        row.update(zip(OBSERVER_STATE_NAMES, self.x_hat))
+        row.update(output._asdict())
+        row.update({'t': t, 'x_d': ref.x_d, 'y_d': ref.y_d, 'phi_d': ref.phi_d, 'v_hat': v_hat,
+                    'w_hat': w_hat})
+        # As trajectory_row: the errors of the true pose, the plant's true body velocities.
+        if not {'x_e', 'y_e', 'phi_e', 'err_norm'}.isdisjoint(wanted):
+            x_e, y_e, phi_e = tracking_errors(plant, ref, np)
+            row.update({'x_e': x_e, 'y_e': y_e, 'phi_e': phi_e,
+                        'err_norm': np.sqrt(x_e * x_e + y_e * y_e + phi_e * phi_e)})
+        if 'obs_err_norm' in wanted:
+            row['obs_err_norm'] = observation_error_norm(plant, self.x_hat, self.model, np)
+        if 'v' in wanted or 'w' in wanted:
+            row['v'], row['w'] = self.plant_model.wheel_to_body(plant[3], plant[4])
         buffers = self.buffers
         for name in wanted:
             buffers[name][k] = row[name]

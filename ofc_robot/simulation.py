@@ -18,7 +18,7 @@ import math
 import time
 
 import numpy as np
-from ofc_robot.controller import control_law
+from ofc_robot.controller import control_law, tracking_errors
 from ofc_robot.model import plant_derivative, plant_step
 from ofc_robot.observer import observer_derivative, observer_step, velocity_estimate
 from ofc_robot.reference import NearestBranch
@@ -220,20 +220,43 @@ def trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model, xp=math):
     """
     x, y, phi, omega_1, omega_2 = plant
     v, w = model.wheel_to_body(omega_1, omega_2)
+    # Errors of the true pose: in sampled mode the controller's own come from the measurement.
+    x_e, y_e, phi_e = tracking_errors(plant, ref, xp)
+    return (t, x, y, phi, ref.x_d, ref.y_d, ref.phi_d, x_e, y_e, phi_e,
+            xp.sqrt(x_e * x_e + y_e * y_e + phi_e * phi_e),
+            observation_error_norm(plant, x_hat, model, xp), v, w, v_hat, w_hat,
+            output.tau_1, output.tau_2, omega_1, omega_2) + tuple(x_hat) + (
+            output.phibar_e, output.vbar, output.wbar, output.k)
+
+
+def observation_error_norm(plant, x_hat, model, xp=math):
+    """
+    Return the norm of the observer error ``(eta - eta_hat, Q(phi) omega - X_hat)``.
+
+    Parameters
+    ----------
+    plant : sequence
+        True state ``(x, y, phi, omega_1, omega_2)``: floats, or arrays of one entry per
+        robot.
+    x_hat : sequence
+        Observer state.
+    model : RobotModel
+        The robot whose ``Q`` the observer uses (or the same attributes as arrays).
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        The norm.
+
+    """
+    x, y, phi, omega_1, omega_2 = plant
     q11, q12, q21, q22 = q_entries(phi, model, xp)
     big_x_1 = q11 * omega_1 + q12 * omega_2
     big_x_2 = q21 * omega_1 + q22 * omega_2
-    obs_err = xp.sqrt((x - x_hat[0]) ** 2 + (y - x_hat[1]) ** 2 + (phi - x_hat[2]) ** 2
-                      + (big_x_1 - x_hat[3]) ** 2 + (big_x_2 - x_hat[4]) ** 2)
-    # Errors of the true pose: in sampled mode the controller's own come from the measurement.
-    cos_p, sin_p = xp.cos(phi), xp.sin(phi)
-    x_e = cos_p * (x - ref.x_d) + sin_p * (y - ref.y_d)
-    y_e = -sin_p * (x - ref.x_d) + cos_p * (y - ref.y_d)
-    phi_e = phi - ref.phi_d
-    return (t, x, y, phi, ref.x_d, ref.y_d, ref.phi_d, x_e, y_e, phi_e,
-            xp.sqrt(x_e * x_e + y_e * y_e + phi_e * phi_e), obs_err, v, w, v_hat, w_hat,
-            output.tau_1, output.tau_2, omega_1, omega_2) + tuple(x_hat) + (
-            output.phibar_e, output.vbar, output.wbar, output.k)
+    return xp.sqrt((x - x_hat[0]) ** 2 + (y - x_hat[1]) ** 2 + (phi - x_hat[2]) ** 2
+                   + (big_x_1 - x_hat[3]) ** 2 + (big_x_2 - x_hat[4]) ** 2)
 
 
 def trajectory_columns(rows):
