@@ -37,7 +37,7 @@ from machine_info import machine
 BENCH_DIR = Path(__file__).resolve().parent
 REPO_ROOT = BENCH_DIR.parent
 
-MEASURE = r'''
+MEASURE = r"""
 import json, sys, time, timeit
 tree, bench, runs = sys.argv[1], sys.argv[2], int(sys.argv[3])
 sys.path[:0] = [tree, bench]
@@ -84,7 +84,7 @@ simulate_batch(scenarios, rate_hz=200.0, record=('err_norm',))
 out['simulate_batch CPU'] = time.process_time() - cpu
 out['simulate_batch wall'] = time.perf_counter() - wall
 print(json.dumps(out))
-'''
+"""
 
 UNITS = {'simulate_sampled paper-1 200 Hz': 's', 'simulate_batch CPU': 's',
          'simulate_batch wall': 's'}
@@ -126,13 +126,13 @@ def main(argv=None):
             for name in order:
                 results[name].append(measure(trees[name], args.runs))
                 print(f'round {index}: {name} {results[name][-1]}', file=sys.stderr)
-    out = ['Machine:', ''] + [f'- {line}' for line in machine()] + ['',
-           f'Command: `timeout 1800 .venv/bin/python bench/compare_revisions.py --base '
-           f'{args.base}` (base {base_commit}, {args.rounds} rounds, batch of {args.runs} '
-           'runs). Medians over the rounds; per-call times are CPU time, median of 7 timeit '
-           'repeats in each round.', '',
-           f'| measurement | base {base_commit} | this tree | this tree / base |',
-           '|---|---:|---:|---:|']
+    out = ['Machine:', ''] + [f'- {line}' for line in machine()]
+    out += ['', f'Command: `timeout 1800 .venv/bin/python bench/compare_revisions.py --base '
+            f'{args.base}` (base {base_commit}, {args.rounds} rounds, batch of {args.runs} '
+            'runs). Medians over the rounds; per-call times are CPU time, median of 7 timeit '
+            'repeats in each round.', '',
+            f'| measurement | base {base_commit} | this tree | this tree / base |',
+            '|---|---:|---:|---:|']
     for key in results['base'][0]:
         base = statistics.median(r[key] for r in results['base'])
         tree = statistics.median(r[key] for r in results['tree'])

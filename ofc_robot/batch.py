@@ -31,7 +31,7 @@ from types import SimpleNamespace
 
 import numpy as np
 from ofc_robot.controller import (control_signals, ControllerGains, ReferenceSample,
-                                   tracking_errors)
+                                  tracking_errors)
 from ofc_robot.model import (require_finite_vector, rk4_substeps, RobotModel, RobotParameters,
                              substep_count)
 from ofc_robot.observer import (advance, OBSERVER_METHODS, OBSERVER_STATE_NAMES,
@@ -39,8 +39,8 @@ from ofc_robot.observer import (advance, OBSERVER_METHODS, OBSERVER_STATE_NAMES,
 from ofc_robot.reference import (constant_twist_pose, ConstantTwist, NearestBranch,
                                  tanh_stop_pose, tanh_stop_velocities, TanhStop)
 from ofc_robot.scenario import POSE_FIELDS, Scenario
-from ofc_robot.simulation import (apply_initial_events, ns_to_s, period_ns, SimulationResult,
-                                  observation_error_norm, TRAJECTORY_COLUMNS)
+from ofc_robot.simulation import (apply_initial_events, ns_to_s, observation_error_norm,
+                                  period_ns, SimulationResult, TRAJECTORY_COLUMNS)
 
 NON_FINITE_POLICIES = ('raise', 'flag')
 PLANT_COLUMNS = ('x', 'y', 'phi', 'omega_1', 'omega_2')
@@ -290,6 +290,7 @@ class _ModelArrays:
     PARAMS = ('r', 'b', 'd11', 'd22')
     DERIVED = ('n11', 'n12', 'm11', 'm12', 'c', 'delta', 'q_rate')
     wheel_to_body = RobotModel.wheel_to_body
+    body_to_wheel = RobotModel.body_to_wheel
 
     def __init__(self, models):
         self.params = SimpleNamespace(**{name: _per_run([getattr(m.params, name) for m in models])

@@ -409,11 +409,8 @@ def torque_from_inputs(v_hat, w_hat, tau_vc, tau_wc, model):
 
     """
     p = model.params
-    inv_r = 1.0 / p.r
-    omega_1 = (v_hat + p.b * w_hat) * inv_r
-    omega_2 = (v_hat - p.b * w_hat) * inv_r
-    a_1 = (tau_vc + p.b * tau_wc) * inv_r
-    a_2 = (tau_vc - p.b * tau_wc) * inv_r
+    omega_1, omega_2 = model.body_to_wheel(v_hat, w_hat)
+    a_1, a_2 = model.body_to_wheel(tau_vc, tau_wc)
     # N_c omega_hat w_hat with N_c = c [[n12, -n11], [n11, -n12]].
     scale = model.c * w_hat
     n_1 = scale * (model.n12 * omega_1 - model.n11 * omega_2)

@@ -402,9 +402,7 @@ def plant_derivative(model, phi, omega_1, omega_2, tau_1, tau_2, xp=math):
 
     """
     p = model.params
-    half_r = 0.5 * p.r
-    v = half_r * (omega_1 + omega_2)
-    phi_dot = half_r * (omega_1 - omega_2) / p.b
+    v, phi_dot = model.wheel_to_body(omega_1, omega_2)
     coriolis = model.c * phi_dot
     # M omega_dot = tau - C(eta_dot) omega - D omega, with C = c phi_dot [[0, 1], [-1, 0]].
     f_1 = tau_1 - coriolis * omega_2 - p.d11 * omega_1
