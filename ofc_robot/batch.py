@@ -210,9 +210,9 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
     ``Q(phi) omega`` for the observer's model, the quantity that the observer estimates. Without
     mismatch every column is the one of :func:`simulate_sampled`.
 
-    Every period costs about 1300 numpy operations whatever the number of runs, so the batch
-    pays from about ten runs on; 1000 runs of paper-1 at 200 Hz take about 25 s on one core
-    (``bench/batch_bench.py``).
+    Every period costs a fixed number of numpy operations whatever the number of runs (one
+    per arithmetic operation of the scalar loop), so the batch pays from about ten runs on;
+    ``bench/batch_bench.py`` times 1000 runs of paper-1 at 200 Hz (BENCHMARKS.md).
 
     """
     runs = tuple(run if isinstance(run, BatchRun) else BatchRun(run) for run in runs)
