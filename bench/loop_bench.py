@@ -67,7 +67,7 @@ def run_once(clock, rate, duration, executor, seed, composed=False):
                     '--clock', clock, '--rate', str(rate), '--duration', str(duration)])
             else:
                 for node in NODES:
-                    group.start(node, node_command(node, params, per_node[node], ''))
+                    group.start(node, node_command(node, params, per_node[node], '', logs))
                 plant = group['plant_simulator']
             if clock == 'lockstep':
                 plant.wait_for_output('steps/s', timeout=duration * 20 + 60, stream='stderr')

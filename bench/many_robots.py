@@ -49,7 +49,8 @@ def run(mode, robots, seconds, rate, scenario, processes=2):
                 if mode == 'processes':
                     for node in NODES:
                         group.start(f'{namespace}-{node}',
-                                    node_command(node, params, overrides[node], namespace))
+                                    node_command(node, params, overrides[node], namespace,
+                                                 logs))
                 elif mode == 'composed':
                     group.start(namespace, compose_command(scenario, index, 1, rate))
             if mode == 'packed':

@@ -104,7 +104,7 @@ def main(argv=None):
             else:
                 processes = list(NODES)
                 for node in NODES:
-                    group.start(node, node_command(node, params, per_node[node], ''))
+                    group.start(node, node_command(node, params, per_node[node], '', logs))
             time.sleep(4.0)
             recorders = [subprocess.Popen(
                 [py_spy, 'record', '--pid', str(group[node].pid), '--rate',

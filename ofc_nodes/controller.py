@@ -280,6 +280,7 @@ class ControllerNode(Node):
         if message is None:
             return
         stamp = message.stamp_ns
+        self.diagnostics.stamped(stamp)
         pose = accept_pose(message, self.guard, self.diagnostics, self._clock_ns,
                            check=stamp != self.last_stamp)
         if pose is not None:

@@ -1,11 +1,41 @@
-"""A node's health on ``/diagnostics``: input rates and ages, rejections, state."""
+"""
+A node's health on ``/diagnostics``: input rates and ages, rejections, state, and problems.
 
-from collections import Counter
+Besides the counts, every publication checks what makes a node wait silently or work on the
+wrong time base, and reports it as an ERROR in the status (and once in the log, when it
+starts):
+
+- an input with no message for ``input_timeout`` seconds, since start or since its last
+  message, named with its topic, its QoS and the number of matched publishers;
+- ``use_sim_time`` with nothing publishing ``/clock`` (lockstep without the plant), or
+  ``clock_mode`` lockstep without ``use_sim_time`` in a node that does not publish ``/clock``;
+- an offset between the node's clock and the stamps of its poses: the running median of
+  ``clock - stamp`` is reported as a value, a WARN above half of ``max_future_stamp`` and an
+  ERROR above it (two hosts without clock synchronisation, or lockstep stamps in a real-time
+  node).
+"""
+
+from collections import Counter, deque
 import math
+import statistics
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
+
+# The clock offset is the median of the last poses' offsets: one late pose does not move it.
+OFFSET_SAMPLES = 50
+# Used where a node has no max_future_stamp (or 0: no check) [s].
+DEFAULT_OFFSET_LIMIT = 0.5
+# Used where a node has no input_timeout parameter [s].
+DEFAULT_INPUT_TIMEOUT = 3.0
+# Discovery of the /clock publisher may take a moment after start [s].
+CLOCK_GRACE = 1.0
+
+
+def qos_text(qos):
+    """Return a QoS profile's reliability and durability, e.g. ``reliable, volatile``."""
+    return f'{qos.reliability.name.lower()}, {qos.durability.name.lower()}'
 
 
 class NodeDiagnostics:
@@ -20,15 +50,22 @@ class NodeDiagnostics:
         Names of the inputs whose rate and age are reported.
     period : float
         Publication period [s] (steady clock).
+    watched : dict, optional
+        Input name -> topic of the inputs whose silence is an error; by default every input,
+        named as its topic. An input whose topic the node does not subscribe to is skipped.
 
     """
 
-    def __init__(self, node, inputs, period=1.0):
+    def __init__(self, node, inputs, period=1.0, watched=None):
         self.node = node
         self.publisher = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.counts = dict.fromkeys(inputs, 0)
         self.reported = dict(self.counts)
         self.last_arrival = dict.fromkeys(inputs)
+        self.watched = dict(watched) if watched is not None else {n: n for n in inputs}
+        self.started = time.monotonic()
+        self.offsets = deque(maxlen=OFFSET_SAMPLES)
+        self.problems = {}
         self.rejected = Counter()
         self.values = {}
         self.state = ('starting', DiagnosticStatus.OK)
@@ -39,6 +76,10 @@ class NodeDiagnostics:
         """Note that an input arrived."""
         self.counts[name] += 1
         self.last_arrival[name] = time.monotonic()
+
+    def stamped(self, stamp_ns):
+        """Note the stamp of a pose, for the offset between its clock and the node's."""
+        self.offsets.append(self.node.get_clock().now().nanoseconds - stamp_ns)
 
     def age(self, name):
         """Return the seconds since an input last arrived, or infinity if it never did."""
@@ -61,11 +102,92 @@ class NodeDiagnostics:
                 self.node.get_logger().warn(f'state: {text}')
         self.state = (text, level)
 
+    def _parameter(self, name, default):
+        node = self.node
+        return node.get_parameter(name).value if node.has_parameter(name) else default
+
+    def _subscription(self, topic):
+        """Return the node's subscription to a topic (after remapping), or ``None``."""
+        resolved = self.node.resolve_topic_name(topic)
+        return next((s for s in self.node.subscriptions if s.topic_name == resolved), None)
+
+    def check(self):
+        """
+        Return the problems now, by kind: ``{key: (level, text)}``.
+
+        Also updates the ``clock - pose stamp`` value.
+        """
+        problems = {}
+        now = time.monotonic()
+        timeout = self._parameter('input_timeout', DEFAULT_INPUT_TIMEOUT)
+        for name, topic in self.watched.items():
+            subscription = self._subscription(topic)
+            if not timeout or subscription is None:
+                continue
+            last = self.last_arrival.get(name)
+            silent = now - (self.started if last is None else last)
+            if silent > timeout:
+                since = 'since start' if last is None else 'since the last one'
+                problems[f'input {name}'] = (DiagnosticStatus.ERROR, (
+                    f'no {name} on {subscription.topic_name} '
+                    f'({qos_text(subscription.qos_profile)}) for {silent:.1f} s {since}, '
+                    f'{subscription.get_publisher_count()} publisher(s) matched'))
+        problems.update(self._clock_problems(now))
+        return problems
+
+    def _clock_problems(self, now):
+        problems = {}
+        sim_time = self._parameter('use_sim_time', False)
+        if sim_time and now - self.started > CLOCK_GRACE:
+            clock = self._subscription('/clock')
+            if clock is not None and clock.get_publisher_count() == 0:
+                problems['clock'] = (DiagnosticStatus.ERROR, (
+                    f'use_sim_time is true but nothing publishes {clock.topic_name}: '
+                    'lockstep needs the plant simulator; with a robot, use clock_mode '
+                    'realtime and use_sim_time false'))
+        publishes_clock = any(p.topic_name == self.node.resolve_topic_name('/clock')
+                              for p in self.node.publishers)
+        if self._parameter('clock_mode', None) == 'lockstep' and not sim_time and \
+                not publishes_clock:
+            problems['clock'] = (DiagnosticStatus.ERROR, (
+                'clock_mode is lockstep but use_sim_time is false: this node follows the '
+                'wall clock, not the plant'))
+        if self.offsets:
+            offset = statistics.median(self.offsets) / 1e9
+            self.values['clock - pose stamp, median [s]'] = f'{offset:.6f}'
+            limit = self._parameter('max_future_stamp', 0.0) or DEFAULT_OFFSET_LIMIT
+            level = DiagnosticStatus.ERROR if abs(offset) > limit else \
+                DiagnosticStatus.WARN if abs(offset) > limit / 2 else None
+            if level is not None:
+                problems['clock offset'] = (level, (
+                    f'pose stamps are {abs(offset):.3f} s '
+                    f'{"behind" if offset > 0 else "ahead of"} this node\'s clock (limit '
+                    f'{limit:g} s): unsynchronised hosts, or a clock_mode / use_sim_time '
+                    'mismatch'))
+        return problems
+
+    def _log_problems(self, problems):
+        for key, (level, text) in problems.items():
+            if self.problems.get(key, (None,))[0] != level:
+                # rclpy wants one severity per logging call site, hence two calls.
+                if level == DiagnosticStatus.ERROR:
+                    self.node.get_logger().error(text)
+                else:
+                    self.node.get_logger().warn(text)
+        for key in self.problems.keys() - problems.keys():
+            self.node.get_logger().info(f'resolved: {self.problems[key][1]}')
+        self.problems = problems
+
     def publish(self):
         """Publish one DiagnosticArray."""
+        problems = self.check()
+        self._log_problems(problems)
         text, level = self.state
         if level == DiagnosticStatus.OK and self.rejected:
             level = DiagnosticStatus.WARN
+        if problems:
+            level = max([level] + [p[0] for p in problems.values()])
+            text = '; '.join([text] + [p[1] for p in problems.values()])
         status = DiagnosticStatus(level=level, name=self.node.get_fully_qualified_name(),
                                   message=text, hardware_id='ofc')
         values = []

@@ -19,6 +19,7 @@ from ofc_robot.report import write_outputs
 from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario
 from ofc_robot.simulation import simulate_sampled, SimulationResult
+import yaml
 
 # Started in this order and stopped in the reverse one: the plant stops first.
 NODES = ('reference', 'controller', 'observer', 'plant_simulator')
@@ -62,9 +63,14 @@ def build_parser():
     return parser
 
 
-def node_command(node, params_file, overrides, namespace):
+def node_command(node, params_file, overrides, namespace, overrides_dir):
     """
     Return the command line that starts one node.
+
+    The overrides go in a second parameter file, under the node's fully qualified name. rcl
+    applies the sections that match a node in the order in which they first appear, so this
+    one, new and last, wins over the scenario's ``/**`` and ``/**/NODE`` sections alike;
+    ``-p NAME:=VALUE`` would not: it sets ``/**``, which a node's own section overrides.
 
     Parameters
     ----------
@@ -73,9 +79,11 @@ def node_command(node, params_file, overrides, namespace):
     params_file : pathlib.Path
         The scenario's parameter file.
     overrides : dict
-        Parameters set on the command line (they win over the file).
+        Parameters that win over the file: values, or YAML text (from ``--set``).
     namespace : str
         Namespace, or ''.
+    overrides_dir : pathlib.Path or str
+        Folder for the overrides file (``NODE.overrides.yaml``).
 
     Returns
     -------
@@ -85,11 +93,16 @@ def node_command(node, params_file, overrides, namespace):
     """
     command = [sys.executable, '-m', f'ofc_nodes.{node}', '--ros-args', '--params-file',
                str(params_file)]
-    for name, value in overrides.items():
-        text = repr(float(value)) if isinstance(value, float) else (
-            str(value).lower() if isinstance(value, bool) else str(value))
-        command += ['-p', f'{name}:={text}']
     ns = namespace.strip('/')
+    if overrides:
+        values = {name: yaml.safe_load(value) if isinstance(value, str) else value
+                  for name, value in overrides.items()}
+        stem = f'{ns.replace("/", "_")}_{node}' if ns else node
+        path = pathlib.Path(overrides_dir) / f'{stem}.overrides.yaml'
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fully_qualified = f'/{ns}/{node}' if ns else f'/{node}'
+        path.write_text(yaml.safe_dump({fully_qualified: {'ros__parameters': values}}))
+        command += ['--params-file', str(path)]
     if ns:
         command += ['-r', f'__ns:=/{ns}', '-r', f'/clock:=/{ns}/clock']
     return command
@@ -263,7 +276,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     def command(node, extra=None):
         params = args.faults if node == 'fault_injector' else params_file
         values = dict(overrides.get(node, {}), **(extra or {}))
-        return node_command(node, params, values, args.namespace) + remaps.get(node, [])
+        return node_command(node, params, values, args.namespace, logs) + remaps.get(node, [])
     final_ns = int(round(duration * 1e9))
     started = time.monotonic()
     status = 'timeout'

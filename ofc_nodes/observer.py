@@ -178,6 +178,7 @@ class ObserverNode(Node):
         if message is None:
             return
         stamp = message.stamp_ns
+        self.diagnostics.stamped(stamp)
         if self.last_pose is not None and stamp <= self.last_pose[0]:
             # A repeat of the newest pose is answered again (a lockstep peer lost the
             # estimate); an older pose is ignored: the estimate has moved past it.

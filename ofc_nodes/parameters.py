@@ -10,11 +10,21 @@ run time builds a new configuration first, so that a rejected change changes not
 from dataclasses import dataclass
 import sys
 
+from ofc_nodes.rclpy_compat import parameter_overrides
 from ofc_robot.model import RobotParameters
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.exceptions import ParameterUninitializedException
+from rclpy.parameter import Parameter
 
 CLOCK_MODES = ('lockstep', 'realtime')
+# Parameters that rclpy declares on every node, or that a robot's launch passes to every node.
+SYSTEM_NAMES = frozenset({'use_sim_time', 'start_type_description_service',
+                          'robot_description'})
+# rclpy's standard QoS overrides (qos_overrides.<topic>.<publisher|subscription>.<policy>).
+SYSTEM_PREFIXES = ('qos_overrides.',)
+# Integers up to this size are exact in a double.
+EXACT_INTEGER = 2 ** 53
 EXECUTORS = ('single', 'events')
 DEFAULT_JOINTS = ['right_wheel_joint', 'left_wheel_joint']
 
@@ -53,16 +63,65 @@ class ParameterSpec:
     high: object = None
     read_only: bool = False
 
+    @property
+    def kind(self):
+        """Return the ``rclpy.parameter.Parameter.Type`` of this parameter."""
+        if isinstance(self.default, Parameter.Type):
+            return self.default
+        return Parameter.Type.from_parameter_value(self.default)
+
+    @property
+    def text(self):
+        """Return the description with the unit."""
+        return f'{self.description} [{self.unit}]' if self.unit else self.description
+
     def descriptor(self):
-        """Return the ROS descriptor of this parameter."""
-        text = f'{self.description} [{self.unit}]' if self.unit else self.description
-        descriptor = ParameterDescriptor(name=self.name, description=text,
+        """Return the ROS descriptor: an IntegerRange for an integer, else a float range."""
+        descriptor = ParameterDescriptor(name=self.name, description=self.text,
                                          read_only=self.read_only)
-        if self.low is not None or self.high is not None:
+        if self.low is None and self.high is None:
+            return descriptor
+        if self.kind == Parameter.Type.INTEGER:
+            # rclpy checks an integer only against an IntegerRange, never a float one.
+            descriptor.integer_range = [IntegerRange(
+                from_value=int(-2 ** 63 if self.low is None else self.low),
+                to_value=int(2 ** 63 - 1 if self.high is None else self.high), step=1)]
+        else:
             descriptor.floating_point_range = [FloatingPointRange(
                 from_value=float(-1e300 if self.low is None else self.low),
                 to_value=float(1e300 if self.high is None else self.high), step=0.0)]
         return descriptor
+
+    def coerce(self, value):
+        """
+        Return ``value`` as this parameter's type: an integer for a double becomes a double.
+
+        ``-p start_time:=1797287416`` and ``rate_hz: 200`` are integers to rcl; they are
+        exact doubles, so they are taken as such. Any other mismatch raises ``ValueError``.
+        """
+        if isinstance(value, Parameter.Type):
+            return value
+        got = Parameter.Type.from_parameter_value(value)
+        expected = self.kind
+        if got == expected:
+            return value
+        if expected == Parameter.Type.DOUBLE and got == Parameter.Type.INTEGER \
+                and abs(value) <= EXACT_INTEGER:
+            return float(value)
+        if expected == Parameter.Type.DOUBLE_ARRAY and got == Parameter.Type.INTEGER_ARRAY \
+                and all(abs(v) <= EXACT_INTEGER for v in value):
+            return [float(v) for v in value]
+        raise ValueError(f'expected {type_name(expected)}, got {type_name(got)} {value!r}')
+
+
+def type_name(kind):
+    """Return a parameter type's name as a user writes it: ``double``, ``string array``."""
+    return kind.name.lower().replace('_', ' ')
+
+
+def is_system_parameter(name):
+    """Return whether rclpy or a robot's system gives every node this parameter."""
+    return name in SYSTEM_NAMES or name.startswith(SYSTEM_PREFIXES)
 
 
 def robot_specs():
@@ -96,17 +155,50 @@ def shared_specs():
                       'faster, bench/ring.py), or the SingleThreadedExecutor', read_only=True),
         ParameterSpec('discovery.timeout', 20.0, 'longest wait for the expected subscribers '
                       'before the first message', 's', 0.0, 600.0, read_only=True),
+        ParameterSpec('input_timeout', 3.0, 'an input with no message for this long, since '
+                      'start or since its last one, is an ERROR on /diagnostics and in the '
+                      'log, naming its topic and QoS (0: never)', 's', 0.0, 3600.0),
     ]
 
 
 # Names that a shared `/**` section may set although one node does not use them.
-SHARED_NAMES = frozenset(s.name for s in robot_specs() + shared_specs()) | {'use_sim_time'}
+SHARED_NAMES = frozenset(s.name for s in robot_specs() + shared_specs())
 
 
 def params_files(args):
     """Return the ``--params-file`` arguments in ``args`` (for error messages)."""
     args = list(sys.argv if args is None else args)
     return [args[i + 1] for i, a in enumerate(args[:-1]) if a == '--params-file']
+
+
+def command_line_values(args):
+    """Return the ``-p NAME:=VALUE`` texts in ``args`` by name (node-specific ones too)."""
+    args = list(sys.argv if args is None else args)
+    rules = [args[i + 1] for i, a in enumerate(args[:-1]) if a in ('-p', '--param')]
+    return {rule.partition(':=')[0].rsplit(':', 1)[-1]: rule for rule in rules}
+
+
+def source_of(name, args):
+    """Return where a parameter's value can have come from, for an error message."""
+    sources = []
+    rule = command_line_values(args).get(name)
+    if rule is not None:
+        sources.append(f'the command line (-p {rule})')
+    files = params_files(args)
+    if files:
+        sources.append(f'parameter file(s) {", ".join(files)}')
+    return ' or '.join(sources) or 'the default'
+
+
+def read_values(node, names):
+    """Return the current values of declared parameters; an unset array is ``[]``."""
+    values = {}
+    for name in names:
+        try:
+            values[name] = node.get_parameter(name).value
+        except ParameterUninitializedException:
+            values[name] = []  # an array declared by type only and not set
+    return values
 
 
 def declare(node, specs, args=None):
@@ -134,23 +226,24 @@ def declare(node, specs, args=None):
         parameter that this node does not know.
 
     """
-    where = ', '.join(params_files(args)) or 'the command line'
-    values = {}
+    overrides = parameter_overrides(node)
     for spec in specs:
+        value = overrides.get(spec.name, spec.default)
         try:
-            node.declare_parameter(spec.name, spec.default, spec.descriptor())
-            try:
-                values[spec.name] = node.get_parameter(spec.name).value
-            except ParameterUninitializedException:
-                values[spec.name] = []  # an array declared by type only and not set
+            # The override is applied here, after the type check, not by rclpy.
+            node.declare_parameter(spec.name, spec.coerce(value), spec.descriptor(),
+                                   ignore_override=True)
         except Exception as error:  # noqa: B902 rclpy raises several unrelated types here
-            raise ConfigurationError(f'parameter {spec.name!r} from {where}: {error}') from None
-    declared = set(values) | SHARED_NAMES
-    unknown = sorted(set(node._parameter_overrides) - declared)
+            raise ConfigurationError(f'parameter {spec.name!r} = {value!r} from '
+                                     f'{source_of(spec.name, args)}: {error}') from None
+    names = {spec.name for spec in specs}
+    unknown = sorted(name for name in overrides if name not in names | SHARED_NAMES
+                     and not is_system_parameter(name))
     if unknown:
+        where = ', '.join(params_files(args)) or 'the command line'
         raise ConfigurationError(f'unknown parameter(s) {unknown} for node '
                                  f'{node.get_name()!r} in {where}')
-    return values
+    return read_values(node, [spec.name for spec in specs])
 
 
 def configure(node, specs, build, apply, args=None):
@@ -185,26 +278,45 @@ def configure(node, specs, build, apply, args=None):
         config = build(declare(node, specs, args))
     except ValueError as error:
         raise ConfigurationError(str(error)) from None
-    on_parameter_change(node, build, apply)
+    on_parameter_change(node, specs, build, apply)
     return config
 
 
-def on_parameter_change(node, build, apply):
+def on_parameter_change(node, specs, build, apply):
     """
     Validate every run-time change by building a new configuration first.
+
+    An integer for a double parameter is taken as that double, as at start-up; rclpy then
+    checks the type and the range, and this callback the whole configuration.
 
     Parameters
     ----------
     node : rclpy.node.Node
         The node.
+    specs : list of ParameterSpec
+        Its parameters.
     build : callable
         ``build(values) -> config``; raises ``ValueError`` with the reason to reject.
     apply : callable
         ``apply(config)``, called with the new configuration once it is accepted.
 
     """
+    by_name = {spec.name: spec for spec in specs}
+
+    def coerce(parameters):
+        coerced = []
+        for parameter in parameters:
+            spec = by_name.get(parameter.name)
+            try:
+                value = spec.coerce(parameter.value) if spec else parameter.value
+            except (ValueError, TypeError):
+                value = parameter.value  # rclpy rejects it, with its reason
+            coerced.append(parameter if value is parameter.value else
+                           Parameter(parameter.name, value=value))
+        return coerced
+
     def callback(parameters):
-        values = {name: p.value for name, p in node._parameters.items()}
+        values = read_values(node, list(by_name))
         for parameter in parameters:
             values[parameter.name] = parameter.value
         try:
@@ -214,6 +326,7 @@ def on_parameter_change(node, build, apply):
         apply(config)
         return SetParametersResult(successful=True)
 
+    node.add_pre_set_parameters_callback(coerce)
     node.add_on_set_parameters_callback(callback)
 
 

@@ -248,7 +248,10 @@ class PlantSimulator(Node):
         self.rng = np.random.default_rng(config.noise_seed)
         self.emergency_stop = False
         self.last_command = None
-        self.diagnostics = NodeDiagnostics(self, ('effort_commands', 'wheel_torque'))
+        # In real time the effort commands drive the plant; wheel_torque only times the loop.
+        watched = {'effort_commands': TORQUE_COMMAND_TOPIC} if config.clock_mode == 'realtime' \
+            else None
+        self.diagnostics = NodeDiagnostics(self, ('effort_commands', 'wheel_torque'), 1.0, watched)
         self.create_subscription(Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
         self.pose_publisher = StreamPublisher(self, PoseStamped, POSE_TOPIC, self.qos)
         self.truth_publisher = StreamPublisher(self, Odometry, GROUND_TRUTH_TOPIC, self.qos)

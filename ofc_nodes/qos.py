@@ -8,12 +8,12 @@ helpers that depend on them: :class:`StreamPublisher` (back-pressure) and :class
 
 import time
 
+from ofc_nodes.rclpy_compat import rcl_error_type
 from rclpy.clock import Clock, ClockType
-from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 # What rcl raises when a publish fails, for example when a KEEP_ALL writer is full.
-RCLError = rclpy_implementation.RCLError
+RCLError = rcl_error_type()
 
 # Reliable and volatile. In lockstep, KEEP_ALL: a writer holds every sample until each reader
 # has it, so a slow subscriber (such as the recorder of ofc-loop) slows the loop down instead

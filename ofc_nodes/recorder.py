@@ -16,6 +16,7 @@ from nav_msgs.msg import Odometry
 from ofc_nodes.controller import ReferenceBuffer
 from ofc_nodes.messages import yaw_of_quaternion
 from ofc_nodes.qos import LOCKSTEP_LATCHED_QOS, STOP_QOS, STREAM_QOS
+from ofc_nodes.rclpy_compat import take_waiting
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
                               OBSERVER_STATE_TOPIC, POSE_TOPIC, RAW_POSE_TOPIC, REFERENCE_TOPIC,
@@ -174,13 +175,9 @@ class Recorder(Node):
         """
         taken = 0
         for subscription in self.subscriptions_by_topic.values():
-            handle, callback = subscription.handle, subscription.callback
-            with handle:
-                taken_message = handle.take_message(subscription.msg_type, True)
-                while taken_message is not None:
-                    callback(taken_message[0])
-                    taken += 1
-                    taken_message = handle.take_message(subscription.msg_type, True)
+            for message in take_waiting(subscription):
+                subscription.callback(message)
+                taken += 1
         if not taken and idle > 0.0:
             time.sleep(idle)
         self._process_pending()

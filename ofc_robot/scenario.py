@@ -269,7 +269,7 @@ def _take(section, section_name, allowed):
 # Parameters that the nodes take but that do not change the simulated closed loop: ofc-sim
 # accepts and ignores them (nested names by their first part, as in the YAML files).
 SHARED_NODE_ONLY = {'odom_frame', 'base_frame', 'use_sim_time', 'clock_mode', 'executor',
-                    'discovery'}
+                    'discovery', 'input_timeout'}
 JOINT_NAMES = {'joints', 'right_wheel_joint', 'left_wheel_joint'}
 GUARD_NAMES = {'max_pose_jump', 'jump_confirmations', 'max_future_stamp'}
 PLANT_NODE_ONLY = JOINT_NAMES | {'pose_noise_std', 'noise_seed', 'expected_subscribers',

@@ -248,7 +248,7 @@ def test_unknown_parameter_stops_the_node_and_names_the_file(harness, tmp_path):
 
 def test_wrong_type_stops_the_node_and_names_the_parameter(harness, tmp_path):
     path = tmp_path / 'int.yaml'
-    path.write_text('/**:\n  ros__parameters:\n    rate_hz: 200\n')
+    path.write_text("/**:\n  ros__parameters:\n    rate_hz: '200'\n")
     with pytest.raises(ConfigurationError, match=r'rate_hz.*int\.yaml'):
         harness(ObserverNode, params_file=str(path))
 

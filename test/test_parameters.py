@@ -1,0 +1,163 @@
+"""Parameters: integer ranges, integer literals for doubles, system parameters, overrides."""
+
+import sys
+import time
+
+from ofc_nodes.controller import controller_specs, ControllerNode
+from ofc_nodes.loop import node_command
+from ofc_nodes.observer import observer_specs, ObserverNode
+from ofc_nodes.parameters import ConfigurationError
+from ofc_nodes.plant_simulator import plant_specs
+from ofc_nodes.processes import ManagedProcess, ros_environment
+from ofc_nodes.reference import reference_specs, ReferenceNode
+from ofc_robot.resources import resolve_config
+import pytest
+from rcl_interfaces.srv import GetParameters
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter, parameter_value_to_python
+from test_nodes import Harness
+
+PAPER_1 = resolve_config('paper_1')
+ALL_SPECS = controller_specs() + observer_specs() + plant_specs() + reference_specs()
+
+
+@pytest.fixture
+def harness(ros_domain):
+    """Return a maker of in-process nodes under test (test_nodes.Harness), closed after."""
+    made = []
+
+    def make(node_class, overrides=None, params_file=str(PAPER_1)):
+        made.append(Harness(node_class, overrides, params_file))
+        return made[-1]
+
+    yield make
+    for item in made:
+        item.close()
+
+
+def test_every_integer_parameter_has_an_integer_range_and_no_float_range():
+    integers = [s for s in ALL_SPECS if s.kind == Parameter.Type.INTEGER and
+                (s.low is not None or s.high is not None)]
+    assert integers, 'no ranged integer parameter found'
+    for spec in integers:
+        descriptor = spec.descriptor()
+        assert not descriptor.floating_point_range, spec.name
+        (limits,) = descriptor.integer_range
+        assert (limits.from_value, limits.to_value) == (spec.low, spec.high), spec.name
+
+
+@pytest.mark.parametrize('value', [-5, 1001])
+def test_an_integer_out_of_range_stops_the_node_at_start_up(harness, tmp_path, value):
+    path = tmp_path / 'confirmations.yaml'
+    path.write_text(f'/**/controller:\n  ros__parameters:\n    jump_confirmations: {value}\n')
+    with pytest.raises(ConfigurationError,
+                       match=rf'jump_confirmations.*{value}.*confirmations\.yaml.*range'):
+        harness(ControllerNode, {'clock_mode': 'realtime'}, params_file=str(path))
+
+
+@pytest.mark.parametrize('value', [-5, 1001])
+def test_an_integer_out_of_range_is_rejected_at_run_time(harness, value):
+    h = harness(ControllerNode, {'clock_mode': 'realtime'})
+    before = h.node.config
+    (result,) = h.node.set_parameters([Parameter('jump_confirmations', value=value)])
+    assert not result.successful
+    assert 'jump_confirmations' in result.reason and 'range' in result.reason
+    assert h.node.get_parameter('jump_confirmations').value == 3
+    assert h.node.config is before
+
+
+def test_an_integer_literal_for_a_double_is_taken_as_that_double(harness):
+    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_time': 1797287416})
+    value = h.node.get_parameter('start_time').value
+    assert isinstance(value, float) and value == 1797287416.0
+    assert h.node.start_ns == 1797287416 * 1_000_000_000
+
+
+def test_an_integer_for_a_double_is_taken_at_run_time_too(harness):
+    h = harness(ControllerNode, {'clock_mode': 'realtime'})
+    (result,) = h.node.set_parameters([Parameter('gains.c1', value=3)])
+    assert result.successful, result.reason
+    assert h.node.get_parameter('gains.c1').value == 3.0
+    assert h.node.config.gains.c1 == 3.0
+
+
+def test_integers_for_a_double_array_are_taken(harness, tmp_path):
+    path = tmp_path / 'ints.yaml'
+    path.write_text('/**/observer:\n  ros__parameters:\n    initial_estimate: [1, 2, 0, 0, 0]\n')
+    h = harness(ObserverNode, {'clock_mode': 'realtime'}, params_file=str(path))
+    assert h.node.config.initial_estimate == (1.0, 2.0, 0.0, 0.0, 0.0)
+
+
+def test_a_wrong_type_on_the_command_line_names_the_command_line(harness):
+    with pytest.raises(ConfigurationError,
+                       match=r'rate_hz.*the command line \(-p rate_hz:=fast\).*expected double'):
+        harness(ObserverNode, {'rate_hz': 'fast'}, params_file=None)
+
+
+@pytest.mark.parametrize('name, text', [
+    ('use_sim_time', 'false'),
+    ('start_type_description_service', 'false'),
+    ('robot_description', '"<robot name=\'r\'/>"'),
+    ('qos_overrides./pose.subscription.reliability', 'best_effort'),
+])
+def test_parameters_that_every_node_is_given_do_not_stop_it(harness, tmp_path, name, text):
+    # A robot's launch passes them in a shared section of its parameter file.
+    path = tmp_path / 'system.yaml'
+    path.write_text(f'/**:\n  ros__parameters:\n    {name}: {text}\n')
+    h = harness(ControllerNode, {'clock_mode': 'realtime'}, params_file=str(path))
+    assert h.node.config.clock_mode == 'realtime'
+
+
+def test_an_unknown_parameter_among_system_ones_still_stops_the_node(harness, tmp_path):
+    path = tmp_path / 'typo.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    use_sim_time: false\n'
+                    '    qos_override.pose: best_effort\n')
+    with pytest.raises(ConfigurationError, match=r'qos_override\.pose.*typo\.yaml'):
+        harness(ControllerNode, {'clock_mode': 'realtime'}, params_file=str(path))
+
+
+def read_parameters(node, target, names, timeout=60.0):
+    """Read parameters of another node through its parameter service."""
+    client = node.create_client(GetParameters, f'{target}/get_parameters')
+    deadline = time.monotonic() + timeout
+    while not client.wait_for_service(timeout_sec=0.5):
+        assert time.monotonic() < deadline, f'no parameter service {target}'
+    future = client.call_async(GetParameters.Request(names=names))
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    executor.spin_until_future_complete(future, timeout_sec=timeout)
+    executor.shutdown()
+    assert future.done(), f'no answer from {target}'
+    return [parameter_value_to_python(value) for value in future.result().values]
+
+
+@pytest.mark.parametrize('namespace', ['', 'robot1'])
+def test_an_override_wins_over_the_node_section_of_the_scenario(tmp_path, ros_domain, namespace):
+    """As ofc-loop --set controller.gains.c1=3.0 does; paper_1.yaml sets gains.c1: 2.0."""
+    assert 'c1: 2.0' in PAPER_1.read_text()
+    command = node_command('controller', PAPER_1, {'clock_mode': 'realtime',
+                                                   'gains.c1': '3.0'}, namespace, tmp_path)
+    process = ManagedProcess('controller', command, env=ros_environment(ros_domain),
+                             log_dir=tmp_path, wall_limit=120)
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    probe = rclpy.create_node('probe', context=context)
+    try:
+        process.start()
+        target = f'/{namespace}/controller' if namespace else '/controller'
+        c1, mode = read_parameters(probe, target, ['gains.c1', 'clock_mode'])
+    finally:
+        process.stop(timeout=5.0)
+        probe.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert (c1, mode) == (3.0, 'realtime'), process.log_text()
+
+
+def test_the_overrides_file_is_a_parameter_file_for_the_node_alone(tmp_path):
+    command = node_command('observer', PAPER_1, {'init_mode': 'first_pose', 'max_gap': 1.5,
+                                                 'gains.k01': '[2, 2, 2]'}, 'r1', tmp_path)
+    path = command[command.index('--params-file', command.index('--params-file') + 1) + 1]
+    text = open(path).read()
+    assert text.startswith('/r1/observer:') and 'max_gap: 1.5' in text, text
+    assert command[:3] == [sys.executable, '-m', 'ofc_nodes.observer']
