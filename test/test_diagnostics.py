@@ -1,0 +1,142 @@
+"""NodeDiagnostics: silent inputs, clock-mode mismatches and clock offsets are ERRORs, named."""
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from ofc_nodes.controller import ControllerNode
+from ofc_nodes.observer import ObserverNode
+from ofc_nodes.plant_simulator import PlantSimulator
+from ofc_robot.resources import resolve_config
+import pytest
+from rcl_interfaces.msg import Log
+from rclpy.qos import QoSProfile
+from test_nodes import Harness, pose_message
+
+PAPER_1 = str(resolve_config('paper_1'))
+# A generous bound on spinning: the checks run once a second (steady clock).
+SPIN_LIMIT = 120.0
+
+
+@pytest.fixture
+def harness(ros_domain):
+    """Return a maker of in-process nodes under test (test_nodes.Harness), closed after."""
+    made = []
+
+    def make(node_class, overrides=None):
+        made.append(Harness(node_class, overrides, PAPER_1))
+        made[-1].listen(DiagnosticArray, '/diagnostics', QoSProfile(depth=100))
+        made[-1].listen(Log, '/rosout', QoSProfile(depth=1000))
+        return made[-1]
+
+    yield make
+    for item in made:
+        item.close()
+
+
+def statuses(h):
+    """Return the node's statuses published so far, oldest first."""
+    name = h.node.get_fully_qualified_name()
+    return [s for array in h.received['/diagnostics'] for s in array.status if s.name == name]
+
+
+def status_with(h, *parts):
+    """Spin until a status of the node contains every part; return it, or ``None``."""
+    def found():
+        return next((s for s in statuses(h) if all(p in s.message for p in parts)), None)
+    h.spin_until(lambda: found() is not None, SPIN_LIMIT)
+    return found()
+
+
+def logged(h, level, *parts):
+    """Return whether the node logged a line of this level containing every part."""
+    return any(m.level == level and m.name == h.node.get_name()
+               and all(p in m.msg for p in parts) for m in h.received['/rosout'])
+
+
+@pytest.mark.parametrize('node_class, overrides, input_name, topic, qos', [
+    (ControllerNode, {'clock_mode': 'realtime'}, 'pose', '/pose', 'reliable, volatile'),
+    (ControllerNode, {'clock_mode': 'realtime'}, 'state_estimate', '/state_estimate',
+     'reliable, volatile'),
+    (ControllerNode, {'clock_mode': 'realtime'}, 'reference_trajectory',
+     '/reference_trajectory', 'reliable, transient_local'),
+    (ObserverNode, {'clock_mode': 'realtime'}, 'wheel_torque', '/wheel_torque',
+     'reliable, volatile'),
+    (PlantSimulator, {'clock_mode': 'realtime'}, 'effort_commands',
+     '/effort_controller/commands', 'reliable, volatile'),
+])
+def test_a_node_without_input_says_so_as_an_error_naming_the_topic_and_qos(
+        harness, node_class, overrides, input_name, topic, qos):
+    h = harness(node_class, dict(overrides, input_timeout=0.5))
+    status = status_with(h, f'no {input_name} on {topic} ({qos})', 'since start')
+    assert status is not None, [s.message for s in statuses(h)]
+    assert status.level == DiagnosticStatus.ERROR
+    assert h.spin_until(lambda: logged(h, Log.ERROR, f'no {input_name} on {topic}'),
+                        SPIN_LIMIT)
+
+
+def test_an_input_that_stops_is_an_error_after_the_timeout(harness):
+    h = harness(ObserverNode, {'clock_mode': 'realtime', 'input_timeout': 0.5})
+    poses = h.publisher(PoseStamped, 'pose')
+    now = h.node.get_clock().now().nanoseconds
+    h.spin_until(lambda: poses.get_subscription_count() > 0, SPIN_LIMIT)
+    for i in range(3):
+        poses.publish(pose_message(now + i * 10_000_000, 0.0, 0.0, 0.0))
+    assert h.spin_until(lambda: h.node.diagnostics.counts['pose'] == 3, SPIN_LIMIT)
+    status = status_with(h, 'no pose on /pose', 'since the last one')
+    assert status is not None and status.level == DiagnosticStatus.ERROR
+
+
+def test_silence_is_not_reported_while_the_input_arrives(harness):
+    h = harness(PlantSimulator, {'clock_mode': 'realtime', 'input_timeout': 0.0})
+    assert h.spin_until(lambda: len(statuses(h)) >= 2, SPIN_LIMIT)
+    assert not any('no effort_commands' in s.message for s in statuses(h))
+
+
+def test_use_sim_time_without_a_clock_publisher_is_an_error(harness):
+    h = harness(ControllerNode, {'clock_mode': 'lockstep', 'use_sim_time': 'true'})
+    status = status_with(h, 'nothing publishes /clock')
+    assert status is not None, [s.message for s in statuses(h)]
+    assert status.level == DiagnosticStatus.ERROR
+    assert h.spin_until(lambda: logged(h, Log.ERROR, 'nothing publishes /clock'), SPIN_LIMIT)
+
+
+def test_lockstep_without_use_sim_time_is_an_error(harness):
+    h = harness(ObserverNode, {'clock_mode': 'lockstep'})
+    status = status_with(h, 'clock_mode is lockstep but use_sim_time is false')
+    assert status is not None and status.level == DiagnosticStatus.ERROR
+
+
+def test_the_lockstep_plant_which_publishes_the_clock_is_not_a_mismatch(harness):
+    h = harness(PlantSimulator, {'clock_mode': 'lockstep', 'input_timeout': 0.0})
+    assert h.spin_until(lambda: len(statuses(h)) >= 2, SPIN_LIMIT)
+    assert not any('clock' in s.message for s in statuses(h)), statuses(h)
+
+
+@pytest.mark.parametrize('lead, level, text', [
+    (-2.0, DiagnosticStatus.ERROR, 'behind'),  # an unsynchronised host, 2 s late
+    (0.3, DiagnosticStatus.WARN, 'ahead of'),  # more than half of max_future_stamp = 0.5
+    (-1797287416.0, DiagnosticStatus.ERROR, 'behind'),  # lockstep stamps in real time
+    (0.0, None, None),
+])
+def test_the_clock_offset_of_the_poses_is_reported(harness, lead, level, text):
+    h = harness(ControllerNode, {'clock_mode': 'realtime', 'input_timeout': 0.0})
+    poses = h.publisher(PoseStamped, 'pose')
+    h.spin_until(lambda: poses.get_subscription_count() > 0, SPIN_LIMIT)
+    lead_ns = int(lead * 1e9)
+    for _ in range(20):
+        poses.publish(pose_message(h.node.get_clock().now().nanoseconds + lead_ns, 0.0, 0.0,
+                                   0.0))
+        h.spin_until(lambda: False, 0.02)
+    key = 'clock - pose stamp, median [s]'
+
+    def offset():
+        values = [{v.key: v.value for v in s.values}.get(key) for s in statuses(h)]
+        return next((float(v) for v in reversed(values) if v is not None), None)
+    assert h.spin_until(lambda: offset() is not None, SPIN_LIMIT)
+    # The median offset is -lead plus the delivery delay of a pose within this process.
+    assert offset() == pytest.approx(-lead, abs=0.2)
+    if level is None:
+        assert not any('pose stamps are' in s.message for s in statuses(h))
+        return
+    status = status_with(h, 'pose stamps are', f'{text} this node')
+    assert status is not None, [s.message for s in statuses(h)]
+    assert status.level == level
