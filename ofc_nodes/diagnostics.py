@@ -30,7 +30,7 @@ DEFAULT_OFFSET_LIMIT = 0.5
 # Used where a node has no input_timeout parameter [s].
 DEFAULT_INPUT_TIMEOUT = 3.0
 # Discovery of the /clock publisher may take a moment after start [s].
-CLOCK_GRACE = 1.0
+CLOCK_GRACE = 1.5
 
 
 def qos_text(qos):

@@ -1,5 +1,6 @@
 """The rclpy internals that ofc wraps (ofc_nodes/rclpy_compat.py) still work as ofc uses them."""
 
+import pathlib
 import time
 
 from ofc_nodes.rclpy_compat import parameter_overrides, rcl_error_type, take_waiting
@@ -66,3 +67,12 @@ def test_take_waiting_takes_every_waiting_message_in_order_without_spinning(cont
         assert list(take_waiting(subscription)) == []
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize('internal', ['rclpy.impl', '_parameter_overrides', '._parameters',
+                                      'take_message', '_rclpy'])
+def test_only_the_compat_module_touches_rclpy_internals(internal):
+    package = pathlib.Path(__file__).resolve().parent.parent / 'ofc_nodes'
+    users = [path.name for path in sorted(package.glob('*.py'))
+             if path.name != 'rclpy_compat.py' and internal in path.read_text()]
+    assert users == [], f'{internal} outside ofc_nodes/rclpy_compat.py'
