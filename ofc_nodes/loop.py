@@ -79,7 +79,7 @@ def node_command(node, params_file, overrides, namespace, overrides_dir):
     params_file : pathlib.Path
         The scenario's parameter file.
     overrides : dict
-        Parameters that win over the file: values, or YAML text (from ``--set``).
+        Parameters that win over the file, by name.
     namespace : str
         Namespace, or ''.
     overrides_dir : pathlib.Path or str
@@ -95,13 +95,11 @@ def node_command(node, params_file, overrides, namespace, overrides_dir):
                str(params_file)]
     ns = namespace.strip('/')
     if overrides:
-        values = {name: yaml.safe_load(value) if isinstance(value, str) else value
-                  for name, value in overrides.items()}
         stem = f'{ns.replace("/", "_")}_{node}' if ns else node
         path = pathlib.Path(overrides_dir) / f'{stem}.overrides.yaml'
         path.parent.mkdir(parents=True, exist_ok=True)
         fully_qualified = f'/{ns}/{node}' if ns else f'/{node}'
-        path.write_text(yaml.safe_dump({fully_qualified: {'ros__parameters': values}}))
+        path.write_text(yaml.safe_dump({fully_qualified: {'ros__parameters': dict(overrides)}}))
         command += ['--params-file', str(path)]
     if ns:
         command += ['-r', f'__ns:=/{ns}', '-r', f'/clock:=/{ns}/clock']
@@ -172,14 +170,18 @@ def parse_timed(text, option):
 
 
 def parse_settings(settings):
-    """Parse the --set options into ``{node: {parameter: value}}``."""
+    """Parse the --set options into ``{node: {parameter: value}}``; a value is YAML."""
     result = {}
     for setting in settings:
-        name, _, value = setting.partition('=')
+        name, _, text = setting.partition('=')
         node, _, parameter = name.partition('.')
-        if not value or node not in NODES + ('fault_injector',) or not parameter:
+        if not text or node not in NODES + ('fault_injector',) or not parameter:
             raise ValueError(f'--set takes NODE.PARAM=VALUE with NODE one of {list(NODES)}, '
                              f'got {setting!r}')
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as error:
+            raise ValueError(f'--set {setting!r}: the value is not YAML: {error}') from None
         result.setdefault(node, {})[parameter] = value
     return result
 

@@ -4,7 +4,7 @@ import sys
 import time
 
 from ofc_nodes.controller import controller_specs, ControllerNode
-from ofc_nodes.loop import node_command
+from ofc_nodes.loop import node_command, parse_settings
 from ofc_nodes.observer import observer_specs, ObserverNode
 from ofc_nodes.parameters import ConfigurationError
 from ofc_nodes.plant_simulator import plant_specs
@@ -17,6 +17,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from test_nodes import Harness
+import yaml
 
 PAPER_1 = resolve_config('paper_1')
 ALL_SPECS = controller_specs() + observer_specs() + plant_specs() + reference_specs()
@@ -136,8 +137,8 @@ def read_parameters(node, target, names, timeout=60.0):
 def test_an_override_wins_over_the_node_section_of_the_scenario(tmp_path, ros_domain, namespace):
     """As ofc-loop --set controller.gains.c1=3.0 does; paper_1.yaml sets gains.c1: 2.0."""
     assert 'c1: 2.0' in PAPER_1.read_text()
-    command = node_command('controller', PAPER_1, {'clock_mode': 'realtime',
-                                                   'gains.c1': '3.0'}, namespace, tmp_path)
+    settings = parse_settings(['controller.gains.c1=3.0', 'controller.clock_mode=realtime'])
+    command = node_command('controller', PAPER_1, settings['controller'], namespace, tmp_path)
     process = ManagedProcess('controller', command, env=ros_environment(ros_domain),
                              log_dir=tmp_path, wall_limit=120)
     context = rclpy.Context()
@@ -155,9 +156,15 @@ def test_an_override_wins_over_the_node_section_of_the_scenario(tmp_path, ros_do
 
 
 def test_the_overrides_file_is_a_parameter_file_for_the_node_alone(tmp_path):
-    command = node_command('observer', PAPER_1, {'init_mode': 'first_pose', 'max_gap': 1.5,
-                                                 'gains.k01': '[2, 2, 2]'}, 'r1', tmp_path)
+    values = dict(parse_settings(['observer.gains.k01=[2, 2, 2]'])['observer'],
+                  init_mode='first_pose', max_gap=1.5)
+    command = node_command('observer', PAPER_1, values, 'r1', tmp_path)
     path = command[command.index('--params-file', command.index('--params-file') + 1) + 1]
-    text = open(path).read()
-    assert text.startswith('/r1/observer:') and 'max_gap: 1.5' in text, text
+    assert yaml.safe_load(open(path)) == {'/r1/observer': {'ros__parameters': {
+        'init_mode': 'first_pose', 'max_gap': 1.5, 'gains.k01': [2, 2, 2]}}}
     assert command[:3] == [sys.executable, '-m', 'ofc_nodes.observer']
+
+
+def test_a_set_value_that_is_not_yaml_is_a_clear_error():
+    with pytest.raises(ValueError, match=r'controller\.gains\.c1=\[1,.*not YAML'):
+        parse_settings(['controller.gains.c1=[1,'])
