@@ -111,29 +111,30 @@ def test_the_lockstep_plant_which_publishes_the_clock_is_not_a_mismatch(harness)
     assert not any('clock' in s.message for s in statuses(h)), statuses(h)
 
 
-@pytest.mark.parametrize('lead, level, text', [
-    (-2.0, DiagnosticStatus.ERROR, 'behind'),  # an unsynchronised host, 2 s late
-    (0.3, DiagnosticStatus.WARN, 'ahead of'),  # more than half of max_future_stamp = 0.5
-    (-1797287416.0, DiagnosticStatus.ERROR, 'behind'),  # lockstep stamps in real time
-    (0.0, None, None),
-])
-def test_the_clock_offset_of_the_poses_is_reported(harness, lead, level, text):
+@pytest.mark.parametrize('stamp_of, level, text', [
+    (lambda now_ns: now_ns - 2_000_000_000, DiagnosticStatus.ERROR, 'behind'),  # a host 2 s late
+    (lambda now_ns: now_ns + 400_000_000, DiagnosticStatus.WARN, 'ahead of'),  # > 0.5 / 2 s
+    (lambda now_ns: 10_000_000, DiagnosticStatus.ERROR, 'behind'),  # lockstep stamps, real time
+    (lambda now_ns: now_ns, None, None),
+], ids=['late host', 'early host', 'lockstep stamps', 'synchronised'])
+def test_the_clock_offset_of_the_poses_is_reported(harness, stamp_of, level, text):
     h = harness(ControllerNode, {'clock_mode': 'realtime', 'input_timeout': 0.0})
     poses = h.publisher(PoseStamped, 'pose')
     h.spin_until(lambda: poses.get_subscription_count() > 0, SPIN_LIMIT)
-    lead_ns = int(lead * 1e9)
     for _ in range(20):
-        poses.publish(pose_message(h.node.get_clock().now().nanoseconds + lead_ns, 0.0, 0.0,
-                                   0.0))
+        now_ns = h.node.get_clock().now().nanoseconds
+        poses.publish(pose_message(stamp_of(now_ns), 0.0, 0.0, 0.0))
         h.spin_until(lambda: False, 0.02)
+    expected = (now_ns - stamp_of(now_ns)) / 1e9
     key = 'clock - pose stamp, median [s]'
 
     def offset():
         values = [{v.key: v.value for v in s.values}.get(key) for s in statuses(h)]
         return next((float(v) for v in reversed(values) if v is not None), None)
     assert h.spin_until(lambda: offset() is not None, SPIN_LIMIT)
-    # The median offset is -lead plus the delivery delay of a pose within this process.
-    assert offset() == pytest.approx(-lead, abs=0.2)
+    # The offset is now - stamp plus the delivery delay of a pose within this process; the
+    # levels' margins (0.1 s at least) are wider than that delay.
+    assert offset() == pytest.approx(expected, abs=0.1)
     if level is None:
         assert not any('pose stamps are' in s.message for s in statuses(h))
         return

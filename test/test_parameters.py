@@ -168,3 +168,31 @@ def test_the_overrides_file_is_a_parameter_file_for_the_node_alone(tmp_path):
 def test_a_set_value_that_is_not_yaml_is_a_clear_error():
     with pytest.raises(ValueError, match=r'controller\.gains\.c1=\[1,.*not YAML'):
         parse_settings(['controller.gains.c1=[1,'])
+
+
+def controller_value(args, name):
+    """Return a parameter's value in a controller started with these ROS arguments."""
+    context = rclpy.Context()
+    rclpy.init(args=args, context=context)
+    try:
+        node = ControllerNode(args=args, context=context)
+        try:
+            return node.get_parameter(name).value
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.parametrize('section', ['/**/controller', 'controller', '/controller'])
+def test_a_later_parameter_file_with_a_node_section_wins_as_the_docs_say(
+        ros_domain, tmp_path, section):
+    path = tmp_path / 'override.yaml'
+    path.write_text(f'{section}:\n  ros__parameters:\n    gains:\n      c1: 3.0\n')
+    args = ['--ros-args', '--params-file', str(PAPER_1), '--params-file', str(path)]
+    assert controller_value(args, 'gains.c1') == 3.0
+
+
+def test_minus_p_loses_to_the_node_section_of_a_file_as_the_docs_say(ros_domain):
+    args = ['--ros-args', '--params-file', str(PAPER_1), '-p', 'gains.c1:=3.0']
+    assert controller_value(args, 'gains.c1') == 2.0  # rcl's rule: why ofc-loop writes a file
