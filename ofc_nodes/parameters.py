@@ -316,8 +316,13 @@ def on_parameter_change(node, specs, build, apply):
         return coerced
 
     def callback(parameters):
+        mine = [parameter for parameter in parameters if parameter.name in by_name]
+        if not mine:
+            # Not a configuration change: rclpy's own (use_sim_time) or a parameter declared
+            # later, such as the qos_overrides.* of a subscription being created.
+            return SetParametersResult(successful=True)
         values = read_values(node, list(by_name))
-        for parameter in parameters:
+        for parameter in mine:
             values[parameter.name] = parameter.value
         try:
             config = build(values)

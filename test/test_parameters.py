@@ -196,3 +196,13 @@ def test_a_later_parameter_file_with_a_node_section_wins_as_the_docs_say(
 def test_minus_p_loses_to_the_node_section_of_a_file_as_the_docs_say(ros_domain):
     args = ['--ros-args', '--params-file', str(PAPER_1), '-p', 'gains.c1:=3.0']
     assert controller_value(args, 'gains.c1') == 2.0  # rcl's rule: why ofc-loop writes a file
+
+
+def test_declaring_other_parameters_later_does_not_rebuild_the_configuration(harness):
+    # rclpy declares qos_overrides.* when a subscription with QoS overriding options is made.
+    h = harness(ControllerNode, {'clock_mode': 'realtime'})
+    before = h.node.config
+    h.node.declare_parameter('qos_overrides./pose.subscription.depth', 5)
+    (result,) = h.node.set_parameters([Parameter('use_sim_time', value=False)])
+    assert result.successful
+    assert h.node.config is before
