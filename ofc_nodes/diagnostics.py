@@ -12,7 +12,9 @@ starts):
 - an offset between the node's clock and the stamps of its poses: the running median of
   ``clock - stamp`` is reported as a value, a WARN above half of ``max_future_stamp`` and an
   ERROR above it (two hosts without clock synchronisation, or lockstep stamps in a real-time
-  node).
+  node);
+- a WARN for each of rclpy's QoS overrides (``qos_overrides.<topic>...``) given to the node
+  that no publisher or subscription of the node declared: it changes nothing.
 """
 
 from collections import Counter, deque
@@ -21,6 +23,7 @@ import statistics
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from ofc_nodes.rclpy_compat import parameter_overrides
 from rclpy.clock import Clock, ClockType
 
 # The clock offset is the median of the last poses' offsets: one late pose does not move it.
@@ -133,6 +136,12 @@ class NodeDiagnostics:
                     f'({qos_text(subscription.qos_profile)}) for {silent:.1f} s {since}, '
                     f'{subscription.get_publisher_count()} publisher(s) matched'))
         problems.update(self._clock_problems(now))
+        unused = sorted(name for name in parameter_overrides(self.node)
+                        if name.startswith('qos_overrides.') and not self.node.has_parameter(name))
+        if unused:
+            problems['qos overrides'] = (DiagnosticStatus.WARN, (
+                f'QoS override(s) {unused} match no publisher or subscription of this node '
+                'that takes overrides: ignored'))
         return problems
 
     def _clock_problems(self, now):

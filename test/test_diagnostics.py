@@ -141,3 +141,12 @@ def test_the_clock_offset_of_the_poses_is_reported(harness, stamp_of, level, tex
     status = status_with(h, 'pose stamps are', f'{text} this node')
     assert status is not None, [s.message for s in statuses(h)]
     assert status.level == level
+
+
+def test_a_qos_override_that_nothing_takes_is_a_warning(harness):
+    name = 'qos_overrides./no_such_topic.subscription.reliability'
+    h = harness(ControllerNode, {'clock_mode': 'realtime', 'input_timeout': 0.0,
+                                 name: 'best_effort'})
+    status = status_with(h, f"QoS override(s) ['{name}']", 'ignored')
+    assert status is not None, [s.message for s in statuses(h)]
+    assert status.level == DiagnosticStatus.WARN
