@@ -206,3 +206,19 @@ def test_declaring_other_parameters_later_does_not_rebuild_the_configuration(har
     (result,) = h.node.set_parameters([Parameter('use_sim_time', value=False)])
     assert result.successful
     assert h.node.config is before
+
+
+def test_the_reference_started_with_an_integer_start_time_runs(tmp_path, ros_domain):
+    """The command of issue 9: it exited with code 2 and blamed the YAML file."""
+    process = ManagedProcess('reference', [
+        sys.executable, '-m', 'ofc_nodes.reference', '--ros-args', '--params-file',
+        str(PAPER_1), '-p', 'clock_mode:=realtime', '-p', 'start_time:=1797287416'],
+        env=ros_environment(ros_domain), log_dir=tmp_path, wall_limit=120)
+    process.start()
+    try:
+        found = process.wait_for_output('t = 0 at 1797287416.000 s', timeout=100,
+                                        stream='both')
+        assert found, process.log_text()
+        assert process.running, process.log_text()
+    finally:
+        process.stop(timeout=5.0)
