@@ -18,6 +18,7 @@ from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.spinning import spin_nodes
 from ofc_robot.resources import resolve_config
 import rclpy
+from rclpy.parameter import Parameter
 
 NODE_CLASSES = {'reference': ReferenceNode, 'controller': ControllerNode,
                 'observer': ObserverNode, 'plant_simulator': PlantSimulator}
@@ -67,14 +68,11 @@ def main(argv=None):
             for name, node_class in NODE_CLASSES.items():
                 if name not in args.nodes:
                     continue
-                values = overrides[name]
-                node_args = list(base)
-                for key, value in values.items():
-                    text = repr(value) if isinstance(value, float) else (
-                        str(value).lower() if isinstance(value, bool) else str(value))
-                    node_args += ['-p', f'{key}:={text}']
-                nodes.append(node_class(args=node_args, cli_args=node_args,
-                                        use_global_arguments=False))
+                # Constructor overrides win over every parameter file section; -p would
+                # lose to the node's own section (docs/interfaces.md).
+                values = [Parameter(key, value=value) for key, value in overrides[name].items()]
+                nodes.append(node_class(args=base, cli_args=base, use_global_arguments=False,
+                                        parameter_overrides=values))
     except ConfigurationError as error:
         print(f'ofc-compose: configuration error: {error}', file=sys.stderr)
         for node in nodes:

@@ -222,3 +222,25 @@ def test_the_reference_started_with_an_integer_start_time_runs(tmp_path, ros_dom
         assert process.running, process.log_text()
     finally:
         process.stop(timeout=5.0)
+
+
+def test_ofc_compose_overrides_win_over_the_node_section_of_the_scenario(tmp_path, ros_domain):
+    scenario = tmp_path / 'long_horizon.yaml'
+    document = yaml.safe_load(PAPER_1.read_text())
+    document['/**/reference']['ros__parameters']['horizon'] = 1.0
+    scenario.write_text(yaml.safe_dump(document))
+    process = ManagedProcess('compose', [
+        sys.executable, '-m', 'ofc_nodes.compose', '--scenario', str(scenario), '--clock',
+        'realtime', '--nodes', 'reference'], env=ros_environment(ros_domain), log_dir=tmp_path,
+        wall_limit=120)
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    probe = rclpy.create_node('probe', context=context)
+    try:
+        process.start()
+        (horizon,) = read_parameters(probe, '/robot0/reference', ['horizon'])
+    finally:
+        process.stop(timeout=5.0)
+        probe.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert horizon == 0.3, process.log_text()  # what ofc-compose asks for in real time
