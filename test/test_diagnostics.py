@@ -60,8 +60,12 @@ def logged(h, level, *parts):
      '/reference_trajectory', 'reliable, transient_local'),
     (ObserverNode, {'clock_mode': 'realtime'}, 'wheel_torque', '/wheel_torque',
      'reliable, volatile'),
-    (PlantSimulator, {'clock_mode': 'realtime'}, 'effort_commands',
+    (PlantSimulator, {'clock_mode': 'realtime', 'command_input': 'array'}, 'effort_commands',
      '/effort_controller/commands', 'reliable, volatile'),
+    (PlantSimulator, {'clock_mode': 'realtime'}, 'wheel_torque', '/wheel_torque',
+     'reliable, volatile'),
+    (PlantSimulator, {'clock_mode': 'lockstep'}, 'wheel_torque', '/wheel_torque',
+     'reliable, volatile'),
 ])
 def test_a_node_without_input_says_so_as_an_error_naming_the_topic_and_qos(
         harness, node_class, overrides, input_name, topic, qos):
@@ -85,7 +89,7 @@ def test_an_input_that_stops_is_an_error_after_the_timeout(harness):
     assert status is not None and status.level == DiagnosticStatus.ERROR
 
 
-def test_silence_is_not_reported_while_the_input_arrives(harness):
+def test_an_input_timeout_of_zero_reports_no_silence(harness):
     h = harness(PlantSimulator, {'clock_mode': 'realtime', 'input_timeout': 0.0})
     assert h.spin_until(lambda: len(statuses(h)) >= 2, SPIN_LIMIT)
     assert not any('no effort_commands' in s.message for s in statuses(h))
