@@ -294,6 +294,7 @@ class ControllerNode(Node):
         if message is None:
             return
         stamp = message.stamp_ns
+        self.diagnostics.stamped(stamp)
         if self.config.clock_mode == 'lockstep' and self.guard.is_newest(stamp):
             self._answer_again(stamp)
             return

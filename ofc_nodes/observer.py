@@ -202,6 +202,7 @@ class ObserverNode(Node):
         if message is None:
             return
         stamp = message.stamp_ns
+        self.diagnostics.stamped(stamp)
         if self.config.clock_mode == 'lockstep' and self.guard.is_newest(stamp):
             # A lockstep peer lost the estimate of the newest pose: answer again. In real time
             # the guard rejects a repeat: it must refresh nothing.

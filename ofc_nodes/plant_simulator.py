@@ -291,7 +291,10 @@ class PlantSimulator(Node):
         self.emergency_stop = False
         self.last_command = None
         self.newest_applied_ns = None  # stamp of the newest non-zero stamped torque applied
-        self.diagnostics = NodeDiagnostics(self, ('effort_commands', 'wheel_torque'))
+        # With command_input array the effort commands drive the plant, not wheel_torque.
+        watched = {'effort_commands': TORQUE_COMMAND_TOPIC} if config.clock_mode == 'realtime' \
+            and config.command_input == 'array' else None
+        self.diagnostics = NodeDiagnostics(self, ('effort_commands', 'wheel_torque'), 1.0, watched)
         create_subscription(self, Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
         self.pose_publisher = StreamPublisher(self, PoseStamped, POSE_TOPIC, self.qos)
         self.truth_publisher = StreamPublisher(self, Odometry, GROUND_TRUTH_TOPIC, self.qos)

@@ -14,14 +14,14 @@ qualified, e.g. ``/pose``; policies ``reliability``, ``history``, ``depth``, ``d
 import copy
 import time
 
+from ofc_nodes.rclpy_compat import rcl_error_type
 from rclpy.clock import Clock, ClockType
-from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile,
                        ReliabilityPolicy)
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
 # What rcl raises when a publish fails, for example when a KEEP_ALL writer is full.
-RCLError = rclpy_implementation.RCLError
+RCLError = rcl_error_type()
 
 # Reliable and volatile. In lockstep, KEEP_ALL: a writer holds every sample until each reader
 # has it, so a slow subscriber (such as the recorder of ofc-loop) slows the loop down instead
