@@ -35,7 +35,7 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
 from ofc_robot.batch import simulate_batch  # noqa: E402
-from ofc_robot.scenario import paper_scenario  # noqa: E402
+from ofc_robot.scenario import load_scenario  # noqa: E402
 from ofc_robot.simulation import simulate_sampled  # noqa: E402
 
 COMMAND = 'timeout 900 .venv/bin/python bench/batch_bench.py'
@@ -45,7 +45,7 @@ POSE_SPREAD = (1.0, 1.0, 0.5)
 
 def scenarios(count, seed, duration=None):
     """Return ``count`` variants of paper-1 that differ in their initial pose."""
-    base = paper_scenario(1)
+    base = load_scenario('paper-1')
     if duration is not None:
         base = base.with_changes(duration=duration)
     rng = np.random.default_rng(seed)
@@ -121,9 +121,10 @@ def main(argv=None):
     worst = max(float(np.max(np.abs(batch.columns[name][i] - single.columns[name])))
                 for i, single in enumerate(singles) for name in record)
     load_end = ', '.join(f'{v:.2f}' for v in os.getloadavg())
+    paper_1 = load_scenario('paper-1')
     out += [f'Command: `{COMMAND}`', '',
             f'paper-1, 60 s simulated, sampled at {args.rate:g} Hz ({steps} periods, rk4-foh, '
-            f'{paper_scenario(1).max_substep * 1e3:g} ms RK4 substeps), {args.runs} runs whose '
+            f'{paper_1.max_substep * 1e3:g} ms RK4 substeps), {args.runs} runs whose '
             f'initial poses are drawn from seed {args.seed}; the batch records '
             f'{", ".join(record) or "nothing"}. The loop time for {args.runs} runs is '
             f'**extrapolated** from the median of {args.loop_runs} `simulate_sampled` runs '
@@ -147,7 +148,7 @@ def main(argv=None):
     if args.scaling:
         counts = sorted({1, 10, 100, args.runs})
         rows = scaling(counts, args.seed, args.rate)
-        single_5s = per_run * 5.0 / paper_scenario(1).duration
+        single_5s = per_run * 5.0 / paper_1.duration
         out += ['', f'Scaling: paper-1 for 5 s at {args.rate:g} Hz, recording err_norm, best of '
                 '3; the loop column is the single-robot time per run above, scaled to 5 s.', '',
                 '| runs | batch wall [s] | batch per run [ms] | loop per run [ms] | '

@@ -29,7 +29,7 @@ import numpy as np
 from ofc_robot.controller import control_law
 from ofc_robot.model import plant_step
 from ofc_robot.observer import OBSERVER_METHODS, observer_step, velocity_estimate
-from ofc_robot.scenario import paper_scenario
+from ofc_robot.scenario import load_scenario
 from ofc_robot.simulation import simulate
 
 TORQUE_TOLERANCE = 1e-9
@@ -210,7 +210,7 @@ def per_call_us(function, repeat):
 
 def bench_inputs():
     """Return a representative state of paper-1 near t_s (every derivative non-zero)."""
-    scenario = paper_scenario(1)
+    scenario = load_scenario('paper-1')
     model = scenario.make_model()
     observer = scenario.make_observer()
     reference = scenario.make_reference()
@@ -287,7 +287,7 @@ def micro_benchmarks(repeat):
 
 def simulation_walls(runs):
     """Return rows ``(mode, median total wall s, median integration wall s)`` for paper-1."""
-    scenario = paper_scenario(1)
+    scenario = load_scenario('paper-1')
     rows = []
     for label, mode, rate in (('continuous (DOP853, rtol 1e-10)', 'continuous', None),
                               ('sampled 100 Hz', 'sampled', 100.0),

@@ -35,13 +35,13 @@ from ofc_robot.controller import control_law
 from ofc_robot.model import RobotParameters
 from ofc_robot.observer import observer_step, velocity_estimate
 from ofc_robot.report import CHECKPOINTS
-from ofc_robot.scenario import paper_scenario
+from ofc_robot.scenario import load_scenario
 from ofc_robot.simulation import (advance_plant, apply_initial_events, ns_to_s, period_ns,
                                   simulate, simulate_sampled)
 from ofc_robot.transform import wrap_angle
 from scipy.integrate import solve_ivp
 
-SCENARIOS = {'paper-1': 1, 'paper-2': 2}
+SCENARIOS = ('paper-1', 'paper-2')
 RATES = (100.0, 200.0, 1000.0)
 METHOD_RATES = (100.0, 200.0)
 METHODS = ('euler', 'rk4-zoh', 'rk4-foh')
@@ -124,7 +124,7 @@ def run_scenario(name):
         ``continuous`` and ``(method, rate)`` keys to :class:`SimulationResult`.
 
     """
-    scenario = paper_scenario(SCENARIOS[name])
+    scenario = load_scenario(name)
     runs = {}
     started = time.perf_counter()
     runs['continuous'] = simulate(scenario, 'continuous')
@@ -181,14 +181,14 @@ def method_state_table(runs, t=20.0, rate=100.0):
         v_error = run.value_at('v', t) - run.value_at('v_hat', t)
         lines.append(f'| {method} | {run.value_at("obs_err_norm", t):.3g} | {v_error:.3g} | '
                      f'{run.value_at("vbar", t):.3g} | {run.value_at("x_e", t):.3g} |')
-    profile = paper_scenario(1).make_profile()
+    profile = load_scenario('paper-1').make_profile()
     lines += ['', f'`v_d_dot dt / 2` at t = {t:g}: {profile.evaluate(t)[1] / rate / 2.0:.3g} m/s.']
     return '\n'.join(lines)
 
 
 def long_regulation(duration=630.0):
     """Return paper-1 run to ``duration`` (continuous): the slow regulation after t = 30."""
-    run = simulate(paper_scenario(1).with_changes(duration=duration), 'continuous')
+    run = simulate(load_scenario('paper-1').with_changes(duration=duration), 'continuous')
     times = [t for t in (30.1, 60.0, 90.0, 120.0, 180.0, 240.0, 330.0, 480.0, 630.0)
              if t <= duration]
     lines = ['| t [s] | ' + ' | '.join(f'{t:g}' for t in times) + ' |',
@@ -253,7 +253,7 @@ def hold_model(scenario, rate):
 
 def hold_tables(runs):
     """Return the tables that check the zero-order-hold explanation of the gap at t_s."""
-    scenario = paper_scenario(1)
+    scenario = load_scenario('paper-1')
     model = scenario.make_model()
     rate_v = scenario.robot.d11 * (model.n11 + model.n12)
     lines = [f'Velocity damping rate `d (n11 + n12)` = {rate_v:.4g} 1/s (linear), '
@@ -282,7 +282,7 @@ def damping_table():
              '|---:|---:|---:|']
     for damping in (10.0, 1.0):
         robot = RobotParameters(d11=damping, d22=damping)
-        scenario = paper_scenario(1).with_changes(robot=robot, duration=25.0)
+        scenario = load_scenario('paper-1').with_changes(robot=robot, duration=25.0)
         continuous = simulate(scenario, 'continuous')
         sampled = simulate_sampled(scenario, 100.0)
         largest, when = gap(continuous, sampled, window=(15.0, 25.0))
@@ -324,7 +324,7 @@ def half_period_damping_compensation(rate):
 
 def compensation_table(runs):
     """Return the gap of paper-1 with and without the half-period damping compensation."""
-    scenario = paper_scenario(1)
+    scenario = load_scenario('paper-1')
     lines = ['| rate [Hz] | observer | torque | max abs err_norm gap (at t) '
              '| gap in [15, 25) |', '|---:|---|---|---:|---:|']
     for rate in METHOD_RATES:
@@ -412,11 +412,12 @@ def yaw_table(rate=100.0):
                 ('wrapped yaw everywhere', wrapped, wrapped),
                 ('phi_e = wrap(phi - phi_d) in the controller', reals, wrapped_difference))
     start = 2.0 * math.pi - 0.5
-    cases = (('paper-2', paper_scenario(2)),
+    cases = (('paper-2', load_scenario('paper-2')),
              (f'paper-2, phi(0) = 2 pi - 0.5 = {start:.3f}',
-              paper_scenario(2).with_changes(initial_pose=(-2.0, 2.0, start))),
+              load_scenario('paper-2').with_changes(initial_pose=(-2.0, 2.0, start))),
              (f'paper-1 to t = 29, phi(0) = {start:.3f}',
-              paper_scenario(1).with_changes(initial_pose=(-2.0, 2.0, start), duration=29.0)))
+              load_scenario('paper-1').with_changes(initial_pose=(-2.0, 2.0, start),
+                                                    duration=29.0)))
     times = (10.0, 20.0, 30.0, 60.0, 100.0)
     lines = [f'Sampled loop at {rate:g} Hz, rk4-foh. Position error = sqrt(x_e^2 + y_e^2).',
              '', '| case | yaw handling | phi(0) -> phi(end) [rad] | phi_d(end) | '

@@ -16,9 +16,7 @@ The reference is taken at the pose's stamp: exactly when a point has that stamp,
 interpolated linearly between the two points around it.
 """
 
-import bisect
 from dataclasses import dataclass
-import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -30,26 +28,21 @@ from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_spe
                                   require_choice, robot_parameters, robot_specs, shared_specs,
                                   torque_limit_spec)
 from ofc_nodes.qos import latched_qos, PeerGate, STOP_QOS, stream_qos, StreamPublisher
+from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, TorqueShaper
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC,
                               TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
-from ofc_robot.controller import control_law, ControllerGains, ReferenceSample
+from ofc_robot.controller import control_law, ControllerGains, GAIN_RANGE
 from ofc_robot.model import require_positive, RobotModel
-from ofc_robot.transform import unwrap_angle
+from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
-
-GAIN_NAMES = ('c1', 'c2', 'c3', 'c4', 'delta_v', 'delta_w', 'lambda1', 'lambda2', 'lambda3')
-GAIN_UNITS = {'c1': 'm/s', 'c2': '1/s', 'c3': '1/s', 'c4': '1/s', 'delta_v': 's/m^2',
-              'delta_w': 's/m^2', 'lambda1': 's/m', 'lambda2': '1', 'lambda3': 'rad/s'}
-# How long a reference point is kept after the last pose that could use it.
-REFERENCE_MEMORY_NS = 2_000_000_000
 
 
 def controller_specs():
@@ -57,7 +50,8 @@ def controller_specs():
     defaults = ControllerGains()
     return shared_specs() + robot_specs() + [
         ParameterSpec(f'gains.{name}', float(getattr(defaults, name)), f'gain {name} of '
-                      '(26), (28), (30)', GAIN_UNITS[name], 0.0, 1e6) for name in GAIN_NAMES
+                      '(26), (28), (30), > 0', ControllerGains.UNITS[name], *GAIN_RANGE)
+        for name in ControllerGains.names()
     ] + [
         ParameterSpec('v_d_max', 1.0, 'largest |v_d| the gains are checked for: lambda1 '
                       'v_d_max + lambda2 < 1; a faster reference is rejected', 'm/s', 0.0,
@@ -97,7 +91,8 @@ class ControllerConfig:
 
 def build_config(values):
     """Build the controller configuration; raises ``ValueError`` naming the bad parameter."""
-    gains = ControllerGains(**{name: values[f'gains.{name}'] for name in GAIN_NAMES})
+    gains = ControllerGains(**{name: values[f'gains.{name}']
+                               for name in ControllerGains.names()})
     v_d_max = require_positive('v_d_max', values['v_d_max'])
     gains.check_k_bound(v_d_max)
     joints = list(values['joints'])
@@ -119,51 +114,6 @@ def build_config(values):
         max_future_stamp=values['max_future_stamp'])
 
 
-class ReferenceBuffer:
-    """Reference points by absolute stamp, with the yaw kept continuous."""
-
-    def __init__(self):
-        self.start_ns = None
-        self.stamps = []
-        self.points = {}
-
-    def add(self, start_ns, times_ns, samples):
-        """Add decoded points; a new reference start time replaces everything."""
-        if start_ns != self.start_ns:
-            self.start_ns, self.stamps, self.points = start_ns, [], {}
-        for time_ns, sample in zip(times_ns, samples):
-            stamp = start_ns + time_ns
-            if stamp not in self.points:
-                bisect.insort(self.stamps, stamp)
-            self.points[stamp] = (time_ns, sample)
-
-    def forget_before(self, stamp_ns):
-        """Drop the points that no later pose can need."""
-        cut = bisect.bisect_left(self.stamps, stamp_ns - REFERENCE_MEMORY_NS)
-        for stamp in self.stamps[:cut]:
-            del self.points[stamp]
-        del self.stamps[:cut]
-
-    def at(self, stamp_ns):
-        """
-        Return ``(t, sample)`` at an absolute stamp, or ``None`` outside the known points.
-
-        ``t`` is the reference time [s]; the sample's yaw is the wire's, wrapped.
-        """
-        if stamp_ns in self.points:
-            time_ns, sample = self.points[stamp_ns]
-            return time_ns / 1e9, sample
-        index = bisect.bisect_left(self.stamps, stamp_ns)
-        if index == 0 or index == len(self.stamps):
-            return None
-        low, high = self.stamps[index - 1], self.stamps[index]
-        weight = (stamp_ns - low) / (high - low)
-        (t_low, a), (_, b) = self.points[low], self.points[high]
-        values = [x + weight * (y - x) for x, y in zip(a, b)]
-        values[2] = a.phi_d + weight * math.remainder(b.phi_d - a.phi_d, 2.0 * math.pi)
-        return (t_low + weight * (high - low)) / 1e9, ReferenceSample(*values)
-
-
 class ControllerNode(Node):
     """The law (22)-(30) as a ROS node."""
 
@@ -177,7 +127,7 @@ class ControllerNode(Node):
         self.last_stamp = None
         self.last_messages = None
         self.phi = None
-        self.phi_d = None
+        self.reference_yaw = ReferenceYawTracker()
         self.warned_estimated = False
         self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
                                                  self.qos)
@@ -325,15 +275,9 @@ class ControllerNode(Node):
     def _compute(self, stamp, t, sample):
         x, y, yaw = self.poses[stamp]
         v_hat, w_hat = self.estimates[stamp]
-        if self.phi is None:
-            # The first pose starts the continuous yaw; the reference takes the branch nearest
-            # to it, so that |phi_e| <= pi at the start.
-            self.phi = yaw
-            self.phi_d = unwrap_angle(yaw, sample.phi_d)
-        else:
-            self.phi = unwrap_angle(self.phi, yaw)
-            self.phi_d = unwrap_angle(self.phi_d, sample.phi_d)
-        reference = sample._replace(phi_d=self.phi_d)
+        # The first pose starts the continuous yaw, and the reference's branch.
+        self.phi = yaw if self.phi is None else unwrap_angle(self.phi, yaw)
+        reference = sample._replace(phi_d=self.reference_yaw.follow(self.phi, sample.phi_d))
         try:
             output = control_law(t, (x, y, self.phi), v_hat, w_hat, reference,
                                  self.config.gains, self.config.model)

@@ -13,9 +13,9 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.controller import ReferenceBuffer
 from ofc_nodes.messages import yaw_of_quaternion
 from ofc_nodes.qos import LOCKSTEP_LATCHED_QOS, STOP_QOS, STREAM_QOS
+from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
                               OBSERVER_STATE_TOPIC, POSE_TOPIC, RAW_POSE_TOPIC, REFERENCE_TOPIC,
@@ -24,7 +24,7 @@ from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_joints
                             Estimate, header_stamp_ns, Joints, Pose)
 from ofc_robot.controller import control_law
 from ofc_robot.simulation import trajectory_columns, trajectory_row
-from ofc_robot.transform import unwrap_angle
+from ofc_robot.transform import nearest_branch_offset, ReferenceYawTracker, unwrap_angle
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -295,19 +295,19 @@ class Recorder(Node):
 
         """
         rows = []
-        phi = phi_measured = phi_d = None
+        phi = phi_measured = None
+        reference_yaw = ReferenceYawTracker()
         for stamp in self.complete_stamps():
             x, y, yaw, v, w = self.truth[stamp]
             mx, my, measured_yaw = self.poses[stamp]
             t, sample = self.reference.at(stamp)
             if phi is None:
                 phi, phi_measured = yaw, measured_yaw
-                phi_d = unwrap_angle(measured_yaw, sample.phi_d)
             else:
                 phi = unwrap_angle(phi, yaw)
                 phi_measured = unwrap_angle(phi_measured, measured_yaw)
-                phi_d = unwrap_angle(phi_d, sample.phi_d)
-            ref = sample._replace(phi_d=phi_d)
+            # As the controller does (ofc_nodes.controller).
+            ref = sample._replace(phi_d=reference_yaw.follow(phi_measured, sample.phi_d))
             v_hat, w_hat = self.estimates[stamp]
             x_hat = self.observer_states[stamp]
             try:
@@ -318,8 +318,7 @@ class Recorder(Node):
             tau = self.torques[stamp]
             output = output._replace(tau_1=tau[0], tau_2=tau[1])
             # The observer's yaw branch may differ from the truth's by whole turns.
-            x_hat = x_hat[:2] + (x_hat[2] + 2.0 * math.pi * round((phi - x_hat[2]) /
-                                                                  (2.0 * math.pi)),) + x_hat[3:]
+            x_hat = x_hat[:2] + (x_hat[2] + nearest_branch_offset(x_hat[2], phi),) + x_hat[3:]
             omega = model.body_to_wheel(v, w)
             rows.append(trajectory_row((stamp - start_ns) / 1e9, (x, y, phi) + omega, x_hat,
                                        ref, output, v_hat, w_hat, model))

@@ -23,16 +23,11 @@ from ofc_nodes.reference_message import to_payload
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import REFERENCE_TOPIC
 from ofc_robot.model import require_finite_vector, require_positive
-from ofc_robot.reference import make_profile, PROFILE_TYPES, VirtualRobot
+from ofc_robot.reference import make_profile, PROFILE_FIELDS, PROFILE_TYPES, VirtualRobot
 from ofc_robot.simulation import period_ns
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from trajectory_msgs.msg import MultiDOFJointTrajectory
-
-# The parameters that each profile type takes, besides its type.
-PROFILE_FIELDS = {'tanh_stop': ('speed', 't_s'), 'line': ('speed',),
-                  'circle': ('speed', 'radius'), 'spin': ('yaw_rate',), 'parking': (),
-                  'figure_eight': ('speed', 'period'), 'expression': ('v_d', 'w_d')}
 
 
 def reference_specs():

@@ -4,7 +4,7 @@ import argparse
 import sys
 
 from ofc_robot.report import write_outputs
-from ofc_robot.scenario import load_scenario
+from ofc_robot.scenario import load_parameters
 from ofc_robot.simulation import MODES, simulate
 
 
@@ -23,6 +23,13 @@ def build_parser():
                         'rk4-foh (scenario default)')
     parser.add_argument('--duration', type=float, default=None,
                         help='simulated time [s] (scenario default)')
+    parser.add_argument('--rtol', type=float, default=None,
+                        help='relative tolerance of the continuous mode (default 1e-10)')
+    parser.add_argument('--atol', type=float, default=None,
+                        help='absolute tolerance of the continuous mode (default 1e-10); the '
+                        'observer error cannot be read below about this value')
+    parser.add_argument('--output-step', type=float, default=None,
+                        help='spacing of the rows of the continuous mode [s] (default 0.01)')
     parser.add_argument('--out', required=True, help='output folder')
     return parser
 
@@ -31,16 +38,25 @@ def main(argv=None):
     """Run ``ofc-sim``; return the exit code."""
     args = build_parser().parse_args(argv)
     try:
-        scenario = load_scenario(args.scenario)
+        scenario, unused = load_parameters(args.scenario)
         if args.mode == 'continuous' and (args.rate or args.observer_method):
             raise ValueError('--rate and --observer-method apply to --mode sampled only')
-        result = simulate(scenario, args.mode, args.rate, args.observer_method, args.duration)
+        continuous_options = {name: value for name, value in (
+            ('rtol', args.rtol), ('atol', args.atol), ('output_step', args.output_step))
+            if value is not None}
+        if args.mode == 'sampled' and continuous_options:
+            raise ValueError('--rtol, --atol and --output-step apply to --mode continuous '
+                             'only')
+        result = simulate(scenario, args.mode, args.rate, args.observer_method, args.duration,
+                          **continuous_options)
     except (ValueError, FileNotFoundError) as error:
         print(f'ofc-sim: error: {error}', file=sys.stderr)
         return 2
-    summary = write_outputs(result, args.out)
+    summary = write_outputs(result, args.out, {'parameters_for_the_nodes_only': unused})
     print(f'{scenario.name}: {result.mode} run of {summary["duration"]:g} s in '
           f'{result.wall_time:.2f} s; final error norm {summary["final"]["err_norm"]:.3g}')
+    if unused:
+        print(f'  not simulated (parameters of the nodes only): {", ".join(unused)}')
     for path in summary['files']:
         print(f'  wrote {path}')
     return 0

@@ -20,9 +20,15 @@ forward-mode pass by hand (value and tangent of each subexpression).
 
 from dataclasses import dataclass, fields
 import math
+import sys
 from typing import NamedTuple
 
 from ofc_robot.model import require_finite, require_positive
+
+# Theorem 1 takes every gain > 0. ROS parameter ranges are closed, so the range the controller
+# node declares is the closed range of the positive finite doubles, which is exactly what
+# ControllerGains accepts (0 is below the smallest subnormal, 5e-324).
+GAIN_RANGE = (math.ulp(0.0), sys.float_info.max)
 
 
 @dataclass(frozen=True)
@@ -54,6 +60,14 @@ class ControllerGains:
     lambda1: float = 0.5
     lambda2: float = 0.1
     lambda3: float = 0.5
+
+    UNITS = {'c1': 'm/s', 'c2': '1/s', 'c3': '1/s', 'c4': '1/s', 'delta_v': 's/m^2',
+             'delta_w': 's/m^2', 'lambda1': 's/m', 'lambda2': '1', 'lambda3': 'rad/s'}
+
+    @classmethod
+    def names(cls):
+        """Return the names of the gains, in order."""
+        return tuple(item.name for item in fields(cls))
 
     def __post_init__(self):
         """Check that every gain is finite and strictly positive, as Theorem 1 requires."""

@@ -11,8 +11,10 @@ import logging
 import math
 import re
 
+import numpy
 from ofc_robot.controller import ReferenceSample
 from ofc_robot.model import require_finite, require_finite_vector, require_positive
+from ofc_robot.transform import reference_yaw_branch
 
 _LOG = logging.getLogger(__name__)
 
@@ -251,6 +253,8 @@ class ExpressionProfile(VelocityProfile):
     """
 
     def __init__(self, v_d, w_d, v_d_max=None, horizon=600.0):
+        # Imported here on purpose: sympy takes about a second to import, and only formula
+        # references need it (the nodes and ofc-sim import this module for every profile).
         import sympy
 
         t = sympy.Symbol('t', real=True)
@@ -264,8 +268,8 @@ class ExpressionProfile(VelocityProfile):
         self.formulas = {'v_d': str(v_d), 'w_d': str(w_d)}
         self.evaluate(0.0)
         if v_d_max is None:
-            count = int(require_positive('horizon', horizon) * 1000.0)
-            v_d_max = max(abs(self.evaluate(i * 1e-3)[0]) for i in range(count + 1))
+            v_d_max = _largest_on_grid(sympy.lambdify(t, expressions['v_d'], modules='numpy'),
+                                       require_positive('horizon', horizon))
         self.v_d_max = abs(require_finite('v_d_max', v_d_max))
 
     def evaluate(self, t):
@@ -280,6 +284,17 @@ class ExpressionProfile(VelocityProfile):
                 raise ValueError(f'reference {name} is not finite at t={t!r} '
                                  f'(formulas {self.formulas})')
         return values
+
+
+def _largest_on_grid(function, horizon):
+    """Return the largest ``|function(t)|`` on a 1 ms grid over ``[0, horizon]``, vectorized."""
+    grid = numpy.arange(int(horizon * 1000.0) + 1) * 1e-3
+    with numpy.errstate(all='ignore'):
+        values = numpy.broadcast_to(numpy.asarray(function(grid), dtype=float), grid.shape)
+    if not numpy.all(numpy.isfinite(values)):
+        bad = grid[~numpy.isfinite(values)][0]
+        raise ValueError(f'reference v_d is not finite at t={bad!r}')
+    return float(numpy.abs(values).max())
 
 
 def _parse_expression(name, text, symbol, sympy):
@@ -305,6 +320,12 @@ def _parse_expression(name, text, symbol, sympy):
 
 PROFILE_TYPES = ('tanh_stop', 'line', 'circle', 'spin', 'parking', 'figure_eight',
                  'expression')
+# The parameters that each profile type takes, besides its type (the reference node declares
+# them as profile.NAME), and those that only a scenario file may add.
+PROFILE_FIELDS = {'tanh_stop': ('speed', 't_s'), 'line': ('speed',),
+                  'circle': ('speed', 'radius'), 'spin': ('yaw_rate',), 'parking': (),
+                  'figure_eight': ('speed', 'period'), 'expression': ('v_d', 'w_d')}
+FILE_ONLY_PROFILE_FIELDS = {'expression': ('v_d_max',)}
 
 
 def make_profile(spec):
@@ -330,9 +351,8 @@ def make_profile(spec):
                          f'got {spec!r}')
     kind = spec['type']
     options = {k: v for k, v in spec.items() if k != 'type'}
-    allowed = {'tanh_stop': {'speed', 't_s'}, 'line': {'speed'}, 'circle': {'speed', 'radius'},
-               'spin': {'yaw_rate'}, 'parking': set(), 'figure_eight': {'speed', 'period'},
-               'expression': {'v_d', 'w_d', 'v_d_max'}}
+    allowed = {name: set(fields) | set(FILE_ONLY_PROFILE_FIELDS.get(name, ()))
+               for name, fields in PROFILE_FIELDS.items()}
     if kind not in allowed:
         raise ValueError(f'profile.type must be one of {PROFILE_TYPES}, got {kind!r}')
     unknown = sorted(set(options) - allowed[kind])
@@ -384,10 +404,14 @@ class VirtualRobot:
         self.profile = profile
         self.initial_pose = require_finite_vector('initial_pose', initial_pose, 3)
         self.step = require_positive('step', step)
-        # Poses at every _CHECKPOINT_EVERY grid points, and the last grid point reached; the
-        # grid is always walked in the same order, so a pose depends on its time only.
+        # Every grid pose is the same chain p[i + 1] = RK4(p[i]), walked from p[0] = the initial
+        # pose, so a pose depends on its index only, whatever the order of the queries. Kept:
+        # p at every _CHECKPOINT_EVERY points, and the latest walked points (1 to 2 checkpoint
+        # spans). An ODE solver asks again and again for times a little before its newest
+        # (each step's stages, every rejected step): those are in the window, not re-walked.
         self._checkpoints = [self.initial_pose]
-        self._cursor = (0, self.initial_pose)
+        self._window_start = 0
+        self._window = [self.initial_pose]
 
     def _rk4(self, t, pose, h):
         """Advance (2) by one RK4 step of size ``h`` from ``pose`` at ``t``."""
@@ -405,20 +429,28 @@ class VirtualRobot:
                      for i in range(3))
 
     def _grid_pose(self, index):
-        """Pose at grid point ``index``, walking from the nearest known point before it."""
-        cursor_index, cursor_pose = self._cursor
-        checkpoint = min(index // self._CHECKPOINT_EVERY, len(self._checkpoints) - 1)
-        if cursor_index <= index and cursor_index >= checkpoint * self._CHECKPOINT_EVERY:
-            position, pose = cursor_index, cursor_pose
-        else:
-            position, pose = checkpoint * self._CHECKPOINT_EVERY, self._checkpoints[checkpoint]
+        """Pose at grid point ``index``: from the window, or walked from the nearest before."""
+        every = self._CHECKPOINT_EVERY
+        offset = index - self._window_start
+        if 0 <= offset < len(self._window):
+            return self._window[offset]
+        if offset < 0:
+            # Further back than the window: restart it at the checkpoint before the index.
+            checkpoint = index // every
+            self._window_start = checkpoint * every
+            self._window = [self._checkpoints[checkpoint]]
+        window = self._window
+        position = self._window_start + len(window) - 1
+        pose = window[-1]
         while position < index:
             pose = self._rk4(position * self.step, pose, self.step)
             position += 1
-            if position % self._CHECKPOINT_EVERY == 0 and \
-                    position // self._CHECKPOINT_EVERY == len(self._checkpoints):
+            window.append(pose)
+            if position % every == 0 and position // every == len(self._checkpoints):
                 self._checkpoints.append(pose)
-        self._cursor = (position, pose)
+            if len(window) > 2 * every:
+                del window[:every]
+                self._window_start += every
         return pose
 
     def pose(self, t):
@@ -471,9 +503,8 @@ class NearestBranch:
     """
     The virtual robot with its yaw moved by whole turns to the branch nearest the robot's.
 
-    The law lives on R: started with ``phi(0) - phi_d(0) = 2 pi - 0.5`` it would unwind a whole
-    turn. Like the controller node, which sees both yaws wrapped, the simulators take the
-    reference on the branch nearest the robot's initial yaw, so that ``|phi_e(0)| <= pi``.
+    The offset is :func:`ofc_robot.transform.reference_yaw_branch`, the rule that the nodes
+    follow too, so that ``|phi_e(0)| <= pi``.
 
     Parameters
     ----------
@@ -486,8 +517,7 @@ class NearestBranch:
 
     def __init__(self, robot, yaw):
         self.robot = robot
-        turns = round((yaw - robot.pose(0.0)[2]) / (2.0 * math.pi))
-        self.offset = 2.0 * math.pi * turns
+        self.offset = reference_yaw_branch(yaw, robot.pose(0.0)[2])
 
     def sample(self, t):
         """Return :meth:`VirtualRobot.sample` on the chosen branch."""

@@ -53,6 +53,9 @@ def summarize(result, extra=None):
         'all_finite': finite,
         'err_norm_at': {f'{t:g}': result.value_at('err_norm', t) for t in times},
         'obs_err_norm_at': {f'{t:g}': result.value_at('obs_err_norm', t) for t in times},
+        # The trapezoidal rule over the logged rows: one number for the whole transient.
+        'err_norm_integral': float(np.trapezoid(columns['err_norm'], columns['t'])),
+        'solver': result.solver,
         'final': {name: float(columns[name][-1]) for name in
                   ('x', 'y', 'phi', 'x_e', 'y_e', 'phi_e', 'err_norm', 'obs_err_norm')},
         'max_abs_torque': float(max(np.abs(columns['tau_1']).max(),

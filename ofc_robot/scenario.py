@@ -14,7 +14,8 @@ from ofc_robot.controller import ControllerGains
 from ofc_robot.model import (checked_keys, require_finite, require_finite_vector,
                              require_positive, RobotModel, RobotParameters)
 from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
-from ofc_robot.reference import make_profile, VirtualRobot
+from ofc_robot.reference import make_profile, PROFILE_FIELDS, VirtualRobot
+from ofc_robot.resources import resolve_config
 import yaml
 
 POSE_FIELDS = ('x', 'y', 'phi')
@@ -184,35 +185,16 @@ class Scenario:
         return data
 
 
-def paper_scenario(number):
-    """
-    Return a simulation of Section V, with exactly the paper's values.
-
-    Parameters
-    ----------
-    number : int
-        1 (tracking then parking, impact at ``t_m = 30``) or 2 (turning on the spot).
-
-    Returns
-    -------
-    Scenario
-        The scenario.
-
-    """
-    common = {'initial_pose': (-2.0, 2.0, -0.5), 'initial_wheel_speeds': (0.0, 0.0),
-              'initial_estimate': (0.0, 0.0, 0.0, 0.0, 0.0), 'reference_pose': (0.0, 0.0, 0.0)}
-    if number == 1:
-        return Scenario(name='paper-1', profile={'type': 'tanh_stop', 'speed': 0.5, 't_s': 20.0},
-                        duration=60.0, events=(PoseEvent(30.0, 'y', 1.5, 'set'),), **common)
-    if number == 2:
-        return Scenario(name='paper-2', profile={'type': 'spin', 'yaw_rate': 0.2},
-                        duration=100.0, **common)
-    raise ValueError(f'the paper has simulations 1 and 2, not {number!r}')
-
-
-BUILT_IN = {'paper-1': lambda: paper_scenario(1), 'paper-2': lambda: paper_scenario(2)}
-
 _NODE_SECTIONS = ('/**', 'plant_simulator', 'observer', 'controller', 'reference')
+# What the simulation reads, by section: every other parameter belongs to the nodes only (the
+# nodes declare and check them all), and ofc-sim lists it as not used.
+USED_PARAMETERS = {
+    '/**': ('robot', 'scenario', 'rate_hz'),
+    'plant_simulator': ('initial_pose', 'initial_wheel_speeds', 'max_substep', 'events'),
+    'observer': ('gains', 'initial_estimate', 'method'),
+    'controller': ('gains',),
+    'reference': ('profile', 'initial_pose'),
+}
 
 
 def scenario_from_parameters(document, source='<mapping>'):
@@ -230,6 +212,27 @@ def scenario_from_parameters(document, source='<mapping>'):
     -------
     Scenario
         The scenario.
+
+    """
+    return parse_parameters(document, source)[0]
+
+
+def parse_parameters(document, source='<mapping>'):
+    """
+    Build a scenario from a ROS 2 parameter document, and list what it does not read.
+
+    Parameters
+    ----------
+    document : dict
+        The parsed YAML.
+    source : str
+        Where it came from, for error messages.
+
+    Returns
+    -------
+    tuple
+        ``(scenario, unused)``: the :class:`Scenario`, and the sorted dotted names of the
+        parameters that only the nodes read (``plant_simulator.torque_limit``, ...).
 
     """
     if not isinstance(document, dict):
@@ -252,47 +255,102 @@ def scenario_from_parameters(document, source='<mapping>'):
             raise ValueError(f'{source}: {name}.ros__parameters must be a mapping')
         sections[name] = parameters
     try:
-        return _scenario_from_sections(sections)
+        return _scenario_from_sections(sections), _unused(sections)
     except (ValueError, TypeError) as error:
         raise ValueError(f'{source}: {error}') from None
 
 
-def _take(section, section_name, allowed):
-    """Return ``section`` after checking that its keys are among ``allowed``."""
-    unknown = sorted(set(section) - set(allowed))
-    if unknown:
-        raise ValueError(f'unknown parameter(s) {[f"{section_name}.{u}" for u in unknown]}; '
-                         f'allowed: {sorted(allowed)}')
-    return section
+def scenario_from_node_values(values_by_node, source='the nodes'):
+    """
+    Build the scenario that running nodes configure, from their parameters read back.
+
+    Parameters
+    ----------
+    values_by_node : dict
+        ``{node name: {dotted parameter name: value}}`` for some of ``plant_simulator``,
+        ``observer``, ``controller`` and ``reference``, as the nodes report them.
+    source : str
+        Where they came from, for error messages.
+
+    Returns
+    -------
+    Scenario
+        The scenario.
+
+    Raises
+    ------
+    ValueError
+        If two nodes hold different values of a shared parameter (``robot.*``, ``rate_hz``,
+        ``scenario.*``), or if the values do not make a valid scenario.
+
+    """
+    shared = {}
+    document = {}
+    for node, values in values_by_node.items():
+        own = {}
+        values = {name: value for name, value in values.items() if value is not None}
+        if node == 'reference' and 'profile.type' in values:
+            # The node declares the fields of every profile type; the profile takes its own.
+            wanted = ('type',) + PROFILE_FIELDS.get(values['profile.type'], ())
+            values = {name: value for name, value in values.items()
+                      if not name.startswith('profile.') or name[len('profile.'):] in wanted}
+        for name, value in values.items():
+            if name.split('.')[0] in USED_PARAMETERS['/**']:
+                if name in shared and shared[name][1] != value:
+                    raise ValueError(f'{source}: {name} is {shared[name][1]!r} in '
+                                     f'{shared[name][0]} but {value!r} in {node}')
+                shared.setdefault(name, (node, value))
+            else:
+                own[name] = value
+        document[node] = {'ros__parameters': _nested(own)}
+    document['/**'] = {'ros__parameters': _nested({k: v for k, (_, v) in shared.items()})}
+    return scenario_from_parameters(document, source)
 
 
-# Parameters that the nodes take but that do not change the simulated closed loop: ofc-sim
-# accepts and ignores them (nested names by their first part, as in the YAML files).
-SHARED_NODE_ONLY = {'odom_frame', 'base_frame', 'use_sim_time', 'clock_mode', 'executor',
-                    'discovery'}
-JOINT_NAMES = {'joints', 'right_wheel_joint', 'left_wheel_joint'}
-GUARD_NAMES = {'max_pose_jump', 'jump_confirmations', 'max_future_stamp'}
-PLANT_NODE_ONLY = JOINT_NAMES | {'pose_noise_std', 'noise_seed', 'expected_subscribers',
-                                 'lockstep', 'torque_limit', 'command_timeout'}
-OBSERVER_NODE_ONLY = {'right_wheel_joint', 'left_wheel_joint', 'expected_subscribers',
-                      'max_gap'} | GUARD_NAMES
-CONTROLLER_NODE_ONLY = JOINT_NAMES | GUARD_NAMES | {
-    'v_d_max', 'expected_subscribers', 'torque_limit', 'pose_timeout', 'resume_ramp'}
-REFERENCE_NODE_ONLY = {'horizon', 'publish_period', 'preview_step', 'start_time'}
+def _nested(dotted):
+    """Turn ``{'robot.r': 0.15}`` into ``{'robot': {'r': 0.15}}``."""
+    nested = {}
+    for name, value in dotted.items():
+        *parents, leaf = name.split('.')
+        target = nested
+        for parent in parents:
+            target = target.setdefault(parent, {})
+        target[leaf] = value
+    return nested
+
+
+def _unused(sections):
+    """Return the dotted names of the parameters that the simulation does not read."""
+    unused = []
+    for name, section in sections.items():
+        prefix = '' if name == '/**' else f'{name}.'
+        unused += [prefix + key for key in _dotted(section) if key.split('.')[0] not in
+                   USED_PARAMETERS[name]]
+    return sorted(unused)
+
+
+def _dotted(mapping, prefix=''):
+    """Return the dotted names of the leaves of a nested mapping."""
+    names = []
+    for key, value in mapping.items():
+        if isinstance(value, dict) and value:
+            names += _dotted(value, f'{prefix}{key}.')
+        else:
+            names.append(f'{prefix}{key}')
+    return names
 
 
 def _scenario_from_sections(sections):
     """Map the parameter sections onto a :class:`Scenario`."""
-    shared = _take(sections['/**'], '/**', {'robot', 'scenario', 'rate_hz'} | SHARED_NODE_ONLY)
-    plant = _take(sections['plant_simulator'], 'plant_simulator',
-                  {'initial_pose', 'initial_wheel_speeds', 'max_substep', 'events'}
-                  | PLANT_NODE_ONLY)
-    observer = _take(sections['observer'], 'observer',
-                     {'gains', 'initial_estimate', 'method', 'init_mode'} | OBSERVER_NODE_ONLY)
-    controller = _take(sections['controller'], 'controller', {'gains'} | CONTROLLER_NODE_ONLY)
-    reference = _take(sections['reference'], 'reference',
-                      {'profile', 'initial_pose'} | REFERENCE_NODE_ONLY)
-    meta = _take(shared.get('scenario') or {}, 'scenario', {'name', 'duration'})
+    shared, plant, observer = sections['/**'], sections['plant_simulator'], sections['observer']
+    controller, reference = sections['controller'], sections['reference']
+    meta = shared.get('scenario') or {}
+    if not isinstance(meta, dict):
+        raise ValueError('scenario must be a mapping of name and duration')
+    unknown = sorted(set(meta) - {'name', 'duration'})
+    if unknown:
+        raise ValueError(f'unknown parameter(s) {[f"scenario.{u}" for u in unknown]}; '
+                         "allowed: ['duration', 'name']")
     values = {
         'robot': RobotParameters.from_mapping(shared.get('robot')),
         'observer_gains': ObserverGains(**checked_keys(ObserverGains, observer.get('gains'),
@@ -323,7 +381,10 @@ def _events(spec):
     if not isinstance(spec, dict):
         raise ValueError('plant_simulator.events must be a mapping of equal-length lists '
                          'time, field, value and mode')
-    _take(spec, 'plant_simulator.events', {'time', 'field', 'value', 'mode'})
+    unknown = sorted(set(spec) - {'time', 'field', 'value', 'mode'})
+    if unknown:
+        raise ValueError(f'unknown parameter(s) {[f"plant_simulator.events.{u}" for u in unknown]}'
+                         "; allowed: ['field', 'mode', 'time', 'value']")
     times = list(spec.get('time') or [])
     columns = {key: list(spec.get(key) or []) for key in ('field', 'value')}
     modes = list(spec.get('mode') or ['set'] * len(times))
@@ -336,7 +397,7 @@ def _events(spec):
 
 def load_scenario(name_or_path):
     """
-    Load a built-in scenario by name or a scenario YAML file (a name in config/ or a path).
+    Load a scenario YAML file: a name in config/ (``paper-1`` is ``paper_1.yaml``) or a path.
 
     Parameters
     ----------
@@ -349,13 +410,14 @@ def load_scenario(name_or_path):
         The scenario.
 
     """
-    if str(name_or_path) in BUILT_IN:
-        return BUILT_IN[str(name_or_path)]()
-    from ofc_robot.resources import resolve_config
+    return load_parameters(name_or_path)[0]
 
+
+def load_parameters(name_or_path):
+    """Return :func:`parse_parameters` of a scenario file, as :func:`load_scenario` finds it."""
     path = resolve_config(name_or_path)
     try:
         document = yaml.safe_load(path.read_text())
     except yaml.YAMLError as error:
         raise ValueError(f'{path}: malformed YAML: {error}') from None
-    return scenario_from_parameters(document, str(path))
+    return parse_parameters(document, str(path))

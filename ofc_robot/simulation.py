@@ -3,8 +3,9 @@ Offline closed-loop simulation: plant (1), observer (12) and controller (22)-(30
 
 Two modes:
 
-- ``continuous``: plant, observer and controller as one ODE, solved by DOP853 with
-  ``rtol = 1e-10``; the observer sees the pose continuously and the torque is continuous.
+- ``continuous``: plant, observer and controller as one ODE, solved by DOP853 (tolerances
+  ``rtol = atol = 1e-10`` by default); the observer sees the pose continuously and the torque
+  is continuous.
 - ``sampled``: what a ROS loop does. At each sample ``t_k`` the pose is measured, the observer
   is advanced from ``t_(k-1)`` with the torque held over that period, the controller computes
   ``tau_k``, and the plant integrates (RK4 substeps) under ``tau_k`` held until ``t_(k+1)``.
@@ -19,7 +20,7 @@ import time
 
 import numpy as np
 from ofc_robot.controller import control_law
-from ofc_robot.model import plant_derivative, plant_step
+from ofc_robot.model import plant_derivative, plant_step, require_positive
 from ofc_robot.observer import observer_derivative, observer_step, velocity_estimate
 from ofc_robot.reference import NearestBranch
 from ofc_robot.transform import q_entries
@@ -126,6 +127,8 @@ class SimulationResult:
         One array per name of ``TRAJECTORY_COLUMNS``.
     wall_time : float
         Wall-clock time of the simulation [s].
+    solver : dict or None
+        Settings of the continuous mode's solver (``rtol``, ``atol``, ``output_step``).
 
     """
 
@@ -134,6 +137,7 @@ class SimulationResult:
     rate_hz: object
     columns: dict
     wall_time: float
+    solver: dict = None
 
     def value_at(self, name, t):
         """
@@ -343,7 +347,7 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
     output_step : float
         Spacing of the logged rows [s].
     rtol, atol : float
-        Solver tolerances.
+        Solver tolerances, > 0. The observer error cannot be read below about ``atol``.
 
     Returns
     -------
@@ -352,6 +356,9 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
 
     """
     duration = scenario.duration if duration is None else duration
+    output_step = require_positive('output_step', output_step)
+    rtol = require_positive('rtol', rtol)
+    atol = require_positive('atol', atol)
     model = scenario.make_model()
     observer = scenario.make_observer()
     gains = scenario.controller_gains
@@ -393,10 +400,13 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
         output = control_law(float(t), eta, v_hat, w_hat, ref, gains, model)
         rows.append(trajectory_row(float(t), tuple(state[0:5]), x_hat, ref, output, v_hat,
                                    w_hat, model))
-    return SimulationResult(scenario, 'continuous', None, trajectory_columns(rows), wall)
+    return SimulationResult(scenario, 'continuous', None, trajectory_columns(rows), wall,
+                            {'method': 'DOP853', 'rtol': rtol, 'atol': atol,
+                             'output_step': output_step})
 
 
-def simulate(scenario, mode='continuous', rate_hz=None, observer_method=None, duration=None):
+def simulate(scenario, mode='continuous', rate_hz=None, observer_method=None, duration=None,
+             **continuous_options):
     """
     Simulate a scenario in either mode.
 
@@ -412,6 +422,9 @@ def simulate(scenario, mode='continuous', rate_hz=None, observer_method=None, du
         Observer discretization of the sampled mode.
     duration : float, optional
         Simulated time [s].
+    **continuous_options
+        ``output_step``, ``rtol`` and ``atol`` of :func:`simulate_continuous` (continuous
+        mode only).
 
     Returns
     -------
@@ -420,7 +433,9 @@ def simulate(scenario, mode='continuous', rate_hz=None, observer_method=None, du
 
     """
     if mode == 'continuous':
-        return simulate_continuous(scenario, duration=duration)
+        return simulate_continuous(scenario, duration=duration, **continuous_options)
     if mode == 'sampled':
+        if continuous_options:
+            raise ValueError(f'{sorted(continuous_options)} apply to the continuous mode only')
         return simulate_sampled(scenario, rate_hz, observer_method, duration)
     raise ValueError(f'mode must be one of {MODES}, got {mode!r}')

@@ -188,3 +188,84 @@ def unwrap_angle(previous, wrapped):
 
     """
     return previous + math.remainder(wrapped - previous, 2.0 * math.pi)
+
+
+def nearest_branch_offset(angle, toward):
+    """
+    Return the whole turns ``2 pi k`` that move ``angle`` to the branch nearest ``toward``.
+
+    Parameters
+    ----------
+    angle : float
+        Angle to move [rad].
+    toward : float
+        Angle whose branch is wanted [rad].
+
+    Returns
+    -------
+    float
+        ``2 pi k``, with ``|angle + 2 pi k - toward| <= pi`` [rad].
+
+    """
+    return 2.0 * math.pi * round((toward - angle) / (2.0 * math.pi))
+
+
+def reference_yaw_branch(robot_yaw, reference_yaw):
+    """
+    Return the whole turns to add to every reference yaw: the rule of the reference's branch.
+
+    The law lives on R: started with ``phi(0) - phi_d(0) = 2 pi - 0.5`` it would unwind a whole
+    turn. The reference is taken on the branch nearest the robot's yaw at the first sample, so
+    that ``|phi_e| <= pi`` there, and kept continuous from then on. Every simulator, the
+    controller node and the recorder follow this one rule (directly, or through
+    :class:`ReferenceYawTracker` for wrapped yaws).
+
+    Parameters
+    ----------
+    robot_yaw : float
+        The robot's yaw at the first sample [rad].
+    reference_yaw : float
+        The reference's yaw at the first sample [rad].
+
+    Returns
+    -------
+    float
+        The offset ``2 pi k`` [rad].
+
+    """
+    return nearest_branch_offset(reference_yaw, robot_yaw)
+
+
+class ReferenceYawTracker:
+    """
+    The reference's continuous yaw from wrapped samples (as on the wire), by the rule above.
+
+    The first sample is put on the branch of :func:`reference_yaw_branch`; each later one is
+    unwrapped from the previous (:func:`unwrap_angle`).
+    """
+
+    def __init__(self):
+        self.phi_d = None
+
+    def follow(self, robot_yaw, reference_yaw):
+        """
+        Return the continuous reference yaw for a new sample.
+
+        Parameters
+        ----------
+        robot_yaw : float
+            The robot's continuous yaw at this sample (used at the first one only) [rad].
+        reference_yaw : float
+            The reference's yaw, on any branch [rad].
+
+        Returns
+        -------
+        float
+            The continuous reference yaw [rad].
+
+        """
+        if self.phi_d is None:
+            self.phi_d = reference_yaw + reference_yaw_branch(robot_yaw, reference_yaw)
+        else:
+            self.phi_d = unwrap_angle(self.phi_d, reference_yaw)
+        return self.phi_d

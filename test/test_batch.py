@@ -18,7 +18,7 @@ from ofc_robot.batch import BatchRun, simulate_batch, VECTORIZE_REFERENCES_FROM
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import RobotModel, RobotParameters
 from ofc_robot.observer import ObserverGains
-from ofc_robot.scenario import paper_scenario, PoseEvent, Scenario
+from ofc_robot.scenario import load_scenario, PoseEvent, Scenario
 from ofc_robot.simulation import simulate_sampled, TRAJECTORY_COLUMNS
 import pytest
 
@@ -67,7 +67,7 @@ def assert_same_runs(batch, runs, rate_hz, duration, monkeypatch, observer_metho
 
 def varied_paper_1_runs():
     """Return runs of paper-1 that differ in everything a batch allows."""
-    base = paper_scenario(1)
+    base = load_scenario('paper-1')
     return [
         BatchRun(base),
         BatchRun(base.with_changes(initial_pose=(-1.0, 1.5, 0.4),
@@ -117,7 +117,7 @@ def test_other_observer_methods_match_too(monkeypatch, method):
 
 def test_tracking_parking_and_the_impact_match_in_a_short_paper_1(monkeypatch):
     # paper-1 compressed in time: slows down at 1.5 s, impact on y at 2.5 s, default 100 Hz.
-    base = paper_scenario(1).with_changes(
+    base = load_scenario('paper-1').with_changes(
         profile={'type': 'tanh_stop', 'speed': 0.5, 't_s': 1.5},
         events=(PoseEvent(2.5, 'y', 1.5, 'set'),), duration=4.0)
     runs = [BatchRun(base), BatchRun(base.with_changes(initial_pose=(-1.0, 2.5, 0.5)))]
@@ -145,7 +145,7 @@ def test_vectorized_references_match_virtual_robot_sample(monkeypatch):
 
 def test_the_reference_yaw_is_taken_on_the_branch_nearest_the_robot(monkeypatch):
     # As simulate_sampled (NearestBranch): whole turns between the initial yaws are dropped.
-    base = paper_scenario(1).with_changes(duration=1.0)
+    base = load_scenario('paper-1').with_changes(duration=1.0)
     runs = [BatchRun(base.with_changes(initial_pose=(-2.0, 2.0, yaw)))
             for yaw in (-0.5 + 2.0 * math.pi, 4.0, -0.5, -9.0)]
     shared = simulate_batch(runs)
@@ -181,7 +181,7 @@ def test_a_run_does_not_depend_on_the_others():
 
 def diverging_runs():
     """Return three runs of which the second overflows in its first plant step."""
-    base = paper_scenario(1).with_changes(duration=0.1)
+    base = load_scenario('paper-1').with_changes(duration=0.1)
     return [base, base.with_changes(initial_wheel_speeds=(1e160, -1e160)), base]
 
 
@@ -207,13 +207,13 @@ def test_a_non_finite_run_can_be_flagged_instead():
     ('rate_hz', {'rate_hz': 50.0}), ('duration', {'duration': 3.0}),
     ('observer_method', {'observer_method': 'euler'}), ('max_substep', {'max_substep': 2e-3})])
 def test_runs_must_share_the_time_grid(name, change):
-    base = paper_scenario(1)
+    base = load_scenario('paper-1')
     with pytest.raises(ValueError, match=f'{name} must be the same for every run.*run 1'):
         simulate_batch([base, base.with_changes(**change)])
 
 
 def test_an_override_lifts_the_shared_field_check():
-    base = paper_scenario(1)
+    base = load_scenario('paper-1')
     batch = simulate_batch([base, base.with_changes(rate_hz=50.0)], rate_hz=RATE_HZ,
                            duration=0.05, record=('x',))
     assert batch.columns['x'].shape == (2, 11)
@@ -227,7 +227,7 @@ def test_an_override_lifts_the_shared_field_check():
     ({'rate_hz': 0.0}, 'rate_hz')])
 def test_bad_arguments_are_named(kwargs, message):
     with pytest.raises(ValueError, match=message):
-        simulate_batch([paper_scenario(1)], **kwargs)
+        simulate_batch([load_scenario('paper-1')], **kwargs)
 
 
 def test_an_empty_batch_is_refused():
@@ -243,6 +243,6 @@ def test_an_empty_batch_is_refused():
     ({'pose_noise_std': 0.1}, 'noise_seed'),
     ({'pose_noise_std': 0.1, 'noise_seed': -3}, 'noise_seed')])
 def test_bad_runs_are_named(kwargs, message):
-    kwargs.setdefault('scenario', paper_scenario(1))
+    kwargs.setdefault('scenario', load_scenario('paper-1'))
     with pytest.raises(ValueError, match=message):
         BatchRun(**kwargs)

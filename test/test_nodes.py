@@ -21,7 +21,7 @@ from ofc_nodes.reference_message import from_message, to_message
 from ofc_robot.controller import control_law
 from ofc_robot.observer import observer_step, velocity_estimate
 from ofc_robot.resources import resolve_config
-from ofc_robot.scenario import paper_scenario, scenario_from_parameters
+from ofc_robot.scenario import load_scenario, scenario_from_parameters
 from ofc_robot.simulation import advance_plant
 import pytest
 import rclpy
@@ -32,7 +32,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 PAPER_1 = str(resolve_config('paper_1'))
-SCENARIO = paper_scenario(1)
+SCENARIO = load_scenario('paper-1')
 
 
 class Harness:

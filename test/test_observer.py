@@ -6,7 +6,7 @@ import numpy as np
 from ofc_robot.model import plant_derivative, RobotModel
 from ofc_robot.observer import (observer_derivative, observer_rhs, observer_step,
                                 ObserverGains, PassiveObserver, velocity_estimate)
-from ofc_robot.scenario import paper_scenario
+from ofc_robot.scenario import load_scenario
 from ofc_robot.simulation import simulate_continuous
 from ofc_robot.transform import d_eta, q_entries, q_inverse, q_matrix
 import pytest
@@ -65,7 +65,7 @@ def test_papers_decay_rate():
 
 @pytest.mark.parametrize('name', ['paper-1', 'paper-2'])
 def test_observer_error_obeys_the_exponential_bound_15(name):
-    scenario = paper_scenario(1 if name == 'paper-1' else 2).with_changes(duration=25.0)
+    scenario = load_scenario(name).with_changes(duration=25.0)
     result = simulate_continuous(scenario)
     t = result.columns['t']
     error = result.columns['obs_err_norm']

@@ -6,7 +6,7 @@ import math
 import numpy as np
 from ofc_robot import cli
 from ofc_robot.resources import config_dir
-from ofc_robot.scenario import load_scenario, paper_scenario, scenario_from_parameters
+from ofc_robot.scenario import load_scenario, scenario_from_parameters
 from ofc_robot.simulation import read_csv, simulate, simulate_sampled, TRAJECTORY_COLUMNS
 from ofc_robot.transform import unwrap_angle, wrap_angle
 import pytest
@@ -16,9 +16,27 @@ REQUIRED_COLUMNS = ('t,x,y,phi,x_d,y_d,phi_d,x_e,y_e,phi_e,err_norm,obs_err_norm
                     'w_hat,tau_1,tau_2').split(',')
 
 
-@pytest.mark.parametrize('name, number', [('paper_1', 1), ('paper_2', 2)])
-def test_config_files_hold_exactly_the_built_in_paper_scenarios(name, number):
-    assert load_scenario(name).to_dict() == paper_scenario(number).to_dict()
+PAPER_VALUES = {
+    'paper-1': {'profile': {'type': 'tanh_stop', 'speed': 0.5, 't_s': 20.0}, 'duration': 60.0,
+                'events': [{'time': 30.0, 'field': 'y', 'value': 1.5, 'mode': 'set'}]},
+    'paper-2': {'profile': {'type': 'spin', 'yaw_rate': 0.2}, 'duration': 100.0, 'events': []},
+}
+
+
+@pytest.mark.parametrize('name', ['paper-1', 'paper-2'])
+def test_config_files_hold_the_papers_section_v_values(name):
+    """The YAML files are the only definition: check them against Section V, by hand."""
+    data = load_scenario(name).to_dict()
+    assert data['name'] == name
+    for key, value in PAPER_VALUES[name].items():
+        assert data[key] == value, key
+    assert data['initial_pose'] == (-2.0, 2.0, -0.5)
+    assert data['initial_estimate'] == (0.0,) * 5 and data['reference_pose'] == (0.0,) * 3
+    assert data['controller_gains'] == {'c1': 2.0, 'c2': 2.0, 'c3': 2.0, 'c4': 2.0,
+                                        'delta_v': 0.1, 'delta_w': 0.1, 'lambda1': 0.5,
+                                        'lambda2': 0.1, 'lambda3': 0.5}
+    assert data['observer_gains'] == {'k01': (1.0,) * 3, 'p01': (1.0,) * 3, 'p02': (1.0,) * 2}
+    assert data['robot']['m_c'] == 30.0 and data['robot']['I_c'] == 15.625
 
 
 def test_every_config_file_loads():
@@ -29,7 +47,7 @@ def test_every_config_file_loads():
 
 
 def test_paper_1_continuous_follows_the_paper():
-    result = simulate(paper_scenario(1), 'continuous')
+    result = simulate(load_scenario('paper-1'), 'continuous')
     err = result.columns['err_norm']
     assert np.all(np.isfinite(err))
     assert result.value_at('err_norm', 0.0) == pytest.approx(math.sqrt(8.25))
@@ -41,7 +59,7 @@ def test_paper_1_continuous_follows_the_paper():
 
 
 def test_paper_2_turns_through_twenty_radians_and_converges():
-    result = simulate(paper_scenario(2), 'continuous')
+    result = simulate(load_scenario('paper-2'), 'continuous')
     assert result.columns['phi_d'][-1] == pytest.approx(20.0)
     assert result.columns['phi'][-1] > 19.0
     err = result.columns['err_norm']
@@ -51,7 +69,7 @@ def test_paper_2_turns_through_twenty_radians_and_converges():
 
 
 def test_sampled_mode_converges_to_continuous_as_the_rate_grows():
-    scenario = paper_scenario(1).with_changes(duration=25.0)
+    scenario = load_scenario('paper-1').with_changes(duration=25.0)
     continuous = simulate(scenario, 'continuous')
     gaps = []
     for rate in (100.0, 200.0, 1000.0):
@@ -65,7 +83,7 @@ def test_sampled_mode_converges_to_continuous_as_the_rate_grows():
 
 
 def test_sampled_rows_are_one_per_period_with_the_required_columns():
-    result = simulate(paper_scenario(1), 'sampled', 200.0, duration=1.0)
+    result = simulate(load_scenario('paper-1'), 'sampled', 200.0, duration=1.0)
     assert result.columns['t'].size == 201
     np.testing.assert_allclose(np.diff(result.columns['t']), 0.005, atol=1e-12)
     assert set(REQUIRED_COLUMNS) <= set(TRAJECTORY_COLUMNS)
@@ -90,7 +108,7 @@ class WrapThenUnwrap:
 
 def test_paper_2_with_a_wrapped_yaw_on_the_wire():
     """Unwrapping the wired yaw reproduces the library; feeding it wrapped breaks Q and phi_e."""
-    scenario = paper_scenario(2).with_changes(duration=60.0)
+    scenario = load_scenario('paper-2').with_changes(duration=60.0)
     truth = simulate_sampled(scenario, 100.0)
     unwrapped = simulate_sampled(scenario, 100.0, measure=WrapThenUnwrap(unwrap=True))
     assert truth.columns['phi'][-1] > 10.0
@@ -165,7 +183,7 @@ def test_ofc_sim_reports_bad_input(tmp_path, capsys):
 
 def test_reference_is_taken_on_the_branch_nearest_the_robot():
     """Starting a whole turn away, the robot does not unwind that turn."""
-    near = paper_scenario(1).with_changes(duration=10.0)
+    near = load_scenario('paper-1').with_changes(duration=10.0)
     far = near.with_changes(initial_pose=(-2.0, 2.0, 2 * math.pi - 0.5))
     a, b = simulate_sampled(near, 100.0), simulate_sampled(far, 100.0)
     assert np.abs(b.columns['phi_e']).max() < math.pi
