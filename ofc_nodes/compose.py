@@ -11,6 +11,7 @@ import argparse
 import sys
 
 from ofc_nodes.controller import ControllerNode
+from ofc_nodes.loop import node_overrides
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.parameters import ConfigurationError
 from ofc_nodes.plant_simulator import PlantSimulator
@@ -42,8 +43,6 @@ def build_parser():
 
 def node_arguments(params_file, namespace, clock, rate, duration):
     """Return the ``--ros-args`` of one node of one robot."""
-    from ofc_nodes.loop import node_overrides
-
     arguments = ['--ros-args', '--params-file', str(params_file), '-r', f'__ns:=/{namespace}',
                  '-r', f'/clock:=/{namespace}/clock']
     return arguments, node_overrides(clock, rate, duration or 0.0, recorded=False)

@@ -17,15 +17,15 @@ import numpy as np
 from ofc_nodes.processes import allocate_domain_id, ProcessGroup, ros_environment
 from ofc_robot.report import write_outputs
 from ofc_robot.resources import resolve_config
-from ofc_robot.scenario import load_scenario
-from ofc_robot.simulation import simulate_sampled, SimulationResult
+from ofc_robot.scenario import load_scenario, scenario_from_node_values
+from ofc_robot.simulation import simulate_sampled, SimulationResult, TRAJECTORY_COLUMNS
 
 # Started in this order and stopped in the reverse one: the plant stops first.
 NODES = ('reference', 'controller', 'observer', 'plant_simulator')
 # How long the recorder sleeps when it found no message waiting [s].
 RECORDER_IDLE = 0.005
-COMPARED_COLUMNS = ('x', 'y', 'phi', 'v', 'w', 'v_hat', 'w_hat', 'tau_1', 'tau_2',
-                    'err_norm', 'obs_err_norm', 'x_hat', 'y_hat', 'X_hat_1', 'X_hat_2')
+# Every logged column; the rows are matched by t.
+COMPARED_COLUMNS = tuple(name for name in TRAJECTORY_COLUMNS if name != 't')
 
 
 def build_parser():
@@ -184,6 +184,44 @@ def compare(ros_columns, library_columns):
             'by_column': differences}
 
 
+def ran_scenario(scenario, readback, say):
+    """
+    Return the scenario that the nodes ran, from their parameters read back, and its source.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario file's, with the loop's rate and duration: used only when a node did not
+        answer (and then the summary says so).
+    readback : ParameterReadback
+        The nodes' parameters.
+    say : callable
+        Prints a progress line.
+
+    Returns
+    -------
+    tuple
+        ``(scenario, source)``: ``source`` is ``'nodes'`` or the reason for the fallback.
+
+    """
+    if not readback.done:
+        missing = sorted(set(readback.clients) - set(readback.values))
+        reason = f'file: no parameters from {missing}'
+        print(f'ofc-loop: warning: {reason}; the comparison uses the scenario file',
+              file=sys.stderr)
+        return scenario, reason
+    try:
+        ran = scenario_from_node_values(readback.values)
+    except ValueError as error:
+        reason = f"file: the nodes' parameters make no scenario: {error}"
+        print(f'ofc-loop: warning: {reason}', file=sys.stderr)
+        return scenario, reason
+    if ran.to_dict() != scenario.to_dict():
+        say("ofc-loop: the nodes run with parameters other than the file's; the comparison "
+            'uses theirs')
+    return ran, 'nodes'
+
+
 def main(argv=None):
     """Run ``ofc-loop``; return the exit code."""
     args = build_parser().parse_args(argv)
@@ -235,8 +273,12 @@ def main(argv=None):
 
 def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeout):
     """Start the nodes, record until the end of the scenario, and write the outputs."""
+    # ROS is imported here, not at the top, on purpose: bad arguments are reported (exit 2)
+    # without importing rclpy, which re-executes Python once, and ofc-compose and the tests
+    # import this module's command-line helpers without ROS.
     import rclpy
 
+    from ofc_nodes.node_parameters import ParameterReadback
     from ofc_nodes.parameters import DEFAULT_JOINTS
     from ofc_nodes.qos import STOP_QOS
     from ofc_nodes.recorder import Recorder
@@ -247,6 +289,10 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     rate, duration = scenario.rate_hz, scenario.duration
     rclpy.init(args=[])
     recorder = Recorder(args.namespace, bag_path, tuple(DEFAULT_JOINTS))
+    parameter_node = rclpy.create_node('ofc_loop_parameters')
+    readback = ParameterReadback(parameter_node, {
+        node: '/' + '/'.join(part for part in (args.namespace.strip('/'), node) if part)
+        for node in NODES})
     overrides = node_overrides(args.clock, rate, duration, args.executor)
     for node, values in args.settings.items():
         overrides.setdefault(node, {}).update(values)
@@ -277,6 +323,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
             last_report = last_check = last_usage = started
             while time.monotonic() - started < timeout:
                 recorder.poll(RECORDER_IDLE)
+                if not readback.done:
+                    readback.poll()
                 first, last = recorder.first_torque_ns, recorder.last_torque_ns
                 if last is not None and last - (0 if args.clock == 'lockstep' else first) \
                         >= final_ns:
@@ -331,14 +379,21 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                 if lockstep_done and recorder.has_everything_at(recorder.last_torque_ns):
                     break
             recorder.poll(0.0)
+            readback_until = time.monotonic() + 10.0
+            while not readback.done and time.monotonic() < readback_until:
+                readback.poll()
+                time.sleep(RECORDER_IDLE)
         exits = {p.name: 'killed' if p.killed else p.returncode for p in group}
     finally:
         recorder.close()
+        readback.close()
     wall = time.monotonic() - started
     start_ns = 0 if args.clock == 'lockstep' else (min(recorder.poses) if recorder.poses else 0)
+    scenario, parameters_source = ran_scenario(scenario, readback, say)
     columns = recorder.columns(scenario.make_model(), scenario.controller_gains, start_ns)
     counts = dict(recorder.counts)
     recorder.destroy_node()
+    parameter_node.destroy_node()
     rclpy.try_shutdown()
     if columns is None:
         print(f'ofc-loop: error: no complete step was recorded ({status}); logs in {logs}',
@@ -354,6 +409,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
              'diagnostics': recorder.diagnostics,
              'restarts': [{k: v for k, v in item.items() if k != 'wall'} for item in restarted],
              'emergency_stops': args.stops, 'faults': args.faults,
+             'parameters_source': parameters_source,
              'resources': {'columns': ['wall_s', 'rss_kb', 'cpu_s'], **usage}}
     if args.clock == 'lockstep':
         library = simulate_sampled(scenario, rate)

@@ -7,6 +7,7 @@ import traceback
 from ofc_nodes.parameters import ConfigurationError, params_files
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 
 SPINS_PER_OK_CHECK = 20
 
@@ -63,8 +64,6 @@ def spin_nodes(nodes, kind):
     """
     try:
         if kind == 'events':
-            from rclpy.experimental import EventsExecutor
-
             # EventsExecutor.spin() never returns on shutdown; spin_once() does.
             executor = EventsExecutor()
         else:

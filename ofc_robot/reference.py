@@ -292,7 +292,7 @@ def _largest_on_grid(function, horizon):
     with numpy.errstate(all='ignore'):
         values = numpy.broadcast_to(numpy.asarray(function(grid), dtype=float), grid.shape)
     if not numpy.all(numpy.isfinite(values)):
-        bad = grid[~numpy.isfinite(values)][0]
+        bad = float(grid[~numpy.isfinite(values)][0])
         raise ValueError(f'reference v_d is not finite at t={bad!r}')
     return float(numpy.abs(values).max())
 

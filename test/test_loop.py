@@ -6,12 +6,15 @@ by pid within a bound (``ofc_nodes.processes``).
 """
 
 import json
+import pathlib
 import re
 import signal
 import sys
 import time
 
 from ofc_nodes.processes import allocate_domain_id, ManagedProcess, ros_environment
+from ofc_robot.resources import resolve_config
+from ofc_robot.simulation import TRAJECTORY_COLUMNS
 import pytest
 from rosbags.rosbag2 import Reader
 
@@ -102,3 +105,28 @@ def test_ctrl_c_stops_the_nodes_and_keeps_the_bag(tmp_path, request):
     with Reader(out / 'bag') as bag:
         counts = {c.topic: c.msgcount for c in bag.connections}
     assert counts['/pose'] > 0
+
+
+def test_loop_compares_with_the_parameters_the_nodes_ran_with(tmp_path, request):
+    """
+    An edited copy of paper_1.yaml, plus a gain set on the command line only.
+
+    The nodes run with both; the comparison with the library and the recomputed columns must
+    use them too (read back from the nodes), not the file as the library reads it.
+    """
+    text = (pathlib.Path(resolve_config('paper-1'))).read_text()
+    for old, new in (('      c1: 2.0', '      c1: 3.0'), ('      lambda2: 0.1\n', '')):
+        assert old in text
+        text = text.replace(old, new)
+    edited = tmp_path / 'edited.yaml'
+    edited.write_text(text)
+    summary, _ = run_loop(tmp_path, request, 'edited', '--scenario', str(edited), '--duration',
+                          '2', '--set', 'controller.gains.lambda2=0.25', '--quiet',
+                          wall_limit=300)
+    assert summary['parameters_source'] == 'nodes'
+    gains = summary['parameters']['controller_gains']
+    assert (gains['c1'], gains['lambda2']) == (3.0, 0.25)
+    comparison = summary['versus_library_sampled']
+    assert comparison['rows_compared'] == comparison['rows_library'] == 201
+    assert set(comparison['by_column']) == set(TRAJECTORY_COLUMNS) - {'t'}
+    assert comparison['max_abs_difference'] < 1e-9, comparison['by_column']

@@ -1,11 +1,15 @@
 """Tests of the robot model (1) and the coordinate change (6)-(10)."""
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 from ofc_robot.model import plant_rhs, plant_step, RobotModel, RobotParameters
-from ofc_robot.transform import (d_eta, q_derivative, q_inverse, q_matrix, unwrap_angle,
-                                 wrap_angle)
+from ofc_robot.transform import (d_eta, nearest_branch_offset, q_derivative, q_inverse,
+                                 q_matrix, reference_yaw_branch, ReferenceYawTracker,
+                                 unwrap_angle, wrap_angle)
 import pytest
 
 MODEL = RobotModel()
@@ -71,8 +75,19 @@ def test_q_inverse_derivative_and_d_eta(phi):
     n = np.array([[-MODEL.n12, MODEL.n11], [-MODEL.n11, MODEL.n12]])
     np.testing.assert_allclose(q_derivative(phi, MODEL), MODEL.c * q_matrix(phi, MODEL) @ n,
                                atol=1e-12)
-    expected = q_matrix(phi, MODEL) @ MODEL.M_inv @ MODEL.D @ q_inverse(phi, MODEL)
-    np.testing.assert_allclose(d_eta(phi, MODEL), expected)
+    # D_eta from the dynamics, not from its formula: with tau = 0, (7) leaves X_dot = -D_eta X.
+    # X_dot by central differences along the plant (1), for two wheel-speed vectors.
+    h = 1e-6
+    big_x, big_x_dot = [], []
+    for omega in ((1.0, 0.4), (-0.3, 0.8)):
+        state = np.array((0.1, -0.2, phi) + omega)
+        rate = plant_rhs(0.0, state, (0.0, 0.0), MODEL)
+        after, before = state + h * rate, state - h * rate
+        big_x.append(q_matrix(phi, MODEL) @ state[3:5])
+        big_x_dot.append((q_matrix(after[2], MODEL) @ after[3:5]
+                          - q_matrix(before[2], MODEL) @ before[3:5]) / (2 * h))
+    from_dynamics = -np.column_stack(big_x_dot) @ np.linalg.inv(np.column_stack(big_x))
+    np.testing.assert_allclose(d_eta(phi, MODEL), from_dynamics, rtol=1e-6, atol=1e-8)
     # The eigenvalues of D_eta are those of M^-1 D: positive.
     assert np.all(np.linalg.eigvals(d_eta(phi, MODEL)).real > 0.0)
 
@@ -132,3 +147,47 @@ def test_non_finite_state_is_rejected_by_name():
         plant_step(0.0, (0.0, 0.0, 0.0, 1.0, math.nan), (0.0, 0.0), 0.01, MODEL)
     with pytest.raises(ValueError, match='tau_1'):
         plant_step(0.0, (0.0, 0.0, 0.0, 1.0, 1.0), (math.inf, 0.0), 0.01, MODEL)
+
+
+@pytest.mark.parametrize('robot_yaw, reference_yaw, turns', [
+    (-0.5, 0.0, 0), (2 * math.pi - 0.5, 0.0, 1), (-7.0, 0.3, -1), (20.0, -1.0, 3),
+    (0.0, 4 * math.pi + 0.1, -2)])
+def test_reference_yaw_branch_is_the_nearest_whole_turn(robot_yaw, reference_yaw, turns):
+    offset = reference_yaw_branch(robot_yaw, reference_yaw)
+    assert offset == 2 * math.pi * turns
+    assert abs(reference_yaw + offset - robot_yaw) <= math.pi
+
+
+def test_reference_yaw_tracker_on_wrapped_samples_follows_the_same_rule():
+    """A wrapped reference (as on the wire) gets the branch NearestBranch gives the library."""
+    yaws = 0.2 * np.arange(200) - 3.0  # turns through 40 rad
+    for robot_yaw in (-0.5, 2 * math.pi - 0.5, -9.0):
+        tracker = ReferenceYawTracker()
+        followed = [tracker.follow(robot_yaw, wrap_angle(y)) for y in yaws]
+        np.testing.assert_allclose(followed, yaws + reference_yaw_branch(robot_yaw, yaws[0]),
+                                   atol=1e-12)
+
+
+def test_nearest_branch_offset():
+    assert nearest_branch_offset(0.1, 6.0) == 2 * math.pi
+    assert nearest_branch_offset(0.1, -3.0) == 0.0
+    assert nearest_branch_offset(13.0, 0.0) == -4 * math.pi
+
+
+def test_the_library_imports_no_rclpy():
+    """ofc_robot is the pure library: importing every module of it loads no ROS."""
+    code = ('import importlib, pkgutil, sys\n'
+            'import ofc_robot\n'
+            'for module in pkgutil.iter_modules(ofc_robot.__path__):\n'
+            '    importlib.import_module("ofc_robot." + module.name)\n'
+            'from ofc_robot.reference import make_profile\n'
+            'make_profile({"type": "expression", "v_d": "0.1", "w_d": "0"})\n'
+            'ros = sorted(m for m in sys.modules if m.split(".")[0] in '
+            '("rclpy", "rcl_interfaces", "rosidl_parser", "rpyutils"))\n'
+            'print(len([m for m in sys.modules if m.startswith("ofc_robot.")]), ros)\n')
+    environment = {k: v for k, v in os.environ.items() if k != 'PYTHONSTARTUP'}
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            env=environment, timeout=120, check=True)
+    count, ros = result.stdout.split(' ', 1)
+    assert int(count) >= 12, result.stdout
+    assert ros.strip() == '[]', result.stdout

@@ -7,7 +7,7 @@ import sys
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from ofc_nodes.controller import ControllerNode
+from ofc_nodes.controller import controller_specs, ControllerNode
 from ofc_nodes.discovery import wait_for_peers
 from ofc_nodes.messages import ns_to_stamp, quaternion_to_yaw, yaw_to_quaternion
 from ofc_nodes.observer import ObserverNode
@@ -18,7 +18,7 @@ from ofc_nodes.qos import LATCHED_QOS, STREAM_QOS
 from ofc_nodes.recorder import Recorder
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message
-from ofc_robot.controller import control_law
+from ofc_robot.controller import control_law, ControllerGains
 from ofc_robot.observer import observer_step, velocity_estimate
 from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario, scenario_from_parameters
@@ -237,6 +237,41 @@ def test_run_time_changes_are_validated_and_a_rejected_one_changes_nothing(harne
     results = h.node.set_parameters([Parameter('gains.c1', value=3.0)])
     assert results[0].successful
     assert h.node.config.gains.c1 == 3.0
+
+
+def test_the_declared_gain_range_is_what_controller_gains_accepts(ros_domain):
+    """The descriptor's closed range lets through exactly the gains that Theorem 1 allows."""
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    node = rclpy.create_node('range_probe', context=context)
+    try:
+        specs = {spec.name: spec for spec in controller_specs()}
+        for name in ControllerGains.names():
+            spec = specs[f'gains.{name}']
+            node.declare_parameter(spec.name, spec.default, spec.descriptor())
+            for value in (0.0, -0.0, -1e-300, math.ulp(0.0), 1e-12, 2.0, 1e300,
+                          sys.float_info.max):
+                try:
+                    ControllerGains(**{name: value})
+                    library = True
+                except ValueError:
+                    library = False
+                ros = node.set_parameters([Parameter(spec.name, value=value)])[0].successful
+                assert ros == library, (name, value)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_the_recorder_does_not_import_the_controller_node():
+    code = ('import sys\nimport ofc_nodes.recorder\n'
+            'print(sorted(m for m in sys.modules if m.startswith("ofc_nodes.")))\n')
+    result = ManagedProcess('import-recorder', [sys.executable, '-c', code],
+                            env=ros_environment(0), wall_limit=120.0).start()
+    assert result.wait(120.0) == 0, result.log_text()
+    modules = result.log_text()
+    assert 'ofc_nodes.reference_buffer' in modules and 'ofc_nodes.recorder' in modules
+    assert 'ofc_nodes.controller' not in modules
 
 
 def test_unknown_parameter_stops_the_node_and_names_the_file(harness, tmp_path):

@@ -48,6 +48,48 @@ def test_error_dynamics_are_14_and_v0_decreases_as_derived(seed):
     assert v0_rate == pytest.approx(expected, rel=1e-9)
 
 
+def lyapunov_rate_of_the_observer(observer, seed):
+    """Return ``dV0/dt`` by finite differences along plant and observer, and the state."""
+    rng = np.random.default_rng(seed)
+    plant = rng.normal(size=5) * [2, 2, 5, 4, 4]
+    estimate = plant + rng.normal(size=5) * [0.5, 0.5, 0.8, 0.0, 0.0]
+    estimate[3:5] = big_x(plant) + rng.normal(size=2)
+    tau = rng.normal(size=2) * 5
+    p01, p02 = np.diag(observer.gains.p01), np.diag(observer.gains.p02)
+
+    def v0(z):
+        eta_t, x_t = z[0:3] - z[5:8], big_x(z[0:5]) - z[8:10]
+        return eta_t @ p01 @ eta_t + x_t @ p02 @ x_t
+
+    z = np.concatenate([plant, estimate])
+    field = np.concatenate([plant_derivative(MODEL, plant[2], plant[3], plant[4], *tau),
+                            observer_derivative(observer, estimate, plant[0:3], tau)])
+    h = 1e-6
+    rate = (v0(z + h * field) - v0(z - h * field)) / (2 * h)
+    return rate, plant[0:3] - estimate[0:3], big_x(plant) - estimate[3:5], plant[2]
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_k01_and_p01_are_3x3_the_yaw_row_included(seed):
+    """
+    dV0/dt = -eta~' Q01 eta~ - X~' Q02 X~ with the 3x3 Q01 = K01 P01 + P01 K01 (13)-(14).
+
+    Section V prints K01 = P01 = diag(1, 1): an observer built on that (no yaw correction, no
+    yaw term in K02) leaves 2 p01_3 phi~ w~ uncancelled and lacks -2 k01_3 p01_3 phi~^2, so
+    the numerical rate of V0 below would not match. Distinct gains make every entry count.
+    """
+    gains = ObserverGains(k01=(1.0, 2.0, 3.0), p01=(1.5, 0.5, 2.5), p02=(0.7, 1.3))
+    observer = PassiveObserver(MODEL, gains)
+    rate, eta_t, x_t, phi = lyapunov_rate_of_the_observer(observer, seed)
+    q01 = 2.0 * np.diag(np.array(gains.k01) * np.array(gains.p01))
+    d = d_eta(phi, MODEL)
+    q02 = np.diag(gains.p02) @ d + d.T @ np.diag(gains.p02)
+    expected = -eta_t @ q01 @ eta_t - x_t @ q02 @ x_t
+    assert rate == pytest.approx(expected, rel=1e-6, abs=1e-6)
+    printed = -eta_t[0:2] @ q01[0:2, 0:2] @ eta_t[0:2] - x_t @ q02 @ x_t
+    assert abs(expected - printed) > 1e-3 * abs(expected)  # the yaw entry matters here
+
+
 def test_k02_solves_13():
     gains = ObserverGains(k01=(1, 2, 3), p01=(1, 2, 0.5), p02=(2, 3))
     observer = PassiveObserver(MODEL, gains)

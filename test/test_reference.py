@@ -109,3 +109,60 @@ def test_virtual_robot_rejects_bad_times_and_profiles():
         VirtualRobot(ConstantTwist(), (0.0, math.inf, 0.0))
     with pytest.raises(ValueError, match='VelocityProfile'):
         VirtualRobot(lambda t: 0.0)
+
+
+class CountingProfile(FigureEight):
+    """A figure-eight that counts its evaluations."""
+
+    calls = 0
+
+    def evaluate(self, t):
+        """Count, then evaluate."""
+        self.calls += 1
+        return super().evaluate(t)
+
+
+def solver_like_times(rng, duration, step=0.02):
+    """Return times in the order an adaptive solver asks: forward, with steps back."""
+    times, t = [], 0.0
+    while t < duration:
+        # Six stages across the step, then a rejected step now and then (a smaller retry).
+        times += [t + step * s for s in (0.0, 0.2, 0.3, 0.8, 0.9, 1.0)]
+        if rng.random() < 0.2:
+            times += [t + 0.5 * step * s for s in (0.2, 0.5, 1.0)]
+        t += step * rng.uniform(0.5, 1.5)
+    return times
+
+
+def test_solver_like_queries_walk_the_grid_once():
+    """Going back a little (each solver step does) reuses the grid poses already walked."""
+    profile = CountingProfile()
+    robot = VirtualRobot(profile, (0.0, 0.0, 0.0))
+    times = solver_like_times(np.random.default_rng(3), 20.0)
+    poses = [robot.pose(t) for t in times]
+    grid_points = 20.0 / robot.step
+    # 4 evaluations per grid step once, 4 for each query's remainder step: before, every step
+    # back re-walked up to a second of grid from the last checkpoint (25 times this).
+    assert profile.calls <= 4 * (grid_points + 2 * len(times)) + 8
+    # And the answers are the ones of a fresh robot asked in order.
+    fresh = VirtualRobot(FigureEight(), (0.0, 0.0, 0.0))
+    order = np.argsort(times, kind='stable')
+    assert [fresh.pose(times[i]) for i in order] == [poses[i] for i in order]
+
+
+def test_far_back_queries_restart_from_a_checkpoint_with_the_same_poses():
+    robot = VirtualRobot(FigureEight(), (0.0, 0.0, 0.0))
+    late = robot.pose(9.2345)
+    early = robot.pose(1.5)  # outside the window of recent grid poses
+    assert robot.pose(9.2345) == late
+    assert VirtualRobot(FigureEight(), (0.0, 0.0, 0.0)).pose(1.5) == early
+
+
+def test_expression_v_d_max_is_the_largest_on_the_grid():
+    profile = ExpressionProfile('0.2*(1 + tanh(t - 5)) + 0.1*sin(t)', '0', horizon=20.0)
+    grid = [i * 1e-3 for i in range(20001)]
+    assert profile.v_d_max == pytest.approx(max(abs(profile.evaluate(t)[0]) for t in grid),
+                                            rel=1e-12)
+    assert ExpressionProfile('0.3', '0.1').v_d_max == 0.3
+    with pytest.raises(ValueError, match='v_d is not finite at t=0.5'):
+        ExpressionProfile('1/(t - 0.5)', '0', horizon=1.0)

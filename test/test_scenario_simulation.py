@@ -4,9 +4,9 @@ import json
 import math
 
 import numpy as np
-from ofc_robot import cli
+from ofc_robot import cli, resources
 from ofc_robot.resources import config_dir
-from ofc_robot.scenario import load_scenario, scenario_from_parameters
+from ofc_robot.scenario import load_scenario, scenario_from_node_values, scenario_from_parameters
 from ofc_robot.simulation import read_csv, simulate, simulate_sampled, TRAJECTORY_COLUMNS
 from ofc_robot.transform import unwrap_angle, wrap_angle
 import pytest
@@ -191,3 +191,121 @@ def test_reference_is_taken_on_the_branch_nearest_the_robot():
     # Only the observer's start differs (Q is not 2 pi periodic), so the motions are close.
     np.testing.assert_allclose(b.columns['phi_e'], a.columns['phi_e'], atol=0.05)
     assert b.columns['err_norm'][-1] < 0.05
+
+
+def edited_config_dir(tmp_path, replacements):
+    """Return a copy of config/ whose paper_1.yaml has some lines replaced."""
+    folder = tmp_path / 'config'
+    folder.mkdir()
+    for path in config_dir().glob('*.yaml'):
+        (folder / path.name).write_text(path.read_text())
+    text = (folder / 'paper_1.yaml').read_text()
+    for old, new in replacements:
+        assert old in text
+        text = text.replace(old, new)
+    (folder / 'paper_1.yaml').write_text(text)
+    return folder
+
+
+def test_ofc_sim_paper_1_is_the_yaml_file(tmp_path, monkeypatch, capsys):
+    """Editing config/paper_1.yaml changes what ``ofc-sim --scenario paper-1`` runs."""
+    folder = edited_config_dir(tmp_path, [('      c1: 2.0', '      c1: 3.0'),
+                                          ('      t_s: 20.0', '      t_s: 12.0')])
+    monkeypatch.setattr(resources, 'config_dir', lambda: folder)
+    out = tmp_path / 'run'
+    assert cli.main(['--scenario', 'paper-1', '--mode', 'sampled', '--rate', '100',
+                     '--duration', '1', '--out', str(out)]) == 0
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['parameters']['controller_gains']['c1'] == 3.0
+    assert summary['parameters']['profile'] == {'type': 'tanh_stop', 'speed': 0.5, 't_s': 12.0}
+    edited = read_csv(out / 'trajectory.csv')
+    monkeypatch.undo()
+    original = simulate_sampled(load_scenario('paper-1'), 100.0, duration=1.0).columns
+    assert np.abs(edited['tau_1'] - original['tau_1']).max() > 1e-3
+
+
+def test_node_only_parameters_are_listed_not_simulated(tmp_path, capsys):
+    path = tmp_path / 'extra.yaml'
+    path.write_text((config_dir() / 'paper_1.yaml').read_text().replace(
+        '    max_substep: 0.001\n', '    max_substep: 0.001\n    torque_limit: 30.0\n'))
+    assert cli.main(['--scenario', str(path), '--mode', 'sampled', '--duration', '0.1',
+                     '--out', str(tmp_path / 'run')]) == 0
+    assert 'plant_simulator.torque_limit' in capsys.readouterr().out
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert summary['parameters_for_the_nodes_only'] == ['plant_simulator.torque_limit']
+
+
+def node_values(scenario_name):
+    """Return what the four nodes of a scenario report, as their parameter services do."""
+    document = yaml.safe_load((config_dir() / f'{scenario_name}.yaml').read_text())
+    shared = document['/**']['ros__parameters']
+    flat = {}
+
+    def flatten(prefix, mapping, into):
+        for key, value in mapping.items():
+            if isinstance(value, dict):
+                flatten(f'{prefix}{key}.', value, into)
+            else:
+                into[prefix + key] = value
+    flatten('', shared, flat)
+    nodes = {}
+    for node in ('plant_simulator', 'observer', 'controller', 'reference'):
+        own = dict(flat, use_sim_time=True)
+        flatten('', document.get(f'/**/{node}', {}).get('ros__parameters', {}), own)
+        nodes[node] = own
+    # The reference node declares every profile type's fields; unset arrays come back None.
+    nodes['reference'].update({'profile.radius': 2.0, 'profile.yaw_rate': 0.2,
+                               'profile.period': 40.0, 'profile.v_d': '0', 'profile.w_d': '0'})
+    nodes['plant_simulator'].setdefault('events.mode', None)
+    return nodes
+
+
+@pytest.mark.parametrize('name', ['paper_1', 'paper_2'])
+def test_scenario_from_node_values_is_the_files(name):
+    from_nodes = scenario_from_node_values(node_values(name))
+    assert from_nodes.to_dict() == load_scenario(name).to_dict()
+
+
+def test_scenario_from_node_values_rejects_disagreeing_robots():
+    values = node_values('paper_1')
+    values['observer']['robot.m_c'] = 31.0
+    with pytest.raises(ValueError, match='robot.m_c is 30.0 in plant_simulator but 31.0 in '
+                       'observer'):
+        scenario_from_node_values(values)
+
+
+def test_ofc_sim_solver_settings_and_error_integral(tmp_path):
+    """--rtol, --atol and --output-step reach the solver; summary.json integrates err_norm."""
+    runs = {}
+    for label, options in (('coarse', ['--output-step', '0.05', '--rtol', '1e-4',
+                                       '--atol', '1e-4']),
+                           ('fine', ['--output-step', '0.002', '--rtol', '1e-11',
+                                     '--atol', '1e-12'])):
+        out = tmp_path / label
+        assert cli.main(['--scenario', 'paper-1', '--duration', '4', '--out', str(out)]
+                        + options) == 0
+        runs[label] = (json.loads((out / 'summary.json').read_text()),
+                       read_csv(out / 'trajectory.csv'))
+    coarse, coarse_rows = runs['coarse']
+    fine, fine_rows = runs['fine']
+    assert coarse['solver'] == {'method': 'DOP853', 'rtol': 1e-4, 'atol': 1e-4,
+                                'output_step': 0.05}
+    assert coarse['rows'] == 81 and fine['rows'] == 2001
+    np.testing.assert_allclose(np.diff(fine_rows['t']), 0.002, atol=1e-12)
+    # The tolerance changes the solution: the loose one is visibly off at the common rows.
+    common = np.interp(coarse_rows['t'], fine_rows['t'], fine_rows['obs_err_norm'])
+    assert np.abs(coarse_rows['obs_err_norm'] - common).max() > 1e-8
+    # The integral: the trapezoidal rule on the 2 ms grid, and it agrees with the 50 ms one.
+    assert fine['err_norm_integral'] == pytest.approx(
+        float(np.sum(np.diff(fine_rows['t']) * (fine_rows['err_norm'][1:]
+                                                + fine_rows['err_norm'][:-1]) / 2.0)))
+    assert coarse['err_norm_integral'] == pytest.approx(fine['err_norm_integral'], rel=1e-2)
+    assert 2.0 < fine['err_norm_integral'] < 4.0 * math.sqrt(8.25)
+
+
+@pytest.mark.parametrize('options', [['--mode', 'sampled', '--rtol', '1e-6'],
+                                     ['--output-step', '0'], ['--atol', '-1']])
+def test_ofc_sim_rejects_bad_solver_settings(tmp_path, capsys, options):
+    assert cli.main(['--scenario', 'paper-1', '--duration', '1', '--out', str(tmp_path / 'o')]
+                    + options) == 2
+    assert 'ofc-sim: error:' in capsys.readouterr().err
