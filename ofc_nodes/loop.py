@@ -323,7 +323,9 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
             last_report = last_check = last_usage = started
             while time.monotonic() - started < timeout:
                 recorder.poll(RECORDER_IDLE)
-                if not readback.done:
+                # A node serves its parameters before it has declared them all: ask once the
+                # loop runs (a torque needs a pose, an estimate and a reference first).
+                if not readback.done and recorder.first_torque_ns is not None:
                     readback.poll()
                 first, last = recorder.first_torque_ns, recorder.last_torque_ns
                 if last is not None and last - (0 if args.clock == 'lockstep' else first) \

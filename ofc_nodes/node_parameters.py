@@ -7,8 +7,13 @@ overrides and the defaults together), not with its own reading of the scenario f
 asks each node for all of them (``rcl_interfaces/srv/ListParameters`` then ``GetParameters``,
 through rclpy's public :class:`~rclpy.parameter_client.AsyncParameterClient`) without blocking,
 so that the caller can go on taking messages meanwhile.
+
+A node's parameter services answer from the moment ``rclpy.node.Node.__init__`` returns, before
+the node has declared its own parameters: ask only once the node has shown that it is built
+(it published something).
 """
 
+from rcl_interfaces.msg import ParameterType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
@@ -25,6 +30,12 @@ class ParameterReadback:
     remote_nodes : dict
         ``{key: fully qualified node name}``, e.g. ``{'controller': '/robot1/controller'}``.
 
+    Attributes
+    ----------
+    values : dict
+        ``{key: {parameter name: value}}`` of the nodes that have answered; a parameter
+        declared without a value is ``None``.
+
     """
 
     def __init__(self, node, remote_nodes):
@@ -32,8 +43,7 @@ class ParameterReadback:
         self.executor.add_node(node)
         self.clients = {key: AsyncParameterClient(node, name)
                         for key, name in remote_nodes.items()}
-        self.names = {}
-        self.pending = {}
+        self.stages = {}
         self.values = {}
 
     @property
@@ -46,19 +56,31 @@ class ParameterReadback:
         for key, client in self.clients.items():
             if key in self.values:
                 continue
-            future = self.pending.get(key)
-            if future is None:
+            stage = self.stages.get(key)
+            if stage is None:
                 if client.services_are_ready():
-                    self.pending[key] = client.list_parameters()
-            elif future.done():
-                result = future.result()
-                if key not in self.names:
-                    self.names[key] = list(result.result.names)
-                    self.pending[key] = client.get_parameters(self.names[key])
-                else:
-                    self.values[key] = dict(zip(self.names[key], (
-                        parameter_value_to_python(value) for value in result.values)))
-                    del self.pending[key]
+                    self.stages[key] = ('list', None, client.list_parameters(), ())
+                continue
+            kind, names, future, unset = stage
+            if not future.done():
+                continue
+            answer = future.result()
+            if kind == 'list':
+                names = list(answer.result.names)
+                self.stages[key] = ('types', names, client.get_parameter_types(names), ())
+            elif kind == 'types':
+                # rclpy's service answers nothing at all when one of the names is declared
+                # without a value (an array declared by type only): those are not asked.
+                unset = [name for name, type_ in zip(names, answer.types)
+                         if type_ == ParameterType.PARAMETER_NOT_SET]
+                names = [name for name in names if name not in unset]
+                self.stages[key] = ('get', names, client.get_parameters(names), unset)
+            elif len(answer.values) != len(names):
+                del self.stages[key]  # the parameters changed in between: ask again
+            else:
+                self.values[key] = dict.fromkeys(unset)
+                self.values[key].update(zip(names, map(parameter_value_to_python,
+                                                       answer.values)))
         self.executor.spin_once(timeout_sec=0.0)
 
     def close(self):
