@@ -14,8 +14,8 @@ import sys
 import time
 
 from geometry_msgs.msg import PoseStamped
-from ofc_nodes.controller import ReferenceBuffer
 from ofc_nodes.qos import LATCHED_QOS, REALTIME_QOS
+from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.wire import decode_joints, decode_pose
 import rclpy

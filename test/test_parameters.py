@@ -70,7 +70,7 @@ def test_an_integer_out_of_range_is_rejected_at_run_time(harness, value):
 
 def test_an_integer_literal_for_a_double_is_taken_as_that_double(harness):
     h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_mode': 'start_time',
-                                 'start_time': 1797287416})
+                                'start_time': 1797287416})
     value = h.node.get_parameter('start_time').value
     assert isinstance(value, float) and value == 1797287416.0
     assert h.node.start_ns == 1797287416 * 1_000_000_000

@@ -15,7 +15,7 @@ from ofc_nodes.messages import ns_to_stamp
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.qos import REALTIME_QOS
 from ofc_nodes.reference_message import to_message
-from ofc_robot.scenario import paper_scenario
+from ofc_robot.scenario import load_scenario
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from test_nodes import harness, pose_message  # noqa: F401 (harness is a fixture)
 
 PERIOD_NS = 5_000_000  # 200 Hz
-SCENARIO = paper_scenario(1)
+SCENARIO = load_scenario('paper-1')
 
 
 def raw_pose(stamp_ns, x, y, yaw, frame='odom'):

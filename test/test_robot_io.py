@@ -13,14 +13,14 @@ from ofc_nodes.plant_simulator import LoopTiming, PlantSimulator
 from ofc_nodes.processes import DISCOVERY_RANGE_VARIABLE, ros_environment
 from ofc_nodes.torque_input import AppliedTorque, stale_command
 from ofc_robot.observer import observer_step, velocity_estimate
-from ofc_robot.scenario import paper_scenario
+from ofc_robot.scenario import load_scenario
 import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from test_loop import run_loop
 from test_nodes import harness, pose_message, torque_message, wire_yaw  # noqa: F401
 
-SCENARIO = paper_scenario(1)
+SCENARIO = load_scenario('paper-1')
 MS = 1_000_000
 TORQUE_LIMIT = 200.0  # the default of torque_limit
 
