@@ -17,6 +17,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         (os.path.join('share', package_name, 'config'),
             sorted(glob('config/*.yaml') + glob('config/*.xml'))),
+        (os.path.join('share', package_name, 'launch'), sorted(glob('launch/*.launch.xml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=False,
@@ -24,7 +25,7 @@ setup(
     maintainer_email='ofc@example.com',
     description='Output-feedback controller of Do, Jiang and Pan (2004) for a '
                 'differential-drive robot.',
-    license='Apache License 2.0',
+    license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [

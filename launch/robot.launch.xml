@@ -1,0 +1,44 @@
+<?xml version="1.0"?>
+<!--
+  The observer, controller and reference for a robot that ofc did not write (docs/robot.md).
+
+  The robot publishes its pose (geometry_msgs/PoseStamped in odom_frame) and takes the wheel
+  torques as a ros2_control effort controller does (std_msgs/Float64MultiArray on
+  effort_controller/commands, in the order of the `joints` parameter). Everything runs on the
+  wall clock: clock_mode realtime, no /clock.
+
+    ros2 launch ofc robot.launch.xml params_file:=/path/to/my_robot.yaml
+    ros2 launch ofc robot.launch.xml namespace:=robot1 pose_topic:=/mocap/robot1/pose
+-->
+<launch>
+  <arg name="params_file" default="$(find-pkg-share ofc)/config/paper_1.yaml"
+       description="ROS 2 parameter file: robot geometry and inertia, gains, reference"/>
+  <arg name="namespace" default="" description="namespace of the robot, e.g. robot1"/>
+  <arg name="pose_topic" default="pose" description="where the robot publishes its pose"/>
+  <arg name="effort_topic" default="effort_controller/commands"
+       description="where the robot's effort controller takes the wheel torques"/>
+
+  <node pkg="ofc" exec="reference" name="reference" namespace="$(var namespace)"
+        output="screen">
+    <param from="$(var params_file)"/>
+    <param name="clock_mode" value="realtime"/>
+    <param name="use_sim_time" value="false"/>
+  </node>
+
+  <node pkg="ofc" exec="observer" name="observer" namespace="$(var namespace)"
+        output="screen">
+    <param from="$(var params_file)"/>
+    <param name="clock_mode" value="realtime"/>
+    <param name="use_sim_time" value="false"/>
+    <remap from="pose" to="$(var pose_topic)"/>
+  </node>
+
+  <node pkg="ofc" exec="controller" name="controller" namespace="$(var namespace)"
+        output="screen">
+    <param from="$(var params_file)"/>
+    <param name="clock_mode" value="realtime"/>
+    <param name="use_sim_time" value="false"/>
+    <remap from="pose" to="$(var pose_topic)"/>
+    <remap from="effort_controller/commands" to="$(var effort_topic)"/>
+  </node>
+</launch>
