@@ -9,7 +9,8 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.discovery import wait_for_peers
-from ofc_nodes.messages import ns_to_stamp, quaternion_to_yaw, yaw_to_quaternion
+from ofc_nodes.messages import (ns_to_stamp, quaternion_to_yaw, stamp_to_ns,
+                                yaw_to_quaternion)
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.parameters import ConfigurationError, DEFAULT_JOINTS, robot_specs, shared_specs
 from ofc_nodes.plant_simulator import PlantSimulator
@@ -125,11 +126,14 @@ def test_observer_node_runs_the_library_observer(harness):
     tau = (3.0, -1.0)
     poses.publish(pose_message(0, *eta_0))
     assert h.spin_until(lambda: len(estimates) == 1)
-    # In lockstep the next pose waits for the torque computed from the previous one.
+    # In lockstep the next pose waits for the torque computed from the previous one: once the
+    # node has taken the pose, the torque goes out, and the next estimate must be the one
+    # made with it (one publisher's messages arrive in order, so an estimate made without
+    # the torque would come first).
     poses.publish(pose_message(10_000_000, *eta_1))
-    assert not h.spin_until(lambda: len(estimates) == 2, timeout=0.3)
+    assert h.spin_until(lambda: h.node.diagnostics.counts['pose'] == 2)
     torques.publish(torque_message(0, tau))
-    assert h.spin_until(lambda: len(estimates) == 2)
+    assert h.spin_until(lambda: len(estimates) >= 2)
     observer = SCENARIO.make_observer()
     eta_0w = eta_0[:2] + (wire_yaw(eta_0[2]),)
     eta_1w = eta_1[:2] + (wire_yaw(eta_1[2]),)
@@ -140,12 +144,17 @@ def test_observer_node_runs_the_library_observer(harness):
     assert message.twist.twist.linear.x == v_hat
     assert message.twist.twist.angular.z == w_hat
     assert (message.pose.pose.position.x, message.pose.pose.position.y) == expected[:2]
-    # A repeated pose gets the same estimate again; an older one gets nothing.
+    # A repeated pose gets the same estimate again; an older one gets nothing: after the
+    # older pose comes the next step, and its estimate must follow the repeat's directly.
     poses.publish(pose_message(10_000_000, *eta_1))
-    assert h.spin_until(lambda: len(estimates) == 3)
+    assert h.spin_until(lambda: len(estimates) >= 3)
     assert estimates[2].twist.twist.linear.x == v_hat
     poses.publish(pose_message(0, *eta_0))
-    assert not h.spin_until(lambda: len(estimates) == 4, timeout=0.3)
+    torques.publish(torque_message(10_000_000, tau))
+    poses.publish(pose_message(20_000_000, -1.98, 2.02, -0.48))
+    assert h.spin_until(lambda: estimates[-1].header.stamp.nanosec == 20_000_000)
+    assert [e.header.stamp.nanosec for e in estimates] == [0, 10_000_000, 10_000_000,
+                                                           20_000_000]
 
 
 def test_controller_node_runs_the_library_law(harness):
@@ -210,20 +219,36 @@ def test_plant_steps_only_on_the_torque_of_the_current_step(harness):
     h.listen(PoseStamped, 'pose')
     torques = h.publisher(JointState, 'wheel_torque')
     poses = h.received['pose']
-    assert h.spin_until(lambda: len(poses) == 1)
+    assert h.spin_until(lambda: len(poses) >= 1)
     assert poses[0].pose.position.x == -2.0
     assert h.node.diagnostics.state[0] == 'running (lockstep)'
+
+    def first_pose_after(stamp_ns):
+        """Return the first pose stamped later (a slow step may resend the current one)."""
+        later = [p for p in poses if stamp_to_ns(p.header.stamp) > stamp_ns]
+        return later[0] if later else None
+
+    model = SCENARIO.make_model()
     tau = (20.0, 5.0)
     torques.publish(torque_message(0, tau))
-    assert h.spin_until(lambda: len(poses) == 2)
+    assert h.spin_until(lambda: first_pose_after(0) is not None)
     expected = advance_plant(SCENARIO.initial_pose + SCENARIO.initial_wheel_speeds, tau, 0,
-                             10_000_000, SCENARIO.make_model(), SCENARIO.events,
+                             10_000_000, model, SCENARIO.events, SCENARIO.max_substep)
+    pose = first_pose_after(0)
+    assert stamp_to_ns(pose.header.stamp) == 10_000_000
+    assert (pose.pose.position.x, pose.pose.position.y) == expected[:2]
+    assert quaternion_to_yaw(pose.pose.orientation) == pytest.approx(expected[2], abs=1e-15)
+    # A repeat of the step-0 torque makes no step: the next step is the one of the step-1
+    # torque that follows it (an extra step would have used the repeat's torque instead).
+    torques.publish(torque_message(0, tau))
+    tau_1 = (-4.0, 7.0)
+    torques.publish(torque_message(10_000_000, tau_1))
+    assert h.spin_until(lambda: first_pose_after(10_000_000) is not None)
+    expected = advance_plant(expected, tau_1, 10_000_000, 20_000_000, model, SCENARIO.events,
                              SCENARIO.max_substep)
-    assert (poses[1].pose.position.x, poses[1].pose.position.y) == expected[:2]
-    assert quaternion_to_yaw(poses[1].pose.orientation) == pytest.approx(expected[2],
-                                                                         abs=1e-15)
-    torques.publish(torque_message(0, tau))  # a repeat of the step-0 torque: no step
-    assert not h.spin_until(lambda: len(poses) == 3, timeout=0.3)
+    pose = first_pose_after(10_000_000)
+    assert stamp_to_ns(pose.header.stamp) == 20_000_000
+    assert (pose.pose.position.x, pose.pose.position.y) == expected[:2]
 
 
 def test_run_time_changes_are_validated_and_a_rejected_one_changes_nothing(harness):
@@ -253,10 +278,13 @@ def test_wrong_type_stops_the_node_and_names_the_parameter(harness, tmp_path):
         harness(ObserverNode, params_file=str(path))
 
 
-@pytest.mark.parametrize('yaw', [0.0, 1.0, math.pi, -math.pi + 1e-9, 3.0, -2.5])
+@pytest.mark.parametrize('yaw', [0.0, 1.0, math.pi, -math.pi, -math.pi + 1e-9,
+                                 math.pi - 1e-9, 3.0, -2.5, 7.0, -20.0])
 def test_quaternion_round_trip(yaw):
-    assert wire_yaw(yaw) == pytest.approx(math.remainder(yaw, 2 * math.pi), abs=1e-15) or \
-        abs(abs(yaw) - math.pi) < 1e-6
+    # The same angle (pi and -pi are one), in [-pi, pi].
+    back = wire_yaw(yaw)
+    assert -math.pi <= back <= math.pi
+    assert math.remainder(back - yaw, 2 * math.pi) == pytest.approx(0.0, abs=1e-14)
 
 
 @pytest.mark.parametrize('text, expected', [

@@ -100,6 +100,16 @@ time.sleep(60)
 
 SLEEPER = 'import time; print("sleeping", flush=True); time.sleep(60)'
 
+# Started with SIGINT blocked (the mask is inherited): a SIGINT that comes while Python is
+# still starting waits until the child has said it sleeps, however slow the start.
+SLEEPER_UNBLOCKING_SIGINT = """
+import signal
+import time
+print('sleeping', flush=True)
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+time.sleep(60)
+"""
+
 
 def python(code):
     return [sys.executable, '-c', code]
@@ -196,11 +206,17 @@ def test_sigkill_fallback(tmp_path):
 
 
 def test_wall_limit_stops_process(tmp_path):
-    process = ManagedProcess('sleeper', python(SLEEPER), log_dir=tmp_path, wall_limit=0.5,
-                             stop_timeout=1.0).start()
-    assert process.wait(10.0) is not None
+    # The grace period is not what is tested: it only has to outlast a slow start.
+    process = ManagedProcess('sleeper', python(SLEEPER_UNBLOCKING_SIGINT), log_dir=tmp_path,
+                             wall_limit=0.5, stop_timeout=40.0)
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        process.start()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+    assert process.wait(50.0) is not None, process.log_text()
     assert process.timed_out and not process.killed
-    assert process.returncode == -signal.SIGINT  # uncaught KeyboardInterrupt
+    assert process.returncode == -signal.SIGINT, process.log_text()  # KeyboardInterrupt
     assert process.log_text('stdout') == 'sleeping\n'
 
 

@@ -5,10 +5,12 @@ import math
 
 import numpy as np
 from ofc_robot import cli
+from ofc_robot.plotting import PLOT_FILES
 from ofc_robot.resources import config_dir
 from ofc_robot.scenario import load_scenario, paper_scenario, scenario_from_parameters
 from ofc_robot.simulation import read_csv, simulate, simulate_sampled, TRAJECTORY_COLUMNS
 from ofc_robot.transform import unwrap_angle, wrap_angle
+from plot_checks import capture_figures, check_plotted_data, check_png
 import pytest
 import yaml
 
@@ -138,17 +140,20 @@ def test_unknown_scenario_lists_the_available_ones():
         load_scenario('no-such-scenario')
 
 
-def test_ofc_sim_writes_every_output(tmp_path, capsys):
+def test_ofc_sim_writes_every_output(tmp_path, capsys, monkeypatch):
     out = tmp_path / 'run'
+    plotted = capture_figures(monkeypatch)
     code = cli.main(['--scenario', 'paper-1', '--mode', 'sampled', '--rate', '100',
                      '--duration', '2', '--out', str(out)])
     assert code == 0
-    for name in ('trajectory.csv', 'summary.json', 'path.png', 'errors.png', 'errors_log.png',
-                 'torques.png'):
+    for name in ('trajectory.csv', 'summary.json'):
         assert (out / name).stat().st_size > 0, name
+    for name in PLOT_FILES:
+        check_png(out / name)
     header = (out / 'trajectory.csv').read_text().splitlines()[0].split(',')
     assert header[:len(REQUIRED_COLUMNS)] == REQUIRED_COLUMNS
     columns = read_csv(out / 'trajectory.csv')
+    check_plotted_data(plotted, columns)
     assert columns['t'].size == 201
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['scenario'] == 'paper-1' and summary['all_finite']
