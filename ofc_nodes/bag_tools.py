@@ -1,7 +1,60 @@
-"""Read back what ``ofc-loop`` recorded: messages of one topic from its mcap bag."""
+"""
+The bags of ``ofc-loop``: read back messages, log times and the publishers' offered QoS.
 
+A bag has one time base: the simulated time in lockstep (the plant's ``/clock`` and the
+stamps, from 0), the wall clock in real time. Each topic carries the QoS its publishers
+offered, as ``ros2 bag record`` writes it, so that a replay keeps the latched topics latched.
+"""
+
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
+
+
+def bag_qos(profile):
+    """
+    Return an rclpy QoS profile as the rosbags ``Qos`` that bag metadata holds.
+
+    Parameters
+    ----------
+    profile : rclpy.qos.QoSProfile
+        For example a publisher's, from ``Node.get_publishers_info_by_topic``.
+
+    Returns
+    -------
+    rosbags.interfaces.Qos
+        The same policies, by name.
+
+    """
+    def duration(value):
+        seconds, nanoseconds = divmod(value.nanoseconds, 1_000_000_000)
+        return QosTime(seconds, nanoseconds)
+
+    return Qos(history=QosHistory[profile.history.name], depth=profile.depth,
+               reliability=QosReliability[profile.reliability.name],
+               durability=QosDurability[profile.durability.name],
+               deadline=duration(profile.deadline), lifespan=duration(profile.lifespan),
+               liveliness=QosLiveliness[profile.liveliness.name],
+               liveliness_lease_duration=duration(profile.liveliness_lease_duration),
+               avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)
+
+
+def offered_qos(bag_path):
+    """Return ``{topic: [rosbags Qos of each publisher]}`` from a bag's metadata."""
+    with Reader(bag_path) as bag:
+        return {c.topic: list(c.ext.offered_qos_profiles) for c in bag.connections}
+
+
+def log_times(bag_path):
+    """Return ``{topic: [log time [ns] of each message]}``, in the order recorded."""
+    times = {}
+    with Reader(bag_path) as bag:
+        for connection in bag.connections:
+            times[connection.topic] = []
+        for connection, timestamp, _ in bag.messages():
+            times[connection.topic].append(timestamp)
+    return times
 
 
 def read_topic(bag_path, topic):

@@ -246,7 +246,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
     rate, duration = scenario.rate_hz, scenario.duration
     rclpy.init(args=[])
-    recorder = Recorder(args.namespace, bag_path, tuple(DEFAULT_JOINTS))
+    recorder = Recorder(args.namespace, bag_path, tuple(DEFAULT_JOINTS), clock_mode=args.clock)
     overrides = node_overrides(args.clock, rate, duration, args.executor)
     for node, values in args.settings.items():
         overrides.setdefault(node, {}).update(values)

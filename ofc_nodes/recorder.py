@@ -4,6 +4,10 @@ Recorder of a loop's topics: an mcap bag, and the rows of trajectory.csv.
 Used by ``ofc-loop`` in its own process; it subscribes to every topic of one robot, writes
 each message into a ROS 2 bag (mcap, through the ``rosbags`` library) as it takes it, and keeps
 what trajectory.csv needs, matched by stamp. It is polled (:meth:`Recorder.poll`), not spun.
+
+The bag has one time base, that of the loop: in lockstep the simulated time (0 until the
+plant's first ``/clock``), in real time the wall clock. Each topic's connection records the QoS
+that its publishers offer, as ``ros2 bag record`` does.
 """
 
 from collections import namedtuple
@@ -13,6 +17,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
+from ofc_nodes.bag_tools import bag_qos
 from ofc_nodes.controller import ReferenceBuffer
 from ofc_nodes.messages import yaw_of_quaternion
 from ofc_nodes.qos import LOCKSTEP_LATCHED_QOS, STOP_QOS, STREAM_QOS
@@ -34,7 +39,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-# How far a header stamp may run ahead of the newest /clock and still time its bag entry.
+# How far a header stamp may run ahead of the newest simulated time and still time its bag entry.
 CLOCK_LEAD_LIMIT_NS = 1_000_000_000
 
 
@@ -79,7 +84,8 @@ WIRE_DECODERS = {PoseStamped: decode_pose, Odometry: decode_estimate, JointState
 HANDLERS = {PoseStamped: '_keep_pose', Odometry: '_keep_odometry', JointState: '_keep_joints',
             Float64MultiArray: '_keep_float64_array',
             MultiDOFJointTrajectory: '_keep_reference', DiagnosticArray: '_keep_diagnostics'}
-HEADER_TYPES = (PoseStamped, Odometry, JointState, MultiDOFJointTrajectory, DiagnosticArray)
+# Types whose stamp is when the message was made (a reference's is its t = 0).
+TIMED_TYPES = (PoseStamped, Odometry, JointState, DiagnosticArray, Clock)
 
 
 def type_name(message_type):
@@ -100,19 +106,23 @@ class Recorder(Node):
         Folder of the bag to create.
     joints : tuple of str
         Names of the right and left wheel joints.
+    clock_mode : str
+        ``lockstep`` (the bag is in simulated time) or ``realtime`` (wall clock).
 
     """
 
-    def __init__(self, namespace, bag_path, joints, qos=STREAM_QOS, **kwargs):
+    def __init__(self, namespace, bag_path, joints, qos=STREAM_QOS, clock_mode='lockstep',
+                 **kwargs):
         super().__init__('ofc_loop_recorder', **kwargs)
         self.joints = joints
+        self.simulated_time = clock_mode == 'lockstep'
         self.truth = {}
         self.poses = {}
         self.estimates = {}
         self.observer_states = {}
         self.torques = {}
         self.reference = ReferenceBuffer()
-        self.latest_clock_ns = 0
+        self.sim_time_ns = 0  # the newest simulated time seen (lockstep)
         self.first_torque_ns = None
         self.first_truth_ns = None
         self.last_truth_ns = None
@@ -126,32 +136,58 @@ class Recorder(Node):
         self.writer.open()
         self.pending = []
         self.subscriptions_by_topic = {}
+        # A connection is added at the topic's first message, when its publishers are known.
+        self.connections = {}
         for topic, message_type, topic_qos in recorded_topics(namespace, qos):
-            connection = self.writer.add_connection(topic, type_name(message_type),
-                                                    typestore=self.typestore)
             self.counts[topic] = 0
             self.subscriptions_by_topic[topic] = self.create_subscription(
-                message_type, topic, self._callback(topic, message_type, connection),
-                topic_qos, raw=True)
+                message_type, topic, self._callback(topic, message_type), topic_qos, raw=True)
 
-    def _callback(self, topic, message_type, connection):
-        has_header = message_type in HEADER_TYPES
-        is_clock = message_type is Clock
+    def _connection(self, topic, message_type):
+        """Return the bag connection of a topic, added with its publishers' offered QoS."""
+        connection = self.connections.get(topic)
+        if connection is None:
+            # After a Ctrl-C rclpy has shut the context down: the graph is gone with it.
+            offered = [bag_qos(info.qos_profile)
+                       for info in self.get_publishers_info_by_topic(topic)] \
+                if self.context.ok() else []
+            connection = self.connections[topic] = self.writer.add_connection(
+                topic, type_name(message_type), typestore=self.typestore,
+                offered_qos_profiles=offered)
+        return connection
 
+    def log_time_ns(self, own_stamp_ns):
+        """
+        Return the bag time of a message taken now.
+
+        Parameters
+        ----------
+        own_stamp_ns : int or None
+            The message's header stamp, or None if it has none.
+
+        Returns
+        -------
+        int
+            In real time, the wall clock. In lockstep, the message's own stamp if it has a
+            plausible one (not beyond the newest simulated time by more than
+            ``CLOCK_LEAD_LIMIT_NS``: a node on the wall clock or an injected fault must not
+            move the timeline), else the newest simulated time (0 before the loop starts).
+            The simulated time is what the plant says: its ``/clock`` and its true state's
+            stamps, the newest of a batch, which is written once it is taken.
+
+        """
+        if not self.simulated_time:
+            return self.get_clock().now().nanoseconds
+        base = self.sim_time_ns
+        if own_stamp_ns is not None and 0 <= own_stamp_ns <= base + CLOCK_LEAD_LIMIT_NS:
+            return own_stamp_ns
+        return base
+
+    def _callback(self, topic, message_type):
         def callback(raw):
-            # Only what cannot wait: the bag entry. Decoding is batched in _process_pending:
-            # a lockstep loop waits for its slowest reader, so the recorder must be quick.
+            # Writing and decoding are batched in _process_pending: a lockstep loop waits
+            # for its slowest reader, so taking must be quick.
             self.counts[topic] += 1
-            stamp = self.latest_clock_ns or self.get_clock().now().nanoseconds
-            own = header_stamp_ns(raw) if has_header or is_clock else None
-            if is_clock and own is not None:
-                self.latest_clock_ns = stamp = own
-            elif self.latest_clock_ns and own is not None and \
-                    stamp < own <= stamp + CLOCK_LEAD_LIMIT_NS:
-                # /clock comes every lockstep.clock_period only: a stamped message is logged
-                # at its own time when that is newer (and plausible: not a faulty stamp).
-                stamp = own
-            self.writer.write(connection, stamp, raw)
             self.pending.append((topic, message_type, raw))
 
         return callback
@@ -186,9 +222,19 @@ class Recorder(Node):
         self._process_pending()
 
     def _process_pending(self):
-        """Decode and keep every message received since the last call."""
+        """Write, decode and keep every message received since the last call."""
         pending, self.pending = self.pending, []
+        if self.simulated_time:
+            # /clock alone lags: it comes every lockstep.clock_period, and under load its
+            # reader was seen a second behind the poses. The plant's true state is stamped
+            # every step.
+            plant_times = [header_stamp_ns(raw) for topic, message_type, raw in pending
+                           if message_type is Clock or topic.endswith(GROUND_TRUTH_TOPIC)]
+            self.sim_time_ns = max([self.sim_time_ns] +
+                                   [t for t in plant_times if t is not None])
         for topic, message_type, raw in pending:
+            own = header_stamp_ns(raw) if message_type in TIMED_TYPES else None
+            self.writer.write(self._connection(topic, message_type), self.log_time_ns(own), raw)
             self._keep(topic, message_type, raw)
 
     def _keep(self, topic, message_type, raw):
@@ -219,7 +265,10 @@ class Recorder(Node):
         return (self.last_truth_ns - (0 if from_zero else self.first_truth_ns)) / 1e9
 
     def close(self):
-        """Finish the bag."""
+        """Finish the bag; a topic without messages gets its connection now."""
+        self._process_pending()  # what a poll interrupted by Ctrl-C had taken
+        for topic, subscription in self.subscriptions_by_topic.items():
+            self._connection(topic, subscription.msg_type)
         self.writer.close()
 
     def _keep_diagnostics(self, topic, message):

@@ -11,7 +11,11 @@ import signal
 import sys
 import time
 
+from ofc_nodes import bag_tools
 from ofc_nodes.processes import allocate_domain_id, ManagedProcess, ros_environment
+from ofc_nodes.recorder import CLOCK_LEAD_LIMIT_NS
+from ofc_robot.plotting import PLOT_FILES
+from plot_checks import check_png
 import pytest
 from rosbags.rosbag2 import Reader
 
@@ -40,6 +44,34 @@ def run_loop(tmp_path, request, name, *options, wall_limit):
     return finish(process, out, wall_limit), out
 
 
+def stamps_and_log_times(bag, topic):
+    """Return ``(header stamp, log time)`` [ns] of each message of a topic."""
+    stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+              for m in bag_tools.read_topic(bag, topic)]
+    return list(zip(stamps, bag_tools.log_times(bag)[topic]))
+
+
+def assert_one_time_base(bag, low_ns, high_ns):
+    """Check that every message is logged within [low_ns, high_ns]: one time base."""
+    times = bag_tools.log_times(bag)
+    outside = {topic: [t for t in stamps if not low_ns <= t <= high_ns]
+               for topic, stamps in times.items()}
+    assert not any(outside.values()), {t: (len(o), o[:3]) for t, o in outside.items() if o}
+    return times
+
+
+def assert_latched_topics_are_offered_latched(bag):
+    """Check that the bag keeps each topic's offered QoS, so a replay keeps the latching."""
+    offered = bag_tools.offered_qos(bag)
+    for topic in ('/reference_trajectory', '/emergency_stop'):
+        assert offered[topic], f'no offered QoS recorded for {topic}'
+        assert {(q.reliability.name, q.durability.name) for q in offered[topic]} == {
+            ('RELIABLE', 'TRANSIENT_LOCAL')}, (topic, offered[topic])
+    for topic in ('/pose', '/wheel_torque', '/state_estimate'):
+        assert offered[topic], f'no offered QoS recorded for {topic}'
+        assert {q.durability.name for q in offered[topic]} == {'VOLATILE'}, offered[topic]
+
+
 @pytest.mark.parametrize('scenario, rows', [('paper-1', 6001), ('paper-2', 10001)])
 def test_lockstep_loop_matches_the_library_sampled_run(tmp_path, request, scenario, rows):
     summary, out = run_loop(tmp_path, request, scenario, '--scenario', scenario, '--quiet',
@@ -49,18 +81,32 @@ def test_lockstep_loop_matches_the_library_sampled_run(tmp_path, request, scenar
     assert comparison['rows_compared'] == comparison['rows_library'] == rows
     assert comparison['max_abs_difference'] < 1e-9, comparison['by_column']
     assert summary['all_finite']
-    for name in ('trajectory.csv', 'path.png', 'errors.png', 'errors_log.png', 'torques.png'):
-        assert (out / name).stat().st_size > 0
+    assert (out / 'trajectory.csv').stat().st_size > 0
+    for name in PLOT_FILES:
+        check_png(out / name)
     with Reader(out / 'bag') as bag:
         counts = {c.topic: c.msgcount for c in bag.connections}
-    assert counts['/pose'] == rows and counts['/wheel_torque'] == rows
     assert counts['/reference_trajectory'] > 0
+    # Every step once; a stall longer than lockstep.resend_period (a loaded machine) makes the
+    # plant send its pose again, and the controller its torque: the same stamps again.
+    final_ns = (rows - 1) * 10_000_000
+    assert_one_time_base(out / 'bag', 0, final_ns + CLOCK_LEAD_LIMIT_NS)
+    for topic in ('/pose', '/wheel_torque'):
+        pairs = stamps_and_log_times(out / 'bag', topic)
+        assert {stamp for stamp, _ in pairs} == set(range(0, final_ns + 1, 10_000_000))
+        # Simulated time throughout, each message at its own stamp.
+        assert [(stamp, t) for stamp, t in pairs if stamp != t] == []
+    assert_latched_topics_are_offered_latched(out / 'bag')
 
 
 def test_realtime_loop_at_200_hz_converges(tmp_path, request):
-    summary, _ = run_loop(tmp_path, request, 'realtime', '--scenario', 'paper-1', '--clock',
-                          'realtime', '--rate', '200', '--duration', '12', '--quiet',
-                          wall_limit=120)
+    started_ns = time.time_ns()
+    summary, out = run_loop(tmp_path, request, 'realtime', '--scenario', 'paper-1', '--clock',
+                            'realtime', '--rate', '200', '--duration', '12', '--quiet',
+                            wall_limit=120)
+    # The wall clock throughout, within the run.
+    assert_one_time_base(out / 'bag', started_ns, time.time_ns())
+    assert_latched_topics_are_offered_latched(out / 'bag')
     assert summary['status'] == 'complete'
     assert summary['rows'] > 0.9 * 12 * 200
     errors = summary['err_norm_at']
@@ -87,15 +133,21 @@ def test_two_robots_in_two_namespaces_do_not_talk_to_each_other(tmp_path, reques
 
 def test_ctrl_c_stops_the_nodes_and_keeps_the_bag(tmp_path, request):
     domain_id = allocate_domain_id(request.node.nodeid)
+    wall_limit = 300
+    # In real time a run of an hour cannot end before the Ctrl-C, however fast the machine;
+    # it is sent once a progress line shows that the loop runs (simulated time past 1 s).
     process, out = start_loop(tmp_path, 'interrupted', domain_id, '--scenario', 'paper-2',
-                              wall_limit=120)
-    for _ in range(600):  # until the loop has run a second of simulated time, at most 60 s
-        if re.search(r't = +[1-9]', process.log_text('stdout')) or not process.running:
-            break
+                              '--clock', 'realtime', '--duration', '3600',
+                              wall_limit=wall_limit)
+    progress = re.compile(r't = +[1-9][0-9.]* /')
+    deadline = time.monotonic() + wall_limit - 60
+    while process.running and time.monotonic() < deadline and \
+            not progress.search(process.log_text('stdout')):
         time.sleep(0.1)
-    assert process.running, process.log_text()
+    assert process.running and progress.search(process.log_text('stdout')), \
+        process.log_text()
     process.send_signal(signal.SIGINT)
-    code = process.wait(30)
+    code = process.wait(60)
     process.stop(timeout=5.0)
     assert code == 130, process.log_text()
     assert 'interrupted; the nodes are stopped' in process.log_text('stderr')
