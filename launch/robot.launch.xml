@@ -18,11 +18,13 @@
   <arg name="effort_topic" default="effort_controller/commands"
        description="where the robot's effort controller takes the wheel torques"/>
 
+  <!-- The reference takes the pose too: by default its t = 0 is the first valid pose. -->
   <node pkg="ofc" exec="reference" name="reference" namespace="$(var namespace)"
         output="screen">
     <param from="$(var params_file)"/>
     <param name="clock_mode" value="realtime"/>
     <param name="use_sim_time" value="false"/>
+    <remap from="pose" to="$(var pose_topic)"/>
   </node>
 
   <node pkg="ofc" exec="observer" name="observer" namespace="$(var namespace)"
