@@ -313,7 +313,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
     rate, duration = scenario.rate_hz, scenario.duration
     rclpy.init(args=[])
-    recorder = Recorder(args.namespace, bag_path, tuple(DEFAULT_JOINTS))
+    recorder = Recorder(args.namespace, bag_path, tuple(DEFAULT_JOINTS), clock_mode=args.clock)
     parameter_node = rclpy.create_node('ofc_loop_parameters')
     readback = ParameterReadback(parameter_node, {
         node: '/' + '/'.join(part for part in (args.namespace.strip('/'), node) if part)
