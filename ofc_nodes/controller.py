@@ -25,16 +25,17 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.estop import LatchedStop, stop_wait_spec
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject
 from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
                                   require_choice, robot_parameters, robot_specs, shared_specs,
                                   torque_limit_spec)
-from ofc_nodes.qos import latched_qos, PeerGate, STOP_QOS, stream_qos, StreamPublisher
+from ofc_nodes.qos import latched_qos, PeerGate, stream_qos, StreamPublisher
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, TorqueShaper
 from ofc_nodes.spinning import spin_node
-from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC,
-                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
+from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
+                              TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
 from ofc_robot.controller import control_law, ControllerGains, ReferenceSample
 from ofc_robot.model import require_positive, RobotModel
@@ -42,7 +43,7 @@ from ofc_robot.transform import unwrap_angle
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Float64MultiArray
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 GAIN_NAMES = ('c1', 'c2', 'c3', 'c4', 'delta_v', 'delta_w', 'lambda1', 'lambda2', 'lambda3')
@@ -71,6 +72,7 @@ def controller_specs():
                       60.0),
         ParameterSpec('resume_ramp', 0.5, 'after a dropout or an emergency stop, fade the '
                       'torque back in over this time', 's', 0.0, 60.0),
+        stop_wait_spec(),
     ] + guard_specs()
 
 
@@ -93,6 +95,7 @@ class ControllerConfig:
     max_pose_jump: float
     jump_confirmations: int
     max_future_stamp: float
+    stop_wait: float
 
 
 def build_config(values):
@@ -116,7 +119,8 @@ def build_config(values):
         pose_timeout=values['pose_timeout'], resume_ramp=values['resume_ramp'],
         max_pose_jump=values['max_pose_jump'],
         jump_confirmations=int(values['jump_confirmations']),
-        max_future_stamp=values['max_future_stamp'])
+        max_future_stamp=values['max_future_stamp'],
+        stop_wait=values['emergency_stop.wait'])
 
 
 class ReferenceBuffer:
@@ -192,7 +196,11 @@ class ControllerNode(Node):
         self.shaper = TorqueShaper(self.config.torque_limit, self.config.resume_ramp)
         self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
                                                   'reference_trajectory'))
-        self.create_subscription(Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
+        # Until the latched stop's state is read, it counts as pressed: zero torque.
+        self.shaper.emergency_stop = True
+        self.diagnostics.set_state('emergency stop not known yet: zero torque',
+                                   DiagnosticStatus.ERROR)
+        self.stop = LatchedStop(self, self.config.stop_wait, self.diagnostics, self._on_stop)
         if self.config.clock_mode == 'realtime':
             self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.gate = PeerGate(self, [(self.torque_publisher,
@@ -210,8 +218,8 @@ class ControllerNode(Node):
         self.shaper.limit = config.torque_limit
         self.shaper.ramp_ns = int(config.resume_ramp * 1e9)
 
-    def _on_stop(self, message):
-        self.shaper.emergency_stop = bool(message.data)
+    def _on_stop(self, pressed):
+        self.shaper.emergency_stop = pressed
         if self.shaper.emergency_stop:
             self.diagnostics.set_state('emergency stop: zero torque', DiagnosticStatus.ERROR)
             if self.config.clock_mode == 'realtime':
@@ -221,6 +229,7 @@ class ControllerNode(Node):
 
     def _watchdog(self):
         """Real time: command zero torque while the inputs are stale or the stop is on."""
+        self.stop.poll()
         if self.shaper.emergency_stop:
             self._publish_safe()
             return
@@ -296,6 +305,8 @@ class ControllerNode(Node):
     def _compute_ready(self):
         if not self.gate.ready():
             return
+        if self.config.clock_mode == 'lockstep' and not (self.stop.known or self.stop.poll()):
+            return  # in real time the shaper zeroes the torque until the stop is known
         ready = sorted(set(self.poses) & set(self.estimates))
         for stamp in ready:
             if self.last_stamp is not None and stamp <= self.last_stamp:

@@ -255,6 +255,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         remaps = {'plant_simulator': ['-r', f'pose:={RAW_POSE_TOPIC}'],
                   'fault_injector': ['-r', f'pose_in:={RAW_POSE_TOPIC}', '-r', 'pose_out:=pose']}
     stop_publisher = recorder.create_publisher(Bool, EMERGENCY_STOP_TOPIC, STOP_QOS)
+    # The stop's state, latched: the nodes wait for it (emergency_stop.wait) before torque.
+    stop_publisher.publish(Bool(data=False))
     stop_events = sorted([(start, True) for start, _ in args.stops]
                          + [(start + length, False) for start, length in args.stops])
     restart_events = sorted(args.restarts, key=lambda item: item[1])

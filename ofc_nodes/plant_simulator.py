@@ -30,15 +30,16 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.estop import LatchedStop, stop_wait_spec
 from ofc_nodes.messages import all_finite, decode_or_reject, quaternion_to_yaw, yaw_to_quaternion
 from ofc_nodes.parameters import (CLOCK_MODES, configure, joint_specs, ParameterSpec,
                                   require_choice, robot_parameters, robot_specs, shared_specs,
                                   torque_limit_spec)
-from ofc_nodes.qos import PeerGate, STOP_QOS, stream_qos, StreamPublisher
+from ofc_nodes.qos import PeerGate, stream_qos, StreamPublisher
 from ofc_nodes.safety import saturate
 from ofc_nodes.spinning import spin_node
-from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, GROUND_TRUTH_TOPIC, POSE_TOPIC,
-                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
+from ofc_nodes.topics import (GROUND_TRUTH_TOPIC, POSE_TOPIC, TORQUE_COMMAND_TOPIC,
+                              TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import (decode_float64_array, decode_joints, encode_clock, encode_estimate,
                             encode_pose)
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
@@ -50,7 +51,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Float64MultiArray
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 
@@ -143,6 +144,7 @@ def plant_specs():
         ParameterSpec('lockstep.clock_period', 0.05, 'simulated time between /clock '
                       'messages in lockstep (0: every step); each one costs a delivery to '
                       'every use_sim_time node', 's', 0.0, 10.0),
+        stop_wait_spec(),
     ]
 
 
@@ -171,6 +173,7 @@ class PlantConfig:
     command_timeout: float
     odom_frame: str
     base_frame: str
+    stop_wait: float
 
 
 def build_config(values):
@@ -228,7 +231,8 @@ def build_config(values):
         torque_limit=require_positive('torque_limit', values['torque_limit']),
         command_timeout=values['command_timeout'],
         odom_frame=values['odom_frame'],
-        base_frame=values['base_frame'])
+        base_frame=values['base_frame'],
+        stop_wait=values['emergency_stop.wait'])
 
 
 class PlantSimulator(Node):
@@ -246,10 +250,13 @@ class PlantSimulator(Node):
         self.finished = False
         self.pending_pose = None
         self.rng = np.random.default_rng(config.noise_seed)
-        self.emergency_stop = False
+        # Until the latched stop's state is read, it counts as pressed: zero torque.
+        self.emergency_stop = True
         self.last_command = None
         self.diagnostics = NodeDiagnostics(self, ('effort_commands', 'wheel_torque'))
-        self.create_subscription(Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
+        self.diagnostics.set_state('emergency stop not known yet: zero torque applied',
+                                   DiagnosticStatus.ERROR)
+        self.stop = LatchedStop(self, config.stop_wait, self.diagnostics, self._on_stop)
         self.pose_publisher = StreamPublisher(self, PoseStamped, POSE_TOPIC, self.qos)
         self.truth_publisher = StreamPublisher(self, Odometry, GROUND_TRUTH_TOPIC, self.qos)
         self.clock_sent_ns = None
@@ -289,7 +296,7 @@ class PlantSimulator(Node):
         if self.finished:
             return
         if not self.started:
-            if not self.gate.ready():
+            if not self.gate.ready() or not self.stop.poll():
                 return
             self.started = True
             self.lockstep_started = time.monotonic()
@@ -303,8 +310,8 @@ class PlantSimulator(Node):
                                    'publishing the pose again')
             self._publish_measurement(force_clock=True)
 
-    def _on_stop(self, message):
-        self.emergency_stop = bool(message.data)
+    def _on_stop(self, pressed):
+        self.emergency_stop = pressed
         if self.emergency_stop:
             if self.config.clock_mode == 'realtime':
                 self._advance_realtime_to_now()
@@ -325,6 +332,7 @@ class PlantSimulator(Node):
         return clipped
 
     def _command_watchdog(self):
+        self.stop.poll()
         timeout = self.config.command_timeout
         if not timeout or self.last_command is None or self.emergency_stop:
             return

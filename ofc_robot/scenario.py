@@ -273,11 +273,13 @@ SHARED_NODE_ONLY = {'odom_frame', 'base_frame', 'use_sim_time', 'clock_mode', 'e
 JOINT_NAMES = {'joints', 'right_wheel_joint', 'left_wheel_joint'}
 GUARD_NAMES = {'max_pose_jump', 'jump_confirmations', 'max_future_stamp'}
 PLANT_NODE_ONLY = JOINT_NAMES | {'pose_noise_std', 'noise_seed', 'expected_subscribers',
-                                 'lockstep', 'torque_limit', 'command_timeout'}
+                                 'lockstep', 'torque_limit', 'command_timeout',
+                                 'emergency_stop'}
 OBSERVER_NODE_ONLY = {'right_wheel_joint', 'left_wheel_joint', 'expected_subscribers',
                       'max_gap'} | GUARD_NAMES
 CONTROLLER_NODE_ONLY = JOINT_NAMES | GUARD_NAMES | {
-    'v_d_max', 'expected_subscribers', 'torque_limit', 'pose_timeout', 'resume_ramp'}
+    'v_d_max', 'expected_subscribers', 'torque_limit', 'pose_timeout', 'resume_ramp',
+    'emergency_stop'}
 REFERENCE_NODE_ONLY = {'horizon', 'publish_period', 'preview_step', 'start_time'}
 
 

@@ -149,7 +149,7 @@ def test_observer_node_runs_the_library_observer(harness):
 
 
 def test_controller_node_runs_the_library_law(harness):
-    h = harness(ControllerNode, {'clock_mode': 'lockstep'})
+    h = harness(ControllerNode, {'clock_mode': 'lockstep', 'emergency_stop.wait': 0.0})
     h.listen(JointState, 'wheel_torque')
     reference = h.publisher(MultiDOFJointTrajectory, 'reference_trajectory', LATCHED_QOS)
     poses = h.publisher(PoseStamped, 'pose')
@@ -192,7 +192,7 @@ def test_reference_node_publishes_the_profile(harness):
 
 
 def test_reference_without_derivatives_is_estimated_and_said(harness):
-    h = harness(ControllerNode, {'clock_mode': 'lockstep'})
+    h = harness(ControllerNode, {'clock_mode': 'lockstep', 'emergency_stop.wait': 0.0})
     robot = SCENARIO.make_reference()
     times = [i * 10_000_000 for i in range(5)]
     message = to_message(0, times, [robot.sample(t / 1e9) for t in times], 'odom')
@@ -206,7 +206,8 @@ def test_reference_without_derivatives_is_estimated_and_said(harness):
 
 
 def test_plant_steps_only_on_the_torque_of_the_current_step(harness):
-    h = harness(PlantSimulator, {'clock_mode': 'lockstep', 'expected_subscribers.pose': 1})
+    h = harness(PlantSimulator, {'clock_mode': 'lockstep', 'expected_subscribers.pose': 1,
+                                 'emergency_stop.wait': 0.0})
     h.listen(PoseStamped, 'pose')
     torques = h.publisher(JointState, 'wheel_torque')
     poses = h.received['pose']
@@ -227,7 +228,7 @@ def test_plant_steps_only_on_the_torque_of_the_current_step(harness):
 
 
 def test_run_time_changes_are_validated_and_a_rejected_one_changes_nothing(harness):
-    h = harness(ControllerNode, {'clock_mode': 'lockstep'})
+    h = harness(ControllerNode, {'clock_mode': 'lockstep', 'emergency_stop.wait': 0.0})
     before = h.node.config
     results = h.node.set_parameters([Parameter('gains.lambda1', value=0.95)])
     assert not results[0].successful
