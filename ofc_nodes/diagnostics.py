@@ -7,6 +7,11 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 
+# A node reports itself overloaded from this executor busy fraction, or when its diagnostics
+# timer fires this many periods after the previous time.
+OVERLOADED = 0.9
+LATE = 1.5
+
 
 class NodeDiagnostics:
     """
@@ -30,9 +35,14 @@ class NodeDiagnostics:
         self.reported = dict(self.counts)
         self.last_arrival = dict.fromkeys(inputs)
         self.rejected = Counter()
+        self.next_reject_log = 0.0
         self.values = {}
         self.state = ('starting', DiagnosticStatus.OK)
         self.period = period
+        # Overload, seen from this timer: the CPU time of the thread that spins the node (the
+        # timer runs there) per wall time, and how late the timer itself comes. Either way
+        # the callbacks cannot keep up, and the middleware drops what waits for them.
+        self.busy_since = (time.monotonic(), time.thread_time())
         node.create_timer(period, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def arrived(self, name):
@@ -46,10 +56,14 @@ class NodeDiagnostics:
         return math.inf if last is None else time.monotonic() - last
 
     def reject(self, reason):
-        """Count a rejected message, and log it (throttled)."""
+        """Count a rejected message, and log it (at most once a second)."""
         self.rejected[reason] += 1
-        self.node.get_logger().warn(f'rejected: {reason} ({self.rejected[reason]} so far)',
-                                    throttle_duration_sec=1.0)
+        # Throttled here, not by rclpy: its logger finds its caller's frame on every call,
+        # throttled or not (~250 us), which let a flood of junk starve the good input.
+        now = time.monotonic()
+        if now >= self.next_reject_log:
+            self.next_reject_log = now + 1.0
+            self.node.get_logger().warn(f'rejected: {reason} ({self.rejected[reason]} so far)')
 
     def set_state(self, text, level=DiagnosticStatus.OK):
         """Set the state line (for example the watchdog's) and its level."""
@@ -61,11 +75,24 @@ class NodeDiagnostics:
                 self.node.get_logger().warn(f'state: {text}')
         self.state = (text, level)
 
+    def _busy_fraction(self):
+        """Return the executor thread's CPU time per wall time, and the wall time [s]."""
+        wall, cpu = time.monotonic(), time.thread_time()
+        last_wall, last_cpu = self.busy_since
+        self.busy_since = (wall, cpu)
+        interval = wall - last_wall
+        return ((cpu - last_cpu) / interval if interval > 0.0 else 0.0), interval
+
     def publish(self):
         """Publish one DiagnosticArray."""
         text, level = self.state
         if level == DiagnosticStatus.OK and self.rejected:
             level = DiagnosticStatus.WARN
+        busy, interval = self._busy_fraction()
+        if busy >= OVERLOADED or interval > LATE * self.period:
+            text = f'{text}; overloaded: executor busy {100.0 * busy:.0f} %, diagnostics ' \
+                   f'{interval:.2f} s apart'
+            level = max(level, DiagnosticStatus.WARN, key=ord)
         status = DiagnosticStatus(level=level, name=self.node.get_fully_qualified_name(),
                                   message=text, hardware_id='ofc')
         values = []
@@ -77,6 +104,7 @@ class NodeDiagnostics:
         self.reported = dict(self.counts)
         for reason, count in sorted(self.rejected.items()):
             values.append(KeyValue(key=f'rejected: {reason}', value=str(count)))
+        values.append(KeyValue(key='executor busy [%]', value=f'{100.0 * busy:.0f}'))
         for key, value in self.values.items():
             values.append(KeyValue(key=key, value=str(value)))
         status.values = values

@@ -16,6 +16,7 @@ symbolically).
 from dataclasses import dataclass
 import sys
 
+from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.parameters import (CLOCK_MODES, configure, ParameterSpec, require_choice,
                                   shared_specs)
 from ofc_nodes.qos import latched_qos
@@ -117,6 +118,8 @@ class ReferenceNode(Node):
         self.sent_until_ns = None
         self.publisher = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC,
                                                latched_qos(config.clock_mode))
+        self.diagnostics = NodeDiagnostics(self, ())
+        self.diagnostics.values['previews sent'] = 0
         if config.lockstep and not self.get_parameter('use_sim_time').value:
             self.get_logger().warn('lockstep without use_sim_time: the previews follow the '
                                    'wall clock, not the plant')
@@ -154,6 +157,9 @@ class ReferenceNode(Node):
         samples = [config.robot.sample(t / 1e9) for t in times]
         self.publisher.publish(to_payload(self.start_ns, times, samples, config.frame_id))
         self.sent_until_ns = times[-1]
+        self.diagnostics.values['previews sent'] += 1
+        self.diagnostics.values['preview end [s]'] = f'{(self.start_ns + times[-1]) / 1e9:.3f}'
+        self.diagnostics.set_state('publishing previews')
 
 
 def main(args=None):
