@@ -93,8 +93,9 @@ def ros_environment(domain_id, base_env=None, extra=None):
     Returns
     -------
     dict
-        The environment: ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``,
-        ``FASTRTPS_DEFAULT_PROFILES_FILE`` pointing at :func:`profile_path`,
+        The environment: ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT``
+        with ``FASTRTPS_DEFAULT_PROFILES_FILE`` pointing at :func:`profile_path` (which keeps
+        everything on the loopback interface, without shared memory),
         ``PYTHONUNBUFFERED=1`` and ``RCUTILS_COLORIZED_OUTPUT=0`` unless already set (so log
         files are complete and readable), without ``ROS_LOCALHOST_ONLY`` (deprecated, it
         conflicts with the discovery range) and without ``_ROS_WHEELS_BOOTSTRAP_COMPLETE``
@@ -111,7 +112,9 @@ def ros_environment(domain_id, base_env=None, extra=None):
     env.pop(BOOTSTRAP_GUARD, None)
     env.pop('ROS_LOCALHOST_ONLY', None)
     env['ROS_DOMAIN_ID'] = str(domain_id)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    # The profile keeps discovery and data on the loopback interface. LOCALHOST would do that
+    # too, but rmw_fastrtps_cpp then adds a shared-memory transport (see the profile).
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
     env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile_path())
     env.setdefault('PYTHONUNBUFFERED', '1')
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')

@@ -5,8 +5,12 @@ The loop must keep working, never publish an unsafe torque or a non-finite numbe
 what went wrong.
 
 Every test runs ``ofc-loop --clock realtime`` with a fault, then reads its summary and bag.
+The checks hold on a loaded machine: they follow events and stamps in the bag, and where a
+time is bounded, the margin is measured in the same bag (how late the controller's own
+timer ran), not assumed.
 """
 
+import csv
 import math
 
 from ofc_nodes import bag_tools
@@ -15,6 +19,10 @@ import pytest
 from test_loop import finish, start_loop
 
 RATE = '200'
+# The controller's defaults (config/paper_1.yaml does not change them).
+POSE_TIMEOUT = 0.1
+WATCHDOG_PERIOD = 0.02
+RESUME_RAMP = 0.5
 
 
 def run_faulty(tmp_path, request, duration, *options, wall_limit=150):
@@ -46,6 +54,17 @@ def rejected(summary, node):
             if k.startswith('rejected: ')}
 
 
+def trajectory(out):
+    """Return ``(t [s], err_norm)`` of every recorded step."""
+    with open(out / 'trajectory.csv') as table:
+        return [(float(row['t']), float(row['err_norm'])) for row in csv.DictReader(table)]
+
+
+def gaps(stamps):
+    """Return the gaps between consecutive stamps [s]."""
+    return [b - a for a, b in zip(stamps, stamps[1:])]
+
+
 def write_faults(tmp_path, text):
     path = tmp_path / 'faults.yaml'
     path.write_text('/**/fault_injector:\n  ros__parameters:\n' + text)
@@ -60,16 +79,25 @@ def test_pose_dropout_falls_to_zero_torque_and_resumes_without_a_spike(tmp_path,
     last_pose, next_pose = bag_tools.longest_gap(out / 'bag', '/pose')
     assert next_pose - last_pose > 0.9
     rows = torques(out)
-    # Within the pose timeout (0.1 s) plus a watchdog period, zero torque goes out.
-    zeros = [t for t, a, b in rows if last_pose < t < next_pose and a == 0.0 and b == 0.0]
-    assert zeros and zeros[0] - last_pose < 0.2, (zeros[:3], last_pose)
+    # With no pose, every torque is the watchdog's zero (stamped with the controller's clock).
+    inside = [(t, a, b) for t, a, b in rows if last_pose < t < next_pose]
+    assert inside and all(a == 0.0 and b == 0.0 for _, a, b in inside), inside[:3]
+    zeros = [t for t, _, _ in inside]
+    # Not before the pose timeout; after it, within a watchdog period as late as the
+    # watchdog ran in this very run (the largest gap between its zeros).
+    lateness = max(gaps(zeros) + [WATCHDOG_PERIOD])
+    assert POSE_TIMEOUT <= zeros[0] - last_pose <= POSE_TIMEOUT + WATCHDOG_PERIOD + lateness, (
+        zeros[:3], last_pose, lateness)
     before = max(max(abs(a), abs(b)) for t, a, b in rows if last_pose - 1.0 < t < last_pose)
-    resumed = [(a, b) for t, a, b in rows if next_pose < t < next_pose + 0.6 and (a or b)]
-    # Faded back in from zero over resume_ramp (0.5 s): no jump to the law's full torque.
-    assert max(map(abs, resumed[0])) < 0.2 * before, (resumed[:3], before)
-    pairs = zip(resumed, resumed[1:])
-    jumps = [max(abs(a2 - a1), abs(b2 - b1)) for (a1, b1), (a2, b2) in pairs]
-    assert max(jumps) < 0.25 * before, (max(jumps), before)
+    resumed = [(t, a, b) for t, a, b in rows if next_pose <= t < next_pose + RESUME_RAMP]
+    # Faded back in from zero over resume_ramp: between two torques the fade adds at most
+    # the law's torque times their spacing over the ramp, and the law itself moves little.
+    pairs = list(zip(resumed, resumed[1:]))
+    assert pairs
+    for (t1, a1, b1), (t2, a2, b2) in pairs:
+        allowed = before * ((t2 - t1) / RESUME_RAMP + 0.1)
+        assert max(abs(a2 - a1), abs(b2 - b1)) <= allowed, ((t1, a1, b1), (t2, a2, b2), before)
+    assert max(abs(resumed[0][1]), abs(resumed[0][2])) <= 0.1 * before, (resumed[:3], before)
     assert summary['final']['err_norm'] < 0.1
     assert summary['err_norm_at']['10'] < 0.2 * summary['err_norm_at']['1']
 
@@ -125,8 +153,18 @@ def test_torque_limit_is_honoured_by_every_torque(tmp_path, request):
 
 @pytest.mark.parametrize('node', ['observer', 'controller', 'reference'])
 def test_a_node_killed_and_restarted_mid_run_recovers(tmp_path, request, node):
-    summary, _ = run_faulty(tmp_path, request, 16, '--restart', f'{node}@4+1')
+    summary, out = run_faulty(tmp_path, request, 16, '--restart', f'{node}@4+1')
     restart = summary['restarts'][0]
     assert restart['node'] == node and 'restarted_at' in restart
-    assert summary['final']['err_norm'] < 0.15
     assert all(math.isfinite(v) for v in summary['err_norm_at'].values())
+    # Recovered: from its worst after the restart, the error falls by half at least. (How far
+    # it got meanwhile depends on how long the restart took on this machine.)
+    after = [e for t, e in trajectory(out) if t >= restart['stopped_at']]
+    assert after and summary['final']['err_norm'] <= 0.5 * max(after), (
+        summary['final']['err_norm'], max(after))
+    if node == 'observer':
+        # While the observer is down the controller has no estimate: every torque it sends
+        # between the last estimate and the next is the watchdog's zero, and it sends some.
+        last, following = bag_tools.longest_gap(out / 'bag', '/state_estimate')
+        down = [(a, b) for t, a, b in torques(out) if last < t < following]
+        assert down and all(a == 0.0 and b == 0.0 for a, b in down), down[:3]
