@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """
-Kill the observer of a real-time loop again and again: do the plant and controller stall?
+Kill the observer of a real-time loop again and again: do the plant and controller stall.
 
 The four nodes run as ``ofc-loop --clock realtime --rate 200`` starts them (``paper_1``), with
 a watcher process that takes every pose and torque into a deep queue (so its own lateness

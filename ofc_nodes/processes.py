@@ -5,8 +5,10 @@ This module does not import rclpy, so a test runner (or any parent process) can 
 without creating a DDS participant of its own.
 
 Every child gets an environment from :func:`ros_environment`: its own ``ROS_DOMAIN_ID``,
-discovery limited to this host, and the Fast DDS profile shipped next to this module
-(``fastdds_profile.xml``), which shortens discovery from up to ~3 s to well under a second.
+discovery limited to this host unless chosen otherwise (:func:`discovery_range`:
+``OFC_DISCOVERY_RANGE``, or ``ofc-loop --discovery-range``), and the Fast DDS profile
+shipped next to this module (``fastdds_profile.xml``), which shortens discovery from up to
+~3 s to well under a second.
 
 Examples
 --------
@@ -31,17 +33,22 @@ import time
 import zlib
 
 PROFILE_FILE_NAME = 'fastdds_profile.xml'
+# For discovery ranges other than LOCALHOST: discovery timing only, builtin UDPv4 transport.
+WIDE_PROFILE_FILE_NAME = 'fastdds_discovery_profile.xml'
 PACKAGE_NAME = 'ofc'
 BOOTSTRAP_GUARD = '_ROS_WHEELS_BOOTSTRAP_COMPLETE'
 DOMAIN_ID_LIMITS = (0, 232)
 DEFAULT_DOMAIN_ID_RANGE = (100, 139)
 DOMAIN_ID_RANGE_VARIABLE = 'OFC_DOMAIN_ID_RANGE'
+DISCOVERY_RANGE_VARIABLE = 'OFC_DISCOVERY_RANGE'
+# The values of ROS_AUTOMATIC_DISCOVERY_RANGE (rmw), the safe one first.
+DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
 DEFAULT_WALL_LIMIT = 60.0
 DEFAULT_STOP_TIMEOUT = 5.0
 PR_SET_PDEATHSIG = 1
 
 
-def profile_path():
+def profile_path(name=PROFILE_FILE_NAME):
     """
     Return the path of the Fast DDS profile shipped with this package.
 
@@ -61,22 +68,53 @@ def profile_path():
         If the profile is in neither place (it was not installed as package data).
 
     """
-    candidate = Path(__file__).resolve().parent / PROFILE_FILE_NAME
+    candidate = Path(__file__).resolve().parent / name
     if candidate.is_file():
         return candidate
     try:
         from ament_index_python.packages import get_package_share_directory
-        share = Path(get_package_share_directory(PACKAGE_NAME)) / PROFILE_FILE_NAME
+        share = Path(get_package_share_directory(PACKAGE_NAME)) / name
     except (ImportError, LookupError, ValueError):
         share = None
     if share is not None and share.is_file():
         return share
     raise FileNotFoundError(
-        f'{PROFILE_FILE_NAME} not found next to {__file__} nor in share/{PACKAGE_NAME}; '
+        f'{name} not found next to {__file__} nor in share/{PACKAGE_NAME}; '
         'add it to package_data in setup.py')
 
 
-def ros_environment(domain_id, base_env=None, extra=None):
+def discovery_range(value=None, base_env=None):
+    """
+    Return the ``ROS_AUTOMATIC_DISCOVERY_RANGE`` for the children.
+
+    ``value`` if given, else ``OFC_DISCOVERY_RANGE`` from the environment, else ``LOCALHOST``.
+    A ``ROS_AUTOMATIC_DISCOVERY_RANGE`` already in the environment is not taken: a shell set up
+    for a robot network would otherwise put every test and benchmark on that network.
+
+    Parameters
+    ----------
+    value : str, optional
+        One of ``DISCOVERY_RANGES`` (any case).
+    base_env : mapping, optional
+        Environment to read ``OFC_DISCOVERY_RANGE`` from; ``os.environ`` if omitted.
+
+    Raises
+    ------
+    ValueError
+        If the range is not one of ``DISCOVERY_RANGES``, naming where it came from.
+
+    """
+    env = os.environ if base_env is None else base_env
+    source = 'discovery range'
+    if value is None:
+        value, source = env.get(DISCOVERY_RANGE_VARIABLE) or DISCOVERY_RANGES[0], \
+            DISCOVERY_RANGE_VARIABLE
+    if str(value).upper() not in DISCOVERY_RANGES:
+        raise ValueError(f'{source} {value!r} is not one of {", ".join(DISCOVERY_RANGES)}')
+    return str(value).upper()
+
+
+def ros_environment(domain_id, base_env=None, extra=None, discovery=None):
     """
     Build the environment for a ROS 2 child process.
 
@@ -89,13 +127,18 @@ def ros_environment(domain_id, base_env=None, extra=None):
     extra : mapping, optional
         Variables set last, overriding everything else. A value of ``None`` removes the
         variable.
+    discovery : str, optional
+        ``ROS_AUTOMATIC_DISCOVERY_RANGE`` for the child; see :func:`discovery_range`
+        (default: ``OFC_DISCOVERY_RANGE``, else ``LOCALHOST``).
 
     Returns
     -------
     dict
-        The environment: ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT``
-        with ``FASTRTPS_DEFAULT_PROFILES_FILE`` pointing at :func:`profile_path` (which keeps
-        everything on the loopback interface, without shared memory),
+        The environment: ``ROS_DOMAIN_ID``; for the ``LOCALHOST`` range (the default),
+        ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`` with ``FASTRTPS_DEFAULT_PROFILES_FILE``
+        pointing at :func:`profile_path` (UDP on the loopback interface only, no shared
+        memory), for another range that range with the discovery-only profile and
+        ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``;
         ``PYTHONUNBUFFERED=1`` and ``RCUTILS_COLORIZED_OUTPUT=0`` unless already set (so log
         files are complete and readable), without ``ROS_LOCALHOST_ONLY`` (deprecated, it
         conflicts with the discovery range) and without ``_ROS_WHEELS_BOOTSTRAP_COMPLETE``
@@ -104,7 +147,7 @@ def ros_environment(domain_id, base_env=None, extra=None):
     Raises
     ------
     ValueError
-        If `domain_id` is not an integer in 0-232.
+        If `domain_id` is not an integer in 0-232, or the discovery range is unknown.
 
     """
     domain_id = _check_domain_id(domain_id)
@@ -112,10 +155,16 @@ def ros_environment(domain_id, base_env=None, extra=None):
     env.pop(BOOTSTRAP_GUARD, None)
     env.pop('ROS_LOCALHOST_ONLY', None)
     env['ROS_DOMAIN_ID'] = str(domain_id)
-    # The profile keeps discovery and data on the loopback interface. LOCALHOST would do that
-    # too, but rmw_fastrtps_cpp then adds a shared-memory transport (see the profile).
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
-    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile_path())
+    chosen = discovery_range(discovery, env)
+    if chosen == 'LOCALHOST':
+        # The profile keeps discovery and data on the loopback interface, without shared
+        # memory; the LOCALHOST range itself would make rmw_fastrtps_cpp add shared memory.
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile_path())
+    else:
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = chosen
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile_path(WIDE_PROFILE_FILE_NAME))
+        env['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'
     env.setdefault('PYTHONUNBUFFERED', '1')
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
     for key, value in (extra or {}).items():
