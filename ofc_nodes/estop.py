@@ -64,6 +64,8 @@ class LatchedStop:
                                                      self._on_message, STOP_QOS)
         diagnostics.values[DIAGNOSTICS_KEY] = f'not known yet: taken as pressed for at ' \
                                               f'most {wait:g} s'
+        if wait <= 0.0:
+            self.poll()  # no wait: released from the start, and said so
 
     def _on_message(self, message):
         self.known, self.assumed = True, False

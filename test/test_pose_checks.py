@@ -46,7 +46,8 @@ def clock_ns(node):
 
 def realtime_controller(harness, overrides=None, start_ns=None):  # noqa: F811
     """Return a real-time controller with a reference of 10 s from ``start_ns``."""
-    h = harness(ControllerNode, {'clock_mode': 'realtime', **(overrides or {})})
+    h = harness(ControllerNode, {'clock_mode': 'realtime', 'emergency_stop.wait': 0.0,
+                                 **(overrides or {})})
     if start_ns is None:  # 5 s before the node's clock
         start_ns = clock_ns(h.node) - 5_000_000_000
     robot = SCENARIO.make_reference()
@@ -87,7 +88,7 @@ def test_controller_in_real_time_ignores_repeated_poses_and_goes_to_zero(harness
 
 
 def test_controller_in_lockstep_answers_a_repeat_with_the_same_torque(harness):  # noqa: F811
-    h = harness(ControllerNode, {'clock_mode': 'lockstep'})
+    h = harness(ControllerNode, {'clock_mode': 'lockstep', 'emergency_stop.wait': 0.0})
     robot = SCENARIO.make_reference()
     times = [i * 10_000_000 for i in range(50)]
     h.node._on_reference(serialize_message(to_message(

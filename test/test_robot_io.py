@@ -199,7 +199,7 @@ def stamped_torque(stamp_ns, tau):
 
 def test_realtime_plant_drops_stale_torques(harness):  # noqa: F811
     """#9: after a link outage a burst of stale torques must not reach the wheels."""
-    h = harness(PlantSimulator, {'clock_mode': 'realtime'})
+    h = harness(PlantSimulator, {'clock_mode': 'realtime', 'emergency_stop.wait': 0.0})
     torques = h.probe.create_publisher(JointState, 'wheel_torque', 50)
     assert h.spin_until(lambda: torques.get_subscription_count() > 0)
     rejected = h.node.diagnostics.rejected
@@ -232,7 +232,8 @@ def test_realtime_plant_drops_stale_torques(harness):  # noqa: F811
 
 
 def test_realtime_plant_can_take_the_unstamped_array(harness):  # noqa: F811
-    h = harness(PlantSimulator, {'clock_mode': 'realtime', 'command_input': 'array'})
+    h = harness(PlantSimulator, {'clock_mode': 'realtime', 'command_input': 'array',
+                                 'emergency_stop.wait': 0.0})
     commands = h.probe.create_publisher(Float64MultiArray, 'effort_controller/commands', 10)
     assert h.spin_until(lambda: commands.get_subscription_count() > 0)
     commands.publish(Float64MultiArray(data=[12.0, -3.0]))  # joints: right, left
