@@ -9,14 +9,15 @@ loses nothing). The observer is killed with SIGKILL (or frozen with SIGSTOP, ``-
 stamps (the plant's own clock: a stalled publish shows as a gap) and between torque stamps,
 and the largest delay from a pose's stamp to its arrival at the watcher.
 
-``--shared-memory`` runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, where
-rmw_fastrtps_cpp adds Fast DDS's shared-memory transport (what ofc used before issue #13.8);
-by default the environment of ``ofc_nodes.processes.ros_environment`` (UDP on loopback).
+By default the environment of ``ofc_nodes.processes.ros_environment``
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, where rmw_fastrtps_cpp adds Fast DDS's
+shared-memory transport); ``--udp-loopback`` runs with ``SYSTEM_DEFAULT`` and
+``bench/fastdds_udp_loopback.xml``: UDP on the loopback interface only, no shared memory.
 
 Run from the repository root::
 
     .venv/bin/python bench/kill_stall.py --kills 13
-    .venv/bin/python bench/kill_stall.py --kills 13 --shared-memory
+    .venv/bin/python bench/kill_stall.py --kills 13 --udp-loopback
 
 """
 
@@ -75,12 +76,15 @@ def largest_gaps(stamps_ns, count=3):
     return sorted(((b - a) / 1e6 for a, b in zip(stamps, stamps[1:])), reverse=True)[:count]
 
 
-def run(kills, freeze, shared_memory, out):
+def run(kills, freeze, udp_loopback, out):
     """Run the loop, kill or freeze the observer ``kills`` times; return the figures."""
     params = REPO_ROOT / 'config' / 'paper_1.yaml'
     overrides = node_overrides('realtime', 200.0, 0.0, recorded=False)
-    extra_env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'} if shared_memory else None
-    env = ros_environment(allocate_domain_id(f'kill-stall-{shared_memory}'), extra=extra_env)
+    extra_env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
+                 'FASTRTPS_DEFAULT_PROFILES_FILE': str(Path(__file__).resolve().parent
+                                                       / 'fastdds_udp_loopback.xml')} \
+        if udp_loopback else None
+    env = ros_environment(allocate_domain_id(f'kill-stall-{udp_loopback}'), extra=extra_env)
 
     def start(group, name, node, extra):
         values = dict(overrides[node], **extra)
@@ -108,7 +112,7 @@ def run(kills, freeze, shared_memory, out):
             time.sleep(3.0)
         watcher.stop()
     log = json.loads(record.read_text())
-    return {'kills': kills, 'freeze': freeze, 'shared_memory': shared_memory,
+    return {'kills': kills, 'freeze': freeze, 'udp_loopback': udp_loopback,
             'poses': len(log['pose']), 'torques': len(log['torque']),
             'largest_pose_stamp_gaps_ms': largest_gaps([s for s, _ in log['pose']]),
             'largest_torque_stamp_gaps_ms': largest_gaps([s for s, _ in log['torque']]),
@@ -120,11 +124,11 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--kills', type=int, default=13)
     parser.add_argument('--freeze', action='store_true', help='SIGSTOP/SIGCONT, not SIGKILL')
-    parser.add_argument('--shared-memory', action='store_true',
-                        help='ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: Fast DDS shared memory')
+    parser.add_argument('--udp-loopback', action='store_true',
+                        help='UDP on loopback, no shared memory (bench/fastdds_udp_loopback.xml)')
     args = parser.parse_args(argv)
     out = Path(tempfile.mkdtemp(prefix='ofc-kill-stall-'))
-    print(json.dumps(run(args.kills, args.freeze, args.shared_memory, out)))
+    print(json.dumps(run(args.kills, args.freeze, args.udp_loopback, out)))
     return 0
 
 

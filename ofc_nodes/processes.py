@@ -33,8 +33,6 @@ import time
 import zlib
 
 PROFILE_FILE_NAME = 'fastdds_profile.xml'
-# For discovery ranges other than LOCALHOST: discovery timing only, builtin UDPv4 transport.
-WIDE_PROFILE_FILE_NAME = 'fastdds_discovery_profile.xml'
 PACKAGE_NAME = 'ofc'
 BOOTSTRAP_GUARD = '_ROS_WHEELS_BOOTSTRAP_COMPLETE'
 DOMAIN_ID_LIMITS = (0, 232)
@@ -48,7 +46,7 @@ DEFAULT_STOP_TIMEOUT = 5.0
 PR_SET_PDEATHSIG = 1
 
 
-def profile_path(name=PROFILE_FILE_NAME):
+def profile_path():
     """
     Return the path of the Fast DDS profile shipped with this package.
 
@@ -68,18 +66,18 @@ def profile_path(name=PROFILE_FILE_NAME):
         If the profile is in neither place (it was not installed as package data).
 
     """
-    candidate = Path(__file__).resolve().parent / name
+    candidate = Path(__file__).resolve().parent / PROFILE_FILE_NAME
     if candidate.is_file():
         return candidate
     try:
         from ament_index_python.packages import get_package_share_directory
-        share = Path(get_package_share_directory(PACKAGE_NAME)) / name
+        share = Path(get_package_share_directory(PACKAGE_NAME)) / PROFILE_FILE_NAME
     except (ImportError, LookupError, ValueError):
         share = None
     if share is not None and share.is_file():
         return share
     raise FileNotFoundError(
-        f'{name} not found next to {__file__} nor in share/{PACKAGE_NAME}; '
+        f'{PROFILE_FILE_NAME} not found next to {__file__} nor in share/{PACKAGE_NAME}; '
         'add it to package_data in setup.py')
 
 
@@ -134,11 +132,9 @@ def ros_environment(domain_id, base_env=None, extra=None, discovery=None):
     Returns
     -------
     dict
-        The environment: ``ROS_DOMAIN_ID``; for the ``LOCALHOST`` range (the default),
-        ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`` with ``FASTRTPS_DEFAULT_PROFILES_FILE``
-        pointing at :func:`profile_path` (UDP on the loopback interface only, no shared
-        memory), for another range that range with the discovery-only profile and
-        ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``;
+        The environment: ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (``LOCALHOST``
+        unless chosen otherwise),
+        ``FASTRTPS_DEFAULT_PROFILES_FILE`` pointing at :func:`profile_path`,
         ``PYTHONUNBUFFERED=1`` and ``RCUTILS_COLORIZED_OUTPUT=0`` unless already set (so log
         files are complete and readable), without ``ROS_LOCALHOST_ONLY`` (deprecated, it
         conflicts with the discovery range) and without ``_ROS_WHEELS_BOOTSTRAP_COMPLETE``
@@ -155,16 +151,8 @@ def ros_environment(domain_id, base_env=None, extra=None, discovery=None):
     env.pop(BOOTSTRAP_GUARD, None)
     env.pop('ROS_LOCALHOST_ONLY', None)
     env['ROS_DOMAIN_ID'] = str(domain_id)
-    chosen = discovery_range(discovery, env)
-    if chosen == 'LOCALHOST':
-        # The profile keeps discovery and data on the loopback interface, without shared
-        # memory; the LOCALHOST range itself would make rmw_fastrtps_cpp add shared memory.
-        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
-        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile_path())
-    else:
-        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = chosen
-        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile_path(WIDE_PROFILE_FILE_NAME))
-        env['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range(discovery, env)
+    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile_path())
     env.setdefault('PYTHONUNBUFFERED', '1')
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
     for key, value in (extra or {}).items():

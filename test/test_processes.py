@@ -126,7 +126,7 @@ def test_ros_environment():
     base = {BOOTSTRAP_GUARD: '1', 'ROS_LOCALHOST_ONLY': '1', 'KEEP': 'x', 'DROP': 'y'}
     env = ros_environment(117, base_env=base, extra={'DROP': None, 'ADDED': 3})
     assert env['ROS_DOMAIN_ID'] == '117'
-    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert Path(env['FASTRTPS_DEFAULT_PROFILES_FILE']).is_file()
     assert BOOTSTRAP_GUARD not in env and 'ROS_LOCALHOST_ONLY' not in env
     assert 'DROP' not in env and env['KEEP'] == 'x' and env['ADDED'] == '3'

@@ -177,9 +177,8 @@ def test_stale_command(stamp, torque, clock, dropped):
 def test_discovery_range_is_localhost_unless_the_user_chooses():
     """#9: processes.py forced LOCALHOST; the user chooses by OFC_DISCOVERY_RANGE or a flag."""
     robot_shell = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
-    # LOCALHOST is kept by the shipped profile (loopback only) under SYSTEM_DEFAULT (#13.8).
     assert ros_environment(71, base_env=robot_shell)['ROS_AUTOMATIC_DISCOVERY_RANGE'] == \
-        'SYSTEM_DEFAULT'
+        'LOCALHOST'
     chosen = {DISCOVERY_RANGE_VARIABLE: 'subnet'}
     assert ros_environment(71, base_env=chosen)['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
     assert ros_environment(71, base_env=chosen, discovery='OFF')[

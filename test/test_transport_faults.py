@@ -3,8 +3,9 @@ A killed reader must not stall the writers (issue #13.8): the transport of ofc p
 
 Fast DDS's shared-memory transport checks a reader's port in the publishing thread, for up
 to ``healthy_check_timeout_ms`` (1000 ms by default), before it writes to it; a killed or
-frozen reader held the plant's and the controller's publish calls for a whole second. The
-shipped profile (``ofc_nodes/fastdds_profile.xml``) uses UDP on the loopback interface only.
+frozen reader held the plant's and the controller's publish calls for a whole second (issue
+#13.8, 2 of 13 kills). Not fixed here (docs/reliability.md): this test watches for it, with
+the shipped transport, and did not see it in the runs made so far, on the old code either.
 """
 
 import json
@@ -93,21 +94,6 @@ def wait_for(watcher, condition):
 def node_process(group, name, node, extra=None):
     values = dict(node_overrides('realtime', 200.0, 0.0, recorded=False)[node], **(extra or {}))
     return group.start(name, node_command(node, PAPER_1, values, ''))
-
-
-def shared_memory_mapped(pid):
-    """Return the Fast DDS shared-memory segments that a process has mapped."""
-    with open(f'/proc/{pid}/maps') as maps:
-        return sorted({line.split()[-1] for line in maps if '/dev/shm/fastrtps' in line})
-
-
-def test_nodes_started_with_the_shipped_environment_map_no_shared_memory(tmp_path, request):
-    env = ros_environment(allocate_domain_id(request.node.nodeid))
-    with ProcessGroup(tmp_path, env=env, wall_limit=120.0) as group:
-        controller = node_process(group, 'controller', 'controller')
-        assert controller.wait_for_output('controller ready', PATIENCE, stream='both'), \
-            controller.log_text()
-        assert shared_memory_mapped(controller.pid) == []
 
 
 def test_a_killed_observer_stalls_neither_the_plant_nor_the_controller(tmp_path, request):
