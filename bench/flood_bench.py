@@ -13,6 +13,7 @@ against the junk sent, and the executor busy fraction that the controller report
 Run from the repository root::
 
     .venv/bin/python bench/flood_bench.py --repeats 3 --json /tmp/flood.json
+    .venv/bin/python bench/flood_bench.py --reject-cost   # in one process: us per junk pose
 
 """
 
@@ -109,7 +110,6 @@ def flooder(rate, seconds):
     """Publish junk poses at ``rate`` for ``seconds`` once the controller is matched."""
     from geometry_msgs.msg import PoseStamped
     from ofc_nodes.qos import REALTIME_QOS
-    from ofc_nodes.wire import encode_pose
     import rclpy
 
     rclpy.init()
@@ -119,19 +119,6 @@ def flooder(rate, seconds):
     while publisher.get_subscription_count() < 1 and time.monotonic() < deadline:
         time.sleep(0.05)  # the controller
 
-    def junk(index, now):
-        kind = index % 5
-        if kind == 0:
-            return encode_pose(now - 1_000_000_000, 'odom', 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
-        if kind == 1:
-            return encode_pose(now + 100_000_000_000, 'odom', 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                               1.0)
-        if kind == 2:
-            return encode_pose(now, 'odom', math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
-        if kind == 3:
-            return encode_pose(now, 'odom', 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        return encode_pose(now, 'odom', 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)[:20]
-
     batch = max(1, int(rate / 1000))  # every millisecond: as even as a Python loop can
     sent = 0
     print('flood start', flush=True)
@@ -139,7 +126,7 @@ def flooder(rate, seconds):
     while time.monotonic() - start < seconds:
         now = node.get_clock().now().nanoseconds
         for _ in range(batch):
-            publisher.publish(junk(sent, now))
+            publisher.publish(junk_pose(sent, now))
             sent += 1
         ahead = start + sent / rate - time.monotonic()
         if ahead > 0:
@@ -147,6 +134,45 @@ def flooder(rate, seconds):
     print('flood done ' + json.dumps({'sent': sent, 'seconds': time.monotonic() - start}),
           flush=True)
     time.sleep(PATIENCE)
+
+
+def junk_pose(index, now):
+    """Return junk pose number ``index``: stale, future, NaN, zero quaternion, truncated."""
+    from ofc_nodes.wire import encode_pose
+
+    kind = index % 5
+    if kind == 0:
+        return encode_pose(now - 1_000_000_000, 'odom', 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    if kind == 1:
+        return encode_pose(now + 100_000_000_000, 'odom', 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    if kind == 2:
+        return encode_pose(now, 'odom', math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    if kind == 3:
+        return encode_pose(now, 'odom', 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    return encode_pose(now, 'odom', 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)[:20]
+
+
+def reject_cost(count=2000, repeats=5):
+    """Return the controller's median cost of one junk pose [us], in this process."""
+    from ofc_nodes.controller import ControllerNode
+    from ofc_nodes.wire import encode_pose
+    import rclpy
+
+    args = ['--ros-args', '--params-file', str(PAPER_1), '-p', 'clock_mode:=realtime']
+    rclpy.init(args=args)
+    node = ControllerNode(args=args)
+    now = node.get_clock().now().nanoseconds
+    node._on_pose(encode_pose(now, 'odom', 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))
+    junk = [junk_pose(i, now) for i in range(5)]
+    costs = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for index in range(count):
+            node._on_pose(junk[index % 5])
+        costs.append((time.perf_counter() - start) / count * 1e6)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return statistics.median(costs)
 
 
 def seconds_lines(process):
@@ -204,7 +230,12 @@ def main(argv=None):
     parser.add_argument('--seconds', type=float, default=10.0, help='length of the flood [s]')
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--json', default=None, help='write the runs here')
+    parser.add_argument('--reject-cost', action='store_true',
+                        help="only the controller's cost of one junk pose, in this process")
     args = parser.parse_args(argv)
+    if args.reject_cost:
+        print(f'controller: {reject_cost():.1f} us per junk pose (median of 5 x 2000)')
+        return 0
     if args.role == 'rig':
         return rig(args.seconds)
     if args.role == 'flooder':
