@@ -9,7 +9,7 @@ under a pressed stop otherwise sends tracking torque until the latched sample ar
 """
 
 from ofc_nodes.parameters import ParameterSpec
-from ofc_nodes.qos import STOP_QOS
+from ofc_nodes.qos import create_subscription, STOP_QOS
 from ofc_nodes.topics import EMERGENCY_STOP_TOPIC
 from rclpy.clock import Clock, ClockType
 from std_msgs.msg import Bool
@@ -60,8 +60,8 @@ class LatchedStop:
         self.assumed = False
         self.clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.deadline_ns = self.clock.now().nanoseconds + int(wait * 1e9)
-        self.subscription = node.create_subscription(Bool, EMERGENCY_STOP_TOPIC,
-                                                     self._on_message, STOP_QOS)
+        self.subscription = create_subscription(node, Bool, EMERGENCY_STOP_TOPIC,
+                                                self._on_message, STOP_QOS)
         diagnostics.values[DIAGNOSTICS_KEY] = f'not known yet: taken as pressed for at ' \
                                               f'most {wait:g} s'
         if wait <= 0.0:

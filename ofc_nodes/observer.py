@@ -33,7 +33,8 @@ from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_to
 from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
                                   pose_limits, require_choice, robot_parameters, robot_specs,
                                   shared_specs, torque_limit_spec)
-from ofc_nodes.qos import PeerGate, stream_qos, StreamPublisher
+from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
+                           StreamPublisher)
 from ofc_nodes.safety import PoseGuard, PoseLimits, saturate
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ESTIMATE_TOPIC, JOINT_STATES_TOPIC, OBSERVER_STATE_LABELS,
@@ -144,9 +145,10 @@ class ObserverNode(Node):
                                                self.qos)
         # The torque subscription comes first: when both are ready it is taken first.
         self.torque_topic = TORQUE_SOURCES[self.config.torque_source]
-        self.create_subscription(JointState, self.torque_topic, self._on_torque, self.qos,
-                                 raw=True)
-        self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, self.qos, raw=True)
+        inputs = stream_subscription_qos(self.config.clock_mode)
+        create_subscription(self, JointState, self.torque_topic, self._on_torque, inputs,
+                            raw=True)
+        create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose, inputs, raw=True)
         self.last_messages = None
         self.guard = PoseGuard(self.config.pose_limits)
         self.diagnostics = NodeDiagnostics(self, ('pose', self.torque_topic))

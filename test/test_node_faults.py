@@ -70,7 +70,8 @@ def test_a_node_whose_callbacks_hold_the_executor_reports_itself_overloaded(
 
 
 def test_the_reference_node_publishes_diagnostics(harness):  # noqa: F811
-    h = harness(ReferenceNode, {'clock_mode': 'realtime'})
+    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_mode': 'start_time',
+                                'start_time': round(time.time(), 3)})
     h.listen(DiagnosticArray, '/diagnostics', qos=10)
     assert h.spin_until(lambda: diagnostics_of(h, '/reference') is not None and int(
         {kv.key: kv.value for kv in diagnostics_of(h, '/reference').values}.get(
