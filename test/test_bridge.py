@@ -174,7 +174,7 @@ def test_lockstep_first_pose_start_is_the_plants_zero(harness):
 
 
 def test_controller_sends_zero_torque_until_the_reference_starts(harness):
-    h = harness(ControllerNode)
+    h = harness(ControllerNode, {'emergency_stop.wait': 0.0})
     h.listen(JointState, 'wheel_torque', BEST_EFFORT)
     commands = []
     h.probe.create_subscription(Float64MultiArray, 'effort_controller/commands',

@@ -308,8 +308,10 @@ def drive_once(folder, domain_id, reliability):
     log_file = folder / 'robot.npz'
     with ProcessGroup(log_dir=folder, env=ros_environment(domain_id), wall_limit=240) as group:
         for node in NODES:
+            # No emergency stop here: the controller need not wait for one (emergency_stop.wait).
             group.start(node, [sys.executable, '-m', f'ofc_nodes.{node}', '--ros-args',
-                               '--params-file', params_file])
+                               '--params-file', params_file]
+                        + (['-p', 'emergency_stop.wait:=0.0'] if node == 'controller' else []))
         robot = group.start('robot', REALTIME_PRIORITY + [
             sys.executable, __file__, '--reliability', reliability, '--params-file',
             params_file, '--out', str(log_file)])
