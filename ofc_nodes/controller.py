@@ -24,18 +24,19 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.estop import LatchedStop, stop_wait_spec
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject
 from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
                                   pose_limits, require_choice, robot_parameters, robot_specs,
                                   shared_specs, torque_limit_spec)
-from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, STOP_QOS, stream_qos,
+from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, stream_qos,
                            stream_subscription_qos, StreamPublisher)
 from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, PoseLimits, TorqueShaper
 from ofc_nodes.spinning import spin_node
-from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC,
-                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
+from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
+                              TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
 from ofc_robot.controller import control_law, ControllerGains, GAIN_RANGE
 from ofc_robot.model import require_positive, RobotModel
@@ -43,7 +44,7 @@ from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Float64MultiArray
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 
@@ -67,6 +68,7 @@ def controller_specs():
                       60.0),
         ParameterSpec('resume_ramp', 0.5, 'after a dropout or an emergency stop, fade the '
                       'torque back in over this time', 's', 0.0, 60.0),
+        stop_wait_spec(),
     ] + guard_specs()
 
 
@@ -88,6 +90,7 @@ class ControllerConfig:
     resume_ramp: float
     odom_frame: str
     pose_limits: PoseLimits
+    stop_wait: float
 
 
 def build_config(values):
@@ -110,7 +113,8 @@ def build_config(values):
         discovery_timeout=values['discovery.timeout'],
         torque_limit=require_positive('torque_limit', values['torque_limit']),
         pose_timeout=values['pose_timeout'], resume_ramp=values['resume_ramp'],
-        odom_frame=values['odom_frame'], pose_limits=pose_limits(values))
+        odom_frame=values['odom_frame'], pose_limits=pose_limits(values),
+        stop_wait=values['emergency_stop.wait'])
 
 
 class ControllerNode(Node):
@@ -144,7 +148,11 @@ class ControllerNode(Node):
         # When a pose or estimate with a new stamp last arrived (time.monotonic, as the
         # diagnostics' arrivals): what the watchdog calls fresh. A repeat does not count.
         self.fresh_since = {'pose': None, 'state_estimate': None}
-        create_subscription(self, Bool, EMERGENCY_STOP_TOPIC, self._on_stop, STOP_QOS)
+        # Until the latched stop's state is read, it counts as pressed: zero torque.
+        self.shaper.emergency_stop = True
+        self.diagnostics.set_state('emergency stop not known yet: zero torque',
+                                   DiagnosticStatus.ERROR)
+        self.stop = LatchedStop(self, self.config.stop_wait, self.diagnostics, self._on_stop)
         if self.config.clock_mode == 'realtime':
             self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.gate = PeerGate(self, [(self.torque_publisher,
@@ -163,8 +171,8 @@ class ControllerNode(Node):
         self.shaper.limit = config.torque_limit
         self.shaper.ramp_ns = int(config.resume_ramp * 1e9)
 
-    def _on_stop(self, message):
-        self.shaper.emergency_stop = bool(message.data)
+    def _on_stop(self, pressed):
+        self.shaper.emergency_stop = pressed
         if self.shaper.emergency_stop:
             self.diagnostics.set_state('emergency stop: zero torque', DiagnosticStatus.ERROR)
             if self.config.clock_mode == 'realtime':
@@ -174,6 +182,7 @@ class ControllerNode(Node):
 
     def _watchdog(self):
         """Real time: command zero torque while the inputs are stale or the stop is on."""
+        self.stop.poll()
         if self.shaper.emergency_stop:
             self._publish_safe()
             return
@@ -277,6 +286,8 @@ class ControllerNode(Node):
     def _compute_ready(self):
         if not self.gate.ready():
             return
+        if self.config.clock_mode == 'lockstep' and not (self.stop.known or self.stop.poll()):
+            return  # in real time the shaper zeroes the torque until the stop is known
         ready = sorted(set(self.poses) & set(self.estimates))
         for stamp in ready:
             if self.last_stamp is not None and stamp <= self.last_stamp:

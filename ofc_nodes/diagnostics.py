@@ -28,6 +28,10 @@ from ofc_nodes.rclpy_compat import parameter_overrides
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile
 
+# A node reports itself overloaded from this executor busy fraction, or when its diagnostics
+# timer fires this many periods after the previous time.
+OVERLOADED = 0.9
+LATE = 1.5
 # The clock offset is the median of the last poses' offsets: one late pose does not move it.
 OFFSET_SAMPLES = 50
 # Used where a node has no max_future_stamp (or 0: no check) [s].
@@ -73,9 +77,14 @@ class NodeDiagnostics:
         self.offsets = deque(maxlen=OFFSET_SAMPLES)
         self.problems = {}
         self.rejected = Counter()
+        self.next_reject_log = 0.0
         self.values = {}
         self.state = ('starting', DiagnosticStatus.OK)
         self.period = period
+        # Overload, seen from this timer: the CPU time of the thread that spins the node (the
+        # timer runs there) per wall time, and how late the timer itself comes. Either way
+        # the callbacks cannot keep up, and the middleware drops what waits for them.
+        self.busy_since = (time.monotonic(), time.thread_time())
         node.create_timer(period, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def arrived(self, name):
@@ -93,10 +102,14 @@ class NodeDiagnostics:
         return math.inf if last is None else time.monotonic() - last
 
     def reject(self, reason):
-        """Count a rejected message, and log it (throttled)."""
+        """Count a rejected message, and log it (at most once a second)."""
         self.rejected[reason] += 1
-        self.node.get_logger().warn(f'rejected: {reason} ({self.rejected[reason]} so far)',
-                                    throttle_duration_sec=1.0)
+        # Throttled here, not by rclpy: its logger finds its caller's frame on every call,
+        # throttled or not (~250 us), which let a flood of junk starve the good input.
+        now = time.monotonic()
+        if now >= self.next_reject_log:
+            self.next_reject_log = now + 1.0
+            self.node.get_logger().warn(f'rejected: {reason} ({self.rejected[reason]} so far)')
 
     def set_state(self, text, level=DiagnosticStatus.OK):
         """Set the state line (for example the watchdog's) and its level."""
@@ -190,6 +203,14 @@ class NodeDiagnostics:
             self.node.get_logger().info(f'resolved: {self.problems[key][1]}')
         self.problems = problems
 
+    def _busy_fraction(self):
+        """Return the executor thread's CPU time per wall time, and the wall time [s]."""
+        wall, cpu = time.monotonic(), time.thread_time()
+        last_wall, last_cpu = self.busy_since
+        self.busy_since = (wall, cpu)
+        interval = wall - last_wall
+        return ((cpu - last_cpu) / interval if interval > 0.0 else 0.0), interval
+
     def publish(self):
         """Publish one DiagnosticArray."""
         problems = self.check()
@@ -197,6 +218,11 @@ class NodeDiagnostics:
         text, level = self.state
         if level == DiagnosticStatus.OK and self.rejected:
             level = DiagnosticStatus.WARN
+        busy, interval = self._busy_fraction()
+        if busy >= OVERLOADED or interval > LATE * self.period:
+            text = f'{text}; overloaded: executor busy {100.0 * busy:.0f} %, diagnostics ' \
+                   f'{interval:.2f} s apart'
+            level = max(level, DiagnosticStatus.WARN, key=ord)
         if problems:
             level = max([level] + [p[0] for p in problems.values()])
             text = '; '.join([text] + [p[1] for p in problems.values()])
@@ -211,6 +237,7 @@ class NodeDiagnostics:
         self.reported = dict(self.counts)
         for reason, count in sorted(self.rejected.items()):
             values.append(KeyValue(key=f'rejected: {reason}', value=str(count)))
+        values.append(KeyValue(key='executor busy [%]', value=f'{100.0 * busy:.0f}'))
         for key, value in self.values.items():
             values.append(KeyValue(key=key, value=str(value)))
         status.values = values

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import sys
 
 from geometry_msgs.msg import PoseStamped
+from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.messages import all_finite, yaw_of_quaternion
 from ofc_nodes.parameters import (CLOCK_MODES, configure, ParameterSpec, require_choice,
                                   shared_specs)
@@ -130,6 +131,8 @@ class ReferenceNode(Node):
                                           latched_qos(config.clock_mode))
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self.diagnostics = NodeDiagnostics(self, ())
+        self.diagnostics.values['previews sent'] = 0
         if config.lockstep and not self.get_parameter('use_sim_time').value:
             self.get_logger().warn('lockstep without use_sim_time: the previews follow the '
                                    'wall clock, not the plant')
@@ -150,6 +153,8 @@ class ReferenceNode(Node):
         elif config.start_mode == 'first_pose':
             create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose,
                                 stream_subscription_qos(config.clock_mode), raw=True)
+        if self.start_ns is None:
+            self.diagnostics.set_state(f'waiting for the start ({config.start_mode})')
         self.get_logger().info(f'reference ready: {name}, start_mode {config.start_mode}'
                                + ('' if self.start_ns is None else
                                   f', t = 0 at {self.start_ns / 1e9:.6f} s'))
@@ -238,6 +243,9 @@ class ReferenceNode(Node):
         samples = [config.robot.sample(t / 1e9) for t in times]
         self.publisher.publish(to_payload(self.start_ns, times, samples, config.frame_id))
         self.sent_until_ns = times[-1]
+        self.diagnostics.values['previews sent'] += 1
+        self.diagnostics.values['preview end [s]'] = f'{(self.start_ns + times[-1]) / 1e9:.3f}'
+        self.diagnostics.set_state('publishing previews')
 
 
 def main(args=None):
