@@ -47,7 +47,7 @@ from ofc_robot.batch import simulate_batch
 from ofc_robot.controller import control_law
 from ofc_robot.model import plant_step
 from ofc_robot.observer import observer_step, velocity_estimate
-from ofc_robot.scenario import paper_scenario
+from ofc_robot.scenario import load_scenario
 from ofc_robot.simulation import simulate_sampled
 import batch_bench
 import bench_library
@@ -76,7 +76,7 @@ out = {
     'plant_step 10 ms': per_call_us(lambda: plant_step(0.0, plant, tau, 0.01, model, 1e-3)),
 }
 cpu = time.process_time()
-simulate_sampled(paper_scenario(1), rate_hz=200.0)
+simulate_sampled(load_scenario('paper-1'), rate_hz=200.0)
 out['simulate_sampled paper-1 200 Hz'] = time.process_time() - cpu
 scenarios = batch_bench.scenarios(runs, 2004)
 cpu, wall = time.process_time(), time.perf_counter()

@@ -57,8 +57,8 @@ def controller_specs():
         for name in ControllerGains.names()
     ] + [
         ParameterSpec('v_d_max', 1.0, 'largest |v_d| the gains are checked for: lambda1 '
-                      'v_d_max + lambda2 < 1; a faster reference is rejected', 'm/s', 0.0,
-                      1e3),
+                      'v_d_max + lambda2 < 1; a faster reference is rejected (> 0)', 'm/s',
+                      GAIN_RANGE[0], 1e3),
         *joint_specs(),
         ParameterSpec('expected_subscribers.wheel_torque', 0, 'wheel_torque subscribers to '
                       'wait for before the first torque', low=0, high=100, read_only=True),

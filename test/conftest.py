@@ -7,6 +7,7 @@ suites on one machine, each given its own range, never share a domain.
 
 import os
 
+from node_harness import Harness, PAPER_1
 from ofc_nodes.processes import allocate_domain_id, DOMAIN_ID_RANGE_VARIABLE, ros_environment
 import pytest
 
@@ -26,3 +27,17 @@ def ros_domain(request, monkeypatch):
         if key.startswith(('ROS_', 'FASTRTPS')):
             monkeypatch.setenv(key, value)
     return domain_id
+
+
+@pytest.fixture
+def harness(ros_domain):
+    """Return a maker of in-process nodes under test (node_harness.Harness), closed after."""
+    made = []
+
+    def make(node_class, overrides=None, params_file=PAPER_1):
+        made.append(Harness(node_class, overrides, params_file))
+        return made[-1]
+
+    yield make
+    for item in made:
+        item.close()

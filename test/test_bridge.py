@@ -7,6 +7,7 @@ the controller's zero torque until the reference starts, and the QoS of every to
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
+from node_harness import PAPER_1
 import numpy as np
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.messages import ns_to_stamp
@@ -17,16 +18,14 @@ from ofc_nodes.qos import LATCHED_QOS, REALTIME_SUBSCRIPTION_QOS, STREAM_QOS
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message
 from ofc_robot.controller import control_law
-from ofc_robot.scenario import paper_scenario
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
-from test_nodes import Harness, PAPER_1, pose_message, torque_message, wire_yaw
+from test_nodes import pose_message, SCENARIO, torque_message, wire_yaw
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-SCENARIO = paper_scenario(1)
 BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
@@ -35,19 +34,6 @@ BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
 EFFORT_CONTROLLER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                                    reliability=ReliabilityPolicy.RELIABLE,
                                    durability=DurabilityPolicy.VOLATILE)
-
-
-@pytest.fixture
-def harness(ros_domain):
-    made = []
-
-    def make(node_class, overrides=None, params_file=PAPER_1):
-        made.append(Harness(node_class, overrides, params_file))
-        return made[-1]
-
-    yield make
-    for item in made:
-        item.close()
 
 
 def call(h, service, timeout=5.0):

@@ -2,23 +2,22 @@
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from node_harness import Harness, PAPER_1
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.plant_simulator import PlantSimulator
-from ofc_robot.resources import resolve_config
 import pytest
 from rcl_interfaces.msg import Log
 from rclpy.qos import QoSProfile
-from test_nodes import Harness, pose_message
+from test_nodes import pose_message
 
-PAPER_1 = str(resolve_config('paper_1'))
 # A generous bound on spinning: the checks run once a second (steady clock).
 SPIN_LIMIT = 120.0
 
 
 @pytest.fixture
 def harness(ros_domain):
-    """Return a maker of in-process nodes under test (test_nodes.Harness), closed after."""
+    """Return a maker of in-process nodes under test (node_harness.Harness), closed after."""
     made = []
 
     def make(node_class, overrides=None):
@@ -144,7 +143,11 @@ def test_the_clock_offset_of_the_poses_is_reported(harness, stamp_of, level, tex
         return
     status = status_with(h, 'pose stamps are', f'{text} this node')
     assert status is not None, [s.message for s in statuses(h)]
-    assert status.level == level
+    # The status takes the worst level of everything the node reports (the controller also
+    # reports its zero torque before the reference starts): the offset's own level is the
+    # problem's.
+    assert status.level >= level
+    assert h.node.diagnostics.check()['clock offset'][0] == level
 
 
 def test_a_qos_override_that_nothing_takes_is_a_warning(harness):
@@ -153,4 +156,4 @@ def test_a_qos_override_that_nothing_takes_is_a_warning(harness):
                                  name: 'best_effort'})
     status = status_with(h, f"QoS override(s) ['{name}']", 'ignored')
     assert status is not None, [s.message for s in statuses(h)]
-    assert status.level == DiagnosticStatus.WARN
+    assert h.node.diagnostics.check()['qos overrides'][0] == DiagnosticStatus.WARN

@@ -12,7 +12,6 @@ from ofc_nodes.controller import ControllerNode
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.wire import encode_pose
 import pytest
-from test_nodes import harness  # noqa: F401 a fixture
 
 
 class CountingLogger:

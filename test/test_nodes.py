@@ -21,7 +21,6 @@ from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message
 from ofc_robot.controller import control_law, ControllerGains
 from ofc_robot.observer import observer_step, velocity_estimate
-from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario, scenario_from_parameters
 from ofc_robot.simulation import advance_plant
 import pytest
@@ -32,62 +31,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-PAPER_1 = str(resolve_config('paper_1'))
 SCENARIO = load_scenario('paper-1')
-
-
-class Harness:
-    """One node under test, a probe node that talks to it, and a bounded executor."""
-
-    def __init__(self, node_class, overrides=None, params_file=PAPER_1):
-        args = ['--ros-args']
-        if params_file:
-            args += ['--params-file', params_file]
-        for name, value in (overrides or {}).items():
-            args += ['-p', f'{name}:={value}']
-        self.args = args
-        self.context = rclpy.Context()
-        rclpy.init(args=args, context=self.context)
-        self.node = node_class(args=args, context=self.context)
-        self.probe = rclpy.create_node('probe', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.executor.add_node(self.probe)
-        self.received = {}
-
-    def listen(self, message_type, topic, qos=STREAM_QOS):
-        self.received[topic] = []
-        self.probe.create_subscription(message_type, topic, self.received[topic].append, qos)
-
-    def publisher(self, message_type, topic, qos=STREAM_QOS):
-        return self.probe.create_publisher(message_type, topic, qos)
-
-    def spin_until(self, condition, timeout=5.0):
-        """Spin until ``condition()`` holds, for at most ``timeout`` seconds of spinning."""
-        for _ in range(int(timeout / 0.01)):
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-        return condition()
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.probe.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
-@pytest.fixture
-def harness(ros_domain):
-    made = []
-
-    def make(node_class, overrides=None, params_file=PAPER_1):
-        made.append(Harness(node_class, overrides, params_file))
-        return made[-1]
-
-    yield make
-    for item in made:
-        item.close()
 
 
 def pose_message(stamp_ns, x, y, yaw):

@@ -16,25 +16,10 @@ from rcl_interfaces.srv import GetParameters
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
-from test_nodes import Harness
 import yaml
 
 PAPER_1 = resolve_config('paper_1')
 ALL_SPECS = controller_specs() + observer_specs() + plant_specs() + reference_specs()
-
-
-@pytest.fixture
-def harness(ros_domain):
-    """Return a maker of in-process nodes under test (test_nodes.Harness), closed after."""
-    made = []
-
-    def make(node_class, overrides=None, params_file=str(PAPER_1)):
-        made.append(Harness(node_class, overrides, params_file))
-        return made[-1]
-
-    yield make
-    for item in made:
-        item.close()
 
 
 def test_every_integer_parameter_has_an_integer_range_and_no_float_range():
@@ -200,10 +185,11 @@ def test_minus_p_loses_to_the_node_section_of_a_file_as_the_docs_say(ros_domain)
 
 
 def test_declaring_other_parameters_later_does_not_rebuild_the_configuration(harness):
-    # rclpy declares qos_overrides.* when a subscription with QoS overriding options is made.
+    # rclpy declares qos_overrides.* when a publisher or subscription with QoS overriding
+    # options is made, after the configuration was built.
     h = harness(ControllerNode, {'clock_mode': 'realtime'})
     before = h.node.config
-    h.node.declare_parameter('qos_overrides./pose.subscription.depth', 5)
+    h.node.declare_parameter('qos_overrides./made_later.subscription.depth', 5)
     (result,) = h.node.set_parameters([Parameter('use_sim_time', value=False)])
     assert result.successful
     assert h.node.config is before
@@ -213,11 +199,12 @@ def test_the_reference_started_with_an_integer_start_time_runs(tmp_path, ros_dom
     """The command of issue 9: it exited with code 2 and blamed the YAML file."""
     process = ManagedProcess('reference', [
         sys.executable, '-m', 'ofc_nodes.reference', '--ros-args', '--params-file',
-        str(PAPER_1), '-p', 'clock_mode:=realtime', '-p', 'start_time:=1797287416'],
+        str(PAPER_1), '-p', 'clock_mode:=realtime', '-p', 'start_mode:=start_time', '-p',
+        'start_time:=1797287416'],
         env=ros_environment(ros_domain), log_dir=tmp_path, wall_limit=120)
     process.start()
     try:
-        found = process.wait_for_output('t = 0 at 1797287416.000 s', timeout=100,
+        found = process.wait_for_output('t = 0 at 1797287416.000000 s', timeout=100,
                                         stream='both')
         assert found, process.log_text()
         assert process.running, process.log_text()

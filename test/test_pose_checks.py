@@ -20,7 +20,7 @@ import pytest
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
-from test_nodes import harness, pose_message  # noqa: F401 (harness is a fixture)
+from test_nodes import pose_message
 
 PERIOD_NS = 5_000_000  # 200 Hz
 SCENARIO = load_scenario('paper-1')

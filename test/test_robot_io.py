@@ -18,7 +18,7 @@ import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from test_loop import run_loop
-from test_nodes import harness, pose_message, torque_message, wire_yaw  # noqa: F401
+from test_nodes import pose_message, torque_message, wire_yaw
 
 SCENARIO = load_scenario('paper-1')
 MS = 1_000_000

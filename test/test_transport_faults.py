@@ -93,7 +93,7 @@ def wait_for(watcher, condition):
 
 def node_process(group, name, node, extra=None):
     values = dict(node_overrides('realtime', 200.0, 0.0, recorded=False)[node], **(extra or {}))
-    return group.start(name, node_command(node, PAPER_1, values, ''))
+    return group.start(name, node_command(node, PAPER_1, values, '', group.log_dir))
 
 
 def test_a_killed_observer_stalls_neither_the_plant_nor_the_controller(tmp_path, request):
