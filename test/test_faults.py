@@ -103,8 +103,11 @@ def test_pose_dropout_falls_to_zero_torque_and_resumes_without_a_spike(tmp_path,
 
 
 def test_bad_values_are_rejected_counted_and_never_published(tmp_path, request):
+    # Real-time inputs are best effort: a node that falls a history depth behind (a loaded
+    # machine) loses samples, bad ones too. Each bad value goes out three times, 0.1 s
+    # apart, so that each kind is seen; what is seen must be counted.
     faults = write_faults(tmp_path, ''.join(
-        f'    {name}:\n      times: [{at}]\n' for name, at in
+        f'    {name}:\n      times: [{at}, {at + 0.1}, {at + 0.2}]\n' for name, at in
         (('nan', 3.0), ('inf', 3.5), ('zero_quaternion', 4.0), ('jump', 4.5),
          ('future', 5.0))))
     summary, _ = run_faulty(tmp_path, request, 10, '--faults', str(faults))
