@@ -40,8 +40,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-# How far a header stamp may run ahead of the newest simulated time and still time its bag entry.
-CLOCK_LEAD_LIMIT_NS = 1_000_000_000
+# How far a header stamp may run ahead of the newest simulated time and still time its bag
+# entry. The recorder drains one topic at a time, so on a loaded machine a pose's stamp can
+# run seconds of backlog ahead of the /clock and ground truth already taken (1.01 s was seen);
+# a wall-clock stamp in a lockstep run is decades ahead. An hour tells the two apart.
+CLOCK_LEAD_LIMIT_NS = 3600 * 1_000_000_000
 
 
 def recorded_topics(namespace, qos=STREAM_QOS):
