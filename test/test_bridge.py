@@ -19,16 +19,16 @@ from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message
 from ofc_robot.controller import control_law
 import pytest
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
+                       ReliabilityPolicy)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from test_nodes import pose_message, SCENARIO, torque_message, wire_yaw
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
-                         reliability=ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.VOLATILE)
+# What a sensor driver publishes with: rclpy's sensor-data QoS (best effort, keep last 5).
+BEST_EFFORT = qos_profile_sensor_data
 # rclcpp::SystemDefaultsQoS, with which ros2_control's JointGroupEffortController subscribes
 # to ~/commands: reliable, volatile, keep last.
 EFFORT_CONTROLLER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
