@@ -295,7 +295,11 @@ def test_realtime_loop_converges_on_the_measured_effort(tmp_path, request):
                           'controller.expected_subscribers.wheel_torque=2', wall_limit=120)
     assert summary['status'] == 'complete'
     observer = summary['diagnostics']['/observer']
-    assert int(observer['joint_states received']) > 0.9 * 12 * 100, observer
+    # Counted against the poses in the same snapshot: the plant publishes joint_states once a
+    # period, as it does poses, and a loaded machine drops periods of both (a count against
+    # the wall duration failed at 1072 of 1080).
+    assert int(observer['joint_states received']) >= 0.9 * int(observer['pose received']) > 0, \
+        observer
     assert 'wheel_torque received' not in observer
     errors = summary['err_norm_at']
     assert errors['10'] < 0.1 * errors['1']
