@@ -1,0 +1,690 @@
+#!/usr/bin/env python3
+"""
+Study the sampled loop against the continuous one (issue 10): rate scaling, lowest rate, latency.
+
+Three studies, every number printed as Markdown on stdout and written to ``--out`` as JSON and
+CSV, with PNG plots:
+
+* **rate scaling**: ``max_t |err_norm(sampled) - err_norm(continuous)|`` at each rate, for each
+  sampled-data variant (the old default: rk4-foh observer and zero-order hold; the Euler
+  observer; the new scheme when the library has one), and the order fitted to it
+  (least-squares slope of ``log deviation`` against ``log dt`` over ``FIT_RATES``);
+* **lowest rate**: the lowest rate at which each scenario still converges (final ``err_norm``
+  at most twice the continuous one), for the old default and the new scheme: a downward scan of
+  ``SCAN_RATES`` to the last rate before the first failure, then a geometric bisection between
+  it and the failing rate below it, to within ``BISECTION_RATIO``;
+* **latency**: final and peak ``err_norm``, and the largest deviation from the continuous run,
+  against the pose latency at 100 Hz, with and without the latency compensation (when the
+  library has both).
+
+The continuous run (DOP853, ``rtol = atol = 1e-10``) is logged every millisecond, and the
+deviation is taken at the times of the sampled rows (every rate of the rate-scaling study has a
+period that is a whole number of milliseconds, so no interpolation is needed; a rate whose rows
+fall between the continuous rows is compared by linear interpolation and flagged). A run that
+raises an arithmetic error or produces a non-finite value is reported as ``diverged``.
+
+Run from the repository root::
+
+    nice -n 10 timeout 1500 .venv/bin/python bench/sampled_study.py --out results/sampled_study
+
+``--quick`` is a smoke mode (three rates, 5 s runs, a coarse scan); ``--scenarios`` picks
+scenarios; ``--figures DIR`` also writes the plots there; ``--jobs 2`` runs two simulations at
+a time.
+"""
+
+import argparse
+import csv
+import inspect
+import json
+import math
+import multiprocessing
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+import numpy as np
+from ofc_robot.scenario import load_scenario
+from ofc_robot.simulation import simulate_continuous, simulate_sampled
+
+PAPER_SCENARIOS = ('paper-1', 'paper-2')
+CONFIG_SCENARIOS = ('circle', 'figure_eight', 'parking')
+RATES = (10.0, 20.0, 50.0, 100.0, 200.0, 1000.0)
+FIT_RATES = (100.0, 200.0, 1000.0)
+SCAN_RATES = (1000.0, 500.0, 300.0, 200.0, 150.0, 100.0, 70.0, 50.0, 30.0, 20.0, 15.0, 10.0,
+              7.0, 5.0, 3.0, 2.0)
+BISECTION_RATIO = 1.02
+CONVERGENCE_FACTOR = 2.0
+LATENCY_RATE = 100.0
+LATENCIES_MS = (0.0, 5.0, 10.0, 20.0, 50.0)
+CONTINUOUS_STEP = 1e-3  # spacing of the continuous rows [s]
+
+QUICK_RATES = (50.0, 100.0, 200.0)
+QUICK_FIT_RATES = (50.0, 100.0, 200.0)
+QUICK_SCAN_RATES = (200.0, 50.0, 10.0)
+QUICK_LATENCIES_MS = (0.0, 20.0)
+QUICK_DURATION = 5.0
+
+OLD = 'rk4-foh + zoh'
+EULER = 'euler + zoh'
+NEW = 'new scheme'
+
+ARITHMETIC_ERRORS = (ArithmeticError, ValueError, FloatingPointError)
+
+
+def log(message):
+    """Print progress to stderr, so that stdout holds only the Markdown."""
+    print(message, file=sys.stderr, flush=True)
+
+
+def sampled_parameters():
+    """Return the names of the keyword arguments of ``simulate_sampled``."""
+    return set(inspect.signature(simulate_sampled).parameters)
+
+
+def variants():
+    """
+    Return the sampled-data variants this library offers, as keyword arguments.
+
+    Returns
+    -------
+    dict
+        Variant name to the keyword arguments of ``simulate_sampled``. The new scheme is
+        there only when ``simulate_sampled`` takes a ``scheme``.
+
+    """
+    found = {OLD: {'observer_method': 'rk4-foh'}, EULER: {'observer_method': 'euler'}}
+    if 'scheme' in sampled_parameters():
+        found[OLD]['scheme'] = 'zoh'
+        found[EULER]['scheme'] = 'zoh'
+        found[NEW] = {'scheme': new_scheme_name()}
+    return found
+
+
+def new_scheme_name():
+    """Return the name of the library's new sampled-data scheme."""
+    from ofc_robot import sampled
+    return sampled.DEFAULT_SCHEME
+
+
+def latency_options(latency_s, compensate):
+    """
+    Return the keyword arguments of ``simulate_sampled`` for a pose latency, or None.
+
+    Parameters
+    ----------
+    latency_s : float
+        Fixed pose latency [s].
+    compensate : bool
+        Whether the controller compensates it.
+
+    Returns
+    -------
+    dict or None
+        None when the library has no latency setting.
+
+    """
+    names = sampled_parameters()
+    if 'pose_latency' not in names:
+        return None
+    options = {'pose_latency': latency_s}
+    if 'compensate_latency' in names:
+        options['compensate_latency'] = compensate
+    elif compensate:
+        return None
+    return options
+
+
+_SCENARIOS = {}
+
+
+def scenario_named(name):
+    """Load a scenario once per process."""
+    if name not in _SCENARIOS:
+        _SCENARIOS[name] = load_scenario(name)
+    return _SCENARIOS[name]
+
+
+def run_continuous(task):
+    """
+    Run the continuous loop of one scenario; return its logged times and ``err_norm``.
+
+    Parameters
+    ----------
+    task : tuple
+        ``(scenario name, duration [s])``.
+
+    Returns
+    -------
+    dict
+        ``t``, ``err_norm`` (arrays) and ``wall_time`` [s].
+
+    """
+    name, duration = task
+    result = simulate_continuous(scenario_named(name), duration=duration,
+                                 output_step=CONTINUOUS_STEP)
+    return {'t': result.columns['t'], 'err_norm': result.columns['err_norm'],
+            'wall_time': result.wall_time}
+
+
+def run_sampled(task):
+    """
+    Run one sampled loop; report divergence instead of raising.
+
+    Parameters
+    ----------
+    task : tuple
+        ``(scenario name, rate [Hz], options of simulate_sampled, duration [s])``.
+
+    Returns
+    -------
+    dict
+        ``status`` (``ok`` or ``diverged``), ``t`` and ``err_norm`` (arrays, when ok),
+        ``reason`` (when diverged), ``wall_time`` [s].
+
+    """
+    name, rate, options, duration = task
+    started = time.perf_counter()
+    try:
+        with np.errstate(over='raise', divide='raise', invalid='raise'):
+            result = simulate_sampled(scenario_named(name), rate, duration=duration, **options)
+    except ARITHMETIC_ERRORS as error:
+        return {'status': 'diverged', 'reason': f'{type(error).__name__}: {error}',
+                'wall_time': time.perf_counter() - started}
+    columns = result.columns
+    wall = time.perf_counter() - started
+    if not all(np.all(np.isfinite(values)) for values in columns.values()):
+        return {'status': 'diverged', 'reason': 'non-finite value', 'wall_time': wall}
+    return {'status': 'ok', 't': columns['t'], 'err_norm': columns['err_norm'],
+            'wall_time': wall}
+
+
+def deviation(continuous, sampled):
+    """
+    Return the largest ``|err_norm(sampled) - err_norm(continuous)|`` at the sampled times.
+
+    Parameters
+    ----------
+    continuous, sampled : dict
+        Outputs of :func:`run_continuous` and :func:`run_sampled` (status ``ok``).
+
+    Returns
+    -------
+    tuple
+        ``(deviation, time of it [s], interpolated)``; ``interpolated`` is True when some
+        sampled time is not a continuous row and the continuous run was interpolated.
+
+    """
+    t = sampled['t']
+    index = np.rint(t / CONTINUOUS_STEP).astype(int)
+    index = np.clip(index, 0, continuous['t'].size - 1)
+    exact = np.abs(continuous['t'][index] - t) < 1e-9
+    if exact.all():
+        reference = continuous['err_norm'][index]
+    else:
+        reference = np.interp(t, continuous['t'], continuous['err_norm'])
+    difference = np.abs(sampled['err_norm'] - reference)
+    worst = int(np.argmax(difference))
+    return float(difference[worst]), float(t[worst]), not bool(exact.all())
+
+
+def fitted_order(rates, deviations):
+    """
+    Fit the order: the least-squares slope of ``log deviation`` against ``log dt``.
+
+    Parameters
+    ----------
+    rates, deviations : sequence of float
+        Rates [Hz] and deviations; entries that are None or not positive are left out.
+
+    Returns
+    -------
+    float or None
+        The order, or None with fewer than two usable points.
+
+    """
+    points = [(math.log(1.0 / r), math.log(d)) for r, d in zip(rates, deviations)
+              if d is not None and d > 0.0]
+    if len(points) < 2:
+        return None
+    x, y = np.array(points).T
+    return float(np.polyfit(x, y, 1)[0])
+
+
+class Runner:
+    """Run tasks serially or on a pool of at most two processes."""
+
+    def __init__(self, jobs):
+        """Start the pool when ``jobs > 1``."""
+        if not 1 <= jobs <= 2:
+            raise ValueError(f'jobs must be 1 or 2 (two cores shared), got {jobs}')
+        self.pool = multiprocessing.Pool(jobs) if jobs > 1 else None
+
+    def run_all(self, function, tasks):
+        """Return ``[function(task) for task in tasks]``."""
+        if self.pool is None:
+            return [function(task) for task in tasks]
+        return self.pool.map(function, tasks, chunksize=1)
+
+    def close(self):
+        """Stop the pool."""
+        if self.pool is not None:
+            self.pool.close()
+            self.pool.join()
+
+
+def rate_scaling(runner, scenarios, variant_options, rates, durations, continuous):
+    """
+    Measure the deviation from the continuous run at every rate, for every variant.
+
+    Returns
+    -------
+    list of dict
+        One row per scenario, variant and rate.
+
+    """
+    tasks, keys = [], []
+    for name in scenarios:
+        for variant, options in variant_options.items():
+            for rate in rates:
+                tasks.append((name, rate, options, durations[name]))
+                keys.append((name, variant, rate))
+    rows = []
+    for (name, variant, rate), outcome in zip(keys, runner.run_all(run_sampled, tasks)):
+        row = {'scenario': name, 'variant': variant, 'rate_hz': rate,
+               'duration': durations[name], 'status': outcome['status'],
+               'max_deviation': None, 'at_t': None, 'interpolated': None,
+               'final_err_norm': None, 'peak_err_norm': None,
+               'continuous_final_err_norm': float(continuous[name]['err_norm'][-1]),
+               'reason': outcome.get('reason'), 'wall_time': outcome['wall_time']}
+        if outcome['status'] == 'ok':
+            value, at, interpolated = deviation(continuous[name], outcome)
+            row.update(max_deviation=value, at_t=at, interpolated=interpolated,
+                       final_err_norm=float(outcome['err_norm'][-1]),
+                       peak_err_norm=float(np.max(outcome['err_norm'])))
+        log(f'{name} {variant} {rate:g} Hz: {row["status"]} {row["max_deviation"]} '
+            f'({row["wall_time"]:.2f} s)')
+        rows.append(row)
+    return rows
+
+
+def orders(rows, fit_rates):
+    """Return the fitted order of every scenario and variant of the rate-scaling rows."""
+    fitted = []
+    groups = {}
+    for row in rows:
+        groups.setdefault((row['scenario'], row['variant']), []).append(row)
+    for (name, variant), group in groups.items():
+        chosen = [row for row in group if row['rate_hz'] in fit_rates]
+        fitted.append({'scenario': name, 'variant': variant,
+                       'fit_rates_hz': [row['rate_hz'] for row in chosen],
+                       'order': fitted_order([row['rate_hz'] for row in chosen],
+                                             [row['max_deviation'] for row in chosen])})
+    return fitted
+
+
+def converges(outcome, continuous_final):
+    """Whether a sampled run ends within ``CONVERGENCE_FACTOR`` of the continuous error."""
+    return (outcome['status'] == 'ok'
+            and outcome['err_norm'][-1] <= CONVERGENCE_FACTOR * continuous_final)
+
+
+def lowest_rate(name, variant, options, duration, continuous_final, scan_rates):
+    """
+    Find the lowest rate at which a scenario still converges: scan down, then bisect.
+
+    Parameters
+    ----------
+    name : str
+        Scenario.
+    variant : str
+        Variant name (for the report).
+    options : dict
+        Keyword arguments of ``simulate_sampled``.
+    duration : float
+        Simulated time [s].
+    continuous_final : float
+        Final ``err_norm`` of the continuous run.
+    scan_rates : sequence of float
+        Rates scanned, highest first [Hz].
+
+    Returns
+    -------
+    dict
+        ``lowest_rate_hz`` (None when the highest scanned rate fails), ``failing_rate_hz``
+        (the rate just below it found not to converge, None when every scanned rate
+        converges), the runs made and their final errors.
+
+    """
+    finals = {}
+
+    def check(rate):
+        outcome = run_sampled((name, rate, options, duration))
+        finals[rate] = (float(outcome['err_norm'][-1]) if outcome['status'] == 'ok'
+                        else outcome['status'])
+        return converges(outcome, continuous_final)
+
+    passing = failing = None
+    for rate in scan_rates:
+        if not check(rate):
+            failing = rate
+            break
+        passing = rate
+    if passing is not None and failing is not None:
+        while passing / failing > BISECTION_RATIO:
+            middle = math.sqrt(passing * failing)
+            if check(middle):
+                passing = middle
+            else:
+                failing = middle
+    log(f'{name} {variant}: lowest converging rate {passing}, fails at {failing}')
+    return {'scenario': name, 'variant': variant, 'duration': duration,
+            'continuous_final_err_norm': continuous_final, 'lowest_rate_hz': passing,
+            'failing_rate_hz': failing,
+            'runs': [{'rate_hz': rate, 'final_err_norm': final}
+                     for rate, final in sorted(finals.items())]}
+
+
+def lowest_rate_task(task):
+    """Run :func:`lowest_rate` on a tuple of its arguments (for the pool)."""
+    return lowest_rate(*task)
+
+
+def latency_study(runner, scenarios, latencies_ms, durations, continuous, base_options):
+    """
+    Measure the final and peak error and the deviation against the pose latency.
+
+    Returns
+    -------
+    list of dict
+        One row per scenario, latency and compensation setting; empty when the library has
+        no latency setting.
+
+    """
+    tasks, keys = [], []
+    for name in scenarios:
+        for compensate in (False, True):
+            for latency in latencies_ms:
+                options = latency_options(latency / 1000.0, compensate)
+                if options is None:
+                    continue
+                tasks.append((name, LATENCY_RATE, {**base_options, **options},
+                              durations[name]))
+                keys.append((name, latency, compensate))
+    rows = []
+    for (name, latency, compensate), outcome in zip(keys, runner.run_all(run_sampled, tasks)):
+        row = {'scenario': name, 'rate_hz': LATENCY_RATE, 'latency_ms': latency,
+               'compensated': compensate, 'status': outcome['status'],
+               'final_err_norm': None, 'peak_err_norm': None, 'max_deviation': None,
+               'at_t': None, 'continuous_final_err_norm':
+               float(continuous[name]['err_norm'][-1]), 'reason': outcome.get('reason'),
+               'wall_time': outcome['wall_time']}
+        if outcome['status'] == 'ok':
+            value, at, _ = deviation(continuous[name], outcome)
+            row.update(final_err_norm=float(outcome['err_norm'][-1]),
+                       peak_err_norm=float(np.max(outcome['err_norm'])),
+                       max_deviation=value, at_t=at)
+        log(f'{name} latency {latency:g} ms compensated={compensate}: {row["status"]} '
+            f'final {row["final_err_norm"]}')
+        rows.append(row)
+    return rows
+
+
+def number(value, digits=3):
+    """Format a number for a table: ``-`` for None, ``g`` with ``digits`` digits."""
+    if value is None:
+        return '-'
+    if isinstance(value, str):
+        return value
+    return f'{value:.{digits}g}'
+
+
+def markdown_table(header, rows):
+    """Return a Markdown table; the first column is left-aligned, the others right."""
+    lines = ['| ' + ' | '.join(header) + ' |',
+             '|' + '|'.join(['---'] + ['---:'] * (len(header) - 1)) + '|']
+    lines += ['| ' + ' | '.join(str(cell) for cell in row) + ' |' for row in rows]
+    return '\n'.join(lines)
+
+
+def rate_table(rows, fitted, scenario, rates):
+    """Markdown table of the deviations of one scenario: a row per variant."""
+    header = ['variant'] + [f'{rate:g} Hz' for rate in rates] + ['fitted order']
+    body = []
+    for entry in fitted:
+        if entry['scenario'] != scenario:
+            continue
+        cells = [entry['variant']]
+        for rate in rates:
+            match = [row for row in rows if row['scenario'] == scenario
+                     and row['variant'] == entry['variant'] and row['rate_hz'] == rate]
+            row = match[0]
+            cells.append('diverged' if row['status'] == 'diverged'
+                         else number(row['max_deviation']))
+        cells.append(number(entry['order'], 2))
+        body.append(cells)
+    return markdown_table(header, body)
+
+
+def lowest_rate_table(results):
+    """Markdown table of the lowest converging rates."""
+    body = []
+    for entry in results:
+        lowest = entry['lowest_rate_hz']
+        body.append([entry['scenario'], entry['variant'],
+                     number(entry['continuous_final_err_norm']),
+                     f'> {SCAN_RATES[0]:g}' if lowest is None else f'{lowest:.3g}',
+                     number(entry['failing_rate_hz'])])
+    return markdown_table(['scenario', 'variant', 'continuous final err_norm',
+                           'lowest converging rate [Hz]', 'fails at [Hz]'], body)
+
+
+def latency_table(rows):
+    """Markdown table of the latency study."""
+    body = [[row['scenario'], number(row['latency_ms']),
+             'yes' if row['compensated'] else 'no',
+             'diverged' if row['status'] == 'diverged' else number(row['final_err_norm']),
+             number(row['peak_err_norm']), number(row['max_deviation']),
+             number(row['at_t'])] for row in rows]
+    return markdown_table(['scenario', 'pose latency [ms]', 'compensated', 'final err_norm',
+                           'peak err_norm', 'max deviation from continuous', 'at t [s]'],
+                          body)
+
+
+def plot_rate_scaling(rows, scenarios, path):
+    """Log-log plot of the deviation against the rate, one panel per scenario."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, len(scenarios), figsize=(4.2 * len(scenarios), 3.6),
+                                squeeze=False)
+    for ax, name in zip(axes[0], scenarios):
+        for variant in dict.fromkeys(row['variant'] for row in rows):
+            points = [(row['rate_hz'], row['max_deviation']) for row in rows
+                      if row['scenario'] == name and row['variant'] == variant
+                      and row['status'] == 'ok' and row['max_deviation'] > 0.0]
+            if points:
+                x, y = np.array(points).T
+                ax.loglog(x, y, 'o-', label=variant)
+        ax.set_title(name)
+        ax.set_xlabel('rate [Hz]')
+        ax.grid(True, which='both', alpha=0.3)
+    axes[0][0].set_ylabel('max |err_norm sampled - continuous|')
+    axes[0][0].legend(fontsize='small')
+    figure.tight_layout()
+    figure.savefig(path, dpi=80)
+    plt.close(figure)
+
+
+def plot_latency(rows, scenarios, path):
+    """Plot final error and deviation against the pose latency, one panel per scenario."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, len(scenarios), figsize=(4.2 * len(scenarios), 3.6),
+                                squeeze=False)
+    for ax, name in zip(axes[0], scenarios):
+        for compensate in (False, True):
+            points = [(row['latency_ms'], row['final_err_norm'], row['max_deviation'])
+                      for row in rows if row['scenario'] == name
+                      and row['compensated'] == compensate and row['status'] == 'ok']
+            if not points:
+                continue
+            x, final, worst = np.array(points).T
+            label = 'compensated' if compensate else 'not compensated'
+            ax.semilogy(x, final, 'o-', label=f'final err_norm, {label}')
+            ax.semilogy(x, worst, 's--', label=f'max deviation, {label}')
+        ax.set_title(f'{name}, {LATENCY_RATE:g} Hz')
+        ax.set_xlabel('pose latency [ms]')
+        ax.grid(True, which='both', alpha=0.3)
+    axes[0][0].legend(fontsize='x-small')
+    figure.tight_layout()
+    figure.savefig(path, dpi=80)
+    plt.close(figure)
+
+
+def write_csv(path, rows, fields):
+    """Write rows (dicts) as CSV with the given columns."""
+    with open(path, 'w', newline='') as stream:
+        writer = csv.DictWriter(stream, fieldnames=fields, extrasaction='ignore')
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def git_commit():
+    """Return the commit of the working tree, ``+dirty`` when it has changes, or None."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=root, capture_output=True,
+                                text=True, timeout=30, check=True).stdout.strip()
+        dirty = subprocess.run(['git', 'status', '--porcelain', '--untracked-files=no'],
+                               cwd=root, capture_output=True, text=True, timeout=30,
+                               check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return commit + ('+dirty' if dirty else '')
+
+
+def build_parser():
+    """Return the argument parser."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--out', required=True, help='output folder (JSON, CSV, PNG)')
+    parser.add_argument('--figures', default=None,
+                        help='also write the PNG plots into this folder')
+    parser.add_argument('--scenarios', nargs='+', default=None,
+                        help='scenarios (default: paper-1 paper-2 circle figure_eight '
+                        'parking)')
+    parser.add_argument('--quick', action='store_true',
+                        help='smoke mode: rates 50, 100, 200 Hz, 5 s runs, coarse scan')
+    parser.add_argument('--skip', nargs='*', default=(),
+                        choices=('rates', 'lowest', 'latency'), help='studies to leave out')
+    parser.add_argument('--jobs', type=int, default=1,
+                        help='simulations at a time, 1 or 2 (default 1)')
+    return parser
+
+
+def main(argv=None):
+    """Run the studies; return the exit code."""
+    args = build_parser().parse_args(argv)
+    scenarios = tuple(args.scenarios or PAPER_SCENARIOS + CONFIG_SCENARIOS)
+    rates = QUICK_RATES if args.quick else RATES
+    fit_rates = QUICK_FIT_RATES if args.quick else FIT_RATES
+    scan_rates = QUICK_SCAN_RATES if args.quick else SCAN_RATES
+    latencies = QUICK_LATENCIES_MS if args.quick else LATENCIES_MS
+    durations = {name: QUICK_DURATION if args.quick else scenario_named(name).duration
+                 for name in scenarios}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    figure_dirs = [out] + ([Path(args.figures)] if args.figures else [])
+    for folder in figure_dirs:
+        folder.mkdir(parents=True, exist_ok=True)
+    variant_options = variants()
+    started = time.perf_counter()
+    runner = Runner(args.jobs)
+    try:
+        outcomes = runner.run_all(run_continuous, [(name, durations[name]) for name in scenarios])
+        continuous = dict(zip(scenarios, outcomes))
+        study = {'command': ' '.join(['bench/sampled_study.py'] + sys.argv[1:]),
+                 'commit': git_commit(), 'quick': args.quick, 'scenarios': list(scenarios),
+                 'durations': durations, 'variants': variant_options,
+                 'continuous': {'method': 'DOP853', 'rtol': 1e-10, 'atol': 1e-10,
+                                'output_step': CONTINUOUS_STEP},
+                 'fit_rates_hz': list(fit_rates), 'scan_rates_hz': list(scan_rates),
+                 'bisection_ratio': BISECTION_RATIO,
+                 'convergence_factor': CONVERGENCE_FACTOR}
+        if 'rates' not in args.skip:
+            study['rate_scaling'] = rate_scaling(runner, scenarios, variant_options, rates,
+                                                 durations, continuous)
+            study['orders'] = orders(study['rate_scaling'], fit_rates)
+        if 'lowest' not in args.skip:
+            tasks = [(name, variant, variant_options[variant], durations[name],
+                      float(continuous[name]['err_norm'][-1]), scan_rates)
+                     for name in scenarios for variant in (OLD, NEW)
+                     if variant in variant_options]
+            study['lowest_rate'] = runner.run_all(lowest_rate_task, tasks)
+        if 'latency' not in args.skip:
+            base = variant_options.get(NEW, variant_options[OLD])
+            study['latency'] = latency_study(runner, scenarios, latencies, durations,
+                                             continuous, base)
+    finally:
+        runner.close()
+    study['wall_time'] = time.perf_counter() - started
+    write_outputs(study, out, figure_dirs, scenarios, rates)
+    print_markdown(study, scenarios, rates)
+    return 0
+
+
+def write_outputs(study, out, figure_dirs, scenarios, rates):
+    """Write study.json, the CSV files and the plots."""
+    (out / 'study.json').write_text(json.dumps(study, indent=1, default=float) + '\n')
+    if 'rate_scaling' in study:
+        write_csv(out / 'rate_scaling.csv', study['rate_scaling'],
+                  ['scenario', 'variant', 'rate_hz', 'status', 'max_deviation', 'at_t',
+                   'final_err_norm', 'peak_err_norm', 'continuous_final_err_norm',
+                   'wall_time'])
+        write_csv(out / 'orders.csv', study['orders'], ['scenario', 'variant', 'order'])
+        papers = [name for name in scenarios if name in PAPER_SCENARIOS]
+        others = [name for name in scenarios if name not in PAPER_SCENARIOS]
+        for folder in figure_dirs:
+            for names, file_name in ((papers, 'rate_scaling_paper.png'),
+                                     (others, 'rate_scaling_configs.png')):
+                if names:
+                    plot_rate_scaling(study['rate_scaling'], names, folder / file_name)
+    if 'lowest_rate' in study:
+        write_csv(out / 'lowest_rate.csv', study['lowest_rate'],
+                  ['scenario', 'variant', 'continuous_final_err_norm', 'lowest_rate_hz',
+                   'failing_rate_hz'])
+    if study.get('latency'):
+        write_csv(out / 'latency.csv', study['latency'],
+                  ['scenario', 'rate_hz', 'latency_ms', 'compensated', 'status',
+                   'final_err_norm', 'peak_err_norm', 'max_deviation', 'at_t'])
+        for folder in figure_dirs:
+            plot_latency(study['latency'], scenarios, folder / 'latency.png')
+
+
+def print_markdown(study, scenarios, rates):
+    """Print the tables of the study as Markdown."""
+    print(f'Output of `{study["command"]}` at commit {study["commit"]}, '
+          f'{study["wall_time"]:.0f} s.\n')
+    if 'rate_scaling' in study:
+        print('### Rate scaling: max |err_norm sampled - err_norm continuous|\n')
+        for name in scenarios:
+            print(f'{name} ({study["durations"][name]:g} s; order fitted over '
+                  f'{", ".join(f"{r:g}" for r in study["fit_rates_hz"])} Hz):\n')
+            print(rate_table(study['rate_scaling'], study['orders'], name, rates) + '\n')
+    if 'lowest_rate' in study:
+        print('### Lowest converging rate (final err_norm <= '
+              f'{CONVERGENCE_FACTOR:g} x continuous)\n')
+        print(lowest_rate_table(study['lowest_rate']) + '\n')
+    if 'latency' in study:
+        print(f'### Pose latency at {LATENCY_RATE:g} Hz\n')
+        if study['latency']:
+            print(latency_table(study['latency']) + '\n')
+        else:
+            print('The library has no pose-latency setting yet.\n')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

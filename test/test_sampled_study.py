@@ -1,0 +1,124 @@
+"""The sampled-data study (bench/sampled_study.py) in its quick mode, on paper-1."""
+
+import csv
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SCRIPT = Path(__file__).resolve().parent.parent / 'bench' / 'sampled_study.py'
+
+
+def load_study():
+    """Import bench/sampled_study.py as a module."""
+    spec = importlib.util.spec_from_file_location('sampled_study', SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope='module')
+def study_module():
+    return load_study()
+
+
+@pytest.fixture(scope='module')
+def quick(study_module, tmp_path_factory):
+    out = tmp_path_factory.mktemp('sampled_study')
+    figures = out / 'figures'
+    assert study_module.main(['--quick', '--scenarios', 'paper-1', '--out', str(out),
+                              '--figures', str(figures)]) == 0
+    return out, figures, json.loads((out / 'study.json').read_text())
+
+
+def finite(value):
+    return value is not None and math.isfinite(value)
+
+
+def test_quick_mode_writes_every_table_and_plot(quick, study_module, capsys):
+    out, figures, study = quick
+    for name in ('rate_scaling.csv', 'orders.csv', 'lowest_rate.csv', 'rate_scaling_paper.png'):
+        assert (out / name).stat().st_size > 0, name
+    assert (figures / 'rate_scaling_paper.png').stat().st_size > 0
+    assert study['quick'] is True
+    assert study['durations'] == {'paper-1': study_module.QUICK_DURATION}
+    variants = list(study['variants'])
+    assert variants[:2] == [study_module.OLD, study_module.EULER]
+    rows = study['rate_scaling']
+    assert len(rows) == len(variants) * len(study_module.QUICK_RATES)
+    with open(out / 'rate_scaling.csv') as stream:
+        table = list(csv.DictReader(stream))
+    assert [float(row['max_deviation']) for row in table] == [
+        row['max_deviation'] for row in rows]
+    if study_module.latency_options(0.02, True) is not None:
+        assert (out / 'latency.csv').stat().st_size > 0
+        assert len(study['latency']) == 2 * len(study_module.QUICK_LATENCIES_MS)
+
+
+def test_rate_scaling_is_finite_and_falls_with_the_period(quick, study_module):
+    _, _, study = quick
+    rows = study['rate_scaling']
+    for row in rows:
+        assert row['status'] == 'ok', row
+        assert finite(row['max_deviation']) and row['max_deviation'] >= 0.0, row
+        assert 0.0 <= row['at_t'] <= row['duration']
+        assert finite(row['final_err_norm']) and finite(row['peak_err_norm'])
+        assert row['interpolated'] is False
+    for variant in study['variants']:
+        deviations = [row['max_deviation'] for row in rows if row['variant'] == variant]
+        assert deviations == sorted(deviations, reverse=True), variant
+    orders = {entry['variant']: entry['order'] for entry in study['orders']}
+    # docs/results.md: the old default and Euler are both first order in dt
+    assert orders[study_module.OLD] == pytest.approx(1.0, abs=0.15)
+    assert orders[study_module.EULER] == pytest.approx(1.0, abs=0.15)
+    at_100 = {row['variant']: row['max_deviation'] for row in rows if row['rate_hz'] == 100.0}
+    assert at_100[study_module.EULER] < at_100[study_module.OLD]
+    if study_module.NEW in at_100:
+        assert at_100[study_module.NEW] < at_100[study_module.OLD]
+        assert orders[study_module.NEW] > orders[study_module.OLD] + 0.5
+
+
+def test_lowest_rate_is_bracketed(quick, study_module):
+    _, _, study = quick
+    for entry in study['lowest_rate']:
+        lowest, failing = entry['lowest_rate_hz'], entry['failing_rate_hz']
+        assert failing < lowest <= failing * study_module.BISECTION_RATIO
+        finals = {run['rate_hz']: run['final_err_norm'] for run in entry['runs']}
+        limit = study_module.CONVERGENCE_FACTOR * entry['continuous_final_err_norm']
+        assert finals[lowest] <= limit
+        assert finals[failing] == 'diverged' or finals[failing] > limit
+
+
+def test_a_run_that_blows_up_is_reported_as_diverged(study_module):
+    outcome = study_module.run_sampled(('paper-1', 2.0, {'observer_method': 'rk4-foh'}, 5.0))
+    assert outcome['status'] == 'diverged'
+    assert 'non-finite' in outcome['reason']
+
+
+@pytest.mark.parametrize('order', [1.0, 2.0, 3.0])
+def test_fitted_order_recovers_a_power_law(study_module, order):
+    rates = (50.0, 100.0, 200.0, 1000.0)
+    deviations = [3.0 * (1.0 / rate) ** order for rate in rates]
+    assert study_module.fitted_order(rates, deviations) == pytest.approx(order)
+    assert study_module.fitted_order(rates[:1], deviations[:1]) is None
+
+
+def test_deviation_compares_at_the_sampled_times(study_module):
+    step = study_module.CONTINUOUS_STEP
+    t = np.arange(101) * step
+    continuous = {'t': t, 'err_norm': np.sin(t)}
+    sampled_t = t[::10]
+    bump = np.zeros(sampled_t.size)
+    bump[6] = 0.1
+    sampled = {'t': sampled_t, 'err_norm': np.sin(sampled_t) + bump}
+    value, at, interpolated = study_module.deviation(continuous, sampled)
+    assert value == pytest.approx(0.1)
+    assert at == pytest.approx(0.06)
+    assert interpolated is False
+    between = {'t': np.array([0.0005, 0.0995]), 'err_norm': np.sin([0.0005, 0.0995])}
+    value, _, interpolated = study_module.deviation(continuous, between)
+    assert interpolated is True
+    assert value < step ** 2
