@@ -57,6 +57,8 @@ BISECTION_RATIO = 1.02
 CONVERGENCE_FACTOR = 2.0
 LATENCY_RATE = 100.0
 LATENCIES_MS = (0.0, 5.0, 10.0, 20.0, 50.0)
+DELAY_LATENCIES_MS = (0.0, 20.0)  # latencies also run with a computation delay of one period
+GOAL_RATE, GOAL_DEVIATION = 100.0, 1e-3  # issue 10: at most 1e-3 at 100 Hz
 CONTINUOUS_STEP = 1e-3  # spacing of the continuous rows [s]
 
 QUICK_RATES = (50.0, 100.0, 200.0)
@@ -67,7 +69,9 @@ QUICK_DURATION = 5.0
 
 OLD = 'rk4-foh + zoh'
 EULER = 'euler + zoh'
-NEW = 'new scheme'
+# simulate_sampled's latency options, set explicitly so that the scenario's do not leak in
+NO_LATENCY = {'pose_latency': 0.0, 'pose_latency_jitter': 0.0, 'computation_delay': False,
+              'latency_compensation': False}
 
 ARITHMETIC_ERRORS = (ArithmeticError, ValueError, FloatingPointError)
 
@@ -89,50 +93,44 @@ def variants():
     Returns
     -------
     dict
-        Variant name to the keyword arguments of ``simulate_sampled``. The new scheme is
-        there only when ``simulate_sampled`` takes a ``scheme``.
+        Variant name to the keyword arguments of ``simulate_sampled``: the old default
+        (``OLD``), the Euler observer (``EULER``) and, when ``simulate_sampled`` takes a
+        ``scheme``, the library's default scheme (named ``<scheme> (new)``), each without
+        latency, delay or compensation.
 
     """
     found = {OLD: {'observer_method': 'rk4-foh'}, EULER: {'observer_method': 'euler'}}
-    if 'scheme' in sampled_parameters():
-        found[OLD]['scheme'] = 'zoh'
-        found[EULER]['scheme'] = 'zoh'
-        found[NEW] = {'scheme': new_scheme_name()}
+    names = sampled_parameters()
+    if 'scheme' in names:
+        from ofc_robot.sampled import DEFAULT_SAMPLING_SCHEME
+        found[OLD]['scheme'] = found[EULER]['scheme'] = 'zoh'
+        found[f'{DEFAULT_SAMPLING_SCHEME} (new)'] = {'observer_method': 'rk4-foh',
+                                                     'scheme': DEFAULT_SAMPLING_SCHEME}
+    for options in found.values():
+        options.update({name: value for name, value in NO_LATENCY.items() if name in names})
     return found
 
 
-def new_scheme_name():
-    """Return the name of the library's new sampled-data scheme."""
-    from ofc_robot import sampled
-    return sampled.DEFAULT_SCHEME
+def new_variant(variant_options):
+    """Return the name of the new scheme's variant, or None when the library has none."""
+    return next((name for name in variant_options if name not in (OLD, EULER)), None)
 
 
-def latency_options(latency_s, compensate):
+def latency_settings(variant_options):
     """
-    Return the keyword arguments of ``simulate_sampled`` for a pose latency, or None.
-
-    Parameters
-    ----------
-    latency_s : float
-        Fixed pose latency [s].
-    compensate : bool
-        Whether the controller compensates it.
+    Return the settings of the latency study: variant name and compensation.
 
     Returns
     -------
-    dict or None
-        None when the library has no latency setting.
+    list of tuple
+        ``(variant, compensated)`` for the old default and the new scheme, each with and
+        without the latency compensation; empty when the library has no latency setting.
 
     """
-    names = sampled_parameters()
-    if 'pose_latency' not in names:
-        return None
-    options = {'pose_latency': latency_s}
-    if 'compensate_latency' in names:
-        options['compensate_latency'] = compensate
-    elif compensate:
-        return None
-    return options
+    if not {'pose_latency', 'latency_compensation'} <= sampled_parameters():
+        return []
+    chosen = [name for name in (OLD, new_variant(variant_options)) if name is not None]
+    return [(variant, compensated) for variant in chosen for compensated in (False, True)]
 
 
 _SCENARIOS = {}
@@ -329,7 +327,7 @@ def converges(outcome, continuous_final):
             and outcome['err_norm'][-1] <= CONVERGENCE_FACTOR * continuous_final)
 
 
-def lowest_rate(name, variant, options, duration, continuous_final, scan_rates):
+def lowest_rate(name, variant, options, duration, continuous, scan_rates):
     """
     Find the lowest rate at which a scenario still converges: scan down, then bisect.
 
@@ -343,8 +341,8 @@ def lowest_rate(name, variant, options, duration, continuous_final, scan_rates):
         Keyword arguments of ``simulate_sampled``.
     duration : float
         Simulated time [s].
-    continuous_final : float
-        Final ``err_norm`` of the continuous run.
+    continuous : dict
+        Output of :func:`run_continuous` for the scenario.
     scan_rates : sequence of float
         Rates scanned, highest first [Hz].
 
@@ -353,16 +351,21 @@ def lowest_rate(name, variant, options, duration, continuous_final, scan_rates):
     dict
         ``lowest_rate_hz`` (None when the highest scanned rate fails), ``failing_rate_hz``
         (the rate just below it found not to converge, None when every scanned rate
-        converges), the runs made and their final errors.
+        converges), the deviation from the continuous run at the lowest rate, the runs made and
+        their final errors.
 
     """
-    finals = {}
+    continuous_final = float(continuous['err_norm'][-1])
+    finals, passed = {}, {}
 
     def check(rate):
         outcome = run_sampled((name, rate, options, duration))
         finals[rate] = (float(outcome['err_norm'][-1]) if outcome['status'] == 'ok'
                         else outcome['status'])
-        return converges(outcome, continuous_final)
+        if converges(outcome, continuous_final):
+            passed[rate] = outcome
+            return True
+        return False
 
     passing = failing = None
     for rate in scan_rates:
@@ -378,9 +381,11 @@ def lowest_rate(name, variant, options, duration, continuous_final, scan_rates):
             else:
                 failing = middle
     log(f'{name} {variant}: lowest converging rate {passing}, fails at {failing}')
+    worst = (None, None, None) if passing is None else deviation(continuous, passed[passing])
     return {'scenario': name, 'variant': variant, 'duration': duration,
             'continuous_final_err_norm': continuous_final, 'lowest_rate_hz': passing,
-            'failing_rate_hz': failing,
+            'failing_rate_hz': failing, 'max_deviation': worst[0], 'at_t': worst[1],
+            'interpolated': worst[2],
             'runs': [{'rate_hz': rate, 'final_err_norm': final}
                      for rate, final in sorted(finals.items())]}
 
@@ -390,43 +395,55 @@ def lowest_rate_task(task):
     return lowest_rate(*task)
 
 
-def latency_study(runner, scenarios, latencies_ms, durations, continuous, base_options):
+def latency_study(runner, scenarios, latencies_ms, durations, continuous, variant_options):
     """
     Measure the final and peak error and the deviation against the pose latency.
 
     Returns
     -------
     list of dict
-        One row per scenario, latency and compensation setting; empty when the library has
-        no latency setting.
+        One row per scenario, setting of :func:`latency_settings` and latency, and, for the
+        latencies of ``DELAY_LATENCIES_MS``, with a computation delay of one period; empty
+        when the library has no latency setting. ``final_ratio`` and ``deviation_ratio``
+        divide by the same setting's run without latency nor delay.
 
     """
     tasks, keys = [], []
+    cases = [(latency, False) for latency in latencies_ms] + [
+        (latency, True) for latency in latencies_ms if latency in DELAY_LATENCIES_MS]
     for name in scenarios:
-        for compensate in (False, True):
-            for latency in latencies_ms:
-                options = latency_options(latency / 1000.0, compensate)
-                if options is None:
-                    continue
-                tasks.append((name, LATENCY_RATE, {**base_options, **options},
-                              durations[name]))
-                keys.append((name, latency, compensate))
+        for variant, compensated in latency_settings(variant_options):
+            for latency, delayed in cases:
+                options = {**variant_options[variant], 'pose_latency': latency / 1000.0,
+                           'latency_compensation': compensated, 'computation_delay': delayed}
+                tasks.append((name, LATENCY_RATE, options, durations[name]))
+                keys.append((name, variant, compensated, latency, delayed))
     rows = []
-    for (name, latency, compensate), outcome in zip(keys, runner.run_all(run_sampled, tasks)):
-        row = {'scenario': name, 'rate_hz': LATENCY_RATE, 'latency_ms': latency,
-               'compensated': compensate, 'status': outcome['status'],
+    for key, outcome in zip(keys, runner.run_all(run_sampled, tasks)):
+        name, variant, compensated, latency, delayed = key
+        row = {'scenario': name, 'variant': variant, 'compensated': compensated,
+               'rate_hz': LATENCY_RATE, 'latency_ms': latency, 'computation_delay': delayed,
+               'status': outcome['status'],
                'final_err_norm': None, 'peak_err_norm': None, 'max_deviation': None,
-               'at_t': None, 'continuous_final_err_norm':
-               float(continuous[name]['err_norm'][-1]), 'reason': outcome.get('reason'),
-               'wall_time': outcome['wall_time']}
+               'at_t': None, 'final_ratio': None, 'deviation_ratio': None,
+               'continuous_final_err_norm': float(continuous[name]['err_norm'][-1]),
+               'reason': outcome.get('reason'), 'wall_time': outcome['wall_time']}
         if outcome['status'] == 'ok':
             value, at, _ = deviation(continuous[name], outcome)
             row.update(final_err_norm=float(outcome['err_norm'][-1]),
                        peak_err_norm=float(np.max(outcome['err_norm'])),
                        max_deviation=value, at_t=at)
-        log(f'{name} latency {latency:g} ms compensated={compensate}: {row["status"]} '
-            f'final {row["final_err_norm"]}')
+        log(f'{name} {variant} latency {latency:g} ms delay={delayed} '
+            f'compensated={compensated}: {row["status"]} final {row["final_err_norm"]}')
         rows.append(row)
+    for row in rows:
+        base = [other for other in rows if other['latency_ms'] == 0.0
+                and not other['computation_delay'] and all(
+            other[field] == row[field] for field in ('scenario', 'variant', 'compensated'))]
+        if base and base[0]['status'] == row['status'] == 'ok':
+            row['final_ratio'] = row['final_err_norm'] / base[0]['final_err_norm']
+            if base[0]['max_deviation'] > 0.0:
+                row['deviation_ratio'] = row['max_deviation'] / base[0]['max_deviation']
     return rows
 
 
@@ -474,21 +491,25 @@ def lowest_rate_table(results):
         body.append([entry['scenario'], entry['variant'],
                      number(entry['continuous_final_err_norm']),
                      f'> {SCAN_RATES[0]:g}' if lowest is None else f'{lowest:.3g}',
-                     number(entry['failing_rate_hz'])])
+                     number(entry['failing_rate_hz']), number(entry['max_deviation']),
+                     number(entry['at_t'])])
     return markdown_table(['scenario', 'variant', 'continuous final err_norm',
-                           'lowest converging rate [Hz]', 'fails at [Hz]'], body)
+                           'lowest converging rate [Hz]', 'fails at [Hz]',
+                           'max deviation at the lowest rate', 'at t [s]'], body)
 
 
 def latency_table(rows):
     """Markdown table of the latency study."""
-    body = [[row['scenario'], number(row['latency_ms']),
-             'yes' if row['compensated'] else 'no',
+    body = [[row['scenario'], row['variant'], 'yes' if row['compensated'] else 'no',
+             number(row['latency_ms']), 'yes' if row['computation_delay'] else 'no',
              'diverged' if row['status'] == 'diverged' else number(row['final_err_norm']),
-             number(row['peak_err_norm']), number(row['max_deviation']),
+             number(row['final_ratio']), number(row['peak_err_norm']),
+             number(row['max_deviation']), number(row['deviation_ratio']),
              number(row['at_t'])] for row in rows]
-    return markdown_table(['scenario', 'pose latency [ms]', 'compensated', 'final err_norm',
-                           'peak err_norm', 'max deviation from continuous', 'at t [s]'],
-                          body)
+    return markdown_table(['scenario', 'scheme', 'compensated', 'pose latency [ms]',
+                           'computation delay', 'final err_norm', 'final / latency-free',
+                           'peak err_norm', 'max deviation from continuous',
+                           'deviation / latency-free', 'at t [s]'], body)
 
 
 def plot_rate_scaling(rows, scenarios, path):
@@ -507,6 +528,9 @@ def plot_rate_scaling(rows, scenarios, path):
             if points:
                 x, y = np.array(points).T
                 ax.loglog(x, y, 'o-', label=variant)
+        if name in PAPER_SCENARIOS:
+            ax.loglog([GOAL_RATE], [GOAL_DEVIATION], 'k*', markersize=10,
+                      label='goal of issue 10')
         ax.set_title(name)
         ax.set_xlabel('rate [Hz]')
         ax.grid(True, which='both', alpha=0.3)
@@ -518,27 +542,32 @@ def plot_rate_scaling(rows, scenarios, path):
 
 
 def plot_latency(rows, scenarios, path):
-    """Plot final error and deviation against the pose latency, one panel per scenario."""
+    """Plot final error and deviation against the pose latency: a column per scenario."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    figure, axes = plt.subplots(1, len(scenarios), figsize=(4.2 * len(scenarios), 3.6),
-                                squeeze=False)
-    for ax, name in zip(axes[0], scenarios):
-        for compensate in (False, True):
+    figure, axes = plt.subplots(2, len(scenarios), figsize=(4.2 * len(scenarios), 6.4),
+                                squeeze=False, sharex=True)
+    settings = dict.fromkeys((row['variant'], row['compensated']) for row in rows)
+    for column, name in enumerate(scenarios):
+        for variant, compensated in settings:
             points = [(row['latency_ms'], row['final_err_norm'], row['max_deviation'])
-                      for row in rows if row['scenario'] == name
-                      and row['compensated'] == compensate and row['status'] == 'ok']
+                      for row in rows if row['scenario'] == name and row['variant'] == variant
+                      and row['compensated'] == compensated and row['status'] == 'ok'
+                      and not row['computation_delay']]
             if not points:
                 continue
             x, final, worst = np.array(points).T
-            label = 'compensated' if compensate else 'not compensated'
-            ax.semilogy(x, final, 'o-', label=f'final err_norm, {label}')
-            ax.semilogy(x, worst, 's--', label=f'max deviation, {label}')
-        ax.set_title(f'{name}, {LATENCY_RATE:g} Hz')
-        ax.set_xlabel('pose latency [ms]')
-        ax.grid(True, which='both', alpha=0.3)
+            label = f'{variant}, {"compensated" if compensated else "not compensated"}'
+            axes[0][column].semilogy(x, final, 'o-', label=label)
+            axes[1][column].semilogy(x, worst, 's-', label=label)
+        axes[0][column].set_title(f'{name}, {LATENCY_RATE:g} Hz')
+        axes[1][column].set_xlabel('pose latency [ms]')
+        for ax in axes[:, column]:
+            ax.grid(True, which='both', alpha=0.3)
+    axes[0][0].set_ylabel('final err_norm')
+    axes[1][0].set_ylabel('max |err_norm sampled - continuous|')
     axes[0][0].legend(fontsize='x-small')
     figure.tight_layout()
     figure.savefig(path, dpi=80)
@@ -620,14 +649,13 @@ def main(argv=None):
             study['orders'] = orders(study['rate_scaling'], fit_rates)
         if 'lowest' not in args.skip:
             tasks = [(name, variant, variant_options[variant], durations[name],
-                      float(continuous[name]['err_norm'][-1]), scan_rates)
-                     for name in scenarios for variant in (OLD, NEW)
-                     if variant in variant_options]
+                      continuous[name], scan_rates)
+                     for name in scenarios
+                     for variant in (OLD, new_variant(variant_options)) if variant]
             study['lowest_rate'] = runner.run_all(lowest_rate_task, tasks)
         if 'latency' not in args.skip:
-            base = variant_options.get(NEW, variant_options[OLD])
             study['latency'] = latency_study(runner, scenarios, latencies, durations,
-                                             continuous, base)
+                                             continuous, variant_options)
     finally:
         runner.close()
     study['wall_time'] = time.perf_counter() - started
@@ -655,11 +683,13 @@ def write_outputs(study, out, figure_dirs, scenarios, rates):
     if 'lowest_rate' in study:
         write_csv(out / 'lowest_rate.csv', study['lowest_rate'],
                   ['scenario', 'variant', 'continuous_final_err_norm', 'lowest_rate_hz',
-                   'failing_rate_hz'])
+                   'failing_rate_hz', 'max_deviation', 'at_t', 'interpolated'])
     if study.get('latency'):
         write_csv(out / 'latency.csv', study['latency'],
-                  ['scenario', 'rate_hz', 'latency_ms', 'compensated', 'status',
-                   'final_err_norm', 'peak_err_norm', 'max_deviation', 'at_t'])
+                  ['scenario', 'variant', 'compensated', 'rate_hz', 'latency_ms',
+                   'computation_delay', 'status',
+                   'final_err_norm', 'final_ratio', 'peak_err_norm', 'max_deviation',
+                   'deviation_ratio', 'at_t'])
         for folder in figure_dirs:
             plot_latency(study['latency'], scenarios, folder / 'latency.png')
 

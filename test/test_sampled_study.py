@@ -53,9 +53,12 @@ def test_quick_mode_writes_every_table_and_plot(quick, study_module, capsys):
         table = list(csv.DictReader(stream))
     assert [float(row['max_deviation']) for row in table] == [
         row['max_deviation'] for row in rows]
-    if study_module.latency_options(0.02, True) is not None:
+    settings = study_module.latency_settings(study['variants'])
+    cases = len(study_module.QUICK_LATENCIES_MS) + len(
+        set(study_module.QUICK_LATENCIES_MS) & set(study_module.DELAY_LATENCIES_MS))
+    assert len(study['latency']) == len(settings) * cases
+    if settings:
         assert (out / 'latency.csv').stat().st_size > 0
-        assert len(study['latency']) == 2 * len(study_module.QUICK_LATENCIES_MS)
 
 
 def test_rate_scaling_is_finite_and_falls_with_the_period(quick, study_module):
@@ -76,9 +79,10 @@ def test_rate_scaling_is_finite_and_falls_with_the_period(quick, study_module):
     assert orders[study_module.EULER] == pytest.approx(1.0, abs=0.15)
     at_100 = {row['variant']: row['max_deviation'] for row in rows if row['rate_hz'] == 100.0}
     assert at_100[study_module.EULER] < at_100[study_module.OLD]
-    if study_module.NEW in at_100:
-        assert at_100[study_module.NEW] < at_100[study_module.OLD]
-        assert orders[study_module.NEW] > orders[study_module.OLD] + 0.5
+    new = study_module.new_variant(study['variants'])
+    if new is not None:
+        assert at_100[new] < at_100[study_module.OLD]
+        assert orders[new] > orders[study_module.OLD] + 0.5
 
 
 def test_lowest_rate_is_bracketed(quick, study_module):
@@ -122,3 +126,22 @@ def test_deviation_compares_at_the_sampled_times(study_module):
     value, _, interpolated = study_module.deviation(continuous, between)
     assert interpolated is True
     assert value < step ** 2
+
+
+def test_latency_compensation_helps_and_is_neutral_without_latency(quick, study_module):
+    _, _, study = quick
+    if not study_module.latency_settings(study['variants']):
+        pytest.skip('the library has no pose-latency setting')
+    rows = {(row['variant'], row['compensated'], row['latency_ms'], row['computation_delay']):
+            row for row in study['latency']}
+    for (variant, compensated, latency, delayed), row in rows.items():
+        assert row['status'] == 'ok', row
+        assert finite(row['final_err_norm']) and finite(row['max_deviation'])
+        if latency == 0.0 and not delayed:
+            assert row['final_ratio'] == 1.0 and row['deviation_ratio'] == 1.0
+            # Without latency nor delay there is nothing to compensate: the same run.
+            other = rows[(variant, not compensated, latency, delayed)]
+            assert row['max_deviation'] == other['max_deviation']
+        if compensated and latency > 0.0:
+            plain = rows[(variant, False, latency, delayed)]
+            assert row['max_deviation'] < plain['max_deviation']
