@@ -16,6 +16,7 @@ from ofc_robot.model import (checked_keys, require_finite, require_finite_vector
 from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
 from ofc_robot.reference import make_profile, PROFILE_FIELDS, VirtualRobot
 from ofc_robot.resources import resolve_config
+from ofc_robot.sampled import check_scheme, DEFAULT_SAMPLING_SCHEME
 import yaml
 
 POSE_FIELDS = ('x', 'y', 'phi')
@@ -112,6 +113,23 @@ class Scenario:
         Largest RK4 substep of the plant in the sampled loop [s].
     events : tuple of PoseEvent
         Scheduled pose perturbations.
+    sampling_scheme : str
+        Sampled-data scheme of the law, one of ``ofc_robot.sampled.SAMPLING_SCHEMES``
+        (parameter ``controller.sampling_scheme``).
+    pose_latency : float
+        Delay from a pose's stamp to its arrival at the loop [s], >= 0 (parameter
+        ``plant_simulator.pose_latency``).
+    pose_latency_jitter : float
+        Extra delay of each pose, uniform in ``[0, pose_latency_jitter]`` [s], >= 0 (parameter
+        ``plant_simulator.pose_latency_jitter``).
+    latency_seed : int
+        Seed of the jitter, >= 0 (parameter ``plant_simulator.latency_seed``).
+    computation_delay : bool
+        The torque computed at ``t_k`` acts from ``t_(k+1)`` (parameter
+        ``controller.computation_delay``).
+    latency_compensation : bool
+        The controller predicts the state from the pose's stamp to the time its torque acts
+        (parameter ``controller.latency_compensation``).
 
     """
 
@@ -129,6 +147,12 @@ class Scenario:
     observer_method: str = 'rk4-foh'
     max_substep: float = 1e-3
     events: tuple = ()
+    sampling_scheme: str = DEFAULT_SAMPLING_SCHEME
+    pose_latency: float = 0.0
+    pose_latency_jitter: float = 0.0
+    latency_seed: int = 0
+    computation_delay: bool = False
+    latency_compensation: bool = True
 
     def __post_init__(self):
         """Validate every field, naming the one that is wrong."""
@@ -147,6 +171,18 @@ class Scenario:
         if self.observer_method not in OBSERVER_METHODS:
             raise ValueError(f'observer_method must be one of {OBSERVER_METHODS}, '
                              f'got {self.observer_method!r}')
+        check_scheme(self.sampling_scheme)
+        for name in ('pose_latency', 'pose_latency_jitter'):
+            value = require_finite(name, getattr(self, name))
+            if value < 0.0:
+                raise ValueError(f'{name} must be >= 0 [s], got {value!r}')
+            object.__setattr__(self, name, value)
+        for name in ('computation_delay', 'latency_compensation'):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f'{name} must be true or false, got {getattr(self, name)!r}')
+        seed = self.latency_seed
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f'latency_seed must be an integer >= 0, got {seed!r}')
         events = tuple(sorted(self.events, key=lambda event: event.time))
         object.__setattr__(self, 'events', events)
         # Building the parts validates the profile and the gains together (|k(t)| < 1, (13)).
@@ -190,9 +226,10 @@ _NODE_SECTIONS = ('/**', 'plant_simulator', 'observer', 'controller', 'reference
 # nodes declare and check them all), and ofc-sim lists it as not used.
 USED_PARAMETERS = {
     '/**': ('robot', 'scenario', 'rate_hz'),
-    'plant_simulator': ('initial_pose', 'initial_wheel_speeds', 'max_substep', 'events'),
+    'plant_simulator': ('initial_pose', 'initial_wheel_speeds', 'max_substep', 'events',
+                        'pose_latency', 'pose_latency_jitter', 'latency_seed'),
     'observer': ('gains', 'initial_estimate', 'method'),
-    'controller': ('gains',),
+    'controller': ('gains', 'sampling_scheme', 'computation_delay', 'latency_compensation'),
     'reference': ('profile', 'initial_pose'),
 }
 
@@ -367,6 +404,12 @@ def _scenario_from_sections(sections):
              ('max_substep', plant, 'max_substep'),
              ('initial_estimate', observer, 'initial_estimate'),
              ('observer_method', observer, 'method'),
+             ('pose_latency', plant, 'pose_latency'),
+             ('pose_latency_jitter', plant, 'pose_latency_jitter'),
+             ('latency_seed', plant, 'latency_seed'),
+             ('sampling_scheme', controller, 'sampling_scheme'),
+             ('computation_delay', controller, 'computation_delay'),
+             ('latency_compensation', controller, 'latency_compensation'),
              ('reference_pose', reference, 'initial_pose'))
     for target, section, key in pairs:
         if key in section:

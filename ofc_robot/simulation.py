@@ -19,10 +19,11 @@ import math
 import time
 
 import numpy as np
-from ofc_robot.controller import control_law, tracking_errors
+from ofc_robot.controller import control_law, ControlOutput, tracking_errors
 from ofc_robot.model import plant_derivative, plant_step, require_positive
-from ofc_robot.observer import observer_derivative, observer_step, velocity_estimate
+from ofc_robot.observer import observer_derivative, OBSERVER_METHODS, velocity_estimate
 from ofc_robot.reference import NearestBranch
+from ofc_robot.sampled import advance_observer, held_torque, torque_pieces
 from ofc_robot.transform import q_entries
 from scipy.integrate import solve_ivp
 
@@ -270,16 +271,23 @@ def trajectory_columns(rows):
 
 
 def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None,
-                     measure=None):
+                     measure=None, scheme=None, pose_latency=None, pose_latency_jitter=None,
+                     computation_delay=None, latency_compensation=None, latency_seed=None):
     """
-    Simulate the sampled loop: zero-order hold on the torque, as a ROS loop.
+    Simulate the sampled loop: torque held over each period, as a ROS loop.
+
+    At each sample ``t_k = k dt`` the sensor measures the pose; it reaches the loop after the
+    pose latency. The observer advances from the previous pose it used to the newest one
+    available, with the torques applied in between; the controller computes the torque by
+    :func:`ofc_robot.sampled.held_torque`, and the plant integrates (RK4 substeps) under it,
+    from ``t_k`` (or from ``t_(k+1)`` with a computation delay) for one period.
 
     Parameters
     ----------
     scenario : Scenario
         What to simulate.
     rate_hz : float, optional
-        Control rate [Hz]; the scenario's by default.
+        Control rate [Hz]; the scenario's by default. The sensor samples at the same times.
     observer_method : str, optional
         Observer discretization; the scenario's by default.
     duration : float, optional
@@ -287,43 +295,95 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     measure : callable, optional
         ``measure(t, eta) -> eta_measured``, what the sensor reports for the true pose
         (noise, wrapping the yaw and unwrapping it again, ...). The identity by default.
+    scheme : str, optional
+        Sampled-data scheme, one of ``ofc_robot.sampled.SAMPLING_SCHEMES``; the scenario's
+        ``sampling_scheme`` by default. ``zoh`` without latency nor delay is the paper's law
+        sampled at ``t_k``.
+    pose_latency : float, optional
+        Fixed delay between a pose's stamp and its arrival [s], >= 0; the scenario's by
+        default.
+    pose_latency_jitter : float, optional
+        Extra delay of each pose, uniform in ``[0, jitter]`` [s], >= 0; the scenario's by
+        default. Poses may then arrive out of order: the loop uses the newest stamp.
+    computation_delay : bool, optional
+        Apply the torque computed at ``t_k`` from ``t_(k+1)``; the scenario's by default.
+    latency_compensation : bool, optional
+        Predict from the pose's stamp to the time the torque acts (True), or treat the newest
+        pose as taken when the torque starts to act (False); the scenario's by default.
+    latency_seed : int, optional
+        Seed of the jitter; the scenario's by default.
 
     Returns
     -------
     SimulationResult
-        One row per control period.
+        One row per control period. ``x_hat`` is the observer's estimate at the newest pose
+        used; ``tau`` the torque computed at ``t_k``, the other law columns where it was
+        evaluated (all zero before the first pose arrives, when the torque is zero).
 
     """
     rate_hz = scenario.rate_hz if rate_hz is None else rate_hz
     method = observer_method or scenario.observer_method
     duration = scenario.duration if duration is None else duration
+    given = {'sampling_scheme': scheme, 'pose_latency': pose_latency,
+             'pose_latency_jitter': pose_latency_jitter, 'computation_delay': computation_delay,
+             'latency_compensation': latency_compensation, 'latency_seed': latency_seed}
+    # The scenario validates them, and the result records what ran.
+    scenario = scenario.with_changes(**{name: value for name, value in given.items()
+                                        if value is not None})
     step_ns = period_ns(rate_hz)
     steps = int(round(duration * 1e9 / step_ns))
     model = scenario.make_model()
     observer = scenario.make_observer()
+    if method not in OBSERVER_METHODS:
+        raise ValueError(f'observer method must be one of {OBSERVER_METHODS}, got {method!r}')
     gains = scenario.controller_gains
     events = scenario.events
     plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds, events)
     reference = NearestBranch(scenario.make_reference(), plant[2])
     x_hat = scenario.initial_estimate
-    dt = ns_to_s(step_ns)
+    rng = np.random.default_rng(scenario.latency_seed)
+    latency_ns = int(round(scenario.pose_latency * 1e9))
+    delay_ns = step_ns if scenario.computation_delay else 0
     rows = []
     started = time.perf_counter()
-    eta_prev = tau_prev = None
+    in_flight = []  # (arrival_ns, stamp_ns, eta) of the poses on their way
+    poses = []  # the newest two (stamp_ns, eta) that the observer used
+    torques = []  # (start_ns, tau) of every torque sent that may still matter
     for k in range(steps + 1):
-        t = ns_to_s(k * step_ns)
+        t_ns = k * step_ns
+        t = ns_to_s(t_ns)
         eta = plant[0:3] if measure is None else tuple(measure(t, plant[0:3]))
-        if k > 0:
-            x_hat = observer_step(x_hat, eta_prev, eta, tau_prev, dt, observer, method)
-        _, _, v_hat, w_hat = velocity_estimate(eta[2], x_hat, model)
+        jitter = rng.uniform(0.0, scenario.pose_latency_jitter) \
+            if scenario.pose_latency_jitter > 0.0 else 0.0
+        in_flight.append((t_ns + latency_ns + int(round(jitter * 1e9)), t_ns, tuple(eta)))
+        arrived = [item for item in in_flight if item[0] <= t_ns]
+        in_flight = [item for item in in_flight if item[0] > t_ns]
+        newest = max(arrived, key=lambda item: item[1], default=None)
+        if newest is not None and (not poses or newest[1] > poses[-1][0]):
+            pose = newest[1:]
+            if poses:
+                x_hat = advance_observer(x_hat, poses[-1], pose, torques, observer, method)
+            poses = poses[-1:] + [pose]
+            # The observer needs the torques from its newest stamp on, the one acting then too.
+            while len(torques) > 1 and torques[1][0] <= pose[0]:
+                torques.pop(0)
         ref = reference.sample(t)
-        output = control_law(t, eta, v_hat, w_hat, ref, gains, model)
+        if poses:
+            acting_ns = t_ns + delay_ns
+            start_ns = acting_ns if scenario.latency_compensation else poses[-1][0]
+            held = held_torque(start_ns, step_ns, poses, x_hat, torques, reference.sample,
+                               gains, observer, scenario.sampling_scheme, method)
+            output = held.output
+            torques.append((acting_ns, (output.tau_1, output.tau_2)))
+            _, _, v_hat, w_hat = velocity_estimate(poses[-1][1][2], x_hat, model)
+        else:
+            output = ControlOutput(*([0.0] * len(ControlOutput._fields)))
+            v_hat, w_hat = velocity_estimate(plant[2], x_hat, model)[2:]
         rows.append(trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model))
-        tau_prev = (output.tau_1, output.tau_2)
-        eta_prev = eta
         if k < steps:
-            plant = advance_plant(plant, tau_prev, k * step_ns, (k + 1) * step_ns, model,
-                                  events, scenario.max_substep)
+            applied = torque_pieces(torques, t_ns, t_ns + 1)[0][2]
+            plant = advance_plant(plant, applied, t_ns, t_ns + step_ns, model, events,
+                                  scenario.max_substep)
     return SimulationResult(scenario, 'sampled', rate_hz, trajectory_columns(rows),
                             time.perf_counter() - started)
 

@@ -45,7 +45,9 @@ def single_robot(run, rate_hz, duration, monkeypatch, observer_method=None):
 
             # simulate_sampled looks advance_plant up in its module at every step.
             patch.setattr(simulation, 'advance_plant', advance_plant)
-        result = simulate_sampled(run.scenario, rate_hz, observer_method, duration, measure)
+        # The batch runs the zoh scheme only (issue 10: it does not read sampling_scheme yet).
+        result = simulate_sampled(run.scenario, rate_hz, observer_method, duration, measure,
+                                  scheme='zoh')
     if run.plant_robot is not None:
         # The logged true velocities are the plant's; simulate_sampled logs the nominal
         # model's (it knows of one model only).

@@ -70,8 +70,9 @@ def test_paper_2_turns_through_twenty_radians_and_converges():
     assert checkpoints == sorted(checkpoints, reverse=True)
 
 
-def test_sampled_mode_converges_to_continuous_as_the_rate_grows():
-    scenario = load_scenario('paper-1').with_changes(duration=25.0)
+def test_zoh_sampled_mode_converges_to_continuous_as_the_rate_grows():
+    # The midpoint scheme's order is tested in test_sampled.py.
+    scenario = load_scenario('paper-1').with_changes(duration=25.0, sampling_scheme='zoh')
     continuous = simulate(scenario, 'continuous')
     gaps = []
     for rate in (100.0, 200.0, 1000.0):

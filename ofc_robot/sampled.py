@@ -1,0 +1,340 @@
+"""
+Sampled-data schemes for the law (22)-(30): which torque to hold over a control period.
+
+The law is static: the closed loop's state is the plant's and the observer's. A sampled loop
+computes the torque at ``t_k`` and holds it over ``[t_a, t_a + dt)``; ``t_a = t_k``, or
+``t_(k+1)`` with a computation delay. The schemes (derived in docs/derivations.md, section
+"Sampled-data scheme"):
+
+- ``zoh``: the law at the time ``t_a`` the torque starts to act, on the state predicted to
+  ``t_a`` (without latency nor delay: the newest pose and estimate, the paper's law sampled;
+  deviation from the continuous loop first order in ``dt``).
+- ``midpoint``: the law at the middle of the hold, ``t_a + dt / 2``, on the state predicted
+  to it: the held torque is then the continuous law's torque averaged over the hold up to
+  ``O(dt^2)``, and the deviation is second order in ``dt``.
+
+The prediction (:func:`predict_state`) starts at the newest pose ``eta_s`` (stamp ``t_s``) and
+the observer state at that stamp, and uses only what the controller knows: the pose history
+(the pose is extrapolated linearly through the two newest poses), the observer's model and
+the torques sent (each from the time it starts to act). So the same functions compensate pose
+latency and computation delay: the prediction runs from the pose's stamp to the time at which
+the torque acts.
+
+Times are integer nanoseconds, as ROS stamps (``rclpy.time.Time.nanoseconds``), so that the
+ROS nodes and :func:`ofc_robot.simulation.simulate_sampled` take the same steps. The functions
+hold no state: the caller keeps the histories.
+
+ROS parameters (the nodes declare them; ``ofc-sim`` reads them from the same YAML files):
+``controller.sampling_scheme`` (string, one of ``SAMPLING_SCHEMES``),
+``controller.latency_compensation`` (bool), ``controller.computation_delay`` (bool),
+``plant_simulator.pose_latency`` [s], ``plant_simulator.pose_latency_jitter`` [s] and
+``plant_simulator.latency_seed`` (int).
+"""
+
+import math
+from typing import NamedTuple
+
+from ofc_robot.controller import control_law
+from ofc_robot.model import check_state, PLANT_STATE_NAMES
+from ofc_robot.observer import OBSERVER_METHODS, OBSERVER_STATE_NAMES, observer_step
+from ofc_robot.observer import velocity_estimate
+
+SAMPLING_SCHEMES = ('zoh', 'midpoint')
+DEFAULT_SAMPLING_SCHEME = 'midpoint'
+# Fixed-point passes of the midpoint scheme: the prediction over the hold needs the torque it
+# computes. The first pass predicts with the newest torque sent; each pass makes the error of
+# the guess dt times smaller (docs/derivations.md).
+MIDPOINT_PASSES = 3
+
+
+class HeldTorque(NamedTuple):
+    """
+    The torque to hold and where the law was evaluated.
+
+    Attributes
+    ----------
+    output : ControlOutput
+        The law's output at ``time_ns`` (``output.tau_1``, ``output.tau_2`` [N m]).
+    time_ns : int
+        Time at which the law was evaluated [ns].
+    eta : tuple of float
+        Predicted pose at ``time_ns`` [m, m, rad].
+    x_hat : tuple of float
+        Predicted observer state at ``time_ns``.
+    v_hat, w_hat : float
+        Predicted velocity estimates at ``time_ns`` [m/s, rad/s].
+
+    """
+
+    output: object
+    time_ns: int
+    eta: tuple
+    x_hat: tuple
+    v_hat: float
+    w_hat: float
+
+
+def check_scheme(scheme):
+    """
+    Return ``scheme`` if it is one of ``SAMPLING_SCHEMES``, else raise ``ValueError``.
+
+    Parameters
+    ----------
+    scheme : str
+        Name of the sampled-data scheme.
+
+    Returns
+    -------
+    str
+        The scheme.
+
+    """
+    if scheme not in SAMPLING_SCHEMES:
+        raise ValueError(f'sampling_scheme must be one of {SAMPLING_SCHEMES}, got {scheme!r}')
+    return scheme
+
+
+def check_time_ns(name, value):
+    """Return ``value`` if it is an integer time [ns], else raise ``ValueError``."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f'{name} must be an integer time in nanoseconds, got {value!r}')
+    return value
+
+
+def pose_at(t_ns, poses, x_hat=None, model=None):
+    """
+    Pose at ``t_ns`` from the newest poses: linear through the two newest ones.
+
+    Between two stamps this is the linear interpolation that the observer's ``rk4-foh``
+    assumes; after the newest stamp it extrapolates the measured velocity (error
+    ``O(h (h + dt))`` for a horizon ``h`` after poses ``dt`` apart). With a single pose, the
+    velocity is the observer's estimate (``x_hat`` and ``model`` needed), or zero.
+
+    Parameters
+    ----------
+    t_ns : int
+        Time [ns].
+    poses : sequence of (int, tuple of float)
+        ``(stamp_ns, (x, y, phi))`` with continuous yaw, stamps increasing; only the last two
+        are used.
+    x_hat : sequence of float, optional
+        Observer state at the newest stamp (used with a single pose).
+    model : RobotModel, optional
+        The robot (used with a single pose).
+
+    Returns
+    -------
+    tuple of float
+        The pose ``(x, y, phi)`` [m, m, rad].
+
+    """
+    stamp, eta = poses[-1]
+    if t_ns == stamp:
+        return tuple(eta)
+    if len(poses) >= 2:
+        before, eta_before = poses[-2]
+        if before >= stamp:
+            raise ValueError(f'pose stamps must increase, got {before} then {stamp}')
+        weight = (t_ns - stamp) / (stamp - before)
+        return tuple(a + weight * (a - b) for a, b in zip(eta, eta_before))
+    if x_hat is None or model is None:
+        return tuple(eta)
+    _, _, v_hat, w_hat = velocity_estimate(eta[2], x_hat, model)
+    h = (t_ns - stamp) / 1e9
+    return (eta[0] + h * v_hat * math.cos(eta[2]), eta[1] + h * v_hat * math.sin(eta[2]),
+            eta[2] + h * w_hat)
+
+
+def torque_pieces(torques, start_ns, end_ns):
+    """
+    Split ``[start_ns, end_ns]`` where the applied torque changes.
+
+    Parameters
+    ----------
+    torques : sequence of (int, tuple of float)
+        ``(start_ns, (tau_1, tau_2))``: each torque acts from its start until the next one
+        starts [ns, N m]; sorted by start. Before the first start the torque is zero.
+    start_ns, end_ns : int
+        The interval [ns], ``start_ns <= end_ns``.
+
+    Returns
+    -------
+    list of (int, int, tuple of float)
+        ``(begin_ns, end_ns, tau)`` of each piece of positive length, in order.
+
+    """
+    if end_ns < start_ns:
+        raise ValueError(f'interval ends before it starts: {start_ns} > {end_ns}')
+    pieces = []
+    position = start_ns
+    current = (0.0, 0.0)
+    for index, (begin, tau) in enumerate(torques):
+        if index and begin < torques[index - 1][0]:
+            raise ValueError('torques must be sorted by their start times')
+        if begin <= position:
+            current = tuple(tau)
+            continue
+        if begin >= end_ns:
+            break
+        pieces.append((position, begin, current))
+        position, current = begin, tuple(tau)
+    if position < end_ns:
+        pieces.append((position, end_ns, current))
+    return pieces
+
+
+def advance_observer(x_hat, start, end, torques, observer, method='rk4-foh'):
+    """
+    Advance the observer between two poses, one :func:`observer_step` per torque piece.
+
+    The pose is linear between both ends (each piece starts and ends exactly at the given
+    poses when it covers the whole interval), as the observer node does.
+
+    Parameters
+    ----------
+    x_hat : sequence of float
+        Observer state at ``start``.
+    start, end : (int, tuple of float)
+        ``(stamp_ns, eta)`` at both ends, ``end`` not before ``start``.
+    torques : sequence of (int, tuple of float)
+        Torque schedule, as :func:`torque_pieces` takes it.
+    observer : PassiveObserver
+        Model and gains.
+    method : str
+        One of ``OBSERVER_METHODS``.
+
+    Returns
+    -------
+    tuple of float
+        Observer state at ``end``.
+
+    """
+    start_ns, start_eta = start
+    end_ns, end_eta = end
+
+    def at(time_ns):
+        if time_ns in (start_ns, end_ns):
+            return start_eta if time_ns == start_ns else end_eta
+        weight = (time_ns - start_ns) / (end_ns - start_ns)
+        return tuple(a + weight * (b - a) for a, b in zip(start_eta, end_eta))
+
+    estimate = tuple(x_hat)
+    for begin, finish, tau in torque_pieces(torques, start_ns, end_ns):
+        estimate = observer_step(estimate, at(begin), at(finish), tau, (finish - begin) / 1e9,
+                                 observer, method)
+    return estimate
+
+
+def predict_state(t_ns, poses, x_hat, torques, observer, method='rk4-foh'):
+    """
+    Predict the pose and the observer state from the newest pose to ``t_ns``.
+
+    The pose is :func:`pose_at`; the observer runs its own model (12) on that pose and on the
+    torque schedule, as it would on the measurements.
+
+    Parameters
+    ----------
+    t_ns : int
+        Time to predict to [ns], not before the newest stamp.
+    poses : sequence of (int, tuple of float)
+        ``(stamp_ns, eta)``, stamps increasing; the last one or two are used.
+    x_hat : sequence of float
+        Observer state at the newest stamp.
+    torques : sequence of (int, tuple of float)
+        ``(start_ns, tau)``: every torque that acts after the newest stamp, and the one acting
+        at it [ns, N m], sorted.
+    observer : PassiveObserver
+        Model and gains.
+    method : str
+        Observer discretization, one of ``OBSERVER_METHODS``.
+
+    Returns
+    -------
+    tuple
+        ``(eta, x_hat)`` at ``t_ns``.
+
+    """
+    check_time_ns('t_ns', t_ns)
+    if not poses:
+        raise ValueError('predict_state needs at least one pose')
+    stamp, eta = poses[-1]
+    check_time_ns('pose stamp', stamp)
+    if t_ns < stamp:
+        raise ValueError(f'cannot predict back in time: t_ns={t_ns} before the pose stamp '
+                         f'{stamp}')
+    if method not in OBSERVER_METHODS:
+        raise ValueError(f'observer method must be one of {OBSERVER_METHODS}, got {method!r}')
+    check_state('pose', eta, PLANT_STATE_NAMES)
+    check_state('observer state', x_hat, OBSERVER_STATE_NAMES)
+    target = pose_at(t_ns, poses, x_hat, observer.model)
+    if t_ns == stamp:
+        return target, tuple(x_hat)
+    return target, advance_observer(x_hat, (stamp, tuple(eta)), (t_ns, target), torques,
+                                    observer, method)
+
+
+def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, observer,
+                scheme=DEFAULT_SAMPLING_SCHEME, method='rk4-foh'):
+    """
+    Return the torque to hold over ``[start_ns, start_ns + step_ns)`` by a sampled-data scheme.
+
+    Parameters
+    ----------
+    start_ns : int
+        Time at which the torque starts to act [ns], not before the newest pose's stamp. The
+        sample time without compensation; the sample time plus the latency to come (and one
+        period with a computation delay) with it.
+    step_ns : int
+        Hold [ns], > 0.
+    poses : sequence of (int, tuple of float)
+        ``(stamp_ns, eta)``, the newest last (continuous yaw); the last two are used.
+    x_hat : sequence of float
+        Observer state at the newest stamp.
+    torques : sequence of (int, tuple of float)
+        ``(start_ns, tau)`` of the torques sent that act between the newest stamp and
+        ``start_ns`` (and the one acting at the stamp), sorted; later ones are ignored.
+    reference : callable
+        ``reference(t) -> ReferenceSample``, the virtual robot at ``t`` [s].
+    gains : ControllerGains
+        The law's gains.
+    observer : PassiveObserver
+        The observer (its model is the robot's).
+    scheme : str
+        One of ``SAMPLING_SCHEMES``.
+    method : str
+        Observer discretization used in the prediction, one of ``OBSERVER_METHODS``.
+
+    Returns
+    -------
+    HeldTorque
+        The torque and the predicted state it came from.
+
+    """
+    check_scheme(scheme)
+    check_time_ns('start_ns', start_ns)
+    check_time_ns('step_ns', step_ns)
+    if step_ns <= 0:
+        raise ValueError(f'step_ns must be > 0, got {step_ns}')
+    known = [item for item in torques if item[0] < start_ns]
+    if scheme == 'zoh':
+        return _law_at(start_ns, poses, x_hat, known, reference, gains, observer, method)
+    target_ns = start_ns + step_ns // 2
+    if known:
+        guess = tuple(known[-1][1])
+    else:
+        guess = _law_at(poses[-1][0], poses, x_hat, (), reference, gains, observer, method)
+        guess = (guess.output.tau_1, guess.output.tau_2)
+    for _ in range(MIDPOINT_PASSES):
+        result = _law_at(target_ns, poses, x_hat, known + [(start_ns, guess)], reference, gains,
+                         observer, method)
+        guess = (result.output.tau_1, result.output.tau_2)
+    return result
+
+
+def _law_at(t_ns, poses, x_hat, torques, reference, gains, observer, method):
+    """Return the law at ``t_ns`` on the state predicted to it, as a :class:`HeldTorque`."""
+    eta, predicted = predict_state(t_ns, poses, x_hat, torques, observer, method)
+    _, _, v_hat, w_hat = velocity_estimate(eta[2], predicted, observer.model)
+    t = t_ns / 1e9
+    output = control_law(t, eta, v_hat, w_hat, reference(t), gains, observer.model)
+    return HeldTorque(output, t_ns, eta, predicted, v_hat, w_hat)
