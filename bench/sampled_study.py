@@ -10,12 +10,13 @@ CSV, with PNG plots:
   observer; the new scheme when the library has one), and the order fitted to it
   (least-squares slope of ``log deviation`` against ``log dt`` over ``FIT_RATES``);
 * **lowest rate**: the lowest rate at which each scenario still converges (final ``err_norm``
-  at most twice the continuous one), for the old default and the new scheme: a downward scan of
-  ``SCAN_RATES`` to the last rate before the first failure, then a geometric bisection between
-  it and the failing rate below it, to within ``BISECTION_RATIO``;
+  at most twice the continuous one), for each variant: a downward scan of ``SCAN_RATES`` to the
+  last rate before the first failure, then a geometric bisection between it and the failing
+  rate below it, to within ``BISECTION_RATIO`` (so rates above a failure are not all tried);
 * **latency**: final and peak ``err_norm``, and the largest deviation from the continuous run,
-  against the pose latency at 100 Hz, with and without the latency compensation (when the
-  library has both).
+  against the pose latency at 100 Hz, with and without the latency compensation, for the old
+  default and the new scheme (when the library has them), and with a computation delay of one
+  period at ``DELAY_LATENCIES_MS``.
 
 The continuous run (DOP853, ``rtol = atol = 1e-10``) is logged every millisecond, and the
 deviation is taken at the times of the sampled rows (every rate of the rate-scaling study has a
@@ -52,7 +53,7 @@ CONFIG_SCENARIOS = ('circle', 'figure_eight', 'parking')
 RATES = (10.0, 20.0, 50.0, 100.0, 200.0, 1000.0)
 FIT_RATES = (100.0, 200.0, 1000.0)
 SCAN_RATES = (1000.0, 500.0, 300.0, 200.0, 150.0, 100.0, 70.0, 50.0, 30.0, 20.0, 15.0, 10.0,
-              7.0, 5.0, 3.0, 2.0)
+              7.0, 5.0, 3.0, 2.0, 1.0)
 BISECTION_RATIO = 1.02
 CONVERGENCE_FACTOR = 2.0
 LATENCY_RATE = 100.0
@@ -385,7 +386,7 @@ def lowest_rate(name, variant, options, duration, continuous, scan_rates):
     return {'scenario': name, 'variant': variant, 'duration': duration,
             'continuous_final_err_norm': continuous_final, 'lowest_rate_hz': passing,
             'failing_rate_hz': failing, 'max_deviation': worst[0], 'at_t': worst[1],
-            'interpolated': worst[2],
+            'interpolated': worst[2], 'scan_rates_hz': list(scan_rates),
             'runs': [{'rate_hz': rate, 'final_err_norm': final}
                      for rate, final in sorted(finals.items())]}
 
@@ -483,6 +484,16 @@ def rate_table(rows, fitted, scenario, rates):
     return markdown_table(header, body)
 
 
+def lowest_rate_cell(entry):
+    """Return the lowest converging rate for a table, saying when the scan hit its end."""
+    lowest = entry['lowest_rate_hz']
+    if lowest is None:
+        return f'none up to {entry["scan_rates_hz"][0]:g}'
+    if entry['failing_rate_hz'] is None:
+        return f'{lowest:.3g} or lower (lowest scanned)'
+    return f'{lowest:.3g}'
+
+
 def lowest_rate_table(results):
     """Markdown table of the lowest converging rates."""
     body = []
@@ -490,7 +501,7 @@ def lowest_rate_table(results):
         lowest = entry['lowest_rate_hz']
         body.append([entry['scenario'], entry['variant'],
                      number(entry['continuous_final_err_norm']),
-                     f'> {SCAN_RATES[0]:g}' if lowest is None else f'{lowest:.3g}',
+                     lowest_rate_cell(entry),
                      number(entry['failing_rate_hz']), number(entry['max_deviation']),
                      number(entry['at_t'])])
     return markdown_table(['scenario', 'variant', 'continuous final err_norm',
@@ -650,8 +661,7 @@ def main(argv=None):
         if 'lowest' not in args.skip:
             tasks = [(name, variant, variant_options[variant], durations[name],
                       continuous[name], scan_rates)
-                     for name in scenarios
-                     for variant in (OLD, new_variant(variant_options)) if variant]
+                     for name in scenarios for variant in variant_options]
             study['lowest_rate'] = runner.run_all(lowest_rate_task, tasks)
         if 'latency' not in args.skip:
             study['latency'] = latency_study(runner, scenarios, latencies, durations,

@@ -87,13 +87,20 @@ def test_rate_scaling_is_finite_and_falls_with_the_period(quick, study_module):
 
 def test_lowest_rate_is_bracketed(quick, study_module):
     _, _, study = quick
+    assert [entry['variant'] for entry in study['lowest_rate']] == list(study['variants'])
     for entry in study['lowest_rate']:
         lowest, failing = entry['lowest_rate_hz'], entry['failing_rate_hz']
-        assert failing < lowest <= failing * study_module.BISECTION_RATIO
         finals = {run['rate_hz']: run['final_err_norm'] for run in entry['runs']}
         limit = study_module.CONVERGENCE_FACTOR * entry['continuous_final_err_norm']
         assert finals[lowest] <= limit
-        assert finals[failing] == 'diverged' or finals[failing] > limit
+        assert finite(entry['max_deviation'])
+        if failing is None:  # every scanned rate converges
+            assert lowest == min(study_module.QUICK_SCAN_RATES)
+        else:
+            assert failing < lowest <= failing * study_module.BISECTION_RATIO
+            assert finals[failing] == 'diverged' or finals[failing] > limit
+    # paper-1 with the old default fails at 10 Hz (docs/results.md), so it is bisected
+    assert study['lowest_rate'][0]['failing_rate_hz'] is not None
 
 
 def test_a_run_that_blows_up_is_reported_as_diverged(study_module):
