@@ -498,7 +498,6 @@ def lowest_rate_table(results):
     """Markdown table of the lowest converging rates."""
     body = []
     for entry in results:
-        lowest = entry['lowest_rate_hz']
         body.append([entry['scenario'], entry['variant'],
                      number(entry['continuous_final_err_norm']),
                      lowest_rate_cell(entry),
