@@ -45,6 +45,7 @@ DEFAULT_SAMPLING_SCHEME = 'midpoint'
 # computes. The first pass predicts with the newest torque sent; each pass makes the error of
 # the guess dt times smaller (docs/derivations.md).
 MIDPOINT_PASSES = 3
+RAMP_BETA = 0.25
 
 
 class HeldTorque(NamedTuple):
@@ -320,15 +321,68 @@ def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, obse
         return _law_at(start_ns, poses, x_hat, known, reference, gains, observer, method)
     target_ns = start_ns + step_ns // 2
     if known:
-        guess = tuple(known[-1][1])
+        previous = guess = tuple(known[-1][1])
     else:
-        guess = _law_at(poses[-1][0], poses, x_hat, (), reference, gains, observer, method)
-        guess = (guess.output.tau_1, guess.output.tau_2)
+        first = _law_at(poses[-1][0], poses, x_hat, (), reference, gains, observer, method)
+        previous = guess = (first.output.tau_1, first.output.tau_2)
     for _ in range(MIDPOINT_PASSES):
-        result = _law_at(target_ns, poses, x_hat, known + [(start_ns, guess)], reference, gains,
+        # The continuous law's torque over [t_a, t_a + dt/2] is a ramp ending at the torque
+        # sought, with slope (guess - previous) / dt: its mean, 3/4 guess + 1/4 previous,
+        # predicts the continuous loop's state at the midpoint to O(dt^3).
+        ramp = tuple(g + RAMP_BETA * (p - g) for g, p in zip(guess, previous))
+        result = _law_at(target_ns, poses, x_hat, known + [(start_ns, ramp)], reference, gains,
                          observer, method)
         guess = (result.output.tau_1, result.output.tau_2)
-    return result
+    tau = hold_correction(guess, [item for item in known if item[0] < start_ns], start_ns,
+                          step_ns, observer.model)
+    return result._replace(output=result.output._replace(tau_1=tau[0], tau_2=tau[1]))
+
+
+def hold_correction(tau, torques, start_ns, step_ns, model):
+    """
+    Add to the midpoint torque what makes the held torque act as the continuous law's.
+
+    Over a hold of ``dt`` the damping weighs the early part of the continuous torque less
+    (``omega_dot = M^-1 (tau - D omega) + ...``), and the midpoint value misses the curvature
+    of the torque: holding ``tau_m + dt^2 (tau_ddot / 24 + D M^-1 tau_dot / 12)`` ends the hold
+    at the continuous law's wheel speeds up to ``O(dt^4)`` (docs/derivations.md). The rates come
+    from the torques of the two previous periods, when they are one period apart.
+
+    Parameters
+    ----------
+    tau : tuple of float
+        The law's torque at the middle of the hold [N m].
+    torques : sequence of (int, tuple of float)
+        ``(start_ns, tau)`` of the torques sent before, sorted.
+    start_ns, step_ns : int
+        Start and length of the hold [ns].
+    model : RobotModel
+        The robot (its ``D`` and ``M^-1``).
+
+    Returns
+    -------
+    tuple of float
+        The torque to hold [N m].
+
+    """
+    previous = [item[1] for item in torques[-2:]]
+    starts = [item[0] for item in torques[-2:]]
+    expected = [start_ns - step_ns * (len(starts) - i) for i in range(len(starts))]
+    if not previous or starts[-1] != expected[-1]:
+        return tuple(tau)
+    dt = step_ns / 1e9
+    rate = [(a - b) / dt for a, b in zip(tau, previous[-1])]
+    if len(previous) == 2 and starts == expected:
+        curvature = [(a - 2.0 * b + c) / (dt * dt) for a, b, c in zip(tau, previous[1],
+                                                                       previous[0])]
+    else:
+        curvature = [0.0, 0.0]
+    p = model.params
+    # D M^-1 tau_dot, M^-1 = [[n11, n12], [n12, n11]].
+    damped = (p.d11 * (model.n11 * rate[0] + model.n12 * rate[1]),
+              p.d22 * (model.n12 * rate[0] + model.n11 * rate[1]))
+    h2 = dt * dt
+    return tuple(t + h2 * (c / 24.0 + d / 12.0) for t, c, d in zip(tau, curvature, damped))
 
 
 def _law_at(t_ns, poses, x_hat, torques, reference, gains, observer, method):

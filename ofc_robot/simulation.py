@@ -364,8 +364,9 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
             if poses:
                 x_hat = advance_observer(x_hat, poses[-1], pose, torques, observer, method)
             poses = poses[-1:] + [pose]
-            # The observer needs the torques from its newest stamp on, the one acting then too.
-            while len(torques) > 1 and torques[1][0] <= pose[0]:
+            # The observer needs the torques from its newest stamp on, the one acting then
+            # too; the midpoint scheme the two before (hold_correction).
+            while len(torques) > 3 and torques[3][0] <= pose[0]:
                 torques.pop(0)
         ref = reference.sample(t)
         if poses:
