@@ -373,8 +373,8 @@ def hold_correction(tau, torques, start_ns, step_ns, model):
     dt = step_ns / 1e9
     rate = [(a - b) / dt for a, b in zip(tau, previous[-1])]
     if len(previous) == 2 and starts == expected:
-        curvature = [(a - 2.0 * b + c) / (dt * dt) for a, b, c in zip(tau, previous[1],
-                                                                       previous[0])]
+        curvature = [(a - 2.0 * b + c) / (dt * dt)
+                     for a, b, c in zip(tau, previous[1], previous[0])]
     else:
         curvature = [0.0, 0.0]
     p = model.params
