@@ -12,7 +12,8 @@ CSV, with PNG plots:
 * **lowest rate**: the lowest rate at which each scenario still converges (final ``err_norm``
   at most twice the continuous one), for each variant: a downward scan of ``SCAN_RATES`` to the
   last rate before the first failure, then a geometric bisection between it and the failing
-  rate below it, to within ``BISECTION_RATIO`` (so rates above a failure are not all tried);
+  rate below it, to within ``BISECTION_RATIO`` (so rates above a failure are not all tried; the
+  runs of the rate-scaling study are reused);
 * **latency**: final and peak ``err_norm``, and the largest deviation from the continuous run,
   against the pose latency at 100 Hz, with and without the latency compensation, for the old
   default and the new scheme (when the library has them), and with a computation delay of one
@@ -28,9 +29,9 @@ Run from the repository root::
 
     nice -n 10 timeout 1500 .venv/bin/python bench/sampled_study.py --out results/sampled_study
 
-``--quick`` is a smoke mode (three rates, 5 s runs, a coarse scan); ``--scenarios`` picks
-scenarios; ``--figures DIR`` also writes the plots there; ``--jobs 2`` runs two simulations at
-a time.
+``--quick`` is a smoke mode (three rates, 3 s runs, a coarse scan and bisection);
+``--scenarios`` picks scenarios; ``--figures DIR`` also writes the plots there; ``--jobs 2`` runs
+two simulations at a time; ``--skip`` leaves studies out.
 """
 
 import argparse
@@ -52,8 +53,8 @@ PAPER_SCENARIOS = ('paper-1', 'paper-2')
 CONFIG_SCENARIOS = ('circle', 'figure_eight', 'parking')
 RATES = (10.0, 20.0, 50.0, 100.0, 200.0, 1000.0)
 FIT_RATES = (100.0, 200.0, 1000.0)
-SCAN_RATES = (1000.0, 500.0, 300.0, 200.0, 150.0, 100.0, 70.0, 50.0, 30.0, 20.0, 15.0, 10.0,
-              7.0, 5.0, 3.0, 2.0, 1.0)
+SCAN_RATES = (1000.0, 300.0, 200.0, 150.0, 100.0, 70.0, 50.0, 30.0, 20.0, 15.0, 10.0, 7.0,
+              5.0, 3.0, 2.0, 1.0)
 BISECTION_RATIO = 1.02
 CONVERGENCE_FACTOR = 2.0
 LATENCY_RATE = 100.0
@@ -65,8 +66,10 @@ CONTINUOUS_STEP = 1e-3  # spacing of the continuous rows [s]
 QUICK_RATES = (50.0, 100.0, 200.0)
 QUICK_FIT_RATES = (50.0, 100.0, 200.0)
 QUICK_SCAN_RATES = (200.0, 50.0, 10.0)
+QUICK_BISECTION_RATIO = 1.1
 QUICK_LATENCIES_MS = (0.0, 20.0)
-QUICK_DURATION = 5.0
+QUICK_DELAY_LATENCIES_MS = (20.0,)
+QUICK_DURATION = 3.0  # paper-1's largest deviations are at t = 1.2-1.3 s
 
 OLD = 'rk4-foh + zoh'
 EULER = 'euler + zoh'
@@ -266,9 +269,15 @@ class Runner:
         return self.pool.map(function, tasks, chunksize=1)
 
     def close(self):
-        """Stop the pool."""
+        """Wait for the pool's processes to end."""
         if self.pool is not None:
             self.pool.close()
+            self.pool.join()
+
+    def terminate(self):
+        """Stop the pool's processes now (on an error or an interrupt)."""
+        if self.pool is not None:
+            self.pool.terminate()
             self.pool.join()
 
 
@@ -322,13 +331,8 @@ def orders(rows, fit_rates):
     return fitted
 
 
-def converges(outcome, continuous_final):
-    """Whether a sampled run ends within ``CONVERGENCE_FACTOR`` of the continuous error."""
-    return (outcome['status'] == 'ok'
-            and outcome['err_norm'][-1] <= CONVERGENCE_FACTOR * continuous_final)
-
-
-def lowest_rate(name, variant, options, duration, continuous, scan_rates):
+def lowest_rate(name, variant, options, duration, continuous, scan_rates, bisection_ratio,
+                known=()):
     """
     Find the lowest rate at which a scenario still converges: scan down, then bisect.
 
@@ -346,27 +350,39 @@ def lowest_rate(name, variant, options, duration, continuous, scan_rates):
         Output of :func:`run_continuous` for the scenario.
     scan_rates : sequence of float
         Rates scanned, highest first [Hz].
+    bisection_ratio : float
+        The bisection stops when the passing and the failing rate are closer than this
+        ratio.
+    known : sequence of dict
+        Rows of :func:`rate_scaling` for this scenario and variant (same duration): their
+        rates are not run again.
 
     Returns
     -------
     dict
         ``lowest_rate_hz`` (None when the highest scanned rate fails), ``failing_rate_hz``
         (the rate just below it found not to converge, None when every scanned rate
-        converges), the deviation from the continuous run at the lowest rate, the runs made and
-        their final errors.
+        converges), the deviation from the continuous run at the lowest rate, the rates
+        checked and their final errors (``diverged`` for a run that diverged).
 
     """
     continuous_final = float(continuous['err_norm'][-1])
-    finals, passed = {}, {}
+    limit = CONVERGENCE_FACTOR * continuous_final
+    known = {row['rate_hz']: row for row in known}
+    finals, deviations = {}, {}
 
     def check(rate):
-        outcome = run_sampled((name, rate, options, duration))
-        finals[rate] = (float(outcome['err_norm'][-1]) if outcome['status'] == 'ok'
-                        else outcome['status'])
-        if converges(outcome, continuous_final):
-            passed[rate] = outcome
-            return True
-        return False
+        if rate in known:
+            row = known[rate]
+            finals[rate] = row['status'] if row['status'] != 'ok' else row['final_err_norm']
+            deviations[rate] = (row['max_deviation'], row['at_t'], row['interpolated'])
+        else:
+            outcome = run_sampled((name, rate, options, duration))
+            finals[rate] = outcome['status']
+            if outcome['status'] == 'ok':
+                finals[rate] = float(outcome['err_norm'][-1])
+                deviations[rate] = deviation(continuous, outcome)
+        return finals[rate] != 'diverged' and finals[rate] <= limit
 
     passing = failing = None
     for rate in scan_rates:
@@ -375,14 +391,14 @@ def lowest_rate(name, variant, options, duration, continuous, scan_rates):
             break
         passing = rate
     if passing is not None and failing is not None:
-        while passing / failing > BISECTION_RATIO:
+        while passing / failing > bisection_ratio:
             middle = math.sqrt(passing * failing)
             if check(middle):
                 passing = middle
             else:
                 failing = middle
     log(f'{name} {variant}: lowest converging rate {passing}, fails at {failing}')
-    worst = (None, None, None) if passing is None else deviation(continuous, passed[passing])
+    worst = (None, None, None) if passing is None else deviations[passing]
     return {'scenario': name, 'variant': variant, 'duration': duration,
             'continuous_final_err_norm': continuous_final, 'lowest_rate_hz': passing,
             'failing_rate_hz': failing, 'max_deviation': worst[0], 'at_t': worst[1],
@@ -396,7 +412,8 @@ def lowest_rate_task(task):
     return lowest_rate(*task)
 
 
-def latency_study(runner, scenarios, latencies_ms, durations, continuous, variant_options):
+def latency_study(runner, scenarios, latencies_ms, delay_latencies_ms, durations, continuous,
+                  variant_options):
     """
     Measure the final and peak error and the deviation against the pose latency.
 
@@ -404,14 +421,14 @@ def latency_study(runner, scenarios, latencies_ms, durations, continuous, varian
     -------
     list of dict
         One row per scenario, setting of :func:`latency_settings` and latency, and, for the
-        latencies of ``DELAY_LATENCIES_MS``, with a computation delay of one period; empty
+        latencies of ``delay_latencies_ms``, with a computation delay of one period; empty
         when the library has no latency setting. ``final_ratio`` and ``deviation_ratio``
         divide by the same setting's run without latency nor delay.
 
     """
     tasks, keys = [], []
     cases = [(latency, False) for latency in latencies_ms] + [
-        (latency, True) for latency in latencies_ms if latency in DELAY_LATENCIES_MS]
+        (latency, True) for latency in delay_latencies_ms]
     for name in scenarios:
         for variant, compensated in latency_settings(variant_options):
             for latency, delayed in cases:
@@ -616,7 +633,7 @@ def build_parser():
                         help='scenarios (default: paper-1 paper-2 circle figure_eight '
                         'parking)')
     parser.add_argument('--quick', action='store_true',
-                        help='smoke mode: rates 50, 100, 200 Hz, 5 s runs, coarse scan')
+                        help='smoke mode: rates 50, 100, 200 Hz, 3 s runs, coarse scan')
     parser.add_argument('--skip', nargs='*', default=(),
                         choices=('rates', 'lowest', 'latency'), help='studies to leave out')
     parser.add_argument('--jobs', type=int, default=1,
@@ -632,6 +649,8 @@ def main(argv=None):
     fit_rates = QUICK_FIT_RATES if args.quick else FIT_RATES
     scan_rates = QUICK_SCAN_RATES if args.quick else SCAN_RATES
     latencies = QUICK_LATENCIES_MS if args.quick else LATENCIES_MS
+    delay_latencies = QUICK_DELAY_LATENCIES_MS if args.quick else DELAY_LATENCIES_MS
+    bisection_ratio = QUICK_BISECTION_RATIO if args.quick else BISECTION_RATIO
     durations = {name: QUICK_DURATION if args.quick else scenario_named(name).duration
                  for name in scenarios}
     out = Path(args.out)
@@ -651,22 +670,27 @@ def main(argv=None):
                  'continuous': {'method': 'DOP853', 'rtol': 1e-10, 'atol': 1e-10,
                                 'output_step': CONTINUOUS_STEP},
                  'fit_rates_hz': list(fit_rates), 'scan_rates_hz': list(scan_rates),
-                 'bisection_ratio': BISECTION_RATIO,
+                 'bisection_ratio': bisection_ratio,
                  'convergence_factor': CONVERGENCE_FACTOR}
         if 'rates' not in args.skip:
             study['rate_scaling'] = rate_scaling(runner, scenarios, variant_options, rates,
                                                  durations, continuous)
             study['orders'] = orders(study['rate_scaling'], fit_rates)
         if 'lowest' not in args.skip:
+            known = study.get('rate_scaling', [])
             tasks = [(name, variant, variant_options[variant], durations[name],
-                      continuous[name], scan_rates)
+                      continuous[name], scan_rates, bisection_ratio,
+                      [row for row in known if row['scenario'] == name
+                       and row['variant'] == variant])
                      for name in scenarios for variant in variant_options]
             study['lowest_rate'] = runner.run_all(lowest_rate_task, tasks)
         if 'latency' not in args.skip:
-            study['latency'] = latency_study(runner, scenarios, latencies, durations,
-                                             continuous, variant_options)
-    finally:
-        runner.close()
+            study['latency'] = latency_study(runner, scenarios, latencies, delay_latencies,
+                                             durations, continuous, variant_options)
+    except BaseException:
+        runner.terminate()
+        raise
+    runner.close()
     study['wall_time'] = time.perf_counter() - started
     write_outputs(study, out, figure_dirs, scenarios, rates)
     print_markdown(study, scenarios, rates)

@@ -54,8 +54,7 @@ def test_quick_mode_writes_every_table_and_plot(quick, study_module, capsys):
     assert [float(row['max_deviation']) for row in table] == [
         row['max_deviation'] for row in rows]
     settings = study_module.latency_settings(study['variants'])
-    cases = len(study_module.QUICK_LATENCIES_MS) + len(
-        set(study_module.QUICK_LATENCIES_MS) & set(study_module.DELAY_LATENCIES_MS))
+    cases = len(study_module.QUICK_LATENCIES_MS) + len(study_module.QUICK_DELAY_LATENCIES_MS)
     assert len(study['latency']) == len(settings) * cases
     if settings:
         assert (out / 'latency.csv').stat().st_size > 0
@@ -97,7 +96,7 @@ def test_lowest_rate_is_bracketed(quick, study_module):
         if failing is None:  # every scanned rate converges
             assert lowest == min(study_module.QUICK_SCAN_RATES)
         else:
-            assert failing < lowest <= failing * study_module.BISECTION_RATIO
+            assert failing < lowest <= failing * study['bisection_ratio']
             assert finals[failing] == 'diverged' or finals[failing] > limit
     # paper-1 with the old default fails at 10 Hz (docs/results.md), so it is bisected
     assert study['lowest_rate'][0]['failing_rate_hz'] is not None
