@@ -59,6 +59,7 @@ BISECTION_RATIO = 1.02
 CONVERGENCE_FACTOR = 2.0
 LATENCY_RATE = 100.0
 LATENCIES_MS = (0.0, 5.0, 10.0, 20.0, 50.0)
+LATE_T = 10.0  # the latency table also gives the deviation from here on, observer converged [s]
 DELAY_LATENCIES_MS = (0.0, 20.0)  # latencies also run with a computation delay of one period
 GOAL_RATE, GOAL_DEVIATION = 100.0, 1e-3  # issue 10: at most 1e-3 at 100 Hz
 CONTINUOUS_STEP = 1e-3  # spacing of the continuous rows [s]
@@ -201,7 +202,7 @@ def run_sampled(task):
             'wall_time': wall}
 
 
-def deviation(continuous, sampled):
+def deviation(continuous, sampled, after=0.0):
     """
     Return the largest ``|err_norm(sampled) - err_norm(continuous)|`` at the sampled times.
 
@@ -209,15 +210,21 @@ def deviation(continuous, sampled):
     ----------
     continuous, sampled : dict
         Outputs of :func:`run_continuous` and :func:`run_sampled` (status ``ok``).
+    after : float
+        Only the sampled times ``t >= after`` count [s].
 
     Returns
     -------
     tuple
         ``(deviation, time of it [s], interpolated)``; ``interpolated`` is True when some
-        sampled time is not a continuous row and the continuous run was interpolated.
+        sampled time is not a continuous row and the continuous run was interpolated; all None
+        when no sampled time is late enough.
 
     """
-    t = sampled['t']
+    late = sampled['t'] >= after
+    if not late.any():
+        return None, None, None
+    t = sampled['t'][late]
     index = np.rint(t / CONTINUOUS_STEP).astype(int)
     index = np.clip(index, 0, continuous['t'].size - 1)
     exact = np.abs(continuous['t'][index] - t) < 1e-9
@@ -225,7 +232,7 @@ def deviation(continuous, sampled):
         reference = continuous['err_norm'][index]
     else:
         reference = np.interp(t, continuous['t'], continuous['err_norm'])
-    difference = np.abs(sampled['err_norm'] - reference)
+    difference = np.abs(sampled['err_norm'][late] - reference)
     worst = int(np.argmax(difference))
     return float(difference[worst]), float(t[worst]), not bool(exact.all())
 
@@ -443,14 +450,16 @@ def latency_study(runner, scenarios, latencies_ms, delay_latencies_ms, durations
                'rate_hz': LATENCY_RATE, 'latency_ms': latency, 'computation_delay': delayed,
                'status': outcome['status'],
                'final_err_norm': None, 'peak_err_norm': None, 'max_deviation': None,
-               'at_t': None, 'final_ratio': None, 'deviation_ratio': None,
+               'at_t': None, 'late_deviation': None, 'final_ratio': None,
+               'deviation_ratio': None,
                'continuous_final_err_norm': float(continuous[name]['err_norm'][-1]),
                'reason': outcome.get('reason'), 'wall_time': outcome['wall_time']}
         if outcome['status'] == 'ok':
             value, at, _ = deviation(continuous[name], outcome)
             row.update(final_err_norm=float(outcome['err_norm'][-1]),
                        peak_err_norm=float(np.max(outcome['err_norm'])),
-                       max_deviation=value, at_t=at)
+                       max_deviation=value, at_t=at,
+                       late_deviation=deviation(continuous[name], outcome, LATE_T)[0])
         log(f'{name} {variant} latency {latency:g} ms delay={delayed} '
             f'compensated={compensated}: {row["status"]} final {row["final_err_norm"]}')
         rows.append(row)
@@ -474,10 +483,11 @@ def number(value, digits=3):
     return f'{value:.{digits}g}'
 
 
-def markdown_table(header, rows):
-    """Return a Markdown table; the first column is left-aligned, the others right."""
+def markdown_table(header, rows, text_columns=1):
+    """Return a Markdown table; the first ``text_columns`` left-aligned, the others right."""
     lines = ['| ' + ' | '.join(header) + ' |',
-             '|' + '|'.join(['---'] + ['---:'] * (len(header) - 1)) + '|']
+             '|' + '|'.join(['---'] * text_columns + ['---:'] * (len(header) - text_columns))
+             + '|']
     lines += ['| ' + ' | '.join(str(cell) for cell in row) + ' |' for row in rows]
     return '\n'.join(lines)
 
@@ -522,21 +532,67 @@ def lowest_rate_table(results):
                      number(entry['at_t'])])
     return markdown_table(['scenario', 'variant', 'continuous final err_norm',
                            'lowest converging rate [Hz]', 'fails at [Hz]',
-                           'max deviation at the lowest rate', 'at t [s]'], body)
+                           'max deviation at the lowest rate', 'at t [s]'], body, 2)
 
 
-def latency_table(rows):
-    """Markdown table of the latency study."""
-    body = [[row['scenario'], row['variant'], 'yes' if row['compensated'] else 'no',
-             number(row['latency_ms']), 'yes' if row['computation_delay'] else 'no',
-             'diverged' if row['status'] == 'diverged' else number(row['final_err_norm']),
-             number(row['final_ratio']), number(row['peak_err_norm']),
-             number(row['max_deviation']), number(row['deviation_ratio']),
-             number(row['at_t'])] for row in rows]
-    return markdown_table(['scenario', 'scheme', 'compensated', 'pose latency [ms]',
-                           'computation delay', 'final err_norm', 'final / latency-free',
-                           'peak err_norm', 'max deviation from continuous',
-                           'deviation / latency-free', 'at t [s]'], body)
+def latency_case(row):
+    """Return the column name of a latency row: its latency, and the delay if any."""
+    label = f'{row["latency_ms"]:g} ms'
+    return label + ' + delay' if row['computation_delay'] else label
+
+
+def latency_table(rows, scenario):
+    """
+    Markdown table of the latency study of one scenario.
+
+    A row per variant, compensation and quantity (final ``err_norm``, largest deviation from
+    the continuous run, the same from ``LATE_T`` on, peak ``err_norm``), a column per latency
+    (``+ delay``: with a computation delay of one period).
+    """
+    rows = [row for row in rows if row['scenario'] == scenario]
+    cases = list(dict.fromkeys(latency_case(row) for row in rows))
+    settings = dict.fromkeys((row['variant'], row['compensated']) for row in rows)
+    quantities = (('final err_norm', 'final_err_norm'), ('max deviation', 'max_deviation'),
+                  (f'max deviation, t >= {LATE_T:g} s', 'late_deviation'),
+                  ('peak err_norm', 'peak_err_norm'))
+    body = []
+    for variant, compensated in settings:
+        chosen = {latency_case(row): row for row in rows
+                  if row['variant'] == variant and row['compensated'] == compensated}
+        for label, field in quantities:
+            body.append([variant, 'yes' if compensated else 'no', label] + [
+                'diverged' if chosen[case]['status'] == 'diverged'
+                else number(chosen[case][field]) for case in cases])
+    return markdown_table(['scheme', 'compensated', 'quantity'] + cases, body, 3)
+
+
+def goals(study):
+    """
+    Return the goals of issue 10 as Markdown lines: deviation at 100 Hz, latency of 20 ms.
+
+    Returns
+    -------
+    list of str
+        One line per goal and scenario that the study has numbers for.
+
+    """
+    lines = []
+    new = new_variant(study['variants'])
+    for row in study.get('rate_scaling', []):
+        if row['variant'] == new and row['rate_hz'] == GOAL_RATE:
+            met = row['status'] == 'ok' and row['max_deviation'] <= GOAL_DEVIATION
+            lines.append(f'- {row["scenario"]}, {new}, {GOAL_RATE:g} Hz: max deviation '
+                         f'{number(row["max_deviation"])} (goal <= {GOAL_DEVIATION:g}: '
+                         f'{"met" if met else "not met"})')
+    for row in study.get('latency', []):
+        if (row['variant'] == new and row['compensated'] and row['latency_ms'] == 20.0
+                and not row['computation_delay']):
+            met = row['final_ratio'] is not None and row['final_ratio'] <= 2.0
+            lines.append(f'- {row["scenario"]}, {new}, compensated, 20 ms: final err_norm '
+                         f'{number(row["final_ratio"])} x the latency-free one (goal <= 2: '
+                         f'{"met" if met else "not met"}), max deviation '
+                         f'{number(row["deviation_ratio"])} x')
+    return lines
 
 
 def plot_rate_scaling(rows, scenarios, path):
@@ -722,7 +778,7 @@ def write_outputs(study, out, figure_dirs, scenarios, rates):
                   ['scenario', 'variant', 'compensated', 'rate_hz', 'latency_ms',
                    'computation_delay', 'status',
                    'final_err_norm', 'final_ratio', 'peak_err_norm', 'max_deviation',
-                   'deviation_ratio', 'at_t'])
+                   'deviation_ratio', 'at_t', 'late_deviation'])
         for folder in figure_dirs:
             plot_latency(study['latency'], scenarios, folder / 'latency.png')
 
@@ -743,10 +799,16 @@ def print_markdown(study, scenarios, rates):
         print(lowest_rate_table(study['lowest_rate']) + '\n')
     if 'latency' in study:
         print(f'### Pose latency at {LATENCY_RATE:g} Hz\n')
-        if study['latency']:
-            print(latency_table(study['latency']) + '\n')
-        else:
+        if not study['latency']:
             print('The library has no pose-latency setting yet.\n')
+        for name in scenarios:
+            if any(row['scenario'] == name for row in study['latency']):
+                print(f'{name}:\n')
+                print(latency_table(study['latency'], name) + '\n')
+    lines = goals(study)
+    if lines:
+        print('### Goals of issue 10\n')
+        print('\n'.join(lines) + '\n')
 
 
 if __name__ == '__main__':
