@@ -9,16 +9,17 @@ computes the torque at ``t_k`` and holds it over ``[t_a, t_a + dt)``; ``t_a = t_
 - ``zoh``: the law at the time ``t_a`` the torque starts to act, on the state predicted to
   ``t_a`` (without latency nor delay: the newest pose and estimate, the paper's law sampled;
   deviation from the continuous loop first order in ``dt``).
-- ``midpoint``: the law at the middle of the hold, ``t_a + dt / 2``, on the state predicted
-  to it: the held torque is then the continuous law's torque averaged over the hold up to
-  ``O(dt^2)``, and the deviation is second order in ``dt``.
+- ``midpoint`` (the default): the law at the middle of the hold, ``t_a + dt / 2``, on the
+  state that the continuous closed loop would reach then, plus a correction of order
+  ``dt^2`` for the damping and the curvature of the torque over the hold
+  (:func:`hold_correction`); the deviation from the continuous loop is second order in
+  ``dt``.
 
-The prediction (:func:`predict_state`) starts at the newest pose ``eta_s`` (stamp ``t_s``) and
-the observer state at that stamp, and uses only what the controller knows: the pose history
-(the pose is extrapolated linearly through the two newest poses), the observer's model and
-the torques sent (each from the time it starts to act). So the same functions compensate pose
-latency and computation delay: the prediction runs from the pose's stamp to the time at which
-the torque acts.
+The prediction (:func:`predict_state`) starts at the newest pose (stamp ``t_s``) and the
+observer state at that stamp, and uses only what the controller knows: the observer's model
+and the torques sent, each from the time it starts to act. So the same functions compensate
+pose latency and computation delay: the prediction runs from the pose's stamp to the time at
+which the torque acts.
 
 Times are integer nanoseconds, as ROS stamps (``rclpy.time.Time.nanoseconds``), so that the
 ROS nodes and :func:`ofc_robot.simulation.simulate_sampled` take the same steps. The functions
@@ -31,13 +32,13 @@ ROS parameters (the nodes declare them; ``ofc-sim`` reads them from the same YAM
 ``plant_simulator.latency_seed`` (int).
 """
 
-import math
+from functools import partial
 from typing import NamedTuple
 
 from ofc_robot.controller import control_law
-from ofc_robot.model import check_state, PLANT_STATE_NAMES
-from ofc_robot.observer import OBSERVER_METHODS, OBSERVER_STATE_NAMES, observer_step
-from ofc_robot.observer import velocity_estimate
+from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_positive, substep_count
+from ofc_robot.observer import (derivative_from_terms, OBSERVER_STATE_NAMES, observer_step,
+                                pose_terms, velocity_estimate, wheel_estimate)
 
 SAMPLING_SCHEMES = ('zoh', 'midpoint')
 DEFAULT_SAMPLING_SCHEME = 'midpoint'
@@ -45,7 +46,9 @@ DEFAULT_SAMPLING_SCHEME = 'midpoint'
 # computes. The first pass predicts with the newest torque sent; each pass makes the error of
 # the guess dt times smaller (docs/derivations.md).
 MIDPOINT_PASSES = 3
-RAMP_BETA = 0.25
+# Largest RK4 substep of the prediction [s]: against the damping rate lambda of the observer
+# (about 27 1/s on the Section V robot) the local relative error (lambda h)^5 / 120 is 4e-7.
+PREDICTION_SUBSTEP = 5e-3
 
 
 class HeldTorque(NamedTuple):
@@ -100,50 +103,6 @@ def check_time_ns(name, value):
     if isinstance(value, bool) or not isinstance(value, int):
         raise ValueError(f'{name} must be an integer time in nanoseconds, got {value!r}')
     return value
-
-
-def pose_at(t_ns, poses, x_hat=None, model=None):
-    """
-    Pose at ``t_ns`` from the newest poses: linear through the two newest ones.
-
-    Between two stamps this is the linear interpolation that the observer's ``rk4-foh``
-    assumes; after the newest stamp it extrapolates the measured velocity (error
-    ``O(h (h + dt))`` for a horizon ``h`` after poses ``dt`` apart). With a single pose, the
-    velocity is the observer's estimate (``x_hat`` and ``model`` needed), or zero.
-
-    Parameters
-    ----------
-    t_ns : int
-        Time [ns].
-    poses : sequence of (int, tuple of float)
-        ``(stamp_ns, (x, y, phi))`` with continuous yaw, stamps increasing; only the last two
-        are used.
-    x_hat : sequence of float, optional
-        Observer state at the newest stamp (used with a single pose).
-    model : RobotModel, optional
-        The robot (used with a single pose).
-
-    Returns
-    -------
-    tuple of float
-        The pose ``(x, y, phi)`` [m, m, rad].
-
-    """
-    stamp, eta = poses[-1]
-    if t_ns == stamp:
-        return tuple(eta)
-    if len(poses) >= 2:
-        before, eta_before = poses[-2]
-        if before >= stamp:
-            raise ValueError(f'pose stamps must increase, got {before} then {stamp}')
-        weight = (t_ns - stamp) / (stamp - before)
-        return tuple(a + weight * (a - b) for a, b in zip(eta, eta_before))
-    if x_hat is None or model is None:
-        return tuple(eta)
-    _, _, v_hat, w_hat = velocity_estimate(eta[2], x_hat, model)
-    h = (t_ns - stamp) / 1e9
-    return (eta[0] + h * v_hat * math.cos(eta[2]), eta[1] + h * v_hat * math.sin(eta[2]),
-            eta[2] + h * w_hat)
 
 
 def torque_pieces(torques, start_ns, end_ns):
@@ -226,28 +185,33 @@ def advance_observer(x_hat, start, end, torques, observer, method='rk4-foh'):
     return estimate
 
 
-def predict_state(t_ns, poses, x_hat, torques, observer, method='rk4-foh'):
+def predict_state(t_ns, poses, x_hat, torques, observer, max_substep=PREDICTION_SUBSTEP):
     """
-    Predict the pose and the observer state from the newest pose to ``t_ns``.
+    Predict the pose and the observer state from the newest pose to ``t_ns``, by the model.
 
-    The pose is :func:`pose_at`; the observer runs its own model (12) on that pose and on the
-    torque schedule, as it would on the measurements.
+    No pose is measured after the newest one, so the observer's model predicts both: the pose
+    moves with the observer's velocity estimate, ``d eta_p / dt = J(eta_p) Q^-1(phi_p) X_hat``
+    (18), and the observer (12) runs on that pose, under the torque schedule. Both are one
+    system, integrated by RK4 substeps of at most ``max_substep`` within each torque piece.
+    The prediction is exact for the model when the observer has converged; otherwise the pose
+    errs by the horizon times the velocity error of the estimate.
 
     Parameters
     ----------
     t_ns : int
         Time to predict to [ns], not before the newest stamp.
     poses : sequence of (int, tuple of float)
-        ``(stamp_ns, eta)``, stamps increasing; the last one or two are used.
+        ``(stamp_ns, eta)`` with continuous yaw [ns, (m, m, rad)], stamps increasing; the
+        newest (last) is the one predicted from.
     x_hat : sequence of float
         Observer state at the newest stamp.
     torques : sequence of (int, tuple of float)
         ``(start_ns, tau)``: every torque that acts after the newest stamp, and the one acting
-        at it [ns, N m], sorted.
+        at it [ns, N m], sorted (:func:`torque_pieces`).
     observer : PassiveObserver
         Model and gains.
-    method : str
-        Observer discretization, one of ``OBSERVER_METHODS``.
+    max_substep : float
+        Largest RK4 substep [s], > 0.
 
     Returns
     -------
@@ -263,37 +227,88 @@ def predict_state(t_ns, poses, x_hat, torques, observer, method='rk4-foh'):
     if t_ns < stamp:
         raise ValueError(f'cannot predict back in time: t_ns={t_ns} before the pose stamp '
                          f'{stamp}')
-    if method not in OBSERVER_METHODS:
-        raise ValueError(f'observer method must be one of {OBSERVER_METHODS}, got {method!r}')
+    require_positive('max_substep', max_substep)
     check_state('pose', eta, PLANT_STATE_NAMES)
     check_state('observer state', x_hat, OBSERVER_STATE_NAMES)
-    target = pose_at(t_ns, poses, x_hat, observer.model)
-    if t_ns == stamp:
-        return target, tuple(x_hat)
-    return target, advance_observer(x_hat, (stamp, tuple(eta)), (t_ns, target), torques,
-                                    observer, method)
+    pose, estimate = tuple(eta), tuple(x_hat)
+    for begin, end, tau in torque_pieces(torques, stamp, t_ns):
+        duration = (end - begin) / 1e9
+        count = substep_count(duration, max_substep)
+        for _ in range(count):
+            pose, estimate = model_step(observer, pose, estimate, tau, duration / count)
+    return pose, estimate
+
+
+def model_step(observer, eta, x_hat, tau, dt):
+    """
+    Take one RK4 step of the predictor: pose by the estimated velocity, observer on that pose.
+
+    Parameters
+    ----------
+    observer : PassiveObserver
+        Model and gains.
+    eta : tuple of float
+        Predicted pose ``(x, y, phi)`` [m, m, rad].
+    x_hat : tuple of float
+        Observer state.
+    tau : tuple of float
+        Wheel torques held over the step [N m].
+    dt : float
+        Step [s].
+
+    Returns
+    -------
+    tuple
+        ``(eta, x_hat)`` after the step.
+
+    """
+    def rates(pose, estimate):
+        terms = pose_terms(observer, pose)
+        omega_1, omega_2 = wheel_estimate(*terms[5:9], estimate)
+        v_hat, w_hat = observer.model.wheel_to_body(omega_1, omega_2)
+        return ((v_hat * terms[3], v_hat * terms[4], w_hat)
+                + derivative_from_terms(observer, estimate, terms, tau))
+
+    state = eta + x_hat
+    k_1 = rates(state[0:3], state[3:8])
+    mid = tuple(s + 0.5 * dt * k for s, k in zip(state, k_1))
+    k_2 = rates(mid[0:3], mid[3:8])
+    mid = tuple(s + 0.5 * dt * k for s, k in zip(state, k_2))
+    k_3 = rates(mid[0:3], mid[3:8])
+    end = tuple(s + dt * k for s, k in zip(state, k_3))
+    k_4 = rates(end[0:3], end[3:8])
+    state = tuple(s + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d)
+                  for s, a, b, c, d in zip(state, k_1, k_2, k_3, k_4))
+    return state[0:3], state[3:8]
 
 
 def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, observer,
-                scheme=DEFAULT_SAMPLING_SCHEME, method='rk4-foh'):
+                scheme=DEFAULT_SAMPLING_SCHEME, max_substep=PREDICTION_SUBSTEP):
     """
     Return the torque to hold over ``[start_ns, start_ns + step_ns)`` by a sampled-data scheme.
+
+    ``zoh``: the law at ``start_ns`` on the state predicted to it. ``midpoint``: the law at
+    ``start_ns + step_ns / 2`` on the state that the continuous closed loop would reach then,
+    plus :func:`hold_correction`. The prediction over the hold needs the torque being
+    computed: it is solved by ``MIDPOINT_PASSES`` fixed-point passes from the newest torque
+    sent.
 
     Parameters
     ----------
     start_ns : int
-        Time at which the torque starts to act [ns], not before the newest pose's stamp. The
-        sample time without compensation; the sample time plus the latency to come (and one
-        period with a computation delay) with it.
+        Time at which the torque starts to act [ns], not before the newest pose's stamp: the
+        sample time plus the computation delay with latency compensation; the newest pose's
+        stamp without it (the law then takes the pose as current).
     step_ns : int
         Hold [ns], > 0.
     poses : sequence of (int, tuple of float)
-        ``(stamp_ns, eta)``, the newest last (continuous yaw); the last two are used.
+        ``(stamp_ns, eta)`` [ns, (m, m, rad)], continuous yaw, the newest last.
     x_hat : sequence of float
         Observer state at the newest stamp.
     torques : sequence of (int, tuple of float)
-        ``(start_ns, tau)`` of the torques sent that act between the newest stamp and
-        ``start_ns`` (and the one acting at the stamp), sorted; later ones are ignored.
+        ``(start_ns, tau)`` [ns, N m] of the torques sent, sorted: the one acting at the newest
+        stamp and every later one (the midpoint scheme also uses the two before
+        ``start_ns``); those from ``start_ns`` on are ignored.
     reference : callable
         ``reference(t) -> ReferenceSample``, the virtual robot at ``t`` [s].
     gains : ControllerGains
@@ -302,13 +317,13 @@ def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, obse
         The observer (its model is the robot's).
     scheme : str
         One of ``SAMPLING_SCHEMES``.
-    method : str
-        Observer discretization used in the prediction, one of ``OBSERVER_METHODS``.
+    max_substep : float
+        Largest RK4 substep of the prediction [s].
 
     Returns
     -------
     HeldTorque
-        The torque and the predicted state it came from.
+        The torque (``output.tau_1``, ``output.tau_2``) and the predicted state it came from.
 
     """
     check_scheme(scheme)
@@ -317,24 +332,24 @@ def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, obse
     if step_ns <= 0:
         raise ValueError(f'step_ns must be > 0, got {step_ns}')
     known = [item for item in torques if item[0] < start_ns]
+    law = partial(_law_at, poses=poses, x_hat=x_hat, reference=reference, gains=gains,
+                  observer=observer, max_substep=max_substep)
     if scheme == 'zoh':
-        return _law_at(start_ns, poses, x_hat, known, reference, gains, observer, method)
+        return law(start_ns, known)
     target_ns = start_ns + step_ns // 2
     if known:
         previous = guess = tuple(known[-1][1])
     else:
-        first = _law_at(poses[-1][0], poses, x_hat, (), reference, gains, observer, method)
+        first = law(poses[-1][0], ())
         previous = guess = (first.output.tau_1, first.output.tau_2)
     for _ in range(MIDPOINT_PASSES):
-        # The continuous law's torque over [t_a, t_a + dt/2] is a ramp ending at the torque
-        # sought, with slope (guess - previous) / dt: its mean, 3/4 guess + 1/4 previous,
-        # predicts the continuous loop's state at the midpoint to O(dt^3).
-        ramp = tuple(g + RAMP_BETA * (p - g) for g, p in zip(guess, previous))
-        result = _law_at(target_ns, poses, x_hat, known + [(start_ns, ramp)], reference, gains,
-                         observer, method)
+        # The continuous law's torque over [t_a, t_a + dt/2] is about a ramp to the torque
+        # sought, of slope (guess - previous) / dt: held at its mean, 3/4 guess + 1/4
+        # previous, the model reaches the continuous loop's state at the midpoint to O(dt^3).
+        ramp = tuple(0.75 * g + 0.25 * p for g, p in zip(guess, previous))
+        result = law(target_ns, known + [(start_ns, ramp)])
         guess = (result.output.tau_1, result.output.tau_2)
-    tau = hold_correction(guess, [item for item in known if item[0] < start_ns], start_ns,
-                          step_ns, observer.model)
+    tau = hold_correction(guess, known, start_ns, step_ns, observer.model)
     return result._replace(output=result.output._replace(tau_1=tau[0], tau_2=tau[1]))
 
 
@@ -385,9 +400,9 @@ def hold_correction(tau, torques, start_ns, step_ns, model):
     return tuple(t + h2 * (c / 24.0 + d / 12.0) for t, c, d in zip(tau, curvature, damped))
 
 
-def _law_at(t_ns, poses, x_hat, torques, reference, gains, observer, method):
+def _law_at(t_ns, torques, poses, x_hat, reference, gains, observer, max_substep):
     """Return the law at ``t_ns`` on the state predicted to it, as a :class:`HeldTorque`."""
-    eta, predicted = predict_state(t_ns, poses, x_hat, torques, observer, method)
+    eta, predicted = predict_state(t_ns, poses, x_hat, torques, observer, max_substep)
     _, _, v_hat, w_hat = velocity_estimate(eta[2], predicted, observer.model)
     t = t_ns / 1e9
     output = control_law(t, eta, v_hat, w_hat, reference(t), gains, observer.model)

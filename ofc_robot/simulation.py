@@ -373,7 +373,7 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
             acting_ns = t_ns + delay_ns
             start_ns = acting_ns if scenario.latency_compensation else poses[-1][0]
             held = held_torque(start_ns, step_ns, poses, x_hat, torques, reference.sample,
-                               gains, observer, scenario.sampling_scheme, method)
+                               gains, observer, scenario.sampling_scheme)
             output = held.output
             torques.append((acting_ns, (output.tau_1, output.tau_2)))
             _, _, v_hat, w_hat = velocity_estimate(poses[-1][1][2], x_hat, model)
