@@ -4,8 +4,14 @@ import argparse
 import sys
 
 from ofc_robot.report import write_outputs
+from ofc_robot.sampled import SAMPLING_SCHEMES
 from ofc_robot.scenario import load_parameters
-from ofc_robot.simulation import MODES, simulate
+from ofc_robot.simulation import CONTINUOUS_OPTIONS, MODES, SAMPLED_OPTIONS, simulate
+
+
+# Flags whose names differ from the option they set.
+FLAGS = {'pose_latency_jitter': '--latency-jitter',
+         'latency_compensation': '--no-latency-compensation'}
 
 
 def build_parser():
@@ -21,6 +27,28 @@ def build_parser():
     parser.add_argument('--observer-method', default=None,
                         help='observer discretization of the sampled mode: euler, rk4-zoh or '
                         'rk4-foh (scenario default)')
+    parser.add_argument('--scheme', choices=SAMPLING_SCHEMES, default=None,
+                        help='sampled-data scheme of the sampled mode: midpoint (law at the '
+                        'middle of the hold, second order) or zoh (the law sampled, first '
+                        'order) (scenario default, controller.sampling_scheme)')
+    parser.add_argument('--pose-latency', type=float, default=None,
+                        help='sampled mode: delay from the stamp of a pose to its arrival [s] '
+                        '(scenario default, plant_simulator.pose_latency)')
+    parser.add_argument('--latency-jitter', dest='pose_latency_jitter', type=float,
+                        default=None,
+                        help='sampled mode: extra delay of each pose, uniform in [0, this] [s] '
+                        '(scenario default, plant_simulator.pose_latency_jitter)')
+    parser.add_argument('--latency-seed', type=int, default=None,
+                        help='sampled mode: seed of the jitter (scenario default, '
+                        'plant_simulator.latency_seed)')
+    parser.add_argument('--computation-delay', action='store_true', default=None,
+                        help='sampled mode: apply the torque computed at t_k from t_(k+1) '
+                        '(scenario default, controller.computation_delay)')
+    parser.add_argument('--no-latency-compensation', dest='latency_compensation',
+                        action='store_false', default=None,
+                        help='sampled mode: take the newest pose as current instead of '
+                        'predicting to the time the torque acts (scenario default, '
+                        'controller.latency_compensation)')
     parser.add_argument('--duration', type=float, default=None,
                         help='simulated time [s] (scenario default)')
     parser.add_argument('--rtol', type=float, default=None,
@@ -39,16 +67,19 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         scenario, unused = load_parameters(args.scenario)
-        if args.mode == 'continuous' and (args.rate or args.observer_method):
-            raise ValueError('--rate and --observer-method apply to --mode sampled only')
-        continuous_options = {name: value for name, value in (
-            ('rtol', args.rtol), ('atol', args.atol), ('output_step', args.output_step))
-            if value is not None}
-        if args.mode == 'sampled' and continuous_options:
-            raise ValueError('--rtol, --atol and --output-step apply to --mode continuous '
-                             'only')
+        # Options of the other mode are errors, not silently ignored.
+        given = {mode: {name: getattr(args, name) for name in names
+                        if getattr(args, name) is not None}
+                 for mode, names in (('continuous', CONTINUOUS_OPTIONS),
+                                     ('sampled', SAMPLED_OPTIONS + ('rate', 'observer_method')))}
+        other = 'sampled' if args.mode == 'continuous' else 'continuous'
+        if given[other]:
+            flags = [FLAGS.get(name, '--' + name.replace('_', '-')) for name in given[other]]
+            raise ValueError(f'{", ".join(flags)} apply to --mode {other} only')
+        options = {name: value for name, value in given[args.mode].items()
+                   if name not in ('rate', 'observer_method')}
         result = simulate(scenario, args.mode, args.rate, args.observer_method, args.duration,
-                          **continuous_options)
+                          **options)
     except (ValueError, FileNotFoundError) as error:
         print(f'ofc-sim: error: {error}', file=sys.stderr)
         return 2

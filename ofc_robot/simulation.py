@@ -21,7 +21,7 @@ import time
 import numpy as np
 from ofc_robot.controller import control_law, ControlOutput, tracking_errors
 from ofc_robot.model import plant_derivative, plant_step, require_positive
-from ofc_robot.observer import observer_derivative, OBSERVER_METHODS, velocity_estimate
+from ofc_robot.observer import observer_derivative, velocity_estimate
 from ofc_robot.reference import NearestBranch
 from ofc_robot.sampled import advance_observer, held_torque, torque_pieces
 from ofc_robot.transform import q_entries
@@ -324,7 +324,7 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     rate_hz = scenario.rate_hz if rate_hz is None else rate_hz
     method = observer_method or scenario.observer_method
     duration = scenario.duration if duration is None else duration
-    given = {'sampling_scheme': scheme, 'pose_latency': pose_latency,
+    given = {'observer_method': method, 'sampling_scheme': scheme, 'pose_latency': pose_latency,
              'pose_latency_jitter': pose_latency_jitter, 'computation_delay': computation_delay,
              'latency_compensation': latency_compensation, 'latency_seed': latency_seed}
     # The scenario validates them, and the result records what ran.
@@ -334,8 +334,6 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     steps = int(round(duration * 1e9 / step_ns))
     model = scenario.make_model()
     observer = scenario.make_observer()
-    if method not in OBSERVER_METHODS:
-        raise ValueError(f'observer method must be one of {OBSERVER_METHODS}, got {method!r}')
     gains = scenario.controller_gains
     events = scenario.events
     plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds, events)
@@ -491,8 +489,13 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
                              'output_step': output_step})
 
 
+SAMPLED_OPTIONS = ('scheme', 'pose_latency', 'pose_latency_jitter', 'computation_delay',
+                   'latency_compensation', 'latency_seed')
+CONTINUOUS_OPTIONS = ('output_step', 'rtol', 'atol')
+
+
 def simulate(scenario, mode='continuous', rate_hz=None, observer_method=None, duration=None,
-             **continuous_options):
+             **options):
     """
     Simulate a scenario in either mode.
 
@@ -508,9 +511,11 @@ def simulate(scenario, mode='continuous', rate_hz=None, observer_method=None, du
         Observer discretization of the sampled mode.
     duration : float, optional
         Simulated time [s].
-    **continuous_options
+    **options
         ``output_step``, ``rtol`` and ``atol`` of :func:`simulate_continuous` (continuous
-        mode only).
+        mode only); ``scheme``, ``pose_latency``, ``pose_latency_jitter``,
+        ``computation_delay``, ``latency_compensation`` and ``latency_seed`` of
+        :func:`simulate_sampled` (sampled mode only).
 
     Returns
     -------
@@ -518,10 +523,12 @@ def simulate(scenario, mode='continuous', rate_hz=None, observer_method=None, du
         The run.
 
     """
+    if mode not in MODES:
+        raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
+    allowed = CONTINUOUS_OPTIONS if mode == 'continuous' else SAMPLED_OPTIONS
+    wrong = sorted(set(options) - set(allowed))
+    if wrong:
+        raise ValueError(f'{wrong} do not apply to the {mode} mode; it takes {list(allowed)}')
     if mode == 'continuous':
-        return simulate_continuous(scenario, duration=duration, **continuous_options)
-    if mode == 'sampled':
-        if continuous_options:
-            raise ValueError(f'{sorted(continuous_options)} apply to the continuous mode only')
-        return simulate_sampled(scenario, rate_hz, observer_method, duration)
-    raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
+        return simulate_continuous(scenario, duration=duration, **options)
+    return simulate_sampled(scenario, rate_hz, observer_method, duration, **options)

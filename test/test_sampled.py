@@ -1,0 +1,286 @@
+"""
+Tests of the sampled-data schemes (ofc_robot/sampled.py) and of latency in simulate_sampled.
+
+The deviations are measured against simulate_continuous, the design the sampled loop should
+stay close to (issue 10, docs/derivations.md "Sampled-data scheme").
+"""
+
+import json
+import math
+
+import numpy as np
+from ofc_robot import cli
+from ofc_robot.controller import control_law
+from ofc_robot.model import plant_step
+from ofc_robot.observer import observer_step, velocity_estimate
+from ofc_robot.reference import NearestBranch
+from ofc_robot.sampled import (advance_observer, held_torque, predict_state, SAMPLING_SCHEMES,
+                               torque_pieces)
+from ofc_robot.scenario import load_scenario, parse_parameters, Scenario
+from ofc_robot.simulation import (advance_plant, apply_initial_events, simulate,
+                                  simulate_continuous, simulate_sampled)
+from ofc_robot.transform import q_entries
+import pytest
+
+HORIZON = 2.0  # [s]: the largest deviations of paper-1 and paper-2 lie before t = 1.5 s
+# A robot that starts at rest on a reference that starts from rest: the law's torque is zero
+# at t = 0, so a loop that waits for its first late pose loses nothing at the start, and the
+# deviation from the continuous loop measures the compensation alone.
+SMOOTH_START = Scenario(name='smooth-start', duration=3.0, profile={
+    'type': 'expression', 'v_d': '0.5*(1 - cos(t))', 'w_d': '0.2*(1 - cos(t))',
+    'v_d_max': 1.0})
+
+
+@pytest.fixture(scope='module')
+def continuous_runs():
+    """Continuous runs, one per scenario, shared by the tests of this module."""
+    runs = {name: simulate_continuous(load_scenario(name), duration=HORIZON, output_step=0.01)
+            for name in ('paper-1', 'paper-2')}
+    runs['smooth-start'] = simulate_continuous(SMOOTH_START, output_step=0.01)
+    return runs
+
+
+def deviation(continuous, scenario, rate_hz, **options):
+    """Return max |err_norm sampled - err_norm continuous| at the continuous run's rows."""
+    duration = float(continuous.columns['t'][-1])
+    sampled = simulate_sampled(scenario, rate_hz, duration=duration, **options).columns
+    rows = int(round(rate_hz * 0.01))
+    assert rows >= 1 and sampled['t'].size == (continuous.columns['t'].size - 1) * rows + 1
+    np.testing.assert_allclose(sampled['t'][::rows], continuous.columns['t'], atol=1e-12)
+    return float(np.abs(sampled['err_norm'][::rows] - continuous.columns['err_norm']).max())
+
+
+def fitted_order(rates, deviations):
+    """Slope of log(deviation) against log(period), by least squares."""
+    return -np.polyfit(np.log(rates), np.log(deviations), 1)[0]
+
+
+@pytest.mark.parametrize('name', ['paper-1', 'paper-2'])
+def test_midpoint_scheme_is_second_order_and_zoh_first(name, continuous_runs):
+    scenario = load_scenario(name)
+    rates = (200.0, 400.0, 800.0)
+    midpoint = [deviation(continuous_runs[name], scenario, rate) for rate in rates]
+    zoh = [deviation(continuous_runs[name], scenario, rate, scheme='zoh') for rate in rates]
+    assert fitted_order(rates, midpoint) >= 1.8, midpoint
+    assert fitted_order(rates, zoh) == pytest.approx(1.0, abs=0.1), zoh
+    assert all(m < z / 100.0 for m, z in zip(midpoint, zoh))
+
+
+@pytest.mark.parametrize('name', ['paper-1', 'paper-2'])
+def test_midpoint_scheme_meets_the_goal_of_issue_10_at_100_hz(name, continuous_runs):
+    scenario = load_scenario(name)
+    assert scenario.sampling_scheme == 'midpoint'
+    assert deviation(continuous_runs[name], scenario, 100.0) <= 1e-3
+    # The paper's law sampled misses it by far (9.5e-2 and 2.6e-2).
+    assert deviation(continuous_runs[name], scenario, 100.0, scheme='zoh') > 2e-2
+
+
+def old_sampled_loop(scenario, rate_hz, duration):
+    """Run the sampled loop as before issue 10: law at t_k, held over [t_k, t_(k+1))."""
+    step_ns = int(round(1e9 / rate_hz))
+    model, observer = scenario.make_model(), scenario.make_observer()
+    plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds,
+                                 scenario.events)
+    reference = NearestBranch(scenario.make_reference(), plant[2])
+    x_hat, rows = scenario.initial_estimate, []
+    eta_prev = tau_prev = None
+    for k in range(int(round(duration * 1e9 / step_ns)) + 1):
+        t = k * step_ns / 1e9
+        eta = plant[0:3]
+        if k > 0:
+            x_hat = observer_step(x_hat, eta_prev, eta, tau_prev, step_ns / 1e9, observer,
+                                  scenario.observer_method)
+        _, _, v_hat, w_hat = velocity_estimate(eta[2], x_hat, model)
+        output = control_law(t, eta, v_hat, w_hat, reference.sample(t),
+                             scenario.controller_gains, model)
+        rows.append(plant + x_hat + (output.tau_1, output.tau_2))
+        tau_prev, eta_prev = (output.tau_1, output.tau_2), eta
+        plant = advance_plant(plant, tau_prev, k * step_ns, (k + 1) * step_ns, model,
+                              scenario.events, scenario.max_substep)
+    return np.array(rows)
+
+
+def test_zoh_scheme_is_the_old_loop_bit_for_bit():
+    scenario = load_scenario('paper-1')
+    columns = simulate_sampled(scenario, 100.0, duration=1.0, scheme='zoh').columns
+    names = ('x', 'y', 'phi', 'omega_1', 'omega_2', 'x_hat', 'y_hat', 'phi_hat', 'X_hat_1',
+             'X_hat_2', 'tau_1', 'tau_2')
+    got = np.column_stack([columns[name] for name in names])
+    np.testing.assert_array_equal(got, old_sampled_loop(scenario, 100.0, 1.0))
+
+
+@pytest.mark.parametrize('latency', [0.005, 0.02, 0.05])
+def test_latency_compensation_keeps_the_latency_free_accuracy(latency, continuous_runs):
+    reference = continuous_runs['smooth-start']
+    free = deviation(reference, SMOOTH_START, 100.0)
+    compensated = deviation(reference, SMOOTH_START, 100.0, pose_latency=latency)
+    naive = deviation(reference, SMOOTH_START, 100.0, pose_latency=latency,
+                      latency_compensation=False)
+    # Measured: 4.9e-5 free; 5.0e-5, 5.0e-5, 1.2e-4 compensated; 0.025, 0.052, 0.13 not.
+    assert compensated <= (2.0 if latency <= 0.02 else 3.0) * free
+    assert naive >= 100.0 * compensated
+
+
+def test_computation_delay_is_compensated_too(continuous_runs):
+    reference = continuous_runs['smooth-start']
+    free = deviation(reference, SMOOTH_START, 100.0)
+    compensated = deviation(reference, SMOOTH_START, 100.0, computation_delay=True)
+    naive = deviation(reference, SMOOTH_START, 100.0, computation_delay=True,
+                      latency_compensation=False)
+    assert compensated <= 2.0 * free
+    assert naive >= 100.0 * compensated
+    both = deviation(reference, SMOOTH_START, 100.0, computation_delay=True,
+                     pose_latency=0.02, pose_latency_jitter=0.02)
+    assert both <= 5.0 * free
+
+
+def test_computation_delay_applies_each_torque_one_period_late():
+    scenario = load_scenario('paper-1')
+    delayed = simulate_sampled(scenario, 100.0, duration=0.05, computation_delay=True,
+                               scheme='zoh', latency_compensation=False).columns
+    # Nothing acts over the first period; then the torque computed one period before.
+    assert delayed['omega_1'][1] == scenario.initial_wheel_speeds[0]
+    model = scenario.make_model()
+    state = tuple(delayed[name][1] for name in ('x', 'y', 'phi', 'omega_1', 'omega_2'))
+    tau = (delayed['tau_1'][0], delayed['tau_2'][0])
+    expected = plant_step(0.01, state, tau, 0.01, model, scenario.max_substep)
+    np.testing.assert_array_equal(
+        [delayed[name][2] for name in ('x', 'y', 'phi', 'omega_1', 'omega_2')], expected)
+
+
+def test_jitter_is_seeded_and_out_of_order_poses_are_survived(continuous_runs):
+    options = {'pose_latency': 0.01, 'pose_latency_jitter': 0.03, 'duration': 1.0}
+    first = simulate_sampled(SMOOTH_START, 100.0, latency_seed=3, **options).columns
+    again = simulate_sampled(SMOOTH_START, 100.0, latency_seed=3, **options).columns
+    other = simulate_sampled(SMOOTH_START, 100.0, latency_seed=4, **options).columns
+    np.testing.assert_array_equal(first['x'], again['x'])
+    assert not np.array_equal(first['tau_1'], other['tau_1'])
+    # A jitter of three periods reorders poses; the loop keeps the newest stamp.
+    reference = continuous_runs['smooth-start']
+    free = deviation(reference, SMOOTH_START, 100.0)
+    assert deviation(reference, SMOOTH_START, 100.0, pose_latency=0.01,
+                     pose_latency_jitter=0.03) <= 5.0 * free
+
+
+def test_no_torque_before_the_first_pose_arrives():
+    columns = simulate_sampled(load_scenario('paper-1'), 100.0, duration=0.1,
+                               pose_latency=0.035).columns
+    np.testing.assert_array_equal(columns['tau_1'][:4], 0.0)
+    assert columns['tau_1'][4] != 0.0
+
+
+def test_the_predictor_is_the_model_from_an_exact_estimate():
+    """From an exact estimate the observer's model reproduces the plant under the torques."""
+    scenario = load_scenario('paper-1')
+    model, observer = scenario.make_model(), scenario.make_observer()
+    plant = (0.3, -0.2, 0.4, 2.0, 1.0)
+    q11, q12, q21, q22 = q_entries(plant[2], model)
+    x_hat = plant[0:3] + (q11 * plant[3] + q12 * plant[4], q21 * plant[3] + q22 * plant[4])
+    torques = [(-5_000_000, (1.0, -0.5)), (4_000_000, (3.0, 2.0)), (12_000_000, (-1.0, 0.5))]
+    eta, _ = predict_state(30_000_000, [(0, plant[0:3])], x_hat, torques, observer,
+                           max_substep=1e-3)
+    state = plant
+    for begin, end, tau in torque_pieces(torques, 0, 30_000_000):
+        state = plant_step(0.0, state, tau, (end - begin) / 1e9, model, 1e-4)
+    np.testing.assert_allclose(eta, state[0:3], rtol=0, atol=1e-9)
+
+
+def test_torque_pieces_split_where_the_torque_changes():
+    torques = [(0, (1.0, 1.0)), (10, (2.0, 2.0)), (20, (3.0, 3.0))]
+    assert torque_pieces(torques, 5, 25) == [
+        (5, 10, (1.0, 1.0)), (10, 20, (2.0, 2.0)), (20, 25, (3.0, 3.0))]
+    assert torque_pieces(torques, 10, 20) == [(10, 20, (2.0, 2.0))]
+    assert torque_pieces(torques, -5, 3) == [(-5, 0, (0.0, 0.0)), (0, 3, (1.0, 1.0))]
+    assert torque_pieces(torques, 7, 7) == []
+
+
+def test_advance_observer_over_one_piece_is_one_observer_step():
+    observer = load_scenario('paper-1').make_observer()
+    x_hat, start, end = (0.1, 0.2, 0.3, 1.0, -1.0), (0, (0.0, 0.0, 0.0)), \
+        (10_000_000, (0.01, 0.002, 0.003))
+    tau = (2.0, -1.0)
+    got = advance_observer(x_hat, start, end, [(-10, tau)], observer, 'rk4-foh')
+    assert got == observer_step(x_hat, start[1], end[1], tau, 0.01, observer, 'rk4-foh')
+
+
+def test_zero_horizon_prediction_is_the_newest_pose_and_estimate():
+    observer = load_scenario('paper-1').make_observer()
+    x_hat = (0.1, 0.2, 0.3, 1.0, -1.0)
+    assert predict_state(7, [(3, (0.0, 0.0, 0.0)), (7, (1.0, 2.0, 3.0))], x_hat, [],
+                         observer) == ((1.0, 2.0, 3.0), x_hat)
+
+
+@pytest.mark.parametrize('options, field', [
+    ({'pose_latency': -0.01}, 'pose_latency'),
+    ({'pose_latency': math.nan}, 'pose_latency'),
+    ({'pose_latency': math.inf}, 'pose_latency'),
+    ({'pose_latency_jitter': -1e-3}, 'pose_latency_jitter'),
+    ({'pose_latency_jitter': math.nan}, 'pose_latency_jitter'),
+    ({'scheme': 'foh'}, 'sampling_scheme'),
+    ({'computation_delay': 1}, 'computation_delay'),
+    ({'latency_compensation': 'yes'}, 'latency_compensation'),
+    ({'latency_seed': -1}, 'latency_seed'),
+    ({'latency_seed': 1.5}, 'latency_seed'),
+])
+def test_bad_loop_settings_are_refused_by_name(options, field):
+    with pytest.raises(ValueError, match=field):
+        simulate_sampled(load_scenario('paper-1'), 100.0, duration=0.1, **options)
+
+
+def test_bad_inputs_of_the_scheme_functions_are_refused():
+    scenario = load_scenario('paper-1')
+    observer, gains = scenario.make_observer(), scenario.controller_gains
+    reference = scenario.make_reference().sample
+    poses = [(0, (0.0, 0.0, 0.0))]
+    x_hat = (0.0,) * 5
+    with pytest.raises(ValueError, match='back in time'):
+        predict_state(-1, poses, x_hat, [], observer)
+    with pytest.raises(ValueError, match='nanoseconds'):
+        predict_state(0.5, poses, x_hat, [], observer)
+    with pytest.raises(ValueError, match='phi is not finite'):
+        predict_state(10, [(0, (0.0, 0.0, math.nan))], x_hat, [], observer)
+    with pytest.raises(ValueError, match='X_hat_1 is not finite'):
+        predict_state(10, poses, (0.0, 0.0, 0.0, math.inf, 0.0), [], observer)
+    with pytest.raises(ValueError, match='at least one pose'):
+        predict_state(10, [], x_hat, [], observer)
+    with pytest.raises(ValueError, match='step_ns'):
+        held_torque(0, 0, poses, x_hat, [], reference, gains, observer)
+    with pytest.raises(ValueError, match='sampling_scheme'):
+        held_torque(0, 10, poses, x_hat, [], reference, gains, observer, scheme='euler')
+    with pytest.raises(ValueError, match='sorted'):
+        torque_pieces([(10, (0.0, 0.0)), (5, (0.0, 0.0))], 0, 20)
+
+
+def test_scenario_files_set_the_scheme_and_the_latency():
+    document = {'/**/controller': {'ros__parameters': {
+        'sampling_scheme': 'zoh', 'computation_delay': True, 'latency_compensation': False}},
+        '/**/plant_simulator': {'ros__parameters': {
+            'pose_latency': 0.02, 'pose_latency_jitter': 0.005, 'latency_seed': 7}}}
+    scenario, unused = parse_parameters(document)
+    assert (scenario.sampling_scheme, scenario.computation_delay,
+            scenario.latency_compensation) == ('zoh', True, False)
+    assert (scenario.pose_latency, scenario.pose_latency_jitter, scenario.latency_seed) == \
+        (0.02, 0.005, 7)
+    assert unused == []
+    assert Scenario().sampling_scheme == 'midpoint' and SAMPLING_SCHEMES == ('zoh', 'midpoint')
+    with pytest.raises(ValueError, match='sampling_scheme'):
+        parse_parameters({'/**/controller': {'ros__parameters': {'sampling_scheme': 'x'}}})
+
+
+def test_ofc_sim_takes_the_scheme_and_latency_flags(tmp_path, capsys):
+    out = tmp_path / 'run'
+    assert cli.main(['--scenario', 'paper-1', '--mode', 'sampled', '--duration', '0.2',
+                     '--scheme', 'zoh', '--pose-latency', '0.02', '--latency-jitter', '0.01',
+                     '--latency-seed', '2', '--computation-delay',
+                     '--no-latency-compensation', '--out', str(out)]) == 0
+    parameters = json.loads((out / 'summary.json').read_text())['parameters']
+    assert {name: parameters[name] for name in (
+        'sampling_scheme', 'pose_latency', 'pose_latency_jitter', 'latency_seed',
+        'computation_delay', 'latency_compensation')} == {
+        'sampling_scheme': 'zoh', 'pose_latency': 0.02, 'pose_latency_jitter': 0.01,
+        'latency_seed': 2, 'computation_delay': True, 'latency_compensation': False}
+    assert cli.main(['--scenario', 'paper-1', '--duration', '0.2', '--pose-latency', '0.02',
+                     '--out', str(tmp_path / 'c')]) == 2
+    assert '--pose-latency apply to --mode sampled only' in capsys.readouterr().err
+    with pytest.raises(ValueError, match='continuous'):
+        simulate(load_scenario('paper-1'), 'continuous', duration=0.1, scheme='zoh')
