@@ -39,6 +39,7 @@ from ofc_robot.controller import control_law
 from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_positive, substep_count
 from ofc_robot.observer import (derivative_from_terms, OBSERVER_STATE_NAMES, observer_step,
                                 pose_terms, velocity_estimate, wheel_estimate)
+from ofc_robot.transform import q_entries
 
 SAMPLING_SCHEMES = ('zoh', 'midpoint')
 DEFAULT_SAMPLING_SCHEME = 'midpoint'
@@ -103,6 +104,38 @@ def check_time_ns(name, value):
     if isinstance(value, bool) or not isinstance(value, int):
         raise ValueError(f'{name} must be an integer time in nanoseconds, got {value!r}')
     return value
+
+
+def observer_state_from_estimate(eta_hat, v_hat, w_hat, phi, model):
+    """
+    Return the observer state from a published estimate (pose and body velocities).
+
+    Inverts (16) and (18) as :func:`ofc_robot.observer.velocity_estimate` computes them:
+    ``X_hat = Q(phi) omega_hat`` with ``omega_hat`` the wheel speeds of ``(v_hat, w_hat)``.
+
+    Parameters
+    ----------
+    eta_hat : sequence of float
+        Estimated pose ``(x_hat, y_hat, phi_hat)`` [m, m, rad], continuous yaw (unwrapped
+        next to ``phi``).
+    v_hat, w_hat : float
+        Estimated velocities [m/s, rad/s].
+    phi : float
+        Measured continuous yaw that the estimate was computed with [rad].
+    model : RobotModel
+        The robot.
+
+    Returns
+    -------
+    tuple of float
+        ``(x_hat, y_hat, phi_hat, X_hat_1, X_hat_2)``.
+
+    """
+    check_state('estimate', tuple(eta_hat) + (v_hat, w_hat, phi),
+                ('x_hat', 'y_hat', 'phi_hat', 'v_hat', 'w_hat', 'phi'))
+    omega_1, omega_2 = model.body_to_wheel(v_hat, w_hat)
+    q11, q12, q21, q22 = q_entries(phi, model)
+    return tuple(eta_hat) + (q11 * omega_1 + q12 * omega_2, q21 * omega_1 + q22 * omega_2)
 
 
 def torque_pieces(torques, start_ns, end_ns):

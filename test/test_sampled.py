@@ -14,8 +14,8 @@ from ofc_robot.controller import control_law
 from ofc_robot.model import plant_step
 from ofc_robot.observer import observer_step, velocity_estimate
 from ofc_robot.reference import NearestBranch
-from ofc_robot.sampled import (advance_observer, held_torque, predict_state, SAMPLING_SCHEMES,
-                               torque_pieces)
+from ofc_robot.sampled import (advance_observer, held_torque, observer_state_from_estimate,
+                               predict_state, SAMPLING_SCHEMES, torque_pieces)
 from ofc_robot.scenario import load_scenario, parse_parameters, Scenario
 from ofc_robot.simulation import (advance_plant, apply_initial_events, simulate,
                                   simulate_continuous, simulate_sampled)
@@ -201,6 +201,17 @@ def test_advance_observer_over_one_piece_is_one_observer_step():
     tau = (2.0, -1.0)
     got = advance_observer(x_hat, start, end, [(-10, tau)], observer, 'rk4-foh')
     assert got == observer_step(x_hat, start[1], end[1], tau, 0.01, observer, 'rk4-foh')
+
+
+def test_the_observer_state_is_rebuilt_from_the_published_estimate():
+    model = load_scenario('paper-1').make_model()
+    x_hat, phi = (0.1, 0.2, 7.3, 1.5, -0.7), 7.25
+    _, _, v_hat, w_hat = velocity_estimate(phi, x_hat, model)
+    np.testing.assert_allclose(observer_state_from_estimate(x_hat[0:3], v_hat, w_hat, phi,
+                                                            model), x_hat, rtol=1e-14,
+                               atol=1e-14)
+    with pytest.raises(ValueError, match='v_hat'):
+        observer_state_from_estimate(x_hat[0:3], math.nan, w_hat, phi, model)
 
 
 def test_zero_horizon_prediction_is_the_newest_pose_and_estimate():
