@@ -12,6 +12,7 @@ import sys
 
 from ofc_nodes.rclpy_compat import parameter_overrides
 from ofc_nodes.safety import PoseLimits
+from ofc_robot.conditions import DEFAULT_TORQUE_LIMIT
 from ofc_robot.model import RobotParameters
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -397,6 +398,6 @@ def joint_specs(with_order=True):
 
 def torque_limit_spec():
     """Return the parameter of the per-wheel torque limit (controller, observer, plant)."""
-    return ParameterSpec('torque_limit', 200.0, 'per-wheel torque limit: every torque sent '
+    return ParameterSpec('torque_limit', DEFAULT_TORQUE_LIMIT, 'per-wheel torque limit: every torque sent '
                          '(controller), integrated (observer) or applied (plant) is clipped '
                          'to it', 'N m', 1e-6, 1e6)

@@ -78,16 +78,7 @@ class PassiveObserver:
 
     def __post_init__(self):
         """Check (13): ``Q02 = D_eta^T P02 + P02 D_eta`` positive definite for every yaw."""
-        p02 = np.diag(self.gains.p02)
-        model = self.model
-        # Q(phi) = Q0 R(phi) with R a rotation-like exponential of period 2 pi / (c delta),
-        # so one period of yaw covers every value that Q02 takes.
-        period = 2.0 * math.pi / model.q_rate
-        smallest = math.inf
-        for phi in np.linspace(0.0, period, 721):
-            d_eta_phi = d_eta(phi, model)
-            q02 = d_eta_phi.T @ p02 + p02 @ d_eta_phi
-            smallest = min(smallest, float(np.linalg.eigvalsh(q02).min()))
+        smallest = q02_smallest_eigenvalue(self.model, self.gains.p02)
         if smallest <= 0.0:
             raise ValueError('p02: D_eta^T P02 + P02 D_eta is not positive definite for every '
                              f'yaw (smallest eigenvalue {smallest:.3g}); choose another P02')
@@ -119,6 +110,37 @@ class PassiveObserver:
         p02 = self.gains.p02
         return np.array([[u_1 * planar_x, u_1 * planar_y, s_1 * heading],
                          [u_2 * planar_x, u_2 * planar_y, s_2 * heading]]) / np.array(p02)[:, None]
+
+
+def q02_smallest_eigenvalue(model, p02, samples=721):
+    """
+    Return the smallest eigenvalue of ``Q02 = D_eta^T P02 + P02 D_eta`` of (13) over the yaw.
+
+    ``Q(phi) = Q0 R(phi)`` with ``R`` a rotation-like exponential of period
+    ``2 pi / (c Delta)``, so one period of yaw covers every value that ``Q02`` takes.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The robot.
+    p02 : sequence of float
+        Diagonal of ``P02``.
+    samples : int
+        Yaws on one period, both ends included.
+
+    Returns
+    -------
+    float
+        The smallest eigenvalue [1/s]; ``Q02`` is positive definite for every yaw if > 0.
+
+    """
+    p02 = np.diag(p02)
+    smallest = math.inf
+    for phi in np.linspace(0.0, 2.0 * math.pi / model.q_rate, samples):
+        d_eta_phi = d_eta(phi, model)
+        q02 = d_eta_phi.T @ p02 + p02 @ d_eta_phi
+        smallest = min(smallest, float(np.linalg.eigvalsh(q02).min()))
+    return smallest
 
 
 # Order of the terms returned by pose_terms.

@@ -8,7 +8,7 @@ node names) hold each node's own parameters, in any namespace. Nested mappings s
 dotted names (``robot: {r: 0.15}`` is ``robot.r``).
 """
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, InitVar, replace
 
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import (checked_keys, require_finite, require_finite_vector,
@@ -129,8 +129,10 @@ class Scenario:
     observer_method: str = 'rk4-foh'
     max_substep: float = 1e-3
     events: tuple = ()
+    # False lets gains that break |k(t)| < 1 through, for ofc-check to report them.
+    check_k_bound: InitVar[bool] = True
 
-    def __post_init__(self):
+    def __post_init__(self, check_k_bound):
         """Validate every field, naming the one that is wrong."""
         object.__setattr__(self, 'reference_pose',
                            require_finite_vector('reference_pose', self.reference_pose, 3))
@@ -150,7 +152,9 @@ class Scenario:
         events = tuple(sorted(self.events, key=lambda event: event.time))
         object.__setattr__(self, 'events', events)
         # Building the parts validates the profile and the gains together (|k(t)| < 1, (13)).
-        self.controller_gains.check_k_bound(self.make_profile().v_d_max)
+        profile = self.make_profile()
+        if check_k_bound:
+            self.controller_gains.check_k_bound(profile.v_d_max)
 
     def make_profile(self):
         """Build the reference profile."""
@@ -217,7 +221,7 @@ def scenario_from_parameters(document, source='<mapping>'):
     return parse_parameters(document, source)[0]
 
 
-def parse_parameters(document, source='<mapping>'):
+def parse_parameters(document, source='<mapping>', check_k_bound=True):
     """
     Build a scenario from a ROS 2 parameter document, and list what it does not read.
 
@@ -227,6 +231,8 @@ def parse_parameters(document, source='<mapping>'):
         The parsed YAML.
     source : str
         Where it came from, for error messages.
+    check_k_bound : bool
+        Whether to reject gains that break ``lambda1 v_d_max + lambda2 < 1``.
 
     Returns
     -------
@@ -255,7 +261,7 @@ def parse_parameters(document, source='<mapping>'):
             raise ValueError(f'{source}: {name}.ros__parameters must be a mapping')
         sections[name] = parameters
     try:
-        return _scenario_from_sections(sections), _unused(sections)
+        return _scenario_from_sections(sections, check_k_bound), _unused(sections)
     except (ValueError, TypeError) as error:
         raise ValueError(f'{source}: {error}') from None
 
@@ -340,7 +346,7 @@ def _dotted(mapping, prefix=''):
     return names
 
 
-def _scenario_from_sections(sections):
+def _scenario_from_sections(sections, check_k_bound=True):
     """Map the parameter sections onto a :class:`Scenario`."""
     shared, plant, observer = sections['/**'], sections['plant_simulator'], sections['observer']
     controller, reference = sections['controller'], sections['reference']
@@ -371,7 +377,7 @@ def _scenario_from_sections(sections):
     for target, section, key in pairs:
         if key in section:
             values[target] = section[key]
-    return Scenario(**values)
+    return Scenario(**values, check_k_bound=check_k_bound)
 
 
 def _events(spec):
@@ -413,11 +419,16 @@ def load_scenario(name_or_path):
     return load_parameters(name_or_path)[0]
 
 
-def load_parameters(name_or_path):
+def load_parameters(name_or_path, check_k_bound=True):
     """Return :func:`parse_parameters` of a scenario file, as :func:`load_scenario` finds it."""
+    path, document = load_document(name_or_path)
+    return parse_parameters(document, str(path), check_k_bound)
+
+
+def load_document(name_or_path):
+    """Return the path of a scenario file, as :func:`load_scenario` finds it, and its YAML."""
     path = resolve_config(name_or_path)
     try:
-        document = yaml.safe_load(path.read_text())
+        return path, yaml.safe_load(path.read_text())
     except yaml.YAMLError as error:
         raise ValueError(f'{path}: malformed YAML: {error}') from None
-    return parse_parameters(document, str(path))

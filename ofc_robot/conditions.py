@@ -1,0 +1,615 @@
+"""
+The conditions of Theorem 1, Assumption 1 and the observer design, checked for one scenario.
+
+Each check returns a :class:`ConditionResult`: a name, the equation of the paper, the numbers,
+PASS or FAIL and one line that says why. The reference conditions are evaluated numerically
+on a grid over the scenario's horizon ``[0, duration]``: a finite horizon cannot prove a bound
+or a limit for every ``t``, so they say what holds on it. docs/derivations.md, section 13,
+derives each condition. The pieces are separate functions because each node knows only some of
+the inputs (the controller its gains, the observer its gains, the reference node its profile);
+:func:`check_scenario` runs them all.
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from ofc_robot.observer import PassiveObserver, q02_smallest_eigenvalue
+
+# The nodes' default per-wheel torque limit [N m] (ofc_nodes.parameters.torque_limit_spec).
+DEFAULT_TORQUE_LIMIT = 200.0
+# Grid step of the reference over the horizon [s]: ofc-check's default, and the nodes' coarser
+# one (the check must not hold up their start).
+CHECK_STEP = 0.01
+NODE_CHECK_STEP = 0.1
+# Length of the windows over which Assumption 1 is read [s] (at most half the horizon).
+DEFAULT_WINDOW = 10.0
+# The observer's bound (15) must fall to this fraction of its start within the horizon.
+OBSERVER_SETTLED = 0.01
+# Relative tolerances: a window is "at rest" when it holds at most this fraction of the
+# integral over the horizon; a signal "still grows" when its largest value in the last window
+# exceeds the largest before it by more than this fraction.
+AT_REST = 1e-3
+GROWTH = 1e-3
+# Smallest window mean of v_d^2 that counts as persistently exciting [m^2/s^2].
+PE_FLOOR = 1e-12
+REFERENCE_SIGNALS = ('v_d', 'v_d_dot', 'v_d_ddot', 'w_d', 'w_d_dot')
+
+
+@dataclass(frozen=True)
+class ConditionResult:
+    """
+    One condition, evaluated.
+
+    Attributes
+    ----------
+    name : str
+        Short name, a key in /diagnostics (``k_bound``, ``torque``, ...).
+    reference : str
+        Where the paper states it, e.g. ``(26), Theorem 1``.
+    values : dict
+        The numbers, by name with unit.
+    passed : bool
+        Whether it holds.
+    explanation : str
+        One line: what was computed and what it means.
+
+    """
+
+    name: str
+    reference: str
+    values: dict
+    passed: bool
+    explanation: str
+
+    @property
+    def status(self):
+        """Return ``PASS`` or ``FAIL``."""
+        return 'PASS' if self.passed else 'FAIL'
+
+    def to_dict(self):
+        """Return the result as plain data, for ``ofc-check --json``."""
+        return {'name': self.name, 'reference': self.reference, 'status': self.status,
+                'values': dict(self.values), 'explanation': self.explanation}
+
+
+@dataclass(frozen=True)
+class ReferenceGrid:
+    """
+    The reference velocities and their derivatives on a grid over the horizon.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Times [s], from 0 to the horizon.
+    v_d, v_d_dot, v_d_ddot, w_d, w_d_dot : numpy.ndarray
+        The samples [m/s, m/s^2, m/s^3, rad/s, rad/s^2]; NaN where the profile failed.
+    v_d_max : float
+        The profile's declared bound on ``|v_d|`` [m/s].
+    error : str or None
+        The first evaluation error, if any.
+
+    """
+
+    t: np.ndarray
+    v_d: np.ndarray
+    v_d_dot: np.ndarray
+    v_d_ddot: np.ndarray
+    w_d: np.ndarray
+    w_d_dot: np.ndarray
+    v_d_max: float
+    error: object = None
+
+    @property
+    def finite(self):
+        """Whether every sample is finite."""
+        return self.error is None
+
+
+def sample_reference(profile, horizon, step=CHECK_STEP):
+    """
+    Evaluate a profile on a grid over ``[0, horizon]``.
+
+    Parameters
+    ----------
+    profile : ofc_robot.reference.VelocityProfile
+        The reference.
+    horizon : float
+        End of the grid [s], > 0.
+    step : float
+        Grid step [s], > 0 (the last step may be shorter).
+
+    Returns
+    -------
+    ReferenceGrid
+        The samples.
+
+    """
+    if not (horizon > 0.0 and step > 0.0 and math.isfinite(horizon)):
+        raise ValueError(f'horizon and step must be finite and > 0, got {horizon!r}, {step!r}')
+    times = np.linspace(0.0, horizon, int(math.ceil(horizon / step)) + 1)
+    values = np.full((times.size, len(REFERENCE_SIGNALS)), np.nan)
+    error = None
+    for index, t in enumerate(times):
+        try:
+            values[index] = profile.evaluate(float(t))
+        except ValueError as failure:
+            error = error or str(failure)
+    if error is None and not np.all(np.isfinite(values)):
+        row, column = np.argwhere(~np.isfinite(values))[0]
+        error = f'{REFERENCE_SIGNALS[column]} is not finite at t = {times[row]:g} s'
+    return ReferenceGrid(times, *values.T, profile.v_d_max, error)
+
+
+def _not_finite(name, reference, grid):
+    """Return the FAIL of a condition that needs a finite reference."""
+    return ConditionResult(name, reference, {}, False,
+                           f'cannot be evaluated: the reference is not finite ({grid.error})')
+
+
+def _integral(values, t):
+    """Return the running trapezoid integral of samples, starting at 0."""
+    steps = np.diff(t) * 0.5 * (values[1:] + values[:-1])
+    return np.concatenate(([0.0], np.cumsum(steps)))
+
+
+def k_bound_condition(gains, v_d_max):
+    """
+    Check ``k* = lambda1 v_d,max + lambda2 < 1`` (26), the bound on ``|k(t)|`` for any v_d.
+
+    Parameters
+    ----------
+    gains : ofc_robot.controller.ControllerGains
+        The gains.
+    v_d_max : float
+        Bound on ``|v_d|`` [m/s].
+
+    Returns
+    -------
+    ConditionResult
+        ``k_bound``.
+
+    """
+    bound = gains.k_bound(v_d_max)
+    return ConditionResult(
+        'k_bound', '(26), Theorem 1',
+        {'lambda1': gains.lambda1, 'v_d_max [m/s]': abs(v_d_max), 'lambda2': gains.lambda2,
+         'k*': bound}, bound < 1.0,
+        f'k* = lambda1 v_d,max + lambda2 = {gains.lambda1:g} * {abs(v_d_max):g} + '
+        f'{gains.lambda2:g} = {bound:.4g} {"<" if bound < 1.0 else ">="} 1')
+
+
+def k_horizon_condition(gains, grid):
+    """
+    Check ``|k(t)| < 1`` on the grid, ``k(t) = lambda1 v_d(t) + lambda2 cos(lambda3 t)``.
+
+    Parameters
+    ----------
+    gains : ofc_robot.controller.ControllerGains
+        The gains.
+    grid : ReferenceGrid
+        The reference over the horizon.
+
+    Returns
+    -------
+    ConditionResult
+        ``k_horizon``.
+
+    """
+    reference = '(26), (28)'
+    if not grid.finite:
+        return _not_finite('k_horizon', reference, grid)
+    k = gains.lambda1 * grid.v_d + gains.lambda2 * np.cos(gains.lambda3 * grid.t)
+    index = int(np.argmax(np.abs(k)))
+    peak = float(abs(k[index]))
+    return ConditionResult(
+        'k_horizon', reference, {'max |k(t)|': peak, 'at t [s]': float(grid.t[index])},
+        peak < 1.0, f'max |k(t)| = {peak:.4g} at t = {grid.t[index]:g} s on [0, '
+        f'{grid.t[-1]:g}] s; alpha_phi_e = -asin(k y_e / varpi_1) and (28) need |k| < 1')
+
+
+def q02_condition(model, observer_gains):
+    """
+    Check that ``Q02 = D_eta^T P02 + P02 D_eta`` of (13) is positive definite for every yaw.
+
+    Parameters
+    ----------
+    model : ofc_robot.model.RobotModel
+        The robot.
+    observer_gains : ofc_robot.observer.ObserverGains
+        The gains.
+
+    Returns
+    -------
+    ConditionResult
+        ``q02_positive_definite``.
+
+    """
+    smallest = q02_smallest_eigenvalue(model, observer_gains.p02)
+    period = 2.0 * math.pi / model.q_rate
+    return ConditionResult(
+        'q02_positive_definite', '(13)',
+        {'min eigenvalue of Q02 [1/s]': smallest, 'yaw period of Q [rad]': period},
+        smallest > 0.0, f'smallest eigenvalue of Q02 over phi in [0, 2 pi / (c Delta)] = '
+        f'[0, {period:.4g}] rad: {smallest:.4g}; (14) decays only if it is > 0')
+
+
+def observer_decay_condition(model, observer_gains, horizon):
+    """
+    Give the decay rate ``sigma_0`` of (15); check that the bound settles in the horizon.
+
+    Parameters
+    ----------
+    model : ofc_robot.model.RobotModel
+        The robot.
+    observer_gains : ofc_robot.observer.ObserverGains
+        The gains.
+    horizon : float
+        The scenario's duration [s].
+
+    Returns
+    -------
+    ConditionResult
+        ``observer_decay``: PASS if ``kappa exp(-sigma_0 t)`` falls to ``OBSERVER_SETTLED``
+        before the horizon ends.
+
+    """
+    reference = '(15)'
+    try:
+        observer = PassiveObserver(model, observer_gains)
+    except ValueError as error:
+        return ConditionResult('observer_decay', reference, {}, False,
+                               f'no decay rate: {error}')
+    rate, kappa = observer.decay_rate, observer.overshoot
+    settle = math.log(kappa / OBSERVER_SETTLED) / rate
+    return ConditionResult(
+        'observer_decay', reference,
+        {'sigma_0 [1/s]': rate, 'kappa': kappa, 'settling time [s]': settle,
+         'horizon [s]': horizon}, settle < horizon,
+        f'||error|| <= {kappa:.3g} ||error(0)|| exp(-{rate:.4g} t): down to '
+        f'{OBSERVER_SETTLED:g} at t = {settle:.3g} s, {"within" if settle < horizon else "after"}'
+        f' the {horizon:g} s horizon')
+
+
+def bounded_reference_condition(grid, window=DEFAULT_WINDOW):
+    """
+    Check Assumption 1: ``v_d``, its two derivatives, ``w_d`` and its derivative bounded.
+
+    Numerically: finite on the grid, and none still growing in the last window (its largest
+    magnitude there at most ``GROWTH`` above the largest before it).
+
+    Parameters
+    ----------
+    grid : ReferenceGrid
+        The reference over the horizon.
+    window : float
+        Length of the last window [s] (at most half the horizon).
+
+    Returns
+    -------
+    ConditionResult
+        ``bounded_reference``.
+
+    """
+    reference = 'Assumption 1'
+    if not grid.finite:
+        return _not_finite('bounded_reference', reference, grid)
+    start = grid.t[-1] - _window_length(grid, window)
+    last = grid.t >= start
+    values, growing = {}, []
+    for name in REFERENCE_SIGNALS:
+        magnitude = np.abs(getattr(grid, name))
+        values[f'max |{name}|'] = float(magnitude.max())
+        before, after = float(magnitude[~last].max()), float(magnitude[last].max())
+        if after > before * (1.0 + GROWTH) + 1e-12:
+            growing.append(name)
+    text = (f'{", ".join(growing)} still grow(s) in the last window [{start:g}, '
+            f'{grid.t[-1]:g}] s: not bounded on this evidence' if growing else
+            f'finite on [0, {grid.t[-1]:g}] s and not growing in the last window')
+    return ConditionResult('bounded_reference', reference, values, not growing, text)
+
+
+def _window_length(grid, window):
+    """Return the window, at most half the horizon."""
+    if not window > 0.0:
+        raise ValueError(f'window must be > 0, got {window!r}')
+    return min(float(window), 0.5 * float(grid.t[-1]))
+
+
+@dataclass(frozen=True)
+class ExcitationCase:
+    """
+    Which case of Assumption 1 holds at the end of the horizon, and its constants.
+
+    Attributes
+    ----------
+    case : str
+        ``C1``, ``C2``, ``C3`` or ``none``: the case of the last window.
+    since : float
+        Start of the run of windows, up to the last one, in that case [s].
+    mu11 : float
+        ``int_0^H (|v_d| + |w_d|) dt`` [m + rad].
+    mu21 : float
+        ``int_0^H |v_d| dt`` [m].
+    mu22 : float
+        Smallest ``|w_d|`` over that run (C2) [rad/s], else NaN. "That run": the windows, up
+        to the last one, in that case and in the second half of the horizon.
+    mu31 : float
+        Smallest window mean of ``v_d^2`` over that run (C3) [m^2/s^2], else NaN.
+    mu32 : float
+        Smallest ``mu32`` of (5) with that ``mu31`` on ``[since, H]`` (C3) [m^2/s], else NaN.
+    v_d_max : float
+        Largest ``|v_d|`` over that run [m/s].
+    window : float
+        Window length [s].
+
+    """
+
+    case: str
+    since: float
+    mu11: float
+    mu21: float
+    mu22: float
+    mu31: float
+    mu32: float
+    v_d_max: float
+    window: float
+
+
+def excitation_case(grid, window=DEFAULT_WINDOW):
+    """
+    Read Assumption 1 on windows of the horizon (docs/derivations.md, section 13).
+
+    A window ``[s, s + T]`` is C1 when it holds at most ``AT_REST`` of
+    ``int_0^H (|v_d| + |w_d|)`` (the reference has come to rest: (3)); C2 when that holds for
+    ``|v_d|`` alone and ``w_d`` keeps one sign away from zero ((4)); C3 when the mean of
+    ``v_d^2`` over it is positive ((5) with ``mu31`` that mean and ``mu32 <= mu31 T``).
+
+    Parameters
+    ----------
+    grid : ReferenceGrid
+        The reference over the horizon, finite.
+    window : float
+        Window length ``T`` [s] (at most half the horizon).
+
+    Returns
+    -------
+    ExcitationCase
+        The case of the last window and its constants.
+
+    """
+    length = _window_length(grid, window)
+    t, v, w = grid.t, grid.v_d, grid.w_d
+    speed, turn = _integral(np.abs(v), t), _integral(np.abs(v) + np.abs(w), t)
+    energy = _integral(v * v, t)
+    starts = np.flatnonzero(t <= t[-1] - length + 1e-9)
+    ends = np.searchsorted(t, t[starts] + length - 1e-9)
+    rest = turn[ends] - turn[starts] <= AT_REST * turn[-1] + 1e-12
+    still = speed[ends] - speed[starts] <= AT_REST * speed[-1] + 1e-12
+    # Smallest |w_d| in each window, 0 if w_d changes sign in it.
+    sign_changes = np.concatenate(([0], np.cumsum(np.sign(w[1:]) != np.sign(w[:-1]))))
+    smallest_turn = np.array([0.0 if sign_changes[e] > sign_changes[s] else
+                              float(np.abs(w[s:e + 1]).min()) for s, e in zip(starts, ends)])
+    mean_square = (energy[ends] - energy[starts]) / (t[ends] - t[starts])
+    cases = np.where(rest, 'C1', np.where(still & (smallest_turn > 0.0), 'C2',
+                                          np.where(mean_square > PE_FLOOR, 'C3', 'none')))
+    last = cases[-1]
+    first = len(cases) - 1
+    while first > 0 and cases[first - 1] == last:
+        first -= 1
+    since = float(t[starts[first]])
+    # The constants are read on the windows of the run in the second half of the horizon, the
+    # asymptotic regime; what the run lacks before goes into mu32, as (5) allows.
+    run = (np.arange(len(cases)) >= first) & (t[starts] >= max(since, 0.5 * t[-1]) - 1e-9)
+    run[-1] = True
+    span = slice(starts[run][0], ends[-1] + 1)
+    mu31 = float(mean_square[run].min()) if last == 'C3' else math.nan
+    mu32 = math.nan
+    if last == 'C3':
+        deficit = energy[starts[first]:] - mu31 * t[starts[first]:]
+        mu32 = float((np.maximum.accumulate(deficit) - deficit).max())
+    return ExcitationCase(
+        case=str(last), since=since, mu11=float(turn[-1]), mu21=float(speed[-1]),
+        mu22=float(smallest_turn[run].min()) if last == 'C2' else math.nan, mu31=mu31,
+        mu32=mu32, v_d_max=float(np.abs(v[span]).max()), window=length)
+
+
+def excitation_condition(grid, window=DEFAULT_WINDOW):
+    """
+    Check Assumption 1 (3)-(5): the reference rests, turns, or excites ``y_e`` through v_d.
+
+    Parameters
+    ----------
+    grid : ReferenceGrid
+        The reference over the horizon.
+    window : float
+        Window length [s].
+
+    Returns
+    -------
+    ConditionResult
+        ``excitation``: PASS if the last window is in one of C1, C2, C3.
+
+    """
+    reference = 'Assumption 1, (3)-(5)'
+    if not grid.finite:
+        return _not_finite('excitation', reference, grid)
+    found = excitation_case(grid, window)
+    values = {'case': found.case, 'since t [s]': found.since, 'window [s]': found.window,
+              'mu11 = int(|v_d| + |w_d|) on [0, H]': found.mu11}
+    if found.case == 'C2':
+        values['mu22 = min |w_d| [rad/s]'] = found.mu22
+    if found.case == 'C3':
+        values['mu31 = min window mean of v_d^2 [m^2/s^2]'] = found.mu31
+        values['mu32 [m^2/s]'] = found.mu32
+    texts = {
+        'C1': 'the reference has come to rest (3): parking, k(t) excites y_e',
+        'C2': f'v_d has come to rest and |w_d| >= {found.mu22:.3g} rad/s (4)',
+        'C3': f'v_d is persistently exciting (5), mu31 = {found.mu31:.3g} m^2/s^2 on '
+              f'{found.window:g} s windows, mu32 = {found.mu32:.3g} m^2/s',
+        'none': 'no case holds in the last window: v_d is not exciting and the reference '
+                'neither rests nor turns one way (Remark 2)'}
+    return ConditionResult('excitation', reference, values, found.case != 'none',
+                           f'{found.case} from t = {found.since:g} s to the end: '
+                           f'{texts[found.case]}')
+
+
+def theorem_gain_condition(gains, grid, window=DEFAULT_WINDOW):
+    """
+    Check Theorem 1's choice of ``lambda_i`` for the case that holds: (43) in C2, (46) in C3.
+
+    Parameters
+    ----------
+    gains : ofc_robot.controller.ControllerGains
+        The gains.
+    grid : ReferenceGrid
+        The reference over the horizon.
+    window : float
+        Window length [s].
+
+    Returns
+    -------
+    ConditionResult
+        ``theorem_1_lambdas``.
+
+    """
+    reference = 'Theorem 1, (43), (46)'
+    name = 'theorem_1_lambdas'
+    if not grid.finite:
+        return _not_finite(name, reference, grid)
+    found = excitation_case(grid, window)
+    l1, l2, l3 = gains.lambda1, gains.lambda2, gains.lambda3
+    if found.case == 'C1':
+        return ConditionResult(name, reference, {'case': 'C1'}, True,
+                               'C1: lambda_i != 0 suffices, (43) and (46) are not needed')
+    if found.case == 'C2':
+        bound = gains.k_bound(found.v_d_max)
+        left = l2 * l3 / math.sqrt(1.0 - bound ** 2) if bound < 1.0 else math.inf
+        return ConditionResult(
+            name, '(43)', {'case': 'C2', 'k*': bound,
+                           'lambda2 lambda3 / sqrt(1 - k*^2)': left, 'mu22 [rad/s]': found.mu22},
+            left < found.mu22, f'(43): lambda2 lambda3 / sqrt(1 - k*^2) = {left:.4g} '
+            f'{"<" if left < found.mu22 else ">="} mu22 = {found.mu22:.4g} rad/s')
+    if found.case == 'C3':
+        v_d_max = max(grid.v_d_max, float(np.abs(grid.v_d).max()))
+        margin = l1 * found.mu31 - l2 * v_d_max
+        return ConditionResult(
+            name, '(46)', {'case': 'C3', 'mu31 [m^2/s^2]': found.mu31,
+                           'v_d_max [m/s]': v_d_max, 'lambda1 mu31 - lambda2 v_d_max': margin},
+            margin > 0.0, f'(46): lambda1 mu31 - lambda2 v_d,max = {l1:g} * {found.mu31:.4g} '
+            f'- {l2:g} * {v_d_max:.4g} = {margin:.4g} {">" if margin > 0.0 else "<="} 0')
+    return ConditionResult(name, reference, {'case': 'none'}, False,
+                           'no case of Assumption 1 holds, so no lambda_i satisfy Theorem 1')
+
+
+def reference_torques(model, grid):
+    """
+    Return the wheel torques that keep the robot (1) exactly on the reference.
+
+    With ``nu = (v_d, w_d)``, ``omega = B nu`` (18) and ``phi_dot = w_d``:
+    ``tau_d = M B nu_dot + C(phi_dot) B nu + D B nu``.
+
+    Parameters
+    ----------
+    model : ofc_robot.model.RobotModel
+        The robot.
+    grid : ReferenceGrid
+        The reference over the horizon.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(tau_1, tau_2)`` at each grid time, shape ``(n, 2)`` [N m].
+
+    """
+    wheels = model.B @ np.vstack([grid.v_d, grid.w_d])
+    accelerations = model.B @ np.vstack([grid.v_d_dot, grid.w_d_dot])
+    coriolis = model.c * grid.w_d * np.vstack([wheels[1], -wheels[0]])
+    return (model.M @ accelerations + coriolis + model.D @ wheels).T
+
+
+def torque_condition(model, grid, torque_limit):
+    """
+    Check the largest torque that the reference needs against the per-wheel limit.
+
+    Parameters
+    ----------
+    model : ofc_robot.model.RobotModel
+        The robot.
+    grid : ReferenceGrid
+        The reference over the horizon.
+    torque_limit : float
+        Per-wheel torque limit [N m].
+
+    Returns
+    -------
+    ConditionResult
+        ``torque``: PASS if the largest ``|tau_d|`` is at most the limit.
+
+    """
+    reference = '(1), torque_limit'
+    if not grid.finite:
+        return _not_finite('torque', reference, grid)
+    torques = np.abs(reference_torques(model, grid))
+    index, wheel = np.unravel_index(int(np.argmax(torques)), torques.shape)
+    peak = float(torques[index, wheel])
+    passed = peak <= torque_limit
+    return ConditionResult(
+        'torque', reference, {'max |tau_d| [N m]': peak, 'at t [s]': float(grid.t[index]),
+                              'wheel': int(wheel) + 1, 'torque_limit [N m]': torque_limit},
+        passed, f'the reference alone needs {peak:.4g} N m (wheel {wheel + 1}, t = '
+        f'{grid.t[index]:g} s, v_d = {grid.v_d[index]:.3g} m/s) '
+        f'{"within" if passed else "above"} torque_limit = {torque_limit:g} N m; correcting '
+        'errors needs more')
+
+
+def gain_conditions(gains, v_d_max):
+    """Return what the controller node can check from its parameters alone."""
+    return [k_bound_condition(gains, v_d_max)]
+
+
+def observer_conditions(model, observer_gains, horizon):
+    """Return the observer's conditions (13) and (15)."""
+    return [q02_condition(model, observer_gains),
+            observer_decay_condition(model, observer_gains, horizon)]
+
+
+def reference_conditions(grid, window=DEFAULT_WINDOW):
+    """Return the conditions on the reference alone (Assumption 1)."""
+    return [bounded_reference_condition(grid, window), excitation_condition(grid, window)]
+
+
+def check_scenario(scenario, torque_limit=DEFAULT_TORQUE_LIMIT, step=CHECK_STEP,
+                   window=DEFAULT_WINDOW):
+    """
+    Evaluate every condition for a scenario.
+
+    Parameters
+    ----------
+    scenario : ofc_robot.scenario.Scenario
+        The scenario (built with ``check_k_bound=False`` to see a failing ``k_bound``).
+    torque_limit : float
+        Per-wheel torque limit [N m].
+    step : float
+        Grid step of the reference [s].
+    window : float
+        Window length of Assumption 1 [s].
+
+    Returns
+    -------
+    list of ConditionResult
+        ``k_bound``, ``k_horizon``, ``q02_positive_definite``, ``observer_decay``,
+        ``bounded_reference``, ``excitation``, ``theorem_1_lambdas``, ``torque``.
+
+    """
+    profile = scenario.make_profile()
+    grid = sample_reference(profile, scenario.duration, step)
+    v_d_max = max(profile.v_d_max, float(np.nanmax(np.abs(grid.v_d), initial=0.0)))
+    model = scenario.make_model()
+    gains = scenario.controller_gains
+    return (gain_conditions(gains, v_d_max) + [k_horizon_condition(gains, grid)]
+            + observer_conditions(model, scenario.observer_gains, scenario.duration)
+            + reference_conditions(grid, window)
+            + [theorem_gain_condition(gains, grid, window),
+               torque_condition(model, grid, torque_limit)])
