@@ -38,6 +38,7 @@ from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
                               TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
+from ofc_robot.conditions import gain_conditions
 from ofc_robot.controller import control_law, ControllerGains, GAIN_RANGE
 from ofc_robot.model import require_positive, RobotModel
 from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
@@ -145,6 +146,7 @@ class ControllerNode(Node):
         self.shaper = TorqueShaper(self.config.torque_limit, self.config.resume_ramp)
         self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
                                                   'reference_trajectory'))
+        self.diagnostics.report_conditions(gain_conditions(self.config.gains, self.config.v_d_max))
         # When a pose or estimate with a new stamp last arrived (time.monotonic, as the
         # diagnostics' arrivals): what the watchdog calls fresh. A repeat does not count.
         self.fresh_since = {'pose': None, 'state_estimate': None}
@@ -167,6 +169,7 @@ class ControllerNode(Node):
 
     def _apply_config(self, config):
         self.config = config
+        self.diagnostics.report_conditions(gain_conditions(config.gains, config.v_d_max))
         self.guard.configure(config.pose_limits)
         self.shaper.limit = config.torque_limit
         self.shaper.ramp_ns = int(config.resume_ramp * 1e9)

@@ -79,6 +79,7 @@ class NodeDiagnostics:
         self.rejected = Counter()
         self.next_reject_log = 0.0
         self.values = {}
+        self.conditions = {}
         self.state = ('starting', DiagnosticStatus.OK)
         self.period = period
         # Overload, seen from this timer: the CPU time of the thread that spins the node (the
@@ -110,6 +111,34 @@ class NodeDiagnostics:
         if now >= self.next_reject_log:
             self.next_reject_log = now + 1.0
             self.node.get_logger().warn(f'rejected: {reason} ({self.rejected[reason]} so far)')
+
+    def report_conditions(self, results):
+        """
+        Report the paper's conditions that this node checks, at start and after a change.
+
+        Parameters
+        ----------
+        results : list of ofc_robot.conditions.ConditionResult
+            The conditions: each is a value ``condition NAME``, and each failure an ERROR
+            (logged now, and in the status of every publication).
+
+        """
+        for result in results:
+            key = f'condition {result.name}'
+            self.values[key] = f'{result.status}: {result.explanation}'
+            self.conditions.pop(key, None)
+            if result.passed:
+                self.problems.pop(key, None)
+                continue
+            text = f'{result.name} ({result.reference}) fails: {result.explanation}'
+            self.conditions[key] = (DiagnosticStatus.ERROR, text)
+            if self.problems.get(key) != self.conditions[key]:
+                self.node.get_logger().error(text)
+            # Logged here at once; the publications then find it known.
+            self.problems[key] = self.conditions[key]
+        passed = sum(result.passed for result in results)
+        self.node.get_logger().info(f'conditions: {passed} of {len(results)} hold '
+                                    f'({", ".join(r.name for r in results)}; ofc-check)')
 
     def set_state(self, text, level=DiagnosticStatus.OK):
         """Set the state line (for example the watchdog's) and its level."""
@@ -152,6 +181,7 @@ class NodeDiagnostics:
                     f'({qos_text(subscription.qos_profile)}) for {silent:.1f} s {since}, '
                     f'{subscription.get_publisher_count()} publisher(s) matched'))
         problems.update(self._clock_problems(now))
+        problems.update(self.conditions)
         unused = sorted(name for name in parameter_overrides(self.node)
                         if name.startswith('qos_overrides.') and not self.node.has_parameter(name))
         if unused:

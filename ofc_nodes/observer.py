@@ -41,6 +41,7 @@ from ofc_nodes.topics import (ESTIMATE_TOPIC, JOINT_STATES_TOPIC, OBSERVER_STATE
                               OBSERVER_STATE_TOPIC, POSE_TOPIC, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.torque_input import AppliedTorque
 from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_float64_array
+from ofc_robot.conditions import node_horizon, observer_conditions
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.observer import (OBSERVER_METHODS, observer_step, ObserverGains,
                                 PassiveObserver, velocity_estimate)
@@ -153,6 +154,7 @@ class ObserverNode(Node):
         self.guard = PoseGuard(self.config.pose_limits)
         self.diagnostics = NodeDiagnostics(self, ('pose', self.torque_topic))
         self.diagnostics.values['clipped torques'] = 0
+        self._report_conditions()
         self.gate = PeerGate(self, list(zip((self.estimate_publisher, self.state_publisher),
                                             self.config.expected_subscribers)),
                              self.config.discovery_timeout)
@@ -166,7 +168,14 @@ class ObserverNode(Node):
 
     def _apply_config(self, config):
         self.config = config
+        self._report_conditions()
         self.guard.configure(config.pose_limits)
+
+    def _report_conditions(self):
+        observer = self.config.observer
+        self.diagnostics.report_conditions(observer_conditions(
+            observer.model, observer.gains,
+            node_horizon(self.get_parameter('scenario.duration').value)))
 
     def _on_torque(self, data):
         self.diagnostics.arrived(self.torque_topic)

@@ -398,6 +398,6 @@ def joint_specs(with_order=True):
 
 def torque_limit_spec():
     """Return the parameter of the per-wheel torque limit (controller, observer, plant)."""
-    return ParameterSpec('torque_limit', DEFAULT_TORQUE_LIMIT, 'per-wheel torque limit: every torque sent '
-                         '(controller), integrated (observer) or applied (plant) is clipped '
-                         'to it', 'N m', 1e-6, 1e6)
+    return ParameterSpec('torque_limit', DEFAULT_TORQUE_LIMIT, 'per-wheel torque limit: every '
+                         'torque sent (controller), integrated (observer) or applied (plant) '
+                         'is clipped to it', 'N m', 1e-6, 1e6)

@@ -34,6 +34,7 @@ from ofc_nodes.reference_message import to_payload
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import POSE_TOPIC, REFERENCE_TOPIC
 from ofc_nodes.wire import decode_pose, WireError
+from ofc_robot.conditions import node_reference_conditions
 from ofc_robot.model import require_finite_vector, require_positive
 from ofc_robot.reference import make_profile, PROFILE_FIELDS, PROFILE_TYPES, VirtualRobot
 from ofc_robot.simulation import period_ns
@@ -133,6 +134,7 @@ class ReferenceNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.diagnostics = NodeDiagnostics(self, ())
         self.diagnostics.values['previews sent'] = 0
+        self._report_conditions()
         if config.lockstep and not self.get_parameter('use_sim_time').value:
             self.get_logger().warn('lockstep without use_sim_time: the previews follow the '
                                    'wall clock, not the plant')
@@ -217,8 +219,13 @@ class ReferenceNode(Node):
 
     def _apply_config(self, config):
         self.config = config
+        self._report_conditions()
         self.sent_until_ns = None
         self._publish_from_now()
+
+    def _report_conditions(self):
+        self.diagnostics.report_conditions(node_reference_conditions(
+            self.config.robot.profile, self.get_parameter('scenario.duration').value))
 
     def _lockstep_tick(self):
         if self.start_ns is None:

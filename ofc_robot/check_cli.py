@@ -5,7 +5,7 @@ import json
 import math
 import sys
 
-from ofc_robot.conditions import check_scenario, CHECK_STEP, DEFAULT_TORQUE_LIMIT, DEFAULT_WINDOW
+from ofc_robot.conditions import check_scenario, CHECK_STEP, DEFAULT_TORQUE_LIMIT
 from ofc_robot.scenario import load_document, parse_parameters
 
 # The sections whose torque_limit clips what reaches the wheels: the controller's commands and
@@ -32,9 +32,9 @@ def build_parser():
     parser.add_argument('--step', type=float, default=CHECK_STEP,
                         help=f'grid step of the reference over the horizon [s] (default '
                         f'{CHECK_STEP:g})')
-    parser.add_argument('--window', type=float, default=DEFAULT_WINDOW,
-                        help=f'window of Assumption 1 [s] (default {DEFAULT_WINDOW:g}, at most '
-                        'half the horizon)')
+    parser.add_argument('--window', type=float, default=None,
+                        help='window of Assumption 1 [s] (default: a quarter of the horizon; '
+                        'at most half of it)')
     parser.add_argument('--json', action='store_true', help='print JSON instead of a table')
     return parser
 
@@ -62,7 +62,7 @@ def torque_limit_of(document):
     return min(limits, default=DEFAULT_TORQUE_LIMIT)
 
 
-def check_file(name_or_path, torque_limit=None, step=CHECK_STEP, window=DEFAULT_WINDOW):
+def check_file(name_or_path, torque_limit=None, step=CHECK_STEP, window=None):
     """
     Check one scenario file.
 
@@ -73,7 +73,7 @@ def check_file(name_or_path, torque_limit=None, step=CHECK_STEP, window=DEFAULT_
     torque_limit : float, optional
         Per-wheel torque limit [N m]; by default the file's (:func:`torque_limit_of`).
     step, window : float
-        As :func:`ofc_robot.conditions.check_scenario` [s].
+        As :func:`ofc_robot.conditions.check_scenario` [s] (window: None for the default).
 
     Returns
     -------

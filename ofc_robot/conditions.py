@@ -23,8 +23,11 @@ DEFAULT_TORQUE_LIMIT = 200.0
 # one (the check must not hold up their start).
 CHECK_STEP = 0.01
 NODE_CHECK_STEP = 0.1
-# Length of the windows over which Assumption 1 is read [s] (at most half the horizon).
-DEFAULT_WINDOW = 10.0
+# The horizon that the nodes check when the scenario runs forever (duration 0) [s].
+ENDLESS_HORIZON = 600.0
+# Length of the windows over which Assumption 1 is read, by default: this fraction of the
+# horizon (a given window is cut to half the horizon).
+WINDOW_FRACTION = 0.25
 # The observer's bound (15) must fall to this fraction of its start within the horizon.
 OBSERVER_SETTLED = 0.01
 # Relative tolerances: a window is "at rest" when it holds at most this fraction of the
@@ -272,7 +275,7 @@ def observer_decay_condition(model, observer_gains, horizon):
         f' the {horizon:g} s horizon')
 
 
-def bounded_reference_condition(grid, window=DEFAULT_WINDOW):
+def bounded_reference_condition(grid, window=None):
     """
     Check Assumption 1: ``v_d``, its two derivatives, ``w_d`` and its derivative bounded.
 
@@ -283,8 +286,8 @@ def bounded_reference_condition(grid, window=DEFAULT_WINDOW):
     ----------
     grid : ReferenceGrid
         The reference over the horizon.
-    window : float
-        Length of the last window [s] (at most half the horizon).
+    window : float, optional
+        Length of the last window [s]; by default a quarter of the horizon.
 
     Returns
     -------
@@ -311,10 +314,13 @@ def bounded_reference_condition(grid, window=DEFAULT_WINDOW):
 
 
 def _window_length(grid, window):
-    """Return the window, at most half the horizon."""
+    """Return the window [s]: ``WINDOW_FRACTION`` of the horizon, or the given one up to half."""
+    horizon = float(grid.t[-1])
+    if window is None:
+        return WINDOW_FRACTION * horizon
     if not window > 0.0:
         raise ValueError(f'window must be > 0, got {window!r}')
-    return min(float(window), 0.5 * float(grid.t[-1]))
+    return min(float(window), 0.5 * horizon)
 
 
 @dataclass(frozen=True)
@@ -341,8 +347,8 @@ class ExcitationCase:
         Smallest ``mu32`` of (5) with that ``mu31`` on ``[since, H]`` (C3) [m^2/s], else NaN.
     v_d_max : float
         Largest ``|v_d|`` over that run [m/s].
-    window : float
-        Window length [s].
+    window : float, optional
+        Window length [s]; by default a quarter of the horizon.
 
     """
 
@@ -357,7 +363,7 @@ class ExcitationCase:
     window: float
 
 
-def excitation_case(grid, window=DEFAULT_WINDOW):
+def excitation_case(grid, window=None):
     """
     Read Assumption 1 on windows of the horizon (docs/derivations.md, section 13).
 
@@ -370,8 +376,8 @@ def excitation_case(grid, window=DEFAULT_WINDOW):
     ----------
     grid : ReferenceGrid
         The reference over the horizon, finite.
-    window : float
-        Window length ``T`` [s] (at most half the horizon).
+    window : float, optional
+        Window length ``T`` [s]; by default a quarter of the horizon, at most half of it.
 
     Returns
     -------
@@ -415,7 +421,7 @@ def excitation_case(grid, window=DEFAULT_WINDOW):
         mu32=mu32, v_d_max=float(np.abs(v[span]).max()), window=length)
 
 
-def excitation_condition(grid, window=DEFAULT_WINDOW):
+def excitation_condition(grid, window=None):
     """
     Check Assumption 1 (3)-(5): the reference rests, turns, or excites ``y_e`` through v_d.
 
@@ -423,8 +429,8 @@ def excitation_condition(grid, window=DEFAULT_WINDOW):
     ----------
     grid : ReferenceGrid
         The reference over the horizon.
-    window : float
-        Window length [s].
+    window : float, optional
+        Window length [s]; by default a quarter of the horizon.
 
     Returns
     -------
@@ -455,7 +461,7 @@ def excitation_condition(grid, window=DEFAULT_WINDOW):
                            f'{texts[found.case]}')
 
 
-def theorem_gain_condition(gains, grid, window=DEFAULT_WINDOW):
+def theorem_gain_condition(gains, grid, window=None):
     """
     Check Theorem 1's choice of ``lambda_i`` for the case that holds: (43) in C2, (46) in C3.
 
@@ -465,8 +471,8 @@ def theorem_gain_condition(gains, grid, window=DEFAULT_WINDOW):
         The gains.
     grid : ReferenceGrid
         The reference over the horizon.
-    window : float
-        Window length [s].
+    window : float, optional
+        Window length [s]; by default a quarter of the horizon.
 
     Returns
     -------
@@ -575,13 +581,39 @@ def observer_conditions(model, observer_gains, horizon):
             observer_decay_condition(model, observer_gains, horizon)]
 
 
-def reference_conditions(grid, window=DEFAULT_WINDOW):
+def reference_conditions(grid, window=None):
     """Return the conditions on the reference alone (Assumption 1)."""
     return [bounded_reference_condition(grid, window), excitation_condition(grid, window)]
 
 
+def node_reference_conditions(profile, duration):
+    """
+    Return :func:`reference_conditions` on the coarse grid of the nodes.
+
+    Parameters
+    ----------
+    profile : ofc_robot.reference.VelocityProfile
+        The reference.
+    duration : float
+        The scenario's duration [s]; 0 (run forever) checks ``ENDLESS_HORIZON``.
+
+    Returns
+    -------
+    list of ConditionResult
+        ``bounded_reference`` and ``excitation``.
+
+    """
+    return reference_conditions(sample_reference(profile, node_horizon(duration),
+                                                 NODE_CHECK_STEP))
+
+
+def node_horizon(duration):
+    """Return the horizon that a node checks: the duration, or ``ENDLESS_HORIZON`` for 0 [s]."""
+    return duration or ENDLESS_HORIZON
+
+
 def check_scenario(scenario, torque_limit=DEFAULT_TORQUE_LIMIT, step=CHECK_STEP,
-                   window=DEFAULT_WINDOW):
+                   window=None):
     """
     Evaluate every condition for a scenario.
 
@@ -593,8 +625,8 @@ def check_scenario(scenario, torque_limit=DEFAULT_TORQUE_LIMIT, step=CHECK_STEP,
         Per-wheel torque limit [N m].
     step : float
         Grid step of the reference [s].
-    window : float
-        Window length of Assumption 1 [s].
+    window : float, optional
+        Window length of Assumption 1 [s]; by default a quarter of the horizon.
 
     Returns
     -------
