@@ -11,6 +11,7 @@ the inputs (the controller its gains, the observer its gains, the reference node
 """
 
 from dataclasses import dataclass
+import functools
 import math
 
 import numpy as np
@@ -38,6 +39,11 @@ GROWTH = 1e-3
 # Smallest window mean of v_d^2 that counts as persistently exciting [m^2/s^2].
 PE_FLOOR = 1e-12
 REFERENCE_SIGNALS = ('v_d', 'v_d_dot', 'v_d_ddot', 'w_d', 'w_d_dot')
+# The conditions, in the order of check_scenario, and where the paper states them.
+REFERENCES = {'k_bound': '(26), Theorem 1', 'k_horizon': '(26), (28)',
+              'q02_positive_definite': '(13)', 'observer_decay': '(15)',
+              'bounded_reference': 'Assumption 1', 'excitation': 'Assumption 1, (3)-(5)',
+              'theorem_1_lambdas': 'Theorem 1, (43), (46)', 'torque': '(1), torque_limit'}
 
 
 @dataclass(frozen=True)
@@ -145,10 +151,18 @@ def sample_reference(profile, horizon, step=CHECK_STEP):
     return ReferenceGrid(times, *values.T, profile.v_d_max, error)
 
 
-def _not_finite(name, reference, grid):
-    """Return the FAIL of a condition that needs a finite reference."""
-    return ConditionResult(name, reference, {}, False,
-                           f'cannot be evaluated: the reference is not finite ({grid.error})')
+def _on_the_grid(name):
+    """Return a decorator: the condition ``name`` FAILs, saying why, on a non-finite grid."""
+    def decorate(check):
+        @functools.wraps(check)
+        def checked(*args, **kwargs):
+            grid = next(v for v in (*args, *kwargs.values()) if isinstance(v, ReferenceGrid))
+            if not grid.finite:
+                return ConditionResult(name, REFERENCES[name], {}, False, 'cannot be evaluated: '
+                                       f'the reference is not finite ({grid.error})')
+            return check(*args, **kwargs)
+        return checked
+    return decorate
 
 
 def _integral(values, t):
@@ -176,13 +190,14 @@ def k_bound_condition(gains, v_d_max):
     """
     bound = gains.k_bound(v_d_max)
     return ConditionResult(
-        'k_bound', '(26), Theorem 1',
+        'k_bound', REFERENCES['k_bound'],
         {'lambda1': gains.lambda1, 'v_d_max [m/s]': abs(v_d_max), 'lambda2': gains.lambda2,
          'k*': bound}, bound < 1.0,
         f'k* = lambda1 v_d,max + lambda2 = {gains.lambda1:g} * {abs(v_d_max):g} + '
         f'{gains.lambda2:g} = {bound:.4g} {"<" if bound < 1.0 else ">="} 1')
 
 
+@_on_the_grid('k_horizon')
 def k_horizon_condition(gains, grid):
     """
     Check ``|k(t)| < 1`` on the grid, ``k(t) = lambda1 v_d(t) + lambda2 cos(lambda3 t)``.
@@ -200,16 +215,14 @@ def k_horizon_condition(gains, grid):
         ``k_horizon``.
 
     """
-    reference = '(26), (28)'
-    if not grid.finite:
-        return _not_finite('k_horizon', reference, grid)
     k = gains.lambda1 * grid.v_d + gains.lambda2 * np.cos(gains.lambda3 * grid.t)
     index = int(np.argmax(np.abs(k)))
     peak = float(abs(k[index]))
     return ConditionResult(
-        'k_horizon', reference, {'max |k(t)|': peak, 'at t [s]': float(grid.t[index])},
-        peak < 1.0, f'max |k(t)| = {peak:.4g} at t = {grid.t[index]:g} s on [0, '
-        f'{grid.t[-1]:g}] s; alpha_phi_e = -asin(k y_e / varpi_1) and (28) need |k| < 1')
+        'k_horizon', REFERENCES['k_horizon'],
+        {'max |k(t)|': peak, 'at t [s]': float(grid.t[index])}, peak < 1.0,
+        f'max |k(t)| = {peak:.4g} at t = {grid.t[index]:g} s on [0, {grid.t[-1]:g}] s;'
+        ' alpha_phi_e = -asin(k y_e / varpi_1) and (28) need |k| < 1')
 
 
 def q02_condition(model, observer_gains):
@@ -232,7 +245,7 @@ def q02_condition(model, observer_gains):
     smallest = q02_smallest_eigenvalue(model, observer_gains.p02)
     period = 2.0 * math.pi / model.q_rate
     return ConditionResult(
-        'q02_positive_definite', '(13)',
+        'q02_positive_definite', REFERENCES['q02_positive_definite'],
         {'min eigenvalue of Q02 [1/s]': smallest, 'yaw period of Q [rad]': period},
         smallest > 0.0, f'smallest eigenvalue of Q02 over phi in [0, 2 pi / (c Delta)] = '
         f'[0, {period:.4g}] rad: {smallest:.4g}; (14) decays only if it is > 0')
@@ -258,7 +271,7 @@ def observer_decay_condition(model, observer_gains, horizon):
         before the horizon ends.
 
     """
-    reference = '(15)'
+    reference = REFERENCES['observer_decay']
     try:
         observer = PassiveObserver(model, observer_gains)
     except ValueError as error:
@@ -275,6 +288,7 @@ def observer_decay_condition(model, observer_gains, horizon):
         f' the {horizon:g} s horizon')
 
 
+@_on_the_grid('bounded_reference')
 def bounded_reference_condition(grid, window=None):
     """
     Check Assumption 1: ``v_d``, its two derivatives, ``w_d`` and its derivative bounded.
@@ -295,9 +309,6 @@ def bounded_reference_condition(grid, window=None):
         ``bounded_reference``.
 
     """
-    reference = 'Assumption 1'
-    if not grid.finite:
-        return _not_finite('bounded_reference', reference, grid)
     start = grid.t[-1] - _window_length(grid, window)
     last = grid.t >= start
     values, growing = {}, []
@@ -310,7 +321,8 @@ def bounded_reference_condition(grid, window=None):
     text = (f'{", ".join(growing)} still grow(s) in the last window [{start:g}, '
             f'{grid.t[-1]:g}] s: not bounded on this evidence' if growing else
             f'finite on [0, {grid.t[-1]:g}] s and not growing in the last window')
-    return ConditionResult('bounded_reference', reference, values, not growing, text)
+    return ConditionResult('bounded_reference', REFERENCES['bounded_reference'], values,
+                           not growing, text)
 
 
 def _window_length(grid, window):
@@ -421,6 +433,7 @@ def excitation_case(grid, window=None):
         mu32=mu32, v_d_max=float(np.abs(v[span]).max()), window=length)
 
 
+@_on_the_grid('excitation')
 def excitation_condition(grid, window=None):
     """
     Check Assumption 1 (3)-(5): the reference rests, turns, or excites ``y_e`` through v_d.
@@ -438,9 +451,6 @@ def excitation_condition(grid, window=None):
         ``excitation``: PASS if the last window is in one of C1, C2, C3.
 
     """
-    reference = 'Assumption 1, (3)-(5)'
-    if not grid.finite:
-        return _not_finite('excitation', reference, grid)
     found = excitation_case(grid, window)
     values = {'case': found.case, 'since t [s]': found.since, 'window [s]': found.window,
               'mu11 = int(|v_d| + |w_d|) on [0, H]': found.mu11}
@@ -456,11 +466,12 @@ def excitation_condition(grid, window=None):
               f'{found.window:g} s windows, mu32 = {found.mu32:.3g} m^2/s',
         'none': 'no case holds in the last window: v_d is not exciting and the reference '
                 'neither rests nor turns one way (Remark 2)'}
-    return ConditionResult('excitation', reference, values, found.case != 'none',
+    return ConditionResult('excitation', REFERENCES['excitation'], values, found.case != 'none',
                            f'{found.case} from t = {found.since:g} s to the end: '
                            f'{texts[found.case]}')
 
 
+@_on_the_grid('theorem_1_lambdas')
 def theorem_gain_condition(gains, grid, window=None):
     """
     Check Theorem 1's choice of ``lambda_i`` for the case that holds: (43) in C2, (46) in C3.
@@ -480,14 +491,11 @@ def theorem_gain_condition(gains, grid, window=None):
         ``theorem_1_lambdas``.
 
     """
-    reference = 'Theorem 1, (43), (46)'
     name = 'theorem_1_lambdas'
-    if not grid.finite:
-        return _not_finite(name, reference, grid)
     found = excitation_case(grid, window)
     l1, l2, l3 = gains.lambda1, gains.lambda2, gains.lambda3
     if found.case == 'C1':
-        return ConditionResult(name, reference, {'case': 'C1'}, True,
+        return ConditionResult(name, REFERENCES[name], {'case': 'C1'}, True,
                                'C1: lambda_i != 0 suffices, (43) and (46) are not needed')
     if found.case == 'C2':
         bound = gains.k_bound(found.v_d_max)
@@ -505,7 +513,7 @@ def theorem_gain_condition(gains, grid, window=None):
                            'v_d_max [m/s]': v_d_max, 'lambda1 mu31 - lambda2 v_d_max': margin},
             margin > 0.0, f'(46): lambda1 mu31 - lambda2 v_d,max = {l1:g} * {found.mu31:.4g} '
             f'- {l2:g} * {v_d_max:.4g} = {margin:.4g} {">" if margin > 0.0 else "<="} 0')
-    return ConditionResult(name, reference, {'case': 'none'}, False,
+    return ConditionResult(name, REFERENCES[name], {'case': 'none'}, False,
                            'no case of Assumption 1 holds, so no lambda_i satisfy Theorem 1')
 
 
@@ -535,6 +543,7 @@ def reference_torques(model, grid):
     return (model.M @ accelerations + coriolis + model.D @ wheels).T
 
 
+@_on_the_grid('torque')
 def torque_condition(model, grid, torque_limit):
     """
     Check the largest torque that the reference needs against the per-wheel limit.
@@ -554,17 +563,15 @@ def torque_condition(model, grid, torque_limit):
         ``torque``: PASS if the largest ``|tau_d|`` is at most the limit.
 
     """
-    reference = '(1), torque_limit'
-    if not grid.finite:
-        return _not_finite('torque', reference, grid)
     torques = np.abs(reference_torques(model, grid))
     index, wheel = np.unravel_index(int(np.argmax(torques)), torques.shape)
     peak = float(torques[index, wheel])
     passed = peak <= torque_limit
     return ConditionResult(
-        'torque', reference, {'max |tau_d| [N m]': peak, 'at t [s]': float(grid.t[index]),
-                              'wheel': int(wheel) + 1, 'torque_limit [N m]': torque_limit},
-        passed, f'the reference alone needs {peak:.4g} N m (wheel {wheel + 1}, t = '
+        'torque', REFERENCES['torque'],
+        {'max |tau_d| [N m]': peak, 'at t [s]': float(grid.t[index]), 'wheel': int(wheel) + 1,
+         'torque_limit [N m]': torque_limit}, passed,
+        f'the reference alone needs {peak:.4g} N m (wheel {wheel + 1}, t = '
         f'{grid.t[index]:g} s, v_d = {grid.v_d[index]:.3g} m/s) '
         f'{"within" if passed else "above"} torque_limit = {torque_limit:g} N m; correcting '
         'errors needs more')

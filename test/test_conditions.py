@@ -155,6 +155,9 @@ def test_violations_report_the_numbers():
     # lambda2 lambda3 / sqrt(1 - 0.1^2) = 0.0503 against mu22 = 0.04.
     assert results['theorem_1_lambdas'].values['lambda2 lambda3 / sqrt(1 - k*^2)'] == \
         pytest.approx(0.05 / math.sqrt(0.99))
+    _, results = failures(violated_document(VIOLATIONS['q02_positive_definite'][0]))
+    assert results['q02_positive_definite'].values['min eigenvalue of Q02 [1/s]'] == \
+        pytest.approx(-141.1, abs=0.1)
     _, results = failures(violated_document(VIOLATIONS['observer_decay'][0]))
     # sigma_0 = min(K01 P01) / max(P) = 0.01; exp(-0.01 t) = 0.01 at t = 100 ln 10.
     assert results['observer_decay'].values['settling time [s]'] == \
