@@ -38,7 +38,7 @@ from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
                               TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
-from ofc_robot.conditions import gain_conditions
+from ofc_robot.conditions import gain_conditions, preview_torque_condition
 from ofc_robot.controller import control_law, ControllerGains, GAIN_RANGE
 from ofc_robot.model import require_positive, RobotModel
 from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
@@ -224,6 +224,9 @@ class ControllerNode(Node):
             self.diagnostics.reject(f'reference: |v_d| = {max(map(abs, too_fast)):g} above '
                                     f'v_d_max = {self.config.v_d_max:g}')
             return
+        if samples:
+            self.diagnostics.report_conditions([preview_torque_condition(
+                self.config.model, [t / 1e9 for t in times], samples, self.config.torque_limit)])
         self.reference.add(start_ns, times, samples)
         self._compute_ready()
 

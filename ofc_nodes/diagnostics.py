@@ -123,8 +123,10 @@ class NodeDiagnostics:
             (logged now, and in the status of every publication).
 
         """
+        changed = False
         for result in results:
             key = f'condition {result.name}'
+            changed |= not self.values.get(key, '').startswith(result.status)
             self.values[key] = f'{result.status}: {result.explanation}'
             self.conditions.pop(key, None)
             if result.passed:
@@ -136,9 +138,10 @@ class NodeDiagnostics:
                 self.node.get_logger().error(text)
             # Logged here at once; the publications then find it known.
             self.problems[key] = self.conditions[key]
-        passed = sum(result.passed for result in results)
-        self.node.get_logger().info(f'conditions: {passed} of {len(results)} hold '
-                                    f'({", ".join(r.name for r in results)}; ofc-check)')
+        if changed:
+            passed = sum(result.passed for result in results)
+            self.node.get_logger().info(f'conditions: {passed} of {len(results)} hold '
+                                        f'({", ".join(r.name for r in results)}; ofc-check)')
 
     def set_state(self, text, level=DiagnosticStatus.OK):
         """Set the state line (for example the watchdog's) and its level."""

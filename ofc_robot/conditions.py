@@ -577,6 +577,34 @@ def torque_condition(model, grid, torque_limit):
         'errors needs more')
 
 
+def preview_torque_condition(model, times, samples, torque_limit):
+    """
+    Check the torque that a preview of the reference needs (the controller node's check).
+
+    Parameters
+    ----------
+    model : ofc_robot.model.RobotModel
+        The robot.
+    times : sequence of float
+        Reference time of each sample [s].
+    samples : sequence of ofc_robot.controller.ReferenceSample
+        The preview's points, at least one.
+    torque_limit : float
+        Per-wheel torque limit [N m].
+
+    Returns
+    -------
+    ConditionResult
+        ``torque`` over the preview.
+
+    """
+    columns = np.array([[getattr(s, name) for name in REFERENCE_SIGNALS] for s in samples],
+                       dtype=float).reshape(-1, len(REFERENCE_SIGNALS))
+    grid = ReferenceGrid(np.asarray(times, dtype=float), *columns.T,
+                         float(np.abs(columns[:, 0]).max()))
+    return torque_condition(model, grid, torque_limit)
+
+
 def gain_conditions(gains, v_d_max):
     """Return what the controller node can check from its parameters alone."""
     return [k_bound_condition(gains, v_d_max)]

@@ -15,17 +15,21 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.observer import ObserverNode
+from ofc_nodes.qos import LATCHED_QOS
 from ofc_nodes.reference import ReferenceNode
+from ofc_nodes.reference_message import to_message
 from ofc_robot.check_cli import main, torque_limit_of
 from ofc_robot.conditions import (check_scenario, excitation_case, k_bound_condition,
                                   reference_torques, sample_reference)
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import plant_derivative, RobotModel
-from ofc_robot.reference import ConstantTwist, FigureEight, make_profile, TanhStop
+from ofc_robot.reference import (ConstantTwist, FigureEight, make_profile, TanhStop,
+                                 VirtualRobot)
 from ofc_robot.resources import source_config_dir
 from ofc_robot.scenario import load_document, parse_parameters
 import pytest
 from rclpy.qos import QoSProfile
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 import yaml
 
 DATA = Path(__file__).resolve().parent / 'data'
@@ -314,3 +318,22 @@ def test_the_papers_scenario_passes_in_every_node(harness, node_class, condition
     for key in keys:
         assert condition_status(h, key)[1].startswith('PASS')
     assert not h.node.diagnostics.conditions
+
+
+@pytest.mark.parametrize('torque_limit, status, level', [
+    (40.0, 'FAIL', DiagnosticStatus.ERROR), (200.0, 'PASS', None)])
+def test_the_controller_checks_the_torque_of_each_preview(harness, torque_limit, status, level):
+    h = harness(ControllerNode, {'torque_limit': torque_limit})
+    h.listen(DiagnosticArray, '/diagnostics', QoSProfile(depth=100))
+    reference = h.publisher(MultiDOFJointTrajectory, 'reference_trajectory', LATCHED_QOS)
+    times = [i * 10_000_000 for i in range(50)]
+    # 1 m/s straight: d11 v / r = 66.7 N m per wheel.
+    robot = VirtualRobot(ConstantTwist(1.0, 0.0))
+    reference.publish(to_message(0, times, [robot.sample(t / 1e9) for t in times], 'odom'))
+    assert h.spin_until(lambda: condition_status(h, 'condition torque') is not None, 30.0)
+    found_level, value, message = condition_status(h, 'condition torque')
+    assert value.startswith(f'{status}: the reference alone needs 66.67 N m')
+    if level is not None:
+        assert found_level == level and 'torque ((1), torque_limit) fails' in message
+    else:
+        assert 'condition torque' not in h.node.diagnostics.conditions
