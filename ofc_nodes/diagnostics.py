@@ -128,9 +128,11 @@ class NodeDiagnostics:
             key = f'condition {result.name}'
             changed |= not self.values.get(key, '').startswith(result.status)
             self.values[key] = f'{result.status}: {result.explanation}'
-            self.conditions.pop(key, None)
+            failed = self.conditions.pop(key, None)
             if result.passed:
                 self.problems.pop(key, None)
+                if failed is not None:
+                    self.node.get_logger().info(f'resolved: {failed[1]}')
                 continue
             text = f'{result.name} ({result.reference}) fails: {result.explanation}'
             self.conditions[key] = (DiagnosticStatus.ERROR, text)

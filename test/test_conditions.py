@@ -28,6 +28,7 @@ from ofc_robot.reference import (ConstantTwist, FigureEight, make_profile, TanhS
 from ofc_robot.resources import source_config_dir
 from ofc_robot.scenario import load_document, parse_parameters
 import pytest
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 import yaml
@@ -303,6 +304,12 @@ def test_a_failing_condition_is_an_error_in_diagnostics(harness, tmp_path, node_
     level, value, message = condition_status(h, key)
     assert level == DiagnosticStatus.ERROR
     assert value.startswith('FAIL') and f'{condition} (' in message
+    # An accepted change that repairs it is checked again.
+    repair = {'excitation': Parameter('profile.type', value='parking'),
+              'observer_decay': Parameter('gains.k01', value=[1.0, 1.0, 1.0])}[condition]
+    assert h.node.set_parameters([repair])[0].successful
+    assert h.node.diagnostics.values[key].startswith('PASS')
+    assert key not in h.node.diagnostics.check()
 
 
 @pytest.mark.parametrize('node_class, conditions', [
