@@ -382,7 +382,7 @@ def excitation_case(grid, window=None):
     A window ``[s, s + T]`` is C1 when it holds at most ``AT_REST`` of
     ``int_0^H (|v_d| + |w_d|)`` (the reference has come to rest: (3)); C2 when that holds for
     ``|v_d|`` alone and ``w_d`` keeps one sign away from zero ((4)); C3 when the mean of
-    ``v_d^2`` over it is positive ((5) with ``mu31`` that mean and ``mu32 <= mu31 T``).
+    ``v_d^2`` over it exceeds ``PE_FLOOR`` ((5)). The verdict is the case of the last window.
 
     Parameters
     ----------
