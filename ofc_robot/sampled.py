@@ -3,8 +3,8 @@ Sampled-data schemes for the law (22)-(30): which torque to hold over a control 
 
 The law is static: the closed loop's state is the plant's and the observer's. A sampled loop
 computes the torque at ``t_k`` and holds it over ``[t_a, t_a + dt)``; ``t_a = t_k``, or
-``t_(k+1)`` with a computation delay. The schemes (derived in docs/derivations.md, section
-"Sampled-data scheme"):
+``t_(k+1)`` with a computation delay. The schemes (derived in docs/derivations.md, section 14,
+"the sampled-data scheme"):
 
 - ``zoh``: the law at the time ``t_a`` the torque starts to act, on the state predicted to
   ``t_a`` (without latency nor delay: the newest pose and estimate, the paper's law sampled;
@@ -44,8 +44,9 @@ from ofc_robot.transform import q_entries
 SAMPLING_SCHEMES = ('zoh', 'midpoint')
 DEFAULT_SAMPLING_SCHEME = 'midpoint'
 # Fixed-point passes of the midpoint scheme: the prediction over the hold needs the torque it
-# computes. The first pass predicts with the newest torque sent; each pass makes the error of
-# the guess dt times smaller (docs/derivations.md).
+# computes. The first pass predicts with the newest torque sent; each pass shrinks the error of
+# the guess by a factor of order dt times the law's gain on the velocity estimate
+# (docs/derivations.md, section 14).
 MIDPOINT_PASSES = 3
 # Largest RK4 substep of the prediction [s]: against the damping rate lambda of the observer
 # (about 27 1/s on the Section V robot) the local relative error (lambda h)^5 / 120 is 4e-7.

@@ -2,7 +2,7 @@
 Tests of the sampled-data schemes (ofc_robot/sampled.py) and of latency in simulate_sampled.
 
 The deviations are measured against simulate_continuous, the design the sampled loop should
-stay close to (issue 10, docs/derivations.md "Sampled-data scheme").
+stay close to (issue 10, docs/derivations.md section 14).
 """
 
 import json
