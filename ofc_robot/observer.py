@@ -16,10 +16,14 @@ import math
 import numpy as np
 
 from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_finite_vector
-from ofc_robot.model import RobotModel
+from ofc_robot.model import RobotModel, substep_count
 from ofc_robot.transform import d_eta, q_inverse_entries
 
-OBSERVER_METHODS = ('euler', 'rk4-zoh', 'rk4-foh')
+OBSERVER_METHODS = ('euler', 'rk4-zoh', 'rk4-foh', 'rk4-foh-substeps')
+# Largest step of rk4-foh-substeps [s]: the observer's damping (about 27 1/s on the Section V
+# robot) makes one RK4 step over a long period damp wrongly (its factor at 10 Hz is 0.88
+# instead of exp(-2.7) = 0.07).
+OBSERVER_SUBSTEP = 5e-3
 
 
 @dataclass(frozen=True)
@@ -297,7 +301,10 @@ def observer_step(x_hat, eta_prev, eta_now, tau, dt, params, method='rk4-foh'):
     - ``euler``: one forward Euler step from the pose at the start;
     - ``rk4-zoh``: one RK4 step with the pose held at its value at the start;
     - ``rk4-foh``: one RK4 step with the pose interpolated linearly between both ends (the
-      default: it uses the newest measurement, and its error is second order in ``dt``).
+      default: it uses the newest measurement, and its error is second order in ``dt``);
+    - ``rk4-foh-substeps``: ``rk4-foh`` in equal substeps of at most ``OBSERVER_SUBSTEP``
+      (the same pose line), for low rates; one substep, hence ``rk4-foh`` exactly, from
+      200 Hz up.
 
     Parameters
     ----------
@@ -325,7 +332,7 @@ def observer_step(x_hat, eta_prev, eta_now, tau, dt, params, method='rk4-foh'):
     if method not in OBSERVER_METHODS:
         raise ValueError(f'observer method must be one of {OBSERVER_METHODS}, got {method!r}')
     s = tuple(x_hat)
-    now = pose_terms(params, eta_now) if method == 'rk4-foh' else None
+    now = pose_terms(params, eta_now) if method.startswith('rk4-foh') else None
     result = advance(params, s, pose_terms(params, eta_prev), now, tau, dt, method)
     return _checked(result, s, eta_prev, eta_now, tau)
 
@@ -342,7 +349,7 @@ def advance(observer, x_hat, prev, now, tau, dt, method, xp=math):
         Observer state at the start of the period.
     prev, now : tuple
         :func:`pose_terms` of the pose at the start and at the end of the period (``now``
-        is used by ``rk4-foh`` only).
+        is used by the ``rk4-foh`` methods only).
     tau : sequence
         Wheel torques applied over the period [N m].
     dt : float
@@ -358,6 +365,18 @@ def advance(observer, x_hat, prev, now, tau, dt, method, xp=math):
         Observer state at the end of the period.
 
     """
+    if method == 'rk4-foh-substeps':
+        count = substep_count(dt, OBSERVER_SUBSTEP)
+        if count == 1:
+            return advance(observer, x_hat, prev, now, tau, dt, 'rk4-foh', xp)
+        begin = prev
+        for index in range(1, count + 1):
+            weight = index / count
+            end = now if index == count else pose_terms(observer, tuple(
+                a + weight * (b - a) for a, b in zip(prev[0:3], now[0:3])), xp)
+            x_hat = advance(observer, x_hat, begin, end, tau, dt / count, 'rk4-foh', xp)
+            begin = end
+        return x_hat
     f = derivative_from_terms
     s_x, s_y, s_phi, s_1, s_2 = x_hat
     a_x, a_y, a_phi, a_1, a_2 = f(observer, x_hat, prev, tau)

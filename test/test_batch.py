@@ -109,7 +109,7 @@ def test_every_run_of_a_batch_is_the_single_robot_simulation(monkeypatch):
     assert_same_runs(batch, runs, RATE_HZ, 5.0, monkeypatch)
 
 
-@pytest.mark.parametrize('method', ['euler', 'rk4-zoh'])
+@pytest.mark.parametrize('method', ['euler', 'rk4-zoh', 'rk4-foh-substeps'])
 def test_other_observer_methods_match_too(monkeypatch, method):
     runs = varied_paper_1_runs()[:3]
     batch = simulate_batch(runs, rate_hz=RATE_HZ, observer_method=method, duration=1.0)

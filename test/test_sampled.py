@@ -214,6 +214,34 @@ def test_the_observer_state_is_rebuilt_from_the_published_estimate():
         observer_state_from_estimate(x_hat[0:3], math.nan, w_hat, phi, model)
 
 
+def test_observer_substeps_are_rk4_foh_steps_of_at_most_5_ms():
+    observer = load_scenario('paper-1').make_observer()
+    x_hat, eta_0, eta_1, tau = (0.1, 0.2, 0.3, 1.0, -1.0), (0.0, 0.0, 0.0), \
+        (0.1, 0.02, 0.03), (2.0, -1.0)
+    assert observer_step(x_hat, eta_0, eta_1, tau, 0.005, observer, 'rk4-foh-substeps') == \
+        observer_step(x_hat, eta_0, eta_1, tau, 0.005, observer, 'rk4-foh')
+    chained = x_hat
+    for k in range(20):
+        chained = observer_step(chained, tuple(a + k / 20 * (b - a) for a, b in zip(eta_0, eta_1)),
+                                tuple(a + (k + 1) / 20 * (b - a) for a, b in zip(eta_0, eta_1)),
+                                tau, 0.005, observer, 'rk4-foh')
+    np.testing.assert_allclose(
+        observer_step(x_hat, eta_0, eta_1, tau, 0.1, observer, 'rk4-foh-substeps'), chained,
+        rtol=1e-13, atol=1e-13)
+
+
+def test_observer_substeps_keep_the_midpoint_scheme_close_at_10_hz():
+    scenario = load_scenario('paper-1')
+    continuous = simulate_continuous(scenario, duration=10.0, output_step=0.1)
+    gaps = {}
+    for method in ('rk4-foh', 'rk4-foh-substeps'):
+        sampled = simulate_sampled(scenario, 10.0, method, duration=10.0).columns
+        gaps[method] = np.abs(sampled['err_norm'] - continuous.columns['err_norm']).max()
+    # Measured: 1.9 with one RK4 step per period (its damping factor is 0.88 instead of
+    # exp(-2.7) = 0.07), 0.11 with substeps.
+    assert gaps['rk4-foh-substeps'] < gaps['rk4-foh'] / 5.0, gaps
+
+
 def test_zero_horizon_prediction_is_the_newest_pose_and_estimate():
     observer = load_scenario('paper-1').make_observer()
     x_hat = (0.1, 0.2, 0.3, 1.0, -1.0)
