@@ -25,8 +25,8 @@ def build_parser():
     parser.add_argument('--rate', type=float, default=None,
                         help='control rate of the sampled mode [Hz] (scenario default)')
     parser.add_argument('--observer-method', default=None,
-                        help='observer discretization of the sampled mode: euler, rk4-zoh or '
-                        'rk4-foh (scenario default)')
+                        help='observer discretization of the sampled mode: euler, rk4-zoh, '
+                        'rk4-foh or rk4-foh-substeps (scenario default)')
     parser.add_argument('--scheme', choices=SAMPLING_SCHEMES, default=None,
                         help='sampled-data scheme of the sampled mode: midpoint (law at the '
                         'middle of the hold, second order) or zoh (the law sampled, first '
