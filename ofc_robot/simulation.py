@@ -8,7 +8,11 @@ Two modes:
   is continuous.
 - ``sampled``: what a ROS loop does. At each sample ``t_k`` the pose is measured, the observer
   is advanced from ``t_(k-1)`` with the torque held over that period, the controller computes
-  ``tau_k``, and the plant integrates (RK4 substeps) under ``tau_k`` held until ``t_(k+1)``.
+  ``tau_k`` by a sampled-data scheme (:mod:`ofc_robot.sampled`: ``midpoint`` by default,
+  ``zoh`` for the law sampled at ``t_k``), and the plant integrates (RK4 substeps) under
+  ``tau_k`` held until ``t_(k+1)``. Optionally the pose arrives late (a fixed latency and a
+  seeded jitter) and the torque acts one period late (computation delay); the controller then
+  predicts from the pose's stamp to the time its torque acts.
 
 Times of the sampled loop are integer nanoseconds (``t_k = k dt_ns``), as on a ROS clock, so
 that the ROS nodes, which call the same functions, reproduce this loop to round-off.
