@@ -317,7 +317,8 @@ def model_step(observer, eta, x_hat, tau, dt):
 
 
 def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, observer,
-                scheme=DEFAULT_SAMPLING_SCHEME, max_substep=PREDICTION_SUBSTEP):
+                scheme=DEFAULT_SAMPLING_SCHEME, max_substep=PREDICTION_SUBSTEP,
+                time_origin_ns=0):
     """
     Return the torque to hold over ``[start_ns, start_ns + step_ns)`` by a sampled-data scheme.
 
@@ -344,7 +345,7 @@ def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, obse
         stamp and every later one (the midpoint scheme also uses the two before
         ``start_ns``); those from ``start_ns`` on are ignored.
     reference : callable
-        ``reference(t) -> ReferenceSample``, the virtual robot at ``t`` [s].
+        ``reference(t) -> ReferenceSample``, the virtual robot at its own time ``t`` [s].
     gains : ControllerGains
         The law's gains.
     observer : PassiveObserver
@@ -353,6 +354,9 @@ def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, obse
         One of ``SAMPLING_SCHEMES``.
     max_substep : float
         Largest RK4 substep of the prediction [s].
+    time_origin_ns : int
+        Stamp at which the reference's time is zero [ns]: the law runs at
+        ``t = (time_ns - time_origin_ns) / 1e9``.
 
     Returns
     -------
@@ -366,8 +370,9 @@ def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, obse
     if step_ns <= 0:
         raise ValueError(f'step_ns must be > 0, got {step_ns}')
     known = [item for item in torques if item[0] < start_ns]
+    check_time_ns('time_origin_ns', time_origin_ns)
     law = partial(_law_at, poses=poses, x_hat=x_hat, reference=reference, gains=gains,
-                  observer=observer, max_substep=max_substep)
+                  observer=observer, max_substep=max_substep, time_origin_ns=time_origin_ns)
     if scheme == 'zoh':
         return law(start_ns, known)
     target_ns = start_ns + step_ns // 2
@@ -434,10 +439,11 @@ def hold_correction(tau, torques, start_ns, step_ns, model):
     return tuple(t + h2 * (c / 24.0 + d / 12.0) for t, c, d in zip(tau, curvature, damped))
 
 
-def _law_at(t_ns, torques, poses, x_hat, reference, gains, observer, max_substep):
+def _law_at(t_ns, torques, poses, x_hat, reference, gains, observer, max_substep,
+            time_origin_ns):
     """Return the law at ``t_ns`` on the state predicted to it, as a :class:`HeldTorque`."""
     eta, predicted = predict_state(t_ns, poses, x_hat, torques, observer, max_substep)
     _, _, v_hat, w_hat = velocity_estimate(eta[2], predicted, observer.model)
-    t = t_ns / 1e9
+    t = (t_ns - time_origin_ns) / 1e9
     output = control_law(t, eta, v_hat, w_hat, reference(t), gains, observer.model)
     return HeldTorque(output, t_ns, eta, predicted, v_hat, w_hat)

@@ -242,6 +242,24 @@ def test_observer_substeps_keep_the_midpoint_scheme_close_at_10_hz():
     assert gaps['rk4-foh-substeps'] < gaps['rk4-foh'] / 5.0, gaps
 
 
+def test_the_law_runs_on_the_reference_time_of_the_stamps():
+    """A node's stamps are clock times: shifted stamps and origin give the same torque."""
+    scenario = load_scenario('paper-1')
+    observer, gains = scenario.make_observer(), scenario.controller_gains
+    reference = scenario.make_reference().sample
+    x_hat = (-1.9, 2.0, -0.45, 3.0, -2.0)
+    poses = [(10_000_000, (-2.0, 2.0, -0.5))]
+    torques = [(0, (5.0, 4.0)), (10_000_000, (6.0, 3.0))]
+    offset = 1_700_000_000_123_456_789
+    at_zero = held_torque(20_000_000, 10_000_000, poses, x_hat, torques, reference, gains,
+                          observer)
+    shifted = held_torque(20_000_000 + offset, 10_000_000, [(t + offset, e) for t, e in poses],
+                          x_hat, [(t + offset, u) for t, u in torques], reference, gains,
+                          observer, time_origin_ns=offset)
+    assert shifted.time_ns == at_zero.time_ns + offset == 25_000_000 + offset
+    np.testing.assert_allclose(shifted.output, at_zero.output, rtol=1e-12, atol=1e-12)
+
+
 def test_zero_horizon_prediction_is_the_newest_pose_and_estimate():
     observer = load_scenario('paper-1').make_observer()
     x_hat = (0.1, 0.2, 0.3, 1.0, -1.0)
