@@ -3,8 +3,8 @@ Sampled-data schemes for the law (22)-(30): which torque to hold over a control 
 
 The law is static: the closed loop's state is the plant's and the observer's. A sampled loop
 computes the torque at ``t_k`` and holds it over ``[t_a, t_a + dt)``; ``t_a = t_k``, or
-``t_(k+1)`` with a computation delay. The schemes (derived in docs/derivations.md, section
-"Sampled-data scheme"):
+``t_(k+1)`` with a computation delay. The schemes (derived in docs/derivations.md, section 14,
+"the sampled-data scheme"):
 
 - ``zoh``: the law at the time ``t_a`` the torque starts to act, on the state predicted to
   ``t_a`` (without latency nor delay: the newest pose and estimate, the paper's law sampled;
@@ -39,12 +39,14 @@ from ofc_robot.controller import control_law
 from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_positive, substep_count
 from ofc_robot.observer import (derivative_from_terms, OBSERVER_STATE_NAMES, observer_step,
                                 pose_terms, velocity_estimate, wheel_estimate)
+from ofc_robot.transform import q_entries
 
 SAMPLING_SCHEMES = ('zoh', 'midpoint')
 DEFAULT_SAMPLING_SCHEME = 'midpoint'
 # Fixed-point passes of the midpoint scheme: the prediction over the hold needs the torque it
-# computes. The first pass predicts with the newest torque sent; each pass makes the error of
-# the guess dt times smaller (docs/derivations.md).
+# computes. The first pass predicts with the newest torque sent; each pass shrinks the error of
+# the guess by a factor of order dt times the law's gain on the velocity estimate
+# (docs/derivations.md, section 14).
 MIDPOINT_PASSES = 3
 # Largest RK4 substep of the prediction [s]: against the damping rate lambda of the observer
 # (about 27 1/s on the Section V robot) the local relative error (lambda h)^5 / 120 is 4e-7.
@@ -103,6 +105,38 @@ def check_time_ns(name, value):
     if isinstance(value, bool) or not isinstance(value, int):
         raise ValueError(f'{name} must be an integer time in nanoseconds, got {value!r}')
     return value
+
+
+def observer_state_from_estimate(eta_hat, v_hat, w_hat, phi, model):
+    """
+    Return the observer state from a published estimate (pose and body velocities).
+
+    Inverts (16) and (18) as :func:`ofc_robot.observer.velocity_estimate` computes them:
+    ``X_hat = Q(phi) omega_hat`` with ``omega_hat`` the wheel speeds of ``(v_hat, w_hat)``.
+
+    Parameters
+    ----------
+    eta_hat : sequence of float
+        Estimated pose ``(x_hat, y_hat, phi_hat)`` [m, m, rad], continuous yaw (unwrapped
+        next to ``phi``).
+    v_hat, w_hat : float
+        Estimated velocities [m/s, rad/s].
+    phi : float
+        Measured continuous yaw that the estimate was computed with [rad].
+    model : RobotModel
+        The robot.
+
+    Returns
+    -------
+    tuple of float
+        ``(x_hat, y_hat, phi_hat, X_hat_1, X_hat_2)``.
+
+    """
+    check_state('estimate', tuple(eta_hat) + (v_hat, w_hat, phi),
+                ('x_hat', 'y_hat', 'phi_hat', 'v_hat', 'w_hat', 'phi'))
+    omega_1, omega_2 = model.body_to_wheel(v_hat, w_hat)
+    q11, q12, q21, q22 = q_entries(phi, model)
+    return tuple(eta_hat) + (q11 * omega_1 + q12 * omega_2, q21 * omega_1 + q22 * omega_2)
 
 
 def torque_pieces(torques, start_ns, end_ns):
@@ -283,7 +317,8 @@ def model_step(observer, eta, x_hat, tau, dt):
 
 
 def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, observer,
-                scheme=DEFAULT_SAMPLING_SCHEME, max_substep=PREDICTION_SUBSTEP):
+                scheme=DEFAULT_SAMPLING_SCHEME, max_substep=PREDICTION_SUBSTEP,
+                time_origin_ns=0):
     """
     Return the torque to hold over ``[start_ns, start_ns + step_ns)`` by a sampled-data scheme.
 
@@ -310,7 +345,7 @@ def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, obse
         stamp and every later one (the midpoint scheme also uses the two before
         ``start_ns``); those from ``start_ns`` on are ignored.
     reference : callable
-        ``reference(t) -> ReferenceSample``, the virtual robot at ``t`` [s].
+        ``reference(t) -> ReferenceSample``, the virtual robot at its own time ``t`` [s].
     gains : ControllerGains
         The law's gains.
     observer : PassiveObserver
@@ -319,6 +354,9 @@ def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, obse
         One of ``SAMPLING_SCHEMES``.
     max_substep : float
         Largest RK4 substep of the prediction [s].
+    time_origin_ns : int
+        Stamp at which the reference's time is zero [ns]: the law runs at
+        ``t = (time_ns - time_origin_ns) / 1e9``.
 
     Returns
     -------
@@ -332,8 +370,9 @@ def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, obse
     if step_ns <= 0:
         raise ValueError(f'step_ns must be > 0, got {step_ns}')
     known = [item for item in torques if item[0] < start_ns]
+    check_time_ns('time_origin_ns', time_origin_ns)
     law = partial(_law_at, poses=poses, x_hat=x_hat, reference=reference, gains=gains,
-                  observer=observer, max_substep=max_substep)
+                  observer=observer, max_substep=max_substep, time_origin_ns=time_origin_ns)
     if scheme == 'zoh':
         return law(start_ns, known)
     target_ns = start_ns + step_ns // 2
@@ -400,10 +439,11 @@ def hold_correction(tau, torques, start_ns, step_ns, model):
     return tuple(t + h2 * (c / 24.0 + d / 12.0) for t, c, d in zip(tau, curvature, damped))
 
 
-def _law_at(t_ns, torques, poses, x_hat, reference, gains, observer, max_substep):
+def _law_at(t_ns, torques, poses, x_hat, reference, gains, observer, max_substep,
+            time_origin_ns):
     """Return the law at ``t_ns`` on the state predicted to it, as a :class:`HeldTorque`."""
     eta, predicted = predict_state(t_ns, poses, x_hat, torques, observer, max_substep)
     _, _, v_hat, w_hat = velocity_estimate(eta[2], predicted, observer.model)
-    t = t_ns / 1e9
+    t = (t_ns - time_origin_ns) / 1e9
     output = control_law(t, eta, v_hat, w_hat, reference(t), gains, observer.model)
     return HeldTorque(output, t_ns, eta, predicted, v_hat, w_hat)

@@ -2,7 +2,7 @@
 Tests of the sampled-data schemes (ofc_robot/sampled.py) and of latency in simulate_sampled.
 
 The deviations are measured against simulate_continuous, the design the sampled loop should
-stay close to (issue 10, docs/derivations.md "Sampled-data scheme").
+stay close to (issue 10, docs/derivations.md section 14).
 """
 
 import json
@@ -14,8 +14,8 @@ from ofc_robot.controller import control_law
 from ofc_robot.model import plant_step
 from ofc_robot.observer import observer_step, velocity_estimate
 from ofc_robot.reference import NearestBranch
-from ofc_robot.sampled import (advance_observer, held_torque, predict_state, SAMPLING_SCHEMES,
-                               torque_pieces)
+from ofc_robot.sampled import (advance_observer, held_torque, observer_state_from_estimate,
+                               predict_state, SAMPLING_SCHEMES, torque_pieces)
 from ofc_robot.scenario import load_scenario, parse_parameters, Scenario
 from ofc_robot.simulation import (advance_plant, apply_initial_events, simulate,
                                   simulate_continuous, simulate_sampled)
@@ -201,6 +201,63 @@ def test_advance_observer_over_one_piece_is_one_observer_step():
     tau = (2.0, -1.0)
     got = advance_observer(x_hat, start, end, [(-10, tau)], observer, 'rk4-foh')
     assert got == observer_step(x_hat, start[1], end[1], tau, 0.01, observer, 'rk4-foh')
+
+
+def test_the_observer_state_is_rebuilt_from_the_published_estimate():
+    model = load_scenario('paper-1').make_model()
+    x_hat, phi = (0.1, 0.2, 7.3, 1.5, -0.7), 7.25
+    _, _, v_hat, w_hat = velocity_estimate(phi, x_hat, model)
+    np.testing.assert_allclose(observer_state_from_estimate(x_hat[0:3], v_hat, w_hat, phi,
+                                                            model), x_hat, rtol=1e-14,
+                               atol=1e-14)
+    with pytest.raises(ValueError, match='v_hat'):
+        observer_state_from_estimate(x_hat[0:3], math.nan, w_hat, phi, model)
+
+
+def test_observer_substeps_are_rk4_foh_steps_of_at_most_5_ms():
+    observer = load_scenario('paper-1').make_observer()
+    x_hat, eta_0, eta_1, tau = (0.1, 0.2, 0.3, 1.0, -1.0), (0.0, 0.0, 0.0), \
+        (0.1, 0.02, 0.03), (2.0, -1.0)
+    assert observer_step(x_hat, eta_0, eta_1, tau, 0.005, observer, 'rk4-foh-substeps') == \
+        observer_step(x_hat, eta_0, eta_1, tau, 0.005, observer, 'rk4-foh')
+    chained = x_hat
+    for k in range(20):
+        chained = observer_step(chained, tuple(a + k / 20 * (b - a) for a, b in zip(eta_0, eta_1)),
+                                tuple(a + (k + 1) / 20 * (b - a) for a, b in zip(eta_0, eta_1)),
+                                tau, 0.005, observer, 'rk4-foh')
+    np.testing.assert_allclose(
+        observer_step(x_hat, eta_0, eta_1, tau, 0.1, observer, 'rk4-foh-substeps'), chained,
+        rtol=1e-13, atol=1e-13)
+
+
+def test_observer_substeps_keep_the_midpoint_scheme_close_at_10_hz():
+    scenario = load_scenario('paper-1')
+    continuous = simulate_continuous(scenario, duration=10.0, output_step=0.1)
+    gaps = {}
+    for method in ('rk4-foh', 'rk4-foh-substeps'):
+        sampled = simulate_sampled(scenario, 10.0, method, duration=10.0).columns
+        gaps[method] = np.abs(sampled['err_norm'] - continuous.columns['err_norm']).max()
+    # Measured: 1.9 with one RK4 step per period (its damping factor is 0.88 instead of
+    # exp(-2.7) = 0.07), 0.11 with substeps.
+    assert gaps['rk4-foh-substeps'] < gaps['rk4-foh'] / 5.0, gaps
+
+
+def test_the_law_runs_on_the_reference_time_of_the_stamps():
+    """A node's stamps are clock times: shifted stamps and origin give the same torque."""
+    scenario = load_scenario('paper-1')
+    observer, gains = scenario.make_observer(), scenario.controller_gains
+    reference = scenario.make_reference().sample
+    x_hat = (-1.9, 2.0, -0.45, 3.0, -2.0)
+    poses = [(10_000_000, (-2.0, 2.0, -0.5))]
+    torques = [(0, (5.0, 4.0)), (10_000_000, (6.0, 3.0))]
+    offset = 1_700_000_000_123_456_789
+    at_zero = held_torque(20_000_000, 10_000_000, poses, x_hat, torques, reference, gains,
+                          observer)
+    shifted = held_torque(20_000_000 + offset, 10_000_000, [(t + offset, e) for t, e in poses],
+                          x_hat, [(t + offset, u) for t, u in torques], reference, gains,
+                          observer, time_origin_ns=offset)
+    assert shifted.time_ns == at_zero.time_ns + offset == 25_000_000 + offset
+    np.testing.assert_allclose(shifted.output, at_zero.output, rtol=1e-12, atol=1e-12)
 
 
 def test_zero_horizon_prediction_is_the_newest_pose_and_estimate():
