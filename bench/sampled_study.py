@@ -46,6 +46,8 @@ import sys
 import time
 
 import numpy as np
+from ofc_robot import observer
+from ofc_robot.observer import OBSERVER_METHODS
 from ofc_robot.scenario import load_scenario
 from ofc_robot.simulation import simulate_continuous, simulate_sampled
 
@@ -74,6 +76,7 @@ QUICK_DURATION = 3.0  # paper-1's largest deviations are at t = 1.2-1.3 s
 
 OLD = 'rk4-foh + zoh'
 EULER = 'euler + zoh'
+SUBSTEPS = 'rk4-foh-substeps'
 # simulate_sampled's latency options, set explicitly so that the scenario's do not leak in
 NO_LATENCY = {'pose_latency': 0.0, 'pose_latency_jitter': 0.0, 'computation_delay': False,
               'latency_compensation': False}
@@ -100,8 +103,9 @@ def variants():
     dict
         Variant name to the keyword arguments of ``simulate_sampled``: the old default
         (``OLD``), the Euler observer (``EULER``) and, when ``simulate_sampled`` takes a
-        ``scheme``, the library's default scheme (named ``<scheme> (new)``), each without
-        latency, delay or compensation.
+        ``scheme``, the library's default scheme with the rk4-foh observer (named
+        ``<scheme> + rk4-foh (new)``) and, when the library has it, with the
+        ``rk4-foh-substeps`` observer; each without latency, delay or compensation.
 
     """
     found = {OLD: {'observer_method': 'rk4-foh'}, EULER: {'observer_method': 'euler'}}
@@ -109,8 +113,10 @@ def variants():
     if 'scheme' in names:
         from ofc_robot.sampled import DEFAULT_SAMPLING_SCHEME
         found[OLD]['scheme'] = found[EULER]['scheme'] = 'zoh'
-        found[f'{DEFAULT_SAMPLING_SCHEME} (new)'] = {'observer_method': 'rk4-foh',
-                                                     'scheme': DEFAULT_SAMPLING_SCHEME}
+        for method in ('rk4-foh', SUBSTEPS):
+            if method in OBSERVER_METHODS:
+                found[f'{DEFAULT_SAMPLING_SCHEME} + {method} (new)'] = {
+                    'observer_method': method, 'scheme': DEFAULT_SAMPLING_SCHEME}
     for options in found.values():
         options.update({name: value for name, value in NO_LATENCY.items() if name in names})
     return found
@@ -288,6 +294,37 @@ class Runner:
             self.pool.join()
 
 
+def single_substep_rate():
+    """Return the rate [Hz] from which ``rk4-foh-substeps`` is ``rk4-foh`` (one substep)."""
+    return 1.0 / observer.OBSERVER_SUBSTEP
+
+
+def shared_runs(variant_options, rates):
+    """
+    Return the runs that one variant shares with another, by construction of the library.
+
+    ``rk4-foh-substeps`` takes one substep, hence is ``rk4-foh`` exactly, from
+    :func:`single_substep_rate` up: its runs at the rates above the lowest such one are taken
+    from the rk4-foh variant of the same scheme, once the lowest one has been checked equal.
+
+    Returns
+    -------
+    dict
+        ``(variant, rate)`` to ``(variant it equals, rate checked)``.
+
+    """
+    shared = {}
+    for variant, options in variant_options.items():
+        if options.get('observer_method') != SUBSTEPS:
+            continue
+        twin = next(name for name, other in variant_options.items()
+                    if other == {**options, 'observer_method': 'rk4-foh'})
+        single = sorted(rate for rate in rates if rate >= single_substep_rate())
+        for rate in single[1:]:
+            shared[(variant, rate)] = (twin, single[0])
+    return shared
+
+
 def rate_scaling(runner, scenarios, variant_options, rates, durations, continuous):
     """
     Measure the deviation from the continuous run at every rate, for every variant.
@@ -295,32 +332,49 @@ def rate_scaling(runner, scenarios, variant_options, rates, durations, continuou
     Returns
     -------
     list of dict
-        One row per scenario, variant and rate.
+        One row per scenario, variant and rate. A row of :func:`shared_runs` is a copy
+        (``same_as`` names the variant), made only if the checked rate gave the same
+        deviation bit for bit; otherwise the run is made.
 
     """
-    tasks, keys = [], []
-    for name in scenarios:
-        for variant, options in variant_options.items():
-            for rate in rates:
-                tasks.append((name, rate, options, durations[name]))
-                keys.append((name, variant, rate))
-    rows = []
-    for (name, variant, rate), outcome in zip(keys, runner.run_all(run_sampled, tasks)):
-        row = {'scenario': name, 'variant': variant, 'rate_hz': rate,
-               'duration': durations[name], 'status': outcome['status'],
-               'max_deviation': None, 'at_t': None, 'interpolated': None,
-               'final_err_norm': None, 'peak_err_norm': None,
-               'continuous_final_err_norm': float(continuous[name]['err_norm'][-1]),
-               'reason': outcome.get('reason'), 'wall_time': outcome['wall_time']}
-        if outcome['status'] == 'ok':
-            value, at, interpolated = deviation(continuous[name], outcome)
-            row.update(max_deviation=value, at_t=at, interpolated=interpolated,
-                       final_err_norm=float(outcome['err_norm'][-1]),
-                       peak_err_norm=float(np.max(outcome['err_norm'])))
-        log(f'{name} {variant} {rate:g} Hz: {row["status"]} {row["max_deviation"]} '
-            f'({row["wall_time"]:.2f} s)')
-        rows.append(row)
-    return rows
+    shared = shared_runs(variant_options, rates)
+    keys = [(name, variant, rate) for name in scenarios for variant in variant_options
+            for rate in rates]
+    done = {}
+    for attempt in ('first', 'unshared'):
+        todo = [key for key in keys if key not in done and (
+            attempt == 'unshared' or (key[1], key[2]) not in shared)]
+        tasks = [(name, rate, variant_options[variant], durations[name])
+                 for name, variant, rate in todo]
+        for key, outcome in zip(todo, runner.run_all(run_sampled, tasks)):
+            done[key] = sampled_row(key, outcome, durations, continuous)
+        for name, variant, rate in keys:
+            if (name, variant, rate) in done or (variant, rate) not in shared:
+                continue
+            twin, checked = shared[(variant, rate)]
+            if done[(name, variant, checked)]['max_deviation'] == done[
+                    (name, twin, checked)]['max_deviation']:
+                done[(name, variant, rate)] = {**done[(name, twin, rate)], 'variant': variant,
+                                               'same_as': twin, 'wall_time': 0.0}
+    return [done[key] for key in keys]
+
+
+def sampled_row(key, outcome, durations, continuous):
+    """Return the rate-scaling row of one sampled run."""
+    name, variant, rate = key
+    row = {'scenario': name, 'variant': variant, 'rate_hz': rate, 'duration': durations[name],
+           'status': outcome['status'], 'max_deviation': None, 'at_t': None,
+           'interpolated': None, 'final_err_norm': None, 'peak_err_norm': None,
+           'continuous_final_err_norm': float(continuous[name]['err_norm'][-1]),
+           'reason': outcome.get('reason'), 'wall_time': outcome['wall_time'], 'same_as': None}
+    if outcome['status'] == 'ok':
+        value, at, interpolated = deviation(continuous[name], outcome)
+        row.update(max_deviation=value, at_t=at, interpolated=interpolated,
+                   final_err_norm=float(outcome['err_norm'][-1]),
+                   peak_err_norm=float(np.max(outcome['err_norm'])))
+    log(f'{name} {variant} {rate:g} Hz: {row["status"]} {row["max_deviation"]} '
+        f'({row["wall_time"]:.2f} s)')
+    return row
 
 
 def orders(rows, fit_rates):
@@ -504,8 +558,8 @@ def rate_table(rows, fitted, scenario, rates):
             match = [row for row in rows if row['scenario'] == scenario
                      and row['variant'] == entry['variant'] and row['rate_hz'] == rate]
             row = match[0]
-            cells.append('diverged' if row['status'] == 'diverged'
-                         else number(row['max_deviation']))
+            cell = 'diverged' if row['status'] == 'diverged' else number(row['max_deviation'])
+            cells.append(cell + ' (=)' if row.get('same_as') else cell)
         cells.append(number(entry['order'], 2))
         body.append(cells)
     return markdown_table(header, body)
@@ -760,7 +814,7 @@ def write_outputs(study, out, figure_dirs, scenarios, rates):
         write_csv(out / 'rate_scaling.csv', study['rate_scaling'],
                   ['scenario', 'variant', 'rate_hz', 'status', 'max_deviation', 'at_t',
                    'final_err_norm', 'peak_err_norm', 'continuous_final_err_norm',
-                   'wall_time'])
+                   'same_as', 'wall_time'])
         write_csv(out / 'orders.csv', study['orders'], ['scenario', 'variant', 'order'])
         papers = [name for name in scenarios if name in PAPER_SCENARIOS]
         others = [name for name in scenarios if name not in PAPER_SCENARIOS]
@@ -793,6 +847,10 @@ def print_markdown(study, scenarios, rates):
             print(f'{name} ({study["durations"][name]:g} s; order fitted over '
                   f'{", ".join(f"{r:g}" for r in study["fit_rates_hz"])} Hz):\n')
             print(rate_table(study['rate_scaling'], study['orders'], name, rates) + '\n')
+        if any(row.get('same_as') for row in study['rate_scaling']):
+            print(f'(=): the run of the same scheme with rk4-foh, which {SUBSTEPS} is exactly '
+                  f'from {single_substep_rate():g} Hz up (one substep; equal at the lowest '
+                  'such rate in this run).\n')
     if 'lowest_rate' in study:
         print('### Lowest converging rate (final err_norm <= '
               f'{CONVERGENCE_FACTOR:g} x continuous)\n')

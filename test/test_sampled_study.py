@@ -151,3 +151,30 @@ def test_latency_compensation_helps_and_is_neutral_without_latency(quick, study_
         if compensated and latency > 0.0:
             plain = rows[(variant, False, latency, delayed)]
             assert row['max_deviation'] < plain['max_deviation']
+
+
+def test_shared_runs_are_copied_only_where_the_library_makes_them_equal(study_module):
+    variants = study_module.variants()
+    substeps = [name for name, options in variants.items()
+                if options.get('observer_method') == study_module.SUBSTEPS]
+    if not substeps:
+        pytest.skip('the library has no rk4-foh-substeps observer')
+    twin = next(name for name, options in variants.items()
+                if options == {**variants[substeps[0]], 'observer_method': 'rk4-foh'})
+    rates = (100.0, 200.0, 400.0)
+    durations = {'paper-1': 0.5}
+    continuous = {'paper-1': study_module.run_continuous(('paper-1', 0.5))}
+    chosen = {name: variants[name] for name in (twin, substeps[0])}
+    assert study_module.shared_runs(chosen, rates) == {(substeps[0], 400.0): (twin, 200.0)}
+    runner = study_module.Runner(1)
+    rows = {(row['variant'], row['rate_hz']): row for row in study_module.rate_scaling(
+        runner, ['paper-1'], chosen, rates, durations, continuous)}
+    copied = rows[(substeps[0], 400.0)]
+    assert copied['same_as'] == twin
+    assert copied['max_deviation'] == rows[(twin, 400.0)]['max_deviation']
+    assert rows[(substeps[0], 200.0)]['same_as'] is None
+    # The copy is what the run gives: one substep of at most 5 ms is rk4-foh itself.
+    made = study_module.run_sampled(('paper-1', 400.0, chosen[substeps[0]], 0.5))
+    assert study_module.deviation(continuous['paper-1'], made)[0] == copied['max_deviation']
+    # Below 200 Hz the substeps differ: nothing is shared there.
+    assert rows[(substeps[0], 100.0)]['max_deviation'] != rows[(twin, 100.0)]['max_deviation']
