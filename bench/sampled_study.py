@@ -31,7 +31,8 @@ Run from the repository root::
 
 ``--quick`` is a smoke mode (three rates, 3 s runs, a coarse scan and bisection);
 ``--scenarios`` picks scenarios; ``--figures DIR`` also writes the plots there; ``--jobs 2`` runs
-two simulations at a time; ``--skip`` leaves studies out.
+two simulations at a time; ``--skip`` leaves studies out; ``--replot`` redraws a finished
+study from its study.json.
 """
 
 import argparse
@@ -684,7 +685,7 @@ def plot_latency(rows, scenarios, path):
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    figure, axes = plt.subplots(2, len(scenarios), figsize=(4.2 * len(scenarios), 6.4),
+    figure, axes = plt.subplots(2, len(scenarios), figsize=(3.3 * len(scenarios), 5.6),
                                 squeeze=False, sharex=True)
     settings = dict.fromkeys((row['variant'], row['compensated']) for row in rows)
     for column, name in enumerate(scenarios):
@@ -707,7 +708,7 @@ def plot_latency(rows, scenarios, path):
     axes[1][0].set_ylabel('max |err_norm sampled - continuous|')
     axes[0][0].legend(fontsize='x-small')
     figure.tight_layout()
-    figure.savefig(path, dpi=80)
+    figure.savefig(path, dpi=64)
     plt.close(figure)
 
 
@@ -746,6 +747,9 @@ def build_parser():
                         help='smoke mode: rates 50, 100, 200 Hz, 3 s runs, coarse scan')
     parser.add_argument('--skip', nargs='*', default=(),
                         choices=('rates', 'lowest', 'latency'), help='studies to leave out')
+    parser.add_argument('--replot', action='store_true',
+                        help='simulate nothing: rewrite the CSV files and plots and reprint the '
+                        'tables from the study.json in --out')
     parser.add_argument('--jobs', type=int, default=1,
                         help='simulations at a time, 1 or 2 (default 1)')
     return parser
@@ -754,6 +758,8 @@ def build_parser():
 def main(argv=None):
     """Run the studies; return the exit code."""
     args = build_parser().parse_args(argv)
+    if args.replot:
+        return replot(Path(args.out), args.figures)
     scenarios = tuple(args.scenarios or PAPER_SCENARIOS + CONFIG_SCENARIOS)
     rates = QUICK_RATES if args.quick else RATES
     fit_rates = QUICK_FIT_RATES if args.quick else FIT_RATES
@@ -804,6 +810,18 @@ def main(argv=None):
     study['wall_time'] = time.perf_counter() - started
     write_outputs(study, out, figure_dirs, scenarios, rates)
     print_markdown(study, scenarios, rates)
+    return 0
+
+
+def replot(out, figures):
+    """Rewrite the CSV files and plots and reprint the tables of a finished study."""
+    study = json.loads((out / 'study.json').read_text())
+    figure_dirs = [out] + ([Path(figures)] if figures else [])
+    for folder in figure_dirs:
+        folder.mkdir(parents=True, exist_ok=True)
+    rates = sorted({row['rate_hz'] for row in study.get('rate_scaling', [])})
+    write_outputs(study, out, figure_dirs, study['scenarios'], rates)
+    print_markdown(study, study['scenarios'], rates)
     return 0
 
 

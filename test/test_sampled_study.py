@@ -1,7 +1,9 @@
 """The sampled-data study (bench/sampled_study.py) in its quick mode, on paper-1."""
 
+import contextlib
 import csv
 import importlib.util
+import io
 import json
 import math
 from pathlib import Path
@@ -29,8 +31,11 @@ def study_module():
 def quick(study_module, tmp_path_factory):
     out = tmp_path_factory.mktemp('sampled_study')
     figures = out / 'figures'
-    assert study_module.main(['--quick', '--scenarios', 'paper-1', '--out', str(out),
-                              '--figures', str(figures)]) == 0
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert study_module.main(['--quick', '--scenarios', 'paper-1', '--out', str(out),
+                                  '--figures', str(figures)]) == 0
+    (out / 'printed.md').write_text(printed.getvalue())
     return out, figures, json.loads((out / 'study.json').read_text())
 
 
@@ -38,7 +43,7 @@ def finite(value):
     return value is not None and math.isfinite(value)
 
 
-def test_quick_mode_writes_every_table_and_plot(quick, study_module, capsys):
+def test_quick_mode_writes_every_table_and_plot(quick, study_module):
     out, figures, study = quick
     for name in ('rate_scaling.csv', 'orders.csv', 'lowest_rate.csv', 'rate_scaling_paper.png'):
         assert (out / name).stat().st_size > 0, name
@@ -58,6 +63,21 @@ def test_quick_mode_writes_every_table_and_plot(quick, study_module, capsys):
     assert len(study['latency']) == len(settings) * cases
     if settings:
         assert (out / 'latency.csv').stat().st_size > 0
+
+
+def test_replot_prints_the_same_tables(quick, study_module, tmp_path):
+    out, _, _ = quick
+    again = tmp_path / 'again'
+    again.mkdir()
+    (again / 'study.json').write_text((out / 'study.json').read_text())
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert study_module.main(['--replot', '--out', str(again)]) == 0
+    assert printed.getvalue() == (out / 'printed.md').read_text()
+    assert '| midpoint' in printed.getvalue() or not study_module.new_variant(
+        study_module.variants())
+    for name in ('rate_scaling.csv', 'rate_scaling_paper.png', 'lowest_rate.csv'):
+        assert (again / name).stat().st_size > 0
 
 
 def test_rate_scaling_is_finite_and_falls_with_the_period(quick, study_module):
