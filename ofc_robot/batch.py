@@ -30,6 +30,7 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
+from ofc_robot.baselines import make_baseline
 from ofc_robot.controller import (control_signals, ControllerGains, ReferenceSample,
                                   tracking_errors)
 from ofc_robot.model import (require_finite_vector, rk4_substeps, RobotModel, RobotParameters,
@@ -170,7 +171,7 @@ class BatchResult:
 
 
 def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
-                   record=TRAJECTORY_COLUMNS, on_non_finite='raise'):
+                   record=TRAJECTORY_COLUMNS, on_non_finite='raise', controller='paper'):
     """
     Simulate many sampled closed loops together; each run as :func:`simulate_sampled` would.
 
@@ -197,6 +198,9 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
         its columns to NaN from that sample on, and let it go on with its non-finite state,
         estimate or torque replaced by zeros (so that it costs no more than the others); the
         other runs are not affected.
+    controller : str
+        ``paper`` (the default), ``state-feedback`` or ``kanayama-pi``: the law of every run,
+        as ``controller`` of :func:`simulate_sampled`.
 
     Returns
     -------
@@ -240,6 +244,7 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
     loop = _BatchLoop(runs, step_ns, steps, method, max_substep,
                       [name for name in TRAJECTORY_COLUMNS if name in record and name != 't'],
                       on_non_finite == 'raise')
+    loop.baseline = make_baseline(controller, loop.model, loop.gains, ns_to_s(step_ns), np)
     started = time.perf_counter()
     with np.errstate(all='ignore'):
         loop.run()
@@ -401,6 +406,8 @@ class _ReferenceBank:
 class _BatchLoop:
     """The state of a batch and its step; see :func:`simulate_batch`."""
 
+    baseline = None  # the paper's law; simulate_batch may set a baseline
+
     def __init__(self, runs, step_ns, steps, method, max_substep, record, strict):
         self.runs = runs
         self.n = len(runs)
@@ -494,7 +501,10 @@ class _BatchLoop:
             # velocity_estimate, with the Q^-1 of the pose terms.
             v_hat, w_hat = model.wheel_to_body(*wheel_estimate(*terms[5:9], self.x_hat))
             ref = self.reference.sample(t)
-            output = control_signals(t, eta, v_hat, w_hat, ref, gains, model, np)
+            if self.baseline is None:
+                output = control_signals(t, eta, v_hat, w_hat, ref, gains, model, np)
+            else:
+                output, v_hat, w_hat = self.baseline.step(t, eta, self.plant, ref)
             tau = np.array((output.tau_1, output.tau_2))
             self._check_torque(k, t, tau, eta)
             self._record(k, t, ref, output, v_hat, w_hat)

@@ -19,6 +19,7 @@ import math
 import time
 
 import numpy as np
+from ofc_robot.baselines import make_baseline
 from ofc_robot.controller import control_law, tracking_errors
 from ofc_robot.model import plant_derivative, plant_step, require_positive
 from ofc_robot.observer import observer_derivative, observer_step, velocity_estimate
@@ -270,7 +271,7 @@ def trajectory_columns(rows):
 
 
 def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None,
-                     measure=None):
+                     measure=None, controller='paper'):
     """
     Simulate the sampled loop: zero-order hold on the torque, as a ROS loop.
 
@@ -287,6 +288,11 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     measure : callable, optional
         ``measure(t, eta) -> eta_measured``, what the sensor reports for the true pose
         (noise, wrapping the yaw and unwrapping it again, ...). The identity by default.
+    controller : str
+        ``paper`` (the default), or a baseline of :mod:`ofc_robot.baselines` run in place of
+        the law: ``state-feedback`` or ``kanayama-pi``. The observer runs in every case; for a
+        baseline, ``v_hat`` and ``w_hat`` log the velocities that it used (true, or finite
+        differences).
 
     Returns
     -------
@@ -307,6 +313,7 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     reference = NearestBranch(scenario.make_reference(), plant[2])
     x_hat = scenario.initial_estimate
     dt = ns_to_s(step_ns)
+    baseline = make_baseline(controller, model, gains, dt)
     rows = []
     started = time.perf_counter()
     eta_prev = tau_prev = None
@@ -317,7 +324,10 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
             x_hat = observer_step(x_hat, eta_prev, eta, tau_prev, dt, observer, method)
         _, _, v_hat, w_hat = velocity_estimate(eta[2], x_hat, model)
         ref = reference.sample(t)
-        output = control_law(t, eta, v_hat, w_hat, ref, gains, model)
+        if baseline is None:
+            output = control_law(t, eta, v_hat, w_hat, ref, gains, model)
+        else:
+            output, v_hat, w_hat = baseline.step(t, eta, plant, ref)
         rows.append(trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model))
         tau_prev = (output.tau_1, output.tau_2)
         eta_prev = eta
