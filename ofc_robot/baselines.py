@@ -149,25 +149,28 @@ class WheelSpeedPI:
         return k_p, k_i, k_p / k_i
 
 
-def saturate(value, limit):
+def saturate(value, limit, xp=math):
     """
-    Clip ``value`` to ``[-limit, limit]`` with arithmetic only, for floats and arrays alike.
+    Clip ``value`` to ``[-limit, limit]``, exactly (a clipped value is the limit).
 
     Parameters
     ----------
     value : float or numpy.ndarray
         Value to clip.
-    limit : float or numpy.ndarray
+    limit : float
         Bound, >= 0.
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
 
     Returns
     -------
     float or numpy.ndarray
-        ``0.5 (|value + limit| - |value - limit|)``, equal to ``min(limit, max(-limit,
-        value))``.
+        ``min(limit, max(-limit, value))``.
 
     """
-    return 0.5 * (abs(value + limit) - abs(value - limit))
+    if xp is math:
+        return min(limit, max(-limit, value))
+    return xp.clip(value, -limit, limit)
 
 
 def finite_difference_velocity(eta_prev, eta, dt, xp=math):
@@ -233,7 +236,7 @@ def kanayama_velocity(eta, ref, gains, xp=math):
     return v_c, w_c, x_e, y_e, phi_e
 
 
-def wheel_pi_step(integral, set_point, estimate, dt, k_p, k_i, tracking_time, limit):
+def wheel_pi_step(integral, set_point, estimate, dt, k_p, k_i, tracking_time, limit, xp=math):
     """
     One sample of a PI wheel-speed loop with back-calculation anti-windup.
 
@@ -255,6 +258,8 @@ def wheel_pi_step(integral, set_point, estimate, dt, k_p, k_i, tracking_time, li
         Back-calculation time ``T_t`` [s].
     limit : float
         Torque limit [N m].
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
 
     Returns
     -------
@@ -265,7 +270,7 @@ def wheel_pi_step(integral, set_point, estimate, dt, k_p, k_i, tracking_time, li
     """
     error = set_point - estimate
     demand = k_p * error + integral
-    torque = saturate(demand, limit)
+    torque = saturate(demand, limit, xp)
     return torque, integral + dt * (k_i * error + (torque - demand) / tracking_time)
 
 
@@ -410,7 +415,7 @@ class KanayamaPI:
         for integral, set_point, estimate in zip(self.integrals, set_points, estimates):
             torque, integral = wheel_pi_step(integral, set_point, estimate, self.dt, self.k_p,
                                              self.k_i, self.tracking_time,
-                                             self.pi.torque_limit)
+                                             self.pi.torque_limit, xp)
             torques.append(torque)
             integrals.append(integral)
         self.integrals = tuple(integrals)
