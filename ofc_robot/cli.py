@@ -3,6 +3,7 @@
 import argparse
 import sys
 
+from ofc_robot.baselines import CONTROLLERS
 from ofc_robot.report import write_outputs
 from ofc_robot.scenario import load_parameters
 from ofc_robot.simulation import MODES, simulate
@@ -30,6 +31,9 @@ def build_parser():
                         'observer error cannot be read below about this value')
     parser.add_argument('--output-step', type=float, default=None,
                         help='spacing of the rows of the continuous mode [s] (default 0.01)')
+    parser.add_argument('--controller', choices=CONTROLLERS, default='paper',
+                        help='the law of the paper, or a baseline run in its place (sampled mode '
+                        'only; docs/comparison.md)')
     parser.add_argument('--out', required=True, help='output folder')
     return parser
 
@@ -48,11 +52,12 @@ def main(argv=None):
             raise ValueError('--rtol, --atol and --output-step apply to --mode continuous '
                              'only')
         result = simulate(scenario, args.mode, args.rate, args.observer_method, args.duration,
-                          **continuous_options)
+                          args.controller, **continuous_options)
     except (ValueError, FileNotFoundError) as error:
         print(f'ofc-sim: error: {error}', file=sys.stderr)
         return 2
-    summary = write_outputs(result, args.out, {'parameters_for_the_nodes_only': unused})
+    summary = write_outputs(result, args.out, {'parameters_for_the_nodes_only': unused,
+                                               'controller': args.controller})
     print(f'{scenario.name}: {result.mode} run of {summary["duration"]:g} s in '
           f'{result.wall_time:.2f} s; final error norm {summary["final"]["err_norm"]:.3g}')
     if unused:

@@ -441,7 +441,7 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
 
 
 def simulate(scenario, mode='continuous', rate_hz=None, observer_method=None, duration=None,
-             **continuous_options):
+             controller='paper', **continuous_options):
     """
     Simulate a scenario in either mode.
 
@@ -457,6 +457,8 @@ def simulate(scenario, mode='continuous', rate_hz=None, observer_method=None, du
         Observer discretization of the sampled mode.
     duration : float, optional
         Simulated time [s].
+    controller : str
+        ``paper``, or a baseline of the sampled mode (see :func:`simulate_sampled`).
     **continuous_options
         ``output_step``, ``rtol`` and ``atol`` of :func:`simulate_continuous` (continuous
         mode only).
@@ -468,9 +470,12 @@ def simulate(scenario, mode='continuous', rate_hz=None, observer_method=None, du
 
     """
     if mode == 'continuous':
+        if controller != 'paper':
+            raise ValueError(f'controller {controller!r} runs in the sampled mode only')
         return simulate_continuous(scenario, duration=duration, **continuous_options)
     if mode == 'sampled':
         if continuous_options:
             raise ValueError(f'{sorted(continuous_options)} apply to the continuous mode only')
-        return simulate_sampled(scenario, rate_hz, observer_method, duration)
+        return simulate_sampled(scenario, rate_hz, observer_method, duration,
+                                controller=controller)
     raise ValueError(f'mode must be one of {MODES}, got {mode!r}')

@@ -1,8 +1,10 @@
 """Tests of the baseline controllers and of the ``controller=`` hook of the simulators."""
 
+import json
 import math
 
 import numpy as np
+from ofc_robot import cli
 from ofc_robot.baselines import (CONTROLLERS, finite_difference_velocity, KanayamaGains,
                                  KanayamaPI, saturate, wheel_pi_step, WheelSpeedPI)
 from ofc_robot.batch import simulate_batch
@@ -10,7 +12,7 @@ from ofc_robot.controller import control_law
 from ofc_robot.model import RobotModel
 from ofc_robot.reference import NearestBranch
 from ofc_robot.scenario import load_scenario
-from ofc_robot.simulation import simulate_sampled, TRAJECTORY_COLUMNS
+from ofc_robot.simulation import simulate, simulate_sampled, TRAJECTORY_COLUMNS
 import pytest
 
 
@@ -182,3 +184,20 @@ def test_the_batch_runs_each_controller_as_simulate_sampled(controller):
         for name in TRAJECTORY_COLUMNS:
             np.testing.assert_allclose(got[name], expected[name], rtol=1e-9, atol=1e-9,
                                        err_msg=f'{controller} run {index}: {name}')
+
+
+def test_ofc_sim_runs_a_baseline_in_the_sampled_mode_only(tmp_path, capsys):
+    out = tmp_path / 'kanayama'
+    assert cli.main(['--scenario', 'circle', '--mode', 'sampled', '--duration', '1',
+                     '--controller', 'kanayama-pi', '--out', str(out)]) == 0
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['controller'] == 'kanayama-pi' and summary['all_finite']
+    scenario = load_scenario('circle')
+    expected = simulate(scenario, 'sampled', duration=1.0, controller='kanayama-pi')
+    paper = simulate(scenario, 'sampled', duration=1.0)
+    torque = np.abs(expected.columns['tau_1']).max()
+    assert summary['max_abs_torque'] >= torque > np.abs(paper.columns['tau_1']).max()
+    capsys.readouterr()
+    assert cli.main(['--scenario', 'circle', '--controller', 'state-feedback', '--out',
+                     str(tmp_path / 'continuous')]) == 2
+    assert 'sampled mode only' in capsys.readouterr().err
