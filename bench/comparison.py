@@ -13,6 +13,8 @@ For each scenario (paper-1, paper-2, circle, figure-eight, parking) and each con
   every controller; the observer and the controllers keep the nominal model. A run succeeds
   when it stays finite and its final error is below ``SUCCESS_ERROR``; it diverges when it
   becomes non-finite or ends with a larger error than it started with;
+* the circle with Gaussian pose noise (``NOISE_STD``, nominal plant, ``--runs`` seeds): what
+  differentiating a noisy pose does to the wheel loops, against the observer;
 * the paper's law alone over a longer horizon (``LONG_HORIZONS``) where it regulates to a
   fixed pose, to show how slowly.
 
@@ -59,6 +61,7 @@ TIMES = (1.0, 5.0, 10.0, 20.0)
 MISMATCHED = ('m_c', 'm_w', 'I_c', 'I_w', 'I_m', 'a', 'd11', 'd22', 'r', 'b')
 SUCCESS_ERROR = 0.1  # [m and rad combined]
 RECORDED = ('x_e', 'y_e', 'phi_e', 'tau_1', 'tau_2')
+NOISE_STD = (1e-3, 1e-3, 1e-3)  # [m, m, rad]
 LONG_HORIZONS = {'parking': (120.0, 300.0, 600.0), 'paper-1': (60.0, 120.0, 300.0),
                  'paper-2': (100.0, 200.0, 300.0)}
 
@@ -149,6 +152,22 @@ def monte_carlo(scenario, controller, plants, rate):
         'wall_time_s': wall,
     }
     return metrics, {'t': batch.t, 'percentiles': percentiles}
+
+
+def noise_study(scenario, controller, count, seed, rate):
+    """Run the circle with pose noise; return the final error, the effort and the chatter."""
+    runs = [BatchRun(scenario, pose_noise_std=NOISE_STD, noise_seed=seed + i)
+            for i in range(count)]
+    batch = simulate_batch(runs, rate_hz=rate, record=RECORDED, on_non_finite='flag',
+                           controller=controller)
+    error, _, _ = tracking_error(batch.columns)
+    effort, _ = effort_and_peak(batch.columns, 1.0 / rate)
+    steps = np.diff(batch.columns['tau_1'], axis=1)
+    return {'runs': count, 'failed_runs': len(batch.failures),
+            'final_error_median': float(np.median(error[:, -1])),
+            'effort_median': float(np.median(effort)),
+            # RMS change of tau_1 from one period to the next: how much the noise shakes it.
+            'torque_step_rms_median': float(np.median(np.sqrt(np.mean(steps ** 2, axis=1))))}
 
 
 def plot_nominal(name, curves, path):
@@ -247,6 +266,12 @@ def main(argv=None):
         plot_nominal(name, curves, out / f'nominal_{name}.png')
     plot_monte_carlo(envelopes, args.spread, out / 'monte_carlo.png')
     summary['paper_long_horizon'] = long_horizon(args.rate)
+    circle = load_scenario('circle')
+    summary['pose_noise'] = {'std': list(NOISE_STD), 'scenario': 'circle', 'cases': {}}
+    for controller in CONTROLLERS:
+        case = noise_study(circle, controller, runs, args.seed, args.rate)
+        summary['pose_noise']['cases'][controller] = case
+        print(f'circle, pose noise {NOISE_STD}: {controller}: {case}', flush=True)
     (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
     table = markdown_table(summary)
     (out / 'table.md').write_text(table)
