@@ -138,12 +138,19 @@ def monte_carlo(scenario, controller, plants, rate):
     _, peak = effort_and_peak(batch.columns, 1.0 / rate)
     success = finite & (final < SUCCESS_ERROR)
     diverged = ~finite | (final > error[:, 0])
+    # The smaller of the two wheels' damping ratios, plant over model, of each run.
+    damping = np.array([min(p.d11 / scenario.robot.d11, p.d22 / scenario.robot.d22)
+                        for p in plants])
     with np.errstate(all='ignore'):
         percentiles = np.nanpercentile(error, (5.0, 50.0, 95.0), axis=0)
     metrics = {
         'runs': len(runs),
         'success_rate': float(success.mean()),
         'diverged_rate': float(diverged.mean()),
+        # The largest of those ratios among the diverged runs (None when none diverged).
+        'diverged_damping_ratio_max': float(damping[diverged].max()) if diverged.any() else None,
+        'converged_damping_ratio_min': float(damping[~diverged].min()) if not diverged.all()
+        else None,
         'failed_runs': len(batch.failures),
         'final_error_median': float(np.median(final)),
         'final_error_p95': float(np.percentile(final, 95.0)),
