@@ -181,8 +181,10 @@ def plot_nominal(name, curves, path):
     """Error (log) and peak wheel torque against time, one line per controller."""
     figure, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for controller, curve in curves.items():
-        top.semilogy(curve['t'], np.maximum(curve['error'], 1e-12), label=controller)
-        bottom.plot(curve['t'], curve['torque'], label=controller)
+        # Dashed, so that state feedback does not hide the paper's law where they agree.
+        style = {'linestyle': '--' if controller == 'state-feedback' else '-'}
+        top.semilogy(curve['t'], np.maximum(curve['error'], 1e-12), label=controller, **style)
+        bottom.plot(curve['t'], curve['torque'], label=controller, **style)
     top.set_ylabel('error (heading wrapped)')
     bottom.set_ylabel('max |tau_i| [N m]')
     bottom.set_xlabel('t [s]')

@@ -103,7 +103,7 @@ class WheelSpeedPI:
     is 4 % of ``m11`` for the paper's robot, the Coriolis term is small at these yaw rates).
     The PI's zero cancels the wheel's pole ``-d / m11``: ``k_p = bandwidth m11`` and ``k_i =
     bandwidth d``, so the loop is first order, ``omega / omega_c = bandwidth / (s +
-    bandwidth)``. The default 20 rad/s is 10 times the tracking law's rates, 13 times below
+    bandwidth)``. The default 20 rad/s is 10 times the tracking law's rates, 16 times below
     the Nyquist frequency at 100 Hz, and loses 11 degrees of phase margin to the one sample
     of delay (half from the finite difference, half from the zero-order hold). The back-
     calculation time is ``k_p / k_i = m11 / d`` (0.04 s for the paper's robot), as usual for
