@@ -30,6 +30,8 @@
   <exec_depend>python3-sympy</exec_depend>
   <!-- ofc-loop writes its bags with the rosbags library (pip). -->
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- ofc-study runs its chunks on a Dask cluster with dask[distributed] (pip). -->
+  <exec_depend>python3-dask-distributed-pip</exec_depend>
   <!-- For the files in launch/ (ros2 launch ofc robot.launch.xml). -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

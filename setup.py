@@ -30,6 +30,7 @@ setup(
     entry_points={
         'console_scripts': [
             'ofc-sim = ofc_robot.cli:main',
+            'ofc-study = ofc_robot.study_cli:main',
             'ofc-loop = ofc_nodes.loop:main',
             'ofc-compose = ofc_nodes.compose:main',
             'fault_injector = ofc_nodes.fault_injector:main',

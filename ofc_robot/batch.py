@@ -21,7 +21,7 @@ speeds and estimate, robot parameters, observer and controller gains, reference 
 reference pose, events; they must share the control rate, the duration, the observer method
 and ``max_substep``. A :class:`BatchRun` adds what a scenario cannot say: a plant whose
 parameters differ from the ones that the observer and the controller use (model mismatch),
-and Gaussian noise on the measured pose with its own seed.
+Gaussian noise on the measured pose with its own seed, and a per-wheel torque limit.
 """
 
 from dataclasses import dataclass, field, fields
@@ -32,8 +32,8 @@ from types import SimpleNamespace
 import numpy as np
 from ofc_robot.controller import (control_signals, ControllerGains, ReferenceSample,
                                   tracking_errors)
-from ofc_robot.model import (require_finite_vector, rk4_substeps, RobotModel, RobotParameters,
-                             substep_count)
+from ofc_robot.model import (require_finite_vector, require_positive, rk4_substeps, RobotModel,
+                             RobotParameters, substep_count)
 from ofc_robot.observer import (advance, OBSERVER_METHODS, OBSERVER_STATE_NAMES,
                                 PassiveObserver, pose_terms, wheel_estimate)
 from ofc_robot.reference import (constant_twist_pose, ConstantTwist, NearestBranch,
@@ -70,6 +70,12 @@ class BatchRun:
         Seed of the run's own ``numpy.random.default_rng``; required when there is noise.
         At sample ``k`` the measured pose is ``eta + rng.normal(0.0, pose_noise_std)``, the
         ``k``-th draw of three, as the plant simulator node does.
+    torque_limit : float or None
+        Per-wheel torque limit [N m]; ``None`` (the default) for none. As in the nodes (the
+        controller clips its command, the observer integrates the clipped torque), the plant
+        and the observer receive each torque clipped to ``[-torque_limit, torque_limit]``;
+        the recorded ``tau_1`` and ``tau_2`` stay the law's torques, so that they show what
+        the law asked for.
 
     """
 
@@ -77,6 +83,7 @@ class BatchRun:
     plant_robot: RobotParameters = None
     pose_noise_std: tuple = (0.0, 0.0, 0.0)
     noise_seed: int = None
+    torque_limit: float = None
 
     def __post_init__(self):
         """Validate the run, naming the field that is wrong."""
@@ -97,6 +104,9 @@ class BatchRun:
             if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
                 raise ValueError('noise_seed must be an integer >= 0 when pose_noise_std is '
                                  f'not zero, got {seed!r}')
+        if self.torque_limit is not None:
+            object.__setattr__(self, 'torque_limit',
+                               require_positive('torque_limit', self.torque_limit))
 
     @property
     def noisy(self):
@@ -438,6 +448,7 @@ class _BatchLoop:
         self.x_hat = np.array([s.initial_estimate for s in scenarios]).T.copy()
         self._set_events(scenarios)
         self._set_noise()
+        self._set_torque_limits()
         self.record = record
         self.buffers = {name: np.empty((steps + 1, self.n)) for name in record}
 
@@ -464,6 +475,18 @@ class _BatchLoop:
         self.noisy = [(i, run) for i, run in enumerate(self.runs) if run.noisy]
         self.generators = [np.random.default_rng(run.noise_seed) for _, run in self.noisy]
         self.noise = np.zeros((NOISE_BLOCK, 3, self.n)) if self.noisy else None
+
+    def _set_torque_limits(self):
+        """Prepare the per-run torque limits: ``None`` when no run has one."""
+        limits = [math.inf if run.torque_limit is None else run.torque_limit
+                  for run in self.runs]
+        self.torque_limit = None if all(map(math.isinf, limits)) else _per_run(limits)
+
+    def _applied(self, tau):
+        """Return the torques that the plant and the observer receive: ``tau`` clipped."""
+        if self.torque_limit is None:
+            return tau
+        return np.clip(tau, -self.torque_limit, self.torque_limit)
 
     def _draw_noise(self, count):
         """Draw the next ``count`` samples of noise of every noisy run."""
@@ -498,6 +521,7 @@ class _BatchLoop:
             tau = np.array((output.tau_1, output.tau_2))
             self._check_torque(k, t, tau, eta)
             self._record(k, t, ref, output, v_hat, w_hat)
+            tau = self._applied(tau)
             previous = terms
             if k < self.steps:
                 self.plant = self._advance_plant(self.plant, tau, k)

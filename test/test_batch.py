@@ -268,3 +268,37 @@ def test_bad_runs_are_named(kwargs, message):
     kwargs.setdefault('scenario', load_scenario('paper-1'))
     with pytest.raises(ValueError, match=message):
         BatchRun(**kwargs)
+
+
+def test_a_torque_limit_clips_what_the_plant_and_the_observer_receive(monkeypatch):
+    # paper-1 asks for more than 100 N m at the start: a 15 N m limit binds for a while.
+    base = load_scenario('paper-1').with_changes(duration=3.0)
+    limit = 15.0
+    runs = [BatchRun(base, torque_limit=limit), BatchRun(base),
+            BatchRun(base, plant_robot=RobotParameters(m_c=33.0), torque_limit=2.0 * limit)]
+    batch = simulate_batch(runs, rate_hz=RATE_HZ)
+    original = simulation.control_law
+
+    def clipped_law(*args, **kwargs):
+        output = original(*args, **kwargs)
+        return output._replace(tau_1=min(limit, max(-limit, output.tau_1)),
+                               tau_2=min(limit, max(-limit, output.tau_2)))
+
+    monkeypatch.setattr(simulation, 'control_law', clipped_law)
+    expected = simulate_sampled(base, RATE_HZ).columns
+    got = batch.run(0).columns
+    assert np.abs(got['tau_1']).max() > 2.0 * limit, 'the limit must bind'
+    for name in TRAJECTORY_COLUMNS:
+        # The batch records the law's torque; the scalar loop here the clipped one.
+        values = np.clip(got[name], -limit, limit) if name in ('tau_1', 'tau_2') else got[name]
+        np.testing.assert_allclose(values, expected[name], **TOLERANCE, err_msg=name)
+    monkeypatch.undo()
+    unlimited = simulate_batch(runs[1:2], rate_hz=RATE_HZ)
+    np.testing.assert_array_equal(batch.columns['x'][1], unlimited.columns['x'][0])
+    assert np.abs(batch.columns['x'][0] - batch.columns['x'][1]).max() > 1e-3
+
+
+@pytest.mark.parametrize('limit', [0.0, -1.0, math.nan])
+def test_a_torque_limit_must_be_positive(limit):
+    with pytest.raises(ValueError, match='torque_limit'):
+        BatchRun(load_scenario('paper-1'), torque_limit=limit)

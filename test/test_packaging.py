@@ -26,6 +26,7 @@ OWN_PACKAGES = {'ofc_robot', 'ofc_nodes'} | {p.stem for p in (REPO_ROOT / 'test'
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
                'matplotlib': 'python3-matplotlib', 'sympy': 'python3-sympy',
                'rosbags': 'python3-rosbags-pip', 'pytest': 'python3-pytest',
+               'dask': 'python3-dask-distributed-pip',
                'setuptools': 'python3-setuptools'}
 LAUNCH_FILES = sorted((REPO_ROOT / 'launch').glob('*.launch.xml'))
 

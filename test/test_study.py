@@ -1,0 +1,216 @@
+"""
+Tests of ofc-study: the study file, the draws, the metrics, replay, and local = Dask.
+
+The studies here are short (paper-1 for 2 s at 50 Hz, a dozen runs): each simulation takes a
+fraction of a second, and the Dask test's cost is starting two worker processes.
+"""
+
+import csv
+import json
+
+import numpy as np
+from ofc_robot import study as study_module
+from ofc_robot.study import (draw, load_study, PARAMETERS, Progress, replay, run_chunk,
+                             run_seed, settling_times, study_from_mapping)
+from ofc_robot.study_cli import main
+import pytest
+import yaml
+
+BASE = {
+    'name': 'small', 'scenario': 'paper-1', 'runs': 12, 'seed': 5, 'rate_hz': 50.0,
+    'duration': 2.0, 'chunk_size': 5, 'times': [0.5, 1.0, 2.0],
+    'success': {'error_below': 1.0, 'at': 2.0}, 'settling': {'threshold': 1.5},
+    'success_map': ['plant.m_c', 'initial_pose.x'],
+    'distributions': {
+        'initial_pose': {'x': {'plus_minus': 0.3}},
+        'plant': {'m_c': {'percent': 20}, 'd11': {'normal': 1.0, 'bounds': [8.0, 12.0]}},
+        'pose_noise': {'x': 0.01, 'phi': {'uniform': [0.0, 0.01]}},
+        'torque_limit': {'uniform': [40.0, 200.0]}}}
+
+
+def study_file(tmp_path, **changes):
+    """Write a small study file with some top-level keys changed; return its path."""
+    document = {**BASE, **changes}
+    path = tmp_path / 'small.yaml'
+    path.write_text(yaml.safe_dump(document))
+    return path
+
+
+def read_rows(path):
+    """Return runs.csv as a list of dicts."""
+    with open(path, newline='') as stream:
+        return list(csv.DictReader(stream))
+
+
+def without_execution(path):
+    """Return summary.json without how it ran (executor, wall time)."""
+    summary = json.loads(path.read_text())
+    assert summary.pop('execution')['wall_time_s'] > 0.0
+    return summary
+
+
+def test_the_shipped_studies_load():
+    study = load_study('paper-1-mismatch')
+    assert study.runs == 10000 and study.rate_hz == 100.0
+    names = ('r', 'b', 'a', 'm_c', 'I_c', 'd11', 'd22')
+    assert study.drawn() == [f'plant.{name}' for name in names]
+    assert load_study('paper-1-noise-limits').distributions['torque_limit'].kind == 'uniform'
+
+
+@pytest.mark.timeout(300)
+def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(tmp_path, capsys):
+    path = study_file(tmp_path)
+    assert main([str(path), '--out', str(tmp_path / 'local')]) == 0
+    progress = capsys.readouterr().err
+    assert 'chunk 3/3, 12/12 runs' in progress and 'runs/s' in progress and 'ETA' in progress
+    assert main([str(path), '--out', str(tmp_path / 'dask'), '--workers', '2', '--quiet']) == 0
+    local = (tmp_path / 'local' / 'runs.csv').read_bytes()
+    assert local == (tmp_path / 'dask' / 'runs.csv').read_bytes()
+    summary = without_execution(tmp_path / 'local' / 'summary.json')
+    assert summary == without_execution(tmp_path / 'dask' / 'summary.json')
+    rows = read_rows(tmp_path / 'local' / 'runs.csv')
+    assert [int(row['index']) for row in rows] == list(range(12))
+    # The noise, the torque limit and the mismatch reached the runs: they differ.
+    assert len({row['peak_torque'] for row in rows}) == 12
+    assert 0.0 <= summary['success']['rate'] <= 1.0 and len(summary['worst']) == 10
+    for name in study_module.PLOT_FILES:
+        assert (tmp_path / 'local' / name).stat().st_size > 1000, name
+
+
+def test_chunks_do_not_change_the_draws_nor_the_runs(tmp_path):
+    study = load_study(study_file(tmp_path))
+    whole = run_chunk(study, range(12))
+    parts = [run_chunk(study, range(0, 5)), run_chunk(study, range(5, 12))]
+    for name in ['seed'] + study.drawn():
+        np.testing.assert_array_equal(np.concatenate([p[name] for p in parts]), whole[name])
+    for name in study_module.METRICS + ('error_at', 'envelope'):
+        np.testing.assert_allclose(np.concatenate([p[name] for p in parts]), whole[name],
+                                   rtol=1e-9, atol=1e-12, err_msg=name)
+
+
+def test_a_run_is_replayed_by_index_and_by_seed(tmp_path, capsys):
+    path = study_file(tmp_path)
+    assert main([str(path), '--out', str(tmp_path / 'all'), '--quiet']) == 0
+    row = read_rows(tmp_path / 'all' / 'runs.csv')[7]
+    assert main([str(path), '--out', str(tmp_path / 'by_index'), '--replay', '7']) == 0
+    assert f'seed = {row["seed"]}' in capsys.readouterr().out
+    assert main([str(path), '--out', str(tmp_path / 'by_seed'), '--replay', row['seed']]) == 0
+    assert (tmp_path / 'by_seed' / 'trajectory.csv').is_file()
+    study = load_study(path)
+    index, seed, result, metrics = replay(study, int(row['seed']))
+    assert index is None and seed == int(row['seed'])
+    for name in study.drawn():
+        assert metrics[name][0] == float(row[name]), name
+    for name in study_module.METRICS:
+        np.testing.assert_allclose(metrics[name][0], float(row[name]), rtol=1e-9, atol=1e-12)
+    assert str(bool(metrics['success'][0])) == row['success']
+    np.testing.assert_allclose(result.columns['err_norm'][-1], float(row['final_error']),
+                               rtol=1e-9)
+
+
+def test_each_parameter_has_its_own_draw_whatever_the_others(tmp_path):
+    study = load_study(study_file(tmp_path))
+    more = study_from_mapping({**BASE, 'distributions': {
+        **BASE['distributions'], 'plant': {**BASE['distributions']['plant'],
+                                           'b': {'percent': 10}}}})
+    for index in range(20):
+        seed = run_seed(study.seed, index)
+        values, noise = draw(study, seed)
+        other, other_noise = draw(more, seed)
+        assert noise == other_noise
+        assert all(values[name] == other[name] for name in PARAMETERS if name != 'plant.b')
+    assert run_seed(5, 3) != run_seed(5, 4) and run_seed(5, 3) != run_seed(6, 3)
+
+
+def test_the_draws_follow_their_distributions():
+    study = study_from_mapping({**BASE, 'runs': 1})
+    drawn = [draw(study, run_seed(1, i))[0] for i in range(2000)]
+    x = np.array([v['initial_pose.x'] for v in drawn])
+    m_c = np.array([v['plant.m_c'] for v in drawn])
+    d11 = np.array([v['plant.d11'] for v in drawn])
+    limit = np.array([v['torque_limit'] for v in drawn])
+    assert -2.3 <= x.min() < -2.25 and -1.75 < x.max() <= -1.7
+    assert 24.0 <= m_c.min() < 24.2 and 35.8 < m_c.max() <= 36.0
+    assert 8.0 <= d11.min() and d11.max() <= 12.0
+    # Truncated at 2 sigma: the standard deviation is 0.88 sigma.
+    assert abs(d11.mean() - 10.0) < 0.05 and abs(d11.std() - 0.88) < 0.04
+    assert 40.0 <= limit.min() and limit.max() <= 200.0
+    # Not drawn: the scenario's value; no torque limit unless drawn.
+    assert {v['plant.d22'] for v in drawn} == {10.0}
+    assert {v['pose_noise.x'] for v in drawn} == {0.01}
+    no_limit = study_from_mapping({**BASE, 'distributions': {}, 'success_map': []})
+    assert draw(no_limit, 1)[0]['torque_limit'] == float('inf')
+
+
+@pytest.mark.parametrize('changes, message', [
+    ({'nope': 1}, r"unknown key\(s\) \['nope'\]"),
+    ({'distributions': {'plant': {'m': {'percent': 20}}}}, r"plant.m'\]; allowed: \['r'"),
+    ({'distributions': {'wheels': {}}}, r'distributions.wheels'),
+    ({'distributions': {'plant': {'m_c': {'percent': 20, 'fixed': 3}}}}, 'exactly one of'),
+    ({'distributions': {'plant': {'m_c': {'percent': 100}}}}, 'percent must be below 100'),
+    ({'distributions': {'plant': {'m_c': {'uniform': [40, 20]}}}}, 'low 40.0 is above high'),
+    ({'distributions': {'plant': {'m_c': {'normal': 3}}}}, 'needs bounds'),
+    ({'distributions': {'plant': {'d11': {'plus_minus': 12}}}}, r'can draw -2.0.*> 0.0'),
+    ({'distributions': {'pose_noise': {'y': -0.1}}}, r'values must be >= 0.0'),
+    ({'distributions': {'torque_limit': {'percent': 10}}}, 'no nominal value'),
+    ({'distributions': {'plant': {'m_c': {'percent': 10, 'bounds': [1, 2]}}}},
+     r"unknown key\(s\) \['bounds'\]"),
+    ({'times': [1.0, 3.0]}, r'times: 3.0 is outside \[0.0, 2.0\]'),
+    ({'settling': {'threshold': 0.1, 'start': 1.5, 'end': 1.0}}, 'settling.end'),
+    ({'success': {'error_below': 0.1, 'when': 1.0}}, r'success.when'),
+    ({'success_map': ['plant.m_c', 'plant.b']}, 'success_map must name two drawn'),
+    ({'runs': 0}, 'runs must be an integer >= 1'),
+    ({'seed': -1}, 'seed must be an integer >= 0'),
+    ({'controller': 'kanayama'}, 'controller must be one of'),
+    ({'scenario': 'no-such-scenario'}, 'scenario: no configuration file'),
+])
+def test_a_bad_study_file_is_refused_with_a_clear_message(changes, message):
+    with pytest.raises(ValueError, match=message):
+        study_from_mapping({**BASE, **changes}, 'bad.yaml')
+
+
+def test_the_cli_reports_a_bad_file_and_exits_2(tmp_path, capsys):
+    path = study_file(tmp_path, runs=-3)
+    assert main([str(path), '--out', str(tmp_path / 'out')]) == 2
+    assert 'runs must be an integer >= 1' in capsys.readouterr().err
+    assert not (tmp_path / 'out').exists()
+
+
+def test_a_run_that_diverges_is_a_failure_not_an_error(tmp_path):
+    study = load_study(study_file(tmp_path, distributions={
+        'initial_wheel_speeds': {'omega_1': {'uniform': [1e160, 1e161]}}}, success_map=[]))
+    metrics = run_chunk(study, range(2))
+    assert not metrics['finite'].any() and not metrics['success'].any()
+    assert all('not finite' in message for message in metrics['failure'])
+
+
+def test_settling_time_is_the_start_of_the_last_stretch_below_the_threshold():
+    study = study_from_mapping({**BASE, 'settling': {'threshold': 1.0, 'start': 0.02,
+                                                     'end': 0.1}})
+    t = np.arange(6) * 0.02
+    err = np.array([[5.0, 2.0, 0.5, 2.0, 0.5, 0.4],     # below from 0.08 s
+                    [5.0, 0.5, 0.5, 0.5, 0.5, 0.5],     # from the window's start, 0.02 s
+                    [0.5, 0.5, 0.5, 0.5, 0.5, 2.0],     # above at the end: never
+                    [0.5, 0.5, np.nan, 0.5, 0.5, 0.5]])  # NaN counts as above
+    np.testing.assert_array_equal(settling_times(study, t, err),
+                                  [t[4], t[1], np.nan, t[3]])
+
+
+def test_progress_tells_chunks_runs_rate_and_time_left():
+    lines = []
+    clock = iter([0.0, 2.0, 4.0]).__next__
+
+    class Stream:
+
+        def write(self, text):
+            lines.append(text)
+
+        def flush(self):
+            pass
+
+    progress = Progress(chunks=3, runs=30, stream=Stream(), clock=clock)
+    progress.update(10)
+    progress.update(10)
+    text = ''.join(lines)
+    assert 'chunk 1/3, 10/30 runs, 5.0 runs/s, ETA 4 s' in text
+    assert 'chunk 2/3, 20/30 runs, 5.0 runs/s, ETA 2 s' in text
