@@ -692,8 +692,9 @@ def run_study(study, client=None, progress=None):
     else:
         from dask.distributed import as_completed
 
-        shared = client.scatter(study, broadcast=True)
-        futures = client.map(run_chunk, [shared] * len(chunks), chunks, pure=False)
+        # The study (a few kB) goes with each task: a scattered copy, whose key is its hash,
+        # is released when a run ends and lost by the next run of the same study.
+        futures = client.map(run_chunk, [study] * len(chunks), chunks, pure=False)
         number_of = {future.key: number for number, future in enumerate(futures)}
         for future in as_completed(futures):
             number = number_of[future.key]

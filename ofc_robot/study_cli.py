@@ -54,9 +54,10 @@ def dask_client(workers=None, scheduler=None):
         return
     if workers < 1:
         raise ValueError(f'--workers must be >= 1, got {workers}')
-    # Processes, one thread each: a chunk is one long numpy loop that holds the GIL.
+    # Processes, one thread each: a chunk is one long numpy loop that holds the GIL. Any free
+    # port for the HTTP server: another cluster may hold the default one.
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address=':0') as cluster, Client(cluster) as client:
         yield client
 
 

@@ -11,7 +11,7 @@ import json
 import numpy as np
 from ofc_robot import study as study_module
 from ofc_robot.study import (draw, load_study, PARAMETERS, Progress, replay, run_chunk,
-                             run_seed, settling_times, study_from_mapping)
+                             run_seed, run_study, settling_times, study_from_mapping)
 from ofc_robot.study_cli import main
 import pytest
 import yaml
@@ -75,6 +75,29 @@ def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(tmp_path, 
     assert 0.0 <= summary['success']['rate'] <= 1.0 and len(summary['worst']) == 10
     for name in study_module.PLOT_FILES:
         assert (tmp_path / 'local' / name).stat().st_size > 1000, name
+
+
+@pytest.mark.timeout(300)
+def test_an_existing_scheduler_is_used_by_its_address(tmp_path):
+    from dask.distributed import Client, LocalCluster
+
+    path = study_file(tmp_path, runs=6)
+    assert main([str(path), '--out', str(tmp_path / 'local'), '--quiet']) == 0
+    # Workers in this process (threads): the cheapest cluster that has an address.
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=':0') as cluster:
+        assert main([str(path), '--out', str(tmp_path / 'remote'), '--quiet',
+                     '--scheduler', cluster.scheduler_address]) == 0
+        with Client(cluster) as client:
+            study = load_study(path)
+            # Again and again on one client: a run must not lose what the previous one sent.
+            tables = [run_study(study, client).table for _ in range(3)]
+    summary = json.loads((tmp_path / 'remote' / 'summary.json').read_text())
+    assert summary['execution']['executor'] == f'dask {cluster.scheduler_address}'
+    assert (tmp_path / 'local' / 'runs.csv').read_bytes() == \
+        (tmp_path / 'remote' / 'runs.csv').read_bytes()
+    for table in tables[1:]:
+        np.testing.assert_array_equal(table['error_at'], tables[0]['error_at'])
 
 
 def test_chunks_do_not_change_the_draws_nor_the_runs(tmp_path):
