@@ -10,7 +10,8 @@ Times, in one invocation:
   ``--workers`` processes (one thread each); the cluster is started once, before the timings,
   and its start-up time is reported apart. Medians, and the ratio in the same run. The two
   executors' run tables are checked to be equal;
-* with ``--target``, the whole study as its file says (10 000 runs), once, on the cluster:
+* with ``--target``, the whole study as its file says (10 000 runs, or ``--target-runs``),
+  once, on the cluster:
   the issue's target is under 5 minutes on a 2-core machine. With ``--out DIR`` its runs.csv,
   summary.json and plots are written there, the files that ``ofc-study STUDY --workers 2
   --out DIR`` writes.
@@ -71,9 +72,13 @@ def main(argv=None):
     parser.add_argument('--workers', type=int, default=2, help='LocalCluster processes')
     parser.add_argument('--target', action='store_true',
                         help="also run the study's own run count once on the cluster")
+    parser.add_argument('--target-runs', type=int, default=None,
+                        help="runs of the target (the study file's by default)")
     parser.add_argument('--out', default=None, help="write the target's outputs here")
     args = parser.parse_args(argv)
     full = load_study(args.study)
+    if args.target_runs is not None:
+        full = full.with_changes(runs=args.target_runs)
     study = full.with_changes(runs=args.runs, chunk_size=args.chunk_size)
     out = ['Machine:', ''] + [f'- {line}' for line in machine()] + ['']
     local_walls, local = timed(study, None, args.repeats)
@@ -89,7 +94,8 @@ def main(argv=None):
     local_median = statistics.median(local_walls)
     cluster_median = statistics.median(cluster_walls)
     load_end = ', '.join(f'{v:.2f}' for v in os.getloadavg())
-    out += [f'Command: `{COMMAND}{" --target" if args.target else ""}`', '',
+    command = ' '.join([COMMAND] + list(sys.argv[1:] if argv is None else argv))
+    out += [f'Command: `{command}`', '',
             f'Study {full.name} ({full.scenario_source}, {full.duration:g} s at '
             f'{full.rate_hz:g} Hz, {len(full.drawn())} drawn parameters), {args.runs} runs in '
             f'chunks of {args.chunk_size}; medians of {args.repeats}. The LocalCluster of '

@@ -34,7 +34,7 @@ from ofc_robot.plotting import _save
 from ofc_robot.report import _json_ready
 from ofc_robot.resources import config_dir, resolve_config
 from ofc_robot.scenario import load_scenario, POSE_FIELDS
-from ofc_robot.simulation import TRAJECTORY_COLUMNS
+from ofc_robot.simulation import period_ns, TRAJECTORY_COLUMNS
 from scipy.special import ndtr, ndtri
 import yaml
 
@@ -215,7 +215,11 @@ class Study:
     @property
     def steps(self):
         """Return the number of control periods."""
-        return int(round(self.duration * self.rate_hz))
+        return self.sample_index(self.duration)
+
+    def sample_index(self, t):
+        """Return the index of the sample nearest ``t`` [s], on simulate_batch's time grid."""
+        return int(round(t * 1e9 / period_ns(self.rate_hz)))
 
     def chunks(self):
         """Return the run indices of every chunk, in order."""
@@ -294,8 +298,6 @@ def study_from_mapping(document, source='<mapping>'):
         raise ValueError(f'{source}: scenario: {error}') from None
     rate_hz = _positive(f'{source}: rate_hz', document.get('rate_hz', scenario.rate_hz))
     duration = _positive(f'{source}: duration', document.get('duration', scenario.duration))
-    steps = int(round(duration * rate_hz))
-    duration = steps / rate_hz
     controller = document.get('controller', 'paper')
     if controller not in CONTROLLERS:
         raise ValueError(f'{source}: controller must be one of {CONTROLLERS}, got '
@@ -599,7 +601,7 @@ def run_metrics(study, batch, runs):
     finite = np.isfinite(err).all(axis=1) & np.isfinite(tau_1).all(axis=1) & \
         np.isfinite(tau_2).all(axis=1)
     final = err[:, -1]
-    judged = err[:, int(round(study.success_time * study.rate_hz))]
+    judged = err[:, study.sample_index(study.success_time)]
     with np.errstate(invalid='ignore'):
         success = finite & (judged < study.success_error)
         peak = np.maximum(np.abs(tau_1).max(axis=1), np.abs(tau_2).max(axis=1))
@@ -609,7 +611,7 @@ def run_metrics(study, batch, runs):
         # Rectangle rule, as the torque holds over each period (the last sample is not held).
         dt = t[1] - t[0]
         effort = ((tau_1[:, :-1] ** 2 + tau_2[:, :-1] ** 2) * dt).sum(axis=1)
-    time_index = np.array([int(round(time * study.rate_hz)) for time in study.times])
+    time_index = np.array([study.sample_index(time) for time in study.times])
     return {'finite': finite, 'success': success, 'error_at': err[:, time_index],
             'success_error': judged, 'final_error': final,
             'settling_time': settling_times(study, t, err),
@@ -624,7 +626,7 @@ def settling_times(study, t, err):
     It is the first time of the window after which ``err_norm`` stays below the threshold
     until the window's end; NaN when it is above (or not finite) at the end.
     """
-    start, end = (int(round(value * study.rate_hz)) for value in study.settling_window)
+    start, end = (study.sample_index(value) for value in study.settling_window)
     window = err[:, start:end + 1]
     with np.errstate(invalid='ignore'):
         above = ~(window < study.settling_threshold)
@@ -887,7 +889,7 @@ def plot_study(study, table, out):
     """Draw the error envelope, the success map and the torque histogram; return the files."""
     written = []
     finite = table['finite']
-    t = envelope_indices(study) / study.rate_hz
+    t = envelope_indices(study) * period_ns(study.rate_hz) * 1e-9
     figure, axes = plt.subplots(figsize=(8, 4.5))
     envelope = table['envelope'][finite]
     if envelope.size:

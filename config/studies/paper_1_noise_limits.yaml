@@ -1,7 +1,7 @@
-# paper-1 as a robot sees it: a start anywhere within 1 m and 0.5 rad of the paper's, the
-# estimate started at the measured pose's nominal value, pose noise of 1 cm and 0.01 rad, and a
-# torque limit between 20 and 80 N m (the law asks for about 150 N m at the start), with +-10 %
-# mismatch on mass, inertia and damping. The format is in docs/robustness.md.
+# An example of every kind of distribution: paper-1 started anywhere within 1 m and 0.5 rad of
+# the paper's pose, the estimate started at the paper's pose, pose noise of 1 cm and 0.01 rad,
+# a per-wheel torque limit between 20 and 200 N m, +-10 % mismatch on mass and inertia and a
+# truncated normal on the damping. The format is in docs/robustness.md.
 name: paper-1-noise-limits
 scenario: paper-1
 runs: 1000
@@ -34,4 +34,4 @@ distributions:
     x: {fixed: 0.01}
     y: {fixed: 0.01}
     phi: {fixed: 0.01}
-  torque_limit: {uniform: [20.0, 80.0]}
+  torque_limit: {uniform: [20.0, 200.0]}
