@@ -38,6 +38,13 @@ from ofc_robot.simulation import period_ns, TRAJECTORY_COLUMNS
 from scipy.special import ndtr, ndtri
 import yaml
 
+try:
+    # The baselines of issue 11 part 3 (ofc_robot/baselines.py, simulate_batch(controller=)).
+    from ofc_robot.baselines import CONTROLLERS
+except ImportError:
+    # Before they land: the paper's law only, which simulate_batch runs without the argument.
+    CONTROLLERS = ('paper',)
+
 PLANT_FIELDS = tuple(item.name for item in fields(RobotParameters))
 WHEEL_FIELDS = ('omega_1', 'omega_2')
 # The parameter slots, in the order of the draws. Append only: a new slot at the end keeps
@@ -56,9 +63,6 @@ DOMAINS = {**{f'plant.{name}': (0.0, False) for name in PLANT_FIELDS if name not
            'plant.I_m': (0.0, True), 'torque_limit': (0.0, False),
            **{f'pose_noise.{name}': (0.0, True) for name in POSE_FIELDS}}
 DISTRIBUTION_KINDS = ('fixed', 'uniform', 'plus_minus', 'percent', 'normal')
-# The controllers that a study can run. Only the paper's law today: a baseline hook in
-# simulate_batch (issue 11 part 3) adds its names here and run_chunk passes controller= on.
-CONTROLLERS = ('paper',)
 STUDY_KEYS = ('name', 'scenario', 'runs', 'seed', 'rate_hz', 'duration', 'chunk_size',
               'controller', 'times', 'success', 'settling', 'success_map', 'worst',
               'envelope_points', 'distributions')
@@ -576,12 +580,17 @@ def run_chunk(study, indices, seeds=None):
         for name in drawn:
             table[name].append(values[name])
     batch = simulate_batch(runs, rate_hz=study.rate_hz, duration=study.duration,
-                           record=RECORDED, on_non_finite='flag')
+                           record=RECORDED, on_non_finite='flag', **controller_option(study))
     metrics = run_metrics(study, batch, runs)
     metrics.update({'index': np.array(indices), 'seed': np.array(seeds, dtype=np.uint64)})
     metrics.update({name: np.array(column) for name, column in table.items()})
     metrics['failure'] = [batch.failures.get(i, '') for i in range(len(runs))]
     return metrics
+
+
+def controller_option(study):
+    """Return simulate_batch's ``controller`` argument: none for the paper's law."""
+    return {} if study.controller == 'paper' else {'controller': study.controller}
 
 
 def envelope_indices(study):
@@ -742,7 +751,8 @@ def replay(study, which):
     values, noise_seed = draw(study, seed)
     run = batch_run(study, values, noise_seed)
     batch = simulate_batch([run], rate_hz=study.rate_hz, duration=study.duration,
-                           record=TRAJECTORY_COLUMNS, on_non_finite='flag')
+                           record=TRAJECTORY_COLUMNS, on_non_finite='flag',
+                           **controller_option(study))
     metrics = run_chunk(study, [-1 if index is None else index], [seed])
     return index, seed, batch.run(0), metrics
 
