@@ -16,7 +16,7 @@ settling:
   threshold: 0.05
   start: 0.0
   end: 29.9
-success_map: [plant.m_c, plant.d11]
+success_map: [plant.d11, plant.d22]
 worst: 10
 distributions:
   plant:
