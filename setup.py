@@ -17,6 +17,8 @@ setup(
         ('share/' + package_name, ['package.xml']),
         (os.path.join('share', package_name, 'config'),
             sorted(glob('config/*.yaml') + glob('config/*.xml'))),
+        (os.path.join('share', package_name, 'config', 'studies'),
+            sorted(glob('config/studies/*.yaml'))),
         (os.path.join('share', package_name, 'launch'), sorted(glob('launch/*.launch.xml'))),
     ],
     install_requires=['setuptools'],

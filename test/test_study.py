@@ -57,6 +57,17 @@ def test_the_shipped_studies_load():
     assert load_study('paper-1-noise-limits').distributions['torque_limit'].kind == 'uniform'
 
 
+def test_the_shipped_studies_are_installed_where_load_study_looks(monkeypatch):
+    from ofc_robot.resources import source_config_dir
+    from test_packaging import installed_files, setup_arguments
+
+    installed = installed_files(setup_arguments(monkeypatch))
+    shipped = sorted(source_config_dir().glob('studies/*.yaml'))
+    assert shipped
+    for path in shipped:
+        assert installed[f'share/ofc/config/studies/{path.name}'] == f'config/studies/{path.name}'
+
+
 @pytest.mark.timeout(300)
 def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(tmp_path, capsys):
     path = study_file(tmp_path)
