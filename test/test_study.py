@@ -83,6 +83,8 @@ def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(tmp_path, 
     assert [int(row['index']) for row in rows] == list(range(12))
     # The noise, the torque limit and the mismatch reached the runs: they differ.
     assert len({row['peak_torque'] for row in rows}) == 12
+    # paper-1 asks for more than 100 N m at the start: limits drawn from 40-200 N m bind.
+    assert any(float(row['saturated_fraction']) > 0.0 for row in rows)
     assert 0.0 <= summary['success']['rate'] <= 1.0 and len(summary['worst']) == 10
     for name in study_module.PLOT_FILES:
         assert (tmp_path / 'local' / name).stat().st_size > 1000, name
