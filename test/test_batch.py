@@ -45,7 +45,9 @@ def single_robot(run, rate_hz, duration, monkeypatch, observer_method=None):
 
             # simulate_sampled looks advance_plant up in its module at every step.
             patch.setattr(simulation, 'advance_plant', advance_plant)
-        result = simulate_sampled(run.scenario, rate_hz, observer_method, duration, measure)
+        # The batch runs the zoh scheme only (issue 10: it does not read sampling_scheme yet).
+        result = simulate_sampled(run.scenario, rate_hz, observer_method, duration, measure,
+                                  scheme='zoh')
     if run.plant_robot is not None:
         # The logged true velocities are the plant's; simulate_sampled logs the nominal
         # model's (it knows of one model only).
@@ -107,7 +109,7 @@ def test_every_run_of_a_batch_is_the_single_robot_simulation(monkeypatch):
     assert_same_runs(batch, runs, RATE_HZ, 5.0, monkeypatch)
 
 
-@pytest.mark.parametrize('method', ['euler', 'rk4-zoh'])
+@pytest.mark.parametrize('method', ['euler', 'rk4-zoh', 'rk4-foh-substeps'])
 def test_other_observer_methods_match_too(monkeypatch, method):
     runs = varied_paper_1_runs()[:3]
     batch = simulate_batch(runs, rate_hz=RATE_HZ, observer_method=method, duration=1.0)
