@@ -25,7 +25,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.estop import LatchedStop, stop_wait_spec
-from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject
+from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_of_quaternion
 from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
                                   pose_limits, require_choice, robot_parameters, robot_specs,
                                   shared_specs, torque_limit_spec)
@@ -34,12 +34,16 @@ from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, stream_qo
 from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, PoseLimits, TorqueShaper
+from ofc_nodes.sampled_loop import observer_state_from_estimate, SampledLaw
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
                               TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
-from ofc_robot.controller import control_law, ControllerGains, GAIN_RANGE
-from ofc_robot.model import require_positive, RobotModel
+from ofc_robot.controller import ControllerGains, GAIN_RANGE
+from ofc_robot.model import require_finite_vector, require_positive, RobotModel
+from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
+from ofc_robot.sampled import check_scheme, DEFAULT_SAMPLING_SCHEME, SAMPLING_SCHEMES
+from ofc_robot.simulation import period_ns
 from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -69,6 +73,25 @@ def controller_specs():
         ParameterSpec('resume_ramp', 0.5, 'after a dropout or an emergency stop, fade the '
                       'torque back in over this time', 's', 0.0, 60.0),
         stop_wait_spec(),
+        ParameterSpec('sampling_scheme', DEFAULT_SAMPLING_SCHEME, 'sampled-data scheme, one '
+                      f'of {SAMPLING_SCHEMES}: midpoint evaluates the law at the middle of the '
+                      'hold on the predicted state (second order in the period), zoh where the '
+                      'torque starts to act (ofc_robot.sampled)'),
+        ParameterSpec('latency_compensation', True, 'predict the state from the pose stamp '
+                      'to the time the torque acts, with the observer model and the torques '
+                      'sent (needs stamps at the sampling time, clocks synchronized with the '
+                      "robot's); false: the newest pose counts as taken when the torque acts"),
+        ParameterSpec('computation_delay', False, 'the torque computed at t_k acts from '
+                      't_(k+1), one period later, as on an embedded loop: stamped and '
+                      'predicted so (set the plant_simulator parameter of the same name too)'),
+        ParameterSpec('observer.method', 'rk4-foh', 'discretization of the prediction, one '
+                      f"of {OBSERVER_METHODS}: the observer node's method"),
+        ParameterSpec('observer.gains.k01', [1.0, 1.0, 1.0], "the observer node's gains.k01, "
+                      'for the prediction', '1/s'),
+        ParameterSpec('observer.gains.p01', [1.0, 1.0, 1.0], "the observer node's gains.p01, "
+                      'for the prediction'),
+        ParameterSpec('observer.gains.p02', [1.0, 1.0], "the observer node's gains.p02, for "
+                      'the prediction'),
     ] + guard_specs()
 
 
@@ -91,6 +114,12 @@ class ControllerConfig:
     odom_frame: str
     pose_limits: PoseLimits
     stop_wait: float
+    observer: PassiveObserver
+    observer_method: str
+    sampling_scheme: str
+    latency_compensation: bool
+    computation_delay: bool
+    step_ns: int
 
 
 def build_config(values):
@@ -104,8 +133,13 @@ def build_config(values):
     if sorted(joints) != sorted(sides) or len(set(joints)) != 2:
         raise ValueError(f'joints {joints} must list right_wheel_joint and left_wheel_joint '
                          f'{sides} once each')
+    model = RobotModel(robot_parameters(values))
+    observer_gains = ObserverGains(**{
+        name: require_finite_vector(f'observer.gains.{name}', values[f'observer.gains.{name}'],
+                                    size)
+        for name, size in (('k01', 3), ('p01', 3), ('p02', 2))})
     return ControllerConfig(
-        model=RobotModel(robot_parameters(values)), gains=gains, v_d_max=v_d_max,
+        model=model, gains=gains, v_d_max=v_d_max,
         joints=tuple(joints), torque_order=tuple(sides.index(j) for j in joints),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         wait_for_reference=values['clock_mode'] == 'lockstep',
@@ -114,7 +148,21 @@ def build_config(values):
         torque_limit=require_positive('torque_limit', values['torque_limit']),
         pose_timeout=values['pose_timeout'], resume_ramp=values['resume_ramp'],
         odom_frame=values['odom_frame'], pose_limits=pose_limits(values),
-        stop_wait=values['emergency_stop.wait'])
+        stop_wait=values['emergency_stop.wait'],
+        observer=PassiveObserver(model, observer_gains),
+        observer_method=require_choice('observer.method', values['observer.method'],
+                                       OBSERVER_METHODS),
+        sampling_scheme=check_scheme(values['sampling_scheme']),
+        latency_compensation=values['latency_compensation'],
+        computation_delay=values['computation_delay'],
+        step_ns=period_ns(values['rate_hz']))
+
+
+def sampled_law(config):
+    """Return an empty :class:`SampledLaw` of a configuration."""
+    return SampledLaw(config.observer, config.gains, config.sampling_scheme,
+                      config.observer_method, config.step_ns, config.latency_compensation,
+                      config.step_ns if config.computation_delay else 0)
 
 
 class ControllerNode(Node):
@@ -132,6 +180,8 @@ class ControllerNode(Node):
         self.newest_estimate = -1  # stamp of the newest estimate [ns]
         self.phi = None
         self.reference_yaw = ReferenceYawTracker()
+        self.law = sampled_law(self.config)
+        self.last_compute_ns = None  # when the newest torque was computed [ns]
         self.warned_estimated = False
         self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
                                                  self.qos)
@@ -170,6 +220,9 @@ class ControllerNode(Node):
         self.guard.configure(config.pose_limits)
         self.shaper.limit = config.torque_limit
         self.shaper.ramp_ns = int(config.resume_ramp * 1e9)
+        law = sampled_law(config)
+        law.poses, law.x_hat, law.torques = self.law.poses, self.law.x_hat, self.law.torques
+        self.law = law
 
     def _on_stop(self, pressed):
         self.shaper.emergency_stop = pressed
@@ -201,7 +254,9 @@ class ControllerNode(Node):
 
     def _publish_safe(self):
         self.shaper.hold()
-        self._send(self.get_clock().now().nanoseconds, (0.0, 0.0), remember=False)
+        now = self.get_clock().now().nanoseconds
+        self.law.sent(self.law.acting_time(now), (0.0, 0.0))
+        self._send(now, (0.0, 0.0), remember=False)
 
     def _on_reference(self, data):
         self.diagnostics.arrived('reference_trajectory')
@@ -237,8 +292,10 @@ class ControllerNode(Node):
             else:
                 self._answer_again(stamp)
             return
-        estimate = (message.vx, message.wz)
-        if not all_finite(estimate):
+        estimate = ((message.x, message.y,
+                     yaw_of_quaternion(message.qx, message.qy, message.qz, message.qw)),
+                    message.vx, message.wz)
+        if not all_finite(estimate[0] + estimate[1:]):
             self.diagnostics.reject('non-finite estimate')
             return
         if stamp > self.newest_estimate:
@@ -255,7 +312,7 @@ class ControllerNode(Node):
         stamp = message.stamp_ns
         self.diagnostics.stamped(stamp)
         if self.config.clock_mode == 'lockstep' and self.guard.is_newest(stamp):
-            self._answer_again(stamp)
+            self._answer_again(stamp, pose=True)
             return
         pose = accept_pose(message, self.guard, self.diagnostics, self._clock_ns,
                            self.config.odom_frame)
@@ -267,10 +324,39 @@ class ControllerNode(Node):
         self.poses[stamp] = pose
         self._compute_ready()
 
-    def _answer_again(self, stamp):
-        """Lockstep: a repeat of the newest pose or estimate asks for the same torque again."""
-        if stamp == self.last_stamp and self.last_messages is not None:
+    def _answer_again(self, stamp, pose=False):
+        """
+        Lockstep: a repeat of the newest pose (``pose``) or estimate.
+
+        With pose latency (the last torque was computed after its pose's stamp), a repeated
+        pose when the simulated clock has moved on since the last torque means that the plant
+        started a new period with no newer pose: the torque is computed again for it. Only
+        the pose says so: a clock alone may come before the period's new pose, and an
+        estimate repeated for the previous period after it. Otherwise the plant lost the
+        torque: the same one goes out again.
+        """
+        if stamp != self.last_stamp:
+            return
+        behind = self.last_compute_ns is not None and self.last_compute_ns > stamp
+        now = self._lockstep_now(stamp) if pose and behind else None
+        if now is not None and self.law.newest_stamp == stamp:
+            if self.gate.ready() and self._reference_covers(stamp, now):
+                self._compute(now)
+        elif self.last_messages is not None:
             self._publish_torque(*self.last_messages)
+
+    def _lockstep_now(self, stamp):
+        """
+        Return the time of this period [ns], or ``None`` before its clock has arrived.
+
+        Without pose latency a pose's stamp is its period's time. With latency the plant
+        publishes ``/clock`` for each period before its pose; a period computes once, so a
+        clock not past the last computation's is the previous period's.
+        """
+        now = max(self._clock_ns(), stamp)
+        if self.last_compute_ns is not None and now <= self.last_compute_ns:
+            return None
+        return now
 
     def _drop_after(self, stamp):
         """Forget what came from a future-stamped pose that the guard replaced by ``stamp``."""
@@ -278,23 +364,31 @@ class ControllerNode(Node):
             for newer in [s for s in buffer if s > stamp]:
                 del buffer[newer]
         self.newest_estimate = min(self.newest_estimate, stamp - 1)
+        self.law.drop_after(stamp)
         if self.last_stamp is not None and self.last_stamp >= stamp:
             # The outlier's torque answers no resend; poses from ``stamp`` on are computed.
-            self.last_stamp = stamp - 1
+            self.last_stamp = self.law.newest_stamp
             self.last_messages = None
+
+    def _reference_covers(self, stamp, now):
+        """Return whether the reference has points for every time the law may read."""
+        first, last = self.law.needed_times(stamp, now)
+        return self.reference.at(first) is not None and self.reference.at(last) is not None
 
     def _compute_ready(self):
         if not self.gate.ready():
             return
-        if self.config.clock_mode == 'lockstep' and not (self.stop.known or self.stop.poll()):
+        lockstep = self.config.clock_mode == 'lockstep'
+        if lockstep and not (self.stop.known or self.stop.poll()):
             return  # in real time the shaper zeroes the torque until the stop is known
-        ready = sorted(set(self.poses) & set(self.estimates))
-        for stamp in ready:
+        for stamp in sorted(set(self.poses) & set(self.estimates)):
             if self.last_stamp is not None and stamp <= self.last_stamp:
                 self._forget(stamp)
                 continue
-            reference = self.reference.at(stamp)
-            if reference is None:
+            now = self._lockstep_now(stamp) if lockstep else max(self._clock_ns(), stamp)
+            if now is None:
+                return  # this period's clock has not arrived yet: the timer comes back
+            if not self._reference_covers(stamp, now):
                 if self.config.wait_for_reference:
                     return
                 # Real time: no reference for this pose. Before the first torque the
@@ -310,7 +404,8 @@ class ControllerNode(Node):
                     self._publish_safe()
                 self._forget(stamp)
                 continue
-            self._compute(stamp, *reference)
+            self._use_pose(stamp)
+            self._compute(now)
             self._forget(stamp)
 
     def _forget(self, stamp):
@@ -319,36 +414,53 @@ class ControllerNode(Node):
                 del buffer[old]
         self.reference.forget_before(stamp)
 
-    def _compute(self, stamp, t, sample):
+    def _use_pose(self, stamp):
+        """Make the pose and estimate with this stamp the newest that the law uses."""
         x, y, yaw = self.poses[stamp]
-        v_hat, w_hat = self.estimates[stamp]
+        pose, v_hat, w_hat = self.estimates[stamp]
         # The first pose starts the continuous yaw, and the reference's branch.
         self.phi = yaw if self.phi is None else unwrap_angle(self.phi, yaw)
-        reference = sample._replace(phi_d=self.reference_yaw.follow(self.phi, sample.phi_d))
+        self.law.use_pose(stamp, (x, y, self.phi), observer_state_from_estimate(
+            self.phi, pose, v_hat, w_hat, self.config.model))
+        self.last_stamp = stamp
+
+    def _reference_at(self, t):
+        """Return the reference at the law's time ``t`` [s], on the continuous yaw's branch."""
+        found = self.reference.at(self.reference.start_ns + round(t * 1e9))
+        if found is None:
+            raise ValueError(f'no reference point at t = {t:.9g} s')
+        sample = found[1]
+        return sample._replace(phi_d=self.reference_yaw.follow(self.phi, sample.phi_d))
+
+    def _compute(self, now):
+        """Compute the torque of the period at ``now`` [ns] and send it."""
         try:
-            output = control_law(t, (x, y, self.phi), v_hat, w_hat, reference,
-                                 self.config.gains, self.config.model)
-            torque = (output.tau_1, output.tau_2)
+            held = self.law.compute(now, self.reference.start_ns, self._reference_at)
+            torque = (held.output.tau_1, held.output.tau_2)
         except ValueError as error:
             self.diagnostics.reject(f'no valid torque ({error}): zero torque')
             self.shaper.hold()
             torque = (0.0, 0.0)
-        now = stamp if self.config.clock_mode == 'lockstep' else \
-            self.get_clock().now().nanoseconds
-        self._send(stamp, self.shaper.shape(torque, now))
+        lockstep = self.config.clock_mode == 'lockstep'
+        shaped = self.shaper.shape(torque, now)
+        acting = self.law.acting_time(now)
+        self.law.sent(acting, shaped)
+        self.last_compute_ns = now
+        # Lockstep: stamped with the simulated time at which it acts (the pose's stamp without
+        # latency nor delay), which the plant waits for; real time: with its pose's stamp.
+        self._send(acting if lockstep else self.last_stamp, shaped)
         if not self.shaper.emergency_stop:
             self.diagnostics.set_state('tracking')
         self.diagnostics.values['saturated torques'] = self.shaper.saturated
 
     def _send(self, stamp, torque, remember=True):
-        """Publish a torque on both topics; ``remember`` it as the answer for that stamp."""
+        """Publish a torque on both topics; ``remember`` it as the answer to a repeat."""
         ordered = [torque[side] for side in self.config.torque_order]
         # Encoded here, not by rclpy: see ofc_nodes.wire.
         command = encode_float64_array(ordered)
         stamped = encode_joints(stamp, self.config.joints, ordered)
         self._publish_torque(command, stamped)
         if remember:
-            self.last_stamp = stamp
             self.last_messages = (command, stamped)
 
     def _publish_torque(self, command, stamped):

@@ -19,7 +19,8 @@ from ofc_nodes.processes import (allocate_domain_id, DISCOVERY_RANGE_VARIABLE, D
 from ofc_robot.report import write_outputs
 from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario, scenario_from_node_values
-from ofc_robot.simulation import simulate_sampled, SimulationResult, TRAJECTORY_COLUMNS
+from ofc_robot.simulation import (period_ns, simulate_sampled, SimulationResult,
+                                  TRAJECTORY_COLUMNS)
 import yaml
 
 # Started in this order and stopped in the reverse one: the plant stops first.
@@ -338,6 +339,9 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         values = dict(overrides.get(node, {}), **(extra or {}))
         return node_command(node, params, values, args.namespace, logs) + remaps.get(node, [])
     final_ns = int(round(duration * 1e9))
+    # With a computation delay the torque of the last period is stamped a period later.
+    delay_ns = period_ns(rate) if overrides['controller'].get(
+        'computation_delay', scenario.computation_delay) else 0
     started = time.monotonic()
     status = 'timeout'
     usage = {}
@@ -355,7 +359,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                 if not readback.done and recorder.first_torque_ns is not None:
                     readback.poll()
                 first, last = recorder.first_torque_ns, recorder.last_torque_ns
-                if last is not None and last - (0 if args.clock == 'lockstep' else first) \
+                if last is not None and last - (delay_ns if args.clock == 'lockstep' else first) \
                         >= final_ns:
                     status = 'complete'
                     break
@@ -406,7 +410,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
             drain_until = time.monotonic() + (30.0 if lockstep_done else 0.5)
             while time.monotonic() < drain_until:
                 recorder.poll(RECORDER_IDLE)
-                if lockstep_done and recorder.has_everything_at(recorder.last_torque_ns):
+                if lockstep_done and recorder.has_everything_at(recorder.last_torque_ns - delay_ns,
+                                                                delay_ns):
                     break
             recorder.poll(0.0)
             readback_until = time.monotonic() + 10.0
@@ -420,7 +425,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     wall = time.monotonic() - started
     start_ns = 0 if args.clock == 'lockstep' else (min(recorder.poses) if recorder.poses else 0)
     scenario, parameters_source = ran_scenario(scenario, readback, say)
-    columns = recorder.columns(scenario.make_model(), scenario.controller_gains, start_ns)
+    columns = recorder.columns(scenario, start_ns)
     counts = dict(recorder.counts)
     recorder.destroy_node()
     parameter_node.destroy_node()

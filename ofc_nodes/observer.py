@@ -18,9 +18,9 @@ belong to:
   ``sec, nanosec`` (both exact in a double), with these labels in ``layout.dim[0].label``.
 
 The yaw on the wire wraps at pi; the node unwraps it into a continuous yaw, since ``Q(eta)``
-is not 2 pi periodic. Between two poses the observer integrates the torque piece by piece: in
-lockstep it waits for the torque stamped at the previous pose, in real time it uses the torques
-received so far.
+is not 2 pi periodic. Between two poses the observer integrates the torque piece by piece, each
+from its stamp: in lockstep it waits for the torques acting before the pose (stamped a period
+before it or earlier), in real time it uses the torques received so far.
 """
 
 from dataclasses import dataclass
@@ -44,6 +44,7 @@ from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_f
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.observer import (OBSERVER_METHODS, observer_step, ObserverGains,
                                 PassiveObserver, velocity_estimate)
+from ofc_robot.simulation import period_ns
 from ofc_robot.transform import unwrap_angle
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -103,6 +104,7 @@ class ObserverConfig:
     pose_limits: PoseLimits
     torque_limit: float
     torque_source: str
+    step_ns: int
 
 
 def build_config(values):
@@ -125,7 +127,8 @@ def build_config(values):
         pose_limits=pose_limits(values),
         torque_limit=require_positive('torque_limit', values['torque_limit']),
         torque_source=require_choice('torque_source', values['torque_source'],
-                                     tuple(TORQUE_SOURCES)))
+                                     tuple(TORQUE_SOURCES)),
+        step_ns=period_ns(values['rate_hz']))
 
 
 class ObserverNode(Node):
@@ -237,8 +240,11 @@ class ObserverNode(Node):
                 self._initialize(eta)
             else:
                 previous_stamp, previous_eta = self.last_pose
+                # Lockstep: every torque acting before this stamp starts a period before it or
+                # earlier, and one torque stream arrives in order.
                 newest = self.applied.newest_stamp
-                if self.config.wait_for_torque and (newest is None or newest < previous_stamp):
+                needed = max(previous_stamp, stamp - self.config.step_ns)
+                if self.config.wait_for_torque and (newest is None or newest < needed):
                     return
                 eta = (x, y, unwrap_angle(previous_eta[2], yaw))
                 dt = (stamp - previous_stamp) / 1e9

@@ -28,6 +28,7 @@ there at the next step, and the ``~/reset`` service (``std_srvs/Trigger``) resto
 state.
 """
 
+import bisect
 from dataclasses import dataclass
 import sys
 import time
@@ -45,6 +46,7 @@ from ofc_nodes.parameters import (CLOCK_MODES, configure, joint_specs, Parameter
 from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
                            StreamPublisher)
 from ofc_nodes.safety import saturate
+from ofc_nodes.sampled_loop import PoseDelayLine
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (GROUND_TRUTH_TOPIC, JOINT_STATES_TOPIC, POSE_TOPIC,
                               TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
@@ -65,6 +67,10 @@ from std_srvs.srv import Trigger
 
 # command_input: the stamped copy wheel_torque, or the unstamped effort_controller/commands.
 COMMAND_INPUTS = ('stamped', 'array')
+# Largest pose latency and jitter [s].
+MAX_POSE_LATENCY = 10.0
+# How often the real-time plant looks for delayed poses that are due [s].
+DELIVERY_PERIOD = 0.001
 
 
 class LoopTiming:
@@ -185,6 +191,19 @@ def plant_specs():
                       'messages in lockstep (0: every step); each one costs a delivery to '
                       'every use_sim_time node', 's', 0.0, 10.0),
         stop_wait_spec(),
+        ParameterSpec('pose_latency', 0.0, "delay from a pose's sampling time (its stamp) to "
+                      'its publication; in lockstep the loop takes, each period, the newest '
+                      'pose published by then (as ofc-sim --mode sampled)', 's', 0.0,
+                      MAX_POSE_LATENCY),
+        ParameterSpec('pose_latency_jitter', 0.0, 'extra delay of each pose, uniform in '
+                      '[0, pose_latency_jitter] and drawn from latency_seed; poses may then '
+                      'arrive out of order', 's', 0.0, MAX_POSE_LATENCY),
+        ParameterSpec('latency_seed', 0, 'seed of the latency jitter', low=0, high=2 ** 31 - 1,
+                      read_only=True),
+        ParameterSpec('computation_delay', False, 'real time: apply each torque from the '
+                      'first period after it arrives, as an embedded loop does (lockstep '
+                      "applies each torque from its stamp; set the controller's "
+                      'computation_delay)'),
     ]
 
 
@@ -215,6 +234,15 @@ class PlantConfig:
     odom_frame: str
     base_frame: str
     stop_wait: float
+    pose_latency: float
+    pose_latency_jitter: float
+    latency_seed: int
+    computation_delay: bool
+
+    @property
+    def delays_poses(self):
+        """Whether poses are published later than they are sampled."""
+        return self.pose_latency > 0.0 or self.pose_latency_jitter > 0.0
 
 
 def build_config(values):
@@ -274,7 +302,11 @@ def build_config(values):
         command_input=require_choice('command_input', values['command_input'], COMMAND_INPUTS),
         odom_frame=values['odom_frame'],
         base_frame=values['base_frame'],
-        stop_wait=values['emergency_stop.wait'])
+        stop_wait=values['emergency_stop.wait'],
+        pose_latency=values['pose_latency'],
+        pose_latency_jitter=values['pose_latency_jitter'],
+        latency_seed=int(values['latency_seed']),
+        computation_delay=values['computation_delay'])
 
 
 class PlantSimulator(Node):
@@ -292,6 +324,11 @@ class PlantSimulator(Node):
         self.finished = False
         self.pending_pose = None
         self.rng = np.random.default_rng(config.noise_seed)
+        self.delay_line = PoseDelayLine(config.latency_seed)
+        self.current_pose = None  # lockstep: (stamp_ns, measured pose) of this period
+        self.torques = []  # lockstep: (start_ns, torque) received, each acting from its stamp
+        self.delivery_timer = None  # real time: publishes the delayed poses when due
+        self.held_command = None  # real time, computation delay: applied at the next period
         # Until the latched stop's state is read, it counts as pressed: zero torque.
         self.emergency_stop = True
         self.last_command = None
@@ -351,7 +388,7 @@ class PlantSimulator(Node):
             self.lockstep_started = time.monotonic()
             self.get_logger().info('subscribers matched: starting at t = 0')
             self.diagnostics.set_state('running (lockstep)')
-            self._publish_measurement()
+            self._start_period()
             return
         waited = time.monotonic() - self.last_publish
         if waited > self.config.resend_period:
@@ -411,32 +448,68 @@ class PlantSimulator(Node):
             if self.config.command_input == 'stamped':
                 self._on_realtime_stamped(message)
             return
-        if not self.started or self.finished:
+        if not self.started or self.finished or self.current_pose is None:
             return
-        if message.stamp_ns != self.step * self.config.step_ns:
-            return  # a repeat of an earlier step's torque
+        start_ns = self.step * self.config.step_ns
+        newest = self.torques[-1][0] if self.torques else None
+        if message.stamp_ns < start_ns or (newest is not None and message.stamp_ns <= newest):
+            return  # a repeat of an earlier period's torque
         torque = self._torque_of(message)
         if torque is None:
             return
         if not all_finite(torque):
             self.diagnostics.reject('non-finite torque: zero torque applied')
             torque = (0.0, 0.0)
-        torque = self._applied(torque)
+        # The torque computed in this period acts from its stamp: now, or a period later with
+        # a computation delay (then the one computed in the period before acts now).
+        self.torques.append((message.stamp_ns, torque))
+        self._finish_period()
+
+    def _torque_acting(self, time_ns):
+        """Lockstep: the torque received that acts at ``time_ns`` (zero before the first)."""
+        index = bisect.bisect_right([start for start, _ in self.torques], time_ns) - 1
+        del self.torques[:max(index, 0)]
+        return self.torques[0][1] if index >= 0 else (0.0, 0.0)
+
+    def _start_period(self):
+        """
+        Lockstep: sample the pose and publish the newest one that has reached the loop.
+
+        Until the first pose reaches it (pose latency), no torque can come: the plant goes on
+        under zero torque, period by period.
+        """
+        config = self.config
+        while not self.finished:
+            stamp_ns = self.step * config.step_ns
+            self.delay_line.add(stamp_ns, self._measured(), config.pose_latency,
+                                config.pose_latency_jitter)
+            self.delay_line.due(stamp_ns)
+            self.current_pose = self.delay_line.newest
+            self._publish_measurement()
+            if self.current_pose is not None:
+                return
+            self._finish_period()
+
+    def _finish_period(self):
+        """Lockstep: advance one period under the torque acting, then start the next."""
+        config = self.config
+        start_ns = self.step * config.step_ns
+        end_ns = start_ns + config.step_ns
+        torque = self._applied(self._torque_acting(start_ns))
         self.torque = torque
-        start_ns = self.step * self.config.step_ns
-        end_ns = start_ns + self.config.step_ns
-        self.state = advance_plant(self.state, torque, start_ns, end_ns, self.config.model,
-                                   self.config.events, self.config.max_substep)
+        self.state = advance_plant(self.state, torque, start_ns, end_ns, config.model,
+                                   config.events, config.max_substep)
         self.step += 1
         self._apply_pending_pose()
-        if self.config.duration_ns and end_ns > self.config.duration_ns:
+        if config.duration_ns and end_ns > config.duration_ns:
             self.finished = True
             self.diagnostics.set_state(f'finished at t = {start_ns / 1e9:g} s')
             wall = time.monotonic() - self.lockstep_started
             self.get_logger().info(f'finished at t = {start_ns / 1e9:g} s: {self.step} steps in '
                                    f'{wall:.3f} s wall, {self.step / wall:.1f} steps/s')
             return
-        self._publish_measurement()
+        if self.current_pose is not None:
+            self._start_period()
 
     def _on_command(self, payload):
         """Real time: apply an effort command from the moment it arrives."""
@@ -474,10 +547,13 @@ class PlantSimulator(Node):
         self._apply_command(torque)
 
     def _apply_command(self, torque):
-        """Real time: apply a (right, left) torque from now on."""
-        self._advance_realtime_to_now()
-        self.torque = self._applied(torque)
+        """Real time: apply a (right, left) torque from now on, or from the next period."""
         self.last_command = time.monotonic()
+        if self.config.computation_delay:
+            self.held_command = tuple(torque)
+        else:
+            self._advance_realtime_to_now()
+            self.torque = self._applied(torque)
         if not self.emergency_stop:
             self.diagnostics.set_state('running')
 
@@ -493,6 +569,9 @@ class PlantSimulator(Node):
 
     def _realtime_tick(self):
         self._advance_realtime_to_now()
+        if self.held_command is not None:
+            self.torque = self._applied(self.held_command)
+            self.held_command = None
         self._apply_pending_pose()
         stamp_ns = self.start_ns + self.position_ns
         self.timing.pose_published(stamp_ns)
@@ -516,6 +595,23 @@ class PlantSimulator(Node):
             self.clock_publisher.publish(encode_clock(stamp_ns))
             self.clock_sent_ns = stamp_ns
 
+    def _measured(self):
+        """Return the pose that the sensor measures now: the true one, with noise if set."""
+        measured = tuple(self.state[0:3])
+        if any(self.config.pose_noise_std):
+            measured = tuple(np.add(measured, self.rng.normal(0.0, self.config.pose_noise_std)))
+        return measured
+
+    def _publish_pose(self, stamp_ns, measured):
+        self.pose_publisher.publish(encode_pose(stamp_ns, self.config.odom_frame, measured[0],
+                                                measured[1], 0.0,
+                                                *yaw_to_quaternion(measured[2])))
+
+    def _deliver_due(self):
+        """Real time: publish the delayed poses whose time has come."""
+        for stamp_ns, measured in self.delay_line.due(self.get_clock().now().nanoseconds):
+            self._publish_pose(stamp_ns, measured)
+
     def _publish_measurement(self, stamp_ns=None, force_clock=False):
         """
         Publish the pose (and /clock in lockstep, and the true state if anyone listens).
@@ -528,17 +624,25 @@ class PlantSimulator(Node):
         if lockstep:
             stamp_ns = self.step * config.step_ns
             self.last_publish = time.monotonic()
-        x, y, phi, omega_1, omega_2 = self.state
-        measured = (x, y, phi)
-        if any(config.pose_noise_std):
-            measured = tuple(np.add(measured, self.rng.normal(0.0, config.pose_noise_std)))
-        # The pose goes first: it is the one the loop waits for.
-        self.pose_publisher.publish(encode_pose(stamp_ns, config.odom_frame, measured[0],
-                                                measured[1], 0.0,
-                                                *yaw_to_quaternion(measured[2])))
-        if lockstep:
-            self._publish_clock(stamp_ns, force_clock)
+            # With pose latency the controller takes the period's time from /clock, not from
+            # the pose's stamp: /clock goes first, every period.
+            if config.delays_poses:
+                self._publish_clock(stamp_ns, True)
+            # The pose goes first otherwise: it is the one the loop waits for.
+            if self.current_pose is not None:
+                self._publish_pose(*self.current_pose)
+            if not config.delays_poses:
+                self._publish_clock(stamp_ns, force_clock)
+        elif config.delays_poses or self.delay_line.in_flight:
+            self.delay_line.add(stamp_ns, self._measured(), config.pose_latency,
+                                config.pose_latency_jitter)
+            self._deliver_due()
+            if self.delivery_timer is None:
+                self.delivery_timer = self.create_timer(DELIVERY_PERIOD, self._deliver_due)
+        else:
+            self._publish_pose(stamp_ns, self._measured())
         if self.truth_publisher.get_subscription_count():
+            x, y, phi, omega_1, omega_2 = self.state
             v, w = config.model.wheel_to_body(omega_1, omega_2)
             self.truth_publisher.publish(encode_estimate(
                 stamp_ns, config.odom_frame, config.base_frame,

@@ -23,13 +23,15 @@ from ofc_nodes.qos import LOCKSTEP_LATCHED_QOS, STOP_QOS, STREAM_QOS
 from ofc_nodes.rclpy_compat import take_waiting
 from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
+from ofc_nodes.sampled_loop import PoseDelayLine, SampledLaw
 from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
                               OBSERVER_STATE_TOPIC, POSE_TOPIC, RAW_POSE_TOPIC, REFERENCE_TOPIC,
                               TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_joints, decode_pose,
                             Estimate, header_stamp_ns, Joints, Pose)
-from ofc_robot.controller import control_law
-from ofc_robot.simulation import trajectory_columns, trajectory_row
+from ofc_robot.controller import ControlOutput
+from ofc_robot.observer import velocity_estimate
+from ofc_robot.simulation import period_ns, trajectory_columns, trajectory_row
 from ofc_robot.transform import nearest_branch_offset, ReferenceYawTracker, unwrap_angle
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -313,10 +315,18 @@ class Recorder(Node):
     def _keep_reference(self, topic, reference):
         self.reference.add(reference.start_ns, reference.times, reference.samples)
 
-    def has_everything_at(self, stamp):
-        """Return whether every stream of a row has arrived for that stamp."""
-        return all(stamp in stream for stream in (self.poses, self.truth, self.estimates,
-                                                  self.observer_states, self.torques))
+    def has_everything_at(self, stamp, delay_ns=0):
+        """
+        Return whether every stream of the row of the period at ``stamp`` has arrived.
+
+        ``delay_ns`` is the controller's computation delay: the period's torque is stamped
+        that much later. Without pose latency the period's pose, estimate and observer state
+        share its stamp; with it, the newest pose published by then is older, and is there.
+        """
+        if stamp not in self.truth or stamp + delay_ns not in self.torques:
+            return False
+        return stamp not in self.poses or (
+            stamp in self.estimates and stamp in self.observer_states)
 
     def complete_stamps(self):
         """Return the stamps for which every part of a row has arrived, in order."""
@@ -324,16 +334,31 @@ class Recorder(Node):
             self.observer_states) & set(self.torques)
         return sorted(s for s in stamps if self.reference.at(s) is not None)
 
-    def columns(self, model, gains, start_ns=0):
+    def _reference_function(self, origin_ns, yaw):
+        """Return ``reference(t)`` at the law's time from the points, on the yaw's branch."""
+        tracker = ReferenceYawTracker()
+
+        def reference(t):
+            found = self.reference.at(origin_ns + round(t * 1e9))
+            if found is None:
+                raise ValueError(f'no reference point at t = {t:.9g} s')
+            return found[1]._replace(phi_d=tracker.follow(yaw(), found[1].phi_d))
+        return reference
+
+    def columns(self, scenario, start_ns=0):
         """
         Build the trajectory columns, as ``ofc-sim`` writes them.
 
+        The controller's internal signals are recomputed by its own :class:`SampledLaw`, on
+        the poses, estimates and torques recorded. In lockstep there is one row per period
+        of the plant, with the newest pose published by then (the plant's pose latency,
+        :class:`ofc_nodes.plant_simulator.PoseDelayLine`); in real time one row per pose,
+        computed at its stamp.
+
         Parameters
         ----------
-        model : RobotModel
-            The robot.
-        gains : ControllerGains
-            The controller's gains, to recompute its internal signals.
+        scenario : Scenario
+            What the nodes ran: the robot, the gains, the scheme and the latency settings.
         start_ns : int
             Stamp of time zero [ns].
 
@@ -343,32 +368,65 @@ class Recorder(Node):
             The columns of ``TRAJECTORY_COLUMNS``.
 
         """
+        model = scenario.make_model()
+        step_ns = period_ns(scenario.rate_hz)
+        delay_ns = step_ns if scenario.computation_delay else 0
+        law = SampledLaw(scenario.make_observer(), scenario.controller_gains,
+                         scenario.sampling_scheme, scenario.observer_method, step_ns,
+                         scenario.latency_compensation, delay_ns)
         rows = []
-        phi = phi_measured = None
+        phi = {}  # continuous yaws: 'true', 'measured'
         reference_yaw = ReferenceYawTracker()
-        for stamp in self.complete_stamps():
+        law_reference = self._reference_function(start_ns, lambda: phi['measured'])
+        if self.simulated_time:
+            line = PoseDelayLine(scenario.latency_seed)
+            periods = []
+            for stamp in sorted(self.truth):
+                line.add(stamp, (), scenario.pose_latency, scenario.pose_latency_jitter)
+                line.due(stamp)
+                periods.append((stamp, line.newest[0] if line.newest else None))
+        else:
+            periods = [(stamp, stamp) for stamp in self.complete_stamps()]
+        for stamp, pose_stamp in periods:
             x, y, yaw, v, w = self.truth[stamp]
-            mx, my, measured_yaw = self.poses[stamp]
-            t, sample = self.reference.at(stamp)
-            if phi is None:
-                phi, phi_measured = yaw, measured_yaw
-            else:
-                phi = unwrap_angle(phi, yaw)
-                phi_measured = unwrap_angle(phi_measured, measured_yaw)
-            # As the controller does (ofc_nodes.controller).
-            ref = sample._replace(phi_d=reference_yaw.follow(phi_measured, sample.phi_d))
-            v_hat, w_hat = self.estimates[stamp]
-            x_hat = self.observer_states[stamp]
-            try:
-                output = control_law(t, (mx, my, phi_measured), v_hat, w_hat, ref, gains,
-                                     model)
-            except ValueError:
+            phi['true'] = yaw if 'true' not in phi else unwrap_angle(phi['true'], yaw)
+            found = self.reference.at(stamp)
+            tau = self.torques.get(stamp + delay_ns if self.simulated_time else stamp)
+            if found is None or (tau is None and pose_stamp is not None):
                 continue
-            tau = self.torques[stamp]
+            t, sample = found
+            if pose_stamp is None:
+                tau = (0.0, 0.0)
+                # Before the first pose reaches the loop: zero torque, as simulate_sampled.
+                x_hat = scenario.initial_estimate
+                v_hat, w_hat = velocity_estimate(phi['true'], x_hat, model)[2:]
+                output = ControlOutput(*([0.0] * len(ControlOutput._fields)))
+                ref_yaw = phi['true']
+            else:
+                if not all(pose_stamp in stream for stream in (
+                        self.poses, self.estimates, self.observer_states)):
+                    continue
+                if pose_stamp != law.newest_stamp:
+                    mx, my, measured_yaw = self.poses[pose_stamp]
+                    phi['measured'] = measured_yaw if 'measured' not in phi else \
+                        unwrap_angle(phi['measured'], measured_yaw)
+                    law.use_pose(pose_stamp, (mx, my, phi['measured']),
+                                 self.observer_states[pose_stamp])
+                v_hat, w_hat = self.estimates[pose_stamp]
+                x_hat = self.observer_states[pose_stamp]
+                try:
+                    output = law.compute(stamp, start_ns, law_reference).output
+                except ValueError:
+                    continue
+                law.sent(stamp + delay_ns, tau)
+                ref_yaw = phi['measured']
+            # As the controller does (ofc_nodes.controller).
+            ref = sample._replace(phi_d=reference_yaw.follow(ref_yaw, sample.phi_d))
             output = output._replace(tau_1=tau[0], tau_2=tau[1])
             # The observer's yaw branch may differ from the truth's by whole turns.
-            x_hat = x_hat[:2] + (x_hat[2] + nearest_branch_offset(x_hat[2], phi),) + x_hat[3:]
+            x_hat = x_hat[:2] + (x_hat[2] + nearest_branch_offset(x_hat[2], phi['true']),) + \
+                tuple(x_hat[3:])
             omega = model.body_to_wheel(v, w)
-            rows.append(trajectory_row((stamp - start_ns) / 1e9, (x, y, phi) + omega, x_hat,
-                                       ref, output, v_hat, w_hat, model))
+            rows.append(trajectory_row((stamp - start_ns) / 1e9, (x, y, phi['true']) + omega,
+                                       x_hat, ref, output, v_hat, w_hat, model))
         return trajectory_columns(rows) if rows else None

@@ -62,9 +62,10 @@ def reference_specs():
         ParameterSpec('initial_pose', [0.0, 0.0, 0.0], 'pose of the virtual robot at t = 0',
                       'm, m, rad'),
         ParameterSpec('horizon', 0.5, 'span of each published preview', 's', 0.01, 60.0),
-        ParameterSpec('preview_step', 0.0, 'spacing of the preview points; 0: the control '
-                      'period (lockstep needs it: the controller then finds each period '
-                      'exactly)', 's', 0.0, 10.0),
+        ParameterSpec('preview_step', 0.0, 'spacing of the preview points; 0: half the '
+                      'control period (lockstep needs it: the controller then finds exactly '
+                      'each period and the middle of each, where the midpoint scheme reads '
+                      'the reference)', 's', 0.0, 10.0),
         ParameterSpec('publish_period', 0.1, 'time between previews in real time', 's',
                       0.001, 60.0),
         ParameterSpec('start_mode', 'first_pose', f'time origin, one of {START_MODES}: t = 0 '
@@ -104,14 +105,14 @@ def build_config(values):
                          require_finite_vector('initial_pose', values['initial_pose'], 3))
     step_ns = period_ns(values['rate_hz'])
     horizon_ns = int(round(require_positive('horizon', values['horizon']) * 1e9))
-    preview_ns = int(round(values['preview_step'] * 1e9)) or step_ns
+    preview_ns = int(round(values['preview_step'] * 1e9)) or step_ns // 2
     start_mode = require_choice('start_mode', values['start_mode'], START_MODES)
     if (start_mode == 'start_time') != (values['start_time'] >= 0.0):
         raise ValueError(f'start_time {values["start_time"]:g} needs start_mode start_time, and '
                          f'start_mode start_time a start_time >= 0 (start_mode is '
                          f'{start_mode!r})')
     return ReferenceConfig(
-        robot=robot, step_ns=step_ns, preview_ns=max(preview_ns, step_ns),
+        robot=robot, step_ns=step_ns, preview_ns=max(preview_ns, step_ns // 2),
         horizon_ns=max(horizon_ns, 2 * step_ns),
         publish_period=require_positive('publish_period', values['publish_period']),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
@@ -233,7 +234,9 @@ class ReferenceNode(Node):
         if self.start_ns is None:
             return  # not started: nothing to publish
         elapsed = 0 if from_zero else max(self.get_clock().now().nanoseconds - self.start_ns, 0)
-        first = max(elapsed // config.preview_ns - 1, 0)
+        # From half a horizon back: with pose latency the law reads the reference at the
+        # newest pose's stamp, older than the clock.
+        first = max((elapsed - config.horizon_ns // 2) // config.preview_ns, 0)
         if follow_on and self.sent_until_ns is not None:
             # The controller keeps the points it has: go on from the last one sent, so
             # that each point crosses the wire once (twice, with overlapping previews).

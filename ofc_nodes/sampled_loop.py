@@ -1,0 +1,176 @@
+"""
+The sampled loop's parts that the nodes and the loop's recorder share.
+
+:class:`PoseDelayLine` delays the poses as the plant simulator publishes them (pose latency and
+jitter, as :func:`ofc_robot.simulation.simulate_sampled`). :class:`SampledLaw` is the
+sampled-data law as the controller node runs it and as the recorder recomputes it: it keeps
+what :func:`ofc_robot.sampled.held_torque` needs between two control periods: the two newest
+poses used (continuous yaw), the observer state at the newest one, and the torques sent, each
+with the time at which it starts to act. Stamps are absolute [ns]; the
+law's time is the reference's, ``(stamp - reference start) / 1e9``, as in
+:func:`ofc_robot.simulation.simulate_sampled` (whose t = 0 is the reference's).
+"""
+
+import bisect
+import math
+
+import numpy as np
+from ofc_robot.sampled import held_torque
+from ofc_robot.transform import q_entries, unwrap_angle
+
+
+def observer_state_from_estimate(phi, pose, v_hat, w_hat, model):
+    """
+    Return the observer state ``(x_hat, y_hat, phi_hat, X_hat_1, X_hat_2)`` of an estimate.
+
+    The inverse of :func:`ofc_robot.observer.velocity_estimate`: ``X_hat = Q(phi) omega_hat``
+    with ``omega_hat`` the wheel speeds of ``(v_hat, w_hat)`` (18).
+
+    Parameters
+    ----------
+    phi : float
+        The measured continuous yaw that the estimate was made at [rad].
+    pose : tuple of float
+        ``(x_hat, y_hat, phi_hat)`` of the estimate, ``phi_hat`` on any branch [m, m, rad];
+        it is put on the branch nearest ``phi``.
+    v_hat, w_hat : float
+        Velocity estimates [m/s, rad/s].
+    model : RobotModel
+        The robot.
+
+    Returns
+    -------
+    tuple of float
+        The observer state.
+
+    """
+    omega_1, omega_2 = model.body_to_wheel(v_hat, w_hat)
+    q11, q12, q21, q22 = q_entries(phi, model)
+    return (pose[0], pose[1], unwrap_angle(phi, pose[2]), q11 * omega_1 + q12 * omega_2,
+            q21 * omega_1 + q22 * omega_2)
+
+
+class SampledLaw:
+    """
+    The histories of the sampled-data law, and the torque it holds next.
+
+    Parameters
+    ----------
+    observer : PassiveObserver
+        The observer's model and gains (those of the observer node).
+    gains : ControllerGains
+        The law's gains.
+    scheme : str
+        One of ``ofc_robot.sampled.SAMPLING_SCHEMES``.
+    method : str
+        The observer's discretization.
+    step_ns : int
+        Control period [ns].
+    compensation : bool
+        Predict from the pose's stamp to the time the torque acts; otherwise the newest pose
+        counts as taken when the torque starts to act.
+    delay_ns : int
+        Computation delay: a torque computed at ``now`` acts from ``now + delay_ns`` [ns].
+
+    """
+
+    def __init__(self, observer, gains, scheme, method, step_ns, compensation, delay_ns):
+        self.observer = observer
+        self.gains = gains
+        self.scheme = scheme
+        self.method = method
+        self.step_ns = step_ns
+        self.compensation = compensation
+        self.delay_ns = delay_ns
+        self.poses = []  # the newest two (stamp_ns, eta) used
+        self.x_hat = None
+        self.torques = []  # (start_ns, tau) of the torques sent that may still matter
+
+    @property
+    def newest_stamp(self):
+        """Stamp of the newest pose used [ns], or ``None``."""
+        return self.poses[-1][0] if self.poses else None
+
+    def use_pose(self, stamp_ns, eta, x_hat):
+        """Take a pose newer than the last one, with the observer state at its stamp."""
+        self.poses = self.poses[-1:] + [(stamp_ns, tuple(eta))]
+        self.x_hat = tuple(x_hat)
+        # The prediction needs the torques from the newest stamp on, and the one acting then.
+        while len(self.torques) > 1 and self.torques[1][0] <= stamp_ns:
+            self.torques.pop(0)
+
+    def drop_after(self, stamp_ns):
+        """Forget the poses from ``stamp_ns`` on (a future-stamped outlier was replaced)."""
+        self.poses = [pose for pose in self.poses if pose[0] < stamp_ns]
+        if not self.poses:
+            self.x_hat = None
+
+    def acting_time(self, now_ns):
+        """Return when a torque computed at ``now_ns`` starts to act [ns]."""
+        return now_ns + self.delay_ns
+
+    def needed_times(self, stamp_ns, now_ns):
+        """
+        Return the first and last times [ns] at which the law may read the reference.
+
+        ``stamp_ns`` is the newest pose's, ``now_ns`` when the torque is computed.
+        """
+        start = self.acting_time(now_ns) if self.compensation else stamp_ns
+        return stamp_ns, start + self.step_ns // 2
+
+    def compute(self, now_ns, origin_ns, reference):
+        """
+        Return the :class:`~ofc_robot.sampled.HeldTorque` for a torque computed at ``now_ns``.
+
+        Parameters
+        ----------
+        now_ns : int
+            When the torque is computed [ns], not before the newest pose's stamp.
+        origin_ns : int
+            Stamp of the reference's t = 0 [ns].
+        reference : callable
+            ``reference(t) -> ReferenceSample`` at the reference's time ``t`` [s].
+
+        """
+        start = self.acting_time(now_ns) if self.compensation else self.newest_stamp
+        return held_torque(start - origin_ns, self.step_ns,
+                           [(stamp - origin_ns, eta) for stamp, eta in self.poses], self.x_hat,
+                           [(begin - origin_ns, tau) for begin, tau in self.torques], reference,
+                           self.gains, self.observer, self.scheme, self.method)
+
+    def sent(self, start_ns, torque):
+        """Note a torque sent, acting from ``start_ns`` [ns]."""
+        if self.torques and start_ns <= self.torques[-1][0]:
+            self.torques = [item for item in self.torques if item[0] < start_ns]
+        self.torques.append((start_ns, tuple(torque)))
+
+
+class PoseDelayLine:
+    """
+    Poses between their sampling and their publication, as ``simulate_sampled`` delays them.
+
+    A pose sampled at ``t`` (its stamp) is published at ``t + latency + jitter``, the jitter
+    uniform in ``[0, jitter]`` from one generator seeded once, one draw per pose while the
+    jitter is positive (:func:`ofc_robot.simulation.simulate_sampled` draws the same).
+    """
+
+    def __init__(self, seed):
+        self.rng = np.random.default_rng(seed)
+        self.in_flight = []  # (due_ns, stamp_ns, pose), sorted by due time
+        self.newest = None  # (stamp_ns, pose) of the newest stamp published
+
+    def add(self, stamp_ns, pose, latency, jitter):
+        """Take a pose sampled at ``stamp_ns``, with the latency and jitter [s] of now."""
+        extra = self.rng.uniform(0.0, jitter) if jitter > 0.0 else 0.0
+        due = stamp_ns + int(round(latency * 1e9)) + int(round(extra * 1e9))
+        bisect.insort(self.in_flight, (due, stamp_ns, tuple(pose)))
+
+    def due(self, now_ns):
+        """Return ``(stamp_ns, pose)`` of the poses due by ``now_ns``, in the order they come."""
+        cut = bisect.bisect_right(self.in_flight, (now_ns, math.inf))
+        arrived = [item[1:] for item in self.in_flight[:cut]]
+        del self.in_flight[:cut]
+        for item in arrived:
+            if self.newest is None or item[0] > self.newest[0]:
+                self.newest = item
+        return arrived
