@@ -353,7 +353,9 @@ class ControllerNode(Node):
         publishes ``/clock`` for each period before its pose; a period computes once, so a
         clock not past the last computation's is the previous period's.
         """
-        now = max(self._clock_ns(), stamp)
+        # Without use_sim_time the clock is not the plant's: only the stamps count.
+        simulated = self.get_clock().ros_time_is_active
+        now = max(self._clock_ns(), stamp) if simulated else stamp
         if self.last_compute_ns is not None and now <= self.last_compute_ns:
             return None
         return now

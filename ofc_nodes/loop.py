@@ -16,6 +16,7 @@ import time
 import numpy as np
 from ofc_nodes.processes import (allocate_domain_id, DISCOVERY_RANGE_VARIABLE, DISCOVERY_RANGES,
                                  ProcessGroup, ros_environment)
+from ofc_nodes.sampled_loop import newest_pose_stamps
 from ofc_robot.report import write_outputs
 from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario, scenario_from_node_values
@@ -27,6 +28,11 @@ import yaml
 NODES = ('reference', 'controller', 'observer', 'plant_simulator')
 # How long the recorder sleeps when it found no message waiting [s].
 RECORDER_IDLE = 0.005
+# (node, parameter, Scenario field) of the latency settings, which --set may change.
+LATENCY_PARAMETERS = (('plant_simulator', 'pose_latency', 'pose_latency'),
+                      ('plant_simulator', 'pose_latency_jitter', 'pose_latency_jitter'),
+                      ('plant_simulator', 'latency_seed', 'latency_seed'),
+                      ('controller', 'computation_delay', 'computation_delay'))
 # Every logged column; the rows are matched by t.
 COMPARED_COLUMNS = tuple(name for name in TRAJECTORY_COLUMNS if name != 't')
 
@@ -339,9 +345,16 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         values = dict(overrides.get(node, {}), **(extra or {}))
         return node_command(node, params, values, args.namespace, logs) + remaps.get(node, [])
     final_ns = int(round(duration * 1e9))
-    # With a computation delay the torque of the last period is stamped a period later.
-    delay_ns = period_ns(rate) if overrides['controller'].get(
-        'computation_delay', scenario.computation_delay) else 0
+    # With a computation delay the torque of the last period is stamped a period later; with
+    # pose latency its pose is older than it.
+    planned = scenario.with_changes(**{
+        field: overrides[node][name] for node, name, field in LATENCY_PARAMETERS
+        if name in overrides.get(node, {})})
+    step_ns = period_ns(rate)
+    delay_ns = step_ns if planned.computation_delay else 0
+    final_pose_ns = newest_pose_stamps(
+        range(0, final_ns + 1, step_ns), planned.pose_latency, planned.pose_latency_jitter,
+        planned.latency_seed)[-1]
     started = time.monotonic()
     status = 'timeout'
     usage = {}
@@ -410,8 +423,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
             drain_until = time.monotonic() + (30.0 if lockstep_done else 0.5)
             while time.monotonic() < drain_until:
                 recorder.poll(RECORDER_IDLE)
-                if lockstep_done and recorder.has_everything_at(recorder.last_torque_ns - delay_ns,
-                                                                delay_ns):
+                if lockstep_done and recorder.has_everything_at(
+                        recorder.last_torque_ns - delay_ns, delay_ns, final_pose_ns):
                     break
             recorder.poll(0.0)
             readback_until = time.monotonic() + 10.0

@@ -23,7 +23,7 @@ from ofc_nodes.qos import LOCKSTEP_LATCHED_QOS, STOP_QOS, STREAM_QOS
 from ofc_nodes.rclpy_compat import take_waiting
 from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
-from ofc_nodes.sampled_loop import PoseDelayLine, SampledLaw
+from ofc_nodes.sampled_loop import newest_pose_stamps, SampledLaw
 from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
                               OBSERVER_STATE_TOPIC, POSE_TOPIC, RAW_POSE_TOPIC, REFERENCE_TOPIC,
                               TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
@@ -315,18 +315,18 @@ class Recorder(Node):
     def _keep_reference(self, topic, reference):
         self.reference.add(reference.start_ns, reference.times, reference.samples)
 
-    def has_everything_at(self, stamp, delay_ns=0):
+    def has_everything_at(self, stamp, delay_ns=0, pose_stamp=None):
         """
         Return whether every stream of the row of the period at ``stamp`` has arrived.
 
         ``delay_ns`` is the controller's computation delay: the period's torque is stamped
-        that much later. Without pose latency the period's pose, estimate and observer state
-        share its stamp; with it, the newest pose published by then is older, and is there.
+        that much later. ``pose_stamp`` is the stamp of the newest pose of the period (older
+        than the period with pose latency; the period's own by default).
         """
-        if stamp not in self.truth or stamp + delay_ns not in self.torques:
-            return False
-        return stamp not in self.poses or (
-            stamp in self.estimates and stamp in self.observer_states)
+        pose_stamp = stamp if pose_stamp is None else pose_stamp
+        return stamp in self.truth and stamp + delay_ns in self.torques and all(
+            pose_stamp in stream for stream in (self.poses, self.estimates,
+                                                self.observer_states))
 
     def complete_stamps(self):
         """Return the stamps for which every part of a row has arrived, in order."""
@@ -352,7 +352,7 @@ class Recorder(Node):
         The controller's internal signals are recomputed by its own :class:`SampledLaw`, on
         the poses, estimates and torques recorded. In lockstep there is one row per period
         of the plant, with the newest pose published by then (the plant's pose latency,
-        :class:`ofc_nodes.plant_simulator.PoseDelayLine`); in real time one row per pose,
+        :func:`ofc_nodes.sampled_loop.newest_pose_stamps`); in real time one row per pose,
         computed at its stamp.
 
         Parameters
@@ -379,12 +379,10 @@ class Recorder(Node):
         reference_yaw = ReferenceYawTracker()
         law_reference = self._reference_function(start_ns, lambda: phi['measured'])
         if self.simulated_time:
-            line = PoseDelayLine(scenario.latency_seed)
-            periods = []
-            for stamp in sorted(self.truth):
-                line.add(stamp, (), scenario.pose_latency, scenario.pose_latency_jitter)
-                line.due(stamp)
-                periods.append((stamp, line.newest[0] if line.newest else None))
+            stamps = sorted(self.truth)
+            periods = list(zip(stamps, newest_pose_stamps(
+                stamps, scenario.pose_latency, scenario.pose_latency_jitter,
+                scenario.latency_seed)))
         else:
             periods = [(stamp, stamp) for stamp in self.complete_stamps()]
         for stamp, pose_stamp in periods:

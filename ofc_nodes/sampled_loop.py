@@ -174,3 +174,31 @@ class PoseDelayLine:
             if self.newest is None or item[0] > self.newest[0]:
                 self.newest = item
         return arrived
+
+
+def newest_pose_stamps(period_stamps, latency, jitter, seed):
+    """
+    Return the stamp of the newest pose published by each period of a lockstep plant.
+
+    Parameters
+    ----------
+    period_stamps : sequence of int
+        The periods' times, every period from the first [ns].
+    latency, jitter : float
+        The plant's ``pose_latency`` and ``pose_latency_jitter`` [s].
+    seed : int
+        Its ``latency_seed``.
+
+    Returns
+    -------
+    list of int or None
+        One stamp per period [ns]; ``None`` before the first pose arrives.
+
+    """
+    line = PoseDelayLine(seed)
+    newest = []
+    for stamp in period_stamps:
+        line.add(stamp, (), latency, jitter)
+        line.due(stamp)
+        newest.append(line.newest[0] if line.newest else None)
+    return newest

@@ -19,8 +19,10 @@ from ofc_nodes.qos import LATCHED_QOS, STREAM_QOS
 from ofc_nodes.recorder import Recorder
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message
+from ofc_nodes.sampled_loop import observer_state_from_estimate
 from ofc_robot.controller import control_law, ControllerGains
 from ofc_robot.observer import observer_step, velocity_estimate
+from ofc_robot.sampled import held_torque
 from ofc_robot.scenario import load_scenario, scenario_from_parameters
 from ofc_robot.simulation import advance_plant
 import pytest
@@ -101,14 +103,16 @@ def test_observer_node_runs_the_library_observer(harness):
                                                            20_000_000]
 
 
-def test_controller_node_runs_the_library_law(harness):
-    h = harness(ControllerNode, {'clock_mode': 'lockstep', 'emergency_stop.wait': 0.0})
+@pytest.mark.parametrize('scheme', ['zoh', 'midpoint'])
+def test_controller_node_runs_the_library_law(harness, scheme):
+    h = harness(ControllerNode, {'clock_mode': 'lockstep', 'emergency_stop.wait': 0.0,
+                                 'sampling_scheme': scheme})
     h.listen(JointState, 'wheel_torque')
     reference = h.publisher(MultiDOFJointTrajectory, 'reference_trajectory', LATCHED_QOS)
     poses = h.publisher(PoseStamped, 'pose')
     estimates = h.publisher(Odometry, 'state_estimate')
     robot = SCENARIO.make_reference()
-    times = [i * 10_000_000 for i in range(50)]
+    times = [i * 5_000_000 for i in range(100)]
     reference.publish(to_message(0, times, [robot.sample(t / 1e9) for t in times], 'odom'))
     stamp = 200_000_000
     eta = (-1.5, 1.7, -0.3)
@@ -119,12 +123,24 @@ def test_controller_node_runs_the_library_law(harness):
     estimates.publish(estimate)
     torques = h.received['wheel_torque']
     assert h.spin_until(lambda: len(torques) == 1)
-    sample = robot.sample(0.2)
-    sample = sample._replace(phi_d=wire_yaw(sample.phi_d))
-    expected = control_law(0.2, eta[:2] + (wire_yaw(eta[2]),), 0.4, -0.1, sample,
-                           SCENARIO.controller_gains, SCENARIO.make_model())
+    model = SCENARIO.make_model()
+    measured = eta[:2] + (wire_yaw(eta[2]),)
+
+    def reference_at(t):
+        sample = robot.sample(t)
+        return sample._replace(phi_d=wire_yaw(sample.phi_d))
+    if scheme == 'zoh':
+        expected = control_law(0.2, measured, 0.4, -0.1, reference_at(0.2),
+                               SCENARIO.controller_gains, model)
+    else:
+        # The observer state of the estimate: its velocities at the measured yaw.
+        x_hat = observer_state_from_estimate(measured[2], (0.0, 0.0, 0.0), 0.4, -0.1, model)
+        expected = held_torque(stamp, 10_000_000, [(stamp, measured)], x_hat, [],
+                               reference_at, SCENARIO.controller_gains,
+                               SCENARIO.make_observer()).output
+    # X_hat comes back from (v_hat, w_hat): round-off only.
     np.testing.assert_allclose(torques[0].effort, (expected.tau_1, expected.tau_2),
-                               rtol=1e-15)
+                               rtol=1e-12)
     assert torques[0].header.stamp.nanosec == stamp
 
 
@@ -135,7 +151,8 @@ def test_reference_node_publishes_the_profile(harness):
     assert h.spin_until(lambda: len(received) >= 1)
     start_ns, times, samples, estimated = from_message(received[0])
     assert start_ns == 0 and estimated == []
-    assert times[0] == 0 and np.all(np.diff(times) == 10_000_000)
+    # Every half period: the midpoint scheme reads the reference in the middle of each.
+    assert times[0] == 0 and np.all(np.diff(times) == 5_000_000)
     assert times[-1] >= 200_000_000
     robot = SCENARIO.make_reference()
     for time_ns, sample in zip(times, samples):
