@@ -41,7 +41,7 @@ from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQU
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
 from ofc_robot.controller import ControllerGains, GAIN_RANGE
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
-from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
+from ofc_robot.observer import ObserverGains, PassiveObserver
 from ofc_robot.sampled import check_scheme, DEFAULT_SAMPLING_SCHEME, SAMPLING_SCHEMES
 from ofc_robot.simulation import period_ns
 from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
@@ -84,8 +84,6 @@ def controller_specs():
         ParameterSpec('computation_delay', False, 'the torque computed at t_k acts from '
                       't_(k+1), one period later, as on an embedded loop: stamped and '
                       'predicted so (set the plant_simulator parameter of the same name too)'),
-        ParameterSpec('observer.method', 'rk4-foh', 'discretization of the prediction, one '
-                      f"of {OBSERVER_METHODS}: the observer node's method"),
         ParameterSpec('observer.gains.k01', [1.0, 1.0, 1.0], "the observer node's gains.k01, "
                       'for the prediction', '1/s'),
         ParameterSpec('observer.gains.p01', [1.0, 1.0, 1.0], "the observer node's gains.p01, "
@@ -115,7 +113,6 @@ class ControllerConfig:
     pose_limits: PoseLimits
     stop_wait: float
     observer: PassiveObserver
-    observer_method: str
     sampling_scheme: str
     latency_compensation: bool
     computation_delay: bool
@@ -150,8 +147,6 @@ def build_config(values):
         odom_frame=values['odom_frame'], pose_limits=pose_limits(values),
         stop_wait=values['emergency_stop.wait'],
         observer=PassiveObserver(model, observer_gains),
-        observer_method=require_choice('observer.method', values['observer.method'],
-                                       OBSERVER_METHODS),
         sampling_scheme=check_scheme(values['sampling_scheme']),
         latency_compensation=values['latency_compensation'],
         computation_delay=values['computation_delay'],
@@ -160,9 +155,9 @@ def build_config(values):
 
 def sampled_law(config):
     """Return an empty :class:`SampledLaw` of a configuration."""
-    return SampledLaw(config.observer, config.gains, config.sampling_scheme,
-                      config.observer_method, config.step_ns, config.latency_compensation,
-                      config.step_ns if config.computation_delay else 0)
+    delay_ns = config.step_ns if config.computation_delay else 0
+    return SampledLaw(config.observer, config.gains, config.sampling_scheme, config.step_ns,
+                      config.latency_compensation, delay_ns)
 
 
 class ControllerNode(Node):

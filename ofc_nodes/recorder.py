@@ -372,7 +372,7 @@ class Recorder(Node):
         step_ns = period_ns(scenario.rate_hz)
         delay_ns = step_ns if scenario.computation_delay else 0
         law = SampledLaw(scenario.make_observer(), scenario.controller_gains,
-                         scenario.sampling_scheme, scenario.observer_method, step_ns,
+                         scenario.sampling_scheme, step_ns,
                          scenario.latency_compensation, delay_ns)
         rows = []
         phi = {}  # continuous yaws: 'true', 'measured'

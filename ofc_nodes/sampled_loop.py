@@ -62,8 +62,6 @@ class SampledLaw:
         The law's gains.
     scheme : str
         One of ``ofc_robot.sampled.SAMPLING_SCHEMES``.
-    method : str
-        The observer's discretization.
     step_ns : int
         Control period [ns].
     compensation : bool
@@ -74,11 +72,10 @@ class SampledLaw:
 
     """
 
-    def __init__(self, observer, gains, scheme, method, step_ns, compensation, delay_ns):
+    def __init__(self, observer, gains, scheme, step_ns, compensation, delay_ns):
         self.observer = observer
         self.gains = gains
         self.scheme = scheme
-        self.method = method
         self.step_ns = step_ns
         self.compensation = compensation
         self.delay_ns = delay_ns
@@ -95,8 +92,9 @@ class SampledLaw:
         """Take a pose newer than the last one, with the observer state at its stamp."""
         self.poses = self.poses[-1:] + [(stamp_ns, tuple(eta))]
         self.x_hat = tuple(x_hat)
-        # The prediction needs the torques from the newest stamp on, and the one acting then.
-        while len(self.torques) > 1 and self.torques[1][0] <= stamp_ns:
+        # The prediction needs the torques from the newest stamp on, and the one acting then;
+        # the midpoint scheme the two before (as simulate_sampled keeps them).
+        while len(self.torques) > 3 and self.torques[3][0] <= stamp_ns:
             self.torques.pop(0)
 
     def drop_after(self, stamp_ns):
@@ -136,7 +134,7 @@ class SampledLaw:
         return held_torque(start - origin_ns, self.step_ns,
                            [(stamp - origin_ns, eta) for stamp, eta in self.poses], self.x_hat,
                            [(begin - origin_ns, tau) for begin, tau in self.torques], reference,
-                           self.gains, self.observer, self.scheme, self.method)
+                           self.gains, self.observer, self.scheme)
 
     def sent(self, start_ns, torque):
         """Note a torque sent, acting from ``start_ns`` [ns]."""

@@ -41,8 +41,6 @@ def test_the_new_parameters_are_validated_and_an_accepted_change_takes_effect(ha
     controller = harness(ControllerNode, {'clock_mode': 'lockstep'})
     result = controller.node.set_parameters([Parameter('sampling_scheme', value='foh')])[0]
     assert not result.successful and 'sampling_scheme' in result.reason
-    result = controller.node.set_parameters([Parameter('observer.method', value='rk5')])[0]
-    assert not result.successful and 'observer.method' in result.reason
     result = controller.node.set_parameters([Parameter('observer.gains.p02',
                                                        value=[1.0, -1.0])])[0]
     assert not result.successful and 'p02' in result.reason
