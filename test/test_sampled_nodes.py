@@ -8,6 +8,7 @@ publishes each pose no earlier than its latency after its stamp.
 
 from geometry_msgs.msg import PoseStamped
 from ofc_nodes.controller import ControllerNode
+from ofc_nodes.loop import prediction_gain_mismatch
 from ofc_nodes.messages import stamp_to_ns
 from ofc_nodes.plant_simulator import PlantSimulator
 from ofc_robot.sampled import DEFAULT_SAMPLING_SCHEME
@@ -32,6 +33,7 @@ def test_lockstep_with_pose_latency_matches_the_library(tmp_path, request, name,
     scenario = summary['parameters']
     assert scenario['pose_latency'] > 0.0 and scenario['latency_compensation']
     assert scenario['sampling_scheme'] == DEFAULT_SAMPLING_SCHEME
+    assert summary['prediction_gain_mismatch'] == {}
     comparison = summary['versus_library_sampled']
     assert comparison['rows_compared'] == comparison['rows_library'] == 151
     assert comparison['max_abs_difference'] < 1e-9, comparison['by_column']
@@ -72,3 +74,13 @@ def test_the_realtime_plant_publishes_each_pose_its_latency_after_its_stamp(harn
     assert early == []
     stamps = [stamp for stamp, _ in arrivals]
     assert stamps == sorted(stamps)
+
+
+def test_ofc_loop_names_observer_gains_that_the_controller_does_not_predict_with():
+    gains = {'gains.k01': [1.0, 1.0, 1.0], 'gains.p01': [1.0, 1.0, 1.0], 'gains.p02': [1.0, 1.0]}
+    controller = {f'observer.{name}': value for name, value in gains.items()}
+    assert prediction_gain_mismatch({'controller': controller, 'observer': gains}) == {}
+    observer = dict(gains, **{'gains.k01': [2.0, 1.0, 1.0]})
+    assert prediction_gain_mismatch({'controller': controller, 'observer': observer}) == {
+        'gains.k01': ([1.0, 1.0, 1.0], [2.0, 1.0, 1.0])}
+    assert prediction_gain_mismatch({'observer': observer}) == {}
