@@ -34,15 +34,17 @@ from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, stream_qo
 from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, PoseLimits, TorqueShaper
-from ofc_nodes.sampled_loop import observer_state_from_estimate, SampledLaw
+from ofc_nodes.sampled_loop import SampledLaw
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
                               TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
+from ofc_robot.conditions import gain_conditions, preview_torque_condition
 from ofc_robot.controller import ControllerGains, GAIN_RANGE
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.observer import ObserverGains, PassiveObserver
-from ofc_robot.sampled import check_scheme, DEFAULT_SAMPLING_SCHEME, SAMPLING_SCHEMES
+from ofc_robot.sampled import (check_scheme, DEFAULT_SAMPLING_SCHEME, observer_state_from_estimate,
+                               SAMPLING_SCHEMES)
 from ofc_robot.simulation import period_ns
 from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
 from rclpy.clock import Clock, ClockType
@@ -190,6 +192,7 @@ class ControllerNode(Node):
         self.shaper = TorqueShaper(self.config.torque_limit, self.config.resume_ramp)
         self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
                                                   'reference_trajectory'))
+        self.diagnostics.report_conditions(gain_conditions(self.config.gains, self.config.v_d_max))
         # When a pose or estimate with a new stamp last arrived (time.monotonic, as the
         # diagnostics' arrivals): what the watchdog calls fresh. A repeat does not count.
         self.fresh_since = {'pose': None, 'state_estimate': None}
@@ -212,6 +215,7 @@ class ControllerNode(Node):
 
     def _apply_config(self, config):
         self.config = config
+        self.diagnostics.report_conditions(gain_conditions(config.gains, config.v_d_max))
         self.guard.configure(config.pose_limits)
         self.shaper.limit = config.torque_limit
         self.shaper.ramp_ns = int(config.resume_ramp * 1e9)
@@ -271,6 +275,9 @@ class ControllerNode(Node):
             self.diagnostics.reject(f'reference: |v_d| = {max(map(abs, too_fast)):g} above '
                                     f'v_d_max = {self.config.v_d_max:g}')
             return
+        if samples:
+            self.diagnostics.report_conditions([preview_torque_condition(
+                self.config.model, [t / 1e9 for t in times], samples, self.config.torque_limit)])
         self.reference.add(start_ns, times, samples)
         self._compute_ready()
 
@@ -417,8 +424,9 @@ class ControllerNode(Node):
         pose, v_hat, w_hat = self.estimates[stamp]
         # The first pose starts the continuous yaw, and the reference's branch.
         self.phi = yaw if self.phi is None else unwrap_angle(self.phi, yaw)
+        eta_hat = (pose[0], pose[1], unwrap_angle(self.phi, pose[2]))
         self.law.use_pose(stamp, (x, y, self.phi), observer_state_from_estimate(
-            self.phi, pose, v_hat, w_hat, self.config.model))
+            eta_hat, v_hat, w_hat, self.phi, self.config.model))
         self.last_stamp = stamp
 
     def _reference_at(self, t):

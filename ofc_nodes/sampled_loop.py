@@ -16,38 +16,6 @@ import math
 
 import numpy as np
 from ofc_robot.sampled import held_torque
-from ofc_robot.transform import q_entries, unwrap_angle
-
-
-def observer_state_from_estimate(phi, pose, v_hat, w_hat, model):
-    """
-    Return the observer state ``(x_hat, y_hat, phi_hat, X_hat_1, X_hat_2)`` of an estimate.
-
-    The inverse of :func:`ofc_robot.observer.velocity_estimate`: ``X_hat = Q(phi) omega_hat``
-    with ``omega_hat`` the wheel speeds of ``(v_hat, w_hat)`` (18).
-
-    Parameters
-    ----------
-    phi : float
-        The measured continuous yaw that the estimate was made at [rad].
-    pose : tuple of float
-        ``(x_hat, y_hat, phi_hat)`` of the estimate, ``phi_hat`` on any branch [m, m, rad];
-        it is put on the branch nearest ``phi``.
-    v_hat, w_hat : float
-        Velocity estimates [m/s, rad/s].
-    model : RobotModel
-        The robot.
-
-    Returns
-    -------
-    tuple of float
-        The observer state.
-
-    """
-    omega_1, omega_2 = model.body_to_wheel(v_hat, w_hat)
-    q11, q12, q21, q22 = q_entries(phi, model)
-    return (pose[0], pose[1], unwrap_angle(phi, pose[2]), q11 * omega_1 + q12 * omega_2,
-            q21 * omega_1 + q22 * omega_2)
 
 
 class SampledLaw:

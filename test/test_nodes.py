@@ -19,10 +19,9 @@ from ofc_nodes.qos import LATCHED_QOS, STREAM_QOS
 from ofc_nodes.recorder import Recorder
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message
-from ofc_nodes.sampled_loop import observer_state_from_estimate
 from ofc_robot.controller import control_law, ControllerGains
 from ofc_robot.observer import observer_step, velocity_estimate
-from ofc_robot.sampled import held_torque
+from ofc_robot.sampled import held_torque, observer_state_from_estimate
 from ofc_robot.scenario import load_scenario, scenario_from_parameters
 from ofc_robot.simulation import advance_plant
 import pytest
@@ -134,7 +133,7 @@ def test_controller_node_runs_the_library_law(harness, scheme):
                                SCENARIO.controller_gains, model)
     else:
         # The observer state of the estimate: its velocities at the measured yaw.
-        x_hat = observer_state_from_estimate(measured[2], (0.0, 0.0, 0.0), 0.4, -0.1, model)
+        x_hat = observer_state_from_estimate((0.0, 0.0, 0.0), 0.4, -0.1, measured[2], model)
         expected = held_torque(stamp, 10_000_000, [(stamp, measured)], x_hat, [],
                                reference_at, SCENARIO.controller_gains,
                                SCENARIO.make_observer()).output
