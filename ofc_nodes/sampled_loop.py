@@ -6,8 +6,8 @@ jitter, as :func:`ofc_robot.simulation.simulate_sampled`). :class:`SampledLaw` i
 sampled-data law as the controller node runs it and as the recorder recomputes it: it keeps
 what :func:`ofc_robot.sampled.held_torque` needs between two control periods: the two newest
 poses used (continuous yaw), the observer state at the newest one, and the torques sent, each
-with the time at which it starts to act. Stamps are absolute [ns]; the
-law's time is the reference's, ``(stamp - reference start) / 1e9``, as in
+with the time at which it starts to act. Stamps are absolute [ns]; the law's time is the
+reference's, ``(stamp - reference start) / 1e9``, as in
 :func:`ofc_robot.simulation.simulate_sampled` (whose t = 0 is the reference's).
 """
 
@@ -99,10 +99,8 @@ class SampledLaw:
 
         """
         start = self.acting_time(now_ns) if self.compensation else self.newest_stamp
-        return held_torque(start - origin_ns, self.step_ns,
-                           [(stamp - origin_ns, eta) for stamp, eta in self.poses], self.x_hat,
-                           [(begin - origin_ns, tau) for begin, tau in self.torques], reference,
-                           self.gains, self.observer, self.scheme)
+        return held_torque(start, self.step_ns, self.poses, self.x_hat, self.torques, reference,
+                           self.gains, self.observer, self.scheme, time_origin_ns=origin_ns)
 
     def sent(self, start_ns, torque):
         """Note a torque sent, acting from ``start_ns`` [ns]."""
