@@ -192,8 +192,9 @@ def plant_specs():
                       'every use_sim_time node', 's', 0.0, 10.0),
         stop_wait_spec(),
         ParameterSpec('pose_latency', 0.0, "delay from a pose's sampling time (its stamp) to "
-                      'its publication; in lockstep the loop takes, each period, the newest '
-                      'pose published by then (as ofc-sim --mode sampled)', 's', 0.0,
+                      'its publication (real time: to within the 1 ms of the delivery timer); '
+                      'in lockstep the loop takes, each period, the newest pose published by '
+                      'then (as ofc-sim --mode sampled)', 's', 0.0,
                       MAX_POSE_LATENCY),
         ParameterSpec('pose_latency_jitter', 0.0, 'extra delay of each pose, uniform in '
                       '[0, pose_latency_jitter] and drawn from latency_seed; poses may then '
