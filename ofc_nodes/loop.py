@@ -16,16 +16,23 @@ import time
 import numpy as np
 from ofc_nodes.processes import (allocate_domain_id, DISCOVERY_RANGE_VARIABLE, DISCOVERY_RANGES,
                                  ProcessGroup, ros_environment)
+from ofc_nodes.sampled_loop import newest_pose_stamps
 from ofc_robot.report import write_outputs
 from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario, scenario_from_node_values
-from ofc_robot.simulation import simulate_sampled, SimulationResult, TRAJECTORY_COLUMNS
+from ofc_robot.simulation import (period_ns, simulate_sampled, SimulationResult,
+                                  TRAJECTORY_COLUMNS)
 import yaml
 
 # Started in this order and stopped in the reverse one: the plant stops first.
 NODES = ('reference', 'controller', 'observer', 'plant_simulator')
 # How long the recorder sleeps when it found no message waiting [s].
 RECORDER_IDLE = 0.005
+# (node, parameter, Scenario field) of the latency settings, which --set may change.
+LATENCY_PARAMETERS = (('plant_simulator', 'pose_latency', 'pose_latency'),
+                      ('plant_simulator', 'pose_latency_jitter', 'pose_latency_jitter'),
+                      ('plant_simulator', 'latency_seed', 'latency_seed'),
+                      ('controller', 'computation_delay', 'computation_delay'))
 # Every logged column; the rows are matched by t.
 COMPARED_COLUMNS = tuple(name for name in TRAJECTORY_COLUMNS if name != 't')
 
@@ -205,6 +212,29 @@ def compare(ros_columns, library_columns):
             'by_column': differences}
 
 
+def prediction_gain_mismatch(values):
+    """
+    Return the observer gains that the controller predicts with and the observer differs on.
+
+    Parameters
+    ----------
+    values : dict
+        ``{node: {parameter: value}}`` read back from the nodes.
+
+    Returns
+    -------
+    dict
+        ``{name: (controller's, observer's)}``; empty when they agree or one did not answer.
+
+    """
+    controller, observer = values.get('controller'), values.get('observer')
+    if controller is None or observer is None:
+        return {}
+    names = ('gains.k01', 'gains.p01', 'gains.p02')
+    return {name: (controller[f'observer.{name}'], observer[name]) for name in names
+            if list(controller[f'observer.{name}']) != list(observer[name])}
+
+
 def ran_scenario(scenario, readback, say):
     """
     Return the scenario that the nodes ran, from their parameters read back, and its source.
@@ -338,6 +368,16 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         values = dict(overrides.get(node, {}), **(extra or {}))
         return node_command(node, params, values, args.namespace, logs) + remaps.get(node, [])
     final_ns = int(round(duration * 1e9))
+    # With a computation delay the torque of the last period is stamped a period later; with
+    # pose latency its pose is older than it.
+    planned = scenario.with_changes(**{
+        field: overrides[node][name] for node, name, field in LATENCY_PARAMETERS
+        if name in overrides.get(node, {})})
+    step_ns = period_ns(rate)
+    delay_ns = step_ns if planned.computation_delay else 0
+    final_pose_ns = newest_pose_stamps(
+        range(0, final_ns + 1, step_ns), planned.pose_latency, planned.pose_latency_jitter,
+        planned.latency_seed)[-1]
     started = time.monotonic()
     status = 'timeout'
     usage = {}
@@ -355,7 +395,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                 if not readback.done and recorder.first_torque_ns is not None:
                     readback.poll()
                 first, last = recorder.first_torque_ns, recorder.last_torque_ns
-                if last is not None and last - (0 if args.clock == 'lockstep' else first) \
+                if last is not None and last - (delay_ns if args.clock == 'lockstep' else first) \
                         >= final_ns:
                     status = 'complete'
                     break
@@ -406,7 +446,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
             drain_until = time.monotonic() + (30.0 if lockstep_done else 0.5)
             while time.monotonic() < drain_until:
                 recorder.poll(RECORDER_IDLE)
-                if lockstep_done and recorder.has_everything_at(recorder.last_torque_ns):
+                if lockstep_done and recorder.has_everything_at(
+                        recorder.last_torque_ns - delay_ns, delay_ns, final_pose_ns):
                     break
             recorder.poll(0.0)
             readback_until = time.monotonic() + 10.0
@@ -420,7 +461,11 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     wall = time.monotonic() - started
     start_ns = 0 if args.clock == 'lockstep' else (min(recorder.poses) if recorder.poses else 0)
     scenario, parameters_source = ran_scenario(scenario, readback, say)
-    columns = recorder.columns(scenario.make_model(), scenario.controller_gains, start_ns)
+    mismatched = prediction_gain_mismatch(readback.values)
+    if mismatched:
+        print('ofc-loop: warning: the controller predicts with observer gains other than the '
+              f"observer's: {mismatched}", file=sys.stderr)
+    columns = recorder.columns(scenario, start_ns)
     counts = dict(recorder.counts)
     recorder.destroy_node()
     parameter_node.destroy_node()
@@ -440,6 +485,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
              'restarts': [{k: v for k, v in item.items() if k != 'wall'} for item in restarted],
              'emergency_stops': args.stops, 'faults': args.faults,
              'parameters_source': parameters_source,
+             'prediction_gain_mismatch': mismatched,
              'resources': {'columns': ['wall_s', 'rss_kb', 'cpu_s'], **usage}}
     if args.clock == 'lockstep':
         library = simulate_sampled(scenario, rate)
