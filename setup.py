@@ -17,6 +17,8 @@ setup(
         ('share/' + package_name, ['package.xml']),
         (os.path.join('share', package_name, 'config'),
             sorted(glob('config/*.yaml') + glob('config/*.xml'))),
+        (os.path.join('share', package_name, 'config', 'studies'),
+            sorted(glob('config/studies/*.yaml'))),
         (os.path.join('share', package_name, 'launch'), sorted(glob('launch/*.launch.xml'))),
     ],
     install_requires=['setuptools'],
@@ -31,6 +33,7 @@ setup(
         'console_scripts': [
             'ofc-sim = ofc_robot.cli:main',
             'ofc-check = ofc_robot.check_cli:main',
+            'ofc-study = ofc_robot.study_cli:main',
             'ofc-loop = ofc_nodes.loop:main',
             'ofc-compose = ofc_nodes.compose:main',
             'fault_injector = ofc_nodes.fault_injector:main',

@@ -5,9 +5,9 @@ The paper's law against the baselines of ofc_robot/baselines.py (issue 11, part 
 For each scenario (paper-1, paper-2, circle, figure-eight, parking) and each controller
 (``paper``, ``state-feedback``, ``kanayama-pi``), all sampled at ``--rate`` Hz:
 
-* a nominal run (``simulate_sampled``): the tracking error at 1, 5, 10 and 20 s and at the end,
-  the final position and heading errors, the torque effort ``int (tau_1^2 + tau_2^2) dt`` and
-  the peak torque;
+* a nominal run (``simulate_sampled``, the paper's law by the ``zoh`` scheme): the tracking
+  error at 1, 5, 10 and 20 s and at the end, the final position and heading errors, the torque
+  effort ``int (tau_1^2 + tau_2^2) dt`` and the peak torque;
 * a seeded Monte Carlo study (``simulate_batch``, ``--runs`` runs): every plant parameter of
   ``MISMATCHED`` drawn uniformly within ``+-spread`` of its nominal value, the same draws for
   every controller; the observer and the controllers keep the nominal model. A run succeeds
@@ -61,6 +61,8 @@ TIMES = (1.0, 5.0, 10.0, 20.0)
 MISMATCHED = ('m_c', 'm_w', 'I_c', 'I_w', 'I_m', 'a', 'd11', 'd22', 'r', 'b')
 SUCCESS_ERROR = 0.1  # [m and rad combined]
 RECORDED = ('x_e', 'y_e', 'phi_e', 'tau_1', 'tau_2')
+# The paper's law sampled at t_k, as simulate_batch runs it and as the baselines are sampled.
+SCHEME = 'zoh'
 NOISE_STD = (1e-3, 1e-3, 1e-3)  # [m, m, rad]
 LONG_HORIZONS = {'parking': (120.0, 300.0, 600.0), 'paper-1': (60.0, 120.0, 300.0),
                  'paper-2': (100.0, 200.0, 300.0)}
@@ -97,7 +99,7 @@ def effort_and_peak(columns, dt):
 
 def nominal(scenario, controller, rate):
     """Run one nominal case; return its metrics and the curves to plot."""
-    result = simulate_sampled(scenario, rate_hz=rate, controller=controller)
+    result = simulate_sampled(scenario, rate_hz=rate, scheme=SCHEME, controller=controller)
     columns = result.columns
     t = columns['t']
     error, position, heading = tracking_error(columns)
@@ -236,7 +238,7 @@ def long_horizon(rate):
     errors = {}
     for name, times in LONG_HORIZONS.items():
         scenario = load_scenario(name).with_changes(duration=max(times))
-        result = simulate_sampled(scenario, rate_hz=rate)
+        result = simulate_sampled(scenario, rate_hz=rate, scheme=SCHEME)
         error, _, _ = tracking_error(result.columns)
         t = result.columns['t']
         errors[name] = {f'{time:g}': float(error[int(np.argmin(np.abs(t - time)))])

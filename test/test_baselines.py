@@ -24,7 +24,8 @@ def paper_1_before_the_impact(**changes):
 def test_state_feedback_converges_and_meets_the_paper_law_once_the_observer_has():
     # Moving wheels at the start, which the observer's X_hat(0) = 0 gets wrong.
     scenario = paper_1_before_the_impact(initial_wheel_speeds=(3.0, 1.0))
-    paper = simulate_sampled(scenario).columns
+    # The law sampled at t_k, as the baseline is (not the default midpoint scheme).
+    paper = simulate_sampled(scenario, scheme='zoh').columns
     state = simulate_sampled(scenario, controller='state-feedback').columns
     t = state['t']
     # The law is fed the true velocities, not the estimates.
@@ -157,11 +158,13 @@ def test_unknown_controllers_are_rejected(name):
 
 def test_the_default_controller_is_the_paper_law_on_the_observer_estimates():
     scenario = paper_1_before_the_impact(duration=5.0, initial_wheel_speeds=(3.0, 1.0))
-    columns = simulate_sampled(scenario).columns
-    explicit = simulate_sampled(scenario, controller='paper').columns
-    for name in TRAJECTORY_COLUMNS:
-        np.testing.assert_array_equal(columns[name], explicit[name], err_msg=name)
-    # Each logged torque is control_law of the logged pose and estimates.
+    for scheme in ('midpoint', 'zoh'):
+        default = simulate_sampled(scenario, scheme=scheme).columns
+        explicit = simulate_sampled(scenario, scheme=scheme, controller='paper').columns
+        for name in TRAJECTORY_COLUMNS:
+            np.testing.assert_array_equal(default[name], explicit[name], err_msg=name)
+    columns = default
+    # With zoh, each logged torque is control_law of the logged pose and estimates.
     model = scenario.make_model()
     reference = NearestBranch(scenario.make_reference(), scenario.initial_pose[2])
     for k in range(0, columns['t'].size, 37):
@@ -179,7 +182,7 @@ def test_the_batch_runs_each_controller_as_simulate_sampled(controller):
     other = base.with_changes(initial_pose=(-1.0, 1.0, 0.5), initial_wheel_speeds=(1.0, 0.0))
     batch = simulate_batch([base, other], controller=controller)
     for index, scenario in enumerate((base, other)):
-        expected = simulate_sampled(scenario, controller=controller).columns
+        expected = simulate_sampled(scenario, scheme='zoh', controller=controller).columns
         got = batch.run(index).columns
         for name in TRAJECTORY_COLUMNS:
             np.testing.assert_allclose(got[name], expected[name], rtol=1e-9, atol=1e-9,
@@ -200,4 +203,4 @@ def test_ofc_sim_runs_a_baseline_in_the_sampled_mode_only(tmp_path, capsys):
     capsys.readouterr()
     assert cli.main(['--scenario', 'circle', '--controller', 'state-feedback', '--out',
                      str(tmp_path / 'continuous')]) == 2
-    assert 'sampled mode only' in capsys.readouterr().err
+    assert '--controller apply to --mode sampled only' in capsys.readouterr().err
