@@ -15,6 +15,9 @@ For each scenario (paper-1, paper-2, circle, figure-eight, parking) and each con
   becomes non-finite or ends with a larger error than it started with;
 * the circle with Gaussian pose noise (``NOISE_STD``, nominal plant, ``--runs`` seeds): what
   differentiating a noisy pose does to the wheel loops, against the observer;
+* the default study of ``ofc-study`` (``config/studies/paper_1_mismatch.yaml``: paper-1,
+  +-20 % on ``m_c, I_c, d11, d22, a, r, b``, success when ``err_norm < 0.05`` at 29.9 s, before
+  the impact) with each controller, ``--study-runs`` runs;
 * the paper's law alone over a longer horizon (``LONG_HORIZONS``) where it regulates to a
   fixed pose, to show how slowly.
 
@@ -54,6 +57,7 @@ from ofc_robot.baselines import CONTROLLERS, WheelSpeedPI  # noqa: E402
 from ofc_robot.batch import BatchRun, simulate_batch  # noqa: E402
 from ofc_robot.scenario import load_scenario  # noqa: E402
 from ofc_robot.simulation import simulate_sampled  # noqa: E402
+from ofc_robot.study import load_study, run_study, summarize  # noqa: E402
 
 SCENARIOS = ('paper-1', 'paper-2', 'circle', 'figure-eight', 'parking')
 TIMES = (1.0, 5.0, 10.0, 20.0)
@@ -77,8 +81,11 @@ def build_parser():
     parser.add_argument('--spread', type=float, default=0.2,
                         help='relative half-width of the uniform mismatch (0.2 is +-20 %%)')
     parser.add_argument('--seed', type=int, default=2004, help='seed of the mismatch draws')
+    parser.add_argument('--study-runs', type=int, default=1000,
+                        help='runs of the default study of ofc-study per controller')
     parser.add_argument('--quick', action='store_true',
-                        help='8 Monte Carlo runs per case instead of --runs (a smoke run)')
+                        help='8 Monte Carlo runs per case instead of --runs, 20 instead of '
+                        '--study-runs (a smoke run)')
     return parser
 
 
@@ -179,6 +186,15 @@ def noise_study(scenario, controller, count, seed, rate):
             'torque_step_rms_median': float(np.median(np.sqrt(np.mean(steps ** 2, axis=1))))}
 
 
+def default_study(controller, runs):
+    """Run the default study of ofc-study with one controller; return its summary."""
+    study = load_study('paper-1-mismatch').with_changes(controller=controller, runs=runs)
+    summary = summarize(run_study(study))
+    return {key: summary[key] for key in ('study', 'controller', 'runs', 'seed', 'success',
+                                          'success_error', 'final_error', 'peak_torque',
+                                          'torque_effort')}
+
+
 def plot_nominal(name, curves, path):
     """Error (log) and peak wheel torque against time, one line per controller."""
     figure, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -277,6 +293,12 @@ def main(argv=None):
         plot_nominal(name, curves, out / f'nominal_{name}.png')
     plot_monte_carlo(envelopes, args.spread, out / 'monte_carlo.png')
     summary['paper_long_horizon'] = long_horizon(args.rate)
+    study_runs = 20 if args.quick else args.study_runs
+    summary['default_study'] = {}
+    for controller in CONTROLLERS:
+        case = default_study(controller, study_runs)
+        summary['default_study'][controller] = case
+        print(f'default study, {controller}: success {case["success"]}', flush=True)
     circle = load_scenario('circle')
     summary['pose_noise'] = {'std': list(NOISE_STD), 'scenario': 'circle', 'cases': {}}
     for controller in CONTROLLERS:
