@@ -10,7 +10,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={'ofc_nodes': ['fastdds_profile.xml']},
+    package_data={'ofc_nodes': ['fastdds_profile.xml', 'fastdds_profile_network.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages',
             ['resource/' + package_name]),

@@ -9,15 +9,16 @@ loses nothing). The observer is killed with SIGKILL (or frozen with SIGSTOP, ``-
 stamps (the plant's own clock: a stalled publish shows as a gap) and between torque stamps,
 and the largest delay from a pose's stamp to its arrival at the watcher.
 
-By default the environment of ``ofc_nodes.processes.ros_environment``
-(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, where rmw_fastrtps_cpp adds Fast DDS's
-shared-memory transport); ``--udp-loopback`` runs with ``SYSTEM_DEFAULT`` and
-``bench/fastdds_udp_loopback.xml``: UDP on the loopback interface only, no shared memory.
+By default the environment of ``ofc_nodes.processes.ros_environment`` (UDP on the loopback
+interface only, ``ofc_nodes/fastdds_profile.xml``); ``--old-transport`` runs with the
+transport before issue #13.8: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, where
+rmw_fastrtps_cpp adds Fast DDS's shared-memory transport, and the profile of then
+(``bench/fastdds_old_transport.xml``).
 
 Run from the repository root::
 
     .venv/bin/python bench/kill_stall.py --kills 13
-    .venv/bin/python bench/kill_stall.py --kills 13 --udp-loopback
+    .venv/bin/python bench/kill_stall.py --kills 13 --old-transport
 
 """
 
@@ -76,15 +77,15 @@ def largest_gaps(stamps_ns, count=3):
     return sorted(((b - a) / 1e6 for a, b in zip(stamps, stamps[1:])), reverse=True)[:count]
 
 
-def run(kills, freeze, udp_loopback, out):
+def run(kills, freeze, old_transport, out):
     """Run the loop, kill or freeze the observer ``kills`` times; return the figures."""
     params = REPO_ROOT / 'config' / 'paper_1.yaml'
     overrides = node_overrides('realtime', 200.0, 0.0, recorded=False)
-    extra_env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
+    extra_env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
                  'FASTRTPS_DEFAULT_PROFILES_FILE': str(Path(__file__).resolve().parent
-                                                       / 'fastdds_udp_loopback.xml')} \
-        if udp_loopback else None
-    env = ros_environment(allocate_domain_id(f'kill-stall-{udp_loopback}'), extra=extra_env)
+                                                       / 'fastdds_old_transport.xml')} \
+        if old_transport else None
+    env = ros_environment(allocate_domain_id(f'kill-stall-{old_transport}'), extra=extra_env)
 
     def start(group, name, node, extra):
         values = dict(overrides[node], **extra)
@@ -112,7 +113,7 @@ def run(kills, freeze, udp_loopback, out):
             time.sleep(3.0)
         watcher.stop()
     log = json.loads(record.read_text())
-    return {'kills': kills, 'freeze': freeze, 'udp_loopback': udp_loopback,
+    return {'kills': kills, 'freeze': freeze, 'old_transport': old_transport,
             'poses': len(log['pose']), 'torques': len(log['torque']),
             'largest_pose_stamp_gaps_ms': largest_gaps([s for s, _ in log['pose']]),
             'largest_torque_stamp_gaps_ms': largest_gaps([s for s, _ in log['torque']]),
@@ -124,11 +125,12 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--kills', type=int, default=13)
     parser.add_argument('--freeze', action='store_true', help='SIGSTOP/SIGCONT, not SIGKILL')
-    parser.add_argument('--udp-loopback', action='store_true',
-                        help='UDP on loopback, no shared memory (bench/fastdds_udp_loopback.xml)')
+    parser.add_argument('--old-transport', action='store_true',
+                        help='LOCALHOST with shared memory, as before issue #13.8 '
+                        '(bench/fastdds_old_transport.xml)')
     args = parser.parse_args(argv)
     out = Path(tempfile.mkdtemp(prefix='ofc-kill-stall-'))
-    print(json.dumps(run(args.kills, args.freeze, args.udp_loopback, out)))
+    print(json.dumps(run(args.kills, args.freeze, args.old_transport, out)))
     return 0
 
 

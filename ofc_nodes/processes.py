@@ -6,9 +6,10 @@ without creating a DDS participant of its own.
 
 Every child gets an environment from :func:`ros_environment`: its own ``ROS_DOMAIN_ID``,
 discovery limited to this host unless chosen otherwise (:func:`discovery_range`:
-``OFC_DISCOVERY_RANGE``, or ``ofc-loop --discovery-range``), and the Fast DDS profile
-shipped next to this module (``fastdds_profile.xml``), which shortens discovery from up to
-~3 s to well under a second.
+``OFC_DISCOVERY_RANGE``, or ``ofc-loop --discovery-range``), and a Fast DDS profile shipped
+next to this module (:func:`transport_environment`): UDP only, without the shared-memory
+transport, whose writers can wait up to a second on a killed reader (issue #13.8), and
+discovery shortened from up to ~3 s to well under a second.
 
 Examples
 --------
@@ -33,6 +34,7 @@ import time
 import zlib
 
 PROFILE_FILE_NAME = 'fastdds_profile.xml'
+NETWORK_PROFILE_FILE_NAME = 'fastdds_profile_network.xml'
 PACKAGE_NAME = 'ofc'
 BOOTSTRAP_GUARD = '_ROS_WHEELS_BOOTSTRAP_COMPLETE'
 DOMAIN_ID_LIMITS = (0, 232)
@@ -46,19 +48,23 @@ DEFAULT_STOP_TIMEOUT = 5.0
 PR_SET_PDEATHSIG = 1
 
 
-def profile_path():
+def profile_path(name=PROFILE_FILE_NAME):
     """
-    Return the path of the Fast DDS profile shipped with this package.
+    Return the path of a Fast DDS profile shipped with this package.
 
     The file is looked up next to this module first (source tree, ``pip install -e .``,
     and any install that ships it as ``package_data``), then in the ament share directory
-    of the ``ofc`` package (``share/ofc/fastdds_profile.xml``) if ament_index_python is
-    available.
+    of the ``ofc`` package (``share/ofc/NAME``) if ament_index_python is available.
+
+    Parameters
+    ----------
+    name : str
+        ``PROFILE_FILE_NAME`` (this host only, the default) or ``NETWORK_PROFILE_FILE_NAME``.
 
     Returns
     -------
     pathlib.Path
-        Absolute path of ``fastdds_profile.xml``.
+        Absolute path of the profile.
 
     Raises
     ------
@@ -66,24 +72,54 @@ def profile_path():
         If the profile is in neither place (it was not installed as package data).
 
     """
-    candidate = Path(__file__).resolve().parent / PROFILE_FILE_NAME
+    candidate = Path(__file__).resolve().parent / name
     if candidate.is_file():
         return candidate
     try:
         from ament_index_python.packages import get_package_share_directory
-        share = Path(get_package_share_directory(PACKAGE_NAME)) / PROFILE_FILE_NAME
+        share = Path(get_package_share_directory(PACKAGE_NAME)) / name
     except (ImportError, LookupError, ValueError):
         share = None
     if share is not None and share.is_file():
         return share
     raise FileNotFoundError(
-        f'{PROFILE_FILE_NAME} not found next to {__file__} nor in share/{PACKAGE_NAME}; '
+        f'{name} not found next to {__file__} nor in share/{PACKAGE_NAME}; '
         'add it to package_data in setup.py')
+
+
+def transport_environment(discovery):
+    """
+    Return the rmw and Fast DDS variables that give a discovery range without shared memory.
+
+    Fast DDS's shared-memory transport makes a writer check a reader's port in the publishing
+    thread for up to a second when it opens it (issue #13.8): both profiles leave it out and
+    use UDP. Under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, rmw_fastrtps_cpp (8.4) adds
+    its own shared-memory transport whatever the profile says, so ``LOCALHOST`` is given as
+    ``SYSTEM_DEFAULT`` with ``fastdds_profile.xml``, which keeps discovery and traffic on the
+    loopback interface itself; any other range keeps its name, with
+    ``fastdds_profile_network.xml`` (UDP on every interface).
+
+    Parameters
+    ----------
+    discovery : str
+        One of ``DISCOVERY_RANGES`` (upper case, as :func:`discovery_range` returns it).
+
+    Returns
+    -------
+    dict
+        ``ROS_AUTOMATIC_DISCOVERY_RANGE`` and ``FASTRTPS_DEFAULT_PROFILES_FILE``.
+
+    """
+    if discovery == DISCOVERY_RANGES[0]:
+        return {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
+                'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile_path())}
+    return {'ROS_AUTOMATIC_DISCOVERY_RANGE': discovery,
+            'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile_path(NETWORK_PROFILE_FILE_NAME))}
 
 
 def discovery_range(value=None, base_env=None):
     """
-    Return the ``ROS_AUTOMATIC_DISCOVERY_RANGE`` for the children.
+    Return the discovery range for the children (:func:`transport_environment` sets it).
 
     ``value`` if given, else ``OFC_DISCOVERY_RANGE`` from the environment, else ``LOCALHOST``.
     A ``ROS_AUTOMATIC_DISCOVERY_RANGE`` already in the environment is not taken: a shell set up
@@ -132,9 +168,9 @@ def ros_environment(domain_id, base_env=None, extra=None, discovery=None):
     Returns
     -------
     dict
-        The environment: ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (``LOCALHOST``
-        unless chosen otherwise),
-        ``FASTRTPS_DEFAULT_PROFILES_FILE`` pointing at :func:`profile_path`,
+        The environment: ``ROS_DOMAIN_ID``, ``OFC_DISCOVERY_RANGE`` (the range chosen,
+        ``LOCALHOST`` unless chosen otherwise), ``ROS_AUTOMATIC_DISCOVERY_RANGE`` and
+        ``FASTRTPS_DEFAULT_PROFILES_FILE`` that give it (:func:`transport_environment`),
         ``PYTHONUNBUFFERED=1`` and ``RCUTILS_COLORIZED_OUTPUT=0`` unless already set (so log
         files are complete and readable), without ``ROS_LOCALHOST_ONLY`` (deprecated, it
         conflicts with the discovery range) and without ``_ROS_WHEELS_BOOTSTRAP_COMPLETE``
@@ -151,8 +187,8 @@ def ros_environment(domain_id, base_env=None, extra=None, discovery=None):
     env.pop(BOOTSTRAP_GUARD, None)
     env.pop('ROS_LOCALHOST_ONLY', None)
     env['ROS_DOMAIN_ID'] = str(domain_id)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range(discovery, env)
-    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile_path())
+    env[DISCOVERY_RANGE_VARIABLE] = discovery_range(discovery, env)
+    env.update(transport_environment(env[DISCOVERY_RANGE_VARIABLE]))
     env.setdefault('PYTHONUNBUFFERED', '1')
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
     for key, value in (extra or {}).items():

@@ -14,7 +14,9 @@ import xml.etree.ElementTree as ElementTree
 
 from ofc_nodes.processes import allocate_domain_id
 from ofc_nodes.processes import BOOTSTRAP_GUARD
+from ofc_nodes.processes import DISCOVERY_RANGE_VARIABLE
 from ofc_nodes.processes import ManagedProcess
+from ofc_nodes.processes import NETWORK_PROFILE_FILE_NAME
 from ofc_nodes.processes import ProcessGroup
 from ofc_nodes.processes import profile_path
 from ofc_nodes.processes import ros_environment
@@ -120,8 +122,9 @@ def child_env(request, **extra):
     return ros_environment(domain_id, extra={'PYTHONPATH': str(REPO_ROOT), **extra})
 
 
-def test_profile_is_valid_and_fast():
-    root = ElementTree.parse(profile_path()).getroot()
+@pytest.mark.parametrize('name', [None, NETWORK_PROFILE_FILE_NAME])
+def test_profile_is_valid_fast_and_has_no_shared_memory(name):
+    root = ElementTree.parse(profile_path() if name is None else profile_path(name)).getroot()
     ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
     participant = root.find('f:profiles/f:participant', ns)
     assert participant.get('is_default_profile') == 'true'
@@ -130,14 +133,29 @@ def test_profile_is_valid_and_fast():
     assert config.findtext(
         'f:initialAnnouncements/f:period/f:nanosec', namespaces=ns) == '50000000'
     assert config.findtext('f:leaseAnnouncement/f:nanosec', namespaces=ns) == '500000000'
+    # Issue #13.8: UDP only, the built-in shared-memory transport left out.
+    assert participant.findtext('f:rtps/f:useBuiltinTransports', namespaces=ns) == 'false'
+    kinds = {descriptor.findtext('f:transport_id', namespaces=ns):
+             descriptor.findtext('f:type', namespaces=ns)
+             for descriptor in root.iterfind('f:profiles/f:transport_descriptors/'
+                                             'f:transport_descriptor', ns)}
+    used = [kinds[used.text] for used in participant.iterfind(
+        'f:rtps/f:userTransports/f:transport_id', ns)]
+    assert used == ['UDPv4']
 
 
 def test_ros_environment():
     base = {BOOTSTRAP_GUARD: '1', 'ROS_LOCALHOST_ONLY': '1', 'KEEP': 'x', 'DROP': 'y'}
     env = ros_environment(117, base_env=base, extra={'DROP': None, 'ADDED': 3})
     assert env['ROS_DOMAIN_ID'] == '117'
-    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
-    assert Path(env['FASTRTPS_DEFAULT_PROFILES_FILE']).is_file()
+    # LOCALHOST as the profile makes it: under LOCALHOST rmw_fastrtps adds shared memory.
+    assert env[DISCOVERY_RANGE_VARIABLE] == 'LOCALHOST'
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
+    assert Path(env['FASTRTPS_DEFAULT_PROFILES_FILE']) == profile_path()
+    subnet = ros_environment(117, base_env=base, discovery='subnet')
+    assert subnet['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
+    assert Path(subnet['FASTRTPS_DEFAULT_PROFILES_FILE']) == profile_path(
+        NETWORK_PROFILE_FILE_NAME)
     assert BOOTSTRAP_GUARD not in env and 'ROS_LOCALHOST_ONLY' not in env
     assert 'DROP' not in env and env['KEEP'] == 'x' and env['ADDED'] == '3'
     assert BOOTSTRAP_GUARD in base, 'base_env must not be modified'

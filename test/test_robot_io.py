@@ -177,8 +177,7 @@ def test_stale_command(stamp, torque, clock, dropped):
 def test_discovery_range_is_localhost_unless_the_user_chooses():
     """#9: processes.py forced LOCALHOST; the user chooses by OFC_DISCOVERY_RANGE or a flag."""
     robot_shell = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
-    assert ros_environment(71, base_env=robot_shell)['ROS_AUTOMATIC_DISCOVERY_RANGE'] == \
-        'LOCALHOST'
+    assert ros_environment(71, base_env=robot_shell)[DISCOVERY_RANGE_VARIABLE] == 'LOCALHOST'
     chosen = {DISCOVERY_RANGE_VARIABLE: 'subnet'}
     assert ros_environment(71, base_env=chosen)['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
     assert ros_environment(71, base_env=chosen, discovery='OFF')[

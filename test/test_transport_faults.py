@@ -1,11 +1,19 @@
 """
 A killed reader must not stall the writers (issue #13.8): the transport of ofc processes.
 
-Fast DDS's shared-memory transport checks a reader's port in the publishing thread, for up
-to ``healthy_check_timeout_ms`` (1000 ms by default), before it writes to it; a killed or
-frozen reader held the plant's and the controller's publish calls for a whole second (issue
-#13.8, 2 of 13 kills). Not fixed here (docs/reliability.md): this test watches for it, with
-the shipped transport, and did not see it in the runs made so far, on the old code either.
+Fast DDS's shared-memory transport makes a writer check a reader's port in the publishing
+thread when it opens it: until every listener on the port has answered, sleeping a third of
+``healthy_check_timeout_ms`` (1000 ms by default) between tries, for up to the whole timeout.
+Under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, rmw_fastrtps_cpp adds that transport
+whatever the profile says; a killed and restarted observer held the plant's and the
+controller's publish calls for a whole second. The processes of ``ros_environment`` now talk
+over UDP only (``ofc_nodes/fastdds_profile.xml``,
+:func:`ofc_nodes.processes.transport_environment`).
+
+The first test failed on the old environment: the writers mapped the Fast DDS segments of
+``/dev/shm``, and one of them slept 333 ms inside ``publish`` at a reader's restart. The second
+kills the observer of the whole loop and watches the plant's and the controller's stamps; it
+passed on the old environment too (stalls of 335 ms there are less than its bound).
 """
 
 import json
@@ -23,6 +31,80 @@ pytestmark = pytest.mark.timeout(400)
 
 PAPER_1 = resolve_config('paper_1')
 PATIENCE = 90.0
+RESTARTS = 8
+WRITERS = ('writer_a', 'writer_b')
+# Sleep inside one publish call: the shared-memory check sleeps 333 ms at a time (a third of
+# its default timeout); a publish that only takes Fast DDS's own short locks sleeps far less,
+# even on a loaded machine, where being preempted counts as run-queue wait, not as sleep.
+PUBLISH_SLEEP_LIMIT = 0.2
+
+# A writer of the realtime stream QoS at about 200 Hz that measures how long each publish call
+# slept: its wall time less the thread's CPU time and its run-queue wait (schedstat).
+WRITER = r"""
+import json
+import os
+import sys
+import time
+
+from ofc_nodes.qos import create_publisher, REALTIME_QOS
+import rclpy
+from std_msgs.msg import String
+
+
+def sched():
+    cpu_ns, wait_ns, _ = open('/proc/thread-self/schedstat').read().split()
+    return time.monotonic_ns(), int(cpu_ns), int(wait_ns)
+
+
+rclpy.init()
+node = rclpy.create_node(sys.argv[1])
+publisher = create_publisher(node, String, 'transport_probe', REALTIME_QOS)
+message = String(data=sys.argv[1])
+print('publishing', flush=True)
+count, slept = 0, []
+while not os.path.exists(sys.argv[2]):
+    before = sched()
+    publisher.publish(message)
+    after = sched()
+    wall, cpu, wait = (b - a for a, b in zip(before, after))
+    slept.append((wall - cpu - wait) / 1e9)
+    count += 1
+    time.sleep(0.005)
+segments = sorted({line[line.index('/dev/shm/'):].split()[0] for line in open('/proc/self/maps')
+                   if '/dev/shm/fastrtps_' in line})
+print(json.dumps({'published': count, 'longest_sleep': max(slept), 'segments': segments}),
+      flush=True)
+rclpy.shutdown()
+"""
+
+# A reader that says when it has heard every writer, as the observer does when it starts.
+READER = r"""
+import sys
+
+from ofc_nodes.qos import REALTIME_SUBSCRIPTION_QOS
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import String
+
+rclpy.init()
+node = rclpy.create_node('reader')
+heard = {}
+
+
+def on_message(message):
+    heard[message.data] = heard.get(message.data, 0) + 1
+
+
+node.create_subscription(String, 'transport_probe', on_message, REALTIME_SUBSCRIPTION_QOS)
+executor = SingleThreadedExecutor()
+executor.add_node(node)
+writers = set(sys.argv[1:])
+while True:
+    executor.spin_once(timeout_sec=0.05)
+    if all(heard.get(writer, 0) >= 20 for writer in writers):
+        print('heard all', flush=True)
+        writers = set()
+"""
 KILLS = 3
 # Half the shared-memory check's default timeout: a stall of the kind #13.8 found is twice
 # this; the largest gaps between pose stamps seen on the loaded 2-core machine, killing the
@@ -89,6 +171,32 @@ def wait_for(watcher, condition):
             return True
         time.sleep(0.05)
     return False
+
+
+def test_a_restarted_reader_stalls_no_writer_and_no_shared_memory_is_used(tmp_path, request):
+    """Kill the only reader of two writers while it receives and restart it, eight times."""
+    env = ros_environment(allocate_domain_id(request.node.nodeid))
+    stop_file = tmp_path / 'stop'
+    with ProcessGroup(tmp_path, env=env, wall_limit=300.0) as group:
+        writers = [group.start(name, [sys.executable, '-c', WRITER, name, str(stop_file)])
+                   for name in WRITERS]
+        for writer in writers:
+            assert writer.wait_for_output('publishing', PATIENCE), writer.log_text()
+        for restart in range(RESTARTS):
+            reader = group.start(f'reader-{restart}', [sys.executable, '-c', READER, *WRITERS])
+            assert reader.wait_for_output('heard all', PATIENCE), reader.log_text()
+            reader.send_signal(signal.SIGKILL)
+            reader.wait(10.0)
+        stop_file.touch()
+        for writer in writers:
+            assert writer.wait(PATIENCE) == 0, writer.log_text()
+    reports = {name: json.loads(writer.log_text('stdout').splitlines()[-1])
+               for name, writer in zip(WRITERS, writers)}
+    assert all(report['published'] > RESTARTS for report in reports.values()), reports
+    sleeps = {name: report['longest_sleep'] for name, report in reports.items()}
+    segments = {name: report['segments'] for name, report in reports.items()}
+    assert max(sleeps.values()) < PUBLISH_SLEEP_LIMIT and not any(segments.values()), \
+        (sleeps, segments)
 
 
 def node_process(group, name, node, extra=None):
