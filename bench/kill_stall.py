@@ -89,7 +89,7 @@ def run(kills, freeze, old_transport, out):
 
     def start(group, name, node, extra):
         values = dict(overrides[node], **extra)
-        return group.start(name, node_command(node, params, values, ''))
+        return group.start(name, node_command(node, params, values, '', group.log_dir))
 
     record = out / 'watched.json'
     with ProcessGroup(out / 'logs', env=env, wall_limit=120.0 + 6.0 * kills) as group:
