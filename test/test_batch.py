@@ -13,7 +13,7 @@ another libm or for SIMD implementations of these functions.
 import math
 
 import numpy as np
-from ofc_robot import controller, model, observer, simulation, transform
+from ofc_robot import controller, model, observer, sampled, simulation, transform
 from ofc_robot.batch import BatchRun, simulate_batch, VECTORIZE_REFERENCES_FROM
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import RobotModel, RobotParameters
@@ -279,15 +279,16 @@ def test_a_torque_limit_clips_what_the_plant_and_the_observer_receive(monkeypatc
     runs = [BatchRun(base, torque_limit=limit), BatchRun(base),
             BatchRun(base, plant_robot=RobotParameters(m_c=33.0), torque_limit=2.0 * limit)]
     batch = simulate_batch(runs, rate_hz=RATE_HZ)
-    original = simulation.control_law
+    # The zoh scheme evaluates the law once per sample, in ofc_robot.sampled.
+    original = sampled.control_law
 
     def clipped_law(*args, **kwargs):
         output = original(*args, **kwargs)
         return output._replace(tau_1=min(limit, max(-limit, output.tau_1)),
                                tau_2=min(limit, max(-limit, output.tau_2)))
 
-    monkeypatch.setattr(simulation, 'control_law', clipped_law)
-    expected = simulate_sampled(base, RATE_HZ).columns
+    monkeypatch.setattr(sampled, 'control_law', clipped_law)
+    expected = simulate_sampled(base, RATE_HZ, scheme='zoh').columns
     got = batch.run(0).columns
     assert np.abs(got['tau_1']).max() > 2.0 * limit, 'the limit must bind'
     for name in TRAJECTORY_COLUMNS:
