@@ -21,7 +21,7 @@ speeds and estimate, robot parameters, observer and controller gains, reference 
 reference pose, events; they must share the control rate, the duration, the observer method
 and ``max_substep``. A :class:`BatchRun` adds what a scenario cannot say: a plant whose
 parameters differ from the ones that the observer and the controller use (model mismatch),
-and Gaussian noise on the measured pose with its own seed.
+Gaussian noise on the measured pose with its own seed, and a per-wheel torque limit.
 """
 
 from dataclasses import dataclass, field, fields
@@ -30,10 +30,11 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
+from ofc_robot.baselines import make_baseline
 from ofc_robot.controller import (control_signals, ControllerGains, ReferenceSample,
                                   tracking_errors)
-from ofc_robot.model import (require_finite_vector, rk4_substeps, RobotModel, RobotParameters,
-                             substep_count)
+from ofc_robot.model import (require_finite_vector, require_positive, rk4_substeps, RobotModel,
+                             RobotParameters, substep_count)
 from ofc_robot.observer import (advance, OBSERVER_METHODS, OBSERVER_STATE_NAMES,
                                 PassiveObserver, pose_terms, wheel_estimate)
 from ofc_robot.reference import (constant_twist_pose, ConstantTwist, NearestBranch,
@@ -70,6 +71,12 @@ class BatchRun:
         Seed of the run's own ``numpy.random.default_rng``; required when there is noise.
         At sample ``k`` the measured pose is ``eta + rng.normal(0.0, pose_noise_std)``, the
         ``k``-th draw of three, as the plant simulator node does.
+    torque_limit : float or None
+        Per-wheel torque limit [N m]; ``None`` (the default) for none. As in the nodes (the
+        controller clips its command, the observer integrates the clipped torque), the plant
+        and the observer receive each torque clipped to ``[-torque_limit, torque_limit]``;
+        the recorded ``tau_1`` and ``tau_2`` stay the law's torques, so that they show what
+        the law asked for.
 
     """
 
@@ -77,6 +84,7 @@ class BatchRun:
     plant_robot: RobotParameters = None
     pose_noise_std: tuple = (0.0, 0.0, 0.0)
     noise_seed: int = None
+    torque_limit: float = None
 
     def __post_init__(self):
         """Validate the run, naming the field that is wrong."""
@@ -97,6 +105,9 @@ class BatchRun:
             if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
                 raise ValueError('noise_seed must be an integer >= 0 when pose_noise_std is '
                                  f'not zero, got {seed!r}')
+        if self.torque_limit is not None:
+            object.__setattr__(self, 'torque_limit',
+                               require_positive('torque_limit', self.torque_limit))
 
     @property
     def noisy(self):
@@ -170,7 +181,7 @@ class BatchResult:
 
 
 def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
-                   record=TRAJECTORY_COLUMNS, on_non_finite='raise'):
+                   record=TRAJECTORY_COLUMNS, on_non_finite='raise', controller='paper'):
     """
     Simulate many sampled closed loops together; each run as :func:`simulate_sampled` would.
 
@@ -197,6 +208,9 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
         its columns to NaN from that sample on, and let it go on with its non-finite state,
         estimate or torque replaced by zeros (so that it costs no more than the others); the
         other runs are not affected.
+    controller : str
+        ``paper`` (the default), ``state-feedback`` or ``kanayama-pi``: the law of every run,
+        as ``controller`` of :func:`simulate_sampled`.
 
     Returns
     -------
@@ -240,6 +254,7 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
     loop = _BatchLoop(runs, step_ns, steps, method, max_substep,
                       [name for name in TRAJECTORY_COLUMNS if name in record and name != 't'],
                       on_non_finite == 'raise')
+    loop.baseline = make_baseline(controller, loop.model, loop.gains, ns_to_s(step_ns), np)
     started = time.perf_counter()
     with np.errstate(all='ignore'):
         loop.run()
@@ -401,6 +416,8 @@ class _ReferenceBank:
 class _BatchLoop:
     """The state of a batch and its step; see :func:`simulate_batch`."""
 
+    baseline = None  # the paper's law; simulate_batch may set a baseline
+
     def __init__(self, runs, step_ns, steps, method, max_substep, record, strict):
         self.runs = runs
         self.n = len(runs)
@@ -438,6 +455,7 @@ class _BatchLoop:
         self.x_hat = np.array([s.initial_estimate for s in scenarios]).T.copy()
         self._set_events(scenarios)
         self._set_noise()
+        self._set_torque_limits()
         self.record = record
         self.buffers = {name: np.empty((steps + 1, self.n)) for name in record}
 
@@ -464,6 +482,18 @@ class _BatchLoop:
         self.noisy = [(i, run) for i, run in enumerate(self.runs) if run.noisy]
         self.generators = [np.random.default_rng(run.noise_seed) for _, run in self.noisy]
         self.noise = np.zeros((NOISE_BLOCK, 3, self.n)) if self.noisy else None
+
+    def _set_torque_limits(self):
+        """Prepare the per-run torque limits: ``None`` when no run has one."""
+        limits = [math.inf if run.torque_limit is None else run.torque_limit
+                  for run in self.runs]
+        self.torque_limit = None if all(map(math.isinf, limits)) else _per_run(limits)
+
+    def _applied(self, tau):
+        """Return the torques that the plant and the observer receive: ``tau`` clipped."""
+        if self.torque_limit is None:
+            return tau
+        return np.clip(tau, -self.torque_limit, self.torque_limit)
 
     def _draw_noise(self, count):
         """Draw the next ``count`` samples of noise of every noisy run."""
@@ -494,10 +524,14 @@ class _BatchLoop:
             # velocity_estimate, with the Q^-1 of the pose terms.
             v_hat, w_hat = model.wheel_to_body(*wheel_estimate(*terms[5:9], self.x_hat))
             ref = self.reference.sample(t)
-            output = control_signals(t, eta, v_hat, w_hat, ref, gains, model, np)
+            if self.baseline is None:
+                output = control_signals(t, eta, v_hat, w_hat, ref, gains, model, np)
+            else:
+                output, v_hat, w_hat = self.baseline.step(t, eta, self.plant, ref)
             tau = np.array((output.tau_1, output.tau_2))
             self._check_torque(k, t, tau, eta)
             self._record(k, t, ref, output, v_hat, w_hat)
+            tau = self._applied(tau)
             previous = terms
             if k < self.steps:
                 self.plant = self._advance_plant(self.plant, tau, k)

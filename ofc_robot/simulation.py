@@ -23,6 +23,7 @@ import math
 import time
 
 import numpy as np
+from ofc_robot.baselines import make_baseline
 from ofc_robot.controller import control_law, ControlOutput, tracking_errors
 from ofc_robot.model import plant_derivative, plant_step, require_positive
 from ofc_robot.observer import observer_derivative, velocity_estimate
@@ -276,7 +277,8 @@ def trajectory_columns(rows):
 
 def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None,
                      measure=None, scheme=None, pose_latency=None, pose_latency_jitter=None,
-                     computation_delay=None, latency_compensation=None, latency_seed=None):
+                     computation_delay=None, latency_compensation=None, latency_seed=None,
+                     controller='paper'):
     """
     Simulate the sampled loop: torque held over each period, as a ROS loop.
 
@@ -316,6 +318,13 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
         pose as taken when the torque starts to act (False); the scenario's by default.
     latency_seed : int, optional
         Seed of the jitter; the scenario's by default.
+    controller : str
+        ``paper`` (the default), or a baseline of :mod:`ofc_robot.baselines` run in place of
+        the law: ``state-feedback`` or ``kanayama-pi``. A baseline computes its torque at
+        ``t_k`` from the newest pose (``scheme`` does not apply to it); it needs one new pose
+        per period, so no latency jitter. The observer runs in every case; for a baseline,
+        ``v_hat`` and ``w_hat`` log the velocities that it used (true, or finite
+        differences).
 
     Returns
     -------
@@ -346,6 +355,10 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     rng = np.random.default_rng(scenario.latency_seed)
     latency_ns = int(round(scenario.pose_latency * 1e9))
     delay_ns = step_ns if scenario.computation_delay else 0
+    baseline = make_baseline(controller, model, gains, ns_to_s(step_ns))
+    if baseline is not None and scenario.pose_latency_jitter > 0.0:
+        raise ValueError(f'controller {controller!r} needs one new pose per period: no '
+                         'pose_latency_jitter')
     rows = []
     started = time.perf_counter()
     in_flight = []  # (arrival_ns, stamp_ns, eta) of the poses on their way
@@ -371,7 +384,10 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
             while len(torques) > 3 and torques[3][0] <= pose[0]:
                 torques.pop(0)
         ref = reference.sample(t)
-        if poses:
+        if poses and baseline is not None:
+            output, v_hat, w_hat = baseline.step(t, poses[-1][1], plant, ref)
+            torques.append((t_ns + delay_ns, (output.tau_1, output.tau_2)))
+        elif poses:
             acting_ns = t_ns + delay_ns
             start_ns = acting_ns if scenario.latency_compensation else poses[-1][0]
             held = held_torque(start_ns, step_ns, poses, x_hat, torques, reference.sample,
@@ -494,7 +510,7 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
 
 
 SAMPLED_OPTIONS = ('scheme', 'pose_latency', 'pose_latency_jitter', 'computation_delay',
-                   'latency_compensation', 'latency_seed')
+                   'latency_compensation', 'latency_seed', 'controller')
 CONTINUOUS_OPTIONS = ('output_step', 'rtol', 'atol')
 
 

@@ -1,0 +1,168 @@
+"""
+The sampled loop's parts that the nodes and the loop's recorder share.
+
+:class:`PoseDelayLine` delays the poses as the plant simulator publishes them (pose latency and
+jitter, as :func:`ofc_robot.simulation.simulate_sampled`). :class:`SampledLaw` is the
+sampled-data law as the controller node runs it and as the recorder recomputes it: it keeps
+what :func:`ofc_robot.sampled.held_torque` needs between two control periods: the two newest
+poses used (continuous yaw), the observer state at the newest one, and the torques sent, each
+with the time at which it starts to act. Stamps are absolute [ns]; the law's time is the
+reference's, ``(stamp - reference start) / 1e9``, as in
+:func:`ofc_robot.simulation.simulate_sampled` (whose t = 0 is the reference's).
+"""
+
+import bisect
+import math
+
+import numpy as np
+from ofc_robot.sampled import held_torque
+
+
+class SampledLaw:
+    """
+    The histories of the sampled-data law, and the torque it holds next.
+
+    Parameters
+    ----------
+    observer : PassiveObserver
+        The observer's model and gains (those of the observer node).
+    gains : ControllerGains
+        The law's gains.
+    scheme : str
+        One of ``ofc_robot.sampled.SAMPLING_SCHEMES``.
+    step_ns : int
+        Control period [ns].
+    compensation : bool
+        Predict from the pose's stamp to the time the torque acts; otherwise the newest pose
+        counts as taken when the torque starts to act.
+    delay_ns : int
+        Computation delay: a torque computed at ``now`` acts from ``now + delay_ns`` [ns].
+
+    """
+
+    def __init__(self, observer, gains, scheme, step_ns, compensation, delay_ns):
+        self.observer = observer
+        self.gains = gains
+        self.scheme = scheme
+        self.step_ns = step_ns
+        self.compensation = compensation
+        self.delay_ns = delay_ns
+        self.poses = []  # the newest two (stamp_ns, eta) used
+        self.x_hat = None
+        self.torques = []  # (start_ns, tau) of the torques sent that may still matter
+
+    @property
+    def newest_stamp(self):
+        """Stamp of the newest pose used [ns], or ``None``."""
+        return self.poses[-1][0] if self.poses else None
+
+    def use_pose(self, stamp_ns, eta, x_hat):
+        """Take a pose newer than the last one, with the observer state at its stamp."""
+        self.poses = self.poses[-1:] + [(stamp_ns, tuple(eta))]
+        self.x_hat = tuple(x_hat)
+        # The prediction needs the torques from the newest stamp on, and the one acting then;
+        # the midpoint scheme the two before (as simulate_sampled keeps them).
+        while len(self.torques) > 3 and self.torques[3][0] <= stamp_ns:
+            self.torques.pop(0)
+
+    def drop_after(self, stamp_ns):
+        """Forget the poses from ``stamp_ns`` on (a future-stamped outlier was replaced)."""
+        self.poses = [pose for pose in self.poses if pose[0] < stamp_ns]
+        if not self.poses:
+            self.x_hat = None
+
+    def acting_time(self, now_ns):
+        """Return when a torque computed at ``now_ns`` starts to act [ns]."""
+        return now_ns + self.delay_ns
+
+    def needed_times(self, stamp_ns, now_ns):
+        """
+        Return the first and last times [ns] at which the law may read the reference.
+
+        ``stamp_ns`` is the newest pose's, ``now_ns`` when the torque is computed.
+        """
+        start = self.acting_time(now_ns) if self.compensation else stamp_ns
+        return stamp_ns, start + self.step_ns // 2
+
+    def compute(self, now_ns, origin_ns, reference):
+        """
+        Return the :class:`~ofc_robot.sampled.HeldTorque` for a torque computed at ``now_ns``.
+
+        Parameters
+        ----------
+        now_ns : int
+            When the torque is computed [ns], not before the newest pose's stamp.
+        origin_ns : int
+            Stamp of the reference's t = 0 [ns].
+        reference : callable
+            ``reference(t) -> ReferenceSample`` at the reference's time ``t`` [s].
+
+        """
+        start = self.acting_time(now_ns) if self.compensation else self.newest_stamp
+        return held_torque(start, self.step_ns, self.poses, self.x_hat, self.torques, reference,
+                           self.gains, self.observer, self.scheme, time_origin_ns=origin_ns)
+
+    def sent(self, start_ns, torque):
+        """Note a torque sent, acting from ``start_ns`` [ns]."""
+        if self.torques and start_ns <= self.torques[-1][0]:
+            self.torques = [item for item in self.torques if item[0] < start_ns]
+        self.torques.append((start_ns, tuple(torque)))
+
+
+class PoseDelayLine:
+    """
+    Poses between their sampling and their publication, as ``simulate_sampled`` delays them.
+
+    A pose sampled at ``t`` (its stamp) is published at ``t + latency + jitter``, the jitter
+    uniform in ``[0, jitter]`` from one generator seeded once, one draw per pose while the
+    jitter is positive (:func:`ofc_robot.simulation.simulate_sampled` draws the same).
+    """
+
+    def __init__(self, seed):
+        self.rng = np.random.default_rng(seed)
+        self.in_flight = []  # (due_ns, stamp_ns, pose), sorted by due time
+        self.newest = None  # (stamp_ns, pose) of the newest stamp published
+
+    def add(self, stamp_ns, pose, latency, jitter):
+        """Take a pose sampled at ``stamp_ns``, with the latency and jitter [s] of now."""
+        extra = self.rng.uniform(0.0, jitter) if jitter > 0.0 else 0.0
+        due = stamp_ns + int(round(latency * 1e9)) + int(round(extra * 1e9))
+        bisect.insort(self.in_flight, (due, stamp_ns, tuple(pose)))
+
+    def due(self, now_ns):
+        """Return ``(stamp_ns, pose)`` of the poses due by ``now_ns``, in the order they come."""
+        cut = bisect.bisect_right(self.in_flight, (now_ns, math.inf))
+        arrived = [item[1:] for item in self.in_flight[:cut]]
+        del self.in_flight[:cut]
+        for item in arrived:
+            if self.newest is None or item[0] > self.newest[0]:
+                self.newest = item
+        return arrived
+
+
+def newest_pose_stamps(period_stamps, latency, jitter, seed):
+    """
+    Return the stamp of the newest pose published by each period of a lockstep plant.
+
+    Parameters
+    ----------
+    period_stamps : sequence of int
+        The periods' times, every period from the first [ns].
+    latency, jitter : float
+        The plant's ``pose_latency`` and ``pose_latency_jitter`` [s].
+    seed : int
+        Its ``latency_seed``.
+
+    Returns
+    -------
+    list of int or None
+        One stamp per period [ns]; ``None`` before the first pose arrives.
+
+    """
+    line = PoseDelayLine(seed)
+    newest = []
+    for stamp in period_stamps:
+        line.add(stamp, (), latency, jitter)
+        line.due(stamp)
+        newest.append(line.newest[0] if line.newest else None)
+    return newest
