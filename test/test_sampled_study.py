@@ -60,9 +60,10 @@ def test_quick_mode_writes_every_table_and_plot(quick, study_module):
         row['max_deviation'] for row in rows]
     settings = study_module.latency_settings(study['variants'])
     cases = len(study_module.QUICK_LATENCIES_MS) + len(study_module.QUICK_DELAY_LATENCIES_MS)
+    assert len(settings) == 4  # old default and new scheme, each with and without compensation
     assert len(study['latency']) == len(settings) * cases
-    if settings:
-        assert (out / 'latency.csv').stat().st_size > 0
+    assert (out / 'latency.csv').stat().st_size > 0
+    assert (out / 'latency.png').stat().st_size > 0
 
 
 def test_replot_prints_the_same_tables(quick, study_module, tmp_path):
@@ -74,8 +75,7 @@ def test_replot_prints_the_same_tables(quick, study_module, tmp_path):
     with contextlib.redirect_stdout(printed):
         assert study_module.main(['--replot', '--out', str(again)]) == 0
     assert printed.getvalue() == (out / 'printed.md').read_text()
-    assert '| midpoint' in printed.getvalue() or not study_module.new_variant(
-        study_module.variants())
+    assert '| midpoint' in printed.getvalue()
     for name in ('rate_scaling.csv', 'rate_scaling_paper.png', 'lowest_rate.csv'):
         assert (again / name).stat().st_size > 0
 
@@ -99,9 +99,9 @@ def test_rate_scaling_is_finite_and_falls_with_the_period(quick, study_module):
     at_100 = {row['variant']: row['max_deviation'] for row in rows if row['rate_hz'] == 100.0}
     assert at_100[study_module.EULER] < at_100[study_module.OLD]
     new = study_module.new_variant(study['variants'])
-    if new is not None:
-        assert at_100[new] < at_100[study_module.OLD]
-        assert orders[new] > orders[study_module.OLD] + 0.5
+    assert new is not None, 'the library has no sampled-data scheme'
+    assert at_100[new] < at_100[study_module.OLD]
+    assert orders[new] > orders[study_module.OLD] + 0.5
 
 
 def test_lowest_rate_is_bracketed(quick, study_module):
@@ -156,8 +156,7 @@ def test_deviation_compares_at_the_sampled_times(study_module):
 
 def test_latency_compensation_helps_and_is_neutral_without_latency(quick, study_module):
     _, _, study = quick
-    if not study_module.latency_settings(study['variants']):
-        pytest.skip('the library has no pose-latency setting')
+    assert study_module.latency_settings(study['variants']), 'no pose-latency setting'
     rows = {(row['variant'], row['compensated'], row['latency_ms'], row['computation_delay']):
             row for row in study['latency']}
     for (variant, compensated, latency, delayed), row in rows.items():
@@ -177,8 +176,7 @@ def test_shared_runs_are_copied_only_where_the_library_makes_them_equal(study_mo
     variants = study_module.variants()
     substeps = [name for name, options in variants.items()
                 if options.get('observer_method') == study_module.SUBSTEPS]
-    if not substeps:
-        pytest.skip('the library has no rk4-foh-substeps observer')
+    assert substeps, 'the library has no rk4-foh-substeps observer'
     twin = next(name for name, options in variants.items()
                 if options == {**variants[substeps[0]], 'observer_method': 'rk4-foh'})
     rates = (100.0, 200.0, 400.0)
