@@ -442,12 +442,21 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
             # The recorder may lag behind the loop (it deserializes and writes every message).
             # In lockstep, before the nodes stop, it takes every stream up to the last stamp;
             # in real time the streams never end, so it takes what is in flight.
+            # In real time a loaded recorder may be seconds behind on some streams: it takes
+            # them up to the stamp of the torque that completed the run, or what is in flight
+            # after 10 s (a best-effort stream may have lost that very stamp).
             lockstep_done = status == 'complete' and args.clock == 'lockstep'
-            drain_until = time.monotonic() + (30.0 if lockstep_done else 0.5)
+            realtime_done = status == 'complete' and args.clock == 'realtime'
+            final_torque_ns = recorder.last_torque_ns
+            drain_until = time.monotonic() + (
+                30.0 if lockstep_done else 10.0 if realtime_done else 0.5)
             while time.monotonic() < drain_until:
                 recorder.poll(RECORDER_IDLE)
                 if lockstep_done and recorder.has_everything_at(
                         recorder.last_torque_ns - delay_ns, delay_ns, final_pose_ns):
+                    break
+                if realtime_done and recorder.has_everything_at(final_torque_ns) and \
+                        recorder.reference.at(final_torque_ns) is not None:
                     break
             recorder.poll(0.0)
             readback_until = time.monotonic() + 10.0
