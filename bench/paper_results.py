@@ -30,7 +30,7 @@ import sys
 import time
 
 import numpy as np
-from ofc_robot import simulation
+from ofc_robot import sampled
 from ofc_robot.controller import control_law
 from ofc_robot.model import RobotParameters
 from ofc_robot.observer import observer_step, velocity_estimate
@@ -46,6 +46,9 @@ RATES = (100.0, 200.0, 1000.0)
 METHOD_RATES = (100.0, 200.0)
 METHODS = ('euler', 'rk4-zoh', 'rk4-foh')
 LOG_STEP = 0.01  # spacing of the continuous run's rows [s]
+# These tables study the paper's law as printed: evaluated at each sample and held. The
+# midpoint scheme of issue 10 (the default since) is in bench/sampled_study.py.
+SCHEME = 'zoh'
 
 
 def log(message):
@@ -133,7 +136,7 @@ def run_scenario(name):
         (method, rate) for method in METHODS if method != 'rk4-foh' for rate in METHOD_RATES]
     for method, rate in configurations:
         started = time.perf_counter()
-        runs[(method, rate)] = simulate_sampled(scenario, rate, method)
+        runs[(method, rate)] = simulate_sampled(scenario, rate, method, scheme=SCHEME)
         log(f'{name}: sampled {method} {rate:g} Hz in {time.perf_counter() - started:.1f} s')
     return runs
 
@@ -284,8 +287,8 @@ def damping_table():
         robot = RobotParameters(d11=damping, d22=damping)
         scenario = load_scenario('paper-1').with_changes(robot=robot, duration=25.0)
         continuous = simulate(scenario, 'continuous')
-        sampled = simulate_sampled(scenario, 100.0)
-        largest, when = gap(continuous, sampled, window=(15.0, 25.0))
+        held = simulate_sampled(scenario, 100.0, scheme=SCHEME)
+        largest, when = gap(continuous, held, window=(15.0, 25.0))
         lines.append(f'| {damping:g} | {largest:.3g} | {when:g} |')
         log(f'damping {damping:g}: done')
     return '\n'.join(lines)
@@ -314,12 +317,12 @@ def half_period_damping_compensation(rate):
         return output._replace(tau_1=output.tau_1 + model.params.d11 * accel_1 * dt / 2.0,
                                tau_2=output.tau_2 + model.params.d22 * accel_2 * dt / 2.0)
 
-    original = simulation.control_law
-    simulation.control_law = law
+    original = sampled.control_law
+    sampled.control_law = law
     try:
         yield
     finally:
-        simulation.control_law = original
+        sampled.control_law = original
 
 
 def compensation_table(runs):
@@ -332,7 +335,7 @@ def compensation_table(runs):
             for compensated in (False, True):
                 if compensated:
                     with half_period_damping_compensation(rate):
-                        run = simulate_sampled(scenario, rate, method)
+                        run = simulate_sampled(scenario, rate, method, scheme=SCHEME)
                 else:
                     run = runs[(method, rate)]
                 largest, when = gap(runs['continuous'], run)
