@@ -11,7 +11,10 @@ equation itself: it calls the library's functions (:func:`~ofc_robot.model.rk4_s
 :func:`~ofc_robot.simulation.observation_error_norm` for the logged columns, the profiles' pose
 and velocity functions) with
 ``xp=numpy`` and arrays of shape ``(n,)`` where the scalar loop passes ``math`` and floats.
-So each run reproduces ``simulate_sampled`` of its scenario to round-off: the same IEEE
+The batch runs the ``zoh`` scheme whatever a scenario's ``sampling_scheme`` says, and no pose
+latency: it refuses a scenario with ``pose_latency``, ``pose_latency_jitter`` or
+``computation_delay`` set (see :data:`UNSUPPORTED_FIELDS`). So each run reproduces
+``simulate_sampled(scenario, scheme='zoh')`` to round-off: the same IEEE
 operations in the same order, ``+ - * / sqrt`` correctly rounded in both, and only ``cos``,
 ``sin``, ``asin``, ``tanh``, ``exp`` and ``log1p`` possibly an ulp apart between ``math`` and
 numpy.
@@ -44,6 +47,11 @@ from ofc_robot.simulation import (apply_initial_events, ns_to_s, observation_err
                                   period_ns, SimulationResult, TRAJECTORY_COLUMNS)
 
 NON_FINITE_POLICIES = ('raise', 'flag')
+# Scenario fields of simulate_sampled that the batch does not model: a run that sets one is
+# refused rather than run as if it were not set.
+UNSUPPORTED_FIELDS = ('pose_latency', 'pose_latency_jitter', 'computation_delay')
+# The one sampling scheme that the batch runs (the scenario's sampling_scheme is not read).
+BATCH_SAMPLING_SCHEME = 'zoh'
 PLANT_COLUMNS = ('x', 'y', 'phi', 'omega_1', 'omega_2')
 # Closed-form references of one kind are evaluated with numpy once a batch holds at least
 # this many distinct ones; fewer are evaluated one by one with VirtualRobot.sample.
@@ -185,12 +193,16 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
     """
     Simulate many sampled closed loops together; each run as :func:`simulate_sampled` would.
 
+    Each run reproduces ``simulate_sampled(scenario, scheme='zoh')``: the batch runs the zoh
+    scheme whatever the scenario's ``sampling_scheme`` says, and no latency.
+
     Parameters
     ----------
     runs : sequence of Scenario or BatchRun
         The runs; a bare scenario is a run with its own robot as the plant and no noise. They
         must share ``rate_hz``, ``duration`` and ``observer_method`` (unless given here) and
-        ``max_substep``.
+        ``max_substep``. A run whose scenario sets ``pose_latency``, ``pose_latency_jitter``
+        or ``computation_delay`` is refused (``ValueError``): the batch does not model them.
     rate_hz : float, optional
         Control rate [Hz]; the runs' by default.
     observer_method : str, optional
@@ -222,7 +234,7 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
     With a mismatched plant (``BatchRun.plant_robot``), ``v`` and ``w`` are the true body
     velocities (the plant's ``r`` and ``b``), and ``obs_err_norm`` compares ``X_hat`` with
     ``Q(phi) omega`` for the observer's model, the quantity that the observer estimates. Without
-    mismatch every column is the one of :func:`simulate_sampled`.
+    mismatch every column is the one of :func:`simulate_sampled` with ``scheme='zoh'``.
 
     Every period costs a fixed number of numpy operations whatever the number of runs (one
     per arithmetic operation of the scalar loop), so the batch pays from about ten runs on;
@@ -236,6 +248,12 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
         raise ValueError(f'on_non_finite must be one of {NON_FINITE_POLICIES}, '
                          f'got {on_non_finite!r}')
     scenarios = [run.scenario for run in runs]
+    for index, scenario in enumerate(scenarios):
+        unsupported = unsupported_settings(scenario)
+        if unsupported:
+            raise ValueError(f'run {index} ({scenario.name}): simulate_batch does not model '
+                             f'{", ".join(unsupported)} (it runs the zoh scheme without '
+                             'latency); set them to 0 / false or use simulate_sampled')
     rate_hz = _shared(scenarios, 'rate_hz', rate_hz)
     duration = _shared(scenarios, 'duration', duration)
     method = observer_method or _shared(scenarios, 'observer_method', None)
@@ -265,6 +283,11 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
         for values in columns.values():
             values[index, first:] = math.nan
     return BatchResult(runs, rate_hz, method, times, columns, wall, dict(loop.failures))
+
+
+def unsupported_settings(scenario):
+    """Return the names of the fields of ``UNSUPPORTED_FIELDS`` that ``scenario`` sets."""
+    return [name for name in UNSUPPORTED_FIELDS if getattr(scenario, name)]
 
 
 def _shared(scenarios, name, override, overridable=True):

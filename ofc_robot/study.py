@@ -26,7 +26,8 @@ import time
 
 import matplotlib.pyplot as plt
 import numpy as np
-from ofc_robot.batch import BatchRun, simulate_batch
+from ofc_robot.batch import (BATCH_SAMPLING_SCHEME, BatchRun, simulate_batch,
+                             unsupported_settings)
 from ofc_robot.model import require_finite, RobotParameters
 from ofc_robot.observer import OBSERVER_STATE_NAMES
 # plotting selects the Agg backend; its _save writes and closes a figure.
@@ -300,6 +301,11 @@ def study_from_mapping(document, source='<mapping>'):
         scenario = load_scenario(scenario_source)
     except (ValueError, FileNotFoundError) as error:
         raise ValueError(f'{source}: scenario: {error}') from None
+    unsupported = unsupported_settings(scenario)
+    if unsupported:
+        raise ValueError(f'{source}: scenario {scenario_source} sets {", ".join(unsupported)}, '
+                         'which a study does not model (simulate_batch runs the zoh scheme '
+                         'without latency)')
     rate_hz = _positive(f'{source}: rate_hz', document.get('rate_hz', scenario.rate_hz))
     duration = _positive(f'{source}: duration', document.get('duration', scenario.duration))
     controller = document.get('controller', 'paper')
@@ -810,7 +816,8 @@ def summarize(result, executor='local'):
     settling = table['settling_time']
     summary = {
         'study': study.name, 'file': study.source, 'scenario': study.scenario_source,
-        'controller': study.controller, 'runs': study.runs, 'seed': study.seed,
+        'controller': study.controller, 'sampling_scheme': BATCH_SAMPLING_SCHEME,
+        'runs': study.runs, 'seed': study.seed,
         'rate_hz': study.rate_hz, 'duration': study.duration, 'chunk_size': study.chunk_size,
         'distributions': {name: study.distributions[name].describe() for name in study.drawn()},
         'success': {'definition': f'finite, and err_norm < {study.success_error:g} at '

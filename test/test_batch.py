@@ -305,3 +305,19 @@ def test_a_torque_limit_clips_what_the_plant_and_the_observer_receive(monkeypatc
 def test_a_torque_limit_must_be_positive(limit):
     with pytest.raises(ValueError, match='torque_limit'):
         BatchRun(load_scenario('paper-1'), torque_limit=limit)
+
+
+@pytest.mark.parametrize('change', [
+    {'pose_latency': 0.02}, {'pose_latency_jitter': 0.01}, {'computation_delay': True}])
+def test_latency_that_the_batch_does_not_model_is_refused(change):
+    base = load_scenario('paper-1')
+    name = next(iter(change))
+    with pytest.raises(ValueError, match=f'run 1 .*does not model {name}'):
+        simulate_batch([base, base.with_changes(**change)], duration=0.05, record=('x',))
+
+
+def test_the_batch_runs_the_zoh_scheme_whatever_the_scenario_says(monkeypatch):
+    # Scenario's default scheme is midpoint; the batch must be simulate_sampled(scheme='zoh').
+    run = BatchRun(load_scenario('paper-1').with_changes(sampling_scheme='midpoint'))
+    batch = simulate_batch([run], RATE_HZ, duration=0.5)
+    assert_same_runs(batch, [run], RATE_HZ, 0.5, monkeypatch)

@@ -205,6 +205,28 @@ def test_a_bad_study_file_is_refused_with_a_clear_message(changes, message):
         study_from_mapping({**BASE, **changes}, 'bad.yaml')
 
 
+@pytest.mark.parametrize('section, line', [
+    ('/**/plant_simulator:', '    pose_latency: 0.02'),
+    ('/**/plant_simulator:', '    pose_latency_jitter: 0.01'),
+    ('/**/controller:', '    computation_delay: true')])
+def test_a_scenario_with_latency_is_refused_as_the_batch_refuses_it(tmp_path, section, line):
+    text = (study_module.config_dir() / 'paper_1.yaml').read_text()
+    head = f'{section}\n  ros__parameters:\n'
+    assert head in text
+    scenario = tmp_path / 'latency.yaml'
+    scenario.write_text(text.replace(head, head + line + '\n'))
+    name = line.split(':')[0].strip()
+    with pytest.raises(ValueError, match=f'sets {name}, which a study does not model'):
+        study_from_mapping({**BASE, 'scenario': str(scenario)}, 'bad.yaml')
+
+
+def test_summary_records_the_zoh_scheme_that_the_batch_runs(tmp_path):
+    path = study_file(tmp_path, runs=2)
+    assert main([str(path), '--out', str(tmp_path / 'out'), '--quiet']) == 0
+    summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
+    assert summary['sampling_scheme'] == 'zoh'
+
+
 def test_the_cli_reports_a_bad_file_and_exits_2(tmp_path, capsys):
     path = study_file(tmp_path, runs=-3)
     assert main([str(path), '--out', str(tmp_path / 'out')]) == 2
