@@ -106,7 +106,9 @@ def effort_and_peak(columns, dt):
 
 def nominal(scenario, controller, rate):
     """Run one nominal case; return its metrics and the curves to plot."""
-    result = simulate_sampled(scenario, rate_hz=rate, scheme=SCHEME, controller=controller)
+    # A baseline takes no scheme: it computes its torque at t_k from the newest pose.
+    scheme = {'scheme': SCHEME} if controller == 'paper' else {}
+    result = simulate_sampled(scenario, rate_hz=rate, controller=controller, **scheme)
     columns = result.columns
     t = columns['t']
     error, position, heading = tracking_error(columns)

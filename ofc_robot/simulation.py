@@ -321,8 +321,9 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     controller : str
         ``paper`` (the default), or a baseline of :mod:`ofc_robot.baselines` run in place of
         the law: ``state-feedback`` or ``kanayama-pi``. A baseline computes its torque at
-        ``t_k`` from the newest pose (``scheme`` does not apply to it); it needs one new pose
-        per period, so no latency jitter. The observer runs in every case; for a baseline,
+        ``t_k`` from the newest pose: ``scheme`` and ``latency_compensation`` do not apply to
+        it, and giving either raises ``ValueError``; it needs one new pose per period, so no
+        latency jitter. The observer runs in every case; for a baseline,
         ``v_hat`` and ``w_hat`` log the velocities that it used (true, or finite
         differences).
 
@@ -356,6 +357,13 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     latency_ns = int(round(scenario.pose_latency * 1e9))
     delay_ns = step_ns if scenario.computation_delay else 0
     baseline = make_baseline(controller, model, gains, ns_to_s(step_ns))
+    not_for_baselines = {name: value for name, value in (
+        ('scheme', scheme), ('latency_compensation', latency_compensation)) if value is not None}
+    if baseline is not None and not_for_baselines:
+        given_text = ', '.join(f'{name}={value!r}' for name, value in not_for_baselines.items())
+        raise ValueError(f'controller {controller!r} computes its torque at t_k from the newest '
+                         'pose: scheme and latency_compensation (--scheme, '
+                         f'--no-latency-compensation) do not apply to it, got {given_text}')
     if baseline is not None and scenario.pose_latency_jitter > 0.0:
         raise ValueError(f'controller {controller!r} needs one new pose per period: no '
                          'pose_latency_jitter')

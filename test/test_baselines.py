@@ -182,7 +182,9 @@ def test_the_batch_runs_each_controller_as_simulate_sampled(controller):
     other = base.with_changes(initial_pose=(-1.0, 1.0, 0.5), initial_wheel_speeds=(1.0, 0.0))
     batch = simulate_batch([base, other], controller=controller)
     for index, scenario in enumerate((base, other)):
-        expected = simulate_sampled(scenario, scheme='zoh', controller=controller).columns
+        # The batch runs the zoh scheme; a baseline takes no scheme (it does not apply).
+        scheme = {'scheme': 'zoh'} if controller == 'paper' else {}
+        expected = simulate_sampled(scenario, controller=controller, **scheme).columns
         got = batch.run(index).columns
         for name in TRAJECTORY_COLUMNS:
             np.testing.assert_allclose(got[name], expected[name], rtol=1e-9, atol=1e-9,
@@ -204,3 +206,20 @@ def test_ofc_sim_runs_a_baseline_in_the_sampled_mode_only(tmp_path, capsys):
     assert cli.main(['--scenario', 'circle', '--controller', 'state-feedback', '--out',
                      str(tmp_path / 'continuous')]) == 2
     assert '--controller apply to --mode sampled only' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('controller', [name for name in CONTROLLERS if name != 'paper'])
+@pytest.mark.parametrize('flags, named', [
+    (['--scheme', 'midpoint'], "scheme='midpoint'"), (['--scheme', 'zoh'], "scheme='zoh'"),
+    (['--no-latency-compensation'], 'latency_compensation=False')])
+def test_a_scheme_or_latency_compensation_given_with_a_baseline_is_refused(
+        tmp_path, capsys, controller, flags, named):
+    scenario = paper_1_before_the_impact(duration=1.0)
+    option = {'scheme': flags[1]} if flags[0] == '--scheme' else {'latency_compensation': False}
+    with pytest.raises(ValueError, match=f'{controller!r}.*do not apply to it, got {named}'):
+        simulate_sampled(scenario, controller=controller, **option)
+    out = tmp_path / 'out'
+    assert cli.main(['--scenario', 'circle', '--mode', 'sampled', '--duration', '0.1',
+                     '--controller', controller, *flags, '--out', str(out)]) == 2
+    assert 'do not apply to it' in capsys.readouterr().err
+    assert not out.exists()
