@@ -30,11 +30,11 @@ def build_parser():
                         'torque_limit of the controller and plant_simulator sections, else '
                         f'{DEFAULT_TORQUE_LIMIT:g})')
     parser.add_argument('--step', type=float, default=CHECK_STEP,
-                        help=f'grid step of the reference over the horizon [s] (default '
-                        f'{CHECK_STEP:g})')
+                        help=f'grid step of the reference over the horizon [s], below the '
+                        f'window (default {CHECK_STEP:g})')
     parser.add_argument('--window', type=float, default=None,
                         help='window of Assumption 1 [s] (default: a quarter of the horizon; '
-                        'at most half of it)')
+                        'a larger one than half of it is refused)')
     parser.add_argument('--json', action='store_true', help='print JSON instead of a table')
     return parser
 
@@ -92,7 +92,10 @@ def check_file(name_or_path, torque_limit=None, step=CHECK_STEP, window=None):
     limit = torque_limit_of(document) if torque_limit is None else torque_limit
     if not (limit > 0.0 and math.isfinite(limit)):
         raise ValueError(f'{path}: torque_limit must be finite and > 0, got {limit!r}')
-    results = check_scenario(scenario, limit, step, window)
+    try:
+        results = check_scenario(scenario, limit, step, window)
+    except ValueError as error:
+        raise ValueError(f'{path}: {error}') from None
     return {'file': str(path), 'scenario': scenario.name, 'torque_limit': limit,
             'passed': all(r.passed for r in results), 'conditions': results}
 

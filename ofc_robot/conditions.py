@@ -27,7 +27,7 @@ NODE_CHECK_STEP = 0.1
 # The horizon that the nodes check when the scenario runs forever (duration 0) [s].
 ENDLESS_HORIZON = 600.0
 # Length of the windows over which Assumption 1 is read, by default: this fraction of the
-# horizon (a given window is cut to half the horizon).
+# horizon (a given window may be up to half the horizon, so that there are two windows).
 WINDOW_FRACTION = 0.25
 # The observer's bound (15) must fall to this fraction of its start within the horizon.
 OBSERVER_SETTLED = 0.01
@@ -326,13 +326,17 @@ def bounded_reference_condition(grid, window=None):
 
 
 def _window_length(grid, window):
-    """Return the window [s]: ``WINDOW_FRACTION`` of the horizon, or the given one up to half."""
+    """Return the window [s]: ``WINDOW_FRACTION`` of the horizon, or the given one (<= half)."""
     horizon = float(grid.t[-1])
     if window is None:
         return WINDOW_FRACTION * horizon
     if not window > 0.0:
         raise ValueError(f'window must be > 0, got {window!r}')
-    return min(float(window), 0.5 * horizon)
+    if not window <= 0.5 * horizon:
+        raise ValueError(f'window must be at most half the horizon ({0.5 * horizon:g} s of '
+                         f'{horizon:g} s), got {window!r} s: the last window is compared with '
+                         'what comes before it')
+    return float(window)
 
 
 @dataclass(frozen=True)
@@ -661,7 +665,8 @@ def check_scenario(scenario, torque_limit=DEFAULT_TORQUE_LIMIT, step=CHECK_STEP,
     step : float
         Grid step of the reference [s].
     window : float, optional
-        Window length of Assumption 1 [s]; by default a quarter of the horizon.
+        Window length of Assumption 1 [s]; by default a quarter of the horizon. At most half
+        the horizon, and above ``step`` (``ValueError`` otherwise).
 
     Returns
     -------
@@ -672,6 +677,10 @@ def check_scenario(scenario, torque_limit=DEFAULT_TORQUE_LIMIT, step=CHECK_STEP,
     """
     profile = scenario.make_profile()
     grid = sample_reference(profile, scenario.duration, step)
+    length = _window_length(grid, window)
+    if not step < length:
+        raise ValueError(f'step must be below the window ({length:g} s), got {step!r} s: a '
+                         'window must hold several samples of the reference')
     v_d_max = max(profile.v_d_max, float(np.nanmax(np.abs(grid.v_d), initial=0.0)))
     model = scenario.make_model()
     gains = scenario.controller_gains

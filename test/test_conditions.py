@@ -10,6 +10,7 @@ import copy
 import json
 import math
 from pathlib import Path
+import re
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
@@ -26,7 +27,7 @@ from ofc_robot.model import plant_derivative, RobotModel
 from ofc_robot.reference import (ConstantTwist, FigureEight, make_profile, TanhStop,
                                  VirtualRobot)
 from ofc_robot.resources import source_config_dir
-from ofc_robot.scenario import load_document, parse_parameters
+from ofc_robot.scenario import load_document, load_scenario, parse_parameters
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -266,6 +267,26 @@ def test_missing_file_and_no_file_exit_2(capsys):
     assert 'at least one' in capsys.readouterr().err
     assert main(['paper-1', '--window', '0']) == 2
     assert 'window' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('flags, message', [
+    (['--window', '1e9'],
+     r'window must be at most half the horizon \(30 s of 60 s\), got 1000000000.0 s'),
+    (['--window', '30.001'], 'window must be at most half the horizon'),
+    (['--step', '100'], r'step must be below the window \(15 s\), got 100'),
+    (['--step', '15'], r'step must be below the window \(15 s\), got 15'),
+    (['--window', '2', '--step', '2'], r'step must be below the window \(2 s\)'),
+])
+def test_a_window_above_half_the_horizon_or_a_step_not_below_it_exits_2(
+        capsys, flags, message):
+    assert load_scenario('paper-1').duration == 60.0
+    assert main(['paper-1', *flags]) == 2
+    captured = capsys.readouterr()
+    assert re.search(message, captured.err) and captured.out == ''
+    # The largest window allowed is half the horizon; a step just below the window runs.
+    assert main(['paper-1', '--window', '30', '--json']) == 0
+    assert main(['paper-1', '--step', '0.5', '--window', '0.6', '--json']) in (0, 1)
+    capsys.readouterr()
 
 
 def test_torque_limit_of_a_document():
