@@ -306,8 +306,8 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
         ``sampling_scheme`` by default. ``zoh`` without latency nor delay is the paper's law
         sampled at ``t_k``.
     pose_latency : float, optional
-        Fixed delay between a pose's stamp and its arrival [s], >= 0; the scenario's by
-        default.
+        Fixed delay between a pose's stamp and its arrival [s], >= 0 and below the duration
+        (``ValueError`` otherwise: no pose would arrive); the scenario's by default.
     pose_latency_jitter : float, optional
         Extra delay of each pose, uniform in ``[0, jitter]`` [s], >= 0; the scenario's by
         default. Poses may then arrive out of order: the loop uses the newest stamp.
@@ -355,6 +355,10 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     x_hat = scenario.initial_estimate
     rng = np.random.default_rng(scenario.latency_seed)
     latency_ns = int(round(scenario.pose_latency * 1e9))
+    if steps > 0 and latency_ns >= steps * step_ns:
+        raise ValueError(f'pose_latency ({scenario.pose_latency!r} s) must be below the '
+                         f'duration ({ns_to_s(steps * step_ns)!r} s): no pose would arrive in '
+                         'time, and the torque would be zero throughout')
     delay_ns = step_ns if scenario.computation_delay else 0
     baseline = make_baseline(controller, model, gains, ns_to_s(step_ns))
     not_for_baselines = {name: value for name, value in (

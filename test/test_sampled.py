@@ -341,3 +341,20 @@ def test_ofc_sim_takes_the_scheme_and_latency_flags(tmp_path, capsys):
     assert '--pose-latency apply to --mode sampled only' in capsys.readouterr().err
     with pytest.raises(ValueError, match='continuous'):
         simulate(load_scenario('paper-1'), 'continuous', duration=0.1, scheme='zoh')
+
+
+@pytest.mark.parametrize('latency', [0.5, 0.6, 10.0])
+def test_a_pose_latency_at_or_above_the_duration_is_refused(latency, tmp_path, capsys):
+    scenario = load_scenario('paper-1')
+    with pytest.raises(ValueError, match=r'pose_latency \(.*\) must be below the duration '
+                                         r'\(0.5 s\): no pose would arrive'):
+        simulate_sampled(scenario, 100.0, duration=0.5, pose_latency=latency)
+    assert cli.main(['--scenario', 'paper-1', '--mode', 'sampled', '--duration', '0.5',
+                     '--pose-latency', str(latency), '--out', str(tmp_path / 'run')]) == 2
+    assert 'must be below the duration' in capsys.readouterr().err
+
+
+def test_a_pose_latency_just_below_the_duration_runs_and_applies_a_torque():
+    columns = simulate_sampled(load_scenario('paper-1'), 100.0, duration=0.5,
+                               pose_latency=0.48).columns
+    assert not np.any(columns['tau_1'][:48]) and np.all(columns['tau_1'][48:] != 0.0)
