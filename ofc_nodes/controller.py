@@ -70,8 +70,8 @@ def controller_specs():
                       'wait for before the first torque', low=0, high=100, read_only=True),
         torque_limit_spec(),
         ParameterSpec('pose_timeout', 0.1, 'real time: with no pose or estimate for this '
-                      'long, command zero torque until they return (0: never)', 's', 0.0,
-                      60.0),
+                      'long, command zero torque until they return (0: never); also the '
+                      "longest latency compensation from a pose's stamp", 's', 0.0, 60.0),
         ParameterSpec('resume_ramp', 0.5, 'after a dropout or an emergency stop, fade the '
                       'torque back in over this time', 's', 0.0, 60.0),
         stop_wait_spec(),
@@ -158,8 +158,13 @@ def build_config(values):
 def sampled_law(config):
     """Return an empty :class:`SampledLaw` of a configuration."""
     delay_ns = config.step_ns if config.computation_delay else 0
+    # Real time: a pose older than the watchdog's timeout by this clock is predicted no
+    # further (lockstep predicts what the plant's latency asks, as the library does).
+    limit = None
+    if config.clock_mode == 'realtime' and config.pose_timeout > 0.0:
+        limit = int(round(config.pose_timeout * 1e9)) + delay_ns
     return SampledLaw(config.observer, config.gains, config.sampling_scheme, config.step_ns,
-                      config.latency_compensation, delay_ns)
+                      config.latency_compensation, delay_ns, limit)
 
 
 class ControllerNode(Node):
@@ -221,6 +226,7 @@ class ControllerNode(Node):
         self.shaper.ramp_ns = int(config.resume_ramp * 1e9)
         law = sampled_law(config)
         law.poses, law.x_hat, law.torques = self.law.poses, self.law.x_hat, self.law.torques
+        law.capped = self.law.capped
         self.law = law
 
     def _on_stop(self, pressed):
@@ -457,6 +463,7 @@ class ControllerNode(Node):
         if not self.shaper.emergency_stop:
             self.diagnostics.set_state('tracking')
         self.diagnostics.values['saturated torques'] = self.shaper.saturated
+        self.diagnostics.values['predictions capped at pose_timeout'] = self.law.capped
 
     def _send(self, stamp, torque, remember=True):
         """Publish a torque on both topics; ``remember`` it as the answer to a repeat."""

@@ -37,16 +37,23 @@ class SampledLaw:
         counts as taken when the torque starts to act.
     delay_ns : int
         Computation delay: a torque computed at ``now`` acts from ``now + delay_ns`` [ns].
+    horizon_limit_ns : int, optional
+        Longest prediction from a pose's stamp [ns]; unbounded by default. A pose older than
+        that by the node's clock is predicted only that far (a clock offset must not turn
+        into an open-loop prediction of any length).
 
     """
 
-    def __init__(self, observer, gains, scheme, step_ns, compensation, delay_ns):
+    def __init__(self, observer, gains, scheme, step_ns, compensation, delay_ns,
+                 horizon_limit_ns=None):
         self.observer = observer
         self.gains = gains
         self.scheme = scheme
         self.step_ns = step_ns
         self.compensation = compensation
         self.delay_ns = delay_ns
+        self.horizon_limit_ns = horizon_limit_ns
+        self.capped = 0  # predictions cut to the horizon limit
         self.poses = []  # the newest two (stamp_ns, eta) used
         self.x_hat = None
         self.torques = []  # (start_ns, tau) of the torques sent that may still matter
@@ -81,8 +88,16 @@ class SampledLaw:
 
         ``stamp_ns`` is the newest pose's, ``now_ns`` when the torque is computed.
         """
-        start = self.acting_time(now_ns) if self.compensation else stamp_ns
-        return stamp_ns, start + self.step_ns // 2
+        return stamp_ns, self.start_time(stamp_ns, now_ns) + self.step_ns // 2
+
+    def start_time(self, stamp_ns, now_ns):
+        """Return the time [ns] from which the law holds the torque of a pose at ``stamp_ns``."""
+        if not self.compensation:
+            return stamp_ns
+        start = self.acting_time(now_ns)
+        if self.horizon_limit_ns is not None:
+            return min(start, stamp_ns + self.horizon_limit_ns)
+        return start
 
     def compute(self, now_ns, origin_ns, reference):
         """
@@ -98,7 +113,9 @@ class SampledLaw:
             ``reference(t) -> ReferenceSample`` at the reference's time ``t`` [s].
 
         """
-        start = self.acting_time(now_ns) if self.compensation else self.newest_stamp
+        start = self.start_time(self.newest_stamp, now_ns)
+        if start < self.acting_time(now_ns) and self.compensation:
+            self.capped += 1
         return held_torque(start, self.step_ns, self.poses, self.x_hat, self.torques, reference,
                            self.gains, self.observer, self.scheme, time_origin_ns=origin_ns)
 

@@ -84,3 +84,21 @@ def test_ofc_loop_names_observer_gains_that_the_controller_does_not_predict_with
     assert prediction_gain_mismatch({'controller': controller, 'observer': observer}) == {
         'gains.k01': ([1.0, 1.0, 1.0], [2.0, 1.0, 1.0])}
     assert prediction_gain_mismatch({'observer': observer}) == {}
+
+
+def test_realtime_latency_compensation_predicts_at_most_pose_timeout_from_a_stamp(harness):
+    # A robot clock lagging this one makes every pose look old: that must not become an
+    # open-loop prediction of any length.
+    controller = harness(ControllerNode, {'clock_mode': 'realtime', 'pose_timeout': 0.1,
+                                          'emergency_stop.wait': 0.0})
+    law = controller.node.law
+    stamp = 5_000_000_000
+    assert law.start_time(stamp, stamp + 30_000_000) == stamp + 30_000_000
+    assert law.start_time(stamp, stamp + 2_000_000_000) == stamp + 100_000_000
+    first, last = law.needed_times(stamp, stamp + 2_000_000_000)
+    assert (first, last) == (stamp, stamp + 100_000_000 + law.step_ns // 2)
+    assert controller.node.set_parameters([Parameter('pose_timeout', value=0.25)])[0].successful
+    assert controller.node.law.start_time(stamp, stamp + 2_000_000_000) == stamp + 250_000_000
+    # Lockstep predicts the whole latency the plant simulates, as simulate_sampled does.
+    lockstep = harness(ControllerNode, {'clock_mode': 'lockstep'})
+    assert lockstep.node.law.start_time(stamp, stamp + 2_000_000_000) == stamp + 2_000_000_000

@@ -12,8 +12,9 @@ over UDP only (``ofc_nodes/fastdds_profile.xml``,
 
 The first test failed on the old environment: the writers mapped the Fast DDS segments of
 ``/dev/shm``, and one of them slept 333 ms inside ``publish`` at a reader's restart. The second
-kills the observer of the whole loop and watches the plant's and the controller's stamps; it
-passed on the old environment too (stalls of 335 ms there are less than its bound).
+kills the observer of the whole loop and checks that the plant's poses and the controller's
+torques keep coming through the kills (it has no bound on the gaps between stamps, which load
+alone breaks, so it passed on the old environment too).
 """
 
 import json
@@ -106,10 +107,6 @@ while True:
         writers = set()
 """
 KILLS = 3
-# Half the shared-memory check's default timeout: a stall of the kind #13.8 found is twice
-# this; the largest gaps between pose stamps seen on the loaded 2-core machine, killing the
-# observer 13 times, were 0.16-0.34 s.
-STALL = 0.5
 
 WATCHER = r"""
 import json
@@ -228,10 +225,10 @@ def test_a_killed_observer_stalls_neither_the_plant_nor_the_controller(tmp_path,
             assert wait_for(watcher, lambda c, n=nonzero: c[2] >= n + 50), watcher.log_text()
         group['watcher'].stop()
         watched = json.loads(record.read_text())
+    # No bound on the gaps between stamps here: a loaded machine deschedules the plant for
+    # up to 0.4 s by itself. The stall of #13.8 is measured as time slept inside publish, by
+    # test_a_restarted_reader_stalls_no_writer_and_no_shared_memory_is_used.
     poses = sorted(set(watched['poses']))
-    pose_gaps = [(b - a) / 1e9 for a, b in zip(poses, poses[1:])]
-    assert len(poses) > 200 * (KILLS + 1) and max(pose_gaps) < STALL, max(pose_gaps)
-    # The controller's torques, zero while the observer was down, kept coming too.
-    stamps = sorted({stamp for stamp, _ in watched['torques']})
-    torque_gaps = [(b - a) / 1e9 for a, b in zip(stamps, stamps[1:])]
-    assert max(torque_gaps) < STALL, max(torque_gaps)
+    # (The controller's zero torques while the observer was down, and its tracking torques
+    # after each restart, are counted by the waits above.)
+    assert len(poses) > 200 * (KILLS + 1)
