@@ -342,15 +342,25 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
 
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
     rate, duration = scenario.rate_hz, scenario.duration
+    overrides = node_overrides(args.clock, rate, duration, args.executor)
+    for node, values in args.settings.items():
+        overrides.setdefault(node, {}).update(values)
+    # With a computation delay the torque of the last period is stamped a period later; with
+    # pose latency its pose is older than it.
+    planned = scenario.with_changes(**{
+        field: overrides[node][name] for node, name, field in LATENCY_PARAMETERS
+        if name in overrides.get(node, {})})
+    if planned.pose_latency >= duration:
+        # simulate_sampled refuses it too: no pose would reach the controller in time.
+        print(f'ofc-loop: error: pose_latency = {planned.pose_latency:g} s is not below the '
+              f'duration, {duration:g} s', file=sys.stderr)
+        return 2
     rclpy.init(args=[])
     recorder = Recorder(args.namespace, bag_path, tuple(DEFAULT_JOINTS), clock_mode=args.clock)
     parameter_node = rclpy.create_node('ofc_loop_parameters')
     readback = ParameterReadback(parameter_node, {
         node: '/' + '/'.join(part for part in (args.namespace.strip('/'), node) if part)
         for node in NODES})
-    overrides = node_overrides(args.clock, rate, duration, args.executor)
-    for node, values in args.settings.items():
-        overrides.setdefault(node, {}).update(values)
     remaps = {}
     if args.faults:
         remaps = {'plant_simulator': ['-r', f'pose:={RAW_POSE_TOPIC}'],
@@ -368,11 +378,6 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         values = dict(overrides.get(node, {}), **(extra or {}))
         return node_command(node, params, values, args.namespace, logs) + remaps.get(node, [])
     final_ns = int(round(duration * 1e9))
-    # With a computation delay the torque of the last period is stamped a period later; with
-    # pose latency its pose is older than it.
-    planned = scenario.with_changes(**{
-        field: overrides[node][name] for node, name, field in LATENCY_PARAMETERS
-        if name in overrides.get(node, {})})
     step_ns = period_ns(rate)
     delay_ns = step_ns if planned.computation_delay else 0
     final_pose_ns = newest_pose_stamps(

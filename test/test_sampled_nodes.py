@@ -8,7 +8,7 @@ publishes each pose no earlier than its latency after its stamp.
 
 from geometry_msgs.msg import PoseStamped
 from ofc_nodes.controller import ControllerNode
-from ofc_nodes.loop import prediction_gain_mismatch
+from ofc_nodes.loop import main as loop_main, prediction_gain_mismatch
 from ofc_nodes.messages import stamp_to_ns
 from ofc_nodes.plant_simulator import PlantSimulator
 from ofc_robot.sampled import DEFAULT_SAMPLING_SCHEME
@@ -102,3 +102,10 @@ def test_realtime_latency_compensation_predicts_at_most_pose_timeout_from_a_stam
     # Lockstep predicts the whole latency the plant simulates, as simulate_sampled does.
     lockstep = harness(ControllerNode, {'clock_mode': 'lockstep'})
     assert lockstep.node.law.start_time(stamp, stamp + 2_000_000_000) == stamp + 2_000_000_000
+
+
+def test_ofc_loop_refuses_a_pose_latency_not_below_the_duration(tmp_path, capsys):
+    code = loop_main(['--scenario', 'paper-1', '--duration', '0.5', '--quiet', '--out',
+                      str(tmp_path / 'out'), '--set', 'plant_simulator.pose_latency=0.5'])
+    assert code == 2
+    assert 'pose_latency = 0.5 s is not below the duration' in capsys.readouterr().err
