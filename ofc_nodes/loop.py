@@ -399,9 +399,11 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                 # loop runs (a torque needs a pose, an estimate and a reference first).
                 if not readback.done and recorder.first_torque_ns is not None:
                     readback.poll()
-                first, last = recorder.first_torque_ns, recorder.last_torque_ns
-                if last is not None and last - (delay_ns if args.clock == 'lockstep' else first) \
-                        >= final_ns:
+                # Real time: the trajectory's t = 0 is the first pose (the zero torques sent
+                # while a node waits for the stop or the reference may come before it).
+                first, last = recorder.first_pose_ns, recorder.last_torque_ns
+                if last is not None and first is not None and last - (
+                        delay_ns if args.clock == 'lockstep' else first) >= final_ns:
                     status = 'complete'
                     break
                 # Simulated time from the plant's poses: torques stop when a node is down.
@@ -473,7 +475,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         recorder.close()
         readback.close()
     wall = time.monotonic() - started
-    start_ns = 0 if args.clock == 'lockstep' else (min(recorder.poses) if recorder.poses else 0)
+    start_ns = 0 if args.clock == 'lockstep' else (recorder.first_pose_ns or 0)
     scenario, parameters_source = ran_scenario(scenario, readback, say)
     mismatched = prediction_gain_mismatch(readback.values)
     if mismatched:

@@ -130,6 +130,7 @@ class Recorder(Node):
         self.reference = ReferenceBuffer()
         self.sim_time_ns = 0  # the newest simulated time seen (lockstep)
         self.first_torque_ns = None
+        self.first_pose_ns = None  # real time: the trajectory's t = 0
         self.first_truth_ns = None
         self.last_truth_ns = None
         self.last_torque_ns = None
@@ -285,6 +286,7 @@ class Recorder(Node):
             return
         self.poses[pose.stamp_ns] = (pose.x, pose.y,
                                      yaw_of_quaternion(pose.qx, pose.qy, pose.qz, pose.qw))
+        self.first_pose_ns = min(pose.stamp_ns, self.first_pose_ns or pose.stamp_ns)
 
     def _keep_odometry(self, topic, odometry):
         stamp = odometry.stamp_ns

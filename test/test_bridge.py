@@ -160,7 +160,10 @@ def test_lockstep_first_pose_start_is_the_plants_zero(harness):
 
 
 def test_controller_sends_zero_torque_until_the_reference_starts(harness):
-    h = harness(ControllerNode, {'emergency_stop.wait': 0.0})
+    # The law as printed, at the pose's stamp: what is checked is the start, not the scheme
+    # (test_sampled_nodes checks the midpoint scheme against the library).
+    h = harness(ControllerNode, {'emergency_stop.wait': 0.0, 'sampling_scheme': 'zoh',
+                                 'latency_compensation': False})
     h.listen(JointState, 'wheel_torque', BEST_EFFORT)
     commands = []
     h.probe.create_subscription(Float64MultiArray, 'effort_controller/commands',
