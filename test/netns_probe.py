@@ -28,7 +28,9 @@ def main(out_path, seconds, poses):
     rclpy.init()
     node = rclpy.create_node('netns_probe')
     reference = ReferenceBuffer()
-    seen = {'errors': [], 'torques': [], 'reference_start_ns': None}
+    # Errors count from the first tracking torque: before it the nodes may still wait for the
+    # emergency stop's state, for as long as a loaded start-up takes.
+    seen = {'errors': [], 'torques': [], 'reference_start_ns': None, 'tracking': False}
 
     def on_reference(data):
         start_ns, times, samples, _ = from_payload(data)
@@ -38,13 +40,14 @@ def main(out_path, seconds, poses):
     def on_pose(data):
         pose = decode_pose(data)
         point = reference.at(pose.stamp_ns)
-        if point is not None:
+        if point is not None and seen['tracking']:
             _, sample = point
             seen['errors'].append((pose.stamp_ns, math.hypot(pose.x - sample.x_d,
                                                              pose.y - sample.y_d)))
 
     def on_torque(data):
         message = decode_joints(data)
+        seen['tracking'] = seen['tracking'] or any(message.effort)
         seen['torques'].append((message.stamp_ns, node.get_clock().now().nanoseconds,
                                 *message.effort))
 

@@ -21,7 +21,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 PAPER_1 = str(resolve_config('paper_1'))
 RATE = 100.0
-CUT_AT_POSES = 600  # poses with a reference before the link is cut (about 6 s)
+CUT_AT_POSES = 600  # poses tracked (from the first nonzero torque) before the cut, 6 s
 CUT_SECONDS = 2.0
 SETTLED_POSES = 600  # poses after the link is back, over which tracking must resume
 PROBE_SECONDS = 120.0  # the probe's own limit: it stops once it has seen all those poses
