@@ -475,7 +475,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         recorder.close()
         readback.close()
     wall = time.monotonic() - started
-    start_ns = 0 if args.clock == 'lockstep' else (recorder.first_pose_ns or 0)
+    start_ns = 0 if args.clock == 'lockstep' or recorder.first_pose_ns is None else \
+        recorder.first_pose_ns
     scenario, parameters_source = ran_scenario(scenario, readback, say)
     mismatched = prediction_gain_mismatch(readback.values)
     if mismatched:

@@ -286,7 +286,8 @@ class Recorder(Node):
             return
         self.poses[pose.stamp_ns] = (pose.x, pose.y,
                                      yaw_of_quaternion(pose.qx, pose.qy, pose.qz, pose.qw))
-        self.first_pose_ns = min(pose.stamp_ns, self.first_pose_ns or pose.stamp_ns)
+        if self.first_pose_ns is None or pose.stamp_ns < self.first_pose_ns:
+            self.first_pose_ns = pose.stamp_ns
 
     def _keep_odometry(self, topic, odometry):
         stamp = odometry.stamp_ns
