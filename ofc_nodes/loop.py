@@ -149,8 +149,12 @@ def node_overrides(clock, rate, duration, executor='events', recorded=True):
     extra = 1 if recorded else 0
     # Each node waits for the peers it must not lose a message to.
     return {
+        # In lockstep the observer, the controller and the reference read /clock (and the
+        # recorder): a controller that missed the first clocks would time a torque wrongly.
         'plant_simulator': dict(shared, **{'expected_subscribers.pose': 2 + extra,
-                                           'expected_subscribers.ground_truth': extra}),
+                                           'expected_subscribers.ground_truth': extra,
+                                           'expected_subscribers.clock':
+                                               (3 + extra) if lockstep else 0}),
         'observer': dict(shared, **sim_time, **{'expected_subscribers.state_estimate': 1 + extra,
                                                 'expected_subscribers.observer_state': extra}),
         'controller': dict(shared, **sim_time,

@@ -177,6 +177,10 @@ def plant_specs():
         ParameterSpec('expected_subscribers.ground_truth', 0, 'ground-truth subscribers to '
                       'wait for before the first step (lockstep)', low=0, high=100,
                       read_only=True),
+        ParameterSpec('expected_subscribers.clock', 0, '/clock subscribers (the nodes on '
+                      'use_sim_time) to wait for before the first step (lockstep; with pose '
+                      "latency the controller takes each period's time from /clock)", low=0,
+                      high=100, read_only=True),
         torque_limit_spec(),
         ParameterSpec('command_timeout', 0.2, 'real time: with no effort command for this '
                       'long, apply zero torque until one comes (0: never); a stamped torque '
@@ -226,6 +230,7 @@ class PlantConfig:
     noise_seed: int
     expected_pose_subscribers: int
     expected_truth_subscribers: int
+    expected_clock_subscribers: int
     discovery_timeout: float
     resend_period: float
     clock_period_ns: int
@@ -295,6 +300,7 @@ def build_config(values):
         noise_seed=int(values['noise_seed']),
         expected_pose_subscribers=int(values['expected_subscribers.pose']),
         expected_truth_subscribers=int(values['expected_subscribers.ground_truth']),
+        expected_clock_subscribers=int(values['expected_subscribers.clock']),
         discovery_timeout=values['discovery.timeout'],
         resend_period=values['lockstep.resend_period'],
         clock_period_ns=int(round(values['lockstep.clock_period'] * 1e9)),
@@ -359,7 +365,9 @@ class PlantSimulator(Node):
             self.last_publish = time.monotonic()
             self.gate = PeerGate(self, [(self.pose_publisher, config.expected_pose_subscribers),
                                         (self.truth_publisher,
-                                         config.expected_truth_subscribers)],
+                                         config.expected_truth_subscribers),
+                                        (self.clock_publisher,
+                                         config.expected_clock_subscribers)],
                                  config.discovery_timeout)
             self.create_timer(0.01, self._lockstep_watchdog, clock=steady)
         else:
