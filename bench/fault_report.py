@@ -55,7 +55,7 @@ def run(name, duration, options, workdir, scenario='paper-1'):
             path.write_text('/**/fault_injector:\n  ros__parameters:\n' + FAULT_FILES[option])
             option = str(path)
         resolved.append(option)
-    command = [sys.executable, '-m', 'ofc_nodes.loop', '--scenario', scenario, '--clock',
+    command = [sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', scenario, '--clock',
                'realtime', '--rate', '200', '--duration', str(duration), '--quiet',
                '--out', str(out), *resolved]
     subprocess.run(command, check=True, timeout=duration * 5 + 120)

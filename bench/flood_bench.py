@@ -31,7 +31,8 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from ofc_nodes.processes import allocate_domain_id, ProcessGroup, ros_environment  # noqa: E402
+from ofc_nodes.tools.processes import (  # noqa: E402
+    allocate_domain_id, ProcessGroup, ros_environment)
 
 PAPER_1 = REPO_ROOT / 'config' / 'paper_1.yaml'
 PATIENCE = 60.0

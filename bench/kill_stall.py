@@ -9,7 +9,7 @@ loses nothing). The observer is killed with SIGKILL (or frozen with SIGSTOP, ``-
 stamps (the plant's own clock: a stalled publish shows as a gap) and between torque stamps,
 and the largest delay from a pose's stamp to its arrival at the watcher.
 
-By default the environment of ``ofc_nodes.processes.ros_environment`` (UDP on the loopback
+By default the environment of ``ofc_nodes.tools.processes.ros_environment`` (UDP on the loopback
 interface only, ``ofc_nodes/fastdds_profile.xml``); ``--old-transport`` runs with the
 transport before issue #13.8: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, where
 rmw_fastrtps_cpp adds Fast DDS's shared-memory transport, and the profile of then
@@ -34,8 +34,9 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from ofc_nodes.loop import node_command, node_overrides  # noqa: E402
-from ofc_nodes.processes import allocate_domain_id, ProcessGroup, ros_environment  # noqa: E402
+from ofc_nodes.tools.loop import node_command, node_overrides  # noqa: E402
+from ofc_nodes.tools.processes import (  # noqa: E402
+    allocate_domain_id, ProcessGroup, ros_environment)
 
 WATCHER = r"""
 import json

@@ -30,9 +30,9 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
 from bench import ring  # noqa: E402
-from ofc_nodes.loop import node_command, NODES  # noqa: E402
-from ofc_nodes.processes import allocate_domain_id, ProcessGroup  # noqa: E402
-from ofc_nodes.processes import clean_shared_memory, ros_environment  # noqa: E402
+from ofc_nodes.tools.loop import node_command, NODES  # noqa: E402
+from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup  # noqa: E402
+from ofc_nodes.tools.processes import clean_shared_memory, ros_environment  # noqa: E402
 from ofc_robot.resources import resolve_config  # noqa: E402
 
 LOCKSTEP_PATTERN = re.compile(r'(\d+) steps in ([\d.]+) s wall, ([\d.]+) steps/s')
@@ -63,7 +63,7 @@ def run_once(clock, rate, duration, executor, seed, composed=False):
         with ProcessGroup(log_dir=logs, env=env, wall_limit=duration * 20 + 120) as group:
             if composed:
                 plant = group.start('composed', [
-                    sys.executable, '-m', 'ofc_nodes.compose', '--scenario', 'paper_1',
+                    sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', 'paper_1',
                     '--clock', clock, '--rate', str(rate), '--duration', str(duration)])
             else:
                 for node in NODES:

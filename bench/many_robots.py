@@ -28,9 +28,9 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from ofc_nodes.loop import node_command, node_overrides, NODES  # noqa: E402
-from ofc_nodes.processes import allocate_domain_id, ProcessGroup  # noqa: E402
-from ofc_nodes.processes import ros_environment  # noqa: E402
+from ofc_nodes.tools.loop import node_command, node_overrides, NODES  # noqa: E402
+from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup  # noqa: E402
+from ofc_nodes.tools.processes import ros_environment  # noqa: E402
 from ofc_robot.resources import resolve_config  # noqa: E402
 
 TIMING = re.compile(r'realtime timing: (\d+) poses, latency p50 ([\d.]+) us p99 ([\d.]+) us, '
@@ -77,7 +77,7 @@ def run(mode, robots, seconds, rate, scenario, processes=2):
 
 def compose_command(scenario, first, robots, rate):
     """Return the ``ofc-compose`` command for robots ``first`` .. ``first + robots - 1``."""
-    return [sys.executable, '-m', 'ofc_nodes.compose', '--scenario', scenario, '--robots',
+    return [sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', scenario, '--robots',
             str(robots), '--first', str(first), '--rate', str(rate)]
 
 

@@ -26,9 +26,9 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
 from bench.loop_bench import overrides  # noqa: E402
-from ofc_nodes.loop import node_command, NODES  # noqa: E402
-from ofc_nodes.processes import allocate_domain_id, ProcessGroup  # noqa: E402
-from ofc_nodes.processes import ros_environment  # noqa: E402
+from ofc_nodes.tools.loop import node_command, NODES  # noqa: E402
+from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup  # noqa: E402
+from ofc_nodes.tools.processes import ros_environment  # noqa: E402
 from ofc_robot.resources import resolve_config  # noqa: E402
 
 SAMPLE_RATE_HZ = 1000
@@ -97,7 +97,7 @@ def main(argv=None):
         with ProcessGroup(log_dir=logs, env=env, wall_limit=args.seconds + 120) as group:
             if args.composed:
                 processes = ['composed']
-                group.start('composed', [sys.executable, '-m', 'ofc_nodes.compose',
+                group.start('composed', [sys.executable, '-m', 'ofc_nodes.tools.compose',
                                          '--scenario', 'paper_1', '--clock', args.clock,
                                          '--rate', str(args.rate), '--duration',
                                          str(duration)])

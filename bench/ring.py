@@ -36,9 +36,9 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from ofc_nodes.processes import clean_shared_memory  # noqa: E402
-from ofc_nodes.processes import ProcessGroup  # noqa: E402
-from ofc_nodes.processes import ros_environment  # noqa: E402
+from ofc_nodes.tools.processes import clean_shared_memory  # noqa: E402
+from ofc_nodes.tools.processes import ProcessGroup  # noqa: E402
+from ofc_nodes.tools.processes import ros_environment  # noqa: E402
 
 EXECUTORS = ('single', 'multi', 'events', 'events_once')
 RATES = (200.0, 500.0)

@@ -4,7 +4,7 @@
   interface only, no shared memory.
 
   Loaded through FASTRTPS_DEFAULT_PROFILES_FILE with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT
-  (ofc_nodes/processes.py: ros_environment). Being the default participant profile, every rclpy
+  (ofc_nodes/tools/processes.py: ros_environment). Being the default participant profile, every rclpy
   context created by rmw_fastrtps_cpp starts from it. Not with LOCALHOST: under LOCALHOST,
   rmw_fastrtps_cpp (8.4) adds its own shared-memory and UDP transports to these, and the
   shared memory is what this profile leaves out.

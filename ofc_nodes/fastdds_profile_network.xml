@@ -3,7 +3,7 @@
   Fast DDS (2.14) participant profile for ofc processes that talk across hosts
   (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET, or OFF or SYSTEM_DEFAULT chosen by the user): UDPv4 on
   every interface, no shared memory, with the discovery timing of fastdds_profile.xml (which
-  says why both). ofc_nodes/processes.py: ros_environment loads it for any range but
+  says why both). ofc_nodes/tools/processes.py: ros_environment loads it for any range but
   LOCALHOST.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">

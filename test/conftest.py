@@ -8,7 +8,7 @@ suites on one machine, each given its own range, never share a domain.
 import os
 
 from node_harness import Harness, PAPER_1
-from ofc_nodes.processes import allocate_domain_id, DOMAIN_ID_RANGE_VARIABLE, ros_environment
+from ofc_nodes.tools.processes import allocate_domain_id, DOMAIN_ID_RANGE_VARIABLE, ros_environment
 import pytest
 
 os.environ.setdefault(DOMAIN_ID_RANGE_VARIABLE, '140-232')

@@ -9,9 +9,9 @@ had not taken yet and this subscriber lost most of the messages.
 
 import sys
 
-from ofc_nodes.discovery import wait_for_peers
-from ofc_nodes.processes import ManagedProcess, ros_environment
 from ofc_nodes.qos import RCLError, STREAM_QOS, StreamPublisher
+from ofc_nodes.tools.discovery import wait_for_peers
+from ofc_nodes.tools.processes import ManagedProcess, ros_environment
 from ofc_nodes.wire import encode_float64_array
 import pytest
 import rclpy
@@ -22,12 +22,12 @@ TOPIC = 'backpressure'
 # More than a default Fast DDS writer history plus a reader history (5000 each) can hold.
 MESSAGES = 12000
 SUBSCRIBER = f"""
-import sys, time
-import rclpy
 from ofc_nodes.qos import STREAM_QOS
 from ofc_nodes.wire import decode_float64_array
+import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float64MultiArray
+import sys, time
 
 rclpy.init()
 node = rclpy.create_node('slow_subscriber')

@@ -13,7 +13,7 @@ import json
 import signal
 import sys
 
-from ofc_nodes.processes import allocate_domain_id, ProcessGroup, ros_environment
+from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup, ros_environment
 from ofc_robot.resources import resolve_config
 import pytest
 

@@ -14,7 +14,7 @@ import csv
 import math
 
 from ofc_nodes import bag_tools
-from ofc_nodes.processes import allocate_domain_id
+from ofc_nodes.tools.processes import allocate_domain_id
 import pytest
 from test_loop import finish, start_loop
 

@@ -2,7 +2,7 @@
 Multi-process closed-loop tests: ``ofc-loop`` starts the four nodes over DDS.
 
 Each test has its own ROS domain, discovery stays on this host, and every process is stopped
-by pid within a bound (``ofc_nodes.processes``).
+by pid within a bound (``ofc_nodes.tools.processes``).
 """
 
 import json
@@ -13,8 +13,8 @@ import sys
 import time
 
 from ofc_nodes import bag_tools
-from ofc_nodes.processes import allocate_domain_id, ManagedProcess, ros_environment
-from ofc_nodes.recorder import CLOCK_LEAD_LIMIT_NS
+from ofc_nodes.tools.processes import allocate_domain_id, ManagedProcess, ros_environment
+from ofc_nodes.tools.recorder import CLOCK_LEAD_LIMIT_NS
 from ofc_robot.plotting import PLOT_FILES
 from ofc_robot.resources import resolve_config
 from ofc_robot.simulation import TRAJECTORY_COLUMNS
@@ -26,7 +26,7 @@ from rosbags.rosbag2 import Reader
 def start_loop(tmp_path, name, domain_id, *options, wall_limit):
     """Start ``ofc-loop`` in its own process and return it with its output folder."""
     out = tmp_path / name
-    command = [sys.executable, '-m', 'ofc_nodes.loop', *options, '--out', str(out),
+    command = [sys.executable, '-m', 'ofc_nodes.tools.loop', *options, '--out', str(out),
                '--domain-id', str(domain_id), '--timeout', str(wall_limit - 20)]
     process = ManagedProcess(name, command, env=ros_environment(domain_id),
                              log_dir=tmp_path / 'logs', wall_limit=wall_limit)

@@ -8,17 +8,16 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from ofc_nodes.controller import controller_specs, ControllerNode
-from ofc_nodes.discovery import wait_for_peers
-from ofc_nodes.messages import (ns_to_stamp, quaternion_to_yaw, stamp_to_ns,
-                                yaw_to_quaternion)
+from ofc_nodes.messages import (ns_to_stamp, quaternion_to_yaw, stamp_to_ns, yaw_to_quaternion)
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.parameters import ConfigurationError, DEFAULT_JOINTS, robot_specs, shared_specs
 from ofc_nodes.plant_simulator import PlantSimulator
-from ofc_nodes.processes import ManagedProcess, ros_environment
 from ofc_nodes.qos import LATCHED_QOS, STREAM_QOS
-from ofc_nodes.recorder import Recorder
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message
+from ofc_nodes.tools.discovery import wait_for_peers
+from ofc_nodes.tools.processes import ManagedProcess, ros_environment
+from ofc_nodes.tools.recorder import Recorder
 from ofc_robot.controller import control_law, ControllerGains
 from ofc_robot.observer import observer_step, velocity_estimate
 from ofc_robot.sampled import held_torque, observer_state_from_estimate
@@ -250,13 +249,13 @@ def test_the_declared_gain_range_is_what_controller_gains_accepts(ros_domain):
 
 
 def test_the_recorder_does_not_import_the_controller_node():
-    code = ('import sys\nimport ofc_nodes.recorder\n'
+    code = ('import sys\nimport ofc_nodes.tools.recorder\n'
             'print(sorted(m for m in sys.modules if m.startswith("ofc_nodes.")))\n')
     result = ManagedProcess('import-recorder', [sys.executable, '-c', code],
                             env=ros_environment(0), wall_limit=120.0).start()
     assert result.wait(120.0) == 0, result.log_text()
     modules = result.log_text()
-    assert 'ofc_nodes.reference_buffer' in modules and 'ofc_nodes.recorder' in modules
+    assert 'ofc_nodes.reference_buffer' in modules and 'ofc_nodes.tools.recorder' in modules
     assert 'ofc_nodes.controller' not in modules
 
 

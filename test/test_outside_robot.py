@@ -53,7 +53,7 @@ import numpy as np
 import pytest
 
 if __name__ != '__main__':
-    from ofc_nodes.processes import allocate_domain_id, ProcessGroup, ros_environment
+    from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup, ros_environment
     from ofc_robot.reference import NearestBranch
     from ofc_robot.resources import resolve_config
     from ofc_robot.scenario import load_scenario

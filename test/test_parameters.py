@@ -4,12 +4,12 @@ import sys
 import time
 
 from ofc_nodes.controller import controller_specs, ControllerNode
-from ofc_nodes.loop import node_command, parse_settings
 from ofc_nodes.observer import observer_specs, ObserverNode
 from ofc_nodes.parameters import ConfigurationError
 from ofc_nodes.plant_simulator import plant_specs
-from ofc_nodes.processes import ManagedProcess, ros_environment
 from ofc_nodes.reference import reference_specs, ReferenceNode
+from ofc_nodes.tools.loop import node_command, parse_settings
+from ofc_nodes.tools.processes import ManagedProcess, ros_environment
 from ofc_robot.resources import resolve_config
 import pytest
 from rcl_interfaces.srv import GetParameters
@@ -218,7 +218,7 @@ def test_ofc_compose_overrides_win_over_the_node_section_of_the_scenario(tmp_pat
     document['/**/reference']['ros__parameters']['horizon'] = 1.0
     scenario.write_text(yaml.safe_dump(document))
     process = ManagedProcess('compose', [
-        sys.executable, '-m', 'ofc_nodes.compose', '--scenario', str(scenario), '--clock',
+        sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', str(scenario), '--clock',
         'realtime', '--nodes', 'reference'], env=ros_environment(ros_domain), log_dir=tmp_path,
         wall_limit=120)
     context = rclpy.Context()

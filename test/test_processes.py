@@ -1,5 +1,5 @@
 """
-Tests of ofc_nodes.processes and ofc_nodes.discovery with real ROS 2 processes.
+Tests of ofc_nodes.tools.processes and ofc_nodes.tools.discovery with real ROS 2 processes.
 
 The test process itself never imports rclpy: every ROS participant runs in a child started
 with ManagedProcess, on a domain id of its own and with discovery limited to localhost.
@@ -12,14 +12,14 @@ import sys
 import time
 import xml.etree.ElementTree as ElementTree
 
-from ofc_nodes.processes import allocate_domain_id
-from ofc_nodes.processes import BOOTSTRAP_GUARD
-from ofc_nodes.processes import DISCOVERY_RANGE_VARIABLE
-from ofc_nodes.processes import ManagedProcess
-from ofc_nodes.processes import NETWORK_PROFILE_FILE_NAME
-from ofc_nodes.processes import ProcessGroup
-from ofc_nodes.processes import profile_path
-from ofc_nodes.processes import ros_environment
+from ofc_nodes.tools.processes import allocate_domain_id
+from ofc_nodes.tools.processes import BOOTSTRAP_GUARD
+from ofc_nodes.tools.processes import DISCOVERY_RANGE_VARIABLE
+from ofc_nodes.tools.processes import ManagedProcess
+from ofc_nodes.tools.processes import NETWORK_PROFILE_FILE_NAME
+from ofc_nodes.tools.processes import ProcessGroup
+from ofc_nodes.tools.processes import profile_path
+from ofc_nodes.tools.processes import ros_environment
 import pytest
 
 pytestmark = pytest.mark.timeout(60)
@@ -31,7 +31,7 @@ TALKER = """
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from std_msgs.msg import String
-from ofc_nodes.discovery import wait_for_peers
+from ofc_nodes.tools.discovery import wait_for_peers
 
 rclpy.init()
 node = rclpy.create_node('talker')
@@ -77,7 +77,7 @@ finally:
 LONELY = """
 import rclpy
 from std_msgs.msg import String
-from ofc_nodes.discovery import wait_for_peers
+from ofc_nodes.tools.discovery import wait_for_peers
 
 rclpy.init()
 node = rclpy.create_node('lonely')
@@ -181,7 +181,7 @@ def test_allocate_domain_id(monkeypatch):
 
 
 def test_processes_module_does_not_import_rclpy():
-    code = 'import sys, ofc_nodes.processes; sys.exit("rclpy" in sys.modules)'
+    code = 'import sys, ofc_nodes.tools.processes; sys.exit("rclpy" in sys.modules)'
     result = subprocess.run(python(code), cwd=REPO_ROOT, timeout=30, check=False)
     assert result.returncode == 0
 

@@ -7,10 +7,10 @@ In-process tests in the style of ``test_nodes.py`` (one node, a probe, a bounded
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.loop import build_parser
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.plant_simulator import LoopTiming, PlantSimulator
-from ofc_nodes.processes import DISCOVERY_RANGE_VARIABLE, ros_environment
+from ofc_nodes.tools.loop import build_parser
+from ofc_nodes.tools.processes import DISCOVERY_RANGE_VARIABLE, ros_environment
 from ofc_nodes.torque_input import AppliedTorque, stale_command
 from ofc_robot.observer import observer_step, velocity_estimate
 from ofc_robot.scenario import load_scenario

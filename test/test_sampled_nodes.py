@@ -8,9 +8,9 @@ publishes each pose no earlier than its latency after its stamp.
 
 from geometry_msgs.msg import PoseStamped
 from ofc_nodes.controller import ControllerNode
-from ofc_nodes.loop import main as loop_main, prediction_gain_mismatch
 from ofc_nodes.messages import stamp_to_ns
 from ofc_nodes.plant_simulator import PlantSimulator
+from ofc_nodes.tools.loop import main as loop_main, prediction_gain_mismatch
 from ofc_robot.sampled import DEFAULT_SAMPLING_SCHEME
 import pytest
 from rclpy.parameter import Parameter

@@ -1,7 +1,7 @@
 """Bounded soak: one minute in real time at 200 Hz, no growth in memory or CPU, no drift."""
 
 import numpy as np
-from ofc_nodes.processes import allocate_domain_id
+from ofc_nodes.tools.processes import allocate_domain_id
 from ofc_robot.simulation import read_csv
 from test_loop import finish, start_loop
 

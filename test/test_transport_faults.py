@@ -8,7 +8,7 @@ Under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, rmw_fastrtps_cpp adds that tr
 whatever the profile says; a killed and restarted observer held the plant's and the
 controller's publish calls for a whole second. The processes of ``ros_environment`` now talk
 over UDP only (``ofc_nodes/fastdds_profile.xml``,
-:func:`ofc_nodes.processes.transport_environment`).
+:func:`ofc_nodes.tools.processes.transport_environment`).
 
 The first test failed on the old environment: the writers mapped the Fast DDS segments of
 ``/dev/shm``, and one of them slept 333 ms inside ``publish`` at a reader's restart. The second
@@ -23,8 +23,8 @@ import signal
 import sys
 import time
 
-from ofc_nodes.loop import node_command, node_overrides
-from ofc_nodes.processes import allocate_domain_id, ProcessGroup, ros_environment
+from ofc_nodes.tools.loop import node_command, node_overrides
+from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup, ros_environment
 from ofc_robot.resources import resolve_config
 import pytest
 

@@ -14,7 +14,7 @@ import subprocess
 import sys
 import time
 
-from ofc_nodes.processes import allocate_domain_id, ProcessGroup, ros_environment
+from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup, ros_environment
 from ofc_robot.resources import resolve_config
 import pytest
 

@@ -17,13 +17,13 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.bag_tools import bag_qos
 from ofc_nodes.messages import yaw_of_quaternion
 from ofc_nodes.qos import LOCKSTEP_LATCHED_QOS, STOP_QOS, STREAM_QOS
 from ofc_nodes.rclpy_compat import take_waiting
 from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.sampled_loop import newest_pose_stamps, SampledLaw
+from ofc_nodes.tools.bag_tools import bag_qos
 from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
                               OBSERVER_STATE_TOPIC, POSE_TOPIC, RAW_POSE_TOPIC, REFERENCE_TOPIC,
                               TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)

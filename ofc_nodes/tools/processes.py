@@ -72,7 +72,7 @@ def profile_path(name=PROFILE_FILE_NAME):
         If the profile is in neither place (it was not installed as package data).
 
     """
-    candidate = Path(__file__).resolve().parent / name
+    candidate = Path(__file__).resolve().parents[1] / name
     if candidate.is_file():
         return candidate
     try:

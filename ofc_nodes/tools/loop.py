@@ -14,9 +14,9 @@ import sys
 import time
 
 import numpy as np
-from ofc_nodes.processes import (allocate_domain_id, DISCOVERY_RANGE_VARIABLE, DISCOVERY_RANGES,
-                                 ProcessGroup, ros_environment)
 from ofc_nodes.sampled_loop import newest_pose_stamps
+from ofc_nodes.tools.processes import (allocate_domain_id, DISCOVERY_RANGE_VARIABLE,
+                                       DISCOVERY_RANGES, ProcessGroup, ros_environment)
 from ofc_robot.report import write_outputs
 from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario, scenario_from_node_values
@@ -26,6 +26,8 @@ import yaml
 
 # Started in this order and stopped in the reverse one: the plant stops first.
 NODES = ('reference', 'controller', 'observer', 'plant_simulator')
+# Nodes whose modules are tools (ofc_nodes.tools), not the four nodes of the loop.
+TOOL_NODES = ('fault_injector',)
 # How long the recorder sleeps when it found no message waiting [s].
 RECORDER_IDLE = 0.005
 # (node, parameter, Scenario field) of the latency settings, which --set may change.
@@ -59,7 +61,7 @@ def build_parser():
                         'EventsExecutor, about three times faster)')
     parser.add_argument('--faults', default=None,
                         help='parameter file of a fault injector put between the plant and '
-                        'the other nodes (see ofc_nodes/fault_injector.py)')
+                        'the other nodes (see ofc_nodes/tools/fault_injector.py)')
     parser.add_argument('--restart', action='append', default=[], metavar='NODE@T+DOWN',
                         help='stop NODE when the loop reaches T seconds and start it again '
                         'DOWN seconds (wall clock) later; may be repeated')
@@ -88,7 +90,7 @@ def node_command(node, params_file, overrides, namespace, overrides_dir):
     Parameters
     ----------
     node : str
-        Module name in ofc_nodes.
+        Module name in ofc_nodes (or ofc_nodes.tools for the fault injector).
     params_file : pathlib.Path
         The scenario's parameter file.
     overrides : dict
@@ -104,8 +106,8 @@ def node_command(node, params_file, overrides, namespace, overrides_dir):
         The command.
 
     """
-    command = [sys.executable, '-m', f'ofc_nodes.{node}', '--ros-args', '--params-file',
-               str(params_file)]
+    module = f'ofc_nodes.tools.{node}' if node in TOOL_NODES else f'ofc_nodes.{node}'
+    command = [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file)]
     ns = namespace.strip('/')
     if overrides:
         stem = f'{ns.replace("/", "_")}_{node}' if ns else node
@@ -337,10 +339,10 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     # import this module's command-line helpers without ROS.
     import rclpy
 
-    from ofc_nodes.node_parameters import ParameterReadback
+    from ofc_nodes.tools.node_parameters import ParameterReadback
     from ofc_nodes.parameters import DEFAULT_JOINTS
     from ofc_nodes.qos import STOP_QOS
-    from ofc_nodes.recorder import Recorder
+    from ofc_nodes.tools.recorder import Recorder
     from ofc_nodes.topics import EMERGENCY_STOP_TOPIC, RAW_POSE_TOPIC
     from std_msgs.msg import Bool
 

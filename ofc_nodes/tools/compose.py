@@ -11,12 +11,12 @@ import argparse
 import sys
 
 from ofc_nodes.controller import ControllerNode
-from ofc_nodes.loop import node_overrides
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.parameters import ConfigurationError
 from ofc_nodes.plant_simulator import PlantSimulator
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.spinning import spin_nodes
+from ofc_nodes.tools.loop import node_overrides
 from ofc_robot.resources import resolve_config
 import rclpy
 from rclpy.parameter import Parameter
