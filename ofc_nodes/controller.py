@@ -203,8 +203,9 @@ class ControllerNode(Node):
         self.fresh_since = {'pose': None, 'state_estimate': None}
         # Until the latched stop's state is read, it counts as pressed: zero torque.
         self.shaper.emergency_stop = True
+        # A normal start (the stop's publisher may come up later): a WARN, not a fault.
         self.diagnostics.set_state('emergency stop not known yet: zero torque',
-                                   DiagnosticStatus.ERROR)
+                                   DiagnosticStatus.WARN)
         self.stop = LatchedStop(self, self.config.stop_wait, self.diagnostics, self._on_stop)
         if self.config.clock_mode == 'realtime':
             self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))

@@ -5,8 +5,9 @@ Besides the counts, every publication checks what makes a node wait silently or 
 wrong time base, and reports it as an ERROR in the status (and once in the log, when it
 starts):
 
-- an input with no message for ``input_timeout`` seconds, since start or since its last
-  message, named with its topic, its QoS and the number of matched publishers;
+- an input with no message for ``input_timeout`` seconds since its last message, named with
+  its topic, its QoS and the number of matched publishers (an input that has never arrived is
+  a WARN with the same text: a robot that is still coming up is no fault);
 - ``use_sim_time`` with nothing publishing ``/clock`` (lockstep without the plant), or
   ``clock_mode`` lockstep without ``use_sim_time`` in a node that does not publish ``/clock``;
 - an offset between the node's clock and the stamps of its poses: the running median of
@@ -180,8 +181,11 @@ class NodeDiagnostics:
             last = self.last_arrival.get(name)
             silent = now - (self.started if last is None else last)
             if silent > timeout:
-                since = 'since start' if last is None else 'since the last one'
-                problems[f'input {name}'] = (DiagnosticStatus.ERROR, (
+                # An input that never came is a robot still coming up (a WARN); one that
+                # came and stopped is a live input lost (an ERROR).
+                level, since = (DiagnosticStatus.WARN, 'since start, none yet') if last is None \
+                    else (DiagnosticStatus.ERROR, 'since the last one')
+                problems[f'input {name}'] = (level, (
                     f'no {name} on {subscription.topic_name} '
                     f'({qos_text(subscription.qos_profile)}) for {silent:.1f} s {since}, '
                     f'{subscription.get_publisher_count()} publisher(s) matched'))

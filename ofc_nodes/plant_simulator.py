@@ -344,8 +344,9 @@ class PlantSimulator(Node):
         watched = {'effort_commands': TORQUE_COMMAND_TOPIC} if config.clock_mode == 'realtime' \
             and config.command_input == 'array' else None
         self.diagnostics = NodeDiagnostics(self, ('effort_commands', 'wheel_torque'), 1.0, watched)
+        # A normal start (the stop's publisher may come up later): a WARN, not a fault.
         self.diagnostics.set_state('emergency stop not known yet: zero torque applied',
-                                   DiagnosticStatus.ERROR)
+                                   DiagnosticStatus.WARN)
         self.stop = LatchedStop(self, config.stop_wait, self.diagnostics, self._on_stop)
         self.pose_publisher = StreamPublisher(self, PoseStamped, POSE_TOPIC, self.qos)
         self.truth_publisher = StreamPublisher(self, Odometry, GROUND_TRUTH_TOPIC, self.qos)

@@ -1,4 +1,4 @@
-"""NodeDiagnostics: silent inputs, clock-mode mismatches and clock offsets are ERRORs, named."""
+"""NodeDiagnostics: inputs that stop, clock-mode mismatches and clock offsets are ERRORs, named."""
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
@@ -66,14 +66,16 @@ def logged(h, level, *parts):
     (PlantSimulator, {'clock_mode': 'lockstep'}, 'wheel_torque', '/wheel_torque',
      'reliable, volatile'),
 ])
-def test_a_node_without_input_says_so_as_an_error_naming_the_topic_and_qos(
+def test_a_node_whose_input_never_came_warns_naming_the_topic_and_qos(
         harness, node_class, overrides, input_name, topic, qos):
+    # A robot still coming up is not a fault (issue #20 C3): a WARN, never an ERROR.
     h = harness(node_class, dict(overrides, input_timeout=0.5))
-    status = status_with(h, f'no {input_name} on {topic} ({qos})', 'since start')
+    status = status_with(h, f'no {input_name} on {topic} ({qos})', 'since start, none yet')
     assert status is not None, [s.message for s in statuses(h)]
-    assert status.level == DiagnosticStatus.ERROR
-    assert h.spin_until(lambda: logged(h, Log.ERROR, f'no {input_name} on {topic}'),
+    assert status.level == DiagnosticStatus.WARN, status.message
+    assert h.spin_until(lambda: logged(h, Log.WARN, f'no {input_name} on {topic}'),
                         SPIN_LIMIT)
+    assert not logged(h, Log.ERROR, f'no {input_name} on {topic}')
 
 
 def test_an_input_that_stops_is_an_error_after_the_timeout(harness):
