@@ -120,8 +120,8 @@ class NodeDiagnostics:
         Parameters
         ----------
         results : list of ofc_robot.conditions.ConditionResult
-            The conditions: each is a value ``condition NAME``, and each failure an ERROR
-            (logged now, and in the status of every publication).
+            The conditions: each is a value ``condition NAME``, each failure an ERROR and
+            each undecided one a WARN (logged now, and in the status of every publication).
 
         """
         changed = False
@@ -135,10 +135,19 @@ class NodeDiagnostics:
                 if failed is not None:
                     self.node.get_logger().info(f'resolved: {failed[1]}')
                 continue
-            text = f'{result.name} ({result.reference}) fails: {result.explanation}'
-            self.conditions[key] = (DiagnosticStatus.ERROR, text)
+            if result.decided:
+                text = f'{result.name} ({result.reference}) fails: {result.explanation}'
+                self.conditions[key] = (DiagnosticStatus.ERROR, text)
+            else:
+                # The evidence cannot decide: say so, never as a fault.
+                text = f'{result.name} ({result.reference}): {result.explanation}'
+                self.conditions[key] = (DiagnosticStatus.WARN, text)
             if self.problems.get(key) != self.conditions[key]:
-                self.node.get_logger().error(text)
+                # rclpy wants one severity per logging call site, hence two calls.
+                if result.decided:
+                    self.node.get_logger().error(text)
+                else:
+                    self.node.get_logger().warn(text)
             # Logged here at once; the publications then find it known.
             self.problems[key] = self.conditions[key]
         if changed:

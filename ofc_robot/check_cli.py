@@ -19,7 +19,7 @@ def build_parser():
         prog='ofc-check', description='Check the conditions of Theorem 1, Assumption 1 and '
         'the observer design of Do, Jiang and Pan (2004) for scenario files, and the torque '
         'that the reference needs against torque_limit. Exit status: 0 if every condition '
-        'holds, 1 if one fails, 2 for a bad file or argument.')
+        'holds, 1 if one fails or is undecided, 2 for a bad file or argument.')
     parser.add_argument('files', nargs='*', help='scenario YAML files (paths or names in '
                         'config/, as --scenario)')
     parser.add_argument('--scenario', action='append', default=[],

@@ -63,6 +63,10 @@ class ConditionResult:
         Whether it holds.
     explanation : str
         One line: what was computed and what it means.
+    decided : bool
+        False where the evidence cannot decide (a numerical look at a finite horizon that
+        neither shows the bound nor rules it out): then ``passed`` is False and the status is
+        ``UNDECIDED``, which the nodes report as a WARN, never an ERROR.
 
     """
 
@@ -71,11 +75,12 @@ class ConditionResult:
     values: dict
     passed: bool
     explanation: str
+    decided: bool = True
 
     @property
     def status(self):
-        """Return ``PASS`` or ``FAIL``."""
-        return 'PASS' if self.passed else 'FAIL'
+        """Return ``PASS``, ``FAIL`` or ``UNDECIDED``."""
+        return 'PASS' if self.passed else 'FAIL' if self.decided else 'UNDECIDED'
 
     def to_dict(self):
         """Return the result as plain data, for ``ofc-check --json``."""
@@ -289,12 +294,15 @@ def observer_decay_condition(model, observer_gains, horizon):
 
 
 @_on_the_grid('bounded_reference')
-def bounded_reference_condition(grid, window=None):
+def bounded_reference_condition(grid, window=None, bounded_by_definition=False):
     """
     Check Assumption 1: ``v_d``, its two derivatives, ``w_d`` and its derivative bounded.
 
-    Numerically: finite on the grid, and none still growing in the last window (its largest
-    magnitude there at most ``GROWTH`` above the largest before it).
+    A profile whose formulas bound them for every ``t`` (``bounded_by_definition``, e.g.
+    ``tanh_stop``) is judged on that definition: PASS once the grid is finite. Any other is
+    judged numerically: finite on the grid, and none still growing in the last window (its
+    largest magnitude there at most ``GROWTH`` above the largest before it). A finite horizon
+    cannot prove a signal unbounded, so growth is ``UNDECIDED``, not FAIL.
 
     Parameters
     ----------
@@ -302,6 +310,9 @@ def bounded_reference_condition(grid, window=None):
         The reference over the horizon.
     window : float, optional
         Length of the last window [s]; by default a quarter of the horizon.
+    bounded_by_definition : bool
+        Whether the profile's definition bounds every signal
+        (``VelocityProfile.bounded_by_definition``).
 
     Returns
     -------
@@ -318,11 +329,15 @@ def bounded_reference_condition(grid, window=None):
         before, after = float(magnitude[~last].max()), float(magnitude[last].max())
         if after > before * (1.0 + GROWTH) + 1e-12:
             growing.append(name)
-    text = (f'{", ".join(growing)} still grow(s) in the last window [{start:g}, '
-            f'{grid.t[-1]:g}] s: not bounded on this evidence' if growing else
+    if bounded_by_definition:
+        return ConditionResult('bounded_reference', REFERENCES['bounded_reference'], values,
+                               True, "bounded for every t by the profile's definition; "
+                               f'finite on [0, {grid.t[-1]:g}] s')
+    text = (f'cannot judge yet: {", ".join(growing)} still grow(s) in the last window '
+            f'[{start:g}, {grid.t[-1]:g}] s of a profile known only numerically' if growing else
             f'finite on [0, {grid.t[-1]:g}] s and not growing in the last window')
     return ConditionResult('bounded_reference', REFERENCES['bounded_reference'], values,
-                           not growing, text)
+                           not growing, text, decided=not growing)
 
 
 def _window_length(grid, window):
@@ -620,9 +635,10 @@ def observer_conditions(model, observer_gains, horizon):
             observer_decay_condition(model, observer_gains, horizon)]
 
 
-def reference_conditions(grid, window=None):
+def reference_conditions(grid, window=None, bounded_by_definition=False):
     """Return the conditions on the reference alone (Assumption 1)."""
-    return [bounded_reference_condition(grid, window), excitation_condition(grid, window)]
+    return [bounded_reference_condition(grid, window, bounded_by_definition),
+            excitation_condition(grid, window)]
 
 
 def node_reference_conditions(profile, duration):
@@ -643,7 +659,8 @@ def node_reference_conditions(profile, duration):
 
     """
     return reference_conditions(sample_reference(profile, node_horizon(duration),
-                                                 NODE_CHECK_STEP))
+                                                 NODE_CHECK_STEP),
+                                bounded_by_definition=profile.bounded_by_definition)
 
 
 def node_horizon(duration):
@@ -686,6 +703,6 @@ def check_scenario(scenario, torque_limit=DEFAULT_TORQUE_LIMIT, step=CHECK_STEP,
     gains = scenario.controller_gains
     return (gain_conditions(gains, v_d_max) + [k_horizon_condition(gains, grid)]
             + observer_conditions(model, scenario.observer_gains, scenario.duration)
-            + reference_conditions(grid, window)
+            + reference_conditions(grid, window, profile.bounded_by_definition)
             + [theorem_gain_condition(gains, grid, window),
                torque_condition(model, grid, torque_limit)])

@@ -52,6 +52,10 @@ class VelocityProfile:
     """
 
     v_d_max = 0.0
+    # True where the formulas bound v_d, w_d and their derivatives for every t (Assumption 1
+    # holds by construction); False where only a numerical look can judge (expressions,
+    # callables).
+    bounded_by_definition = False
 
     def evaluate(self, t):
         """
@@ -104,6 +108,8 @@ class TanhStop(VelocityProfile):
         Time at which it slows down [s].
 
     """
+
+    bounded_by_definition = True  # tanh and its derivatives are bounded
 
     def __init__(self, speed=0.5, t_s=20.0):
         self.speed = require_finite('speed', speed)
@@ -183,6 +189,8 @@ class ConstantTwist(VelocityProfile):
 
     """
 
+    bounded_by_definition = True  # constant velocities
+
     def __init__(self, v_d=0.0, w_d=0.0):
         self.v_d = require_finite('v_d', v_d)
         self.w_d = require_finite('w_d', w_d)
@@ -244,6 +252,8 @@ class FigureEight(VelocityProfile):
         Time to run the whole eight [s].
 
     """
+
+    bounded_by_definition = True  # sines of t with constant amplitudes
 
     def __init__(self, speed=0.3, period=40.0):
         self.speed = require_finite('speed', speed)

@@ -20,8 +20,8 @@ from ofc_nodes.qos import LATCHED_QOS
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import to_message
 from ofc_robot.check_cli import main, torque_limit_of
-from ofc_robot.conditions import (check_scenario, excitation_case, k_bound_condition,
-                                  reference_torques, sample_reference)
+from ofc_robot.conditions import (bounded_reference_condition, check_scenario, excitation_case,
+                                  k_bound_condition, reference_torques, sample_reference)
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import plant_derivative, RobotModel
 from ofc_robot.reference import (ConstantTwist, FigureEight, make_profile, TanhStop,
@@ -331,6 +331,47 @@ def test_a_failing_condition_is_an_error_in_diagnostics(harness, tmp_path, node_
     assert h.node.set_parameters([repair])[0].successful
     assert h.node.diagnostics.values[key].startswith('PASS')
     assert key not in h.node.diagnostics.check()
+
+
+def test_a_known_profile_is_judged_on_its_definition_not_a_short_horizon():
+    # paper-1 over 10 s: tanh(t_s - t) still grows in [7.5, 10] s, yet tanh_stop is bounded
+    # for every t by its formula (issue #20 C6: a false ERROR on `ofc-loop --duration 10`).
+    scenario = load_scenario('paper-1').with_changes(duration=10.0)
+    result = {r.name: r for r in check_scenario(scenario)}['bounded_reference']
+    assert result.status == 'PASS', result.explanation
+    grid = sample_reference(scenario.make_profile(), 10.0)
+    assert bounded_reference_condition(grid).status == 'UNDECIDED'
+
+
+def test_growth_of_a_numerical_profile_is_undecided_not_failed():
+    _, results = failures(violated_document(VIOLATIONS['bounded_reference'][0]))
+    result = results['bounded_reference']
+    assert (result.passed, result.decided, result.status) == (False, False, 'UNDECIDED')
+    assert result.explanation.startswith('cannot judge yet: w_d still grow')
+
+
+@pytest.mark.parametrize('parameters, status, level', [
+    ({'profile': {'type': 'tanh_stop', 'speed': 0.5, 't_s': 20.0}}, 'PASS', None),
+    ({'profile': {'type': 'expression', 'v_d': '0', 'w_d': '0.01*t'}}, 'UNDECIDED',
+     DiagnosticStatus.WARN),
+])
+def test_the_reference_node_never_reports_an_undecided_bound_as_an_error(
+        harness, tmp_path, parameters, status, level):
+    path = tmp_path / 'short.yaml'
+    path.write_text(yaml.safe_dump({
+        '/**': {'ros__parameters': {'scenario': {'duration': 10.0}}},
+        '/**/reference': {'ros__parameters': parameters}}))
+    h = harness(ReferenceNode, params_file=str(path))
+    h.listen(DiagnosticArray, '/diagnostics', QoSProfile(depth=100))
+    key = 'condition bounded_reference'
+    assert h.spin_until(lambda: condition_status(h, key) is not None, 30.0)
+    found_level, value, message = condition_status(h, key)
+    assert value.startswith(status), value
+    if level is None:
+        assert key not in h.node.diagnostics.conditions
+    else:
+        assert h.node.diagnostics.conditions[key][0] == level
+        assert found_level == level and 'cannot judge yet' in message
 
 
 @pytest.mark.parametrize('node_class, conditions', [
