@@ -19,7 +19,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from ofc_nodes import bag_tools  # noqa: E402
+from ofc_nodes.tools import bag_tools  # noqa: E402
 
 FAULT_FILES = {
     'dropout': '    dropout:\n      start: 4.0\n      duration: 1.0\n',

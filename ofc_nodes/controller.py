@@ -231,7 +231,10 @@ class ControllerNode(Node):
         self.law = law
 
     def _on_stop(self, pressed):
-        self.shaper.emergency_stop = pressed
+        if pressed:
+            self.shaper.press()
+        else:
+            self.shaper.emergency_stop = False
         if self.shaper.emergency_stop:
             self.diagnostics.set_state('emergency stop: zero torque', DiagnosticStatus.ERROR)
             if self.config.clock_mode == 'realtime':

@@ -238,6 +238,8 @@ class TorqueShaper:
         Per-wheel torque limit [N m].
     ramp : float
         Time over which the torque is faded back in after a stop or a dropout [s]; 0 for none.
+        The first torque of all is no resume: the zero torque held while the node starts
+        (the latched stop not read yet, inputs not there yet) is not followed by a fade-in.
 
     """
 
@@ -248,11 +250,21 @@ class TorqueShaper:
         self.held = False
         self.ramp_start_ns = None
         self.saturated = 0
+        # Whether a torque of the law has gone out, or a stop was seen pressed: only then is
+        # the next torque a resume, faded in.
+        self.driven = False
 
     def hold(self):
         """Stop commanding torque (dropout or emergency stop); the next command ramps in."""
-        self.held = True
+        # Before the first torque there is nothing to resume: the law starts as designed.
+        self.held = self.driven
         self.ramp_start_ns = None
+
+    def press(self):
+        """Note the emergency stop seen pressed: its release ramps in, even before a torque."""
+        self.emergency_stop = True
+        self.driven = True
+        self.hold()
 
     def shape(self, torque, now_ns):
         """
@@ -287,4 +299,5 @@ class TorqueShaper:
         clipped = saturate(torque, self.limit)
         if clipped != tuple(torque):
             self.saturated += 1
+        self.driven = True
         return clipped

@@ -13,7 +13,7 @@ timer ran), not assumed.
 import csv
 import math
 
-from ofc_nodes import bag_tools
+from ofc_nodes.tools import bag_tools
 from ofc_nodes.tools.processes import allocate_domain_id
 import pytest
 from test_loop import finish, start_loop

@@ -12,7 +12,7 @@ import signal
 import sys
 import time
 
-from ofc_nodes import bag_tools
+from ofc_nodes.tools import bag_tools
 from ofc_nodes.tools.processes import allocate_domain_id, ManagedProcess, ros_environment
 from ofc_nodes.tools.recorder import CLOCK_LEAD_LIMIT_NS
 from ofc_robot.plotting import PLOT_FILES

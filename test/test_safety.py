@@ -268,8 +268,36 @@ def test_emergency_stop_gives_zero_and_the_release_ramps_in():
     assert shaper.shape((50.0, -50.0), start + SECOND // 4) == (50.0, -50.0)  # ramp is over
 
 
+def test_the_first_torque_after_a_start_up_hold_is_not_faded_in():
+    # Issue #20 C1: zero torque held while the latched stop is not known yet (watchdog ticks
+    # included) is no dropout; the law's first torque goes out whole.
+    shaper = TorqueShaper(limit=100.0, ramp=0.5)
+    shaper.emergency_stop = True
+    for tick in range(5):
+        assert shaper.shape((50.0, -50.0), tick * SECOND // 50) == (0.0, 0.0)
+        shaper.hold()
+    shaper.emergency_stop = False
+    assert not shaper.held
+    assert shaper.shape((50.0, -50.0), SECOND) == (50.0, -50.0)
+    # Once it has driven, a stop is a resume again.
+    shaper.hold()
+    assert shaper.shape((50.0, -50.0), 2 * SECOND) == (0.0, 0.0)
+    assert shaper.shape((50.0, -50.0), 2 * SECOND + SECOND // 4) == (25.0, -25.0)
+
+
+def test_a_stop_seen_pressed_before_the_first_torque_still_ramps_its_release_in():
+    # A person pressed the stop while the robot started: releasing it is a resume.
+    shaper = TorqueShaper(limit=100.0, ramp=0.5)
+    shaper.press()
+    assert shaper.shape((50.0, -50.0), 0) == (0.0, 0.0)
+    shaper.emergency_stop = False
+    assert shaper.shape((50.0, -50.0), SECOND) == (0.0, 0.0)
+    assert shaper.shape((50.0, -50.0), SECOND + SECOND // 4) == (25.0, -25.0)
+
+
 def test_hold_ramps_the_next_torque_in_and_the_ramp_is_saturated():
     shaper = TorqueShaper(limit=10.0, ramp=1.0)
+    shaper.shape((0.0, 0.0), 0)  # it has driven: the hold below is a dropout
     shaper.hold()
     assert shaper.shape((100.0, 0.0), 0) == (0.0, 0.0)
     assert shaper.shape((100.0, 0.0), SECOND // 20) == (5.0, 0.0)
