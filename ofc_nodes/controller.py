@@ -25,6 +25,8 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.estop import LatchedStop, stop_wait_spec
+from ofc_nodes.lockstep import (Compute, ControllerProtocol, Forget, NoReference, Reject,
+                                Resend, UsePose)
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_of_quaternion
 from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
                                   pose_limits, require_choice, robot_parameters, robot_specs,
@@ -174,16 +176,11 @@ class ControllerNode(Node):
         super().__init__('controller', **kwargs)
         self.config = configure(self, controller_specs(), build_config, self._apply_config, args)
         self.qos = stream_qos(self.config.clock_mode)
-        self.poses = {}
-        self.estimates = {}
+        self.protocol = ControllerProtocol(self.config.clock_mode == 'lockstep')
         self.reference = ReferenceBuffer()
-        self.last_stamp = None
-        self.last_messages = None
-        self.newest_estimate = -1  # stamp of the newest estimate [ns]
         self.phi = None
         self.reference_yaw = ReferenceYawTracker()
         self.law = sampled_law(self.config)
-        self.last_compute_ns = None  # when the newest torque was computed [ns]
         self.warned_estimated = False
         self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
                                                  self.qos)
@@ -249,7 +246,7 @@ class ControllerNode(Node):
             self._publish_safe()
             return
         timeout = self.config.pose_timeout
-        if not timeout or self.last_stamp is None:
+        if not timeout or self.protocol.last_stamp is None:
             return
         now = time.monotonic()
         stale = [name for name, since in self.fresh_since.items()
@@ -297,12 +294,8 @@ class ControllerNode(Node):
         if message is None:
             return
         stamp = message.stamp_ns
-        if stamp == self.newest_estimate:
-            # In real time a repeat comes from a frozen sender: counted, answered with nothing.
-            if self.config.clock_mode == 'realtime':
-                self.diagnostics.reject('repeated estimate')
-            else:
-                self._answer_again(stamp)
+        if self.protocol.repeats_estimate(stamp):
+            self._answer_again(stamp, pose=False)
             return
         estimate = ((message.x, message.y,
                      yaw_of_quaternion(message.qx, message.qy, message.qz, message.qw)),
@@ -310,10 +303,8 @@ class ControllerNode(Node):
         if not all_finite(estimate[0] + estimate[1:]):
             self.diagnostics.reject('non-finite estimate')
             return
-        if stamp > self.newest_estimate:
-            self.newest_estimate = stamp
+        if self.protocol.add_estimate(stamp, estimate):
             self.fresh_since['state_estimate'] = self.diagnostics.last_arrival['state_estimate']
-        self.estimates[stamp] = estimate
         self._compute_ready()
 
     def _on_pose(self, data):
@@ -323,7 +314,7 @@ class ControllerNode(Node):
             return
         stamp = message.stamp_ns
         self.diagnostics.stamped(stamp)
-        if self.config.clock_mode == 'lockstep' and self.guard.is_newest(stamp):
+        if self.protocol.lockstep and self.guard.is_newest(stamp):
             self._answer_again(stamp, pose=True)
             return
         pose = accept_pose(message, self.guard, self.diagnostics, self._clock_ns,
@@ -332,57 +323,21 @@ class ControllerNode(Node):
             return
         self.fresh_since['pose'] = self.diagnostics.last_arrival['pose']
         if self.guard.replaced is not None:
-            self._drop_after(stamp)
-        self.poses[stamp] = pose
+            # A future-stamped pose was replaced: forget what came from it.
+            self.law.drop_after(stamp)
+            self.protocol.drop_after(stamp, self.law.newest_stamp)
+        self.protocol.add_pose(stamp, pose)
         self._compute_ready()
 
-    def _answer_again(self, stamp, pose=False):
-        """
-        Lockstep: a repeat of the newest pose (``pose``) or estimate.
+    def _simulated(self):
+        """Return whether the node's clock is the plant's (use_sim_time with /clock)."""
+        return self.get_clock().ros_time_is_active
 
-        With pose latency (the last torque was computed after its pose's stamp), a repeated
-        pose when the simulated clock has moved on since the last torque means that the plant
-        started a new period with no newer pose: the torque is computed again for it. Only
-        the pose says so: a clock alone may come before the period's new pose, and an
-        estimate repeated for the previous period after it. Otherwise the plant lost the
-        torque: the same one goes out again.
-        """
-        if stamp != self.last_stamp:
-            return
-        behind = self.last_compute_ns is not None and self.last_compute_ns > stamp
-        now = self._lockstep_now(stamp) if pose and behind else None
-        if now is not None and self.law.newest_stamp == stamp:
-            if self.gate.ready() and self._reference_covers(stamp, now):
-                self._compute(now)
-        elif self.last_messages is not None:
-            self._publish_torque(*self.last_messages)
-
-    def _lockstep_now(self, stamp):
-        """
-        Return the time of this period [ns], or ``None`` before its clock has arrived.
-
-        Without pose latency a pose's stamp is its period's time. With latency the plant
-        publishes ``/clock`` for each period before its pose; a period computes once, so a
-        clock not past the last computation's is the previous period's.
-        """
-        # Without use_sim_time the clock is not the plant's: only the stamps count.
-        simulated = self.get_clock().ros_time_is_active
-        now = max(self._clock_ns(), stamp) if simulated else stamp
-        if self.last_compute_ns is not None and now <= self.last_compute_ns:
-            return None
-        return now
-
-    def _drop_after(self, stamp):
-        """Forget what came from a future-stamped pose that the guard replaced by ``stamp``."""
-        for buffer in (self.poses, self.estimates):
-            for newer in [s for s in buffer if s > stamp]:
-                del buffer[newer]
-        self.newest_estimate = min(self.newest_estimate, stamp - 1)
-        self.law.drop_after(stamp)
-        if self.last_stamp is not None and self.last_stamp >= stamp:
-            # The outlier's torque answers no resend; poses from ``stamp`` on are computed.
-            self.last_stamp = self.law.newest_stamp
-            self.last_messages = None
+    def _answer_again(self, stamp, pose):
+        """Answer a repeat of the newest pose (``pose``) or estimate."""
+        self._run(self.protocol.answer_repeat(
+            stamp, pose, self._clock_ns(), self._simulated(),
+            lambda stamp, now: self.gate.ready() and self._reference_covers(stamp, now)))
 
     def _reference_covers(self, stamp, now):
         """Return whether the reference has points for every time the law may read."""
@@ -392,52 +347,48 @@ class ControllerNode(Node):
     def _compute_ready(self):
         if not self.gate.ready():
             return
-        lockstep = self.config.clock_mode == 'lockstep'
-        if lockstep and not (self.stop.known or self.stop.poll()):
+        if self.protocol.lockstep and not (self.stop.known or self.stop.poll()):
             return  # in real time the shaper zeroes the torque until the stop is known
-        for stamp in sorted(set(self.poses) & set(self.estimates)):
-            if self.last_stamp is not None and stamp <= self.last_stamp:
-                self._forget(stamp)
-                continue
-            now = self._lockstep_now(stamp) if lockstep else max(self._clock_ns(), stamp)
-            if now is None:
-                return  # this period's clock has not arrived yet: the timer comes back
-            if not self._reference_covers(stamp, now):
-                if self.config.wait_for_reference:
-                    return
+        self._run(self.protocol.ready(self._clock_ns(), self._simulated(),
+                                      self._reference_covers))
+
+    def _run(self, actions):
+        """Carry out what the protocol asks (ofc_nodes.lockstep), in order."""
+        for action in actions:
+            if isinstance(action, UsePose):
+                self._use_pose(action.stamp_ns, action.pose, action.estimate)
+            elif isinstance(action, Compute):
+                self._compute(action.stamp_ns, action.now_ns)
+            elif isinstance(action, Resend):
+                self._publish_torque(*action.answer)
+            elif isinstance(action, Forget):
+                self.reference.forget_before(action.stamp_ns)
+            elif isinstance(action, Reject):
+                # In real time a repeat comes from a frozen sender: counted, answered with
+                # nothing.
+                self.diagnostics.reject(action.reason)
+            elif isinstance(action, NoReference):
                 # Real time: no reference for this pose. Before the first torque the
                 # reference has not started (docs/interfaces.md, time origin): zero torque,
                 # and no ramp after it. Later (a reset, or the reference node late or down)
                 # it is a dropout like a stale pose.
-                if self.last_stamp is None:
+                if not action.started:
                     self.diagnostics.set_state('waiting for the reference to start: zero torque')
-                    self._send(stamp, (0.0, 0.0), remember=False)
+                    self._send(action.stamp_ns, (0.0, 0.0), remember=False)
                 else:
                     self.diagnostics.set_state('no reference for the newest pose: zero torque',
                                                DiagnosticStatus.ERROR)
                     self._publish_safe()
-                self._forget(stamp)
-                continue
-            self._use_pose(stamp)
-            self._compute(now)
-            self._forget(stamp)
 
-    def _forget(self, stamp):
-        for buffer in (self.poses, self.estimates):
-            for old in [s for s in buffer if s <= stamp]:
-                del buffer[old]
-        self.reference.forget_before(stamp)
-
-    def _use_pose(self, stamp):
-        """Make the pose and estimate with this stamp the newest that the law uses."""
-        x, y, yaw = self.poses[stamp]
-        pose, v_hat, w_hat = self.estimates[stamp]
+    def _use_pose(self, stamp, measured, estimate):
+        """Make this pose and estimate, stamped ``stamp``, the newest that the law uses."""
+        x, y, yaw = measured
+        pose, v_hat, w_hat = estimate
         # The first pose starts the continuous yaw, and the reference's branch.
         self.phi = yaw if self.phi is None else unwrap_angle(self.phi, yaw)
         eta_hat = (pose[0], pose[1], unwrap_angle(self.phi, pose[2]))
         self.law.use_pose(stamp, (x, y, self.phi), observer_state_from_estimate(
             eta_hat, v_hat, w_hat, self.phi, self.config.model))
-        self.last_stamp = stamp
 
     def _reference_at(self, t):
         """Return the reference at the law's time ``t`` [s], on the continuous yaw's branch."""
@@ -447,8 +398,8 @@ class ControllerNode(Node):
         sample = found[1]
         return sample._replace(phi_d=self.reference_yaw.follow(self.phi, sample.phi_d))
 
-    def _compute(self, now):
-        """Compute the torque of the period at ``now`` [ns] and send it."""
+    def _compute(self, stamp, now):
+        """Compute and send the torque of the period at ``now`` [ns] (pose at ``stamp``)."""
         try:
             held = self.law.compute(now, self.reference.start_ns, self._reference_at)
             torque = (held.output.tau_1, held.output.tau_2)
@@ -460,10 +411,9 @@ class ControllerNode(Node):
         shaped = self.shaper.shape(torque, now)
         acting = self.law.acting_time(now)
         self.law.sent(acting, shaped)
-        self.last_compute_ns = now
         # Lockstep: stamped with the simulated time at which it acts (the pose's stamp without
         # latency nor delay), which the plant waits for; real time: with its pose's stamp.
-        self._send(acting if lockstep else self.last_stamp, shaped)
+        self._send(acting if lockstep else stamp, shaped)
         if not self.shaper.emergency_stop:
             self.diagnostics.set_state('tracking')
         self.diagnostics.values['saturated torques'] = self.shaper.saturated
@@ -477,7 +427,7 @@ class ControllerNode(Node):
         stamped = encode_joints(stamp, self.config.joints, ordered)
         self._publish_torque(command, stamped)
         if remember:
-            self.last_messages = (command, stamped)
+            self.protocol.remember((command, stamped))
 
     def _publish_torque(self, command, stamped):
         command_wanted = self.command_publisher.get_subscription_count() > 0

@@ -208,8 +208,8 @@ def test_a_future_stamped_outlier_does_not_lock_out_the_sensor(harness, node_cla
     for stamp, x in real[:10] + real[10 + confirmations:]:
         feed(clean, stamp, x, 0.0, 0.0, estimate=is_controller)
     if is_controller:
-        assert node.last_stamp == real[-1][0]
-        assert node.last_messages == clean.last_messages
+        assert node.protocol.last_stamp == real[-1][0]
+        assert node.protocol.answer == clean.protocol.answer
     else:
         assert node.last_pose == clean.last_pose
         assert node.last_pose[0] == real[-1][0]
