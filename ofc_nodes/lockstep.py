@@ -201,7 +201,9 @@ class ControllerProtocol:
         ``newest_used`` is the stamp of the newest pose that the law still holds once it has
         dropped those from ``stamp_ns`` on (``SampledLaw.newest_stamp``), or ``None``. The
         torque sent for a dropped pose answers no resend; poses from ``stamp_ns`` on are
-        computed.
+        computed. The time of the last computation stays: in lockstep a pose that replaced a
+        computed outlier waits for a period after the outlier's (the lockstep plant, too,
+        takes no torque older than one it has).
         """
         for buffer in (self.poses, self.estimates):
             for newer in [s for s in buffer if s > stamp_ns]:
