@@ -78,7 +78,8 @@ def run(mode, robots, seconds, rate, scenario, processes=2):
 def compose_command(scenario, first, robots, rate):
     """Return the ``ofc-compose`` command for robots ``first`` .. ``first + robots - 1``."""
     return [sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', scenario, '--robots',
-            str(robots), '--first', str(first), '--rate', str(rate)]
+            str(robots), '--first', str(first), '--rate', str(rate), '--clock', 'realtime',
+            '--duration', '0']
 
 
 def main(argv=None):

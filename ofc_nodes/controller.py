@@ -107,7 +107,6 @@ class ControllerConfig:
     joints: tuple
     torque_order: tuple
     clock_mode: str
-    wait_for_reference: bool
     expected_torque_subscribers: int
     discovery_timeout: float
     torque_limit: float
@@ -143,7 +142,6 @@ def build_config(values):
         model=model, gains=gains, v_d_max=v_d_max,
         joints=tuple(joints), torque_order=tuple(sides.index(j) for j in joints),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
-        wait_for_reference=values['clock_mode'] == 'lockstep',
         expected_torque_subscribers=int(values['expected_subscribers.wheel_torque']),
         discovery_timeout=values['discovery.timeout'],
         torque_limit=require_positive('torque_limit', values['torque_limit']),

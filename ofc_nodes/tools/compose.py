@@ -4,7 +4,8 @@
 As ROS 2 composition does, the nodes share one process, one context and one executor
 (``EventsExecutor``, driven by ``spin_once``), so messages between them skip the process
 boundary's scheduling. Each robot gets its own namespace (``robot0``, ``robot1``, ...), exactly
-as ``ofc-loop --namespace`` gives it in separate processes.
+as ``ofc-loop --namespace`` gives it in separate processes. As ``ofc-loop``, it runs in lockstep
+at the scenario file's rate and duration unless told otherwise.
 """
 
 import argparse
@@ -18,6 +19,7 @@ from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.spinning import spin_nodes
 from ofc_nodes.tools.loop import node_overrides
 from ofc_robot.resources import resolve_config
+from ofc_robot.scenario import load_scenario
 import rclpy
 from rclpy.parameter import Parameter
 
@@ -31,9 +33,14 @@ def build_parser():
     parser.add_argument('--scenario', required=True, help='scenario name or YAML path')
     parser.add_argument('--robots', type=int, default=1, help='number of robots')
     parser.add_argument('--first', type=int, default=0, help='index of the first robot')
-    parser.add_argument('--clock', choices=('lockstep', 'realtime'), default='realtime')
-    parser.add_argument('--rate', type=float, default=None, help='control rate [Hz]')
-    parser.add_argument('--duration', type=float, default=None, help='scenario.duration [s]')
+    parser.add_argument('--clock', choices=('lockstep', 'realtime'), default='lockstep',
+                        help='lockstep (default, as ofc-loop: the plant steps when the torque '
+                             'arrives, on simulated time) or realtime (the wall clock)')
+    parser.add_argument('--rate', type=float, default=None,
+                        help="control rate [Hz] (default: the scenario file's rate_hz)")
+    parser.add_argument('--duration', type=float, default=None,
+                        help="scenario.duration [s] (default: the scenario file's; 0 runs "
+                             'forever)')
     parser.add_argument('--nodes', nargs='+', choices=tuple(NODE_CLASSES),
                         default=list(NODE_CLASSES),
                         help='the nodes of each robot that this process hosts (default: all '
@@ -43,35 +50,57 @@ def build_parser():
 
 
 def node_arguments(params_file, namespace, clock, rate, duration):
-    """Return the ``--ros-args`` of one node of one robot."""
+    """Return the ``--ros-args`` of one node of one robot, and the overrides of each node."""
     arguments = ['--ros-args', '--params-file', str(params_file), '-r', f'__ns:=/{namespace}',
                  '-r', f'/clock:=/{namespace}/clock']
-    return arguments, node_overrides(clock, rate, duration or 0.0, recorded=False)
+    return arguments, node_overrides(clock, rate, duration, recorded=False)
+
+
+def node_settings(args):
+    """
+    Return what each node of a parsed command line is started with.
+
+    The rate and the duration are the scenario file's unless ``--rate`` or ``--duration``
+    gives them. Raises ``FileNotFoundError`` or ``ValueError`` for a scenario that cannot be
+    read.
+
+    Returns
+    -------
+    list of tuple
+        ``(name, ros_arguments, overrides)`` of every node, robot by robot: the node's name in
+        :data:`NODE_CLASSES`, its ``--ros-args``, and its parameter overrides by name.
+
+    """
+    params_file = resolve_config(args.scenario)
+    scenario = load_scenario(args.scenario)
+    rate = scenario.rate_hz if args.rate is None else args.rate
+    duration = scenario.duration if args.duration is None else args.duration
+    settings = []
+    for index in range(args.first, args.first + args.robots):
+        base, overrides = node_arguments(params_file, f'robot{index}', args.clock, rate,
+                                         duration)
+        settings.extend((name, base, overrides[name]) for name in NODE_CLASSES
+                        if name in args.nodes)
+    return settings
 
 
 def main(argv=None):
     """Run ``ofc-compose``; return the exit code."""
     args = build_parser().parse_args(argv)
     try:
-        params_file = resolve_config(args.scenario)
-    except FileNotFoundError as error:
+        settings = node_settings(args)
+    except (FileNotFoundError, ValueError) as error:
         print(f'ofc-compose: error: {error}', file=sys.stderr)
         return 2
     rclpy.init(args=[])
     nodes = []
     try:
-        for index in range(args.first, args.first + args.robots):
-            namespace = f'robot{index}'
-            base, overrides = node_arguments(params_file, namespace, args.clock,
-                                             args.rate or 100.0, args.duration)
-            for name, node_class in NODE_CLASSES.items():
-                if name not in args.nodes:
-                    continue
-                # Constructor overrides win over every parameter file section; -p would
-                # lose to the node's own section (docs/interfaces.md).
-                values = [Parameter(key, value=value) for key, value in overrides[name].items()]
-                nodes.append(node_class(args=base, cli_args=base, use_global_arguments=False,
-                                        parameter_overrides=values))
+        for name, base, overrides in settings:
+            # Constructor overrides win over every parameter file section; -p would lose to
+            # the node's own section (docs/interfaces.md).
+            values = [Parameter(key, value=value) for key, value in overrides.items()]
+            nodes.append(NODE_CLASSES[name](args=base, cli_args=base, use_global_arguments=False,
+                                            parameter_overrides=values))
     except ConfigurationError as error:
         print(f'ofc-compose: configuration error: {error}', file=sys.stderr)
         for node in nodes:
