@@ -45,9 +45,9 @@ def spin_node(node_class, args=None):
     return spin_nodes([node], kind)
 
 
-def spin_nodes(nodes, kind):
+def spin_nodes(nodes, kind, done=None):
     """
-    Spin nodes in one executor until shutdown, then destroy them.
+    Spin nodes in one executor until shutdown (or ``done()``), then destroy them.
 
     Parameters
     ----------
@@ -55,6 +55,9 @@ def spin_nodes(nodes, kind):
         The nodes.
     kind : str
         ``single`` (``SingleThreadedExecutor``) or ``events`` (``EventsExecutor``).
+    done : callable, optional
+        ``done() -> bool``, asked as often as ``rclpy.ok()``: true ends the spinning (for
+        example once every plant has finished its run). By default only a shutdown ends it.
 
     Returns
     -------
@@ -73,7 +76,7 @@ def spin_nodes(nodes, kind):
         # What start-up allocated (rclpy, numpy, sympy, the nodes) lives as long as the
         # process: out of the collector's sight, a full collection no longer walks it.
         gc.freeze()
-        while rclpy.ok():
+        while rclpy.ok() and not (done and done()):
             try:
                 # rclpy.ok() costs 3 us, a tenth of a callback; after a shutdown spin_once
                 # raises at once, so checking once every SPINS_PER_OK_CHECK delays nothing.

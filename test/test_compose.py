@@ -1,7 +1,11 @@
-"""ofc-compose's command line: what each node is started with (no node runs here)."""
+"""ofc-compose: what each node is started with, and one short run of its defaults."""
+
+import re
+import sys
 
 from ofc_nodes.tools.compose import build_parser, main, NODE_CLASSES, node_settings
 from ofc_nodes.tools.loop import build_parser as loop_parser
+from ofc_nodes.tools.processes import allocate_domain_id, ManagedProcess, ros_environment
 from ofc_robot.resources import resolve_config
 import pytest
 import yaml
@@ -64,3 +68,21 @@ def test_the_help_names_the_default_clock(capsys):
 def test_an_unreadable_scenario_is_an_error(tmp_path, capsys):
     assert main(['--scenario', str(tmp_path / 'missing.yaml')]) == 2
     assert 'ofc-compose: error' in capsys.readouterr().err
+
+
+def test_a_run_with_the_defaults_steps_at_the_scenarios_rate_in_lockstep_and_exits(tmp_path,
+                                                                                   request):
+    # circle is a 200 Hz scenario: 0.5 s is 100 periods, plus the one that crosses the end.
+    # Counted steps, not wall time: the plant steps only when the torque arrives (lockstep).
+    domain_id = allocate_domain_id(request.node.nodeid)
+    command = [sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', 'circle',
+               '--duration', '0.5']
+    process = ManagedProcess('compose', command, env=ros_environment(domain_id),
+                             log_dir=tmp_path, wall_limit=240)
+    with process.start():
+        code = process.wait(240)
+    log = process.log_text()
+    assert code == 0, log
+    assert 'running (lockstep)' in log
+    finished = re.findall(r'finished at t = ([0-9.]+) s: (\d+) steps', log)
+    assert finished == [('0.5', '101')], log

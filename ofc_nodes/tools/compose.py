@@ -107,7 +107,11 @@ def main(argv=None):
             node.destroy_node()
         rclpy.try_shutdown()
         return 2
-    return spin_nodes(nodes, 'events')
+    plants = [node for node in nodes if isinstance(node, PlantSimulator)]
+    # In lockstep a run ends, as ofc-loop's, when every plant hosted here has reached
+    # scenario.duration; in real time, with duration 0 or with no plant here, Ctrl-C ends it.
+    return spin_nodes(nodes, 'events',
+                      done=(lambda: all(plant.finished for plant in plants)) if plants else None)
 
 
 if __name__ == '__main__':
