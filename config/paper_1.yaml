@@ -18,6 +18,11 @@
       I_m: 0.0025
       d11: 10.0
       d22: 10.0
+    # The observer's gains: the observer runs (12) with them, the controller predicts with them.
+    observer_gains:
+      k01: [1.0, 1.0, 1.0]
+      p01: [1.0, 1.0, 1.0]
+      p02: [1.0, 1.0]
 /**/plant_simulator:
   ros__parameters:
     initial_pose: [-2.0, 2.0, -0.5]
@@ -32,10 +37,6 @@
   ros__parameters:
     method: rk4-foh
     initial_estimate: [0.0, 0.0, 0.0, 0.0, 0.0]
-    gains:
-      k01: [1.0, 1.0, 1.0]
-      p01: [1.0, 1.0, 1.0]
-      p02: [1.0, 1.0]
 /**/controller:
   ros__parameters:
     gains:

@@ -24,13 +24,12 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
-from ofc_nodes.estop import LatchedStop, stop_wait_spec
+from ofc_nodes.estop import LatchedStop
 from ofc_nodes.lockstep import (Compute, ControllerProtocol, Forget, NoReference, Reject,
                                 Resend, UsePose)
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_of_quaternion
-from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
-                                  pose_limits, require_choice, robot_parameters, robot_specs,
-                                  shared_specs, torque_limit_spec)
+from ofc_nodes.parameters import (configure, joint_order, node_specs, observer_gains, pose_limits,
+                                  require_choice, robot_parameters)
 from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, stream_qos,
                            stream_subscription_qos, StreamPublisher)
 from ofc_nodes.reference_buffer import ReferenceBuffer
@@ -42,11 +41,11 @@ from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQU
                               TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
 from ofc_robot.conditions import gain_conditions, preview_torque_condition
-from ofc_robot.controller import ControllerGains, GAIN_RANGE
-from ofc_robot.model import require_finite_vector, require_positive, RobotModel
+from ofc_robot.controller import ControllerGains
+from ofc_robot.model import require_positive, RobotModel
 from ofc_robot.observer import ObserverGains, PassiveObserver
-from ofc_robot.sampled import (check_scheme, DEFAULT_SAMPLING_SCHEME, observer_state_from_estimate,
-                               SAMPLING_SCHEMES)
+from ofc_robot.parameters import CLOCK_MODES
+from ofc_robot.sampled import check_scheme, observer_state_from_estimate
 from ofc_robot.simulation import period_ns
 from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
 from rclpy.clock import Clock, ClockType
@@ -58,43 +57,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 def controller_specs():
     """Return the parameters of the controller node."""
-    defaults = ControllerGains()
-    return shared_specs() + robot_specs() + [
-        ParameterSpec(f'gains.{name}', float(getattr(defaults, name)), f'gain {name} of '
-                      '(26), (28), (30), > 0', ControllerGains.UNITS[name], *GAIN_RANGE)
-        for name in ControllerGains.names()
-    ] + [
-        ParameterSpec('v_d_max', 1.0, 'largest |v_d| the gains are checked for: lambda1 '
-                      'v_d_max + lambda2 < 1; a faster reference is rejected (> 0)', 'm/s',
-                      GAIN_RANGE[0], 1e3),
-        *joint_specs(),
-        ParameterSpec('expected_subscribers.wheel_torque', 0, 'wheel_torque subscribers to '
-                      'wait for before the first torque', low=0, high=100, read_only=True),
-        torque_limit_spec(),
-        ParameterSpec('pose_timeout', 0.1, 'real time: with no pose or estimate for this '
-                      'long, command zero torque until they return (0: never); also the '
-                      "longest latency compensation from a pose's stamp", 's', 0.0, 60.0),
-        ParameterSpec('resume_ramp', 0.5, 'after a dropout or an emergency stop, fade the '
-                      'torque back in over this time', 's', 0.0, 60.0),
-        stop_wait_spec(),
-        ParameterSpec('sampling_scheme', DEFAULT_SAMPLING_SCHEME, 'sampled-data scheme, one '
-                      f'of {SAMPLING_SCHEMES}: midpoint evaluates the law at the middle of the '
-                      'hold on the predicted state (second order in the period), zoh where the '
-                      'torque starts to act (ofc_robot.sampled)'),
-        ParameterSpec('latency_compensation', True, 'predict the state from the pose stamp '
-                      'to the time the torque acts, with the observer model and the torques '
-                      'sent (needs stamps at the sampling time, clocks synchronized with the '
-                      "robot's); false: the newest pose counts as taken when the torque acts"),
-        ParameterSpec('computation_delay', False, 'the torque computed at t_k acts from '
-                      't_(k+1), one period later, as on an embedded loop: stamped and '
-                      'predicted so (set the plant_simulator parameter of the same name too)'),
-        ParameterSpec('observer.gains.k01', [1.0, 1.0, 1.0], "the observer node's gains.k01, "
-                      'for the prediction', '1/s'),
-        ParameterSpec('observer.gains.p01', [1.0, 1.0, 1.0], "the observer node's gains.p01, "
-                      'for the prediction'),
-        ParameterSpec('observer.gains.p02', [1.0, 1.0], "the observer node's gains.p02, for "
-                      'the prediction'),
-    ] + guard_specs()
+    return node_specs('controller')
 
 
 @dataclass(frozen=True)
@@ -128,19 +91,11 @@ def build_config(values):
                                for name in ControllerGains.names()})
     v_d_max = require_positive('v_d_max', values['v_d_max'])
     gains.check_k_bound(v_d_max)
-    joints = list(values['joints'])
-    sides = [values['right_wheel_joint'], values['left_wheel_joint']]
-    if sorted(joints) != sorted(sides) or len(set(joints)) != 2:
-        raise ValueError(f'joints {joints} must list right_wheel_joint and left_wheel_joint '
-                         f'{sides} once each')
+    joints, _, torque_order = joint_order(values)
     model = RobotModel(robot_parameters(values))
-    observer_gains = ObserverGains(**{
-        name: require_finite_vector(f'observer.gains.{name}', values[f'observer.gains.{name}'],
-                                    size)
-        for name, size in (('k01', 3), ('p01', 3), ('p02', 2))})
     return ControllerConfig(
         model=model, gains=gains, v_d_max=v_d_max,
-        joints=tuple(joints), torque_order=tuple(sides.index(j) for j in joints),
+        joints=joints, torque_order=torque_order,
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         expected_torque_subscribers=int(values['expected_subscribers.wheel_torque']),
         discovery_timeout=values['discovery.timeout'],
@@ -148,7 +103,7 @@ def build_config(values):
         pose_timeout=values['pose_timeout'], resume_ramp=values['resume_ramp'],
         odom_frame=values['odom_frame'], pose_limits=pose_limits(values),
         stop_wait=values['emergency_stop.wait'],
-        observer=PassiveObserver(model, observer_gains),
+        observer=PassiveObserver(model, observer_gains(values)),
         sampling_scheme=check_scheme(values['sampling_scheme']),
         latency_compensation=values['latency_compensation'],
         computation_delay=values['computation_delay'],

@@ -8,7 +8,6 @@ stop is pressed. In that time it must act as if it were: a controller started (o
 under a pressed stop otherwise sends tracking torque until the latched sample arrives.
 """
 
-from ofc_nodes.parameters import ParameterSpec
 from ofc_nodes.qos import create_subscription, STOP_QOS
 from ofc_nodes.topics import EMERGENCY_STOP_TOPIC
 from rclpy.clock import Clock, ClockType
@@ -16,15 +15,6 @@ from std_msgs.msg import Bool
 
 # Key of the stop's state in the node's /diagnostics values.
 DIAGNOSTICS_KEY = 'emergency stop'
-
-
-def stop_wait_spec():
-    """Return the spec of the bounded wait for the emergency stop's state."""
-    return ParameterSpec('emergency_stop.wait', 3.0, 'at start-up, act as if the emergency '
-                         'stop were pressed (zero torque) until its latched state is read, '
-                         'for at most this long; then, with no state read, take it as '
-                         'released and say so in /diagnostics', 's', 0.0, 600.0,
-                         read_only=True)
 
 
 class LatchedStop:

@@ -30,9 +30,8 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_to_quaternion
-from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
-                                  pose_limits, require_choice, robot_parameters, robot_specs,
-                                  shared_specs, torque_limit_spec)
+from ofc_nodes.parameters import (configure, node_specs, observer_gains, pose_limits,
+                                  require_choice, robot_parameters)
 from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
                            StreamPublisher)
 from ofc_nodes.safety import PoseGuard, PoseLimits, saturate
@@ -43,8 +42,9 @@ from ofc_nodes.torque_input import AppliedTorque
 from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_float64_array
 from ofc_robot.conditions import node_horizon, observer_conditions
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
-from ofc_robot.observer import (OBSERVER_METHODS, observer_step, ObserverGains,
-                                PassiveObserver, velocity_estimate)
+from ofc_robot.observer import observer_step, PassiveObserver, velocity_estimate
+from ofc_robot.parameters import (CLOCK_MODES, INIT_MODES, OBSERVER_METHODS,
+                                  TORQUE_SOURCES as SOURCES)
 from ofc_robot.simulation import period_ns
 from ofc_robot.transform import unwrap_angle
 from rclpy.clock import Clock, ClockType
@@ -52,38 +52,13 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-INIT_MODES = ('given', 'first_pose')
 # torque_source -> the topic it is read from.
-TORQUE_SOURCES = {'command': TORQUE_STAMPED_TOPIC, 'joint_states': JOINT_STATES_TOPIC}
+TORQUE_SOURCES = dict(zip(SOURCES, (TORQUE_STAMPED_TOPIC, JOINT_STATES_TOPIC)))
 
 
 def observer_specs():
     """Return the parameters of the observer node."""
-    return shared_specs() + robot_specs() + [
-        ParameterSpec('gains.k01', [1.0, 1.0, 1.0], 'diagonal of K01 for (x, y, yaw)', '1/s'),
-        ParameterSpec('gains.p01', [1.0, 1.0, 1.0], 'diagonal of P01 (Lyapunov weight of the '
-                      'pose error)'),
-        ParameterSpec('gains.p02', [1.0, 1.0], 'diagonal of P02 (Lyapunov weight of the X '
-                      'error)'),
-        ParameterSpec('method', 'rk4-foh', f'discretization, one of {OBSERVER_METHODS}'),
-        ParameterSpec('init_mode', 'given', f'initial estimate, one of {INIT_MODES}: '
-                      'initial_estimate, or the first pose with X_hat = 0', read_only=True),
-        ParameterSpec('initial_estimate', [0.0, 0.0, 0.0, 0.0, 0.0], 'initial (x_hat, y_hat, '
-                      'phi_hat, X_hat_1, X_hat_2) for init_mode given', 'm, m, rad, -, -',
-                      read_only=True),
-        *joint_specs(with_order=False),
-        ParameterSpec('expected_subscribers.state_estimate', 0, 'state_estimate subscribers '
-                      'to wait for before the first estimate', low=0, high=100, read_only=True),
-        ParameterSpec('expected_subscribers.observer_state', 0, 'observer_state subscribers '
-                      'to wait for before the first estimate', low=0, high=100, read_only=True),
-        ParameterSpec('max_gap', 0.5, 'after a gap between poses longer than this, start '
-                      'again from the pose (init as first_pose) instead of integrating across '
-                      'it', 's', 1e-3, 1e6),
-        torque_limit_spec(),
-        ParameterSpec('torque_source', 'command', 'torque integrated, one of '
-                      f"{tuple(TORQUE_SOURCES)}: the controller's command (wheel_torque) or "
-                      'the effort measured by the robot (joint_states)', read_only=True),
-    ] + guard_specs()
+    return node_specs('observer')
 
 
 @dataclass(frozen=True)
@@ -110,10 +85,8 @@ class ObserverConfig:
 
 def build_config(values):
     """Build the observer configuration; raises ``ValueError`` naming the bad parameter."""
-    gains = ObserverGains(k01=values['gains.k01'], p01=values['gains.p01'],
-                          p02=values['gains.p02'])
     return ObserverConfig(
-        observer=PassiveObserver(RobotModel(robot_parameters(values)), gains),
+        observer=PassiveObserver(RobotModel(robot_parameters(values)), observer_gains(values)),
         method=require_choice('method', values['method'], OBSERVER_METHODS),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         wait_for_torque=values['clock_mode'] == 'lockstep',

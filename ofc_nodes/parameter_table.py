@@ -1,7 +1,10 @@
 """
-The parameter tables of docs/interfaces.md, generated from the nodes' parameter specs.
+The parameter tables of docs/interfaces.md, generated from the parameter schema.
 
-After changing a spec, regenerate them (``test/test_parameter_table.py`` fails until then)::
+The schema is :mod:`ofc_robot.parameters`; each node declares its entries through
+:class:`ofc_nodes.parameters.ParameterSpec`, whose ROS type, description and range the tables
+show. After changing the schema, regenerate them (``test/test_parameter_table.py`` fails until
+then)::
 
     python -m ofc_nodes.parameter_table --write docs/interfaces.md
 
@@ -12,15 +15,10 @@ import argparse
 import pathlib
 import sys
 
-from ofc_nodes.controller import controller_specs
-from ofc_nodes.observer import observer_specs
-from ofc_nodes.parameters import robot_specs, shared_specs
-from ofc_nodes.plant_simulator import plant_specs
-from ofc_nodes.reference import reference_specs
+from ofc_nodes.parameters import ParameterSpec, type_name
+from ofc_robot.parameters import entries, NODES, REQUIRED, SCHEMA
 
-NODE_SPECS = {'plant_simulator': plant_specs, 'observer': observer_specs,
-              'controller': controller_specs, 'reference': reference_specs}
-BEGIN = ('<!-- Generated from the parameter specs by '
+BEGIN = ('<!-- Generated from the parameter schema (ofc_robot/parameters.py) by '
          '`python -m ofc_nodes.parameter_table --write docs/interfaces.md`: do not edit. -->')
 END = '<!-- End of the generated parameter tables. -->'
 
@@ -33,8 +31,13 @@ def _number(value):
     return f'{value:g}' if isinstance(value, float) else str(value)
 
 
-def _default(spec):
-    if spec.kind.name.endswith('ARRAY') and not isinstance(spec.default, list):
+def _default(entry, spec):
+    if entry.per_type:
+        return '; '.join(f'{kind}: ' + ('needed' if value == REQUIRED else
+                                        'unset' if not isinstance(value, (int, float)) else
+                                        f'`{value!r}`')
+                         for kind, value in entry.per_type.items())
+    if isinstance(spec.default, type(spec.kind)):
         return '(unset)'
     return f'`{spec.default!r}`'
 
@@ -47,34 +50,33 @@ def _range(spec):
     return f'{low} to {high}'
 
 
-def _rows(specs, with_nodes=None):
-    header = '| parameter | type | default | range | read-only | description |'
-    rule = '|---|---|---|---|---|---|'
-    if with_nodes is not None:
-        header, rule = header + ' nodes |', rule + '---|'
+def _rows(chosen, with_nodes=False):
+    header = '| parameter | type | default | unit | range | read-only | description |'
+    rule = '|---|---|---|---|---|---|---|'
+    if with_nodes:
+        header, rule = header + ' nodes | ofc-sim |', rule + '---|---|'
     rows = [header, rule]
-    for spec in specs:
-        row = (f'| `{spec.name}` | {spec.kind.name.lower().replace("_", " ")} | '
-               f'{_cell(_default(spec))} | {_range(spec)} | {"yes" if spec.read_only else ""} | '
-               f'{_cell(spec.text)} |')
-        if with_nodes is not None:
-            row += f' {", ".join(with_nodes[spec.name])} |'
+    for entry in chosen:
+        spec = ParameterSpec.from_entry(entry)
+        row = (f'| `{spec.name}` | {type_name(spec.kind)} | {_cell(_default(entry, spec))} | '
+               f'{_cell(spec.unit)} | {_range(spec)} | {"yes" if spec.read_only else ""} | '
+               f'{_cell(spec.description)} |')
+        if with_nodes:
+            row += f' {", ".join(entry.nodes)} | {"reads it" if entry.scenario else ""} |'
         rows.append(row)
     return rows
 
 
 def markdown():
     """Return the generated tables, between their two marker lines."""
-    shared = shared_specs() + robot_specs()
-    shared_names = {spec.name for spec in shared}
-    by_node = {node: make() for node, make in NODE_SPECS.items()}
-    nodes_of = {name: [node for node, specs in by_node.items()
-                       if name in {spec.name for spec in specs}] for name in shared_names}
     lines = [BEGIN, '', '### Shared (`/**`)', '']
-    lines += _rows(shared, nodes_of)
-    for node, specs in by_node.items():
-        lines += ['', f'### {node}', '']
-        lines += _rows([spec for spec in specs if spec.name not in shared_names])
+    lines += _rows([entry for entry in SCHEMA if entry.shared], with_nodes=True)
+    for node in NODES:
+        own = [entry for entry in entries(node) if not entry.shared]
+        lines += ['', f'### {node}', '',
+                  'ofc-sim reads ' + (', '.join(f'`{e.name}`' for e in own if e.scenario)
+                                      or 'none of them') + '.', '']
+        lines += _rows(own)
     return '\n'.join(lines + ['', END])
 
 

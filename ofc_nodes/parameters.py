@@ -1,25 +1,27 @@
 """
 Node parameters: specs, declaration, the configuration dataclass, live changes.
 
-Parameters follow one pattern: each node lists :class:`ParameterSpec` entries; they are
-declared with a :class:`~rcl_interfaces.msg.ParameterDescriptor` (description with the unit,
-range where one applies), read once into a frozen configuration dataclass, and every change at
-run time builds a new configuration first, so that a rejected change changes nothing.
+Parameters follow one pattern: each node declares the entries of the parameter schema
+(:mod:`ofc_robot.parameters`) that name it, as :class:`ParameterSpec` entries; they are
+declared with a :class:`~rcl_interfaces.msg.ParameterDescriptor` (description with the choices
+and the unit, range where one applies), read once into a frozen configuration dataclass, and
+every change at run time builds a new configuration first, so that a rejected change changes
+nothing.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 import sys
 
 from ofc_nodes.rclpy_compat import parameter_overrides
 from ofc_nodes.safety import PoseLimits
-from ofc_robot.conditions import DEFAULT_TORQUE_LIMIT
 from ofc_robot.model import RobotParameters
+from ofc_robot.observer import ObserverGains
+from ofc_robot.parameters import default, entries, NoDefault, SCHEMA
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
 
-CLOCK_MODES = ('lockstep', 'realtime')
 # Parameters that rclpy declares on every node, or that a robot's launch passes to every node.
 SYSTEM_NAMES = frozenset({'use_sim_time', 'start_type_description_service',
                           'robot_description'})
@@ -27,10 +29,13 @@ SYSTEM_NAMES = frozenset({'use_sim_time', 'start_type_description_service',
 SYSTEM_PREFIXES = ('qos_overrides.',)
 # Integers up to this size are exact in a double.
 EXACT_INTEGER = 2 ** 53
-EXECUTORS = ('single', 'events')
-DEFAULT_JOINTS = ['right_wheel_joint', 'left_wheel_joint']
+DEFAULT_JOINTS = default('joints')
 # rclpy's QoS override parameters (ofc_nodes.qos): declared with each publisher and subscription.
 QOS_OVERRIDES_PREFIX = 'qos_overrides.'
+# The schema's Python types as rclpy's parameter types: (type, array) -> Parameter.Type.
+ROS_TYPES = {(float, False): Parameter.Type.DOUBLE, (int, False): Parameter.Type.INTEGER,
+             (bool, False): Parameter.Type.BOOL, (str, False): Parameter.Type.STRING,
+             (float, True): Parameter.Type.DOUBLE_ARRAY, (str, True): Parameter.Type.STRING_ARRAY}
 
 
 class ConfigurationError(Exception):
@@ -47,7 +52,7 @@ class ParameterSpec:
     name : str
         Dotted name, e.g. ``robot.r``.
     default : object
-        Default value, or a ``rclpy.parameter.Parameter.Type`` for an array without default.
+        Default value, or a ``rclpy.parameter.Parameter.Type`` for a parameter without default.
     description : str
         What it is.
     unit : str
@@ -66,6 +71,18 @@ class ParameterSpec:
     low: object = None
     high: object = None
     read_only: bool = False
+
+    @classmethod
+    def from_entry(cls, entry):
+        """Return the spec of an entry of the schema (:class:`ofc_robot.parameters.Entry`)."""
+        default = entry.default
+        if isinstance(default, NoDefault):
+            default = ROS_TYPES[(default.kind, default.array)]
+        description = entry.description
+        if entry.choices:
+            description += f"; one of {', '.join(entry.choices)}"
+        return cls(entry.name, default, description, entry.unit, entry.low, entry.high,
+                   entry.read_only)
 
     @property
     def kind(self):
@@ -128,45 +145,18 @@ def is_system_parameter(name):
     return name in SYSTEM_NAMES or name.startswith(SYSTEM_PREFIXES)
 
 
-def robot_specs():
-    """Return the specs of the robot parameters (1), shared by plant, observer and controller."""
-    units = {'r': ('wheel radius', 'm'), 'b': ('half the wheel separation', 'm'),
-             'a': ('axle midpoint to centre of mass, forward', 'm'),
-             'm_c': ('body mass', 'kg'), 'm_w': ('mass of one wheel with its motor', 'kg'),
-             'I_c': ('body inertia about the vertical axis', 'kg m^2'),
-             'I_w': ('wheel inertia about its axle', 'kg m^2'),
-             'I_m': ('wheel inertia about a diameter', 'kg m^2'),
-             'd11': ('damping of the right wheel', 'N m s'),
-             'd22': ('damping of the left wheel', 'N m s')}
-    defaults = RobotParameters()
-    return [ParameterSpec(f'robot.{name}', float(getattr(defaults, name)), text, unit,
-                          low=None if name == 'a' else 0.0, high=1e6)
-            for name, (text, unit) in units.items()]
+def node_specs(node):
+    """Return the specs of the parameters that one node declares, in the schema's order."""
+    return [ParameterSpec.from_entry(entry) for entry in entries(node)]
 
 
 def shared_specs():
-    """Return the specs that every node declares: frames, clock mode, rate, scenario."""
-    return [
-        ParameterSpec('odom_frame', 'odom', 'fixed frame of poses (REP 105)', read_only=True),
-        ParameterSpec('base_frame', 'base_link', 'robot body frame (REP 105)', read_only=True),
-        ParameterSpec('clock_mode', 'realtime', f'one of {CLOCK_MODES}', read_only=True),
-        ParameterSpec('rate_hz', 100.0, 'control rate', 'Hz', 0.1, 10000.0, read_only=True),
-        ParameterSpec('scenario.name', 'custom', 'scenario name, for logs', read_only=True),
-        ParameterSpec('scenario.duration', 60.0, 'scenario length (the plant stops there in '
-                      'lockstep; 0 runs forever)', 's', 0.0, 1e9, read_only=True),
-        ParameterSpec('executor', 'events', f"executor, one of {EXECUTORS}: rclpy's "
-                      'experimental EventsExecutor driven by spin_once (about three times '
-                      'faster, bench/ring.py), or the SingleThreadedExecutor', read_only=True),
-        ParameterSpec('discovery.timeout', 20.0, 'longest wait for the expected subscribers '
-                      'before the first message', 's', 0.0, 600.0, read_only=True),
-        ParameterSpec('input_timeout', 3.0, 'an input with no message for this long, since '
-                      'start or since its last one, is an ERROR on /diagnostics and in the '
-                      'log, naming its topic and QoS (0: never)', 's', 0.0, 3600.0),
-    ]
+    """Return the specs of the ``/**`` section's parameters."""
+    return [ParameterSpec.from_entry(entry) for entry in SCHEMA if entry.shared]
 
 
 # Names that a shared `/**` section may set although one node does not use them.
-SHARED_NAMES = frozenset(s.name for s in robot_specs() + shared_specs())
+SHARED_NAMES = frozenset(spec.name for spec in shared_specs())
 
 
 def params_files(args):
@@ -194,14 +184,15 @@ def source_of(name, args):
     return ' or '.join(sources) or 'the default'
 
 
-def read_values(node, names):
-    """Return the current values of declared parameters; an unset array is ``[]``."""
+def read_values(node, specs):
+    """Return the current values of declared parameters; unset, an array is ``[]``, else None."""
     values = {}
-    for name in names:
+    for spec in specs:
         try:
-            values[name] = node.get_parameter(name).value
+            values[spec.name] = node.get_parameter(spec.name).value
         except ParameterUninitializedException:
-            values[name] = []  # an array declared by type only and not set
+            # Declared by type only and not set.
+            values[spec.name] = [] if spec.kind.name.endswith('ARRAY') else None
     return values
 
 
@@ -221,7 +212,7 @@ def declare(node, specs, args=None):
     Returns
     -------
     dict
-        Values by name; an array declared by type only and not set is ``[]``.
+        Values by name; declared by type only and not set, an array is ``[]``, else ``None``.
 
     Raises
     ------
@@ -247,7 +238,7 @@ def declare(node, specs, args=None):
         where = ', '.join(params_files(args)) or 'the command line'
         raise ConfigurationError(f'unknown parameter(s) {unknown} for node '
                                  f'{node.get_name()!r} in {where}')
-    return read_values(node, [spec.name for spec in specs])
+    return read_values(node, specs)
 
 
 def configure(node, specs, build, apply, args=None):
@@ -325,7 +316,7 @@ def on_parameter_change(node, specs, build, apply):
             # Not a configuration change: rclpy's own (use_sim_time) or a parameter declared
             # later, such as the qos_overrides.* of a subscription being created.
             return SetParametersResult(successful=True)
-        values = read_values(node, list(by_name))
+        values = read_values(node, specs)
         for parameter in mine:
             values[parameter.name] = parameter.value
         try:
@@ -341,8 +332,14 @@ def on_parameter_change(node, specs, build, apply):
 
 def robot_parameters(values):
     """Build :class:`RobotParameters` from declared values."""
-    return RobotParameters(**{spec.name.split('.', 1)[1]: values[spec.name]
-                              for spec in robot_specs()})
+    return RobotParameters(**{item.name: values[f'robot.{item.name}']
+                              for item in fields(RobotParameters)})
+
+
+def observer_gains(values):
+    """Build the :class:`ObserverGains` of the shared ``observer_gains.*`` (observer, controller)."""
+    return ObserverGains(**{item.name: values[f'observer_gains.{item.name}']
+                            for item in fields(ObserverGains)})
 
 
 def require_choice(name, value, choices):
@@ -352,52 +349,38 @@ def require_choice(name, value, choices):
     return value
 
 
-def guard_specs():
-    """Return the parameters of the pose checks (observer and controller)."""
-    return [
-        ParameterSpec('max_pose_jump', PoseLimits.max_jump, 'largest believable change of '
-                      'position between two poses; larger jumps are rejected until '
-                      'confirmations poses agree (0: no check)', 'm', 0.0, 1e6),
-        ParameterSpec('jump_confirmations', PoseLimits.confirmations, 'poses that must agree '
-                      'before a jump, or older poses before a future-stamped outlier is '
-                      'replaced, are believed', low=0, high=1000),
-        ParameterSpec('max_future_stamp', PoseLimits.max_future, 'largest lead of a stamp '
-                      'over the node clock; poses further in the future are rejected (0: no '
-                      'check)', 's', 0.0, 1e6),
-        # Default: the paper's robot at the default 200 N m limit turns at most at about
-        # 4 rad/s (wheel speeds up to torque_limit / d = 20 rad/s, yaw rate r (w1 - w2) / 2b),
-        # and the scenarios in config/ at 1.37 rad/s (docs/reliability.md); 10 rad/s leaves a
-        # margin for yaw noise and still rejects a glitch of more than 0.05 rad in one 5 ms
-        # period.
-        ParameterSpec('max_yaw_rate', PoseLimits.max_yaw_rate, 'largest believable yaw rate '
-                      'between two poses (wrapped change of yaw over the time between their '
-                      'stamps; set it above the fastest turn of the robot); faster changes '
-                      'are rejected until jump_confirmations poses agree (0: no check)',
-                      'rad/s', 0.0, 1e6),
-    ]
-
-
 def pose_limits(values):
-    """Build the pose guard's limits from the declared values of :func:`guard_specs`."""
+    """Build the pose guard's limits from the declared values of the pose checks."""
     return PoseLimits(max_jump=values['max_pose_jump'],
                       confirmations=int(values['jump_confirmations']),
                       max_future=values['max_future_stamp'],
                       max_yaw_rate=values['max_yaw_rate'])
 
 
-def joint_specs(with_order=True):
-    """Return the wheel joint names, and the order of the torque array if ``with_order``."""
-    order = [ParameterSpec('joints', list(DEFAULT_JOINTS), 'joint names in the order of the '
-                           'torque array', read_only=True)] if with_order else []
-    return order + [
-        ParameterSpec('right_wheel_joint', DEFAULT_JOINTS[0], 'name of the right wheel joint',
-                      read_only=True),
-        ParameterSpec('left_wheel_joint', DEFAULT_JOINTS[1], 'name of the left wheel joint',
-                      read_only=True)]
+def joint_order(values):
+    """
+    Return the joints in the order of the torque array, and where each wheel's torque is.
 
+    Parameters
+    ----------
+    values : dict
+        Declared values of ``joints``, ``right_wheel_joint`` and ``left_wheel_joint``.
 
-def torque_limit_spec():
-    """Return the parameter of the per-wheel torque limit (controller, observer, plant)."""
-    return ParameterSpec('torque_limit', DEFAULT_TORQUE_LIMIT, 'per-wheel torque limit: every '
-                         'torque sent (controller), integrated (observer) or applied (plant) '
-                         'is clipped to it', 'N m', 1e-6, 1e6)
+    Returns
+    -------
+    tuple
+        ``(joints, sides, torque_order)``: ``joints`` as declared, ``sides`` the right and left
+        joint names, ``torque_order[i]`` the wheel (0 right, 1 left) of ``joints[i]``.
+
+    Raises
+    ------
+    ValueError
+        If ``joints`` does not list the two wheel joints once each.
+
+    """
+    joints = tuple(values['joints'])
+    sides = (values['right_wheel_joint'], values['left_wheel_joint'])
+    if sorted(joints) != sorted(sides) or len(set(joints)) != 2:
+        raise ValueError(f'joints {list(joints)} must list right_wheel_joint and '
+                         f'left_wheel_joint {list(sides)} once each')
+    return joints, sides, tuple(sides.index(joint) for joint in joints)

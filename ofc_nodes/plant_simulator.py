@@ -38,11 +38,10 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from ofc_nodes.diagnostics import NodeDiagnostics
-from ofc_nodes.estop import LatchedStop, stop_wait_spec
+from ofc_nodes.estop import LatchedStop
 from ofc_nodes.messages import all_finite, decode_or_reject, quaternion_to_yaw, yaw_to_quaternion
-from ofc_nodes.parameters import (CLOCK_MODES, configure, joint_specs, ParameterSpec,
-                                  require_choice, robot_parameters, robot_specs, shared_specs,
-                                  torque_limit_spec)
+from ofc_nodes.parameters import (configure, joint_order, node_specs, require_choice,
+                                  robot_parameters)
 from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
                            StreamPublisher)
 from ofc_nodes.safety import saturate
@@ -54,21 +53,17 @@ from ofc_nodes.torque_input import stale_command
 from ofc_nodes.wire import (decode_float64_array, decode_joints, encode_clock, encode_estimate,
                             encode_joints, encode_pose)
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
-from ofc_robot.scenario import EVENT_MODES, PoseEvent
+from ofc_robot.parameters import CLOCK_MODES, COMMAND_INPUTS
+from ofc_robot.scenario import EVENT_COLUMNS, events_from_columns
 from ofc_robot.simulation import advance_plant, apply_initial_events, period_ns
 from ofc_robot.transform import unwrap_angle
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-# command_input: the stamped copy wheel_torque, or the unstamped effort_controller/commands.
-COMMAND_INPUTS = ('stamped', 'array')
-# Largest pose latency and jitter [s].
-MAX_POSE_LATENCY = 10.0
 # How often the real-time plant looks for delayed poses that are due [s].
 DELIVERY_PERIOD = 0.001
 
@@ -154,62 +149,7 @@ class LoopTiming:
 
 def plant_specs():
     """Return the parameters of the plant simulator."""
-    return shared_specs() + robot_specs() + [
-        ParameterSpec('initial_pose', [0.0, 0.0, 0.0], 'initial (x, y, yaw)', 'm, m, rad',
-                      read_only=True),
-        ParameterSpec('initial_wheel_speeds', [0.0, 0.0], 'initial (right, left) wheel '
-                      'speeds', 'rad/s', read_only=True),
-        ParameterSpec('max_substep', 1e-3, 'largest RK4 substep', 's', 1e-6, 0.1),
-        ParameterSpec('events.time', Parameter.Type.DOUBLE_ARRAY, 'times of scheduled pose '
-                      'perturbations', 's', read_only=True),
-        ParameterSpec('events.field', Parameter.Type.STRING_ARRAY, 'perturbed field of each '
-                      'event: x, y or phi', read_only=True),
-        ParameterSpec('events.value', Parameter.Type.DOUBLE_ARRAY, 'new value (set) or '
-                      'increment (add) of each event', 'm or rad', read_only=True),
-        ParameterSpec('events.mode', Parameter.Type.STRING_ARRAY, f'mode of each event, one '
-                      f'of {EVENT_MODES} (default set)', read_only=True),
-        *joint_specs(),
-        ParameterSpec('pose_noise_std', [0.0, 0.0, 0.0], 'standard deviation of the Gaussian '
-                      'noise added to the measured (x, y, yaw)', 'm, m, rad'),
-        ParameterSpec('noise_seed', 0, 'seed of the measurement noise', read_only=True),
-        ParameterSpec('expected_subscribers.pose', 2, 'pose subscribers to wait for before '
-                      'the first step (lockstep)', low=0, high=100, read_only=True),
-        ParameterSpec('expected_subscribers.ground_truth', 0, 'ground-truth subscribers to '
-                      'wait for before the first step (lockstep)', low=0, high=100,
-                      read_only=True),
-        ParameterSpec('expected_subscribers.clock', 0, '/clock subscribers (the nodes on '
-                      'use_sim_time) to wait for before the first step (lockstep; with pose '
-                      "latency the controller takes each period's time from /clock)", low=0,
-                      high=100, read_only=True),
-        torque_limit_spec(),
-        ParameterSpec('command_timeout', 0.2, 'real time: with no effort command for this '
-                      'long, apply zero torque until one comes (0: never); a stamped torque '
-                      'computed from a pose older than this is dropped', 's', 0.0, 60.0),
-        ParameterSpec('command_input', 'stamped', 'real time: the torques applied, one of '
-                      f'{COMMAND_INPUTS}: wheel_torque (stale ones dropped) or '
-                      'effort_controller/commands (unstamped: every one applied)',
-                      read_only=True),
-        ParameterSpec('lockstep.resend_period', 1.0, 'publish the current pose again after '
-                      'this long without a torque (lockstep)', 's', 0.01, 60.0),
-        ParameterSpec('lockstep.clock_period', 0.05, 'simulated time between /clock '
-                      'messages in lockstep (0: every step); each one costs a delivery to '
-                      'every use_sim_time node', 's', 0.0, 10.0),
-        stop_wait_spec(),
-        ParameterSpec('pose_latency', 0.0, "delay from a pose's sampling time (its stamp) to "
-                      'its publication (real time: to within the 1 ms of the delivery timer); '
-                      'in lockstep the loop takes, each period, the newest pose published by '
-                      'then (as ofc-sim --mode sampled)', 's', 0.0,
-                      MAX_POSE_LATENCY),
-        ParameterSpec('pose_latency_jitter', 0.0, 'extra delay of each pose, uniform in '
-                      '[0, pose_latency_jitter] and drawn from latency_seed; poses may then '
-                      'arrive out of order', 's', 0.0, MAX_POSE_LATENCY),
-        ParameterSpec('latency_seed', 0, 'seed of the latency jitter', low=0, high=2 ** 31 - 1,
-                      read_only=True),
-        ParameterSpec('computation_delay', False, 'real time: apply each torque from the '
-                      'first period after it arrives, as an embedded loop does (lockstep '
-                      "applies each torque from its stamp; set the controller's "
-                      'computation_delay)'),
-    ]
+    return node_specs('plant_simulator')
 
 
 @dataclass(frozen=True)
@@ -266,20 +206,8 @@ def build_config(values):
         The configuration; raises ``ValueError`` naming the bad parameter.
 
     """
-    times = list(values['events.time'])
-    fields = list(values['events.field'])
-    event_values = list(values['events.value'])
-    modes = list(values['events.mode']) or ['set'] * len(times)
-    if not (len(times) == len(fields) == len(event_values) == len(modes)):
-        raise ValueError('events.time, events.field, events.value and events.mode must have '
-                         'the same length')
-    events = tuple(sorted((PoseEvent(*e) for e in zip(times, fields, event_values, modes)),
-                          key=lambda e: e.time))
-    joints = list(values['joints'])
-    sides = [values['right_wheel_joint'], values['left_wheel_joint']]
-    if sorted(joints) != sorted(sides) or len(set(joints)) != 2:
-        raise ValueError(f'joints {joints} must list right_wheel_joint and left_wheel_joint '
-                         f'{sides} once each')
+    events = events_from_columns({name: values[f'events.{name}'] for name in EVENT_COLUMNS})
+    joints, sides, torque_order = joint_order(values)
     noise = require_finite_vector('pose_noise_std', values['pose_noise_std'], 3)
     if min(noise) < 0.0:
         raise ValueError(f'pose_noise_std must be >= 0, got {list(noise)}')
@@ -293,9 +221,9 @@ def build_config(values):
         initial_state=apply_initial_events(pose + speeds, events),
         max_substep=require_positive('max_substep', values['max_substep']),
         events=events,
-        torque_order=tuple(sides.index(j) for j in joints),
-        joints=tuple(joints),
-        joint_names=tuple(sides),
+        torque_order=torque_order,
+        joints=joints,
+        joint_names=sides,
         pose_noise_std=noise,
         noise_seed=int(values['noise_seed']),
         expected_pose_subscribers=int(values['expected_subscribers.pose']),

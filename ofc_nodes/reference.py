@@ -26,8 +26,7 @@ import sys
 from geometry_msgs.msg import PoseStamped
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.messages import all_finite, yaw_of_quaternion
-from ofc_nodes.parameters import (CLOCK_MODES, configure, ParameterSpec, require_choice,
-                                  shared_specs)
+from ofc_nodes.parameters import configure, node_specs, require_choice
 from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos,
                            stream_subscription_qos)
 from ofc_nodes.reference_message import to_payload
@@ -36,6 +35,7 @@ from ofc_nodes.topics import POSE_TOPIC, REFERENCE_TOPIC
 from ofc_nodes.wire import decode_pose, WireError
 from ofc_robot.conditions import node_reference_conditions
 from ofc_robot.model import require_finite_vector, require_positive
+from ofc_robot.parameters import CLOCK_MODES, START_MODES
 from ofc_robot.reference import make_profile, PROFILE_FIELDS, PROFILE_TYPES, VirtualRobot
 from ofc_robot.simulation import period_ns
 from rclpy.clock import Clock, ClockType
@@ -43,38 +43,10 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-START_MODES = ('first_pose', 'start_time', 'service')
-
 
 def reference_specs():
     """Return the parameters of the reference node."""
-    return shared_specs() + [
-        ParameterSpec('profile.type', 'parking', f'profile, one of {PROFILE_TYPES}'),
-        ParameterSpec('profile.speed', 0.5, 'speed (tanh_stop: half the initial speed)',
-                      'm/s', -100.0, 100.0),
-        ParameterSpec('profile.t_s', 20.0, 'tanh_stop: time at which it slows down', 's',
-                      -1e6, 1e6),
-        ParameterSpec('profile.radius', 2.0, 'circle: radius, > 0 turns left', 'm', -1e6,
-                      1e6),
-        ParameterSpec('profile.yaw_rate', 0.2, 'spin: yaw rate', 'rad/s', -100.0, 100.0),
-        ParameterSpec('profile.period', 40.0, 'figure_eight: time of one lap', 's', 0.0, 1e6),
-        ParameterSpec('profile.v_d', '0', 'expression: v_d as a formula in t', 'm/s'),
-        ParameterSpec('profile.w_d', '0', 'expression: w_d as a formula in t', 'rad/s'),
-        ParameterSpec('initial_pose', [0.0, 0.0, 0.0], 'pose of the virtual robot at t = 0',
-                      'm, m, rad'),
-        ParameterSpec('horizon', 0.5, 'span of each published preview', 's', 0.01, 60.0),
-        ParameterSpec('preview_step', 0.0, 'spacing of the preview points; 0: half the '
-                      'control period (lockstep needs it: the controller then finds exactly '
-                      'each period and the middle of each, where the midpoint scheme reads '
-                      'the reference)', 's', 0.0, 10.0),
-        ParameterSpec('publish_period', 0.1, 'time between previews in real time', 's',
-                      0.001, 60.0),
-        ParameterSpec('start_mode', 'first_pose', f'time origin, one of {START_MODES}: t = 0 '
-                      'at the stamp of the first valid pose (lockstep: 0), at start_time, or '
-                      'when ~/start is called', read_only=True),
-        ParameterSpec('start_time', -1.0, 'start_mode start_time: clock time at which t = 0, '
-                      'to the microsecond (negative: unset)', 's', -1.0, 1e10, read_only=True),
-    ]
+    return node_specs('reference')
 
 
 @dataclass(frozen=True)
@@ -100,8 +72,10 @@ class ReferenceConfig:
 def build_config(values):
     """Build the reference configuration; raises ``ValueError`` naming the bad parameter."""
     kind = require_choice('profile.type', values['profile.type'], PROFILE_TYPES)
+    # An unset field (None) takes its type's default from the schema, in make_profile.
     spec = {'type': kind}
-    spec.update({name: values[f'profile.{name}'] for name in PROFILE_FIELDS[kind]})
+    spec.update({name: values[f'profile.{name}'] for name in PROFILE_FIELDS[kind]
+                 if values[f'profile.{name}'] is not None})
     robot = VirtualRobot(make_profile(spec),
                          require_finite_vector('initial_pose', values['initial_pose'], 3))
     step_ns = period_ns(values['rate_hz'])

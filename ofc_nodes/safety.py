@@ -9,6 +9,8 @@ from collections import Counter
 from dataclasses import dataclass
 import math
 
+from ofc_robot.parameters import default
+
 TAU = 2.0 * math.pi
 
 
@@ -46,7 +48,7 @@ REPLACED = 'replaced a pose stamped ahead of the poses after it'
 @dataclass(frozen=True)
 class PoseLimits:
     """
-    Limits of the pose checks (the parameters of :func:`ofc_nodes.parameters.guard_specs`).
+    Limits of the pose checks (their parameters and defaults are in ofc_robot.parameters).
 
     Attributes
     ----------
@@ -62,10 +64,10 @@ class PoseLimits:
 
     """
 
-    max_jump: float = 2.0
-    confirmations: int = 3
-    max_future: float = 0.5
-    max_yaw_rate: float = 10.0
+    max_jump: float = default('max_pose_jump')
+    confirmations: int = default('jump_confirmations')
+    max_future: float = default('max_future_stamp')
+    max_yaw_rate: float = default('max_yaw_rate')
 
 
 class PoseGuard:

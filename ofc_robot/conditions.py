@@ -17,9 +17,10 @@ import math
 import numpy as np
 
 from ofc_robot.observer import PassiveObserver, q02_smallest_eigenvalue
+from ofc_robot.parameters import default
 
-# The nodes' default per-wheel torque limit [N m] (ofc_nodes.parameters.torque_limit_spec).
-DEFAULT_TORQUE_LIMIT = 200.0
+# The default per-wheel torque limit [N m]: the schema's torque_limit, as the nodes declare it.
+DEFAULT_TORQUE_LIMIT = default('torque_limit', 'controller')
 # Grid step of the reference over the horizon [s]: ofc-check's default, and the nodes' coarser
 # one (the check must not hold up their start).
 CHECK_STEP = 0.01

@@ -20,15 +20,10 @@ forward-mode pass by hand (value and tangent of each subexpression).
 
 from dataclasses import dataclass, fields
 import math
-import sys
 from typing import NamedTuple
 
 from ofc_robot.model import require_finite, require_positive
-
-# Theorem 1 takes every gain > 0. ROS parameter ranges are closed, so the range the controller
-# node declares is the closed range of the positive finite doubles, which is exactly what
-# ControllerGains accepts (0 is below the smallest subnormal, 5e-324).
-GAIN_RANGE = (math.ulp(0.0), sys.float_info.max)
+from ofc_robot.parameters import default
 
 
 @dataclass(frozen=True)
@@ -51,18 +46,15 @@ class ControllerGains:
 
     """
 
-    c1: float = 2.0
-    c2: float = 2.0
-    c3: float = 2.0
-    c4: float = 2.0
-    delta_v: float = 0.1
-    delta_w: float = 0.1
-    lambda1: float = 0.5
-    lambda2: float = 0.1
-    lambda3: float = 0.5
-
-    UNITS = {'c1': 'm/s', 'c2': '1/s', 'c3': '1/s', 'c4': '1/s', 'delta_v': 's/m^2',
-             'delta_w': 's/m^2', 'lambda1': 's/m', 'lambda2': '1', 'lambda3': 'rad/s'}
+    c1: float = default('gains.c1', 'controller')
+    c2: float = default('gains.c2', 'controller')
+    c3: float = default('gains.c3', 'controller')
+    c4: float = default('gains.c4', 'controller')
+    delta_v: float = default('gains.delta_v', 'controller')
+    delta_w: float = default('gains.delta_w', 'controller')
+    lambda1: float = default('gains.lambda1', 'controller')
+    lambda2: float = default('gains.lambda2', 'controller')
+    lambda3: float = default('gains.lambda3', 'controller')
 
     @classmethod
     def names(cls):

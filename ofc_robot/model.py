@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, fields
 import math
 
 import numpy as np
+from ofc_robot.parameters import default
 
 
 def require_finite(name, value):
@@ -126,16 +127,16 @@ class RobotParameters:
 
     """
 
-    r: float = 0.15
-    b: float = 0.75
-    a: float = 0.3
-    m_c: float = 30.0
-    m_w: float = 1.0
-    I_c: float = 15.625
-    I_w: float = 0.005
-    I_m: float = 0.0025
-    d11: float = 10.0
-    d22: float = 10.0
+    r: float = default('robot.r')
+    b: float = default('robot.b')
+    a: float = default('robot.a')
+    m_c: float = default('robot.m_c')
+    m_w: float = default('robot.m_w')
+    I_c: float = default('robot.I_c')
+    I_w: float = default('robot.I_w')
+    I_m: float = default('robot.I_m')
+    d11: float = default('robot.d11')
+    d22: float = default('robot.d22')
 
     def __post_init__(self):
         """Validate every field: all finite; lengths, masses, inertias and damping positive."""

@@ -17,9 +17,9 @@ import numpy as np
 
 from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_finite_vector
 from ofc_robot.model import RobotModel, substep_count
+from ofc_robot.parameters import default, OBSERVER_METHODS
 from ofc_robot.transform import d_eta, q_inverse_entries
 
-OBSERVER_METHODS = ('euler', 'rk4-zoh', 'rk4-foh', 'rk4-foh-substeps')
 # Largest step of rk4-foh-substeps [s]: the observer's damping (about 27 1/s on the Section V
 # robot) makes one RK4 step over a long period damp wrongly (its factor at 10 Hz is 0.88
 # instead of exp(-2.7) = 0.07).
@@ -42,9 +42,9 @@ class ObserverGains:
 
     """
 
-    k01: tuple = (1.0, 1.0, 1.0)
-    p01: tuple = (1.0, 1.0, 1.0)
-    p02: tuple = (1.0, 1.0)
+    k01: tuple = tuple(default('observer_gains.k01'))
+    p01: tuple = tuple(default('observer_gains.p01'))
+    p02: tuple = tuple(default('observer_gains.p02'))
 
     def __post_init__(self):
         """Check that every diagonal entry is finite and positive."""

@@ -14,6 +14,8 @@ import re
 import numpy
 from ofc_robot.controller import ReferenceSample
 from ofc_robot.model import require_finite, require_finite_vector, require_positive
+from ofc_robot.parameters import (profile_default, profile_defaults, profile_fields,
+                                  OPTIONAL, PROFILE_TYPES, REQUIRED)
 from ofc_robot.transform import reference_yaw_branch
 
 _LOG = logging.getLogger(__name__)
@@ -111,7 +113,8 @@ class TanhStop(VelocityProfile):
 
     bounded_by_definition = True  # tanh and its derivatives are bounded
 
-    def __init__(self, speed=0.5, t_s=20.0):
+    def __init__(self, speed=profile_default('tanh_stop', 'speed'),
+                 t_s=profile_default('tanh_stop', 't_s')):
         self.speed = require_finite('speed', speed)
         self.t_s = require_finite('t_s', t_s)
         self.v_d_max = 2.0 * abs(self.speed)
@@ -255,7 +258,8 @@ class FigureEight(VelocityProfile):
 
     bounded_by_definition = True  # sines of t with constant amplitudes
 
-    def __init__(self, speed=0.3, period=40.0):
+    def __init__(self, speed=profile_default('figure_eight', 'speed'),
+                 period=profile_default('figure_eight', 'period')):
         self.speed = require_finite('speed', speed)
         self.period = require_positive('period', period)
         self.frequency = 2.0 * math.pi / self.period
@@ -401,14 +405,9 @@ def _parse_expression(name, text, symbol, sympy):
     return expression
 
 
-PROFILE_TYPES = ('tanh_stop', 'line', 'circle', 'spin', 'parking', 'figure_eight',
-                 'expression')
 # The parameters that each profile type takes, besides its type (the reference node declares
-# them as profile.NAME), and those that only a scenario file may add.
-PROFILE_FIELDS = {'tanh_stop': ('speed', 't_s'), 'line': ('speed',),
-                  'circle': ('speed', 'radius'), 'spin': ('yaw_rate',), 'parking': (),
-                  'figure_eight': ('speed', 'period'), 'expression': ('v_d', 'w_d')}
-FILE_ONLY_PROFILE_FIELDS = {'expression': ('v_d_max',)}
+# them as profile.NAME), with their defaults, are in the parameter schema (ofc_robot.parameters).
+PROFILE_FIELDS = profile_fields()
 
 
 def make_profile(spec):
@@ -421,7 +420,8 @@ def make_profile(spec):
         ``type`` is one of ``PROFILE_TYPES``; the other keys are its parameters:
         ``tanh_stop``: speed, t_s; ``line``: speed; ``circle``: speed, radius (> 0 turns
         left, < 0 right); ``spin``: yaw_rate; ``parking``: none; ``figure_eight``: speed,
-        period; ``expression``: v_d, w_d (formulas in t), optional v_d_max.
+        period; ``expression``: v_d, w_d (formulas in t, needed), optional v_d_max. A field
+        left out takes its type's default from the parameter schema.
 
     Returns
     -------
@@ -433,34 +433,35 @@ def make_profile(spec):
         raise ValueError(f'profile must be a mapping with a type, one of {PROFILE_TYPES}; '
                          f'got {spec!r}')
     kind = spec['type']
-    options = {k: v for k, v in spec.items() if k != 'type'}
-    allowed = {name: set(fields) | set(FILE_ONLY_PROFILE_FIELDS.get(name, ()))
-               for name, fields in PROFILE_FIELDS.items()}
-    if kind not in allowed:
+    if kind not in PROFILE_TYPES:
         raise ValueError(f'profile.type must be one of {PROFILE_TYPES}, got {kind!r}')
-    unknown = sorted(set(options) - allowed[kind])
+    defaults = profile_defaults(kind)
+    given = {k: v for k, v in spec.items() if k != 'type'}
+    unknown = sorted(set(given) - set(defaults))
     if unknown:
         raise ValueError(f'profile {kind!r}: unknown field(s) {unknown}; '
-                         f'allowed: {sorted(allowed[kind])}')
+                         f'allowed: {sorted(defaults)}')
+    options = {**{k: v for k, v in defaults.items() if k not in given}, **given}
+    missing = [k for k, v in options.items() if v == REQUIRED]
+    if missing:
+        raise ValueError(f'profile {kind} needs {", ".join(missing)} (no default)')
+    options = {k: v for k, v in options.items() if v != OPTIONAL}
     if kind == 'tanh_stop':
         return TanhStop(**options)
     if kind == 'line':
-        return ConstantTwist(v_d=options.get('speed', 0.5))
+        return ConstantTwist(v_d=options['speed'])
     if kind == 'circle':
-        speed = require_finite('profile.speed', options.get('speed', 0.5))
-        radius = require_finite('profile.radius', options.get('radius', 2.0))
+        speed = require_finite('profile.speed', options['speed'])
+        radius = require_finite('profile.radius', options['radius'])
         if radius == 0.0:
             raise ValueError('profile.radius must be non-zero; use spin to turn on the spot')
         return ConstantTwist(v_d=speed, w_d=speed / radius)
     if kind == 'spin':
-        return ConstantTwist(v_d=0.0, w_d=options.get('yaw_rate', 0.2))
+        return ConstantTwist(v_d=0.0, w_d=options['yaw_rate'])
     if kind == 'parking':
         return ConstantTwist(0.0, 0.0)
     if kind == 'figure_eight':
         return FigureEight(**options)
-    for key in ('v_d', 'w_d'):
-        if key not in options:
-            raise ValueError(f'profile expression needs {key}')
     return ExpressionProfile(**options)
 
 

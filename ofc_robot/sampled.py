@@ -39,10 +39,10 @@ from ofc_robot.controller import control_law
 from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_positive, substep_count
 from ofc_robot.observer import (derivative_from_terms, OBSERVER_STATE_NAMES, observer_step,
                                 pose_terms, velocity_estimate, wheel_estimate)
+from ofc_robot.parameters import default, SAMPLING_SCHEMES
 from ofc_robot.transform import q_entries
 
-SAMPLING_SCHEMES = ('zoh', 'midpoint')
-DEFAULT_SAMPLING_SCHEME = 'midpoint'
+DEFAULT_SAMPLING_SCHEME = default('sampling_scheme')
 # Fixed-point passes of the midpoint scheme: the prediction over the hold needs the torque it
 # computes. The first pass predicts with the newest torque sent; each pass shrinks the error of
 # the guess by a factor of order dt times the law's gain on the velocity estimate

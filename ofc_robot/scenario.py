@@ -5,7 +5,8 @@ A scenario file is a ROS 2 parameter file, so that one YAML file configures ``of
 ROS nodes alike: the ``/**`` section holds what every node shares, and the sections
 ``/**/plant_simulator``, ``/**/observer``, ``/**/controller`` and ``/**/reference`` (or the bare
 node names) hold each node's own parameters, in any namespace. Nested mappings stand for ROS's
-dotted names (``robot: {r: 0.15}`` is ``robot.r``).
+dotted names (``robot: {r: 0.15}`` is ``robot.r``). What each parameter sets, and its default,
+comes from the parameter schema (:mod:`ofc_robot.parameters`).
 """
 
 from dataclasses import dataclass, field, fields, InitVar, replace
@@ -14,13 +15,14 @@ from ofc_robot.controller import ControllerGains
 from ofc_robot.model import (checked_keys, require_finite, require_finite_vector,
                              require_positive, RobotModel, RobotParameters)
 from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
+from ofc_robot.parameters import (default, EVENT_MODES, NODES, POSE_FIELDS, scenario_entries,
+                                  SHARED)
 from ofc_robot.reference import make_profile, PROFILE_FIELDS, VirtualRobot
 from ofc_robot.resources import resolve_config
-from ofc_robot.sampled import check_scheme, DEFAULT_SAMPLING_SCHEME
+from ofc_robot.sampled import check_scheme
 import yaml
 
-POSE_FIELDS = ('x', 'y', 'phi')
-EVENT_MODES = ('set', 'add')
+EVENT_COLUMNS = ('time', 'field', 'value', 'mode')
 
 
 @dataclass(frozen=True)
@@ -44,7 +46,7 @@ class PoseEvent:
     time: float
     field: str
     value: float
-    mode: str = 'set'
+    mode: str = EVENT_MODES[0]
 
     def __post_init__(self):
         """Validate the event."""
@@ -133,26 +135,26 @@ class Scenario:
 
     """
 
-    name: str = 'custom'
+    name: str = default('scenario.name')
     robot: RobotParameters = field(default_factory=RobotParameters)
     observer_gains: ObserverGains = field(default_factory=ObserverGains)
     controller_gains: ControllerGains = field(default_factory=ControllerGains)
-    profile: dict = field(default_factory=lambda: {'type': 'parking'})
-    reference_pose: tuple = (0.0, 0.0, 0.0)
-    initial_pose: tuple = (0.0, 0.0, 0.0)
-    initial_wheel_speeds: tuple = (0.0, 0.0)
-    initial_estimate: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)
-    duration: float = 60.0
-    rate_hz: float = 100.0
-    observer_method: str = 'rk4-foh'
-    max_substep: float = 1e-3
+    profile: dict = field(default_factory=lambda: {'type': default('profile.type')})
+    reference_pose: tuple = tuple(default('initial_pose', 'reference'))
+    initial_pose: tuple = tuple(default('initial_pose', 'plant_simulator'))
+    initial_wheel_speeds: tuple = tuple(default('initial_wheel_speeds'))
+    initial_estimate: tuple = tuple(default('initial_estimate'))
+    duration: float = default('scenario.duration')
+    rate_hz: float = default('rate_hz')
+    observer_method: str = default('method')
+    max_substep: float = default('max_substep')
     events: tuple = ()
-    sampling_scheme: str = DEFAULT_SAMPLING_SCHEME
-    pose_latency: float = 0.0
-    pose_latency_jitter: float = 0.0
-    latency_seed: int = 0
-    computation_delay: bool = False
-    latency_compensation: bool = True
+    sampling_scheme: str = default('sampling_scheme')
+    pose_latency: float = default('pose_latency')
+    pose_latency_jitter: float = default('pose_latency_jitter')
+    latency_seed: int = default('latency_seed')
+    computation_delay: bool = default('computation_delay', 'controller')
+    latency_compensation: bool = default('latency_compensation')
     # False lets gains that break |k(t)| < 1 through, for ofc-check to report them.
     check_k_bound: InitVar[bool] = True
 
@@ -225,17 +227,13 @@ class Scenario:
         return data
 
 
-_NODE_SECTIONS = ('/**', 'plant_simulator', 'observer', 'controller', 'reference')
-# What the simulation reads, by section: every other parameter belongs to the nodes only (the
-# nodes declare and check them all), and ofc-sim lists it as not used.
-USED_PARAMETERS = {
-    '/**': ('robot', 'scenario', 'rate_hz'),
-    'plant_simulator': ('initial_pose', 'initial_wheel_speeds', 'max_substep', 'events',
-                        'pose_latency', 'pose_latency_jitter', 'latency_seed'),
-    'observer': ('gains', 'initial_estimate', 'method'),
-    'controller': ('gains', 'sampling_scheme', 'computation_delay', 'latency_compensation'),
-    'reference': ('profile', 'initial_pose'),
-}
+_NODE_SECTIONS = (SHARED,) + NODES
+# What the simulation reads, by section and first part of the name (the schema's entries with
+# a scenario field): every other parameter belongs to the nodes only (the nodes declare and
+# check them all), and ofc-sim lists it as not used.
+USED_PARAMETERS = {section: tuple(dict.fromkeys(entry.name.split('.')[0]
+                                                for entry in scenario_entries(section)))
+                   for section in _NODE_SECTIONS}
 
 
 def scenario_from_parameters(document, source='<mapping>'):
@@ -384,9 +382,12 @@ def _dotted(mapping, prefix=''):
 
 
 def _scenario_from_sections(sections, check_k_bound=True):
-    """Map the parameter sections onto a :class:`Scenario`."""
+    """Map the parameter sections onto a :class:`Scenario`, by the schema's entries."""
     shared, plant, observer = sections['/**'], sections['plant_simulator'], sections['observer']
     controller, reference = sections['controller'], sections['reference']
+    if 'gains' in observer:
+        raise ValueError('observer.gains.* are now the shared observer_gains.* of the /** '
+                         'section, which the observer and the controller both read')
     meta = shared.get('scenario') or {}
     if not isinstance(meta, dict):
         raise ValueError('scenario must be a mapping of name and duration')
@@ -396,30 +397,25 @@ def _scenario_from_sections(sections, check_k_bound=True):
                          "allowed: ['duration', 'name']")
     values = {
         'robot': RobotParameters.from_mapping(shared.get('robot')),
-        'observer_gains': ObserverGains(**checked_keys(ObserverGains, observer.get('gains'),
-                                                       'observer.gains')),
+        'observer_gains': ObserverGains(**checked_keys(
+            ObserverGains, shared.get('observer_gains'), 'observer_gains')),
         'controller_gains': ControllerGains(**checked_keys(
             ControllerGains, controller.get('gains'), 'controller.gains')),
         'events': _events(plant.get('events')),
     }
     if 'profile' in reference:
         values['profile'] = dict(reference['profile'])
-    pairs = (('name', meta, 'name'), ('duration', meta, 'duration'),
-             ('rate_hz', shared, 'rate_hz'), ('initial_pose', plant, 'initial_pose'),
-             ('initial_wheel_speeds', plant, 'initial_wheel_speeds'),
-             ('max_substep', plant, 'max_substep'),
-             ('initial_estimate', observer, 'initial_estimate'),
-             ('observer_method', observer, 'method'),
-             ('pose_latency', plant, 'pose_latency'),
-             ('pose_latency_jitter', plant, 'pose_latency_jitter'),
-             ('latency_seed', plant, 'latency_seed'),
-             ('sampling_scheme', controller, 'sampling_scheme'),
-             ('computation_delay', controller, 'computation_delay'),
-             ('latency_compensation', controller, 'latency_compensation'),
-             ('reference_pose', reference, 'initial_pose'))
-    for target, section, key in pairs:
-        if key in section:
-            values[target] = section[key]
+    # The plain fields: one parameter each.
+    for section, parameters in sections.items():
+        for entry in scenario_entries(section):
+            if '.' in entry.scenario or entry.scenario in ('events', 'profile'):
+                continue
+            *parents, leaf = entry.name.split('.')
+            mapping = parameters
+            for parent in parents:
+                mapping = mapping.get(parent) or {}
+            if leaf in mapping:
+                values[entry.scenario] = mapping[leaf]
     return Scenario(**values, check_k_bound=check_k_bound)
 
 
@@ -430,18 +426,37 @@ def _events(spec):
     if not isinstance(spec, dict):
         raise ValueError('plant_simulator.events must be a mapping of equal-length lists '
                          'time, field, value and mode')
-    unknown = sorted(set(spec) - {'time', 'field', 'value', 'mode'})
+    unknown = sorted(set(spec) - set(EVENT_COLUMNS))
     if unknown:
         raise ValueError(f'unknown parameter(s) {[f"plant_simulator.events.{u}" for u in unknown]}'
-                         "; allowed: ['field', 'mode', 'time', 'value']")
-    times = list(spec.get('time') or [])
-    columns = {key: list(spec.get(key) or []) for key in ('field', 'value')}
-    modes = list(spec.get('mode') or ['set'] * len(times))
-    if any(len(c) != len(times) for c in columns.values()) or len(modes) != len(times):
-        raise ValueError('plant_simulator.events: time, field, value and mode must have the '
-                         'same length')
-    return tuple(PoseEvent(t, f, v, m) for t, f, v, m in
-                 zip(times, columns['field'], columns['value'], modes))
+                         f'; allowed: {sorted(EVENT_COLUMNS)}')
+    return events_from_columns(spec)
+
+
+def events_from_columns(columns):
+    """
+    Return the events of the parameters ``events.time``, ``.field``, ``.value`` and ``.mode``.
+
+    Parameters
+    ----------
+    columns : dict
+        ``{column: list}`` for some of ``EVENT_COLUMNS``; a missing or empty column is empty,
+        except ``mode``, which is then ``set`` for every event.
+
+    Returns
+    -------
+    tuple of PoseEvent
+        The events, sorted by time.
+
+    """
+    times = list(columns.get('time') or [])
+    fields_, values = (list(columns.get(key) or []) for key in ('field', 'value'))
+    modes = list(columns.get('mode') or [EVENT_MODES[0]] * len(times))
+    if not len(times) == len(fields_) == len(values) == len(modes):
+        raise ValueError('events.time, events.field, events.value and events.mode must have '
+                         'the same length')
+    return tuple(sorted((PoseEvent(*event) for event in zip(times, fields_, values, modes)),
+                        key=lambda event: event.time))
 
 
 def load_scenario(name_or_path):

@@ -110,9 +110,9 @@ VIOLATIONS = {
     'k_bound': (('controller', {'gains.lambda1': 0.46}, ('reference', {'profile': {
         'type': 'expression', 'v_d': '1 - cos(0.5*t)', 'w_d': '0'}})), {'k_bound'}),
     'k_horizon': (('controller', {'gains.lambda1': 0.95}), {'k_bound', 'k_horizon'}),
-    'q02_positive_definite': (('observer', {'gains.p02': [1.0, 1e4]}),
+    'q02_positive_definite': (('/**', {'observer_gains.p02': [1.0, 1e4]}),
                               {'q02_positive_definite', 'observer_decay'}),
-    'observer_decay': (('observer', {'gains.k01': [0.01, 0.01, 0.01]}), {'observer_decay'}),
+    'observer_decay': (('/**', {'observer_gains.k01': [0.01, 0.01, 0.01]}), {'observer_decay'}),
     'bounded_reference': (('reference', {'profile': {'type': 'expression', 'v_d': '0',
                                                      'w_d': '0.01*t'}}), {'bounded_reference'}),
     'excitation': (('reference', {'profile': {'type': 'expression', 'v_d': '0',
@@ -312,7 +312,8 @@ def condition_status(h, key):
 @pytest.mark.parametrize('node_class, section, parameters, condition', [
     (ReferenceNode, 'reference', {'profile': {'type': 'expression', 'v_d': '0',
                                               'w_d': '0.2*sin(0.3*t)'}}, 'excitation'),
-    (ObserverNode, 'observer', {'gains': {'k01': [0.01, 0.01, 0.01]}}, 'observer_decay'),
+    (ObserverNode, 'observer', {'observer_gains': {'k01': [0.01, 0.01, 0.01]}},
+     'observer_decay'),
 ])
 def test_a_failing_condition_is_an_error_in_diagnostics(harness, tmp_path, node_class, section,
                                                         parameters, condition):
@@ -327,7 +328,8 @@ def test_a_failing_condition_is_an_error_in_diagnostics(harness, tmp_path, node_
     assert value.startswith('FAIL') and f'{condition} (' in message
     # An accepted change that repairs it is checked again.
     repair = {'excitation': Parameter('profile.type', value='parking'),
-              'observer_decay': Parameter('gains.k01', value=[1.0, 1.0, 1.0])}[condition]
+              'observer_decay': Parameter('observer_gains.k01', value=[1.0, 1.0, 1.0])
+              }[condition]
     assert h.node.set_parameters([repair])[0].successful
     assert h.node.diagnostics.values[key].startswith('PASS')
     assert key not in h.node.diagnostics.check()

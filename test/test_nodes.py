@@ -10,7 +10,7 @@ import numpy as np
 from ofc_nodes.controller import controller_specs, ControllerNode
 from ofc_nodes.messages import (ns_to_stamp, quaternion_to_yaw, stamp_to_ns, yaw_to_quaternion)
 from ofc_nodes.observer import ObserverNode
-from ofc_nodes.parameters import ConfigurationError, DEFAULT_JOINTS, robot_specs, shared_specs
+from ofc_nodes.parameters import ConfigurationError, DEFAULT_JOINTS, shared_specs
 from ofc_nodes.plant_simulator import PlantSimulator
 from ofc_nodes.qos import LATCHED_QOS, STREAM_QOS
 from ofc_nodes.reference import ReferenceNode
@@ -311,7 +311,7 @@ def test_ofc_sim_accepts_every_node_parameter(node, specs):
 
     module = importlib.import_module(f'ofc_nodes.{node}')
     names = {spec.name.split('.', 1)[0] for spec in getattr(module, specs)()}
-    shared = {spec.name.split('.', 1)[0] for spec in shared_specs() + robot_specs()}
+    shared = {spec.name.split('.', 1)[0] for spec in shared_specs()}
     document = {f'/**/{node}': {'ros__parameters': {}}}
     for name in sorted(names - shared):
         document[f'/**/{node}']['ros__parameters'] = {name: None}

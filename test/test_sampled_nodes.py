@@ -10,7 +10,7 @@ from geometry_msgs.msg import PoseStamped
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.messages import stamp_to_ns
 from ofc_nodes.plant_simulator import PlantSimulator
-from ofc_nodes.tools.loop import main as loop_main, prediction_gain_mismatch
+from ofc_nodes.tools.loop import main as loop_main
 from ofc_robot.sampled import DEFAULT_SAMPLING_SCHEME
 import pytest
 from rclpy.parameter import Parameter
@@ -33,7 +33,6 @@ def test_lockstep_with_pose_latency_matches_the_library(tmp_path, request, name,
     scenario = summary['parameters']
     assert scenario['pose_latency'] > 0.0 and scenario['latency_compensation']
     assert scenario['sampling_scheme'] == DEFAULT_SAMPLING_SCHEME
-    assert summary['prediction_gain_mismatch'] == {}
     comparison = summary['versus_library_sampled']
     assert comparison['rows_compared'] == comparison['rows_library'] == 151
     assert comparison['max_abs_difference'] < 1e-9, comparison['by_column']
@@ -43,7 +42,7 @@ def test_the_new_parameters_are_validated_and_an_accepted_change_takes_effect(ha
     controller = harness(ControllerNode, {'clock_mode': 'lockstep'})
     result = controller.node.set_parameters([Parameter('sampling_scheme', value='foh')])[0]
     assert not result.successful and 'sampling_scheme' in result.reason
-    result = controller.node.set_parameters([Parameter('observer.gains.p02',
+    result = controller.node.set_parameters([Parameter('observer_gains.p02',
                                                        value=[1.0, -1.0])])[0]
     assert not result.successful and 'p02' in result.reason
     assert controller.node.law.scheme == DEFAULT_SAMPLING_SCHEME
@@ -74,16 +73,6 @@ def test_the_realtime_plant_publishes_each_pose_its_latency_after_its_stamp(harn
     assert early == []
     stamps = [stamp for stamp, _ in arrivals]
     assert stamps == sorted(stamps)
-
-
-def test_ofc_loop_names_observer_gains_that_the_controller_does_not_predict_with():
-    gains = {'gains.k01': [1.0, 1.0, 1.0], 'gains.p01': [1.0, 1.0, 1.0], 'gains.p02': [1.0, 1.0]}
-    controller = {f'observer.{name}': value for name, value in gains.items()}
-    assert prediction_gain_mismatch({'controller': controller, 'observer': gains}) == {}
-    observer = dict(gains, **{'gains.k01': [2.0, 1.0, 1.0]})
-    assert prediction_gain_mismatch({'controller': controller, 'observer': observer}) == {
-        'gains.k01': ([1.0, 1.0, 1.0], [2.0, 1.0, 1.0])}
-    assert prediction_gain_mismatch({'observer': observer}) == {}
 
 
 def test_realtime_latency_compensation_predicts_at_most_pose_timeout_from_a_stamp(harness):

@@ -218,29 +218,6 @@ def compare(ros_columns, library_columns):
             'by_column': differences}
 
 
-def prediction_gain_mismatch(values):
-    """
-    Return the observer gains that the controller predicts with and the observer differs on.
-
-    Parameters
-    ----------
-    values : dict
-        ``{node: {parameter: value}}`` read back from the nodes.
-
-    Returns
-    -------
-    dict
-        ``{name: (controller's, observer's)}``; empty when they agree or one did not answer.
-
-    """
-    controller, observer = values.get('controller'), values.get('observer')
-    if controller is None or observer is None:
-        return {}
-    names = ('gains.k01', 'gains.p01', 'gains.p02')
-    return {name: (controller[f'observer.{name}'], observer[name]) for name in names
-            if list(controller[f'observer.{name}']) != list(observer[name])}
-
-
 def ran_scenario(scenario, readback, say):
     """
     Return the scenario that the nodes ran, from their parameters read back, and its source.
@@ -484,10 +461,6 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     start_ns = 0 if args.clock == 'lockstep' or recorder.first_pose_ns is None else \
         recorder.first_pose_ns
     scenario, parameters_source = ran_scenario(scenario, readback, say)
-    mismatched = prediction_gain_mismatch(readback.values)
-    if mismatched:
-        print('ofc-loop: warning: the controller predicts with observer gains other than the '
-              f"observer's: {mismatched}", file=sys.stderr)
     columns = recorder.columns(scenario, start_ns)
     counts = dict(recorder.counts)
     recorder.destroy_node()
@@ -508,7 +481,6 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
              'restarts': [{k: v for k, v in item.items() if k != 'wall'} for item in restarted],
              'emergency_stops': args.stops, 'faults': args.faults,
              'parameters_source': parameters_source,
-             'prediction_gain_mismatch': mismatched,
              'resources': {'columns': ['wall_s', 'rss_kb', 'cpu_s'], **usage}}
     if args.clock == 'lockstep':
         library = simulate_sampled(scenario, rate)
