@@ -1,0 +1,118 @@
+"""
+One definition of each default: the nodes and the library's scenario agree on every parameter.
+
+Each node is started from a file that leaves every parameter out but ``profile.type``, and the
+library's scenario is built from the same file. For every entry of the schema and every node
+that declares it, the node's value is compared with the scenario's field (or, for what only the
+nodes read, with the schema's default). Nothing here lists a default by hand.
+"""
+
+from ofc_nodes.controller import ControllerNode
+from ofc_nodes.observer import ObserverNode
+from ofc_nodes.parameters import ConfigurationError
+from ofc_nodes.plant_simulator import PlantSimulator
+from ofc_nodes.reference import ReferenceNode
+from ofc_robot import parameters
+from ofc_robot.reference import make_profile
+from ofc_robot.scenario import scenario_from_parameters
+import numpy as np
+import pytest
+from rclpy.exceptions import ParameterUninitializedException
+import yaml
+
+NODE_CLASSES = {'plant_simulator': PlantSimulator, 'observer': ObserverNode,
+                'controller': ControllerNode, 'reference': ReferenceNode}
+# The reference's profile is compared over this grid of times [s].
+TIMES = np.linspace(0.0, 60.0, 121)
+
+
+def document(profile_type):
+    """Return a parameter file that sets the profile type and leaves every other one out."""
+    return {'/**/reference': {'ros__parameters': {'profile': {'type': profile_type}}}}
+
+
+def write(tmp_path, profile_type):
+    path = tmp_path / f'{profile_type}.yaml'
+    path.write_text(yaml.safe_dump(document(profile_type)))
+    return str(path)
+
+
+def declared(node, name):
+    """Return a declared value, or None for one declared by type only and not set."""
+    if not node.has_parameter(name):
+        return '(not declared)'
+    try:
+        return node.get_parameter(name).value
+    except ParameterUninitializedException:
+        return None
+
+
+def scenario_value(scenario, entry):
+    """Return the scenario's value of an entry (``robot.r``: a field of a field)."""
+    value = scenario
+    for part in entry.scenario.split('.'):
+        value = getattr(value, part)
+    return value
+
+
+def as_plain(value):
+    """Return a tuple or array parameter as a list, so that both sides compare."""
+    return list(value) if isinstance(value, (tuple, list)) else value
+
+
+def compared_entries(node):
+    """Return the entries of one node that a single value describes (not the profile's)."""
+    return [entry for entry in parameters.entries(node) if entry.scenario != 'profile']
+
+
+@pytest.mark.parametrize('node', parameters.NODES)
+def test_every_node_default_is_the_library_scenario_default(harness, tmp_path, node):
+    path = write(tmp_path, 'parking')
+    scenario = scenario_from_parameters(document('parking'))
+    h = harness(NODE_CLASSES[node], params_file=path)
+    checked, different = 0, {}
+    for entry in compared_entries(node):
+        value = declared(h.node, entry.name)
+        if entry.scenario == 'events':
+            column = entry.name.split('.', 1)[1]
+            expected = [getattr(event, column) for event in scenario.events]
+            value = value or []
+        elif entry.scenario:
+            expected = as_plain(scenario_value(scenario, entry))
+        else:
+            expected = entry.default
+        if isinstance(expected, parameters.NoDefault):
+            expected = None
+        if as_plain(value) != expected:
+            different[entry.name] = (as_plain(value), expected)
+        checked += 1
+    assert checked == len(compared_entries(node)) > 0
+    assert different == {}, f'{node}: (node, library): {different}'
+
+
+@pytest.mark.parametrize('kind', parameters.PROFILE_TYPES)
+def test_every_profile_field_left_out_is_the_same_profile_in_node_and_library(
+        harness, tmp_path, kind):
+    defaults = parameters.profile_defaults(kind)
+    path = write(tmp_path, kind)
+    if parameters.REQUIRED in defaults.values():
+        needed = sorted(k for k, v in defaults.items() if v == parameters.REQUIRED)
+        with pytest.raises(ValueError, match=f'needs {needed[0]}'):
+            scenario_from_parameters(document(kind))
+        with pytest.raises(ConfigurationError, match=f'needs {needed[0]}'):
+            harness(ReferenceNode, params_file=path)
+        return
+    library = make_profile(scenario_from_parameters(document(kind)).profile)
+    node = harness(ReferenceNode, params_file=path).node.config.robot.profile
+    assert type(node) is type(library)
+    np.testing.assert_allclose([node.evaluate(t) for t in TIMES],
+                               [library.evaluate(t) for t in TIMES], rtol=0, atol=0)
+
+
+def test_the_shared_entries_are_declared_by_every_node_that_the_schema_names(harness, tmp_path):
+    path = write(tmp_path, 'parking')
+    for node in parameters.NODES:
+        h = harness(NODE_CLASSES[node], params_file=path)
+        missing = [entry.name for entry in parameters.entries(node)
+                   if not h.node.has_parameter(entry.name)]
+        assert missing == [], node
