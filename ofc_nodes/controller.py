@@ -43,7 +43,7 @@ from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, e
 from ofc_robot.conditions import gain_conditions, preview_torque_condition
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import require_positive, RobotModel
-from ofc_robot.observer import ObserverGains, PassiveObserver
+from ofc_robot.observer import PassiveObserver
 from ofc_robot.parameters import CLOCK_MODES
 from ofc_robot.sampled import check_scheme, observer_state_from_estimate
 from ofc_robot.simulation import period_ns

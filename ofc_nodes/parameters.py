@@ -16,11 +16,13 @@ from ofc_nodes.rclpy_compat import parameter_overrides
 from ofc_nodes.safety import PoseLimits
 from ofc_robot.model import RobotParameters
 from ofc_robot.observer import ObserverGains
-from ofc_robot.parameters import default, entries, NoDefault, SCHEMA
+from ofc_robot.parameters import default, entries, is_shared_section, NoDefault, SCHEMA
+from ofc_robot.scenario import dotted_names
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
+import yaml
 
 # Parameters that rclpy declares on every node, or that a robot's launch passes to every node.
 SYSTEM_NAMES = frozenset({'use_sim_time', 'start_type_description_service',
@@ -61,6 +63,9 @@ class ParameterSpec:
         Inclusive range of a scalar number.
     read_only : bool
         Whether it can change after start-up.
+    one_value : bool
+        Whether only a section that every node reads may set it (see
+        :attr:`ofc_robot.parameters.Entry.one_value`).
 
     """
 
@@ -71,6 +76,7 @@ class ParameterSpec:
     low: object = None
     high: object = None
     read_only: bool = False
+    one_value: bool = False
 
     @classmethod
     def from_entry(cls, entry):
@@ -82,7 +88,7 @@ class ParameterSpec:
         if entry.choices:
             description += f"; one of {', '.join(entry.choices)}"
         return cls(entry.name, default, description, entry.unit, entry.low, entry.high,
-                   entry.read_only)
+                   entry.read_only, entry.one_value)
 
     @property
     def kind(self):
@@ -184,6 +190,40 @@ def source_of(name, args):
     return ' or '.join(sources) or 'the default'
 
 
+def node_own_settings(names, args):
+    """
+    Return where one node's own settings set any of ``names``.
+
+    Parameters
+    ----------
+    names : set of str
+        Dotted parameter names.
+    args : list of str or None
+        The node's command line (``None``: ``sys.argv``).
+
+    Returns
+    -------
+    list of str
+        Each ``-p`` given to this node, and each section of a parameter file that applies to
+        it alone (any section but ``/**`` or ``/NAMESPACE/*``), that sets one of ``names``.
+
+    """
+    found = [f'-p {rule}' for name, rule in command_line_values(args).items() if name in names]
+    for path in params_files(args):
+        try:
+            with open(path) as stream:
+                document = yaml.safe_load(stream)
+        except (OSError, yaml.YAMLError):
+            continue  # rcl has read the file already, or refused it
+        for section, body in (document if isinstance(document, dict) else {}).items():
+            parameters = body.get('ros__parameters') if isinstance(body, dict) else None
+            if is_shared_section(section) or not isinstance(parameters, dict):
+                continue
+            found += [f'{name} in section {section!r} of {path}'
+                      for name in sorted(names & set(dotted_names(parameters)))]
+    return found
+
+
 def read_values(node, specs):
     """Return the current values of declared parameters; unset, an array is ``[]``, else None."""
     values = {}
@@ -217,11 +257,17 @@ def declare(node, specs, args=None):
     Raises
     ------
     ConfigurationError
-        If a value has the wrong type or is out of range, or if a parameter file sets a
-        parameter that this node does not know.
+        If a value has the wrong type or is out of range, if a parameter file sets a
+        parameter that this node does not know, or if a ``one_value`` parameter is set for
+        this node alone.
 
     """
     overrides = parameter_overrides(node)
+    own = node_own_settings({spec.name for spec in specs if spec.one_value}, args)
+    if own:
+        raise ConfigurationError(f'node {node.get_name()!r}: {"; ".join(own)}: these parameters '
+                                 'can be set only in the /** section of a parameter file, which '
+                                 'every node reads, so that every node runs on one value')
     for spec in specs:
         value = overrides.get(spec.name, spec.default)
         try:
@@ -337,7 +383,7 @@ def robot_parameters(values):
 
 
 def observer_gains(values):
-    """Build the :class:`ObserverGains` of the shared ``observer_gains.*`` (observer, controller)."""
+    """Build the :class:`ObserverGains` of ``observer_gains.*`` (observer and controller)."""
     return ObserverGains(**{item.name: values[f'observer_gains.{item.name}']
                             for item in fields(ObserverGains)})
 

@@ -95,6 +95,10 @@ class Entry:
         Whether it can change after start-up.
     choices : tuple of str
         The values a string may take (empty: any).
+    one_value : bool
+        Whether every node that declares it must run on the same value: it is read-only, and
+        only a section that every node reads (``/**``) may set it; a node's own section, or a
+        ``-p`` given to one node, is refused.
     scenario : str or None
         The :class:`~ofc_robot.scenario.Scenario` field it sets (``robot.r`` for a field of a
         field), or ``None`` if only the nodes read it.
@@ -114,6 +118,7 @@ class Entry:
     high: object = None
     read_only: bool = False
     choices: tuple = ()
+    one_value: bool = False
     scenario: object = None
     per_type: dict = field(default=None, hash=False, compare=False)
 
@@ -166,9 +171,10 @@ SCHEMA = (
           'SingleThreadedExecutor', NODES, True, read_only=True, choices=EXECUTORS),
     Entry('discovery.timeout', 20.0, 'longest wait for the expected subscribers before the '
           'first message', NODES, True, 's', 0.0, 600.0, read_only=True),
-    Entry('input_timeout', 3.0, 'an input with no message for this long, since start or '
-          'since its last one, is an ERROR on /diagnostics and in the log, naming its topic '
-          'and QoS (0: never)', NODES, True, 's', 0.0, 3600.0),
+    Entry('input_timeout', 3.0, 'an input with no message for this long is reported on '
+          '/diagnostics and in the log, naming its topic and QoS: a WARN while it has never '
+          'arrived (the robot still coming up), an ERROR once it arrived and stopped (0: '
+          'never)', NODES, True, 's', 0.0, 3600.0),
     # The robot (1), Section V values (from Fierro-Lewis).
     _robot('r', 'wheel radius', 'm', default=0.15),
     _robot('b', 'half the wheel separation', 'm', default=0.75),
@@ -181,13 +187,16 @@ SCHEMA = (
     _robot('d11', 'damping of the right wheel', 'N m s', default=10.0),
     _robot('d22', 'damping of the left wheel', 'N m s', default=10.0),
     # The observer's gains, Section V values: the observer runs (12) with them and the
-    # controller predicts with them, so they are one shared parameter.
+    # controller predicts with them, so they are one value (docs/interfaces.md).
     Entry('observer_gains.k01', [1.0, 1.0, 1.0], 'diagonal of K01 for (x, y, yaw), > 0',
-          GUARD_NODES, True, '1/s', scenario='observer_gains.k01'),
+          GUARD_NODES, True, '1/s', read_only=True, one_value=True,
+          scenario='observer_gains.k01'),
     Entry('observer_gains.p01', [1.0, 1.0, 1.0], 'diagonal of P01 (Lyapunov weight of the '
-          'pose error), > 0', GUARD_NODES, True, scenario='observer_gains.p01'),
+          'pose error), > 0', GUARD_NODES, True, read_only=True, one_value=True,
+          scenario='observer_gains.p01'),
     Entry('observer_gains.p02', [1.0, 1.0], 'diagonal of P02 (Lyapunov weight of the X '
-          'error), > 0', GUARD_NODES, True, scenario='observer_gains.p02'),
+          'error), > 0', GUARD_NODES, True, read_only=True, one_value=True,
+          scenario='observer_gains.p02'),
     # Parameters of several nodes, each set in its own section.
     Entry('torque_limit', 200.0, 'per-wheel torque limit: every torque sent (controller), '
           'integrated (observer) or applied (plant) is clipped to it', ROBOT_NODES,
@@ -304,7 +313,7 @@ SCHEMA = (
     _expected('wheel_torque', 0, 'controller', 'wheel_torque subscribers to wait for before '
               'the first torque'),
     Entry('pose_timeout', 0.1, 'real time: with no pose or estimate for this long, command '
-          "zero torque until they return (0: never); also the longest latency compensation "
+          'zero torque until they return (0: never); also the longest latency compensation '
           "from a pose's stamp", ('controller',), unit='s', low=0.0, high=60.0),
     Entry('resume_ramp', 0.5, 'after a dropout or an emergency stop, fade the torque back in '
           'over this time', ('controller',), unit='s', low=0.0, high=60.0),
@@ -460,3 +469,13 @@ def scenario_entries(section):
     if section == SHARED:
         return tuple(e for e in SCHEMA if e.scenario and e.shared)
     return tuple(e for e in SCHEMA if e.scenario and not e.shared and e.nodes == (section,))
+
+
+def one_value_names():
+    """Return the names of the entries that every node must run on the same value of."""
+    return frozenset(e.name for e in SCHEMA if e.one_value)
+
+
+def is_shared_section(section):
+    """Return whether a parameter file's section applies to every node (``/**``, ``/ns/*``)."""
+    return str(section).rsplit('/', 1)[-1] in ('*', '**')

@@ -14,8 +14,8 @@ import re
 import numpy
 from ofc_robot.controller import ReferenceSample
 from ofc_robot.model import require_finite, require_finite_vector, require_positive
-from ofc_robot.parameters import (profile_default, profile_defaults, profile_fields,
-                                  OPTIONAL, PROFILE_TYPES, REQUIRED)
+from ofc_robot.parameters import (OPTIONAL, profile_default, profile_defaults, profile_fields,
+                                  PROFILE_TYPES, REQUIRED)
 from ofc_robot.transform import reference_yaw_branch
 
 _LOG = logging.getLogger(__name__)

@@ -15,8 +15,8 @@ from ofc_robot.controller import ControllerGains
 from ofc_robot.model import (checked_keys, require_finite, require_finite_vector,
                              require_positive, RobotModel, RobotParameters)
 from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
-from ofc_robot.parameters import (default, EVENT_MODES, NODES, POSE_FIELDS, scenario_entries,
-                                  SHARED)
+from ofc_robot.parameters import (default, EVENT_MODES, NODES, one_value_names, POSE_FIELDS,
+                                  scenario_entries, SHARED)
 from ofc_robot.reference import make_profile, PROFILE_FIELDS, VirtualRobot
 from ofc_robot.resources import resolve_config
 from ofc_robot.sampled import check_scheme
@@ -365,17 +365,17 @@ def _unused(sections):
     unused = []
     for name, section in sections.items():
         prefix = '' if name == '/**' else f'{name}.'
-        unused += [prefix + key for key in _dotted(section) if key.split('.')[0] not in
+        unused += [prefix + key for key in dotted_names(section) if key.split('.')[0] not in
                    USED_PARAMETERS[name]]
     return sorted(unused)
 
 
-def _dotted(mapping, prefix=''):
-    """Return the dotted names of the leaves of a nested mapping."""
+def dotted_names(mapping, prefix=''):
+    """Return the dotted names of the leaves of a nested mapping (``robot: {r: 1}``: robot.r)."""
     names = []
     for key, value in mapping.items():
         if isinstance(value, dict) and value:
-            names += _dotted(value, f'{prefix}{key}.')
+            names += dotted_names(value, f'{prefix}{key}.')
         else:
             names.append(f'{prefix}{key}')
     return names
@@ -388,6 +388,11 @@ def _scenario_from_sections(sections, check_k_bound=True):
     if 'gains' in observer:
         raise ValueError('observer.gains.* are now the shared observer_gains.* of the /** '
                          'section, which the observer and the controller both read')
+    for node in NODES:
+        own = sorted(one_value_names() & set(dotted_names(sections[node])))
+        if own:
+            raise ValueError(f'{node}: {own} must be set in the /** section only: every node '
+                             'that reads them runs on one value')
     meta = shared.get('scenario') or {}
     if not isinstance(meta, dict):
         raise ValueError('scenario must be a mapping of name and duration')

@@ -310,15 +310,14 @@ def condition_status(h, key):
 
 
 @pytest.mark.parametrize('node_class, section, parameters, condition', [
-    (ReferenceNode, 'reference', {'profile': {'type': 'expression', 'v_d': '0',
-                                              'w_d': '0.2*sin(0.3*t)'}}, 'excitation'),
-    (ObserverNode, 'observer', {'observer_gains': {'k01': [0.01, 0.01, 0.01]}},
-     'observer_decay'),
+    (ReferenceNode, '/**/reference', {'profile': {'type': 'expression', 'v_d': '0',
+                                                  'w_d': '0.2*sin(0.3*t)'}}, 'excitation'),
+    (ObserverNode, '/**', {'observer_gains': {'k01': [0.01, 0.01, 0.01]}}, 'observer_decay'),
 ])
 def test_a_failing_condition_is_an_error_in_diagnostics(harness, tmp_path, node_class, section,
                                                         parameters, condition):
     path = tmp_path / 'failing.yaml'
-    path.write_text(yaml.safe_dump({f'/**/{section}': {'ros__parameters': parameters}}))
+    path.write_text(yaml.safe_dump({section: {'ros__parameters': parameters}}))
     h = harness(node_class, params_file=str(path))
     h.listen(DiagnosticArray, '/diagnostics', QoSProfile(depth=100))
     key = f'condition {condition}'
@@ -326,11 +325,15 @@ def test_a_failing_condition_is_an_error_in_diagnostics(harness, tmp_path, node_
     level, value, message = condition_status(h, key)
     assert level == DiagnosticStatus.ERROR
     assert value.startswith('FAIL') and f'{condition} (' in message
+    if condition == 'observer_decay':
+        # The observer gains are one value for the observer and the controller: read-only, so
+        # a restart with a repaired file repairs it, not a change on one node.
+        (result,) = h.node.set_parameters([Parameter('observer_gains.k01', value=[1.0] * 3)])
+        assert not result.successful and 'read-only' in result.reason
+        assert h.node.diagnostics.values[key].startswith('FAIL')
+        return
     # An accepted change that repairs it is checked again.
-    repair = {'excitation': Parameter('profile.type', value='parking'),
-              'observer_decay': Parameter('observer_gains.k01', value=[1.0, 1.0, 1.0])
-              }[condition]
-    assert h.node.set_parameters([repair])[0].successful
+    assert h.node.set_parameters([Parameter('profile.type', value='parking')])[0].successful
     assert h.node.diagnostics.values[key].startswith('PASS')
     assert key not in h.node.diagnostics.check()
 

@@ -142,12 +142,12 @@ def test_an_override_wins_over_the_node_section_of_the_scenario(tmp_path, ros_do
 
 
 def test_the_overrides_file_is_a_parameter_file_for_the_node_alone(tmp_path):
-    values = dict(parse_settings(['observer.observer_gains.k01=[2, 2, 2]'])['observer'],
+    values = dict(parse_settings(['observer.method=rk4-zoh'])['observer'],
                   init_mode='first_pose', max_gap=1.5)
     command = node_command('observer', PAPER_1, values, 'r1', tmp_path)
     path = command[command.index('--params-file', command.index('--params-file') + 1) + 1]
     assert yaml.safe_load(open(path)) == {'/r1/observer': {'ros__parameters': {
-        'init_mode': 'first_pose', 'max_gap': 1.5, 'observer_gains.k01': [2, 2, 2]}}}
+        'init_mode': 'first_pose', 'max_gap': 1.5, 'method': 'rk4-zoh'}}}
     assert command[:3] == [sys.executable, '-m', 'ofc_nodes.observer']
 
 

@@ -44,7 +44,7 @@ def test_the_new_parameters_are_validated_and_an_accepted_change_takes_effect(ha
     assert not result.successful and 'sampling_scheme' in result.reason
     result = controller.node.set_parameters([Parameter('observer_gains.p02',
                                                        value=[1.0, -1.0])])[0]
-    assert not result.successful and 'p02' in result.reason
+    assert not result.successful and 'read-only parameter: observer_gains.p02' in result.reason
     assert controller.node.law.scheme == DEFAULT_SAMPLING_SCHEME
     results = controller.node.set_parameters([Parameter('sampling_scheme', value='zoh'),
                                               Parameter('computation_delay', value=True)])

@@ -7,6 +7,7 @@ that declares it, the node's value is compared with the scenario's field (or, fo
 nodes read, with the schema's default). Nothing here lists a default by hand.
 """
 
+import numpy as np
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.parameters import ConfigurationError
@@ -15,7 +16,6 @@ from ofc_nodes.reference import ReferenceNode
 from ofc_robot import parameters
 from ofc_robot.reference import make_profile
 from ofc_robot.scenario import scenario_from_parameters
-import numpy as np
 import pytest
 from rclpy.exceptions import ParameterUninitializedException
 import yaml
@@ -116,3 +116,41 @@ def test_the_shared_entries_are_declared_by_every_node_that_the_schema_names(har
         missing = [entry.name for entry in parameters.entries(node)
                    if not h.node.has_parameter(entry.name)]
         assert missing == [], node
+
+
+def own_section(node, name, value):
+    """Return a parameter file that sets one parameter in one node's own section."""
+    *parents, leaf = name.split('.')
+    nested = {leaf: value}
+    for parent in reversed(parents):
+        nested = {parent: nested}
+    return {f'/**/{node}': {'ros__parameters': nested}}
+
+
+ONE_VALUE = [(entry, node) for entry in parameters.SCHEMA if entry.one_value
+             for node in entry.nodes]
+
+
+def test_the_observer_gains_are_one_value_of_the_observer_and_the_controller():
+    assert {(entry.name, node) for entry, node in ONE_VALUE} == {
+        (f'observer_gains.{name}', node) for name in ('k01', 'p01', 'p02')
+        for node in ('observer', 'controller')}
+    assert all(entry.read_only and entry.shared for entry, _ in ONE_VALUE)
+
+
+@pytest.mark.parametrize('entry, node', ONE_VALUE, ids=[f'{e.name}-{n}' for e, n in ONE_VALUE])
+def test_a_one_value_parameter_set_for_one_node_is_refused(harness, tmp_path, entry, node):
+    value = [2.0] * len(entry.default)
+    document = own_section(node, entry.name, value)
+    with pytest.raises(ValueError, match=rf"{node}: \['{entry.name}'\] must be set in the /\*\*"):
+        scenario_from_parameters(document)
+    path = tmp_path / 'own.yaml'
+    path.write_text(yaml.safe_dump(document))
+    with pytest.raises(ConfigurationError, match=rf'{entry.name} in section .*/\*\* section'):
+        harness(NODE_CLASSES[node], params_file=str(path))
+    with pytest.raises(ConfigurationError, match=rf'-p {entry.name}:=.*/\*\* section'):
+        harness(NODE_CLASSES[node], {entry.name: value})
+    # The same value in the /** section is taken.
+    path.write_text(yaml.safe_dump({'/**': own_section(node, entry.name, value)[f'/**/{node}']}))
+    assert harness(NODE_CLASSES[node], params_file=str(path)).node.get_parameter(
+        entry.name).value == value
