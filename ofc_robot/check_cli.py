@@ -5,7 +5,8 @@ import json
 import math
 import sys
 
-from ofc_robot.conditions import check_scenario, CHECK_STEP, DEFAULT_TORQUE_LIMIT
+from ofc_robot.conditions import check_scenario, CHECK_STEP
+from ofc_robot.parameters import default
 from ofc_robot.scenario import load_document, parse_parameters
 
 # The sections whose torque_limit clips what reaches the wheels: the controller's commands and
@@ -28,7 +29,7 @@ def build_parser():
     parser.add_argument('--torque-limit', type=float, default=None,
                         help='per-wheel torque limit [N m] (default: the smallest '
                         'torque_limit of the controller and plant_simulator sections, else '
-                        f'{DEFAULT_TORQUE_LIMIT:g})')
+                        f"{default('torque_limit'):g}, the nodes' default)")
     parser.add_argument('--step', type=float, default=CHECK_STEP,
                         help=f'grid step of the reference over the horizon [s], below the '
                         f'window (default {CHECK_STEP:g})')
@@ -59,7 +60,7 @@ def torque_limit_of(document):
         parameters = (body or {}).get('ros__parameters') or {}
         if str(key).rsplit('/', 1)[-1] in TORQUE_LIMIT_SECTIONS and 'torque_limit' in parameters:
             limits.append(float(parameters['torque_limit']))
-    return min(limits, default=DEFAULT_TORQUE_LIMIT)
+    return min(limits, default=default('torque_limit'))
 
 
 def check_file(name_or_path, torque_limit=None, step=CHECK_STEP, window=None):

@@ -19,8 +19,6 @@ import numpy as np
 from ofc_robot.observer import PassiveObserver, q02_smallest_eigenvalue
 from ofc_robot.parameters import default
 
-# The default per-wheel torque limit [N m]: the schema's torque_limit, as the nodes declare it.
-DEFAULT_TORQUE_LIMIT = default('torque_limit', 'controller')
 # Grid step of the reference over the horizon [s]: ofc-check's default, and the nodes' coarser
 # one (the check must not hold up their start).
 CHECK_STEP = 0.01
@@ -669,7 +667,7 @@ def node_horizon(duration):
     return duration or ENDLESS_HORIZON
 
 
-def check_scenario(scenario, torque_limit=DEFAULT_TORQUE_LIMIT, step=CHECK_STEP,
+def check_scenario(scenario, torque_limit=default('torque_limit'), step=CHECK_STEP,
                    window=None):
     """
     Evaluate every condition for a scenario.

@@ -18,6 +18,7 @@ from ofc_robot.reference import make_profile
 from ofc_robot.scenario import scenario_from_parameters
 import pytest
 from rclpy.exceptions import ParameterUninitializedException
+from rclpy.parameter import Parameter
 import yaml
 
 NODE_CLASSES = {'plant_simulator': PlantSimulator, 'observer': ObserverNode,
@@ -154,3 +155,27 @@ def test_a_one_value_parameter_set_for_one_node_is_refused(harness, tmp_path, en
     path.write_text(yaml.safe_dump({'/**': own_section(node, entry.name, value)[f'/**/{node}']}))
     assert harness(NODE_CLASSES[node], params_file=str(path)).node.get_parameter(
         entry.name).value == value
+
+
+def outside(entry):
+    """Return a value outside an entry's range, of its type (rclpy allows a relative 1e-6)."""
+    step = 1 if isinstance(entry.default, int) else 1.0
+    if entry.low is None:
+        return entry.high + max(step, abs(entry.high))
+    return 0.0 if entry.low == parameters.POSITIVE[0] else entry.low - step
+
+
+@pytest.mark.parametrize('node', parameters.NODES)
+def test_a_change_outside_the_schema_range_is_refused_with_the_reason(harness, tmp_path, node):
+    h = harness(NODE_CLASSES[node], params_file=write(tmp_path, 'parking'))
+    ranged = [entry for entry in parameters.entries(node) if not entry.read_only
+              and isinstance(entry.default, (int, float)) and not isinstance(entry.default, bool)
+              and (entry.low is not None or entry.high is not None)]
+    assert ranged
+    before = h.node.config
+    for entry in ranged:
+        (result,) = h.node.set_parameters([Parameter(entry.name, value=outside(entry))])
+        assert not result.successful, entry.name
+        assert f'{entry.name} out of range' in result.reason, (entry.name, result.reason)
+        assert h.node.get_parameter(entry.name).value == entry.default
+    assert h.node.config is before
