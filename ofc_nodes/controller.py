@@ -35,7 +35,6 @@ from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, stream_qo
 from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, PoseLimits, TorqueShaper
-from ofc_nodes.sampled_loop import SampledLaw
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
                               TORQUE_STAMPED_TOPIC)
@@ -46,6 +45,7 @@ from ofc_robot.model import require_positive, RobotModel
 from ofc_robot.observer import PassiveObserver
 from ofc_robot.parameters import CLOCK_MODES
 from ofc_robot.sampled import check_scheme, observer_state_from_estimate
+from ofc_robot.sampled_loop import SampledLaw
 from ofc_robot.simulation import period_ns
 from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
 from rclpy.clock import Clock, ClockType

@@ -45,7 +45,6 @@ from ofc_nodes.parameters import (configure, joint_order, node_specs, require_ch
 from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
                            StreamPublisher)
 from ofc_nodes.safety import saturate
-from ofc_nodes.sampled_loop import PoseDelayLine
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (GROUND_TRUTH_TOPIC, JOINT_STATES_TOPIC, POSE_TOPIC,
                               TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
@@ -54,6 +53,7 @@ from ofc_nodes.wire import (decode_float64_array, decode_joints, encode_clock, e
                             encode_joints, encode_pose)
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.parameters import CLOCK_MODES, COMMAND_INPUTS
+from ofc_robot.sampled_loop import PoseDelayLine
 from ofc_robot.scenario import EVENT_COLUMNS, events_from_columns
 from ofc_robot.simulation import advance_plant, apply_initial_events, period_ns
 from ofc_robot.transform import unwrap_angle

@@ -177,6 +177,26 @@ def torque_pieces(torques, start_ns, end_ns):
     return pieces
 
 
+def torque_at(torques, time_ns):
+    """
+    Return the torque acting at ``time_ns`` in a schedule as :func:`torque_pieces` takes it.
+
+    Parameters
+    ----------
+    torques : sequence of (int, tuple of float)
+        ``(start_ns, tau)``, sorted by start [ns, N m].
+    time_ns : int
+        The time [ns].
+
+    Returns
+    -------
+    tuple of float
+        The torque of the newest start not after ``time_ns``; zero before the first [N m].
+
+    """
+    return torque_pieces(torques, time_ns, time_ns + 1)[0][2]
+
+
 def advance_observer(x_hat, start, end, torques, observer, method='rk4-foh'):
     """
     Advance the observer between two poses, one :func:`observer_step` per torque piece.

@@ -28,7 +28,8 @@ from ofc_robot.controller import control_law, ControlOutput, tracking_errors
 from ofc_robot.model import plant_derivative, plant_step, require_positive
 from ofc_robot.observer import observer_derivative, velocity_estimate
 from ofc_robot.reference import NearestBranch
-from ofc_robot.sampled import advance_observer, held_torque, torque_pieces
+from ofc_robot.sampled import advance_observer, torque_at
+from ofc_robot.sampled_loop import PoseDelayLine, SampledLaw
 from ofc_robot.transform import q_entries
 from scipy.integrate import solve_ivp
 
@@ -353,7 +354,6 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds, events)
     reference = NearestBranch(scenario.make_reference(), plant[2])
     x_hat = scenario.initial_estimate
-    rng = np.random.default_rng(scenario.latency_seed)
     latency_ns = int(round(scenario.pose_latency * 1e9))
     if steps > 0 and latency_ns >= steps * step_ns:
         raise ValueError(f'pose_latency ({scenario.pose_latency!r} s) must be below the '
@@ -373,48 +373,36 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
                          'pose_latency_jitter')
     rows = []
     started = time.perf_counter()
-    in_flight = []  # (arrival_ns, stamp_ns, eta) of the poses on their way
-    poses = []  # the newest two (stamp_ns, eta) that the observer used
-    torques = []  # (start_ns, tau) of every torque sent that may still matter
+    delay_line = PoseDelayLine(scenario.latency_seed)
+    law = SampledLaw(observer, gains, scenario.sampling_scheme, step_ns,
+                     scenario.latency_compensation, delay_ns)
     for k in range(steps + 1):
         t_ns = k * step_ns
         t = ns_to_s(t_ns)
         eta = plant[0:3] if measure is None else tuple(measure(t, plant[0:3]))
-        jitter = rng.uniform(0.0, scenario.pose_latency_jitter) \
-            if scenario.pose_latency_jitter > 0.0 else 0.0
-        in_flight.append((t_ns + latency_ns + int(round(jitter * 1e9)), t_ns, tuple(eta)))
-        arrived = [item for item in in_flight if item[0] <= t_ns]
-        in_flight = [item for item in in_flight if item[0] > t_ns]
-        newest = max(arrived, key=lambda item: item[1], default=None)
-        if newest is not None and (not poses or newest[1] > poses[-1][0]):
-            pose = newest[1:]
-            if poses:
-                x_hat = advance_observer(x_hat, poses[-1], pose, torques, observer, method)
-            poses = poses[-1:] + [pose]
-            # The observer needs the torques from its newest stamp on, the one acting then
-            # too; the midpoint scheme the two before (hold_correction).
-            while len(torques) > 3 and torques[3][0] <= pose[0]:
-                torques.pop(0)
+        delay_line.add(t_ns, eta, scenario.pose_latency, scenario.pose_latency_jitter)
+        delay_line.due(t_ns)
+        newest = delay_line.newest
+        if newest is not None and (law.newest_stamp is None or newest[0] > law.newest_stamp):
+            if law.poses:
+                x_hat = advance_observer(x_hat, law.poses[-1], newest, law.torques, observer,
+                                         method)
+            law.use_pose(newest[0], newest[1], x_hat)
         ref = reference.sample(t)
-        if poses and baseline is not None:
-            output, v_hat, w_hat = baseline.step(t, poses[-1][1], plant, ref)
-            torques.append((t_ns + delay_ns, (output.tau_1, output.tau_2)))
-        elif poses:
-            acting_ns = t_ns + delay_ns
-            start_ns = acting_ns if scenario.latency_compensation else poses[-1][0]
-            held = held_torque(start_ns, step_ns, poses, x_hat, torques, reference.sample,
-                               gains, observer, scenario.sampling_scheme)
-            output = held.output
-            torques.append((acting_ns, (output.tau_1, output.tau_2)))
-            _, _, v_hat, w_hat = velocity_estimate(poses[-1][1][2], x_hat, model)
+        if law.poses and baseline is not None:
+            output, v_hat, w_hat = baseline.step(t, law.poses[-1][1], plant, ref)
+            law.sent(law.acting_time(t_ns), (output.tau_1, output.tau_2))
+        elif law.poses:
+            output = law.compute(t_ns, 0, reference.sample).output
+            law.sent(law.acting_time(t_ns), (output.tau_1, output.tau_2))
+            _, _, v_hat, w_hat = velocity_estimate(law.poses[-1][1][2], x_hat, model)
         else:
             output = ControlOutput(*([0.0] * len(ControlOutput._fields)))
             v_hat, w_hat = velocity_estimate(plant[2], x_hat, model)[2:]
         rows.append(trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model))
         if k < steps:
-            applied = torque_pieces(torques, t_ns, t_ns + 1)[0][2]
-            plant = advance_plant(plant, applied, t_ns, t_ns + step_ns, model, events,
-                                  scenario.max_substep)
+            plant = advance_plant(plant, torque_at(law.torques, t_ns), t_ns, t_ns + step_ns,
+                                  model, events, scenario.max_substep)
     return SimulationResult(scenario, 'sampled', rate_hz, trajectory_columns(rows),
                             time.perf_counter() - started)
 

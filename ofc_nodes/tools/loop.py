@@ -14,11 +14,11 @@ import sys
 import time
 
 import numpy as np
-from ofc_nodes.sampled_loop import newest_pose_stamps
 from ofc_nodes.tools.processes import (allocate_domain_id, DISCOVERY_RANGE_VARIABLE,
                                        DISCOVERY_RANGES, ProcessGroup, ros_environment)
 from ofc_robot.report import write_outputs
 from ofc_robot.resources import resolve_config
+from ofc_robot.sampled_loop import newest_pose_stamps
 from ofc_robot.scenario import load_scenario, scenario_from_node_values
 from ofc_robot.simulation import (period_ns, simulate_sampled, SimulationResult,
                                   TRAJECTORY_COLUMNS)

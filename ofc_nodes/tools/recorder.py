@@ -22,7 +22,6 @@ from ofc_nodes.qos import LOCKSTEP_LATCHED_QOS, STOP_QOS, STREAM_QOS
 from ofc_nodes.rclpy_compat import take_waiting
 from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
-from ofc_nodes.sampled_loop import newest_pose_stamps, SampledLaw
 from ofc_nodes.tools.bag_tools import bag_qos
 from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
                               OBSERVER_STATE_TOPIC, POSE_TOPIC, RAW_POSE_TOPIC, REFERENCE_TOPIC,
@@ -31,6 +30,7 @@ from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_joints
                             Estimate, header_stamp_ns, Joints, Pose)
 from ofc_robot.controller import ControlOutput
 from ofc_robot.observer import velocity_estimate
+from ofc_robot.sampled_loop import newest_pose_stamps, SampledLaw
 from ofc_robot.simulation import period_ns, trajectory_columns, trajectory_row
 from ofc_robot.transform import nearest_branch_offset, ReferenceYawTracker, unwrap_angle
 from rclpy.node import Node
@@ -355,7 +355,7 @@ class Recorder(Node):
         The controller's internal signals are recomputed by its own :class:`SampledLaw`, on
         the poses, estimates and torques recorded. In lockstep there is one row per period
         of the plant, with the newest pose published by then (the plant's pose latency,
-        :func:`ofc_nodes.sampled_loop.newest_pose_stamps`); in real time one row per pose,
+        :func:`ofc_robot.sampled_loop.newest_pose_stamps`); in real time one row per pose,
         computed at its stamp.
 
         Parameters

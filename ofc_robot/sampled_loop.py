@@ -1,14 +1,16 @@
 """
-The sampled loop's parts that the nodes and the loop's recorder share.
+The sampled loop's bookkeeping, written once for the simulator, the nodes and the recorder.
 
-:class:`PoseDelayLine` delays the poses as the plant simulator publishes them (pose latency and
-jitter, as :func:`ofc_robot.simulation.simulate_sampled`). :class:`SampledLaw` is the
-sampled-data law as the controller node runs it and as the recorder recomputes it: it keeps
-what :func:`ofc_robot.sampled.held_torque` needs between two control periods: the two newest
-poses used (continuous yaw), the observer state at the newest one, and the torques sent, each
-with the time at which it starts to act. Stamps are absolute [ns]; the law's time is the
-reference's, ``(stamp - reference start) / 1e9``, as in
-:func:`ofc_robot.simulation.simulate_sampled` (whose t = 0 is the reference's).
+``ofc-sim --mode sampled`` (:func:`ofc_robot.simulation.simulate_sampled`), the controller
+and plant simulator nodes and ``ofc-loop``'s recorder run these classes, so that they take the
+same steps. :class:`PoseDelayLine` delays the poses between their sampling and their arrival
+(pose latency and jitter). :class:`SampledLaw` keeps what :func:`ofc_robot.sampled.held_torque`
+needs between two control periods (the two newest poses used, continuous yaw; the observer
+state at the newest one; the torques sent, each with the time at which it starts to act, pruned
+to those that may still matter) and the rule of when the held torque starts. Stamps are
+absolute [ns]; the law's time is the reference's, ``(stamp - reference start) / 1e9``
+(``simulate_sampled``'s reference starts at 0). No ROS here: test/test_sampled_loop.py tests
+the classes.
 """
 
 import bisect
@@ -128,11 +130,22 @@ class SampledLaw:
 
 class PoseDelayLine:
     """
-    Poses between their sampling and their publication, as ``simulate_sampled`` delays them.
+    Poses between their sampling and their arrival.
 
-    A pose sampled at ``t`` (its stamp) is published at ``t + latency + jitter``, the jitter
-    uniform in ``[0, jitter]`` from one generator seeded once, one draw per pose while the
-    jitter is positive (:func:`ofc_robot.simulation.simulate_sampled` draws the same).
+    A pose sampled at ``t`` (its stamp) arrives at ``t + latency + jitter``, each rounded to
+    the nanosecond, the jitter uniform in ``[0, jitter]`` from one generator seeded once, one
+    draw per pose while the jitter is positive. Poses may then arrive out of order.
+
+    Parameters
+    ----------
+    seed : int or None
+        Seed of the jitter's generator (``numpy.random.default_rng``).
+
+    Attributes
+    ----------
+    newest : (int, tuple of float) or None
+        ``(stamp_ns, pose)`` of the newest stamp that has arrived, ``None`` before the first.
+
     """
 
     def __init__(self, seed):
