@@ -42,9 +42,10 @@ from ofc_nodes.torque_input import AppliedTorque
 from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_float64_array
 from ofc_robot.conditions import node_horizon, observer_conditions
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
-from ofc_robot.observer import observer_step, PassiveObserver, velocity_estimate
+from ofc_robot.observer import PassiveObserver, velocity_estimate
 from ofc_robot.parameters import (CLOCK_MODES, INIT_MODES, OBSERVER_METHODS,
                                   TORQUE_SOURCES as SOURCES)
+from ofc_robot.sampled import advance_observer
 from ofc_robot.simulation import period_ns
 from ofc_robot.transform import unwrap_angle
 from rclpy.clock import Clock, ClockType
@@ -234,28 +235,15 @@ class ObserverNode(Node):
                     self.diagnostics.reject(f'gap of {dt:.3f} s between poses: started again')
                     self.estimate = (eta[0], eta[1], eta[2], 0.0, 0.0)
                 else:
-                    self.estimate = self._integrate(previous_stamp, previous_eta, stamp, eta)
+                    # One observer step per torque applied between the two poses.
+                    self.estimate = advance_observer(
+                        self.estimate, self.last_pose, (stamp, eta), self.applied.schedule,
+                        self.config.observer, self.config.method)
                 self.diagnostics.set_state('estimating')
             self.pending.pop(0)
             self.before_last = before
             self.last_pose = (stamp, eta)
             self._publish(stamp, eta)
-
-    def _integrate(self, start_ns, start_eta, end_ns, end_eta):
-        """Advance the estimate over a period, one step per torque applied in it."""
-        def pose_at(time_ns):
-            # The ends exactly, so that one piece is exactly one observer step.
-            if time_ns in (start_ns, end_ns):
-                return start_eta if time_ns == start_ns else end_eta
-            weight = (time_ns - start_ns) / (end_ns - start_ns)
-            return tuple(a + weight * (b - a) for a, b in zip(start_eta, end_eta))
-
-        estimate = self.estimate
-        for begin, end, torque in self.applied.pieces(start_ns, end_ns):
-            estimate = observer_step(estimate, pose_at(begin), pose_at(end), torque,
-                                     (end - begin) / 1e9, self.config.observer,
-                                     self.config.method)
-        return estimate
 
     def _initialize(self, eta):
         if self.config.init_mode == 'first_pose':

@@ -28,7 +28,6 @@ there at the next step, and the ``~/reset`` service (``std_srvs/Trigger``) resto
 state.
 """
 
-import bisect
 from dataclasses import dataclass
 import sys
 import time
@@ -53,6 +52,7 @@ from ofc_nodes.wire import (decode_float64_array, decode_joints, encode_clock, e
                             encode_joints, encode_pose)
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.parameters import CLOCK_MODES, COMMAND_INPUTS
+from ofc_robot.sampled import torque_at
 from ofc_robot.sampled_loop import PoseDelayLine
 from ofc_robot.scenario import EVENT_COLUMNS, events_from_columns
 from ofc_robot.simulation import advance_plant, apply_initial_events, period_ns
@@ -405,9 +405,10 @@ class PlantSimulator(Node):
 
     def _torque_acting(self, time_ns):
         """Lockstep: the torque received that acts at ``time_ns`` (zero before the first)."""
-        index = bisect.bisect_right([start for start, _ in self.torques], time_ns) - 1
-        del self.torques[:max(index, 0)]
-        return self.torques[0][1] if index >= 0 else (0.0, 0.0)
+        # Keep the one acting at time_ns and the later ones: time only moves on.
+        while len(self.torques) > 1 and self.torques[1][0] <= time_ns:
+            self.torques.pop(0)
+        return torque_at(self.torques, time_ns)
 
     def _start_period(self):
         """

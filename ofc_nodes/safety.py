@@ -9,6 +9,7 @@ from collections import Counter
 from dataclasses import dataclass
 import math
 
+from ofc_robot.baselines import saturate as clip
 from ofc_robot.parameters import default
 
 TAU = 2.0 * math.pi
@@ -16,7 +17,7 @@ TAU = 2.0 * math.pi
 
 def saturate(torque, limit):
     """
-    Clip each wheel torque to ``[-limit, limit]``.
+    Clip each wheel torque to ``[-limit, limit]`` by the library's rule.
 
     Parameters
     ----------
@@ -31,7 +32,7 @@ def saturate(torque, limit):
         The clipped torques.
 
     """
-    return tuple([max(-limit, min(limit, t)) for t in torque])
+    return tuple([clip(t, limit) for t in torque])
 
 
 # Reasons for rejecting a pose, as counted on ``/diagnostics``.

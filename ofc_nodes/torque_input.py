@@ -1,15 +1,13 @@
 """
 The wheel torque that a robot applied, as the observer and the plant simulator take it in.
 
-:class:`AppliedTorque` keeps the torques received as a piecewise-constant function of time, so
-that the observer integrates each one over the interval in which the robot applied it.
+:class:`AppliedTorque` keeps the torques received as a piecewise-constant function of time (the
+schedule of :func:`ofc_robot.sampled.torque_pieces`), so that the observer integrates each one
+over the interval in which the robot applied it.
 :func:`stale_command` is the plant's rule for commands that a link released late.
 """
 
 import bisect
-
-ZERO_TORQUE = (0.0, 0.0)
-
 
 class AppliedTorque:
     """
@@ -24,52 +22,26 @@ class AppliedTorque:
     """
 
     def __init__(self):
-        self.starts = []  # [ns], non-decreasing
-        self.torques = []
+        # (start_ns, torque), starts increasing: the schedule that
+        # ofc_robot.sampled.torque_pieces and advance_observer take.
+        self.schedule = []
         self.newest_stamp = None
 
     def add(self, stamp_ns, torque):
         """Note a torque, with the stamp it carries [ns]."""
-        start = stamp_ns if not self.starts else max(stamp_ns, self.starts[-1])
-        if self.starts and start == self.starts[-1]:
-            self.torques[-1] = tuple(torque)
+        last = self.schedule[-1][0] if self.schedule else None
+        start = stamp_ns if last is None else max(stamp_ns, last)
+        if start == last:
+            self.schedule[-1] = (start, tuple(torque))
         else:
-            self.starts.append(start)
-            self.torques.append(tuple(torque))
+            self.schedule.append((start, tuple(torque)))
         if self.newest_stamp is None or stamp_ns > self.newest_stamp:
             self.newest_stamp = stamp_ns
 
-    def pieces(self, start_ns, end_ns):
-        """
-        Return the constant pieces over ``[start_ns, end_ns]``.
-
-        Returns
-        -------
-        list of tuple
-            ``(piece_start_ns, piece_end_ns, torque)`` in time order, covering the interval
-            without gaps; one piece when a single torque held over all of it.
-
-        """
-        index = bisect.bisect_right(self.starts, start_ns) - 1
-        torque = self.torques[index] if index >= 0 else ZERO_TORQUE
-        result = []
-        begin = start_ns
-        for next_index in range(index + 1, len(self.starts)):
-            change = self.starts[next_index]
-            if change >= end_ns:
-                break
-            if change > begin:
-                result.append((begin, change, torque))
-                begin = change
-            torque = self.torques[next_index]
-        result.append((begin, end_ns, torque))
-        return result
-
     def forget_before(self, stamp_ns):
         """Drop the torques that no interval starting at or after ``stamp_ns`` needs."""
-        keep = max(bisect.bisect_right(self.starts, stamp_ns) - 1, 0)
-        del self.starts[:keep]
-        del self.torques[:keep]
+        keep = max(bisect.bisect_right(self.schedule, stamp_ns, key=lambda item: item[0]) - 1, 0)
+        del self.schedule[:keep]
 
 
 def stale_command(stamp_ns, torque, newest_applied_ns, clock_ns, max_age_ns):

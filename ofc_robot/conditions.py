@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from ofc_robot.controller import k_of_t
 from ofc_robot.observer import PassiveObserver, q02_smallest_eigenvalue
 from ofc_robot.parameters import default
 
@@ -219,7 +220,7 @@ def k_horizon_condition(gains, grid):
         ``k_horizon``.
 
     """
-    k = gains.lambda1 * grid.v_d + gains.lambda2 * np.cos(gains.lambda3 * grid.t)
+    k = k_of_t(grid.t, grid.v_d, gains, np)
     index = int(np.argmax(np.abs(k)))
     peak = float(abs(k[index]))
     return ConditionResult(

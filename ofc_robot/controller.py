@@ -202,6 +202,30 @@ def tracking_errors(eta, ref, xp=math):
     return cos_p * dx + sin_p * dy, -sin_p * dx + cos_p * dy, eta[2] - ref.phi_d
 
 
+def k_of_t(t, v_d, gains, xp=math):
+    """
+    Return ``k(t) = lambda1 v_d(t) + lambda2 cos(lambda3 t)`` of (26).
+
+    Parameters
+    ----------
+    t : float or numpy.ndarray
+        Time since the reference started [s].
+    v_d : float or numpy.ndarray
+        Reference velocity at ``t`` [m/s].
+    gains : ControllerGains
+        The gains (or the same attributes as arrays, one entry per robot).
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        ``k(t)`` [1].
+
+    """
+    return gains.lambda1 * v_d + gains.lambda2 * xp.cos(gains.lambda3 * t)
+
+
 def alpha_v_and_rate(x_e, y_e, phi_e, v_d, dx_e, dy_e, dphi_e, dv_d, gains, xp=math):
     """
     Virtual control ``alpha_v`` of (26) and its derivative along a direction.
@@ -266,7 +290,7 @@ def alpha_w_and_rate(t, x_e, y_e, phi_e, v_d, v_d_dot, w_d, direction, gains, xp
     dx, dy, dp, dvd, dvdd, dwd, dt = direction
     g = gains
     cos_l, sin_l = xp.cos(g.lambda3 * t), xp.sin(g.lambda3 * t)
-    k = g.lambda1 * v_d + g.lambda2 * cos_l
+    k = k_of_t(t, v_d, g, xp)
     dk = g.lambda1 * dvd - g.lambda2 * g.lambda3 * sin_l * dt
     k_dot = g.lambda1 * v_d_dot - g.lambda2 * g.lambda3 * sin_l
     dk_dot = g.lambda1 * dvdd - g.lambda2 * g.lambda3 * g.lambda3 * cos_l * dt
@@ -433,7 +457,7 @@ def _raise_non_finite(t, eta, v_hat, w_hat, ref, gains):
              ('w_hat', w_hat)] + list(ref._asdict().items())
     for name, value in named:
         require_finite(name, value)
-    k = gains.lambda1 * ref.v_d + gains.lambda2 * math.cos(gains.lambda3 * t)
+    k = k_of_t(t, ref.v_d, gains)
     if abs(k) >= 1.0:
         raise ValueError(f'v_d: k(t) = lambda1 v_d + lambda2 cos(lambda3 t) = {k:g} at t={t:g} '
                          f'with v_d={ref.v_d:g}; (26) needs |k(t)| < 1')

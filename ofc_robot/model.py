@@ -495,23 +495,50 @@ def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math):
         The state after ``count h``.
 
     """
-    half_h, sixth_h = 0.5 * h, h / 6.0
-    px, py, phi, w1, w2 = state
-    f = plant_derivative
-    for _ in range(count):
-        x_1, y_1, p_1, a_1, b_1 = f(model, phi, w1, w2, tau_1, tau_2, xp)
-        x_2, y_2, p_2, a_2, b_2 = f(model, phi + half_h * p_1, w1 + half_h * a_1,
-                                    w2 + half_h * b_1, tau_1, tau_2, xp)
-        x_3, y_3, p_3, a_3, b_3 = f(model, phi + half_h * p_2, w1 + half_h * a_2,
-                                    w2 + half_h * b_2, tau_1, tau_2, xp)
-        x_4, y_4, p_4, a_4, b_4 = f(model, phi + h * p_3, w1 + h * a_3, w2 + h * b_3,
-                                    tau_1, tau_2, xp)
-        px = px + sixth_h * (x_1 + 2.0 * x_2 + 2.0 * x_3 + x_4)
-        py = py + sixth_h * (y_1 + 2.0 * y_2 + 2.0 * y_3 + y_4)
-        phi = phi + sixth_h * (p_1 + 2.0 * p_2 + 2.0 * p_3 + p_4)
-        w1 = w1 + sixth_h * (a_1 + 2.0 * a_2 + 2.0 * a_3 + a_4)
-        w2 = w2 + sixth_h * (b_1 + 2.0 * b_2 + 2.0 * b_3 + b_4)
-    return (px, py, phi, w1, w2)
+    def rates(_, x):
+        return plant_derivative(model, x[2], x[3], x[4], tau_1, tau_2, xp)
+
+    state = tuple(state)
+    for index in range(count):
+        state = rk4_step(rates, index * h, state, h)
+    return state
+
+
+def rk4_step(f, t, x, h):
+    """
+    Take one classical Runge-Kutta (RK4) step of ``dx/dt = f(t, x)``.
+
+    The one RK4 of the library: the plant, the observer and the virtual robot step with it.
+    Written here rather than taken from SciPy, whose integrators are adaptive: the sampled loop
+    needs fixed steps, the same in ``ofc-sim`` and in the nodes.
+
+    Parameters
+    ----------
+    f : callable
+        ``f(t, x) -> sequence``, the derivative at time ``t``; evaluated at ``t``,
+        ``t + h / 2`` (twice) and ``t + h``.
+    t : float
+        Time at the start of the step [s].
+    x : sequence
+        State at ``t``: floats, or arrays of one entry per robot.
+    h : float
+        Step [s].
+
+    Returns
+    -------
+    tuple
+        The state at ``t + h``.
+
+    """
+    # List comprehensions: about twice as fast as generators for these few entries.
+    half_h = 0.5 * h
+    k_1 = f(t, x)
+    k_2 = f(t + half_h, [s + half_h * k for s, k in zip(x, k_1)])
+    k_3 = f(t + half_h, [s + half_h * k for s, k in zip(x, k_2)])
+    k_4 = f(t + h, [s + h * k for s, k in zip(x, k_3)])
+    sixth_h = h / 6.0
+    return tuple([s + sixth_h * (a + 2.0 * b + 2.0 * c + d)
+                  for s, a, b, c, d in zip(x, k_1, k_2, k_3, k_4)])
 
 
 PLANT_STATE_NAMES = ('x', 'y', 'phi', 'omega_1', 'omega_2')

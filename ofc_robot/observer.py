@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_finite_vector
-from ofc_robot.model import RobotModel, substep_count
+from ofc_robot.model import rk4_step, RobotModel, substep_count
 from ofc_robot.parameters import default, OBSERVER_METHODS
 from ofc_robot.transform import d_eta, q_inverse_entries
 
@@ -378,31 +378,21 @@ def advance(observer, x_hat, prev, now, tau, dt, method, xp=math):
             begin = end
         return x_hat
     f = derivative_from_terms
-    s_x, s_y, s_phi, s_1, s_2 = x_hat
-    a_x, a_y, a_phi, a_1, a_2 = f(observer, x_hat, prev, tau)
     if method == 'euler':
-        return (s_x + dt * a_x, s_y + dt * a_y, s_phi + dt * a_phi, s_1 + dt * a_1,
-                s_2 + dt * a_2)
+        return tuple(s + dt * a for s, a in zip(x_hat, f(observer, x_hat, prev, tau)))
     if method == 'rk4-zoh':
         mid = end = prev
     else:
         mid = pose_terms(observer, (0.5 * (prev[0] + now[0]), 0.5 * (prev[1] + now[1]),
                                     0.5 * (prev[2] + now[2])), xp)
         end = now
-    h = 0.5 * dt
-    b_x, b_y, b_phi, b_1, b_2 = f(observer, (s_x + h * a_x, s_y + h * a_y, s_phi + h * a_phi,
-                                             s_1 + h * a_1, s_2 + h * a_2), mid, tau)
-    c_x, c_y, c_phi, c_1, c_2 = f(observer, (s_x + h * b_x, s_y + h * b_y, s_phi + h * b_phi,
-                                             s_1 + h * b_1, s_2 + h * b_2), mid, tau)
-    h = dt
-    d_x, d_y, d_phi, d_1, d_2 = f(observer, (s_x + h * c_x, s_y + h * c_y, s_phi + h * c_phi,
-                                             s_1 + h * c_1, s_2 + h * c_2), end, tau)
-    h = dt / 6.0
-    return (s_x + h * (a_x + 2.0 * b_x + 2.0 * c_x + d_x),
-            s_y + h * (a_y + 2.0 * b_y + 2.0 * c_y + d_y),
-            s_phi + h * (a_phi + 2.0 * b_phi + 2.0 * c_phi + d_phi),
-            s_1 + h * (a_1 + 2.0 * b_1 + 2.0 * c_1 + d_1),
-            s_2 + h * (a_2 + 2.0 * b_2 + 2.0 * c_2 + d_2))
+    # The pose terms of the RK4 stages, by the stage's time: start, middle, end.
+    terms = {0.0: prev, 0.5 * dt: mid, dt: end}
+
+    def rates(t, estimate):
+        return f(observer, estimate, terms[t], tau)
+
+    return rk4_step(rates, 0.0, x_hat, dt)
 
 
 OBSERVER_STATE_NAMES = ('x_hat', 'y_hat', 'phi_hat', 'X_hat_1', 'X_hat_2')

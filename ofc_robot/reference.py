@@ -13,7 +13,8 @@ import re
 
 import numpy
 from ofc_robot.controller import ReferenceSample
-from ofc_robot.model import require_finite, require_finite_vector, require_positive
+from ofc_robot.model import (require_finite, require_finite_vector, require_positive,
+                             rk4_step)
 from ofc_robot.parameters import (OPTIONAL, profile_default, profile_defaults, profile_fields,
                                   PROFILE_TYPES, REQUIRED)
 from ofc_robot.transform import reference_yaw_branch
@@ -505,12 +506,7 @@ class VirtualRobot:
             v, _, _, w, _ = evaluate(time)
             return (v * math.cos(state[2]), v * math.sin(state[2]), w)
 
-        k1 = rate(t, pose)
-        k2 = rate(t + 0.5 * h, [pose[i] + 0.5 * h * k1[i] for i in range(3)])
-        k3 = rate(t + 0.5 * h, [pose[i] + 0.5 * h * k2[i] for i in range(3)])
-        k4 = rate(t + h, [pose[i] + h * k3[i] for i in range(3)])
-        return tuple(pose[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-                     for i in range(3))
+        return rk4_step(rate, t, pose, h)
 
     def _grid_pose(self, index):
         """Pose at grid point ``index``: from the window, or walked from the nearest before."""

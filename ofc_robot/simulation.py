@@ -109,12 +109,34 @@ def advance_plant(state, tau, start_ns, end_ns, model, events, max_substep):
     return tuple(state)
 
 
-def apply_initial_events(state, events):
-    """Apply the events scheduled at or before time zero."""
+def apply_events(state, events, when):
+    """
+    Return the plant state after the events for which ``when(event)`` holds, in their order.
+
+    Parameters
+    ----------
+    state : sequence of float
+        ``(x, y, phi, omega_1, omega_2)``.
+    events : sequence of PoseEvent
+        The perturbations, sorted by time.
+    when : callable
+        ``when(event) -> bool``: which of them apply now.
+
+    Returns
+    -------
+    tuple of float
+        The perturbed state.
+
+    """
     for event in events:
-        if event.time <= 0.0:
+        if when(event):
             state = event.apply(state)
     return tuple(state)
+
+
+def apply_initial_events(state, events):
+    """Apply the events scheduled at or before time zero."""
+    return apply_events(state, events, lambda event: event.time <= 0.0)
 
 
 @dataclass
@@ -489,10 +511,8 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
                                f'{solution.message}')
         states[mask] = solution.y[:, :logged].T
         if not last:
-            plant = tuple(solution.y[0:5, -1])
-            for event in scenario.events:
-                if event.time == end:
-                    plant = event.apply(plant)
+            plant = apply_events(solution.y[0:5, -1], scenario.events,
+                                 lambda event: event.time == end)
             z = np.concatenate([plant, solution.y[5:10, -1]])
     wall = time.perf_counter() - started
     rows = []

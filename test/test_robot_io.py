@@ -13,6 +13,7 @@ from ofc_nodes.tools.loop import build_parser
 from ofc_nodes.tools.processes import DISCOVERY_RANGE_VARIABLE, ros_environment
 from ofc_nodes.torque_input import AppliedTorque, stale_command
 from ofc_robot.observer import observer_step, velocity_estimate
+from ofc_robot.sampled import torque_pieces
 from ofc_robot.scenario import load_scenario
 import pytest
 from sensor_msgs.msg import JointState
@@ -149,17 +150,18 @@ def test_observer_counts_joint_states_without_effort(harness):  # noqa: F811
 
 def test_applied_torque_pieces():
     applied = AppliedTorque()
-    assert applied.pieces(0, 10) == [(0, 10, (0.0, 0.0))]
+    assert torque_pieces(applied.schedule, 0, 10) == [(0, 10, (0.0, 0.0))]
     applied.add(0, (1.0, 1.0))
     applied.add(4, (0.0, 0.0))  # the watchdog's zero
     applied.add(2, (2.0, 2.0))  # computed from an older pose, arrived after the zero
     applied.add(12, (3.0, 3.0))
-    assert applied.pieces(0, 10) == [(0, 4, (1.0, 1.0)), (4, 10, (2.0, 2.0))]
-    assert applied.pieces(5, 20) == [(5, 12, (2.0, 2.0)), (12, 20, (3.0, 3.0))]
+    assert torque_pieces(applied.schedule, 0, 10) == [(0, 4, (1.0, 1.0)), (4, 10, (2.0, 2.0))]
+    assert torque_pieces(applied.schedule, 5, 20) == [(5, 12, (2.0, 2.0)),
+                                                      (12, 20, (3.0, 3.0))]
     assert applied.newest_stamp == 12
     applied.forget_before(5)
-    assert applied.starts == [4, 12]
-    assert applied.pieces(10, 12) == [(10, 12, (2.0, 2.0))]
+    assert [start for start, _ in applied.schedule] == [4, 12]
+    assert torque_pieces(applied.schedule, 10, 12) == [(10, 12, (2.0, 2.0))]
 
 
 @pytest.mark.parametrize('stamp, torque, clock, dropped', [
