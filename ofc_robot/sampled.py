@@ -36,7 +36,8 @@ from functools import partial
 from typing import NamedTuple
 
 from ofc_robot.controller import control_law
-from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_positive, substep_count
+from ofc_robot.model import (check_state, PLANT_STATE_NAMES, require_positive, rk4_step,
+                             substep_count)
 from ofc_robot.observer import (derivative_from_terms, OBSERVER_STATE_NAMES, observer_step,
                                 pose_terms, velocity_estimate, wheel_estimate)
 from ofc_robot.parameters import default, SAMPLING_SCHEMES
@@ -316,23 +317,14 @@ def model_step(observer, eta, x_hat, tau, dt):
         ``(eta, x_hat)`` after the step.
 
     """
-    def rates(pose, estimate):
-        terms = pose_terms(observer, pose)
-        omega_1, omega_2 = wheel_estimate(*terms[5:9], estimate)
+    def rates(_, state):
+        terms = pose_terms(observer, state[0:3])
+        omega_1, omega_2 = wheel_estimate(*terms[5:9], state[3:8])
         v_hat, w_hat = observer.model.wheel_to_body(omega_1, omega_2)
         return ((v_hat * terms[3], v_hat * terms[4], w_hat)
-                + derivative_from_terms(observer, estimate, terms, tau))
+                + derivative_from_terms(observer, state[3:8], terms, tau))
 
-    state = eta + x_hat
-    k_1 = rates(state[0:3], state[3:8])
-    mid = tuple(s + 0.5 * dt * k for s, k in zip(state, k_1))
-    k_2 = rates(mid[0:3], mid[3:8])
-    mid = tuple(s + 0.5 * dt * k for s, k in zip(state, k_2))
-    k_3 = rates(mid[0:3], mid[3:8])
-    end = tuple(s + dt * k for s, k in zip(state, k_3))
-    k_4 = rates(end[0:3], end[3:8])
-    state = tuple(s + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-                  for s, a, b, c, d in zip(state, k_1, k_2, k_3, k_4))
+    state = rk4_step(rates, 0.0, tuple(eta) + tuple(x_hat), dt)
     return state[0:3], state[3:8]
 
 
