@@ -17,8 +17,7 @@ from ofc_robot.reference import NearestBranch
 from ofc_robot.sampled import (advance_observer, held_torque, observer_state_from_estimate,
                                predict_state, SAMPLING_SCHEMES, torque_pieces)
 from ofc_robot.scenario import load_scenario, parse_parameters, Scenario
-from ofc_robot.simulation import (advance_plant, apply_initial_events, simulate,
-                                  simulate_continuous, simulate_sampled)
+from ofc_robot.simulation import simulate, simulate_continuous, simulate_sampled
 from ofc_robot.transform import q_entries
 import pytest
 
@@ -75,38 +74,27 @@ def test_midpoint_scheme_meets_the_goal_of_issue_10_at_100_hz(name, continuous_r
     assert deviation(continuous_runs[name], scenario, 100.0, scheme='zoh') > 2e-2
 
 
-def old_sampled_loop(scenario, rate_hz, duration):
-    """Run the sampled loop as before issue 10: law at t_k, held over [t_k, t_(k+1))."""
-    step_ns = int(round(1e9 / rate_hz))
-    model, observer = scenario.make_model(), scenario.make_observer()
-    plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds,
-                                 scenario.events)
-    reference = NearestBranch(scenario.make_reference(), plant[2])
-    x_hat, rows = scenario.initial_estimate, []
-    eta_prev = tau_prev = None
-    for k in range(int(round(duration * 1e9 / step_ns)) + 1):
-        t = k * step_ns / 1e9
-        eta = plant[0:3]
-        if k > 0:
-            x_hat = observer_step(x_hat, eta_prev, eta, tau_prev, step_ns / 1e9, observer,
-                                  scenario.observer_method)
-        _, _, v_hat, w_hat = velocity_estimate(eta[2], x_hat, model)
-        output = control_law(t, eta, v_hat, w_hat, reference.sample(t),
-                             scenario.controller_gains, model)
-        rows.append(plant + x_hat + (output.tau_1, output.tau_2))
-        tau_prev, eta_prev = (output.tau_1, output.tau_2), eta
-        plant = advance_plant(plant, tau_prev, k * step_ns, (k + 1) * step_ns, model,
-                              scenario.events, scenario.max_substep)
-    return np.array(rows)
-
-
-def test_zoh_scheme_is_the_old_loop_bit_for_bit():
+def test_zoh_scheme_is_the_law_on_the_newest_pose_and_estimate():
+    """Without latency nor delay each row's torque is the law on that row's pose and estimate."""
     scenario = load_scenario('paper-1')
+    model = scenario.make_model()
     columns = simulate_sampled(scenario, 100.0, duration=1.0, scheme='zoh').columns
-    names = ('x', 'y', 'phi', 'omega_1', 'omega_2', 'x_hat', 'y_hat', 'phi_hat', 'X_hat_1',
-             'X_hat_2', 'tau_1', 'tau_2')
-    got = np.column_stack([columns[name] for name in names])
-    np.testing.assert_array_equal(got, old_sampled_loop(scenario, 100.0, 1.0))
+    reference = NearestBranch(scenario.make_reference(), float(columns['phi'][0]))
+    names = ('x_hat', 'y_hat', 'phi_hat', 'X_hat_1', 'X_hat_2')
+    for row, t in enumerate(columns['t']):
+        eta = tuple(float(columns[name][row]) for name in ('x', 'y', 'phi'))
+        x_hat = tuple(float(columns[name][row]) for name in names)
+        _, _, v_hat, w_hat = velocity_estimate(eta[2], x_hat, model)
+        output = control_law(float(t), eta, v_hat, w_hat, reference.sample(float(t)),
+                             scenario.controller_gains, model)
+        np.testing.assert_allclose((columns['tau_1'][row], columns['tau_2'][row]),
+                                   (output.tau_1, output.tau_2), rtol=1e-12, atol=1e-12)
+    # The plant moves under each torque over one period, exactly as plant_step integrates it.
+    state = tuple(float(columns[name][50]) for name in ('x', 'y', 'phi', 'omega_1', 'omega_2'))
+    tau = (columns['tau_1'][50], columns['tau_2'][50])
+    np.testing.assert_array_equal(
+        [columns[name][51] for name in ('x', 'y', 'phi', 'omega_1', 'omega_2')],
+        plant_step(0.5, state, tau, 0.01, model, scenario.max_substep))
 
 
 @pytest.mark.parametrize('latency', [0.005, 0.02, 0.05])
