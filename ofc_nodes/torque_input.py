@@ -9,6 +9,7 @@ over the interval in which the robot applied it.
 
 import bisect
 
+
 class AppliedTorque:
     """
     Wheel torques as a piecewise-constant function of time.
