@@ -379,7 +379,10 @@ def advance(observer, x_hat, prev, now, tau, dt, method, xp=math):
         return x_hat
     f = derivative_from_terms
     if method == 'euler':
-        return tuple(s + dt * a for s, a in zip(x_hat, f(observer, x_hat, prev, tau)))
+        s_x, s_y, s_phi, s_1, s_2 = x_hat
+        a_x, a_y, a_phi, a_1, a_2 = f(observer, x_hat, prev, tau)
+        return (s_x + dt * a_x, s_y + dt * a_y, s_phi + dt * a_phi, s_1 + dt * a_1,
+                s_2 + dt * a_2)
     if method == 'rk4-zoh':
         mid = end = prev
     else:
