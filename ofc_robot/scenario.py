@@ -17,6 +17,8 @@ from ofc_robot.model import (checked_keys, require_finite, require_finite_vector
 from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
 from ofc_robot.parameters import (default, EVENT_MODES, NODES, one_value_names, POSE_FIELDS,
                                   scenario_entries, SHARED)
+from ofc_robot.planning import (GoalSchedule, PlannedReference, PlanningLimits,
+                                RecoverySettings, ScheduledProfile, ScheduledReference)
 from ofc_robot.reference import make_profile, PROFILE_FIELDS, VirtualRobot
 from ofc_robot.resources import resolve_config
 from ofc_robot.sampled import check_scheme
@@ -132,6 +134,12 @@ class Scenario:
     latency_compensation : bool
         The controller predicts the state from the pose's stamp to the time its torque acts
         (parameter ``controller.latency_compensation``).
+    planning : ofc_robot.planning.PlanningLimits
+        Limits of the plans of ``profile.type: goals`` and of recoveries (parameters
+        ``reference.planning.*``).
+    recovery : ofc_robot.planning.RecoverySettings
+        Recovery at rest (parameters ``reference.recovery.*``); enabled, the sampled loop
+        replans back to the goal (or to the resting reference) when the robot is displaced.
 
     """
 
@@ -155,6 +163,8 @@ class Scenario:
     latency_seed: int = default('latency_seed')
     computation_delay: bool = default('computation_delay', 'controller')
     latency_compensation: bool = default('latency_compensation')
+    planning: PlanningLimits = field(default_factory=PlanningLimits)
+    recovery: RecoverySettings = field(default_factory=RecoverySettings)
     # False lets gains that break |k(t)| < 1 through, for ofc-check to report them.
     check_k_bound: InitVar[bool] = True
 
@@ -187,6 +197,10 @@ class Scenario:
         seed = self.latency_seed
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f'latency_seed must be an integer >= 0, got {seed!r}')
+        for name, kind in (('planning', PlanningLimits), ('recovery', RecoverySettings)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f'{name} must be a {kind.__name__}, got '
+                                 f'{getattr(self, name)!r}')
         events = tuple(sorted(self.events, key=lambda event: event.time))
         object.__setattr__(self, 'events', events)
         # Building the parts validates the profile and the gains together (|k(t)| < 1, (13)).
@@ -195,12 +209,29 @@ class Scenario:
             self.controller_gains.check_k_bound(profile.v_d_max)
 
     def make_profile(self):
-        """Build the reference profile."""
+        """Build the reference profile (of a planned reference for ``type: goals``)."""
+        if self.profile.get('type') == 'goals':
+            return ScheduledProfile(self.make_reference())
         return make_profile(dict(self.profile))
 
     def make_reference(self):
-        """Build the virtual robot."""
-        return VirtualRobot(self.make_profile(), self.reference_pose)
+        """
+        Build the virtual robot.
+
+        A :class:`ofc_robot.planning.ScheduledReference` for ``profile.type: goals``, or for a
+        profile with recovery enabled (the profile is then played until the first recovery);
+        a :class:`VirtualRobot` otherwise.
+        """
+        if self.profile.get('type') == 'goals':
+            return GoalSchedule.from_profile(self.profile).timeline(
+                self.reference_pose, self.planning, self.controller_gains, self.make_model(),
+                self.recovery)
+        robot = VirtualRobot(make_profile(dict(self.profile)), self.reference_pose)
+        if not self.recovery.enabled:
+            return robot
+        return ScheduledReference(PlannedReference(
+            self.reference_pose, self.planning, self.controller_gains, self.make_model(),
+            self.recovery, base=robot), [])
 
     def make_model(self):
         """Build the robot model."""
@@ -407,6 +438,8 @@ def _scenario_from_sections(sections, check_k_bound=True):
         'controller_gains': ControllerGains(**checked_keys(
             ControllerGains, controller.get('gains'), 'controller.gains')),
         'events': _events(plant.get('events')),
+        'planning': PlanningLimits.from_mapping(reference.get('planning')),
+        'recovery': RecoverySettings.from_mapping(reference.get('recovery')),
     }
     if 'profile' in reference:
         values['profile'] = dict(reference['profile'])

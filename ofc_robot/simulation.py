@@ -410,6 +410,10 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
                 x_hat = advance_observer(x_hat, law.poses[-1], newest, law.torques, observer,
                                          method)
             law.use_pose(newest[0], newest[1], x_hat)
+        if law.poses:
+            # Recovery hook of a planned reference (ofc_robot.planning): it may replan from the
+            # newest measured pose when the robot was displaced at rest; others ignore it.
+            reference.observe(t, law.poses[-1][1])
         ref = reference.sample(t)
         if law.poses and baseline is not None:
             output, v_hat, w_hat = baseline.step(t, law.poses[-1][1], plant, ref)
