@@ -28,7 +28,7 @@ state at that time, and is a pure function of the calls made.
 """
 
 import bisect
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 import math
 from typing import NamedTuple
 
@@ -61,6 +61,10 @@ _SLOWDOWN_TRIES = 30
 _TANGENT_SCALES = (0.5, 0.8, 1.1, 1.5, 2.0)
 # Distances of the via point of a two-segment plan, in chords (and at least 0.3 m).
 _VIA_SCALES = (0.3, 0.6, 1.0, 1.6)
+# Tangent lengths of a corner's blend, in its cut-back distance, that the planner tries.
+_BLEND_SCALES = (1.0, 1.5)
+# Run-on distances of a replan from a moving reference, in its braking distance.
+_LEAD_SCALES = (1.0, 2.0)
 
 STATES = ('idle', 'tracking', 'arrived', 'cancelled')
 
@@ -70,6 +74,26 @@ def _require_non_negative(name, value):
     if value < 0.0:
         raise ValueError(f'{name} must be >= 0, got {value!r}')
     return value
+
+
+class Kinematics(NamedTuple):
+    """
+    Limits of the progress along one drive.
+
+    Attributes
+    ----------
+    max_speed : float
+        Speed cap [m/s, or rad/s for a spin].
+    max_acceleration : float
+        [m/s^2, or rad/s^2].
+    max_jerk : float
+        [m/s^3, or rad/s^3].
+
+    """
+
+    max_speed: float
+    max_acceleration: float
+    max_jerk: float
 
 
 @dataclass(frozen=True)
@@ -89,8 +113,14 @@ class PlanningLimits:
         Largest ``|w_d|`` [rad/s].
     max_lateral_acceleration : float
         Largest ``|kappa| v_d^2`` [m/s^2].
+    max_yaw_acceleration : float
+        Largest ``|w_d_dot|`` of a turn on the spot [rad/s^2].
+    max_yaw_jerk : float
+        Largest ``|w_d_ddot|`` of a turn on the spot [rad/s^3].
     allow_reverse : bool
         Whether a plan may drive backwards (``v_d < 0``) where that is shorter.
+    allow_spin : bool
+        Whether a plan may turn on the spot (``v_d = 0``, ``w_d != 0``) where that is shorter.
     max_goal_distance : float
         Goals and path points further than this from the reference are refused [m].
     path_tolerance : float
@@ -104,17 +134,20 @@ class PlanningLimits:
     max_jerk: float = 1.0
     max_yaw_rate: float = 1.0
     max_lateral_acceleration: float = 0.3
+    max_yaw_acceleration: float = 1.0
+    max_yaw_jerk: float = 2.0
     allow_reverse: bool = True
+    allow_spin: bool = True
     max_goal_distance: float = 50.0
     path_tolerance: float = 0.04
 
     def __post_init__(self):
-        """Validate: every limit finite and > 0, ``allow_reverse`` a bool."""
+        """Validate: every limit finite and > 0, ``allow_reverse`` and ``allow_spin`` bools."""
         for item in fields(self):
-            if item.name == 'allow_reverse':
-                if not isinstance(self.allow_reverse, bool):
-                    raise ValueError('allow_reverse must be true or false, got '
-                                     f'{self.allow_reverse!r}')
+            if item.name.startswith('allow_'):
+                value = getattr(self, item.name)
+                if not isinstance(value, bool):
+                    raise ValueError(f'{item.name} must be true or false, got {value!r}')
                 continue
             object.__setattr__(self, item.name, require_positive(item.name,
                                                                  getattr(self, item.name)))
@@ -145,11 +178,32 @@ class PlanningLimits:
             The scaled limits.
 
         """
-        return PlanningLimits(
-            self.max_speed * factor, self.max_acceleration * factor ** 2,
-            self.max_jerk * factor ** 3, self.max_yaw_rate * factor,
-            self.max_lateral_acceleration * factor ** 2, self.allow_reverse,
-            self.max_goal_distance, self.path_tolerance)
+        return replace(
+            self, max_speed=self.max_speed * factor,
+            max_acceleration=self.max_acceleration * factor ** 2,
+            max_jerk=self.max_jerk * factor ** 3, max_yaw_rate=self.max_yaw_rate * factor,
+            max_lateral_acceleration=self.max_lateral_acceleration * factor ** 2,
+            max_yaw_acceleration=self.max_yaw_acceleration * factor ** 2,
+            max_yaw_jerk=self.max_yaw_jerk * factor ** 3)
+
+    def kinematics(self, spin):
+        """
+        Return the limits of the progress along a drive: linear, or angular for a spin.
+
+        Parameters
+        ----------
+        spin : bool
+            Whether the drive turns on the spot (progress in radians).
+
+        Returns
+        -------
+        Kinematics
+            Speed cap, acceleration and jerk of the progress.
+
+        """
+        if spin:
+            return Kinematics(self.max_yaw_rate, self.max_yaw_acceleration, self.max_yaw_jerk)
+        return Kinematics(self.max_speed, self.max_acceleration, self.max_jerk)
 
 
 @dataclass(frozen=True)
@@ -249,6 +303,39 @@ class PlanStatus:
     last_refusal: str = ''
 
 
+class _Spin:
+    """
+    A turn on the spot: the yaw goes from ``yaw`` by ``turn``; progress is the angle turned.
+
+    Parameters
+    ----------
+    position : sequence of float
+        ``(x, y)`` [m].
+    yaw : float
+        Yaw at the start [rad].
+    turn : float
+        Signed angle to turn [rad].
+
+    """
+
+    direction = 0
+    max_curvature = 0.0
+    max_curvature_rate = 0.0
+    valid = True
+
+    def __init__(self, position, yaw, turn):
+        self.position_xy = (float(position[0]), float(position[1]))
+        self.sign = 1.0 if turn >= 0.0 else -1.0
+        self.length = abs(float(turn))
+        self.start_angle = float(yaw)
+        self.end_angle = float(yaw) + float(turn)
+        self.end = np.array(self.position_xy)
+
+    def geometry(self, s):
+        """Return ``(x, y, yaw, 0, 0)`` after turning ``s`` [rad] (as :meth:`_Segment.geometry`)."""
+        return (*self.position_xy, self.start_angle + self.sign * s, 0.0, 0.0)
+
+
 class _Segment:
     """
     A quintic Hermite curve ``P(u)``, ``u`` in ``[0, 1]``, driven in one direction.
@@ -294,7 +381,7 @@ class _Segment:
         self._cumulative = np.concatenate(([0.0], np.cumsum(pieces)))
         self.length = float(self._cumulative[-1])
         grid = np.linspace(0.0, 1.0, _TABLE_POINTS)
-        d, dd, _ = self._derivatives(grid)
+        d, dd, ddd = self._derivatives(grid)
         self._table_u = grid
         self._table_angle = np.unwrap(np.arctan2(d[..., 1], d[..., 0]))
         self.min_speed = float(np.hypot(d[..., 0], d[..., 1]).min())
@@ -302,6 +389,12 @@ class _Segment:
         # the tangent's angle between table points, not as a large tabulated curvature.
         self.largest_turn_step = float(np.abs(np.diff(self._table_angle)).max())
         self.max_curvature = float(np.abs(self._curvature(d, dd)).max())
+        self.max_curvature_rate = float(np.abs(self._curvature_rate(d, dd, ddd)).max())
+        self.start_angle = float(self._table_angle[0])
+        self.end_angle = float(self._table_angle[-1])
+        # No geometric cusp (|P'| = 0) inside.
+        self.valid = self.length == 0.0 or (self.min_speed > 1e-3 * self.length
+                                            and self.largest_turn_step < 0.2)
         # Plain floats for the per-sample path: numpy's overhead dominates on scalars.
         self._columns = tuple(tuple(float(v) for v in self.coefficients[:, axis])
                               for axis in (0, 1))
@@ -327,6 +420,15 @@ class _Segment:
     def _curvature(d, dd):
         cross = d[..., 0] * dd[..., 1] - d[..., 1] * dd[..., 0]
         return cross / np.hypot(d[..., 0], d[..., 1]) ** 3
+
+    @staticmethod
+    def _curvature_rate(d, dd, ddd):
+        """Return the derivative of the curvature in arc length [1/m^2]."""
+        speed = np.hypot(d[..., 0], d[..., 1])
+        cross = d[..., 0] * dd[..., 1] - d[..., 1] * dd[..., 0]
+        dot = d[..., 0] * dd[..., 0] + d[..., 1] * dd[..., 1]
+        cross_3 = d[..., 0] * ddd[..., 1] - d[..., 1] * ddd[..., 0]
+        return (cross_3 / speed ** 3 - 3.0 * cross * dot / speed ** 5) / speed
 
     def _scalar_derivatives(self, u):
         """Return the first three derivatives of ``P`` at one ``u`` as tuples (fast path)."""
@@ -445,29 +547,25 @@ def _phase_feasible(coefficients, duration, speed_cap, acceleration, jerk):
             and np.abs(a).max() <= acceleration and np.abs(j).max() <= jerk)
 
 
-def _phase_duration(v0, a0, j0, v1, speed_cap, acceleration, jerk):
+def _start_limits(v0, a0, j0, speed_cap, acceleration, jerk):
     """
-    Return the shortest duration of a velocity phase within the limits [s], or None.
+    Return the limits ``(speed_cap, acceleration, jerk)`` a phase from a moving state is held to.
 
-    From rest-like ends (``a0 = j0 = 0``) in closed form; otherwise searched on a geometric
-    grid and refined by bisection, with the grid check at 99 % of the limits so that the
-    peaks between grid points stay within them.
+    99 % of the limits, so that the peaks between the grid points of :func:`_phase_feasible`
+    stay within them; the start may already be at or above a limit (a plan slowed down
+    mid-motion), and a start still accelerating overshoots its speed before it can slow down:
+    both are allowed.
     """
-    change = abs(v1 - v0)
-    if a0 == 0.0 and j0 == 0.0:
-        if change == 0.0:
-            return 0.0
-        return max(_SMOOTHSTEP_SLOPE * change / acceleration,
-                   math.sqrt(_SMOOTHSTEP_CURVE * change / jerk))
-    # The start may already exceed a limit (a plan slowed down mid-motion): allow it.
-    acceleration = max(acceleration, abs(a0)) * 0.99
-    jerk = max(jerk, abs(j0)) * 0.99
-    speed_cap = max(speed_cap, v0)
+    acceleration = max(acceleration * 0.99, abs(a0) * (1.0 + 1e-9))
+    jerk = max(jerk * 0.99, abs(j0) * (1.0 + 1e-9))
+    return max(speed_cap, v0 + max(a0, 0.0) ** 2 / jerk), acceleration, jerk
 
-    def feasible(duration):
-        return _phase_feasible(_velocity_phase(v0, a0, j0, v1, duration), duration,
-                               speed_cap, acceleration, jerk)
 
+def _shortest(feasible):
+    """Return the shortest duration that ``feasible`` accepts [s], or None (none below 1e4 s).
+
+    Searched on a geometric grid from 1 ms, refined by bisection.
+    """
     duration, previous = 1e-3, None
     while duration < 1e4:
         if feasible(duration):
@@ -487,6 +585,49 @@ def _phase_duration(v0, a0, j0, v1, speed_cap, acceleration, jerk):
     return high
 
 
+def _phase_duration(v0, a0, j0, v1, speed_cap, acceleration, jerk):
+    """
+    Return the shortest duration of a velocity phase within the limits [s], or None.
+
+    From rest-like ends (``a0 = j0 = 0``) in closed form; otherwise searched
+    (:func:`_shortest`) under :func:`_start_limits`.
+    """
+    if a0 == 0.0 and j0 == 0.0:
+        return _rest_duration(abs(v1 - v0), acceleration, jerk)
+    cap, acceleration, jerk = _start_limits(v0, a0, j0, speed_cap, acceleration, jerk)
+    return _shortest(lambda duration: _phase_feasible(
+        _velocity_phase(v0, a0, j0, v1, duration), duration, cap, acceleration, jerk))
+
+
+def _settling_phase(v0, a0, j0, limits):
+    """
+    Return ``(duration, end speed)`` of the phase that brings a moving start to a rest-like one.
+
+    Its end speed is what the acceleration carries the speed to, ``v0 + a0 T / 2 + j0 T^2 / 12``
+    (the integral of the cubic acceleration from ``(a0, j0)`` to ``(0, 0)``), so the phase does
+    not depend on the speed the drive goes on at: it is searched once per drive, and the drive
+    goes on from its end by closed-form phases. If the speed would fall below zero first, the
+    phase stops instead (end speed 0). None if not even that is within the limits.
+    """
+    cap, acceleration, jerk = _start_limits(v0, a0, j0, limits.max_speed,
+                                            limits.max_acceleration, limits.max_jerk)
+
+    def end_speed(duration):
+        return v0 + 0.5 * a0 * duration + j0 * duration * duration / 12.0
+
+    def feasible(duration):
+        v1 = end_speed(duration)
+        return v1 >= 0.0 and _phase_feasible(_velocity_phase(v0, a0, j0, v1, duration),
+                                             duration, cap, acceleration, jerk)
+
+    duration = _shortest(feasible)
+    if duration is not None:
+        return duration, end_speed(duration)
+    duration = _phase_duration(v0, a0, j0, 0.0, limits.max_speed, limits.max_acceleration,
+                               limits.max_jerk)
+    return None if duration is None else (duration, 0.0)
+
+
 class _Timing:
     """
     Distance along a plan against time: quintic velocity phases and cruises, as a PPoly.
@@ -501,6 +642,7 @@ class _Timing:
     """
 
     def __init__(self, breaks, pieces):
+        self.breaks, self.pieces = list(breaks), list(pieces)
         self.duration = float(breaks[-1])
         if self.duration <= 0.0:
             self.total = 0.0
@@ -512,6 +654,12 @@ class _Timing:
         self.acceleration = speed.derivative()
         self.jerk = speed.derivative(2)
         self.total = float(self.distance(self.duration))
+
+    def until(self, time):
+        """Return this timing cut at the first break at or after ``time`` (then at rest)."""
+        count = bisect.bisect_left(self.breaks, time - 1e-12)
+        count = min(max(count, 1), len(self.pieces))
+        return _Timing(self.breaks[:count + 1], self.pieces[:count])
 
     @classmethod
     def rest(cls):
@@ -528,68 +676,197 @@ class _Timing:
                 float(self.jerk(t)))
 
 
-def _drive_pieces(length, start, speed_cap, limits):
+def _rest_duration(change, acceleration, jerk):
+    """Return the shortest duration of a rest-like phase changing the speed by ``change`` [s]."""
+    if change == 0.0:
+        return 0.0
+    return max(_SMOOTHSTEP_SLOPE * change / acceleration,
+               math.sqrt(_SMOOTHSTEP_CURVE * change / jerk))
+
+
+def _rest_phase(v0, v1, limits):
+    """Return ``(duration, distance)`` of the rest-like phase from ``v0`` to ``v1``."""
+    duration = _rest_duration(abs(v1 - v0), limits.max_acceleration, limits.max_jerk)
+    return duration, 0.5 * duration * (v0 + v1)
+
+
+class _DriveFit:
+    """
+    Cruise speeds of the segments of one drive, within their caps, with room for the phases.
+
+    The drive cruises on each segment (or group of merged segments) at a speed within its cap
+    and changes speed by quintic phases between rest-like states: a slowdown runs inside the
+    faster segment before the slower one, a speedup inside the faster one after it, so that
+    every segment is driven within its cap. The first segment also holds the phase from the
+    drive's start state, the last one the phase to rest.
+
+    Parameters
+    ----------
+    lengths, caps : list of float
+        Length [m] and speed cap [m/s] of each group.
+    start : tuple of float
+        ``(v0, a0, j0)`` along the direction of travel.
+    limits : Kinematics
+        Acceleration and jerk limits of the drive's progress.
+    settle : tuple of float, optional
+        :func:`_settling_phase` of a start with ``a0`` or ``j0`` not zero.
+
+    """
+
+    def __init__(self, lengths, caps, start, limits, settle=None):
+        self.lengths, self.caps, self.start, self.limits = lengths, caps, start, limits
+        v0, a0, j0 = start
+        # A moving start first settles (a0, j0 to zero), once for every speed tried.
+        self.settle = None
+        if a0 != 0.0 or j0 != 0.0:
+            duration, speed = settle
+            self.settle = (duration, speed, _phase_distance(v0, a0, j0, speed, duration))
+
+    def start_phase(self, speed):
+        """Return ``(duration, distance)`` from the start state to cruising at ``speed``."""
+        if self.settle is None:
+            return _rest_phase(self.start[0], speed, self.limits)
+        duration, settled, distance = self.settle
+        more, further = _rest_phase(settled, speed, self.limits)
+        return duration + more, distance + further
+
+    def entry(self, group, speeds):
+        """Return the distance of the phase at the start of ``group`` [m] (inf if none fits)."""
+        if group == 0:
+            return self.start_phase(speeds[0])[1]
+        if speeds[group] > speeds[group - 1]:
+            return _rest_phase(speeds[group - 1], speeds[group], self.limits)[1]
+        return 0.0
+
+    def exit(self, group, speeds):
+        """Return the distance of the phase at the end of ``group`` [m]."""
+        following = speeds[group + 1] if group + 1 < len(speeds) else 0.0
+        if following < speeds[group]:
+            return _rest_phase(speeds[group], following, self.limits)[1]
+        return 0.0
+
+    def fits(self, group, speeds):
+        """Whether the phases inside ``group`` fit in its length."""
+        need = self.entry(group, speeds) + self.exit(group, speeds)
+        return need <= self.lengths[group] * (1.0 + 1e-12)
+
+    def _largest_fitting(self, group, speeds):
+        """Return the largest speed of ``group`` at most its current one that fits, or None."""
+        trial = list(speeds)
+        high = speeds[group]
+        fitting, failing = None, high
+        # A scan down, then a bisection: the start phase's distance is not monotone in speed.
+        for _ in range(60):
+            failing, trial[group] = trial[group], trial[group] * 0.85
+            if self.fits(group, trial):
+                fitting = trial[group]
+                break
+        if fitting is None:
+            return None
+        for _ in range(30):
+            trial[group] = 0.5 * (fitting + failing)
+            if self.fits(group, trial):
+                fitting = trial[group]
+            else:
+                failing = trial[group]
+        return fitting
+
+    def speeds(self):
+        """
+        Return the cruise speeds, or the index of a group that cannot fit (to be merged).
+
+        Speeds only decrease from the caps, round after round, until every group fits.
+        """
+        speeds = list(self.caps)
+        for _ in range(50):
+            changed = False
+            for group in range(len(speeds)):
+                if self.fits(group, speeds):
+                    continue
+                speed = self._largest_fitting(group, speeds)
+                if speed is None:
+                    return group
+                speeds[group], changed = speed, True
+            if not changed:
+                return speeds
+        return 0
+
+    def pieces(self, speeds):
+        """Return the velocity pieces ``[(duration, coefficients), ...]`` for ``speeds``."""
+        v0, a0, j0 = self.start
+        pieces = []
+        for group, speed in enumerate(speeds):
+            if group == 0:
+                settled = v0
+                if self.settle is not None:
+                    duration, settled, _ = self.settle
+                    pieces.append((duration, _velocity_phase(v0, a0, j0, settled, duration)))
+                pieces.append(self._rest_piece(settled, speed))
+            elif speed > speeds[group - 1]:
+                pieces.append(self._rest_piece(speeds[group - 1], speed))
+            cruise = self.lengths[group] - self.entry(group, speeds) - self.exit(group, speeds)
+            if speed > 0.0 and cruise > 0.0:
+                pieces.append((cruise / speed, np.array([speed, 0.0, 0.0, 0.0, 0.0, 0.0])))
+            following = speeds[group + 1] if group + 1 < len(speeds) else 0.0
+            if following < speed:
+                pieces.append(self._rest_piece(speed, following))
+        return [piece for piece in pieces if piece[0] > 0.0]
+
+    def _rest_piece(self, v0, v1):
+        """Return the piece of the rest-like phase from ``v0`` to ``v1`` (empty if equal)."""
+        duration = _rest_phase(v0, v1, self.limits)[0]
+        if duration == 0.0:
+            return 0.0, None
+        return duration, _velocity_phase(v0, 0.0, 0.0, v1, duration)
+
+
+def _drive_pieces(lengths, caps, start, limits):
     """
     Return the velocity pieces ``[(duration, coefficients), ...]`` of one drive, or None.
 
-    The drive runs ``length`` metres from ``start = (v0, a0, j0)`` (in the direction of travel,
-    ``v0 >= 0``) to rest: a phase to the cruise speed, a cruise, a phase to rest.
+    The drive runs over consecutive segments of the given lengths [m] and speed caps [m/s],
+    from ``start = (v0, a0, j0)`` (along the direction of travel, ``v0 >= 0``) to rest
+    (:class:`_DriveFit`). A segment too short for its phases is merged with a neighbour (the
+    lower cap on both); all merged, it is one cruise between a start phase and a stop. None if
+    even that does not fit (the start is too fast to stop in the drive's length).
     """
     v0, a0, j0 = start
-    acceleration, jerk = limits.max_acceleration, limits.max_jerk
-    if length <= 0.0:
+    if sum(lengths) <= 0.0:
         return None if (v0 > 0.0 or a0 != 0.0) else []
-
-    def phases(cruise):
-        first = _phase_duration(v0, a0, j0, cruise, speed_cap, acceleration, jerk)
-        last = _phase_duration(cruise, 0.0, 0.0, 0.0, speed_cap, acceleration, jerk)
-        if first is None:
+    settle = None
+    if a0 != 0.0 or j0 != 0.0:
+        settle = _settling_phase(v0, a0, j0, limits)
+        if settle is None:
             return None
-        used = (_phase_distance(v0, a0, j0, cruise, first)
-                + _phase_distance(cruise, 0.0, 0.0, 0.0, last))
-        return first, last, used
-
-    cruise = speed_cap
-    found = phases(cruise)
-    if found is None or found[2] > length:
-        if v0 == 0.0 and a0 == 0.0 and j0 == 0.0:
-            # Rest to rest: the distance T(v) v is increasing in v, solved in closed form.
-            cruise = min(speed_cap, math.sqrt(length * acceleration / _SMOOTHSTEP_SLOPE),
-                         (length / math.sqrt(_SMOOTHSTEP_CURVE / jerk)) ** (2.0 / 3.0))
-            found = phases(cruise)
-        else:
-            low, high = 0.0, speed_cap
-            best = None
-            for _ in range(40):
-                middle = 0.5 * (low + high)
-                trial = phases(middle)
-                if trial is not None and trial[2] <= length:
-                    best, low = (middle, trial), middle
-                else:
-                    high = middle
-            if best is None:
-                return None
-            cruise, found = best
-    first, last, used = found
-    pieces = []
-    if first > 0.0:
-        pieces.append((first, _velocity_phase(v0, a0, j0, cruise, first)))
-    rest = max(length - used, 0.0)
-    if cruise > 0.0 and rest > 0.0:
-        pieces.append((rest / cruise, np.array([cruise, 0.0, 0.0, 0.0, 0.0, 0.0])))
-    if last > 0.0:
-        pieces.append((last, _velocity_phase(cruise, 0.0, 0.0, 0.0, last)))
-    return pieces
+    groups = [[index] for index in range(len(lengths))]
+    while True:
+        fit = _DriveFit([sum(lengths[i] for i in group) for group in groups],
+                        [min(caps[i] for i in group) for group in groups], start, limits,
+                        settle)
+        speeds = fit.speeds()
+        if isinstance(speeds, list):
+            return fit.pieces(speeds)
+        if len(groups) == 1:
+            return None
+        first = speeds if speeds + 1 < len(groups) else speeds - 1
+        groups[first:first + 2] = [groups[first] + groups[first + 1]]
 
 
-def _speed_cap(max_curvature, limits):
-    """Return the cruise speed that keeps ``kappa v^2`` and ``kappa v`` within the limits."""
+def _speed_cap(segment, limits):
+    """
+    Return the cruise speed on a segment within the limits [m/s].
+
+    ``kappa v^2`` within ``max_lateral_acceleration``, ``kappa v`` within ``max_yaw_rate``,
+    and ``w_d_dot = kappa_s v^2`` at a constant speed within ``max_yaw_acceleration``.
+    """
     cap = limits.max_speed
-    # 1 % above the tabulated peak: the curvature between the table's points.
-    max_curvature *= 1.01
-    if max_curvature > 0.0:
-        cap = min(cap, math.sqrt(limits.max_lateral_acceleration / max_curvature),
-                  limits.max_yaw_rate / max_curvature)
+    # 1 % above the tabulated peaks: the values between the table's points.
+    curvature, rate = 1.01 * segment.max_curvature, 1.01 * segment.max_curvature_rate
+    if curvature > 0.0:
+        cap = min(cap, math.sqrt(limits.max_lateral_acceleration / curvature),
+                  limits.max_yaw_rate / curvature)
+    if rate > 0.0:
+        cap = min(cap, math.sqrt(limits.max_yaw_acceleration / rate))
     return cap
 
 
@@ -617,12 +894,14 @@ class _Plan:
     """
 
     def __init__(self, segments, start_heading, timing, start_time, offset, goal, kind,
-                 slowdown=1.0):
+                 slowdown=1.0, time_offset=0.0):
         self.segments = segments
         self.start_heading = start_heading
         self.timing = timing
         self.start_time = start_time
         self.offset = offset
+        # The timing's time at start_time: a cancel that keeps a plan's own stop runs on.
+        self.time_offset = time_offset
         self.goal = goal
         self.kind = kind
         self.slowdown = slowdown
@@ -631,15 +910,18 @@ class _Plan:
         self._yaw_offsets = []
         heading = start_heading
         for segment in segments:
-            angle = segment._table_angle[0] + (math.pi if segment.direction < 0 else 0.0)
-            self._yaw_offsets.append(heading - angle)
-            heading = segment._table_angle[-1] + (math.pi if segment.direction < 0 else 0.0) \
-                + self._yaw_offsets[-1]
+            flip = math.pi if segment.direction < 0 else 0.0
+            self._yaw_offsets.append(heading - (segment.start_angle + flip))
+            heading = segment.end_angle + flip + self._yaw_offsets[-1]
 
     @property
     def end_time(self):
         """Return when the plan comes to rest [s]."""
-        return self.start_time + self.timing.duration
+        return self.start_time + self.timing.duration - self.time_offset
+
+    def progress(self, t):
+        """Return the timing's ``(s, s_dot, s_ddot, s_dddot)`` at ``t`` (distance from 0)."""
+        return self.timing.state(t - self.start_time + self.time_offset)
 
     def _locate(self, s):
         index = int(np.searchsorted(self.breaks, s, side='right')) - 1
@@ -659,11 +941,17 @@ class _Plan:
         if not self.segments:
             x, y, yaw = self.goal
             return ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0
-        s, speed, acceleration, jerk = self.timing.state(t - self.start_time)
+        s, speed, acceleration, jerk = self.progress(t)
         index, local = self._locate(self.offset + s)
         segment = self.segments[index]
         x, y, angle, curvature, curvature_rate = segment.geometry(local)
         direction = segment.direction
+        if direction == 0:
+            # A spin: the progress is the yaw turned, and w_d its rate.
+            sign = segment.sign
+            sample = ReferenceSample(x, y, angle + self._yaw_offsets[index], 0.0,
+                                     sign * speed, 0.0, 0.0, sign * acceleration)
+            return sample, 0.0
         yaw = angle + (math.pi if direction < 0 else 0.0) + self._yaw_offsets[index]
         # Heading curvature: w_d = d phi / dt = curvature * ds/dt = (direction curvature) v_d.
         kappa = direction * curvature
@@ -685,6 +973,27 @@ def _drives(segments):
     return runs
 
 
+def _exceeds_caps(chain, timing, limits):
+    """Whether a timed chain runs above a segment's :func:`_speed_cap` (checked on a grid)."""
+    if timing.duration <= 0.0 or not chain:
+        return False
+    times = np.linspace(0.0, timing.duration, 400)
+    distance, speed = timing.distance(times), np.abs(timing.speed(times))
+    breaks = np.cumsum([segment.length for segment in chain])
+    index = np.minimum(np.searchsorted(breaks, distance), len(chain) - 1)
+    caps = np.array([limits.max_yaw_rate if segment.direction == 0 else
+                     _speed_cap(segment, limits) for segment in chain])
+    return bool(np.any(speed > 1.02 * caps[index] + 1e-9))
+
+
+def _drive_end_time(timing, distance):
+    """Return the first break of a timing at which it has run ``distance`` and rests [s]."""
+    for time in timing.breaks[1:]:
+        if timing.state(time)[0] >= distance - 1e-9 and abs(timing.state(time)[1]) < 1e-12:
+            return time
+    return timing.duration
+
+
 def _time_chain(segments, start, limits):
     """
     Time a chain from ``start = (speed, acceleration, jerk)`` along its first segment.
@@ -698,9 +1007,11 @@ def _time_chain(segments, start, limits):
     breaks, pieces = [0.0], []
     for number, (first, last) in enumerate(_drives(segments)):
         part = segments[first:last]
-        cap = _speed_cap(max(s.max_curvature for s in part), limits)
-        drive = _drive_pieces(sum(s.length for s in part),
-                              start if number == 0 else (0.0, 0.0, 0.0), cap, limits)
+        kinematics = limits.kinematics(part[0].direction == 0)
+        caps = ([kinematics.max_speed] * len(part) if part[0].direction == 0 else
+                [_speed_cap(s, limits) for s in part])
+        drive = _drive_pieces([s.length for s in part], caps,
+                              start if number == 0 else (0.0, 0.0, 0.0), kinematics)
         if drive is None:
             return None
         for duration, coefficients in drive:
@@ -732,9 +1043,100 @@ def _straight(start, end, heading, direction):
 
 def _valid_chain(segments):
     """Whether no segment has a geometric cusp (``|P'| = 0``)."""
-    return all(segment.length == 0.0 or (segment.min_speed > 1e-3 * segment.length
-                                         and segment.largest_turn_step < 0.2)
-               for segment in segments)
+    return all(segment.valid for segment in segments)
+
+
+def _goal_chains(start, yaw, curvature, goal, directions, last_directions, at_rest, limits):
+    """
+    Return the candidate chains from a pose to a goal, for the planner to time and choose.
+
+    Parameters
+    ----------
+    start : sequence of float
+        ``(x, y)`` [m].
+    yaw, curvature : float
+        Heading [rad] and heading curvature [1/m] at the start (``w_d = curvature v_d``).
+    goal : sequence of float
+        ``(x, y, yaw)``, the yaw on the branch nearest the start's [m, m, rad].
+    directions : sequence of int
+        Directions of travel allowed from the start (+1, -1).
+    last_directions : sequence of int
+        Directions allowed onto the goal.
+    at_rest : bool
+        Whether the chain starts at rest: then it may also begin with a straight along the
+        heading, or turn on the spot.
+    limits : PlanningLimits
+        For ``allow_spin``.
+
+    Returns
+    -------
+    list of list
+        Chains of segments: one quintic onto the goal with several tangent lengths; a
+        quintic to a via point on the goal's heading line, then straight onto the goal
+        (forwards or backwards: a cusp when the directions differ); from rest, straight to a
+        via point on the start's heading line, then a quintic onto the goal; and the turns on
+        the spot of :func:`_spin_candidates`.
+
+    """
+    pg, yawg = (goal[0], goal[1]), goal[2]
+    chord = math.hypot(pg[0] - start[0], pg[1] - start[1])
+    candidates = []
+    if chord < 1e-9 and abs(_wrap(yawg - yaw)) < 1e-9 and at_rest:
+        candidates.append([])
+    for d in directions:
+        for scale in _TANGENT_SCALES:
+            candidates.append([_hermite(start, yaw, curvature, pg, yawg, d, scale)])
+        for via_scale in _VIA_SCALES:
+            distance = max(via_scale * chord, 0.3)
+            for last in last_directions:
+                via = (pg[0] - last * distance * math.cos(yawg),
+                       pg[1] - last * distance * math.sin(yawg))
+                for scale in (0.8, 1.3):
+                    candidates.append([_hermite(start, yaw, curvature, via, yawg, d, scale),
+                                       _straight(via, pg, yawg, last)])
+            if at_rest:
+                via = (start[0] + d * distance * math.cos(yaw),
+                       start[1] + d * distance * math.sin(yaw))
+                for last in last_directions:
+                    for scale in (0.8, 1.3):
+                        candidates.append([_straight(start, via, yaw, d),
+                                           _hermite(via, yaw, 0.0, pg, yawg, last, scale)])
+    if at_rest and limits.allow_spin:
+        candidates += _spin_candidates(start, yaw, pg, yawg, last_directions)
+    return candidates
+
+
+def _spin_candidates(start, yaw, goal, goal_yaw, directions):
+    """
+    Return chains that turn on the spot: a spin alone, and spin-straight-spin.
+
+    Parameters
+    ----------
+    start, goal : sequence of float
+        ``(x, y)`` [m].
+    yaw, goal_yaw : float
+        Yaw at the start and on the goal, the goal's on the branch nearest the start [rad].
+    directions : sequence of int
+        Directions of travel allowed for the straight (+1, -1).
+
+    Returns
+    -------
+    list of list
+        The chains; zero-length parts are left for the caller to drop.
+
+    """
+    chord = math.hypot(goal[0] - start[0], goal[1] - start[1])
+    if chord < 1e-9:
+        return [[_Spin(start, yaw, goal_yaw - yaw)]]
+    chains = []
+    bearing = math.atan2(goal[1] - start[1], goal[0] - start[0])
+    for direction in directions:
+        heading = bearing + (math.pi if direction < 0 else 0.0)
+        heading = yaw + _wrap(heading - yaw)
+        chains.append([_Spin(start, yaw, heading - yaw),
+                       _straight(start, goal, heading, direction),
+                       _Spin(goal, heading, _wrap(goal_yaw - heading))])
+    return chains
 
 
 def _rdp(points, tolerance):
@@ -759,6 +1161,135 @@ def _rdp(points, tolerance):
             keep.add(middle)
             stack += [(first, middle), (middle, last)]
     return sorted(keep)
+
+
+def cross_track(polyline, points):
+    """
+    Return the distance of each point to a polyline.
+
+    Parameters
+    ----------
+    polyline : array_like
+        ``(n, 2)`` vertices, n >= 2 [m].
+    points : array_like
+        ``(m, 2)`` points [m].
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(m,)`` distances to the nearest edge [m].
+
+    """
+    polyline, points = np.asarray(polyline, dtype=float), np.asarray(points, dtype=float)
+    a, b = polyline[:-1], polyline[1:]
+    edge = b - a
+    squared = np.maximum((edge * edge).sum(-1), 1e-300)
+    along = np.clip(((points[:, None, :] - a[None]) * edge[None]).sum(-1) / squared, 0.0, 1.0)
+    nearest = a[None] + along[..., None] * edge[None]
+    return np.hypot(*(points[:, None, :] - nearest).transpose(2, 0, 1)).min(axis=1)
+
+
+def _deviation(segment, polyline):
+    """Return the largest distance of a segment (sampled) to a polyline [m]."""
+    samples = np.array([segment.position(u) for u in np.linspace(0.0, 1.0, 33)])
+    return float(cross_track(polyline, samples).max())
+
+
+def _corner_blend(corner, heading_in, heading_out, cut, polyline, tolerance):
+    """
+    Return the blend of a corner: a quintic from the incoming leg to the outgoing one.
+
+    It leaves the incoming leg ``d`` before the corner and joins the outgoing one ``d`` after
+    it, with the legs' headings and zero curvature at both ends (so the chain stays G2 with
+    the straight legs). ``d`` starts at ``cut`` and shrinks until the blend is within
+    ``tolerance`` of the polyline; of the tangent lengths tried (in ``d``), the one with the
+    smallest peak curvature wins.
+
+    Returns
+    -------
+    _Segment
+        The blend.
+
+    """
+    unit_in = np.array([math.cos(heading_in), math.sin(heading_in)])
+    unit_out = np.array([math.cos(heading_out), math.sin(heading_out)])
+    distance = cut
+    for _ in range(40):
+        blends = [_Segment(corner - distance * unit_in, corner + distance * unit_out,
+                           heading_in, heading_out, 0.0, 0.0, scale * distance,
+                           scale * distance, 1) for scale in _BLEND_SCALES]
+        blends = [blend for blend in blends if _valid_chain([blend])
+                  and _deviation(blend, polyline) <= tolerance]
+        if blends:
+            return min(blends, key=lambda blend: blend.max_curvature)
+        distance *= 0.8
+    return blends[0] if blends else _Segment(
+        corner - distance * unit_in, corner + distance * unit_out, heading_in, heading_out,
+        0.0, 0.0, distance, distance, 1)
+
+
+def _path_chain(kept, start, end_heading, polyline, tolerance):
+    """
+    Return the forward chain that follows a simplified path: straight legs, blended corners.
+
+    Parameters
+    ----------
+    kept : numpy.ndarray
+        ``(n, 2)`` simplified points, the first the reference's position [m].
+    start : tuple of float
+        ``(heading, curvature)`` of the reference [rad, 1/m]: a join leaves the start with
+        them onto the first leg, so that ``w_d`` stays continuous.
+    end_heading : float
+        Heading on the last point [rad]; a join turns onto it when the last leg differs.
+    polyline : numpy.ndarray
+        The path as given, which blends stay within ``tolerance`` of [m].
+    tolerance : float
+        Largest distance of a blend to the polyline [m].
+
+    Returns
+    -------
+    list of _Segment
+        The chain.
+
+    """
+    headings = [math.atan2(*(kept[i + 1] - kept[i])[::-1]) for i in range(len(kept) - 1)]
+    legs = [float(np.hypot(*(kept[i + 1] - kept[i]))) for i in range(len(kept) - 1)]
+    heading, curvature = start
+    # Each leg gives at most half its length to the corner, or join, at either of its ends.
+    blends = {k: _corner_blend(kept[k], headings[k - 1], headings[k],
+                               0.5 * min(legs[k - 1], legs[k]), polyline, tolerance)
+              for k in range(1, len(kept) - 1)
+              if abs(_wrap(headings[k] - headings[k - 1])) > 1e-9}
+    chain = []
+    position = kept[0]
+    if abs(_wrap(headings[0] - heading)) > 1e-9 or abs(curvature) > 1e-12:
+        join = kept[0] + 0.5 * legs[0] * np.array([math.cos(headings[0]),
+                                                   math.sin(headings[0])])
+        chain.append(_hermite(kept[0], heading, curvature, join, headings[0], 1, 0.8))
+        position = join
+    for index, (leg_heading, leg) in enumerate(zip(headings, legs)):
+        unit = np.array([math.cos(leg_heading), math.sin(leg_heading)])
+        end = kept[index + 1]
+        blend = blends.get(index + 1)
+        last = index == len(legs) - 1
+        turn_at_end = last and abs(_wrap(end_heading - leg_heading)) > 1e-9
+        leg_end = (blend.coefficients[0] if blend is not None
+                   else end - 0.5 * leg * unit if turn_at_end else end)
+        if float(np.dot(leg_end - position, unit)) > 1e-9:
+            chain.append(_straight(position, leg_end, leg_heading, 1))
+            position = leg_end
+        if blend is not None:
+            chain.append(blend)
+            position = blend.end
+        elif turn_at_end:
+            chain.append(_hermite(position, leg_heading, 0.0, end, end_heading, 1, 0.8))
+    return chain
+
+
+def _spinning(sample):
+    """Whether a reference sample turns on the spot (``v_d = 0``, ``w_d`` or its rate not)."""
+    return (abs(sample.v_d) <= _REST_SPEED and abs(sample.v_d_dot) <= _REST_ACCELERATION
+            and (abs(sample.w_d) > _REST_SPEED or abs(sample.w_d_dot) > _REST_ACCELERATION))
 
 
 def _wrap(angle):
@@ -1032,6 +1563,13 @@ class PlannedReference:
             return self._refuse(f'{kind} refused: {wrong_time}')
         t = float(t)
         sample, kappa = start or self._state(t)
+        prelude, plan_time = None, t
+        if start is None and kind != 'cancel' and _spinning(sample):
+            # Mid-spin the heading's curvature is undefined (v_d = 0): finish turning first,
+            # the soonest stop of the spin, and plan from where it rests.
+            prelude = self._plan_stop(t, self.limits)
+            plan_time = prelude.end_time
+            sample, kappa = prelude.state(plan_time)
         try:
             if kind in ('goal', 'recovery'):
                 goal = self._checked_goal(target, sample)
@@ -1043,9 +1581,9 @@ class PlannedReference:
         for attempt in range(_SLOWDOWN_TRIES):
             limits = self.limits.time_scaled(slowdown) if slowdown < 1.0 else self.limits
             if kind in ('goal', 'recovery'):
-                plan = self._plan_goal(t, sample, kappa, goal, limits, kind)
+                plan = self._plan_goal(plan_time, sample, kappa, goal, limits, kind)
             elif kind == 'path':
-                plan = self._plan_path(t, sample, kappa, points, goal, limits)
+                plan = self._plan_path(plan_time, sample, kappa, points, goal, limits)
             else:
                 plan = self._plan_stop(t, limits)
             if plan is None:
@@ -1063,13 +1601,17 @@ class PlannedReference:
                                 f'{slowdown / _SLOWDOWN_STEP:.3g} of the limits')
         end = plan.state(plan.end_time)[0]
         plan.goal = (float(end.x_d), float(end.y_d), float(end.phi_d))
-        self._plans = [p for p in self._plans if p.start_time < t] + [plan]
+        added = [plan]
+        if prelude is not None:
+            prelude.kind, prelude.goal, prelude.slowdown = plan.kind, plan.goal, plan.slowdown
+            added.insert(0, prelude)
+        self._plans = [p for p in self._plans if p.start_time < t] + added
         self._last_time = t
-        text = f'{kind} to ({", ".join(f"{v:.4g}" for v in plan.goal)}) in ' \
-               f'{plan.timing.duration:.3f} s'
+        duration = plan.end_time - t
+        text = f'{kind} to ({", ".join(f"{v:.4g}" for v in plan.goal)}) in {duration:.3f} s'
         if slowdown < 1.0:
             text += f', slowed to {slowdown:.3g} of the limits by the torque check'
-        return PlanOutcome(True, text, plan.timing.duration, slowdown)
+        return PlanOutcome(True, text, duration, slowdown)
 
     def _checked_goal(self, pose, sample):
         x, y, yaw = require_finite_vector('goal', pose, 3)
@@ -1118,41 +1660,33 @@ class PlannedReference:
     def _plan_goal(self, t, sample, kappa, goal, limits, kind):
         p0 = (sample.x_d, sample.y_d)
         yaw0 = sample.phi_d
-        pg, yawg = (goal[0], goal[1]), goal[2]
         moving = self._moving_direction(sample)
         start = (abs(sample.v_d), moving * sample.v_d_dot if moving else 0.0,
                  moving * sample.v_d_ddot if moving else 0.0)
-        directions = [moving] if moving else ([1, -1] if limits.allow_reverse else [1])
-        last_directions = [1, -1] if limits.allow_reverse else [1]
-        chord = math.hypot(pg[0] - p0[0], pg[1] - p0[1])
-        candidates = []
-        if chord < 1e-9 and abs(_wrap(yawg - yaw0)) < 1e-9 and not moving:
-            candidates.append([])
-        for d in directions:
-            for scale in _TANGENT_SCALES:
-                candidates.append([_hermite(p0, yaw0, kappa, pg, yawg, d, scale)])
-            # A via point on the goal's heading line: drive there, then straight onto the
-            # goal, forwards or backwards (a cusp when the directions differ).
-            for via_scale in _VIA_SCALES:
-                for last in last_directions:
-                    distance = max(via_scale * chord, 0.3)
-                    via = (pg[0] - last * distance * math.cos(yawg),
-                           pg[1] - last * distance * math.sin(yawg))
-                    for scale in (0.8, 1.3):
-                        candidates.append([_hermite(p0, yaw0, kappa, via, yawg, d, scale),
-                                           _straight(via, pg, yawg, last)])
-            if not moving:
-                # A via point on the start's heading line: straight there, then to the goal.
-                for via_scale in _VIA_SCALES:
-                    distance = max(via_scale * chord, 0.3)
-                    via = (p0[0] + d * distance * math.cos(yaw0),
-                           p0[1] + d * distance * math.sin(yaw0))
-                    for last in last_directions:
-                        for scale in (0.8, 1.3):
-                            candidates.append([_straight(p0, via, yaw0, d),
-                                               _hermite(via, yaw0, 0.0, pg, yawg, last,
-                                                        scale)])
-        return self._best(t, candidates, sample.phi_d, start, limits, goal, kind)
+        both = [1, -1] if limits.allow_reverse else [1]
+        if not moving:
+            candidates = _goal_chains(p0, yaw0, 0.0, goal, both, both, True, limits)
+            return self._best(t, candidates, yaw0, start, limits, goal, kind)
+        candidates = _goal_chains(p0, yaw0, kappa, goal, [moving], both, False, limits)
+        # Or run on along the current turn, straightening out, far enough to slow down
+        # within the limits, then go on as from rest there (stopping only if the rest
+        # reverses or turns on the spot): a goal behind a moving reference is reached by
+        # braking first, not by a tight turn at speed.
+        settle = _settling_phase(*start, limits.kinematics(False))
+        if settle is None:
+            return self._best(t, candidates, yaw0, start, limits, goal, kind)
+        braking = (_phase_distance(*start, settle[1], settle[0])
+                   + _rest_phase(settle[1], 0.0, limits)[1])
+        for factor in _LEAD_SCALES:
+            distance = factor * braking + 0.05
+            yaw1 = yaw0 + 0.5 * moving * kappa * distance
+            middle = 0.5 * (yaw0 + yaw1)
+            p1 = (p0[0] + moving * distance * math.cos(middle),
+                  p0[1] + moving * distance * math.sin(middle))
+            lead = _hermite(p0, yaw0, kappa, p1, yaw1, moving, 1.0)
+            candidates += [[lead] + chain for chain in
+                           _goal_chains(p1, yaw1, 0.0, goal, both, both, True, limits)]
+        return self._best(t, candidates, yaw0, start, limits, goal, kind)
 
     def _best(self, t, candidates, heading, start, limits, goal, kind):
         best = None
@@ -1163,11 +1697,14 @@ class PlannedReference:
             timing = _time_chain(chain, start, limits)
             if timing is None:
                 continue
-            if best is None or timing.duration < best[1].duration - 1e-9:
-                best = (chain, timing)
+            # A chain driven above a segment's cap (a moving start that cannot slow down
+            # before a tight turn) comes after every chain that is not.
+            key = (_exceeds_caps(chain, timing, limits), timing.duration)
+            if best is None or key < best[0]:
+                best = (key, chain, timing)
         if best is None:
             return None
-        chain, timing = best
+        _, chain, timing = best
         return _Plan(chain, heading, timing, t, 0.0, goal, kind)
 
     def _plan_path(self, t, sample, kappa, points, goal, limits):
@@ -1183,55 +1720,56 @@ class PlannedReference:
         first = int(np.argmin(near)) if not near.all() else len(points) - 1
         polyline = np.vstack([p0, points[first:]])
         kept = polyline[_rdp(polyline, limits.path_tolerance)]
-        headings = [sample.phi_d]
-        for index in range(1, len(kept) - 1):
-            before = kept[index] - kept[index - 1]
-            after = kept[index + 1] - kept[index]
-            mean = (before / np.hypot(*before) + after / np.hypot(*after))
-            headings.append(math.atan2(mean[1], mean[0]))
-        headings.append(goal[2])
-        for index in range(1, len(headings)):
-            headings[index] = headings[index - 1] + _wrap(headings[index] - headings[index - 1])
-        candidates = []
-        for scale in (0.6, 0.8, 1.0):
-            chain = []
-            for index in range(len(kept) - 1):
-                chain.append(_hermite(kept[index], headings[index],
-                                      kappa if index == 0 else 0.0, kept[index + 1],
-                                      headings[index + 1], 1, scale))
-            candidates.append(chain)
-        return self._best(t, candidates, sample.phi_d, start, limits, goal, 'path')
+        chain = _path_chain(kept, (sample.phi_d, kappa), goal[2], polyline,
+                            limits.path_tolerance)
+        return self._best(t, [chain], sample.phi_d, start, limits, goal, 'path')
 
     def _plan_stop(self, t, limits):
+        """
+        Return the soonest stop within the limits along the plan running at ``t``.
+
+        A stopping phase from the current progress, speed, acceleration and jerk; if it would
+        run past the end of the current drive (a cusp or the goal comes first), the plan's own
+        stop there, which is sooner.
+        """
         plan = self._plan_at(t)
         sample, _ = self._state(t)
         here = (sample.x_d, sample.y_d, sample.phi_d)
         if plan is None or t >= plan.end_time or not plan.segments:
             return _Plan([], sample.phi_d, _Timing.rest(), t, 0.0, here, 'cancel')
-        s, speed, acceleration, jerk = plan.timing.state(t - plan.start_time)
+        s, speed, acceleration, jerk = plan.progress(t)
         distance = plan.offset + s
         index, _ = plan._locate(distance)
-        end_of_drive = plan.breaks[[last for first, last in _drives(plan.segments)
-                                    if first <= index < last][0]]
-        duration = _phase_duration(speed, acceleration, jerk, 0.0, limits.max_speed,
-                                   limits.max_acceleration, limits.max_jerk)
+        drive_end = [last for first, last in _drives(plan.segments) if first <= index < last][0]
+        end_of_drive = plan.breaks[drive_end]
+        kinematics = limits.kinematics(plan.segments[index].direction == 0)
+        duration = _phase_duration(speed, acceleration, jerk, 0.0, *kinematics)
         if duration is None or distance + _phase_distance(
                 speed, acceleration, jerk, 0.0, duration) > end_of_drive + 1e-9:
-            # No shorter stop within the limits: the plan's own stop at the end of this drive
-            # is the soonest, and the request is refused (the plan goes on to it).
-            return None
-        timing = _Timing([0.0, duration], [_velocity_phase(speed, acceleration, jerk, 0.0,
-                                                           duration)])
-        stop = _Plan(plan.segments, plan.start_heading, timing, t, distance, None, 'cancel')
-        end = stop.state(t + duration)[0]
-        stop.goal = (end.x_d, end.y_d, end.phi_d)
+            # The plan's own stop at the end of this drive, on the plan's own timing.
+            local = t - plan.start_time + plan.time_offset
+            stop_time = _drive_end_time(plan.timing, end_of_drive - plan.offset)
+            timing = plan.timing.until(stop_time)
+            stop = _Plan(plan.segments, plan.start_heading, timing, t, plan.offset, None,
+                         'cancel', time_offset=local)
+        else:
+            timing = _Timing([0.0, duration], [_velocity_phase(speed, acceleration, jerk, 0.0,
+                                                               duration)])
+            stop = _Plan(plan.segments, plan.start_heading, timing, t, distance, None,
+                         'cancel')
+        end = stop.state(stop.end_time)[0]
+        stop.goal = (float(end.x_d), float(end.y_d), float(end.phi_d))
         return stop
 
     def _check_plan(self, plan):
         """Return None if the plan passes the torque, k and Assumption 1 checks, else why."""
-        duration = plan.timing.duration
+        duration = plan.end_time - plan.start_time
+        # Twice the plan: the last windows of Assumption 1's check see it at rest, as it is.
         times = np.arange(0.0, 2.0 * duration + PLAN_CHECK_STEP, PLAN_CHECK_STEP)
-        rows = np.array([plan.state(plan.start_time + u)[0] for u in times])
+        moving = times < duration
+        rows = np.empty((len(times), len(ReferenceSample._fields)))
+        rows[moving] = [plan.state(plan.start_time + u)[0] for u in times[moving]]
+        rows[~moving] = plan.state(plan.end_time)[0]
         # ReferenceSample order: x, y, phi, v, w, v_dot, v_ddot, w_dot.
         grid = conditions.ReferenceGrid(times, rows[:, 3], rows[:, 5], rows[:, 6], rows[:, 4],
                                         rows[:, 7], self.limits.max_speed)

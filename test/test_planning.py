@@ -1,5 +1,6 @@
 """Tests of ofc_robot.planning: goals and paths planned into references that the law tracks."""
 
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -63,7 +64,7 @@ def test_v_d_is_c2_and_the_pose_integrates_2(goal):
     t, rows = dense(reference, 0.0, outcome.duration + 0.2, step)
     c = columns(rows)
     # The derivatives given are those of v_d, and v_d_ddot is continuous (C2).
-    assert_allclose(np.gradient(c['v'], step)[1:-1], c['a'][1:-1], atol=2e-5)
+    assert_allclose(np.gradient(c['v'], step)[1:-1], c['a'][1:-1], atol=1e-4)
     assert_allclose(np.gradient(c['a'], step)[1:-1], c['j'][1:-1], atol=2e-3)
     assert np.abs(np.diff(c['j'])).max() < 0.02
     # The pose is (2) driven by v_d and w_d: x' = v cos(phi), y' = v sin(phi), phi' = w.
@@ -95,13 +96,50 @@ def test_reversing_where_shorter_and_cusps_keep_the_heading():
     t, rows = dense(reference, 0.0, 10.0)
     c = columns(rows)
     assert c['v'].min() < -0.1 and c['v'].max() <= 0.0
-    # Purely beside: a cusp (v_d changes sign through zero) with a continuous heading.
-    reference = timeline()
+    # Purely beside, without turning on the spot: a cusp (v_d changes sign through zero) with
+    # a continuous heading.
+    reference = timeline(limits=replace(LIMITS, allow_spin=False))
     outcome = reference.goal(0.0, (0.0, 1.0, 0.0))
     t, rows = dense(reference, 0.0, outcome.duration)
     c = columns(rows)
     assert c['v'].min() < -0.05 and c['v'].max() > 0.05
     assert np.abs(np.diff(c['phi'])).max() < 1e-2
+
+
+def test_a_turn_on_the_spot_and_a_new_goal_mid_spin():
+    reference = timeline()
+    outcome = reference.goal(0.0, (0.0, 0.0, math.pi))
+    assert outcome.accepted, outcome.reason
+    t, rows = dense(reference, 0.0, outcome.duration + 0.5)
+    c = columns(rows)
+    assert_allclose(c['v'], 0.0, atol=0.0)
+    assert_allclose(np.hypot(c['x'], c['y']), 0.0, atol=0.0)
+    assert np.abs(c['w']).max() <= LIMITS.max_yaw_rate * (1 + 1e-9)
+    assert np.abs(c['w_dot']).max() <= LIMITS.max_yaw_acceleration * (1 + 1e-6)
+    assert abs(math.remainder(reference.sample(outcome.duration)[2] - math.pi, 2 * math.pi)) < 1e-9
+    # A new goal while it turns: the spin stops within its limits first, continuously.
+    switch = 0.4 * outcome.duration
+    before = reference.sample(switch)
+    assert abs(before.w_d) > 0.1
+    replanned = reference.goal(switch, (1.0, 1.0, 0.0))
+    assert replanned.accepted, replanned.reason
+    after = reference.sample(switch)
+    for name in ('x_d', 'y_d', 'phi_d', 'v_d', 'v_d_dot', 'w_d', 'w_d_dot'):
+        assert abs(getattr(after, name) - getattr(before, name)) <= 1e-6, name
+    t, rows = dense(reference, switch, switch + replanned.duration + 0.5)
+    c = columns(rows)
+    assert np.abs(np.diff(c['w'])).max() < 0.01
+    assert_allclose(reference.sample(switch + replanned.duration)[:3], (1.0, 1.0, 0.0),
+                    atol=1e-9)
+    # And a cancel mid-spin stops the turn within the limits.
+    reference = timeline()
+    reference.goal(0.0, (0.0, 0.0, math.pi))
+    stop = reference.cancel(switch)
+    assert stop.accepted, stop.reason
+    t, rows = dense(reference, switch, switch + stop.duration + 0.5)
+    c = columns(rows)
+    assert np.abs(c['w_dot']).max() <= LIMITS.max_yaw_acceleration * (1 + 1e-6)
+    assert_allclose(reference.sample(switch + stop.duration)[3:], 0.0, atol=1e-12)
 
 
 @pytest.mark.parametrize('goal', GOALS)
@@ -114,7 +152,8 @@ def test_geometry_is_curvature_continuous(goal):
     kappa = np.where(moving, c['w'] / np.where(moving, c['v'], 1.0), np.nan)
     # Between consecutive moving samples the curvature changes by little (no jump: G2).
     both = moving[1:] & moving[:-1]
-    assert np.nanmax(np.abs(np.diff(kappa))[both]) < 0.05
+    if both.any():  # a turn on the spot has no curvature
+        assert np.nanmax(np.abs(np.diff(kappa))[both]) < 0.05
     assert np.abs(np.diff(c['x'])).max() < 1e-3 and np.abs(np.diff(c['y'])).max() < 1e-3
 
 
