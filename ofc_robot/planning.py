@@ -5,12 +5,14 @@ The law (22)-(30) tracks a moving reference well and regulates a fixed pose slow
 becomes a trajectory of the virtual robot (2) that starts at the reference's state and ends at
 rest on the goal; the law only ever tracks.
 
-A plan is a chain of quintic Hermite segments (position, tangent and curvature given at both
-ends, so the chain is curvature-continuous, G2, and the curvature is continuous in arc length
-inside each segment). Consecutive segments of opposite travel direction meet at a cusp, where
-the reference stops (``v_d = 0``) with its heading continuous. Each run of one direction (a
-*drive*) is timed by piecewise quintic velocity profiles in time, so that ``v_d`` is C2 (its
-jerk ``v_d_ddot`` is continuous and bounded) and ends with ``v_d = v_d_dot = v_d_ddot = 0``.
+A plan is a chain of segments driven in one direction each: quintic Hermite curves (position,
+heading and curvature given at both ends, so the chain is curvature-continuous, G2), straight
+lines, and turns on the spot. Consecutive segments of opposite travel direction meet at a
+cusp, where the reference stops (``v_d = 0``) with its heading continuous. A path's corners are
+blended by quintics within a tolerance of it. Each run of one direction (a *drive*) is timed by
+quintic velocity phases in time between rest-like states and cruises within each segment's
+speed cap, so that ``v_d`` is C2 (``v_d_ddot`` continuous and bounded) and ends with
+``v_d = v_d_dot = v_d_ddot = 0``. docs/planning.md describes the method and the API.
 
 Written here rather than taken from a library, and why:
 
@@ -19,7 +21,7 @@ Written here rather than taken from a library, and why:
   torque); the quintic phases give a C2 ``v_d`` in closed form.
 - Geometry: scipy's splines cannot impose a start curvature (needed so that ``w_d`` is
   continuous at a replan) and an end heading at once; a quintic Hermite segment does it in
-  closed form. scipy serves for the arc length (Gauss-Legendre nodes) and the time pieces
+  closed form. numpy's Gauss-Legendre nodes serve for the arc length, scipy for the time pieces
   (:class:`scipy.interpolate.PPoly`).
 
 :class:`PlannedReference` is the timeline shared by ``ofc-sim`` and the reference node: it
@@ -332,7 +334,7 @@ class _Spin:
         self.end = np.array(self.position_xy)
 
     def geometry(self, s):
-        """Return ``(x, y, yaw, 0, 0)`` after turning ``s`` [rad] (as :meth:`_Segment.geometry`)."""
+        """Return ``(x, y, yaw, 0, 0)`` after turning ``s`` [rad], as ``_Segment.geometry``."""
         return (*self.position_xy, self.start_angle + self.sign * s, 0.0, 0.0)
 
 
@@ -562,7 +564,8 @@ def _start_limits(v0, a0, j0, speed_cap, acceleration, jerk):
 
 
 def _shortest(feasible):
-    """Return the shortest duration that ``feasible`` accepts [s], or None (none below 1e4 s).
+    """
+    Return the shortest duration that ``feasible`` accepts [s], or None (none below 1e4 s).
 
     Searched on a geometric grid from 1 ms, refined by bisection.
     """
@@ -730,7 +733,7 @@ class _DriveFit:
         more, further = _rest_phase(settled, speed, self.limits)
         return duration + more, distance + further
 
-    def entry(self, group, speeds):
+    def entering(self, group, speeds):
         """Return the distance of the phase at the start of ``group`` [m] (inf if none fits)."""
         if group == 0:
             return self.start_phase(speeds[0])[1]
@@ -738,7 +741,7 @@ class _DriveFit:
             return _rest_phase(speeds[group - 1], speeds[group], self.limits)[1]
         return 0.0
 
-    def exit(self, group, speeds):
+    def leaving(self, group, speeds):
         """Return the distance of the phase at the end of ``group`` [m]."""
         following = speeds[group + 1] if group + 1 < len(speeds) else 0.0
         if following < speeds[group]:
@@ -747,7 +750,7 @@ class _DriveFit:
 
     def fits(self, group, speeds):
         """Whether the phases inside ``group`` fit in its length."""
-        need = self.entry(group, speeds) + self.exit(group, speeds)
+        need = self.entering(group, speeds) + self.leaving(group, speeds)
         return need <= self.lengths[group] * (1.0 + 1e-12)
 
     def _largest_fitting(self, group, speeds):
@@ -804,7 +807,8 @@ class _DriveFit:
                 pieces.append(self._rest_piece(settled, speed))
             elif speed > speeds[group - 1]:
                 pieces.append(self._rest_piece(speeds[group - 1], speed))
-            cruise = self.lengths[group] - self.entry(group, speeds) - self.exit(group, speeds)
+            cruise = (self.lengths[group] - self.entering(group, speeds)
+                      - self.leaving(group, speeds))
             if speed > 0.0 and cruise > 0.0:
                 pieces.append((cruise / speed, np.array([speed, 0.0, 0.0, 0.0, 0.0, 0.0])))
             following = speeds[group + 1] if group + 1 < len(speeds) else 0.0
@@ -1633,8 +1637,8 @@ class PlannedReference:
         if any(len(r) not in (2, 3) for r in rows):
             raise ValueError('each path point must be (x, y) or (x, y, yaw)')
         points = np.array([r[:2] for r in rows])
-        if not np.all(np.isfinite(points)) or (len(rows[-1]) == 3
-                                                and not math.isfinite(rows[-1][2])):
+        end_yaw = rows[-1][2] if len(rows[-1]) == 3 else 0.0
+        if not np.all(np.isfinite(points)) or not math.isfinite(end_yaw):
             raise ValueError('path has a non-finite coordinate')
         steps = np.hypot(*np.diff(points, axis=0).T)
         if np.any(steps < 1e-6):
@@ -1959,5 +1963,5 @@ class ScheduledProfile:
         return (s.v_d, s.v_d_dot, s.v_d_ddot, s.w_d, s.w_d_dot)
 
     def pose(self, t, initial_pose):
-        """Return the timeline's pose (it has its own initial pose)."""
+        """Return the timeline's pose; ``initial_pose`` is ignored (it has its own)."""
         return self.reference.pose(t)
