@@ -19,6 +19,11 @@
       I_m: 0.0025
       d11: 10.0
       d22: 10.0
+    # The observer's gains: the observer runs (12) with them, the controller predicts with them.
+    observer_gains:
+      k01: [1.0, 1.0, 1.0]
+      p01: [1.0, 1.0, 1.0]
+      p02: [1.0, 1.0]
 /**/plant_simulator:
   ros__parameters:
     initial_pose: [0.0, 0.0, 0.0]
@@ -28,10 +33,6 @@
   ros__parameters:
     method: rk4-foh
     initial_estimate: [0.0, 0.0, 0.0, 0.0, 0.0]
-    gains:
-      k01: [1.0, 1.0, 1.0]
-      p01: [1.0, 1.0, 1.0]
-      p02: [1.0, 1.0]
 /**/controller:
   ros__parameters:
     gains:
@@ -47,6 +48,19 @@
 /**/reference:
   ros__parameters:
     initial_pose: [0.0, 0.0, 0.0]
+    planning:
+      max_speed: 0.5
+      max_acceleration: 0.5
+      max_jerk: 1.0
+      max_yaw_rate: 1.0
+      max_lateral_acceleration: 0.3
+      max_yaw_acceleration: 1.0
+      max_yaw_jerk: 2.0
+      allow_reverse: true
+      allow_spin: true
+      max_goal_distance: 50.0
+      path_tolerance: 0.04
+      torque_limit: 200.0
     recovery:
       enabled: true
       position_threshold: 0.05
@@ -74,13 +88,3 @@
            1.85, 1.9, 1.95, 2, 2.05, 2.1, 2.15, 2.2, 2.25, 2.3, 2.35, 2.4, 2.45, 2.5, 2.5,
            2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5,
            2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5]
-      limits:
-        max_speed: 0.5
-        max_acceleration: 0.5
-        max_jerk: 1.0
-        max_yaw_rate: 1.0
-        max_lateral_acceleration: 0.3
-        allow_reverse: true
-        max_goal_distance: 50.0
-        path_tolerance: 0.04
-      torque_limit: 200.0

@@ -147,6 +147,11 @@ def _expected(name, default, node, description):
                  high=100, read_only=True)
 
 
+def _planning(name, default, description, unit):
+    return Entry(f'planning.{name}', default, description, ('reference',), unit=unit,
+                 low=POSITIVE[0], high=1e6, scenario=f'planning.{name}')
+
+
 def _profile(name, description, unit, low, high, per_type, kind=float):
     return Entry(f'profile.{name}', NoDefault(kind), description, ('reference',), unit=unit,
                  low=low, high=high, scenario='profile', per_type=per_type)
@@ -350,6 +355,41 @@ SCHEMA = (
              {'expression': OPTIONAL}),
     Entry('initial_pose', [0.0, 0.0, 0.0], 'pose of the virtual robot at t = 0',
           ('reference',), unit='m, m, rad', scenario='reference_pose'),
+    # reference: the limits of every plan to a goal or along a path (ofc_robot.planning).
+    _planning('max_speed', 0.5, 'largest |v_d| of a plan; lambda1 max_speed + lambda2 < 1',
+              'm/s'),
+    _planning('max_acceleration', 0.5, 'largest |v_d_dot| of a plan', 'm/s^2'),
+    _planning('max_jerk', 1.0, 'largest |v_d_ddot| of a plan', 'm/s^3'),
+    _planning('max_yaw_rate', 1.0, 'largest |w_d| of a plan', 'rad/s'),
+    _planning('max_lateral_acceleration', 0.3, 'largest |kappa| v_d^2 of a plan', 'm/s^2'),
+    _planning('max_yaw_acceleration', 1.0, 'largest |w_d_dot| of a turn on the spot, and of '
+              'kappa_s v_d^2 when driving', 'rad/s^2'),
+    _planning('max_yaw_jerk', 2.0, 'largest yaw jerk of a turn on the spot', 'rad/s^3'),
+    Entry('planning.allow_reverse', True, 'plans may drive backwards (v_d < 0) where that is '
+          'shorter', ('reference',), scenario='planning.allow_reverse'),
+    Entry('planning.allow_spin', True, 'plans may turn on the spot (v_d = 0) where that is '
+          'shorter', ('reference',), scenario='planning.allow_spin'),
+    _planning('max_goal_distance', 50.0, 'goals and path points further than this from the '
+              'reference are refused', 'm'),
+    _planning('path_tolerance', 0.04, "a path is simplified, and its corners blended, within "
+              'this distance of it', 'm'),
+    _planning('torque_limit', 200.0, 'per-wheel torque that a plan may need on the nominal '
+              'model (the inverse dynamics of ofc-check); a plan that needs more is slowed '
+              'down until it does not (keep it below torque_limit: correcting errors needs '
+              'more)', 'N m'),
+    # reference: recovery at rest.
+    Entry('recovery.enabled', False, 'when the robot rests on its goal and is displaced beyond '
+          'a threshold, plan from the measured pose back to the goal; false: the paper\'s pure '
+          'regulation of the fixed pose', ('reference',), scenario='recovery.enabled'),
+    Entry('recovery.position_threshold', 0.05, 'displacement from the goal that starts a '
+          'recovery', ('reference',), unit='m', low=1e-6, high=1e3,
+          scenario='recovery.position_threshold'),
+    Entry('recovery.yaw_threshold', 0.0873, 'heading error (5 degrees) that starts a recovery',
+          ('reference',), unit='rad', low=1e-6, high=math.pi,
+          scenario='recovery.yaw_threshold'),
+    Entry('recovery.settle_time', 1.0, 'the plan must have rested on its goal this long before '
+          'a recovery (a robot still converging is not replanned)', ('reference',), unit='s',
+          low=0.0, high=1e3, scenario='recovery.settle_time'),
     Entry('horizon', 0.5, 'span of each published preview', ('reference',), unit='s',
           low=0.01, high=60.0),
     Entry('preview_step', 0.0, 'spacing of the preview points; 0: half the control period '

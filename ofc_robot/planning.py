@@ -30,7 +30,7 @@ state at that time, and is a pure function of the calls made.
 """
 
 import bisect
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 import math
 from typing import NamedTuple
 
@@ -38,6 +38,7 @@ import numpy as np
 from ofc_robot import conditions
 from ofc_robot.controller import ReferenceSample
 from ofc_robot.model import require_finite, require_finite_vector, require_positive
+from ofc_robot.parameters import default
 from scipy.interpolate import PPoly
 
 # Peak of h' and h'' of the quintic smoothstep h(u) = 10 u^3 - 15 u^4 + 6 u^5: a rest-to-rest
@@ -127,21 +128,29 @@ class PlanningLimits:
         Goals and path points further than this from the reference are refused [m].
     path_tolerance : float
         A path's points are simplified (Ramer-Douglas-Peucker) to within this [m] before
-        they are smoothed: a grid planner's 5 cm staircase becomes its diagonal.
+        they are smoothed, and its corners blended within it: a grid planner's 5 cm staircase
+        becomes its diagonal.
+    torque_limit : float
+        Per-wheel torque that a plan may need on the nominal model [N m] (the inverse
+        dynamics of ``ofc-check``); a plan that needs more is slowed down.
+
+    The defaults, units and ranges are those of the schema's ``planning.*`` parameters
+    (:mod:`ofc_robot.parameters`).
 
     """
 
-    max_speed: float = 0.5
-    max_acceleration: float = 0.5
-    max_jerk: float = 1.0
-    max_yaw_rate: float = 1.0
-    max_lateral_acceleration: float = 0.3
-    max_yaw_acceleration: float = 1.0
-    max_yaw_jerk: float = 2.0
-    allow_reverse: bool = True
-    allow_spin: bool = True
-    max_goal_distance: float = 50.0
-    path_tolerance: float = 0.04
+    max_speed: float = default('planning.max_speed')
+    max_acceleration: float = default('planning.max_acceleration')
+    max_jerk: float = default('planning.max_jerk')
+    max_yaw_rate: float = default('planning.max_yaw_rate')
+    max_lateral_acceleration: float = default('planning.max_lateral_acceleration')
+    max_yaw_acceleration: float = default('planning.max_yaw_acceleration')
+    max_yaw_jerk: float = default('planning.max_yaw_jerk')
+    allow_reverse: bool = default('planning.allow_reverse')
+    allow_spin: bool = default('planning.allow_spin')
+    max_goal_distance: float = default('planning.max_goal_distance')
+    path_tolerance: float = default('planning.path_tolerance')
+    torque_limit: float = default('planning.torque_limit')
 
     def __post_init__(self):
         """Validate: every limit finite and > 0, ``allow_reverse`` and ``allow_spin`` bools."""
@@ -227,10 +236,10 @@ class RecoverySettings:
 
     """
 
-    enabled: bool = False
-    position_threshold: float = 0.05
-    yaw_threshold: float = math.radians(5.0)
-    settle_time: float = 1.0
+    enabled: bool = default('recovery.enabled')
+    position_threshold: float = default('recovery.position_threshold')
+    yaw_threshold: float = default('recovery.yaw_threshold')
+    settle_time: float = default('recovery.settle_time')
 
     def __post_init__(self):
         """Validate the thresholds (> 0) and the settle time (>= 0)."""
@@ -1314,13 +1323,11 @@ class PlannedReference:
     initial_pose : sequence of float
         ``(x, y, yaw)`` held before the first goal [m, m, rad].
     limits : PlanningLimits
-        Kinematic limits of every plan.
+        Limits of every plan, and the torque a plan may need.
     gains : ofc_robot.controller.ControllerGains
         The law's gains: ``lambda1 max_speed + lambda2 < 1`` is required here (26).
     model : ofc_robot.model.RobotModel
         The robot, for the torque check (the inverse dynamics of ``ofc-check``).
-    torque_limit : float
-        Per-wheel torque limit [N m]; a plan that needs more is slowed down.
     recovery : RecoverySettings, optional
         Recovery at rest (off by default).
     base : object, optional
@@ -1330,8 +1337,7 @@ class PlannedReference:
 
     """
 
-    def __init__(self, initial_pose, limits, gains, model, torque_limit, recovery=None,
-                 base=None):
+    def __init__(self, initial_pose, limits, gains, model, recovery=None, base=None):
         self.initial_pose = require_finite_vector('initial_pose', initial_pose, 3)
         if not isinstance(limits, PlanningLimits):
             raise ValueError(f'limits must be PlanningLimits, got {limits!r}')
@@ -1339,7 +1345,6 @@ class PlannedReference:
         self.gains = gains
         gains.check_k_bound(limits.max_speed)
         self.model = model
-        self.torque_limit = require_positive('torque_limit', torque_limit)
         self.recovery = recovery or RecoverySettings()
         self.base = base
         self._plans = []  # _Plan, by start time
@@ -1785,7 +1790,7 @@ class PlannedReference:
         failed = [c for c in checks if not c.passed]
         if failed:
             return f'{failed[0].name} fails: {failed[0].explanation}'
-        torque = conditions.torque_condition(self.model, grid, self.torque_limit)
+        torque = conditions.torque_condition(self.model, grid, self.limits.torque_limit)
         if not torque.passed:
             return f'torque: {torque.explanation}'
         return None
@@ -1802,17 +1807,11 @@ class GoalSchedule:
         ``(time, (x, y, yaw))`` in time order.
     path : tuple or None
         ``(time, ((x, y), ...))``: a path followed from its time, or None.
-    limits : PlanningLimits
-        The planning limits.
-    torque_limit : float
-        Per-wheel torque limit of the torque check [N m].
 
     """
 
     goals: tuple = ()
     path: object = None
-    limits: PlanningLimits = field(default_factory=PlanningLimits)
-    torque_limit: float = conditions.DEFAULT_TORQUE_LIMIT
 
     @classmethod
     def from_profile(cls, spec):
@@ -1823,8 +1822,8 @@ class GoalSchedule:
         ----------
         spec : dict
             ``goals: {time, x, y, yaw}`` (equal-length lists), optional ``path: {time, x, y,
-            yaw}`` (``time`` one number, ``yaw`` optional: the heading at its last point),
-            ``limits`` (fields of :class:`PlanningLimits`) and ``torque_limit`` [N m].
+            yaw}`` (``time`` one number, ``yaw`` optional: the heading at its last point).
+            The limits are the scenario's ``planning`` (parameters ``reference.planning.*``).
 
         Returns
         -------
@@ -1832,7 +1831,7 @@ class GoalSchedule:
             The schedule.
 
         """
-        allowed = {'type', 'goals', 'path', 'limits', 'torque_limit'}
+        allowed = {'type', 'goals', 'path'}
         unknown = sorted(set(spec) - allowed)
         if unknown:
             raise ValueError(f'profile goals: unknown field(s) {unknown}; allowed: '
@@ -1861,10 +1860,7 @@ class GoalSchedule:
                 points[-1] = points[-1] + (float(path['yaw']),)
             path = (_require_non_negative('profile.path.time', path.get('time', 0.0)),
                     tuple(points))
-        return cls(tuple(sorted(entries, key=lambda entry: entry[0])), path or None,
-                   PlanningLimits.from_mapping(spec.get('limits')),
-                   require_positive('profile.torque_limit',
-                                    spec.get('torque_limit', conditions.DEFAULT_TORQUE_LIMIT)))
+        return cls(tuple(sorted(entries, key=lambda entry: entry[0])), path or None)
 
     def requests(self):
         """Return ``[(time, kind, target), ...]`` in time order (a path after a goal)."""
@@ -1873,11 +1869,31 @@ class GoalSchedule:
             items.append((self.path[0], 1, 'path', self.path[1]))
         return [(t, kind, target) for t, _, kind, target in sorted(items, key=lambda i: i[:2])]
 
-    def timeline(self, initial_pose, gains, model, recovery=None):
-        """Return a :class:`ScheduledReference` that applies the requests at their times."""
-        return ScheduledReference(PlannedReference(initial_pose, self.limits, gains, model,
-                                                   self.torque_limit, recovery),
-                                  self.requests())
+    def timeline(self, initial_pose, limits, gains, model, recovery=None):
+        """
+        Return a :class:`ScheduledReference` that applies the requests at their times.
+
+        Parameters
+        ----------
+        initial_pose : sequence of float
+            Held until the first request [m, m, rad].
+        limits : PlanningLimits
+            The limits of every plan.
+        gains : ofc_robot.controller.ControllerGains
+            The law's gains.
+        model : ofc_robot.model.RobotModel
+            The robot, for the torque check.
+        recovery : RecoverySettings, optional
+            Recovery at rest.
+
+        Returns
+        -------
+        ScheduledReference
+            The timeline with its schedule.
+
+        """
+        return ScheduledReference(PlannedReference(initial_pose, limits, gains, model,
+                                                   recovery), self.requests())
 
 
 class ScheduledReference:

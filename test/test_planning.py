@@ -25,7 +25,8 @@ GOALS = [(2.0, 0.5, 0.3), (-1.5, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, math.pi)
 
 def timeline(recovery=None, torque_limit=200.0, limits=LIMITS):
     """Return a fresh timeline at the origin."""
-    return PlannedReference((0.0, 0.0, 0.0), limits, GAINS, MODEL, torque_limit, recovery)
+    return PlannedReference((0.0, 0.0, 0.0), replace(limits, torque_limit=torque_limit), GAINS,
+                            MODEL, recovery)
 
 
 def dense(reference, start, end, step=0.002):
@@ -224,11 +225,11 @@ def test_bad_requests_are_refused_and_change_nothing(request_, reason):
 
 def test_gains_that_break_the_k_bound_are_refused():
     with pytest.raises(ValueError, match='k\\*'):
-        PlannedReference((0.0, 0.0, 0.0), PlanningLimits(max_speed=2.0), GAINS, MODEL, 200.0)
+        PlannedReference((0.0, 0.0, 0.0), PlanningLimits(max_speed=2.0), GAINS, MODEL)
 
 
 def test_before_the_first_goal_it_holds_the_initial_pose():
-    reference = PlannedReference((1.0, -2.0, 0.5), LIMITS, GAINS, MODEL, 200.0)
+    reference = PlannedReference((1.0, -2.0, 0.5), LIMITS, GAINS, MODEL)
     assert reference.sample(7.0) == (1.0, -2.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0)
     assert reference.status(7.0).state == 'idle'
 
@@ -313,8 +314,8 @@ def test_a_jagged_grid_path_is_followed_near_its_points():
 
 def test_same_calls_give_the_same_samples_in_any_order_of_the_queries():
     schedule = GoalSchedule(goals=((0.5, (2.0, 1.0, 1.0)), (3.0, (-1.0, 0.0, 3.0))))
-    first = schedule.timeline((0.0, 0.0, 0.0), GAINS, MODEL)
-    second = schedule.timeline((0.0, 0.0, 0.0), GAINS, MODEL)
+    first = schedule.timeline((0.0, 0.0, 0.0), LIMITS, GAINS, MODEL)
+    second = schedule.timeline((0.0, 0.0, 0.0), LIMITS, GAINS, MODEL)
     times = np.linspace(0.0, 15.0, 61)
     forward = [first.sample(t) for t in times]
     backward = [second.sample(t) for t in times[::-1]][::-1]
@@ -328,7 +329,11 @@ def test_scenario_files_parse_and_bad_fields_are_named():
     with pytest.raises(ValueError, match='unknown'):
         Scenario(profile={'type': 'goals', 'goal': {}}).make_reference()
     with pytest.raises(ValueError, match='max_speed'):
-        Scenario(profile={'type': 'goals', 'limits': {'max_speed': -1.0}})
+        PlanningLimits.from_mapping({'max_speed': -1.0})
+    with pytest.raises(ValueError, match='unknown planning limit'):
+        PlanningLimits.from_mapping({'max_sped': 1.0})
+    assert scenario.planning == PlanningLimits(path_tolerance=0.04)
+    assert scenario.recovery.enabled
 
 
 def goal_scenario(start, goal, duration):
