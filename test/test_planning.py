@@ -10,7 +10,7 @@ from ofc_robot.controller import ControllerGains
 from ofc_robot.model import RobotModel, RobotParameters
 from ofc_robot.planning import (GoalSchedule, PlannedReference, PlanningLimits,
                                 RecoverySettings)
-from ofc_robot.scenario import load_scenario, Scenario
+from ofc_robot.scenario import load_scenario, PoseEvent, Scenario
 from ofc_robot.simulation import simulate_sampled
 import pytest
 
@@ -353,3 +353,22 @@ def test_closed_loop_arrives_on_the_goal(start):
     assert_allclose((c['x'][-1], c['y'][-1]), goal[:2], atol=0.01)
     assert abs(c['phi'][-1] - goal[2]) < 0.01
     assert np.abs(np.column_stack([c['tau_1'], c['tau_2']])).max() <= 200.0
+
+
+@pytest.mark.parametrize('enabled', [True, False])
+def test_closed_loop_recovers_a_push_at_rest_only_when_enabled(enabled):
+    # At rest on the start pose (no goal), pushed 0.3 m sideways at t = 1 s.
+    base = Scenario(name='push', duration=1.0, profile={'type': 'parking'})
+    recovery = RecoverySettings(enabled=enabled, settle_time=0.5)
+    probe = base.with_changes(recovery=RecoverySettings(enabled=True, settle_time=0.5))
+    reference = probe.make_reference()
+    outcome = reference.observe(1.0, (0.0, 0.3, 0.0))
+    assert outcome.accepted, outcome.reason
+    scenario = base.with_changes(duration=1.0 + outcome.duration + 3.0, recovery=recovery,
+                                 events=(PoseEvent(1.0, 'y', 0.3),))
+    c = simulate_sampled(scenario).columns
+    distance = math.hypot(c['x'][-1], c['y'][-1])
+    if enabled:
+        assert distance < 0.01 and abs(c['phi'][-1]) < 0.01
+    else:
+        assert distance > 0.1  # the paper's regulation: slow
