@@ -37,13 +37,13 @@ except ImportError:  # run as a module
 GOAL = (0.0, 0.0, 0.0)
 # (x, y, yaw) of the robot and the reference at t = 0; the goal is the origin facing +x.
 STARTS = (
-    ('ahead, facing away', (-2.0, 0.0, 0.0)),
-    ('straight behind', (1.5, 0.0, 0.0)),
-    ('purely beside (left)', (0.0, 1.0, 0.0)),
-    ('purely beside, close', (0.0, -0.5, 0.0)),
+    ('goal ahead', (-2.0, 0.0, 0.0)),
+    ('goal straight behind', (1.5, 0.0, 0.0)),
+    ('goal purely beside (right)', (0.0, 1.0, 0.0)),
+    ('goal purely beside (left), close', (0.0, -0.5, 0.0)),
     ('reversed heading', (3.0, 2.0, math.pi)),
     ('far, any heading', (-2.0, -3.0, 1.0)),
-    ('diagonal, across', (1.0, 1.0, math.pi / 2)),
+    ('across, turned 90 degrees', (1.0, 1.0, math.pi / 2)),
     ('far, behind-right', (4.0, -2.5, -2.5)),
 )
 SETTLE = 5.0  # arrival is judged this long after the plan ends [s]
@@ -150,25 +150,29 @@ def switch_table():
     model, gains = RobotModel(RobotParameters()), ControllerGains()
     first, second = (3.0, 1.0, 0.5), (-1.0, 2.0, 2.0)
     print('### A new goal mid-motion: jumps at the switch\n')
-    print('| switch [s] | \\|jump v_d\\| | \\|jump v_d_dot\\| | \\|jump w_d\\| | torque change '
-          'at the switch [N m] | largest torque change in one period [N m] |')
-    print('|---|---|---|---|---|---|')
+    print('| switch [s] | \\|jump v_d\\| | \\|jump v_d_dot\\| | \\|jump w_d\\| | '
+          '\\|jump v_d_ddot\\| | \\|jump w_d_dot\\| | torque change in the period of the '
+          'switch [N m] | largest elsewhere [N m] |')
+    print('|---|---|---|---|---|---|---|---|')
     for switch in SWITCHES:
         reference = PlannedReference((0.0, 0.0, 0.0), PlanningLimits(), gains, model)
         reference.goal(0.0, first)
         before = reference.sample(switch)
         outcome = reference.goal(switch, second)
         after = reference.sample(switch)
-        jumps = [abs(getattr(after, n) - getattr(before, n)) for n in ('v_d', 'v_d_dot', 'w_d')]
+        jumps = [abs(getattr(after, n) - getattr(before, n))
+                 for n in ('v_d', 'v_d_dot', 'w_d', 'v_d_ddot', 'w_d_dot')]
         scenario = goal_scenario((0.0, 0.0, 0.0), switch + outcome.duration + 2.0,
                                  [(0.0, first), (switch, second)])
         c = simulate_sampled(scenario).columns
         tau = np.column_stack([c['tau_1'], c['tau_2']])
         steps = np.abs(np.diff(tau, axis=0)).max(axis=1)
         index = int(np.searchsorted(c['t'], switch))
-        near = float(steps[max(index - 2, 0):index + 2].max())
-        print(f'| {switch:g} | {jumps[0]:.1e} | {jumps[1]:.1e} | {jumps[2]:.1e} | {near:.3f} | '
-              f'{steps.max():.3f} |')
+        window = slice(max(index - 2, 0), index + 2)
+        near = float(steps[window].max())
+        steps[window] = 0.0
+        print(f'| {switch:g} | {jumps[0]:.1e} | {jumps[1]:.1e} | {jumps[2]:.1e} | '
+              f'{jumps[3]:.1e} | {jumps[4]:.3f} | {near:.3f} | {steps.max():.3f} |')
     print()
 
 

@@ -50,6 +50,8 @@ _REST_SPEED = 1e-9
 _REST_ACCELERATION = 1e-9
 # A base reference (a profile played before the first request) rests below this [m/s, rad/s].
 _BASE_REST = 1e-6
+# The bend (curvature, curvature rate) of a straight heading, or of a reference at rest.
+_STRAIGHT = (0.0, 0.0)
 # Gauss-Legendre nodes for the arc length of a segment, and its number of intervals.
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(6)
 _LENGTH_INTERVALS = 128
@@ -347,9 +349,26 @@ class _Spin:
         return (*self.position_xy, self.start_angle + self.sign * s, 0.0, 0.0)
 
 
+def _horner(coefficients, u):
+    """Return ``sum c_i u^i`` for one ``u`` (plain floats: numpy's overhead dominates)."""
+    value = 0.0
+    for coefficient in reversed(coefficients):
+        value = value * u + coefficient
+    return value
+
+
+# P(1), P'(1), P''(1) and P'''(1) of u^4 ... u^7, to solve for the last four coefficients.
+_SEPTIC_END = np.array([[1.0, 1.0, 1.0, 1.0], [4.0, 5.0, 6.0, 7.0],
+                        [12.0, 20.0, 30.0, 42.0], [24.0, 60.0, 120.0, 210.0]])
+
+
 class _Segment:
     """
-    A quintic Hermite curve ``P(u)``, ``u`` in ``[0, 1]``, driven in one direction.
+    A septic Hermite curve ``P(u)``, ``u`` in ``[0, 1]``, driven in one direction.
+
+    Position, direction of travel, curvature and curvature rate are given at both ends, so a
+    chain of them is G3: the curvature and its rate are continuous, and so are ``w_d`` and
+    ``w_d_dot`` at a replan that starts a segment with the reference's own.
 
     Parameters
     ----------
@@ -363,24 +382,35 @@ class _Segment:
         Tangent lengths ``|P'(0)|``, ``|P'(1)|`` [m].
     direction : int
         +1 forward, -1 reverse.
+    curvature_rate_start : float, optional
+        Derivative of the curvature in arc length at the start [1/m^2]; 0 at the end.
 
     """
 
     def __init__(self, start, end, travel_start, travel_end, curvature_start, curvature_end,
-                 length_start, length_end, direction):
+                 length_start, length_end, direction, curvature_rate_start=0.0):
         p0, p1 = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
         t0 = np.array([math.cos(travel_start), math.sin(travel_start)])
         t1 = np.array([math.cos(travel_end), math.sin(travel_end)])
         n0, n1 = np.array([-t0[1], t0[0]]), np.array([-t1[1], t1[0]])
+        # With |P'| constant at the ends: P' = L t, P'' = L^2 kappa n and
+        # P''' = L^3 (kappa_s n - kappa^2 t).
         d0, d1 = length_start * t0, length_end * t1
         dd0 = length_start ** 2 * curvature_start * n0
         dd1 = length_end ** 2 * curvature_end * n1
-        c0, c1, c2 = p0, d0, 0.5 * dd0
-        r0, r1, r2 = p1 - (c0 + c1 + c2), d1 - (c1 + 2.0 * c2), dd1 - 2.0 * c2
-        c3 = 10.0 * r0 - 4.0 * r1 + 0.5 * r2
-        c4 = -15.0 * r0 + 7.0 * r1 - r2
-        c5 = 6.0 * r0 - 3.0 * r1 + 0.5 * r2
-        self.coefficients = np.array([c0, c1, c2, c3, c4, c5])  # (6, 2), P = sum c_i u^i
+        ddd0 = length_start ** 3 * (curvature_rate_start * n0 - curvature_start ** 2 * t0)
+        ddd1 = -length_end ** 3 * curvature_end ** 2 * t1
+        c0, c1, c2, c3 = p0, d0, 0.5 * dd0, ddd0 / 6.0
+        rest = np.array([p1 - (c0 + c1 + c2 + c3), d1 - (c1 + 2.0 * c2 + 3.0 * c3),
+                         dd1 - (2.0 * c2 + 6.0 * c3), ddd1 - 6.0 * c3])
+        high = np.linalg.solve(_SEPTIC_END, rest)
+        self.coefficients = np.vstack([c0, c1, c2, c3, high])  # (8, 2), P = sum c_i u^i
+        self._derivative_coefficients = []
+        coefficients = self.coefficients
+        for _ in range(3):
+            powers = np.arange(len(coefficients), dtype=float)[:, None]
+            coefficients = (coefficients * powers)[1:]
+            self._derivative_coefficients.append(coefficients)
         self.end = p1
         self.direction = int(direction)
         edges = np.linspace(0.0, 1.0, _LENGTH_INTERVALS + 1)
@@ -409,6 +439,9 @@ class _Segment:
         # Plain floats for the per-sample path: numpy's overhead dominates on scalars.
         self._columns = tuple(tuple(float(v) for v in self.coefficients[:, axis])
                               for axis in (0, 1))
+        self._derivative_columns = [
+            tuple(tuple(float(v) for v in c[:, axis]) for axis in (0, 1))
+            for c in self._derivative_coefficients]
         self._edge_list = [float(v) for v in edges]
         self._cumulative_list = [float(v) for v in self._cumulative]
         self._angle_list = [float(v) for v in self._table_angle]
@@ -416,12 +449,9 @@ class _Segment:
 
     def _derivatives(self, u):
         """Return ``P'(u)``, ``P''(u)`` and ``P'''(u)`` (arrays of shape u.shape + (2,))."""
-        c = self.coefficients
-        u = np.asarray(u, dtype=float)[..., None]
-        d = c[1] + u * (2 * c[2] + u * (3 * c[3] + u * (4 * c[4] + u * 5 * c[5])))
-        dd = 2 * c[2] + u * (6 * c[3] + u * (12 * c[4] + u * 20 * c[5]))
-        ddd = 6 * c[3] + u * (24 * c[4] + u * 60 * c[5])
-        return d, dd, ddd
+        u = np.asarray(u, dtype=float)
+        return tuple(np.moveaxis(np.polynomial.polynomial.polyval(u, c), 0, -1)
+                     for c in self._derivative_coefficients)
 
     def _speed(self, u):
         d = self._derivatives(u)[0]
@@ -443,25 +473,15 @@ class _Segment:
 
     def _scalar_derivatives(self, u):
         """Return the first three derivatives of ``P`` at one ``u`` as tuples (fast path)."""
-        out = []
-        for c in self._columns:
-            d = c[1] + u * (2 * c[2] + u * (3 * c[3] + u * (4 * c[4] + u * 5 * c[5])))
-            dd = 2 * c[2] + u * (6 * c[3] + u * (12 * c[4] + u * 20 * c[5]))
-            ddd = 6 * c[3] + u * (24 * c[4] + u * 60 * c[5])
-            out.append((d, dd, ddd))
-        (dx, ddx, dddx), (dy, ddy, dddy) = out
-        return (dx, dy), (ddx, ddy), (dddx, dddy)
+        return tuple((_horner(x, u), _horner(y, u)) for x, y in self._derivative_columns)
 
     def _scalar_speed(self, u):
-        cx, cy = self._columns
-        dx = cx[1] + u * (2 * cx[2] + u * (3 * cx[3] + u * (4 * cx[4] + u * 5 * cx[5])))
-        dy = cy[1] + u * (2 * cy[2] + u * (3 * cy[3] + u * (4 * cy[4] + u * 5 * cy[5])))
-        return math.hypot(dx, dy)
+        x, y = self._derivative_columns[0]
+        return math.hypot(_horner(x, u), _horner(y, u))
 
     def position(self, u):
         """Return ``P(u)`` as ``(x, y)``."""
-        return tuple(c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))))
-                     for c in self._columns)
+        return tuple(_horner(c, u) for c in self._columns)
 
     def arc_length(self, u):
         """Return the arc length from 0 to ``u`` [m]."""
@@ -943,17 +963,18 @@ class _Plan:
 
     def state(self, t):
         """
-        Return the reference at ``t`` and the curvature of its heading.
+        Return the reference at ``t`` and the bend of its heading.
 
         Returns
         -------
         tuple
-            ``(ReferenceSample, kappa, s_dddot)``: ``w_d = kappa v_d``.
+            ``(ReferenceSample, (kappa, kappa_s))``: ``w_d = kappa v_d``, and ``kappa_s`` the
+            derivative of ``kappa`` in the distance travelled [1/m, 1/m^2].
 
         """
         if not self.segments:
             x, y, yaw = self.goal
-            return ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0
+            return ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0), _STRAIGHT
         s, speed, acceleration, jerk = self.progress(t)
         index, local = self._locate(self.offset + s)
         segment = self.segments[index]
@@ -964,7 +985,7 @@ class _Plan:
             sign = segment.sign
             sample = ReferenceSample(x, y, angle + self._yaw_offsets[index], 0.0,
                                      sign * speed, 0.0, 0.0, sign * acceleration)
-            return sample, 0.0
+            return sample, _STRAIGHT
         yaw = angle + (math.pi if direction < 0 else 0.0) + self._yaw_offsets[index]
         # Heading curvature: w_d = d phi / dt = curvature * ds/dt = (direction curvature) v_d.
         kappa = direction * curvature
@@ -973,7 +994,7 @@ class _Plan:
         w = kappa * v
         w_dot = curvature_rate * speed * speed + curvature * acceleration
         sample = ReferenceSample(x, y, yaw, v, w, v_dot, direction * jerk, w_dot)
-        return sample, kappa
+        return sample, (kappa, direction * curvature_rate)
 
 
 def _drives(segments):
@@ -1035,15 +1056,21 @@ def _time_chain(segments, start, limits):
     return _Timing(breaks, pieces)
 
 
-def _hermite(start, start_heading, start_curvature, end, end_heading, direction, scale_0,
+def _hermite(start, start_heading, start_bend, end, end_heading, direction, scale_0,
              scale_1=None):
-    """Return a segment from a pose to a pose, the tangents ``scale`` chords long."""
+    """
+    Return a segment from a pose to a pose, the tangents ``scale`` chords long.
+
+    ``start_bend = (kappa, kappa_s)`` is the heading's curvature and its derivative in the
+    distance travelled at the start (:meth:`_Plan.state`); the end is straight.
+    """
     chord = math.hypot(end[0] - start[0], end[1] - start[1])
     flip = math.pi if direction < 0 else 0.0
     scale_1 = scale_0 if scale_1 is None else scale_1
+    curvature, rate = start_bend
     return _Segment(start, end, start_heading + flip, end_heading + flip,
-                    direction * start_curvature, 0.0, max(scale_0 * chord, 1e-6),
-                    max(scale_1 * chord, 1e-6), direction)
+                    direction * curvature, 0.0, max(scale_0 * chord, 1e-6),
+                    max(scale_1 * chord, 1e-6), direction, direction * rate)
 
 
 def _straight(start, end, heading, direction):
@@ -1059,7 +1086,7 @@ def _valid_chain(segments):
     return all(segment.valid for segment in segments)
 
 
-def _goal_chains(start, yaw, curvature, goal, directions, last_directions, at_rest, limits):
+def _goal_chains(start, yaw, bend, goal, directions, last_directions, at_rest, limits):
     """
     Return the candidate chains from a pose to a goal, for the planner to time and choose.
 
@@ -1067,8 +1094,10 @@ def _goal_chains(start, yaw, curvature, goal, directions, last_directions, at_re
     ----------
     start : sequence of float
         ``(x, y)`` [m].
-    yaw, curvature : float
-        Heading [rad] and heading curvature [1/m] at the start (``w_d = curvature v_d``).
+    yaw : float
+        Heading at the start [rad].
+    bend : tuple of float
+        ``(kappa, kappa_s)`` of the heading at the start (:meth:`_Plan.state`).
     goal : sequence of float
         ``(x, y, yaw)``, the yaw on the branch nearest the start's [m, m, rad].
     directions : sequence of int
@@ -1098,14 +1127,14 @@ def _goal_chains(start, yaw, curvature, goal, directions, last_directions, at_re
         candidates.append([])
     for d in directions:
         for scale in _TANGENT_SCALES:
-            candidates.append([_hermite(start, yaw, curvature, pg, yawg, d, scale)])
+            candidates.append([_hermite(start, yaw, bend, pg, yawg, d, scale)])
         for via_scale in _VIA_SCALES:
             distance = max(via_scale * chord, 0.3)
             for last in last_directions:
                 via = (pg[0] - last * distance * math.cos(yawg),
                        pg[1] - last * distance * math.sin(yawg))
                 for scale in (0.8, 1.3):
-                    candidates.append([_hermite(start, yaw, curvature, via, yawg, d, scale),
+                    candidates.append([_hermite(start, yaw, bend, via, yawg, d, scale),
                                        _straight(via, pg, yawg, last)])
             if at_rest:
                 via = (start[0] + d * distance * math.cos(yaw),
@@ -1113,7 +1142,7 @@ def _goal_chains(start, yaw, curvature, goal, directions, last_directions, at_re
                 for last in last_directions:
                     for scale in (0.8, 1.3):
                         candidates.append([_straight(start, via, yaw, d),
-                                           _hermite(via, yaw, 0.0, pg, yawg, last, scale)])
+                                           _hermite(via, yaw, _STRAIGHT, pg, yawg, last, scale)])
     if at_rest and limits.allow_spin:
         candidates += _spin_candidates(start, yaw, pg, yawg, last_directions)
     return candidates
@@ -1249,9 +1278,9 @@ def _path_chain(kept, start, end_heading, polyline, tolerance):
     ----------
     kept : numpy.ndarray
         ``(n, 2)`` simplified points, the first the reference's position [m].
-    start : tuple of float
-        ``(heading, curvature)`` of the reference [rad, 1/m]: a join leaves the start with
-        them onto the first leg, so that ``w_d`` stays continuous.
+    start : tuple
+        ``(heading, bend)`` of the reference [rad, (1/m, 1/m^2)]: a join leaves the start with
+        them onto the first leg, so that ``w_d`` and ``w_d_dot`` stay continuous.
     end_heading : float
         Heading on the last point [rad]; a join turns onto it when the last leg differs.
     polyline : numpy.ndarray
@@ -1267,7 +1296,7 @@ def _path_chain(kept, start, end_heading, polyline, tolerance):
     """
     headings = [math.atan2(*(kept[i + 1] - kept[i])[::-1]) for i in range(len(kept) - 1)]
     legs = [float(np.hypot(*(kept[i + 1] - kept[i]))) for i in range(len(kept) - 1)]
-    heading, curvature = start
+    heading, bend = start
     # Each leg gives at most half its length to the corner, or join, at either of its ends.
     blends = {k: _corner_blend(kept[k], headings[k - 1], headings[k],
                                0.5 * min(legs[k - 1], legs[k]), polyline, tolerance)
@@ -1275,10 +1304,10 @@ def _path_chain(kept, start, end_heading, polyline, tolerance):
               if abs(_wrap(headings[k] - headings[k - 1])) > 1e-9}
     chain = []
     position = kept[0]
-    if abs(_wrap(headings[0] - heading)) > 1e-9 or abs(curvature) > 1e-12:
+    if abs(_wrap(headings[0] - heading)) > 1e-9 or max(map(abs, bend)) > 1e-12:
         join = kept[0] + 0.5 * legs[0] * np.array([math.cos(headings[0]),
                                                    math.sin(headings[0])])
-        chain.append(_hermite(kept[0], heading, curvature, join, headings[0], 1, 0.8))
+        chain.append(_hermite(kept[0], heading, bend, join, headings[0], 1, 0.8))
         position = join
     for index, (leg_heading, leg) in enumerate(zip(headings, legs)):
         unit = np.array([math.cos(leg_heading), math.sin(leg_heading)])
@@ -1295,7 +1324,7 @@ def _path_chain(kept, start, end_heading, polyline, tolerance):
             chain.append(blend)
             position = blend.end
         elif turn_at_end:
-            chain.append(_hermite(position, leg_heading, 0.0, end, end_heading, 1, 0.8))
+            chain.append(_hermite(position, leg_heading, _STRAIGHT, end, end_heading, 1, 0.8))
     return chain
 
 
@@ -1364,16 +1393,20 @@ class PlannedReference:
         return self._plans[index] if index >= 0 else None
 
     def _state(self, t):
-        """Return ``(ReferenceSample, kappa)`` at ``t``."""
+        """Return ``(ReferenceSample, (kappa, kappa_s))`` at ``t`` (:meth:`_Plan.state`)."""
         plan = self._plan_at(t)
         if plan is not None:
             return plan.state(t)
         if self.base is not None:
             sample = self.base.sample(t)
-            kappa = sample.w_d / sample.v_d if abs(sample.v_d) > 1e-6 else 0.0
-            return sample, kappa
+            if abs(sample.v_d) <= 1e-6:
+                return sample, _STRAIGHT
+            # w_d = kappa v_d and w_d_dot = kappa_s v_d |v_d| + kappa v_d_dot.
+            kappa = sample.w_d / sample.v_d
+            rate = (sample.w_d_dot - kappa * sample.v_d_dot) / (sample.v_d * abs(sample.v_d))
+            return sample, (kappa, rate)
         x, y, yaw = self.initial_pose
-        return ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0
+        return ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0), _STRAIGHT
 
     def sample(self, t):
         """
@@ -1554,7 +1587,7 @@ class PlannedReference:
                 and abs(_wrap(yaw - gyaw)) <= self.recovery.yaw_threshold):
             return None
         held = ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0)
-        return self._request(t, 'recovery', goal, start=(held, 0.0))
+        return self._request(t, 'recovery', goal, start=(held, _STRAIGHT))
 
     def _resting_base_pose(self, t):
         """Return the base reference's pose if it has rested since ``t - settle_time``."""
@@ -1571,14 +1604,14 @@ class PlannedReference:
         if wrong_time:
             return self._refuse(f'{kind} refused: {wrong_time}')
         t = float(t)
-        sample, kappa = start or self._state(t)
+        sample, bend = start or self._state(t)
         prelude, plan_time = None, t
         if start is None and kind != 'cancel' and _spinning(sample):
             # Mid-spin the heading's curvature is undefined (v_d = 0): finish turning first,
             # the soonest stop of the spin, and plan from where it rests.
             prelude = self._plan_stop(t, self.limits)
             plan_time = prelude.end_time
-            sample, kappa = prelude.state(plan_time)
+            sample, bend = prelude.state(plan_time)
         try:
             if kind in ('goal', 'recovery'):
                 goal = self._checked_goal(target, sample)
@@ -1590,9 +1623,9 @@ class PlannedReference:
         for attempt in range(_SLOWDOWN_TRIES):
             limits = self.limits.time_scaled(slowdown) if slowdown < 1.0 else self.limits
             if kind in ('goal', 'recovery'):
-                plan = self._plan_goal(plan_time, sample, kappa, goal, limits, kind)
+                plan = self._plan_goal(plan_time, sample, bend, goal, limits, kind)
             elif kind == 'path':
-                plan = self._plan_path(plan_time, sample, kappa, points, goal, limits)
+                plan = self._plan_path(plan_time, sample, bend, points, goal, limits)
             else:
                 plan = self._plan_stop(t, limits)
             if plan is None:
@@ -1666,7 +1699,7 @@ class PlannedReference:
             return 1 if sample.v_d_dot > 0.0 else -1
         return 0
 
-    def _plan_goal(self, t, sample, kappa, goal, limits, kind):
+    def _plan_goal(self, t, sample, bend, goal, limits, kind):
         p0 = (sample.x_d, sample.y_d)
         yaw0 = sample.phi_d
         moving = self._moving_direction(sample)
@@ -1674,9 +1707,9 @@ class PlannedReference:
                  moving * sample.v_d_ddot if moving else 0.0)
         both = [1, -1] if limits.allow_reverse else [1]
         if not moving:
-            candidates = _goal_chains(p0, yaw0, 0.0, goal, both, both, True, limits)
+            candidates = _goal_chains(p0, yaw0, _STRAIGHT, goal, both, both, True, limits)
             return self._best(t, candidates, yaw0, start, limits, goal, kind)
-        candidates = _goal_chains(p0, yaw0, kappa, goal, [moving], both, False, limits)
+        candidates = _goal_chains(p0, yaw0, bend, goal, [moving], both, False, limits)
         # Or run on along the current turn, straightening out, far enough to slow down
         # within the limits, then go on as from rest there (stopping only if the rest
         # reverses or turns on the spot): a goal behind a moving reference is reached by
@@ -1688,13 +1721,13 @@ class PlannedReference:
                    + _rest_phase(settle[1], 0.0, limits)[1])
         for factor in _LEAD_SCALES:
             distance = factor * braking + 0.05
-            yaw1 = yaw0 + 0.5 * moving * kappa * distance
+            yaw1 = yaw0 + 0.5 * moving * bend[0] * distance
             middle = 0.5 * (yaw0 + yaw1)
             p1 = (p0[0] + moving * distance * math.cos(middle),
                   p0[1] + moving * distance * math.sin(middle))
-            lead = _hermite(p0, yaw0, kappa, p1, yaw1, moving, 1.0)
+            lead = _hermite(p0, yaw0, bend, p1, yaw1, moving, 1.0)
             candidates += [[lead] + chain for chain in
-                           _goal_chains(p1, yaw1, 0.0, goal, both, both, True, limits)]
+                           _goal_chains(p1, yaw1, _STRAIGHT, goal, both, both, True, limits)]
         return self._best(t, candidates, yaw0, start, limits, goal, kind)
 
     def _best(self, t, candidates, heading, start, limits, goal, kind):
@@ -1716,7 +1749,7 @@ class PlannedReference:
         _, chain, timing = best
         return _Plan(chain, heading, timing, t, 0.0, goal, kind)
 
-    def _plan_path(self, t, sample, kappa, points, goal, limits):
+    def _plan_path(self, t, sample, bend, points, goal, limits):
         moving = self._moving_direction(sample)
         if moving < 0:
             return None
@@ -1729,7 +1762,7 @@ class PlannedReference:
         first = int(np.argmin(near)) if not near.all() else len(points) - 1
         polyline = np.vstack([p0, points[first:]])
         kept = polyline[_rdp(polyline, limits.path_tolerance)]
-        chain = _path_chain(kept, (sample.phi_d, kappa), goal[2], polyline,
+        chain = _path_chain(kept, (sample.phi_d, bend), goal[2], polyline,
                             limits.path_tolerance)
         return self._best(t, [chain], sample.phi_d, start, limits, goal, 'path')
 

@@ -167,7 +167,8 @@ def test_a_new_goal_mid_motion_is_continuous(switch):
     assert outcome.accepted, outcome.reason
     after = reference.sample(switch)
     assert abs(before.v_d) > 0.05
-    for name in ('x_d', 'y_d', 'phi_d', 'v_d', 'v_d_dot', 'w_d'):
+    # Septic segments match the curvature rate too: w_d_dot and v_d_ddot do not jump either.
+    for name in ('x_d', 'y_d', 'phi_d', 'v_d', 'v_d_dot', 'w_d', 'v_d_ddot', 'w_d_dot'):
         assert abs(getattr(after, name) - getattr(before, name)) <= 1e-6, name
     # And it ends at rest on the new goal.
     end = reference.sample(switch + outcome.duration)
