@@ -5,11 +5,11 @@ The law (22)-(30) tracks a moving reference well and regulates a fixed pose slow
 becomes a trajectory of the virtual robot (2) that starts at the reference's state and ends at
 rest on the goal; the law only ever tracks.
 
-A plan is a chain of segments driven in one direction each: quintic Hermite curves (position,
-heading and curvature given at both ends, so the chain is curvature-continuous, G2), straight
-lines, and turns on the spot. Consecutive segments of opposite travel direction meet at a
+A plan is a chain of segments driven in one direction each: septic Hermite curves (position,
+heading, curvature and curvature rate given at both ends, so the chain is G3), straight lines,
+and turns on the spot. Consecutive segments of opposite travel direction meet at a
 cusp, where the reference stops (``v_d = 0``) with its heading continuous. A path's corners are
-blended by quintics within a tolerance of it. Each run of one direction (a *drive*) is timed by
+blended within a tolerance of it. Each run of one direction (a *drive*) is timed by
 quintic velocity phases in time between rest-like states and cruises within each segment's
 speed cap, so that ``v_d`` is C2 (``v_d_ddot`` continuous and bounded) and ends with
 ``v_d = v_d_dot = v_d_ddot = 0``. docs/planning.md describes the method and the API.
@@ -19,9 +19,9 @@ Written here rather than taken from a library, and why:
 - Timing: ``ruckig`` is time-optimal with a jerk limit but its jerk is piecewise constant, so
   ``v_d`` would be only C1 (``v_d_ddot`` jumps, and the law feeds ``v_d_ddot`` into the
   torque); the quintic phases give a C2 ``v_d`` in closed form.
-- Geometry: scipy's splines cannot impose a start curvature (needed so that ``w_d`` is
-  continuous at a replan) and an end heading at once; a quintic Hermite segment does it in
-  closed form. numpy's Gauss-Legendre nodes serve for the arc length, scipy for the time pieces
+- Geometry: scipy's splines cannot impose a start curvature and its rate (needed so that
+  ``w_d`` and ``w_d_dot`` are continuous at a replan) and an end heading at once; a septic
+  Hermite segment does it in closed form. numpy's Gauss-Legendre nodes serve for the arc length, scipy for the time pieces
   (:class:`scipy.interpolate.PPoly`).
 
 :class:`PlannedReference` is the timeline shared by ``ofc-sim`` and the reference node: it
@@ -1113,10 +1113,10 @@ def _goal_chains(start, yaw, bend, goal, directions, last_directions, at_rest, l
     Returns
     -------
     list of list
-        Chains of segments: one quintic onto the goal with several tangent lengths; a
-        quintic to a via point on the goal's heading line, then straight onto the goal
+        Chains of segments: one septic onto the goal with several tangent lengths; a
+        septic to a via point on the goal's heading line, then straight onto the goal
         (forwards or backwards: a cusp when the directions differ); from rest, straight to a
-        via point on the start's heading line, then a quintic onto the goal; and the turns on
+        via point on the start's heading line, then a septic onto the goal; and the turns on
         the spot of :func:`_spin_candidates`.
 
     """
@@ -1239,11 +1239,11 @@ def _deviation(segment, polyline):
 
 def _corner_blend(corner, heading_in, heading_out, cut, polyline, tolerance):
     """
-    Return the blend of a corner: a quintic from the incoming leg to the outgoing one.
+    Return the blend of a corner: a septic from the incoming leg to the outgoing one.
 
     It leaves the incoming leg ``d`` before the corner and joins the outgoing one ``d`` after
-    it, with the legs' headings and zero curvature at both ends (so the chain stays G2 with
-    the straight legs). ``d`` starts at ``cut`` and shrinks until the blend is within
+    it, with the legs' headings and zero curvature and rate at both ends (so the chain stays
+    G3 with the straight legs). ``d`` starts at ``cut`` and shrinks until the blend is within
     ``tolerance`` of the polyline; of the tangent lengths tried (in ``d``), the one with the
     smallest peak curvature wins.
 
