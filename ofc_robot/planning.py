@@ -1819,7 +1819,7 @@ class PlannedReference:
             return f'the plan is not finite ({grid.error})'
         checks = [conditions.k_bound_condition(self.gains, float(np.abs(grid.v_d).max()))]
         if duration > 0.0:
-            checks += conditions.reference_conditions(grid)
+            checks += conditions.reference_conditions(grid, bounded_by_definition=True)
         failed = [c for c in checks if not c.passed]
         if failed:
             return f'{failed[0].name} fails: {failed[0].explanation}'
@@ -2001,6 +2001,10 @@ class ScheduledProfile:
         The timeline with its schedule.
 
     """
+
+    # Every plan is finite and ends at rest (v_d = w_d = 0 and their derivatives), and a
+    # schedule holds finitely many: Assumption 1's bounds hold by construction.
+    bounded_by_definition = True
 
     def __init__(self, reference):
         self.reference = reference
