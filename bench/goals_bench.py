@@ -90,7 +90,8 @@ def goals_table(limit):
     worst = max(r[4] for r in rows)
     print(f'\nLargest err_norm {worst:.2e} (< 0.01: {worst < 0.01}); largest yaw error '
           f'{max(r[5] for r in rows):.2e} rad; largest torque {max(r[6] for r in rows):.1f} '
-          f'N m against torque_limit {limit:g} N m; wall time per run {np.median([r[7] for r in rows]):.1f} s '
+          f'N m against planning.torque_limit {limit:g} N m; wall time per run '
+          f'{np.median([r[7] for r in rows]):.1f} s '
           '(median).\n')
 
 
@@ -115,8 +116,8 @@ def push_table():
         at = [float(np.interp(when, t, error)) for when in (35.0, 45.0, 60.0)]
         after = t >= 30.0
         tau = float(np.abs(np.column_stack([c['tau_1'], c['tau_2']])[after]).max())
-        print(f'| {"on" if enabled else "off (the paper)"} | {at[0]:.4f} | {at[1]:.4f} | '
-              f'{at[2]:.4f} | {float(np.interp(60.0, t, c["err_norm"])):.4f} | {tau:.1f} |')
+        print(f'| {"on" if enabled else "off (the paper)"} | {at[0]:.3g} | {at[1]:.2e} | '
+              f'{at[2]:.2e} | {float(np.interp(60.0, t, c["err_norm"])):.2e} | {tau:.1f} |')
     print()
 
 
@@ -134,7 +135,7 @@ def path_table():
     c = simulate_sampled(scenario).columns
     driven = np.column_stack([c['x'], c['y']])
     last = (path['x'][-1], path['y'][-1])
-    print('### A grid planner\'s jagged path (config/path.yaml: 5 cm cells, a staircase, two '
+    print("### A grid planner's jagged path (config/path.yaml: 5 cm cells, a staircase, two "
           '90-degree corners)\n')
     print('| plan [s] | cross-track, plan [m] | cross-track, robot [m] | err_norm at the end | '
           'distance to the last point [m] | peak \\|tau\\| [N m] |')

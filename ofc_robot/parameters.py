@@ -371,7 +371,7 @@ SCHEMA = (
           'shorter', ('reference',), scenario='planning.allow_spin'),
     _planning('max_goal_distance', 50.0, 'goals and path points further than this from the '
               'reference are refused', 'm'),
-    _planning('path_tolerance', 0.04, "a path is simplified, and its corners blended, within "
+    _planning('path_tolerance', 0.04, 'a path is simplified, and its corners blended, within '
               'this distance of it', 'm'),
     _planning('torque_limit', 200.0, 'per-wheel torque that a plan may need on the nominal '
               'model (the inverse dynamics of ofc-check); a plan that needs more is slowed '
@@ -379,7 +379,7 @@ SCHEMA = (
               'more)', 'N m'),
     # reference: recovery at rest.
     Entry('recovery.enabled', False, 'when the robot rests on its goal and is displaced beyond '
-          'a threshold, plan from the measured pose back to the goal; false: the paper\'s pure '
+          "a threshold, plan from the measured pose back to the goal; false: the paper's pure "
           'regulation of the fixed pose', ('reference',), scenario='recovery.enabled'),
     Entry('recovery.position_threshold', 0.05, 'displacement from the goal that starts a '
           'recovery', ('reference',), unit='m', low=1e-6, high=1e3,

@@ -21,8 +21,8 @@ Written here rather than taken from a library, and why:
   torque); the quintic phases give a C2 ``v_d`` in closed form.
 - Geometry: scipy's splines cannot impose a start curvature and its rate (needed so that
   ``w_d`` and ``w_d_dot`` are continuous at a replan) and an end heading at once; a septic
-  Hermite segment does it in closed form. numpy's Gauss-Legendre nodes serve for the arc length, scipy for the time pieces
-  (:class:`scipy.interpolate.PPoly`).
+  Hermite segment does it in closed form. numpy's Gauss-Legendre nodes serve for the arc
+  length, scipy for the time pieces (:class:`scipy.interpolate.PPoly`).
 
 :class:`PlannedReference` is the timeline shared by ``ofc-sim`` and the reference node: it
 holds the initial pose, takes goals, paths and cancels at given times, replans from its own
