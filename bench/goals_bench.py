@@ -173,7 +173,7 @@ def switch_table():
         near = float(steps[window].max())
         steps[window] = 0.0
         print(f'| {switch:g} | {jumps[0]:.1e} | {jumps[1]:.1e} | {jumps[2]:.1e} | '
-              f'{jumps[3]:.1e} | {jumps[4]:.3f} | {near:.3f} | {steps.max():.3f} |')
+              f'{jumps[3]:.1e} | {jumps[4]:.1e} | {near:.3f} | {steps.max():.3f} |')
     print()
 
 
