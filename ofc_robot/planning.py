@@ -939,6 +939,7 @@ class _Plan:
         self.kind = kind
         self.slowdown = slowdown
         self.breaks = np.concatenate(([0.0], np.cumsum([s.length for s in segments])))
+        self._break_list = self.breaks.tolist()
         # Yaw offsets so that the yaw is continuous from segment to segment.
         self._yaw_offsets = []
         heading = start_heading
@@ -957,7 +958,7 @@ class _Plan:
         return self.timing.state(t - self.start_time + self.time_offset)
 
     def _locate(self, s):
-        index = int(np.searchsorted(self.breaks, s, side='right')) - 1
+        index = bisect.bisect_right(self._break_list, s) - 1
         index = min(max(index, 0), len(self.segments) - 1)
         return index, min(max(s - self.breaks[index], 0.0), self.segments[index].length)
 
@@ -975,7 +976,26 @@ class _Plan:
         if not self.segments:
             x, y, yaw = self.goal
             return ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0), _STRAIGHT
-        s, speed, acceleration, jerk = self.progress(t)
+        return self._at_progress(*self.progress(t))
+
+    def samples(self, times):
+        """Return :meth:`state`'s samples at many times, as an array of ReferenceSample rows."""
+        if not self.segments:
+            return np.array([self.state(t)[0] for t in times])
+        local = np.asarray(times, dtype=float) - self.start_time + self.time_offset
+        timing = self.timing
+        rows = np.empty((len(local), len(ReferenceSample._fields)))
+        inside = (local < timing.duration) if timing.duration > 0.0 else np.zeros(len(local), bool)
+        clipped = np.maximum(local[inside], 0.0)
+        progress = (np.zeros((4, 0)) if not inside.any() else
+                    np.array([timing.distance(clipped), timing.speed(clipped),
+                              timing.acceleration(clipped), timing.jerk(clipped)]))
+        rows[inside] = [self._at_progress(*column)[0] for column in progress.T.tolist()]
+        rows[~inside] = self._at_progress(timing.total, 0.0, 0.0, 0.0)[0]
+        return rows
+
+    def _at_progress(self, s, speed, acceleration, jerk):
+        """Return :meth:`state` from the timing's progress and its derivatives."""
         index, local = self._locate(self.offset + s)
         segment = self.segments[index]
         x, y, angle, curvature, curvature_rate = segment.geometry(local)
@@ -1133,16 +1153,17 @@ def _goal_chains(start, yaw, bend, goal, directions, last_directions, at_rest, l
             for last in last_directions:
                 via = (pg[0] - last * distance * math.cos(yawg),
                        pg[1] - last * distance * math.sin(yawg))
+                onto = _straight(via, pg, yawg, last)
                 for scale in (0.8, 1.3):
-                    candidates.append([_hermite(start, yaw, bend, via, yawg, d, scale),
-                                       _straight(via, pg, yawg, last)])
+                    candidates.append([_hermite(start, yaw, bend, via, yawg, d, scale), onto])
             if at_rest:
                 via = (start[0] + d * distance * math.cos(yaw),
                        start[1] + d * distance * math.sin(yaw))
+                ahead = _straight(start, via, yaw, d)
                 for last in last_directions:
                     for scale in (0.8, 1.3):
-                        candidates.append([_straight(start, via, yaw, d),
-                                           _hermite(via, yaw, _STRAIGHT, pg, yawg, last, scale)])
+                        candidates.append([ahead, _hermite(via, yaw, _STRAIGHT, pg, yawg, last,
+                                                           scale)])
     if at_rest and limits.allow_spin:
         candidates += _spin_candidates(start, yaw, pg, yawg, last_directions)
     return candidates
@@ -1808,10 +1829,7 @@ class PlannedReference:
         duration = plan.end_time - plan.start_time
         # Twice the plan: the last windows of Assumption 1's check see it at rest, as it is.
         times = np.arange(0.0, 2.0 * duration + PLAN_CHECK_STEP, PLAN_CHECK_STEP)
-        moving = times < duration
-        rows = np.empty((len(times), len(ReferenceSample._fields)))
-        rows[moving] = [plan.state(plan.start_time + u)[0] for u in times[moving]]
-        rows[~moving] = plan.state(plan.end_time)[0]
+        rows = plan.samples(plan.start_time + times)
         # ReferenceSample order: x, y, phi, v, w, v_dot, v_ddot, w_dot.
         grid = conditions.ReferenceGrid(times, rows[:, 3], rows[:, 5], rows[:, 6], rows[:, 4],
                                         rows[:, 7], self.limits.max_speed)
