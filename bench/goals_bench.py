@@ -11,7 +11,8 @@ midpoint scheme, the nominal plant), one at a time:
 * a grid planner's jagged path (5 cm cells, a staircase, two 90-degree corners): the
   cross-track error of the plan and of the robot, and ``err_norm`` on the last pose;
 * a new goal mid-motion: the largest jumps of ``v_d``, ``v_d_dot`` and ``w_d`` at the switch,
-  and the torque's largest change in one period at the switch against the run's largest.
+  and the torque's largest change in one period at the switch against the run's largest;
+* how long a request takes to plan (wall clock).
 
 Run from the repository root::
 
@@ -177,6 +178,26 @@ def switch_table():
     print()
 
 
+def timing_table():
+    """Print how long a request takes to plan (median of the 8 goals, from rest and moving)."""
+    model, gains = RobotModel(RobotParameters()), ControllerGains()
+    rest, moving = [], []
+    for _, start in STARTS:
+        reference = PlannedReference(start, PlanningLimits(), gains, model)
+        began = time.perf_counter()
+        reference.goal(0.0, GOAL)
+        rest.append(time.perf_counter() - began)
+        began = time.perf_counter()
+        reference.goal(2.0, (start[0], start[1] + 1.0, start[2]))
+        moving.append(time.perf_counter() - began)
+    print('### Time to plan a request (wall clock, this process)\n')
+    print('| request | median [s] | largest [s] |')
+    print('|---|---|---|')
+    print(f'| goal from rest (the 8 goals above) | {np.median(rest):.3f} | {max(rest):.3f} |')
+    print(f'| new goal 2 s into each of those plans | {np.median(moving):.3f} | '
+          f'{max(moving):.3f} |\n')
+
+
 def main(argv=None):
     """Print the tables."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -189,6 +210,7 @@ def main(argv=None):
     push_table()
     path_table()
     switch_table()
+    timing_table()
 
 
 if __name__ == '__main__':
