@@ -66,6 +66,16 @@ def build_parser():
     return parser
 
 
+def planned_requests(scenario, duration):
+    """Return a line per scheduled goal or path of a ``goals`` profile: its plan or refusal."""
+    reference = scenario.make_reference()
+    if not hasattr(reference, 'outcomes'):
+        return []
+    reference.sample(duration)  # applies every request due by then, as the run did
+    return [f'  {kind} at {when:g} s: {"accepted, " if outcome.accepted else ""}'
+            f'{outcome.reason}' for when, kind, outcome in reference.outcomes]
+
+
 def main(argv=None):
     """Run ``ofc-sim``; return the exit code."""
     args = build_parser().parse_args(argv)
@@ -93,6 +103,8 @@ def main(argv=None):
           f'{result.wall_time:.2f} s; final error norm {summary["final"]["err_norm"]:.3g}')
     if unused:
         print(f'  not simulated (parameters of the nodes only): {", ".join(unused)}')
+    for line in planned_requests(scenario, summary['duration']):
+        print(line)
     for path in summary['files']:
         print(f'  wrote {path}')
     return 0

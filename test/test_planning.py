@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 from numpy.testing import assert_allclose
+from ofc_robot.cli import planned_requests
 from ofc_robot.conditions import reference_torques, ReferenceGrid
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import RobotModel, RobotParameters
@@ -373,3 +374,13 @@ def test_closed_loop_recovers_a_push_at_rest_only_when_enabled(enabled):
         assert distance < 0.01 and abs(c['phi'][-1]) < 0.01
     else:
         assert distance > 0.1  # the paper's regulation: slow
+
+
+def test_ofc_sim_lists_each_scheduled_request_with_its_plan_or_refusal():
+    scenario = Scenario(profile={'type': 'goals', 'goals': {
+        'time': [0.0, 1.0], 'x': [1.0, 80.0], 'y': [0.0, 0.0], 'yaw': [0.0, 0.0]}})
+    lines = planned_requests(scenario, 5.0)
+    assert len(lines) == 2
+    assert lines[0].startswith('  goal at 0 s: accepted, goal to (1, 0, 0)')
+    assert 'goal at 1 s: goal refused' in lines[1] and 'max_goal_distance' in lines[1]
+    assert planned_requests(Scenario(), 5.0) == []
