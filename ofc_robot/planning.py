@@ -1385,6 +1385,12 @@ class PlannedReference:
         :class:`ofc_robot.reference.VirtualRobot`) played from ``t = 0`` until the first
         request, in place of holding the initial pose; ``initial_pose`` is then ignored.
 
+    Attributes
+    ----------
+    history : list
+        The accepted requests, ``(t, kind, what)``; :meth:`replay` applies them to a fresh
+        timeline, which then gives the same samples.
+
     """
 
     def __init__(self, initial_pose, limits, gains, model, recovery=None, base=None):
@@ -1400,7 +1406,8 @@ class PlannedReference:
         self._plans = []  # _Plan, by start time
         self._last_time = 0.0
         self._last_refusal = ''
-        self._rest_since = None
+        # Accepted requests, (t, kind, what): enough to rebuild the timeline (replay).
+        self.history = []
 
     # -- sampling -------------------------------------------------------------------------
 
@@ -1608,7 +1615,34 @@ class PlannedReference:
                 and abs(_wrap(yaw - gyaw)) <= self.recovery.yaw_threshold):
             return None
         held = ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0)
-        return self._request(t, 'recovery', goal, start=(held, _STRAIGHT))
+        return self._request(t, 'recovery', goal, start=(held, _STRAIGHT), record=(x, y, yaw))
+
+    def replay(self, history):
+        """
+        Apply accepted requests again, in order, as :attr:`history` holds them.
+
+        Parameters
+        ----------
+        history : sequence
+            ``(t, kind, what)``: ``goal`` with its pose, ``path`` with its points, ``cancel``
+            with None, ``recovery`` with the measured pose. A node that latches them can
+            rebuild, after a respawn, the plan that was running; the result equals the
+            timeline they came from.
+
+        Returns
+        -------
+        list of PlanOutcome
+            One per request.
+
+        """
+        actions = {'goal': self.goal, 'path': self.follow, 'recovery': self.observe,
+                   'cancel': lambda t, _: self.cancel(t)}
+        outcomes = []
+        for t, kind, what in history:
+            if kind not in actions:
+                raise ValueError(f'unknown request kind {kind!r}; one of {sorted(actions)}')
+            outcomes.append(actions[kind](t, what))
+        return outcomes
 
     def _resting_base_pose(self, t):
         """Return the base reference's pose if it has rested since ``t - settle_time``."""
@@ -1620,7 +1654,7 @@ class PlannedReference:
                 return None
         return sample.x_d, sample.y_d, sample.phi_d
 
-    def _request(self, t, kind, target, start=None):
+    def _request(self, t, kind, target, start=None, record=None):
         wrong_time = self._check_time(t)
         if wrong_time:
             return self._refuse(f'{kind} refused: {wrong_time}')
@@ -1670,6 +1704,7 @@ class PlannedReference:
             added.insert(0, prelude)
         self._plans = [p for p in self._plans if p.start_time < t] + added
         self._last_time = t
+        self.history.append((t, kind, record if kind == 'recovery' else target))
         duration = plan.end_time - t
         text = f'{kind} to ({", ".join(f"{v:.4g}" for v in plan.goal)}) in {duration:.3f} s'
         if slowdown < 1.0:

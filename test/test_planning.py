@@ -384,3 +384,22 @@ def test_ofc_sim_lists_each_scheduled_request_with_its_plan_or_refusal():
     assert lines[0].startswith('  goal at 0 s: accepted, goal to (1, 0, 0)')
     assert 'goal at 1 s: goal refused' in lines[1] and 'max_goal_distance' in lines[1]
     assert planned_requests(Scenario(), 5.0) == []
+
+
+def test_replaying_the_history_rebuilds_the_same_timeline():
+    recovery = RecoverySettings(enabled=True, settle_time=0.5)
+    original = timeline(recovery)
+    first = original.goal(0.0, (2.0, 1.0, 1.0))
+    original.goal(2.0, (-1.0, 0.5, 3.0))
+    rest = 2.0 + original.status(2.0).time_to_arrival
+    assert original.observe(rest + 1.0, (-0.7, 0.2, 3.1)).accepted
+    original.follow(rest + 3.0, [(0.0, 1.0), (1.0, 1.0), (1.0, 0.0)])
+    original.cancel(rest + 5.0)
+    assert first.accepted and [kind for _, kind, _ in original.history] == [
+        'goal', 'goal', 'recovery', 'path', 'cancel']
+    rebuilt = timeline(recovery)
+    assert all(outcome.accepted for outcome in rebuilt.replay(original.history))
+    times = np.linspace(0.0, rest + 30.0, 301)
+    assert [rebuilt.sample(t) for t in times] == [original.sample(t) for t in times]
+    with pytest.raises(ValueError, match='unknown request kind'):
+        rebuilt.replay([(50.0, 'teleport', None)])
