@@ -9,7 +9,7 @@ from ofc_robot.cli import planned_requests
 from ofc_robot.conditions import reference_torques, ReferenceGrid
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import RobotModel, RobotParameters
-from ofc_robot.planning import (GoalSchedule, PlannedReference, PlanningLimits,
+from ofc_robot.planning import (cross_track, GoalSchedule, PlannedReference, PlanningLimits,
                                 RecoverySettings)
 from ofc_robot.scenario import load_scenario, PoseEvent, Scenario
 from ofc_robot.simulation import simulate_sampled
@@ -293,15 +293,6 @@ def jagged_path():
     return np.array(points)
 
 
-def cross_track(polyline, xy):
-    """Return the distance of each point of xy to the polyline."""
-    a, b = polyline[:-1], polyline[1:]
-    ab = b - a
-    t = np.clip(((xy[:, None, :] - a[None]) * ab[None]).sum(-1) / (ab * ab).sum(-1), 0, 1)
-    nearest = a[None] + t[..., None] * ab[None]
-    return np.hypot(*(xy[:, None, :] - nearest).transpose(2, 0, 1)).min(axis=1)
-
-
 def test_a_jagged_grid_path_is_followed_near_its_points():
     path = jagged_path()
     reference = timeline()
@@ -311,7 +302,11 @@ def test_a_jagged_grid_path_is_followed_near_its_points():
     c = columns(rows)
     assert cross_track(path, np.column_stack([c['x'], c['y']])).max() < 0.05
     assert_allclose(reference.sample(outcome.duration)[:3], (*path[-1], math.pi), atol=1e-9)
-    assert np.abs(c['w'] * c['v']).max() <= LIMITS.max_lateral_acceleration * (1 + 1e-6)
+    slack = 1.0 + 1e-6
+    for name, limit in (('a', LIMITS.max_acceleration), ('j', LIMITS.max_jerk),
+                        ('w', LIMITS.max_yaw_rate), ('w_dot', LIMITS.max_yaw_acceleration)):
+        assert np.abs(c[name]).max() <= limit * slack, name
+    assert np.abs(c['w'] * c['v']).max() <= LIMITS.max_lateral_acceleration * slack
 
 
 def test_same_calls_give_the_same_samples_in_any_order_of_the_queries():
@@ -403,3 +398,10 @@ def test_replaying_the_history_rebuilds_the_same_timeline():
     assert [rebuilt.sample(t) for t in times] == [original.sample(t) for t in times]
     with pytest.raises(ValueError, match='unknown request kind'):
         rebuilt.replay([(50.0, 'teleport', None)])
+
+
+def test_cross_track_is_the_distance_to_the_nearest_edge():
+    polyline = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)]
+    points = [(0.5, 0.2), (2.0, 0.5), (1.5, -1.0), (-1.0, 0.0), (1.0, 0.5)]
+    assert_allclose(cross_track(polyline, points), [0.2, 1.0, math.hypot(0.5, 1.0), 1.0, 0.0],
+                    atol=1e-15)
