@@ -12,8 +12,8 @@ equation itself: it calls the library's functions (:func:`~ofc_robot.model.rk4_s
 and velocity functions) with
 ``xp=numpy`` and arrays of shape ``(n,)`` where the scalar loop passes ``math`` and floats.
 The batch runs the ``zoh`` scheme whatever a scenario's ``sampling_scheme`` says, and no pose
-latency: it refuses a scenario with ``pose_latency``, ``pose_latency_jitter`` or
-``computation_delay`` set (see :data:`UNSUPPORTED_FIELDS`). So each run reproduces
+latency: it refuses a scenario with ``pose_latency``, ``pose_latency_jitter``,
+``computation_delay`` or ``recovery.enabled`` set (see :func:`unsupported_settings`). So each run reproduces
 ``simulate_sampled(scenario, scheme='zoh')`` to round-off: the same IEEE
 operations in the same order, ``+ - * / sqrt`` correctly rounded in both, and only ``cos``,
 ``sin``, ``asin``, ``tanh``, ``exp`` and ``log1p`` possibly an ulp apart between ``math`` and
@@ -286,8 +286,15 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
 
 
 def unsupported_settings(scenario):
-    """Return the names of the fields of ``UNSUPPORTED_FIELDS`` that ``scenario`` sets."""
-    return [name for name in UNSUPPORTED_FIELDS if getattr(scenario, name)]
+    """
+    Return the names of the fields of ``UNSUPPORTED_FIELDS`` that ``scenario`` sets.
+
+    Also ``recovery.enabled``: recovery at rest replans each run from its own measured pose
+    (``simulate_sampled`` gives the reference each newest pose), which the batch's shared
+    references do not do; a study would count regulation as recovery.
+    """
+    names = [name for name in UNSUPPORTED_FIELDS if getattr(scenario, name)]
+    return names + (['recovery.enabled'] if scenario.recovery.enabled else [])
 
 
 def _shared(scenarios, name, override, overridable=True):

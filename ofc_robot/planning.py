@@ -2003,6 +2003,9 @@ class ScheduledReference:
         self.timeline = timeline
         self._pending = list(requests)
         self.outcomes = []
+        # As a VirtualRobot's, for code that reads them (the batch's reference bank).
+        self.initial_pose = timeline.initial_pose
+        self.profile = ScheduledProfile(self)
 
     @property
     def v_d_max(self):

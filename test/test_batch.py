@@ -321,3 +321,13 @@ def test_the_batch_runs_the_zoh_scheme_whatever_the_scenario_says(monkeypatch):
     run = BatchRun(load_scenario('paper-1').with_changes(sampling_scheme='midpoint'))
     batch = simulate_batch([run], RATE_HZ, duration=0.5)
     assert_same_runs(batch, [run], RATE_HZ, 0.5, monkeypatch)
+
+
+def test_planned_goals_run_in_a_batch_as_alone_and_recovery_is_refused(monkeypatch):
+    goal = {'type': 'goals', 'goals': {'time': [0.0], 'x': [0.0], 'y': [0.0], 'yaw': [0.0]}}
+    runs = [BatchRun(Scenario(name='behind', initial_pose=(1.5, 0.0, 0.0),
+                              reference_pose=(1.5, 0.0, 0.0), duration=3.0, profile=goal)),
+            BatchRun(Scenario(name='parking', duration=3.0))]
+    assert_same_runs(simulate_batch(runs, RATE_HZ), runs, RATE_HZ, 3.0, monkeypatch)
+    with pytest.raises(ValueError, match='recovery.enabled'):
+        simulate_batch([load_scenario('goals')])
