@@ -12,7 +12,9 @@ midpoint scheme, the nominal plant), one at a time:
   cross-track error of the plan and of the robot, and ``err_norm`` on the last pose;
 * a new goal mid-motion: the largest jumps of ``v_d``, ``v_d_dot`` and ``w_d`` at the switch,
   and the torque's largest change in one period at the switch against the run's largest;
-* how long a request takes to plan (wall clock).
+* how long a request takes to plan (wall clock);
+* arrival under +-20 % plant mismatch, planned goals against the paper's regulation
+  (``simulate_batch``, the zoh scheme).
 
 Run from the repository root::
 
@@ -20,10 +22,12 @@ Run from the repository root::
 """
 
 import argparse
+from dataclasses import replace
 import math
 import time
 
 import numpy as np
+from ofc_robot.batch import BatchRun, simulate_batch
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import RobotModel, RobotParameters
 from ofc_robot.planning import cross_track, PlannedReference, PlanningLimits, RecoverySettings
@@ -198,10 +202,58 @@ def timing_table():
           f'{max(moving):.3f} |\n')
 
 
+def mismatch_table(draws, seed=2004):
+    """
+    Print the arrival rate under +-20 % plant mismatch: planned goals against regulation.
+
+    For each start pose, ``draws`` plants with ``m_c, I_c, d11, d22, a, r, b`` each uniform
+    within +-20 % of the nominal values that the observer and the controller keep (as
+    config/studies/paper_1_mismatch.yaml), through ``simulate_batch`` (the zoh scheme: the
+    batch has no midpoint scheme yet). Planned: the goal sent at t = 0 from the start. Regulated:
+    the paper's parking profile, the reference resting on the goal from t = 0. Success:
+    ``err_norm < 0.01`` at the plan's duration + 5 s, for both.
+    """
+    generator = np.random.default_rng(seed)
+    nominal = RobotParameters()
+    names = ('m_c', 'I_c', 'd11', 'd22', 'a', 'r', 'b')
+    planned, regulated, rows = 0, 0, []
+    for label, start in STARTS:
+        duration = goal_scenario(start, 1.0, [(0.0, GOAL)]).make_reference().timeline.goal(
+            0.0, GOAL).duration + SETTLE
+        plants = [replace(nominal, **{name: getattr(nominal, name) * factor for name, factor
+                                      in zip(names, generator.uniform(0.8, 1.2, len(names)))})
+                  for _ in range(draws)]
+        plan = goal_scenario(start, duration, [(0.0, GOAL)])
+        park = Scenario(name='park', initial_pose=start, reference_pose=GOAL, duration=duration,
+                        profile={'type': 'parking'})
+        counts, medians = [], []
+        for scenario in (plan, park):
+            batch = simulate_batch([BatchRun(scenario, plant_robot=plant) for plant in plants],
+                                   record=('err_norm',))
+            final = np.array([batch.run(index).columns['err_norm'][-1]
+                              for index in range(draws)])
+            counts.append(int(np.sum(final < 0.01)))
+            medians.append(float(np.median(final)))
+        planned, regulated = planned + counts[0], regulated + counts[1]
+        rows.append((label, duration, *counts, *medians))
+    print(f'### Arrival under +-20 % plant mismatch ({draws} plants per start, zoh scheme)\n')
+    print('| start | judged at [s] | planned: err_norm < 0.01 | median err_norm | '
+          'regulation: err_norm < 0.01 | median err_norm |')
+    print('|---|---|---|---|---|---|')
+    for label, duration, plan_count, park_count, plan_median, park_median in rows:
+        print(f'| {label} | {duration:.1f} | {plan_count}/{draws} | {plan_median:.3g} | '
+              f'{park_count}/{draws} | {park_median:.3g} |')
+    total = draws * len(STARTS)
+    print(f'| all | | {planned}/{total} ({100.0 * planned / total:.0f} %) | | '
+          f'{regulated}/{total} ({100.0 * regulated / total:.0f} %) | |\n')
+
+
 def main(argv=None):
     """Print the tables."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.parse_args(argv)
+    parser.add_argument('--draws', type=int, default=25,
+                        help='mismatched plants per start pose (default 25)')
+    args = parser.parse_args(argv)
     print('Machine:\n')
     for line in machine():
         print(f'- {line}')
@@ -211,6 +263,7 @@ def main(argv=None):
     path_table()
     switch_table()
     timing_table()
+    mismatch_table(args.draws)
 
 
 if __name__ == '__main__':
