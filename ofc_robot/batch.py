@@ -13,8 +13,8 @@ and velocity functions) with
 ``xp=numpy`` and arrays of shape ``(n,)`` where the scalar loop passes ``math`` and floats.
 The batch runs the ``zoh`` scheme whatever a scenario's ``sampling_scheme`` says, and no pose
 latency: it refuses a scenario with ``pose_latency``, ``pose_latency_jitter``,
-``computation_delay`` or ``recovery.enabled`` set (see :func:`unsupported_settings`). So each run reproduces
-``simulate_sampled(scenario, scheme='zoh')`` to round-off: the same IEEE
+``computation_delay`` or ``recovery.enabled`` set (see :func:`unsupported_settings`). So each
+run reproduces ``simulate_sampled(scenario, scheme='zoh')`` to round-off: the same IEEE
 operations in the same order, ``+ - * / sqrt`` correctly rounded in both, and only ``cos``,
 ``sin``, ``asin``, ``tanh``, ``exp`` and ``log1p`` possibly an ulp apart between ``math`` and
 numpy.
