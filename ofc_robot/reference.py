@@ -596,3 +596,18 @@ class NearestBranch:
         """Return :meth:`VirtualRobot.sample` on the chosen branch."""
         sample = self.robot.sample(t)
         return sample._replace(phi_d=sample.phi_d + self.offset) if self.offset else sample
+
+    def observe(self, t, pose):
+        """
+        Pass a measured pose to a planned reference's recovery, on the reference's own branch.
+
+        Returns
+        -------
+        object
+            What the planned reference's ``observe`` returns; None for a reference without it.
+
+        """
+        observe = getattr(self.robot, 'observe', None)
+        if observe is None:
+            return None
+        return observe(t, (pose[0], pose[1], pose[2] - self.offset))

@@ -14,6 +14,8 @@ from ofc_robot.controller import ControllerGains
 from ofc_robot.model import (checked_keys, require_finite, require_finite_vector,
                              require_positive, RobotModel, RobotParameters)
 from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
+from ofc_robot.planning import (GoalSchedule, PlannedReference, PlanningLimits,
+                                RecoverySettings, ScheduledProfile, ScheduledReference)
 from ofc_robot.reference import make_profile, PROFILE_FIELDS, VirtualRobot
 from ofc_robot.resources import resolve_config
 from ofc_robot.sampled import check_scheme, DEFAULT_SAMPLING_SCHEME
@@ -130,6 +132,10 @@ class Scenario:
     latency_compensation : bool
         The controller predicts the state from the pose's stamp to the time its torque acts
         (parameter ``controller.latency_compensation``).
+    recovery : dict
+        Recovery at rest, fields of :class:`ofc_robot.planning.RecoverySettings` (parameter
+        ``reference.recovery``); with ``enabled: true`` the sampled loop replans back to the
+        goal (or to the resting reference) when the robot is displaced.
 
     """
 
@@ -153,6 +159,7 @@ class Scenario:
     latency_seed: int = 0
     computation_delay: bool = False
     latency_compensation: bool = True
+    recovery: dict = field(default_factory=dict)
     # False lets gains that break |k(t)| < 1 through, for ofc-check to report them.
     check_k_bound: InitVar[bool] = True
 
@@ -185,6 +192,7 @@ class Scenario:
         seed = self.latency_seed
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f'latency_seed must be an integer >= 0, got {seed!r}')
+        RecoverySettings.from_mapping(self.recovery)
         events = tuple(sorted(self.events, key=lambda event: event.time))
         object.__setattr__(self, 'events', events)
         # Building the parts validates the profile and the gains together (|k(t)| < 1, (13)).
@@ -193,12 +201,29 @@ class Scenario:
             self.controller_gains.check_k_bound(profile.v_d_max)
 
     def make_profile(self):
-        """Build the reference profile."""
+        """Build the reference profile (of a planned reference for ``type: goals``)."""
+        if self.profile.get('type') == 'goals':
+            return ScheduledProfile(self.make_reference())
         return make_profile(dict(self.profile))
 
     def make_reference(self):
-        """Build the virtual robot."""
-        return VirtualRobot(self.make_profile(), self.reference_pose)
+        """
+        Build the virtual robot.
+
+        A :class:`ofc_robot.planning.ScheduledReference` for ``profile.type: goals``, or for a
+        profile with recovery enabled (the profile is then played until the first recovery);
+        a :class:`VirtualRobot` otherwise.
+        """
+        recovery = RecoverySettings.from_mapping(self.recovery)
+        if self.profile.get('type') == 'goals':
+            return GoalSchedule.from_profile(self.profile).timeline(
+                self.reference_pose, self.controller_gains, self.make_model(), recovery=recovery)
+        robot = VirtualRobot(make_profile(dict(self.profile)), self.reference_pose)
+        if not recovery.enabled:
+            return robot
+        return ScheduledReference(PlannedReference(
+            self.reference_pose, PlanningLimits(), self.controller_gains, self.make_model(),
+            GoalSchedule().torque_limit, recovery, base=robot), [])
 
     def make_model(self):
         """Build the robot model."""
@@ -234,7 +259,7 @@ USED_PARAMETERS = {
                         'pose_latency', 'pose_latency_jitter', 'latency_seed'),
     'observer': ('gains', 'initial_estimate', 'method'),
     'controller': ('gains', 'sampling_scheme', 'computation_delay', 'latency_compensation'),
-    'reference': ('profile', 'initial_pose'),
+    'reference': ('profile', 'initial_pose', 'recovery'),
 }
 
 
@@ -416,7 +441,8 @@ def _scenario_from_sections(sections, check_k_bound=True):
              ('sampling_scheme', controller, 'sampling_scheme'),
              ('computation_delay', controller, 'computation_delay'),
              ('latency_compensation', controller, 'latency_compensation'),
-             ('reference_pose', reference, 'initial_pose'))
+             ('reference_pose', reference, 'initial_pose'),
+             ('recovery', reference, 'recovery'))
     for target, section, key in pairs:
         if key in section:
             values[target] = section[key]

@@ -395,6 +395,10 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
             # too; the midpoint scheme the two before (hold_correction).
             while len(torques) > 3 and torques[3][0] <= pose[0]:
                 torques.pop(0)
+        if poses:
+            # Recovery hook of a planned reference (ofc_robot.planning): it may replan from the
+            # newest measured pose when the robot was displaced at rest; others ignore it.
+            reference.observe(t, poses[-1][1])
         ref = reference.sample(t)
         if poses and baseline is not None:
             output, v_hat, w_hat = baseline.step(t, poses[-1][1], plant, ref)

@@ -1,0 +1,72 @@
+# Goals planned into references (issue #17, ofc_robot/planning.py): the reference holds its
+# initial pose, then plans from its state to rest on each goal at the goal's time. The robot
+# starts on the reference; the second goal lies behind and beside the first and arrives while
+# the first plan is still moving, so it replans mid-motion. A ROS 2 parameter file, like
+# config/paper_1.yaml; ofc-sim reads the same file.
+/**:
+  ros__parameters:
+    scenario:
+      name: goals
+      duration: 40.0
+    rate_hz: 100.0
+    robot:
+      r: 0.15
+      b: 0.75
+      a: 0.3
+      m_c: 30.0
+      m_w: 1.0
+      I_c: 15.625
+      I_w: 0.005
+      I_m: 0.0025
+      d11: 10.0
+      d22: 10.0
+/**/plant_simulator:
+  ros__parameters:
+    initial_pose: [0.0, 0.0, 0.0]
+    initial_wheel_speeds: [0.0, 0.0]
+    max_substep: 0.001
+/**/observer:
+  ros__parameters:
+    method: rk4-foh
+    initial_estimate: [0.0, 0.0, 0.0, 0.0, 0.0]
+    gains:
+      k01: [1.0, 1.0, 1.0]
+      p01: [1.0, 1.0, 1.0]
+      p02: [1.0, 1.0]
+/**/controller:
+  ros__parameters:
+    gains:
+      c1: 2.0
+      c2: 2.0
+      c3: 2.0
+      c4: 2.0
+      delta_v: 0.1
+      delta_w: 0.1
+      lambda1: 0.5
+      lambda2: 0.1
+      lambda3: 0.5
+/**/reference:
+  ros__parameters:
+    initial_pose: [0.0, 0.0, 0.0]
+    recovery:
+      enabled: true
+      position_threshold: 0.05
+      yaw_threshold: 0.0873
+      settle_time: 1.0
+    profile:
+      type: goals
+      goals:
+        time: [1.0, 6.0]
+        x: [3.0, 1.0]
+        y: [1.0, -1.5]
+        yaw: [1.5708, 3.1416]
+      limits:
+        max_speed: 0.5
+        max_acceleration: 0.5
+        max_jerk: 1.0
+        max_yaw_rate: 1.0
+        max_lateral_acceleration: 0.3
+        allow_reverse: true
+        max_goal_distance: 50.0
+        path_tolerance: 0.04
+      torque_limit: 200.0

@@ -1,0 +1,311 @@
+"""Tests of ofc_robot.planning: goals and paths planned into references that the law tracks."""
+
+import math
+
+import numpy as np
+from numpy.testing import assert_allclose
+from ofc_robot.conditions import reference_torques, ReferenceGrid
+from ofc_robot.controller import ControllerGains
+from ofc_robot.model import RobotModel, RobotParameters
+from ofc_robot.planning import (GoalSchedule, PlannedReference, PlanningLimits,
+                                RecoverySettings)
+from ofc_robot.scenario import load_scenario, Scenario
+from ofc_robot.simulation import simulate_sampled
+import pytest
+
+MODEL = RobotModel(RobotParameters())
+GAINS = ControllerGains()
+LIMITS = PlanningLimits()
+# Goals from (0, 0, 0): ahead, straight behind, purely beside, a U-turn on the spot, any
+# heading.
+GOALS = [(2.0, 0.5, 0.3), (-1.5, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, math.pi),
+         (-2.0, 1.5, 2.5)]
+
+
+def timeline(recovery=None, torque_limit=200.0, limits=LIMITS):
+    """Return a fresh timeline at the origin."""
+    return PlannedReference((0.0, 0.0, 0.0), limits, GAINS, MODEL, torque_limit, recovery)
+
+
+def dense(reference, start, end, step=0.002):
+    """Return the samples on a grid as an array with columns t, x, y, phi, v, w, a, j, w_dot."""
+    times = np.arange(start, end, step)
+    return times, np.array([reference.sample(t) for t in times])
+
+
+def columns(rows):
+    """Name the columns of ReferenceSample rows."""
+    names = ('x', 'y', 'phi', 'v', 'w', 'a', 'j', 'w_dot')
+    return {name: rows[:, i] for i, name in enumerate(names)}
+
+
+@pytest.mark.parametrize('goal', GOALS)
+def test_limits_hold_on_every_plan_sampled_densely(goal):
+    reference = timeline()
+    outcome = reference.goal(0.0, goal)
+    assert outcome.accepted, outcome.reason
+    _, rows = dense(reference, 0.0, outcome.duration + 0.5)
+    c = columns(rows)
+    slack = 1.0 + 1e-6
+    assert np.abs(c['v']).max() <= LIMITS.max_speed * slack
+    assert np.abs(c['a']).max() <= LIMITS.max_acceleration * slack
+    assert np.abs(c['j']).max() <= LIMITS.max_jerk * slack
+    assert np.abs(c['w']).max() <= LIMITS.max_yaw_rate * slack
+    # kappa v^2 = w v.
+    assert np.abs(c['w'] * c['v']).max() <= LIMITS.max_lateral_acceleration * slack
+
+
+@pytest.mark.parametrize('goal', GOALS)
+def test_v_d_is_c2_and_the_pose_integrates_2(goal):
+    reference = timeline()
+    outcome = reference.goal(0.0, goal)
+    step = 1e-3
+    t, rows = dense(reference, 0.0, outcome.duration + 0.2, step)
+    c = columns(rows)
+    # The derivatives given are those of v_d, and v_d_ddot is continuous (C2).
+    assert_allclose(np.gradient(c['v'], step)[1:-1], c['a'][1:-1], atol=2e-5)
+    assert_allclose(np.gradient(c['a'], step)[1:-1], c['j'][1:-1], atol=2e-3)
+    assert np.abs(np.diff(c['j'])).max() < 0.02
+    # The pose is (2) driven by v_d and w_d: x' = v cos(phi), y' = v sin(phi), phi' = w.
+    assert_allclose(np.gradient(c['x'], step)[1:-1], (c['v'] * np.cos(c['phi']))[1:-1],
+                    atol=1e-5)
+    assert_allclose(np.gradient(c['y'], step)[1:-1], (c['v'] * np.sin(c['phi']))[1:-1],
+                    atol=1e-5)
+    assert_allclose(np.gradient(c['phi'], step)[1:-1], c['w'][1:-1], atol=1e-4)
+    assert_allclose(np.gradient(c['w'], step)[1:-1], c['w_dot'][1:-1], atol=2e-3)
+
+
+@pytest.mark.parametrize('goal', GOALS)
+def test_plan_ends_at_rest_on_the_goal(goal):
+    reference = timeline()
+    outcome = reference.goal(0.0, goal)
+    end = reference.sample(outcome.duration)
+    after = reference.sample(outcome.duration + 10.0)
+    for sample in (end, after):
+        assert_allclose(sample[:2], goal[:2], atol=1e-9)
+        assert abs(math.remainder(sample.phi_d - goal[2], 2.0 * math.pi)) < 1e-9
+        assert_allclose(sample[3:], 0.0, atol=1e-12)
+    assert reference.status(outcome.duration + 1.0).state == 'arrived'
+    assert reference.status(0.5 * outcome.duration).state == 'tracking'
+
+
+def test_reversing_where_shorter_and_cusps_keep_the_heading():
+    reference = timeline()
+    reference.goal(0.0, (-1.5, 0.0, 0.0))
+    t, rows = dense(reference, 0.0, 10.0)
+    c = columns(rows)
+    assert c['v'].min() < -0.1 and c['v'].max() <= 0.0
+    # Purely beside: a cusp (v_d changes sign through zero) with a continuous heading.
+    reference = timeline()
+    outcome = reference.goal(0.0, (0.0, 1.0, 0.0))
+    t, rows = dense(reference, 0.0, outcome.duration)
+    c = columns(rows)
+    assert c['v'].min() < -0.05 and c['v'].max() > 0.05
+    assert np.abs(np.diff(c['phi'])).max() < 1e-2
+
+
+@pytest.mark.parametrize('goal', GOALS)
+def test_geometry_is_curvature_continuous(goal):
+    reference = timeline()
+    outcome = reference.goal(0.0, goal)
+    t, rows = dense(reference, 0.0, outcome.duration, 1e-3)
+    c = columns(rows)
+    moving = np.abs(c['v']) > 0.02
+    kappa = np.where(moving, c['w'] / np.where(moving, c['v'], 1.0), np.nan)
+    # Between consecutive moving samples the curvature changes by little (no jump: G2).
+    both = moving[1:] & moving[:-1]
+    assert np.nanmax(np.abs(np.diff(kappa))[both]) < 0.05
+    assert np.abs(np.diff(c['x'])).max() < 1e-3 and np.abs(np.diff(c['y'])).max() < 1e-3
+
+
+@pytest.mark.parametrize('switch', [1.0, 2.5, 4.0])
+def test_a_new_goal_mid_motion_is_continuous(switch):
+    reference = timeline()
+    reference.goal(0.0, (3.0, 1.0, 0.5))
+    before = reference.sample(switch)
+    outcome = reference.goal(switch, (-1.0, 2.0, 2.0))
+    assert outcome.accepted, outcome.reason
+    after = reference.sample(switch)
+    assert abs(before.v_d) > 0.05
+    for name in ('x_d', 'y_d', 'phi_d', 'v_d', 'v_d_dot', 'w_d'):
+        assert abs(getattr(after, name) - getattr(before, name)) <= 1e-6, name
+    # And it ends at rest on the new goal.
+    end = reference.sample(switch + outcome.duration)
+    assert_allclose(end[:3], (-1.0, 2.0, 2.0), atol=1e-9)
+    assert_allclose(end[3:], 0.0, atol=1e-12)
+
+
+def test_torque_check_slows_an_infeasible_plan_down():
+    goal = (3.0, 0.0, 0.0)
+    fast = timeline()
+    outcome = fast.goal(0.0, goal)
+    peak = peak_torque(fast, outcome.duration)
+    slow = timeline(torque_limit=0.8 * peak)
+    slowed = slow.goal(0.0, goal)
+    assert slowed.accepted and slowed.slowdown < 1.0, slowed
+    assert 'torque' in slowed.reason
+    assert slow.status(0.0).slowdown == slowed.slowdown
+    assert slowed.duration > outcome.duration
+    assert peak_torque(slow, slowed.duration) <= 0.8 * peak
+
+
+def peak_torque(reference, duration):
+    """Return the largest wheel torque that the reference alone needs."""
+    times, rows = dense(reference, 0.0, duration, 0.005)
+    c = columns(rows)
+    grid = ReferenceGrid(times, c['v'], c['a'], c['j'], c['w'], c['w_dot'], 1.0)
+    return float(np.abs(reference_torques(MODEL, grid)).max())
+
+
+@pytest.mark.parametrize('request_, reason', [
+    (('goal', (math.nan, 0.0, 0.0)), 'finite'),
+    (('goal', (80.0, 0.0, 0.0)), 'max_goal_distance'),
+    (('path', [(1.0, 1.0)]), 'at least two'),
+    (('path', [(0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (2.0, 0.0)]), 'repeats'),
+    (('path', [(0.0, 0.0), (1.0, math.inf)]), 'finite'),
+    (('time', 0.5), 'not before'),
+])
+def test_bad_requests_are_refused_and_change_nothing(request_, reason):
+    reference = timeline()
+    reference.goal(1.0, (2.0, 1.0, 1.0))
+    times = np.linspace(0.0, 20.0, 41)
+    before = [reference.sample(t) for t in times]
+    kind, target = request_
+    if kind == 'goal':
+        outcome = reference.goal(2.0, target)
+    elif kind == 'path':
+        outcome = reference.follow(2.0, target)
+    else:
+        outcome = reference.goal(target, (1.0, 1.0, 0.0))
+    assert not outcome.accepted
+    assert reason in outcome.reason
+    assert reference.status(3.0).last_refusal == outcome.reason
+    assert [reference.sample(t) for t in times] == before
+
+
+def test_gains_that_break_the_k_bound_are_refused():
+    with pytest.raises(ValueError, match='k\\*'):
+        PlannedReference((0.0, 0.0, 0.0), PlanningLimits(max_speed=2.0), GAINS, MODEL, 200.0)
+
+
+def test_before_the_first_goal_it_holds_the_initial_pose():
+    reference = PlannedReference((1.0, -2.0, 0.5), LIMITS, GAINS, MODEL, 200.0)
+    assert reference.sample(7.0) == (1.0, -2.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert reference.status(7.0).state == 'idle'
+
+
+def test_recovery_replans_back_to_the_goal_from_the_measured_pose():
+    recovery = RecoverySettings(enabled=True, position_threshold=0.05,
+                                yaw_threshold=math.radians(5.0), settle_time=1.0)
+    reference = timeline(recovery)
+    goal = (1.0, 0.5, 0.0)
+    duration = reference.goal(0.0, goal).duration
+    # Within the thresholds, or before the plan has settled: nothing.
+    assert reference.observe(duration + 2.0, (1.03, 0.5, 0.05)) is None
+    assert reference.observe(duration + 0.5, (1.0, 1.5, 0.0)) is None
+    pushed = (1.0, 1.7, 0.1)
+    outcome = reference.observe(duration + 3.0, pushed)
+    assert outcome.accepted, outcome
+    start = reference.sample(duration + 3.0)
+    assert_allclose(start[:3], pushed, atol=1e-12)
+    assert_allclose(start[3:], 0.0, atol=1e-12)
+    end = reference.sample(duration + 3.0 + outcome.duration)
+    assert_allclose(end[:3], goal, atol=1e-9)
+    # Off: pure regulation.
+    off = timeline(RecoverySettings(enabled=False))
+    off.goal(0.0, goal)
+    assert off.observe(duration + 3.0, pushed) is None
+
+
+def test_cancel_stops_smoothly_within_the_limits():
+    reference = timeline()
+    planned = reference.goal(0.0, (4.0, 0.0, 0.0)).duration
+    before = reference.sample(3.0)
+    outcome = reference.cancel(3.0)
+    assert outcome.accepted, outcome
+    after = reference.sample(3.0)
+    for name in ('x_d', 'y_d', 'phi_d', 'v_d', 'v_d_dot', 'w_d'):
+        assert abs(getattr(after, name) - getattr(before, name)) <= 1e-6, name
+    assert 3.0 + outcome.duration < planned
+    t, rows = dense(reference, 3.0, 3.0 + outcome.duration + 1.0)
+    c = columns(rows)
+    assert np.abs(c['a']).max() <= LIMITS.max_acceleration * (1 + 1e-6)
+    assert np.abs(c['j']).max() <= LIMITS.max_jerk * (1 + 1e-6)
+    assert_allclose(reference.sample(3.0 + outcome.duration)[3:], 0.0, atol=1e-12)
+    assert reference.status(3.0 + outcome.duration + 1.0).state == 'cancelled'
+
+
+def jagged_path():
+    """Return a grid planner's path: 5 cm cells, a staircase and two 90-degree corners."""
+    points, x, y = [(0.0, 0.0)], 0.0, 0.0
+    for dx, dy, count in ((0.05, 0.0, 20), (None, None, 12), (0.0, 0.05, 20),
+                          (-0.05, 0.0, 20)):
+        for _ in range(count):
+            if dx is None:
+                x += 0.05
+                points.append((x, y))
+                y += 0.05
+            else:
+                x, y = x + dx, y + dy
+            points.append((x, y))
+    return np.array(points)
+
+
+def cross_track(polyline, xy):
+    """Return the distance of each point of xy to the polyline."""
+    a, b = polyline[:-1], polyline[1:]
+    ab = b - a
+    t = np.clip(((xy[:, None, :] - a[None]) * ab[None]).sum(-1) / (ab * ab).sum(-1), 0, 1)
+    nearest = a[None] + t[..., None] * ab[None]
+    return np.hypot(*(xy[:, None, :] - nearest).transpose(2, 0, 1)).min(axis=1)
+
+
+def test_a_jagged_grid_path_is_followed_near_its_points():
+    path = jagged_path()
+    reference = timeline()
+    outcome = reference.follow(0.0, [tuple(p) for p in path[:-1]] + [(*path[-1], math.pi)])
+    assert outcome.accepted, outcome.reason
+    t, rows = dense(reference, 0.0, outcome.duration, 0.01)
+    c = columns(rows)
+    assert cross_track(path, np.column_stack([c['x'], c['y']])).max() < 0.05
+    assert_allclose(reference.sample(outcome.duration)[:3], (*path[-1], math.pi), atol=1e-9)
+    assert np.abs(c['w'] * c['v']).max() <= LIMITS.max_lateral_acceleration * (1 + 1e-6)
+
+
+def test_same_calls_give_the_same_samples_in_any_order_of_the_queries():
+    schedule = GoalSchedule(goals=((0.5, (2.0, 1.0, 1.0)), (3.0, (-1.0, 0.0, 3.0))))
+    first = schedule.timeline((0.0, 0.0, 0.0), GAINS, MODEL)
+    second = schedule.timeline((0.0, 0.0, 0.0), GAINS, MODEL)
+    times = np.linspace(0.0, 15.0, 61)
+    forward = [first.sample(t) for t in times]
+    backward = [second.sample(t) for t in times[::-1]][::-1]
+    assert forward == backward
+
+
+def test_scenario_files_parse_and_bad_fields_are_named():
+    scenario = load_scenario('goals')
+    assert scenario.profile['type'] == 'goals'
+    assert load_scenario('path').make_reference().sample(30.0).v_d == 0.0
+    with pytest.raises(ValueError, match='unknown'):
+        Scenario(profile={'type': 'goals', 'goal': {}}).make_reference()
+    with pytest.raises(ValueError, match='max_speed'):
+        Scenario(profile={'type': 'goals', 'limits': {'max_speed': -1.0}})
+
+
+def goal_scenario(start, goal, duration):
+    """Return a scenario: the robot and the reference at ``start``, a goal at t = 0."""
+    return Scenario(name='goal', initial_pose=start, reference_pose=start, duration=duration,
+                    profile={'type': 'goals', 'goals': {'time': [0.0], 'x': [goal[0]],
+                                                        'y': [goal[1]], 'yaw': [goal[2]]}})
+
+
+@pytest.mark.parametrize('start', [(1.5, 0.0, 0.0), (0.0, -0.8, 0.0)])
+def test_closed_loop_arrives_on_the_goal(start):
+    goal = (0.0, 0.0, 0.0)
+    probe = goal_scenario(start, goal, 1.0).make_reference()
+    duration = probe.timeline.goal(0.0, goal).duration
+    result = simulate_sampled(goal_scenario(start, goal, duration + 5.0))
+    c = result.columns
+    assert_allclose((c['x'][-1], c['y'][-1]), goal[:2], atol=0.01)
+    assert abs(c['phi'][-1] - goal[2]) < 0.01
+    assert np.abs(np.column_stack([c['tau_1'], c['tau_2']])).max() <= 200.0
