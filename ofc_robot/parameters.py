@@ -31,6 +31,8 @@ GUARD_NODES = ('observer', 'controller')
 # node declares is the closed range of the positive finite doubles, which is exactly what
 # ControllerGains accepts (0 is below the smallest subnormal, 5e-324).
 POSITIVE = (math.ulp(0.0), sys.float_info.max)
+# Per-wheel torque limit of the robot nodes and of the planner's torque check [N m].
+TORQUE_LIMIT = 200.0
 # Largest pose latency and jitter of the plant simulator [s].
 MAX_POSE_LATENCY = 10.0
 
@@ -43,7 +45,7 @@ SAMPLING_SCHEMES = ('zoh', 'midpoint')
 COMMAND_INPUTS = ('stamped', 'array')
 START_MODES = ('first_pose', 'start_time', 'service')
 PROFILE_TYPES = ('tanh_stop', 'line', 'circle', 'spin', 'parking', 'figure_eight',
-                 'expression')
+                 'expression', 'goals')
 POSE_FIELDS = ('x', 'y', 'phi')
 EVENT_MODES = ('set', 'add')
 # A profile field that a type needs and has no default for (expression's formulas).
@@ -147,9 +149,21 @@ def _expected(name, default, node, description):
                  high=100, read_only=True)
 
 
-def _profile(name, description, unit, low, high, per_type, kind=float):
-    return Entry(f'profile.{name}', NoDefault(kind), description, ('reference',), unit=unit,
-                 low=low, high=high, scenario='profile', per_type=per_type)
+def _profile(name, description, unit, low, high, per_type, kind=float, array=False):
+    return Entry(f'profile.{name}', NoDefault(kind, array), description, ('reference',),
+                 unit=unit, low=low, high=high, scenario='profile', per_type=per_type)
+
+
+def _goals(name, description, unit='', low=None, high=None, default=OPTIONAL, kind=float,
+           array=False):
+    # A field of profile.type goals (ofc_robot.planning.GoalSchedule): a schedule, a path or
+    # a planning limit.
+    return _profile(name, description, unit, low, high, {'goals': default}, kind, array)
+
+
+def _recovery(name, default, description, unit='', low=None, high=None):
+    return Entry(f'recovery.{name}', default, description, ('reference',), unit=unit, low=low,
+                 high=high, read_only=True, scenario=f'recovery.{name}')
 
 
 SCHEMA = (
@@ -198,7 +212,7 @@ SCHEMA = (
           'error), > 0', GUARD_NODES, True, read_only=True, one_value=True,
           scenario='observer_gains.p02'),
     # Parameters of several nodes, each set in its own section.
-    Entry('torque_limit', 200.0, 'per-wheel torque limit: every torque sent (controller), '
+    Entry('torque_limit', TORQUE_LIMIT, 'per-wheel torque limit: every torque sent (controller), '
           'integrated (observer) or applied (plant) is clipped to it', ROBOT_NODES,
           unit='N m', low=1e-6, high=1e6),
     Entry('joints', ['right_wheel_joint', 'left_wheel_joint'], 'joint names in the order of '
@@ -348,6 +362,46 @@ SCHEMA = (
     _profile('v_d_max', 'expression: bound on |v_d| for the check of the gains (unset: the '
              'largest |v_d| on a grid of the formula)', 'm/s', 0.0, 1e3,
              {'expression': OPTIONAL}),
+    # profile.type goals (ofc_robot.planning): goals and a path, each applied at its time, and
+    # the limits of every plan, the ones the node's goal_pose and path inputs get too.
+    _goals('goals.time', 'goals: time at which each scheduled goal is given (ofc-sim and the '
+           'node alike)', 's', array=True),
+    _goals('goals.x', 'goals: x of each scheduled goal', 'm', array=True),
+    _goals('goals.y', 'goals: y of each scheduled goal', 'm', array=True),
+    _goals('goals.yaw', 'goals: yaw of each scheduled goal', 'rad', array=True),
+    _goals('path.time', 'goals: time at which the scheduled path is given', 's', 0.0, 1e9),
+    _goals('path.x', 'goals: x of each point of the scheduled path', 'm', array=True),
+    _goals('path.y', 'goals: y of each point of the scheduled path', 'm', array=True),
+    _goals('path.yaw', "goals: heading at the scheduled path's last point (unset: along its "
+           'last chord)', 'rad', -1e6, 1e6),
+    _goals('limits.max_speed', 'goals: largest |v_d| of a plan; lambda1 max_speed + lambda2 < '
+           '1 is required (26)', 'm/s', 1e-6, 1e3, 0.5),
+    _goals('limits.max_acceleration', 'goals: largest |v_d_dot| of a plan', 'm/s^2', 1e-6,
+           1e3, 0.5),
+    _goals('limits.max_jerk', 'goals: largest |v_d_ddot| of a plan', 'm/s^3', 1e-6, 1e4, 1.0),
+    _goals('limits.max_yaw_rate', 'goals: largest |w_d| of a plan', 'rad/s', 1e-6, 1e3, 1.0),
+    _goals('limits.max_lateral_acceleration', 'goals: largest |kappa| v_d^2 of a plan',
+           'm/s^2', 1e-6, 1e3, 0.3),
+    _goals('limits.allow_reverse', 'goals: a plan may drive backwards (v_d < 0) where that is '
+           'shorter', default=True, kind=bool),
+    _goals('limits.max_goal_distance', 'goals: goals and path points further than this from '
+           'the reference are refused', 'm', 1e-6, 1e6, 50.0),
+    _goals('limits.path_tolerance', "goals: a path's points are simplified to within this "
+           'before they are smoothed (a 5 cm grid staircase becomes its diagonal)', 'm', 1e-6,
+           10.0, 0.04),
+    _goals('torque_limit', 'goals: per-wheel torque limit of the torque check of every plan; '
+           'a plan that needs more is slowed down (set it to the controller\'s torque_limit)',
+           'N m', 1e-6, 1e6, TORQUE_LIMIT),
+    # Recovery at rest (ofc_robot.planning.RecoverySettings), for every profile type.
+    _recovery('enabled', False, 'at rest on its goal (or on a resting profile), replan from '
+              'the measured pose back to it when the robot is displaced beyond a threshold; '
+              "false keeps the paper's pure regulation of the fixed pose"),
+    _recovery('position_threshold', 0.05, 'displacement from the goal that triggers a '
+              'recovery', 'm', 1e-6, 1e3),
+    _recovery('yaw_threshold', math.radians(5.0), 'heading error from the goal that triggers a recovery',
+              'rad', 1e-6, 3.2),
+    _recovery('settle_time', 1.0, 'the reference must have rested on its goal this long '
+              'before a recovery', 's', 0.0, 3600.0),
     Entry('initial_pose', [0.0, 0.0, 0.0], 'pose of the virtual robot at t = 0',
           ('reference',), unit='m, m, rad', scenario='reference_pose'),
     Entry('horizon', 0.5, 'span of each published preview', ('reference',), unit='s',

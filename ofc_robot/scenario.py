@@ -17,6 +17,8 @@ from ofc_robot.model import (checked_keys, require_finite, require_finite_vector
 from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
 from ofc_robot.parameters import (default, EVENT_MODES, NODES, one_value_names, POSE_FIELDS,
                                   scenario_entries, SHARED)
+from ofc_robot.planning import (GoalSchedule, PlannedReference, RecoverySettings,
+                                ScheduledProfile, ScheduledReference)
 from ofc_robot.reference import make_profile, PROFILE_FIELDS, VirtualRobot
 from ofc_robot.resources import resolve_config
 from ofc_robot.sampled import check_scheme
@@ -132,6 +134,10 @@ class Scenario:
     latency_compensation : bool
         The controller predicts the state from the pose's stamp to the time its torque acts
         (parameter ``controller.latency_compensation``).
+    recovery : ofc_robot.planning.RecoverySettings or dict
+        Recovery at rest (parameters ``reference.recovery.*``; a mapping of some of its fields
+        is taken too); with ``enabled: true`` the sampled loop replans back to the goal (or to
+        the resting reference) when the robot is displaced.
 
     """
 
@@ -155,6 +161,7 @@ class Scenario:
     latency_seed: int = default('latency_seed')
     computation_delay: bool = default('computation_delay', 'controller')
     latency_compensation: bool = default('latency_compensation')
+    recovery: RecoverySettings = field(default_factory=RecoverySettings)
     # False lets gains that break |k(t)| < 1 through, for ofc-check to report them.
     check_k_bound: InitVar[bool] = True
 
@@ -187,6 +194,8 @@ class Scenario:
         seed = self.latency_seed
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f'latency_seed must be an integer >= 0, got {seed!r}')
+        if not isinstance(self.recovery, RecoverySettings):
+            object.__setattr__(self, 'recovery', RecoverySettings.from_mapping(self.recovery))
         events = tuple(sorted(self.events, key=lambda event: event.time))
         object.__setattr__(self, 'events', events)
         # Building the parts validates the profile and the gains together (|k(t)| < 1, (13)).
@@ -195,12 +204,15 @@ class Scenario:
             self.controller_gains.check_k_bound(profile.v_d_max)
 
     def make_profile(self):
-        """Build the reference profile."""
+        """Build the reference profile (of a planned reference for ``type: goals``)."""
+        if self.profile.get('type') == 'goals':
+            return ScheduledProfile(self.make_reference())
         return make_profile(dict(self.profile))
 
     def make_reference(self):
-        """Build the virtual robot."""
-        return VirtualRobot(self.make_profile(), self.reference_pose)
+        """Build the virtual robot (see :func:`make_reference`)."""
+        return make_reference(self.profile, self.reference_pose, self.controller_gains,
+                              self.make_model(), self.recovery)
 
     def make_model(self):
         """Build the robot model."""
@@ -225,6 +237,42 @@ class Scenario:
                 value = [{f.name: getattr(e, f.name) for f in fields(e)} for e in value]
             data[item.name] = value
         return data
+
+
+def make_reference(profile, initial_pose, gains, model, recovery):
+    """
+    Build the reference of a profile: what ``ofc-sim`` and the reference node both play.
+
+    Parameters
+    ----------
+    profile : dict
+        The profile's mapping, with its ``type`` (nested, as in YAML).
+    initial_pose : sequence of float
+        Pose of the virtual robot at ``t = 0`` [m, m, rad].
+    gains : ofc_robot.controller.ControllerGains
+        The law's gains (a plan's ``k`` bound).
+    model : ofc_robot.model.RobotModel
+        The robot (a plan's torque check).
+    recovery : ofc_robot.planning.RecoverySettings
+        Recovery at rest.
+
+    Returns
+    -------
+    VirtualRobot or ofc_robot.planning.ScheduledReference
+        A :class:`ofc_robot.planning.ScheduledReference` for ``type: goals`` (its goals and
+        path each applied at its time), or for another profile with recovery enabled (the
+        profile is then played until the first recovery); a :class:`VirtualRobot` otherwise.
+
+    """
+    if profile.get('type') == 'goals':
+        return GoalSchedule.from_profile(profile).timeline(initial_pose, gains, model,
+                                                          recovery=recovery)
+    robot = VirtualRobot(make_profile(dict(profile)), initial_pose)
+    if not recovery.enabled:
+        return robot
+    schedule = GoalSchedule()
+    return ScheduledReference(PlannedReference(initial_pose, schedule.limits, gains, model,
+                                               schedule.torque_limit, recovery, base=robot), [])
 
 
 _NODE_SECTIONS = (SHARED,) + NODES
@@ -410,10 +458,15 @@ def _scenario_from_sections(sections, check_k_bound=True):
     }
     if 'profile' in reference:
         values['profile'] = dict(reference['profile'])
+    if reference.get('recovery') is not None:
+        if not isinstance(reference['recovery'], dict):
+            raise ValueError('reference.recovery must be a mapping of '
+                             'enabled, position_threshold, yaw_threshold and settle_time')
+        values['recovery'] = RecoverySettings.from_mapping(reference['recovery'])
     # The plain fields: one parameter each.
     for section, parameters in sections.items():
         for entry in scenario_entries(section):
-            if '.' in entry.scenario or entry.scenario in ('events', 'profile'):
+            if '.' in entry.scenario or entry.scenario in ('events', 'profile', 'recovery'):
                 continue
             *parents, leaf = entry.name.split('.')
             mapping = parameters
