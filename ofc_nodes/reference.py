@@ -9,8 +9,22 @@ was sent (lockstep), it publishes on ``reference_trajectory`` the points of the 
 Profiles (``profile.type``): ``tanh_stop`` (``speed``, ``t_s``: Section V, first simulation),
 ``line`` (``speed``), ``circle`` (``speed``, ``radius``), ``spin`` (``yaw_rate``: Section V,
 second simulation), ``parking`` (hold ``initial_pose``), ``figure_eight`` (``speed``,
-``period``) and ``expression`` (``v_d`` and ``w_d``: formulas in ``t``, differentiated
-symbolically).
+``period``), ``expression`` (``v_d`` and ``w_d``: formulas in ``t``, differentiated
+symbolically) and ``goals`` (hold ``initial_pose``, then plan to each goal and path, scheduled
+in ``profile.goals`` / ``profile.path`` or received at run time: :mod:`ofc_robot.planning`).
+
+Goals (``profile.type: goals``): a ``geometry_msgs/PoseStamped`` on ``goal_pose`` (the QoS of
+RViz's "2D Goal Pose" tool: reliable, volatile, depth 5; its stamp, system time even under sim
+time, is not used), a ``nav_msgs/Path`` on ``path`` (followed, ending at rest on its last
+pose), both in ``odom_frame``, and ``~/cancel`` (``std_srvs/Trigger``: a smooth stop within
+the limits). Each replans from the reference's own state at the first preview point after
+now, so that nothing the controller may already have used changes, and ``v_d``, ``v_d_dot``
+and ``w_d`` are continuous at the switch. A refused request (not finite, wrong frame, too far,
+no plan within the limits and the torque limit) keeps the current plan. ``goal_status``
+(``std_msgs/String``, JSON, latched) and /diagnostics say what became of each request;
+``planned_path`` (``nav_msgs/Path``, latched) shows the plan, ``reference_pose``
+(``geometry_msgs/PoseStamped``) the virtual robot. With ``recovery.enabled`` the node watches
+``pose`` and, at rest on the goal, replans from a displaced robot back to it.
 
 The time origin (``start_mode``): t = 0 lies at the stamp of the first valid pose on ``pose``
 (``first_pose``, the default), at ``start_time`` (``start_time``), or at the moment the
@@ -20,28 +34,46 @@ the controllers' points, and waits for a new start. In lockstep ``first_pose`` i
 plant's t = 0 (its first pose is stamped 0), without subscribing to the poses.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
+import json
+import math
 import sys
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
 from ofc_nodes.diagnostics import NodeDiagnostics
-from ofc_nodes.messages import all_finite, yaw_of_quaternion
-from ofc_nodes.parameters import configure, node_specs, require_choice
-from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos,
+from ofc_nodes.messages import all_finite, ns_to_stamp, yaw_of_quaternion, yaw_to_quaternion
+from ofc_nodes.parameters import configure, node_specs, require_choice, robot_parameters
+from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, STOP_QOS,
                            stream_subscription_qos)
 from ofc_nodes.reference_message import to_payload
 from ofc_nodes.spinning import spin_node
-from ofc_nodes.topics import POSE_TOPIC, REFERENCE_TOPIC
+from ofc_nodes.topics import (GOAL_STATUS_TOPIC, GOAL_TOPIC, PATH_TOPIC, PLANNED_PATH_TOPIC,
+                              POSE_TOPIC, REFERENCE_POSE_TOPIC, REFERENCE_TOPIC)
 from ofc_nodes.wire import decode_pose, WireError
 from ofc_robot.conditions import node_reference_conditions
-from ofc_robot.model import require_finite_vector, require_positive
+from ofc_robot.controller import ControllerGains
+from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.parameters import CLOCK_MODES, START_MODES
-from ofc_robot.reference import make_profile, PROFILE_FIELDS, PROFILE_TYPES, VirtualRobot
+from ofc_robot.planning import RecoverySettings, ScheduledProfile
+from ofc_robot.reference import PROFILE_FIELDS, PROFILE_TYPES
+from ofc_robot.scenario import make_reference, nested_parameters
 from ofc_robot.simulation import period_ns
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+# RViz's "2D Goal Pose" tool publishes with rclcpp::QoS(5): reliable, volatile, depth 5
+# (rviz_default_plugins/tools/goal_pose/goal_tool.cpp); a Nav2 planner's path likewise.
+GOAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+# Spacing of the points of planned_path [s].
+PLANNED_PATH_STEP = 0.1
 
 
 def reference_specs():
@@ -53,7 +85,9 @@ def reference_specs():
 class ReferenceConfig:
     """Validated configuration of the reference node."""
 
-    robot: VirtualRobot
+    robot: object
+    reference_arguments: tuple
+    reference_key: str
     step_ns: int
     preview_ns: int
     horizon_ns: int
@@ -62,22 +96,47 @@ class ReferenceConfig:
     start_mode: str
     start_time: float
     frame_id: str
+    kind: str
+    recovery: RecoverySettings
 
     @property
     def lockstep(self):
         """Whether the previews follow the plant's simulated clock."""
         return self.clock_mode == 'lockstep'
 
+    @property
+    def planned(self):
+        """Whether the reference is a planned timeline that takes goals (``type: goals``)."""
+        return self.kind == 'goals'
+
+    @property
+    def profile(self):
+        """Return the velocity profile, for the checks of the paper's conditions."""
+        if hasattr(self.robot, 'profile'):
+            return self.robot.profile
+        # A timeline of its own: checking the schedule applies its requests, which must not
+        # be in the node's timeline before their times (a goal received now would then be
+        # refused as earlier than the last request).
+        return ScheduledProfile(make_reference(*self.reference_arguments))
+
 
 def build_config(values):
     """Build the reference configuration; raises ``ValueError`` naming the bad parameter."""
     kind = require_choice('profile.type', values['profile.type'], PROFILE_TYPES)
-    # An unset field (None) takes its type's default from the schema, in make_profile.
-    spec = {'type': kind}
-    spec.update({name: values[f'profile.{name}'] for name in PROFILE_FIELDS[kind]
-                 if values[f'profile.{name}'] is not None})
-    robot = VirtualRobot(make_profile(spec),
-                         require_finite_vector('initial_pose', values['initial_pose'], 3))
+    # An unset field (None) takes its type's default from the schema, in the library.
+    spec = {'type': kind, **nested_parameters({
+        name: values[f'profile.{name}'] for name in PROFILE_FIELDS[kind]
+        if values[f'profile.{name}'] is not None})}
+    initial_pose = require_finite_vector('initial_pose', values['initial_pose'], 3)
+    recovery = RecoverySettings(**{item.name: values[f'recovery.{item.name}']
+                                   for item in fields(RecoverySettings)})
+    robot_values = robot_parameters(values)
+    # The law's gains are the controller's (its own section): the planner checks each plan's
+    # k bound on the schema's defaults, and the controller its own v_d_max.
+    arguments = (spec, initial_pose, ControllerGains(), RobotModel(robot_values), recovery)
+    robot = make_reference(*arguments)
+    reference_key = json.dumps([spec, list(initial_pose), str(recovery), str(robot_values)],
+                               sort_keys=True, default=list)
     step_ns = period_ns(values['rate_hz'])
     horizon_ns = int(round(require_positive('horizon', values['horizon']) * 1e9))
     preview_ns = int(round(values['preview_step'] * 1e9)) or step_ns // 2
@@ -87,11 +146,12 @@ def build_config(values):
                          f'start_mode start_time a start_time >= 0 (start_mode is '
                          f'{start_mode!r})')
     return ReferenceConfig(
-        robot=robot, step_ns=step_ns, preview_ns=max(preview_ns, step_ns // 2),
+        robot=robot, reference_arguments=arguments, reference_key=reference_key, step_ns=step_ns, preview_ns=max(preview_ns, step_ns // 2),
         horizon_ns=max(horizon_ns, 2 * step_ns),
         publish_period=require_positive('publish_period', values['publish_period']),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
-        start_mode=start_mode, start_time=values['start_time'], frame_id=values['odom_frame'])
+        start_mode=start_mode, start_time=values['start_time'], frame_id=values['odom_frame'],
+        kind=kind, recovery=recovery)
 
 
 class ReferenceNode(Node):
@@ -103,12 +163,22 @@ class ReferenceNode(Node):
         config = self.config
         self.start_ns = None  # t = 0 [ns on the node's clock]; None until started
         self.sent_until_ns = None
+        self.status_sent = None
         self.publisher = create_publisher(self, MultiDOFJointTrajectory, REFERENCE_TOPIC,
                                           latched_qos(config.clock_mode))
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.diagnostics = NodeDiagnostics(self, ())
         self.diagnostics.values['previews sent'] = 0
+        self.pose_publisher = create_publisher(self, PoseStamped, REFERENCE_POSE_TOPIC,
+                                               QoSProfile(depth=5))
+        if config.planned:
+            # Latched, so that a late subscriber (RViz, a script) gets the current plan.
+            self.status_publisher = create_publisher(self, String, GOAL_STATUS_TOPIC, STOP_QOS)
+            self.path_publisher = create_publisher(self, Path, PLANNED_PATH_TOPIC, STOP_QOS)
+            create_subscription(self, PoseStamped, GOAL_TOPIC, self._on_goal, GOAL_QOS)
+            create_subscription(self, Path, PATH_TOPIC, self._on_path, GOAL_QOS)
+            self.create_service(Trigger, '~/cancel', self._on_cancel)
         self._report_conditions()
         if config.lockstep and not self.get_parameter('use_sim_time').value:
             self.get_logger().warn('lockstep without use_sim_time: the previews follow the '
@@ -120,14 +190,15 @@ class ReferenceNode(Node):
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         else:
             self.create_timer(config.publish_period, self._publish_from_now)
-        name = config.robot.profile.__class__.__name__
+        name = config.kind
         if config.start_mode == 'start_time':
             # t = 0 lies on a whole microsecond, so that it survives a trip through a double
             # in seconds: a restarted node given the same start_time finds the same instant.
             self._start(int(round(config.start_time * 1e6)) * 1000, 'start_time')
         elif config.start_mode == 'first_pose' and config.lockstep:
             self._start(0, "the plant's first pose")
-        elif config.start_mode == 'first_pose':
+        if (config.start_mode == 'first_pose' and not config.lockstep) or \
+                config.recovery.enabled:
             create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose,
                                 stream_subscription_qos(config.clock_mode), raw=True)
         if self.start_ns is None:
@@ -145,21 +216,23 @@ class ReferenceNode(Node):
             self._publish_from_now(from_zero=True)
 
     def _on_pose(self, data):
-        """first_pose: start at the stamp of the first valid pose."""
-        if self.start_ns is not None:
-            return
+        """first_pose: start at the stamp of the first valid pose; recovery: watch the robot."""
         try:
             pose = decode_pose(data)
-            yaw_of_quaternion(pose.qx, pose.qy, pose.qz, pose.qw)
+            yaw = yaw_of_quaternion(pose.qx, pose.qy, pose.qz, pose.qw)
             if pose.frame_id != self.config.frame_id:
                 raise ValueError(f'frame {pose.frame_id!r}, not {self.config.frame_id!r}')
             if not all_finite((pose.x, pose.y, pose.z)) or pose.stamp_ns <= 0:
                 raise ValueError('a non-finite position or no stamp')
         except (WireError, ValueError) as error:
-            self.get_logger().warn(f'pose not taken as the start: {error}',
-                                   throttle_duration_sec=1.0)
+            self.get_logger().warn(f'pose not taken: {error}', throttle_duration_sec=1.0)
             return
-        self._start(pose.stamp_ns // 1000 * 1000, 'the first valid pose')
+        if self.start_ns is None:
+            if self.config.start_mode == 'first_pose':
+                self._start(pose.stamp_ns // 1000 * 1000, 'the first valid pose')
+            return
+        if self.config.recovery.enabled:
+            self._recover((pose.x, pose.y, yaw))
 
     def _on_start(self, request, response):
         if self.config.start_mode != 'service':
@@ -192,7 +265,171 @@ class ReferenceNode(Node):
         self.get_logger().info(response.message)
         return response
 
+    # -- goals, paths, cancel and recovery (profile.type goals) ---------------------------
+
+    def _on_goal(self, message):
+        try:
+            self._check_frame('goal', message.header.frame_id)
+            orientation = message.pose.orientation
+            yaw = yaw_of_quaternion(orientation.x, orientation.y, orientation.z,
+                                    orientation.w)
+        except ValueError as error:
+            self._refused('goal', f'goal refused: {error}')
+            return
+        position = message.pose.position
+        self._request('goal', (position.x, position.y, yaw))
+
+    def _on_path(self, message):
+        try:
+            self._check_frame('path', message.header.frame_id)
+            points = []
+            for index, stamped in enumerate(message.poses):
+                if stamped.header.frame_id:
+                    self._check_frame(f'path pose {index}', stamped.header.frame_id)
+                points.append((stamped.pose.position.x, stamped.pose.position.y))
+        except ValueError as error:
+            self._refused('path', f'path refused: {error}')
+            return
+        if points:
+            orientation = message.poses[-1].pose.orientation
+            try:
+                # The heading to end on; a planner that leaves the orientations out (all zero)
+                # ends along the path's last chord.
+                points[-1] += (yaw_of_quaternion(orientation.x, orientation.y, orientation.z,
+                                                 orientation.w),)
+            except ValueError:
+                pass
+        self._request('path', points)
+
+    def _on_cancel(self, request, response):
+        outcome = self._request('cancel', None)
+        response.success = outcome is not None and outcome.accepted
+        response.message = self.status_sent['reason'] if self.status_sent else ''
+        return response
+
+    def _check_frame(self, what, frame_id):
+        if frame_id != self.config.frame_id:
+            raise ValueError(f'{what} is in frame {frame_id!r}, not odom_frame '
+                             f'{self.config.frame_id!r}')
+
+    def _switch_time(self):
+        """Return the first preview time after now [s of reference time]."""
+        elapsed = max(self.get_clock().now().nanoseconds - self.start_ns, 0)
+        step = self.config.preview_ns
+        return -(-elapsed // step) * step / 1e9
+
+    def _request(self, kind, target):
+        """Apply a goal, path or cancel from the next preview time on; None if not started."""
+        if not self.config.planned:
+            self._refused(kind, f'{kind} refused: profile.type is {self.config.kind}, not goals')
+            return None
+        if self.start_ns is None:
+            self._refused(kind, f'{kind} refused: the reference has not started yet '
+                                f'(start_mode {self.config.start_mode})')
+            return None
+        t = self._switch_time()
+        self._publish_status('planning', kind, f'planning the {kind} from t = {t:.3f} s')
+        reference = self.config.robot
+        reference.sample(t)  # applies the scheduled requests due by t first
+        timeline = reference.timeline
+        if kind == 'goal':
+            outcome = timeline.goal(t, target)
+        elif kind == 'path':
+            outcome = timeline.follow(t, target)
+        else:
+            outcome = timeline.cancel(t)
+        self._outcome(kind, t, outcome)
+        return outcome
+
+    def _recover(self, pose):
+        t = self._switch_time()
+        sample = self.config.robot.sample(t)
+        # The measured yaw on the reference's branch.
+        yaw = sample.phi_d + math.remainder(pose[2] - sample.phi_d, 2.0 * math.pi)
+        outcome = self.config.robot.observe(t, (pose[0], pose[1], yaw))
+        if outcome is not None:
+            self._outcome('recovery', t, outcome)
+            if outcome.accepted:
+                self.get_logger().warn('recovery: the robot was displaced at rest; replanned '
+                                       'from its measured pose')
+
+    def _outcome(self, kind, t, outcome):
+        if not outcome.accepted:
+            self._refused(kind, outcome.reason)
+            return
+        self.get_logger().info(f'{outcome.reason}, from t = {t:.3f} s')
+        self._publish_from(int(round(t * 1e9)))
+        if not self.config.planned:
+            return
+        self._publish_planned_path(t)
+        self._publish_status(None, kind, outcome.reason)
+        level = DiagnosticStatus.WARN if outcome.slowdown < 1.0 else DiagnosticStatus.OK
+        self.diagnostics.set_state(f'{kind} accepted: {outcome.reason}', level)
+
+    def _refused(self, kind, reason):
+        self.get_logger().warn(reason)
+        if not self.config.planned:
+            return
+        self.diagnostics.values['last refusal'] = reason
+        self.diagnostics.set_state(reason + '; the current plan goes on', DiagnosticStatus.WARN)
+        self._publish_status('failed', kind, reason)
+
+    def _publish_status(self, state, request, reason):
+        """Publish the plan's status on goal_status; ``state`` overrides the plan's own."""
+        if not self.config.planned:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        t = max((now_ns - self.start_ns) / 1e9, 0.0) if self.start_ns is not None else 0.0
+        status = self.config.robot.status(t) if self.start_ns is not None else None
+        plan_state = status.state if status else 'idle'
+        record = {
+            'stamp': now_ns / 1e9, 'state': state or plan_state, 'plan_state': plan_state,
+            'request': request, 'reason': reason,
+            'goal': list(status.goal) if status and status.goal else None,
+            'time_to_arrival': status.time_to_arrival if status else 0.0,
+            'slowdown': status.slowdown if status else 1.0}
+        self.status_sent = record
+        self.status_publisher.publish(String(data=json.dumps(record)))
+        values = self.diagnostics.values
+        values['goal state'] = record['state']
+        values['goal'] = str(record['goal'])
+        values['time to arrival [s]'] = f"{record['time_to_arrival']:.3f}"
+
+    def _follow_status(self, t):
+        """Publish goal_status when the plan's state changes (tracking to arrived)."""
+        if not self.config.planned:
+            return
+        state = self.config.robot.status(t).state
+        if self.status_sent is None or self.status_sent['plan_state'] != state or \
+                self.status_sent['state'] in ('planning', 'failed'):
+            self._publish_status(None, None, f'plan {state}')
+        else:
+            remaining = self.config.robot.status(t).time_to_arrival
+            self.diagnostics.values['time to arrival [s]'] = f'{remaining:.3f}'
+
+    def _publish_planned_path(self, t):
+        message = Path()
+        message.header.frame_id = self.config.frame_id
+        message.header.stamp = self.get_clock().now().to_msg()
+        for x, y, yaw in self.config.robot.timeline.planned_path(t, PLANNED_PATH_STEP):
+            message.poses.append(self._pose_message(x, y, yaw, message.header.stamp))
+        self.path_publisher.publish(message)
+
+    def _pose_message(self, x, y, yaw, stamp):
+        pose = PoseStamped()
+        pose.header.frame_id = self.config.frame_id
+        pose.header.stamp = stamp
+        pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+        o = pose.pose.orientation
+        o.x, o.y, o.z, o.w = yaw_to_quaternion(float(yaw))
+        return pose
+
+    # -- configuration and previews -------------------------------------------------------
+
     def _apply_config(self, config):
+        if config.reference_key == self.config.reference_key:
+            # The same reference: keep the timeline with the goals it was given.
+            config = replace(config, robot=self.config.robot)
         self.config = config
         self._report_conditions()
         self.sent_until_ns = None
@@ -200,7 +437,7 @@ class ReferenceNode(Node):
 
     def _report_conditions(self):
         self.diagnostics.report_conditions(node_reference_conditions(
-            self.config.robot.profile, self.get_parameter('scenario.duration').value))
+            self.config.profile, self.get_parameter('scenario.duration').value))
 
     def _lockstep_tick(self):
         if self.start_ns is None:
@@ -222,14 +459,40 @@ class ReferenceNode(Node):
             # The controller keeps the points it has: go on from the last one sent, so
             # that each point crosses the wire once (twice, with overlapping previews).
             first = max(first, self.sent_until_ns // config.preview_ns)
-        count = config.horizon_ns // config.preview_ns + 2
-        times = [(first + i) * config.preview_ns for i in range(count)]
+        self._publish_points(first, first + config.horizon_ns // config.preview_ns + 2)
+        self._publish_virtual_robot(elapsed)
+
+    def _publish_from(self, switch_ns):
+        """After a replan: from its switch over everything sent, so no old point is left."""
+        config = self.config
+        first = switch_ns // config.preview_ns
+        last = first + config.horizon_ns // config.preview_ns + 2
+        if self.sent_until_ns is not None:
+            last = max(last, self.sent_until_ns // config.preview_ns + 1)
+        self._publish_points(first, last)
+
+    def _publish_points(self, first, end):
+        """Publish the preview points of indices ``first`` to ``end`` (excluded)."""
+        config = self.config
+        times = [i * config.preview_ns for i in range(first, end)]
         samples = [config.robot.sample(t / 1e9) for t in times]
         self.publisher.publish(to_payload(self.start_ns, times, samples, config.frame_id))
-        self.sent_until_ns = times[-1]
+        self.sent_until_ns = max(times[-1], self.sent_until_ns or 0)
         self.diagnostics.values['previews sent'] += 1
-        self.diagnostics.values['preview end [s]'] = f'{(self.start_ns + times[-1]) / 1e9:.3f}'
-        self.diagnostics.set_state('publishing previews')
+        self.diagnostics.values['preview end [s]'] = \
+            f'{(self.start_ns + self.sent_until_ns) / 1e9:.3f}'
+        if not config.planned:
+            self.diagnostics.set_state('publishing previews')
+        elif self.diagnostics.state[0] == 'starting' or \
+                self.diagnostics.state[0].startswith('waiting'):
+            self.diagnostics.set_state('publishing previews; waiting for goals')
+
+    def _publish_virtual_robot(self, elapsed_ns):
+        sample = self.config.robot.sample(elapsed_ns / 1e9)
+        stamp = ns_to_stamp(self.start_ns + elapsed_ns)
+        self.pose_publisher.publish(self._pose_message(sample.x_d, sample.y_d, sample.phi_d,
+                                                       stamp))
+        self._follow_status(elapsed_ns / 1e9)
 
 
 def main(args=None):

@@ -15,3 +15,10 @@ EMERGENCY_STOP_TOPIC = 'emergency_stop'
 
 OBSERVER_STATE_LABELS = ('x_hat', 'y_hat', 'phi_hat', 'X_hat_1', 'X_hat_2', 'omega_hat_1',
                          'omega_hat_2', 'stamp_sec', 'stamp_nanosec')
+# The reference's inputs, as RViz's "2D Goal Pose" tool and a Nav2 planner publish them, and
+# what it says about its plans.
+GOAL_TOPIC = 'goal_pose'
+PATH_TOPIC = 'path'
+GOAL_STATUS_TOPIC = 'goal_status'
+PLANNED_PATH_TOPIC = 'planned_path'
+REFERENCE_POSE_TOPIC = 'reference_pose'

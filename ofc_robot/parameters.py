@@ -134,7 +134,8 @@ class Entry:
 
 
 def _robot(name, description, unit, low=0.0, default=None):
-    return Entry(f'robot.{name}', default, description, ROBOT_NODES, True, unit, low, 1e6,
+    # The reference reads the robot too: every plan passes its inverse dynamics (torque check).
+    return Entry(f'robot.{name}', default, description, NODES, True, unit, low, 1e6,
                  scenario=f'robot.{name}')
 
 

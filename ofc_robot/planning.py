@@ -1413,6 +1413,9 @@ class ScheduledProfile:
 
     """
 
+    # Every plan is checked within the limits and ends at rest (Assumption 1 holds on it).
+    bounded_by_definition = True
+
     def __init__(self, reference):
         self.reference = reference
         self.v_d_max = reference.v_d_max

@@ -391,12 +391,13 @@ def scenario_from_node_values(values_by_node, source='the nodes'):
                 shared.setdefault(name, (node, value))
             else:
                 own[name] = value
-        document[node] = {'ros__parameters': _nested(own)}
-    document['/**'] = {'ros__parameters': _nested({k: v for k, (_, v) in shared.items()})}
+        document[node] = {'ros__parameters': nested_parameters(own)}
+    shared_values = {name: value for name, (_, value) in shared.items()}
+    document['/**'] = {'ros__parameters': nested_parameters(shared_values)}
     return scenario_from_parameters(document, source)
 
 
-def _nested(dotted):
+def nested_parameters(dotted):
     """Turn ``{'robot.r': 0.15}`` into ``{'robot': {'r': 0.15}}``."""
     nested = {}
     for name, value in dotted.items():
