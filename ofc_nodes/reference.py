@@ -368,9 +368,9 @@ class ReferenceNode(Node):
 
     def _refused(self, kind, reason):
         self.get_logger().warn(reason)
+        self.diagnostics.values['last refusal'] = reason
         if not self.config.planned:
             return
-        self.diagnostics.values['last refusal'] = reason
         self.diagnostics.set_state(reason + '; the current plan goes on', DiagnosticStatus.WARN)
         self._publish_status('failed', kind, reason)
 

@@ -103,6 +103,14 @@ def test_every_profile_field_left_out_is_the_same_profile_in_node_and_library(
         with pytest.raises(ConfigurationError, match=f'needs {needed[0]}'):
             harness(ReferenceNode, params_file=path)
         return
+    if kind == 'goals':
+        # Planned: the same reference (holding the initial pose until a goal), sampled.
+        library = scenario_from_parameters(document(kind)).make_reference()
+        node = harness(ReferenceNode, params_file=path).node.config.robot
+        assert type(node) is type(library)
+        np.testing.assert_allclose([node.sample(t) for t in TIMES],
+                                   [library.sample(t) for t in TIMES], rtol=0, atol=0)
+        return
     library = make_profile(scenario_from_parameters(document(kind)).profile)
     node = harness(ReferenceNode, params_file=path).node.config.robot.profile
     assert type(node) is type(library)
