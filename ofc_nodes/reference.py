@@ -37,6 +37,7 @@ plant's t = 0 (its first pose is stamped 0), without subscribing to the poses.
 from dataclasses import dataclass, fields, replace
 import json
 import math
+import os
 import sys
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -98,6 +99,8 @@ class ReferenceConfig:
     frame_id: str
     kind: str
     recovery: RecoverySettings
+    resume: bool
+    record_file: str
 
     @property
     def lockstep(self):
@@ -151,7 +154,40 @@ def build_config(values):
         publish_period=require_positive('publish_period', values['publish_period']),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         start_mode=start_mode, start_time=values['start_time'], frame_id=values['odom_frame'],
-        kind=kind, recovery=recovery)
+        kind=kind, recovery=recovery, resume=values['resume.enabled'],
+        record_file=values['resume.file'])
+
+
+def apply_request(reference, t, kind, target):
+    """
+    Apply a request to a planned reference at its time, after the scheduled ones due by then.
+
+    Parameters
+    ----------
+    reference : ofc_robot.planning.ScheduledReference
+        The reference.
+    t : float
+        When it applies [s of reference time].
+    kind : str
+        ``goal``, ``path``, ``cancel`` or ``recovery`` (a measured pose).
+    target : object
+        The goal, the path's points, None, or the measured pose.
+
+    Returns
+    -------
+    ofc_robot.planning.PlanOutcome or None
+        What became of it (None: a recovery that was not needed).
+
+    """
+    reference.sample(t)
+    if kind == 'recovery':
+        return reference.observe(t, target)
+    timeline = reference.timeline
+    if kind == 'goal':
+        return timeline.goal(t, target)
+    if kind == 'path':
+        return timeline.follow(t, target)
+    return timeline.cancel(t)
 
 
 class ReferenceNode(Node):
@@ -191,14 +227,14 @@ class ReferenceNode(Node):
         else:
             self.create_timer(config.publish_period, self._publish_from_now)
         name = config.kind
-        if config.start_mode == 'start_time':
-            # t = 0 lies on a whole microsecond, so that it survives a trip through a double
-            # in seconds: a restarted node given the same start_time finds the same instant.
-            self._start(int(round(config.start_time * 1e6)) * 1000, 'start_time')
-        elif config.start_mode == 'first_pose' and config.lockstep:
-            self._start(0, "the plant's first pose")
+        self.requests = []  # the accepted requests, (t, kind, target), for the record
+        self.record_path = self._record_path()
+        # A record left by a reference that died: decided on at the first pose (_resume).
+        self.pending_record = self._read_record() if config.resume else None
+        if self.pending_record is None:
+            self._start_as_configured()
         if (config.start_mode == 'first_pose' and not config.lockstep) or \
-                config.recovery.enabled:
+                config.recovery.enabled or self.pending_record is not None:
             create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose,
                                 stream_subscription_qos(config.clock_mode), raw=True)
         if self.start_ns is None:
@@ -207,9 +243,22 @@ class ReferenceNode(Node):
                                + ('' if self.start_ns is None else
                                   f', t = 0 at {self.start_ns / 1e9:.6f} s'))
 
-    def _start(self, start_ns, why):
+    def _start_as_configured(self, pose_stamp_ns=None):
+        config = self.config
+        if config.start_mode == 'start_time':
+            # t = 0 lies on a whole microsecond, so that it survives a trip through a double
+            # in seconds: a restarted node given the same start_time finds the same instant.
+            self._start(int(round(config.start_time * 1e6)) * 1000, 'start_time')
+        elif config.start_mode == 'first_pose' and config.lockstep:
+            self._start(0, "the plant's first pose")
+        elif config.start_mode == 'first_pose' and pose_stamp_ns is not None:
+            self._start(pose_stamp_ns // 1000 * 1000, 'the first valid pose')
+
+    def _start(self, start_ns, why, requests=()):
         self.start_ns = start_ns
         self.sent_until_ns = None
+        self.requests = list(requests)
+        self._write_record()
         self.get_logger().info(f'started: t = 0 at {start_ns / 1e9:.6f} s ({why})')
         if not self.config.lockstep:
             # From t = 0, whatever the time now: the pose that started it needs its point.
@@ -228,11 +277,103 @@ class ReferenceNode(Node):
             self.get_logger().warn(f'pose not taken: {error}', throttle_duration_sec=1.0)
             return
         if self.start_ns is None:
-            if self.config.start_mode == 'first_pose':
-                self._start(pose.stamp_ns // 1000 * 1000, 'the first valid pose')
+            if self.pending_record is not None:
+                self._resume(pose.stamp_ns, (pose.x, pose.y))
+            elif self.config.start_mode == 'first_pose':
+                self._start_as_configured(pose.stamp_ns)
             return
         if self.config.recovery.enabled:
             self._recover((pose.x, pose.y, yaw))
+
+    # -- the record of the running plan, for a restart ------------------------------------
+
+    def _record_path(self):
+        if self.config.record_file:
+            return self.config.record_file
+        home = os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros')
+        name = self.get_fully_qualified_name().strip('/').replace('/', '_')
+        return os.path.join(home, 'ofc', f"{name}.{os.environ.get('ROS_DOMAIN_ID', '0')}.json")
+
+    def _read_record(self):
+        """Return the record of a reference that died with this configuration, or None."""
+        try:
+            with open(self.record_path) as stream:
+                record = json.load(stream)
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError) as error:
+            self.get_logger().warn(f'record {self.record_path} unreadable, ignored: {error}')
+            return None
+        if not isinstance(record, dict) or record.get('key') != self.config.reference_key \
+                or record.get('clock_mode') != self.config.clock_mode:
+            self.get_logger().info(f'record {self.record_path} is of another configuration: '
+                                   'starting anew')
+            return None
+        self.get_logger().warn(f'a record of a reference that stopped without a clean exit '
+                               f'({self.record_path}): resume it or start anew at the first '
+                               'pose')
+        return record
+
+    def _resume(self, stamp_ns, position):
+        """Resume the record's plan if the robot lies nearer to it than to a new start."""
+        record, self.pending_record = self.pending_record, None
+        resumed = make_reference(*self.config.reference_arguments)
+        try:
+            requests = [(float(t), kind, target) for t, kind, target in record['requests']]
+            for t, kind, target in requests:
+                apply_request(resumed, t, kind, target)
+            start_ns = int(record['start_ns'])
+        except (KeyError, TypeError, ValueError) as error:
+            self.get_logger().warn(f'record unusable ({error}): starting anew')
+            requests, start_ns = None, None
+        fresh = self.config.robot.sample(0.0)
+        distance_fresh = math.hypot(position[0] - fresh.x_d, position[1] - fresh.y_d)
+        if requests is not None and stamp_ns >= start_ns:
+            old = resumed.sample((stamp_ns - start_ns) / 1e9)
+            distance = math.hypot(position[0] - old.x_d, position[1] - old.y_d)
+            if distance < distance_fresh:
+                self.config = replace(self.config, robot=resumed)
+                self.get_logger().warn(
+                    f'resumed the plan of the reference that ran before (t = 0 at '
+                    f'{start_ns / 1e9:.6f} s, {len(requests)} request(s)): the robot is '
+                    f'{distance:.3g} m from it, {distance_fresh:.3g} m from a new start')
+                self._start(start_ns, 'resumed from the record', requests)
+                return
+        self.get_logger().info(f'not resumed: the robot is {distance_fresh:.3g} m from a new '
+                               "start, no farther than from the record's plan")
+        self._start_as_configured(stamp_ns)
+
+    def _write_record(self):
+        if not self.config.resume:
+            return
+        record = {'key': self.config.reference_key, 'clock_mode': self.config.clock_mode,
+                  'start_ns': self.start_ns,
+                  'requests': [[t, kind, target] for t, kind, target in self.requests]}
+        try:
+            os.makedirs(os.path.dirname(self.record_path) or '.', exist_ok=True)
+            # Written whole and renamed: a kill -9 never leaves half a record.
+            partial = f'{self.record_path}.{os.getpid()}.partial'
+            with open(partial, 'w') as stream:
+                json.dump(record, stream)
+            os.replace(partial, self.record_path)
+        except OSError as error:
+            self.get_logger().warn(f'cannot write the record {self.record_path} ({error}): a '
+                                   'restarted reference will start anew',
+                                   throttle_duration_sec=60.0)
+
+    def _remove_record(self):
+        try:
+            os.remove(self.record_path)
+        except FileNotFoundError:
+            pass
+        except OSError as error:
+            self.get_logger().warn(f'cannot remove the record {self.record_path}: {error}')
+
+    def destroy_node(self):
+        """Stop cleanly: a clean exit ends the plan, so a later start never resumes it."""
+        if self.config.resume and self.start_ns is not None:
+            self._remove_record()
+        return super().destroy_node()
 
     def _on_start(self, request, response):
         if self.config.start_mode != 'service':
@@ -259,6 +400,8 @@ class ReferenceNode(Node):
             self.publisher.publish(to_payload(self.start_ns + 1, [], [], config.frame_id))
         self.start_ns = None
         self.sent_until_ns = None
+        self.requests = []
+        self._remove_record()
         response.success = True
         response.message = 'reset: waiting for ' + (
             'the next valid pose' if config.start_mode == 'first_pose' else '~/start')
@@ -329,16 +472,8 @@ class ReferenceNode(Node):
             return None
         t = self._switch_time()
         self._publish_status('planning', kind, f'planning the {kind} from t = {t:.3f} s')
-        reference = self.config.robot
-        reference.sample(t)  # applies the scheduled requests due by t first
-        timeline = reference.timeline
-        if kind == 'goal':
-            outcome = timeline.goal(t, target)
-        elif kind == 'path':
-            outcome = timeline.follow(t, target)
-        else:
-            outcome = timeline.cancel(t)
-        self._outcome(kind, t, outcome)
+        outcome = apply_request(self.config.robot, t, kind, target)
+        self._outcome(kind, t, outcome, target)
         return outcome
 
     def _recover(self, pose):
@@ -346,18 +481,21 @@ class ReferenceNode(Node):
         sample = self.config.robot.sample(t)
         # The measured yaw on the reference's branch.
         yaw = sample.phi_d + math.remainder(pose[2] - sample.phi_d, 2.0 * math.pi)
-        outcome = self.config.robot.observe(t, (pose[0], pose[1], yaw))
+        target = (pose[0], pose[1], yaw)
+        outcome = apply_request(self.config.robot, t, 'recovery', target)
         if outcome is not None:
-            self._outcome('recovery', t, outcome)
+            self._outcome('recovery', t, outcome, target)
             if outcome.accepted:
                 self.get_logger().warn('recovery: the robot was displaced at rest; replanned '
                                        'from its measured pose')
 
-    def _outcome(self, kind, t, outcome):
+    def _outcome(self, kind, t, outcome, target):
         if not outcome.accepted:
             self._refused(kind, outcome.reason)
             return
         self.get_logger().info(f'{outcome.reason}, from t = {t:.3f} s')
+        self.requests.append((t, kind, target))
+        self._write_record()
         self._publish_from(int(round(t * 1e9)))
         if not self.config.planned:
             return

@@ -419,6 +419,14 @@ SCHEMA = (
     Entry('start_time', -1.0, 'start_mode start_time: clock time at which t = 0, to the '
           'microsecond (negative: unset)', ('reference',), unit='s', low=-1.0, high=1e10,
           read_only=True),
+    Entry('resume.enabled', True, 'a reference that died (kill -9, a crash) and is started '
+          'again resumes the plan it ran (t = 0 and the requests it had accepted, from its '
+          'record) if the first pose lies nearer that plan now than the start of a new one; '
+          'a clean exit (Ctrl-C, SIGINT, SIGTERM) deletes the record; false: always start '
+          'anew', ('reference',), read_only=True),
+    Entry('resume.file', '', 'record of the running plan (written at the start and at each '
+          'accepted request); empty: $ROS_HOME/ofc/NODE.ROS_DOMAIN_ID.json (ROS_HOME: '
+          '~/.ros when unset)', ('reference',), read_only=True),
 )
 
 

@@ -12,12 +12,17 @@ from ofc_nodes.reference import GOAL_QOS, ReferenceNode
 from ofc_nodes.reference_message import from_message
 from ofc_robot.scenario import scenario_from_parameters
 import pytest
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 import yaml
 
+# Every status, not only the newest that the latched topic keeps.
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LOCKSTEP = {'clock_mode': 'lockstep', 'use_sim_time': 'true', 'horizon': 0.2}
 GOALS = {'/**/reference': {'ros__parameters': {'profile': {'type': 'goals'}}}}
 
@@ -29,7 +34,7 @@ def goals_node(harness, tmp_path):
     path.write_text(yaml.safe_dump(GOALS))
     h = harness(ReferenceNode, LOCKSTEP, params_file=str(path))
     h.listen(MultiDOFJointTrajectory, 'reference_trajectory', LATCHED_QOS)
-    h.listen(String, 'goal_status', STOP_QOS)
+    h.listen(String, 'goal_status', STATUS_QOS)
     h.listen(Path, 'planned_path', STOP_QOS)
     h.goal = h.publisher(PoseStamped, 'goal_pose', GOAL_QOS)
     h.path = h.publisher(Path, 'path', GOAL_QOS)
@@ -70,7 +75,6 @@ def send(h, publisher, message):
     before = len(h.received['goal_status'])
     assert h.spin_until(lambda: publisher.get_subscription_count() > 0)
     publisher.publish(message)
-    # The latched status keeps one message: "planning" may be overtaken by the answer.
     kind = 'path' if isinstance(message, Path) else 'goal'
     assert h.spin_until(lambda: len(h.received['goal_status']) > before
                         and statuses(h)[-1]['request'] == kind
@@ -151,7 +155,7 @@ def test_cancel_stops_smoothly_where_the_reference_is(goals_node):
     future = client.call_async(Trigger.Request())
     assert h.spin_until(future.done)
     assert future.result().success, future.result().message
-    assert statuses(h)[-1]['state'] == 'cancelled'
+    assert h.spin_until(lambda: statuses(h)[-1]['state'] == 'cancelled')
     robot = h.node.config.robot
     assert robot.sample(2.0).v_d == pytest.approx(v_before, abs=1e-12)
     end = 2.0 + robot.status(2.0).time_to_arrival
@@ -191,7 +195,7 @@ def test_recovery_replans_from_a_displaced_robot_at_rest(harness, tmp_path):
     path = tmp_path / 'recovery.yaml'
     path.write_text(yaml.safe_dump(document))
     h = harness(ReferenceNode, LOCKSTEP, params_file=str(path))
-    h.listen(String, 'goal_status', STOP_QOS)
+    h.listen(String, 'goal_status', STATUS_QOS)
     clock = h.publisher(Clock, '/clock', GOAL_QOS)
     h.clock = clock
     poses = h.publisher(PoseStamped, 'pose')
@@ -219,3 +223,44 @@ def test_a_goal_to_a_profile_that_is_not_goals_is_refused(harness):
     assert not h.node.config.planned
     assert h.node._request('goal', (1.0, 0.0, 0.0)) is None
     assert 'profile.type is tanh_stop, not goals' in h.node.diagnostics.values['last refusal']
+
+
+def crashed_record(harness, tmp_path):
+    """Run a reference that takes a goal, and return its record as a kill -9 leaves it."""
+    record = tmp_path / 'record.json'
+    path = tmp_path / 'goals.yaml'
+    path.write_text(yaml.safe_dump(GOALS))
+    overrides = {**LOCKSTEP, 'resume.file': str(record)}
+    first = harness(ReferenceNode, overrides, params_file=str(path))
+    assert first.node._request('goal', (3.0, 1.0, 0.0)).accepted
+    text = record.read_text()
+    first.close()
+    # A clean exit deletes the record; a kill -9 leaves it as it was.
+    assert not record.exists()
+    record.write_text(text)
+    return str(path), overrides, first.node.config.robot
+
+
+@pytest.mark.parametrize('where, resumed', [('on the plan', True), ('at the start', False)])
+def test_a_restarted_reference_resumes_only_a_plan_the_robot_is_on(harness, tmp_path, where,
+                                                                  resumed):
+    params_file, overrides, before = crashed_record(harness, tmp_path)
+    h = harness(ReferenceNode, overrides, params_file=params_file)
+    h.listen(MultiDOFJointTrajectory, 'reference_trajectory', LATCHED_QOS)
+    assert h.node.start_ns is None  # it waits for a pose to decide
+    poses = h.publisher(PoseStamped, 'pose')
+    assert h.spin_until(lambda: poses.get_subscription_count() > 0)
+    robot = before.sample(4.0) if resumed else before.sample(0.0)
+    message = pose(robot.x_d + 0.01, robot.y_d, robot.phi_d)
+    message.header.stamp = ns_to_stamp(4_000_000_000)
+    poses.publish(message)
+    assert h.spin_until(lambda: h.node.start_ns is not None)
+    assert h.node.start_ns == 0
+    timeline = h.node.config.robot
+    if resumed:
+        # The same plan, not its start again: the goal accepted before the crash goes on.
+        for t in (0.0, 2.0, 4.0, 6.0):
+            assert timeline.sample(t) == before.sample(t)
+        assert timeline.status(4.0).goal == before.status(4.0).goal
+    else:
+        assert timeline.status(4.0).state == 'idle'
