@@ -10,6 +10,7 @@ library's sampled simulation at the same rate.
 import argparse
 import os
 import pathlib
+import signal
 import sys
 import time
 
@@ -65,6 +66,10 @@ def build_parser():
     parser.add_argument('--restart', action='append', default=[], metavar='NODE@T+DOWN',
                         help='stop NODE when the loop reaches T seconds and start it again '
                         'DOWN seconds (wall clock) later; may be repeated')
+    parser.add_argument('--respawn', action='append', default=[], metavar='NODE@T+DOWN',
+                        help='kill NODE (SIGKILL, as a crash) when the loop reaches T seconds '
+                        'and start it again DOWN seconds later with the same command line, as '
+                        "a launch file's respawn does; may be repeated")
     parser.add_argument('--estop', action='append', default=[], metavar='T+LENGTH',
                         help='press the emergency stop at T seconds for LENGTH seconds')
     parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
@@ -269,11 +274,13 @@ def main(argv=None):
     try:
         args.settings = parse_settings(args.set)
         args.restarts = []
-        for text in args.restart:
-            node, _, timing = text.partition('@')
-            if node not in NODES:
-                raise ValueError(f'--restart: unknown node {node!r}; one of {list(NODES)}')
-            args.restarts.append((node,) + parse_timed(timing, '--restart'))
+        for option, texts in (('--restart', args.restart), ('--respawn', args.respawn)):
+            for text in texts:
+                node, _, timing = text.partition('@')
+                if node not in NODES:
+                    raise ValueError(f'{option}: unknown node {node!r}; one of {list(NODES)}')
+                args.restarts.append((node,) + parse_timed(timing, option)
+                                     + (option == '--respawn',))
         args.stops = [parse_timed(text, '--estop') for text in args.estop]
         args.faults = str(resolve_config(args.faults)) if args.faults else None
     except (ValueError, FileNotFoundError) as error:
@@ -394,16 +401,20 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                 while stop_events and sim_s >= stop_events[0][0]:
                     stop_publisher.publish(Bool(data=stop_events.pop(0)[1]))
                 while restart_events and sim_s >= restart_events[0][1]:
-                    node, at, down = restart_events.pop(0)
-                    group[node].stop(timeout=5.0)
+                    node, at, down, respawn = restart_events.pop(0)
+                    group[node].stop(timeout=5.0,
+                                     signum=signal.SIGKILL if respawn else signal.SIGINT)
                     restarted.append({'node': node, 'stopped_at': sim_s, 'down': down,
-                                      'wall': time.monotonic() + down})
+                                      'respawn': respawn, 'wall': time.monotonic() + down})
                 for item in restarted:
                     if 'restarted_at' not in item and time.monotonic() >= item['wall']:
                         # A restarted observer starts from the first pose it sees; a restarted
-                        # reference goes on with the same trajectory (the same t = 0).
+                        # reference goes on with the same trajectory (the same t = 0). A
+                        # respawned node gets the same command line.
                         extra = {}
-                        if item['node'] == 'observer':
+                        if item['respawn']:
+                            pass
+                        elif item['node'] == 'observer':
                             extra = {'init_mode': 'first_pose'}
                         elif item['node'] == 'reference' and recorder.reference.start_ns:
                             extra = {'start_mode': 'start_time',
