@@ -149,7 +149,8 @@ def build_config(values):
                          f'start_mode start_time a start_time >= 0 (start_mode is '
                          f'{start_mode!r})')
     return ReferenceConfig(
-        robot=robot, reference_arguments=arguments, reference_key=reference_key, step_ns=step_ns, preview_ns=max(preview_ns, step_ns // 2),
+        robot=robot, reference_arguments=arguments, reference_key=reference_key,
+        step_ns=step_ns, preview_ns=max(preview_ns, step_ns // 2),
         horizon_ns=max(horizon_ns, 2 * step_ns),
         publish_period=require_positive('publish_period', values['publish_period']),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),

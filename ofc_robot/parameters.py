@@ -391,7 +391,7 @@ SCHEMA = (
            'before they are smoothed (a 5 cm grid staircase becomes its diagonal)', 'm', 1e-6,
            10.0, 0.04),
     _goals('torque_limit', 'goals: per-wheel torque limit of the torque check of every plan; '
-           'a plan that needs more is slowed down (set it to the controller\'s torque_limit)',
+           "a plan that needs more is slowed down (set it to the controller's torque_limit)",
            'N m', 1e-6, 1e6, TORQUE_LIMIT),
     # Recovery at rest (ofc_robot.planning.RecoverySettings), for every profile type.
     _recovery('enabled', False, 'at rest on its goal (or on a resting profile), replan from '
@@ -399,8 +399,8 @@ SCHEMA = (
               "false keeps the paper's pure regulation of the fixed pose"),
     _recovery('position_threshold', 0.05, 'displacement from the goal that triggers a '
               'recovery', 'm', 1e-6, 1e3),
-    _recovery('yaw_threshold', math.radians(5.0), 'heading error from the goal that triggers a recovery',
-              'rad', 1e-6, 3.2),
+    _recovery('yaw_threshold', math.radians(5.0), 'heading error from the goal that triggers '
+              'a recovery', 'rad', 1e-6, 3.2),
     _recovery('settle_time', 1.0, 'the reference must have rested on its goal this long '
               'before a recovery', 's', 0.0, 3600.0),
     Entry('initial_pose', [0.0, 0.0, 0.0], 'pose of the virtual robot at t = 0',

@@ -265,8 +265,8 @@ def make_reference(profile, initial_pose, gains, model, recovery):
 
     """
     if profile.get('type') == 'goals':
-        return GoalSchedule.from_profile(profile).timeline(initial_pose, gains, model,
-                                                          recovery=recovery)
+        schedule = GoalSchedule.from_profile(profile)
+        return schedule.timeline(initial_pose, gains, model, recovery=recovery)
     robot = VirtualRobot(make_profile(dict(profile)), initial_pose)
     if not recovery.enabled:
         return robot

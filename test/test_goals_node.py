@@ -172,8 +172,8 @@ def test_cancel_stops_smoothly_where_the_reference_is(goals_node):
     (lambda: path_message([(0.5, 0.0, 0.0), (1.0, 0.0, 0.0), (1.0, 0.0, 0.0)]),
      'repeats a point'),
 ])
-def test_a_bad_goal_is_refused_with_its_reason_and_the_plan_goes_on(goals_node, message,
-                                                                     reason):
+def test_a_bad_goal_is_refused_with_its_reason_and_the_plan_goes_on(
+        goals_node, message, reason):
     h = goals_node
     send(h, h.goal, pose(2.0, 1.0, 0.5))
     set_time(h, 1.0)
@@ -242,8 +242,8 @@ def crashed_record(harness, tmp_path):
 
 
 @pytest.mark.parametrize('where, resumed', [('on the plan', True), ('at the start', False)])
-def test_a_restarted_reference_resumes_only_a_plan_the_robot_is_on(harness, tmp_path, where,
-                                                                  resumed):
+def test_a_restarted_reference_resumes_only_a_plan_the_robot_is_on(
+        harness, tmp_path, where, resumed):
     params_file, overrides, before = crashed_record(harness, tmp_path)
     h = harness(ReferenceNode, overrides, params_file=params_file)
     h.listen(MultiDOFJointTrajectory, 'reference_trajectory', LATCHED_QOS)
