@@ -49,10 +49,23 @@
 /**/reference:
   ros__parameters:
     initial_pose: [0.0, 0.0, 0.0]
+    planning:
+      max_speed: 0.5
+      max_acceleration: 0.5
+      max_jerk: 1.0
+      max_yaw_rate: 1.0
+      max_lateral_acceleration: 0.3
+      max_yaw_acceleration: 1.0
+      max_yaw_jerk: 2.0
+      allow_reverse: true
+      allow_spin: true
+      max_goal_distance: 50.0
+      path_tolerance: 0.04
+      torque_limit: 200.0
     recovery:
       enabled: true
       position_threshold: 0.05
-      yaw_threshold: 0.08727
+      yaw_threshold: 0.0873
       settle_time: 1.0
     profile:
       type: goals
@@ -61,13 +74,3 @@
         x: [3.0, 1.0]
         y: [1.0, -1.5]
         yaw: [1.5708, 3.1416]
-      limits:
-        max_speed: 0.5
-        max_acceleration: 0.5
-        max_jerk: 1.0
-        max_yaw_rate: 1.0
-        max_lateral_acceleration: 0.3
-        allow_reverse: true
-        max_goal_distance: 50.0
-        path_tolerance: 0.04
-      torque_limit: 200.0

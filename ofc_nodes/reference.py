@@ -57,7 +57,7 @@ from ofc_robot.conditions import node_reference_conditions
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.parameters import CLOCK_MODES, START_MODES
-from ofc_robot.planning import RecoverySettings, ScheduledProfile
+from ofc_robot.planning import PlanningLimits, RecoverySettings, ScheduledProfile
 from ofc_robot.reference import PROFILE_FIELDS, PROFILE_TYPES
 from ofc_robot.scenario import make_reference, nested_parameters
 from ofc_robot.simulation import period_ns
@@ -131,15 +131,18 @@ def build_config(values):
         name: values[f'profile.{name}'] for name in PROFILE_FIELDS[kind]
         if values[f'profile.{name}'] is not None})}
     initial_pose = require_finite_vector('initial_pose', values['initial_pose'], 3)
+    planning = PlanningLimits(**{item.name: values[f'planning.{item.name}']
+                                 for item in fields(PlanningLimits)})
     recovery = RecoverySettings(**{item.name: values[f'recovery.{item.name}']
                                    for item in fields(RecoverySettings)})
     robot_values = robot_parameters(values)
     # The law's gains are the controller's (its own section): the planner checks each plan's
     # k bound on the schema's defaults, and the controller its own v_d_max.
-    arguments = (spec, initial_pose, ControllerGains(), RobotModel(robot_values), recovery)
+    arguments = (spec, initial_pose, planning, ControllerGains(), RobotModel(robot_values),
+                 recovery)
     robot = make_reference(*arguments)
-    reference_key = json.dumps([spec, list(initial_pose), str(recovery), str(robot_values)],
-                               sort_keys=True, default=list)
+    reference_key = json.dumps([spec, list(initial_pose), str(planning), str(recovery),
+                                str(robot_values)], sort_keys=True, default=list)
     step_ns = period_ns(values['rate_hz'])
     horizon_ns = int(round(require_positive('horizon', values['horizon']) * 1e9))
     preview_ns = int(round(values['preview_step'] * 1e9)) or step_ns // 2

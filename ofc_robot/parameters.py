@@ -31,8 +31,6 @@ GUARD_NODES = ('observer', 'controller')
 # node declares is the closed range of the positive finite doubles, which is exactly what
 # ControllerGains accepts (0 is below the smallest subnormal, 5e-324).
 POSITIVE = (math.ulp(0.0), sys.float_info.max)
-# Per-wheel torque limit of the robot nodes and of the planner's torque check [N m].
-TORQUE_LIMIT = 200.0
 # Largest pose latency and jitter of the plant simulator [s].
 MAX_POSE_LATENCY = 10.0
 
@@ -150,21 +148,19 @@ def _expected(name, default, node, description):
                  high=100, read_only=True)
 
 
+def _planning(name, default, description, unit):
+    return Entry(f'planning.{name}', default, description, ('reference',), unit=unit,
+                 low=POSITIVE[0], high=1e6, scenario=f'planning.{name}')
+
+
 def _profile(name, description, unit, low, high, per_type, kind=float, array=False):
     return Entry(f'profile.{name}', NoDefault(kind, array), description, ('reference',),
                  unit=unit, low=low, high=high, scenario='profile', per_type=per_type)
 
 
-def _goals(name, description, unit='', low=None, high=None, default=OPTIONAL, kind=float,
-           array=False):
-    # A field of profile.type goals (ofc_robot.planning.GoalSchedule): a schedule, a path or
-    # a planning limit.
-    return _profile(name, description, unit, low, high, {'goals': default}, kind, array)
-
-
-def _recovery(name, default, description, unit='', low=None, high=None):
-    return Entry(f'recovery.{name}', default, description, ('reference',), unit=unit, low=low,
-                 high=high, read_only=True, scenario=f'recovery.{name}')
+def _goals(name, description, unit='', low=None, high=None, array=False):
+    # A field of profile.type goals (ofc_robot.planning.GoalSchedule): the goals, or a path.
+    return _profile(name, description, unit, low, high, {'goals': OPTIONAL}, array=array)
 
 
 SCHEMA = (
@@ -213,7 +209,7 @@ SCHEMA = (
           'error), > 0', GUARD_NODES, True, read_only=True, one_value=True,
           scenario='observer_gains.p02'),
     # Parameters of several nodes, each set in its own section.
-    Entry('torque_limit', TORQUE_LIMIT, 'per-wheel torque limit: every torque sent (controller), '
+    Entry('torque_limit', 200.0, 'per-wheel torque limit: every torque sent (controller), '
           'integrated (observer) or applied (plant) is clipped to it', ROBOT_NODES,
           unit='N m', low=1e-6, high=1e6),
     Entry('joints', ['right_wheel_joint', 'left_wheel_joint'], 'joint names in the order of '
@@ -363,8 +359,8 @@ SCHEMA = (
     _profile('v_d_max', 'expression: bound on |v_d| for the check of the gains (unset: the '
              'largest |v_d| on a grid of the formula)', 'm/s', 0.0, 1e3,
              {'expression': OPTIONAL}),
-    # profile.type goals (ofc_robot.planning): goals and a path, each applied at its time, and
-    # the limits of every plan, the ones the node's goal_pose and path inputs get too.
+    # profile.type goals (ofc_robot.planning): goals and a path, each applied at its time (the
+    # node takes more on goal_pose and path); the limits of every plan are planning.*.
     _goals('goals.time', 'goals: time at which each scheduled goal is given (ofc-sim and the '
            'node alike)', 's', array=True),
     _goals('goals.x', 'goals: x of each scheduled goal', 'm', array=True),
@@ -375,36 +371,43 @@ SCHEMA = (
     _goals('path.y', 'goals: y of each point of the scheduled path', 'm', array=True),
     _goals('path.yaw', "goals: heading at the scheduled path's last point (unset: along its "
            'last chord)', 'rad', -1e6, 1e6),
-    _goals('limits.max_speed', 'goals: largest |v_d| of a plan; lambda1 max_speed + lambda2 < '
-           '1 is required (26)', 'm/s', 1e-6, 1e3, 0.5),
-    _goals('limits.max_acceleration', 'goals: largest |v_d_dot| of a plan', 'm/s^2', 1e-6,
-           1e3, 0.5),
-    _goals('limits.max_jerk', 'goals: largest |v_d_ddot| of a plan', 'm/s^3', 1e-6, 1e4, 1.0),
-    _goals('limits.max_yaw_rate', 'goals: largest |w_d| of a plan', 'rad/s', 1e-6, 1e3, 1.0),
-    _goals('limits.max_lateral_acceleration', 'goals: largest |kappa| v_d^2 of a plan',
-           'm/s^2', 1e-6, 1e3, 0.3),
-    _goals('limits.allow_reverse', 'goals: a plan may drive backwards (v_d < 0) where that is '
-           'shorter', default=True, kind=bool),
-    _goals('limits.max_goal_distance', 'goals: goals and path points further than this from '
-           'the reference are refused', 'm', 1e-6, 1e6, 50.0),
-    _goals('limits.path_tolerance', "goals: a path's points are simplified to within this "
-           'before they are smoothed (a 5 cm grid staircase becomes its diagonal)', 'm', 1e-6,
-           10.0, 0.04),
-    _goals('torque_limit', 'goals: per-wheel torque limit of the torque check of every plan; '
-           "a plan that needs more is slowed down (set it to the controller's torque_limit)",
-           'N m', 1e-6, 1e6, TORQUE_LIMIT),
-    # Recovery at rest (ofc_robot.planning.RecoverySettings), for every profile type.
-    _recovery('enabled', False, 'at rest on its goal (or on a resting profile), replan from '
-              'the measured pose back to it when the robot is displaced beyond a threshold; '
-              "false keeps the paper's pure regulation of the fixed pose"),
-    _recovery('position_threshold', 0.05, 'displacement from the goal that triggers a '
-              'recovery', 'm', 1e-6, 1e3),
-    _recovery('yaw_threshold', math.radians(5.0), 'heading error from the goal that triggers '
-              'a recovery', 'rad', 1e-6, 3.2),
-    _recovery('settle_time', 1.0, 'the reference must have rested on its goal this long '
-              'before a recovery', 's', 0.0, 3600.0),
     Entry('initial_pose', [0.0, 0.0, 0.0], 'pose of the virtual robot at t = 0',
           ('reference',), unit='m, m, rad', scenario='reference_pose'),
+    # reference: the limits of every plan to a goal or along a path (ofc_robot.planning).
+    _planning('max_speed', 0.5, 'largest |v_d| of a plan; lambda1 max_speed + lambda2 < 1',
+              'm/s'),
+    _planning('max_acceleration', 0.5, 'largest |v_d_dot| of a plan', 'm/s^2'),
+    _planning('max_jerk', 1.0, 'largest |v_d_ddot| of a plan', 'm/s^3'),
+    _planning('max_yaw_rate', 1.0, 'largest |w_d| of a plan', 'rad/s'),
+    _planning('max_lateral_acceleration', 0.3, 'largest |kappa| v_d^2 of a plan', 'm/s^2'),
+    _planning('max_yaw_acceleration', 1.0, 'largest |w_d_dot| of a turn on the spot, and of '
+              'kappa_s v_d^2 when driving', 'rad/s^2'),
+    _planning('max_yaw_jerk', 2.0, 'largest yaw jerk of a turn on the spot', 'rad/s^3'),
+    Entry('planning.allow_reverse', True, 'plans may drive backwards (v_d < 0) where that is '
+          'shorter', ('reference',), scenario='planning.allow_reverse'),
+    Entry('planning.allow_spin', True, 'plans may turn on the spot (v_d = 0) where that is '
+          'shorter', ('reference',), scenario='planning.allow_spin'),
+    _planning('max_goal_distance', 50.0, 'goals and path points further than this from the '
+              'reference are refused', 'm'),
+    _planning('path_tolerance', 0.04, 'a path is simplified, and its corners blended, within '
+              'this distance of it', 'm'),
+    _planning('torque_limit', 200.0, 'per-wheel torque that a plan may need on the nominal '
+              'model (the inverse dynamics of ofc-check); a plan that needs more is slowed '
+              'down until it does not (keep it below torque_limit: correcting errors needs '
+              'more)', 'N m'),
+    # reference: recovery at rest.
+    Entry('recovery.enabled', False, 'when the robot rests on its goal and is displaced beyond '
+          "a threshold, plan from the measured pose back to the goal; false: the paper's pure "
+          'regulation of the fixed pose', ('reference',), scenario='recovery.enabled'),
+    Entry('recovery.position_threshold', 0.05, 'displacement from the goal that starts a '
+          'recovery', ('reference',), unit='m', low=1e-6, high=1e3,
+          scenario='recovery.position_threshold'),
+    Entry('recovery.yaw_threshold', 0.0873, 'heading error (5 degrees) that starts a recovery',
+          ('reference',), unit='rad', low=1e-6, high=math.pi,
+          scenario='recovery.yaw_threshold'),
+    Entry('recovery.settle_time', 1.0, 'the plan must have rested on its goal this long before '
+          'a recovery (a robot still converging is not replanned)', ('reference',), unit='s',
+          low=0.0, high=1e3, scenario='recovery.settle_time'),
     Entry('horizon', 0.5, 'span of each published preview', ('reference',), unit='s',
           low=0.01, high=60.0),
     Entry('preview_step', 0.0, 'spacing of the preview points; 0: half the control period '

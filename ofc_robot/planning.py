@@ -5,22 +5,24 @@ The law (22)-(30) tracks a moving reference well and regulates a fixed pose slow
 becomes a trajectory of the virtual robot (2) that starts at the reference's state and ends at
 rest on the goal; the law only ever tracks.
 
-A plan is a chain of quintic Hermite segments (position, tangent and curvature given at both
-ends, so the chain is curvature-continuous, G2, and the curvature is continuous in arc length
-inside each segment). Consecutive segments of opposite travel direction meet at a cusp, where
-the reference stops (``v_d = 0``) with its heading continuous. Each run of one direction (a
-*drive*) is timed by piecewise quintic velocity profiles in time, so that ``v_d`` is C2 (its
-jerk ``v_d_ddot`` is continuous and bounded) and ends with ``v_d = v_d_dot = v_d_ddot = 0``.
+A plan is a chain of segments driven in one direction each: septic Hermite curves (position,
+heading, curvature and curvature rate given at both ends, so the chain is G3), straight lines,
+and turns on the spot. Consecutive segments of opposite travel direction meet at a
+cusp, where the reference stops (``v_d = 0``) with its heading continuous. A path's corners are
+blended within a tolerance of it. Each run of one direction (a *drive*) is timed by
+quintic velocity phases in time between rest-like states and cruises within each segment's
+speed cap, so that ``v_d`` is C2 (``v_d_ddot`` continuous and bounded) and ends with
+``v_d = v_d_dot = v_d_ddot = 0``. docs/planning.md describes the method and the API.
 
 Written here rather than taken from a library, and why:
 
 - Timing: ``ruckig`` is time-optimal with a jerk limit but its jerk is piecewise constant, so
   ``v_d`` would be only C1 (``v_d_ddot`` jumps, and the law feeds ``v_d_ddot`` into the
   torque); the quintic phases give a C2 ``v_d`` in closed form.
-- Geometry: scipy's splines cannot impose a start curvature (needed so that ``w_d`` is
-  continuous at a replan) and an end heading at once; a quintic Hermite segment does it in
-  closed form. scipy serves for the arc length (Gauss-Legendre nodes) and the time pieces
-  (:class:`scipy.interpolate.PPoly`).
+- Geometry: scipy's splines cannot impose a start curvature and its rate (needed so that
+  ``w_d`` and ``w_d_dot`` are continuous at a replan) and an end heading at once; a septic
+  Hermite segment does it in closed form. numpy's Gauss-Legendre nodes serve for the arc
+  length, scipy for the time pieces (:class:`scipy.interpolate.PPoly`).
 
 :class:`PlannedReference` is the timeline shared by ``ofc-sim`` and the reference node: it
 holds the initial pose, takes goals, paths and cancels at given times, replans from its own
@@ -28,7 +30,7 @@ state at that time, and is a pure function of the calls made.
 """
 
 import bisect
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields, replace
 import math
 from typing import NamedTuple
 
@@ -36,7 +38,7 @@ import numpy as np
 from ofc_robot import conditions
 from ofc_robot.controller import ReferenceSample
 from ofc_robot.model import require_finite, require_finite_vector, require_positive
-from ofc_robot.parameters import default, profile_default
+from ofc_robot.parameters import default
 from scipy.interpolate import PPoly
 
 # Peak of h' and h'' of the quintic smoothstep h(u) = 10 u^3 - 15 u^4 + 6 u^5: a rest-to-rest
@@ -48,6 +50,8 @@ _REST_SPEED = 1e-9
 _REST_ACCELERATION = 1e-9
 # A base reference (a profile played before the first request) rests below this [m/s, rad/s].
 _BASE_REST = 1e-6
+# The bend (curvature, curvature rate) of a straight heading, or of a reference at rest.
+_STRAIGHT = (0.0, 0.0)
 # Gauss-Legendre nodes for the arc length of a segment, and its number of intervals.
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(6)
 _LENGTH_INTERVALS = 128
@@ -62,6 +66,10 @@ _SLOWDOWN_TRIES = 30
 _TANGENT_SCALES = (0.5, 0.8, 1.1, 1.5, 2.0)
 # Distances of the via point of a two-segment plan, in chords (and at least 0.3 m).
 _VIA_SCALES = (0.3, 0.6, 1.0, 1.6)
+# Tangent lengths of a corner's blend, in its cut-back distance, that the planner tries.
+_BLEND_SCALES = (1.0, 1.5)
+# Run-on distances of a replan from a moving reference, in its braking distance.
+_LEAD_SCALES = (1.0, 2.0)
 
 STATES = ('idle', 'tracking', 'arrived', 'cancelled')
 
@@ -71,6 +79,26 @@ def _require_non_negative(name, value):
     if value < 0.0:
         raise ValueError(f'{name} must be >= 0, got {value!r}')
     return value
+
+
+class Kinematics(NamedTuple):
+    """
+    Limits of the progress along one drive.
+
+    Attributes
+    ----------
+    max_speed : float
+        Speed cap [m/s, or rad/s for a spin].
+    max_acceleration : float
+        [m/s^2, or rad/s^2].
+    max_jerk : float
+        [m/s^3, or rad/s^3].
+
+    """
+
+    max_speed: float
+    max_acceleration: float
+    max_jerk: float
 
 
 @dataclass(frozen=True)
@@ -90,33 +118,49 @@ class PlanningLimits:
         Largest ``|w_d|`` [rad/s].
     max_lateral_acceleration : float
         Largest ``|kappa| v_d^2`` [m/s^2].
+    max_yaw_acceleration : float
+        Largest ``|w_d_dot|`` of a turn on the spot [rad/s^2].
+    max_yaw_jerk : float
+        Largest ``|w_d_ddot|`` of a turn on the spot [rad/s^3].
     allow_reverse : bool
         Whether a plan may drive backwards (``v_d < 0``) where that is shorter.
+    allow_spin : bool
+        Whether a plan may turn on the spot (``v_d = 0``, ``w_d != 0``) where that is shorter.
     max_goal_distance : float
         Goals and path points further than this from the reference are refused [m].
     path_tolerance : float
         A path's points are simplified (Ramer-Douglas-Peucker) to within this [m] before
-        they are smoothed: a grid planner's 5 cm staircase becomes its diagonal.
+        they are smoothed, and its corners blended within it: a grid planner's 5 cm staircase
+        becomes its diagonal.
+    torque_limit : float
+        Per-wheel torque that a plan may need on the nominal model [N m] (the inverse
+        dynamics of ``ofc-check``); a plan that needs more is slowed down.
+
+    The defaults, units and ranges are those of the schema's ``planning.*`` parameters
+    (:mod:`ofc_robot.parameters`).
 
     """
 
-    max_speed: float = profile_default('goals', 'limits.max_speed')
-    max_acceleration: float = profile_default('goals', 'limits.max_acceleration')
-    max_jerk: float = profile_default('goals', 'limits.max_jerk')
-    max_yaw_rate: float = profile_default('goals', 'limits.max_yaw_rate')
-    max_lateral_acceleration: float = profile_default('goals',
-                                                      'limits.max_lateral_acceleration')
-    allow_reverse: bool = profile_default('goals', 'limits.allow_reverse')
-    max_goal_distance: float = profile_default('goals', 'limits.max_goal_distance')
-    path_tolerance: float = profile_default('goals', 'limits.path_tolerance')
+    max_speed: float = default('planning.max_speed')
+    max_acceleration: float = default('planning.max_acceleration')
+    max_jerk: float = default('planning.max_jerk')
+    max_yaw_rate: float = default('planning.max_yaw_rate')
+    max_lateral_acceleration: float = default('planning.max_lateral_acceleration')
+    max_yaw_acceleration: float = default('planning.max_yaw_acceleration')
+    max_yaw_jerk: float = default('planning.max_yaw_jerk')
+    allow_reverse: bool = default('planning.allow_reverse')
+    allow_spin: bool = default('planning.allow_spin')
+    max_goal_distance: float = default('planning.max_goal_distance')
+    path_tolerance: float = default('planning.path_tolerance')
+    torque_limit: float = default('planning.torque_limit')
 
     def __post_init__(self):
-        """Validate: every limit finite and > 0, ``allow_reverse`` a bool."""
+        """Validate: every limit finite and > 0, ``allow_reverse`` and ``allow_spin`` bools."""
         for item in fields(self):
-            if item.name == 'allow_reverse':
-                if not isinstance(self.allow_reverse, bool):
-                    raise ValueError('allow_reverse must be true or false, got '
-                                     f'{self.allow_reverse!r}')
+            if item.name.startswith('allow_'):
+                value = getattr(self, item.name)
+                if not isinstance(value, bool):
+                    raise ValueError(f'{item.name} must be true or false, got {value!r}')
                 continue
             object.__setattr__(self, item.name, require_positive(item.name,
                                                                  getattr(self, item.name)))
@@ -147,11 +191,32 @@ class PlanningLimits:
             The scaled limits.
 
         """
-        return PlanningLimits(
-            self.max_speed * factor, self.max_acceleration * factor ** 2,
-            self.max_jerk * factor ** 3, self.max_yaw_rate * factor,
-            self.max_lateral_acceleration * factor ** 2, self.allow_reverse,
-            self.max_goal_distance, self.path_tolerance)
+        return replace(
+            self, max_speed=self.max_speed * factor,
+            max_acceleration=self.max_acceleration * factor ** 2,
+            max_jerk=self.max_jerk * factor ** 3, max_yaw_rate=self.max_yaw_rate * factor,
+            max_lateral_acceleration=self.max_lateral_acceleration * factor ** 2,
+            max_yaw_acceleration=self.max_yaw_acceleration * factor ** 2,
+            max_yaw_jerk=self.max_yaw_jerk * factor ** 3)
+
+    def kinematics(self, spin):
+        """
+        Return the limits of the progress along a drive: linear, or angular for a spin.
+
+        Parameters
+        ----------
+        spin : bool
+            Whether the drive turns on the spot (progress in radians).
+
+        Returns
+        -------
+        Kinematics
+            Speed cap, acceleration and jerk of the progress.
+
+        """
+        if spin:
+            return Kinematics(self.max_yaw_rate, self.max_yaw_acceleration, self.max_yaw_jerk)
+        return Kinematics(self.max_speed, self.max_acceleration, self.max_jerk)
 
 
 @dataclass(frozen=True)
@@ -251,9 +316,59 @@ class PlanStatus:
     last_refusal: str = ''
 
 
+class _Spin:
+    """
+    A turn on the spot: the yaw goes from ``yaw`` by ``turn``; progress is the angle turned.
+
+    Parameters
+    ----------
+    position : sequence of float
+        ``(x, y)`` [m].
+    yaw : float
+        Yaw at the start [rad].
+    turn : float
+        Signed angle to turn [rad].
+
+    """
+
+    direction = 0
+    max_curvature = 0.0
+    max_curvature_rate = 0.0
+    valid = True
+
+    def __init__(self, position, yaw, turn):
+        self.position_xy = (float(position[0]), float(position[1]))
+        self.sign = 1.0 if turn >= 0.0 else -1.0
+        self.length = abs(float(turn))
+        self.start_angle = float(yaw)
+        self.end_angle = float(yaw) + float(turn)
+        self.end = np.array(self.position_xy)
+
+    def geometry(self, s):
+        """Return ``(x, y, yaw, 0, 0)`` after turning ``s`` [rad], as ``_Segment.geometry``."""
+        return (*self.position_xy, self.start_angle + self.sign * s, 0.0, 0.0)
+
+
+def _horner(coefficients, u):
+    """Return ``sum c_i u^i`` for one ``u`` (plain floats: numpy's overhead dominates)."""
+    value = 0.0
+    for coefficient in reversed(coefficients):
+        value = value * u + coefficient
+    return value
+
+
+# P(1), P'(1), P''(1) and P'''(1) of u^4 ... u^7, to solve for the last four coefficients.
+_SEPTIC_END = np.array([[1.0, 1.0, 1.0, 1.0], [4.0, 5.0, 6.0, 7.0],
+                        [12.0, 20.0, 30.0, 42.0], [24.0, 60.0, 120.0, 210.0]])
+
+
 class _Segment:
     """
-    A quintic Hermite curve ``P(u)``, ``u`` in ``[0, 1]``, driven in one direction.
+    A septic Hermite curve ``P(u)``, ``u`` in ``[0, 1]``, driven in one direction.
+
+    Position, direction of travel, curvature and curvature rate are given at both ends, so a
+    chain of them is G3: the curvature and its rate are continuous, and so are ``w_d`` and
+    ``w_d_dot`` at a replan that starts a segment with the reference's own.
 
     Parameters
     ----------
@@ -267,24 +382,35 @@ class _Segment:
         Tangent lengths ``|P'(0)|``, ``|P'(1)|`` [m].
     direction : int
         +1 forward, -1 reverse.
+    curvature_rate_start : float, optional
+        Derivative of the curvature in arc length at the start [1/m^2]; 0 at the end.
 
     """
 
     def __init__(self, start, end, travel_start, travel_end, curvature_start, curvature_end,
-                 length_start, length_end, direction):
+                 length_start, length_end, direction, curvature_rate_start=0.0):
         p0, p1 = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
         t0 = np.array([math.cos(travel_start), math.sin(travel_start)])
         t1 = np.array([math.cos(travel_end), math.sin(travel_end)])
         n0, n1 = np.array([-t0[1], t0[0]]), np.array([-t1[1], t1[0]])
+        # With |P'| constant at the ends: P' = L t, P'' = L^2 kappa n and
+        # P''' = L^3 (kappa_s n - kappa^2 t).
         d0, d1 = length_start * t0, length_end * t1
         dd0 = length_start ** 2 * curvature_start * n0
         dd1 = length_end ** 2 * curvature_end * n1
-        c0, c1, c2 = p0, d0, 0.5 * dd0
-        r0, r1, r2 = p1 - (c0 + c1 + c2), d1 - (c1 + 2.0 * c2), dd1 - 2.0 * c2
-        c3 = 10.0 * r0 - 4.0 * r1 + 0.5 * r2
-        c4 = -15.0 * r0 + 7.0 * r1 - r2
-        c5 = 6.0 * r0 - 3.0 * r1 + 0.5 * r2
-        self.coefficients = np.array([c0, c1, c2, c3, c4, c5])  # (6, 2), P = sum c_i u^i
+        ddd0 = length_start ** 3 * (curvature_rate_start * n0 - curvature_start ** 2 * t0)
+        ddd1 = -length_end ** 3 * curvature_end ** 2 * t1
+        c0, c1, c2, c3 = p0, d0, 0.5 * dd0, ddd0 / 6.0
+        rest = np.array([p1 - (c0 + c1 + c2 + c3), d1 - (c1 + 2.0 * c2 + 3.0 * c3),
+                         dd1 - (2.0 * c2 + 6.0 * c3), ddd1 - 6.0 * c3])
+        high = np.linalg.solve(_SEPTIC_END, rest)
+        self.coefficients = np.vstack([c0, c1, c2, c3, high])  # (8, 2), P = sum c_i u^i
+        self._derivative_coefficients = []
+        coefficients = self.coefficients
+        for _ in range(3):
+            powers = np.arange(len(coefficients), dtype=float)[:, None]
+            coefficients = (coefficients * powers)[1:]
+            self._derivative_coefficients.append(coefficients)
         self.end = p1
         self.direction = int(direction)
         edges = np.linspace(0.0, 1.0, _LENGTH_INTERVALS + 1)
@@ -296,7 +422,7 @@ class _Segment:
         self._cumulative = np.concatenate(([0.0], np.cumsum(pieces)))
         self.length = float(self._cumulative[-1])
         grid = np.linspace(0.0, 1.0, _TABLE_POINTS)
-        d, dd, _ = self._derivatives(grid)
+        d, dd, ddd = self._derivatives(grid)
         self._table_u = grid
         self._table_angle = np.unwrap(np.arctan2(d[..., 1], d[..., 0]))
         self.min_speed = float(np.hypot(d[..., 0], d[..., 1]).min())
@@ -304,9 +430,18 @@ class _Segment:
         # the tangent's angle between table points, not as a large tabulated curvature.
         self.largest_turn_step = float(np.abs(np.diff(self._table_angle)).max())
         self.max_curvature = float(np.abs(self._curvature(d, dd)).max())
+        self.max_curvature_rate = float(np.abs(self._curvature_rate(d, dd, ddd)).max())
+        self.start_angle = float(self._table_angle[0])
+        self.end_angle = float(self._table_angle[-1])
+        # No geometric cusp (|P'| = 0) inside.
+        self.valid = self.length == 0.0 or (self.min_speed > 1e-3 * self.length
+                                            and self.largest_turn_step < 0.2)
         # Plain floats for the per-sample path: numpy's overhead dominates on scalars.
         self._columns = tuple(tuple(float(v) for v in self.coefficients[:, axis])
                               for axis in (0, 1))
+        self._derivative_columns = [
+            tuple(tuple(float(v) for v in c[:, axis]) for axis in (0, 1))
+            for c in self._derivative_coefficients]
         self._edge_list = [float(v) for v in edges]
         self._cumulative_list = [float(v) for v in self._cumulative]
         self._angle_list = [float(v) for v in self._table_angle]
@@ -314,12 +449,9 @@ class _Segment:
 
     def _derivatives(self, u):
         """Return ``P'(u)``, ``P''(u)`` and ``P'''(u)`` (arrays of shape u.shape + (2,))."""
-        c = self.coefficients
-        u = np.asarray(u, dtype=float)[..., None]
-        d = c[1] + u * (2 * c[2] + u * (3 * c[3] + u * (4 * c[4] + u * 5 * c[5])))
-        dd = 2 * c[2] + u * (6 * c[3] + u * (12 * c[4] + u * 20 * c[5]))
-        ddd = 6 * c[3] + u * (24 * c[4] + u * 60 * c[5])
-        return d, dd, ddd
+        u = np.asarray(u, dtype=float)
+        return tuple(np.moveaxis(np.polynomial.polynomial.polyval(u, c), 0, -1)
+                     for c in self._derivative_coefficients)
 
     def _speed(self, u):
         d = self._derivatives(u)[0]
@@ -330,27 +462,26 @@ class _Segment:
         cross = d[..., 0] * dd[..., 1] - d[..., 1] * dd[..., 0]
         return cross / np.hypot(d[..., 0], d[..., 1]) ** 3
 
+    @staticmethod
+    def _curvature_rate(d, dd, ddd):
+        """Return the derivative of the curvature in arc length [1/m^2]."""
+        speed = np.hypot(d[..., 0], d[..., 1])
+        cross = d[..., 0] * dd[..., 1] - d[..., 1] * dd[..., 0]
+        dot = d[..., 0] * dd[..., 0] + d[..., 1] * dd[..., 1]
+        cross_3 = d[..., 0] * ddd[..., 1] - d[..., 1] * ddd[..., 0]
+        return (cross_3 / speed ** 3 - 3.0 * cross * dot / speed ** 5) / speed
+
     def _scalar_derivatives(self, u):
         """Return the first three derivatives of ``P`` at one ``u`` as tuples (fast path)."""
-        out = []
-        for c in self._columns:
-            d = c[1] + u * (2 * c[2] + u * (3 * c[3] + u * (4 * c[4] + u * 5 * c[5])))
-            dd = 2 * c[2] + u * (6 * c[3] + u * (12 * c[4] + u * 20 * c[5]))
-            ddd = 6 * c[3] + u * (24 * c[4] + u * 60 * c[5])
-            out.append((d, dd, ddd))
-        (dx, ddx, dddx), (dy, ddy, dddy) = out
-        return (dx, dy), (ddx, ddy), (dddx, dddy)
+        return tuple((_horner(x, u), _horner(y, u)) for x, y in self._derivative_columns)
 
     def _scalar_speed(self, u):
-        cx, cy = self._columns
-        dx = cx[1] + u * (2 * cx[2] + u * (3 * cx[3] + u * (4 * cx[4] + u * 5 * cx[5])))
-        dy = cy[1] + u * (2 * cy[2] + u * (3 * cy[3] + u * (4 * cy[4] + u * 5 * cy[5])))
-        return math.hypot(dx, dy)
+        x, y = self._derivative_columns[0]
+        return math.hypot(_horner(x, u), _horner(y, u))
 
     def position(self, u):
         """Return ``P(u)`` as ``(x, y)``."""
-        return tuple(c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))))
-                     for c in self._columns)
+        return tuple(_horner(c, u) for c in self._columns)
 
     def arc_length(self, u):
         """Return the arc length from 0 to ``u`` [m]."""
@@ -447,29 +578,26 @@ def _phase_feasible(coefficients, duration, speed_cap, acceleration, jerk):
             and np.abs(a).max() <= acceleration and np.abs(j).max() <= jerk)
 
 
-def _phase_duration(v0, a0, j0, v1, speed_cap, acceleration, jerk):
+def _start_limits(v0, a0, j0, speed_cap, acceleration, jerk):
     """
-    Return the shortest duration of a velocity phase within the limits [s], or None.
+    Return the limits ``(speed_cap, acceleration, jerk)`` a phase from a moving state is held to.
 
-    From rest-like ends (``a0 = j0 = 0``) in closed form; otherwise searched on a geometric
-    grid and refined by bisection, with the grid check at 99 % of the limits so that the
-    peaks between grid points stay within them.
+    99 % of the limits, so that the peaks between the grid points of :func:`_phase_feasible`
+    stay within them; the start may already be at or above a limit (a plan slowed down
+    mid-motion), and a start still accelerating overshoots its speed before it can slow down:
+    both are allowed.
     """
-    change = abs(v1 - v0)
-    if a0 == 0.0 and j0 == 0.0:
-        if change == 0.0:
-            return 0.0
-        return max(_SMOOTHSTEP_SLOPE * change / acceleration,
-                   math.sqrt(_SMOOTHSTEP_CURVE * change / jerk))
-    # The start may already exceed a limit (a plan slowed down mid-motion): allow it.
-    acceleration = max(acceleration, abs(a0)) * 0.99
-    jerk = max(jerk, abs(j0)) * 0.99
-    speed_cap = max(speed_cap, v0)
+    acceleration = max(acceleration * 0.99, abs(a0) * (1.0 + 1e-9))
+    jerk = max(jerk * 0.99, abs(j0) * (1.0 + 1e-9))
+    return max(speed_cap, v0 + max(a0, 0.0) ** 2 / jerk), acceleration, jerk
 
-    def feasible(duration):
-        return _phase_feasible(_velocity_phase(v0, a0, j0, v1, duration), duration,
-                               speed_cap, acceleration, jerk)
 
+def _shortest(feasible):
+    """
+    Return the shortest duration that ``feasible`` accepts [s], or None (none below 1e4 s).
+
+    Searched on a geometric grid from 1 ms, refined by bisection.
+    """
     duration, previous = 1e-3, None
     while duration < 1e4:
         if feasible(duration):
@@ -489,6 +617,49 @@ def _phase_duration(v0, a0, j0, v1, speed_cap, acceleration, jerk):
     return high
 
 
+def _phase_duration(v0, a0, j0, v1, speed_cap, acceleration, jerk):
+    """
+    Return the shortest duration of a velocity phase within the limits [s], or None.
+
+    From rest-like ends (``a0 = j0 = 0``) in closed form; otherwise searched
+    (:func:`_shortest`) under :func:`_start_limits`.
+    """
+    if a0 == 0.0 and j0 == 0.0:
+        return _rest_duration(abs(v1 - v0), acceleration, jerk)
+    cap, acceleration, jerk = _start_limits(v0, a0, j0, speed_cap, acceleration, jerk)
+    return _shortest(lambda duration: _phase_feasible(
+        _velocity_phase(v0, a0, j0, v1, duration), duration, cap, acceleration, jerk))
+
+
+def _settling_phase(v0, a0, j0, limits):
+    """
+    Return ``(duration, end speed)`` of the phase that brings a moving start to a rest-like one.
+
+    Its end speed is what the acceleration carries the speed to, ``v0 + a0 T / 2 + j0 T^2 / 12``
+    (the integral of the cubic acceleration from ``(a0, j0)`` to ``(0, 0)``), so the phase does
+    not depend on the speed the drive goes on at: it is searched once per drive, and the drive
+    goes on from its end by closed-form phases. If the speed would fall below zero first, the
+    phase stops instead (end speed 0). None if not even that is within the limits.
+    """
+    cap, acceleration, jerk = _start_limits(v0, a0, j0, limits.max_speed,
+                                            limits.max_acceleration, limits.max_jerk)
+
+    def end_speed(duration):
+        return v0 + 0.5 * a0 * duration + j0 * duration * duration / 12.0
+
+    def feasible(duration):
+        v1 = end_speed(duration)
+        return v1 >= 0.0 and _phase_feasible(_velocity_phase(v0, a0, j0, v1, duration),
+                                             duration, cap, acceleration, jerk)
+
+    duration = _shortest(feasible)
+    if duration is not None:
+        return duration, end_speed(duration)
+    duration = _phase_duration(v0, a0, j0, 0.0, limits.max_speed, limits.max_acceleration,
+                               limits.max_jerk)
+    return None if duration is None else (duration, 0.0)
+
+
 class _Timing:
     """
     Distance along a plan against time: quintic velocity phases and cruises, as a PPoly.
@@ -503,6 +674,7 @@ class _Timing:
     """
 
     def __init__(self, breaks, pieces):
+        self.breaks, self.pieces = list(breaks), list(pieces)
         self.duration = float(breaks[-1])
         if self.duration <= 0.0:
             self.total = 0.0
@@ -514,6 +686,12 @@ class _Timing:
         self.acceleration = speed.derivative()
         self.jerk = speed.derivative(2)
         self.total = float(self.distance(self.duration))
+
+    def until(self, time):
+        """Return this timing cut at the first break at or after ``time`` (then at rest)."""
+        count = bisect.bisect_left(self.breaks, time - 1e-12)
+        count = min(max(count, 1), len(self.pieces))
+        return _Timing(self.breaks[:count + 1], self.pieces[:count])
 
     @classmethod
     def rest(cls):
@@ -530,68 +708,198 @@ class _Timing:
                 float(self.jerk(t)))
 
 
-def _drive_pieces(length, start, speed_cap, limits):
+def _rest_duration(change, acceleration, jerk):
+    """Return the shortest duration of a rest-like phase changing the speed by ``change`` [s]."""
+    if change == 0.0:
+        return 0.0
+    return max(_SMOOTHSTEP_SLOPE * change / acceleration,
+               math.sqrt(_SMOOTHSTEP_CURVE * change / jerk))
+
+
+def _rest_phase(v0, v1, limits):
+    """Return ``(duration, distance)`` of the rest-like phase from ``v0`` to ``v1``."""
+    duration = _rest_duration(abs(v1 - v0), limits.max_acceleration, limits.max_jerk)
+    return duration, 0.5 * duration * (v0 + v1)
+
+
+class _DriveFit:
+    """
+    Cruise speeds of the segments of one drive, within their caps, with room for the phases.
+
+    The drive cruises on each segment (or group of merged segments) at a speed within its cap
+    and changes speed by quintic phases between rest-like states: a slowdown runs inside the
+    faster segment before the slower one, a speedup inside the faster one after it, so that
+    every segment is driven within its cap. The first segment also holds the phase from the
+    drive's start state, the last one the phase to rest.
+
+    Parameters
+    ----------
+    lengths, caps : list of float
+        Length [m] and speed cap [m/s] of each group.
+    start : tuple of float
+        ``(v0, a0, j0)`` along the direction of travel.
+    limits : Kinematics
+        Acceleration and jerk limits of the drive's progress.
+    settle : tuple of float, optional
+        :func:`_settling_phase` of a start with ``a0`` or ``j0`` not zero.
+
+    """
+
+    def __init__(self, lengths, caps, start, limits, settle=None):
+        self.lengths, self.caps, self.start, self.limits = lengths, caps, start, limits
+        v0, a0, j0 = start
+        # A moving start first settles (a0, j0 to zero), once for every speed tried.
+        self.settle = None
+        if a0 != 0.0 or j0 != 0.0:
+            duration, speed = settle
+            self.settle = (duration, speed, _phase_distance(v0, a0, j0, speed, duration))
+
+    def start_phase(self, speed):
+        """Return ``(duration, distance)`` from the start state to cruising at ``speed``."""
+        if self.settle is None:
+            return _rest_phase(self.start[0], speed, self.limits)
+        duration, settled, distance = self.settle
+        more, further = _rest_phase(settled, speed, self.limits)
+        return duration + more, distance + further
+
+    def entering(self, group, speeds):
+        """Return the distance of the phase at the start of ``group`` [m] (inf if none fits)."""
+        if group == 0:
+            return self.start_phase(speeds[0])[1]
+        if speeds[group] > speeds[group - 1]:
+            return _rest_phase(speeds[group - 1], speeds[group], self.limits)[1]
+        return 0.0
+
+    def leaving(self, group, speeds):
+        """Return the distance of the phase at the end of ``group`` [m]."""
+        following = speeds[group + 1] if group + 1 < len(speeds) else 0.0
+        if following < speeds[group]:
+            return _rest_phase(speeds[group], following, self.limits)[1]
+        return 0.0
+
+    def fits(self, group, speeds):
+        """Whether the phases inside ``group`` fit in its length."""
+        need = self.entering(group, speeds) + self.leaving(group, speeds)
+        return need <= self.lengths[group] * (1.0 + 1e-12)
+
+    def _largest_fitting(self, group, speeds):
+        """Return the largest speed of ``group`` at most its current one that fits, or None."""
+        trial = list(speeds)
+        high = speeds[group]
+        fitting, failing = None, high
+        # A scan down, then a bisection: the start phase's distance is not monotone in speed.
+        for _ in range(60):
+            failing, trial[group] = trial[group], trial[group] * 0.85
+            if self.fits(group, trial):
+                fitting = trial[group]
+                break
+        if fitting is None:
+            return None
+        for _ in range(30):
+            trial[group] = 0.5 * (fitting + failing)
+            if self.fits(group, trial):
+                fitting = trial[group]
+            else:
+                failing = trial[group]
+        return fitting
+
+    def speeds(self):
+        """
+        Return the cruise speeds, or the index of a group that cannot fit (to be merged).
+
+        Speeds only decrease from the caps, round after round, until every group fits.
+        """
+        speeds = list(self.caps)
+        for _ in range(50):
+            changed = False
+            for group in range(len(speeds)):
+                if self.fits(group, speeds):
+                    continue
+                speed = self._largest_fitting(group, speeds)
+                if speed is None:
+                    return group
+                speeds[group], changed = speed, True
+            if not changed:
+                return speeds
+        return 0
+
+    def pieces(self, speeds):
+        """Return the velocity pieces ``[(duration, coefficients), ...]`` for ``speeds``."""
+        v0, a0, j0 = self.start
+        pieces = []
+        for group, speed in enumerate(speeds):
+            if group == 0:
+                settled = v0
+                if self.settle is not None:
+                    duration, settled, _ = self.settle
+                    pieces.append((duration, _velocity_phase(v0, a0, j0, settled, duration)))
+                pieces.append(self._rest_piece(settled, speed))
+            elif speed > speeds[group - 1]:
+                pieces.append(self._rest_piece(speeds[group - 1], speed))
+            cruise = (self.lengths[group] - self.entering(group, speeds)
+                      - self.leaving(group, speeds))
+            if speed > 0.0 and cruise > 0.0:
+                pieces.append((cruise / speed, np.array([speed, 0.0, 0.0, 0.0, 0.0, 0.0])))
+            following = speeds[group + 1] if group + 1 < len(speeds) else 0.0
+            if following < speed:
+                pieces.append(self._rest_piece(speed, following))
+        return [piece for piece in pieces if piece[0] > 0.0]
+
+    def _rest_piece(self, v0, v1):
+        """Return the piece of the rest-like phase from ``v0`` to ``v1`` (empty if equal)."""
+        duration = _rest_phase(v0, v1, self.limits)[0]
+        if duration == 0.0:
+            return 0.0, None
+        return duration, _velocity_phase(v0, 0.0, 0.0, v1, duration)
+
+
+def _drive_pieces(lengths, caps, start, limits):
     """
     Return the velocity pieces ``[(duration, coefficients), ...]`` of one drive, or None.
 
-    The drive runs ``length`` metres from ``start = (v0, a0, j0)`` (in the direction of travel,
-    ``v0 >= 0``) to rest: a phase to the cruise speed, a cruise, a phase to rest.
+    The drive runs over consecutive segments of the given lengths [m] and speed caps [m/s],
+    from ``start = (v0, a0, j0)`` (along the direction of travel, ``v0 >= 0``) to rest
+    (:class:`_DriveFit`). A segment too short for its phases is merged with a neighbour (the
+    lower cap on both); all merged, it is one cruise between a start phase and a stop. None if
+    even that does not fit (the start is too fast to stop in the drive's length).
     """
     v0, a0, j0 = start
-    acceleration, jerk = limits.max_acceleration, limits.max_jerk
-    if length <= 0.0:
+    if sum(lengths) <= 0.0:
         return None if (v0 > 0.0 or a0 != 0.0) else []
-
-    def phases(cruise):
-        first = _phase_duration(v0, a0, j0, cruise, speed_cap, acceleration, jerk)
-        last = _phase_duration(cruise, 0.0, 0.0, 0.0, speed_cap, acceleration, jerk)
-        if first is None:
+    settle = None
+    if a0 != 0.0 or j0 != 0.0:
+        settle = _settling_phase(v0, a0, j0, limits)
+        if settle is None:
             return None
-        used = (_phase_distance(v0, a0, j0, cruise, first)
-                + _phase_distance(cruise, 0.0, 0.0, 0.0, last))
-        return first, last, used
-
-    cruise = speed_cap
-    found = phases(cruise)
-    if found is None or found[2] > length:
-        if v0 == 0.0 and a0 == 0.0 and j0 == 0.0:
-            # Rest to rest: the distance T(v) v is increasing in v, solved in closed form.
-            cruise = min(speed_cap, math.sqrt(length * acceleration / _SMOOTHSTEP_SLOPE),
-                         (length / math.sqrt(_SMOOTHSTEP_CURVE / jerk)) ** (2.0 / 3.0))
-            found = phases(cruise)
-        else:
-            low, high = 0.0, speed_cap
-            best = None
-            for _ in range(40):
-                middle = 0.5 * (low + high)
-                trial = phases(middle)
-                if trial is not None and trial[2] <= length:
-                    best, low = (middle, trial), middle
-                else:
-                    high = middle
-            if best is None:
-                return None
-            cruise, found = best
-    first, last, used = found
-    pieces = []
-    if first > 0.0:
-        pieces.append((first, _velocity_phase(v0, a0, j0, cruise, first)))
-    rest = max(length - used, 0.0)
-    if cruise > 0.0 and rest > 0.0:
-        pieces.append((rest / cruise, np.array([cruise, 0.0, 0.0, 0.0, 0.0, 0.0])))
-    if last > 0.0:
-        pieces.append((last, _velocity_phase(cruise, 0.0, 0.0, 0.0, last)))
-    return pieces
+    groups = [[index] for index in range(len(lengths))]
+    while True:
+        fit = _DriveFit([sum(lengths[i] for i in group) for group in groups],
+                        [min(caps[i] for i in group) for group in groups], start, limits,
+                        settle)
+        speeds = fit.speeds()
+        if isinstance(speeds, list):
+            return fit.pieces(speeds)
+        if len(groups) == 1:
+            return None
+        first = speeds if speeds + 1 < len(groups) else speeds - 1
+        groups[first:first + 2] = [groups[first] + groups[first + 1]]
 
 
-def _speed_cap(max_curvature, limits):
-    """Return the cruise speed that keeps ``kappa v^2`` and ``kappa v`` within the limits."""
+def _speed_cap(segment, limits):
+    """
+    Return the cruise speed on a segment within the limits [m/s].
+
+    ``kappa v^2`` within ``max_lateral_acceleration``, ``kappa v`` within ``max_yaw_rate``,
+    and ``w_d_dot = kappa_s v^2`` at a constant speed within ``max_yaw_acceleration``.
+    """
     cap = limits.max_speed
-    # 1 % above the tabulated peak: the curvature between the table's points.
-    max_curvature *= 1.01
-    if max_curvature > 0.0:
-        cap = min(cap, math.sqrt(limits.max_lateral_acceleration / max_curvature),
-                  limits.max_yaw_rate / max_curvature)
+    # 1 % above the tabulated peaks: the values between the table's points.
+    curvature, rate = 1.01 * segment.max_curvature, 1.01 * segment.max_curvature_rate
+    if curvature > 0.0:
+        cap = min(cap, math.sqrt(limits.max_lateral_acceleration / curvature),
+                  limits.max_yaw_rate / curvature)
+    if rate > 0.0:
+        cap = min(cap, math.sqrt(limits.max_yaw_acceleration / rate))
     return cap
 
 
@@ -619,12 +927,14 @@ class _Plan:
     """
 
     def __init__(self, segments, start_heading, timing, start_time, offset, goal, kind,
-                 slowdown=1.0):
+                 slowdown=1.0, time_offset=0.0):
         self.segments = segments
         self.start_heading = start_heading
         self.timing = timing
         self.start_time = start_time
         self.offset = offset
+        # The timing's time at start_time: a cancel that keeps a plan's own stop runs on.
+        self.time_offset = time_offset
         self.goal = goal
         self.kind = kind
         self.slowdown = slowdown
@@ -633,15 +943,18 @@ class _Plan:
         self._yaw_offsets = []
         heading = start_heading
         for segment in segments:
-            angle = segment._table_angle[0] + (math.pi if segment.direction < 0 else 0.0)
-            self._yaw_offsets.append(heading - angle)
-            heading = segment._table_angle[-1] + (math.pi if segment.direction < 0 else 0.0) \
-                + self._yaw_offsets[-1]
+            flip = math.pi if segment.direction < 0 else 0.0
+            self._yaw_offsets.append(heading - (segment.start_angle + flip))
+            heading = segment.end_angle + flip + self._yaw_offsets[-1]
 
     @property
     def end_time(self):
         """Return when the plan comes to rest [s]."""
-        return self.start_time + self.timing.duration
+        return self.start_time + self.timing.duration - self.time_offset
+
+    def progress(self, t):
+        """Return the timing's ``(s, s_dot, s_ddot, s_dddot)`` at ``t`` (distance from 0)."""
+        return self.timing.state(t - self.start_time + self.time_offset)
 
     def _locate(self, s):
         index = int(np.searchsorted(self.breaks, s, side='right')) - 1
@@ -650,22 +963,29 @@ class _Plan:
 
     def state(self, t):
         """
-        Return the reference at ``t`` and the curvature of its heading.
+        Return the reference at ``t`` and the bend of its heading.
 
         Returns
         -------
         tuple
-            ``(ReferenceSample, kappa, s_dddot)``: ``w_d = kappa v_d``.
+            ``(ReferenceSample, (kappa, kappa_s))``: ``w_d = kappa v_d``, and ``kappa_s`` the
+            derivative of ``kappa`` in the distance travelled [1/m, 1/m^2].
 
         """
         if not self.segments:
             x, y, yaw = self.goal
-            return ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0
-        s, speed, acceleration, jerk = self.timing.state(t - self.start_time)
+            return ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0), _STRAIGHT
+        s, speed, acceleration, jerk = self.progress(t)
         index, local = self._locate(self.offset + s)
         segment = self.segments[index]
         x, y, angle, curvature, curvature_rate = segment.geometry(local)
         direction = segment.direction
+        if direction == 0:
+            # A spin: the progress is the yaw turned, and w_d its rate.
+            sign = segment.sign
+            sample = ReferenceSample(x, y, angle + self._yaw_offsets[index], 0.0,
+                                     sign * speed, 0.0, 0.0, sign * acceleration)
+            return sample, _STRAIGHT
         yaw = angle + (math.pi if direction < 0 else 0.0) + self._yaw_offsets[index]
         # Heading curvature: w_d = d phi / dt = curvature * ds/dt = (direction curvature) v_d.
         kappa = direction * curvature
@@ -674,7 +994,7 @@ class _Plan:
         w = kappa * v
         w_dot = curvature_rate * speed * speed + curvature * acceleration
         sample = ReferenceSample(x, y, yaw, v, w, v_dot, direction * jerk, w_dot)
-        return sample, kappa
+        return sample, (kappa, direction * curvature_rate)
 
 
 def _drives(segments):
@@ -685,6 +1005,27 @@ def _drives(segments):
             runs.append((first, index))
             first = index
     return runs
+
+
+def _exceeds_caps(chain, timing, limits):
+    """Whether a timed chain runs above a segment's :func:`_speed_cap` (checked on a grid)."""
+    if timing.duration <= 0.0 or not chain:
+        return False
+    times = np.linspace(0.0, timing.duration, 400)
+    distance, speed = timing.distance(times), np.abs(timing.speed(times))
+    breaks = np.cumsum([segment.length for segment in chain])
+    index = np.minimum(np.searchsorted(breaks, distance), len(chain) - 1)
+    caps = np.array([limits.max_yaw_rate if segment.direction == 0 else
+                     _speed_cap(segment, limits) for segment in chain])
+    return bool(np.any(speed > 1.02 * caps[index] + 1e-9))
+
+
+def _drive_end_time(timing, distance):
+    """Return the first break of a timing at which it has run ``distance`` and rests [s]."""
+    for time in timing.breaks[1:]:
+        if timing.state(time)[0] >= distance - 1e-9 and abs(timing.state(time)[1]) < 1e-12:
+            return time
+    return timing.duration
 
 
 def _time_chain(segments, start, limits):
@@ -700,9 +1041,11 @@ def _time_chain(segments, start, limits):
     breaks, pieces = [0.0], []
     for number, (first, last) in enumerate(_drives(segments)):
         part = segments[first:last]
-        cap = _speed_cap(max(s.max_curvature for s in part), limits)
-        drive = _drive_pieces(sum(s.length for s in part),
-                              start if number == 0 else (0.0, 0.0, 0.0), cap, limits)
+        kinematics = limits.kinematics(part[0].direction == 0)
+        caps = ([kinematics.max_speed] * len(part) if part[0].direction == 0 else
+                [_speed_cap(s, limits) for s in part])
+        drive = _drive_pieces([s.length for s in part], caps,
+                              start if number == 0 else (0.0, 0.0, 0.0), kinematics)
         if drive is None:
             return None
         for duration, coefficients in drive:
@@ -713,15 +1056,21 @@ def _time_chain(segments, start, limits):
     return _Timing(breaks, pieces)
 
 
-def _hermite(start, start_heading, start_curvature, end, end_heading, direction, scale_0,
+def _hermite(start, start_heading, start_bend, end, end_heading, direction, scale_0,
              scale_1=None):
-    """Return a segment from a pose to a pose, the tangents ``scale`` chords long."""
+    """
+    Return a segment from a pose to a pose, the tangents ``scale`` chords long.
+
+    ``start_bend = (kappa, kappa_s)`` is the heading's curvature and its derivative in the
+    distance travelled at the start (:meth:`_Plan.state`); the end is straight.
+    """
     chord = math.hypot(end[0] - start[0], end[1] - start[1])
     flip = math.pi if direction < 0 else 0.0
     scale_1 = scale_0 if scale_1 is None else scale_1
+    curvature, rate = start_bend
     return _Segment(start, end, start_heading + flip, end_heading + flip,
-                    direction * start_curvature, 0.0, max(scale_0 * chord, 1e-6),
-                    max(scale_1 * chord, 1e-6), direction)
+                    direction * curvature, 0.0, max(scale_0 * chord, 1e-6),
+                    max(scale_1 * chord, 1e-6), direction, direction * rate)
 
 
 def _straight(start, end, heading, direction):
@@ -734,9 +1083,102 @@ def _straight(start, end, heading, direction):
 
 def _valid_chain(segments):
     """Whether no segment has a geometric cusp (``|P'| = 0``)."""
-    return all(segment.length == 0.0 or (segment.min_speed > 1e-3 * segment.length
-                                         and segment.largest_turn_step < 0.2)
-               for segment in segments)
+    return all(segment.valid for segment in segments)
+
+
+def _goal_chains(start, yaw, bend, goal, directions, last_directions, at_rest, limits):
+    """
+    Return the candidate chains from a pose to a goal, for the planner to time and choose.
+
+    Parameters
+    ----------
+    start : sequence of float
+        ``(x, y)`` [m].
+    yaw : float
+        Heading at the start [rad].
+    bend : tuple of float
+        ``(kappa, kappa_s)`` of the heading at the start (:meth:`_Plan.state`).
+    goal : sequence of float
+        ``(x, y, yaw)``, the yaw on the branch nearest the start's [m, m, rad].
+    directions : sequence of int
+        Directions of travel allowed from the start (+1, -1).
+    last_directions : sequence of int
+        Directions allowed onto the goal.
+    at_rest : bool
+        Whether the chain starts at rest: then it may also begin with a straight along the
+        heading, or turn on the spot.
+    limits : PlanningLimits
+        For ``allow_spin``.
+
+    Returns
+    -------
+    list of list
+        Chains of segments: one septic onto the goal with several tangent lengths; a
+        septic to a via point on the goal's heading line, then straight onto the goal
+        (forwards or backwards: a cusp when the directions differ); from rest, straight to a
+        via point on the start's heading line, then a septic onto the goal; and the turns on
+        the spot of :func:`_spin_candidates`.
+
+    """
+    pg, yawg = (goal[0], goal[1]), goal[2]
+    chord = math.hypot(pg[0] - start[0], pg[1] - start[1])
+    candidates = []
+    if chord < 1e-9 and abs(_wrap(yawg - yaw)) < 1e-9 and at_rest:
+        candidates.append([])
+    for d in directions:
+        for scale in _TANGENT_SCALES:
+            candidates.append([_hermite(start, yaw, bend, pg, yawg, d, scale)])
+        for via_scale in _VIA_SCALES:
+            distance = max(via_scale * chord, 0.3)
+            for last in last_directions:
+                via = (pg[0] - last * distance * math.cos(yawg),
+                       pg[1] - last * distance * math.sin(yawg))
+                for scale in (0.8, 1.3):
+                    candidates.append([_hermite(start, yaw, bend, via, yawg, d, scale),
+                                       _straight(via, pg, yawg, last)])
+            if at_rest:
+                via = (start[0] + d * distance * math.cos(yaw),
+                       start[1] + d * distance * math.sin(yaw))
+                for last in last_directions:
+                    for scale in (0.8, 1.3):
+                        candidates.append([_straight(start, via, yaw, d),
+                                           _hermite(via, yaw, _STRAIGHT, pg, yawg, last, scale)])
+    if at_rest and limits.allow_spin:
+        candidates += _spin_candidates(start, yaw, pg, yawg, last_directions)
+    return candidates
+
+
+def _spin_candidates(start, yaw, goal, goal_yaw, directions):
+    """
+    Return chains that turn on the spot: a spin alone, and spin-straight-spin.
+
+    Parameters
+    ----------
+    start, goal : sequence of float
+        ``(x, y)`` [m].
+    yaw, goal_yaw : float
+        Yaw at the start and on the goal, the goal's on the branch nearest the start [rad].
+    directions : sequence of int
+        Directions of travel allowed for the straight (+1, -1).
+
+    Returns
+    -------
+    list of list
+        The chains; zero-length parts are left for the caller to drop.
+
+    """
+    chord = math.hypot(goal[0] - start[0], goal[1] - start[1])
+    if chord < 1e-9:
+        return [[_Spin(start, yaw, goal_yaw - yaw)]]
+    chains = []
+    bearing = math.atan2(goal[1] - start[1], goal[0] - start[0])
+    for direction in directions:
+        heading = bearing + (math.pi if direction < 0 else 0.0)
+        heading = yaw + _wrap(heading - yaw)
+        chains.append([_Spin(start, yaw, heading - yaw),
+                       _straight(start, goal, heading, direction),
+                       _Spin(goal, heading, _wrap(goal_yaw - heading))])
+    return chains
 
 
 def _rdp(points, tolerance):
@@ -763,6 +1205,135 @@ def _rdp(points, tolerance):
     return sorted(keep)
 
 
+def cross_track(polyline, points):
+    """
+    Return the distance of each point to a polyline.
+
+    Parameters
+    ----------
+    polyline : array_like
+        ``(n, 2)`` vertices, n >= 2 [m].
+    points : array_like
+        ``(m, 2)`` points [m].
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(m,)`` distances to the nearest edge [m].
+
+    """
+    polyline, points = np.asarray(polyline, dtype=float), np.asarray(points, dtype=float)
+    a, b = polyline[:-1], polyline[1:]
+    edge = b - a
+    squared = np.maximum((edge * edge).sum(-1), 1e-300)
+    along = np.clip(((points[:, None, :] - a[None]) * edge[None]).sum(-1) / squared, 0.0, 1.0)
+    nearest = a[None] + along[..., None] * edge[None]
+    return np.hypot(*(points[:, None, :] - nearest).transpose(2, 0, 1)).min(axis=1)
+
+
+def _deviation(segment, polyline):
+    """Return the largest distance of a segment (sampled) to a polyline [m]."""
+    samples = np.array([segment.position(u) for u in np.linspace(0.0, 1.0, 33)])
+    return float(cross_track(polyline, samples).max())
+
+
+def _corner_blend(corner, heading_in, heading_out, cut, polyline, tolerance):
+    """
+    Return the blend of a corner: a septic from the incoming leg to the outgoing one.
+
+    It leaves the incoming leg ``d`` before the corner and joins the outgoing one ``d`` after
+    it, with the legs' headings and zero curvature and rate at both ends (so the chain stays
+    G3 with the straight legs). ``d`` starts at ``cut`` and shrinks until the blend is within
+    ``tolerance`` of the polyline; of the tangent lengths tried (in ``d``), the one with the
+    smallest peak curvature wins.
+
+    Returns
+    -------
+    _Segment
+        The blend.
+
+    """
+    unit_in = np.array([math.cos(heading_in), math.sin(heading_in)])
+    unit_out = np.array([math.cos(heading_out), math.sin(heading_out)])
+    distance = cut
+    for _ in range(40):
+        blends = [_Segment(corner - distance * unit_in, corner + distance * unit_out,
+                           heading_in, heading_out, 0.0, 0.0, scale * distance,
+                           scale * distance, 1) for scale in _BLEND_SCALES]
+        blends = [blend for blend in blends if _valid_chain([blend])
+                  and _deviation(blend, polyline) <= tolerance]
+        if blends:
+            return min(blends, key=lambda blend: blend.max_curvature)
+        distance *= 0.8
+    return blends[0] if blends else _Segment(
+        corner - distance * unit_in, corner + distance * unit_out, heading_in, heading_out,
+        0.0, 0.0, distance, distance, 1)
+
+
+def _path_chain(kept, start, end_heading, polyline, tolerance):
+    """
+    Return the forward chain that follows a simplified path: straight legs, blended corners.
+
+    Parameters
+    ----------
+    kept : numpy.ndarray
+        ``(n, 2)`` simplified points, the first the reference's position [m].
+    start : tuple
+        ``(heading, bend)`` of the reference [rad, (1/m, 1/m^2)]: a join leaves the start with
+        them onto the first leg, so that ``w_d`` and ``w_d_dot`` stay continuous.
+    end_heading : float
+        Heading on the last point [rad]; a join turns onto it when the last leg differs.
+    polyline : numpy.ndarray
+        The path as given, which blends stay within ``tolerance`` of [m].
+    tolerance : float
+        Largest distance of a blend to the polyline [m].
+
+    Returns
+    -------
+    list of _Segment
+        The chain.
+
+    """
+    headings = [math.atan2(*(kept[i + 1] - kept[i])[::-1]) for i in range(len(kept) - 1)]
+    legs = [float(np.hypot(*(kept[i + 1] - kept[i]))) for i in range(len(kept) - 1)]
+    heading, bend = start
+    # Each leg gives at most half its length to the corner, or join, at either of its ends.
+    blends = {k: _corner_blend(kept[k], headings[k - 1], headings[k],
+                               0.5 * min(legs[k - 1], legs[k]), polyline, tolerance)
+              for k in range(1, len(kept) - 1)
+              if abs(_wrap(headings[k] - headings[k - 1])) > 1e-9}
+    chain = []
+    position = kept[0]
+    if abs(_wrap(headings[0] - heading)) > 1e-9 or max(map(abs, bend)) > 1e-12:
+        join = kept[0] + 0.5 * legs[0] * np.array([math.cos(headings[0]),
+                                                   math.sin(headings[0])])
+        chain.append(_hermite(kept[0], heading, bend, join, headings[0], 1, 0.8))
+        position = join
+    for index, (leg_heading, leg) in enumerate(zip(headings, legs)):
+        unit = np.array([math.cos(leg_heading), math.sin(leg_heading)])
+        end = kept[index + 1]
+        blend = blends.get(index + 1)
+        last = index == len(legs) - 1
+        turn_at_end = last and abs(_wrap(end_heading - leg_heading)) > 1e-9
+        leg_end = (blend.coefficients[0] if blend is not None
+                   else end - 0.5 * leg * unit if turn_at_end else end)
+        if float(np.dot(leg_end - position, unit)) > 1e-9:
+            chain.append(_straight(position, leg_end, leg_heading, 1))
+            position = leg_end
+        if blend is not None:
+            chain.append(blend)
+            position = blend.end
+        elif turn_at_end:
+            chain.append(_hermite(position, leg_heading, _STRAIGHT, end, end_heading, 1, 0.8))
+    return chain
+
+
+def _spinning(sample):
+    """Whether a reference sample turns on the spot (``v_d = 0``, ``w_d`` or its rate not)."""
+    return (abs(sample.v_d) <= _REST_SPEED and abs(sample.v_d_dot) <= _REST_ACCELERATION
+            and (abs(sample.w_d) > _REST_SPEED or abs(sample.w_d_dot) > _REST_ACCELERATION))
+
+
 def _wrap(angle):
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -781,13 +1352,11 @@ class PlannedReference:
     initial_pose : sequence of float
         ``(x, y, yaw)`` held before the first goal [m, m, rad].
     limits : PlanningLimits
-        Kinematic limits of every plan.
+        Limits of every plan, and the torque a plan may need.
     gains : ofc_robot.controller.ControllerGains
         The law's gains: ``lambda1 max_speed + lambda2 < 1`` is required here (26).
     model : ofc_robot.model.RobotModel
         The robot, for the torque check (the inverse dynamics of ``ofc-check``).
-    torque_limit : float
-        Per-wheel torque limit [N m]; a plan that needs more is slowed down.
     recovery : RecoverySettings, optional
         Recovery at rest (off by default).
     base : object, optional
@@ -797,8 +1366,7 @@ class PlannedReference:
 
     """
 
-    def __init__(self, initial_pose, limits, gains, model, torque_limit, recovery=None,
-                 base=None):
+    def __init__(self, initial_pose, limits, gains, model, recovery=None, base=None):
         self.initial_pose = require_finite_vector('initial_pose', initial_pose, 3)
         if not isinstance(limits, PlanningLimits):
             raise ValueError(f'limits must be PlanningLimits, got {limits!r}')
@@ -806,7 +1374,6 @@ class PlannedReference:
         self.gains = gains
         gains.check_k_bound(limits.max_speed)
         self.model = model
-        self.torque_limit = require_positive('torque_limit', torque_limit)
         self.recovery = recovery or RecoverySettings()
         self.base = base
         self._plans = []  # _Plan, by start time
@@ -826,16 +1393,20 @@ class PlannedReference:
         return self._plans[index] if index >= 0 else None
 
     def _state(self, t):
-        """Return ``(ReferenceSample, kappa)`` at ``t``."""
+        """Return ``(ReferenceSample, (kappa, kappa_s))`` at ``t`` (:meth:`_Plan.state`)."""
         plan = self._plan_at(t)
         if plan is not None:
             return plan.state(t)
         if self.base is not None:
             sample = self.base.sample(t)
-            kappa = sample.w_d / sample.v_d if abs(sample.v_d) > 1e-6 else 0.0
-            return sample, kappa
+            if abs(sample.v_d) <= 1e-6:
+                return sample, _STRAIGHT
+            # w_d = kappa v_d and w_d_dot = kappa_s v_d |v_d| + kappa v_d_dot.
+            kappa = sample.w_d / sample.v_d
+            rate = (sample.w_d_dot - kappa * sample.v_d_dot) / (sample.v_d * abs(sample.v_d))
+            return sample, (kappa, rate)
         x, y, yaw = self.initial_pose
-        return ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0
+        return ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0), _STRAIGHT
 
     def sample(self, t):
         """
@@ -1016,7 +1587,7 @@ class PlannedReference:
                 and abs(_wrap(yaw - gyaw)) <= self.recovery.yaw_threshold):
             return None
         held = ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0)
-        return self._request(t, 'recovery', goal, start=(held, 0.0))
+        return self._request(t, 'recovery', goal, start=(held, _STRAIGHT))
 
     def _resting_base_pose(self, t):
         """Return the base reference's pose if it has rested since ``t - settle_time``."""
@@ -1033,7 +1604,14 @@ class PlannedReference:
         if wrong_time:
             return self._refuse(f'{kind} refused: {wrong_time}')
         t = float(t)
-        sample, kappa = start or self._state(t)
+        sample, bend = start or self._state(t)
+        prelude, plan_time = None, t
+        if start is None and kind != 'cancel' and _spinning(sample):
+            # Mid-spin the heading's curvature is undefined (v_d = 0): finish turning first,
+            # the soonest stop of the spin, and plan from where it rests.
+            prelude = self._plan_stop(t, self.limits)
+            plan_time = prelude.end_time
+            sample, bend = prelude.state(plan_time)
         try:
             if kind in ('goal', 'recovery'):
                 goal = self._checked_goal(target, sample)
@@ -1045,9 +1623,9 @@ class PlannedReference:
         for attempt in range(_SLOWDOWN_TRIES):
             limits = self.limits.time_scaled(slowdown) if slowdown < 1.0 else self.limits
             if kind in ('goal', 'recovery'):
-                plan = self._plan_goal(t, sample, kappa, goal, limits, kind)
+                plan = self._plan_goal(plan_time, sample, bend, goal, limits, kind)
             elif kind == 'path':
-                plan = self._plan_path(t, sample, kappa, points, goal, limits)
+                plan = self._plan_path(plan_time, sample, bend, points, goal, limits)
             else:
                 plan = self._plan_stop(t, limits)
             if plan is None:
@@ -1065,13 +1643,17 @@ class PlannedReference:
                                 f'{slowdown / _SLOWDOWN_STEP:.3g} of the limits')
         end = plan.state(plan.end_time)[0]
         plan.goal = (float(end.x_d), float(end.y_d), float(end.phi_d))
-        self._plans = [p for p in self._plans if p.start_time < t] + [plan]
+        added = [plan]
+        if prelude is not None:
+            prelude.kind, prelude.goal, prelude.slowdown = plan.kind, plan.goal, plan.slowdown
+            added.insert(0, prelude)
+        self._plans = [p for p in self._plans if p.start_time < t] + added
         self._last_time = t
-        text = f'{kind} to ({", ".join(f"{v:.4g}" for v in plan.goal)}) in ' \
-               f'{plan.timing.duration:.3f} s'
+        duration = plan.end_time - t
+        text = f'{kind} to ({", ".join(f"{v:.4g}" for v in plan.goal)}) in {duration:.3f} s'
         if slowdown < 1.0:
             text += f', slowed to {slowdown:.3g} of the limits by the torque check'
-        return PlanOutcome(True, text, plan.timing.duration, slowdown)
+        return PlanOutcome(True, text, duration, slowdown)
 
     def _checked_goal(self, pose, sample):
         x, y, yaw = require_finite_vector('goal', pose, 3)
@@ -1093,8 +1675,8 @@ class PlannedReference:
         if any(len(r) not in (2, 3) for r in rows):
             raise ValueError('each path point must be (x, y) or (x, y, yaw)')
         points = np.array([r[:2] for r in rows])
-        if not np.all(np.isfinite(points)) or (len(rows[-1]) == 3
-                                                and not math.isfinite(rows[-1][2])):
+        end_yaw = rows[-1][2] if len(rows[-1]) == 3 else 0.0
+        if not np.all(np.isfinite(points)) or not math.isfinite(end_yaw):
             raise ValueError('path has a non-finite coordinate')
         steps = np.hypot(*np.diff(points, axis=0).T)
         if np.any(steps < 1e-6):
@@ -1117,44 +1699,36 @@ class PlannedReference:
             return 1 if sample.v_d_dot > 0.0 else -1
         return 0
 
-    def _plan_goal(self, t, sample, kappa, goal, limits, kind):
+    def _plan_goal(self, t, sample, bend, goal, limits, kind):
         p0 = (sample.x_d, sample.y_d)
         yaw0 = sample.phi_d
-        pg, yawg = (goal[0], goal[1]), goal[2]
         moving = self._moving_direction(sample)
         start = (abs(sample.v_d), moving * sample.v_d_dot if moving else 0.0,
                  moving * sample.v_d_ddot if moving else 0.0)
-        directions = [moving] if moving else ([1, -1] if limits.allow_reverse else [1])
-        last_directions = [1, -1] if limits.allow_reverse else [1]
-        chord = math.hypot(pg[0] - p0[0], pg[1] - p0[1])
-        candidates = []
-        if chord < 1e-9 and abs(_wrap(yawg - yaw0)) < 1e-9 and not moving:
-            candidates.append([])
-        for d in directions:
-            for scale in _TANGENT_SCALES:
-                candidates.append([_hermite(p0, yaw0, kappa, pg, yawg, d, scale)])
-            # A via point on the goal's heading line: drive there, then straight onto the
-            # goal, forwards or backwards (a cusp when the directions differ).
-            for via_scale in _VIA_SCALES:
-                for last in last_directions:
-                    distance = max(via_scale * chord, 0.3)
-                    via = (pg[0] - last * distance * math.cos(yawg),
-                           pg[1] - last * distance * math.sin(yawg))
-                    for scale in (0.8, 1.3):
-                        candidates.append([_hermite(p0, yaw0, kappa, via, yawg, d, scale),
-                                           _straight(via, pg, yawg, last)])
-            if not moving:
-                # A via point on the start's heading line: straight there, then to the goal.
-                for via_scale in _VIA_SCALES:
-                    distance = max(via_scale * chord, 0.3)
-                    via = (p0[0] + d * distance * math.cos(yaw0),
-                           p0[1] + d * distance * math.sin(yaw0))
-                    for last in last_directions:
-                        for scale in (0.8, 1.3):
-                            candidates.append([_straight(p0, via, yaw0, d),
-                                               _hermite(via, yaw0, 0.0, pg, yawg, last,
-                                                        scale)])
-        return self._best(t, candidates, sample.phi_d, start, limits, goal, kind)
+        both = [1, -1] if limits.allow_reverse else [1]
+        if not moving:
+            candidates = _goal_chains(p0, yaw0, _STRAIGHT, goal, both, both, True, limits)
+            return self._best(t, candidates, yaw0, start, limits, goal, kind)
+        candidates = _goal_chains(p0, yaw0, bend, goal, [moving], both, False, limits)
+        # Or run on along the current turn, straightening out, far enough to slow down
+        # within the limits, then go on as from rest there (stopping only if the rest
+        # reverses or turns on the spot): a goal behind a moving reference is reached by
+        # braking first, not by a tight turn at speed.
+        settle = _settling_phase(*start, limits.kinematics(False))
+        if settle is None:
+            return self._best(t, candidates, yaw0, start, limits, goal, kind)
+        braking = (_phase_distance(*start, settle[1], settle[0])
+                   + _rest_phase(settle[1], 0.0, limits)[1])
+        for factor in _LEAD_SCALES:
+            distance = factor * braking + 0.05
+            yaw1 = yaw0 + 0.5 * moving * bend[0] * distance
+            middle = 0.5 * (yaw0 + yaw1)
+            p1 = (p0[0] + moving * distance * math.cos(middle),
+                  p0[1] + moving * distance * math.sin(middle))
+            lead = _hermite(p0, yaw0, bend, p1, yaw1, moving, 1.0)
+            candidates += [[lead] + chain for chain in
+                           _goal_chains(p1, yaw1, _STRAIGHT, goal, both, both, True, limits)]
+        return self._best(t, candidates, yaw0, start, limits, goal, kind)
 
     def _best(self, t, candidates, heading, start, limits, goal, kind):
         best = None
@@ -1165,14 +1739,17 @@ class PlannedReference:
             timing = _time_chain(chain, start, limits)
             if timing is None:
                 continue
-            if best is None or timing.duration < best[1].duration - 1e-9:
-                best = (chain, timing)
+            # A chain driven above a segment's cap (a moving start that cannot slow down
+            # before a tight turn) comes after every chain that is not.
+            key = (_exceeds_caps(chain, timing, limits), timing.duration)
+            if best is None or key < best[0]:
+                best = (key, chain, timing)
         if best is None:
             return None
-        chain, timing = best
+        _, chain, timing = best
         return _Plan(chain, heading, timing, t, 0.0, goal, kind)
 
-    def _plan_path(self, t, sample, kappa, points, goal, limits):
+    def _plan_path(self, t, sample, bend, points, goal, limits):
         moving = self._moving_direction(sample)
         if moving < 0:
             return None
@@ -1185,55 +1762,56 @@ class PlannedReference:
         first = int(np.argmin(near)) if not near.all() else len(points) - 1
         polyline = np.vstack([p0, points[first:]])
         kept = polyline[_rdp(polyline, limits.path_tolerance)]
-        headings = [sample.phi_d]
-        for index in range(1, len(kept) - 1):
-            before = kept[index] - kept[index - 1]
-            after = kept[index + 1] - kept[index]
-            mean = (before / np.hypot(*before) + after / np.hypot(*after))
-            headings.append(math.atan2(mean[1], mean[0]))
-        headings.append(goal[2])
-        for index in range(1, len(headings)):
-            headings[index] = headings[index - 1] + _wrap(headings[index] - headings[index - 1])
-        candidates = []
-        for scale in (0.6, 0.8, 1.0):
-            chain = []
-            for index in range(len(kept) - 1):
-                chain.append(_hermite(kept[index], headings[index],
-                                      kappa if index == 0 else 0.0, kept[index + 1],
-                                      headings[index + 1], 1, scale))
-            candidates.append(chain)
-        return self._best(t, candidates, sample.phi_d, start, limits, goal, 'path')
+        chain = _path_chain(kept, (sample.phi_d, bend), goal[2], polyline,
+                            limits.path_tolerance)
+        return self._best(t, [chain], sample.phi_d, start, limits, goal, 'path')
 
     def _plan_stop(self, t, limits):
+        """
+        Return the soonest stop within the limits along the plan running at ``t``.
+
+        A stopping phase from the current progress, speed, acceleration and jerk; if it would
+        run past the end of the current drive (a cusp or the goal comes first), the plan's own
+        stop there, which is sooner.
+        """
         plan = self._plan_at(t)
         sample, _ = self._state(t)
         here = (sample.x_d, sample.y_d, sample.phi_d)
         if plan is None or t >= plan.end_time or not plan.segments:
             return _Plan([], sample.phi_d, _Timing.rest(), t, 0.0, here, 'cancel')
-        s, speed, acceleration, jerk = plan.timing.state(t - plan.start_time)
+        s, speed, acceleration, jerk = plan.progress(t)
         distance = plan.offset + s
         index, _ = plan._locate(distance)
-        end_of_drive = plan.breaks[[last for first, last in _drives(plan.segments)
-                                    if first <= index < last][0]]
-        duration = _phase_duration(speed, acceleration, jerk, 0.0, limits.max_speed,
-                                   limits.max_acceleration, limits.max_jerk)
+        drive_end = [last for first, last in _drives(plan.segments) if first <= index < last][0]
+        end_of_drive = plan.breaks[drive_end]
+        kinematics = limits.kinematics(plan.segments[index].direction == 0)
+        duration = _phase_duration(speed, acceleration, jerk, 0.0, *kinematics)
         if duration is None or distance + _phase_distance(
                 speed, acceleration, jerk, 0.0, duration) > end_of_drive + 1e-9:
-            # No shorter stop within the limits: the plan's own stop at the end of this drive
-            # is the soonest, and the request is refused (the plan goes on to it).
-            return None
-        timing = _Timing([0.0, duration], [_velocity_phase(speed, acceleration, jerk, 0.0,
-                                                           duration)])
-        stop = _Plan(plan.segments, plan.start_heading, timing, t, distance, None, 'cancel')
-        end = stop.state(t + duration)[0]
-        stop.goal = (end.x_d, end.y_d, end.phi_d)
+            # The plan's own stop at the end of this drive, on the plan's own timing.
+            local = t - plan.start_time + plan.time_offset
+            stop_time = _drive_end_time(plan.timing, end_of_drive - plan.offset)
+            timing = plan.timing.until(stop_time)
+            stop = _Plan(plan.segments, plan.start_heading, timing, t, plan.offset, None,
+                         'cancel', time_offset=local)
+        else:
+            timing = _Timing([0.0, duration], [_velocity_phase(speed, acceleration, jerk, 0.0,
+                                                               duration)])
+            stop = _Plan(plan.segments, plan.start_heading, timing, t, distance, None,
+                         'cancel')
+        end = stop.state(stop.end_time)[0]
+        stop.goal = (float(end.x_d), float(end.y_d), float(end.phi_d))
         return stop
 
     def _check_plan(self, plan):
         """Return None if the plan passes the torque, k and Assumption 1 checks, else why."""
-        duration = plan.timing.duration
+        duration = plan.end_time - plan.start_time
+        # Twice the plan: the last windows of Assumption 1's check see it at rest, as it is.
         times = np.arange(0.0, 2.0 * duration + PLAN_CHECK_STEP, PLAN_CHECK_STEP)
-        rows = np.array([plan.state(plan.start_time + u)[0] for u in times])
+        moving = times < duration
+        rows = np.empty((len(times), len(ReferenceSample._fields)))
+        rows[moving] = [plan.state(plan.start_time + u)[0] for u in times[moving]]
+        rows[~moving] = plan.state(plan.end_time)[0]
         # ReferenceSample order: x, y, phi, v, w, v_dot, v_ddot, w_dot.
         grid = conditions.ReferenceGrid(times, rows[:, 3], rows[:, 5], rows[:, 6], rows[:, 4],
                                         rows[:, 7], self.limits.max_speed)
@@ -1241,11 +1819,11 @@ class PlannedReference:
             return f'the plan is not finite ({grid.error})'
         checks = [conditions.k_bound_condition(self.gains, float(np.abs(grid.v_d).max()))]
         if duration > 0.0:
-            checks += conditions.reference_conditions(grid)
+            checks += conditions.reference_conditions(grid, bounded_by_definition=True)
         failed = [c for c in checks if not c.passed]
         if failed:
             return f'{failed[0].name} fails: {failed[0].explanation}'
-        torque = conditions.torque_condition(self.model, grid, self.torque_limit)
+        torque = conditions.torque_condition(self.model, grid, self.limits.torque_limit)
         if not torque.passed:
             return f'torque: {torque.explanation}'
         return None
@@ -1262,17 +1840,11 @@ class GoalSchedule:
         ``(time, (x, y, yaw))`` in time order.
     path : tuple or None
         ``(time, ((x, y), ...))``: a path followed from its time, or None.
-    limits : PlanningLimits
-        The planning limits.
-    torque_limit : float
-        Per-wheel torque limit of the torque check [N m].
 
     """
 
     goals: tuple = ()
     path: object = None
-    limits: PlanningLimits = field(default_factory=PlanningLimits)
-    torque_limit: float = profile_default('goals', 'torque_limit')
 
     @classmethod
     def from_profile(cls, spec):
@@ -1283,8 +1855,8 @@ class GoalSchedule:
         ----------
         spec : dict
             ``goals: {time, x, y, yaw}`` (equal-length lists), optional ``path: {time, x, y,
-            yaw}`` (``time`` one number, ``yaw`` optional: the heading at its last point),
-            ``limits`` (fields of :class:`PlanningLimits`) and ``torque_limit`` [N m].
+            yaw}`` (``time`` one number, ``yaw`` optional: the heading at its last point).
+            The limits are the scenario's ``planning`` (parameters ``reference.planning.*``).
 
         Returns
         -------
@@ -1292,7 +1864,7 @@ class GoalSchedule:
             The schedule.
 
         """
-        allowed = {'type', 'goals', 'path', 'limits', 'torque_limit'}
+        allowed = {'type', 'goals', 'path'}
         unknown = sorted(set(spec) - allowed)
         if unknown:
             raise ValueError(f'profile goals: unknown field(s) {unknown}; allowed: '
@@ -1321,10 +1893,7 @@ class GoalSchedule:
                 points[-1] = points[-1] + (float(path['yaw']),)
             path = (_require_non_negative('profile.path.time', path.get('time', 0.0)),
                     tuple(points))
-        torque_limit = spec.get('torque_limit', profile_default('goals', 'torque_limit'))
-        return cls(tuple(sorted(entries, key=lambda entry: entry[0])), path or None,
-                   PlanningLimits.from_mapping(spec.get('limits')),
-                   require_positive('profile.torque_limit', torque_limit))
+        return cls(tuple(sorted(entries, key=lambda entry: entry[0])), path or None)
 
     def requests(self):
         """Return ``[(time, kind, target), ...]`` in time order (a path after a goal)."""
@@ -1333,11 +1902,31 @@ class GoalSchedule:
             items.append((self.path[0], 1, 'path', self.path[1]))
         return [(t, kind, target) for t, _, kind, target in sorted(items, key=lambda i: i[:2])]
 
-    def timeline(self, initial_pose, gains, model, recovery=None):
-        """Return a :class:`ScheduledReference` that applies the requests at their times."""
-        return ScheduledReference(PlannedReference(initial_pose, self.limits, gains, model,
-                                                   self.torque_limit, recovery),
-                                  self.requests())
+    def timeline(self, initial_pose, limits, gains, model, recovery=None):
+        """
+        Return a :class:`ScheduledReference` that applies the requests at their times.
+
+        Parameters
+        ----------
+        initial_pose : sequence of float
+            Held until the first request [m, m, rad].
+        limits : PlanningLimits
+            The limits of every plan.
+        gains : ofc_robot.controller.ControllerGains
+            The law's gains.
+        model : ofc_robot.model.RobotModel
+            The robot, for the torque check.
+        recovery : RecoverySettings, optional
+            Recovery at rest.
+
+        Returns
+        -------
+        ScheduledReference
+            The timeline with its schedule.
+
+        """
+        return ScheduledReference(PlannedReference(initial_pose, limits, gains, model,
+                                                   recovery), self.requests())
 
 
 class ScheduledReference:
@@ -1413,7 +2002,8 @@ class ScheduledProfile:
 
     """
 
-    # Every plan is checked within the limits and ends at rest (Assumption 1 holds on it).
+    # Every plan is finite and ends at rest (v_d = w_d = 0 and their derivatives), and a
+    # schedule holds finitely many: Assumption 1's bounds hold by construction.
     bounded_by_definition = True
 
     def __init__(self, reference):
@@ -1426,5 +2016,5 @@ class ScheduledProfile:
         return (s.v_d, s.v_d_dot, s.v_d_ddot, s.w_d, s.w_d_dot)
 
     def pose(self, t, initial_pose):
-        """Return the timeline's pose (it has its own initial pose)."""
+        """Return the timeline's pose; ``initial_pose`` is ignored (it has its own)."""
         return self.reference.pose(t)

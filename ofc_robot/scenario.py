@@ -17,8 +17,8 @@ from ofc_robot.model import (checked_keys, require_finite, require_finite_vector
 from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
 from ofc_robot.parameters import (default, EVENT_MODES, NODES, one_value_names, POSE_FIELDS,
                                   scenario_entries, SHARED)
-from ofc_robot.planning import (GoalSchedule, PlannedReference, RecoverySettings,
-                                ScheduledProfile, ScheduledReference)
+from ofc_robot.planning import (GoalSchedule, PlannedReference, PlanningLimits,
+                                RecoverySettings, ScheduledProfile, ScheduledReference)
 from ofc_robot.reference import make_profile, PROFILE_FIELDS, VirtualRobot
 from ofc_robot.resources import resolve_config
 from ofc_robot.sampled import check_scheme
@@ -134,10 +134,12 @@ class Scenario:
     latency_compensation : bool
         The controller predicts the state from the pose's stamp to the time its torque acts
         (parameter ``controller.latency_compensation``).
-    recovery : ofc_robot.planning.RecoverySettings or dict
-        Recovery at rest (parameters ``reference.recovery.*``; a mapping of some of its fields
-        is taken too); with ``enabled: true`` the sampled loop replans back to the goal (or to
-        the resting reference) when the robot is displaced.
+    planning : ofc_robot.planning.PlanningLimits
+        Limits of the plans of ``profile.type: goals`` and of recoveries (parameters
+        ``reference.planning.*``).
+    recovery : ofc_robot.planning.RecoverySettings
+        Recovery at rest (parameters ``reference.recovery.*``); enabled, the sampled loop
+        replans back to the goal (or to the resting reference) when the robot is displaced.
 
     """
 
@@ -161,6 +163,7 @@ class Scenario:
     latency_seed: int = default('latency_seed')
     computation_delay: bool = default('computation_delay', 'controller')
     latency_compensation: bool = default('latency_compensation')
+    planning: PlanningLimits = field(default_factory=PlanningLimits)
     recovery: RecoverySettings = field(default_factory=RecoverySettings)
     # False lets gains that break |k(t)| < 1 through, for ofc-check to report them.
     check_k_bound: InitVar[bool] = True
@@ -194,8 +197,10 @@ class Scenario:
         seed = self.latency_seed
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f'latency_seed must be an integer >= 0, got {seed!r}')
-        if not isinstance(self.recovery, RecoverySettings):
-            object.__setattr__(self, 'recovery', RecoverySettings.from_mapping(self.recovery))
+        for name, kind in (('planning', PlanningLimits), ('recovery', RecoverySettings)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f'{name} must be a {kind.__name__}, got '
+                                 f'{getattr(self, name)!r}')
         events = tuple(sorted(self.events, key=lambda event: event.time))
         object.__setattr__(self, 'events', events)
         # Building the parts validates the profile and the gains together (|k(t)| < 1, (13)).
@@ -211,8 +216,8 @@ class Scenario:
 
     def make_reference(self):
         """Build the virtual robot (see :func:`make_reference`)."""
-        return make_reference(self.profile, self.reference_pose, self.controller_gains,
-                              self.make_model(), self.recovery)
+        return make_reference(self.profile, self.reference_pose, self.planning,
+                              self.controller_gains, self.make_model(), self.recovery)
 
     def make_model(self):
         """Build the robot model."""
@@ -239,7 +244,7 @@ class Scenario:
         return data
 
 
-def make_reference(profile, initial_pose, gains, model, recovery):
+def make_reference(profile, initial_pose, planning, gains, model, recovery):
     """
     Build the reference of a profile: what ``ofc-sim`` and the reference node both play.
 
@@ -249,6 +254,8 @@ def make_reference(profile, initial_pose, gains, model, recovery):
         The profile's mapping, with its ``type`` (nested, as in YAML).
     initial_pose : sequence of float
         Pose of the virtual robot at ``t = 0`` [m, m, rad].
+    planning : ofc_robot.planning.PlanningLimits
+        Limits of every plan (goals, paths, recoveries).
     gains : ofc_robot.controller.ControllerGains
         The law's gains (a plan's ``k`` bound).
     model : ofc_robot.model.RobotModel
@@ -266,13 +273,12 @@ def make_reference(profile, initial_pose, gains, model, recovery):
     """
     if profile.get('type') == 'goals':
         schedule = GoalSchedule.from_profile(profile)
-        return schedule.timeline(initial_pose, gains, model, recovery=recovery)
+        return schedule.timeline(initial_pose, planning, gains, model, recovery)
     robot = VirtualRobot(make_profile(dict(profile)), initial_pose)
     if not recovery.enabled:
         return robot
-    schedule = GoalSchedule()
-    return ScheduledReference(PlannedReference(initial_pose, schedule.limits, gains, model,
-                                               schedule.torque_limit, recovery, base=robot), [])
+    return ScheduledReference(PlannedReference(initial_pose, planning, gains, model, recovery,
+                                               base=robot), [])
 
 
 _NODE_SECTIONS = (SHARED,) + NODES
@@ -456,18 +462,15 @@ def _scenario_from_sections(sections, check_k_bound=True):
         'controller_gains': ControllerGains(**checked_keys(
             ControllerGains, controller.get('gains'), 'controller.gains')),
         'events': _events(plant.get('events')),
+        'planning': PlanningLimits.from_mapping(reference.get('planning')),
+        'recovery': RecoverySettings.from_mapping(reference.get('recovery')),
     }
     if 'profile' in reference:
         values['profile'] = dict(reference['profile'])
-    if reference.get('recovery') is not None:
-        if not isinstance(reference['recovery'], dict):
-            raise ValueError('reference.recovery must be a mapping of '
-                             'enabled, position_threshold, yaw_threshold and settle_time')
-        values['recovery'] = RecoverySettings.from_mapping(reference['recovery'])
     # The plain fields: one parameter each.
     for section, parameters in sections.items():
         for entry in scenario_entries(section):
-            if '.' in entry.scenario or entry.scenario in ('events', 'profile', 'recovery'):
+            if '.' in entry.scenario or entry.scenario in ('events', 'profile'):
                 continue
             *parents, leaf = entry.name.split('.')
             mapping = parameters

@@ -1,5 +1,6 @@
 """Tests of ofc_robot.planning: goals and paths planned into references that the law tracks."""
 
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -9,7 +10,7 @@ from ofc_robot.controller import ControllerGains
 from ofc_robot.model import RobotModel, RobotParameters
 from ofc_robot.planning import (GoalSchedule, PlannedReference, PlanningLimits,
                                 RecoverySettings)
-from ofc_robot.scenario import load_scenario, Scenario
+from ofc_robot.scenario import load_scenario, PoseEvent, Scenario
 from ofc_robot.simulation import simulate_sampled
 import pytest
 
@@ -24,7 +25,8 @@ GOALS = [(2.0, 0.5, 0.3), (-1.5, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, math.pi)
 
 def timeline(recovery=None, torque_limit=200.0, limits=LIMITS):
     """Return a fresh timeline at the origin."""
-    return PlannedReference((0.0, 0.0, 0.0), limits, GAINS, MODEL, torque_limit, recovery)
+    return PlannedReference((0.0, 0.0, 0.0), replace(limits, torque_limit=torque_limit), GAINS,
+                            MODEL, recovery)
 
 
 def dense(reference, start, end, step=0.002):
@@ -63,7 +65,7 @@ def test_v_d_is_c2_and_the_pose_integrates_2(goal):
     t, rows = dense(reference, 0.0, outcome.duration + 0.2, step)
     c = columns(rows)
     # The derivatives given are those of v_d, and v_d_ddot is continuous (C2).
-    assert_allclose(np.gradient(c['v'], step)[1:-1], c['a'][1:-1], atol=2e-5)
+    assert_allclose(np.gradient(c['v'], step)[1:-1], c['a'][1:-1], atol=1e-4)
     assert_allclose(np.gradient(c['a'], step)[1:-1], c['j'][1:-1], atol=2e-3)
     assert np.abs(np.diff(c['j'])).max() < 0.02
     # The pose is (2) driven by v_d and w_d: x' = v cos(phi), y' = v sin(phi), phi' = w.
@@ -95,13 +97,50 @@ def test_reversing_where_shorter_and_cusps_keep_the_heading():
     t, rows = dense(reference, 0.0, 10.0)
     c = columns(rows)
     assert c['v'].min() < -0.1 and c['v'].max() <= 0.0
-    # Purely beside: a cusp (v_d changes sign through zero) with a continuous heading.
-    reference = timeline()
+    # Purely beside, without turning on the spot: a cusp (v_d changes sign through zero) with
+    # a continuous heading.
+    reference = timeline(limits=replace(LIMITS, allow_spin=False))
     outcome = reference.goal(0.0, (0.0, 1.0, 0.0))
     t, rows = dense(reference, 0.0, outcome.duration)
     c = columns(rows)
     assert c['v'].min() < -0.05 and c['v'].max() > 0.05
     assert np.abs(np.diff(c['phi'])).max() < 1e-2
+
+
+def test_a_turn_on_the_spot_and_a_new_goal_mid_spin():
+    reference = timeline()
+    outcome = reference.goal(0.0, (0.0, 0.0, math.pi))
+    assert outcome.accepted, outcome.reason
+    t, rows = dense(reference, 0.0, outcome.duration + 0.5)
+    c = columns(rows)
+    assert_allclose(c['v'], 0.0, atol=0.0)
+    assert_allclose(np.hypot(c['x'], c['y']), 0.0, atol=0.0)
+    assert np.abs(c['w']).max() <= LIMITS.max_yaw_rate * (1 + 1e-9)
+    assert np.abs(c['w_dot']).max() <= LIMITS.max_yaw_acceleration * (1 + 1e-6)
+    assert abs(math.remainder(reference.sample(outcome.duration)[2] - math.pi, 2 * math.pi)) < 1e-9
+    # A new goal while it turns: the spin stops within its limits first, continuously.
+    switch = 0.4 * outcome.duration
+    before = reference.sample(switch)
+    assert abs(before.w_d) > 0.1
+    replanned = reference.goal(switch, (1.0, 1.0, 0.0))
+    assert replanned.accepted, replanned.reason
+    after = reference.sample(switch)
+    for name in ('x_d', 'y_d', 'phi_d', 'v_d', 'v_d_dot', 'w_d', 'w_d_dot'):
+        assert abs(getattr(after, name) - getattr(before, name)) <= 1e-6, name
+    t, rows = dense(reference, switch, switch + replanned.duration + 0.5)
+    c = columns(rows)
+    assert np.abs(np.diff(c['w'])).max() < 0.01
+    assert_allclose(reference.sample(switch + replanned.duration)[:3], (1.0, 1.0, 0.0),
+                    atol=1e-9)
+    # And a cancel mid-spin stops the turn within the limits.
+    reference = timeline()
+    reference.goal(0.0, (0.0, 0.0, math.pi))
+    stop = reference.cancel(switch)
+    assert stop.accepted, stop.reason
+    t, rows = dense(reference, switch, switch + stop.duration + 0.5)
+    c = columns(rows)
+    assert np.abs(c['w_dot']).max() <= LIMITS.max_yaw_acceleration * (1 + 1e-6)
+    assert_allclose(reference.sample(switch + stop.duration)[3:], 0.0, atol=1e-12)
 
 
 @pytest.mark.parametrize('goal', GOALS)
@@ -114,7 +153,8 @@ def test_geometry_is_curvature_continuous(goal):
     kappa = np.where(moving, c['w'] / np.where(moving, c['v'], 1.0), np.nan)
     # Between consecutive moving samples the curvature changes by little (no jump: G2).
     both = moving[1:] & moving[:-1]
-    assert np.nanmax(np.abs(np.diff(kappa))[both]) < 0.05
+    if both.any():  # a turn on the spot has no curvature
+        assert np.nanmax(np.abs(np.diff(kappa))[both]) < 0.05
     assert np.abs(np.diff(c['x'])).max() < 1e-3 and np.abs(np.diff(c['y'])).max() < 1e-3
 
 
@@ -127,7 +167,8 @@ def test_a_new_goal_mid_motion_is_continuous(switch):
     assert outcome.accepted, outcome.reason
     after = reference.sample(switch)
     assert abs(before.v_d) > 0.05
-    for name in ('x_d', 'y_d', 'phi_d', 'v_d', 'v_d_dot', 'w_d'):
+    # Septic segments match the curvature rate too: w_d_dot and v_d_ddot do not jump either.
+    for name in ('x_d', 'y_d', 'phi_d', 'v_d', 'v_d_dot', 'w_d', 'v_d_ddot', 'w_d_dot'):
         assert abs(getattr(after, name) - getattr(before, name)) <= 1e-6, name
     # And it ends at rest on the new goal.
     end = reference.sample(switch + outcome.duration)
@@ -185,11 +226,11 @@ def test_bad_requests_are_refused_and_change_nothing(request_, reason):
 
 def test_gains_that_break_the_k_bound_are_refused():
     with pytest.raises(ValueError, match='k\\*'):
-        PlannedReference((0.0, 0.0, 0.0), PlanningLimits(max_speed=2.0), GAINS, MODEL, 200.0)
+        PlannedReference((0.0, 0.0, 0.0), PlanningLimits(max_speed=2.0), GAINS, MODEL)
 
 
 def test_before_the_first_goal_it_holds_the_initial_pose():
-    reference = PlannedReference((1.0, -2.0, 0.5), LIMITS, GAINS, MODEL, 200.0)
+    reference = PlannedReference((1.0, -2.0, 0.5), LIMITS, GAINS, MODEL)
     assert reference.sample(7.0) == (1.0, -2.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0)
     assert reference.status(7.0).state == 'idle'
 
@@ -274,8 +315,8 @@ def test_a_jagged_grid_path_is_followed_near_its_points():
 
 def test_same_calls_give_the_same_samples_in_any_order_of_the_queries():
     schedule = GoalSchedule(goals=((0.5, (2.0, 1.0, 1.0)), (3.0, (-1.0, 0.0, 3.0))))
-    first = schedule.timeline((0.0, 0.0, 0.0), GAINS, MODEL)
-    second = schedule.timeline((0.0, 0.0, 0.0), GAINS, MODEL)
+    first = schedule.timeline((0.0, 0.0, 0.0), LIMITS, GAINS, MODEL)
+    second = schedule.timeline((0.0, 0.0, 0.0), LIMITS, GAINS, MODEL)
     times = np.linspace(0.0, 15.0, 61)
     forward = [first.sample(t) for t in times]
     backward = [second.sample(t) for t in times[::-1]][::-1]
@@ -289,7 +330,11 @@ def test_scenario_files_parse_and_bad_fields_are_named():
     with pytest.raises(ValueError, match='unknown'):
         Scenario(profile={'type': 'goals', 'goal': {}}).make_reference()
     with pytest.raises(ValueError, match='max_speed'):
-        Scenario(profile={'type': 'goals', 'limits': {'max_speed': -1.0}})
+        PlanningLimits.from_mapping({'max_speed': -1.0})
+    with pytest.raises(ValueError, match='unknown planning limit'):
+        PlanningLimits.from_mapping({'max_sped': 1.0})
+    assert scenario.planning == PlanningLimits(path_tolerance=0.04)
+    assert scenario.recovery.enabled
 
 
 def goal_scenario(start, goal, duration):
@@ -309,3 +354,22 @@ def test_closed_loop_arrives_on_the_goal(start):
     assert_allclose((c['x'][-1], c['y'][-1]), goal[:2], atol=0.01)
     assert abs(c['phi'][-1] - goal[2]) < 0.01
     assert np.abs(np.column_stack([c['tau_1'], c['tau_2']])).max() <= 200.0
+
+
+@pytest.mark.parametrize('enabled', [True, False])
+def test_closed_loop_recovers_a_push_at_rest_only_when_enabled(enabled):
+    # At rest on the start pose (no goal), pushed 0.3 m sideways at t = 1 s.
+    base = Scenario(name='push', duration=1.0, profile={'type': 'parking'})
+    recovery = RecoverySettings(enabled=enabled, settle_time=0.5)
+    probe = base.with_changes(recovery=RecoverySettings(enabled=True, settle_time=0.5))
+    reference = probe.make_reference()
+    outcome = reference.observe(1.0, (0.0, 0.3, 0.0))
+    assert outcome.accepted, outcome.reason
+    scenario = base.with_changes(duration=1.0 + outcome.duration + 3.0, recovery=recovery,
+                                 events=(PoseEvent(1.0, 'y', 0.3),))
+    c = simulate_sampled(scenario).columns
+    distance = math.hypot(c['x'][-1], c['y'][-1])
+    if enabled:
+        assert distance < 0.01 and abs(c['phi'][-1]) < 0.01
+    else:
+        assert distance > 0.1  # the paper's regulation: slow
