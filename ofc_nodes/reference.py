@@ -461,9 +461,11 @@ class ReferenceNode(Node):
 
     def _switch_time(self):
         """Return the first preview time after now [s of reference time]."""
+        # Strictly after: in lockstep the controller has already read the points at now (and
+        # half a period on, for the midpoint scheme) when a request comes at now.
         elapsed = max(self.get_clock().now().nanoseconds - self.start_ns, 0)
         step = self.config.preview_ns
-        return -(-elapsed // step) * step / 1e9
+        return (elapsed // step + 1) * step / 1e9
 
     def _request(self, kind, target):
         """Apply a goal, path or cancel from the next preview time on; None if not started."""
@@ -504,7 +506,7 @@ class ReferenceNode(Node):
         if not self.config.planned:
             return
         self._publish_planned_path(t)
-        self._publish_status(None, kind, outcome.reason)
+        self._publish_status(None, kind, outcome.reason, t)
         level = DiagnosticStatus.WARN if outcome.slowdown < 1.0 else DiagnosticStatus.OK
         self.diagnostics.set_state(f'{kind} accepted: {outcome.reason}', level)
 
@@ -516,19 +518,25 @@ class ReferenceNode(Node):
         self.diagnostics.set_state(reason + '; the current plan goes on', DiagnosticStatus.WARN)
         self._publish_status('failed', kind, reason)
 
-    def _publish_status(self, state, request, reason):
-        """Publish the plan's status on goal_status; ``state`` overrides the plan's own."""
+    def _publish_status(self, state, request, reason, switch=0.0):
+        """
+        Publish the plan's status on goal_status; ``state`` overrides the plan's own.
+
+        The status is the plan's at now, or at ``switch`` [s] if later: the plan that a
+        request has just put in place from the next preview point.
+        """
         if not self.config.planned:
             return
         now_ns = self.get_clock().now().nanoseconds
-        t = max((now_ns - self.start_ns) / 1e9, 0.0) if self.start_ns is not None else 0.0
+        now = max((now_ns - self.start_ns) / 1e9, 0.0) if self.start_ns is not None else 0.0
+        t = max(now, switch)
         status = self.config.robot.status(t) if self.start_ns is not None else None
         plan_state = status.state if status else 'idle'
         record = {
             'stamp': now_ns / 1e9, 'state': state or plan_state, 'plan_state': plan_state,
             'request': request, 'reason': reason,
             'goal': list(status.goal) if status and status.goal else None,
-            'time_to_arrival': status.time_to_arrival if status else 0.0,
+            'time_to_arrival': status.time_to_arrival + (t - now) if status else 0.0,
             'slowdown': status.slowdown if status else 1.0}
         self.status_sent = record
         self.status_publisher.publish(String(data=json.dumps(record)))

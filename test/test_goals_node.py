@@ -104,7 +104,7 @@ def test_a_goal_from_rviz_is_planned_as_in_the_library(goals_node):
     assert status['goal'] == pytest.approx([1.5, -0.5, 1.0], abs=1e-9)
     assert status['time_to_arrival'] > 1.0
     timeline = library_timeline()
-    assert timeline.goal(0.0, (1.5, -0.5, 1.0)).accepted
+    assert timeline.goal(0.005, (1.5, -0.5, 1.0)).accepted  # the first point after now
     points = newest_points(h)
     assert len(points) > 10
     for time_ns, sample in points.items():
@@ -133,15 +133,15 @@ def test_a_new_goal_while_moving_replans_continuously(goals_node):
     assert status['state'] == 'tracking'
     assert status['goal'][:2] == pytest.approx((1.0, 1.5), abs=1e-9)
     old = library_timeline()
-    assert old.goal(0.0, (3.0, 0.0, 0.0)).accepted
+    assert old.goal(0.005, (3.0, 0.0, 0.0)).accepted
     assert old.sample(2.0).v_d > 0.1
-    # The switch lies on the first preview point after now (2 s): before it the plan is the
-    # old one, and at it position, heading, v_d, v_d_dot and w_d go on continuously.
+    # The switch lies on the first preview point after now (2 s): up to it the plan is the
+    # old one, and from it position, heading, v_d, v_d_dot and w_d go on continuously.
     timeline = h.node.config.robot.timeline
-    assert timeline.sample(1.995) == old.sample(1.995)
-    switch = newest_points(h)[2_000_000_000]
+    assert timeline.sample(2.0) == old.sample(2.0)
+    switch = newest_points(h)[2_005_000_000]
     for name in ('x_d', 'y_d', 'v_d', 'v_d_dot', 'w_d'):
-        assert abs(getattr(switch, name) - getattr(old.sample(2.0), name)) <= 1e-6, name
+        assert abs(getattr(switch, name) - getattr(old.sample(2.005), name)) <= 1e-6, name
     assert timeline.pose(5.0) != pytest.approx(old.pose(5.0), abs=0.1)
 
 
@@ -149,7 +149,7 @@ def test_cancel_stops_smoothly_where_the_reference_is(goals_node):
     h = goals_node
     send(h, h.goal, pose(3.0, 0.0, 0.0))
     set_time(h, 2.0)
-    v_before = h.node.config.robot.sample(2.0).v_d
+    v_before = h.node.config.robot.sample(2.005).v_d  # at the switch, on the old plan
     client = h.probe.create_client(Trigger, 'reference/cancel')
     assert client.wait_for_service(timeout_sec=5.0)
     future = client.call_async(Trigger.Request())
@@ -157,8 +157,8 @@ def test_cancel_stops_smoothly_where_the_reference_is(goals_node):
     assert future.result().success, future.result().message
     assert h.spin_until(lambda: statuses(h)[-1]['state'] == 'cancelled')
     robot = h.node.config.robot
-    assert robot.sample(2.0).v_d == pytest.approx(v_before, abs=1e-12)
-    end = 2.0 + robot.status(2.0).time_to_arrival
+    assert robot.sample(2.005).v_d == pytest.approx(v_before, abs=1e-9)
+    end = 2.005 + robot.status(2.005).time_to_arrival
     assert robot.sample(end + 1.0).v_d == 0.0
     # Stopped short of the goal, along the plan, not a jump.
     assert robot.sample(2.0).x_d < robot.sample(end + 1.0).x_d < 3.0
@@ -203,7 +203,7 @@ def test_recovery_replans_from_a_displaced_robot_at_rest(harness, tmp_path):
     assert h.node._request('goal', (0.5, 0.0, 0.0)).accepted
     robot = h.node.config.robot
     # At rest on the goal for longer than settle_time, then pushed 0.3 m sideways.
-    now = math.ceil(robot.status(0.0).time_to_arrival + 1.5)
+    now = math.ceil(0.005 + robot.status(0.005).time_to_arrival + 1.5)
     set_time(h, now)
     pushed = pose(0.5, 0.3, 0.0)
     pushed.header.stamp = ns_to_stamp(now * 10 ** 9)
@@ -212,9 +212,10 @@ def test_recovery_replans_from_a_displaced_robot_at_rest(harness, tmp_path):
     status = statuses(h)[-1]
     assert status['state'] == 'tracking' and status['goal'][:2] == pytest.approx([0.5, 0.0])
     # The new plan starts on the robot, at rest, and ends on the goal.
-    assert robot.sample(now).y_d == pytest.approx(0.3, abs=1e-9)
-    assert robot.sample(now).v_d == 0.0
-    end = now + robot.status(now).time_to_arrival
+    switch = now + 0.005
+    assert robot.sample(switch).y_d == pytest.approx(0.3, abs=1e-9)
+    assert robot.sample(switch).v_d == 0.0
+    end = switch + robot.status(switch).time_to_arrival
     assert robot.pose(end) == pytest.approx((0.5, 0.0, 0.0), abs=1e-9)
 
 
