@@ -275,8 +275,11 @@ class ReferenceNode(Node):
             yaw = yaw_of_quaternion(pose.qx, pose.qy, pose.qz, pose.qw)
             if pose.frame_id != self.config.frame_id:
                 raise ValueError(f'frame {pose.frame_id!r}, not {self.config.frame_id!r}')
-            if not all_finite((pose.x, pose.y, pose.z)) or pose.stamp_ns <= 0:
-                raise ValueError('a non-finite position or no stamp')
+            if not all_finite((pose.x, pose.y, pose.z)):
+                raise ValueError('a non-finite position')
+            # In lockstep the plant's first pose is stamped 0; a robot's pose needs a stamp.
+            if pose.stamp_ns < 0 or (pose.stamp_ns == 0 and not self.config.lockstep):
+                raise ValueError('no stamp')
         except (WireError, ValueError) as error:
             self.get_logger().warn(f'pose not taken: {error}', throttle_duration_sec=1.0)
             return

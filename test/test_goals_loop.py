@@ -3,15 +3,30 @@ Multi-process tests of the reference's goals: ``ofc-loop`` starts the four nodes
 
 In lockstep the goals of ``config/goals.yaml`` (the second one given while the first plan is
 moving) go through the real nodes and equal ``ofc-sim``'s sampled run of the same plans. In
-real time a reference killed mid-run (SIGKILL) and started again with the same command line
-resumes its plan: the robot never drives back along its path.
+real time a user's script sends a goal as RViz does and then a path, and the robot ends at
+rest on the path's last pose; a reference killed mid-run (SIGKILL) and started again with the
+same command line resumes its plan: the robot never drives back along its path.
 """
 
 import csv
+import json
+import time
 
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from ofc_nodes.messages import yaw_to_quaternion
+from ofc_nodes.reference import GOAL_QOS
 from ofc_nodes.tools import bag_tools
+from ofc_nodes.tools.processes import allocate_domain_id
 from ofc_robot.parameters import default
-from test_loop import run_loop
+from ofc_robot.scenario import load_document
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from test_loop import finish, run_loop, start_loop
+import yaml
 
 
 def column(out, *names):
@@ -50,3 +65,66 @@ def test_a_respawned_reference_resumes_and_the_robot_never_reverses(tmp_path, re
     assert min(b - a for a, b in zip(xs, xs[1:])) > -1e-3
     limit = default('torque_limit')
     assert max(abs(v) for _, a, b in bag_tools.torques(out / 'bag') for v in (a, b)) <= limit
+
+
+def test_goals_from_a_user_script_drive_the_real_time_loop_to_rest(tmp_path, request):
+    """A goal as RViz sends it (its QoS, a system-time stamp), then a path, to four nodes."""
+    document = load_document('goals')[1]
+    reference = document['/**/reference']['ros__parameters']
+    reference['profile'] = {'type': 'goals'}  # no schedule: only what the script sends
+    path = tmp_path / 'user_goals.yaml'
+    path.write_text(yaml.safe_dump(document))
+    domain_id = allocate_domain_id(request.node.nodeid)
+    process, out = start_loop(tmp_path, 'user', domain_id, '--scenario', str(path), '--clock',
+                              'realtime', '--duration', '16', '--quiet', wall_limit=300)
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context, domain_id=domain_id)
+    node = rclpy.create_node('user_script', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    statuses = []
+    node.create_subscription(String, 'goal_status', lambda m: statuses.append(json.loads(m.data)),
+                             QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                                        reliability=ReliabilityPolicy.RELIABLE,
+                                        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    goals = node.create_publisher(PoseStamped, 'goal_pose', GOAL_QOS)
+    paths = node.create_publisher(Path, 'path', GOAL_QOS)
+
+    def spin_until(condition, limit=120.0):
+        give_up = time.monotonic() + limit
+        while not condition() and time.monotonic() < give_up and process.running:
+            executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    def stamped(x, y, yaw):
+        message = PoseStamped()
+        message.header.frame_id = 'odom'
+        # As RViz does: system time, whatever clock the nodes run on.
+        message.header.stamp = rclpy.clock.Clock().now().to_msg()
+        message.pose.position.x, message.pose.position.y = x, y
+        q = message.pose.orientation
+        q.x, q.y, q.z, q.w = yaw_to_quaternion(yaw)
+        return message
+
+    try:
+        assert spin_until(lambda: goals.get_subscription_count() > 0
+                          and any(s['plan_state'] == 'idle' for s in statuses))
+        goals.publish(stamped(1.0, 0.5, 0.8))
+        assert spin_until(lambda: any(s['state'] == 'tracking' for s in statuses)), statuses
+        assert spin_until(lambda: statuses[-1]['state'] == 'arrived'), statuses[-3:]
+        line = Path()
+        line.header.frame_id = 'odom'
+        line.poses = [stamped(*point) for point in ((1.0, 0.5, 0.0), (1.5, 0.5, 0.0),
+                                                    (1.5, 1.0, 0.0), (2.0, 1.0, 0.0))]
+        paths.publish(line)
+        assert spin_until(lambda: statuses[-1]['request'] == 'path'
+                          and statuses[-1]['state'] == 'tracking'), statuses[-3:]
+        assert spin_until(lambda: statuses[-1]['state'] == 'arrived'), statuses[-3:]
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    summary = finish(process, out, 300)
+    assert summary['status'] == 'complete'
+    x, y, err = column(out, 'x', 'y', 'err_norm')[-1]
+    assert (x, y) == pytest.approx((2.0, 1.0), abs=0.01) and err < 0.01
