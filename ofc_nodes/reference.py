@@ -34,6 +34,8 @@ the controllers' points, and waits for a new start. In lockstep ``first_pose`` i
 plant's t = 0 (its first pose is stamped 0), without subscribing to the poses.
 """
 
+from concurrent.futures import ThreadPoolExecutor
+import copy
 from dataclasses import dataclass, fields, replace
 import json
 import math
@@ -101,6 +103,7 @@ class ReferenceConfig:
     recovery: RecoverySettings
     resume: bool
     record_file: str
+    replan_lead_ns: int
 
     @property
     def lockstep(self):
@@ -159,7 +162,12 @@ def build_config(values):
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         start_mode=start_mode, start_time=values['start_time'], frame_id=values['odom_frame'],
         kind=kind, recovery=recovery, resume=values['resume.enabled'],
-        record_file=values['resume.file'])
+        record_file=values['resume.file'],
+        replan_lead_ns=int(round(values['replan_lead'] * 1e9)))
+
+
+# What _request returns while a request is planned in the background (real time).
+PLANNING = object()
 
 
 def apply_request(reference, t, kind, target):
@@ -231,6 +239,13 @@ class ReferenceNode(Node):
         else:
             self.create_timer(config.publish_period, self._publish_from_now)
         name = config.kind
+        # Real time: goals, paths and cancels are planned on a copy of the reference in this
+        # thread, while the executor's thread goes on publishing the current plan.
+        self.planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix='planner')
+        self.pending = None  # (future, copy, t, kind, target) of the plan being computed
+        if config.planned and not config.lockstep:
+            self.create_timer(0.05, self._take_plan,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.requests = []  # the accepted requests, (t, kind, target), for the record
         self.record_path = self._record_path()
         # A record left by a reference that died: decided on at the first pose (_resume).
@@ -378,6 +393,7 @@ class ReferenceNode(Node):
 
     def destroy_node(self):
         """Stop cleanly: a clean exit ends the plan, so a later start never resumes it."""
+        self.planner.shutdown(wait=False, cancel_futures=True)
         if self.config.resume and self.start_ns is not None:
             self._remove_record()
         return super().destroy_node()
@@ -453,7 +469,8 @@ class ReferenceNode(Node):
 
     def _on_cancel(self, request, response):
         outcome = self._request('cancel', None)
-        response.success = outcome is not None and outcome.accepted
+        # In real time the stop is being planned: goal_status says when it takes effect.
+        response.success = outcome is not None and (outcome is PLANNING or outcome.accepted)
         response.message = self.status_sent['reason'] if self.status_sent else ''
         return response
 
@@ -462,11 +479,11 @@ class ReferenceNode(Node):
             raise ValueError(f'{what} is in frame {frame_id!r}, not odom_frame '
                              f'{self.config.frame_id!r}')
 
-    def _switch_time(self):
-        """Return the first preview time after now [s of reference time]."""
+    def _switch_time(self, lead_ns=0):
+        """Return the first preview time after now + ``lead_ns`` [s of reference time]."""
         # Strictly after: in lockstep the controller has already read the points at now (and
         # half a period on, for the midpoint scheme) when a request comes at now.
-        elapsed = max(self.get_clock().now().nanoseconds - self.start_ns, 0)
+        elapsed = max(self.get_clock().now().nanoseconds - self.start_ns, 0) + lead_ns
         step = self.config.preview_ns
         return (elapsed // step + 1) * step / 1e9
 
@@ -479,13 +496,48 @@ class ReferenceNode(Node):
             self._refused(kind, f'{kind} refused: the reference has not started yet '
                                 f'(start_mode {self.config.start_mode})')
             return None
-        t = self._switch_time()
+        if self.pending is not None:
+            self._refused(kind, f'{kind} refused: a {self.pending[3]} is being planned; send '
+                                'it again once goal_status says what became of it')
+            return None
+        lead_ns = 0 if self.config.lockstep else self.config.replan_lead_ns
+        t = self._switch_time(lead_ns)
         self._publish_status('planning', kind, f'planning the {kind} from t = {t:.3f} s')
+        if lead_ns:
+            # Planned on a copy: the previews go on from the reference itself, up to t.
+            reference = copy.deepcopy(self.config.robot)
+            future = self.planner.submit(apply_request, reference, t, kind, target)
+            self.pending = (future, reference, t, kind, target)
+            return PLANNING
         outcome = apply_request(self.config.robot, t, kind, target)
         self._outcome(kind, t, outcome, target)
         return outcome
 
+    def _take_plan(self):
+        """Real time: put a plan in place once it is computed (from its switch time)."""
+        if self.pending is None or not self.pending[0].done():
+            return
+        (future, reference, t, kind, target), self.pending = self.pending, None
+        try:
+            outcome = future.result()
+        except Exception as error:  # noqa: B902 a planner failure refuses the request only
+            self._refused(kind, f'{kind} refused: planning failed: {error!r}')
+            self._publish_from_now()
+            return
+        if outcome.accepted:
+            late = (self.get_clock().now().nanoseconds - self.start_ns) / 1e9 - t
+            if late > 0.0:
+                self.get_logger().warn(f'the {kind} was planned {late:.3f} s after it was due '
+                                       '(replan_lead too short for this machine?): the '
+                                       'controller ran out of points meanwhile')
+            self.config = replace(self.config, robot=reference)
+        self._outcome(kind, t, outcome, target)
+        if not outcome.accepted:
+            self._publish_from_now()
+
     def _recover(self, pose):
+        if self.pending is not None:
+            return  # the plan being computed replaces the one the robot rests on
         t = self._switch_time()
         sample = self.config.robot.sample(t)
         # The measured yaw on the reference's branch.
@@ -627,6 +679,11 @@ class ReferenceNode(Node):
     def _publish_points(self, first, end):
         """Publish the preview points of indices ``first`` to ``end`` (excluded)."""
         config = self.config
+        if self.pending is not None:
+            # Up to the switch of the plan being computed: beyond it the points will change.
+            end = min(end, int(round(self.pending[2] * 1e9)) // config.preview_ns + 1)
+            if end <= first:
+                return
         times = [i * config.preview_ns for i in range(first, end)]
         samples = [config.robot.sample(t / 1e9) for t in times]
         self.publisher.publish(to_payload(self.start_ns, times, samples, config.frame_id))

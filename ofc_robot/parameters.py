@@ -422,6 +422,11 @@ SCHEMA = (
     Entry('start_time', -1.0, 'start_mode start_time: clock time at which t = 0, to the '
           'microsecond (negative: unset)', ('reference',), unit='s', low=-1.0, high=1e10,
           read_only=True),
+    Entry('replan_lead', 1.0, 'real time: a goal, path or cancel takes effect this long after '
+          'it arrives, its plan computed meanwhile while the previews go on with the current '
+          'plan (a plan later than that still takes effect, late, with a WARN); in lockstep '
+          'it is planned at once and takes effect at the next preview point', ('reference',),
+          unit='s', low=0.0, high=60.0),
     Entry('resume.enabled', True, 'a reference that died (kill -9, a crash) and is started '
           'again resumes the plan it ran (t = 0 and the requests it had accepted, from its '
           'record) if the first pose lies nearer that plan now than the start of a new one; '

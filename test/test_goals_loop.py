@@ -76,7 +76,7 @@ def test_goals_from_a_user_script_drive_the_real_time_loop_to_rest(tmp_path, req
     path.write_text(yaml.safe_dump(document))
     domain_id = allocate_domain_id(request.node.nodeid)
     process, out = start_loop(tmp_path, 'user', domain_id, '--scenario', str(path), '--clock',
-                              'realtime', '--duration', '16', '--quiet', wall_limit=300)
+                              'realtime', '--duration', '18', '--quiet', wall_limit=300)
     context = rclpy.Context()
     rclpy.init(args=[], context=context, domain_id=domain_id)
     node = rclpy.create_node('user_script', context=context)
@@ -114,8 +114,10 @@ def test_goals_from_a_user_script_drive_the_real_time_loop_to_rest(tmp_path, req
         assert spin_until(lambda: statuses[-1]['state'] == 'arrived'), statuses[-3:]
         line = Path()
         line.header.frame_id = 'odom'
-        line.poses = [stamped(*point) for point in ((1.0, 0.5, 0.0), (1.5, 0.5, 0.0),
-                                                    (1.5, 1.0, 0.0), (2.0, 1.0, 0.0))]
+        # Without orientations (all zero, as some planners send): it ends along its last chord.
+        line.poses = [stamped(x, y, 0.0) for x, y in ((1.0, 0.5), (1.5, 0.9), (2.0, 1.0))]
+        for pose in line.poses:
+            pose.pose.orientation.w = 0.0
         paths.publish(line)
         assert spin_until(lambda: statuses[-1]['request'] == 'path'
                           and statuses[-1]['state'] == 'tracking'), statuses[-3:]
