@@ -43,7 +43,7 @@ SAMPLING_SCHEMES = ('zoh', 'midpoint')
 COMMAND_INPUTS = ('stamped', 'array')
 START_MODES = ('first_pose', 'start_time', 'service')
 PROFILE_TYPES = ('tanh_stop', 'line', 'circle', 'spin', 'parking', 'figure_eight',
-                 'expression')
+                 'expression', 'goals')
 POSE_FIELDS = ('x', 'y', 'phi')
 EVENT_MODES = ('set', 'add')
 # A profile field that a type needs and has no default for (expression's formulas).
@@ -132,7 +132,8 @@ class Entry:
 
 
 def _robot(name, description, unit, low=0.0, default=None):
-    return Entry(f'robot.{name}', default, description, ROBOT_NODES, True, unit, low, 1e6,
+    # The reference reads the robot too: every plan passes its inverse dynamics (torque check).
+    return Entry(f'robot.{name}', default, description, NODES, True, unit, low, 1e6,
                  scenario=f'robot.{name}')
 
 
@@ -152,9 +153,14 @@ def _planning(name, default, description, unit):
                  low=POSITIVE[0], high=1e6, scenario=f'planning.{name}')
 
 
-def _profile(name, description, unit, low, high, per_type, kind=float):
-    return Entry(f'profile.{name}', NoDefault(kind), description, ('reference',), unit=unit,
-                 low=low, high=high, scenario='profile', per_type=per_type)
+def _profile(name, description, unit, low, high, per_type, kind=float, array=False):
+    return Entry(f'profile.{name}', NoDefault(kind, array), description, ('reference',),
+                 unit=unit, low=low, high=high, scenario='profile', per_type=per_type)
+
+
+def _goals(name, description, unit='', low=None, high=None, array=False):
+    # A field of profile.type goals (ofc_robot.planning.GoalSchedule): the goals, or a path.
+    return _profile(name, description, unit, low, high, {'goals': OPTIONAL}, array=array)
 
 
 SCHEMA = (
@@ -353,6 +359,18 @@ SCHEMA = (
     _profile('v_d_max', 'expression: bound on |v_d| for the check of the gains (unset: the '
              'largest |v_d| on a grid of the formula)', 'm/s', 0.0, 1e3,
              {'expression': OPTIONAL}),
+    # profile.type goals (ofc_robot.planning): goals and a path, each applied at its time (the
+    # node takes more on goal_pose and path); the limits of every plan are planning.*.
+    _goals('goals.time', 'goals: time at which each scheduled goal is given (ofc-sim and the '
+           'node alike)', 's', array=True),
+    _goals('goals.x', 'goals: x of each scheduled goal', 'm', array=True),
+    _goals('goals.y', 'goals: y of each scheduled goal', 'm', array=True),
+    _goals('goals.yaw', 'goals: yaw of each scheduled goal', 'rad', array=True),
+    _goals('path.time', 'goals: time at which the scheduled path is given', 's', 0.0, 1e9),
+    _goals('path.x', 'goals: x of each point of the scheduled path', 'm', array=True),
+    _goals('path.y', 'goals: y of each point of the scheduled path', 'm', array=True),
+    _goals('path.yaw', "goals: heading at the scheduled path's last point (unset: along its "
+           'last chord)', 'rad', -1e6, 1e6),
     Entry('initial_pose', [0.0, 0.0, 0.0], 'pose of the virtual robot at t = 0',
           ('reference',), unit='m, m, rad', scenario='reference_pose'),
     # reference: the limits of every plan to a goal or along a path (ofc_robot.planning).
@@ -404,6 +422,19 @@ SCHEMA = (
     Entry('start_time', -1.0, 'start_mode start_time: clock time at which t = 0, to the '
           'microsecond (negative: unset)', ('reference',), unit='s', low=-1.0, high=1e10,
           read_only=True),
+    Entry('replan_lead', 1.0, 'real time: a goal, path or cancel takes effect this long after '
+          'it arrives, its plan computed meanwhile while the previews go on with the current '
+          'plan (a plan later than that still takes effect, late, with a WARN); in lockstep '
+          'it is planned at once and takes effect at the next preview point', ('reference',),
+          unit='s', low=0.0, high=60.0),
+    Entry('resume.enabled', True, 'a reference that died (kill -9, a crash) and is started '
+          'again resumes the plan it ran (t = 0 and the requests it had accepted, from its '
+          'record) if the first pose lies nearer that plan now than the start of a new one; '
+          'a clean exit (Ctrl-C, SIGINT, SIGTERM) deletes the record; false: always start '
+          'anew', ('reference',), read_only=True),
+    Entry('resume.file', '', 'record of the running plan (written at the start and at each '
+          'accepted request); empty: $ROS_HOME/ofc/NODE.ROS_DOMAIN_ID.json (ROS_HOME: '
+          '~/.ros when unset)', ('reference',), read_only=True),
 )
 
 

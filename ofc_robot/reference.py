@@ -436,6 +436,9 @@ def make_profile(spec):
     kind = spec['type']
     if kind not in PROFILE_TYPES:
         raise ValueError(f'profile.type must be one of {PROFILE_TYPES}, got {kind!r}')
+    if kind == 'goals':
+        raise ValueError('profile goals is planned, not a velocity profile: '
+                         'ofc_robot.scenario.make_reference builds it')
     defaults = profile_defaults(kind)
     given = {k: v for k, v in spec.items() if k != 'type'}
     unknown = sorted(set(given) - set(defaults))

@@ -215,23 +215,9 @@ class Scenario:
         return make_profile(dict(self.profile))
 
     def make_reference(self):
-        """
-        Build the virtual robot.
-
-        A :class:`ofc_robot.planning.ScheduledReference` for ``profile.type: goals``, or for a
-        profile with recovery enabled (the profile is then played until the first recovery);
-        a :class:`VirtualRobot` otherwise.
-        """
-        if self.profile.get('type') == 'goals':
-            return GoalSchedule.from_profile(self.profile).timeline(
-                self.reference_pose, self.planning, self.controller_gains, self.make_model(),
-                self.recovery)
-        robot = VirtualRobot(make_profile(dict(self.profile)), self.reference_pose)
-        if not self.recovery.enabled:
-            return robot
-        return ScheduledReference(PlannedReference(
-            self.reference_pose, self.planning, self.controller_gains, self.make_model(),
-            self.recovery, base=robot), [])
+        """Build the virtual robot (see :func:`make_reference`)."""
+        return make_reference(self.profile, self.reference_pose, self.planning,
+                              self.controller_gains, self.make_model(), self.recovery)
 
     def make_model(self):
         """Build the robot model."""
@@ -256,6 +242,43 @@ class Scenario:
                 value = [{f.name: getattr(e, f.name) for f in fields(e)} for e in value]
             data[item.name] = value
         return data
+
+
+def make_reference(profile, initial_pose, planning, gains, model, recovery):
+    """
+    Build the reference of a profile: what ``ofc-sim`` and the reference node both play.
+
+    Parameters
+    ----------
+    profile : dict
+        The profile's mapping, with its ``type`` (nested, as in YAML).
+    initial_pose : sequence of float
+        Pose of the virtual robot at ``t = 0`` [m, m, rad].
+    planning : ofc_robot.planning.PlanningLimits
+        Limits of every plan (goals, paths, recoveries).
+    gains : ofc_robot.controller.ControllerGains
+        The law's gains (a plan's ``k`` bound).
+    model : ofc_robot.model.RobotModel
+        The robot (a plan's torque check).
+    recovery : ofc_robot.planning.RecoverySettings
+        Recovery at rest.
+
+    Returns
+    -------
+    VirtualRobot or ofc_robot.planning.ScheduledReference
+        A :class:`ofc_robot.planning.ScheduledReference` for ``type: goals`` (its goals and
+        path each applied at its time), or for another profile with recovery enabled (the
+        profile is then played until the first recovery); a :class:`VirtualRobot` otherwise.
+
+    """
+    if profile.get('type') == 'goals':
+        schedule = GoalSchedule.from_profile(profile)
+        return schedule.timeline(initial_pose, planning, gains, model, recovery)
+    robot = VirtualRobot(make_profile(dict(profile)), initial_pose)
+    if not recovery.enabled:
+        return robot
+    return ScheduledReference(PlannedReference(initial_pose, planning, gains, model, recovery,
+                                               base=robot), [])
 
 
 _NODE_SECTIONS = (SHARED,) + NODES
@@ -374,12 +397,13 @@ def scenario_from_node_values(values_by_node, source='the nodes'):
                 shared.setdefault(name, (node, value))
             else:
                 own[name] = value
-        document[node] = {'ros__parameters': _nested(own)}
-    document['/**'] = {'ros__parameters': _nested({k: v for k, (_, v) in shared.items()})}
+        document[node] = {'ros__parameters': nested_parameters(own)}
+    shared_values = {name: value for name, (_, value) in shared.items()}
+    document['/**'] = {'ros__parameters': nested_parameters(shared_values)}
     return scenario_from_parameters(document, source)
 
 
-def _nested(dotted):
+def nested_parameters(dotted):
     """Turn ``{'robot.r': 0.15}`` into ``{'robot': {'r': 0.15}}``."""
     nested = {}
     for name, value in dotted.items():
