@@ -33,13 +33,12 @@ ROS parameters (the nodes declare them; ``ofc-sim`` reads them from the same YAM
 """
 
 from functools import partial
+import math
 from typing import NamedTuple
 
 from ofc_robot.controller import control_law
-from ofc_robot.model import (check_state, PLANT_STATE_NAMES, require_positive, rk4_step,
-                             substep_count)
-from ofc_robot.observer import (derivative_from_terms, OBSERVER_STATE_NAMES, observer_step,
-                                pose_terms, velocity_estimate, wheel_estimate)
+from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_positive, substep_count
+from ofc_robot.observer import OBSERVER_STATE_NAMES, observer_step, velocity_estimate
 from ofc_robot.parameters import default, SAMPLING_SCHEMES
 from ofc_robot.transform import q_entries
 
@@ -274,6 +273,13 @@ def predict_state(t_ns, poses, x_hat, torques, observer, max_substep=PREDICTION_
         ``(eta, x_hat)`` at ``t_ns``.
 
     """
+    stamp, eta = _prediction_start(t_ns, poses, x_hat, max_substep)
+    return _predict(predictor_constants(observer), tuple(eta), tuple(x_hat),
+                    torque_pieces(torques, stamp, t_ns), max_substep)
+
+
+def _prediction_start(t_ns, poses, x_hat, max_substep):
+    """Check the inputs of :func:`predict_state`; return the newest pose's stamp and pose."""
     check_time_ns('t_ns', t_ns)
     if not poses:
         raise ValueError('predict_state needs at least one pose')
@@ -285,12 +291,16 @@ def predict_state(t_ns, poses, x_hat, torques, observer, max_substep=PREDICTION_
     require_positive('max_substep', max_substep)
     check_state('pose', eta, PLANT_STATE_NAMES)
     check_state('observer state', x_hat, OBSERVER_STATE_NAMES)
-    pose, estimate = tuple(eta), tuple(x_hat)
-    for begin, end, tau in torque_pieces(torques, stamp, t_ns):
+    return stamp, eta
+
+
+def _predict(constants, pose, estimate, pieces, max_substep):
+    """Run :func:`predict_state`'s substeps over checked ``pieces`` of :func:`torque_pieces`."""
+    for begin, end, tau in pieces:
         duration = (end - begin) / 1e9
         count = substep_count(duration, max_substep)
         for _ in range(count):
-            pose, estimate = model_step(observer, pose, estimate, tau, duration / count)
+            pose, estimate = _model_step(constants, pose, estimate, tau, duration / count)
     return pose, estimate
 
 
@@ -317,15 +327,107 @@ def model_step(observer, eta, x_hat, tau, dt):
         ``(eta, x_hat)`` after the step.
 
     """
-    def rates(_, state):
-        terms = pose_terms(observer, state[0:3])
-        omega_1, omega_2 = wheel_estimate(*terms[5:9], state[3:8])
-        v_hat, w_hat = observer.model.wheel_to_body(omega_1, omega_2)
-        return ((v_hat * terms[3], v_hat * terms[4], w_hat)
-                + derivative_from_terms(observer, state[3:8], terms, tau))
+    return _model_step(predictor_constants(observer), eta, x_hat, tau, dt)
 
-    state = rk4_step(rates, 0.0, tuple(eta) + tuple(x_hat), dt)
-    return state[0:3], state[3:8]
+
+def predictor_constants(observer):
+    """
+    Return the constants of :func:`model_step` for ``observer``, in the order it unpacks them.
+
+    Parameters
+    ----------
+    observer : PassiveObserver
+        Model and gains.
+
+    Returns
+    -------
+    tuple of float
+        ``(q_rate, n11, n12, delta, inv_det, det, half_r, b, d11, d22, k01_x, k01_y,
+        k01_phi, p01_x, p01_y, p01_phi, p02_1, p02_2)``.
+
+    """
+    model = observer.model
+    p = model.params
+    gains = observer.gains
+    return ((model.q_rate, model.n11, model.n12, model.delta,
+             -1.0 / (model.n11 * model.delta), -model.n11 * model.delta, 0.5 * p.r, p.b,
+             p.d11, p.d22) + tuple(gains.k01) + tuple(gains.p01) + tuple(gains.p02))
+
+
+def _model_step(constants, eta, x_hat, tau, dt):
+    """
+    :func:`model_step` as one flat function of :func:`predictor_constants`.
+
+    It is the RK4 step of :func:`ofc_robot.observer.pose_terms`,
+    :func:`ofc_robot.observer.derivative_from_terms` and ``RobotModel.wheel_to_body`` written
+    out, the same floating-point operations in the same order, so its results are the same bit
+    for bit (test/test_sampled.py compares it with those functions): CPython spends most of
+    the generic step on calls, tuples and attribute look-ups (four stages per step, four steps
+    per midpoint torque at 500 Hz with compensation). Each stage computes, at the pose
+    ``(x, y, phi)`` and the estimate ``(xh, yh, ph, X_1, X_2)``: the entries of ``Q^-1`` and
+    ``Q`` (10), the factors of ``K02`` (13), ``omega_hat = Q^-1 X_hat`` (16),
+    ``(v_hat, w_hat)`` (18), the pose rate ``(cos phi v_hat, sin phi v_hat, w_hat)`` and the
+    observer's right-hand side (12).
+    """
+    (q_rate, n11, n12, delta, inv_det, det, half_r, b, d11, d22, k_x, k_y, k_p, p_x, p_y,
+     p_p, p02_1, p02_2) = constants
+    cos, sin = math.cos, math.sin
+    tau_1, tau_2 = tau
+    x0, y0, p0 = eta
+    xh0, yh0, ph0, big0_1, big0_2 = x_hat
+
+    def rates(x, y, phi, xh, yh, ph, big_1, big_2):
+        angle = q_rate * phi
+        cos_a = cos(angle)
+        sin_a = sin(angle)
+        qq11 = n11 * cos_a
+        qq12 = delta * sin_a - n12 * cos_a
+        qq21 = n11 * sin_a
+        qq22 = -n12 * sin_a - delta * cos_a
+        i11, i12, i21, i22 = qq22 * inv_det, -qq12 * inv_det, -qq21 * inv_det, qq11 * inv_det
+        q11, q12, q21, q22 = i22 * det, -i12 * det, -i21 * det, i11 * det
+        cos_p, sin_p = cos(phi), sin(phi)
+        u_1 = half_r * (i11 + i21)
+        u_2 = half_r * (i12 + i22)
+        s_1 = half_r * (i11 - i21) / b
+        s_2 = half_r * (i12 - i22) / b
+        omega_1 = i11 * big_1 + i12 * big_2
+        omega_2 = i21 * big_1 + i22 * big_2
+        v_hat = half_r * (omega_1 + omega_2)
+        w_hat = half_r * (omega_1 - omega_2) / b
+        e_x, e_y, e_phi = x - xh, y - yh, phi - ph
+        f_1 = tau_1 - d11 * omega_1
+        f_2 = tau_2 - d22 * omega_2
+        g_1 = n11 * f_1 + n12 * f_2
+        g_2 = n12 * f_1 + n11 * f_2
+        planar = cos_p * p_x * e_x + sin_p * p_y * e_y
+        heading = p_p * e_phi
+        # The pose moves as the estimate says: cos phi v_hat is both rates' first term.
+        v_x, v_y = cos_p * v_hat, sin_p * v_hat
+        return (v_x, v_y, w_hat, v_x + k_x * e_x, v_y + k_y * e_y, w_hat + k_p * e_phi,
+                q11 * g_1 + q12 * g_2 + (u_1 * planar + s_1 * heading) / p02_1,
+                q21 * g_1 + q22 * g_2 + (u_2 * planar + s_2 * heading) / p02_2)
+
+    a_0, a_1, a_2, a_3, a_4, a_5, a_6, a_7 = rates(x0, y0, p0, xh0, yh0, ph0, big0_1, big0_2)
+    h = 0.5 * dt
+    b_0, b_1, b_2, b_3, b_4, b_5, b_6, b_7 = rates(
+        x0 + h * a_0, y0 + h * a_1, p0 + h * a_2, xh0 + h * a_3, yh0 + h * a_4,
+        ph0 + h * a_5, big0_1 + h * a_6, big0_2 + h * a_7)
+    c_0, c_1, c_2, c_3, c_4, c_5, c_6, c_7 = rates(
+        x0 + h * b_0, y0 + h * b_1, p0 + h * b_2, xh0 + h * b_3, yh0 + h * b_4,
+        ph0 + h * b_5, big0_1 + h * b_6, big0_2 + h * b_7)
+    d_0, d_1, d_2, d_3, d_4, d_5, d_6, d_7 = rates(
+        x0 + dt * c_0, y0 + dt * c_1, p0 + dt * c_2, xh0 + dt * c_3, yh0 + dt * c_4,
+        ph0 + dt * c_5, big0_1 + dt * c_6, big0_2 + dt * c_7)
+    h = dt / 6.0
+    return ((x0 + h * (a_0 + 2.0 * b_0 + 2.0 * c_0 + d_0),
+             y0 + h * (a_1 + 2.0 * b_1 + 2.0 * c_1 + d_1),
+             p0 + h * (a_2 + 2.0 * b_2 + 2.0 * c_2 + d_2)),
+            (xh0 + h * (a_3 + 2.0 * b_3 + 2.0 * c_3 + d_3),
+             yh0 + h * (a_4 + 2.0 * b_4 + 2.0 * c_4 + d_4),
+             ph0 + h * (a_5 + 2.0 * b_5 + 2.0 * c_5 + d_5),
+             big0_1 + h * (a_6 + 2.0 * b_6 + 2.0 * c_6 + d_6),
+             big0_2 + h * (a_7 + 2.0 * b_7 + 2.0 * c_7 + d_7)))
 
 
 def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, observer,
@@ -383,22 +485,31 @@ def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, obse
         raise ValueError(f'step_ns must be > 0, got {step_ns}')
     known = [item for item in torques if item[0] < start_ns]
     check_time_ns('time_origin_ns', time_origin_ns)
-    law = partial(_law_at, poses=poses, x_hat=x_hat, reference=reference, gains=gains,
-                  observer=observer, max_substep=max_substep, time_origin_ns=time_origin_ns)
+    # What predict_state checks, once: the passes below share the checked inputs.
+    stamp, eta = _prediction_start(start_ns, poses, x_hat, max_substep)
+    constants = predictor_constants(observer)
+    # Every pass predicts over the same torques up to start_ns (the pieces of the prediction
+    # to the midpoint begin with those to start_ns), so that part is integrated once.
+    at_start = _predict(constants, tuple(eta), tuple(x_hat),
+                        torque_pieces(known, stamp, start_ns), max_substep)
+    law = partial(_law_from, gains=gains, model=observer.model, time_origin_ns=time_origin_ns)
     if scheme == 'zoh':
-        return law(start_ns, known)
+        return law(start_ns, at_start, reference((start_ns - time_origin_ns) / 1e9))
     target_ns = start_ns + step_ns // 2
     if known:
         previous = guess = tuple(known[-1][1])
     else:
-        first = law(poses[-1][0], ())
+        first = law(stamp, (tuple(eta), tuple(x_hat)), reference((stamp - time_origin_ns) / 1e9))
         previous = guess = (first.output.tau_1, first.output.tau_2)
+    sample = reference((target_ns - time_origin_ns) / 1e9)
     for _ in range(MIDPOINT_PASSES):
         # The continuous law's torque over [t_a, t_a + dt/2] is about a ramp to the torque
         # sought, of slope (guess - previous) / dt: held at its mean, 3/4 guess + 1/4
         # previous, the model reaches the continuous loop's state at the midpoint to O(dt^3).
         ramp = tuple(0.75 * g + 0.25 * p for g, p in zip(guess, previous))
-        result = law(target_ns, known + [(start_ns, ramp)])
+        predicted = _predict(constants, *at_start, torque_pieces(
+            [(start_ns, ramp)], start_ns, target_ns), max_substep)
+        result = law(target_ns, predicted, sample)
         guess = (result.output.tau_1, result.output.tau_2)
     tau = hold_correction(guess, known, start_ns, step_ns, observer.model)
     return result._replace(output=result.output._replace(tau_1=tau[0], tau_2=tau[1]))
@@ -451,11 +562,9 @@ def hold_correction(tau, torques, start_ns, step_ns, model):
     return tuple(t + h2 * (c / 24.0 + d / 12.0) for t, c, d in zip(tau, curvature, damped))
 
 
-def _law_at(t_ns, torques, poses, x_hat, reference, gains, observer, max_substep,
-            time_origin_ns):
-    """Return the law at ``t_ns`` on the state predicted to it, as a :class:`HeldTorque`."""
-    eta, predicted = predict_state(t_ns, poses, x_hat, torques, observer, max_substep)
-    _, _, v_hat, w_hat = velocity_estimate(eta[2], predicted, observer.model)
-    t = (t_ns - time_origin_ns) / 1e9
-    output = control_law(t, eta, v_hat, w_hat, reference(t), gains, observer.model)
-    return HeldTorque(output, t_ns, eta, predicted, v_hat, w_hat)
+def _law_from(t_ns, predicted, sample, gains, model, time_origin_ns):
+    """Return the law at ``t_ns`` on ``predicted = (eta, x_hat)`` and the reference ``sample``."""
+    eta, x_hat = predicted
+    _, _, v_hat, w_hat = velocity_estimate(eta[2], x_hat, model)
+    output = control_law((t_ns - time_origin_ns) / 1e9, eta, v_hat, w_hat, sample, gains, model)
+    return HeldTorque(output, t_ns, eta, x_hat, v_hat, w_hat)

@@ -11,11 +11,13 @@ import math
 import numpy as np
 from ofc_robot import cli
 from ofc_robot.controller import control_law
-from ofc_robot.model import plant_step
-from ofc_robot.observer import observer_step, velocity_estimate
+from ofc_robot.model import plant_step, substep_count
+from ofc_robot.observer import (derivative_from_terms, observer_step, pose_terms,
+                                velocity_estimate, wheel_estimate)
 from ofc_robot.reference import NearestBranch
-from ofc_robot.sampled import (advance_observer, held_torque, observer_state_from_estimate,
-                               predict_state, SAMPLING_SCHEMES, torque_pieces)
+from ofc_robot.sampled import (advance_observer, held_torque, hold_correction, MIDPOINT_PASSES,
+                               model_step, observer_state_from_estimate, predict_state,
+                               PREDICTION_SUBSTEP, SAMPLING_SCHEMES, torque_pieces)
 from ofc_robot.scenario import load_scenario, parse_parameters, Scenario
 from ofc_robot.simulation import simulate, simulate_continuous, simulate_sampled
 from ofc_robot.transform import q_entries
@@ -346,3 +348,104 @@ def test_a_pose_latency_just_below_the_duration_runs_and_applies_a_torque():
     columns = simulate_sampled(load_scenario('paper-1'), 100.0, duration=0.5,
                                pose_latency=0.48).columns
     assert not np.any(columns['tau_1'][:48]) and np.all(columns['tau_1'][48:] != 0.0)
+
+
+def straightforward_model_step(observer, eta, x_hat, tau, dt):
+    """Take the predictor's RK4 step with the observer's own functions, stage by stage."""
+    def rates(state):
+        terms = pose_terms(observer, state[0:3])
+        omega_1, omega_2 = wheel_estimate(*terms[5:9], state[3:8])
+        v_hat, w_hat = observer.model.wheel_to_body(omega_1, omega_2)
+        return np.array((v_hat * terms[3], v_hat * terms[4], w_hat)
+                        + derivative_from_terms(observer, state[3:8], terms, tau))
+
+    state = np.array(eta + x_hat)
+    k_1 = rates(state)
+    k_2 = rates(state + 0.5 * dt * k_1)
+    k_3 = rates(state + 0.5 * dt * k_2)
+    k_4 = rates(state + dt * k_3)
+    state = state + dt / 6.0 * (k_1 + 2.0 * k_2 + 2.0 * k_3 + k_4)
+    return tuple(state[0:3]), tuple(state[3:8])
+
+
+def straightforward_held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains,
+                                observer, scheme):
+    """Return held_torque as docs/derivations.md section 14 states it: each pass afresh."""
+    def law(t_ns, schedule):
+        eta, predicted = poses[-1][1], x_hat
+        for begin, end, tau in torque_pieces(schedule, poses[-1][0], t_ns):
+            count = substep_count((end - begin) / 1e9, PREDICTION_SUBSTEP)
+            for _ in range(count):
+                eta, predicted = straightforward_model_step(observer, eta, predicted, tau,
+                                                            (end - begin) / 1e9 / count)
+        _, _, v_hat, w_hat = velocity_estimate(eta[2], predicted, observer.model)
+        return control_law(t_ns / 1e9, eta, v_hat, w_hat, reference(t_ns / 1e9), gains,
+                           observer.model), eta, predicted
+
+    known = [item for item in torques if item[0] < start_ns]
+    if scheme == 'zoh':
+        return law(start_ns, known)
+    if known:
+        previous = guess = known[-1][1]
+    else:
+        first = law(poses[-1][0], [])[0]
+        previous = guess = (first.tau_1, first.tau_2)
+    for _ in range(MIDPOINT_PASSES):
+        output, eta, predicted = law(start_ns + step_ns // 2, known + [(
+            start_ns, tuple(0.75 * g + 0.25 * p for g, p in zip(guess, previous)))])
+        guess = (output.tau_1, output.tau_2)
+    return output._replace(tau_1=guess[0], tau_2=guess[1]), eta, predicted
+
+
+def test_the_fast_predictor_step_is_the_observers_functions():
+    observer = load_scenario('paper-2').make_observer()
+    rng = np.random.default_rng(19)
+    for _ in range(200):
+        eta = tuple(rng.normal(scale=(2.0, 2.0, 10.0)))
+        x_hat = tuple(rng.normal(scale=(2.0, 2.0, 10.0, 20.0, 20.0)))
+        tau = tuple(rng.normal(scale=30.0, size=2))
+        dt = float(rng.uniform(1e-4, PREDICTION_SUBSTEP))
+        got = model_step(observer, eta, x_hat, tau, dt)
+        expected = straightforward_model_step(observer, eta, x_hat, tau, dt)
+        np.testing.assert_allclose(got[0], expected[0], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(got[1], expected[1], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize('scheme', SAMPLING_SCHEMES)
+def test_held_torque_is_the_straightforward_scheme_over_random_states(scheme):
+    """The fused passes (one prediction to t_a, one flat step) give the scheme's torque."""
+    scenario = load_scenario('paper-1')
+    observer, gains = scenario.make_observer(), scenario.controller_gains
+    reference = scenario.make_reference().sample
+    rng = np.random.default_rng(2004)
+    for _ in range(60):
+        step_ns = int(rng.choice([1_000_000, 2_000_000, 10_000_000, 100_000_000]))
+        stamp = int(rng.integers(1, 30_000)) * 1_000_000
+        ref = reference(stamp / 1e9)
+        eta = (ref.x_d + rng.normal(scale=0.3), ref.y_d + rng.normal(scale=0.3),
+               ref.phi_d + rng.normal(scale=0.3))
+        x_hat = tuple(np.add(eta, rng.normal(scale=0.05, size=3))) + tuple(
+            rng.normal(scale=8.0, size=2))
+        start_ns = stamp + int(rng.choice([0, 1, 2, 3])) * step_ns // 2
+        torques = [(stamp - k * step_ns, tuple(rng.normal(scale=20.0, size=2)))
+                   for k in range(int(rng.integers(0, 4)), 0, -1)]
+        torques += [(stamp + k * step_ns // 2, tuple(rng.normal(scale=20.0, size=2)))
+                    for k in range(int(rng.integers(0, 3)))]
+        torques = sorted(set(torques))
+        got = held_torque(start_ns, step_ns, [(stamp - step_ns, eta), (stamp, eta)], x_hat,
+                          torques, reference, gains, observer, scheme)
+        output, eta_p, x_hat_p = straightforward_held_torque(
+            start_ns, step_ns, [(stamp, eta)], x_hat, torques, reference, gains, observer,
+            scheme)
+        np.testing.assert_allclose(got.eta, eta_p, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(got.x_hat, x_hat_p, rtol=1e-12, atol=1e-12)
+        if scheme == 'midpoint':
+            # hold_correction is added on top of the last pass's torque.
+            known = [item for item in torques if item[0] < start_ns]
+            expected = hold_correction((output.tau_1, output.tau_2), known, start_ns, step_ns,
+                                       observer.model)
+        else:
+            expected = (output.tau_1, output.tau_2)
+        np.testing.assert_allclose((got.output.tau_1, got.output.tau_2), expected, rtol=1e-12,
+                                   atol=1e-12)
+        np.testing.assert_allclose(got.output[2:], output[2:], rtol=1e-12, atol=1e-12)
