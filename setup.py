@@ -36,6 +36,7 @@ setup(
             'ofc-study = ofc_robot.study_cli:main',
             'ofc-loop = ofc_nodes.tools.loop:main',
             'ofc-compose = ofc_nodes.tools.compose:main',
+            'ofc-robot = ofc_nodes.robot:main',
             'fault_injector = ofc_nodes.tools.fault_injector:main',
             'plant_simulator = ofc_nodes.plant_simulator:main',
             'observer = ofc_nodes.observer:main',

@@ -14,12 +14,13 @@ SPINS_PER_OK_CHECK = 20
 
 def spin_node(node_class, args=None):
     """
-    Create a node and spin it until shutdown, as in the ros2/examples jazzy nodes.
+    Create a node (or several, one process) and spin until shutdown, as ros2/examples do.
 
     Parameters
     ----------
-    node_class : type
-        The node class; called with ``args``.
+    node_class : type or tuple of type
+        The node class, or the classes of the nodes that share the process, its context and
+        one executor (as ROS 2 composition does); each is called with ``args``.
     args : list of str, optional
         Command line arguments.
 
@@ -29,20 +30,26 @@ def spin_node(node_class, args=None):
         The exit code: 0, or 2 for a configuration error.
 
     """
+    classes = node_class if isinstance(node_class, tuple) else (node_class,)
     try:
         rclpy.init(args=args)
     except Exception as error:  # noqa: B902 rcl reports a malformed parameter file so
-        print(f'[{node_class.__name__}] configuration error: cannot read the arguments or '
+        print(f'[{classes[0].__name__}] configuration error: cannot read the arguments or '
               f'parameter file(s) {params_files(args)}: {error}', file=sys.stderr)
         return 2
+    nodes = []
     try:
-        node = node_class(args=args)
+        for cls in classes:
+            nodes.append(cls(args=args))
     except ConfigurationError as error:
-        print(f'[{node_class.__name__}] configuration error: {error}', file=sys.stderr)
+        print(f'[{cls.__name__}] configuration error: {error}', file=sys.stderr)
+        for node in nodes:
+            node.destroy_node()
         rclpy.try_shutdown()
         return 2
+    node = nodes[0]
     kind = node.get_parameter('executor').value if node.has_parameter('executor') else 'single'
-    return spin_nodes([node], kind)
+    return spin_nodes(nodes, kind)
 
 
 def spin_nodes(nodes, kind, done=None):

@@ -292,9 +292,11 @@ def reference_start_ns(domain_id, timeout=30.0):
     return stamps[0]
 
 
-def drive_once(folder, domain_id, reliability):
+def drive_once(folder, domain_id, reliability, composed=False):
     """
     Run the robot and the three nodes once; return what is compared and a report.
+
+    ``composed``: the three nodes in one process, as ``ofc-robot`` starts them.
 
     Returns
     -------
@@ -307,8 +309,16 @@ def drive_once(folder, domain_id, reliability):
     folder.mkdir()
     log_file = folder / 'robot.npz'
     with ProcessGroup(log_dir=folder, env=ros_environment(domain_id), wall_limit=240) as group:
-        for node in NODES:
-            # No emergency stop here: the controller need not wait for one (emergency_stop.wait).
+        # No emergency stop here: the controller need not wait for one (emergency_stop.wait).
+        if composed:
+            # The controller's own section: -p would reach, and stop, the other two nodes.
+            no_stop = folder / 'no_stop.yaml'
+            no_stop.write_text('/**/controller:\n  ros__parameters:\n'
+                               '    emergency_stop:\n      wait: 0.0\n')
+            group.start('robot_nodes', [sys.executable, '-m', 'ofc_nodes.robot', '--ros-args',
+                                        '--params-file', params_file, '--params-file',
+                                        str(no_stop)])
+        for node in () if composed else NODES:
             group.start(node, [sys.executable, '-m', f'ofc_nodes.{node}', '--ros-args',
                                '--params-file', params_file]
                         + (['-p', 'emergency_stop.wait:=0.0'] if node == 'controller' else []))
@@ -354,12 +364,17 @@ def drive_once(folder, domain_id, reliability):
     return results, dropouts, report
 
 
-@pytest.mark.parametrize('reliability', ['best_effort', 'reliable'])
-def test_an_outside_robot_is_driven_as_the_library_predicts(tmp_path, request, reliability):
+@pytest.mark.parametrize('reliability, composed', [('best_effort', False), ('reliable', False),
+                                                   ('best_effort', True)],
+                         ids=['best_effort', 'reliable', 'composed'])
+def test_an_outside_robot_is_driven_as_the_library_predicts(tmp_path, request, reliability,
+                                                            composed):
+    """Each way to start the nodes: one process each, or ofc-robot's one process."""
     reports = []
     for attempt in range(ATTEMPTS):
         domain_id = allocate_domain_id(f'{request.node.nodeid}-{attempt}')
-        results, dropouts, report = drive_once(tmp_path / str(attempt), domain_id, reliability)
+        results, dropouts, report = drive_once(tmp_path / str(attempt), domain_id, reliability,
+                                               composed)
         reports.append(report)
         if not dropouts:
             break

@@ -153,15 +153,17 @@ class LaunchFile:
         return result
 
 
-def node_class(entry_point):
-    """Return the Node subclass of the module that a console script runs."""
+def node_classes(entry_point):
+    """Return the Node subclasses that a console script runs: its module's, or its NODE_CLASSES."""
     from rclpy.node import Node
 
     module = importlib.import_module(entry_point.split(':')[0])
+    if hasattr(module, 'NODE_CLASSES'):
+        return list(module.NODE_CLASSES)
     classes = [c for _, c in inspect.getmembers(module, inspect.isclass)
                if issubclass(c, Node) and c.__module__ == module.__name__]
     assert len(classes) == 1, (entry_point, classes)
-    return classes[0]
+    return classes
 
 
 def node_topics(cls, params_file, values):
@@ -189,6 +191,11 @@ def test_there_is_a_launch_file_for_an_outside_robot_and_one_for_the_simulated_l
     assert started['robot.launch.xml'] == ['controller', 'observer', 'reference']
     assert started['simulation.launch.xml'] == ['controller', 'observer', 'plant_simulator',
                                                 'reference']
+    # robot.launch.xml's three nodes in one process (ofc-robot): no name, which would rename
+    # all three.
+    assert started['robot_composed.launch.xml'] == ['ofc-robot']
+    composed = LaunchFile(REPO_ROOT / 'launch' / 'robot_composed.launch.xml')
+    assert all(node.get('name') is None for node in composed.root.iter('node'))
     for path in LAUNCH_FILES:
         for _, _, values, _ in LaunchFile(path).nodes():
             # Said explicitly, whatever the default: these files run on the wall clock.
@@ -209,8 +216,9 @@ def test_a_launch_file_names_only_what_exists(path, monkeypatch, ros_domain):
             source = REPO_ROOT / installed[file]
             assert source.is_file() and source.parent.name == 'config', source
         # The node is built with every parameter: an unknown one stops it (ConfigurationError).
-        topics = node_topics(node_class(scripts[executable]), REPO_ROOT / installed[files[0]],
-                             values)
+        # A composed executable's parameters and remappings reach each of its nodes.
+        topics = set().union(*(node_topics(cls, REPO_ROOT / installed[files[0]], values)
+                               for cls in node_classes(scripts[executable])))
         for source_topic in remaps:
             assert '/' + source_topic in topics, \
                 f'{path.name}: {executable} has no topic {source_topic!r} to remap: {topics}'

@@ -1,5 +1,6 @@
 """Parameters: integer ranges, integer literals for doubles, system parameters, overrides."""
 
+import subprocess
 import sys
 import time
 
@@ -232,3 +233,47 @@ def test_ofc_compose_overrides_win_over_the_node_section_of_the_scenario(tmp_pat
         probe.destroy_node()
         rclpy.try_shutdown(context=context)
     assert horizon == 0.3, process.log_text()  # what ofc-compose asks for in real time
+
+
+def test_ofc_robot_keeps_each_node_its_name_and_its_own_section(tmp_path, ros_domain):
+    """ofc-robot's three nodes in one process read their own /**/NAME sections."""
+    own = {'reference': ('profile.speed', 0.4), 'observer': ('method', 'euler'),
+           'controller': ('gains.c1', 3.0)}
+    document = yaml.safe_load(PAPER_1.read_text())
+    for name, (key, value) in own.items():
+        section = document[f'/**/{name}']['ros__parameters']
+        *path, last = key.split('.')
+        for part in path:
+            section = section[part]
+        assert section[last] != value  # not what the file says already
+        section[last] = value
+    scenario = tmp_path / 'own_sections.yaml'
+    scenario.write_text(yaml.safe_dump(document))
+    process = ManagedProcess('robot_nodes', [
+        sys.executable, '-m', 'ofc_nodes.robot', '--ros-args', '--params-file', str(scenario),
+        '-p', 'clock_mode:=realtime', '-r', '__ns:=/robot3'], env=ros_environment(ros_domain),
+        log_dir=tmp_path, wall_limit=120)
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    probe = rclpy.create_node('probe', context=context)
+    try:
+        process.start()
+        read = {name: tuple(read_parameters(probe, f'/robot3/{name}', [key, 'clock_mode']))
+                for name, (key, _) in own.items()}
+    finally:
+        process.stop(timeout=5.0)
+        probe.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert read == {name: (value, 'realtime') for name, (_, value) in own.items()}, \
+        process.log_text()
+
+
+def test_ofc_robot_refuses_a_parameter_that_one_of_its_nodes_does_not_know(ros_domain):
+    """-p reaches every node of the process: the reference does not know torque_limit."""
+    result = subprocess.run([
+        sys.executable, '-m', 'ofc_nodes.robot', '--ros-args', '--params-file', str(PAPER_1),
+        '-p', 'torque_limit:=5.0'], capture_output=True, text=True, timeout=120,
+        env=ros_environment(ros_domain))
+    assert result.returncode == 2, result.stderr
+    assert "[ReferenceNode] configuration error: unknown parameter(s) ['torque_limit']" in \
+        result.stderr
