@@ -36,7 +36,7 @@ from functools import partial
 import math
 from typing import NamedTuple
 
-from ofc_robot.controller import control_law
+from ofc_robot.controller import control_law, ControlOutput
 from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_positive, substep_count
 from ofc_robot.observer import OBSERVER_STATE_NAMES, observer_step, velocity_estimate
 from ofc_robot.parameters import default, SAMPLING_SCHEMES
@@ -511,8 +511,9 @@ def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, obse
             [(start_ns, ramp)], start_ns, target_ns), max_substep)
         result = law(target_ns, predicted, sample)
         guess = (result.output.tau_1, result.output.tau_2)
-    tau = hold_correction(guess, known, start_ns, step_ns, observer.model)
-    return result._replace(output=result.output._replace(tau_1=tau[0], tau_2=tau[1]))
+    tau_1, tau_2 = hold_correction(guess, known, start_ns, step_ns, observer.model)
+    # As _replace twice, without its keyword machinery.
+    return HeldTorque(ControlOutput(tau_1, tau_2, *result.output[2:]), *result[1:])
 
 
 def hold_correction(tau, torques, start_ns, step_ns, model):
@@ -542,24 +543,29 @@ def hold_correction(tau, torques, start_ns, step_ns, model):
         The torque to hold [N m].
 
     """
-    previous = [item[1] for item in torques[-2:]]
-    starts = [item[0] for item in torques[-2:]]
-    expected = [start_ns - step_ns * (len(starts) - i) for i in range(len(starts))]
-    if not previous or starts[-1] != expected[-1]:
+    # Written out on floats (the same operations in the same order as on the vectors of
+    # docs/derivations.md): once per torque, with two passes of the law, it counts.
+    if not torques or torques[-1][0] != start_ns - step_ns:
         return tuple(tau)
+    tau_1, tau_2 = tau
+    last = torques[-1][1]
     dt = step_ns / 1e9
-    rate = [(a - b) / dt for a, b in zip(tau, previous[-1])]
-    if len(previous) == 2 and starts == expected:
-        curvature = [(a - 2.0 * b + c) / (dt * dt)
-                     for a, b, c in zip(tau, previous[1], previous[0])]
+    rate_1 = (tau_1 - last[0]) / dt
+    rate_2 = (tau_2 - last[1]) / dt
+    if len(torques) > 1 and torques[-2][0] == start_ns - 2 * step_ns:
+        first = torques[-2][1]
+        dt_sq = dt * dt
+        curvature_1 = (tau_1 - 2.0 * last[0] + first[0]) / dt_sq
+        curvature_2 = (tau_2 - 2.0 * last[1] + first[1]) / dt_sq
     else:
-        curvature = [0.0, 0.0]
+        curvature_1 = curvature_2 = 0.0
     p = model.params
     # D M^-1 tau_dot, M^-1 = [[n11, n12], [n12, n11]].
-    damped = (p.d11 * (model.n11 * rate[0] + model.n12 * rate[1]),
-              p.d22 * (model.n12 * rate[0] + model.n11 * rate[1]))
+    damped_1 = p.d11 * (model.n11 * rate_1 + model.n12 * rate_2)
+    damped_2 = p.d22 * (model.n12 * rate_1 + model.n11 * rate_2)
     h2 = dt * dt
-    return tuple(t + h2 * (c / 24.0 + d / 12.0) for t, c, d in zip(tau, curvature, damped))
+    return (tau_1 + h2 * (curvature_1 / 24.0 + damped_1 / 12.0),
+            tau_2 + h2 * (curvature_2 / 24.0 + damped_2 / 12.0))
 
 
 def _law_from(t_ns, predicted, sample, gains, model, time_origin_ns):
