@@ -1,22 +1,35 @@
 #!/usr/bin/env python3
 """
-Benchmark of the four-node loop, without a recorder: lockstep rate and real-time timing.
+Benchmark of the loop, without a recorder: lockstep rate and real-time timing, per layout.
 
-- lockstep: ``paper-1`` for ``--steps`` periods at 100 Hz; the plant reports steps per second.
-- real time at each ``--rates``: ``paper-1`` for ``--seconds``; the plant reports the
-  pose-to-torque latency (p50, p99) and the periods in which no torque arrived in time.
+- lockstep: ``--lockstep-scenario`` (paper-2, the user's main job) for ``--steps`` periods at
+  the scenario's rate; the plant reports steps per second.
+- real time at each ``--rates``: ``--realtime-scenario`` (paper-1) for ``--seconds``; the
+  plant reports the pose-to-torque latency (p50, p99), the periods in which no new torque
+  arrived (missed) and the torques later than one period (late).
+
+Layouts (``--layouts``, several are measured side by side, interleaved):
+
+- ``processes``: the four nodes in four processes, as ``ofc-loop`` starts them;
+- ``robot``: the plant in one process, the reference, observer and controller in another
+  (``ofc-robot``, the composed bring-up a user picks for a fast loop);
+- ``compose``: all four in one process (``ofc-compose``).
 
 Each configuration runs ``--repeats`` times and the median is quoted. With ``--ring`` each
-repeat also runs the bare ring of ``bench/ring.py`` (EventsExecutor driven by ``spin_once``, the
-nodes' executor) at the same rates, interleaved with the loop runs, and the ratios are taken
-against it. With ``--composed`` the four nodes run in one process (``ofc-compose``) instead of
-four. Run from the repository root::
+repeat also runs the bare ring of ``bench/ring.py`` (three rclpy processes, EventsExecutor
+driven by ``spin_once``, the nodes' executor) at the same rates, interleaved with the loop
+runs, and the ratios are taken against it. The load average is recorded before and after each
+run. Run from the repository root (``--quick``: one repeat of short runs, about 3 minutes)::
 
-    .venv/bin/python bench/loop_bench.py --ring --json loop.json
+    timeout 3600 .venv/bin/python bench/loop_bench.py --ring --layouts processes robot \\
+        --rates 500 1000 --json loop.json
+    timeout 900 .venv/bin/python bench/loop_bench.py --quick --ring --layouts processes robot \\
+        --rates 500 1000
 """
 
 import argparse
 import json
+import os
 from pathlib import Path
 import re
 import signal
@@ -30,61 +43,68 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
 from bench import ring  # noqa: E402
-from ofc_nodes.tools.loop import node_command, NODES  # noqa: E402
+from bench.machine_info import machine  # noqa: E402
+from ofc_nodes.tools.loop import node_command, node_overrides, NODES  # noqa: E402
 from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup  # noqa: E402
 from ofc_nodes.tools.processes import clean_shared_memory, ros_environment  # noqa: E402
 from ofc_robot.resources import resolve_config  # noqa: E402
+from ofc_robot.scenario import load_scenario  # noqa: E402
 
 LOCKSTEP_PATTERN = re.compile(r'(\d+) steps in ([\d.]+) s wall, ([\d.]+) steps/s')
-REALTIME_PATTERN = re.compile(r'realtime timing: (\d+) poses, latency p50 ([\d.]+) us p99 '
-                              r'([\d.]+) us, missed (\d+)')
+REALTIME_PATTERN = re.compile(
+    r'realtime timing: (\d+) poses, latency p50 ([\d.]+) us p99 ([\d.]+) us, missed (\d+) '
+    r'\(([\d.]+) %\) periods without a new torque, late (\d+) \(([\d.]+) %\)')
+LAYOUTS = ('processes', 'robot', 'compose')
+ROBOT_NODES = ('reference', 'observer', 'controller')  # ofc-robot's
 
 
-def overrides(clock, rate, duration, executor):
-    """Return per-node parameters for a run without recorder."""
-    shared = {'clock_mode': clock, 'rate_hz': float(rate), 'scenario.duration': float(duration)}
-    if executor:
-        shared['executor'] = executor
-    sim_time = {'use_sim_time': clock == 'lockstep'}
-    return {'plant_simulator': dict(shared, **{'expected_subscribers.pose': 2}),
-            'observer': dict(shared, **sim_time,
-                             **{'expected_subscribers.state_estimate': 1}),
-            'controller': dict(shared, **sim_time, **{'expected_subscribers.wheel_torque': 2}),
-            'reference': dict(shared, **sim_time, **({} if clock == 'lockstep' else {
-                'preview_step': 0.02, 'horizon': 0.3}))}
+def start_layout(group, layout, scenario, clock, rate, duration, logs):
+    """Start the nodes of one layout in ``group``; return the process that hosts the plant."""
+    params = resolve_config(scenario)
+    per_node = node_overrides(clock, rate, duration, recorded=False)
+    if layout == 'compose':
+        return group.start('composed', [
+            sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', str(params),
+            '--clock', clock, '--rate', str(rate), '--duration', str(duration)])
+    hosted = ROBOT_NODES if layout == 'robot' else ()
+    for node in NODES:
+        if node not in hosted:
+            group.start(node, node_command(node, params, per_node[node], '', logs))
+    if hosted:
+        # Each node's overrides file (its own section) after the scenario, as ofc-loop's.
+        files = [node_command(node, params, per_node[node], '', logs)[-1] for node in hosted]
+        group.start('robot_nodes', [sys.executable, '-m', 'ofc_nodes.robot', '--ros-args',
+                                    '--params-file', str(params)]
+                    + [item for path in files for item in ('--params-file', path)])
+    return group['plant_simulator']
 
 
-def run_once(clock, rate, duration, executor, seed, composed=False):
-    """Run the four nodes once and return the plant's timing line, parsed."""
-    params = resolve_config('paper_1')
-    env = ros_environment(allocate_domain_id(f'loop-bench-{seed}', 100, 139))
-    per_node = overrides(clock, rate, duration, executor)
+def run_once(layout, scenario, clock, rate, duration, seed):
+    """Run one layout once; return the plant's timing line, parsed, and the load average."""
+    env = ros_environment(allocate_domain_id(f'loop-bench-{seed}'))
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as logs:
         with ProcessGroup(log_dir=logs, env=env, wall_limit=duration * 20 + 120) as group:
-            if composed:
-                plant = group.start('composed', [
-                    sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', 'paper_1',
-                    '--clock', clock, '--rate', str(rate), '--duration', str(duration)])
-            else:
-                for node in NODES:
-                    group.start(node, node_command(node, params, per_node[node], '', logs))
-                plant = group['plant_simulator']
-            if clock == 'lockstep':
-                plant.wait_for_output('steps/s', timeout=duration * 20 + 60, stream='stderr')
-            else:
-                time.sleep(duration + 3.0)
+            plant = start_layout(group, layout, scenario, clock, rate, duration, logs)
+            # Real time: the plant runs from its start until it is stopped, then reports.
+            awaited = 'steps/s' if clock == 'lockstep' else 'state: running'
+            if not plant.wait_for_output(awaited, timeout=duration * 20 + 60, stream='stderr'):
+                raise RuntimeError(f'{layout} {clock}: no {awaited!r}:\n' + '\n'.join(
+                    process.log_text()[-1500:] for process in group))
+            if clock == 'realtime':
+                time.sleep(duration)
         text = Path(logs, f'{plant.name}.stderr.log').read_text()
     clean_shared_memory()
-    pattern = LOCKSTEP_PATTERN if clock == 'lockstep' else REALTIME_PATTERN
-    match = pattern.search(text)
+    load = {'load_before': load_before, 'load_after': os.getloadavg()[0]}
+    if clock == 'lockstep':
+        match = LOCKSTEP_PATTERN.search(text)
+        return {'steps': int(match[1]), 'wall_s': float(match[2]),
+                'steps_per_s': float(match[3]), **load}
+    match = REALTIME_PATTERN.search(text)
     if match is None:
         raise RuntimeError(f'no timing line in the plant log:\n{text[-2000:]}')
-    if clock == 'lockstep':
-        return {'steps': int(match[1]), 'wall_s': float(match[2]),
-                'steps_per_s': float(match[3])}
-    poses, missed = int(match[1]), int(match[4])
-    return {'poses': poses, 'p50_us': float(match[2]), 'p99_us': float(match[3]),
-            'missed': missed, 'missed_percent': 100.0 * missed / max(poses, 1)}
+    return {'poses': int(match[1]), 'p50_us': float(match[2]), 'p99_us': float(match[3]),
+            'missed_percent': float(match[5]), 'late_percent': float(match[7]), **load}
 
 
 def median_of(runs):
@@ -97,7 +117,7 @@ def ring_once(rates, seed):
     args = ring.parse_args(['--round-trips', '1000', '--rates', *[str(r) for r in rates]])
     with tempfile.TemporaryDirectory() as logs:
         result = ring.ring_run(args, 'events_once', signal.SIGINT,
-                               allocate_domain_id(f'loop-bench-ring-{seed}', 100, 139), logs)
+                               allocate_domain_id(f'loop-bench-ring-{seed}'), logs)
     if 'error' in result:
         raise RuntimeError(f'ring: {result["error"]}')
     summary = {'lockstep': {'steps_per_s': result['sequential']['round_trips_per_s'],
@@ -113,47 +133,92 @@ def ring_once(rates, seed):
     return summary
 
 
+def markdown(results, args):
+    """Return the Markdown table of the medians (and the ring and the ratios)."""
+    rows = ['| layout | run | steps/s or poses | p50 [us] | p99 [us] | missed [%] | late [%] '
+            '| load before-after |', '|---|---|---:|---:|---:|---:|---:|---|']
+    for (layout, name), value in results['loop'].items():
+        load = f'{value["load_before"]:.1f}-{value["load_after"]:.1f}'
+        if name == 'lockstep':
+            rows.append(f'| {layout} | lockstep {args.lockstep_scenario} | '
+                        f'{value["steps_per_s"]:.0f} steps/s | - | - | - | - | {load} |')
+        else:
+            rows.append(f'| {layout} | {name.replace("_", " ")} Hz {args.realtime_scenario} | '
+                        f'{value["poses"]:.0f} | {value["p50_us"]:.0f} | {value["p99_us"]:.0f} '
+                        f'| {value["missed_percent"]:.2f} | {value["late_percent"]:.2f} | '
+                        f'{load} |')
+    for name, value in results.get('ring', {}).items():
+        rate = (f'{value["steps_per_s"]:.0f} round trips/s' if name == 'lockstep' else '-')
+        rows.append(f'| bare ring | {name.replace("_", " ")} | {rate} | {value["p50_us"]:.0f} | '
+                    f'{value["p99_us"]:.0f} | {value.get("missed_percent", float("nan")):.2f} '
+                    '| - | - |')
+    for key, value in results.get('ratio', {}).items():
+        rows.append(f'| ratio | {key} | {value:.2f} | | | | | |')
+    return '\n'.join(rows)
+
+
 def main(argv=None):
-    """Run the benchmark and print the medians (and ratios to the ring) as JSON."""
+    """Run the benchmark; print the medians (and ratios to the ring) as Markdown and JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument('--steps', type=int, default=2000)
-    parser.add_argument('--seconds', type=float, default=20.0)
-    parser.add_argument('--rates', type=float, nargs='*', default=[200.0, 500.0])
+    parser.add_argument('--layouts', nargs='+', choices=LAYOUTS, default=['processes'])
+    parser.add_argument('--lockstep-scenario', default='paper_2')
+    parser.add_argument('--realtime-scenario', default='paper_1')
+    parser.add_argument('--steps', type=int, default=3000, help='lockstep periods per run')
+    parser.add_argument('--seconds', type=float, default=20.0, help='real-time run [s]')
+    parser.add_argument('--rates', type=float, nargs='*', default=[500.0, 1000.0])
     parser.add_argument('--repeats', type=int, default=3)
-    parser.add_argument('--executor', default='', help='executor parameter of the nodes')
-    parser.add_argument('--composed', action='store_true', help='the nodes in one process')
+    parser.add_argument('--no-lockstep', action='store_true', help='real time only')
     parser.add_argument('--ring', action='store_true', help='measure the bare ring too')
+    parser.add_argument('--quick', action='store_true',
+                        help='one repeat, 1000 steps, 8 s real-time runs')
     parser.add_argument('--json', default=None)
     args = parser.parse_args(argv)
+    if args.quick:
+        args.repeats, args.steps, args.seconds = 1, 1000, 8.0
+    lockstep_rate = load_scenario(args.lockstep_scenario).rate_hz
     loop_runs, ring_runs = {}, []
     seed = 0
-    for _ in range(args.repeats):
+    for index in range(args.repeats):
         if args.ring:
             seed += 1
             ring_runs.append(ring_once(args.rates, seed))
-        seed += 1
-        loop_runs.setdefault('lockstep', []).append(
-            run_once('lockstep', 100.0, args.steps / 100.0, args.executor, seed, args.composed))
-        for rate in args.rates:
-            seed += 1
-            loop_runs.setdefault(f'realtime_{rate:g}', []).append(
-                run_once('realtime', rate, args.seconds, args.executor, seed, args.composed))
-    results = {'loop': {name: median_of(runs) for name, runs in loop_runs.items()},
-               'loop_runs': loop_runs}
+        # Alternate the order of the layouts from repeat to repeat.
+        layouts = args.layouts if index % 2 == 0 else list(reversed(args.layouts))
+        for layout in layouts:
+            if not args.no_lockstep:
+                seed += 1
+                loop_runs.setdefault((layout, 'lockstep'), []).append(run_once(
+                    layout, args.lockstep_scenario, 'lockstep', lockstep_rate,
+                    args.steps / lockstep_rate, seed))
+            for rate in args.rates:
+                seed += 1
+                loop_runs.setdefault((layout, f'realtime_{rate:g}'), []).append(run_once(
+                    layout, args.realtime_scenario, 'realtime', rate, args.seconds, seed))
+            print(f'repeat {index} {layout} done', file=sys.stderr)
+    results = {'loop': {key: median_of(runs) for key, runs in loop_runs.items()}}
     if ring_runs:
-        ring_median = {name: median_of([run[name] for run in ring_runs])
-                       for name in ring_runs[0]}
-        results['ring'] = ring_median
-        results['ring_runs'] = ring_runs
-        results['ratio'] = {
-            'lockstep_rate': results['loop']['lockstep']['steps_per_s']
-            / ring_median['lockstep']['steps_per_s'],
-            **{f'{name}_p99': results['loop'][name]['p99_us'] / ring_median[name]['p99_us']
-               for name in ring_median if name != 'lockstep'}}
-    print(json.dumps({key: results[key] for key in ('loop', 'ring', 'ratio') if key in results},
-                     indent=2))
+        results['ring'] = {name: median_of([run[name] for run in ring_runs])
+                           for name in ring_runs[0]}
+        ring_median = results['ring']
+        results['ratio'] = {}
+        for (layout, name), value in results['loop'].items():
+            if name == 'lockstep':
+                results['ratio'][f'{layout} lockstep steps/s / ring round trips/s'] = (
+                    value['steps_per_s'] / ring_median['lockstep']['steps_per_s'])
+            else:
+                results['ratio'][f'{layout} {name} p99 / ring p99'] = (
+                    value['p99_us'] / ring_median[name]['p99_us'])
+    command = ' '.join(argv if argv is not None else sys.argv[1:])
+    print('\n'.join(['Machine:', ''] + [f'- {line}' for line in machine()] + [
+        '', f'Command: `bench/loop_bench.py {command}`; medians of {args.repeats} runs.', '',
+        markdown(results, args)]))
     if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=2) + '\n')
+        Path(args.json).write_text(json.dumps({
+            'loop': {f'{layout} {name}': value for (layout, name), value in
+                     results['loop'].items()},
+            'runs': {f'{layout} {name}': runs for (layout, name), runs in loop_runs.items()},
+            'ring': results.get('ring'), 'ring_runs': ring_runs,
+            'ratio': results.get('ratio')}, indent=2) + '\n')
     return 0
 
 

@@ -25,8 +25,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from bench.loop_bench import overrides  # noqa: E402
-from ofc_nodes.tools.loop import node_command, NODES  # noqa: E402
+from ofc_nodes.tools.loop import node_command, node_overrides, NODES  # noqa: E402
 from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup  # noqa: E402
 from ofc_nodes.tools.processes import ros_environment  # noqa: E402
 from ofc_robot.resources import resolve_config  # noqa: E402
@@ -90,7 +89,7 @@ def main(argv=None):
     duration = 1000.0 if args.clock == 'lockstep' else args.seconds + 10.0
     params = resolve_config('paper_1')
     env = ros_environment(allocate_domain_id('profile-loop', 100, 139))
-    per_node = overrides(args.clock, args.rate, duration, '')
+    per_node = node_overrides(args.clock, args.rate, duration, recorded=False)
     out_dir = Path(args.keep or tempfile.mkdtemp(prefix='ofc-profile-'))
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as logs:

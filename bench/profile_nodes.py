@@ -50,7 +50,7 @@ if str(REPO_ROOT) not in sys.path:
 
 from bench.machine_info import machine  # noqa: E402
 from bench.profile_loop import frame_name  # noqa: E402
-from ofc_nodes.tools.loop import node_command, NODES  # noqa: E402
+from ofc_nodes.tools.loop import node_command, node_overrides, NODES  # noqa: E402
 from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup  # noqa: E402
 from ofc_nodes.tools.processes import clean_shared_memory, ros_environment  # noqa: E402
 
@@ -78,17 +78,6 @@ CATEGORIES = (
 )
 NODE_NAMES = {'plant_simulator': '/plant_simulator', 'observer': '/observer',
               'controller': '/controller', 'reference': '/reference'}
-
-
-def overrides(rate, duration):
-    """Return per-node parameters of a real-time run without recorder (loop_bench's)."""
-    shared = {'clock_mode': 'realtime', 'rate_hz': float(rate),
-              'scenario.duration': float(duration)}
-    sim_time = {'use_sim_time': False}
-    return {'plant_simulator': dict(shared, **{'expected_subscribers.pose': 2}),
-            'observer': dict(shared, **sim_time, **{'expected_subscribers.state_estimate': 1}),
-            'controller': dict(shared, **sim_time, **{'expected_subscribers.wheel_torque': 2}),
-            'reference': dict(shared, **sim_time, preview_step=0.02, horizon=0.3)}
 
 
 def process_cpu(pid):
@@ -147,7 +136,7 @@ def run_once(tree, rate, seconds, listener, env, profile_dir=None):
     """Run the loop of ``tree`` once in real time; return the measurements of the window."""
     duration = WARM_UP + seconds + 2.0
     params = Path(tree) / 'config' / 'paper_1.yaml'
-    per_node = overrides(rate, duration)
+    per_node = node_overrides('realtime', rate, duration, recorded=False)
     py_spy = shutil.which('py-spy') or str(Path(sys.executable).parent / 'py-spy')
     run_env = dict(env, PYTHONPATH=str(tree))
     result = {}
