@@ -193,10 +193,15 @@ def library_costs(scenario, rate):
         return 1e6 * min(timeit.repeat(function, number=number, repeat=5,
                                        timer=time.thread_time)) / number
 
-    return {'control_law [us]': per_call(lambda: control_law(
-                19.5, eta, 0.3, 0.1, sample, gains, observer.model)),
-            'held_torque midpoint, 1 ms latency [us]': per_call(lambda: held_torque(
-                stamp + step // 2, step, poses, x_hat, torques, reference, gains, observer))}
+    def law():
+        return control_law(19.5, eta, 0.3, 0.1, sample, gains, observer.model)
+
+    def midpoint():
+        return held_torque(stamp + step // 2, step, poses, x_hat, torques, reference, gains,
+                           observer)
+
+    return {'control_law [us]': per_call(law),
+            'held_torque midpoint, 1 ms latency [us]': per_call(midpoint)}
 
 
 def measure(args):
@@ -279,8 +284,9 @@ def main(argv=None):
                 runs[name].append(run_tree(trees[name], args))
                 print(f'window {index} {name}: {runs[name][-1]}', file=sys.stderr)
     keys = list(runs['this tree'][0])
+    flags = ' '.join(argv if argv is not None else sys.argv[1:])
     lines = ['Machine:', ''] + [f'- {line}' for line in machine()] + [
-        '', f'Command: `bench/node_costs.py {" ".join(argv if argv is not None else sys.argv[1:])}`'
+        '', f'Command: `bench/node_costs.py {flags}`'
         f'; {args.rate:g} Hz, medians of {args.repeats} windows of {args.poses} poses, '
         f'load average at the end {os.getloadavg()[0]:.2f}.', '',
         '| measurement | ' + ' | '.join(trees) + (' | this tree / base |' if args.base else ' |'),
