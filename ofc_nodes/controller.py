@@ -55,6 +55,10 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 
+# How often the torque that the reference previews need is checked [s] (steady clock).
+PREVIEW_CHECK_PERIOD = 1.0
+
+
 def controller_specs():
     """Return the parameters of the controller node."""
     return node_specs('controller')
@@ -162,7 +166,12 @@ class ControllerNode(Node):
         self.gate = PeerGate(self, [(self.torque_publisher,
                                      self.config.expected_torque_subscribers)],
                              self.config.discovery_timeout)
-        self.create_timer(0.01, self._compute_ready,
+        self.gate.poll(self._compute_ready, self.protocol.lockstep)
+        # The torque each preview needs is checked off the hot path, every preview since the
+        # last check in one go (a check costs about a preview's decoding again).
+        self.unchecked_previews = []  # (times [s], samples) of each preview
+        self.previews_checked = False
+        self.create_timer(PREVIEW_CHECK_PERIOD, self._check_previews,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info('controller ready')
 
@@ -236,10 +245,22 @@ class ControllerNode(Node):
                                     f'v_d_max = {self.config.v_d_max:g}')
             return
         if samples:
-            self.diagnostics.report_conditions([preview_torque_condition(
-                self.config.model, [t / 1e9 for t in times], samples, self.config.torque_limit)])
+            self.unchecked_previews.append(([t / 1e9 for t in times], samples))
+            if not self.previews_checked:
+                self._check_previews()  # the first at once: a reference too hard for the robot
         self.reference.add(start_ns, times, samples)
         self._compute_ready()
+
+    def _check_previews(self):
+        """Check the torque that the previews since the last check need, all at once."""
+        if not self.unchecked_previews:
+            return
+        times = [t for batch, _ in self.unchecked_previews for t in batch]
+        samples = [sample for _, batch in self.unchecked_previews for sample in batch]
+        self.unchecked_previews = []
+        self.previews_checked = True
+        self.diagnostics.report_conditions([preview_torque_condition(
+            self.config.model, times, samples, self.config.torque_limit)])
 
     def _on_estimate(self, data):
         self.diagnostics.arrived('state_estimate')

@@ -48,7 +48,6 @@ from ofc_robot.parameters import (CLOCK_MODES, INIT_MODES, OBSERVER_METHODS,
 from ofc_robot.sampled import advance_observer
 from ofc_robot.simulation import period_ns
 from ofc_robot.transform import unwrap_angle
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -135,8 +134,7 @@ class ObserverNode(Node):
         self.gate = PeerGate(self, list(zip((self.estimate_publisher, self.state_publisher),
                                             self.config.expected_subscribers)),
                              self.config.discovery_timeout)
-        self.create_timer(0.01, self._process_pending,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.gate.poll(self._process_pending, self.config.clock_mode == 'lockstep')
         self.get_logger().info(f'observer ready: method {self.config.method}, decay rate '
                                f'{self.config.observer.decay_rate:.3g} 1/s')
 

@@ -186,3 +186,31 @@ class PeerGate:
                                         '(topic, matched, expected)')
             self.open = True
         return self.open
+
+    def poll(self, callback, lockstep, period=0.01):
+        """
+        Call ``callback`` every ``period`` [s] (steady clock): in lockstep, or while shut.
+
+        The node also calls it on every message. Lockstep needs the timer throughout (a
+        period's clock or torque may come after the message that waits for it). In real time
+        nothing waits once the gate is open: the timer would only wake the executor a hundred
+        times a second for nothing (issue #19), so it goes then.
+
+        Parameters
+        ----------
+        callback : callable
+            What processes the pending messages; it checks :meth:`ready` itself.
+        lockstep : bool
+            Whether the node runs in lockstep.
+        period : float
+            Timer period [s].
+
+        """
+        timer = None
+
+        def tick():
+            callback()
+            if not lockstep and self.ready():
+                timer.cancel()  # a cancelled timer is not woken for
+
+        timer = self.node.create_timer(period, tick, clock=Clock(clock_type=ClockType.STEADY_TIME))

@@ -412,3 +412,21 @@ def test_the_controller_checks_the_torque_of_each_preview(harness, torque_limit,
         assert found_level == level and 'torque ((1), torque_limit) fails' in message
     else:
         assert 'condition torque' not in h.node.diagnostics.conditions
+
+
+def test_a_later_preview_too_hard_for_the_robot_is_reported_at_the_next_check(harness):
+    """Previews after the first are checked together, off the hot path, none left out."""
+    h = harness(ControllerNode, {'torque_limit': 40.0})
+    reference = h.publisher(MultiDOFJointTrajectory, 'reference_trajectory', LATCHED_QOS)
+    times = [i * 10_000_000 for i in range(50)]
+    values = h.node.diagnostics.values
+    # 0.1 m/s needs 6.7 N m per wheel, 1 m/s 66.7 N m: the second preview fails.
+    for speed in (0.1, 1.0):
+        robot = VirtualRobot(ConstantTwist(speed, 0.0))
+        reference.publish(to_message(0, times, [robot.sample(t / 1e9) for t in times], 'odom'))
+        if speed == 0.1:
+            assert h.spin_until(lambda: values.get('condition torque', '').startswith('PASS'),
+                                30.0)
+    assert h.spin_until(lambda: 'condition torque' in h.node.diagnostics.conditions, 30.0)
+    assert 'the reference alone needs 66.67 N m' in \
+        h.node.diagnostics.conditions['condition torque'][1]

@@ -347,3 +347,16 @@ def test_the_recorder_is_polled_and_takes_every_waiting_message(ros_domain, tmp_
         probe.destroy_node()
         recorder.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.parametrize('node_class', [ControllerNode, ObserverNode])
+@pytest.mark.parametrize('clock_mode', ['realtime', 'lockstep'])
+def test_the_polling_timer_stops_once_the_gate_opens_in_real_time(harness, node_class,
+                                                                  clock_mode):
+    """Real time: every message processes what is ready; lockstep polls for its clock."""
+    h = harness(node_class, {'clock_mode': clock_mode})
+    h.spin_until(lambda: False, 0.3)
+    assert h.node.gate.ready()
+    polling = [t for t in h.node.timers if t.timer_period_ns == 10_000_000]
+    assert len(polling) == 1
+    assert polling[0].is_canceled() == (clock_mode == 'realtime')
