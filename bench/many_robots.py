@@ -40,7 +40,7 @@ TIMING = re.compile(r'realtime timing: (\d+) poses, latency p50 ([\d.]+) us p99 
 def run(mode, robots, seconds, rate, scenario, processes=2):
     """Run ``robots`` robots and return the timing of every plant."""
     params = resolve_config(scenario)
-    env = ros_environment(allocate_domain_id(f'many-{mode}-{robots}-{time.time()}', 100, 139))
+    env = ros_environment(allocate_domain_id(f'many-{mode}-{robots}-{time.time()}'))
     overrides = node_overrides('realtime', rate, 0.0, recorded=False)
     with tempfile.TemporaryDirectory() as logs:
         with ProcessGroup(log_dir=logs, env=env, wall_limit=seconds * 4 + 300) as group:
