@@ -502,15 +502,23 @@ def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, obse
         first = law(stamp, (tuple(eta), tuple(x_hat)), reference((stamp - time_origin_ns) / 1e9))
         previous = guess = (first.output.tau_1, first.output.tau_2)
     sample = reference((target_ns - time_origin_ns) / 1e9)
+    # Each pass predicts over the one piece [start_ns, target_ns], by _predict's substeps.
+    hold_s = (target_ns - start_ns) / 1e9
+    count = substep_count(hold_s, max_substep) if target_ns > start_ns else 0
+    substep = hold_s / count if count else 0.0
+    guess_1, guess_2 = guess
+    previous_1, previous_2 = previous
     for _ in range(MIDPOINT_PASSES):
         # The continuous law's torque over [t_a, t_a + dt/2] is about a ramp to the torque
         # sought, of slope (guess - previous) / dt: held at its mean, 3/4 guess + 1/4
         # previous, the model reaches the continuous loop's state at the midpoint to O(dt^3).
-        ramp = tuple(0.75 * g + 0.25 * p for g, p in zip(guess, previous))
-        predicted = _predict(constants, *at_start, torque_pieces(
-            [(start_ns, ramp)], start_ns, target_ns), max_substep)
+        ramp = (0.75 * guess_1 + 0.25 * previous_1, 0.75 * guess_2 + 0.25 * previous_2)
+        predicted = at_start
+        for _ in range(count):
+            predicted = _model_step(constants, *predicted, ramp, substep)
         result = law(target_ns, predicted, sample)
-        guess = (result.output.tau_1, result.output.tau_2)
+        guess_1, guess_2 = result.output.tau_1, result.output.tau_2
+    guess = (guess_1, guess_2)
     tau_1, tau_2 = hold_correction(guess, known, start_ns, step_ns, observer.model)
     # As _replace twice, without its keyword machinery.
     return HeldTorque(ControlOutput(tau_1, tau_2, *result.output[2:]), *result[1:])
