@@ -15,14 +15,16 @@ Layouts (``--layouts``, several are measured side by side, interleaved):
   (``ofc-robot``, the composed bring-up a user picks for a fast loop);
 - ``compose``: all four in one process (``ofc-compose``).
 
-Each configuration runs ``--repeats`` times and the median is quoted. With ``--ring`` each
-repeat also runs the bare ring of ``bench/ring.py`` (three rclpy processes, EventsExecutor
-driven by ``spin_once``, the nodes' executor) at the same rates, interleaved with the loop
-runs, and the ratios are taken against it. The load average is recorded before and after each
-run. Run from the repository root (``--quick``: one repeat of short runs, about 3 minutes)::
+Each configuration runs ``--repeats`` times and the median is quoted. With ``--base REV`` the
+tree of ``REV`` (``git archive``) runs too, interleaved, for the ratios of this tree to it.
+With ``--ring`` each repeat also runs the bare ring of ``bench/ring.py`` (three rclpy
+processes, EventsExecutor driven by ``spin_once``, the nodes' executor) at the same rates,
+interleaved with the loop runs, and the ratios are taken against it. The load average is
+recorded before and after each run. Run from the repository root (``--quick``: one repeat of
+short runs, about 5 minutes per tree)::
 
-    timeout 3600 .venv/bin/python bench/loop_bench.py --ring --layouts processes robot \\
-        --rates 500 1000 --json loop.json
+    timeout 3600 .venv/bin/python bench/loop_bench.py --ring --base main \\
+        --layouts processes robot --rates 500 1000 --json loop.json
     timeout 900 .venv/bin/python bench/loop_bench.py --quick --ring --layouts processes robot \\
         --rates 500 1000
 """
@@ -43,7 +45,7 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
 from bench import ring  # noqa: E402
-from bench.machine_info import machine  # noqa: E402
+from bench.machine_info import export_revision, machine  # noqa: E402
 from ofc_nodes.tools.loop import node_command, node_overrides, NODES  # noqa: E402
 from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup  # noqa: E402
 from ofc_nodes.tools.processes import clean_shared_memory, ros_environment  # noqa: E402
@@ -58,9 +60,9 @@ LAYOUTS = ('processes', 'robot', 'compose')
 ROBOT_NODES = ('reference', 'observer', 'controller')  # ofc-robot's
 
 
-def start_layout(group, layout, scenario, clock, rate, duration, logs):
-    """Start the nodes of one layout in ``group``; return the process that hosts the plant."""
-    params = resolve_config(scenario)
+def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO_ROOT):
+    """Start the nodes of one layout of ``tree`` in ``group``; return the plant's process."""
+    params = Path(tree) / 'config' / resolve_config(scenario).name
     per_node = node_overrides(clock, rate, duration, recorded=False)
     if layout == 'compose':
         return group.start('composed', [
@@ -79,13 +81,14 @@ def start_layout(group, layout, scenario, clock, rate, duration, logs):
     return group['plant_simulator']
 
 
-def run_once(layout, scenario, clock, rate, duration, seed):
-    """Run one layout once; return the plant's timing line, parsed, and the load average."""
-    env = ros_environment(allocate_domain_id(f'loop-bench-{seed}'))
+def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT):
+    """Run one layout of ``tree`` once; return the plant's timing line, parsed, and the load."""
+    # The nodes import ofc_nodes and ofc_robot from ``tree``.
+    env = dict(ros_environment(allocate_domain_id(f'loop-bench-{seed}')), PYTHONPATH=str(tree))
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as logs:
         with ProcessGroup(log_dir=logs, env=env, wall_limit=duration * 20 + 120) as group:
-            plant = start_layout(group, layout, scenario, clock, rate, duration, logs)
+            plant = start_layout(group, layout, scenario, clock, rate, duration, logs, tree)
             # Real time: the plant runs from its start until it is stopped, then reports.
             awaited = 'steps/s' if clock == 'lockstep' else 'state: running'
             if not plant.wait_for_output(awaited, timeout=duration * 20 + 60, stream='stderr'):
@@ -135,25 +138,25 @@ def ring_once(rates, seed):
 
 def markdown(results, args):
     """Return the Markdown table of the medians (and the ring and the ratios)."""
-    rows = ['| layout | run | steps/s or poses | p50 [us] | p99 [us] | missed [%] | late [%] '
-            '| load before-after |', '|---|---|---:|---:|---:|---:|---:|---|']
-    for (layout, name), value in results['loop'].items():
+    rows = ['| tree | layout | run | steps/s or poses | p50 [us] | p99 [us] | missed [%] | '
+            'late [%] | load before-after |', '|---|---|---|---:|---:|---:|---:|---:|---|']
+    for (tree, layout, name), value in results['loop'].items():
         load = f'{value["load_before"]:.1f}-{value["load_after"]:.1f}'
         if name == 'lockstep':
-            rows.append(f'| {layout} | lockstep {args.lockstep_scenario} | '
+            rows.append(f'| {tree} | {layout} | lockstep {args.lockstep_scenario} | '
                         f'{value["steps_per_s"]:.0f} steps/s | - | - | - | - | {load} |')
         else:
-            rows.append(f'| {layout} | {name.replace("_", " ")} Hz {args.realtime_scenario} | '
-                        f'{value["poses"]:.0f} | {value["p50_us"]:.0f} | {value["p99_us"]:.0f} '
-                        f'| {value["missed_percent"]:.2f} | {value["late_percent"]:.2f} | '
-                        f'{load} |')
+            rows.append(f'| {tree} | {layout} | {name.replace("_", " ")} Hz '
+                        f'{args.realtime_scenario} | {value["poses"]:.0f} | '
+                        f'{value["p50_us"]:.0f} | {value["p99_us"]:.0f} | '
+                        f'{value["missed_percent"]:.2f} | {value["late_percent"]:.2f} | {load} |')
     for name, value in results.get('ring', {}).items():
         rate = (f'{value["steps_per_s"]:.0f} round trips/s' if name == 'lockstep' else '-')
-        rows.append(f'| bare ring | {name.replace("_", " ")} | {rate} | {value["p50_us"]:.0f} | '
-                    f'{value["p99_us"]:.0f} | {value.get("missed_percent", float("nan")):.2f} '
-                    '| - | - |')
+        rows.append(f'| - | bare ring | {name.replace("_", " ")} | {rate} | '
+                    f'{value["p50_us"]:.0f} | {value["p99_us"]:.0f} | '
+                    f'{value.get("missed_percent", float("nan")):.2f} | - | - |')
     for key, value in results.get('ratio', {}).items():
-        rows.append(f'| ratio | {key} | {value:.2f} | | | | | |')
+        rows.append(f'| ratio | {key} | | {value:.2f} | | | | | |')
     return '\n'.join(rows)
 
 
@@ -169,6 +172,8 @@ def main(argv=None):
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--no-lockstep', action='store_true', help='real time only')
     parser.add_argument('--ring', action='store_true', help='measure the bare ring too')
+    parser.add_argument('--base', default=None,
+                        help='git revision whose tree runs too, side by side (e.g. main)')
     parser.add_argument('--quick', action='store_true',
                         help='one repeat, 1000 steps, 8 s real-time runs')
     parser.add_argument('--json', default=None)
@@ -178,35 +183,49 @@ def main(argv=None):
     lockstep_rate = load_scenario(args.lockstep_scenario).rate_hz
     loop_runs, ring_runs = {}, []
     seed = 0
-    for index in range(args.repeats):
-        if args.ring:
-            seed += 1
-            ring_runs.append(ring_once(args.rates, seed))
-        # Alternate the order of the layouts from repeat to repeat.
-        layouts = args.layouts if index % 2 == 0 else list(reversed(args.layouts))
-        for layout in layouts:
-            if not args.no_lockstep:
+    with tempfile.TemporaryDirectory() as base_dir:
+        trees = {'this tree': REPO_ROOT}
+        if args.base:
+            export_revision(args.base, base_dir)
+            trees = {f'base {args.base}': Path(base_dir), **trees}
+        for index in range(args.repeats):
+            if args.ring:
                 seed += 1
-                loop_runs.setdefault((layout, 'lockstep'), []).append(run_once(
-                    layout, args.lockstep_scenario, 'lockstep', lockstep_rate,
-                    args.steps / lockstep_rate, seed))
-            for rate in args.rates:
-                seed += 1
-                loop_runs.setdefault((layout, f'realtime_{rate:g}'), []).append(run_once(
-                    layout, args.realtime_scenario, 'realtime', rate, args.seconds, seed))
-            print(f'repeat {index} {layout} done', file=sys.stderr)
-    results = {'loop': {key: median_of(runs) for key, runs in loop_runs.items()}}
+                ring_runs.append(ring_once(args.rates, seed))
+            # Alternate the order of the trees and layouts from repeat to repeat.
+            runs = [(name, layout) for name in trees for layout in args.layouts
+                    # ofc-robot is new: a base before it has no robot layout.
+                    if layout != 'robot' or (trees[name] / 'ofc_nodes' / 'robot.py').exists()]
+            for name, layout in runs if index % 2 == 0 else reversed(runs):
+                if not args.no_lockstep:
+                    seed += 1
+                    loop_runs.setdefault((name, layout, 'lockstep'), []).append(run_once(
+                        layout, args.lockstep_scenario, 'lockstep', lockstep_rate,
+                        args.steps / lockstep_rate, seed, trees[name]))
+                for rate in args.rates:
+                    seed += 1
+                    loop_runs.setdefault((name, layout, f'realtime_{rate:g}'), []).append(
+                        run_once(layout, args.realtime_scenario, 'realtime', rate,
+                                 args.seconds, seed, trees[name]))
+                print(f'repeat {index} {name} {layout} done', file=sys.stderr)
+    results = {'loop': {key: median_of(runs) for key, runs in loop_runs.items()},
+               'ratio': {}}
+    for (tree, layout, name), value in results['loop'].items():
+        base = results['loop'].get((next(iter(trees)), layout, name))
+        if tree == 'this tree' and args.base and base is not None:
+            key = 'steps_per_s' if name == 'lockstep' else 'p99_us'
+            results['ratio'][f'{layout}: {name} {key}, this tree / base'] = (
+                value[key] / base[key])
     if ring_runs:
         results['ring'] = {name: median_of([run[name] for run in ring_runs])
                            for name in ring_runs[0]}
         ring_median = results['ring']
-        results['ratio'] = {}
-        for (layout, name), value in results['loop'].items():
+        for (tree, layout, name), value in results['loop'].items():
             if name == 'lockstep':
-                results['ratio'][f'{layout} lockstep steps/s / ring round trips/s'] = (
+                results['ratio'][f'{tree}, {layout}: lockstep steps/s / ring round trips/s'] = (
                     value['steps_per_s'] / ring_median['lockstep']['steps_per_s'])
             else:
-                results['ratio'][f'{layout} {name} p99 / ring p99'] = (
+                results['ratio'][f'{tree}, {layout}: {name} p99 / ring p99'] = (
                     value['p99_us'] / ring_median[name]['p99_us'])
     command = ' '.join(argv if argv is not None else sys.argv[1:])
     print('\n'.join(['Machine:', ''] + [f'- {line}' for line in machine()] + [
@@ -214,9 +233,8 @@ def main(argv=None):
         markdown(results, args)]))
     if args.json:
         Path(args.json).write_text(json.dumps({
-            'loop': {f'{layout} {name}': value for (layout, name), value in
-                     results['loop'].items()},
-            'runs': {f'{layout} {name}': runs for (layout, name), runs in loop_runs.items()},
+            'loop': {' '.join(key): value for key, value in results['loop'].items()},
+            'runs': {' '.join(key): runs for key, runs in loop_runs.items()},
             'ring': results.get('ring'), 'ring_runs': ring_runs,
             'ratio': results.get('ratio')}, indent=2) + '\n')
     return 0

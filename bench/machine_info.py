@@ -2,7 +2,9 @@
 
 import datetime
 import os
+from pathlib import Path
 import platform
+import subprocess
 
 import numpy as np
 
@@ -25,3 +27,11 @@ def machine():
             f'python: {platform.python_version()} ({platform.python_implementation()}), '
             f'numpy: {np.__version__}',
             f'OPENBLAS_CORETYPE: {os.environ.get("OPENBLAS_CORETYPE", "(unset)")}']
+
+
+def export_revision(revision, directory):
+    """Write the tree of git ``revision`` into ``directory`` (``git archive``), to run it."""
+    root = Path(__file__).resolve().parent.parent
+    archive = subprocess.run(['git', 'archive', revision], cwd=root, check=True,
+                             capture_output=True).stdout
+    subprocess.run(['tar', '-x', '-C', str(directory)], input=archive, check=True)

@@ -229,13 +229,6 @@ def measure(args):
     return result, profile_text
 
 
-def export(revision, directory):
-    """Write the tree of ``revision`` into ``directory`` with ``git archive``."""
-    archive = subprocess.run(['git', 'archive', revision], cwd=REPO_ROOT, check=True,
-                             capture_output=True).stdout
-    subprocess.run(['tar', '-x', '-C', str(directory)], input=archive, check=True)
-
-
 def run_tree(tree, args):
     """Run one measurement in a subprocess on ``tree``; return its result."""
     command = [sys.executable, str(BENCH_DIR / 'node_costs.py'), '--child', '--rate',
@@ -270,12 +263,12 @@ def main(argv=None):
         print(json.dumps(measure(args)[0]))
         return 0
     sys.path.insert(0, str(REPO_ROOT))
-    from bench.machine_info import machine
+    from bench.machine_info import export_revision, machine
 
     trees = {'this tree': REPO_ROOT}
     with tempfile.TemporaryDirectory() as base_dir:
         if args.base:
-            export(args.base, base_dir)
+            export_revision(args.base, base_dir)
             trees = {f'base {args.base}': Path(base_dir), **trees}
         runs = {name: [] for name in trees}
         for index in range(args.repeats):

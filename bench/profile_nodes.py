@@ -48,7 +48,7 @@ REPO_ROOT = BENCH_DIR.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from bench.machine_info import machine  # noqa: E402
+from bench.machine_info import export_revision, machine  # noqa: E402
 from bench.profile_loop import frame_name  # noqa: E402
 from ofc_nodes.tools.loop import node_command, node_overrides, NODES  # noqa: E402
 from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup  # noqa: E402
@@ -209,13 +209,6 @@ def category_of(frames):
     return 'other (imports, rclpy Python)'
 
 
-def export(revision, directory):
-    """Write the tree of ``revision`` into ``directory`` with ``git archive``."""
-    archive = subprocess.run(['git', 'archive', revision], cwd=REPO_ROOT, check=True,
-                             capture_output=True).stdout
-    subprocess.run(['tar', '-x', '-C', str(directory)], input=archive, check=True)
-
-
 def median_table(runs, trees):
     """Return Markdown rows: measurement, a column per tree, and the ratio."""
     names = list(trees)
@@ -255,7 +248,7 @@ def main(argv=None):
         with tempfile.TemporaryDirectory() as base_dir:
             trees = {}
             if args.base:
-                export(args.base, base_dir)
+                export_revision(args.base, base_dir)
                 trees[f'base {args.base}'] = Path(base_dir)
             trees['this tree'] = REPO_ROOT
             for name in trees:
