@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""
+r"""
 Benchmark of the loop, without a recorder: lockstep rate and real-time timing, per layout.
 
 - lockstep: ``--lockstep-scenario`` (paper-2, the user's main job) for ``--steps`` periods at
@@ -23,9 +23,9 @@ interleaved with the loop runs, and the ratios are taken against it. The load av
 recorded before and after each run. Run from the repository root (``--quick``: one repeat of
 short runs, about 5 minutes per tree)::
 
-    timeout 3600 .venv/bin/python bench/loop_bench.py --ring --base main \\
+    timeout 3600 .venv/bin/python bench/loop_bench.py --ring --base main \
         --layouts processes robot --rates 500 1000 --json loop.json
-    timeout 900 .venv/bin/python bench/loop_bench.py --quick --ring --layouts processes robot \\
+    timeout 900 .venv/bin/python bench/loop_bench.py --quick --ring --layouts processes robot \
         --rates 500 1000
 """
 
