@@ -137,12 +137,14 @@ class Feeder:
             x, y, phi, x_hat, y_hat, phi_hat, v_hat, w_hat, tau_1, tau_2 = \
                 self.rows[self.index % len(self.rows)]
             self.index += 1
-            # The period's stamp, and the callbacks ``latency`` after it.
+            # The period's stamp, and the callbacks ``latency`` after it. Behind time (a
+            # loaded machine descheduled this process), the stamp is ``latency`` before now:
+            # the prediction spans what it spans in the loop, not the time lost.
             next_ns += pace_ns or self.step_ns
-            stamp = next_ns
-            delay = (stamp + self.latency_ns - clock()) / 1e9
+            delay = (next_ns + self.latency_ns - clock()) / 1e9
             if delay > 0.0:
                 time.sleep(delay)
+            next_ns = stamp = max(next_ns, clock() - self.latency_ns)
             if self.start_ns is None:
                 self.start_ns = stamp
             pose = encode_pose(stamp, 'odom', x, y, 0.0, *yaw_to_quaternion(phi))
