@@ -11,7 +11,7 @@ import math
 import numpy as np
 from ofc_robot import cli
 from ofc_robot.controller import control_law
-from ofc_robot.model import plant_step, substep_count
+from ofc_robot.model import plant_step, rk4_step, substep_count
 from ofc_robot.observer import (derivative_from_terms, observer_step, pose_terms,
                                 velocity_estimate, wheel_estimate)
 from ofc_robot.reference import NearestBranch
@@ -409,6 +409,27 @@ def test_the_fast_predictor_step_is_the_observers_functions():
         expected = straightforward_model_step(observer, eta, x_hat, tau, dt)
         np.testing.assert_allclose(got[0], expected[0], rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(got[1], expected[1], rtol=1e-12, atol=1e-12)
+
+
+def test_the_flat_predictor_step_is_the_one_rk4_bit_for_bit():
+    """model_step is rk4_step over the observer's functions, unrolled for the hot path."""
+    observer = load_scenario('paper-2').make_observer()
+
+    def rates(_, state, tau):
+        terms = pose_terms(observer, state[0:3])
+        omega_1, omega_2 = wheel_estimate(*terms[5:9], state[3:8])
+        v_hat, w_hat = observer.model.wheel_to_body(omega_1, omega_2)
+        return ((v_hat * terms[3], v_hat * terms[4], w_hat)
+                + derivative_from_terms(observer, state[3:8], terms, tau))
+
+    rng = np.random.default_rng(20)
+    for _ in range(200):
+        eta = tuple(float(v) for v in rng.normal(scale=(2.0, 2.0, 10.0)))
+        x_hat = tuple(float(v) for v in rng.normal(scale=(2.0, 2.0, 10.0, 20.0, 20.0)))
+        tau = tuple(float(v) for v in rng.normal(scale=30.0, size=2))
+        dt = float(rng.uniform(1e-4, PREDICTION_SUBSTEP))
+        state = rk4_step(lambda t, z: rates(t, z, tau), 0.0, eta + x_hat, dt)
+        assert model_step(observer, eta, x_hat, tau, dt) == (state[0:3], state[3:8])
 
 
 @pytest.mark.parametrize('scheme', SAMPLING_SCHEMES)
