@@ -40,7 +40,7 @@ def plot_run(columns, out_dir, title):
     axes.grid(True)
     axes.legend()
     axes.set_title(f'{title}: path in the (x, y) plane')
-    written.append(_save(figure, out_dir / PLOT_FILES[0]))
+    written.append(save_figure(figure, out_dir / PLOT_FILES[0]))
 
     for name, log_scale in ((PLOT_FILES[1], False), (PLOT_FILES[2], True)):
         figure, axes = plt.subplots(figsize=(8, 4.5))
@@ -53,7 +53,7 @@ def plot_run(columns, out_dir, title):
         axes.grid(True, which='both')
         axes.legend()
         axes.set_title(f'{title}: error norms (Fig. 4)')
-        written.append(_save(figure, out_dir / name))
+        written.append(save_figure(figure, out_dir / name))
 
     figure, axes = plt.subplots(figsize=(8, 4.5))
     axes.plot(t, columns['tau_1'], label='tau_1 (right wheel)')
@@ -63,12 +63,12 @@ def plot_run(columns, out_dir, title):
     axes.grid(True)
     axes.legend()
     axes.set_title(f'{title}: wheel torques')
-    written.append(_save(figure, out_dir / PLOT_FILES[3]))
+    written.append(save_figure(figure, out_dir / PLOT_FILES[3]))
     return written
 
 
-def _save(figure, path):
-    """Save and close a figure."""
+def save_figure(figure, path):
+    """Save ``figure`` to ``path`` (the plots' one resolution), close it, return ``path``."""
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)

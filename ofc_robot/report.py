@@ -68,12 +68,12 @@ def summarize(result, extra=None):
     return summary
 
 
-def _json_ready(value):
+def json_ready(value):
     """Replace non-finite floats by strings so that the JSON stays standard."""
     if isinstance(value, dict):
-        return {k: _json_ready(v) for k, v in value.items()}
+        return {k: json_ready(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
+        return [json_ready(v) for v in value]
     if isinstance(value, float) and not math.isfinite(value):
         return repr(value)
     return value
@@ -107,5 +107,5 @@ def write_outputs(result, out_dir, extra=None):
     summary = summarize(result, extra)
     summary['files'] = [str(out / 'trajectory.csv'), str(out / 'summary.json')] + [
         str(p) for p in plots]
-    (out / 'summary.json').write_text(json.dumps(_json_ready(summary), indent=2) + '\n')
+    (out / 'summary.json').write_text(json.dumps(json_ready(summary), indent=2) + '\n')
     return summary

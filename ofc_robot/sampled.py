@@ -304,7 +304,7 @@ def _predict(constants, pose, estimate, pieces, max_substep):
     return pose, estimate
 
 
-def model_step(observer, eta, x_hat, tau, dt):
+def model_step(observer, eta, x_hat, tau, dt, xp=math):
     """
     Take one RK4 step of the predictor: pose by the estimated velocity, observer on that pose.
 
@@ -320,6 +320,8 @@ def model_step(observer, eta, x_hat, tau, dt):
         Wheel torques held over the step [N m].
     dt : float
         Step [s].
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays of one entry per robot (the batch).
 
     Returns
     -------
@@ -327,7 +329,7 @@ def model_step(observer, eta, x_hat, tau, dt):
         ``(eta, x_hat)`` after the step.
 
     """
-    return _model_step(predictor_constants(observer), eta, x_hat, tau, dt)
+    return _model_step(predictor_constants(observer), eta, x_hat, tau, dt, xp)
 
 
 def predictor_constants(observer):
@@ -354,7 +356,7 @@ def predictor_constants(observer):
              p.d11, p.d22) + tuple(gains.k01) + tuple(gains.p01) + tuple(gains.p02))
 
 
-def _model_step(constants, eta, x_hat, tau, dt):
+def _model_step(constants, eta, x_hat, tau, dt, xp=math):
     """
     :func:`model_step` as one flat function of :func:`predictor_constants`.
 
@@ -371,7 +373,7 @@ def _model_step(constants, eta, x_hat, tau, dt):
     """
     (q_rate, n11, n12, delta, inv_det, det, half_r, b, d11, d22, k_x, k_y, k_p, p_x, p_y,
      p_p, p02_1, p02_2) = constants
-    cos, sin = math.cos, math.sin
+    cos, sin = xp.cos, xp.sin
     tau_1, tau_2 = tau
     x0, y0, p0 = eta
     xh0, yh0, ph0, big0_1, big0_2 = x_hat

@@ -54,7 +54,7 @@ def capture_figures(monkeypatch):
 
     """
     captured = {}
-    save = plotting._save
+    save = plotting.save_figure
 
     def recording_save(figure, path):
         axes = figure.axes[0]
@@ -63,7 +63,7 @@ def capture_figures(monkeypatch):
         captured[path.name] = (lines, axes.get_xlim(), axes.get_ylim())
         return save(figure, path)
 
-    monkeypatch.setattr(plotting, '_save', recording_save)
+    monkeypatch.setattr(plotting, 'save_figure', recording_save)
     return captured
 
 
