@@ -2,29 +2,37 @@
 Batch simulation: many sampled closed loops advanced together, one numpy operation per step.
 
 :func:`simulate_batch` runs the algorithm of :func:`ofc_robot.simulation.simulate_sampled`
-(same integer-nanosecond sample times, same plant RK4 substeps, same events, same observer
-discretization, same control law, same reference) for ``n`` robots at once. It implements no
-equation itself: it calls the library's functions (:func:`~ofc_robot.model.rk4_substeps`,
+(same integer-nanosecond sample times, same delay line for the poses, same plant RK4
+substeps, same events, same observer discretization, same sampled-data scheme, same control
+law, same reference) for ``n`` robots at once. It implements no equation itself: it calls the
+library's functions (:func:`~ofc_robot.model.rk4_substeps`,
 :func:`~ofc_robot.observer.pose_terms` and :func:`~ofc_robot.observer.advance`,
-:func:`~ofc_robot.observer.wheel_estimate`, :func:`~ofc_robot.controller.control_signals`,
+:func:`~ofc_robot.sampled.model_step` and :func:`~ofc_robot.sampled.hold_correction` of the
+schemes, :func:`~ofc_robot.controller.control_signals`,
 :func:`~ofc_robot.controller.tracking_errors` and
 :func:`~ofc_robot.simulation.observation_error_norm` for the logged columns, the profiles' pose
-and velocity functions) with
-``xp=numpy`` and arrays of shape ``(n,)`` where the scalar loop passes ``math`` and floats.
-The batch runs the ``zoh`` scheme whatever a scenario's ``sampling_scheme`` says, and no pose
-latency: it refuses a scenario with ``pose_latency``, ``pose_latency_jitter``,
-``computation_delay`` or ``recovery.enabled`` set (see :func:`unsupported_settings`). So each
-run reproduces ``simulate_sampled(scenario, scheme='zoh')`` to round-off: the same IEEE
-operations in the same order, ``+ - * / sqrt`` correctly rounded in both, and only ``cos``,
-``sin``, ``asin``, ``tanh``, ``exp`` and ``log1p`` possibly an ulp apart between ``math`` and
-numpy.
+and velocity functions) with ``xp=numpy`` and arrays of shape ``(n,)`` where the scalar loop
+passes ``math`` and floats. So each run reproduces ``simulate_sampled(scenario)`` to
+round-off: the same IEEE operations in the same order, ``+ - * / sqrt`` correctly rounded in
+both, and only ``cos``, ``sin``, ``asin``, ``tanh``, ``exp`` and ``log1p`` possibly an ulp
+apart between ``math`` and numpy.
+
+Both schemes run (``midpoint``, the default of the nodes, and ``zoh``), with pose latency,
+latency jitter and computation delay. Where the runs differ in what the loop does at a
+sample (their newest pose is of another age, their first torque came later), the batch splits
+them into groups that take the same steps, so that each run still takes its own
+simulate_sampled steps.
+
+It refuses what it does not model (:func:`unsupported_settings`): ``recovery.enabled``.
 
 The runs may differ in anything that does not change the time grid: initial pose, wheel
 speeds and estimate, robot parameters, observer and controller gains, reference profile and
-reference pose, events; they must share the control rate, the duration, the observer method
-and ``max_substep``. A :class:`BatchRun` adds what a scenario cannot say: a plant whose
-parameters differ from the ones that the observer and the controller use (model mismatch),
-Gaussian noise on the measured pose with its own seed, and a per-wheel torque limit.
+reference pose, events, pose latency, its jitter and seed; they must share the control rate,
+the duration, the observer method, ``max_substep``, the sampling scheme,
+``computation_delay`` and ``latency_compensation``. A :class:`BatchRun` adds what a scenario
+cannot say: a plant whose parameters differ from the ones that the observer and the controller
+use (model mismatch), Gaussian noise on the measured pose with its own seed, and a per-wheel
+torque limit.
 """
 
 from dataclasses import dataclass, field, fields
@@ -34,24 +42,25 @@ from types import SimpleNamespace
 
 import numpy as np
 from ofc_robot.baselines import make_baseline
-from ofc_robot.controller import (control_signals, ControllerGains, ReferenceSample,
-                                  tracking_errors)
+from ofc_robot.controller import (control_signals, ControllerGains, ControlOutput,
+                                  ReferenceSample, tracking_errors)
 from ofc_robot.model import (require_finite_vector, require_positive, rk4_substeps, RobotModel,
                              RobotParameters, substep_count)
 from ofc_robot.observer import (advance, OBSERVER_METHODS, OBSERVER_STATE_NAMES,
-                                PassiveObserver, pose_terms, wheel_estimate)
+                                PassiveObserver, pose_terms, velocity_estimate)
 from ofc_robot.reference import (constant_twist_pose, ConstantTwist, NearestBranch,
                                  tanh_stop_pose, tanh_stop_velocities, TanhStop)
+from ofc_robot.sampled import (check_scheme, hold_correction, MIDPOINT_PASSES, model_step,
+                               PREDICTION_SUBSTEP)
 from ofc_robot.scenario import POSE_FIELDS, Scenario
 from ofc_robot.simulation import (apply_initial_events, ns_to_s, observation_error_norm,
                                   period_ns, SimulationResult, TRAJECTORY_COLUMNS)
 
 NON_FINITE_POLICIES = ('raise', 'flag')
-# Scenario fields of simulate_sampled that the batch does not model: a run that sets one is
-# refused rather than run as if it were not set.
-UNSUPPORTED_FIELDS = ('pose_latency', 'pose_latency_jitter', 'computation_delay')
-# The one sampling scheme that the batch runs (the scenario's sampling_scheme is not read).
-BATCH_SAMPLING_SCHEME = 'zoh'
+# Scenario fields that change what every sample does: the runs of a batch share them.
+SHARED_LOOP_FIELDS = ('sampling_scheme', 'computation_delay', 'latency_compensation')
+# first_start of a run that has sent no torque yet (a period later than any).
+NO_TORQUE = np.iinfo(np.int64).max // 4
 PLANT_COLUMNS = ('x', 'y', 'phi', 'omega_1', 'omega_2')
 # Closed-form references of one kind are evaluated with numpy once a batch holds at least
 # this many distinct ones; fewer are evaluated one by one with VirtualRobot.sample.
@@ -81,10 +90,11 @@ class BatchRun:
         ``k``-th draw of three, as the plant simulator node does.
     torque_limit : float or None
         Per-wheel torque limit [N m]; ``None`` (the default) for none. As in the nodes (the
-        controller clips its command, the observer integrates the clipped torque), the plant
-        and the observer receive each torque clipped to ``[-torque_limit, torque_limit]``;
-        the recorded ``tau_1`` and ``tau_2`` stay the law's torques, so that they show what
-        the law asked for.
+        controller saturates what it sends and keeps what it sent for its prediction, the
+        observer integrates the saturated torque), the plant, the observer and the scheme's
+        torque history receive each torque clipped to ``[-torque_limit, torque_limit]``; the
+        recorded ``tau_1`` and ``tau_2`` stay the law's torques, so that they show what the
+        law asked for.
 
     """
 
@@ -189,20 +199,19 @@ class BatchResult:
 
 
 def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
-                   record=TRAJECTORY_COLUMNS, on_non_finite='raise', controller='paper'):
+                   record=TRAJECTORY_COLUMNS, on_non_finite='raise', controller='paper',
+                   scheme=None):
     """
     Simulate many sampled closed loops together; each run as :func:`simulate_sampled` would.
-
-    Each run reproduces ``simulate_sampled(scenario, scheme='zoh')``: the batch runs the zoh
-    scheme whatever the scenario's ``sampling_scheme`` says, and no latency.
 
     Parameters
     ----------
     runs : sequence of Scenario or BatchRun
         The runs; a bare scenario is a run with its own robot as the plant and no noise. They
-        must share ``rate_hz``, ``duration`` and ``observer_method`` (unless given here) and
-        ``max_substep``. A run whose scenario sets ``pose_latency``, ``pose_latency_jitter``
-        or ``computation_delay`` is refused (``ValueError``): the batch does not model them.
+        must share ``rate_hz``, ``duration``, ``observer_method`` and ``sampling_scheme``
+        (unless given here), ``max_substep``, ``computation_delay`` and
+        ``latency_compensation``. Each run's ``pose_latency``, ``pose_latency_jitter`` and
+        ``latency_seed`` are its own.
     rate_hz : float, optional
         Control rate [Hz]; the runs' by default.
     observer_method : str, optional
@@ -222,7 +231,12 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
         other runs are not affected.
     controller : str
         ``paper`` (the default), ``state-feedback`` or ``kanayama-pi``: the law of every run,
-        as ``controller`` of :func:`simulate_sampled`.
+        as ``controller`` of :func:`simulate_sampled`. A baseline computes its torque at
+        ``t_k`` from the pose of ``t_k``: the batch refuses it with pose latency, jitter or
+        computation delay.
+    scheme : str, optional
+        Sampled-data scheme of the paper's law, one of
+        ``ofc_robot.sampled.SAMPLING_SCHEMES``; the runs' ``sampling_scheme`` by default.
 
     Returns
     -------
@@ -234,7 +248,7 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
     With a mismatched plant (``BatchRun.plant_robot``), ``v`` and ``w`` are the true body
     velocities (the plant's ``r`` and ``b``), and ``obs_err_norm`` compares ``X_hat`` with
     ``Q(phi) omega`` for the observer's model, the quantity that the observer estimates. Without
-    mismatch every column is the one of :func:`simulate_sampled` with ``scheme='zoh'``.
+    mismatch every column is the one of :func:`simulate_sampled`.
 
     Every period costs a fixed number of numpy operations whatever the number of runs (one
     per arithmetic operation of the scalar loop), so the batch pays from about ten runs on;
@@ -252,8 +266,20 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
         unsupported = unsupported_settings(scenario)
         if unsupported:
             raise ValueError(f'run {index} ({scenario.name}): simulate_batch does not model '
-                             f'{", ".join(unsupported)} (it runs the zoh scheme without '
-                             'latency); set them to 0 / false or use simulate_sampled')
+                             f'{", ".join(unsupported)}; set it to false or use '
+                             'simulate_sampled')
+    scheme = check_scheme(_shared(scenarios, 'sampling_scheme', scheme))
+    loop_settings = [_shared(scenarios, name, None, overridable=False)
+                     for name in SHARED_LOOP_FIELDS[1:]]
+    if controller != 'paper':
+        for index, scenario in enumerate(scenarios):
+            late = [name for name in ('pose_latency', 'pose_latency_jitter', 'computation_delay')
+                    if getattr(scenario, name)]
+            if late:
+                raise ValueError(f'run {index} ({scenario.name}): controller {controller!r} '
+                                 'computes its torque at t_k from the pose of t_k; the batch '
+                                 f'does not run it with {", ".join(late)}: use '
+                                 'simulate_sampled')
     rate_hz = _shared(scenarios, 'rate_hz', rate_hz)
     duration = _shared(scenarios, 'duration', duration)
     method = observer_method or _shared(scenarios, 'observer_method', None)
@@ -271,7 +297,7 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
     steps = int(round(duration * 1e9 / step_ns))
     loop = _BatchLoop(runs, step_ns, steps, method, max_substep,
                       [name for name in TRAJECTORY_COLUMNS if name in record and name != 't'],
-                      on_non_finite == 'raise')
+                      on_non_finite == 'raise', scheme, *loop_settings)
     loop.baseline = make_baseline(controller, loop.model, loop.gains, ns_to_s(step_ns), np)
     started = time.perf_counter()
     with np.errstate(all='ignore'):
@@ -287,14 +313,13 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
 
 def unsupported_settings(scenario):
     """
-    Return the names of the fields of ``UNSUPPORTED_FIELDS`` that ``scenario`` sets.
+    Return the names of the settings of ``scenario`` that the batch does not model.
 
-    Also ``recovery.enabled``: recovery at rest replans each run from its own measured pose
+    ``recovery.enabled``: recovery at rest replans each run from its own measured pose
     (``simulate_sampled`` gives the reference each newest pose), which the batch's shared
     references do not do; a study would count regulation as recovery.
     """
-    names = [name for name in UNSUPPORTED_FIELDS if getattr(scenario, name)]
-    return names + (['recovery.enabled'] if scenario.recovery.enabled else [])
+    return ['recovery.enabled'] if scenario.recovery.enabled else []
 
 
 def _shared(scenarios, name, override, overridable=True):
@@ -387,6 +412,7 @@ class _ReferenceBank:
                 robots.append(scenario.make_reference())
             self.group_of_run.append(keys[key])
         self.group_of_run = np.array(self.group_of_run)
+        self.cache = {}
         self.single = len(robots) == 1
         self.values = np.zeros((8, len(robots)))
         tanh = [g for g, robot in enumerate(robots) if type(robot.profile) is TanhStop]
@@ -421,6 +447,14 @@ class _ReferenceBank:
                 *(np.array([getattr(robots[g].profile, name) for g in groups])
                   for name in names))
 
+    def copy_at(self, t):
+        """Return :meth:`sample` at ``t`` in arrays of its own (``sample`` reuses its rows)."""
+        if t not in self.cache:
+            if len(self.cache) > 8:
+                self.cache.clear()
+            self.cache[t] = ReferenceSample(*(np.array(row) for row in self.sample(t)))
+        return self.cache[t]
+
     def sample(self, t):
         """Return the reference of every run at ``t``: eight rows of shape (n,) or ()."""
         values = self.values
@@ -443,13 +477,122 @@ class _ReferenceBank:
         return ReferenceSample(rows[0], rows[1], rows[2] + self.offsets, *rows[3:])
 
 
+def _groups(rows, *keys):
+    """
+    Split ``rows`` by the values of ``keys`` (integer arrays of the same length).
+
+    Returns a list of ``(key, rows)``: one entry when every row has the same key, which is
+    the common case (runs that differ neither in latency nor in their start).
+    """
+    stacked = np.stack([np.broadcast_to(key, rows.shape) for key in keys], axis=1)
+    if (stacked == stacked[0]).all():
+        return [(tuple(stacked[0]), rows)]
+    unique, inverse = np.unique(stacked, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    return [(tuple(key), rows[inverse == index]) for index, key in enumerate(unique)]
+
+
+class _Part:
+    """The model, gains, observer and reference of some runs of a batch (all for ``None``)."""
+
+    def __init__(self, loop, rows):
+        self.rows = rows
+        self.loop = loop
+        if rows is None:
+            self.model, self.gains = loop.model, loop.gains
+            self.observer = loop.observer
+        else:
+            self.model = loop.model.subset(rows)
+            self.gains = _gains_subset(loop.gains, rows)
+            self.observer = SimpleNamespace(model=self.model,
+                                            gains=_gains_subset(loop.observer.gains, rows))
+
+    def reference(self, t):
+        """Return the reference of these runs at ``t`` [s]."""
+        sample = self.loop.reference.copy_at(t)
+        if self.rows is None:
+            return sample
+        return ReferenceSample(*(_subset(np.asarray(row), self.rows) for row in sample))
+
+
+def _gains_subset(gains, rows):
+    """Return the per-run gains of :func:`_gain_arrays` for the runs ``rows``."""
+    return SimpleNamespace(**{
+        name: tuple(_subset(item, rows) for item in value) if isinstance(value, tuple)
+        else _subset(value, rows) for name, value in vars(gains).items()})
+
+
+class _DelayLine:
+    """
+    The poses on their way, per run: simulate_sampled's delay line on arrays.
+
+    The pose measured at ``t_k`` arrives at ``t_k + latency + jitter_k``, the jitter drawn
+    uniform in ``[0, pose_latency_jitter]`` from the run's ``default_rng(latency_seed)``, one
+    draw per sample (none without jitter); the loop uses the newest stamp that has arrived.
+    """
+
+    def __init__(self, scenarios, step_ns, steps):
+        self.n = len(scenarios)
+        self.latency_ns = np.array([int(round(s.pose_latency * 1e9)) for s in scenarios],
+                                   dtype=np.int64)
+        for index, (scenario, latency_ns) in enumerate(zip(scenarios, self.latency_ns)):
+            if steps > 0 and latency_ns >= steps * step_ns:
+                raise ValueError(f'run {index} ({scenario.name}): pose_latency '
+                                 f'({scenario.pose_latency!r} s) must be below the duration '
+                                 f'({ns_to_s(steps * step_ns)!r} s): no pose would arrive in '
+                                 'time, and the torque would be zero throughout')
+        self.jittered = [(index, s.pose_latency_jitter, np.random.default_rng(s.latency_seed))
+                         for index, s in enumerate(scenarios) if s.pose_latency_jitter > 0.0]
+        longest = max(int(latency_ns + round(s.pose_latency_jitter * 1e9))
+                      for s, latency_ns in zip(scenarios, self.latency_ns))
+        self.immediate = longest == 0
+        # Every pose arrives within `window` samples of its stamp.
+        self.window = -(-longest // step_ns) + 2
+        self.stamps = np.full(self.window, -1)
+        self.arrival = np.zeros((self.window, self.n), dtype=np.int64)
+        self.eta = np.zeros((self.window, 3, self.n))
+        self.jitter_ns = np.zeros((NOISE_BLOCK, self.n), dtype=np.int64)
+        self.steps = steps
+        self.columns = np.arange(self.n)
+
+    def send(self, k, t_ns, eta):
+        """Put the pose measured at sample ``k`` on its way."""
+        if self.immediate:
+            self.k, self.current = k, eta
+            return
+        block = k % NOISE_BLOCK
+        if block == 0 and self.jittered:
+            count = min(NOISE_BLOCK, self.steps + 1 - k)
+            for index, jitter, generator in self.jittered:
+                draws = generator.uniform(0.0, jitter, size=count)
+                # rint rounds half to even, as simulate_sampled's int(round(jitter * 1e9)).
+                self.jitter_ns[:count, index] = np.rint(draws * 1e9).astype(np.int64)
+        slot = k % self.window
+        self.stamps[slot] = k
+        self.arrival[slot] = t_ns + self.latency_ns + self.jitter_ns[block]
+        self.eta[slot] = eta
+
+    def newest(self, t_ns):
+        """Return the newest stamp that has arrived by ``t_ns`` (in samples; -1 for none)."""
+        if self.immediate:
+            return np.full(self.n, self.k), np.asarray(self.current)
+        arrived = (self.arrival <= t_ns) & (self.stamps >= 0)[:, None]
+        newest = np.where(arrived, self.stamps[:, None], -1).max(axis=0)
+        eta = self.eta[newest % self.window, :, self.columns].T
+        return newest, eta
+
+
 class _BatchLoop:
     """The state of a batch and its step; see :func:`simulate_batch`."""
 
     baseline = None  # the paper's law; simulate_batch may set a baseline
 
-    def __init__(self, runs, step_ns, steps, method, max_substep, record, strict):
+    def __init__(self, runs, step_ns, steps, method, max_substep, record, strict, scheme,
+                 computation_delay, latency_compensation):
         self.runs = runs
+        self.scheme = scheme
+        self.delay_periods = 1 if computation_delay else 0
+        self.latency_compensation = latency_compensation
         self.n = len(runs)
         self.step_ns = step_ns
         self.steps = steps
@@ -486,6 +629,17 @@ class _BatchLoop:
         self._set_events(scenarios)
         self._set_noise()
         self._set_torque_limits()
+        self.delay_line = _DelayLine(scenarios, step_ns, steps)
+        # The sampled loop's bookkeeping, per run: the stamp (in periods) of the pose that the
+        # observer is at (-1 before the first), that pose, and the period from which the
+        # run's first torque acts.
+        self.used = np.full(self.n, -1)
+        self.used_eta = np.zeros((3, self.n))
+        self.first_start = np.full(self.n, NO_TORQUE)
+        # The torques sent, by the sample that computed them; long enough for the oldest one
+        # that a prediction or an observer step can need.
+        self.history = np.zeros((2 * self.delay_line.window + 4, 2, self.n))
+        self.everything = _Part(self, None)
         self.record = record
         self.buffers = {name: np.empty((steps + 1, self.n)) for name in record}
 
@@ -535,11 +689,9 @@ class _BatchLoop:
     def run(self):
         """Run every step as simulate_sampled does, with the same functions on arrays."""
         step_ns = self.step_ns
-        dt = ns_to_s(step_ns)
-        observer, model, gains = self.observer, self.model, self.gains
-        previous = tau = None
         for k in range(self.steps + 1):
-            t = ns_to_s(k * step_ns)
+            t_ns = k * step_ns
+            t = ns_to_s(t_ns)
             if self.noise is None:
                 eta = self.plant[0:3]
             else:
@@ -547,25 +699,175 @@ class _BatchLoop:
                 if block == 0:
                     self._draw_noise(min(NOISE_BLOCK, self.steps + 1 - k))
                 eta = self.plant[0:3] + self.noise[block]
-            terms = pose_terms(observer, eta, np)
-            if k > 0:
-                self.x_hat = np.array(advance(observer, tuple(self.x_hat), previous, terms, tau,
-                                              dt, self.method, np))
-            # velocity_estimate, with the Q^-1 of the pose terms.
-            v_hat, w_hat = model.wheel_to_body(*wheel_estimate(*terms[5:9], self.x_hat))
-            ref = self.reference.sample(t)
-            if self.baseline is None:
-                output = control_signals(t, eta, v_hat, w_hat, ref, gains, model, np)
-            else:
-                output, v_hat, w_hat = self.baseline.step(t, eta, self.plant, ref)
+            self.delay_line.send(k, t_ns, eta)
+            self._receive(t_ns)
+            ref = self.reference.copy_at(t)
+            output, v_hat, w_hat = self._compute(k, t, eta, ref)
             tau = np.array((output.tau_1, output.tau_2))
             self._check_torque(k, t, tau, eta)
             self._record(k, t, ref, output, v_hat, w_hat)
-            tau = self._applied(tau)
-            previous = terms
+            applied = self._send(k, tau)
             if k < self.steps:
-                self.plant = self._advance_plant(self.plant, tau, k)
+                self.plant = self._advance_plant(self.plant, applied, k)
                 self._check_plant(k + 1, ns_to_s((k + 1) * step_ns))
+
+    # -- the observer: the newest pose that arrived ----------------------------------------
+    def _receive(self, t_ns):
+        """Advance the observer of every run to the newest pose that has arrived."""
+        newest, newest_eta = self.delay_line.newest(t_ns)
+        fresh = newest > self.used
+        if not fresh.any():
+            return
+        moved = np.flatnonzero(fresh & (self.used >= 0))
+        if moved.size:
+            gap = newest[moved] - self.used[moved]
+            lead = np.clip(self.first_start[moved] - self.used[moved], 0, gap)
+            for (gap_periods, lead_periods), rows in _groups(moved, gap, lead):
+                self._advance_observer(rows, int(gap_periods), int(lead_periods),
+                                       newest_eta[:, rows])
+        self.used_eta[:, fresh] = newest_eta[:, fresh]
+        self.used[fresh] = newest[fresh]
+
+    def _advance_observer(self, rows, gap, lead, end_eta):
+        """advance_observer of the runs ``rows``: from their pose in use to ``end_eta``."""
+        part = self._part(rows)
+        start_eta = self.used_eta[:, rows]
+        span_ns = gap * self.step_ns
+        pieces = self._pieces(rows, self.used[rows], gap, lead)
+
+        def terms_at(offset_ns):
+            if offset_ns in (0, span_ns):
+                eta = start_eta if offset_ns == 0 else end_eta
+            else:
+                weight = offset_ns / span_ns
+                eta = start_eta + weight * (end_eta - start_eta)
+            return pose_terms(part.observer, tuple(eta), np)
+
+        x_hat = tuple(self.x_hat[:, rows])
+        begin_terms = terms_at(0)
+        for begin_ns, end_ns, tau in pieces:
+            end_terms = terms_at(end_ns)
+            x_hat = advance(part.observer, x_hat, begin_terms, end_terms, tau,
+                            (end_ns - begin_ns) / 1e9, self.method, np)
+            begin_terms = end_terms
+        self.x_hat[:, rows] = np.array(x_hat)
+
+    def _pieces(self, rows, first_period, periods, lead, ramp=None):
+        """
+        Return the torque pieces of ``periods`` periods from ``first_period``, as torque_pieces.
+
+        The first ``lead`` periods come before the run's first torque: one piece of zero
+        torque, as torque_pieces makes it; then one piece per period, of the torque sent for
+        it. ``ramp``, if given, is held over a further half period (the midpoint scheme).
+        Times are relative to the start [ns].
+        """
+        step_ns = self.step_ns
+        pieces = []
+        if lead:
+            zero = np.zeros(len(rows))
+            pieces.append((0, lead * step_ns, (zero, zero)))
+        for offset in range(lead, periods):
+            tau = self.history[(first_period + offset - self.delay_periods) % len(self.history),
+                               :, rows]
+            pieces.append((offset * step_ns, (offset + 1) * step_ns, (tau[:, 0], tau[:, 1])))
+        if ramp is not None:
+            pieces.append((periods * step_ns, periods * step_ns + step_ns // 2, ramp))
+        return pieces
+
+    # -- the controller ------------------------------------------------------------------
+    def _compute(self, k, t, eta, ref):
+        """Return the law's output of every run at sample ``k``, and the logged velocities."""
+        has_pose = self.used >= 0
+        phi = np.where(has_pose, self.used_eta[2], self.plant[2])
+        v_hat, w_hat = velocity_estimate(phi, tuple(self.x_hat), self.model, np)[2:]
+        if self.baseline is not None:
+            # Refused with latency: every run has the pose of t_k.
+            return self.baseline.step(t, eta, self.plant, ref)
+        columns = np.zeros((len(ControlOutput._fields), self.n))
+        rows = np.flatnonzero(has_pose)
+        if rows.size:
+            stamp = self.used[rows]
+            start = (k + self.delay_periods) if self.latency_compensation else stamp
+            start = np.broadcast_to(start, stamp.shape)
+            horizon = start - stamp
+            first = self.first_start[rows]
+            lead = np.clip(first - stamp, 0, horizon)
+            # hold_correction uses the torques of the two periods before the hold.
+            known = (first <= start - 1).astype(int) + (first <= start - 2)
+            for (stamp_k, horizon_k, lead_k, known_k), group in _groups(
+                    rows, stamp, horizon, lead, known):
+                output = self._held_torque(group, int(stamp_k), int(horizon_k), int(lead_k),
+                                           int(known_k))
+                for index, value in enumerate(output):
+                    columns[index, group] = value
+        return ControlOutput(*columns), v_hat, w_hat
+
+    def _held_torque(self, rows, stamp, horizon, lead, known):
+        """held_torque of the runs ``rows``, whose newest pose is at period ``stamp``."""
+        part = self._part(rows)
+        step_ns = self.step_ns
+        start = stamp + horizon
+        stamps = np.full(len(rows), stamp)
+        pose, x_hat = tuple(self.used_eta[:, rows]), tuple(self.x_hat[:, rows])
+
+        def law(time_ns, ramp=None):
+            eta, predicted = pose, x_hat
+            for begin, end, tau in self._pieces(rows, stamps, horizon, lead, ramp):
+                duration = (end - begin) / 1e9
+                count = substep_count(duration, PREDICTION_SUBSTEP)
+                for _ in range(count):
+                    eta, predicted = model_step(part.observer, eta, predicted, tau,
+                                                duration / count, np)
+            v_hat, w_hat = velocity_estimate(eta[2], predicted, part.model, np)[2:]
+            t = ns_to_s(time_ns)
+            return control_signals(t, eta, v_hat, w_hat, part.reference(t), part.gains,
+                                   part.model, np)
+
+        if self.scheme == 'zoh':
+            return law(start * step_ns)
+        sent = [((start - back) * step_ns, self._sent(rows, start - back))
+                for back in range(known, 0, -1)]
+        if sent:
+            previous = guess = sent[-1][1]
+        else:
+            # No torque sent before the hold: the law on the newest pose itself.
+            first = self._law_on_pose(rows, part, stamp)
+            previous = guess = (first.tau_1, first.tau_2)
+        for _ in range(MIDPOINT_PASSES):
+            ramp = tuple(0.75 * g + 0.25 * p for g, p in zip(guess, previous))
+            result = law(start * step_ns + step_ns // 2, ramp)
+            guess = (result.tau_1, result.tau_2)
+        tau = hold_correction(guess, sent, start * step_ns, step_ns, part.model)
+        return result._replace(tau_1=tau[0], tau_2=tau[1])
+
+    def _law_on_pose(self, rows, part, stamp):
+        """Return the law at the newest pose's stamp on the pose itself (no prediction)."""
+        v_hat, w_hat = velocity_estimate(self.used_eta[2, rows], tuple(self.x_hat[:, rows]),
+                                         part.model, np)[2:]
+        t = ns_to_s(stamp * self.step_ns)
+        return control_signals(t, tuple(self.used_eta[:, rows]), v_hat, w_hat,
+                               part.reference(t), part.gains, part.model, np)
+
+    def _sent(self, rows, period):
+        """Return the torque sent for ``period`` (acting from it) by the runs ``rows``."""
+        tau = self.history[(period - self.delay_periods) % len(self.history), :, rows]
+        return (tau[:, 0], tau[:, 1])
+
+    def _send(self, k, tau):
+        """Send the torques of sample ``k``: saturated, as the controller node sends them."""
+        sent = self._applied(tau)
+        self.history[k % len(self.history)] = sent
+        started = (self.used >= 0) & (self.first_start == NO_TORQUE)
+        self.first_start[started] = k + self.delay_periods
+        # The torque acting at t_k: the one sent for period k, zero before the first.
+        acting = self.history[(k - self.delay_periods) % len(self.history)]
+        return np.where(self.first_start <= k, acting, 0.0)
+
+    def _part(self, rows):
+        """Return the model, gains, observer and reference of the runs ``rows``."""
+        if len(rows) == self.n:
+            return self.everything
+        return _Part(self, rows)
 
     def _plant_step(self, model, state, tau, dt):
         """Vectorized plant_step: ``dt`` in equal RK4 substeps of at most ``max_substep``."""

@@ -13,7 +13,7 @@ another libm or for SIMD implementations of these functions.
 import math
 
 import numpy as np
-from ofc_robot import controller, model, observer, sampled, simulation, transform
+from ofc_robot import controller, model, observer, simulation, transform
 from ofc_robot.batch import BatchRun, simulate_batch, VECTORIZE_REFERENCES_FROM
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import RobotModel, RobotParameters
@@ -26,8 +26,14 @@ RATE_HZ = 200.0
 TOLERANCE = {'rtol': 1e-10, 'atol': 1e-10}
 
 
-def single_robot(run, rate_hz, duration, monkeypatch, observer_method=None):
-    """Return simulate_sampled of a BatchRun: mismatched plant and noise as the batch does."""
+def single_robot(run, rate_hz, duration, monkeypatch, observer_method=None, scheme=None):
+    """
+    Return simulate_sampled of a BatchRun: mismatched plant, noise and torque limit as the batch.
+
+    simulate_sampled knows of one model and no torque limit: the mismatched plant replaces
+    advance_plant, and the limit saturates what held_torque returns, so that the loop sends,
+    keeps for its prediction and applies the saturated torque, as the controller node does.
+    """
     rng = np.random.default_rng(run.noise_seed)
 
     def noisy(t, eta):
@@ -45,9 +51,19 @@ def single_robot(run, rate_hz, duration, monkeypatch, observer_method=None):
 
             # simulate_sampled looks advance_plant up in its module at every step.
             patch.setattr(simulation, 'advance_plant', advance_plant)
-        # The batch runs the zoh scheme only (issue 10: it does not read sampling_scheme yet).
+        if run.torque_limit is not None:
+            held_torque, limit = simulation.held_torque, run.torque_limit
+
+            def saturated(*args, **kwargs):
+                held = held_torque(*args, **kwargs)
+                output = held.output._replace(
+                    tau_1=min(limit, max(-limit, held.output.tau_1)),
+                    tau_2=min(limit, max(-limit, held.output.tau_2)))
+                return held._replace(output=output)
+
+            patch.setattr(simulation, 'held_torque', saturated)
         result = simulate_sampled(run.scenario, rate_hz, observer_method, duration, measure,
-                                  scheme='zoh')
+                                  scheme=scheme)
     if run.plant_robot is not None:
         # The logged true velocities are the plant's; simulate_sampled logs the nominal
         # model's (it knows of one model only).
@@ -56,14 +72,20 @@ def single_robot(run, rate_hz, duration, monkeypatch, observer_method=None):
     return result
 
 
-def assert_same_runs(batch, runs, rate_hz, duration, monkeypatch, observer_method=None):
+def assert_same_runs(batch, runs, rate_hz, duration, monkeypatch, observer_method=None,
+                     scheme=None):
     """Compare every column of every run of ``batch`` with the single-robot simulator."""
     for index, run in enumerate(runs):
-        expected = single_robot(run, rate_hz, duration, monkeypatch, observer_method).columns
+        expected = single_robot(run, rate_hz, duration, monkeypatch, observer_method,
+                                scheme).columns
         got = batch.run(index).columns
         assert set(got) == set(TRAJECTORY_COLUMNS)
         for name in TRAJECTORY_COLUMNS:
-            np.testing.assert_allclose(got[name], expected[name], **TOLERANCE,
+            values = got[name]
+            if run.torque_limit is not None and name in ('tau_1', 'tau_2'):
+                # The batch records the law's torque, the scalar loop here the saturated one.
+                values = np.clip(values, -run.torque_limit, run.torque_limit)
+            np.testing.assert_allclose(values, expected[name], **TOLERANCE,
                                        err_msg=f'run {index}, column {name}')
 
 
@@ -272,30 +294,18 @@ def test_bad_runs_are_named(kwargs, message):
         BatchRun(**kwargs)
 
 
-def test_a_torque_limit_clips_what_the_plant_and_the_observer_receive(monkeypatch):
+@pytest.mark.parametrize('scheme', ['midpoint', 'zoh'])
+def test_a_torque_limit_saturates_what_the_plant_the_observer_and_the_scheme_get(
+        monkeypatch, scheme):
     # paper-1 asks for more than 100 N m at the start: a 15 N m limit binds for a while.
-    base = load_scenario('paper-1').with_changes(duration=3.0)
+    base = load_scenario('paper-1').with_changes(duration=2.0, sampling_scheme=scheme)
     limit = 15.0
     runs = [BatchRun(base, torque_limit=limit), BatchRun(base),
+            BatchRun(base.with_changes(pose_latency=0.02), torque_limit=limit),
             BatchRun(base, plant_robot=RobotParameters(m_c=33.0), torque_limit=2.0 * limit)]
     batch = simulate_batch(runs, rate_hz=RATE_HZ)
-    # The zoh scheme evaluates the law once per sample, in ofc_robot.sampled.
-    original = sampled.control_law
-
-    def clipped_law(*args, **kwargs):
-        output = original(*args, **kwargs)
-        return output._replace(tau_1=min(limit, max(-limit, output.tau_1)),
-                               tau_2=min(limit, max(-limit, output.tau_2)))
-
-    monkeypatch.setattr(sampled, 'control_law', clipped_law)
-    expected = simulate_sampled(base, RATE_HZ, scheme='zoh').columns
-    got = batch.run(0).columns
-    assert np.abs(got['tau_1']).max() > 2.0 * limit, 'the limit must bind'
-    for name in TRAJECTORY_COLUMNS:
-        # The batch records the law's torque; the scalar loop here the clipped one.
-        values = np.clip(got[name], -limit, limit) if name in ('tau_1', 'tau_2') else got[name]
-        np.testing.assert_allclose(values, expected[name], **TOLERANCE, err_msg=name)
-    monkeypatch.undo()
+    assert np.abs(batch.columns['tau_1'][0]).max() > 2.0 * limit, 'the limit must bind'
+    assert_same_runs(batch, runs, RATE_HZ, None, monkeypatch)
     unlimited = simulate_batch(runs[1:2], rate_hz=RATE_HZ)
     np.testing.assert_array_equal(batch.columns['x'][1], unlimited.columns['x'][0])
     assert np.abs(batch.columns['x'][0] - batch.columns['x'][1]).max() > 1e-3
@@ -307,20 +317,84 @@ def test_a_torque_limit_must_be_positive(limit):
         BatchRun(load_scenario('paper-1'), torque_limit=limit)
 
 
+def latency_runs(base):
+    """Return runs of ``base`` whose poses arrive late, each by its own latency and jitter."""
+    return [BatchRun(base), BatchRun(base.with_changes(pose_latency=0.02)),
+            BatchRun(base.with_changes(pose_latency=0.035, pose_latency_jitter=0.02,
+                                       latency_seed=3)),
+            BatchRun(base.with_changes(pose_latency_jitter=0.03, latency_seed=5,
+                                       initial_pose=(-1.0, 1.0, 0.3))),
+            BatchRun(base.with_changes(pose_latency=0.011), pose_noise_std=0.002,
+                     noise_seed=4, plant_robot=RobotParameters(d11=6.0, d22=4.0))]
+
+
+@pytest.mark.parametrize('scheme', ['midpoint', 'zoh'])
+@pytest.mark.parametrize('loop', [{}, {'computation_delay': True},
+                                  {'latency_compensation': False}])
+def test_latency_drawn_per_run_matches_the_single_robot_loop(monkeypatch, scheme, loop):
+    # Runs whose newest pose is of another age at a sample take the steps of their own loop.
+    base = load_scenario('paper-1').with_changes(duration=1.5, sampling_scheme=scheme, **loop)
+    runs = latency_runs(base)
+    batch = simulate_batch(runs)
+    assert not batch.failures
+    assert_same_runs(batch, runs, None, None, monkeypatch)
+    # The latency matters: the late runs differ from the first.
+    late = simulate_batch([BatchRun(run.scenario.with_changes(pose_latency=0.0,
+                                                              pose_latency_jitter=0.0))
+                           for run in runs[1:3]])
+    assert np.abs(late.columns['x'] - batch.columns['x'][1:3]).max() > 1e-4
+
+
+def test_paper_2_with_mismatch_matches_in_both_schemes(monkeypatch):
+    base = load_scenario('paper-2').with_changes(duration=3.0)
+    plant = RobotParameters(m_c=36.0, I_c=12.0, d11=6.0, d22=4.0)
+    for scheme in ('midpoint', 'zoh'):
+        runs = [BatchRun(base.with_changes(sampling_scheme=scheme), plant_robot=plant),
+                BatchRun(base.with_changes(sampling_scheme=scheme,
+                                           initial_pose=(0.5, -0.5, 1.0)),
+                         plant_robot=RobotParameters(m_c=24.0, d11=4.0, d22=6.0))]
+        batch = simulate_batch(runs)
+        expected = [single_robot(run, None, None, monkeypatch).columns for run in runs]
+        for index in range(len(runs)):
+            # The err_norm rows, to 1e-9, as the brief of issue 18 asks.
+            np.testing.assert_allclose(batch.columns['err_norm'][index],
+                                       expected[index]['err_norm'], rtol=0.0, atol=1e-9)
+        assert_same_runs(batch, runs, None, None, monkeypatch)
+
+
+def test_the_batch_runs_the_scheme_that_the_scenario_asks_for(monkeypatch):
+    base = load_scenario('paper-1').with_changes(duration=1.0)
+    midpoint = simulate_batch([base], RATE_HZ)
+    zoh = simulate_batch([base.with_changes(sampling_scheme='zoh')], RATE_HZ)
+    overridden = simulate_batch([base], RATE_HZ, scheme='zoh')
+    np.testing.assert_array_equal(overridden.columns['x'], zoh.columns['x'])
+    assert np.abs(midpoint.columns['x'] - zoh.columns['x']).max() > 1e-6
+    assert_same_runs(midpoint, [BatchRun(base)], RATE_HZ, None, monkeypatch)
+    assert_same_runs(zoh, [BatchRun(base)], RATE_HZ, None, monkeypatch, scheme='zoh')
+
+
 @pytest.mark.parametrize('change', [
-    {'pose_latency': 0.02}, {'pose_latency_jitter': 0.01}, {'computation_delay': True}])
-def test_latency_that_the_batch_does_not_model_is_refused(change):
+    {'sampling_scheme': 'zoh'}, {'computation_delay': True}, {'latency_compensation': False}])
+def test_runs_must_share_what_every_sample_does(change):
     base = load_scenario('paper-1')
     name = next(iter(change))
-    with pytest.raises(ValueError, match=f'run 1 .*does not model {name}'):
+    with pytest.raises(ValueError, match=f'{name} must be the same for every run.*run 1'):
         simulate_batch([base, base.with_changes(**change)], duration=0.05, record=('x',))
 
 
-def test_the_batch_runs_the_zoh_scheme_whatever_the_scenario_says(monkeypatch):
-    # Scenario's default scheme is midpoint; the batch must be simulate_sampled(scheme='zoh').
-    run = BatchRun(load_scenario('paper-1').with_changes(sampling_scheme='midpoint'))
-    batch = simulate_batch([run], RATE_HZ, duration=0.5)
-    assert_same_runs(batch, [run], RATE_HZ, 0.5, monkeypatch)
+@pytest.mark.parametrize('change', [
+    {'pose_latency': 0.02}, {'pose_latency_jitter': 0.01}, {'computation_delay': True}])
+def test_a_baseline_with_latency_is_refused(change):
+    base = load_scenario('paper-1').with_changes(**change)
+    name = next(iter(change))
+    with pytest.raises(ValueError, match=f'run 0 .*kanayama-pi.* with {name}'):
+        simulate_batch([base], duration=0.05, controller='kanayama-pi')
+
+
+def test_a_latency_beyond_the_duration_is_refused():
+    base = load_scenario('paper-1')
+    with pytest.raises(ValueError, match='run 1 .*pose_latency .* below the duration'):
+        simulate_batch([base, base.with_changes(pose_latency=0.2)], duration=0.1)
 
 
 def test_planned_goals_run_in_a_batch_as_alone_and_recovery_is_refused(monkeypatch):

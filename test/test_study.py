@@ -10,8 +10,12 @@ import json
 
 import numpy as np
 from ofc_robot import study as study_module
-from ofc_robot.study import (draw, load_study, PARAMETERS, Progress, replay, run_chunk,
-                             run_seed, run_study, settling_times, study_from_mapping)
+from ofc_robot.sampled import SAMPLING_SCHEMES
+from ofc_robot.scenario import load_scenario
+from ofc_robot.simulation import simulate_sampled
+from ofc_robot.study import (batch_run, draw, load_study, PARAMETERS, Progress, replay,
+                             run_chunk, run_seed, run_study, settling_times,
+                             study_from_mapping)
 from ofc_robot.study_cli import main
 import pytest
 import yaml
@@ -49,9 +53,15 @@ def without_execution(path):
     return summary
 
 
-def test_the_shipped_studies_load():
+def test_the_shipped_studies_load_as_their_files_say():
     study = load_study('paper-1-mismatch')
-    assert study.runs == 10000 and study.rate_hz == 100.0
+    document = yaml.safe_load((study_module.config_dir() / 'studies' /
+                               'paper_1_mismatch.yaml').read_text())
+    for name in ('runs', 'seed', 'rate_hz', 'chunk_size', 'times'):
+        assert getattr(study, name) == (tuple(document[name]) if name == 'times'
+                                        else document[name]), name
+    # No loop key in the file: the scenario's loop, which is the nodes' default scheme.
+    assert study.scenario.sampling_scheme == load_scenario('paper-1').sampling_scheme
     names = ('r', 'b', 'a', 'm_c', 'I_c', 'd11', 'd22')
     assert study.drawn() == [f'plant.{name}' for name in names]
     assert load_study('paper-1-noise-limits').distributions['torque_limit'].kind == 'uniform'
@@ -85,7 +95,9 @@ def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(tmp_path, 
     assert len({row['peak_torque'] for row in rows}) == 12
     # paper-1 asks for more than 100 N m at the start: limits drawn from 40-200 N m bind.
     assert any(float(row['saturated_fraction']) > 0.0 for row in rows)
-    assert 0.0 <= summary['success']['rate'] <= 1.0 and len(summary['worst']) == 10
+    successes = sum(row['success'] == 'True' for row in rows)
+    assert summary['success']['count'] == successes
+    assert summary['success']['rate'] == successes / 12 and len(summary['worst']) == 10
     for name in study_module.PLOT_FILES:
         assert (tmp_path / 'local' / name).stat().st_size > 1000, name
 
@@ -199,32 +211,72 @@ def test_the_draws_follow_their_distributions():
     ({'seed': -1}, 'seed must be an integer >= 0'),
     ({'controller': 'kanayama'}, 'controller must be one of'),
     ({'scenario': 'no-such-scenario'}, 'scenario: no configuration file'),
+    ({'scenario': 'goals'}, 'scenario goals sets recovery.enabled, which a study does not model'),
+    ({'sampling_scheme': 'foh'}, 'bad.yaml: sampling_scheme must be one of'),
+    ({'computation_delay': 1}, 'computation_delay must be true or false'),
+    ({'distributions': {'pose_latency': {'uniform': [-0.01, 0.02]}}},
+     r'pose_latency: .* values must be >= 0.0'),
 ])
 def test_a_bad_study_file_is_refused_with_a_clear_message(changes, message):
     with pytest.raises(ValueError, match=message):
         study_from_mapping({**BASE, **changes}, 'bad.yaml')
 
 
-@pytest.mark.parametrize('section, line', [
-    ('/**/plant_simulator:', '    pose_latency: 0.02'),
-    ('/**/plant_simulator:', '    pose_latency_jitter: 0.01'),
-    ('/**/controller:', '    computation_delay: true')])
-def test_a_scenario_with_latency_is_refused_as_the_batch_refuses_it(tmp_path, section, line):
+@pytest.mark.parametrize('section, line, name, value', [
+    ('/**/plant_simulator:', '    pose_latency: 0.02', 'pose_latency', 0.02),
+    ('/**/controller:', '    computation_delay: true', 'computation_delay', True)])
+def test_a_scenario_with_latency_runs_with_it(tmp_path, section, line, name, value):
     text = (study_module.config_dir() / 'paper_1.yaml').read_text()
     head = f'{section}\n  ros__parameters:\n'
     assert head in text
     scenario = tmp_path / 'latency.yaml'
     scenario.write_text(text.replace(head, head + line + '\n'))
-    name = line.split(':')[0].strip()
-    with pytest.raises(ValueError, match=f'sets {name}, which a study does not model'):
-        study_from_mapping({**BASE, 'scenario': str(scenario)}, 'bad.yaml')
+    study = study_from_mapping({**BASE, 'scenario': str(scenario), 'runs': 2}, 'late.yaml')
+    assert getattr(study.scenario, name) == value
+    on_time = study_from_mapping({**BASE, 'runs': 2}, 'on_time.yaml')
+    late, early = run_chunk(study, range(2)), run_chunk(on_time, range(2))
+    assert np.abs(late['error_at'] - early['error_at']).max() > 1e-6
 
 
-def test_summary_records_the_zoh_scheme_that_the_batch_runs(tmp_path):
-    path = study_file(tmp_path, runs=2)
+def single_robot_errors(study, index):
+    """Return err_norm of run ``index`` by simulate_sampled (no mismatch, noise nor limit)."""
+    values, seeds = draw(study, run_seed(study.seed, index))
+    run = batch_run(study, values, seeds)
+    assert run.plant_robot is None and not run.noisy and run.torque_limit is None
+    columns = simulate_sampled(run.scenario, study.rate_hz, duration=study.duration).columns
+    return run.scenario, columns['err_norm']
+
+
+@pytest.mark.parametrize('scheme', [None, 'zoh', 'midpoint'])
+def test_a_study_runs_the_scheme_and_the_latencies_that_its_file_asks_for(tmp_path, scheme):
+    loop = {} if scheme is None else {'sampling_scheme': scheme}
+    path = study_file(tmp_path, runs=3, chunk_size=3, success_map=[], **loop, distributions={
+        'pose_latency': {'uniform': [0.0, 0.05]}, 'pose_latency_jitter': {'fixed': 0.02}})
+    study = load_study(path)
+    metrics = run_chunk(study, range(3))
+    latencies = set()
+    for index in range(3):
+        scenario, err_norm = single_robot_errors(study, index)
+        assert scenario.sampling_scheme == (scheme or load_scenario('paper-1').sampling_scheme)
+        assert scenario.pose_latency == metrics['pose_latency'][index]
+        latencies.add(scenario.pose_latency)
+        samples = [study.sample_index(t) for t in study.times]
+        np.testing.assert_allclose(metrics['error_at'][index], err_norm[samples], rtol=0.0,
+                                   atol=1e-9)
+    assert len(latencies) == 3, 'each run draws its own latency'
     assert main([str(path), '--out', str(tmp_path / 'out'), '--quiet']) == 0
     summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
-    assert summary['sampling_scheme'] == 'zoh'
+    assert summary['loop']['sampling_scheme'] == scenario.sampling_scheme
+    assert summary['loop']['computation_delay'] is False
+    assert set(summary['distributions']) == {'pose_latency', 'pose_latency_jitter'}
+    rows = read_rows(tmp_path / 'out' / 'runs.csv')
+    assert [float(row['pose_latency']) for row in rows] == list(metrics['pose_latency'])
+
+
+def test_midpoint_and_zoh_studies_differ():
+    tables = [run_chunk(study_from_mapping({**BASE, 'runs': 2, 'sampling_scheme': scheme}),
+                        range(2)) for scheme in SAMPLING_SCHEMES]
+    assert np.abs(tables[0]['error_at'] - tables[1]['error_at']).max() > 1e-6
 
 
 def test_the_cli_reports_a_bad_file_and_exits_2(tmp_path, capsys):
