@@ -54,12 +54,17 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--study', default='paper-1-mismatch', help='study file or name')
     parser.add_argument('--runs', type=int, default=None, help="runs (the file's by default)")
+    parser.add_argument('--chunk-size', type=int, default=None,
+                        help="runs per batch (the file's by default); larger chunks pay less "
+                             'per-step overhead per run')
     parser.add_argument('--out', default=None, help="write each scheme's outputs here")
     parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
     args = parser.parse_args(argv)
     base = load_study(args.study)
     if args.runs is not None:
         base = base.with_changes(runs=args.runs)
+    if args.chunk_size is not None:
+        base = base.with_changes(chunk_size=args.chunk_size)
     out = ['Machine:', ''] + [f'- {line}' for line in machine()] + ['']
     rows = []
     for scheme in SCHEMES:
