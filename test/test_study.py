@@ -40,6 +40,32 @@ def study_file(tmp_path, **changes):
     return path
 
 
+def capture_study_figures(monkeypatch):
+    """
+    Record, for every study plot saved from now on, its lines' data and its bars' heights.
+
+    Returns
+    -------
+    dict
+        ``{file name: {'lines': [(x, y), ...], 'bars': total bar height}}``, filled as the
+        plots are saved (the last saved figure of each name).
+
+    """
+    captured = {}
+    save = study_module.reports.plotting.save_figure
+
+    def recording_save(figure, path):
+        axes = figure.axes[0]
+        captured[path.name] = {
+            'lines': [(list(line.get_xdata()), list(line.get_ydata()))
+                      for line in axes.get_lines()],
+            'bars': sum(patch.get_height() for patch in axes.patches)}
+        return save(figure, path)
+
+    monkeypatch.setattr(study_module.reports.plotting, 'save_figure', recording_save)
+    return captured
+
+
 def read_rows(path):
     """Return runs.csv as a list of dicts."""
     with open(path, newline='') as stream:
@@ -67,6 +93,26 @@ def test_the_shipped_studies_load_as_their_files_say():
     assert load_study('paper-1-noise-limits').distributions['torque_limit'].kind == 'uniform'
 
 
+MISMATCH_STUDIES = ('paper_1', 'circle', 'figure_eight', 'parking')
+
+
+@pytest.mark.parametrize('scenario', MISMATCH_STUDIES)
+def test_each_mismatch_study_draws_every_plant_parameter_within_20_percent(scenario):
+    study = load_study(study_module.config_dir() / 'studies' / f'{scenario}_mismatch.yaml')
+    assert study.scenario_source == scenario.replace('_', '-')
+    nominal = load_scenario(study.scenario_source)
+    # The scenario's own loop (the nodes' default) and rate, and its whole horizon.
+    assert study.scenario.sampling_scheme == nominal.sampling_scheme
+    assert (study.rate_hz, study.duration) == (nominal.rate_hz, nominal.duration)
+    assert study.drawn() == [f'plant.{name}' for name in ('r', 'b', 'a', 'm_c', 'I_c', 'd11',
+                                                          'd22')]
+    for name in study.drawn():
+        value = getattr(nominal.robot, name.split('.')[1])
+        np.testing.assert_allclose(study.distributions[name].support(value),
+                                   (0.8 * value, 1.2 * value), rtol=1e-12, err_msg=name)
+    assert study.success_error == 0.05 and study.settling_window[1] == study.success_time
+
+
 def test_the_shipped_studies_are_installed_where_load_study_looks(monkeypatch):
     from ofc_robot.resources import source_config_dir
     from test_packaging import installed_files, setup_arguments
@@ -79,8 +125,10 @@ def test_the_shipped_studies_are_installed_where_load_study_looks(monkeypatch):
 
 
 @pytest.mark.timeout(300)
-def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(tmp_path, capsys):
+def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(tmp_path, capsys,
+                                                                       monkeypatch):
     path = study_file(tmp_path)
+    figures = capture_study_figures(monkeypatch)
     assert main([str(path), '--out', str(tmp_path / 'local')]) == 0
     progress = capsys.readouterr().err
     assert 'chunk 3/3, 12/12 runs' in progress and 'runs/s' in progress and 'ETA' in progress
@@ -98,8 +146,17 @@ def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(tmp_path, 
     successes = sum(row['success'] == 'True' for row in rows)
     assert summary['success']['count'] == successes
     assert summary['success']['rate'] == successes / 12 and len(summary['worst']) == 10
-    for name in study_module.PLOT_FILES:
-        assert (tmp_path / 'local' / name).stat().st_size > 1000, name
+    # The plots show the runs of runs.csv: every finite run's peak torque in the histogram,
+    # the successes and failures on the success map, and the envelope over the study's time.
+    finite = [row for row in rows if row['finite'] == 'True']
+    envelope, success_map, histogram = (figures[name] for name in study_module.PLOT_FILES)
+    assert histogram['bars'] == len(finite)
+    assert [len(x) for x, _ in success_map['lines']] == [successes, 12 - successes]
+    assert sorted(success_map['lines'][0][0]) == sorted(
+        float(row['plant.m_c']) for row in rows if row['success'] == 'True')
+    t, median = envelope['lines'][0]
+    assert t[-1] == pytest.approx(2.0, abs=0.02)
+    assert all(m > 0.0 for m in median)
 
 
 @pytest.mark.timeout(300)
