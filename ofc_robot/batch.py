@@ -752,14 +752,13 @@ class _BatchLoop:
             begin_terms = end_terms
         self.x_hat[:, rows] = np.array(x_hat)
 
-    def _pieces(self, rows, first_period, periods, lead, ramp=None):
+    def _pieces(self, rows, first_period, periods, lead):
         """
         Return the torque pieces of ``periods`` periods from ``first_period``, as torque_pieces.
 
         The first ``lead`` periods come before the run's first torque: one piece of zero
         torque, as torque_pieces makes it; then one piece per period, of the torque sent for
-        it. ``ramp``, if given, is held over a further half period (the midpoint scheme).
-        Times are relative to the start [ns].
+        it. Times are relative to the start [ns].
         """
         step_ns = self.step_ns
         pieces = []
@@ -770,8 +769,6 @@ class _BatchLoop:
             tau = self.history[(first_period + offset - self.delay_periods) % len(self.history),
                                :, rows]
             pieces.append((offset * step_ns, (offset + 1) * step_ns, (tau[:, 0], tau[:, 1])))
-        if ramp is not None:
-            pieces.append((periods * step_ns, periods * step_ns + step_ns // 2, ramp))
         return pieces
 
     # -- the controller ------------------------------------------------------------------
@@ -807,46 +804,45 @@ class _BatchLoop:
         part = self._part(rows)
         step_ns = self.step_ns
         start = stamp + horizon
-        stamps = np.full(len(rows), stamp)
-        pose, x_hat = tuple(self.used_eta[:, rows]), tuple(self.x_hat[:, rows])
+        pose = tuple(self.used_eta[:, rows]), tuple(self.x_hat[:, rows])
+        # As held_torque: the prediction to the start of the hold, once for every pass.
+        at_start = self._predict(part, pose, self._pieces(rows, stamp, horizon, lead))
 
-        def law(time_ns, ramp=None):
-            eta, predicted = pose, x_hat
-            for begin, end, tau in self._pieces(rows, stamps, horizon, lead, ramp):
-                duration = (end - begin) / 1e9
-                count = substep_count(duration, PREDICTION_SUBSTEP)
-                for _ in range(count):
-                    eta, predicted = model_step(part.observer, eta, predicted, tau,
-                                                duration / count, np)
-            v_hat, w_hat = velocity_estimate(eta[2], predicted, part.model, np)[2:]
+        def law(time_ns, predicted):
+            eta, x_hat = predicted
+            v_hat, w_hat = velocity_estimate(eta[2], x_hat, part.model, np)[2:]
             t = ns_to_s(time_ns)
             return control_signals(t, eta, v_hat, w_hat, part.reference(t), part.gains,
                                    part.model, np)
 
         if self.scheme == 'zoh':
-            return law(start * step_ns)
+            return law(start * step_ns, at_start)
         sent = [((start - back) * step_ns, self._sent(rows, start - back))
                 for back in range(known, 0, -1)]
         if sent:
             previous = guess = sent[-1][1]
         else:
             # No torque sent before the hold: the law on the newest pose itself.
-            first = self._law_on_pose(rows, part, stamp)
+            first = law(stamp * step_ns, pose)
             previous = guess = (first.tau_1, first.tau_2)
         for _ in range(MIDPOINT_PASSES):
             ramp = tuple(0.75 * g + 0.25 * p for g, p in zip(guess, previous))
-            result = law(start * step_ns + step_ns // 2, ramp)
+            predicted = self._predict(part, at_start, [(0, step_ns // 2, ramp)])
+            result = law(start * step_ns + step_ns // 2, predicted)
             guess = (result.tau_1, result.tau_2)
         tau = hold_correction(guess, sent, start * step_ns, step_ns, part.model)
         return result._replace(tau_1=tau[0], tau_2=tau[1])
 
-    def _law_on_pose(self, rows, part, stamp):
-        """Return the law at the newest pose's stamp on the pose itself (no prediction)."""
-        v_hat, w_hat = velocity_estimate(self.used_eta[2, rows], tuple(self.x_hat[:, rows]),
-                                         part.model, np)[2:]
-        t = ns_to_s(stamp * self.step_ns)
-        return control_signals(t, tuple(self.used_eta[:, rows]), v_hat, w_hat,
-                               part.reference(t), part.gains, part.model, np)
+    @staticmethod
+    def _predict(part, predicted, pieces):
+        """predict_state's substeps of ``(eta, x_hat)`` over ``pieces`` (begin, end, tau)."""
+        eta, x_hat = predicted
+        for begin, end, tau in pieces:
+            duration = (end - begin) / 1e9
+            count = substep_count(duration, PREDICTION_SUBSTEP)
+            for _ in range(count):
+                eta, x_hat = model_step(part.observer, eta, x_hat, tau, duration / count, np)
+        return eta, x_hat
 
     def _sent(self, rows, period):
         """Return the torque sent for ``period`` (acting from it) by the runs ``rows``."""
