@@ -52,6 +52,7 @@ from ofc_robot.reference import (constant_twist_pose, ConstantTwist, NearestBran
                                  tanh_stop_pose, tanh_stop_velocities, TanhStop)
 from ofc_robot.sampled import (check_scheme, hold_correction, MIDPOINT_PASSES, model_step,
                                PREDICTION_SUBSTEP)
+from ofc_robot.sampled_loop import arrival_delays_ns
 from ofc_robot.scenario import POSE_FIELDS, Scenario
 from ofc_robot.simulation import (apply_initial_events, ns_to_s, observation_error_norm,
                                   period_ns, SimulationResult, TRAJECTORY_COLUMNS)
@@ -524,62 +525,61 @@ def _gains_subset(gains, rows):
 
 class _DelayLine:
     """
-    The poses on their way, per run: simulate_sampled's delay line on arrays.
+    The poses on their way, per run: the newest stamp that has arrived at each sample.
 
-    The pose measured at ``t_k`` arrives at ``t_k + latency + jitter_k``, the jitter drawn
-    uniform in ``[0, pose_latency_jitter]`` from the run's ``default_rng(latency_seed)``, one
-    draw per sample (none without jitter); the loop uses the newest stamp that has arrived.
+    The pose of sample ``j`` arrives at ``t_j`` plus
+    :func:`ofc_robot.sampled_loop.arrival_delays_ns`, the delay of simulate_sampled's and the
+    plant simulator node's :class:`~ofc_robot.sampled_loop.PoseDelayLine` (the same draws of
+    the jitter from the run's ``latency_seed``); at sample ``k`` the loop uses the newest
+    stamp that has arrived by ``t_k``, as ``PoseDelayLine.newest``. The poses themselves wait
+    in a ring of the samples that may still arrive.
     """
 
     def __init__(self, scenarios, step_ns, steps):
         self.n = len(scenarios)
-        self.latency_ns = np.array([int(round(s.pose_latency * 1e9)) for s in scenarios],
-                                   dtype=np.int64)
-        for index, (scenario, latency_ns) in enumerate(zip(scenarios, self.latency_ns)):
-            if steps > 0 and latency_ns >= steps * step_ns:
+        for index, scenario in enumerate(scenarios):
+            if steps > 0 and int(round(scenario.pose_latency * 1e9)) >= steps * step_ns:
                 raise ValueError(f'run {index} ({scenario.name}): pose_latency '
                                  f'({scenario.pose_latency!r} s) must be below the duration '
                                  f'({ns_to_s(steps * step_ns)!r} s): no pose would arrive in '
                                  'time, and the torque would be zero throughout')
-        self.jittered = [(index, s.pose_latency_jitter, np.random.default_rng(s.latency_seed))
-                         for index, s in enumerate(scenarios) if s.pose_latency_jitter > 0.0]
-        longest = max(int(latency_ns + round(s.pose_latency_jitter * 1e9))
-                      for s, latency_ns in zip(scenarios, self.latency_ns))
-        self.immediate = longest == 0
+        late = [index for index, scenario in enumerate(scenarios)
+                if scenario.pose_latency > 0.0 or scenario.pose_latency_jitter > 0.0]
+        self.immediate = not late
+        self.late = np.array(late, dtype=np.intp)
+        self.newest_late = np.empty((steps + 1, len(late)), dtype=np.int32)
+        samples = np.arange(steps + 1)
+        longest = 0
+        for column, index in enumerate(late):
+            scenario = scenarios[index]
+            delays = arrival_delays_ns(scenario.pose_latency, scenario.pose_latency_jitter,
+                                       np.random.default_rng(scenario.latency_seed), steps + 1)
+            longest = max(longest, int(delays.max()))
+            # The first sample at which each pose has arrived (due by t_k: arrival <= t_k).
+            first = -(-(samples * step_ns + delays) // step_ns)
+            newest = np.full(steps + 1, -1)
+            arrives = first <= steps
+            np.maximum.at(newest, first[arrives], samples[arrives])
+            self.newest_late[:, column] = np.maximum.accumulate(newest)
         # Every pose arrives within `window` samples of its stamp.
         self.window = -(-longest // step_ns) + 2
-        self.stamps = np.full(self.window, -1)
-        self.arrival = np.zeros((self.window, self.n), dtype=np.int64)
         self.eta = np.zeros((self.window, 3, self.n))
-        self.jitter_ns = np.zeros((NOISE_BLOCK, self.n), dtype=np.int64)
-        self.steps = steps
         self.columns = np.arange(self.n)
 
-    def send(self, k, t_ns, eta):
+    def send(self, k, eta):
         """Put the pose measured at sample ``k`` on its way."""
         if self.immediate:
             self.k, self.current = k, eta
-            return
-        block = k % NOISE_BLOCK
-        if block == 0 and self.jittered:
-            count = min(NOISE_BLOCK, self.steps + 1 - k)
-            for index, jitter, generator in self.jittered:
-                draws = generator.uniform(0.0, jitter, size=count)
-                # rint rounds half to even, as simulate_sampled's int(round(jitter * 1e9)).
-                self.jitter_ns[:count, index] = np.rint(draws * 1e9).astype(np.int64)
-        slot = k % self.window
-        self.stamps[slot] = k
-        self.arrival[slot] = t_ns + self.latency_ns + self.jitter_ns[block]
-        self.eta[slot] = eta
+        else:
+            self.eta[k % self.window] = eta
 
-    def newest(self, t_ns):
-        """Return the newest stamp that has arrived by ``t_ns`` (in samples; -1 for none)."""
+    def newest(self, k):
+        """Return the newest stamp that has arrived at sample ``k`` (in samples; -1 for none)."""
         if self.immediate:
             return np.full(self.n, self.k), np.asarray(self.current)
-        arrived = (self.arrival <= t_ns) & (self.stamps >= 0)[:, None]
-        newest = np.where(arrived, self.stamps[:, None], -1).max(axis=0)
-        eta = self.eta[newest % self.window, :, self.columns].T
-        return newest, eta
+        newest = np.full(self.n, k)
+        newest[self.late] = self.newest_late[k]
+        return newest, self.eta[newest % self.window, :, self.columns].T
 
 
 class _BatchLoop:
@@ -699,8 +699,8 @@ class _BatchLoop:
                 if block == 0:
                     self._draw_noise(min(NOISE_BLOCK, self.steps + 1 - k))
                 eta = self.plant[0:3] + self.noise[block]
-            self.delay_line.send(k, t_ns, eta)
-            self._receive(t_ns)
+            self.delay_line.send(k, eta)
+            self._receive(k)
             ref = self.reference.copy_at(t)
             output, v_hat, w_hat = self._compute(k, t, eta, ref)
             tau = np.array((output.tau_1, output.tau_2))
@@ -712,9 +712,9 @@ class _BatchLoop:
                 self._check_plant(k + 1, ns_to_s((k + 1) * step_ns))
 
     # -- the observer: the newest pose that arrived ----------------------------------------
-    def _receive(self, t_ns):
-        """Advance the observer of every run to the newest pose that has arrived."""
-        newest, newest_eta = self.delay_line.newest(t_ns)
+    def _receive(self, k):
+        """Advance the observer of every run to the newest pose that has arrived at ``k``."""
+        newest, newest_eta = self.delay_line.newest(k)
         fresh = newest > self.used
         if not fresh.any():
             return

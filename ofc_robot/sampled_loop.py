@@ -155,8 +155,7 @@ class PoseDelayLine:
 
     def add(self, stamp_ns, pose, latency, jitter):
         """Take a pose sampled at ``stamp_ns``, with the latency and jitter [s] of now."""
-        extra = self.rng.uniform(0.0, jitter) if jitter > 0.0 else 0.0
-        due = stamp_ns + int(round(latency * 1e9)) + int(round(extra * 1e9))
+        due = stamp_ns + arrival_delays_ns(latency, jitter, self.rng)
         bisect.insort(self.in_flight, (due, stamp_ns, tuple(pose)))
 
     def due(self, now_ns):
@@ -168,6 +167,39 @@ class PoseDelayLine:
             if self.newest is None or item[0] > self.newest[0]:
                 self.newest = item
         return arrived
+
+
+def arrival_delays_ns(latency, jitter, rng, count=None):
+    """
+    Return the delay from a pose's stamp to its arrival: the latency plus a jitter draw [ns].
+
+    Each part is rounded to the nanosecond (half to even); the jitter is uniform in
+    ``[0, jitter]``, one draw of ``rng`` per pose while it is positive, none otherwise.
+
+    Parameters
+    ----------
+    latency, jitter : float
+        ``pose_latency`` and ``pose_latency_jitter`` [s], >= 0.
+    rng : numpy.random.Generator
+        The jitter's generator.
+    count : int, optional
+        ``None`` for one pose (an ``int``); else the delays of ``count`` poses in a row (an
+        int64 array), the same values as ``count`` calls one by one: a generator draws the
+        same stream either way (the batch simulator draws a run's whole line at once).
+
+    Returns
+    -------
+    int or numpy.ndarray
+        The delay(s) [ns].
+
+    """
+    latency_ns = int(round(latency * 1e9))
+    if jitter <= 0.0:
+        return latency_ns if count is None else np.full(count, latency_ns, dtype=np.int64)
+    extra = rng.uniform(0.0, jitter, count)
+    if count is None:
+        return latency_ns + int(round(extra * 1e9))
+    return latency_ns + np.rint(extra * 1e9).astype(np.int64)
 
 
 def newest_pose_stamps(period_stamps, latency, jitter, seed):

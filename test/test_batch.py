@@ -13,10 +13,11 @@ another libm or for SIMD implementations of these functions.
 import math
 
 import numpy as np
-from ofc_robot import controller, model, observer, simulation, transform
+from ofc_robot import batch, controller, model, observer, sampled_loop, simulation, transform
 from ofc_robot.batch import BatchRun, simulate_batch, VECTORIZE_REFERENCES_FROM
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import RobotModel, RobotParameters
+from ofc_robot.sampled_loop import arrival_delays_ns, newest_pose_stamps
 from ofc_robot.observer import ObserverGains
 from ofc_robot.scenario import load_scenario, PoseEvent, Scenario
 from ofc_robot.simulation import simulate_sampled, TRAJECTORY_COLUMNS
@@ -52,7 +53,7 @@ def single_robot(run, rate_hz, duration, monkeypatch, observer_method=None, sche
             # simulate_sampled looks advance_plant up in its module at every step.
             patch.setattr(simulation, 'advance_plant', advance_plant)
         if run.torque_limit is not None:
-            held_torque, limit = simulation.held_torque, run.torque_limit
+            held_torque, limit = sampled_loop.held_torque, run.torque_limit
 
             def saturated(*args, **kwargs):
                 held = held_torque(*args, **kwargs)
@@ -61,7 +62,8 @@ def single_robot(run, rate_hz, duration, monkeypatch, observer_method=None, sche
                     tau_2=min(limit, max(-limit, held.output.tau_2)))
                 return held._replace(output=output)
 
-            patch.setattr(simulation, 'held_torque', saturated)
+            # SampledLaw.compute looks held_torque up in its module at every torque.
+            patch.setattr(sampled_loop, 'held_torque', saturated)
         result = simulate_sampled(run.scenario, rate_hz, observer_method, duration, measure,
                                   scheme=scheme)
     if run.plant_robot is not None:
@@ -405,3 +407,29 @@ def test_planned_goals_run_in_a_batch_as_alone_and_recovery_is_refused(monkeypat
     assert_same_runs(simulate_batch(runs, RATE_HZ), runs, RATE_HZ, 3.0, monkeypatch)
     with pytest.raises(ValueError, match='recovery.enabled'):
         simulate_batch([load_scenario('goals')])
+
+
+@pytest.mark.parametrize('latency, jitter, seed', [
+    (0.0, 0.0, 0), (0.02, 0.0, 0), (0.013, 0.0, 0), (0.0, 0.03, 5), (0.011, 0.045, 3)])
+def test_the_batch_delay_line_gives_the_newest_stamps_of_pose_delay_line(latency, jitter, seed):
+    # Jitter above the period: poses overtake each other, and the newest never goes back.
+    step_ns, steps = 10_000_000, 400
+    scenario = load_scenario('paper-1').with_changes(
+        pose_latency=latency, pose_latency_jitter=jitter, latency_seed=seed)
+    line = batch._DelayLine([load_scenario('paper-1'), scenario], step_ns, steps)
+    expected = newest_pose_stamps([k * step_ns for k in range(steps + 1)], latency, jitter,
+                                  seed)
+    got = []
+    for k in range(steps + 1):
+        line.send(k, np.zeros((3, 2)))
+        newest = line.newest(k)[0]
+        assert newest[0] == k, 'the run without latency has the pose of t_k'
+        got.append(None if newest[1] < 0 else int(newest[1]) * step_ns)
+    assert got == expected
+
+
+def test_arrival_delays_drawn_at_once_are_those_drawn_one_by_one():
+    many = arrival_delays_ns(0.011, 0.03, np.random.default_rng(7), 500)
+    rng = np.random.default_rng(7)
+    assert list(many) == [arrival_delays_ns(0.011, 0.03, rng) for _ in range(500)]
+    assert len(set(many)) > 400 and min(many) >= 11_000_000
