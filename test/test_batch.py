@@ -17,8 +17,8 @@ from ofc_robot import batch, controller, model, observer, sampled_loop, simulati
 from ofc_robot.batch import BatchRun, simulate_batch, VECTORIZE_REFERENCES_FROM
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import RobotModel, RobotParameters
-from ofc_robot.sampled_loop import arrival_delays_ns, newest_pose_stamps
 from ofc_robot.observer import ObserverGains
+from ofc_robot.sampled_loop import arrival_delays_ns, newest_pose_stamps
 from ofc_robot.scenario import load_scenario, PoseEvent, Scenario
 from ofc_robot.simulation import simulate_sampled, TRAJECTORY_COLUMNS
 import pytest

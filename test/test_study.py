@@ -125,8 +125,8 @@ def test_the_shipped_studies_are_installed_where_load_study_looks(monkeypatch):
 
 
 @pytest.mark.timeout(300)
-def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(tmp_path, capsys,
-                                                                       monkeypatch):
+def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(
+        tmp_path, capsys, monkeypatch):
     path = study_file(tmp_path)
     figures = capture_study_figures(monkeypatch)
     assert main([str(path), '--out', str(tmp_path / 'local')]) == 0
