@@ -54,8 +54,9 @@ from ofc_robot.sampled import (check_scheme, hold_correction, MIDPOINT_PASSES, m
                                PREDICTION_SUBSTEP)
 from ofc_robot.sampled_loop import arrival_delays_ns
 from ofc_robot.scenario import POSE_FIELDS, Scenario
-from ofc_robot.simulation import (apply_initial_events, ns_to_s, observation_error_norm,
-                                  period_ns, SimulationResult, TRAJECTORY_COLUMNS)
+from ofc_robot.simulation import (apply_initial_events, check_pose_latency, ns_to_s,
+                                  observation_error_norm, period_ns, SimulationResult,
+                                  TRAJECTORY_COLUMNS)
 
 NON_FINITE_POLICIES = ('raise', 'flag')
 # Scenario fields that change what every sample does: the runs of a batch share them.
@@ -538,11 +539,10 @@ class _DelayLine:
     def __init__(self, scenarios, step_ns, steps):
         self.n = len(scenarios)
         for index, scenario in enumerate(scenarios):
-            if steps > 0 and int(round(scenario.pose_latency * 1e9)) >= steps * step_ns:
-                raise ValueError(f'run {index} ({scenario.name}): pose_latency '
-                                 f'({scenario.pose_latency!r} s) must be below the duration '
-                                 f'({ns_to_s(steps * step_ns)!r} s): no pose would arrive in '
-                                 'time, and the torque would be zero throughout')
+            try:
+                check_pose_latency(scenario.pose_latency, steps, step_ns)
+            except ValueError as error:
+                raise ValueError(f'run {index} ({scenario.name}): {error}') from None
         late = [index for index, scenario in enumerate(scenarios)
                 if scenario.pose_latency > 0.0 or scenario.pose_latency_jitter > 0.0]
         self.immediate = not late

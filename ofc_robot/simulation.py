@@ -298,6 +298,32 @@ def trajectory_columns(rows):
     return {name: data[:, i] for i, name in enumerate(TRAJECTORY_COLUMNS)}
 
 
+def check_pose_latency(pose_latency, steps, step_ns):
+    """
+    Refuse a pose latency at or above the duration: no pose would arrive in time.
+
+    Parameters
+    ----------
+    pose_latency : float
+        The latency [s].
+    steps : int
+        Control periods of the run.
+    step_ns : int
+        Control period [ns].
+
+    Raises
+    ------
+    ValueError
+        If ``steps > 0`` and the latency, rounded to the nanosecond, is not below
+        ``steps * step_ns``: the torque would be zero throughout.
+
+    """
+    if steps > 0 and int(round(pose_latency * 1e9)) >= steps * step_ns:
+        raise ValueError(f'pose_latency ({pose_latency!r} s) must be below the duration '
+                         f'({ns_to_s(steps * step_ns)!r} s): no pose would arrive in time, and '
+                         'the torque would be zero throughout')
+
+
 def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None,
                      measure=None, scheme=None, pose_latency=None, pose_latency_jitter=None,
                      computation_delay=None, latency_compensation=None, latency_seed=None,
@@ -376,11 +402,7 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds, events)
     reference = NearestBranch(scenario.make_reference(), plant[2])
     x_hat = scenario.initial_estimate
-    latency_ns = int(round(scenario.pose_latency * 1e9))
-    if steps > 0 and latency_ns >= steps * step_ns:
-        raise ValueError(f'pose_latency ({scenario.pose_latency!r} s) must be below the '
-                         f'duration ({ns_to_s(steps * step_ns)!r} s): no pose would arrive in '
-                         'time, and the torque would be zero throughout')
+    check_pose_latency(scenario.pose_latency, steps, step_ns)
     delay_ns = step_ns if scenario.computation_delay else 0
     baseline = make_baseline(controller, model, gains, ns_to_s(step_ns))
     not_for_baselines = {name: value for name, value in (
