@@ -113,6 +113,25 @@ def test_each_mismatch_study_draws_every_plant_parameter_within_20_percent(scena
     assert study.success_error == 0.05 and study.settling_window[1] == study.success_time
 
 
+def test_the_latency_study_draws_the_default_study_s_plants_and_a_latency_each():
+    latency, default = load_study('paper-1-latency'), load_study('paper-1-mismatch')
+    assert latency.seed == default.seed
+    latencies = []
+    for index in range(20):
+        seed = run_seed(latency.seed, index)
+        values, seeds = draw(latency, seed)
+        expected, _ = draw(default, seed)
+        # The latency slots come after every earlier one: the plants are the default study's.
+        assert {name: values[name] for name in default.drawn()} == {
+            name: expected[name] for name in default.drawn()}
+        run = batch_run(latency, values, seeds)
+        assert run.scenario.pose_latency == values['pose_latency']
+        assert run.scenario.pose_latency_jitter == 0.005
+        assert run.scenario.latency_seed == seeds.latency
+        latencies.append(values['pose_latency'])
+    assert 0.0 <= min(latencies) and max(latencies) <= 0.03 and len(set(latencies)) == 20
+
+
 def test_the_shipped_studies_are_installed_where_load_study_looks(monkeypatch):
     from ofc_robot.resources import source_config_dir
     from test_packaging import installed_files, setup_arguments
