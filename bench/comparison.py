@@ -65,7 +65,8 @@ TIMES = (1.0, 5.0, 10.0, 20.0)
 MISMATCHED = ('m_c', 'm_w', 'I_c', 'I_w', 'I_m', 'a', 'd11', 'd22', 'r', 'b')
 SUCCESS_ERROR = 0.1  # [m and rad combined]
 RECORDED = ('x_e', 'y_e', 'phi_e', 'tau_1', 'tau_2')
-# The paper's law sampled at t_k, as simulate_batch runs it and as the baselines are sampled.
+# The paper's law sampled at t_k, as the baselines are sampled (simulate_batch and
+# simulate_sampled are given it; a baseline ignores it).
 SCHEME = 'zoh'
 NOISE_STD = (1e-3, 1e-3, 1e-3)  # [m, m, rad]
 LONG_HORIZONS = {'parking': (120.0, 300.0, 600.0), 'paper-1': (60.0, 120.0, 300.0),
@@ -141,7 +142,7 @@ def monte_carlo(scenario, controller, plants, rate):
     runs = [BatchRun(scenario, plant_robot=plant) for plant in plants]
     started = time.perf_counter()
     batch = simulate_batch(runs, rate_hz=rate, record=RECORDED, on_non_finite='flag',
-                           controller=controller)
+                           controller=controller, scheme=SCHEME)
     wall = time.perf_counter() - started
     error, _, _ = tracking_error(batch.columns)
     finite = np.all(np.isfinite(error), axis=1)
@@ -177,7 +178,7 @@ def noise_study(scenario, controller, count, seed, rate):
     runs = [BatchRun(scenario, pose_noise_std=NOISE_STD, noise_seed=seed + i)
             for i in range(count)]
     batch = simulate_batch(runs, rate_hz=rate, record=RECORDED, on_non_finite='flag',
-                           controller=controller)
+                           controller=controller, scheme=SCHEME)
     error, _, _ = tracking_error(batch.columns)
     effort, _ = effort_and_peak(batch.columns, 1.0 / rate)
     steps = np.diff(batch.columns['tau_1'], axis=1)
