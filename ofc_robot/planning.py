@@ -1702,6 +1702,10 @@ class PlannedReference:
                 points, goal = self._checked_path(target, sample)
         except ValueError as error:
             return self._refuse(f'{kind} refused: {error}')
+        if kind == 'path' and self._moving_direction(sample) < 0:
+            return self._refuse('path refused: the reference is driving backwards, and a path '
+                                'is driven forwards; send it again once it stops (or cancel '
+                                'first)')
         plan, reason, slowdown = None, '', 1.0
         for attempt in range(_SLOWDOWN_TRIES):
             limits = self.limits.time_scaled(slowdown) if slowdown < 1.0 else self.limits
@@ -1835,8 +1839,6 @@ class PlannedReference:
 
     def _plan_path(self, t, sample, bend, points, goal, limits):
         moving = self._moving_direction(sample)
-        if moving < 0:
-            return None
         start = (abs(sample.v_d), sample.v_d_dot if moving else 0.0,
                  sample.v_d_ddot if moving else 0.0)
         p0 = np.array([sample.x_d, sample.y_d])
@@ -1870,6 +1872,9 @@ class PlannedReference:
         end_of_drive = plan.breaks[drive_end]
         kinematics = limits.kinematics(plan.segments[index].direction == 0)
         duration = _phase_duration(speed, acceleration, jerk, 0.0, *kinematics)
+        if duration == 0.0:
+            # Already at rest (a plan's first instant): the stop is to hold here.
+            return _Plan([], sample.phi_d, _Timing.rest(), t, 0.0, here, 'cancel')
         if duration is None or distance + _phase_distance(
                 speed, acceleration, jerk, 0.0, duration) > end_of_drive + 1e-9:
             # The plan's own stop at the end of this drive, on the plan's own timing.
@@ -1899,7 +1904,9 @@ class PlannedReference:
         if not grid.finite:
             return f'the plan is not finite ({grid.error})'
         checks = [conditions.k_bound_condition(self.gains, float(np.abs(grid.v_d).max()))]
-        if duration > 0.0:
+        # A stop is never refused for the reference's conditions (Remark 2's excitation
+        # fails on a brief start that stops at once): standing still is always safe.
+        if duration > 0.0 and plan.kind != 'cancel':
             checks += conditions.reference_conditions(grid, bounded_by_definition=True)
         failed = [c for c in checks if not c.passed]
         if failed:

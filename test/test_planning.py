@@ -405,3 +405,26 @@ def test_cross_track_is_the_distance_to_the_nearest_edge():
     points = [(0.5, 0.2), (2.0, 0.5), (1.5, -1.0), (-1.0, 0.0), (1.0, 0.5)]
     assert_allclose(cross_track(polyline, points), [0.2, 1.0, math.hypot(0.5, 1.0), 1.0, 0.0],
                     atol=1e-15)
+
+
+@pytest.mark.parametrize('delay', [0.0, 0.005])
+def test_a_cancel_at_or_just_after_a_plans_start_is_a_stop_never_refused(delay):
+    """At the first instant the stop is to hold; 5 ms on, a short stop (no excitation check)."""
+    reference = timeline()
+    reference.goal(1.0, (2.0, 0.5, 0.3))
+    outcome = reference.cancel(1.0 + delay)
+    assert outcome.accepted, outcome
+    assert outcome.duration <= 0.01
+    _, rows = dense(reference, 1.0 + delay + outcome.duration, 3.0, step=0.01)
+    assert_allclose(rows[:, 3:], 0.0, atol=1e-9)
+    assert np.ptp(rows[:, :3], axis=0).max() <= 1e-12
+    assert reference.status(3.0).state == 'cancelled'
+
+
+def test_a_path_sent_while_reversing_is_refused_for_that_reason():
+    reference = timeline()
+    reference.goal(0.0, (-1.5, 0.0, 0.0))
+    assert reference.sample(2.0).v_d < -0.05
+    outcome = reference.follow(2.0, [(0.0, 0.0), (1.0, 0.0)])
+    assert not outcome.accepted
+    assert 'driving backwards' in outcome.reason, outcome.reason
