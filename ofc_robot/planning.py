@@ -101,6 +101,16 @@ class Kinematics(NamedTuple):
     max_jerk: float
 
 
+def _from_mapping(cls, mapping, what):
+    """Build the dataclass ``cls`` from a mapping of some of its fields, naming unknown keys."""
+    mapping = dict(mapping or {})
+    known = {item.name for item in fields(cls)}
+    unknown = sorted(set(mapping) - known)
+    if unknown:
+        raise ValueError(f'unknown {what} {unknown}; allowed: {sorted(known)}')
+    return cls(**mapping)
+
+
 @dataclass(frozen=True)
 class PlanningLimits:
     """
@@ -168,12 +178,7 @@ class PlanningLimits:
     @classmethod
     def from_mapping(cls, mapping):
         """Build limits from a mapping of some of the fields (YAML), naming unknown keys."""
-        mapping = dict(mapping or {})
-        known = {item.name for item in fields(cls)}
-        unknown = sorted(set(mapping) - known)
-        if unknown:
-            raise ValueError(f'unknown planning limit(s) {unknown}; allowed: {sorted(known)}')
-        return cls(**mapping)
+        return _from_mapping(cls, mapping, 'planning limit(s)')
 
     def time_scaled(self, factor):
         """
@@ -256,12 +261,7 @@ class RecoverySettings:
     @classmethod
     def from_mapping(cls, mapping):
         """Build settings from a mapping of some of the fields (YAML), naming unknown keys."""
-        mapping = dict(mapping or {})
-        known = {item.name for item in fields(cls)}
-        unknown = sorted(set(mapping) - known)
-        if unknown:
-            raise ValueError(f'unknown recovery field(s) {unknown}; allowed: {sorted(known)}')
-        return cls(**mapping)
+        return _from_mapping(cls, mapping, 'recovery field(s)')
 
 
 class PlanOutcome(NamedTuple):
