@@ -60,7 +60,7 @@
       allow_spin: true
       max_goal_distance: 50.0
       path_tolerance: 0.04
-      torque_limit: 200.0
+      torque_limit: 160.0
     recovery:
       enabled: true
       position_threshold: 0.05

@@ -47,7 +47,8 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.messages import all_finite, ns_to_stamp, yaw_of_quaternion, yaw_to_quaternion
-from ofc_nodes.parameters import configure, node_specs, require_choice, robot_parameters
+from ofc_nodes.parameters import (configure, node_specs, read_values, require_choice,
+                                  robot_parameters)
 from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, STOP_QOS,
                            stream_subscription_qos)
 from ofc_nodes.reference_message import to_payload
@@ -138,6 +139,10 @@ def build_config(values):
                                  for item in fields(PlanningLimits)})
     recovery = RecoverySettings(**{item.name: values[f'recovery.{item.name}']
                                    for item in fields(RecoverySettings)})
+    if planning.torque_limit >= values['torque_limit']:
+        raise ValueError(f'planning.torque_limit {planning.torque_limit:g} N m must be below '
+                         f'torque_limit {values["torque_limit"]:g} N m: a plan that needs all '
+                         'the torque leaves none to correct errors')
     robot_values = robot_parameters(values)
     # The law's gains are the controller's (its own section): the planner checks each plan's
     # k bound on the schema's defaults, and the controller its own v_d_max.
@@ -207,9 +212,10 @@ class ReferenceNode(Node):
 
     def __init__(self, args=None, **kwargs):
         super().__init__('reference', **kwargs)
-        self.config = configure(self, reference_specs(), build_config, self._apply_config, args)
-        config = self.config
         self.start_ns = None  # t = 0 [ns on the node's clock]; None until started
+        self.config = configure(self, reference_specs(), self._build_config,
+                                self._apply_config, args)
+        config = self.config
         self.sent_until_ns = None
         self.status_sent = None
         self.publisher = create_publisher(self, MultiDOFJointTrajectory, REFERENCE_TOPIC,
@@ -424,11 +430,18 @@ class ReferenceNode(Node):
         self.start_ns = None
         self.sent_until_ns = None
         self.requests = []
+        # A fresh timeline, without the goals given before: the next start begins at the
+        # initial pose with no request, and a plan still being computed is dropped.
+        if self.pending is not None:
+            self.pending[0].cancel()
+            self.pending = None
+        self.config = replace(config, robot=make_reference(*config.reference_arguments))
         self._remove_record()
         response.success = True
         response.message = 'reset: waiting for ' + (
             'the next valid pose' if config.start_mode == 'first_pose' else '~/start')
         self.get_logger().info(response.message)
+        self._publish_status(None, 'reset', response.message)
         return response
 
     # -- goals, paths, cancel and recovery (profile.type goals) ---------------------------
@@ -647,9 +660,24 @@ class ReferenceNode(Node):
 
     # -- configuration and previews -------------------------------------------------------
 
+    def _build_config(self, values):
+        """Build the configuration; once started, refuse a change of the reference itself."""
+        config = build_config(values)
+        if self.start_ns is not None and config.reference_key != self.config.reference_key:
+            # A new reference is a fresh timeline from its initial pose: the plan the robot
+            # follows and every goal it accepted would be lost, and the robot driven back.
+            current = read_values(self, reference_specs())
+            changed = sorted(name for name, value in values.items() if current[name] != value)
+            raise ValueError(f'{", ".join(changed)} cannot change while the reference runs '
+                             '(a new reference would drop the current plan and its goals and '
+                             'drive the robot back to its initial pose): call ~/reset first, '
+                             'or restart the node')
+        return config
+
     def _apply_config(self, config):
+        # The same reference (a change of horizon, publish_period, ...): keep the timeline
+        # with the goals it was given. Another is only accepted before the start.
         if config.reference_key == self.config.reference_key:
-            # The same reference: keep the timeline with the goals it was given.
             config = replace(config, robot=self.config.robot)
         self.config = config
         self._report_conditions()

@@ -210,8 +210,8 @@ SCHEMA = (
           scenario='observer_gains.p02'),
     # Parameters of several nodes, each set in its own section.
     Entry('torque_limit', 200.0, 'per-wheel torque limit: every torque sent (controller), '
-          'integrated (observer) or applied (plant) is clipped to it', ROBOT_NODES,
-          unit='N m', low=1e-6, high=1e6),
+          'integrated (observer) or applied (plant) is clipped to it; the reference refuses '
+          'a planning.torque_limit at or above it', NODES, unit='N m', low=1e-6, high=1e6),
     Entry('joints', ['right_wheel_joint', 'left_wheel_joint'], 'joint names in the order of '
           'the torque array', ('plant_simulator', 'controller'), read_only=True),
     Entry('right_wheel_joint', 'right_wheel_joint', 'name of the right wheel joint',
@@ -391,10 +391,10 @@ SCHEMA = (
               'reference are refused', 'm'),
     _planning('path_tolerance', 0.04, 'a path is simplified, and its corners blended, within '
               'this distance of it', 'm'),
-    _planning('torque_limit', 200.0, 'per-wheel torque that a plan may need on the nominal '
+    _planning('torque_limit', 160.0, 'per-wheel torque that a plan may need on the nominal '
               'model (the inverse dynamics of ofc-check); a plan that needs more is slowed '
-              'down until it does not (keep it below torque_limit: correcting errors needs '
-              'more)', 'N m'),
+              'down until it does not; below torque_limit (the reference refuses it at or '
+              'above): correcting errors needs the rest', 'N m'),
     # reference: recovery at rest.
     Entry('recovery.enabled', False, 'when the robot rests on its goal and is displaced beyond '
           "a threshold, plan from the measured pose back to the goal; false: the paper's pure "

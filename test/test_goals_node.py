@@ -15,6 +15,7 @@ from ofc_nodes.reference_message import from_message
 from ofc_robot.scenario import scenario_from_parameters
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -307,3 +308,79 @@ def test_recovery_in_real_time_is_planned_in_the_worker_not_in_the_pose_callback
     # It takes effect replan_lead after the push, at rest on the measured pose.
     assert t >= 1.0
     assert h.node.config.robot.sample(t).y_d == pytest.approx(y + 0.3, abs=1e-9)
+
+
+def call(h, service):
+    """Call a Trigger service of the reference and return its response."""
+    client = h.probe.create_client(Trigger, f'reference/{service}')
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    assert h.spin_until(future.done)
+    return future.result()
+
+
+def test_a_change_of_the_reference_at_run_time_is_refused_and_keeps_the_goals(goals_node):
+    """A robot resting on its goal is never given a fresh reference at initial_pose."""
+    h = goals_node
+    send(h, h.goal, pose(3.0, 1.0, 0.0))
+    robot = h.node.config.robot
+    rest = math.ceil(robot.status(0.005).time_to_arrival) + 1.0
+    set_time(h, rest)
+    for name, value in [('planning.max_speed', 0.3), ('recovery.enabled', True),
+                        ('robot.m_c', 35.0), ('initial_pose', [1.0, 0.0, 0.0]),
+                        ('profile.type', 'parking')]:
+        (result,) = h.node.set_parameters([Parameter(name, value=value)])
+        assert not result.successful, name
+        assert f'{name} cannot change while the reference runs' in result.reason
+        assert h.node.config.robot is robot
+    # A change that leaves the reference as it is keeps its timeline with the goal.
+    assert h.node.set_parameters([Parameter('horizon', value=0.3)])[0].successful
+    assert h.node.config.robot is robot
+    assert robot.pose(rest) == pytest.approx((3.0, 1.0, 0.0), abs=1e-9)
+
+
+def test_the_planning_torque_limit_must_lie_below_the_torque_limit(harness, tmp_path):
+    path = tmp_path / 'goals.yaml'
+    path.write_text(yaml.safe_dump(GOALS))
+    h = harness(ReferenceNode, LOCKSTEP, params_file=str(path))
+    (result,) = h.node.set_parameters([Parameter('torque_limit', value=100.0)])
+    assert not result.successful
+    assert 'planning.torque_limit 160 N m must be below torque_limit 100 N m' in result.reason
+    assert h.node.set_parameters([Parameter('torque_limit', value=180.0)])[0].successful
+
+
+def test_reset_drops_the_goals_and_a_plan_being_computed(harness, tmp_path, monkeypatch):
+    """After ~/reset and ~/start: no old goal replays, new goals are taken, no crash."""
+    path = tmp_path / 'goals.yaml'
+    path.write_text(yaml.safe_dump(GOALS))
+    release = threading.Event()
+    original = reference_module.apply_request
+
+    def held(*arguments):
+        release.wait(10.0)
+        return original(*arguments)
+
+    monkeypatch.setattr('ofc_nodes.reference.apply_request', held)
+    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_mode': 'service',
+                                'replan_lead': 0.2}, params_file=str(path))
+    h.listen(String, 'goal_status', STATUS_QOS)
+    h.goal = h.publisher(PoseStamped, 'goal_pose', GOAL_QOS)
+    assert call(h, 'start').success
+    release.set()
+    send(h, h.goal, pose(3.0, 1.0, 0.0))
+    assert h.node.requests
+    # A second goal held in the planner thread while ~/reset comes.
+    release.clear()
+    assert h.spin_until(lambda: h.goal.get_subscription_count() > 0)
+    h.goal.publish(pose(1.0, -1.0, 0.0))
+    assert h.spin_until(lambda: h.node.pending is not None)
+    assert call(h, 'reset').success
+    release.set()
+    assert h.node.pending is None and not h.node.requests
+    h.spin_until(lambda: False, timeout=0.3)  # the planner's result comes, and is dropped
+    assert call(h, 'start').success
+    timeline = h.node.config.robot.timeline
+    assert not timeline.history and timeline.status(10.0).state == 'idle'
+    status = send(h, h.goal, pose(-1.0, 0.5, 0.0))
+    assert status['state'] == 'tracking', status
+    assert [kind for _, kind, _ in h.node.requests] == ['goal']

@@ -269,11 +269,10 @@ def test_ofc_robot_keeps_each_node_its_name_and_its_own_section(tmp_path, ros_do
 
 
 def test_ofc_robot_refuses_a_parameter_that_one_of_its_nodes_does_not_know(ros_domain):
-    """-p reaches every node of the process: the reference does not know torque_limit."""
+    """-p reaches every node of the process: only the reference knows horizon."""
     result = subprocess.run([
         sys.executable, '-m', 'ofc_nodes.robot', '--ros-args', '--params-file', str(PAPER_1),
-        '-p', 'torque_limit:=5.0'], capture_output=True, text=True, timeout=120,
+        '-p', 'horizon:=0.3'], capture_output=True, text=True, timeout=120,
         env=ros_environment(ros_domain))
     assert result.returncode == 2, result.stderr
-    assert "[ReferenceNode] configuration error: unknown parameter(s) ['torque_limit']" in \
-        result.stderr
+    assert "configuration error: unknown parameter(s) ['horizon']" in result.stderr
