@@ -46,16 +46,18 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from ofc_nodes.diagnostics import NodeDiagnostics
-from ofc_nodes.messages import all_finite, ns_to_stamp, yaw_of_quaternion, yaw_to_quaternion
-from ofc_nodes.parameters import (configure, node_specs, read_values, require_choice,
-                                  robot_parameters)
+from ofc_nodes.messages import (accept_pose, decode_or_reject, ns_to_stamp, yaw_of_quaternion,
+                                yaw_to_quaternion)
+from ofc_nodes.parameters import (configure, node_specs, pose_limits, read_values,
+                                  require_choice, robot_parameters)
 from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, STOP_QOS,
                            stream_subscription_qos)
 from ofc_nodes.reference_message import to_payload
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (GOAL_STATUS_TOPIC, GOAL_TOPIC, PATH_TOPIC, PLANNED_PATH_TOPIC,
                               POSE_TOPIC, REFERENCE_POSE_TOPIC, REFERENCE_TOPIC)
-from ofc_nodes.wire import decode_pose, WireError
+from ofc_nodes.safety import PoseGuard, PoseLimits
+from ofc_nodes.wire import decode_pose
 from ofc_robot.conditions import node_reference_conditions
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
@@ -102,6 +104,8 @@ class ReferenceConfig:
     frame_id: str
     kind: str
     recovery: RecoverySettings
+    recovery_confirmations: int
+    pose_limits: PoseLimits
     resume: bool
     record_file: str
     replan_lead_ns: int
@@ -166,7 +170,9 @@ def build_config(values):
         publish_period=require_positive('publish_period', values['publish_period']),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         start_mode=start_mode, start_time=values['start_time'], frame_id=values['odom_frame'],
-        kind=kind, recovery=recovery, resume=values['resume.enabled'],
+        kind=kind, recovery=recovery,
+        recovery_confirmations=int(values['recovery.confirmations']),
+        pose_limits=pose_limits(values), resume=values['resume.enabled'],
         record_file=values['resume.file'],
         replan_lead_ns=int(round(values['replan_lead'] * 1e9)))
 
@@ -253,6 +259,8 @@ class ReferenceNode(Node):
             self.create_timer(0.05, self._take_plan,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.requests = []  # the accepted requests, (t, kind, target), for the record
+        self.guard = PoseGuard(config.pose_limits)
+        self.displaced_poses = 0  # consecutive poses that call for a recovery
         self.record_path = self._record_path()
         # A record left by a reference that died: decided on at the first pose (_resume).
         self.pending_record = self._read_record() if config.resume else None
@@ -291,27 +299,27 @@ class ReferenceNode(Node):
 
     def _on_pose(self, data):
         """first_pose: start at the stamp of the first valid pose; recovery: watch the robot."""
-        try:
-            pose = decode_pose(data)
-            yaw = yaw_of_quaternion(pose.qx, pose.qy, pose.qz, pose.qw)
-            if pose.frame_id != self.config.frame_id:
-                raise ValueError(f'frame {pose.frame_id!r}, not {self.config.frame_id!r}')
-            if not all_finite((pose.x, pose.y, pose.z)):
-                raise ValueError('a non-finite position')
-            # In lockstep the plant's first pose is stamped 0; a robot's pose needs a stamp.
-            if pose.stamp_ns < 0 or (pose.stamp_ns == 0 and not self.config.lockstep):
-                raise ValueError('no stamp')
-        except (WireError, ValueError) as error:
-            self.get_logger().warn(f'pose not taken: {error}', throttle_duration_sec=1.0)
+        message = decode_or_reject(decode_pose, data, self.diagnostics)
+        if message is None:
+            return
+        # In lockstep the plant's first pose is stamped 0; a robot's pose needs a stamp.
+        if message.stamp_ns < 0 or (message.stamp_ns == 0 and not self.config.lockstep):
+            self.diagnostics.reject('pose without a stamp')
+            return
+        # The controller's and the observer's checks (jumps, yaw rate, stamps): an outlier
+        # neither starts the reference nor moves it.
+        pose = accept_pose(message, self.guard, self.diagnostics,
+                           lambda: self.get_clock().now().nanoseconds, self.config.frame_id)
+        if pose is None:
             return
         if self.start_ns is None:
             if self.pending_record is not None:
-                self._resume(pose.stamp_ns, (pose.x, pose.y))
+                self._resume(message.stamp_ns, pose[:2])
             elif self.config.start_mode == 'first_pose':
-                self._start_as_configured(pose.stamp_ns)
+                self._start_as_configured(message.stamp_ns)
             return
         if self.config.recovery.enabled:
-            self._recover((pose.x, pose.y, yaw))
+            self._recover(pose)
 
     # -- the record of the running plan, for a restart ------------------------------------
 
@@ -573,7 +581,14 @@ class ReferenceNode(Node):
         target = (pose[0], pose[1], yaw)
         # Only the test here, on every pose; the plan goes the way of a goal's (a worker
         # thread in real time), so that this callback never starves the executor.
-        if robot.recovery_goal(t, target) is not None:
+        if robot.recovery_goal(t, target) is None:
+            self.displaced_poses = 0
+            return
+        # Only a displacement that persists: one bad pose within the checks' bounds is not
+        # a push.
+        self.displaced_poses += 1
+        if self.displaced_poses >= self.config.recovery_confirmations:
+            self.displaced_poses = 0
             self._plan('recovery', t, target)
 
     def _outcome(self, kind, t, outcome, target):
@@ -680,6 +695,7 @@ class ReferenceNode(Node):
         if config.reference_key == self.config.reference_key:
             config = replace(config, robot=self.config.robot)
         self.config = config
+        self.guard.configure(config.pose_limits)
         self._report_conditions()
         self.sent_until_ns = None
         self._publish_from_now()

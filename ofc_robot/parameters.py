@@ -27,6 +27,8 @@ NODES = ('plant_simulator', 'observer', 'controller', 'reference')
 SHARED = '/**'
 ROBOT_NODES = ('plant_simulator', 'observer', 'controller')
 GUARD_NODES = ('observer', 'controller')
+# The nodes that check poses (ofc_nodes.safety.PoseGuard): the reference, for recovery.
+POSE_NODES = GUARD_NODES + ('reference',)
 # Theorem 1 takes every gain > 0. ROS parameter ranges are closed, so the range the controller
 # node declares is the closed range of the positive finite doubles, which is exactly what
 # ControllerGains accepts (0 is below the smallest subnormal, 5e-324).
@@ -224,12 +226,12 @@ SCHEMA = (
           ('plant_simulator', 'controller'), unit='s', low=0.0, high=600.0, read_only=True),
     Entry('max_pose_jump', 2.0, 'largest believable change of position between two poses; '
           'larger jumps are rejected until confirmations poses agree (0: no check)',
-          GUARD_NODES, unit='m', low=0.0, high=1e6),
+          POSE_NODES, unit='m', low=0.0, high=1e6),
     Entry('jump_confirmations', 3, 'poses that must agree before a jump, or older poses '
-          'before a future-stamped outlier is replaced, are believed', GUARD_NODES, low=0,
+          'before a future-stamped outlier is replaced, are believed', POSE_NODES, low=0,
           high=1000),
     Entry('max_future_stamp', 0.5, 'largest lead of a stamp over the node clock; poses '
-          'further in the future are rejected (0: no check)', GUARD_NODES, unit='s', low=0.0,
+          'further in the future are rejected (0: no check)', POSE_NODES, unit='s', low=0.0,
           high=1e6),
     # Default: the paper's robot at the default 200 N m limit turns at most at about 4 rad/s
     # (wheel speeds up to torque_limit / d = 20 rad/s, yaw rate r (w1 - w2) / 2b), and the
@@ -238,7 +240,7 @@ SCHEMA = (
     Entry('max_yaw_rate', 10.0, 'largest believable yaw rate between two poses (wrapped '
           'change of yaw over the time between their stamps; set it above the fastest turn '
           'of the robot); faster changes are rejected until jump_confirmations poses agree '
-          '(0: no check)', GUARD_NODES, unit='rad/s', low=0.0, high=1e6),
+          '(0: no check)', POSE_NODES, unit='rad/s', low=0.0, high=1e6),
     # plant_simulator
     Entry('initial_pose', [0.0, 0.0, 0.0], 'initial (x, y, yaw)', ('plant_simulator',),
           unit='m, m, rad', read_only=True, scenario='initial_pose'),
@@ -405,6 +407,10 @@ SCHEMA = (
     Entry('recovery.yaw_threshold', 0.0873, 'heading error (5 degrees) that starts a recovery',
           ('reference',), unit='rad', low=1e-6, high=math.pi,
           scenario='recovery.yaw_threshold'),
+    Entry('recovery.confirmations', 5, 'consecutive poses, each passing the pose checks '
+          '(max_pose_jump, max_yaw_rate, ...), that must all lie beyond a threshold before a '
+          'recovery starts: one bad pose never moves the reference', ('reference',), low=1,
+          high=1000),
     Entry('recovery.settle_time', 1.0, 'the plan must have rested on its goal this long before '
           'a recovery (a robot still converging is not replanned)', ('reference',), unit='s',
           low=0.0, high=1e3, scenario='recovery.settle_time'),

@@ -208,9 +208,27 @@ def test_recovery_replans_from_a_displaced_robot_at_rest(harness, tmp_path):
     # At rest on the goal for longer than settle_time, then pushed 0.3 m sideways.
     now = math.ceil(0.005 + robot.status(0.005).time_to_arrival + 1.5)
     set_time(h, now)
-    pushed = pose(0.5, 0.3, 0.0)
-    pushed.header.stamp = ns_to_stamp(now * 10 ** 9)
-    poses.publish(pushed)
+    stamps = [now * 10 ** 9]
+
+    def measured(x, y):
+        message = pose(x, y, 0.0)
+        stamps.append(stamps[-1] + 10 ** 6)
+        message.header.stamp = ns_to_stamp(stamps[-1])
+        poses.publish(message)
+
+    # One pose far off (beyond max_pose_jump) is rejected by the pose checks, and single
+    # poses off by 0.3 m between poses on the goal are not a push: no recovery.
+    measured(0.5, 0.0)
+    measured(0.5, 2.8)
+    for _ in range(3):
+        measured(0.5, 0.3)
+        measured(0.5, 0.0)
+    assert h.spin_until(lambda: h.node.diagnostics.rejected['pose jump'] == 1)
+    assert h.spin_until(lambda: h.node.guard.last[0] == stamps[-1])
+    assert [kind for _, kind, _ in h.node.requests] == ['goal']
+    # A displacement on recovery.confirmations poses in a row is.
+    for _ in range(h.node.config.recovery_confirmations):
+        measured(0.5, 0.3)
     assert h.spin_until(lambda: statuses(h) and statuses(h)[-1]['request'] == 'recovery'
                         and statuses(h)[-1]['state'] != 'planning')
     status = statuses(h)[-1]
@@ -255,6 +273,8 @@ def test_a_restarted_reference_resumes_only_a_plan_the_robot_is_on(
     assert h.node.start_ns is None  # it waits for a pose to decide
     poses = h.publisher(PoseStamped, 'pose')
     assert h.spin_until(lambda: poses.get_subscription_count() > 0)
+    h.clock = h.publisher(Clock, '/clock', GOAL_QOS)
+    set_time(h, 4.0)  # the plant's clock, at its pose's stamp (the pose checks see no future)
     robot = before.sample(4.0) if resumed else before.sample(0.0)
     message = pose(robot.x_d + 0.01, robot.y_d, robot.phi_d)
     message.header.stamp = ns_to_stamp(4_000_000_000)
@@ -296,9 +316,10 @@ def test_recovery_in_real_time_is_planned_in_the_worker_not_in_the_pose_callback
     poses.publish(at_rest)
     assert h.spin_until(lambda: h.node.start_ns is not None)
     assert not threads  # on the held pose: nothing to plan
-    pushed = pose(x, y + 0.3, yaw)
-    pushed.header.stamp = ns_to_stamp(now_ns + 1_000_000)
-    poses.publish(pushed)
+    for index in range(h.node.config.recovery_confirmations):
+        pushed = pose(x, y + 0.3, yaw)
+        pushed.header.stamp = ns_to_stamp(now_ns + (index + 1) * 1_000_000)
+        poses.publish(pushed)
     assert h.spin_until(lambda: h.node.pending is not None or h.node.requests)
     assert h.spin_until(lambda: h.node.requests, timeout=60.0)
     assert threads and all(thread is not threading.main_thread() for thread in threads)
