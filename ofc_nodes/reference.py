@@ -61,7 +61,7 @@ from ofc_nodes.wire import decode_pose
 from ofc_robot.conditions import node_reference_conditions
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
-from ofc_robot.parameters import CLOCK_MODES, START_MODES
+from ofc_robot.parameters import CLOCK_MODES, INIT_MODES, START_MODES
 from ofc_robot.planning import PlanningLimits, RecoverySettings, ScheduledProfile
 from ofc_robot.reference import PROFILE_FIELDS, PROFILE_TYPES
 from ofc_robot.scenario import make_reference, nested_parameters
@@ -100,6 +100,7 @@ class ReferenceConfig:
     publish_period: float
     clock_mode: str
     start_mode: str
+    start_at_first_pose: bool
     start_time: float
     frame_id: str
     kind: str
@@ -163,13 +164,21 @@ def build_config(values):
         raise ValueError(f'start_time {values["start_time"]:g} needs start_mode start_time, and '
                          f'start_mode start_time a start_time >= 0 (start_mode is '
                          f'{start_mode!r})')
+    start_at_first_pose = require_choice('initial_pose_mode', values['initial_pose_mode'],
+                                         INIT_MODES) == 'first_pose'
+    if start_at_first_pose and (start_mode != 'first_pose'
+                                or values['clock_mode'] == 'lockstep'):
+        raise ValueError('initial_pose_mode first_pose needs start_mode first_pose in real '
+                         f'time (start_mode is {start_mode!r}, clock_mode '
+                         f'{values["clock_mode"]!r})')
     return ReferenceConfig(
         robot=robot, reference_arguments=arguments, reference_key=reference_key,
         step_ns=step_ns, preview_ns=max(preview_ns, step_ns // 2),
         horizon_ns=max(horizon_ns, 2 * step_ns),
         publish_period=require_positive('publish_period', values['publish_period']),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
-        start_mode=start_mode, start_time=values['start_time'], frame_id=values['odom_frame'],
+        start_mode=start_mode, start_at_first_pose=start_at_first_pose,
+        start_time=values['start_time'], frame_id=values['odom_frame'],
         kind=kind, recovery=recovery,
         recovery_confirmations=int(values['recovery.confirmations']),
         pose_limits=pose_limits(values), resume=values['resume.enabled'],
@@ -276,7 +285,7 @@ class ReferenceNode(Node):
                                + ('' if self.start_ns is None else
                                   f', t = 0 at {self.start_ns / 1e9:.6f} s'))
 
-    def _start_as_configured(self, pose_stamp_ns=None):
+    def _start_as_configured(self, pose_stamp_ns=None, pose=None):
         config = self.config
         if config.start_mode == 'start_time':
             # t = 0 lies on a whole microsecond, so that it survives a trip through a double
@@ -285,7 +294,16 @@ class ReferenceNode(Node):
         elif config.start_mode == 'first_pose' and config.lockstep:
             self._start(0, "the plant's first pose")
         elif config.start_mode == 'first_pose' and pose_stamp_ns is not None:
+            if config.start_at_first_pose:
+                self._start_at(pose)
             self._start(pose_stamp_ns // 1000 * 1000, 'the first valid pose')
+
+    def _start_at(self, pose):
+        """Make ``pose`` the virtual robot's pose at t = 0 (initial_pose_mode first_pose)."""
+        arguments = self.config.reference_arguments
+        arguments = (arguments[0], tuple(float(value) for value in pose)) + arguments[2:]
+        self.config = replace(self.config, robot=make_reference(*arguments),
+                              reference_arguments=arguments)
 
     def _start(self, start_ns, why, requests=()):
         self.start_ns = start_ns
@@ -314,9 +332,9 @@ class ReferenceNode(Node):
             return
         if self.start_ns is None:
             if self.pending_record is not None:
-                self._resume(message.stamp_ns, pose[:2])
+                self._resume(message.stamp_ns, pose)
             elif self.config.start_mode == 'first_pose':
-                self._start_as_configured(message.stamp_ns)
+                self._start_as_configured(message.stamp_ns, pose)
             return
         if self.config.recovery.enabled:
             self._recover(pose)
@@ -350,9 +368,16 @@ class ReferenceNode(Node):
                                'pose')
         return record
 
-    def _resume(self, stamp_ns, position):
+    def _resume(self, stamp_ns, pose):
         """Resume the record's plan if the robot lies nearer to it than to a new start."""
         record, self.pending_record = self.pending_record, None
+        if self.config.start_at_first_pose:
+            # A new start holds where the robot is: no plan can lie nearer.
+            self.get_logger().info('not resumed: initial_pose_mode first_pose starts anew at '
+                                   'the robot')
+            self._start_as_configured(stamp_ns, pose)
+            return
+        position = pose[:2]
         resumed = make_reference(*self.config.reference_arguments)
         try:
             requests = [(float(t), kind, target) for t, kind, target in record['requests']]
@@ -377,7 +402,7 @@ class ReferenceNode(Node):
                 return
         self.get_logger().info(f'not resumed: the robot is {distance_fresh:.3g} m from a new '
                                "start, no farther than from the record's plan")
-        self._start_as_configured(stamp_ns)
+        self._start_as_configured(stamp_ns, pose)
 
     def _write_record(self):
         if not self.config.resume:

@@ -375,6 +375,10 @@ SCHEMA = (
            'last chord)', 'rad', -1e6, 1e6),
     Entry('initial_pose', [0.0, 0.0, 0.0], 'pose of the virtual robot at t = 0',
           ('reference',), unit='m, m, rad', scenario='reference_pose'),
+    Entry('initial_pose_mode', 'given', 'where the virtual robot starts: initial_pose, or the '
+          'first valid pose, which starts it (start_mode first_pose in real time): a robot '
+          'waiting for goals holds where it is', ('reference',), read_only=True,
+          choices=INIT_MODES),
     # reference: the limits of every plan to a goal or along a path (ofc_robot.planning).
     _planning('max_speed', 0.5, 'largest |v_d| of a plan; lambda1 max_speed + lambda2 < 1',
               'm/s'),

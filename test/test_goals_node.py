@@ -9,13 +9,15 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from ofc_nodes import reference as reference_module
 from ofc_nodes.messages import ns_to_stamp, yaw_to_quaternion
+from ofc_nodes.parameters import ConfigurationError
 from ofc_nodes.qos import LATCHED_QOS, STOP_QOS
 from ofc_nodes.reference import GOAL_QOS, ReferenceNode
 from ofc_nodes.reference_message import from_message
+from ofc_robot.resources import source_config_dir
 from ofc_robot.scenario import scenario_from_parameters
 import pytest
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -27,6 +29,7 @@ STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LOCKSTEP = {'clock_mode': 'lockstep', 'use_sim_time': 'true', 'horizon': 0.2}
+CONFIG = source_config_dir()
 GOALS = {'/**/reference': {'ros__parameters': {'profile': {'type': 'goals'}}}}
 
 
@@ -405,3 +408,32 @@ def test_reset_drops_the_goals_and_a_plan_being_computed(harness, tmp_path, monk
     status = send(h, h.goal, pose(-1.0, 0.5, 0.0))
     assert status['state'] == 'tracking', status
     assert [kind for _, kind, _ in h.node.requests] == ['goal']
+
+
+def test_the_wait_for_goals_file_holds_the_robots_first_pose(harness):
+    """config/goals_wait.yaml: no scheduled goal, and t = 0 on the robot, not the odom origin."""
+    h = harness(ReferenceNode, params_file=str(CONFIG / 'goals_wait.yaml'))
+    assert h.node.config.start_at_first_pose and h.node.start_ns is None
+    poses = h.publisher(PoseStamped, 'pose')
+    assert h.spin_until(lambda: poses.get_subscription_count() > 0)
+    now_ns = h.node.get_clock().now().nanoseconds
+    first = pose(2.0, -1.0, 0.7)
+    first.header.stamp = ns_to_stamp(now_ns)
+    poses.publish(first)
+    assert h.spin_until(lambda: h.node.start_ns is not None)
+    robot = h.node.config.robot
+    for t in (0.0, 5.0, 60.0):
+        assert robot.pose(t) == pytest.approx((2.0, -1.0, 0.7), abs=1e-12)
+        assert robot.sample(t).v_d == 0.0
+    assert robot.status(60.0).state == 'idle' and not robot.timeline.history
+
+
+def test_initial_pose_mode_first_pose_needs_a_start_at_the_first_pose_in_real_time(
+        harness, tmp_path):
+    document = {'/**/reference': {'ros__parameters': {
+        'profile': {'type': 'goals'}, 'initial_pose_mode': 'first_pose'}}}
+    path = tmp_path / 'lockstep.yaml'
+    path.write_text(yaml.safe_dump(document))
+    with pytest.raises(ConfigurationError, match='initial_pose_mode first_pose needs '
+                       'start_mode first_pose in real time'):
+        harness(ReferenceNode, LOCKSTEP, params_file=str(path))
