@@ -34,6 +34,7 @@ setup(
             'ofc-sim = ofc_robot.cli:main',
             'ofc-check = ofc_robot.check_cli:main',
             'ofc-study = ofc_robot.study_cli:main',
+            'ofc-identify = ofc_robot.identify_cli:main',
             'ofc-loop = ofc_nodes.tools.loop:main',
             'ofc-compose = ofc_nodes.tools.compose:main',
             'ofc-robot = ofc_nodes.robot:main',

@@ -25,7 +25,7 @@ import time
 import numpy as np
 from ofc_robot.baselines import make_baseline
 from ofc_robot.controller import control_law, ControlOutput, tracking_errors
-from ofc_robot.model import plant_derivative, plant_step, require_positive
+from ofc_robot.model import plant_derivative, plant_step, require_positive, RobotModel
 from ofc_robot.observer import observer_derivative, velocity_estimate
 from ofc_robot.reference import NearestBranch
 from ofc_robot.sampled import advance_observer, torque_at
@@ -327,7 +327,7 @@ def check_pose_latency(pose_latency, steps, step_ns):
 def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None,
                      measure=None, scheme=None, pose_latency=None, pose_latency_jitter=None,
                      computation_delay=None, latency_compensation=None, latency_seed=None,
-                     controller='paper'):
+                     controller='paper', plant_robot=None):
     """
     Simulate the sampled loop: torque held over each period, as a ROS loop.
 
@@ -375,6 +375,9 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
         latency jitter. The observer runs in every case; for a baseline,
         ``v_hat`` and ``w_hat`` log the velocities that it used (true, or finite
         differences).
+    plant_robot : RobotParameters, optional
+        The robot that the plant integrates, when it differs from the scenario's robot that
+        the observer and the law use (a model mismatch); the scenario's by default.
 
     Returns
     -------
@@ -396,6 +399,7 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     step_ns = period_ns(rate_hz)
     steps = int(round(duration * 1e9 / step_ns))
     model = scenario.make_model()
+    plant_model = model if plant_robot is None else RobotModel(plant_robot)
     observer = scenario.make_observer()
     gains = scenario.controller_gains
     events = scenario.events
@@ -450,7 +454,7 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
         rows.append(trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model))
         if k < steps:
             plant = advance_plant(plant, torque_at(law.torques, t_ns), t_ns, t_ns + step_ns,
-                                  model, events, scenario.max_substep)
+                                  plant_model, events, scenario.max_substep)
     return SimulationResult(scenario, 'sampled', rate_hz, trajectory_columns(rows),
                             time.perf_counter() - started)
 

@@ -1,0 +1,179 @@
+#!/usr/bin/env python3
+"""
+Benchmark of ``ofc-identify``: plants unknown to the tool, identified through ``ofc-loop``.
+
+For each of ``--plants`` plants, every physical parameter of the paper's robot but ``r`` and
+``b`` (``m_c, m_w, I_c, I_w, I_m, a, d11, d22``) is drawn uniformly within ``+-30 %``
+(``--spread``). The plant simulator runs that robot; the observer and the controller the
+paper's. ``ofc-loop --scenario identify`` runs it ``--duration`` s in lockstep with
+``plant_simulator.pose_noise_std`` of 1 mm, 1 mm, 1 mrad, and
+:func:`ofc_robot.identify.identify` fits the bag, starting from the paper's robot. Then the
+paper's law with the identified model (what ``identified.yaml`` holds) drives the true plant
+on paper-1 (:func:`ofc_robot.simulation.simulate_sampled`, midpoint, 100 Hz), and so does the
+law with the paper's model, for comparison: success is ``err_norm < 0.05`` at 29.9 s.
+The analysis of one plant runs in a second process while the loop of the next one runs.
+Run from the repository root::
+
+    .venv/bin/python bench/identify_bench.py --plants 20 --json identify_bench.json
+
+With ``--clock realtime --pose-latency 0.02`` the loop runs in real time with 20 ms of pose
+latency.
+"""
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+import tempfile
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+if str(REPO_ROOT) not in sys.path:
+    sys.path.insert(0, str(REPO_ROOT))
+
+import numpy as np  # noqa: E402
+from ofc_robot.identify import (identify, IdentificationError, MODEL_CONSTANTS,  # noqa: E402
+                                model_constants, read_bag, relative_scale)
+from ofc_robot.model import RobotParameters  # noqa: E402
+from ofc_robot.scenario import load_scenario  # noqa: E402
+from ofc_robot.simulation import simulate_sampled  # noqa: E402
+
+DRAWN = ('m_c', 'm_w', 'I_c', 'I_w', 'I_m', 'a', 'd11', 'd22')
+SUCCESS_TIME = 29.9
+SUCCESS_ERR = 0.05
+
+
+def draw_plants(count, spread, seed):
+    """Return ``count`` plants: each drawn parameter times a factor in ``1 +- spread``."""
+    rng = np.random.default_rng(seed)
+    nominal = RobotParameters()
+    plants = []
+    for _ in range(count):
+        factors = rng.uniform(1.0 - spread, 1.0 + spread, len(DRAWN))
+        plants.append(RobotParameters(**{
+            'r': nominal.r, 'b': nominal.b,
+            **{name: getattr(nominal, name) * f for name, f in zip(DRAWN, factors)}}))
+    return plants
+
+
+def run_loop(plant, out, args):
+    """Run ``ofc-loop`` on the identification reference with ``plant`` as the plant's robot."""
+    command = [sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', 'identify',
+               '--duration', str(args.duration), '--out', str(out), '--clock', args.clock,
+               '--quiet', '--set', 'plant_simulator.pose_noise_std=[0.001,0.001,0.001]']
+    for name in DRAWN:
+        command += ['--set', f'plant_simulator.robot.{name}={getattr(plant, name)!r}']
+    if args.pose_latency:
+        command += ['--set', f'plant_simulator.pose_latency={args.pose_latency!r}']
+    result = subprocess.run(command, capture_output=True, text=True, timeout=args.timeout,
+                            cwd=REPO_ROOT)
+    if result.returncode != 0:
+        raise RuntimeError(f'ofc-loop failed ({result.returncode}): {result.stderr[-2000:]}')
+
+
+def success(scenario, plant_robot):
+    """Return err_norm at ``SUCCESS_TIME`` on paper-1 with the law's model against the plant."""
+    run = simulate_sampled(scenario, duration=30.0, plant_robot=plant_robot, scheme='midpoint',
+                           rate_hz=100.0)
+    t = run.columns['t']
+    return float(run.columns['err_norm'][int(np.argmin(np.abs(t - SUCCESS_TIME)))])
+
+
+def analyse(index, plant, bag):
+    """Identify one plant from its bag and run paper-1 with the identified model."""
+    try:
+        result = identify([read_bag(bag)], RobotParameters())
+    except IdentificationError as error:
+        return {'plant': index, 'refused': str(error)}
+    true = model_constants(plant)
+    scale = relative_scale(true)
+    errors = (result.theta - true) / scale
+    true_difference = plant.d11 - plant.d22
+    found_difference = result.theta[3] - result.theta[4]
+    paper_1 = load_scenario('paper-1')
+    identified_err = success(paper_1.with_changes(robot=result.physical), plant)
+    nominal_err = success(paper_1, plant)
+    return {
+        'plant': index,
+        'true': dict(zip(MODEL_CONSTANTS, map(float, true))),
+        'identified': dict(zip(MODEL_CONSTANTS, map(float, result.theta))),
+        'standard_error': dict(zip(MODEL_CONSTANTS, map(float, result.standard_errors))),
+        'relative_error': dict(zip(MODEL_CONSTANTS, map(float, errors))),
+        'm12_error_relative_to_m12': float((result.theta[1] - true[1]) / true[1]),
+        'd11_minus_d22': {'true': true_difference, 'identified': float(found_difference),
+                          'error_relative_to_difference':
+                              float((found_difference - true_difference) / true_difference),
+                          'error_relative_to_mean_d':
+                              float((found_difference - true_difference)
+                                    / (0.5 * (plant.d11 + plant.d22)))},
+        'err_norm_29_9_identified': identified_err,
+        'err_norm_29_9_nominal': nominal_err,
+        'noise': list(result.noise),
+    }
+
+
+def main(argv=None):
+    """Run the benchmark and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--plants', type=int, default=20)
+    parser.add_argument('--spread', type=float, default=0.3)
+    parser.add_argument('--seed', type=int, default=18)
+    parser.add_argument('--duration', type=float, default=60.0)
+    parser.add_argument('--clock', choices=('lockstep', 'realtime'), default='lockstep')
+    parser.add_argument('--pose-latency', type=float, default=0.0)
+    parser.add_argument('--timeout', type=float, default=600.0)
+    parser.add_argument('--json', default=None, help='write the results here')
+    args = parser.parse_args(argv)
+    os.environ.setdefault('PYTHONPATH', str(REPO_ROOT))
+    plants = draw_plants(args.plants, args.spread, args.seed)
+    rows, refused = [], []
+    with tempfile.TemporaryDirectory(prefix='identify-bench-') as tmp, \
+            ProcessPoolExecutor(max_workers=1) as pool:
+        futures = []
+        for index, plant in enumerate(plants):
+            out = Path(tmp) / f'plant_{index}'
+            run_loop(plant, out, args)
+            futures.append(pool.submit(analyse, index, plant, out / 'bag'))
+        for future in futures:
+            row = future.result()
+            if 'refused' in row:
+                print(f"plant {row['plant']:2d}: refused: {row['refused']}", flush=True)
+                refused.append(row)
+                continue
+            rows.append(row)
+            errors = row['relative_error']
+            print(f"plant {row['plant']:2d}: " + ' '.join(
+                f'{name} {100 * errors[name]:+.3f}%' for name in MODEL_CONSTANTS)
+                + f" | d11-d22 {100 * row['d11_minus_d22']['error_relative_to_difference']:+.2f}%"
+                f" of it | err_norm(29.9) identified {row['err_norm_29_9_identified']:.4f}"
+                f" nominal {row['err_norm_29_9_nominal']:.4f}", flush=True)
+    worst = {name: max((abs(r['relative_error'][name]) for r in rows), default=float('nan'))
+             for name in MODEL_CONSTANTS}
+    summary = {
+        'plants': len(plants), 'refused': refused, 'spread': args.spread, 'seed': args.seed,
+        'duration': args.duration, 'clock': args.clock, 'pose_latency': args.pose_latency,
+        'worst_relative_error': worst,
+        'within_2_percent': sum(all(abs(v) <= 0.02 for v in r['relative_error'].values())
+                                for r in rows),
+        'worst_d11_minus_d22_relative_to_difference': max(
+            (abs(r['d11_minus_d22']['error_relative_to_difference']) for r in rows),
+            default=float('nan')),
+        'worst_d11_minus_d22_relative_to_mean_d': max(
+            (abs(r['d11_minus_d22']['error_relative_to_mean_d']) for r in rows),
+            default=float('nan')),
+        'd11_minus_d22_within_5_percent': sum(
+            abs(r['d11_minus_d22']['error_relative_to_difference']) <= 0.05 for r in rows),
+        'success_identified': sum(r['err_norm_29_9_identified'] < SUCCESS_ERR for r in rows),
+        'success_nominal': sum(r['err_norm_29_9_nominal'] < SUCCESS_ERR for r in rows),
+        'rows': rows,
+    }
+    print(json.dumps({k: v for k, v in summary.items() if k != 'rows'}, indent=2))
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
