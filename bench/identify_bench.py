@@ -34,8 +34,9 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
 import numpy as np  # noqa: E402
+from ofc_nodes.tools.processes import allocate_domain_id  # noqa: E402
 from ofc_robot.identify import (identify, IdentificationError, MODEL_CONSTANTS,  # noqa: E402
-                                model_constants, read_bag, relative_scale)
+                                model_constants, read_bag)
 from ofc_robot.model import RobotParameters  # noqa: E402
 from ofc_robot.scenario import load_scenario  # noqa: E402
 from ofc_robot.simulation import simulate_sampled  # noqa: E402
@@ -58,11 +59,13 @@ def draw_plants(count, spread, seed):
     return plants
 
 
-def run_loop(plant, out, args):
+def run_loop(index, plant, out, args):
     """Run ``ofc-loop`` on the identification reference with ``plant`` as the plant's robot."""
     command = [sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', 'identify',
                '--duration', str(args.duration), '--out', str(out), '--clock', args.clock,
-               '--quiet', '--set', 'plant_simulator.pose_noise_std=[0.001,0.001,0.001]']
+               '--domain-id', str(allocate_domain_id(f'identify-bench-{index}')),
+               '--quiet', '--set', 'plant_simulator.pose_noise_std=[0.001,0.001,0.001]',
+               '--set', f'plant_simulator.noise_seed={index + 1}']
     for name in DRAWN:
         command += ['--set', f'plant_simulator.robot.{name}={getattr(plant, name)!r}']
     if args.pose_latency:
@@ -81,6 +84,25 @@ def success(scenario, plant_robot):
     return float(run.columns['err_norm'][int(np.argmin(np.abs(t - SUCCESS_TIME)))])
 
 
+def relative_errors(found, true):
+    """
+    Return the relative errors of every identifiable quantity, each against its own true value.
+
+    ``m12`` is judged against ``m11``, the scale of the inertia matrix: its own value is small
+    and may be zero (``m b^2 = I``). The physical combinations ``m11 + m12 = r^2 m / 2 + I_w``
+    and ``m11 - m12 = r^2 I / (2 b^2) + I_w`` are judged against themselves, and so is
+    ``d11 - d22``.
+    """
+    quantities = {
+        'm11': lambda v: v[0], 'm12': lambda v: v[1], 'c': lambda v: v[2], 'd11': lambda v: v[3],
+        'd22': lambda v: v[4], 'm11 + m12': lambda v: v[0] + v[1],
+        'm11 - m12': lambda v: v[0] - v[1], 'd11 - d22': lambda v: v[3] - v[4]}
+    scales = {name: abs(get(true)) for name, get in quantities.items()}
+    scales['m12'] = abs(true[0])
+    return {name: float((get(found) - get(true)) / scales[name])
+            for name, get in quantities.items()}
+
+
 def analyse(index, plant, bag):
     """Identify one plant from its bag and run paper-1 with the identified model."""
     try:
@@ -88,29 +110,17 @@ def analyse(index, plant, bag):
     except IdentificationError as error:
         return {'plant': index, 'refused': str(error)}
     true = model_constants(plant)
-    scale = relative_scale(true)
-    errors = (result.theta - true) / scale
-    true_difference = plant.d11 - plant.d22
-    found_difference = result.theta[3] - result.theta[4]
     paper_1 = load_scenario('paper-1')
-    identified_err = success(paper_1.with_changes(robot=result.physical), plant)
-    nominal_err = success(paper_1, plant)
     return {
         'plant': index,
         'true': dict(zip(MODEL_CONSTANTS, map(float, true))),
         'identified': dict(zip(MODEL_CONSTANTS, map(float, result.theta))),
         'standard_error': dict(zip(MODEL_CONSTANTS, map(float, result.standard_errors))),
-        'relative_error': dict(zip(MODEL_CONSTANTS, map(float, errors))),
-        'm12_error_relative_to_m12': float((result.theta[1] - true[1]) / true[1]),
-        'd11_minus_d22': {'true': true_difference, 'identified': float(found_difference),
-                          'error_relative_to_difference':
-                              float((found_difference - true_difference) / true_difference),
-                          'error_relative_to_mean_d':
-                              float((found_difference - true_difference)
-                                    / (0.5 * (plant.d11 + plant.d22)))},
-        'err_norm_29_9_identified': identified_err,
-        'err_norm_29_9_nominal': nominal_err,
+        'relative_error': relative_errors(result.theta, true),
+        'err_norm_29_9_identified': success(paper_1.with_changes(robot=result.physical), plant),
+        'err_norm_29_9_nominal': success(paper_1, plant),
         'noise': list(result.noise),
+        'torque_topic': result.data[0]['torque_topic'],
     }
 
 
@@ -128,13 +138,18 @@ def main(argv=None):
     args = parser.parse_args(argv)
     os.environ.setdefault('PYTHONPATH', str(REPO_ROOT))
     plants = draw_plants(args.plants, args.spread, args.seed)
-    rows, refused = [], []
+    rows, refused, failed = [], [], []
     with tempfile.TemporaryDirectory(prefix='identify-bench-') as tmp, \
             ProcessPoolExecutor(max_workers=1) as pool:
         futures = []
         for index, plant in enumerate(plants):
             out = Path(tmp) / f'plant_{index}'
-            run_loop(plant, out, args)
+            try:
+                run_loop(index, plant, out, args)
+            except (RuntimeError, subprocess.TimeoutExpired) as error:
+                print(f'plant {index:2d}: the loop failed: {error}', flush=True)
+                failed.append({'plant': index, 'loop_failed': str(error)})
+                continue
             futures.append(pool.submit(analyse, index, plant, out / 'bag'))
         for future in futures:
             row = future.result()
@@ -145,26 +160,19 @@ def main(argv=None):
             rows.append(row)
             errors = row['relative_error']
             print(f"plant {row['plant']:2d}: " + ' '.join(
-                f'{name} {100 * errors[name]:+.3f}%' for name in MODEL_CONSTANTS)
-                + f" | d11-d22 {100 * row['d11_minus_d22']['error_relative_to_difference']:+.2f}%"
-                f" of it | err_norm(29.9) identified {row['err_norm_29_9_identified']:.4f}"
+                f'{name} {100 * value:+.3f}%' for name, value in errors.items())
+                + f" | err_norm(29.9) identified {row['err_norm_29_9_identified']:.4f}"
                 f" nominal {row['err_norm_29_9_nominal']:.4f}", flush=True)
-    worst = {name: max((abs(r['relative_error'][name]) for r in rows), default=float('nan'))
-             for name in MODEL_CONSTANTS}
+    names = list(rows[0]['relative_error']) if rows else []
+    within = {name: 0.05 if name == 'd11 - d22' else 0.02 for name in names}
     summary = {
-        'plants': len(plants), 'refused': refused, 'spread': args.spread, 'seed': args.seed,
+        'plants': len(plants), 'loop_failed': failed, 'refused': refused, 'spread': args.spread, 'seed': args.seed,
         'duration': args.duration, 'clock': args.clock, 'pose_latency': args.pose_latency,
-        'worst_relative_error': worst,
-        'within_2_percent': sum(all(abs(v) <= 0.02 for v in r['relative_error'].values())
-                                for r in rows),
-        'worst_d11_minus_d22_relative_to_difference': max(
-            (abs(r['d11_minus_d22']['error_relative_to_difference']) for r in rows),
-            default=float('nan')),
-        'worst_d11_minus_d22_relative_to_mean_d': max(
-            (abs(r['d11_minus_d22']['error_relative_to_mean_d']) for r in rows),
-            default=float('nan')),
-        'd11_minus_d22_within_5_percent': sum(
-            abs(r['d11_minus_d22']['error_relative_to_difference']) <= 0.05 for r in rows),
+        'worst_relative_error': {name: max(abs(r['relative_error'][name]) for r in rows)
+                                 for name in names},
+        'bound': within,
+        'plants_within_bounds': sum(all(abs(r['relative_error'][n]) <= within[n] for n in names)
+                                    for r in rows),
         'success_identified': sum(r['err_norm_29_9_identified'] < SUCCESS_ERR for r in rows),
         'success_nominal': sum(r['err_norm_29_9_nominal'] < SUCCESS_ERR for r in rows),
         'rows': rows,

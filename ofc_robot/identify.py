@@ -166,7 +166,7 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
     torque_topic : str, optional
         ``sensor_msgs/JointState`` topic with the torques in ``effort``: the controller's
         command (``wheel_torque``) or the robot's measured effort (``joint_states``). By
-        default ``wheel_torque``, else ``joint_states``, whichever the bag has.
+        default ``joint_states``, else ``wheel_torque``, whichever has messages.
     namespace : str
         The robot's namespace.
     joints : tuple of str
@@ -187,7 +187,10 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
         types = {c.topic: c.msgtype for c in bag.connections}
         counts = {c.topic: c.msgcount for c in bag.connections}
         if torque_topic is None:
-            candidates = [_topic(namespace, n) for n in ('wheel_torque', 'joint_states')]
+            # The measured effort first: it is what acted, stamped when it acted; the command
+            # wheel_torque is stamped with the pose it came from and acts, in real time, from
+            # its arrival at the robot (a latency later).
+            candidates = [_topic(namespace, n) for n in ('joint_states', 'wheel_torque')]
             present = [n for n in candidates if counts.get(n, 0) > 0]
             torque_name = present[0] if present else candidates[0]
         else:
@@ -328,9 +331,26 @@ def _without_repeats(samples):
 
 
 def held_torques(recording):
-    """Return the torque acting from each pose stamp to the next, ``(n - 1, 2)`` [N m]."""
-    index = np.searchsorted(recording.torque_t, recording.t[:-1] + 1e-9, side='right') - 1
-    return recording.torque[np.maximum(index, 0)]
+    """
+    Return the mean torque over each interval between pose stamps, ``(n - 1, 2)`` [N m].
+
+    Each torque acts from its stamp to the next one. When the torques come as often as the
+    poses, on the same stamps (an ``ofc-loop`` bag), this is the torque held over the interval;
+    when they come more often (a robot's ``joint_states`` at a higher rate than its poses), the
+    time-weighted mean keeps every change, which is exact to first order in the interval.
+    Before the first torque stamp the first torque is taken.
+
+    """
+    t, stamps, torque = recording.t, recording.torque_t, recording.torque
+    # The integral of the piecewise-constant torque from the first stamp, at each pose stamp.
+    integral = np.concatenate([np.zeros((1, 2)),
+                               np.cumsum(torque[:-1] * np.diff(stamps)[:, None], axis=0)])
+
+    def integral_at(times):
+        index = np.clip(np.searchsorted(stamps, times, side='right') - 1, 0, None)
+        return integral[index] + torque[index] * (times - stamps[index])[:, None]
+
+    return np.diff(integral_at(t), axis=0) / np.diff(t)[:, None]
 
 
 def pose_noise(recording):

@@ -48,7 +48,7 @@ def build_parser():
                         'pose)')
     parser.add_argument('--torque-topic', default=None,
                         help='sensor_msgs/JointState topic with the wheel torques in effort '
-                        '(default: wheel_torque, else joint_states)')
+                        '(default: joint_states, the measured effort, else wheel_torque)')
     parser.add_argument('--joints', nargs=2, default=list(DEFAULT_JOINTS),
                         metavar=('RIGHT', 'LEFT'), help='wheel joint names')
     defaults = IdentificationOptions()

@@ -24,8 +24,9 @@ from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.tools.bag_tools import bag_qos
 from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
-                              OBSERVER_STATE_TOPIC, POSE_TOPIC, RAW_POSE_TOPIC, REFERENCE_TOPIC,
-                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
+                              JOINT_STATES_TOPIC, OBSERVER_STATE_TOPIC, POSE_TOPIC,
+                              RAW_POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
+                              TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_joints, decode_pose,
                             Estimate, header_stamp_ns, Joints, Pose)
 from ofc_robot.controller import ControlOutput
@@ -59,6 +60,8 @@ def recorded_topics(namespace, qos=STREAM_QOS):
             (prefix + OBSERVER_STATE_TOPIC, Float64MultiArray, qos),
             (prefix + TORQUE_STAMPED_TOPIC, JointState, qos),
             (prefix + TORQUE_COMMAND_TOPIC, Float64MultiArray, qos),
+            # The effort the real-time plant applied, stamped when it acted (ofc-identify).
+            (prefix + JOINT_STATES_TOPIC, JointState, qos),
             (prefix + REFERENCE_TOPIC, MultiDOFJointTrajectory, LOCKSTEP_LATCHED_QOS),
             (prefix + EMERGENCY_STOP_TOPIC, Bool, STOP_QOS),
             (prefix + 'clock' if prefix != '/' else '/clock', Clock, qos),
@@ -308,6 +311,8 @@ class Recorder(Node):
             self.observer_states[stamp] = tuple(data[0:5])
 
     def _keep_joints(self, topic, joints):
+        if topic.endswith('/' + JOINT_STATES_TOPIC):
+            return  # the plant's measured effort: in the bag, not the commanded torques
         efforts = dict(zip(joints.name, joints.effort))
         stamp = joints.stamp_ns
         self.torques[stamp] = tuple(efforts[j] for j in self.joints)

@@ -1,0 +1,316 @@
+"""
+Tests of ``ofc-identify`` (issue #18, part 1): the model constants from pose and torque.
+
+The data come from the library's sampled loop on the identification reference
+(``config/identify.yaml``), with a plant that differs from the law's model, so that the fit
+has to find a robot it was not given; poses get 1 mm, 1 mrad of Gaussian noise (fixed seed).
+"""
+
+import json
+import math
+
+import numpy as np
+from numpy.testing import assert_allclose
+from ofc_robot.identify import (held_torques, identify, IdentificationError,
+                                IdentificationOptions, MODEL_CONSTANTS, model_constants,
+                                physical_parameters, read_bag, read_trajectory_csv,
+                                Recording, recording_from_samples)
+from ofc_robot.identify_cli import main
+from ofc_robot.model import RobotModel, RobotParameters
+from ofc_robot.scenario import load_scenario
+from ofc_robot.simulation import simulate_sampled
+import pytest
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
+
+PLANT = RobotParameters(m_c=36.0, m_w=1.2, a=0.25, I_c=12.0, I_w=0.006, d11=12.0, d22=8.5)
+RATE_HZ = 50.0
+NOISE = 1e-3
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def noisy(columns, seed=1, noise=NOISE):
+    """Return ``(poses, torques)`` sample arrays of a run, the poses with Gaussian noise."""
+    rng = np.random.default_rng(seed)
+    t = columns['t']
+    pose = np.column_stack([columns['x'], columns['y'], columns['phi']])
+    pose = pose + rng.normal(0.0, noise, pose.shape)
+    return np.column_stack([t, pose]), np.column_stack([t, columns['tau_1'], columns['tau_2']])
+
+
+@pytest.fixture(scope='module')
+def simulated():
+    """24 s of the identification reference at 50 Hz, the plant ``PLANT``, the law nominal."""
+    return simulate_sampled(load_scenario('identify'), rate_hz=RATE_HZ, duration=24.0,
+                            plant_robot=PLANT)
+
+
+@pytest.fixture(scope='module')
+def run(simulated):
+    """The columns of ``simulated``."""
+    return simulated.columns
+
+
+@pytest.fixture(scope='module')
+def fitted(run):
+    """The identification of ``run`` with noise, from the paper's robot."""
+    poses, torques = noisy(run)
+    return identify([recording_from_samples(poses, torques, {'file': 'run'})])
+
+
+def stamp(seconds):
+    """Return a rosbags ``builtin_interfaces/Time``."""
+    time = TYPESTORE.types['builtin_interfaces/msg/Time']
+    whole = int(math.floor(seconds))
+    return time(sec=whole, nanosec=int(round((seconds - whole) * 1e9)))
+
+
+def header(seconds, frame):
+    """Return a rosbags ``std_msgs/Header``."""
+    return TYPESTORE.types['std_msgs/msg/Header'](stamp=stamp(seconds), frame_id=frame)
+
+
+def pose_message(t, x, y, phi, frame='odom', odometry=False):
+    """Return a PoseStamped (or an Odometry) at a planar pose, as a robot would publish it."""
+    types = TYPESTORE.types
+    pose = types['geometry_msgs/msg/Pose'](
+        position=types['geometry_msgs/msg/Point'](x=x, y=y, z=0.0),
+        orientation=types['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=math.sin(phi / 2),
+                                                          w=math.cos(phi / 2)))
+    if not odometry:
+        return types['geometry_msgs/msg/PoseStamped'](header=header(t, frame), pose=pose)
+    vector = types['geometry_msgs/msg/Vector3']
+    twist = types['geometry_msgs/msg/Twist'](linear=vector(x=0.0, y=0.0, z=0.0),
+                                             angular=vector(x=0.0, y=0.0, z=0.0))
+    return types['nav_msgs/msg/Odometry'](
+        header=header(t, frame), child_frame_id='base_link',
+        pose=types['geometry_msgs/msg/PoseWithCovariance'](pose=pose,
+                                                           covariance=np.zeros(36)),
+        twist=types['geometry_msgs/msg/TwistWithCovariance'](twist=twist,
+                                                             covariance=np.zeros(36)))
+
+
+def joint_message(t, names, efforts):
+    """Return a JointState with efforts only, as ros2_control's broadcaster has them."""
+    return TYPESTORE.types['sensor_msgs/msg/JointState'](
+        header=header(t, ''), name=list(names), position=np.zeros(0), velocity=np.zeros(0),
+        effort=np.array(efforts, dtype=float))
+
+
+def write_bag(path, topics, storage=StoragePlugin.MCAP):
+    """Write ``{topic: (type name, [message, ...])}`` to a bag, logged at the header stamps."""
+    with Writer(path, version=9, storage_plugin=storage) as writer:
+        for topic, (type_name, messages) in topics.items():
+            connection = writer.add_connection(topic, type_name, typestore=TYPESTORE)
+            for message in messages:
+                time_ns = message.header.stamp.sec * 10 ** 9 + message.header.stamp.nanosec
+                writer.write(connection, time_ns,
+                             TYPESTORE.serialize_cdr(message, type_name))
+    return path
+
+
+def ofc_bag(path, poses, torques, frames=('odom',)):
+    """Write a bag as ofc-loop records it: ``/pose`` and ``/wheel_torque``."""
+    pose_messages = [pose_message(*row, frame=frames[i % len(frames)])
+                     for i, row in enumerate(poses)]
+    torque_messages = [joint_message(t, ('right_wheel_joint', 'left_wheel_joint'), (a, b))
+                       for t, a, b in torques]
+    return write_bag(path, {'/pose': ('geometry_msgs/msg/PoseStamped', pose_messages),
+                            '/wheel_torque': ('sensor_msgs/msg/JointState', torque_messages)})
+
+
+def relative_errors(theta, plant):
+    """Errors of the model constants, ``m11, m12, c`` relative to ``m11``, d's to themselves."""
+    true = model_constants(plant)
+    scale = np.array([true[0]] * 3 + [true[3], true[4]])
+    return (np.asarray(theta) - true) / scale
+
+
+def test_the_fit_finds_a_plant_it_was_not_given_within_its_standard_errors(fitted):
+    true = model_constants(PLANT)
+    errors = fitted.theta - true
+    # Three standard errors (each a local one), and a 1.5 % bound: 24 s at 50 Hz.
+    assert np.all(np.abs(errors) < 3.0 * fitted.standard_errors), (errors,
+                                                                    fitted.standard_errors)
+    assert np.all(np.abs(relative_errors(fitted.theta, PLANT)) < 0.015)
+    # The paper's robot, where the fit started, is far outside them.
+    start = model_constants(RobotParameters())
+    assert np.any(np.abs(start - true) > 10.0 * fitted.standard_errors)
+    # The noise estimate and the weighted residual variance say the model explains the data.
+    assert_allclose(fitted.noise, (NOISE, NOISE), rtol=0.1)
+    assert 0.9 < fitted.residual_variance < 1.1
+    assert fitted.residual_rms['x'] < 1.5 * NOISE
+
+
+def test_only_three_inertial_combinations_and_the_dampings_are_identifiable():
+    """Two robots with the same m11 + m12, m11 - m12 and c (and d's) move alike."""
+    moved = RobotParameters(m_c=28.0, m_w=2.0, a=30.0 * 0.3 / 28.0, I_w=0.005,
+                            I_c=15.625 + 30.0 * 0.09 - 28.0 * (9.0 / 28.0) ** 2
+                            - 2.0 * 1.0 * 0.75 ** 2)
+    assert_allclose(model_constants(moved), model_constants(RobotParameters()), rtol=1e-12)
+    # The physical set written to identified.yaml reproduces any identified constants exactly.
+    theta = model_constants(PLANT)
+    written = physical_parameters(theta, RobotParameters())
+    assert_allclose(model_constants(written), theta, rtol=1e-12)
+    assert (written.m_w, written.I_w, written.I_m) == (1.0, 0.005, 0.0025)
+    # Constants that no positive mass reproduces are refused.
+    with pytest.raises(IdentificationError, match='physical'):
+        physical_parameters(theta * np.array([0.01, 0.01, 1, 1, 1]), RobotParameters())
+
+
+def test_derived_combinations_carry_their_standard_errors(fitted):
+    derived = fitted.derived()
+    model = RobotModel(PLANT)
+    value, error, _ = derived['r^2 m / 2 + I_w']
+    assert abs(value - (PLANT.r ** 2 * model.m / 2 + PLANT.I_w)) < 3.0 * error
+    value, error, _ = derived['d11 - d22']
+    assert abs(value - (PLANT.d11 - PLANT.d22)) < 3.0 * error
+    assert error > 0.0
+
+
+def test_the_command_line_writes_a_parameter_file_that_ofc_sim_takes(tmp_path, run):
+    poses, torques = noisy(run)
+    bag = ofc_bag(tmp_path / 'bag', poses, torques)
+    out = tmp_path / 'out'
+    assert main([str(bag), '--out', str(out), '--params', 'paper_1']) == 0
+    scenario = load_scenario(out / 'identified.yaml')
+    summary = json.loads((out / 'identification.json').read_text())
+    identified = [summary['estimates'][name]['value'] for name in MODEL_CONSTANTS]
+    assert_allclose(model_constants(scenario.robot), identified, rtol=1e-9)
+    assert np.all(np.abs(relative_errors(identified, PLANT)) < 0.015)
+    # The rest of the given file is kept: paper-1's reference, now with the identified robot.
+    assert scenario.name == load_scenario('paper_1').name
+    assert summary['data'][0]['torque_topic'] == '/wheel_torque'
+    assert summary['data'][0]['pose_samples'] == len(poses)
+    assert all(summary['estimates'][n]['standard_error'] > 0.0 for n in MODEL_CONSTANTS)
+    assert (out / 'identification.png').stat().st_size > 10_000
+
+
+def test_a_bag_of_another_robot_odometry_and_measured_effort(tmp_path, run):
+    """Odometry at 25 Hz in a namespace; joint_states at 50 Hz, other joint names, a caster."""
+    poses, torques = noisy(run)
+    poses = poses[::2]
+    names = ('caster', 'wheel_l', 'wheel_r')
+    bag = write_bag(tmp_path / 'bag', {
+        '/robot1/odom': ('nav_msgs/msg/Odometry',
+                         [pose_message(*row, odometry=True) for row in poses]),
+        '/robot1/joint_states': ('sensor_msgs/msg/JointState',
+                                 [joint_message(t, names, (0.3, b, a)) for t, a, b in torques]),
+    }, storage=StoragePlugin.SQLITE3)
+    recording = read_bag(bag, pose_topic='odom', namespace='robot1',
+                         joints=('wheel_r', 'wheel_l'))
+    assert recording.source['torque_topic'] == '/robot1/joint_states'
+    # Half the poses of the other tests: the worst direction is known to 1.4 %, above the
+    # default refusal limit of 1 %.
+    result = identify([recording], options=IdentificationOptions(max_relative_error=0.03))
+    # Two torques per pose interval, averaged: a bias of second order in the interval.
+    assert np.all(np.abs(relative_errors(result.theta, PLANT)) < 0.03)
+
+
+def test_a_trajectory_csv_of_ofc_sim(tmp_path, simulated):
+    path = tmp_path / 'trajectory.csv'
+    simulated.write_csv(path)
+    result = identify([read_trajectory_csv(path)])
+    # Noise free: the model is exact up to the integrator.
+    assert np.all(np.abs(relative_errors(result.theta, PLANT)) < 1e-3)
+
+
+def test_held_torques_are_the_mean_over_each_pose_interval():
+    recording = Recording(np.array([0.0, 0.1, 0.2]), np.zeros((3, 3)),
+                          np.array([-0.05, 0.05, 0.1, 0.15]),
+                          np.array([[1.0, 0.0], [3.0, 0.0], [5.0, 1.0], [7.0, 2.0]]), {})
+    assert_allclose(held_torques(recording), [[2.0, 0.0], [6.0, 1.5]])
+
+
+def straight_line(duration=12.0, speed=2.0):
+    """Samples of a robot at a constant wheel speed (steady: no acceleration, no turn)."""
+    t = np.arange(0.0, duration, 1.0 / RATE_HZ)
+    x = PLANT.r * speed * t
+    poses = np.column_stack([t, x, np.zeros_like(t), np.zeros_like(t)])
+    torques = np.column_stack([t, np.full_like(t, PLANT.d11 * speed),
+                               np.full_like(t, PLANT.d22 * speed)])
+    return poses, torques
+
+
+def test_refused_not_exciting_enough_says_which_constants():
+    poses, torques = straight_line()
+    poses[:, 1:] += np.random.default_rng(2).normal(0.0, NOISE, poses[:, 1:].shape)
+    with pytest.raises(IdentificationError) as refused:
+        identify([recording_from_samples(poses, torques, {'file': 'line'})])
+    assert refused.value.reason == 'excitation'
+    text = str(refused.value)
+    assert 'not exciting enough' in text and 'unobservable' in text
+    unobservable = text.split('unobservable')[0]
+    assert 'm11' in unobservable and 'c' in unobservable and 'd11' not in unobservable
+
+
+def test_refused_too_short(run):
+    poses, torques = noisy(run)
+    with pytest.raises(IdentificationError, match='too short') as refused:
+        identify([recording_from_samples(poses[:250], torques, {'file': 'short'})])
+    assert refused.value.reason == 'too_short'
+
+
+def test_refused_noise_too_large(run):
+    poses, torques = noisy(run, noise=0.02)
+    with pytest.raises(IdentificationError, match='position noise') as refused:
+        identify([recording_from_samples(poses, torques, {'file': 'noisy'})])
+    assert refused.value.reason == 'noise'
+    # The limit is an option.
+    options = IdentificationOptions(max_pose_noise=(0.05, 0.05), max_relative_error=1.0)
+    identify([recording_from_samples(poses, torques, {'file': 'noisy'})], options=options)
+
+
+def test_refused_torque_missing(tmp_path, run):
+    poses, torques = noisy(run)
+    only_poses = write_bag(tmp_path / 'poses', {
+        '/pose': ('geometry_msgs/msg/PoseStamped', [pose_message(*row) for row in poses])})
+    with pytest.raises(IdentificationError, match='torque') as refused:
+        read_bag(only_poses)
+    assert refused.value.reason == 'torque_missing'
+    assert main([str(only_poses), '--out', str(tmp_path / 'out')]) == 2
+    assert not (tmp_path / 'out').exists()
+    # A JointState without the wheels' efforts (a position-only joint_states).
+    no_effort = write_bag(tmp_path / 'no_effort', {
+        '/pose': ('geometry_msgs/msg/PoseStamped', [pose_message(*row) for row in poses]),
+        '/joint_states': ('sensor_msgs/msg/JointState',
+                          [joint_message(t, ('right_wheel_joint', 'left_wheel_joint'), ())
+                           for t, _, _ in torques])})
+    with pytest.raises(IdentificationError, match='lacks the effort') as refused:
+        read_bag(no_effort)
+    assert refused.value.reason == 'torque_missing'
+    # A trajectory.csv without the torque columns.
+    path = tmp_path / 'trajectory.csv'
+    np.savetxt(path, np.column_stack([run[n] for n in ('t', 'x', 'y', 'phi')]), delimiter=',',
+               header='t,x,y,phi', comments='')
+    with pytest.raises(IdentificationError, match='no tau_1') as refused:
+        read_trajectory_csv(path)
+    assert refused.value.reason == 'torque_missing'
+
+
+def test_refused_frames_inconsistent(tmp_path, run):
+    poses, torques = noisy(run)
+    bag = ofc_bag(tmp_path / 'bag', poses[:100], torques[:100], frames=('odom', 'map'))
+    with pytest.raises(IdentificationError, match=r"several frames \['map', 'odom'\]") as refused:
+        read_bag(bag)
+    assert refused.value.reason == 'frames'
+
+
+def test_refused_stamps_inconsistent(run):
+    poses, torques = noisy(run)
+    # A gap of one second in the poses.
+    gap = np.delete(poses, np.arange(300, 350), axis=0)
+    with pytest.raises(IdentificationError, match='a gap of 1.02 s') as refused:
+        identify([recording_from_samples(gap, torques, {'file': 'gap'})])
+    assert refused.value.reason == 'stamps'
+    # One stamp with two different poses.
+    twice = poses.copy()
+    twice[101, 0] = twice[100, 0]
+    with pytest.raises(IdentificationError, match='stamp') as refused:
+        recording_from_samples(twice, torques, {'file': 'twice'})
+    assert refused.value.reason == 'stamps'
+    # Torques on another time base (the wall clock) than the poses (simulated time).
+    wall = torques + np.array([1.7e9, 0.0, 0.0])
+    with pytest.raises(IdentificationError, match='not one time base') as refused:
+        recording_from_samples(poses, wall, {'file': 'wall'})
+    assert refused.value.reason == 'stamps'
