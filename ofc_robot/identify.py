@@ -658,7 +658,18 @@ def identify(recordings, given=None, options=None):
     initial = np.column_stack([segments.pose[0].T, _initial_wheel_speeds(segments, given)])
     z0 = np.concatenate([np.zeros(5), (initial / state_scale).ravel()])
     sparsity = _sparsity(mask, S)
-    solution = least_squares(residuals, z0, jac_sparsity=sparsity, method='trf',
+    # First the segments' states under the given constants (well posed whatever the data);
+    # then the excitation there, so that poor data is refused before a long search along
+    # directions that it does not determine; then everything.
+    start = least_squares(lambda states: residuals(np.concatenate([np.zeros(5), states])),
+                          z0[5:], jac_sparsity=sparsity[:, 5:], method='trf', x_scale='jac',
+                          max_nfev=20)
+    z1 = np.concatenate([np.zeros(5), start.x])
+    information = _grouped_jacobian(residuals, z1, mask)
+    information = information.T @ information
+    # The weights come from the noise estimate: a variance of 1 is the noise alone.
+    _check_excitation(information, theta_scale, theta_0, 1.0, options.max_relative_error)
+    solution = least_squares(residuals, z1, jac_sparsity=sparsity, method='trf',
                              x_scale='jac', xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=200)
     theta, states = unpack(solution.x)
     jacobian = solution.jac.toarray() if hasattr(solution.jac, 'toarray') else solution.jac
@@ -668,23 +679,8 @@ def identify(recordings, given=None, options=None):
     information = jacobian.T @ jacobian
     covariance_z = variance * np.linalg.pinv(information)
     covariance = covariance_z[:5, :5] * np.outer(theta_scale, theta_scale)
-    # The Jacobian with respect to the relative constants, the segments' states eliminated
-    # (Schur complement of the information matrix).
-    relative = theta_scale / relative_scale(theta)
-    a_block, b_block = information[:5, :5], information[:5, 5:]
-    c_block = information[5:, 5:]
-    reduced = a_block - b_block @ np.linalg.solve(c_block, b_block.T)
-    reduced = reduced / np.outer(relative, relative)
-    eigenvalues, vectors = np.linalg.eigh(0.5 * (reduced + reduced.T))
-    singular = np.sqrt(np.clip(eigenvalues, 0.0, None))[::-1]
-    weakest = vectors[:, 0]
-    with np.errstate(divide='ignore'):
-        direction_errors = math.sqrt(variance) / np.sqrt(np.clip(eigenvalues, 0.0, None))
-    failing = ~(direction_errors <= options.max_relative_error)
-    if failing.any():
-        raise IdentificationError('excitation', _excitation_text(
-            singular, vectors[:, failing], direction_errors[failing],
-            options.max_relative_error))
+    singular, weakest = _check_excitation(information, theta_scale, theta, variance,
+                                          options.max_relative_error)
     simulated = simulate_segments(theta, states, segments, given.r, given.b, options.max_substep)
     error = (simulated[:, 0:3, :] - segments.pose).transpose(2, 0, 1)[mask.T]
     rms = {name: float(np.sqrt(np.mean(error[:, i] ** 2)))
@@ -701,6 +697,65 @@ def identify(recordings, given=None, options=None):
                            'function_evaluations': int(solution.nfev), 'cost': float(solution.cost),
                            'segments': S, 'segment_samples': L,
                            'residuals': int(count), 'decision_variables': int(solution.x.size)})
+
+
+def _grouped_jacobian(residuals, z, mask, step=1e-6):
+    """
+    Forward-difference Jacobian of the residuals, the segments' states in five groups.
+
+    A segment's state moves only that segment's residuals, so one component of every
+    segment's state is perturbed at once (Curtis, Powell and Reid, 1974), as
+    :func:`scipy.optimize.least_squares` does with ``jac_sparsity``: 10 evaluations.
+
+    """
+    base = residuals(z)
+    jacobian = np.zeros((base.size, z.size))
+    count = mask.shape[1]
+    # The residuals come segment by segment, three per pose of the segment.
+    ends = np.cumsum(3 * mask.sum(axis=0))
+    for column in range(5):
+        shifted = z.copy()
+        shifted[column] += step
+        jacobian[:, column] = (residuals(shifted) - base) / step
+    for component in range(5):
+        columns = 5 + component + 5 * np.arange(count)
+        shifted = z.copy()
+        shifted[columns] += step
+        change = (residuals(shifted) - base) / step
+        for s, column in enumerate(columns):
+            rows = slice(ends[s] - 3 * int(mask[:, s].sum()), ends[s])
+            jacobian[rows, column] = change[rows]
+    return jacobian
+
+
+def _check_excitation(information, theta_scale, theta, variance, limit):
+    """
+    Refuse data that leave a direction of the relative model constants poorly determined.
+
+    The information matrix of the constants, the segments' states eliminated (a Schur
+    complement), is taken relative to ``relative_scale(theta)``; each eigen-direction's
+    standard error ``sqrt(variance / eigenvalue)`` must be at most ``limit``.
+
+    Returns
+    -------
+    tuple
+        The singular values (descending) and the weakest direction.
+
+    """
+    relative = theta_scale / relative_scale(theta)
+    a_block, b_block = information[:5, :5], information[:5, 5:]
+    c_block = information[5:, 5:]
+    reduced = a_block - b_block @ np.linalg.solve(c_block, b_block.T)
+    reduced = reduced / np.outer(relative, relative)
+    eigenvalues, vectors = np.linalg.eigh(0.5 * (reduced + reduced.T))
+    singular = np.sqrt(np.clip(eigenvalues, 0.0, None))[::-1]
+    with np.errstate(divide='ignore'):
+        direction_errors = math.sqrt(variance) / np.sqrt(np.clip(eigenvalues, 0.0, None))
+    failing = ~(direction_errors <= limit)
+    if failing.any():
+        raise IdentificationError('excitation', _excitation_text(
+            singular, vectors[:, failing], direction_errors[failing], limit))
+    return singular, vectors[:, 0]
 
 
 def relative_scale(theta):

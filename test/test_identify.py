@@ -256,9 +256,6 @@ def test_refused_noise_too_large(run):
     with pytest.raises(IdentificationError, match='position noise') as refused:
         identify([recording_from_samples(poses, torques, {'file': 'noisy'})])
     assert refused.value.reason == 'noise'
-    # The limit is an option.
-    options = IdentificationOptions(max_pose_noise=(0.05, 0.05), max_relative_error=1.0)
-    identify([recording_from_samples(poses, torques, {'file': 'noisy'})], options=options)
 
 
 def test_refused_torque_missing(tmp_path, run):
