@@ -2,9 +2,10 @@
 # robot drives forward at a speed and turns at a yaw rate that each carry three frequencies with
 # no common period, so that the sum and the difference of the wheel speeds (and so each wheel)
 # accelerate, turn and coast in ever new combinations: m11, m12 from the accelerations, c from
-# turning while moving, d11 and d22 from each wheel's speed. v_d stays in [0.2, 0.6] m/s, so
-# k* = lambda1 0.6 + lambda2 = 0.4 < 1; the torques stay far inside torque_limit
-# (.venv/bin/ofc-check --scenario identify). The plant starts on the reference.
+# turning while moving, d11 and d22 from each wheel's speed. v_d stays in [0.26, 0.54] m/s
+# and every condition passes (.venv/bin/ofc-check --scenario identify: k* = 0.37 < 1; the
+# reference alone needs at most 79 N m, well inside the 200 N m torque_limit). The plant
+# starts on the reference.
 /**:
   ros__parameters:
     scenario:
