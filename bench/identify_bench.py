@@ -35,7 +35,7 @@ if str(REPO_ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 from ofc_nodes.tools.processes import allocate_domain_id  # noqa: E402
-from ofc_robot.identify import (identify, IdentificationError, MODEL_CONSTANTS,  # noqa: E402
+from ofc_robot.identify import (IdentificationError, identify, MODEL_CONSTANTS,  # noqa: E402
                                 model_constants, read_bag)
 from ofc_robot.model import RobotParameters  # noqa: E402
 from ofc_robot.scenario import load_scenario  # noqa: E402
@@ -166,7 +166,8 @@ def main(argv=None):
     names = list(rows[0]['relative_error']) if rows else []
     within = {name: 0.05 if name == 'd11 - d22' else 0.02 for name in names}
     summary = {
-        'plants': len(plants), 'loop_failed': failed, 'refused': refused, 'spread': args.spread, 'seed': args.seed,
+        'plants': len(plants), 'loop_failed': failed, 'refused': refused,
+        'spread': args.spread, 'seed': args.seed,
         'duration': args.duration, 'clock': args.clock, 'pose_latency': args.pose_latency,
         'worst_relative_error': {name: max(abs(r['relative_error'][name]) for r in rows)
                                  for name in names},

@@ -6,8 +6,9 @@ the wheel dynamics ``M omega_dot + c phi_dot J2 omega + D omega = tau`` are line
 model constants ``theta = (m11, m12, c, d11, d22)``: these are what pose and torque determine,
 and all five are identifiable from data that accelerate, turn and drive each wheel
 (docs/derivations.md, section 15). The physical parameters enter only through them:
-``m11 + m12 = r^2 m / 2 + I_w``, ``m11 - m12 = r^2 I / (2 b^2) + I_w`` and ``c = r^2 m_c a / (2 b)``,
-so of ``m_c, m_w, I_c, I_w, I_m, a`` only these three combinations are identifiable.
+``m11 + m12 = r^2 m / 2 + I_w``, ``m11 - m12 = r^2 I / (2 b^2) + I_w`` and
+``c = r^2 m_c a / (2 b)``, so of ``m_c, m_w, I_c, I_w, I_m, a`` only these three combinations
+are identifiable.
 
 The method is the output-error fit of Ljung (System Identification, 2nd ed., 1999, section 4.2
 and chapter 7) over segments (multiple shooting, Bock and Plitt 1984, with the continuity
@@ -27,7 +28,7 @@ import math
 from types import SimpleNamespace
 
 import numpy as np
-from ofc_robot.model import RobotModel, RobotParameters, rk4_substeps
+from ofc_robot.model import rk4_substeps, RobotModel, RobotParameters
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
@@ -482,7 +483,6 @@ class _Segments:
         self.t = np.array(times).T
 
 
-
 def simulate_segments(theta, states, segments, r, b, max_substep):
     """
     Simulate model (1) over every segment from its initial state under the held torques.
@@ -567,7 +567,7 @@ class Identification:
 
     @property
     def standard_errors(self):
-        """Standard errors of ``theta``, the square roots of the covariance's diagonal."""
+        """Return the standard errors of ``theta``: the roots of the covariance's diagonal."""
         return np.sqrt(np.diag(self.covariance))
 
     def derived(self):
@@ -694,7 +694,8 @@ def identify(recordings, given=None, options=None):
     return Identification(theta, covariance, given, physical, singular, weakest, noise, rms,
                           variance, data, prediction,
                           {'status': int(solution.status), 'message': solution.message,
-                           'function_evaluations': int(solution.nfev), 'cost': float(solution.cost),
+                           'function_evaluations': int(solution.nfev),
+                           'cost': float(solution.cost),
                            'segments': S, 'segment_samples': L,
                            'residuals': int(count), 'decision_variables': int(solution.x.size)})
 

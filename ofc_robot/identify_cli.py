@@ -15,8 +15,8 @@ import pathlib
 import sys
 
 import numpy as np
-from ofc_robot.identify import (DEFAULT_JOINTS, HELD_PARAMETERS, identify, IdentificationError,
-                                IdentificationOptions, MODEL_CONSTANTS, model_constants,
+from ofc_robot.identify import (DEFAULT_JOINTS, HELD_PARAMETERS, IdentificationError,
+                                IdentificationOptions, identify, MODEL_CONSTANTS, model_constants,
                                 read_bag, read_trajectory_csv, relative_scale,
                                 SOLVED_PARAMETERS, UNITS)
 from ofc_robot.model import RobotParameters
@@ -41,8 +41,8 @@ def build_parser():
     parser.add_argument('--out', required=True, help='output folder')
     parser.add_argument('--params', default=None,
                         help='parameter file (or config name) giving r, b, the held m_w, I_w, '
-                        'I_m and the start of the fit (default: the paper\'s robot)')
-    parser.add_argument('--namespace', default='', help='namespace of the robot\'s topics')
+                        'I_m and the start of the fit (default: the robot of the paper)')
+    parser.add_argument('--namespace', default='', help='namespace of the topics of the robot')
     parser.add_argument('--pose-topic', default='pose',
                         help='geometry_msgs/PoseStamped or nav_msgs/Odometry topic (default: '
                         'pose)')
@@ -103,8 +103,8 @@ def yaml_text(document, result):
              '# of (1), with standard errors (residual variance times (J^T J)^-1):']
     for name, value, error in zip(MODEL_CONSTANTS, result.theta, result.standard_errors):
         lines.append(f'#   {name} = {value:.6g} +- {error:.2g} {UNITS[name]}')
-    lines += ['# Only m11, m12, c, d11 and d22 are identifiable, not m_c, m_w, I_c, I_w, I_m and a',
-              f'# one by one: r, b and {", ".join(HELD_PARAMETERS)} are held at the given '
+    lines += ['# Only m11, m12, c, d11 and d22 are identifiable, not m_c, m_w, I_c, I_w, I_m',
+              f'# and a one by one: r, b and {", ".join(HELD_PARAMETERS)} are held at the given '
               'values and',
               f'# {", ".join(SOLVED_PARAMETERS)} solved so that the model constants of this '
               'robot equal the',

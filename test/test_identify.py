@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 from numpy.testing import assert_allclose
-from ofc_robot.identify import (held_torques, identify, IdentificationError,
-                                IdentificationOptions, MODEL_CONSTANTS, model_constants,
+from ofc_robot.identify import (held_torques, IdentificationError, IdentificationOptions,
+                                identify, MODEL_CONSTANTS, model_constants,
                                 physical_parameters, read_bag, read_trajectory_csv,
                                 Recording, recording_from_samples)
 from ofc_robot.identify_cli import main
@@ -40,20 +40,20 @@ def noisy(columns, seed=1, noise=NOISE):
 
 @pytest.fixture(scope='module')
 def simulated():
-    """24 s of the identification reference at 50 Hz, the plant ``PLANT``, the law nominal."""
+    """Run 24 s of the identification reference at 50 Hz, the plant ``PLANT``, the law nominal."""
     return simulate_sampled(load_scenario('identify'), rate_hz=RATE_HZ, duration=24.0,
                             plant_robot=PLANT)
 
 
 @pytest.fixture(scope='module')
 def run(simulated):
-    """The columns of ``simulated``."""
+    """Return the columns of ``simulated``."""
     return simulated.columns
 
 
 @pytest.fixture(scope='module')
 def fitted(run):
-    """The identification of ``run`` with noise, from the paper's robot."""
+    """Identify ``run`` with noise, from the paper's robot."""
     poses, torques = noisy(run)
     return identify([recording_from_samples(poses, torques, {'file': 'run'})])
 
@@ -130,8 +130,8 @@ def test_the_fit_finds_a_plant_it_was_not_given_within_its_standard_errors(fitte
     true = model_constants(PLANT)
     errors = fitted.theta - true
     # Three standard errors (each a local one), and a 1.5 % bound: 24 s at 50 Hz.
-    assert np.all(np.abs(errors) < 3.0 * fitted.standard_errors), (errors,
-                                                                    fitted.standard_errors)
+    assert np.all(np.abs(errors) < 3.0 * fitted.standard_errors), \
+        (errors, fitted.standard_errors)
     assert np.all(np.abs(relative_errors(fitted.theta, PLANT)) < 0.015)
     # The paper's robot, where the fit started, is far outside them.
     start = model_constants(RobotParameters())
@@ -223,7 +223,7 @@ def test_held_torques_are_the_mean_over_each_pose_interval():
 
 
 def straight_line(duration=12.0, speed=2.0):
-    """Samples of a robot at a constant wheel speed (steady: no acceleration, no turn)."""
+    """Return samples of a robot at a constant wheel speed (no acceleration, no turn)."""
     t = np.arange(0.0, duration, 1.0 / RATE_HZ)
     x = PLANT.r * speed * t
     poses = np.column_stack([t, x, np.zeros_like(t), np.zeros_like(t)])
