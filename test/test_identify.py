@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 from numpy.testing import assert_allclose
+from ofc_nodes.controller import ControllerNode
+from ofc_nodes.observer import ObserverNode
 from ofc_robot.identify import (held_torques, IdentificationError, IdentificationOptions,
                                 identify, MODEL_CONSTANTS, model_constants,
                                 physical_parameters, read_bag, read_trajectory_csv,
@@ -168,7 +170,8 @@ def test_derived_combinations_carry_their_standard_errors(fitted):
     assert error > 0.0
 
 
-def test_the_command_line_writes_a_parameter_file_that_ofc_sim_takes(tmp_path, run):
+def test_the_command_line_writes_a_parameter_file_that_the_nodes_and_ofc_sim_take(
+        tmp_path, run, harness):
     poses, torques = noisy(run)
     bag = ofc_bag(tmp_path / 'bag', poses, torques)
     out = tmp_path / 'out'
@@ -184,6 +187,13 @@ def test_the_command_line_writes_a_parameter_file_that_ofc_sim_takes(tmp_path, r
     assert summary['data'][0]['pose_samples'] == len(poses)
     assert all(summary['estimates'][n]['standard_error'] > 0.0 for n in MODEL_CONSTANTS)
     assert (out / 'identification.png').stat().st_size > 10_000
+    # The observer and the controller start on it as it is, with the identified robot.
+    for node_class in (ObserverNode, ControllerNode):
+        node = harness(node_class, params_file=str(out / 'identified.yaml')).node
+        robot = RobotParameters(**{name: node.get_parameter(f'robot.{name}').value
+                                   for name in ('r', 'b', 'a', 'm_c', 'm_w', 'I_c', 'I_w',
+                                                'I_m', 'd11', 'd22')})
+        assert_allclose(model_constants(robot), identified, rtol=1e-9)
 
 
 def test_a_bag_of_another_robot_odometry_and_measured_effort(tmp_path, run):
