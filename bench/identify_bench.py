@@ -28,11 +28,13 @@ from pathlib import Path
 import subprocess
 import sys
 import tempfile
+import time
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
+from machine_info import machine  # noqa: E402
 import numpy as np  # noqa: E402
 from ofc_nodes.tools.processes import allocate_domain_id  # noqa: E402
 from ofc_robot.identify import (IdentificationError, identify, MODEL_CONSTANTS,  # noqa: E402
@@ -124,6 +126,30 @@ def analyse(index, plant, bag):
     }
 
 
+def summarize(rows):
+    """
+    Return the worst errors, the plants within bounds and the standard errors' calibration.
+
+    The calibration is the RMS over the plants of each constant's error divided by its
+    standard error: about 1 when the standard errors say how far an estimate is off.
+    """
+    names = list(rows[0]['relative_error']) if rows else []
+    within = {name: 0.05 if name == 'd11 - d22' else 0.02 for name in names}
+    return {
+        'worst_relative_error': {name: max(abs(r['relative_error'][name]) for r in rows)
+                                 for name in names},
+        'bound': within,
+        'plants_within_bounds': sum(all(abs(r['relative_error'][n]) <= within[n] for n in names)
+                                    for r in rows),
+        'error_over_standard_error_rms': {
+            name: float(np.sqrt(np.mean([((r['identified'][name] - r['true'][name])
+                                          / r['standard_error'][name]) ** 2 for r in rows])))
+            for name in MODEL_CONSTANTS} if rows else {},
+        'success_identified': sum(r['err_norm_29_9_identified'] < SUCCESS_ERR for r in rows),
+        'success_nominal': sum(r['err_norm_29_9_nominal'] < SUCCESS_ERR for r in rows),
+    }
+
+
 def main(argv=None):
     """Run the benchmark and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
@@ -135,8 +161,16 @@ def main(argv=None):
     parser.add_argument('--pose-latency', type=float, default=0.0)
     parser.add_argument('--timeout', type=float, default=600.0)
     parser.add_argument('--json', default=None, help='write the results here')
+    parser.add_argument('--summarize', default=None, metavar='JSON',
+                        help='print the summary of the rows of an earlier --json, run nothing')
     args = parser.parse_args(argv)
+    if args.summarize:
+        print(json.dumps(summarize(json.loads(Path(args.summarize).read_text())['rows']),
+                         indent=2))
+        return 0
     os.environ.setdefault('PYTHONPATH', str(REPO_ROOT))
+    machine_lines = machine()
+    started = time.monotonic()
     plants = draw_plants(args.plants, args.spread, args.seed)
     rows, refused, failed = [], [], []
     with tempfile.TemporaryDirectory(prefix='identify-bench-') as tmp, \
@@ -163,20 +197,12 @@ def main(argv=None):
                 f'{name} {100 * value:+.3f}%' for name, value in errors.items())
                 + f" | err_norm(29.9) identified {row['err_norm_29_9_identified']:.4f}"
                 f" nominal {row['err_norm_29_9_nominal']:.4f}", flush=True)
-    names = list(rows[0]['relative_error']) if rows else []
-    within = {name: 0.05 if name == 'd11 - d22' else 0.02 for name in names}
     summary = {
+        'machine': machine_lines, 'wall_time_s': time.monotonic() - started,
         'plants': len(plants), 'loop_failed': failed, 'refused': refused,
         'spread': args.spread, 'seed': args.seed,
         'duration': args.duration, 'clock': args.clock, 'pose_latency': args.pose_latency,
-        'worst_relative_error': {name: max(abs(r['relative_error'][name]) for r in rows)
-                                 for name in names},
-        'bound': within,
-        'plants_within_bounds': sum(all(abs(r['relative_error'][n]) <= within[n] for n in names)
-                                    for r in rows),
-        'success_identified': sum(r['err_norm_29_9_identified'] < SUCCESS_ERR for r in rows),
-        'success_nominal': sum(r['err_norm_29_9_nominal'] < SUCCESS_ERR for r in rows),
-        'rows': rows,
+        **summarize(rows), 'rows': rows,
     }
     print(json.dumps({k: v for k, v in summary.items() if k != 'rows'}, indent=2))
     if args.json:
