@@ -372,18 +372,36 @@ def pose_noise(recording):
             max(float(mad[2]), NOISE_FLOOR[1]))
 
 
-def check_stamps(recording):
-    """Refuse gaps: a pose interval above ``GAP_FACTOR`` times the median one."""
+def split_at_gaps(recording):
+    """
+    Cut a recording where poses are missing: an interval above ``GAP_FACTOR`` median periods.
+
+    A segment of the fit never spans a gap (the torque over it may be known, the motion is
+    not checked there); a lost message does not void the rest of a record. Pieces of fewer
+    than three poses are dropped.
+
+    Returns
+    -------
+    list of Recording
+        The pieces, each with the gaps of the whole recording in its ``source['gaps']``
+        (``[start, end]`` stamps [s]).
+
+    """
     steps = np.diff(recording.t)
     if steps.size == 0:
-        return
-    median = float(np.median(steps))
-    gap = int(np.argmax(steps))
-    if steps[gap] > GAP_FACTOR * median:
-        raise IdentificationError(
-            'stamps', f'{recording.source.get("file", "<data>")}: a gap of '
-            f'{steps[gap]:.6g} s between poses at t = {recording.t[gap]:.6g} s, against a '
-            f'median period of {median:.6g} s')
+        return [recording]
+    cuts = np.flatnonzero(steps > GAP_FACTOR * float(np.median(steps))) + 1
+    if cuts.size == 0:
+        return [recording]
+    gaps = [[float(recording.t[c - 1]), float(recording.t[c])] for c in cuts]
+    pieces = []
+    for first, last in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(steps) + 1]])):
+        if last - first >= 3:
+            pieces.append(Recording(recording.t[first:last], recording.pose[first:last],
+                                    recording.torque_t, recording.torque,
+                                    dict(recording.source, gaps=gaps,
+                                         pose_samples=int(last - first))))
+    return pieces
 
 
 class _Constants:
@@ -617,10 +635,9 @@ def identify(recordings, given=None, options=None):
     recordings = list(recordings)
     if not recordings:
         raise ValueError('no recording given')
-    for recording in recordings:
-        check_stamps(recording)
+    recordings = [piece for recording in recordings for piece in split_at_gaps(recording)]
     duration = sum(float(rec.t[-1] - rec.t[0]) if len(rec.t) else 0.0 for rec in recordings)
-    if duration < options.min_duration or any(len(rec.t) < 3 for rec in recordings):
+    if duration < options.min_duration or not recordings:
         raise IdentificationError('too_short', f'{duration:.6g} s of poses with torque, at '
                                   f'least {options.min_duration:g} s needed')
     noises = np.array([pose_noise(rec) for rec in recordings])

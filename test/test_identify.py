@@ -16,7 +16,7 @@ from ofc_nodes.observer import ObserverNode
 from ofc_robot.identify import (held_torques, IdentificationError, IdentificationOptions,
                                 identify, MODEL_CONSTANTS, model_constants,
                                 physical_parameters, read_bag, read_trajectory_csv,
-                                Recording, recording_from_samples)
+                                Recording, recording_from_samples, split_at_gaps)
 from ofc_robot.identify_cli import main
 from ofc_robot.model import RobotModel, RobotParameters
 from ofc_robot.scenario import load_scenario
@@ -305,11 +305,6 @@ def test_refused_frames_inconsistent(tmp_path, run):
 
 def test_refused_stamps_inconsistent(run):
     poses, torques = noisy(run)
-    # A gap of one second in the poses.
-    gap = np.delete(poses, np.arange(300, 350), axis=0)
-    with pytest.raises(IdentificationError, match='a gap of 1.02 s') as refused:
-        identify([recording_from_samples(gap, torques, {'file': 'gap'})])
-    assert refused.value.reason == 'stamps'
     # One stamp with two different poses.
     twice = poses.copy()
     twice[101, 0] = twice[100, 0]
@@ -321,3 +316,15 @@ def test_refused_stamps_inconsistent(run):
     with pytest.raises(IdentificationError, match='not one time base') as refused:
         recording_from_samples(poses, wall, {'file': 'wall'})
     assert refused.value.reason == 'stamps'
+
+
+def test_a_gap_in_the_poses_cuts_the_record_instead_of_voiding_it(run):
+    poses, torques = noisy(run)
+    # A second of poses lost, and a lone pose between two gaps.
+    gap = np.delete(poses, np.r_[300:350, 351:360], axis=0)
+    pieces = split_at_gaps(recording_from_samples(gap, torques, {'file': 'gap'}))
+    assert [len(piece.t) for piece in pieces] == [300, len(gap) - 301]
+    assert_allclose(pieces[0].source['gaps'], [[5.98, 7.0], [7.0, 7.2]])
+    assert pieces[1].t[0] == pytest.approx(7.2)
+    # Each piece keeps every torque: the one acting when its first pose was taken is known.
+    assert all(len(piece.torque_t) == len(torques) for piece in pieces)
