@@ -53,10 +53,10 @@ from ofc_nodes.parameters import (configure, node_specs, pose_limits, read_value
 from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, STOP_QOS,
                            stream_subscription_qos)
 from ofc_nodes.reference_message import to_payload
+from ofc_nodes.safety import PoseGuard, PoseLimits
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (GOAL_STATUS_TOPIC, GOAL_TOPIC, PATH_TOPIC, PLANNED_PATH_TOPIC,
                               POSE_TOPIC, REFERENCE_POSE_TOPIC, REFERENCE_TOPIC)
-from ofc_nodes.safety import PoseGuard, PoseLimits
 from ofc_nodes.wire import decode_pose
 from ofc_robot.conditions import node_reference_conditions
 from ofc_robot.controller import ControllerGains
