@@ -97,7 +97,7 @@ def test_first_pose_start_is_the_stamp_of_the_first_valid_pose(harness):
     assert h.spin_until(lambda: starts(received)[-1] == (start + 1, False))
     count = len(received)
     assert not h.spin_until(lambda: len(received) > count, timeout=0.5)
-    later = stamp + 2_000_000_000
+    later = now_ns(h) + 100_000_000  # within max_future_stamp of the clock, after stamp
     poses.publish(pose_message(later, -1.0, 2.0, -0.5))
     assert h.spin_until(lambda: len(received) > count)
     assert starts(received)[count] == (later // 1000 * 1000, True)
