@@ -25,10 +25,11 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.estop import LatchedStop
+from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.lockstep import (Compute, ControllerProtocol, Forget, NoReference, Reject,
                                 Resend, UsePose)
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_of_quaternion
-from ofc_nodes.parameters import (configure, joint_order, node_specs, observer_gains, pose_limits,
+from ofc_nodes.parameters import (joint_order, node_specs, observer_gains, pose_limits,
                                   require_choice, robot_parameters)
 from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, stream_qos,
                            stream_subscription_qos, StreamPublisher)
@@ -49,10 +50,12 @@ from ofc_robot.sampled_loop import SampledLaw
 from ofc_robot.simulation import period_ns
 from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+# Longest wait for the reliable readers to acknowledge the last zero torque [s].
+ZERO_TORQUE_ACK_WAIT = 0.2
 
 
 # How often the torque that the reference previews need is checked [s] (steady clock).
@@ -126,22 +129,33 @@ def sampled_law(config):
                       config.latency_compensation, delay_ns, limit)
 
 
-class ControllerNode(Node):
-    """The law (22)-(30) as a ROS node."""
+class ControllerNode(ManagedNode):
+    """The law (22)-(30) as a ROS node, managed (:mod:`ofc_nodes.lifecycle`)."""
 
     def __init__(self, args=None, **kwargs):
-        super().__init__('controller', **kwargs)
-        self.config = configure(self, controller_specs(), build_config, self._apply_config, args)
+        super().__init__('controller', args, **kwargs)
+
+    def configure_node(self):
+        """Validate the parameters; create the publishers and the diagnostics."""
+        self.config = self.configure_parameters(controller_specs(), build_config,
+                                                self._apply_config)
         self.qos = stream_qos(self.config.clock_mode)
+        self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
+                                                 self.qos)
+        self.torque_publisher = StreamPublisher(self, JointState, TORQUE_STAMPED_TOPIC, self.qos)
+        self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
+                                                  'reference_trajectory'))
+        self.diagnostics.report_conditions(gain_conditions(self.config.gains, self.config.v_d_max))
+        self.diagnostics.set_state('inactive: no torque')
+
+    def activate_node(self):
+        """Start a run from the next pose: the law's state, the subscriptions, the timers."""
         self.protocol = ControllerProtocol(self.config.clock_mode == 'lockstep')
         self.reference = ReferenceBuffer()
         self.phi = None
         self.reference_yaw = ReferenceYawTracker()
         self.law = sampled_law(self.config)
         self.warned_estimated = False
-        self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
-                                                 self.qos)
-        self.torque_publisher = StreamPublisher(self, JointState, TORQUE_STAMPED_TOPIC, self.qos)
         create_subscription(self, MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference,
                             latched_qos(self.config.clock_mode), raw=True)
         inputs = stream_subscription_qos(self.config.clock_mode)
@@ -149,9 +163,6 @@ class ControllerNode(Node):
         create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose, inputs, raw=True)
         self.guard = PoseGuard(self.config.pose_limits)
         self.shaper = TorqueShaper(self.config.torque_limit, self.config.resume_ramp)
-        self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
-                                                  'reference_trajectory'))
-        self.diagnostics.report_conditions(gain_conditions(self.config.gains, self.config.v_d_max))
         # When a pose or estimate with a new stamp last arrived (time.monotonic, as the
         # diagnostics' arrivals): what the watchdog calls fresh. A repeat does not count.
         self.fresh_since = {'pose': None, 'state_estimate': None}
@@ -175,12 +186,24 @@ class ControllerNode(Node):
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info('controller ready')
 
+    def stop_outputs(self):
+        """Send zero torque once, at once (deactivate, shutdown, a failed callback)."""
+        self.shaper.hold()
+        now = self._clock_ns()
+        self._send(now, (0.0, 0.0), remember=False)
+        self.diagnostics.set_state('inactive: zero torque sent')
+        # Before the publishers go: the robot's drivers must have it.
+        for publisher in (self.torque_publisher, self.command_publisher):
+            publisher.wait_for_all_acked(ZERO_TORQUE_ACK_WAIT)
+
     def _clock_ns(self):
         return self.get_clock().now().nanoseconds
 
     def _apply_config(self, config):
         self.config = config
         self.diagnostics.report_conditions(gain_conditions(config.gains, config.v_d_max))
+        if not self.active:
+            return  # activate builds the rest from the configuration
         self.guard.configure(config.pose_limits)
         self.shaper.limit = config.torque_limit
         self.shaper.ramp_ns = int(config.resume_ramp * 1e9)

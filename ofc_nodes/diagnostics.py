@@ -69,7 +69,7 @@ class NodeDiagnostics:
     def __init__(self, node, inputs, period=1.0, watched=None):
         self.node = node
         self.publisher = create_publisher(node, DiagnosticArray, '/diagnostics',
-                                          QoSProfile(depth=10))
+                                          QoSProfile(depth=10), managed=False)
         self.counts = dict.fromkeys(inputs, 0)
         self.reported = dict(self.counts)
         self.last_arrival = dict.fromkeys(inputs)

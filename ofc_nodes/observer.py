@@ -29,8 +29,9 @@ import sys
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_to_quaternion
-from ofc_nodes.parameters import (configure, node_specs, observer_gains, pose_limits,
+from ofc_nodes.parameters import (node_specs, observer_gains, pose_limits,
                                   require_choice, robot_parameters)
 from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
                            StreamPublisher)
@@ -48,7 +49,6 @@ from ofc_robot.parameters import (CLOCK_MODES, INIT_MODES, OBSERVER_METHODS,
 from ofc_robot.sampled import advance_observer
 from ofc_robot.simulation import period_ns
 from ofc_robot.transform import unwrap_angle
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -105,32 +105,42 @@ def build_config(values):
         step_ns=period_ns(values['rate_hz']))
 
 
-class ObserverNode(Node):
-    """The observer (12) as a ROS node."""
+class ObserverNode(ManagedNode):
+    """The observer (12) as a ROS node, managed (:mod:`ofc_nodes.lifecycle`)."""
 
     def __init__(self, args=None, **kwargs):
-        super().__init__('observer', **kwargs)
-        self.config = configure(self, observer_specs(), build_config, self._apply_config, args)
+        self.activations = 0
+        super().__init__('observer', args, **kwargs)
+
+    def configure_node(self):
+        """Validate the parameters; create the publishers and the diagnostics."""
+        self.config = self.configure_parameters(observer_specs(), build_config,
+                                                self._apply_config)
         self.qos = stream_qos(self.config.clock_mode)
+        self.estimate_publisher = StreamPublisher(self, Odometry, ESTIMATE_TOPIC, self.qos)
+        self.state_publisher = StreamPublisher(self, Float64MultiArray, OBSERVER_STATE_TOPIC,
+                                               self.qos)
+        self.torque_topic = TORQUE_SOURCES[self.config.torque_source]
+        self.diagnostics = NodeDiagnostics(self, ('pose', self.torque_topic))
+        self.diagnostics.values['clipped torques'] = 0
+        self._report_conditions()
+        self.diagnostics.set_state('inactive: no estimates')
+
+    def activate_node(self):
+        """Start from the next pose: a fresh estimate, the subscriptions, the timer."""
+        self.activations += 1
         self.estimate = None
         self.last_pose = None  # (stamp_ns, eta with continuous yaw)
         self.before_last = (None, None)  # (last_pose, estimate) before the last pose
         self.pending = []  # poses waiting for the torque of the previous period (lockstep)
         self.applied = AppliedTorque()
-        self.estimate_publisher = StreamPublisher(self, Odometry, ESTIMATE_TOPIC, self.qos)
-        self.state_publisher = StreamPublisher(self, Float64MultiArray, OBSERVER_STATE_TOPIC,
-                                               self.qos)
         # The torque subscription comes first: when both are ready it is taken first.
-        self.torque_topic = TORQUE_SOURCES[self.config.torque_source]
         inputs = stream_subscription_qos(self.config.clock_mode)
         create_subscription(self, JointState, self.torque_topic, self._on_torque, inputs,
                             raw=True)
         create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose, inputs, raw=True)
         self.last_messages = None
         self.guard = PoseGuard(self.config.pose_limits)
-        self.diagnostics = NodeDiagnostics(self, ('pose', self.torque_topic))
-        self.diagnostics.values['clipped torques'] = 0
-        self._report_conditions()
         self.gate = PeerGate(self, list(zip((self.estimate_publisher, self.state_publisher),
                                             self.config.expected_subscribers)),
                              self.config.discovery_timeout)
@@ -144,7 +154,8 @@ class ObserverNode(Node):
     def _apply_config(self, config):
         self.config = config
         self._report_conditions()
-        self.guard.configure(config.pose_limits)
+        if self.active:
+            self.guard.configure(config.pose_limits)
 
     def _report_conditions(self):
         observer = self.config.observer
@@ -244,7 +255,8 @@ class ObserverNode(Node):
             self._publish(stamp, eta)
 
     def _initialize(self, eta):
-        if self.config.init_mode == 'first_pose':
+        # Activated again, the robot may be anywhere: initial_estimate was for the start.
+        if self.config.init_mode == 'first_pose' or self.activations > 1:
             self.estimate = (eta[0], eta[1], eta[2], 0.0, 0.0)
         else:
             self.estimate = self.config.initial_estimate

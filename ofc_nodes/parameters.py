@@ -236,7 +236,7 @@ def read_values(node, specs):
     return values
 
 
-def declare(node, specs, args=None):
+def declare(node, specs, args=None, check_unknown=True):
     """
     Declare parameters and return their values by name.
 
@@ -245,9 +245,13 @@ def declare(node, specs, args=None):
     node : rclpy.node.Node
         The node.
     specs : list of ParameterSpec
-        What to declare.
+        What to declare; those that the node has declared already keep their value (a
+        lifecycle node configured again).
     args : list of str, optional
         The node's command line, to name the parameter file in errors.
+    check_unknown : bool
+        Whether a parameter given to the node and not in ``specs`` is an error (false while
+        only part of the node's parameters is declared).
 
     Returns
     -------
@@ -269,6 +273,8 @@ def declare(node, specs, args=None):
                                  'can be set only in the /** section of a parameter file, which '
                                  'every node reads, so that every node runs on one value')
     for spec in specs:
+        if node.has_parameter(spec.name):
+            continue
         value = overrides.get(spec.name, spec.default)
         try:
             # The override is applied here, after the type check, not by rclpy.
@@ -280,14 +286,14 @@ def declare(node, specs, args=None):
     names = {spec.name for spec in specs}
     unknown = sorted(name for name in overrides if name not in names | SHARED_NAMES
                      and not is_system_parameter(name))
-    if unknown:
+    if unknown and check_unknown:
         where = ', '.join(params_files(args)) or 'the command line'
         raise ConfigurationError(f'unknown parameter(s) {unknown} for node '
                                  f'{node.get_name()!r} in {where}')
     return read_values(node, specs)
 
 
-def configure(node, specs, build, apply, args=None):
+def configure(node, specs, build, apply, args=None, watch=True):
     """
     Declare a node's parameters, build its configuration, and validate later changes.
 
@@ -303,6 +309,9 @@ def configure(node, specs, build, apply, args=None):
         ``apply(config)`` for an accepted change at run time.
     args : list of str, optional
         The node's command line, to name the parameter file in errors.
+    watch : bool
+        Whether to validate later changes (once per node: a lifecycle node configured again
+        watches already).
 
     Returns
     -------
@@ -319,7 +328,8 @@ def configure(node, specs, build, apply, args=None):
         config = build(declare(node, specs, args))
     except ValueError as error:
         raise ConfigurationError(str(error)) from None
-    on_parameter_change(node, specs, build, apply)
+    if watch:
+        on_parameter_change(node, specs, build, apply)
     return config
 
 

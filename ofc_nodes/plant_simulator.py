@@ -38,8 +38,9 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.estop import LatchedStop
+from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.messages import all_finite, decode_or_reject, quaternion_to_yaw, yaw_to_quaternion
-from ofc_nodes.parameters import (configure, joint_order, node_specs, require_choice,
+from ofc_nodes.parameters import (joint_order, node_specs, require_choice,
                                   robot_parameters)
 from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
                            StreamPublisher)
@@ -58,7 +59,6 @@ from ofc_robot.scenario import EVENT_COLUMNS, events_from_columns
 from ofc_robot.simulation import advance_plant, apply_initial_events, period_ns
 from ofc_robot.transform import unwrap_angle
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -244,22 +244,47 @@ def build_config(values):
         computation_delay=values['computation_delay'])
 
 
-class PlantSimulator(Node):
-    """The robot (1) as a ROS node."""
+class PlantSimulator(ManagedNode):
+    """
+    The robot (1) as a ROS node, managed (:mod:`ofc_nodes.lifecycle`).
+
+    The simulated robot keeps its state from one activation to the next (deactivated, it is
+    paused); configure puts it at ``initial_state``.
+    """
 
     def __init__(self, args=None, **kwargs):
-        super().__init__('plant_simulator', **kwargs)
-        self.config = configure(self, plant_specs(), build_config, self._apply_config, args)
+        super().__init__('plant_simulator', args, **kwargs)
+
+    def configure_node(self):
+        """Validate the parameters; the initial state, the publishers and the diagnostics."""
+        self.config = self.configure_parameters(plant_specs(), build_config, self._apply_config)
         self.qos = stream_qos(self.config.clock_mode)
         config = self.config
         self.state = config.initial_state
-        self.torque = (0.0, 0.0)
         self.step = 0
-        self.started = False
         self.finished = False
-        self.pending_pose = None
         self.rng = np.random.default_rng(config.noise_seed)
         self.delay_line = PoseDelayLine(config.latency_seed)
+        # With command_input array the effort commands drive the plant, not wheel_torque.
+        watched = {'effort_commands': TORQUE_COMMAND_TOPIC} if config.clock_mode == 'realtime' \
+            and config.command_input == 'array' else None
+        self.diagnostics = NodeDiagnostics(self, ('effort_commands', 'wheel_torque'), 1.0, watched)
+        self.pose_publisher = StreamPublisher(self, PoseStamped, POSE_TOPIC, self.qos)
+        self.truth_publisher = StreamPublisher(self, Odometry, GROUND_TRUTH_TOPIC, self.qos)
+        if config.clock_mode == 'lockstep':
+            self.clock_publisher = StreamPublisher(self, ClockMessage, '/clock', self.qos)
+        else:
+            self.timing = LoopTiming(config.step_ns)
+            self.joint_state_publisher = StreamPublisher(self, JointState, JOINT_STATES_TOPIC,
+                                                         self.qos)
+        self.diagnostics.set_state('inactive: paused')
+
+    def activate_node(self):
+        """Run from the state it has: the inputs, the timers, zero torque until commanded."""
+        config = self.config
+        self.torque = (0.0, 0.0)
+        self.started = False
+        self.pending_pose = None
         self.current_pose = None  # lockstep: (stamp_ns, measured pose) of this period
         self.torques = []  # lockstep: (start_ns, torque) received, each acting from its stamp
         self.delivery_timer = None  # real time: publishes the delayed poses when due
@@ -268,16 +293,10 @@ class PlantSimulator(Node):
         self.emergency_stop = True
         self.last_command = None
         self.newest_applied_ns = None  # stamp of the newest non-zero stamped torque applied
-        # With command_input array the effort commands drive the plant, not wheel_torque.
-        watched = {'effort_commands': TORQUE_COMMAND_TOPIC} if config.clock_mode == 'realtime' \
-            and config.command_input == 'array' else None
-        self.diagnostics = NodeDiagnostics(self, ('effort_commands', 'wheel_torque'), 1.0, watched)
         # A normal start (the stop's publisher may come up later): a WARN, not a fault.
         self.diagnostics.set_state('emergency stop not known yet: zero torque applied',
                                    DiagnosticStatus.WARN)
         self.stop = LatchedStop(self, config.stop_wait, self.diagnostics, self._on_stop)
-        self.pose_publisher = StreamPublisher(self, PoseStamped, POSE_TOPIC, self.qos)
-        self.truth_publisher = StreamPublisher(self, Odometry, GROUND_TRUTH_TOPIC, self.qos)
         self.clock_sent_ns = None
         inputs = stream_subscription_qos(config.clock_mode)
         if config.clock_mode == 'realtime' and config.command_input == 'array':
@@ -290,7 +309,6 @@ class PlantSimulator(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if config.clock_mode == 'lockstep':
-            self.clock_publisher = StreamPublisher(self, ClockMessage, '/clock', self.qos)
             self.last_publish = time.monotonic()
             self.gate = PeerGate(self, [(self.pose_publisher, config.expected_pose_subscribers),
                                         (self.truth_publisher,
@@ -302,9 +320,6 @@ class PlantSimulator(Node):
         else:
             self.start_ns = self.get_clock().now().nanoseconds
             self.position_ns = 0
-            self.timing = LoopTiming(config.step_ns)
-            self.joint_state_publisher = StreamPublisher(self, JointState, JOINT_STATES_TOPIC,
-                                                         self.qos)
             self.create_timer(config.step_ns / 1e9, self._realtime_tick)
             self.create_timer(0.02, self._command_watchdog,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -521,8 +536,9 @@ class PlantSimulator(Node):
 
     def destroy_node(self):
         """Log the loop timing before the node goes."""
-        if self.config.clock_mode == 'realtime':
-            self.get_logger().info(self.timing.report())
+        timing = getattr(self, 'timing', None)
+        if timing is not None:
+            self.get_logger().info(timing.report())
         return super().destroy_node()
 
     # -- shared --------------------------------------------------------------------------

@@ -15,7 +15,9 @@ import copy
 import time
 
 from ofc_nodes.rclpy_compat import rcl_error_type
+from ofc_nodes.spinning import STOP
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile,
                        ReliabilityPolicy)
 from rclpy.qos_overriding_options import QoSOverridingOptions
@@ -73,11 +75,17 @@ def stream_subscription_qos(clock_mode):
     return STREAM_QOS if clock_mode == 'lockstep' else REALTIME_SUBSCRIPTION_QOS
 
 
-def create_publisher(node, message_type, topic, qos):
-    """Create a publisher whose QoS the ``qos_overrides`` parameters can change."""
+def create_publisher(node, message_type, topic, qos, managed=True):
+    """
+    Create a publisher whose QoS the ``qos_overrides`` parameters can change.
+
+    On a lifecycle node it is a lifecycle publisher (publishing only while the node is active)
+    if ``managed``; /diagnostics is not, so that an inactive node still reports.
+    """
+    make = node.create_lifecycle_publisher if managed and hasattr(
+        node, 'create_lifecycle_publisher') else node.create_publisher
     # rclpy writes the overrides into the profile it is given: hand it a copy.
-    return node.create_publisher(message_type, topic, copy.copy(qos),
-                                 qos_overriding_options=OVERRIDABLE)
+    return make(message_type, topic, copy.copy(qos), qos_overriding_options=OVERRIDABLE)
 
 
 def create_subscription(node, message_type, topic, callback, qos, raw=False):
@@ -131,9 +139,15 @@ class StreamPublisher:
         except RCLError:
             self._publish_after_waiting(message)
 
+    def wait_for_all_acked(self, timeout):
+        """Wait at most ``timeout`` [s] until the reliable readers have every message."""
+        return self.publisher.wait_for_all_acked(Duration(seconds=timeout))
+
     def _publish_after_waiting(self, message):
         give_up = time.monotonic() + self.patience
         while time.monotonic() < give_up and self.node.context.ok():
+            if STOP.is_set():
+                return  # Ctrl-C: the reader is gone or going, and so is this node
             self.waits += 1
             self.node.get_logger().warn(
                 f'{self.topic_name}: a subscriber is a whole history behind; '

@@ -46,8 +46,9 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.messages import all_finite, ns_to_stamp, yaw_of_quaternion, yaw_to_quaternion
-from ofc_nodes.parameters import configure, node_specs, require_choice, robot_parameters
+from ofc_nodes.parameters import node_specs, require_choice, robot_parameters
 from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, STOP_QOS,
                            stream_subscription_qos)
 from ofc_nodes.reference_message import to_payload
@@ -64,7 +65,6 @@ from ofc_robot.reference import PROFILE_FIELDS, PROFILE_TYPES
 from ofc_robot.scenario import make_reference, nested_parameters
 from ofc_robot.simulation import period_ns
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -202,20 +202,28 @@ def apply_request(reference, t, kind, target):
     return timeline.cancel(t)
 
 
-class ReferenceNode(Node):
-    """The virtual robot (2) as a ROS node."""
+class ReferenceNode(ManagedNode):
+    """
+    The virtual robot (2) as a ROS node, managed (:mod:`ofc_nodes.lifecycle`).
+
+    Deactivated and activated again, it keeps its t = 0 and its plan, and publishes from the
+    time now: replaying the profile from t = 0 would drive the robot back to where it started.
+    Cleanup ends the run as a clean exit does (t = 0 forgotten, the record removed).
+    """
 
     def __init__(self, args=None, **kwargs):
-        super().__init__('reference', **kwargs)
-        self.config = configure(self, reference_specs(), build_config, self._apply_config, args)
+        super().__init__('reference', args, **kwargs)
+
+    def configure_node(self):
+        """Validate the parameters; create the publishers, the diagnostics, the planner."""
+        self.config = self.configure_parameters(reference_specs(), build_config,
+                                                self._apply_config)
         config = self.config
         self.start_ns = None  # t = 0 [ns on the node's clock]; None until started
         self.sent_until_ns = None
         self.status_sent = None
         self.publisher = create_publisher(self, MultiDOFJointTrajectory, REFERENCE_TOPIC,
                                           latched_qos(config.clock_mode))
-        self.create_service(Trigger, '~/start', self._on_start)
-        self.create_service(Trigger, '~/reset', self._on_reset)
         self.diagnostics = NodeDiagnostics(self, ())
         self.diagnostics.values['previews sent'] = 0
         self.pose_publisher = create_publisher(self, PoseStamped, REFERENCE_POSE_TOPIC,
@@ -224,10 +232,30 @@ class ReferenceNode(Node):
             # Latched, so that a late subscriber (RViz, a script) gets the current plan.
             self.status_publisher = create_publisher(self, String, GOAL_STATUS_TOPIC, STOP_QOS)
             self.path_publisher = create_publisher(self, Path, PLANNED_PATH_TOPIC, STOP_QOS)
+        self._report_conditions()
+        # Real time: goals, paths and cancels are planned on a copy of the reference in this
+        # thread, while the executor's thread goes on publishing the current plan.
+        self.planner = self.own(ThreadPoolExecutor(max_workers=1, thread_name_prefix='planner'),
+                                lambda planner: planner.shutdown(wait=False,
+                                                                 cancel_futures=True))
+        self.pending = None  # (future, copy, t, kind, target) of the plan being computed
+        self.requests = []  # the accepted requests, (t, kind, target), for the record
+        self.record_path = self._record_path()
+        # A record left by a reference that died: decided on at the first pose (_resume).
+        self.pending_record = self._read_record() if config.resume else None
+        self.own(self, ReferenceNode._end_run)
+        self.diagnostics.set_state('inactive: no previews')
+
+    def activate_node(self):
+        """Start the services, the timers and, by ``start_mode``, the wait for t = 0."""
+        config = self.config
+        self.sent_until_ns = None
+        self.create_service(Trigger, '~/start', self._on_start)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        if config.planned:
             create_subscription(self, PoseStamped, GOAL_TOPIC, self._on_goal, GOAL_QOS)
             create_subscription(self, Path, PATH_TOPIC, self._on_path, GOAL_QOS)
             self.create_service(Trigger, '~/cancel', self._on_cancel)
-        self._report_conditions()
         if config.lockstep and not self.get_parameter('use_sim_time').value:
             self.get_logger().warn('lockstep without use_sim_time: the previews follow the '
                                    'wall clock, not the plant')
@@ -238,19 +266,13 @@ class ReferenceNode(Node):
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         else:
             self.create_timer(config.publish_period, self._publish_from_now)
-        name = config.kind
-        # Real time: goals, paths and cancels are planned on a copy of the reference in this
-        # thread, while the executor's thread goes on publishing the current plan.
-        self.planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix='planner')
-        self.pending = None  # (future, copy, t, kind, target) of the plan being computed
         if config.planned and not config.lockstep:
             self.create_timer(0.05, self._take_plan,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.requests = []  # the accepted requests, (t, kind, target), for the record
-        self.record_path = self._record_path()
-        # A record left by a reference that died: decided on at the first pose (_resume).
-        self.pending_record = self._read_record() if config.resume else None
-        if self.pending_record is None:
+        if self.start_ns is not None:
+            self.get_logger().info(f'active again: t = 0 still at {self.start_ns / 1e9:.6f} s')
+            self._publish_from_now()
+        elif self.pending_record is None:
             self._start_as_configured()
         if (config.start_mode == 'first_pose' and not config.lockstep) or \
                 config.recovery.enabled or self.pending_record is not None:
@@ -258,9 +280,15 @@ class ReferenceNode(Node):
                                 stream_subscription_qos(config.clock_mode), raw=True)
         if self.start_ns is None:
             self.diagnostics.set_state(f'waiting for the start ({config.start_mode})')
-        self.get_logger().info(f'reference ready: {name}, start_mode {config.start_mode}'
+        self.get_logger().info(f'reference ready: {config.kind}, start_mode {config.start_mode}'
                                + ('' if self.start_ns is None else
                                   f', t = 0 at {self.start_ns / 1e9:.6f} s'))
+
+    def _end_run(self):
+        """Cleanup, shutdown: a clean end of the plan, so that a later start never resumes it."""
+        if self.config.resume and self.start_ns is not None:
+            self._remove_record()
+        self.start_ns = None
 
     def _start_as_configured(self, pose_stamp_ns=None):
         config = self.config
@@ -393,9 +421,9 @@ class ReferenceNode(Node):
 
     def destroy_node(self):
         """Stop cleanly: a clean exit ends the plan, so a later start never resumes it."""
-        self.planner.shutdown(wait=False, cancel_futures=True)
-        if self.config.resume and self.start_ns is not None:
-            self._remove_record()
+        if self.configured:
+            self._end_run()
+            self.planner.shutdown(wait=False, cancel_futures=True)
         return super().destroy_node()
 
     def _on_start(self, request, response):
@@ -638,7 +666,8 @@ class ReferenceNode(Node):
         self.config = config
         self._report_conditions()
         self.sent_until_ns = None
-        self._publish_from_now()
+        if self.active:
+            self._publish_from_now()
 
     def _report_conditions(self):
         self.diagnostics.report_conditions(node_reference_conditions(

@@ -1,15 +1,51 @@
-"""Spin one node or several in one executor, as the ros2/examples jazzy nodes do."""
+"""
+Spin one node or several in one executor, as the ros2/examples jazzy nodes do.
+
+Ctrl-C (SIGINT) and SIGTERM end the spinning between two callbacks, never inside one: rclpy's
+own handlers would shut the context down at once, so that a callback that was publishing
+failed with a traceback, and a controller could not send its zero torque any more. Here the
+first signal only asks for a stop (:data:`STOP`); the spinning ends, each managed node goes
+through its shutdown transition (the controller publishes zero torque once), and the process
+exits 0. A second signal interrupts whatever runs.
+"""
 
 import gc
+import signal
 import sys
+import threading
 import traceback
 
 from ofc_nodes.parameters import ConfigurationError, params_files
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.signals import SignalHandlerOptions
 
 SPINS_PER_OK_CHECK = 20
+# Set by the first SIGINT or SIGTERM: the process is stopping (see the module's text).
+STOP = threading.Event()
+
+
+def _ask_to_stop(signum, frame):
+    if STOP.is_set():
+        raise KeyboardInterrupt  # a second Ctrl-C: the user insists
+    STOP.set()
+
+
+def init(args=None):
+    """
+    Initialize rclpy with the signal handling described above.
+
+    Parameters
+    ----------
+    args : list of str, optional
+        Command line arguments, as for ``rclpy.init``.
+
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _ask_to_stop)
+        signal.signal(signal.SIGTERM, _ask_to_stop)
 
 
 def spin_node(node_class, args=None):
@@ -32,7 +68,7 @@ def spin_node(node_class, args=None):
     """
     classes = node_class if isinstance(node_class, tuple) else (node_class,)
     try:
-        rclpy.init(args=args)
+        init(args)
     except Exception as error:  # noqa: B902 rcl reports a malformed parameter file so
         print(f'[{classes[0].__name__}] configuration error: cannot read the arguments or '
               f'parameter file(s) {params_files(args)}: {error}', file=sys.stderr)
@@ -83,12 +119,14 @@ def spin_nodes(nodes, kind, done=None):
         # What start-up allocated (rclpy, numpy, sympy, the nodes) lives as long as the
         # process: out of the collector's sight, a full collection no longer walks it.
         gc.freeze()
-        while rclpy.ok() and not (done and done()):
+        while rclpy.ok() and not STOP.is_set() and not (done and done()):
             try:
                 # rclpy.ok() costs 3 us, a tenth of a callback; after a shutdown spin_once
                 # raises at once, so checking once every SPINS_PER_OK_CHECK delays nothing.
                 for _ in range(SPINS_PER_OK_CHECK):
                     executor.spin_once(timeout_sec=0.1)
+                    if STOP.is_set():
+                        break
             except (KeyboardInterrupt, ExternalShutdownException):
                 raise
             except Exception:  # noqa: B902 one bad callback must not stop the robot's loop
@@ -100,6 +138,8 @@ def spin_nodes(nodes, kind, done=None):
         pass
     finally:
         for node in nodes:
+            if rclpy.ok() and hasattr(node, 'shut_down'):
+                node.shut_down()  # a managed node: safe outputs, then nothing
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

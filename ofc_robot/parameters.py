@@ -182,6 +182,9 @@ SCHEMA = (
           'SingleThreadedExecutor', NODES, True, read_only=True, choices=EXECUTORS),
     Entry('discovery.timeout', 20.0, 'longest wait for the expected subscribers before the '
           'first message', NODES, True, 's', 0.0, 600.0, read_only=True),
+    Entry('autostart', True, 'configure and activate the node at start-up; false: it waits, '
+          'unconfigured, for a lifecycle manager (lifecycle_msgs ~/change_state)', NODES, True,
+          read_only=True),
     Entry('input_timeout', 3.0, 'an input with no message for this long is reported on '
           '/diagnostics and in the log, naming its topic and QoS: a WARN while it has never '
           'arrived (the robot still coming up), an ERROR once it arrived and stopped (0: '
