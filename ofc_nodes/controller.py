@@ -186,15 +186,16 @@ class ControllerNode(ManagedNode):
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info('controller ready')
 
-    def stop_outputs(self):
+    def stop_outputs(self, final=False):
         """Send zero torque once, at once (deactivate, shutdown, a failed callback)."""
         self.shaper.hold()
-        now = self._clock_ns()
-        self._send(now, (0.0, 0.0), remember=False)
+        self._send(self._clock_ns(), (0.0, 0.0), remember=False)
         self.diagnostics.set_state('inactive: zero torque sent')
-        # Before the publishers go: the robot's drivers must have it.
-        for publisher in (self.torque_publisher, self.command_publisher):
-            publisher.wait_for_all_acked(ZERO_TORQUE_ACK_WAIT)
+        if final:
+            # The publishers go next, and with them any resend: the robot's drivers (the
+            # reliable readers) must have it first.
+            for publisher in (self.torque_publisher, self.command_publisher):
+                publisher.wait_for_all_acked(ZERO_TORQUE_ACK_WAIT)
 
     def _clock_ns(self):
         return self.get_clock().now().nanoseconds

@@ -95,8 +95,13 @@ class ManagedNode(LifecycleNode):
         """Start a run: a fresh run state, the subscriptions and the timers."""
         raise NotImplementedError
 
-    def stop_outputs(self):
-        """Publish what leaves the robot safe (the controller's zero torque); default nothing."""
+    def stop_outputs(self, final=False):
+        """
+        Publish what leaves the robot safe (the controller's zero torque); default nothing.
+
+        ``final``: the publishers are destroyed next (shutdown, error), so wait (bounded) for
+        the readers to have it.
+        """
 
     # -- helpers for the nodes -------------------------------------------------------------
     def configure_parameters(self, specs, build, apply):
@@ -184,7 +189,7 @@ class ManagedNode(LifecycleNode):
         """Make the outputs safe if active, and release everything (-> finalized)."""
         def work():
             if self.active:
-                self._deactivate()
+                self._deactivate(final=True)
             self._unconfigure()
         return self._transition('shutdown', work)
 
@@ -192,7 +197,7 @@ class ManagedNode(LifecycleNode):
         """Make the outputs safe and release everything (error processing -> unconfigured)."""
         def work():
             try:
-                self._deactivate()
+                self._deactivate(final=True)
             finally:
                 self._failing = False
                 self._unconfigure()
@@ -231,10 +236,10 @@ class ManagedNode(LifecycleNode):
                                f'{self.durations[label] * 1e3:.1f} ms')
         return result
 
-    def _deactivate(self):
+    def _deactivate(self, final=False):
         was_active, self.active = self.active, False
         if was_active:
-            self.stop_outputs()
+            self.stop_outputs(final)
         self._release(ACTIVATE)
         super().on_deactivate(None)  # the publishers: rclpy's managed entities
 
