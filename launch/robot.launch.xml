@@ -17,6 +17,8 @@
   <arg name="pose_topic" default="pose" description="where the robot publishes its pose"/>
   <arg name="effort_topic" default="effort_controller/commands"
        description="where the robot's effort controller takes the wheel torques"/>
+  <arg name="autostart" default="true"
+       description="false: the nodes wait, unconfigured, for a lifecycle manager"/>
 
   <!-- The reference takes the pose too: by default its t = 0 is the first valid pose. -->
   <node pkg="ofc" exec="reference" name="reference" namespace="$(var namespace)"
@@ -24,6 +26,7 @@
     <param from="$(var params_file)"/>
     <param name="clock_mode" value="realtime"/>
     <param name="use_sim_time" value="false"/>
+    <param name="autostart" value="$(var autostart)"/>
     <remap from="pose" to="$(var pose_topic)"/>
   </node>
 
@@ -32,6 +35,7 @@
     <param from="$(var params_file)"/>
     <param name="clock_mode" value="realtime"/>
     <param name="use_sim_time" value="false"/>
+    <param name="autostart" value="$(var autostart)"/>
     <remap from="pose" to="$(var pose_topic)"/>
   </node>
 
@@ -40,6 +44,7 @@
     <param from="$(var params_file)"/>
     <param name="clock_mode" value="realtime"/>
     <param name="use_sim_time" value="false"/>
+    <param name="autostart" value="$(var autostart)"/>
     <remap from="pose" to="$(var pose_topic)"/>
     <remap from="effort_controller/commands" to="$(var effort_topic)"/>
   </node>
