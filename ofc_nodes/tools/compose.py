@@ -16,7 +16,7 @@ from ofc_nodes.observer import ObserverNode
 from ofc_nodes.parameters import ConfigurationError
 from ofc_nodes.plant_simulator import PlantSimulator
 from ofc_nodes.reference import ReferenceNode
-from ofc_nodes.spinning import spin_nodes
+from ofc_nodes.spinning import init, spin_nodes
 from ofc_nodes.tools.loop import node_overrides
 from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario
@@ -92,7 +92,7 @@ def main(argv=None):
     except (FileNotFoundError, ValueError) as error:
         print(f'ofc-compose: error: {error}', file=sys.stderr)
         return 2
-    rclpy.init(args=[])
+    init(args=[])  # Ctrl-C: each node's shutdown (the controllers' zero torque), exit 0
     nodes = []
     try:
         for name, base, overrides in settings:
