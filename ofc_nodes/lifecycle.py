@@ -32,7 +32,8 @@ import traceback
 from ofc_nodes.parameters import ConfigurationError, configure, declare, shared_specs
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
-AUTOSTART = next(spec for spec in shared_specs() if spec.name == 'autostart')
+# Read at construction, before any configure: whether to start, and how the process spins.
+AT_CONSTRUCTION = [spec for spec in shared_specs() if spec.name in ('autostart', 'executor')]
 CONFIGURE, ACTIVATE = 'configure', 'activate'
 
 
@@ -82,8 +83,7 @@ class ManagedNode(LifecycleNode):
         self._entities = {CONFIGURE: [], ACTIVATE: []}
         self._watching_parameters = False
         self._failing = False
-        autostart = declare(self, [AUTOSTART], args, check_unknown=False)[AUTOSTART.name]
-        if autostart:
+        if declare(self, AT_CONSTRUCTION, args, check_unknown=False)['autostart']:
             self.start()
 
     # -- what a node implements ------------------------------------------------------------
