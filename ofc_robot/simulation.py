@@ -31,7 +31,6 @@ from ofc_robot.reference import NearestBranch
 from ofc_robot.sampled import advance_observer, torque_at
 from ofc_robot.sampled_loop import PoseDelayLine, SampledLaw
 from ofc_robot.transform import q_entries
-from scipy.integrate import solve_ivp
 
 TRAJECTORY_COLUMNS = (
     't', 'x', 'y', 'phi', 'x_d', 'y_d', 'phi_d', 'x_e', 'y_e', 'phi_e', 'err_norm',
@@ -511,6 +510,10 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
         One row every ``output_step``.
 
     """
+    # Imported here: scipy.integrate takes a second to import on a loaded machine, and every
+    # node imports this module (period_ns, advance_plant) without needing it.
+    from scipy.integrate import solve_ivp
+
     duration = scenario.duration if duration is None else duration
     output_step = require_positive('output_step', output_step)
     rtol = require_positive('rtol', rtol)
