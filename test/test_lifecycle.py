@@ -86,11 +86,12 @@ class Loop:
     def transition(self, transition_id, label):
         """Ask for a transition; return whether it succeeded, and note how long it took."""
         request = ChangeState.Request(transition=Transition(id=transition_id))
+        self.before = self.torques[-1] if self.torques else None
         began = self.probe.get_clock().now().nanoseconds
         response = self.call(self.change, request)
         round_trip = (self.probe.get_clock().now().nanoseconds - began) / 1e6
         inside = self.controller.durations.get(label, float('nan')) * 1e3
-        self.durations.append((label, inside, round_trip))
+        self.durations.append([label, inside, round_trip, self.before])
         return response.success
 
     def state(self):
@@ -117,6 +118,10 @@ class Loop:
         for node in list(self.nodes.values()) + [self.probe]:
             node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+def torque_text(torque):
+    return 'none' if torque is None else f'({torque[0]:.2f}, {torque[1]:.2f})'
 
 
 @pytest.fixture
@@ -160,9 +165,12 @@ def test_every_transition_through_the_services_with_the_torques_on_both_sides(lo
             assert h.last_is_zero_then_quiet(), f'after {label}: {h.torques[-3:]}'
         else:
             assert h.quiet_for_poses(), f'torque after {label}'
-    print('\ntransition   inside the node [ms]   service round trip [ms]')
-    for label, inside, round_trip in h.durations:
-        print(f'{label:12s} {inside:10.1f} {round_trip:24.1f}')
+        h.durations[-1].append(h.torques[-1] if h.torques else None)
+    print('\ntransition  inside the node [ms]  round trip [ms]  last torque before  '
+          'last torque after [N m]')
+    for label, inside, round_trip, before, after in h.durations:
+        print(f'{label:11s} {inside:19.1f} {round_trip:16.1f}  {torque_text(before):18s}  '
+              f'{torque_text(after)}')
 
 
 def test_a_bad_parameter_fails_configure_with_the_reason_and_the_node_stays_unconfigured(loop):
