@@ -162,7 +162,7 @@ class ManagedNode(LifecycleNode):
             with self._record(CONFIGURE):
                 self.configure_node()
             self.configured = True
-        return self._transition(CONFIGURE, work, release_on_failure=(CONFIGURE,))
+        return self._transition(CONFIGURE, work, undo=lambda: self._release(CONFIGURE))
 
     def on_activate(self, state):
         """Start the subscriptions and timers, enable the publishers (inactive -> active)."""
@@ -172,7 +172,11 @@ class ManagedNode(LifecycleNode):
             with self._record(ACTIVATE):
                 self.activate_node()
             self.active = True
-        return self._transition(ACTIVATE, work, release_on_failure=(ACTIVATE,))
+
+        def undo():
+            self._release(ACTIVATE)
+            super(ManagedNode, self).on_deactivate(state)
+        return self._transition(ACTIVATE, work, undo=undo)
 
     def on_deactivate(self, state):
         """Make the outputs safe, stop the subscriptions and timers (active -> inactive)."""
@@ -212,8 +216,13 @@ class ManagedNode(LifecycleNode):
             return None
 
     # -- the machinery ---------------------------------------------------------------------
-    def _transition(self, label, work, release_on_failure=()):
-        """Run one transition's work, timed; a failure is logged and returns FAILURE."""
+    def _transition(self, label, work, undo=None):
+        """
+        Run one transition's work, timed; a failure is logged, undone, and returns FAILURE.
+
+        A ConfigurationError is a FAILURE (the node stays where it was); any other exception
+        an ERROR (rclpy then runs :meth:`on_error`).
+        """
         began = time.perf_counter()
         try:
             work()
@@ -228,9 +237,8 @@ class ManagedNode(LifecycleNode):
         else:
             result = TransitionCallbackReturn.SUCCESS
             self.failure = None
-        if result != TransitionCallbackReturn.SUCCESS:
-            for phase in release_on_failure:
-                self._release(phase)
+        if result != TransitionCallbackReturn.SUCCESS and undo is not None:
+            undo()
         self.durations[label] = time.perf_counter() - began
         self.get_logger().info(f'{label}: {result.to_label()} in '
                                f'{self.durations[label] * 1e3:.1f} ms')
