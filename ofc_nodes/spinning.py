@@ -137,7 +137,9 @@ def spin_nodes(nodes, kind, done=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        for node in nodes:
+        # Down in the reverse order of the start (ofc-robot: the controller first, with its
+        # zero torque), as a lifecycle manager brings nodes down.
+        for node in reversed(nodes):
             if rclpy.ok() and hasattr(node, 'shut_down'):
                 node.shut_down()  # a managed node: safe outputs, then nothing
             node.destroy_node()
