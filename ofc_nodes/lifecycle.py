@@ -336,4 +336,4 @@ class ManagedNode(LifecycleNode):
     def create_lifecycle_publisher(self, *args, **kwargs):
         """Create a lifecycle publisher (see rclpy), recorded."""
         return self.own(super().create_lifecycle_publisher(*args, **kwargs),
-                          self.destroy_lifecycle_publisher)
+                        self.destroy_lifecycle_publisher)
