@@ -46,10 +46,11 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.messages import (accept_pose, decode_or_reject, ns_to_stamp, yaw_of_quaternion,
                                 yaw_to_quaternion)
-from ofc_nodes.parameters import (configure, node_specs, pose_limits, read_values,
-                                  require_choice, robot_parameters)
+from ofc_nodes.parameters import (node_specs, pose_limits, read_values, require_choice,
+                                  robot_parameters)
 from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, STOP_QOS,
                            stream_subscription_qos)
 from ofc_nodes.reference_message import to_payload
@@ -67,7 +68,6 @@ from ofc_robot.reference import PROFILE_FIELDS, PROFILE_TYPES
 from ofc_robot.scenario import make_reference, nested_parameters
 from ofc_robot.simulation import period_ns
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -228,21 +228,29 @@ def apply_request(reference, t, kind, target):
     return timeline.cancel(t)
 
 
-class ReferenceNode(Node):
-    """The virtual robot (2) as a ROS node."""
+class ReferenceNode(ManagedNode):
+    """
+    The virtual robot (2) as a ROS node, managed (:mod:`ofc_nodes.lifecycle`).
+
+    Deactivated and activated again, it keeps its t = 0 and its plan, and publishes from the
+    time now: replaying the profile from t = 0 would drive the robot back to where it started.
+    Cleanup ends the run as an exit does: t = 0 forgotten, the record kept (only ``~/reset``
+    removes it).
+    """
 
     def __init__(self, args=None, **kwargs):
-        super().__init__('reference', **kwargs)
+        super().__init__('reference', args, **kwargs)
+
+    def configure_node(self):
+        """Validate the parameters; create the publishers, the diagnostics, the planner."""
         self.start_ns = None  # t = 0 [ns on the node's clock]; None until started
-        self.config = configure(self, reference_specs(), self._build_config,
-                                self._apply_config, args)
+        self.config = self.configure_parameters(reference_specs(), self._build_config,
+                                                self._apply_config)
         config = self.config
         self.sent_until_ns = None
         self.status_sent = None
         self.publisher = create_publisher(self, MultiDOFJointTrajectory, REFERENCE_TOPIC,
                                           latched_qos(config.clock_mode))
-        self.create_service(Trigger, '~/start', self._on_start)
-        self.create_service(Trigger, '~/reset', self._on_reset)
         self.diagnostics = NodeDiagnostics(self, ())
         self.diagnostics.values['previews sent'] = 0
         self.pose_publisher = create_publisher(self, PoseStamped, REFERENCE_POSE_TOPIC,
@@ -251,10 +259,32 @@ class ReferenceNode(Node):
             # Latched, so that a late subscriber (RViz, a script) gets the current plan.
             self.status_publisher = create_publisher(self, String, GOAL_STATUS_TOPIC, STOP_QOS)
             self.path_publisher = create_publisher(self, Path, PLANNED_PATH_TOPIC, STOP_QOS)
+        self._report_conditions()
+        # Real time: goals, paths and cancels are planned on a copy of the reference in this
+        # thread, while the executor's thread goes on publishing the current plan.
+        self.planner = self.own(ThreadPoolExecutor(max_workers=1, thread_name_prefix='planner'),
+                                lambda planner: planner.shutdown(wait=False,
+                                                                 cancel_futures=True))
+        self.pending = None  # (future, copy, t, kind, target) of the plan being computed
+        self.requests = []  # the accepted requests, (t, kind, target), for the record
+        self.guard = PoseGuard(config.pose_limits)
+        self.displaced_poses = 0  # consecutive poses that call for a recovery
+        self.record_path = self._record_path()
+        self.pending_record = None  # the record to decide on at the first pose (_resume)
+        self.agree_until_ns = None
+        self.own(self, ReferenceNode._end_run)
+        self.diagnostics.set_state('inactive: no previews')
+
+    def activate_node(self):
+        """Start the services, the timers and, by ``start_mode``, the wait for t = 0."""
+        config = self.config
+        self.sent_until_ns = None
+        self.create_service(Trigger, '~/start', self._on_start)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        if config.planned:
             create_subscription(self, PoseStamped, GOAL_TOPIC, self._on_goal, GOAL_QOS)
             create_subscription(self, Path, PATH_TOPIC, self._on_path, GOAL_QOS)
             self.create_service(Trigger, '~/cancel', self._on_cancel)
-        self._report_conditions()
         if config.lockstep and not self.get_parameter('use_sim_time').value:
             self.get_logger().warn('lockstep without use_sim_time: the previews follow the '
                                    'wall clock, not the plant')
@@ -265,24 +295,42 @@ class ReferenceNode(Node):
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         else:
             self.create_timer(config.publish_period, self._publish_from_now)
-        name = config.kind
-        # Real time: goals, paths and cancels are planned on a copy of the reference in this
-        # thread, while the executor's thread goes on publishing the current plan.
-        self.planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix='planner')
-        self.pending = None  # (future, copy, t, kind, target) of the plan being computed
         if (config.planned or config.recovery.enabled) and not config.lockstep:
             self.create_timer(0.05, self._take_plan,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.requests = []  # the accepted requests, (t, kind, target), for the record
-        self.guard = PoseGuard(config.pose_limits)
-        self.displaced_poses = 0  # consecutive poses that call for a recovery
-        self.record_path = self._record_path()
-        # The record of a plan that ran before (a respawn, a restart): decided on at the
-        # first valid pose (_resume). Where t = 0 is known now and is the record's, both plans
-        # agree up to the record's first request: it starts now and sends points up to there.
+        if self.start_ns is not None:
+            self.get_logger().info(f'active again: t = 0 still at {self.start_ns / 1e9:.6f} s')
+            self._publish_from_now()
+        else:
+            self._start_or_wait_for_the_record()
+            self._start_as_configured()
+        self.pose_subscription = None
+        if (config.start_mode == 'first_pose' and not config.lockstep) or \
+                config.recovery.enabled or self.pending_record is not None:
+            self.pose_subscription = create_subscription(
+                self, PoseStamped, POSE_TOPIC, self._on_pose,
+                stream_subscription_qos(config.clock_mode), raw=True)
+        if self.start_ns is None:
+            self.diagnostics.set_state(f'waiting for the start ({config.start_mode})')
+        self.get_logger().info(f'reference ready: {config.kind}, start_mode {config.start_mode}'
+                               + ('' if self.start_ns is None else
+                                  f', t = 0 at {self.start_ns / 1e9:.6f} s'))
+
+    def _end_run(self):
+        """Cleanup, shutdown: t = 0 forgotten; the record stays, as on every exit."""
+        self.start_ns = None
+
+    def _start_or_wait_for_the_record(self):
+        """
+        Start as ``start_mode`` says, or decide on the record of a plan that ran before.
+
+        The record (a respawn, a restart) is decided on at the first valid pose (_resume).
+        Where t = 0 is known now and is the record's, both plans agree up to the record's
+        first request: it starts now and sends points up to there.
+        """
         self.pending_record = None
         self.agree_until_ns = None
-        record = self._read_record() if config.resume else None
+        record = self._read_record() if self.config.resume else None
         start_ns = self._configured_start_ns()
         if record is not None and start_ns is not None and start_ns == record['start_ns']:
             requests = record['requests']
@@ -294,17 +342,6 @@ class ReferenceNode(Node):
             self.pending_record = record
         else:
             self._start_as_configured()
-        self.pose_subscription = None
-        if (config.start_mode == 'first_pose' and not config.lockstep) or \
-                config.recovery.enabled or self.pending_record is not None:
-            self.pose_subscription = create_subscription(
-                self, PoseStamped, POSE_TOPIC, self._on_pose,
-                stream_subscription_qos(config.clock_mode), raw=True)
-        if self.start_ns is None:
-            self.diagnostics.set_state(f'waiting for the start ({config.start_mode})')
-        self.get_logger().info(f'reference ready: {name}, start_mode {config.start_mode}'
-                               + ('' if self.start_ns is None else
-                                  f', t = 0 at {self.start_ns / 1e9:.6f} s'))
 
     def _configured_start_ns(self, pose_stamp_ns=None):
         """Return t = 0 as start_mode sets it [ns], or None while it needs a pose or ~/start."""
@@ -494,7 +531,9 @@ class ReferenceNode(Node):
 
         Only ``~/reset`` deletes it; a later start resumes it only if the robot is on it.
         """
-        self.planner.shutdown(wait=False, cancel_futures=True)
+        if self.configured:
+            self._end_run()
+            self.planner.shutdown(wait=False, cancel_futures=True)
         return super().destroy_node()
 
     def _on_start(self, request, response):
@@ -765,7 +804,8 @@ class ReferenceNode(Node):
     def _build_config(self, values):
         """Build the configuration; once started, refuse a change of the reference itself."""
         config = build_config(values)
-        if self.start_ns is not None and config.reference_key != self.config.reference_key:
+        if getattr(self, 'start_ns', None) is not None and \
+                config.reference_key != self.config.reference_key:
             # A new reference is a fresh timeline from its initial pose: the plan the robot
             # follows and every goal it accepted would be lost, and the robot driven back.
             current = read_values(self, reference_specs())
@@ -785,7 +825,8 @@ class ReferenceNode(Node):
         self.guard.configure(config.pose_limits)
         self._report_conditions()
         self.sent_until_ns = None
-        self._publish_from_now()
+        if self.active:
+            self._publish_from_now()
 
     def _report_conditions(self):
         self.diagnostics.report_conditions(node_reference_conditions(
