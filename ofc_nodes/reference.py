@@ -266,7 +266,7 @@ class ReferenceNode(ManagedNode):
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         else:
             self.create_timer(config.publish_period, self._publish_from_now)
-        if config.planned and not config.lockstep:
+        if (config.planned or config.recovery.enabled) and not config.lockstep:
             self.create_timer(0.05, self._take_plan,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         if self.start_ns is not None:
@@ -528,10 +528,20 @@ class ReferenceNode(ManagedNode):
             self._refused(kind, f'{kind} refused: a {self.pending[3]} is being planned; send '
                                 'it again once goal_status says what became of it')
             return None
-        lead_ns = 0 if self.config.lockstep else self.config.replan_lead_ns
-        t = self._switch_time(lead_ns)
+        return self._plan(kind, self._switch_time(self._lead_ns()), target)
+
+    def _lead_ns(self):
+        """Return how long after now a request takes effect [ns]: 0 in lockstep."""
+        return 0 if self.config.lockstep else self.config.replan_lead_ns
+
+    def _plan(self, kind, t, target):
+        """
+        Plan a request from ``t`` [s]: in the worker thread in real time, at once in lockstep.
+
+        Returns the outcome, or :data:`PLANNING` while the worker computes it.
+        """
         self._publish_status('planning', kind, f'planning the {kind} from t = {t:.3f} s')
-        if lead_ns:
+        if self._lead_ns():
             # Planned on a copy: the previews go on from the reference itself, up to t.
             reference = copy.deepcopy(self.config.robot)
             future = self.planner.submit(apply_request, reference, t, kind, target)
@@ -552,6 +562,10 @@ class ReferenceNode(ManagedNode):
             self._refused(kind, f'{kind} refused: planning failed: {error!r}')
             self._publish_from_now()
             return
+        if outcome is None:
+            # A recovery found unneeded on the copy (it was, on the same state, when sent).
+            self._publish_from_now()
+            return
         if outcome.accepted:
             late = (self.get_clock().now().nanoseconds - self.start_ns) / 1e9 - t
             if late > 0.0:
@@ -566,23 +580,25 @@ class ReferenceNode(ManagedNode):
     def _recover(self, pose):
         if self.pending is not None:
             return  # the plan being computed replaces the one the robot rests on
-        t = self._switch_time()
-        sample = self.config.robot.sample(t)
+        t = self._switch_time(self._lead_ns())
+        robot = self.config.robot
+        sample = robot.sample(t)
         # The measured yaw on the reference's branch.
         yaw = sample.phi_d + math.remainder(pose[2] - sample.phi_d, 2.0 * math.pi)
         target = (pose[0], pose[1], yaw)
-        outcome = apply_request(self.config.robot, t, 'recovery', target)
-        if outcome is not None:
-            self._outcome('recovery', t, outcome, target)
-            if outcome.accepted:
-                self.get_logger().warn('recovery: the robot was displaced at rest; replanned '
-                                       'from its measured pose')
+        # Only the test here, on every pose; the plan goes the way of a goal's (a worker
+        # thread in real time), so that this callback never starves the executor.
+        if robot.recovery_goal(t, target) is not None:
+            self._plan('recovery', t, target)
 
     def _outcome(self, kind, t, outcome, target):
         if not outcome.accepted:
             self._refused(kind, outcome.reason)
             return
         self.get_logger().info(f'{outcome.reason}, from t = {t:.3f} s')
+        if kind == 'recovery':
+            self.get_logger().warn('recovery: the robot was displaced at rest; replanned from '
+                                   'its measured pose')
         self.requests.append((t, kind, target))
         self._write_record()
         self._publish_from(int(round(t * 1e9)))

@@ -1595,6 +1595,35 @@ class PlannedReference:
             The outcome of a recovery replan, or None when none was needed.
 
         """
+        goal = self.recovery_goal(t, pose)
+        if goal is None:
+            return None
+        x, y, yaw = (float(value) for value in pose)
+        held = ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0)
+        return self._request(t, 'recovery', goal, start=(held, _STRAIGHT), record=(x, y, yaw))
+
+    def recovery_goal(self, t, pose):
+        """
+        Return the goal that :meth:`observe` would plan back to, without planning.
+
+        A cheap test (no plan is computed), for a caller that plans elsewhere (the reference
+        node plans in a worker thread, not in the callback of the pose).
+
+        Parameters
+        ----------
+        t : float
+            Time of the measurement [s].
+        pose : sequence of float
+            Measured ``(x, y, yaw)``, yaw on the reference's branch [m, m, rad].
+
+        Returns
+        -------
+        tuple of float or None
+            ``(x, y, yaw)`` of the goal, or None when no recovery is needed (recovery off,
+            not at rest on a goal for ``settle_time``, within the thresholds, a pose that is
+            not finite, or ``t`` before the last request).
+
+        """
         if not self.recovery.enabled or self._check_time(t):
             return None
         plan = self._plan_at(t)
@@ -1614,8 +1643,7 @@ class PlannedReference:
         if (math.hypot(x - gx, y - gy) <= self.recovery.position_threshold
                 and abs(_wrap(yaw - gyaw)) <= self.recovery.yaw_threshold):
             return None
-        held = ReferenceSample(x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0)
-        return self._request(t, 'recovery', goal, start=(held, _STRAIGHT), record=(x, y, yaw))
+        return goal
 
     def replay(self, history):
         """
@@ -2040,6 +2068,11 @@ class ScheduledReference:
         if outcome is not None:
             self.outcomes.append((t, 'recovery', outcome))
         return outcome
+
+    def recovery_goal(self, t, pose):
+        """Return :meth:`PlannedReference.recovery_goal` after the requests due by ``t``."""
+        self._apply_until(t)
+        return self.timeline.recovery_goal(t, pose)
 
     def status(self, t):
         """Return :meth:`PlannedReference.status` after the requests due by ``t``."""

@@ -30,8 +30,11 @@ def ros_domain(request, monkeypatch):
 
 
 @pytest.fixture
-def harness(ros_domain):
+def harness(ros_domain, tmp_path, monkeypatch):
     """Return a maker of in-process nodes under test (node_harness.Harness), closed after."""
+    # Its own ROS_HOME too: the reference's record of its plan ($ROS_HOME/ofc) outlives a
+    # clean exit, and one test's must not meet another's.
+    monkeypatch.setenv('ROS_HOME', str(tmp_path / 'ros_home'))
     made = []
 
     def make(node_class, overrides=None, params_file=PAPER_1):

@@ -2,10 +2,12 @@
 
 import json
 import math
+import threading
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
+from ofc_nodes import reference as reference_module
 from ofc_nodes.messages import ns_to_stamp, yaw_to_quaternion
 from ofc_nodes.qos import LATCHED_QOS, STOP_QOS
 from ofc_nodes.reference import GOAL_QOS, ReferenceNode
@@ -208,7 +210,8 @@ def test_recovery_replans_from_a_displaced_robot_at_rest(harness, tmp_path):
     pushed = pose(0.5, 0.3, 0.0)
     pushed.header.stamp = ns_to_stamp(now * 10 ** 9)
     poses.publish(pushed)
-    assert h.spin_until(lambda: statuses(h) and statuses(h)[-1]['request'] == 'recovery')
+    assert h.spin_until(lambda: statuses(h) and statuses(h)[-1]['request'] == 'recovery'
+                        and statuses(h)[-1]['state'] != 'planning')
     status = statuses(h)[-1]
     assert status['state'] == 'tracking' and status['goal'][:2] == pytest.approx([0.5, 0.0])
     # The new plan starts on the robot, at rest, and ends on the goal.
@@ -265,3 +268,42 @@ def test_a_restarted_reference_resumes_only_a_plan_the_robot_is_on(
         assert timeline.status(4.0).goal == before.status(4.0).goal
     else:
         assert timeline.status(4.0).state == 'idle'
+
+
+def test_recovery_in_real_time_is_planned_in_the_worker_not_in_the_pose_callback(
+        harness, tmp_path, monkeypatch):
+    """The pose callback only tests; the plan is computed in the planner thread, as a goal's."""
+    document = {'/**/reference': {'ros__parameters': {
+        'profile': {'type': 'parking'}, 'recovery': {'enabled': True}}}}
+    path = tmp_path / 'recovery.yaml'
+    path.write_text(yaml.safe_dump(document))
+    threads = []
+    original = reference_module.apply_request
+
+    def spied(*arguments):
+        threads.append(threading.current_thread())
+        return original(*arguments)
+
+    monkeypatch.setattr('ofc_nodes.reference.apply_request', spied)
+    h = harness(ReferenceNode, {'clock_mode': 'realtime'}, params_file=str(path))
+    poses = h.publisher(PoseStamped, 'pose')
+    assert h.spin_until(lambda: poses.get_subscription_count() > 0)
+    x, y, yaw = h.node.config.robot.pose(0.0)
+    now_ns = h.node.get_clock().now().nanoseconds
+    at_rest = pose(x, y, yaw)
+    at_rest.header.stamp = ns_to_stamp(now_ns)
+    poses.publish(at_rest)
+    assert h.spin_until(lambda: h.node.start_ns is not None)
+    assert not threads  # on the held pose: nothing to plan
+    pushed = pose(x, y + 0.3, yaw)
+    pushed.header.stamp = ns_to_stamp(now_ns + 1_000_000)
+    poses.publish(pushed)
+    assert h.spin_until(lambda: h.node.pending is not None or h.node.requests)
+    assert h.spin_until(lambda: h.node.requests, timeout=60.0)
+    assert threads and all(thread is not threading.main_thread() for thread in threads)
+    assert {thread.name.split('_')[0] for thread in threads} == {'planner'}
+    t, kind, target = h.node.requests[0]
+    assert kind == 'recovery' and target[:2] == pytest.approx((x, y + 0.3))
+    # It takes effect replan_lead after the push, at rest on the measured pose.
+    assert t >= 1.0
+    assert h.node.config.robot.sample(t).y_d == pytest.approx(y + 0.3, abs=1e-9)
