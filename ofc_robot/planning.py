@@ -1349,6 +1349,64 @@ def _path_chain(kept, start, end_heading, polyline, tolerance):
     return chain
 
 
+def _path_candidates(kept, yaw, bend, end_yaw, polyline, limits, at_rest):
+    """
+    Return the chains that may follow a simplified path: driven all along, or with spins.
+
+    Driven all along, a join that turns the reference nearly around onto the first leg (or
+    onto the final yaw) is a loop of high curvature that its speed cap makes crawl: a 2 m
+    path with one 90-degree corner, from a heading 170 degrees off its first leg, took
+    1170 s to drive and 42 s to check. With ``allow_spin`` the candidates also turn on the
+    spot onto the first leg (from rest only: a moving reference cannot spin) and onto the
+    final yaw, as a goal's spin-straight-spin does; the fastest one that passes is kept.
+
+    Parameters
+    ----------
+    kept : numpy.ndarray
+        ``(n, 2)`` simplified points, the first the reference's position [m].
+    yaw : float
+        The reference's heading [rad].
+    bend : tuple of float
+        Its curvature and curvature rate [1/m, 1/m^2].
+    end_yaw : float
+        Heading on the last point, on the branch nearest ``yaw`` [rad].
+    polyline : numpy.ndarray
+        The path as given [m].
+    limits : PlanningLimits
+        The limits (``allow_spin``, ``path_tolerance``).
+    at_rest : bool
+        Whether the reference is at rest.
+
+    Returns
+    -------
+    list of list
+        The chains.
+
+    """
+    tolerance = limits.path_tolerance
+    candidates = [_path_chain(kept, (yaw, bend), end_yaw, polyline, tolerance)]
+    if not limits.allow_spin:
+        return candidates
+    steps = np.diff(kept, axis=0)
+    headings = np.arctan2(steps[:, 1], steps[:, 0])
+    starts = [([], yaw, bend)]
+    if at_rest:
+        turn = _wrap(headings[0] - yaw)
+        starts.append(([_Spin(kept[0], yaw, turn)], yaw + turn, _STRAIGHT))
+    for prefix, heading, start_bend in starts:
+        # The heading along the last leg, continuous from the start: the join's turn onto
+        # the first leg, then each corner's.
+        last = heading + _wrap(headings[0] - heading) + sum(
+            _wrap(b - a) for a, b in zip(headings[:-1], headings[1:]))
+        chain = _path_chain(kept, (heading, start_bend), last, polyline, tolerance)
+        if prefix:
+            candidates.append(prefix + _path_chain(kept, (heading, start_bend), end_yaw,
+                                                   polyline, tolerance))
+        candidates.append(prefix + chain + [_Spin(kept[-1], last,
+                                                  _wrap(end_yaw - last))])
+    return candidates
+
+
 def _spinning(sample):
     """Whether a reference sample turns on the spot (``v_d = 0``, ``w_d`` or its rate not)."""
     return (abs(sample.v_d) <= _REST_SPEED and abs(sample.v_d_dot) <= _REST_ACCELERATION
@@ -1846,9 +1904,9 @@ class PlannedReference:
         first = int(np.argmin(near)) if not near.all() else len(points) - 1
         polyline = np.vstack([p0, points[first:]])
         kept = polyline[_rdp(polyline, limits.path_tolerance)]
-        chain = _path_chain(kept, (sample.phi_d, bend), goal[2], polyline,
-                            limits.path_tolerance)
-        return self._best(t, [chain], sample.phi_d, start, limits, goal, 'path')
+        return self._best(t, _path_candidates(kept, sample.phi_d, bend, goal[2], polyline,
+                                              limits, at_rest=not moving),
+                          sample.phi_d, start, limits, goal, 'path')
 
     def _plan_stop(self, t, limits):
         """
