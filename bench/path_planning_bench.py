@@ -36,15 +36,15 @@ def measure(repeats):
     """Return ``{case: (median wall time [s], plan duration [s] or None)}`` in this process."""
     from ofc_robot.scenario import scenario_from_parameters
 
-    document = {'/**/reference': {'ros__parameters': {'profile': {'type': 'goals'}}}}
     results = {}
     for turn in TURNS:
         for offset in OFFSETS:
             path = [(0.0, 0.0), (1.0, 0.0), (1.0, float(turn))]
+            document = {'/**/reference': {'ros__parameters': {
+                'profile': {'type': 'goals'}, 'initial_pose': [0.0, 0.0, math.radians(offset)]}}}
             walls, duration = [], None
             for _ in range(repeats):
                 timeline = scenario_from_parameters(document).make_reference().timeline
-                timeline.initial_pose = (0.0, 0.0, math.radians(offset))
                 began = time.perf_counter()
                 outcome = timeline.follow(0.0, path)
                 walls.append(time.perf_counter() - began)

@@ -309,6 +309,30 @@ def test_a_jagged_grid_path_is_followed_near_its_points():
     assert np.abs(c['w'] * c['v']).max() <= LIMITS.max_lateral_acceleration * slack
 
 
+@pytest.mark.parametrize('offset', [170.0, 180.0, -170.0])
+def test_a_path_that_leaves_behind_the_robot_turns_on_the_spot_first(offset):
+    # A 2 m path with one 90-degree corner, its first leg nearly behind the robot: the join
+    # alone turned nearly around at its curvature's cap (a 1558 s plan, 20 s to check) or
+    # found no plan (180 degrees).
+    path = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)]
+    reference = PlannedReference((0.0, 0.0, math.radians(offset)), LIMITS, GAINS, MODEL)
+    outcome = reference.follow(0.0, path)
+    assert outcome.accepted, outcome.reason
+    assert outcome.duration < 20.0
+    t, rows = dense(reference, 0.0, outcome.duration, 0.01)
+    c = columns(rows)
+    assert cross_track(np.array(path), np.column_stack([c['x'], c['y']])).max() < 0.05
+    slack = 1.0 + 1e-6
+    for name, limit in (('v', LIMITS.max_speed), ('a', LIMITS.max_acceleration),
+                        ('j', LIMITS.max_jerk), ('w', LIMITS.max_yaw_rate),
+                        ('w_dot', LIMITS.max_yaw_acceleration)):
+        assert np.abs(c[name]).max() <= limit * slack, name
+    # It turns at rest onto the first leg (+x), then drives.
+    turning = np.abs(c['w']) > 1e-6
+    assert np.all(np.abs(c['v'][turning & (t < 2.0)]) < 1e-9)
+    assert reference.sample(outcome.duration)[:2] == pytest.approx((1.0, 1.0), abs=1e-9)
+
+
 def test_same_calls_give_the_same_samples_in_any_order_of_the_queries():
     schedule = GoalSchedule(goals=((0.5, (2.0, 1.0, 1.0)), (3.0, (-1.0, 0.0, 3.0))))
     first = schedule.timeline((0.0, 0.0, 0.0), LIMITS, GAINS, MODEL)
