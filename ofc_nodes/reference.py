@@ -170,6 +170,12 @@ def build_config(values):
 PLANNING = object()
 
 
+def _pose_distance(pose, sample):
+    """Return ``|(dx, dy, dyaw)|`` of a measured pose from a reference sample, yaw wrapped."""
+    return math.hypot(pose[0] - sample.x_d, pose[1] - sample.y_d,
+                      math.remainder(pose[2] - sample.phi_d, 2.0 * math.pi))
+
+
 def apply_request(reference, t, kind, target):
     """
     Apply a request to a planned reference at its time, after the scheduled ones due by then.
@@ -208,7 +214,8 @@ class ReferenceNode(ManagedNode):
 
     Deactivated and activated again, it keeps its t = 0 and its plan, and publishes from the
     time now: replaying the profile from t = 0 would drive the robot back to where it started.
-    Cleanup ends the run as a clean exit does (t = 0 forgotten, the record removed).
+    Cleanup ends the run as a clean exit does: t = 0 forgotten, the record of the plan kept
+    (configured and activated again, it decides on it as a restarted node does).
     """
 
     def __init__(self, args=None, **kwargs):
@@ -241,8 +248,10 @@ class ReferenceNode(ManagedNode):
         self.pending = None  # (future, copy, t, kind, target) of the plan being computed
         self.requests = []  # the accepted requests, (t, kind, target), for the record
         self.record_path = self._record_path()
-        # A record left by a reference that died: decided on at the first pose (_resume).
+        # The record of a plan that ran before (a respawn, a restart): decided on at the
+        # first valid pose (_resume), or at once if it is the new plan itself.
         self.pending_record = self._read_record() if config.resume else None
+        self.agree_until_ns = None
         self.own(self, ReferenceNode._end_run)
         self.diagnostics.set_state('inactive: no previews')
 
@@ -272,40 +281,69 @@ class ReferenceNode(ManagedNode):
         if self.start_ns is not None:
             self.get_logger().info(f'active again: t = 0 still at {self.start_ns / 1e9:.6f} s')
             self._publish_from_now()
-        elif self.pending_record is None:
-            self._start_as_configured()
+        else:
+            self._start_or_wait()
+        self.pose_subscription = None
         if (config.start_mode == 'first_pose' and not config.lockstep) or \
                 config.recovery.enabled or self.pending_record is not None:
-            create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose,
-                                stream_subscription_qos(config.clock_mode), raw=True)
+            self.pose_subscription = create_subscription(
+                self, PoseStamped, POSE_TOPIC, self._on_pose,
+                stream_subscription_qos(config.clock_mode), raw=True)
         if self.start_ns is None:
             self.diagnostics.set_state(f'waiting for the start ({config.start_mode})')
         self.get_logger().info(f'reference ready: {config.kind}, start_mode {config.start_mode}'
                                + ('' if self.start_ns is None else
                                   f', t = 0 at {self.start_ns / 1e9:.6f} s'))
 
+    def _start_or_wait(self):
+        """
+        Start as ``start_mode`` says, or wait for the first valid pose to decide on a record.
+
+        Where t = 0 is known now and is the record's, both plans agree up to the record's
+        first request: it starts now and sends points up to there until the decision.
+        """
+        record = self.pending_record
+        start_ns = self._configured_start_ns()
+        if record is None:
+            self._start_as_configured()
+        elif start_ns is not None and start_ns == record['start_ns']:
+            if record['requests']:
+                self.agree_until_ns = int(round(min(t for t, _, _ in record['requests']) * 1e9))
+            else:
+                self.pending_record = None  # the new plan itself
+            self._start_as_configured(keep_record=self.pending_record is not None)
+
     def _end_run(self):
-        """Cleanup, shutdown: a clean end of the plan, so that a later start never resumes it."""
-        if self.config.resume and self.start_ns is not None:
-            self._remove_record()
+        """Cleanup, shutdown: t = 0 forgotten; the record stays, for a start again."""
         self.start_ns = None
 
-    def _start_as_configured(self, pose_stamp_ns=None):
+    def _configured_start_ns(self, pose_stamp_ns=None):
+        """Return t = 0 as start_mode sets it [ns], or None while it needs a pose or ~/start."""
         config = self.config
         if config.start_mode == 'start_time':
             # t = 0 lies on a whole microsecond, so that it survives a trip through a double
             # in seconds: a restarted node given the same start_time finds the same instant.
-            self._start(int(round(config.start_time * 1e6)) * 1000, 'start_time')
-        elif config.start_mode == 'first_pose' and config.lockstep:
-            self._start(0, "the plant's first pose")
-        elif config.start_mode == 'first_pose' and pose_stamp_ns is not None:
-            self._start(pose_stamp_ns // 1000 * 1000, 'the first valid pose')
+            return int(round(config.start_time * 1e6)) * 1000
+        if config.start_mode == 'first_pose' and config.lockstep:
+            return 0
+        if config.start_mode == 'first_pose' and pose_stamp_ns is not None:
+            return pose_stamp_ns // 1000 * 1000
+        return None
 
-    def _start(self, start_ns, why, requests=()):
+    def _start_as_configured(self, pose_stamp_ns=None, keep_record=False):
+        start_ns = self._configured_start_ns(pose_stamp_ns)
+        if start_ns is not None:
+            why = {'start_time': 'start_time', 'service': '~/start'}.get(
+                self.config.start_mode, "the plant's first pose" if self.config.lockstep
+                else 'the first valid pose')
+            self._start(start_ns, why, keep_record=keep_record)
+
+    def _start(self, start_ns, why, requests=(), keep_record=False):
         self.start_ns = start_ns
         self.sent_until_ns = None
         self.requests = list(requests)
-        self._write_record()
+        if not keep_record:
+            self._write_record()
         self.get_logger().info(f'started: t = 0 at {start_ns / 1e9:.6f} s ({why})')
         if not self.config.lockstep:
             # From t = 0, whatever the time now: the pose that started it needs its point.
@@ -326,10 +364,11 @@ class ReferenceNode(ManagedNode):
         except (WireError, ValueError) as error:
             self.get_logger().warn(f'pose not taken: {error}', throttle_duration_sec=1.0)
             return
+        if self.pending_record is not None:
+            self._resume(pose.stamp_ns, (pose.x, pose.y, yaw))
+            return
         if self.start_ns is None:
-            if self.pending_record is not None:
-                self._resume(pose.stamp_ns, (pose.x, pose.y))
-            elif self.config.start_mode == 'first_pose':
+            if self.config.start_mode == 'first_pose':
                 self._start_as_configured(pose.stamp_ns)
             return
         if self.config.recovery.enabled:
@@ -354,44 +393,70 @@ class ReferenceNode(ManagedNode):
         except (OSError, ValueError) as error:
             self.get_logger().warn(f'record {self.record_path} unreadable, ignored: {error}')
             return None
-        if not isinstance(record, dict) or record.get('key') != self.config.reference_key \
-                or record.get('clock_mode') != self.config.clock_mode:
-            self.get_logger().info(f'record {self.record_path} is of another configuration: '
-                                   'starting anew')
+        try:
+            if record.get('key') != self.config.reference_key \
+                    or record.get('clock_mode') != self.config.clock_mode:
+                self.get_logger().info(f'record {self.record_path} is of another '
+                                       'configuration: starting anew')
+                return None
+            record['start_ns'] = int(record['start_ns'])
+            record['requests'] = [(float(t), kind, target)
+                                  for t, kind, target in record['requests']]
+        except (AttributeError, KeyError, TypeError, ValueError) as error:
+            self.get_logger().warn(f'record {self.record_path} unusable ({error!r}): starting '
+                                   'anew')
             return None
-        self.get_logger().warn(f'a record of a reference that stopped without a clean exit '
-                               f'({self.record_path}): resume it or start anew at the first '
-                               'pose')
+        # A normal start too (an earlier run in this domain left it): INFO, not WARN.
+        self.get_logger().info(f'the record of a plan that ran before ({self.record_path}): '
+                               'resumed at the first valid pose if the robot lies nearer it '
+                               'than a new start')
         return record
 
-    def _resume(self, stamp_ns, position):
-        """Resume the record's plan if the robot lies nearer to it than to a new start."""
+    def _resume(self, stamp_ns, pose):
+        """
+        Resume the record's plan if the robot lies strictly nearer it than a new start.
+
+        Nearer in ``(x, y, yaw)`` as err_norm weighs them, the record's reference at the pose's
+        time against a new start's at its t = 0 (where it is already started, at the pose's
+        time): a tie (the robot at the start of both) starts anew.
+        """
         record, self.pending_record = self.pending_record, None
+        start_ns, requests = record['start_ns'], record['requests']
         resumed = make_reference(*self.config.reference_arguments)
         try:
-            requests = [(float(t), kind, target) for t, kind, target in record['requests']]
             for t, kind, target in requests:
                 apply_request(resumed, t, kind, target)
-            start_ns = int(record['start_ns'])
-        except (KeyError, TypeError, ValueError) as error:
-            self.get_logger().warn(f'record unusable ({error}): starting anew')
-            requests, start_ns = None, None
-        fresh = self.config.robot.sample(0.0)
-        distance_fresh = math.hypot(position[0] - fresh.x_d, position[1] - fresh.y_d)
-        if requests is not None and stamp_ns >= start_ns:
-            old = resumed.sample((stamp_ns - start_ns) / 1e9)
-            distance = math.hypot(position[0] - old.x_d, position[1] - old.y_d)
-            if distance < distance_fresh:
-                self.config = replace(self.config, robot=resumed)
-                self.get_logger().warn(
-                    f'resumed the plan of the reference that ran before (t = 0 at '
-                    f'{start_ns / 1e9:.6f} s, {len(requests)} request(s)): the robot is '
-                    f'{distance:.3g} m from it, {distance_fresh:.3g} m from a new start')
-                self._start(start_ns, 'resumed from the record', requests)
-                return
-        self.get_logger().info(f'not resumed: the robot is {distance_fresh:.3g} m from a new '
-                               "start, no farther than from the record's plan")
-        self._start_as_configured(stamp_ns)
+        except (TypeError, ValueError) as error:
+            self.get_logger().warn(f'record unusable ({error!r}): starting anew')
+            resumed = None
+        fresh_ns = self.start_ns if self.start_ns is not None else \
+            self._configured_start_ns(stamp_ns)
+        fresh_t = max(stamp_ns - fresh_ns, 0) / 1e9 if fresh_ns is not None else 0.0
+        distance_fresh = _pose_distance(pose, self.config.robot.sample(fresh_t))
+        distance = math.inf
+        if resumed is not None and stamp_ns >= start_ns:
+            distance = _pose_distance(pose, resumed.sample((stamp_ns - start_ns) / 1e9))
+        self.agree_until_ns = None
+        if self.pose_subscription is not None and self.config.lockstep and \
+                not self.config.recovery.enabled:
+            # Lockstep read the poses only for this: no load on the plant's stream after it.
+            self.destroy_subscription(self.pose_subscription)
+            self.pose_subscription = None
+        if distance < distance_fresh:
+            self.config = replace(self.config, robot=resumed)
+            self.get_logger().warn(
+                f'resumed the plan of the reference that ran before (t = 0 at '
+                f'{start_ns / 1e9:.6f} s, {len(requests)} request(s)): the robot is '
+                f'{distance:.3g} from it, {distance_fresh:.3g} from a new start')
+            self._start(start_ns, 'resumed from the record', requests)
+            return
+        self.get_logger().info(f'the record not resumed: the robot is {distance_fresh:.3g} '
+                               "from a new start, no farther than from the record's plan")
+        if self.start_ns is None:
+            self._start_as_configured(stamp_ns)
+        else:
+            self._write_record()
+            self._publish_from_now()
 
     def _write_record(self):
         if not self.config.resume:
@@ -420,7 +485,11 @@ class ReferenceNode(ManagedNode):
             self.get_logger().warn(f'cannot remove the record {self.record_path}: {error}')
 
     def destroy_node(self):
-        """Stop cleanly: a clean exit ends the plan, so a later start never resumes it."""
+        """
+        Stop; the record stays (a SIGTERM or Ctrl-C is as likely followed by a start again).
+
+        Only ``~/reset`` deletes it; a later start resumes it only if the robot is on it.
+        """
         if self.configured:
             self._end_run()
             self.planner.shutdown(wait=False, cancel_futures=True)
@@ -452,6 +521,8 @@ class ReferenceNode(ManagedNode):
         self.start_ns = None
         self.sent_until_ns = None
         self.requests = []
+        self.pending_record = None
+        self.agree_until_ns = None
         self._remove_record()
         response.success = True
         response.message = 'reset: waiting for ' + (
@@ -692,6 +763,10 @@ class ReferenceNode(ManagedNode):
     def _lockstep_tick(self):
         if self.start_ns is None:
             return
+        if self.agree_until_ns is not None and self.sent_until_ns is not None and \
+                self.sent_until_ns // self.config.preview_ns >= \
+                self.agree_until_ns // self.config.preview_ns:
+            return  # all it may send before the record is decided on is sent
         now_ns = self.get_clock().now().nanoseconds
         if self.sent_until_ns is None or now_ns + self.config.horizon_ns // 2 >= \
                 self.start_ns + self.sent_until_ns:
@@ -724,9 +799,15 @@ class ReferenceNode(ManagedNode):
     def _publish_points(self, first, end):
         """Publish the preview points of indices ``first`` to ``end`` (excluded)."""
         config = self.config
+        limit_ns = None
         if self.pending is not None:
             # Up to the switch of the plan being computed: beyond it the points will change.
-            end = min(end, int(round(self.pending[2] * 1e9)) // config.preview_ns + 1)
+            limit_ns = int(round(self.pending[2] * 1e9))
+        if self.agree_until_ns is not None:
+            # A record to decide on: up to its first request, where both plans agree.
+            limit_ns = min(limit_ns or self.agree_until_ns, self.agree_until_ns)
+        if limit_ns is not None:
+            end = min(end, limit_ns // config.preview_ns + 1)
             if end <= first:
                 return
         times = [i * config.preview_ns for i in range(first, end)]

@@ -430,11 +430,11 @@ SCHEMA = (
           'plan (a plan later than that still takes effect, late, with a WARN); in lockstep '
           'it is planned at once and takes effect at the next preview point', ('reference',),
           unit='s', low=0.0, high=60.0),
-    Entry('resume.enabled', True, 'a reference that died (kill -9, a crash) and is started '
-          'again resumes the plan it ran (t = 0 and the requests it had accepted, from its '
-          'record) if the first pose lies nearer that plan now than the start of a new one; '
-          'a clean exit (Ctrl-C, SIGINT, SIGTERM) deletes the record; false: always start '
-          'anew', ('reference',), read_only=True),
+    Entry('resume.enabled', True, 'a reference started again (after kill -9, a crash, '
+          'SIGTERM or Ctrl-C) resumes the plan it ran (t = 0 and the requests it had '
+          'accepted, from its record) if the first valid pose lies strictly nearer that plan '
+          'now, in x, y and yaw, than a new start; only ~/reset deletes the record; false: '
+          'always start anew', ('reference',), read_only=True),
     Entry('resume.file', '', 'record of the running plan (written at the start and at each '
           'accepted request); empty: $ROS_HOME/ofc/NODE.ROS_DOMAIN_ID.json (ROS_HOME: '
           '~/.ros when unset)', ('reference',), read_only=True),

@@ -2,7 +2,9 @@
 
 import json
 import math
+import pathlib
 import threading
+import time
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
@@ -229,8 +231,8 @@ def test_a_goal_to_a_profile_that_is_not_goals_is_refused(harness):
     assert 'profile.type is tanh_stop, not goals' in h.node.diagnostics.values['last refusal']
 
 
-def crashed_record(harness, tmp_path):
-    """Run a reference that takes a goal, and return its record as a kill -9 leaves it."""
+def stopped_record(harness, tmp_path):
+    """Run a reference that takes a goal and stops cleanly; return what a restart needs."""
     record = tmp_path / 'record.json'
     path = tmp_path / 'goals.yaml'
     path.write_text(yaml.safe_dump(GOALS))
@@ -239,35 +241,88 @@ def crashed_record(harness, tmp_path):
     assert first.node._request('goal', (3.0, 1.0, 0.0)).accepted
     text = record.read_text()
     first.close()
-    # A clean exit deletes the record; a kill -9 leaves it as it was.
-    assert not record.exists()
-    record.write_text(text)
+    # A clean exit (SIGTERM, Ctrl-C: destroy_node) keeps the record, as a kill -9 does.
+    assert record.read_text() == text
     return str(path), overrides, first.node.config.robot
 
 
 @pytest.mark.parametrize('where, resumed', [('on the plan', True), ('at the start', False)])
 def test_a_restarted_reference_resumes_only_a_plan_the_robot_is_on(
         harness, tmp_path, where, resumed):
-    params_file, overrides, before = crashed_record(harness, tmp_path)
+    params_file, overrides, before = stopped_record(harness, tmp_path)
     h = harness(ReferenceNode, overrides, params_file=params_file)
     h.listen(MultiDOFJointTrajectory, 'reference_trajectory', LATCHED_QOS)
-    assert h.node.start_ns is None  # it waits for a pose to decide
+    # Lockstep: t = 0 is the plant's, the record's too; both plans agree up to the record's
+    # goal (at 0.005 s), and until the first pose it sends nothing beyond it.
+    assert h.node.start_ns == 0 and h.node.pending_record is not None
+    assert h.spin_until(lambda: h.received['reference_trajectory'])
+    h.spin_until(lambda: False, timeout=0.2)
+    assert max(newest_points(h)) <= 5_000_000
     poses = h.publisher(PoseStamped, 'pose')
     assert h.spin_until(lambda: poses.get_subscription_count() > 0)
     robot = before.sample(4.0) if resumed else before.sample(0.0)
     message = pose(robot.x_d + 0.01, robot.y_d, robot.phi_d)
     message.header.stamp = ns_to_stamp(4_000_000_000)
     poses.publish(message)
-    assert h.spin_until(lambda: h.node.start_ns is not None)
+    assert h.spin_until(lambda: h.node.pending_record is None)
     assert h.node.start_ns == 0
+    # Decided: the poses are no longer read (lockstep, no recovery).
+    assert h.node.pose_subscription is None
     timeline = h.node.config.robot
     if resumed:
-        # The same plan, not its start again: the goal accepted before the crash goes on.
+        # The same plan, not its start again: the goal accepted before the stop goes on.
         for t in (0.0, 2.0, 4.0, 6.0):
             assert timeline.sample(t) == before.sample(t)
         assert timeline.status(4.0).goal == before.status(4.0).goal
     else:
         assert timeline.status(4.0).state == 'idle'
+        assert json.loads(pathlib.Path(overrides['resume.file']).read_text())['requests'] == []
+    assert h.spin_until(lambda: max(newest_points(h)) > 5_000_000)
+
+
+@pytest.mark.parametrize('resumed', [True, False])
+def test_a_record_of_an_earlier_real_time_run_changes_nothing_when_the_robot_is_at_the_start(
+        harness, tmp_path, resumed):
+    """A real-time first_pose reference with a record 100 s old, the robot on it or at the start."""
+    params_file, overrides, before = stopped_record(harness, tmp_path)
+    record_file = pathlib.Path(overrides['resume.file'])
+    record = json.loads(record_file.read_text())
+    old_start_ns = (time.time_ns() - 100 * 10 ** 9) // 1000 * 1000
+    record_file.write_text(json.dumps({**record, 'clock_mode': 'realtime',
+                                       'start_ns': old_start_ns}))
+    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'resume.file': str(record_file)},
+                params_file=params_file)
+    assert h.node.start_ns is None and h.node.pending_record is not None
+    poses = h.publisher(PoseStamped, 'pose')
+    assert h.spin_until(lambda: poses.get_subscription_count() > 0)
+    now_ns = h.node.get_clock().now().nanoseconds
+    # The earlier plan has long arrived on its goal (3, 1, 0); a new one starts at (0, 0, 0).
+    robot = before.sample((now_ns - old_start_ns) / 1e9) if resumed else before.sample(0.0)
+    message = pose(robot.x_d, robot.y_d, robot.phi_d)
+    message.header.stamp = ns_to_stamp(now_ns)
+    poses.publish(message)
+    assert h.spin_until(lambda: h.node.pending_record is None)
+    status = h.node.config.robot.status((now_ns - h.node.start_ns) / 1e9)
+    if resumed:
+        assert h.node.start_ns == old_start_ns
+        assert status.state == 'arrived' and status.goal == pytest.approx((3.0, 1.0, 0.0))
+    else:
+        assert h.node.start_ns == now_ns // 1000 * 1000
+        assert status.state == 'idle'
+
+
+def test_reset_deletes_the_record(harness, tmp_path):
+    record = tmp_path / 'record.json'
+    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_mode': 'service',
+                                'resume.file': str(record)})
+    client = h.probe.create_client(Trigger, 'reference/start')
+    reset = h.probe.create_client(Trigger, 'reference/reset')
+    assert client.wait_for_service(timeout_sec=5.0) and reset.wait_for_service(timeout_sec=5.0)
+    for service, exists in ((client, True), (reset, False)):
+        future = service.call_async(Trigger.Request())
+        assert h.spin_until(future.done)
+        assert future.result().success, future.result().message
+        assert record.exists() == exists
 
 
 def test_recovery_in_real_time_is_planned_in_the_worker_not_in_the_pose_callback(
