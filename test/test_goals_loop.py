@@ -5,7 +5,8 @@ In lockstep the goals of ``config/goals.yaml`` (the second one given while the f
 moving) go through the real nodes and equal ``ofc-sim``'s sampled run of the same plans. In
 real time a user's script sends a goal as RViz does and then a path, and the robot ends at
 rest on the path's last pose; a reference killed mid-run (SIGKILL) and started again with the
-same command line resumes its plan: the robot never drives back along its path.
+same command line resumes its plan: the robot never drives back along its path; so does one
+stopped cleanly with SIGTERM (``kill PID``), whose record outlives the exit.
 """
 
 import csv
@@ -49,10 +50,13 @@ def test_goals_through_the_lockstep_loop_equal_the_library(tmp_path, request):
     assert max(err for _, err in rows.values()) < 0.01
 
 
-def test_a_respawned_reference_resumes_and_the_robot_never_reverses(tmp_path, request):
+@pytest.mark.parametrize('signal_name', ['KILL', 'TERM'])
+def test_a_respawned_reference_resumes_and_the_robot_never_reverses(
+        tmp_path, request, signal_name):
+    """Killed (a crash) or stopped with SIGTERM (`kill PID`), then the same command line."""
     summary, out = run_loop(tmp_path, request, 'respawn', '--scenario', 'paper-1', '--clock',
                             'realtime', '--duration', '14', '--respawn', 'reference@10+1',
-                            '--quiet', wall_limit=300)
+                            '--respawn-signal', signal_name, '--quiet', wall_limit=300)
     assert summary['status'] == 'complete'
     respawn = summary['restarts'][0]
     assert respawn['node'] == 'reference' and respawn['respawn'] and 'restarted_at' in respawn

@@ -70,6 +70,9 @@ def build_parser():
                         help='kill NODE (SIGKILL, as a crash) when the loop reaches T seconds '
                         'and start it again DOWN seconds later with the same command line, as '
                         "a launch file's respawn does; may be repeated")
+    parser.add_argument('--respawn-signal', choices=('KILL', 'TERM', 'INT'), default='KILL',
+                        help='signal of --respawn (default KILL, a crash; TERM: `kill PID` or '
+                        'a supervisor; INT: Ctrl-C)')
     parser.add_argument('--estop', action='append', default=[], metavar='T+LENGTH',
                         help='press the emergency stop at T seconds for LENGTH seconds')
     parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
@@ -402,8 +405,9 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
                     stop_publisher.publish(Bool(data=stop_events.pop(0)[1]))
                 while restart_events and sim_s >= restart_events[0][1]:
                     node, at, down, respawn = restart_events.pop(0)
-                    group[node].stop(timeout=5.0,
-                                     signum=signal.SIGKILL if respawn else signal.SIGINT)
+                    signum = getattr(signal, f'SIG{args.respawn_signal}') if respawn else \
+                        signal.SIGINT
+                    group[node].stop(timeout=5.0, signum=signum)
                     restarted.append({'node': node, 'stopped_at': sim_s, 'down': down,
                                       'respawn': respawn, 'wall': time.monotonic() + down})
                 for item in restarted:
