@@ -283,7 +283,7 @@ def test_a_restarted_reference_resumes_only_a_plan_the_robot_is_on(
 @pytest.mark.parametrize('resumed', [True, False])
 def test_a_record_of_an_earlier_real_time_run_changes_nothing_when_the_robot_is_at_the_start(
         harness, tmp_path, resumed):
-    """A real-time first_pose reference with a record 100 s old, the robot on it or at the start."""
+    """Real time, first_pose, a record 100 s old: the robot on its plan, or at the start."""
     params_file, overrides, before = stopped_record(harness, tmp_path)
     record_file = pathlib.Path(overrides['resume.file'])
     record = json.loads(record_file.read_text())
