@@ -16,6 +16,7 @@ from ofc_nodes.reference import GOAL_QOS, ReferenceNode
 from ofc_nodes.reference_message import from_message
 from ofc_robot.scenario import scenario_from_parameters
 import pytest
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
@@ -362,3 +363,18 @@ def test_recovery_in_real_time_is_planned_in_the_worker_not_in_the_pose_callback
     # It takes effect replan_lead after the push, at rest on the measured pose.
     assert t >= 1.0
     assert h.node.config.robot.sample(t).y_d == pytest.approx(y + 0.3, abs=1e-9)
+
+
+def test_a_lifecycle_cleanup_keeps_the_record_and_a_new_activation_decides_on_it(
+        harness, tmp_path):
+    params_file, overrides, before = stopped_record(harness, tmp_path)
+    h = harness(ReferenceNode, overrides, params_file=params_file)
+    assert h.node.pending_record is not None
+    text = pathlib.Path(overrides['resume.file']).read_text()
+    assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    assert h.node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+    assert pathlib.Path(overrides['resume.file']).read_text() == text
+    h.node.start()  # configure and activate again: the record is read again, undecided
+    assert h.node.start_ns == 0 and h.node.pending_record is not None
+    assert [(t, kind, tuple(target)) for t, kind, target in h.node.pending_record['requests']] \
+        == [(0.005, 'goal', (3.0, 1.0, 0.0))]
