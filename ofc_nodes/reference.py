@@ -24,7 +24,8 @@ no plan within the limits and the torque limit) keeps the current plan. ``goal_s
 (``std_msgs/String``, JSON, latched) and /diagnostics say what became of each request;
 ``planned_path`` (``nav_msgs/Path``, latched) shows the plan, ``reference_pose``
 (``geometry_msgs/PoseStamped``) the virtual robot. With ``recovery.enabled`` the node watches
-``pose`` and, at rest on the goal, replans from a displaced robot back to it.
+``pose`` and, at rest on the goal, replans from a displaced robot back to it (as a goal: in
+the worker thread in real time, ``replan_lead`` after the push).
 
 The time origin (``start_mode``): t = 0 lies at the stamp of the first valid pose on ``pose``
 (``first_pose``, the default), at ``start_time`` (``start_time``), or at the moment the
