@@ -24,7 +24,8 @@ no plan within the limits and the torque limit) keeps the current plan. ``goal_s
 (``std_msgs/String``, JSON, latched) and /diagnostics say what became of each request;
 ``planned_path`` (``nav_msgs/Path``, latched) shows the plan, ``reference_pose``
 (``geometry_msgs/PoseStamped``) the virtual robot. With ``recovery.enabled`` the node watches
-``pose`` and, at rest on the goal, replans from a displaced robot back to it.
+``pose`` and, at rest on the goal, replans from a displaced robot back to it (as a goal: in
+the worker thread in real time, ``replan_lead`` after the push).
 
 The time origin (``start_mode``): t = 0 lies at the stamp of the first valid pose on ``pose``
 (``first_pose``, the default), at ``start_time`` (``start_time``), or at the moment the
@@ -234,8 +235,8 @@ class ReferenceNode(ManagedNode):
 
     Deactivated and activated again, it keeps its t = 0 and its plan, and publishes from the
     time now: replaying the profile from t = 0 would drive the robot back to where it started.
-    Cleanup ends the run as an exit does: t = 0 forgotten, the record kept (only ``~/reset``
-    removes it).
+    Cleanup ends the run as a clean exit does: t = 0 forgotten, the record of the plan kept
+    (configured and activated again, it decides on it as a restarted node does).
     """
 
     def __init__(self, args=None, **kwargs):
@@ -270,7 +271,9 @@ class ReferenceNode(ManagedNode):
         self.guard = PoseGuard(config.pose_limits)
         self.displaced_poses = 0  # consecutive poses that call for a recovery
         self.record_path = self._record_path()
-        self.pending_record = None  # the record to decide on at the first pose (_resume)
+        # The record of a plan that ran before (a respawn, a restart): decided on at the
+        # first valid pose (_resume), or at once if it is the new plan itself.
+        self.pending_record = self._read_record() if config.resume else None
         self.agree_until_ns = None
         self.own(self, ReferenceNode._end_run)
         self.diagnostics.set_state('inactive: no previews')
@@ -302,8 +305,7 @@ class ReferenceNode(ManagedNode):
             self.get_logger().info(f'active again: t = 0 still at {self.start_ns / 1e9:.6f} s')
             self._publish_from_now()
         else:
-            self._start_or_wait_for_the_record()
-            self._start_as_configured()
+            self._start_or_wait()
         self.pose_subscription = None
         if (config.start_mode == 'first_pose' and not config.lockstep) or \
                 config.recovery.enabled or self.pending_record is not None:
@@ -316,32 +318,27 @@ class ReferenceNode(ManagedNode):
                                + ('' if self.start_ns is None else
                                   f', t = 0 at {self.start_ns / 1e9:.6f} s'))
 
-    def _end_run(self):
-        """Cleanup, shutdown: t = 0 forgotten; the record stays, as on every exit."""
-        self.start_ns = None
-
-    def _start_or_wait_for_the_record(self):
+    def _start_or_wait(self):
         """
-        Start as ``start_mode`` says, or decide on the record of a plan that ran before.
+        Start as ``start_mode`` says, or wait for the first valid pose to decide on a record.
 
-        The record (a respawn, a restart) is decided on at the first valid pose (_resume).
         Where t = 0 is known now and is the record's, both plans agree up to the record's
-        first request: it starts now and sends points up to there.
+        first request: it starts now and sends points up to there until the decision.
         """
-        self.pending_record = None
-        self.agree_until_ns = None
-        record = self._read_record() if self.config.resume else None
+        record = self.pending_record
         start_ns = self._configured_start_ns()
-        if record is not None and start_ns is not None and start_ns == record['start_ns']:
-            requests = record['requests']
-            if requests:
-                self.pending_record = record
-                self.agree_until_ns = int(round(min(t for t, _, _ in requests) * 1e9))
-            self._start_as_configured(keep_record=bool(requests))
-        elif record is not None:
-            self.pending_record = record
-        else:
+        if record is None:
             self._start_as_configured()
+        elif start_ns is not None and start_ns == record['start_ns']:
+            if record['requests']:
+                self.agree_until_ns = int(round(min(t for t, _, _ in record['requests']) * 1e9))
+            else:
+                self.pending_record = None  # the new plan itself
+            self._start_as_configured(keep_record=self.pending_record is not None)
+
+    def _end_run(self):
+        """Cleanup, shutdown: t = 0 forgotten; the record stays, for a start again."""
+        self.start_ns = None
 
     def _configured_start_ns(self, pose_stamp_ns=None):
         """Return t = 0 as start_mode sets it [ns], or None while it needs a pose or ~/start."""

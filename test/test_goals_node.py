@@ -18,6 +18,7 @@ from ofc_nodes.reference_message import from_message
 from ofc_robot.resources import source_config_dir
 from ofc_robot.scenario import scenario_from_parameters
 import pytest
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -307,7 +308,7 @@ def test_a_restarted_reference_resumes_only_a_plan_the_robot_is_on(
 @pytest.mark.parametrize('resumed', [True, False])
 def test_a_record_of_an_earlier_real_time_run_changes_nothing_when_the_robot_is_at_the_start(
         harness, tmp_path, resumed):
-    """A real-time first_pose reference, a record 100 s old, the robot on it or at the start."""
+    """Real time, first_pose, a record 100 s old: the robot on its plan, or at the start."""
     params_file, overrides, before = stopped_record(harness, tmp_path)
     record_file = pathlib.Path(overrides['resume.file'])
     record = json.loads(record_file.read_text())
@@ -492,3 +493,18 @@ def test_initial_pose_mode_first_pose_needs_a_start_at_the_first_pose_in_real_ti
     with pytest.raises(ConfigurationError, match='initial_pose_mode first_pose needs '
                        'start_mode first_pose in real time'):
         harness(ReferenceNode, LOCKSTEP, params_file=str(path))
+
+
+def test_a_lifecycle_cleanup_keeps_the_record_and_a_new_activation_decides_on_it(
+        harness, tmp_path):
+    params_file, overrides, before = stopped_record(harness, tmp_path)
+    h = harness(ReferenceNode, overrides, params_file=params_file)
+    assert h.node.pending_record is not None
+    text = pathlib.Path(overrides['resume.file']).read_text()
+    assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    assert h.node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+    assert pathlib.Path(overrides['resume.file']).read_text() == text
+    h.node.start()  # configure and activate again: the record is read again, undecided
+    assert h.node.start_ns == 0 and h.node.pending_record is not None
+    assert [(t, kind, tuple(target)) for t, kind, target in h.node.pending_record['requests']] \
+        == [(0.005, 'goal', (3.0, 1.0, 0.0))]
