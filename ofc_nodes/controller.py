@@ -14,6 +14,14 @@ For each pose whose estimate has arrived it publishes the wheel torques twice:
 
 The reference is taken at the pose's stamp: exactly when a point has that stamp, otherwise
 interpolated linearly between the two points around it.
+
+The start (real time): the first pose from which the controller can drive (the latched stop
+read and released, its torque subscribers matched, the pose and its estimate there) is
+announced once, latched, on ``tracking_start`` (``std_msgs/Header``, stamped with that pose's
+stamp), unless a reference has already come. The reference (``start_mode: controller``) starts
+t = 0 there and the observer starts its estimate there, so that the first torque of the law is
+not late on the reference. Whatever the reference's ``start_mode``, ``/diagnostics`` warns,
+with both stamps, when its t = 0 lies more than a period before that pose.
 """
 
 from dataclasses import dataclass
@@ -23,21 +31,21 @@ import time
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.diagnostics import NodeDiagnostics, start_agreement
 from ofc_nodes.estop import LatchedStop
 from ofc_nodes.lockstep import (Compute, ControllerProtocol, Forget, NoReference, Reject,
                                 Resend, UsePose)
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_of_quaternion
 from ofc_nodes.parameters import (configure, joint_order, node_specs, observer_gains, pose_limits,
                                   require_choice, robot_parameters)
-from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, stream_qos,
-                           stream_subscription_qos, StreamPublisher)
+from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, PeerGate,
+                           START_QOS, stream_qos, stream_subscription_qos, StreamPublisher)
 from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, PoseLimits, TorqueShaper
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
-                              TORQUE_STAMPED_TOPIC)
+                              TORQUE_STAMPED_TOPIC, TRACKING_START_TOPIC)
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
 from ofc_robot.conditions import gain_conditions, preview_torque_condition
 from ofc_robot.controller import ControllerGains
@@ -51,7 +59,7 @@ from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, Header
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 
@@ -142,6 +150,8 @@ class ControllerNode(Node):
         self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
                                                  self.qos)
         self.torque_publisher = StreamPublisher(self, JointState, TORQUE_STAMPED_TOPIC, self.qos)
+        self.start_publisher = create_publisher(self, Header, TRACKING_START_TOPIC, START_QOS)
+        self.drivable_ns = None  # stamp of the first pose the law could drive from [ns]
         create_subscription(self, MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference,
                             latched_qos(self.config.clock_mode), raw=True)
         inputs = stream_subscription_qos(self.config.clock_mode)
@@ -249,6 +259,7 @@ class ControllerNode(Node):
             if not self.previews_checked:
                 self._check_previews()  # the first at once: a reference too hard for the robot
         self.reference.add(start_ns, times, samples)
+        self._check_start()
         self._compute_ready()
 
     def _check_previews(self):
@@ -330,6 +341,7 @@ class ControllerNode(Node):
         """Carry out what the protocol asks (ofc_nodes.lockstep), in order."""
         for action in actions:
             if isinstance(action, UsePose):
+                self._drivable(action.stamp_ns)
                 self._use_pose(action.stamp_ns, action.pose, action.estimate)
             elif isinstance(action, Compute):
                 self._compute(action.stamp_ns, action.now_ns)
@@ -347,12 +359,39 @@ class ControllerNode(Node):
                 # and no ramp after it. Later (a reset, or the reference node late or down)
                 # it is a dropout like a stale pose.
                 if not action.started:
+                    self._drivable(action.stamp_ns)
                     self.diagnostics.set_state('waiting for the reference to start: zero torque')
                     self._send(action.stamp_ns, (0.0, 0.0), remember=False)
                 else:
                     self.diagnostics.set_state('no reference for the newest pose: zero torque',
                                                DiagnosticStatus.ERROR)
                     self._publish_safe()
+
+    def _drivable(self, stamp):
+        """Note a pose the law could drive from; the first one is the suite's start."""
+        if self.drivable_ns is not None or self.shaper.emergency_stop:
+            return
+        self.drivable_ns = stamp
+        if self.config.clock_mode == 'realtime' and self.reference.start_ns is None:
+            header = Header(frame_id=self.config.odom_frame)
+            header.stamp.sec, header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            self.start_publisher.publish(header)
+            self.get_logger().info(f'tracking_start: ready to drive from the pose stamped '
+                                   f'{stamp / 1e9:.6f} s')
+        self._check_start()
+
+    def _check_start(self):
+        """Warn when the reference's t = 0 lies more than a period before that pose."""
+        start, drivable = self.reference.start_ns, self.drivable_ns
+        if start is None or drivable is None:
+            return
+        self.diagnostics.values['start: reference t = 0 [s]'] = f'{start / 1e9:.6f}'
+        self.diagnostics.values['start: first pose it could drive from [s]'] = \
+            f'{drivable / 1e9:.6f}'
+        # A reference that starts later only makes the controller wait: no problem.
+        self.diagnostics.flag('start', start_agreement(
+            'the first pose the controller could drive from', max(drivable, start), start,
+            self.config.step_ns))
 
     def _use_pose(self, stamp, measured, estimate):
         """Make this pose and estimate, stamped ``stamp``, the newest that the law uses."""

@@ -16,11 +16,17 @@ starts):
   node);
 - a WARN for each of rclpy's QoS overrides (``qos_overrides.<topic>...``) given to the node
   that no publisher or subscription of the node declared: it changes nothing.
+
+The paper's conditions that a node checks after a run-time change are computed on a worker
+thread (:meth:`NodeDiagnostics.report_conditions_later`): a check takes tens of milliseconds,
+and on the executor's thread it held up the estimates and the torques for as long.
 """
 
 from collections import Counter, deque
+from concurrent.futures import ThreadPoolExecutor
 import math
 import statistics
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -41,11 +47,41 @@ DEFAULT_OFFSET_LIMIT = 0.5
 DEFAULT_INPUT_TIMEOUT = 3.0
 # Discovery of the /clock publisher may take a moment after start [s].
 CLOCK_GRACE = 1.5
+# How often the executor's thread looks for conditions computed on the worker thread [s].
+FINISHED_POLL = 0.01
 
 
 def qos_text(qos):
     """Return a QoS profile's reliability and durability, e.g. ``reliable, volatile``."""
     return f'{qos.reliability.name.lower()}, {qos.durability.name.lower()}'
+
+
+def start_agreement(what, stamp_ns, start_ns, period_ns):
+    """
+    Return the problem when a node's start misses the suite's t = 0 by more than a period.
+
+    Parameters
+    ----------
+    what : str
+        What started at ``stamp_ns``, for the text (``the observer's estimate``).
+    stamp_ns, start_ns : int
+        That start and the reference's t = 0 [ns].
+    period_ns : int
+        The control period [ns]: the tolerance.
+
+    Returns
+    -------
+    tuple or None
+        ``(DiagnosticStatus.WARN, text)`` with both stamps and their difference, or ``None``.
+
+    """
+    lag = stamp_ns - start_ns
+    if abs(lag) <= period_ns:
+        return None
+    return (DiagnosticStatus.WARN, (
+        f'start: {what} at {stamp_ns / 1e9:.6f} s, {abs(lag) / 1e9:.3f} s '
+        f'{"after" if lag > 0 else "before"} the reference\'s t = 0 ({start_ns / 1e9:.6f} s): '
+        'the nodes do not start together (docs/robot.md, one start)'))
 
 
 class NodeDiagnostics:
@@ -81,6 +117,13 @@ class NodeDiagnostics:
         self.next_reject_log = 0.0
         self.values = {}
         self.conditions = {}
+        # Conditions computed off the executor's thread: (generation, results) when done.
+        self.worker = None
+        self.requested = 0
+        self.finished = None
+        self.finished_lock = threading.Lock()
+        # Polls for them on the executor's thread (EventsExecutor has no guard conditions).
+        self.finished_poll = None
         self.state = ('starting', DiagnosticStatus.OK)
         self.period = period
         # Overload, seen from this timer: the CPU time of the thread that spins the node (the
@@ -154,6 +197,55 @@ class NodeDiagnostics:
             passed = sum(result.passed for result in results)
             self.node.get_logger().info(f'conditions: {passed} of {len(results)} hold '
                                         f'({", ".join(r.name for r in results)}; ofc-check)')
+
+    def report_conditions_later(self, compute):
+        """
+        Compute the conditions on a worker thread, then report them on the executor's.
+
+        Parameters
+        ----------
+        compute : callable
+            ``compute() -> list of ConditionResult``, of a configuration that no later change
+            modifies (the results of an older request than the newest are dropped).
+
+        """
+        if self.worker is None:
+            self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='conditions')
+            self.finished_poll = self.node.create_timer(
+                FINISHED_POLL, self._report_finished,
+                clock=Clock(clock_type=ClockType.STEADY_TIME))
+        else:
+            self.finished_poll.reset()
+        self.requested += 1
+        generation = self.requested
+
+        def work():
+            try:
+                results = compute()
+            except Exception as error:  # noqa: B902 reported on the executor's thread
+                results = error
+            with self.finished_lock:
+                self.finished = (generation, results)
+
+        self.worker.submit(work)
+
+    def _report_finished(self):
+        with self.finished_lock:
+            finished, self.finished = self.finished, None
+        if finished is None or finished[0] != self.requested:
+            return  # not done, or a newer request is on its way
+        self.finished_poll.cancel()
+        if isinstance(finished[1], Exception):
+            self.node.get_logger().error(f'conditions not checked: {finished[1]!r}')
+        else:
+            self.report_conditions(finished[1])
+
+    def flag(self, key, problem):
+        """Report a lasting ``problem``, ``(level, text)``, under ``key``; ``None`` clears it."""
+        if problem is None:
+            self.conditions.pop(key, None)
+        else:
+            self.conditions[key] = problem
 
     def set_state(self, text, level=DiagnosticStatus.OK):
         """Set the state line (for example the watchdog's) and its level."""

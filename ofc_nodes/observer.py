@@ -21,6 +21,12 @@ The yaw on the wire wraps at pi; the node unwraps it into a continuous yaw, sinc
 is not 2 pi periodic. Between two poses the observer integrates the torque piece by piece, each
 from its stamp: in lockstep it waits for the torques acting before the pose (stamped a period
 before it or earlier), in real time it uses the torques received so far.
+
+The start: the observer estimates from the first pose it gets, and starts again (from
+``init_mode``) at the pose that the controller announces latched on ``tracking_start``
+(``std_msgs/Header``), the reference's t = 0, as the library starts the observer at t = 0.
+The first announcement holds. ``/diagnostics`` warns, with both stamps, when the pose it
+started again from is more than a period away from that stamp (it came after the pose).
 """
 
 from dataclasses import dataclass
@@ -28,16 +34,17 @@ import sys
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.diagnostics import NodeDiagnostics, start_agreement
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_to_quaternion
 from ofc_nodes.parameters import (configure, node_specs, observer_gains, pose_limits,
                                   require_choice, robot_parameters)
-from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
-                           StreamPublisher)
+from ofc_nodes.qos import (create_subscription, PeerGate, START_QOS, stream_qos,
+                           stream_subscription_qos, StreamPublisher)
 from ofc_nodes.safety import PoseGuard, PoseLimits, saturate
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ESTIMATE_TOPIC, JOINT_STATES_TOPIC, OBSERVER_STATE_LABELS,
-                              OBSERVER_STATE_TOPIC, POSE_TOPIC, TORQUE_STAMPED_TOPIC)
+                              OBSERVER_STATE_TOPIC, POSE_TOPIC, TORQUE_STAMPED_TOPIC,
+                              TRACKING_START_TOPIC)
 from ofc_nodes.torque_input import AppliedTorque
 from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_float64_array
 from ofc_robot.conditions import node_horizon, observer_conditions
@@ -50,7 +57,7 @@ from ofc_robot.simulation import period_ns
 from ofc_robot.transform import unwrap_angle
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, Header
 
 # torque_source -> the topic it is read from.
 TORQUE_SOURCES = dict(zip(SOURCES, (TORQUE_STAMPED_TOPIC, JOINT_STATES_TOPIC)))
@@ -117,6 +124,8 @@ class ObserverNode(Node):
         self.before_last = (None, None)  # (last_pose, estimate) before the last pose
         self.pending = []  # poses waiting for the torque of the previous period (lockstep)
         self.applied = AppliedTorque()
+        self.start_ns = None  # the controller's tracking_start [ns], once announced
+        self.restart_at = None  # start again at the first pose stamped at or after this [ns]
         self.estimate_publisher = StreamPublisher(self, Odometry, ESTIMATE_TOPIC, self.qos)
         self.state_publisher = StreamPublisher(self, Float64MultiArray, OBSERVER_STATE_TOPIC,
                                                self.qos)
@@ -126,6 +135,8 @@ class ObserverNode(Node):
         create_subscription(self, JointState, self.torque_topic, self._on_torque, inputs,
                             raw=True)
         create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose, inputs, raw=True)
+        create_subscription(self, Header, TRACKING_START_TOPIC, self._on_tracking_start,
+                            START_QOS)
         self.last_messages = None
         self.guard = PoseGuard(self.config.pose_limits)
         self.diagnostics = NodeDiagnostics(self, ('pose', self.torque_topic))
@@ -143,14 +154,31 @@ class ObserverNode(Node):
 
     def _apply_config(self, config):
         self.config = config
-        self._report_conditions()
         self.guard.configure(config.pose_limits)
+        # Off the executor's thread: the estimates go on meanwhile.
+        self.diagnostics.report_conditions_later(self._conditions(config))
 
     def _report_conditions(self):
-        observer = self.config.observer
-        self.diagnostics.report_conditions(observer_conditions(
-            observer.model, observer.gains,
-            node_horizon(self.get_parameter('scenario.duration').value)))
+        self.diagnostics.report_conditions(self._conditions(self.config)())
+
+    def _conditions(self, config):
+        """Return the computation of a configuration's conditions (any thread may run it)."""
+        horizon = node_horizon(self.get_parameter('scenario.duration').value)
+        return lambda: observer_conditions(config.observer.model, config.observer.gains,
+                                           horizon)
+
+    def _on_tracking_start(self, header):
+        """Start again at the controller's start pose (or the first one after it)."""
+        if self.start_ns is not None:
+            return  # the first announcement holds: a restarted controller's comes later
+        self.start_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+        self.diagnostics.values['start: tracking_start [s]'] = f'{self.start_ns / 1e9:.6f}'
+        if self.last_pose is not None and self.last_pose[0] >= self.start_ns:
+            # Already past it (the announcement came late): start again at the newest pose.
+            self._initialize(*self.last_pose)
+        else:
+            self.restart_at = self.start_ns
+        self._process_pending()
 
     def _on_torque(self, data):
         self.diagnostics.arrived(self.torque_topic)
@@ -216,9 +244,11 @@ class ObserverNode(Node):
         while self.pending and self.gate.ready():
             stamp, x, y, yaw = self.pending[0]
             before = (self.last_pose, self.estimate)
-            if self.last_pose is None:
-                eta = (x, y, yaw)
-                self._initialize(eta)
+            restart = self.restart_at is not None and stamp >= self.restart_at
+            if self.last_pose is None or restart:
+                eta = (x, y, yaw if self.last_pose is None else
+                       unwrap_angle(self.last_pose[1][2], yaw))
+                self._initialize(stamp, eta)
             else:
                 previous_stamp, previous_eta = self.last_pose
                 # Lockstep: every torque acting before this stamp starts a period before it or
@@ -243,12 +273,18 @@ class ObserverNode(Node):
             self.last_pose = (stamp, eta)
             self._publish(stamp, eta)
 
-    def _initialize(self, eta):
+    def _initialize(self, stamp, eta):
         if self.config.init_mode == 'first_pose':
             self.estimate = (eta[0], eta[1], eta[2], 0.0, 0.0)
         else:
             self.estimate = self.config.initial_estimate
-        self.get_logger().info(f'initialized at the first pose {eta}: estimate {self.estimate}')
+        self.get_logger().info(f'initialized at the pose stamped {stamp / 1e9:.6f} s, {eta}: '
+                               f'estimate {self.estimate}')
+        self.diagnostics.values['start: estimate started at [s]'] = f'{stamp / 1e9:.6f}'
+        if self.start_ns is not None:
+            self.restart_at = None
+            self.diagnostics.flag('start', start_agreement(
+                "the observer's estimate", stamp, self.start_ns, self.config.step_ns))
 
     def _publish(self, stamp_ns, eta):
         config = self.config

@@ -56,6 +56,8 @@ LOCKSTEP_LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 STOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# So is the controller's tracking_start: a node that starts later still learns t = 0.
+START_QOS = STOP_QOS
 
 
 # The policies that a user may override per topic (rclpy's defaults, and the durability).

@@ -26,12 +26,15 @@ no plan within the limits and the torque limit) keeps the current plan. ``goal_s
 (``geometry_msgs/PoseStamped``) the virtual robot. With ``recovery.enabled`` the node watches
 ``pose`` and, at rest on the goal, replans from a displaced robot back to it.
 
-The time origin (``start_mode``): t = 0 lies at the stamp of the first valid pose on ``pose``
-(``first_pose``, the default), at ``start_time`` (``start_time``), or at the moment the
-``~/start`` service (``std_srvs/Trigger``) is called (``service``). Until then the node
-publishes nothing. ``~/reset`` (``std_srvs/Trigger``) publishes an empty preview, which clears
-the controllers' points, and waits for a new start. In lockstep ``first_pose`` is the
-plant's t = 0 (its first pose is stamped 0), without subscribing to the poses.
+The time origin (``start_mode``): t = 0 lies at the stamp of the pose from which the controller
+can drive, which it announces latched on ``tracking_start`` (``std_msgs/Header``;
+``controller``, the default), at the stamp of the first valid pose on ``pose``
+(``first_pose``), at ``start_time`` (``start_time``), or at the moment the ``~/start`` service
+(``std_srvs/Trigger``) is called (``service``); always to the microsecond below. Until then the
+node publishes nothing. ``~/reset`` (``std_srvs/Trigger``) publishes an empty preview, which
+clears the controllers' points, and waits for a new start (not with ``controller``: the
+controller announces once). In lockstep ``controller`` and ``first_pose`` are the plant's
+t = 0 (its first pose is stamped 0), without subscribing to anything.
 """
 
 from concurrent.futures import ThreadPoolExecutor
@@ -48,12 +51,13 @@ from nav_msgs.msg import Path
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.messages import all_finite, ns_to_stamp, yaw_of_quaternion, yaw_to_quaternion
 from ofc_nodes.parameters import configure, node_specs, require_choice, robot_parameters
-from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, STOP_QOS,
-                           stream_subscription_qos)
+from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, START_QOS,
+                           STOP_QOS, stream_subscription_qos)
 from ofc_nodes.reference_message import to_payload
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (GOAL_STATUS_TOPIC, GOAL_TOPIC, PATH_TOPIC, PLANNED_PATH_TOPIC,
-                              POSE_TOPIC, REFERENCE_POSE_TOPIC, REFERENCE_TOPIC)
+                              POSE_TOPIC, REFERENCE_POSE_TOPIC, REFERENCE_TOPIC,
+                              TRACKING_START_TOPIC)
 from ofc_nodes.wire import decode_pose, WireError
 from ofc_robot.conditions import node_reference_conditions
 from ofc_robot.controller import ControllerGains
@@ -66,7 +70,7 @@ from ofc_robot.simulation import period_ns
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -252,6 +256,9 @@ class ReferenceNode(Node):
         self.pending_record = self._read_record() if config.resume else None
         if self.pending_record is None:
             self._start_as_configured()
+        if config.start_mode == 'controller' and not config.lockstep:
+            create_subscription(self, Header, TRACKING_START_TOPIC, self._on_tracking_start,
+                                START_QOS)
         if (config.start_mode == 'first_pose' and not config.lockstep) or \
                 config.recovery.enabled or self.pending_record is not None:
             create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose,
@@ -268,7 +275,7 @@ class ReferenceNode(Node):
             # t = 0 lies on a whole microsecond, so that it survives a trip through a double
             # in seconds: a restarted node given the same start_time finds the same instant.
             self._start(int(round(config.start_time * 1e6)) * 1000, 'start_time')
-        elif config.start_mode == 'first_pose' and config.lockstep:
+        elif config.start_mode in ('controller', 'first_pose') and config.lockstep:
             self._start(0, "the plant's first pose")
         elif config.start_mode == 'first_pose' and pose_stamp_ns is not None:
             self._start(pose_stamp_ns // 1000 * 1000, 'the first valid pose')
@@ -282,6 +289,12 @@ class ReferenceNode(Node):
         if not self.config.lockstep:
             # From t = 0, whatever the time now: the pose that started it needs its point.
             self._publish_from_now(from_zero=True)
+
+    def _on_tracking_start(self, header):
+        """Start (start_mode controller) at the pose from which the controller can drive."""
+        if self.start_ns is None and self.pending_record is None:
+            stamp_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+            self._start(stamp_ns // 1000 * 1000, "the controller's tracking_start")
 
     def _on_pose(self, data):
         """first_pose: start at the stamp of the first valid pose; recovery: watch the robot."""
@@ -412,7 +425,7 @@ class ReferenceNode(Node):
 
     def _on_reset(self, request, response):
         config = self.config
-        fixed = config.start_mode == 'start_time' or (
+        fixed = config.start_mode in ('start_time', 'controller') or (
             config.lockstep and config.start_mode == 'first_pose')
         if fixed:
             response.message = f'start_mode {config.start_mode}: t = 0 is fixed, nothing to reset'
@@ -636,13 +649,18 @@ class ReferenceNode(Node):
             # The same reference: keep the timeline with the goals it was given.
             config = replace(config, robot=self.config.robot)
         self.config = config
-        self._report_conditions()
+        # Off the executor's thread: the previews go on meanwhile.
+        self.diagnostics.report_conditions_later(self._conditions(config))
         self.sent_until_ns = None
         self._publish_from_now()
 
     def _report_conditions(self):
-        self.diagnostics.report_conditions(node_reference_conditions(
-            self.config.profile, self.get_parameter('scenario.duration').value))
+        self.diagnostics.report_conditions(self._conditions(self.config)())
+
+    def _conditions(self, config):
+        """Return the computation of a configuration's conditions (any thread may run it)."""
+        duration = self.get_parameter('scenario.duration').value
+        return lambda: node_reference_conditions(config.profile, duration)
 
     def _lockstep_tick(self):
         if self.start_ns is None:

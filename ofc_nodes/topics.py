@@ -12,6 +12,8 @@ ESTIMATE_TOPIC = 'state_estimate'
 OBSERVER_STATE_TOPIC = 'observer_state'
 REFERENCE_TOPIC = 'reference_trajectory'
 EMERGENCY_STOP_TOPIC = 'emergency_stop'
+# The controller's announcement of the suite's one start: the pose from which it can drive.
+TRACKING_START_TOPIC = 'tracking_start'
 
 OBSERVER_STATE_LABELS = ('x_hat', 'y_hat', 'phi_hat', 'X_hat_1', 'X_hat_2', 'omega_hat_1',
                          'omega_hat_2', 'stamp_sec', 'stamp_nanosec')

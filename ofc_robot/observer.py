@@ -18,7 +18,7 @@ import numpy as np
 from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_finite_vector
 from ofc_robot.model import rk4_step, RobotModel, substep_count
 from ofc_robot.parameters import default, OBSERVER_METHODS
-from ofc_robot.transform import d_eta, q_inverse_entries
+from ofc_robot.transform import q_entries, q_inverse_entries
 
 # Largest step of rk4-foh-substeps [s]: the observer's damping (about 27 1/s on the Section V
 # robot) makes one RK4 step over a long period damp wrongly (its factor at 10 Hz is 0.88
@@ -139,12 +139,14 @@ def q02_smallest_eigenvalue(model, p02, samples=721):
 
     """
     p02 = np.diag(p02)
-    smallest = math.inf
-    for phi in np.linspace(0.0, 2.0 * math.pi / model.q_rate, samples):
-        d_eta_phi = d_eta(phi, model)
-        q02 = d_eta_phi.T @ p02 + p02 @ d_eta_phi
-        smallest = min(smallest, float(np.linalg.eigvalsh(q02).min()))
-    return smallest
+    # Every yaw at once, as stacked 2x2 matrices: one eigvalsh call (it was 721, 25 ms, in the
+    # parameter callback of every node that builds an observer).
+    phi = np.linspace(0.0, 2.0 * math.pi / model.q_rate, samples)
+    q = np.stack(q_entries(phi, model, np), axis=-1).reshape(-1, 2, 2)
+    q_inv = np.stack(q_inverse_entries(phi, model, np), axis=-1).reshape(-1, 2, 2)
+    d_eta_phi = q @ (model.M_inv @ model.D) @ q_inv
+    q02 = np.swapaxes(d_eta_phi, 1, 2) @ p02 + p02 @ d_eta_phi
+    return float(np.linalg.eigvalsh(q02).min())
 
 
 # Order of the terms returned by pose_terms.

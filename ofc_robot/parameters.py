@@ -41,7 +41,7 @@ INIT_MODES = ('given', 'first_pose')
 TORQUE_SOURCES = ('command', 'joint_states')
 SAMPLING_SCHEMES = ('zoh', 'midpoint')
 COMMAND_INPUTS = ('stamped', 'array')
-START_MODES = ('first_pose', 'start_time', 'service')
+START_MODES = ('controller', 'first_pose', 'start_time', 'service')
 PROFILE_TYPES = ('tanh_stop', 'line', 'circle', 'spin', 'parking', 'figure_eight',
                  'expression', 'goals')
 POSE_FIELDS = ('x', 'y', 'phi')
@@ -416,8 +416,10 @@ SCHEMA = (
           low=0.0, high=10.0),
     Entry('publish_period', 0.1, 'time between previews in real time', ('reference',),
           unit='s', low=0.001, high=60.0),
-    Entry('start_mode', 'first_pose', 'time origin: t = 0 at the stamp of the first valid pose '
-          '(lockstep: 0), at start_time, or when ~/start is called', ('reference',),
+    Entry('start_mode', 'controller', 'time origin: t = 0 at the pose from which the controller '
+          'can drive (its tracking_start), at the stamp of the first valid pose, at '
+          'start_time, or when ~/start is called (lockstep: 0 for controller and first_pose)',
+          ('reference',),
           read_only=True, choices=START_MODES),
     Entry('start_time', -1.0, 'start_mode start_time: clock time at which t = 0, to the '
           'microsecond (negative: unset)', ('reference',), unit='s', low=-1.0, high=1e10,

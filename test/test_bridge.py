@@ -14,7 +14,7 @@ from ofc_nodes.messages import ns_to_stamp
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.parameters import ConfigurationError, shared_specs
 from ofc_nodes.plant_simulator import PlantSimulator
-from ofc_nodes.qos import LATCHED_QOS, REALTIME_SUBSCRIPTION_QOS, STREAM_QOS
+from ofc_nodes.qos import LATCHED_QOS, REALTIME_SUBSCRIPTION_QOS, START_QOS, STREAM_QOS
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message
 from ofc_robot.controller import control_law
@@ -22,7 +22,7 @@ import pytest
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 from test_nodes import pose_message, SCENARIO, torque_message, wire_yaw
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -64,8 +64,33 @@ def test_real_time_is_the_default_clock_mode(harness):
 
 
 # -- 9.2: the time origin ---------------------------------------------------------------------
+def test_controller_start_is_the_controllers_tracking_start(harness):
+    h = harness(ReferenceNode)  # start_mode controller, the default
+    h.listen(MultiDOFJointTrajectory, 'reference_trajectory', LATCHED_QOS)
+    received = h.received['reference_trajectory']
+    poses = h.publisher(PoseStamped, 'pose', BEST_EFFORT)
+    announce = h.publisher(Header, 'tracking_start', START_QOS)
+    assert h.spin_until(lambda: announce.get_subscription_count() == 1)
+    stamp = now_ns(h) + 123_456_789
+    poses.publish(pose_message(stamp - 10_000_000, -2.0, 2.0, -0.5))
+    assert not h.spin_until(lambda: received, timeout=0.5), 'started on a pose'
+    header = Header(frame_id='odom')
+    header.stamp.sec, header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+    announce.publish(header)
+    assert h.spin_until(lambda: received)
+    start = stamp // 1000 * 1000
+    assert starts(received)[0] == (start, True)
+    assert from_message(received[0])[1][0] == 0
+    header.stamp.sec += 1
+    announce.publish(header)
+    assert not h.spin_until(lambda: starts(received)[-1][0] != start, timeout=0.5), \
+        'a later tracking_start moved t = 0'
+    response = call(h, '/reference/reset')
+    assert not response.success and 'fixed' in response.message
+
+
 def test_first_pose_start_is_the_stamp_of_the_first_valid_pose(harness):
-    h = harness(ReferenceNode)
+    h = harness(ReferenceNode, {'start_mode': 'first_pose'})
     h.listen(MultiDOFJointTrajectory, 'reference_trajectory', LATCHED_QOS)
     received = h.received['reference_trajectory']
     poses = h.publisher(PoseStamped, 'pose', BEST_EFFORT)
@@ -227,8 +252,10 @@ INPUTS = [(ObserverNode, '/pose'), (ObserverNode, '/wheel_torque'), (ControllerN
 
 @pytest.mark.parametrize('node_class, topic', INPUTS)
 def test_real_time_inputs_are_best_effort(harness, node_class, topic):
-    # The plant takes the array (as ros2_control does) only when told to.
-    h = harness(node_class, {'command_input': 'array'} if topic.endswith('commands') else {})
+    # The plant takes the array (as ros2_control does) only when told to; the reference reads
+    # the poses with start_mode first_pose only.
+    h = harness(node_class, {'command_input': 'array'} if topic.endswith('commands') else
+                {'start_mode': 'first_pose'} if node_class is ReferenceNode else {})
     assert endpoint_qos(h, topic, 'subscription').reliability == ReliabilityPolicy.BEST_EFFORT
     own = own_qos(h, topic, 'subscription')  # history and depth are not in the graph
     assert own.history == HistoryPolicy.KEEP_LAST and own.depth == 5

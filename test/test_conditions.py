@@ -333,9 +333,9 @@ def test_a_failing_condition_is_an_error_in_diagnostics(harness, tmp_path, node_
         assert not result.successful and 'read-only' in result.reason
         assert h.node.diagnostics.values[key].startswith('FAIL')
         return
-    # An accepted change that repairs it is checked again.
+    # An accepted change that repairs it is checked again, off the executor's thread.
     assert h.node.set_parameters([Parameter('profile.type', value='parking')])[0].successful
-    assert h.node.diagnostics.values[key].startswith('PASS')
+    assert h.spin_until(lambda: h.node.diagnostics.values[key].startswith('PASS'))
     assert key not in h.node.diagnostics.check()
 
 
