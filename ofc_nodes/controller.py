@@ -16,7 +16,8 @@ The reference is taken at the pose's stamp: exactly when a point has that stamp,
 interpolated linearly between the two points around it.
 
 The start (real time): the first pose from which the controller can drive (the latched stop
-read and released, its torque subscribers matched, the pose and its estimate there) is
+read and released, its torque subscribers matched, the pose and its estimate there, and
+``expected_subscribers.tracking_start`` listeners matched, at most ``discovery.timeout``) is
 announced once, latched, on ``tracking_start`` (``std_msgs/Header``, stamped with that pose's
 stamp), unless a reference has already come. The reference (``start_mode: controller``) starts
 t = 0 there and the observer starts its estimate there, so that the first torque of the law is
@@ -83,6 +84,7 @@ class ControllerConfig:
     torque_order: tuple
     clock_mode: str
     expected_torque_subscribers: int
+    expected_start_subscribers: int
     discovery_timeout: float
     torque_limit: float
     pose_timeout: float
@@ -110,6 +112,7 @@ def build_config(values):
         joints=joints, torque_order=torque_order,
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         expected_torque_subscribers=int(values['expected_subscribers.wheel_torque']),
+        expected_start_subscribers=int(values['expected_subscribers.tracking_start']),
         discovery_timeout=values['discovery.timeout'],
         torque_limit=require_positive('torque_limit', values['torque_limit']),
         pose_timeout=values['pose_timeout'], resume_ramp=values['resume_ramp'],
@@ -176,6 +179,9 @@ class ControllerNode(Node):
         self.gate = PeerGate(self, [(self.torque_publisher,
                                      self.config.expected_torque_subscribers)],
                              self.config.discovery_timeout)
+        self.start_gate = PeerGate(self, [(self.start_publisher,
+                                           self.config.expected_start_subscribers)],
+                                   self.config.discovery_timeout)
         self.gate.poll(self._compute_ready, self.protocol.lockstep)
         # The torque each preview needs is checked off the hot path, every preview since the
         # last check in one go (a check costs about a preview's decoding again).
@@ -371,8 +377,11 @@ class ControllerNode(Node):
         """Note a pose the law could drive from; the first one is the suite's start."""
         if self.drivable_ns is not None or self.shaper.emergency_stop:
             return
+        announce = self.config.clock_mode == 'realtime' and self.reference.start_ns is None
+        if announce and not self.start_gate.ready():
+            return  # a listener not matched yet would learn t = 0 late
         self.drivable_ns = stamp
-        if self.config.clock_mode == 'realtime' and self.reference.start_ns is None:
+        if announce:
             header = Header(frame_id=self.config.odom_frame)
             header.stamp.sec, header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             self.start_publisher.publish(header)

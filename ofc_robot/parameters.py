@@ -323,6 +323,9 @@ SCHEMA = (
           low=POSITIVE[0], high=1e3),
     _expected('wheel_torque', 0, 'controller', 'wheel_torque subscribers to wait for before '
               'the first torque'),
+    _expected('tracking_start', 2, 'controller', 'tracking_start subscribers (the reference '
+              'and the observer) to wait for, at most discovery.timeout, before announcing the '
+              'start (real time): a late subscriber learns t = 0 late'),
     Entry('pose_timeout', 0.1, 'real time: with no pose or estimate for this long, command '
           'zero torque until they return (0: never); also the longest latency compensation '
           "from a pose's stamp", ('controller',), unit='s', low=0.0, high=60.0),
