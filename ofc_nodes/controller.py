@@ -392,8 +392,8 @@ class ControllerNode(Node):
     def _check_start(self):
         """Warn when the reference's t = 0 lies more than a period before that pose."""
         start, drivable = self.reference.start_ns, self.drivable_ns
-        if start is None or drivable is None:
-            return
+        if start is None or drivable is None or self.config.clock_mode != 'realtime':
+            return  # lockstep: the plant waits for every node, the start cannot split
         self.diagnostics.values['start: reference t = 0 [s]'] = f'{start / 1e9:.6f}'
         self.diagnostics.values['start: first pose it could drive from [s]'] = \
             f'{drivable / 1e9:.6f}'

@@ -81,7 +81,8 @@ def start_agreement(what, stamp_ns, start_ns, period_ns):
     return (DiagnosticStatus.WARN, (
         f'start: {what} at {stamp_ns / 1e9:.6f} s, {abs(lag) / 1e9:.3f} s '
         f'{"after" if lag > 0 else "before"} the reference\'s t = 0 ({start_ns / 1e9:.6f} s): '
-        'the nodes do not start together (docs/robot.md, one start)'))
+        'the nodes did not start together, or this node was restarted (docs/robot.md, one '
+        'start)'))
 
 
 class NodeDiagnostics:
