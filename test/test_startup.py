@@ -230,7 +230,7 @@ def test_a_reference_that_starts_before_the_controller_can_drive_is_reported(tmp
         lag = float(values['start: first pose it could drive from [s]']) - \
             float(values['start: reference t = 0 [s]'])
     assert lag > 0.5, values
-    assert f'{lag:.3f} s after the reference\'s t = 0' in warning, warning
+    assert f"{lag:.3f} s after the reference's t = 0" in warning, warning
 
 
 def test_a_parameter_change_does_not_interrupt_the_estimates(tmp_path, ros_domain):
