@@ -95,13 +95,13 @@ class Loop:
             values = {kv.key: kv.value for kv in status.values}
             self.diagnostics.setdefault(status.name, []).append((status.message, values))
 
-    def start(self, node, *overrides):
+    def start(self, node, *overrides, name=None):
         """Start a node as a user does, with the scenario's file; wait until it is ready."""
         command = [sys.executable, '-m', f'ofc_nodes.{node}', '--ros-args', '--params-file',
                    PAPER_1]
         for override in overrides:
             command += ['-p', override]
-        process = self.group.start(node, command)
+        process = self.group.start(name or node, command)
         ready = 'plant simulator ready' if node == 'plant_simulator' else f'{node} ready'
         give_up = time.monotonic() + PATIENCE
         while ready not in process.log_text():
@@ -252,3 +252,17 @@ def test_a_parameter_change_does_not_interrupt_the_estimates(tmp_path, ros_domai
           'torques after tracking began')
     assert largest_gap <= 2 * PERIOD_NS, f'estimates {largest_gap / 1e6:.1f} ms apart'
     assert zero_torques == 0 and not watchdog, (zero_torques, watchdog)
+
+
+def test_a_restarted_reference_goes_on_from_the_same_start(tmp_path, ros_domain):
+    with running_loop(tmp_path, ros_domain, ROBOT_FIRST, True) as loop:
+        loop.run_until(1.0)
+        start = loop.reference_starts[0]
+        loop.group['reference'].stop()
+        count = len(loop.reference_starts)
+        loop.start('reference', name='reference_restarted')
+        loop.spin_until(lambda: len(loop.reference_starts) > count + 2,
+                        'no preview after the restart')
+        restarted = set(loop.reference_starts[count:])
+    # The controller's latched tracking_start again: not a new t = 0, not a replay from t = 0.
+    assert restarted == {start}
