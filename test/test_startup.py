@@ -46,9 +46,12 @@ pytestmark = pytest.mark.timeout(400)
 PAPER_1 = str(resolve_config('paper_1'))
 PERIOD_NS = 10_000_000  # paper_1: 100 Hz
 CHECK_TIMES = (1.0, 2.0)
-# The error norm within this fraction of the library's (issue #20 C1 measured 34 % and 51 %
-# with the robot 2.4 s after the controller).
-TOLERANCE = 0.05
+# The error norm within this fraction of the library's. What is left between the two is the
+# zero torque from t = 0 until the reference's first preview reaches the controller (two hops:
+# tracking_start to the reference, its preview back), about 1 % per 10 ms (test_outside_robot
+# measures the same); 10 % leaves some 100 ms for it on a loaded machine, where c594523 was
+# 35 % to 370 % above the library (issue #20 C1 measured 34 % and 51 %).
+TOLERANCE = 0.10
 # Bound on any wait for the processes [s]: generous, only reached when broken.
 PATIENCE = 120.0
 STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -76,8 +79,8 @@ class Loop:
             (stamp_ns(m.header), m.pose)), STREAM)
         node.create_subscription(Odometry, 'state_estimate', lambda m: self.estimates.append(
             stamp_ns(m.header)), STREAM)
-        node.create_subscription(JointState, 'wheel_torque', lambda m: self.torques.append(
-            tuple(m.effort)), STREAM)
+        node.create_subscription(JointState, 'wheel_torque', self._on_torque, STREAM)
+        self.first_torque_ns = None  # stamp of the first torque of the law [ns]
         node.create_subscription(Header, 'tracking_start', lambda m: self.starts.append(
             stamp_ns(m)), START_QOS)
         node.create_subscription(MultiDOFJointTrajectory, 'reference_trajectory',
@@ -89,6 +92,11 @@ class Loop:
             # The operator's stop, released and latched, up before every node.
             self.stop = node.create_publisher(Bool, 'emergency_stop', STOP_QOS)
             self.stop.publish(Bool(data=False))
+
+    def _on_torque(self, message):
+        self.torques.append(tuple(message.effort))
+        if self.first_torque_ns is None and any(message.effort):
+            self.first_torque_ns = stamp_ns(message.header)
 
     def _on_diagnostics(self, array):
         for status in array.status:
@@ -201,7 +209,9 @@ def test_the_suite_starts_together_and_tracks_as_the_library(tmp_path, ros_domai
         loop.spin_until(lambda: len(loop.messages('observer')) >= 1 and
                         len(loop.messages('controller')) >= 1, 'no diagnostics')
         results = loop.tracking_errors()
-        print(f'(t, error, library) {results}')
+        first_torque_ms = (loop.first_torque_ns - loop.reference_starts[0]) / 1e6
+        print(f'(t, error, library) {results}; first torque of the law {first_torque_ms:.0f} '
+              'ms after t = 0')
         # One start: the controller's tracking_start is the reference's t = 0 and the pose the
         # observer started from.
         assert len(loop.starts) == 1, loop.starts
@@ -212,7 +222,7 @@ def test_the_suite_starts_together_and_tracks_as_the_library(tmp_path, ros_domai
         for node in ('observer', 'controller'):
             assert not [m for m in loop.messages(node) if 'start:' in m], loop.messages(node)
     assert all(abs(error / expected - 1.0) < TOLERANCE for _, error, expected in results), \
-        f'(t, error, library) {results}'
+        f'(t, error, library) {results}; first torque {first_torque_ms:.0f} ms after t = 0'
 
 
 def test_a_reference_that_starts_before_the_controller_can_drive_is_reported(tmp_path,
