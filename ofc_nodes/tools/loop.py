@@ -469,8 +469,11 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         recorder.close()
         readback.close()
     wall = time.monotonic() - started
-    start_ns = 0 if args.clock == 'lockstep' or recorder.first_pose_ns is None else \
+    # Real time: t = 0 is the reference's (the controller's tracking_start by default, not the
+    # robot's first pose); the first pose only when no preview came.
+    origin_ns = recorder.reference.start_ns if recorder.reference.start_ns is not None else \
         recorder.first_pose_ns
+    start_ns = 0 if args.clock == 'lockstep' or origin_ns is None else origin_ns
     scenario, parameters_source = ran_scenario(scenario, readback, say)
     columns = recorder.columns(scenario, start_ns)
     counts = dict(recorder.counts)

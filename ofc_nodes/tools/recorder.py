@@ -130,7 +130,7 @@ class Recorder(Node):
         self.reference = ReferenceBuffer()
         self.sim_time_ns = 0  # the newest simulated time seen (lockstep)
         self.first_torque_ns = None
-        self.first_pose_ns = None  # real time: the trajectory's t = 0
+        self.first_pose_ns = None  # real time: t = 0 when no preview came
         self.first_truth_ns = None
         self.last_truth_ns = None
         self.last_torque_ns = None
