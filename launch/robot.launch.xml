@@ -18,7 +18,8 @@
   <arg name="effort_topic" default="effort_controller/commands"
        description="where the robot's effort controller takes the wheel torques"/>
 
-  <!-- The reference takes the pose too: by default its t = 0 is the first valid pose. -->
+  <!-- The reference takes its t = 0 from the controller's tracking_start by default; it reads
+       the pose with start_mode first_pose or recovery.enabled, hence the remap. -->
   <node pkg="ofc" exec="reference" name="reference" namespace="$(var namespace)"
         output="screen">
     <param from="$(var params_file)"/>

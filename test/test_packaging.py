@@ -219,6 +219,13 @@ def test_a_launch_file_names_only_what_exists(path, monkeypatch, ros_domain):
         # A composed executable's parameters and remappings reach each of its nodes.
         topics = set().union(*(node_topics(cls, REPO_ROOT / installed[files[0]], values)
                                for cls in node_classes(scripts[executable])))
+        if executable == 'reference':
+            # It reads the pose only with start_mode first_pose (or recovery): the remap is
+            # for those.
+            topics |= set().union(*(
+                node_topics(cls, REPO_ROOT / installed[files[0]],
+                            {**values, 'start_mode': 'first_pose'})
+                for cls in node_classes(scripts[executable])))
         for source_topic in remaps:
             assert '/' + source_topic in topics, \
                 f'{path.name}: {executable} has no topic {source_topic!r} to remap: {topics}'

@@ -26,7 +26,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from ofc_nodes.qos import LATCHED_QOS, START_QOS, STOP_QOS
 from ofc_nodes.reference_message import from_message
-from ofc_nodes.tools.processes import ProcessGroup, ros_environment
+from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup, ros_environment
 from ofc_robot.reference import NearestBranch
 from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario
@@ -52,6 +52,10 @@ CHECK_TIMES = (1.0, 2.0)
 # measures the same); 10 % leaves some 100 ms for it on a loaded machine, where c594523 was
 # 35 % to 370 % above the library (issue #20 C1 measured 34 % and 51 %).
 TOLERANCE = 0.10
+# A run whose first torque of the law came later than this after t = 0 runs again, at most
+# ATTEMPTS times (see the test).
+PROMPT_MS = 50.0
+ATTEMPTS = 3
 # Bound on any wait for the processes [s]: generous, only reached when broken.
 PATIENCE = 120.0
 STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -202,8 +206,31 @@ ROBOT_FIRST = [(ROBOT[0], 0.0, ROBOT[1]), ('reference', 1.0), ('observer', 1.0),
 @pytest.mark.parametrize('order, stop_publisher', [
     (ROBOT_LATE, True), (ROBOT_LATE, False), (ROBOT_FIRST, True)],
     ids=['robot-late', 'robot-late-no-stop-publisher', 'robot-first'])
-def test_the_suite_starts_together_and_tracks_as_the_library(tmp_path, ros_domain, order,
+def test_the_suite_starts_together_and_tracks_as_the_library(tmp_path, request, order,
                                                              stop_publisher):
+    # On a starved machine a node may be descheduled for 200 ms between t = 0 and the first
+    # torque (the two hops, see TOLERANCE): that run is not the start compared with, so it
+    # runs again, at most ATTEMPTS times; the first prompt run must meet TOLERANCE.
+    reports = []
+    for attempt in range(ATTEMPTS):
+        domain_id = allocate_domain_id(f'{request.node.nodeid}-{attempt}')
+        folder = tmp_path / str(attempt)
+        folder.mkdir()
+        results, first_torque_ms = start_and_compare(folder, domain_id, order, stop_publisher)
+        reports.append(f'(t, error, library) {results}; first torque {first_torque_ms:.0f} ms '
+                       'after t = 0')
+        if first_torque_ms <= PROMPT_MS:
+            break
+    else:
+        pytest.fail('no run had its first torque within 50 ms of t = 0 (a starved machine, or '
+                    'a start that leaves the robot behind its reference):\n'
+                    + '\n'.join(reports))
+    assert all(abs(error / expected - 1.0) < TOLERANCE for _, error, expected in results), \
+        '\n'.join(reports)
+
+
+def start_and_compare(tmp_path, ros_domain, order, stop_publisher):
+    """Run the loop once; check the one start; return the errors and the first torque."""
     with running_loop(tmp_path, ros_domain, order, stop_publisher) as loop:
         loop.run_until(CHECK_TIMES[-1] + 0.05)
         loop.spin_until(lambda: len(loop.messages('observer')) >= 1 and
@@ -221,8 +248,7 @@ def test_the_suite_starts_together_and_tracks_as_the_library(tmp_path, ros_domai
         assert observer_values['start: estimate started at [s]'] == f'{start / 1e9:.6f}'
         for node in ('observer', 'controller'):
             assert not [m for m in loop.messages(node) if 'start:' in m], loop.messages(node)
-    assert all(abs(error / expected - 1.0) < TOLERANCE for _, error, expected in results), \
-        f'(t, error, library) {results}; first torque {first_torque_ms:.0f} ms after t = 0'
+    return results, first_torque_ms
 
 
 def test_a_reference_that_starts_before_the_controller_can_drive_is_reported(tmp_path,
