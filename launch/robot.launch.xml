@@ -17,6 +17,8 @@
   <arg name="pose_topic" default="pose" description="where the robot publishes its pose"/>
   <arg name="effort_topic" default="effort_controller/commands"
        description="where the robot's effort controller takes the wheel torques"/>
+  <arg name="autostart" default="true"
+       description="false: the nodes wait, unconfigured, for a lifecycle manager"/>
 
   <!-- The reference takes its t = 0 from the controller's tracking_start by default; it reads
        the pose with start_mode first_pose or recovery.enabled, hence the remap. -->
@@ -25,6 +27,7 @@
     <param from="$(var params_file)"/>
     <param name="clock_mode" value="realtime"/>
     <param name="use_sim_time" value="false"/>
+    <param name="autostart" value="$(var autostart)"/>
     <remap from="pose" to="$(var pose_topic)"/>
   </node>
 
@@ -33,6 +36,7 @@
     <param from="$(var params_file)"/>
     <param name="clock_mode" value="realtime"/>
     <param name="use_sim_time" value="false"/>
+    <param name="autostart" value="$(var autostart)"/>
     <remap from="pose" to="$(var pose_topic)"/>
   </node>
 
@@ -41,6 +45,7 @@
     <param from="$(var params_file)"/>
     <param name="clock_mode" value="realtime"/>
     <param name="use_sim_time" value="false"/>
+    <param name="autostart" value="$(var autostart)"/>
     <remap from="pose" to="$(var pose_topic)"/>
     <remap from="effort_controller/commands" to="$(var effort_topic)"/>
   </node>

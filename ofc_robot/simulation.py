@@ -25,13 +25,12 @@ import time
 import numpy as np
 from ofc_robot.baselines import make_baseline
 from ofc_robot.controller import control_law, ControlOutput, tracking_errors
-from ofc_robot.model import plant_derivative, plant_step, require_positive
+from ofc_robot.model import plant_derivative, plant_step, require_positive, RobotModel
 from ofc_robot.observer import observer_derivative, velocity_estimate
 from ofc_robot.reference import NearestBranch
 from ofc_robot.sampled import advance_observer, torque_at
 from ofc_robot.sampled_loop import PoseDelayLine, SampledLaw
 from ofc_robot.transform import q_entries
-from scipy.integrate import solve_ivp
 
 TRAJECTORY_COLUMNS = (
     't', 'x', 'y', 'phi', 'x_d', 'y_d', 'phi_d', 'x_e', 'y_e', 'phi_e', 'err_norm',
@@ -298,10 +297,36 @@ def trajectory_columns(rows):
     return {name: data[:, i] for i, name in enumerate(TRAJECTORY_COLUMNS)}
 
 
+def check_pose_latency(pose_latency, steps, step_ns):
+    """
+    Refuse a pose latency at or above the duration: no pose would arrive in time.
+
+    Parameters
+    ----------
+    pose_latency : float
+        The latency [s].
+    steps : int
+        Control periods of the run.
+    step_ns : int
+        Control period [ns].
+
+    Raises
+    ------
+    ValueError
+        If ``steps > 0`` and the latency, rounded to the nanosecond, is not below
+        ``steps * step_ns``: the torque would be zero throughout.
+
+    """
+    if steps > 0 and int(round(pose_latency * 1e9)) >= steps * step_ns:
+        raise ValueError(f'pose_latency ({pose_latency!r} s) must be below the duration '
+                         f'({ns_to_s(steps * step_ns)!r} s): no pose would arrive in time, and '
+                         'the torque would be zero throughout')
+
+
 def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None,
                      measure=None, scheme=None, pose_latency=None, pose_latency_jitter=None,
                      computation_delay=None, latency_compensation=None, latency_seed=None,
-                     controller='paper'):
+                     controller='paper', plant_robot=None):
     """
     Simulate the sampled loop: torque held over each period, as a ROS loop.
 
@@ -349,6 +374,9 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
         latency jitter. The observer runs in every case; for a baseline,
         ``v_hat`` and ``w_hat`` log the velocities that it used (true, or finite
         differences).
+    plant_robot : RobotParameters, optional
+        The robot that the plant integrates, when it differs from the scenario's robot that
+        the observer and the law use (a model mismatch); the scenario's by default.
 
     Returns
     -------
@@ -370,17 +398,14 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     step_ns = period_ns(rate_hz)
     steps = int(round(duration * 1e9 / step_ns))
     model = scenario.make_model()
+    plant_model = model if plant_robot is None else RobotModel(plant_robot)
     observer = scenario.make_observer()
     gains = scenario.controller_gains
     events = scenario.events
     plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds, events)
     reference = NearestBranch(scenario.make_reference(), plant[2])
     x_hat = scenario.initial_estimate
-    latency_ns = int(round(scenario.pose_latency * 1e9))
-    if steps > 0 and latency_ns >= steps * step_ns:
-        raise ValueError(f'pose_latency ({scenario.pose_latency!r} s) must be below the '
-                         f'duration ({ns_to_s(steps * step_ns)!r} s): no pose would arrive in '
-                         'time, and the torque would be zero throughout')
+    check_pose_latency(scenario.pose_latency, steps, step_ns)
     delay_ns = step_ns if scenario.computation_delay else 0
     baseline = make_baseline(controller, model, gains, ns_to_s(step_ns))
     not_for_baselines = {name: value for name, value in (
@@ -428,7 +453,7 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
         rows.append(trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model))
         if k < steps:
             plant = advance_plant(plant, torque_at(law.torques, t_ns), t_ns, t_ns + step_ns,
-                                  model, events, scenario.max_substep)
+                                  plant_model, events, scenario.max_substep)
     return SimulationResult(scenario, 'sampled', rate_hz, trajectory_columns(rows),
                             time.perf_counter() - started)
 
@@ -485,6 +510,10 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
         One row every ``output_step``.
 
     """
+    # Imported here: scipy.integrate takes a second to import on a loaded machine, and every
+    # node imports this module (period_ns, advance_plant) without needing it.
+    from scipy.integrate import solve_ivp
+
     duration = scenario.duration if duration is None else duration
     output_step = require_positive('output_step', output_step)
     rtol = require_positive('rtol', rtol)
