@@ -7,12 +7,12 @@ With the KEEP_LAST history that the streams had before, the writer overwrote wha
 had not taken yet and this subscriber lost most of the messages.
 """
 
-import sys
 
 from ofc_nodes.qos import RCLError, STREAM_QOS, StreamPublisher
 from ofc_nodes.tools.discovery import wait_for_peers
 from ofc_nodes.tools.processes import ManagedProcess, ros_environment
 from ofc_nodes.wire import encode_float64_array
+from programs import command
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -21,32 +21,6 @@ from std_msgs.msg import Float64MultiArray
 TOPIC = 'backpressure'
 # More than a default Fast DDS writer history plus a reader history (5000 each) can hold.
 MESSAGES = 12000
-SUBSCRIBER = f"""
-from ofc_nodes.qos import STREAM_QOS
-from ofc_nodes.wire import decode_float64_array
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from std_msgs.msg import Float64MultiArray
-import sys, time
-
-rclpy.init()
-node = rclpy.create_node('slow_subscriber')
-numbers = []
-
-def take(raw):
-    numbers.append(int(decode_float64_array(raw)[0]))
-    time.sleep(float(sys.argv[1]))
-
-node.create_subscription(Float64MultiArray, {TOPIC!r}, take, STREAM_QOS, raw=True)
-# A wait set, which sees any waiting message, rather than the EventsExecutor's counts.
-executor = SingleThreadedExecutor()
-executor.add_node(node)
-deadline = time.monotonic() + float(sys.argv[2])
-while len(numbers) < {MESSAGES} and time.monotonic() < deadline:
-    executor.spin_once(timeout_sec=0.1)
-in_order = numbers == list(range(len(numbers)))
-print(f'received {{len(numbers)}} in order {{in_order}}', flush=True)
-"""
 
 
 class FailingPublisher:
@@ -99,7 +73,7 @@ def test_a_reader_that_never_takes_loses_the_message_loudly(node):
 
 def test_a_slow_subscriber_in_another_process_gets_every_message(node, ros_domain, tmp_path):
     with ManagedProcess('slow_subscriber',
-                        [sys.executable, '-c', SUBSCRIBER, '0.0003', '90'],
+                        command('slow_subscriber', TOPIC, MESSAGES, 0.0003, 90),
                         env=ros_environment(ros_domain), log_dir=tmp_path,
                         wall_limit=120) as subscriber:
         stream = StreamPublisher(node, Float64MultiArray, TOPIC, STREAM_QOS)

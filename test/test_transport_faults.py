@@ -20,12 +20,12 @@ alone breaks, so it passed on the old environment too).
 import json
 import re
 import signal
-import sys
 import time
 
 from ofc_nodes.tools.loop import node_command, node_overrides
 from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup, ros_environment
 from ofc_robot.resources import resolve_config
+from programs import command
 import pytest
 
 pytestmark = pytest.mark.timeout(400)
@@ -39,119 +39,7 @@ WRITERS = ('writer_a', 'writer_b')
 # even on a loaded machine, where being preempted counts as run-queue wait, not as sleep.
 PUBLISH_SLEEP_LIMIT = 0.2
 
-# A writer of the realtime stream QoS at about 200 Hz that measures how long each publish call
-# slept: its wall time less the thread's CPU time and its run-queue wait (schedstat).
-WRITER = r"""
-import json
-import os
-import sys
-import time
-
-from ofc_nodes.qos import create_publisher, REALTIME_QOS
-import rclpy
-from std_msgs.msg import String
-
-
-def sched():
-    cpu_ns, wait_ns, _ = open('/proc/thread-self/schedstat').read().split()
-    return time.monotonic_ns(), int(cpu_ns), int(wait_ns)
-
-
-rclpy.init()
-node = rclpy.create_node(sys.argv[1])
-publisher = create_publisher(node, String, 'transport_probe', REALTIME_QOS)
-message = String(data=sys.argv[1])
-print('publishing', flush=True)
-count, slept = 0, []
-while not os.path.exists(sys.argv[2]):
-    before = sched()
-    publisher.publish(message)
-    after = sched()
-    wall, cpu, wait = (b - a for a, b in zip(before, after))
-    slept.append((wall - cpu - wait) / 1e9)
-    count += 1
-    time.sleep(0.005)
-segments = sorted({line[line.index('/dev/shm/'):].split()[0] for line in open('/proc/self/maps')
-                   if '/dev/shm/fastrtps_' in line})
-print(json.dumps({'published': count, 'longest_sleep': max(slept), 'segments': segments}),
-      flush=True)
-rclpy.shutdown()
-"""
-
-# A reader that says when it has heard every writer, as the observer does when it starts.
-READER = r"""
-import sys
-
-from ofc_nodes.qos import REALTIME_SUBSCRIPTION_QOS
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from std_msgs.msg import String
-
-rclpy.init()
-node = rclpy.create_node('reader')
-heard = {}
-
-
-def on_message(message):
-    heard[message.data] = heard.get(message.data, 0) + 1
-
-
-node.create_subscription(String, 'transport_probe', on_message, REALTIME_SUBSCRIPTION_QOS)
-executor = SingleThreadedExecutor()
-executor.add_node(node)
-writers = set(sys.argv[1:])
-while True:
-    executor.spin_once(timeout_sec=0.05)
-    if all(heard.get(writer, 0) >= 20 for writer in writers):
-        print('heard all', flush=True)
-        writers = set()
-"""
 KILLS = 3
-
-WATCHER = r"""
-import json
-import sys
-
-from geometry_msgs.msg import PoseStamped
-from ofc_nodes.wire import decode_joints, decode_pose
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
-
-# Deep: a late watcher loses nothing, so the gaps between stamps are the publishers'.
-DEEP = QoSProfile(depth=10000, history=HistoryPolicy.KEEP_LAST,
-                  reliability=ReliabilityPolicy.RELIABLE)
-rclpy.init()
-node = rclpy.create_node('watcher')
-poses, torques = [], []
-node.create_subscription(PoseStamped, 'pose', lambda d: poses.append(decode_pose(d).stamp_ns),
-                         DEEP, raw=True)
-
-
-def on_torque(data):
-    joints = decode_joints(data)
-    torques.append((joints.stamp_ns, any(joints.effort)))
-
-
-node.create_subscription(JointState, 'wheel_torque', on_torque, DEEP, raw=True)
-executor = SingleThreadedExecutor()
-executor.add_node(node)
-print('watching', flush=True)
-reported = 0
-try:
-    while True:
-        executor.spin_once(timeout_sec=0.05)
-        if len(poses) >= reported + 20:
-            reported = len(poses)
-            zeros = sum(1 for _, nonzero in torques if not nonzero)
-            print(f'poses {len(poses)} zeros {zeros} nonzero {len(torques) - zeros}',
-                  flush=True)
-except KeyboardInterrupt:
-    pass
-with open(sys.argv[1], 'w') as out:
-    json.dump({'poses': poses, 'torques': torques}, out)
-"""
 
 
 def counts(watcher):
@@ -175,12 +63,12 @@ def test_a_restarted_reader_stalls_no_writer_and_no_shared_memory_is_used(tmp_pa
     env = ros_environment(allocate_domain_id(request.node.nodeid))
     stop_file = tmp_path / 'stop'
     with ProcessGroup(tmp_path, env=env, wall_limit=300.0) as group:
-        writers = [group.start(name, [sys.executable, '-c', WRITER, name, str(stop_file)])
+        writers = [group.start(name, command('transport_writer', name, stop_file))
                    for name in WRITERS]
         for writer in writers:
             assert writer.wait_for_output('publishing', PATIENCE), writer.log_text()
         for restart in range(RESTARTS):
-            reader = group.start(f'reader-{restart}', [sys.executable, '-c', READER, *WRITERS])
+            reader = group.start(f'reader-{restart}', command('transport_reader', *WRITERS))
             assert reader.wait_for_output('heard all', PATIENCE), reader.log_text()
             reader.send_signal(signal.SIGKILL)
             reader.wait(10.0)
@@ -205,7 +93,7 @@ def test_a_killed_observer_stalls_neither_the_plant_nor_the_controller(tmp_path,
     env = ros_environment(allocate_domain_id(request.node.nodeid))
     record = tmp_path / 'watched.json'
     with ProcessGroup(tmp_path, env=env, wall_limit=360.0) as group:
-        watcher = group.start('watcher', [sys.executable, '-c', WATCHER, str(record)])
+        watcher = group.start('watcher', command('loop_watcher', record))
         assert watcher.wait_for_output('watching', PATIENCE), watcher.log_text()
         for node in ('reference', 'controller', 'plant_simulator'):
             node_process(group, node, node, {'emergency_stop.wait': 0.0}
