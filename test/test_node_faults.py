@@ -80,11 +80,29 @@ def test_the_reference_node_publishes_diagnostics(harness):  # noqa: F811
 
 
 @pytest.mark.parametrize('node_class', [ControllerNode, ReferenceNode])
-def test_every_node_reports_how_busy_its_executor_is(harness, node_class):  # noqa: F811
+def test_every_node_reports_how_busy_its_executor_is(
+        harness, monkeypatch, node_class):  # noqa: F811
     h = harness(node_class, {'clock_mode': 'realtime', 'emergency_stop.wait': 0.0}
                 if node_class is ControllerNode else {'clock_mode': 'realtime'})
     h.listen(DiagnosticArray, '/diagnostics', qos=10)
     name = '/' + h.node.get_name()
-    assert h.spin_until(lambda: diagnostics_of(h, name) is not None, 30.0)
-    values = {kv.key: kv.value for kv in diagnostics_of(h, name).values}
-    assert 0.0 <= float(values['executor busy [%]']) <= 100.0
+
+    def busy_after_next_two_reports():
+        # The first report after a change of clock spans both clocks; the second only the new.
+        heard = len(h.received['/diagnostics'])
+        assert h.spin_until(lambda: len([s for a in h.received['/diagnostics'][heard:]
+                                         for s in a.status if s.name == name]) >= 2, 30.0)
+        status = diagnostics_of(h, name)
+        return float({kv.key: kv.value for kv in status.values}['executor busy [%]']), status
+
+    # Idle, the executor's thread uses a small share of the wall time, however loaded the
+    # machine is (its own CPU time is counted, not the machine's).
+    idle, status = busy_after_next_two_reports()
+    assert idle < 90.0, status
+    # A thread that runs a quarter, then 95 %, of the wall time: reported as such, and the
+    # second as an overload.
+    for share, overloaded in ((0.25, False), (0.95, True)):
+        monkeypatch.setattr(time, 'thread_time', lambda s=share: s * time.monotonic())
+        busy, status = busy_after_next_two_reports()
+        assert busy == 100.0 * share, status
+        assert ('overloaded: executor busy 95 %' in status.message) == overloaded, status
