@@ -22,6 +22,14 @@ def line_pixels(image, colour):
     return np.nonzero(np.abs(image[..., :3] - rgb).max(axis=-1) < 0.08)
 
 
+def check_drawn(path):
+    """Check that a written plot is an image with something drawn on it; return the image."""
+    image = matplotlib.image.imread(path)
+    assert image.ndim == 3 and min(image.shape[:2]) > 100, (path, image.shape)
+    assert image[..., :3].std() > 0.05, f'{path} is blank'
+    return image
+
+
 def check_png(path):
     """
     Check one written plot: its size, that it is not blank, and that both lines are drawn.
@@ -29,10 +37,9 @@ def check_png(path):
     Each time series (and the path) spans the plot: its first line covers a large part of
     the figure's width, which an empty or collapsed axis would not.
     """
-    image = matplotlib.image.imread(path)
+    image = check_drawn(path)
     width, height = SIZES[path.name]
     assert image.shape[:2] == (round(height * DPI), round(width * DPI)), (path, image.shape)
-    assert image[..., :3].std() > 0.05, f'{path} is blank'
     # The second line of the path plot is the reference's path, a point for a reference that
     # turns on the spot (paper-2); in the others it is a time series.
     for colour in ('C0',) if path.name == 'path.png' else ('C0', 'C1'):

@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from plot_checks import check_drawn
 import pytest
 
 SCRIPT = Path(__file__).resolve().parent.parent / 'bench' / 'sampled_study.py'
@@ -43,11 +44,20 @@ def finite(value):
     return value is not None and math.isfinite(value)
 
 
+def assert_table_is(path, rows, column):
+    """Check that a written CSV holds one line per row of study.json, with its ``column``."""
+    with open(path) as stream:
+        table = list(csv.DictReader(stream))
+    assert [line[column] for line in table] == [
+        '' if row[column] is None else str(row[column]) for row in rows], path
+
+
 def test_quick_mode_writes_every_table_and_plot(quick, study_module):
     out, figures, study = quick
-    for name in ('rate_scaling.csv', 'orders.csv', 'lowest_rate.csv', 'rate_scaling_paper.png'):
-        assert (out / name).stat().st_size > 0, name
-    assert (figures / 'rate_scaling_paper.png').stat().st_size > 0
+    assert_table_is(out / 'orders.csv', study['orders'], 'variant')
+    assert_table_is(out / 'lowest_rate.csv', study['lowest_rate'], 'lowest_rate_hz')
+    for folder in (out, figures):
+        check_drawn(folder / 'rate_scaling_paper.png')
     assert study['quick'] is True
     assert study['durations'] == {'paper-1': study_module.QUICK_DURATION}
     variants = list(study['variants'])
@@ -62,8 +72,8 @@ def test_quick_mode_writes_every_table_and_plot(quick, study_module):
     cases = len(study_module.QUICK_LATENCIES_MS) + len(study_module.QUICK_DELAY_LATENCIES_MS)
     assert len(settings) == 4  # old default and new scheme, each with and without compensation
     assert len(study['latency']) == len(settings) * cases
-    assert (out / 'latency.csv').stat().st_size > 0
-    assert (out / 'latency.png').stat().st_size > 0
+    assert_table_is(out / 'latency.csv', study['latency'], 'latency_ms')
+    check_drawn(out / 'latency.png')
 
 
 def test_replot_prints_the_same_tables(quick, study_module, tmp_path):
@@ -76,8 +86,9 @@ def test_replot_prints_the_same_tables(quick, study_module, tmp_path):
         assert study_module.main(['--replot', '--out', str(again)]) == 0
     assert printed.getvalue() == (out / 'printed.md').read_text()
     assert '| midpoint' in printed.getvalue()
-    for name in ('rate_scaling.csv', 'rate_scaling_paper.png', 'lowest_rate.csv'):
-        assert (again / name).stat().st_size > 0
+    for name in ('rate_scaling.csv', 'orders.csv', 'lowest_rate.csv'):
+        assert (again / name).read_text() == (out / name).read_text(), name
+    check_drawn(again / 'rate_scaling_paper.png')
 
 
 def test_rate_scaling_is_finite_and_falls_with_the_period(quick, study_module):
@@ -85,8 +96,10 @@ def test_rate_scaling_is_finite_and_falls_with_the_period(quick, study_module):
     rows = study['rate_scaling']
     for row in rows:
         assert row['status'] == 'ok', row
-        assert finite(row['max_deviation']) and row['max_deviation'] >= 0.0, row
-        assert 0.0 <= row['at_t'] <= row['duration']
+        # A sampled run never equals the continuous one (zero would mean a run compared with
+        # itself), and both start from one state, so the largest deviation comes after t = 0.
+        assert finite(row['max_deviation']) and row['max_deviation'] > 0.0, row
+        assert 0.0 < row['at_t'] <= row['duration']
         assert finite(row['final_err_norm']) and finite(row['peak_err_norm'])
         assert row['interpolated'] is False
     for variant in study['variants']:
