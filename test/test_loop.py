@@ -17,7 +17,7 @@ from ofc_nodes.tools.processes import allocate_domain_id, ManagedProcess, ros_en
 from ofc_nodes.tools.recorder import CLOCK_LEAD_LIMIT_NS
 from ofc_robot.plotting import PLOT_FILES
 from ofc_robot.resources import resolve_config
-from ofc_robot.simulation import TRAJECTORY_COLUMNS
+from ofc_robot.simulation import read_csv, TRAJECTORY_COLUMNS
 from plot_checks import check_png
 import pytest
 from rosbags.rosbag2 import Reader
@@ -84,7 +84,10 @@ def test_lockstep_loop_matches_the_library_sampled_run(tmp_path, request, scenar
     assert comparison['rows_compared'] == comparison['rows_library'] == rows
     assert comparison['max_abs_difference'] < 1e-9, comparison['by_column']
     assert summary['all_finite']
-    assert (out / 'trajectory.csv').stat().st_size > 0
+    # The file written, not only the rows compared in memory: every step, every column.
+    written = read_csv(out / 'trajectory.csv')
+    assert list(written)[:len(TRAJECTORY_COLUMNS)] == list(TRAJECTORY_COLUMNS)
+    assert written['t'].size == rows and written['t'][-1] == pytest.approx((rows - 1) / 100)
     for name in PLOT_FILES:
         check_png(out / name)
     with Reader(out / 'bag') as bag:

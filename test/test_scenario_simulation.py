@@ -165,8 +165,6 @@ def test_ofc_sim_writes_every_output(tmp_path, capsys, monkeypatch):
     code = cli.main(['--scenario', 'paper-1', '--mode', 'sampled', '--rate', '100',
                      '--duration', '2', '--out', str(out)])
     assert code == 0
-    for name in ('trajectory.csv', 'summary.json'):
-        assert (out / name).stat().st_size > 0, name
     for name in PLOT_FILES:
         check_png(out / name)
     header = (out / 'trajectory.csv').read_text().splitlines()[0].split(',')
