@@ -56,6 +56,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 # Longest wait for the reliable readers to acknowledge the last zero torque [s].
 ZERO_TORQUE_ACK_WAIT = 0.2
+# Real time: how often the watchdog checks that the inputs are fresh [s] (steady clock).
+WATCHDOG_PERIOD = 0.02
 
 
 # How often the torque that the reference previews need is checked [s] (steady clock).
@@ -173,7 +175,8 @@ class ControllerNode(ManagedNode):
                                    DiagnosticStatus.WARN)
         self.stop = LatchedStop(self, self.config.stop_wait, self.diagnostics, self._on_stop)
         if self.config.clock_mode == 'realtime':
-            self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(WATCHDOG_PERIOD, self._watchdog,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.gate = PeerGate(self, [(self.torque_publisher,
                                      self.config.expected_torque_subscribers)],
                              self.config.discovery_timeout)

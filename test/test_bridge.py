@@ -283,12 +283,15 @@ def test_every_topic_qos_can_be_overridden_with_rclpy_parameters(harness):
     # A best-effort pose source no longer connects, as the user asked.
     poses = h.publisher(PoseStamped, 'pose', BEST_EFFORT)
     assert not h.spin_until(lambda: poses.get_subscription_count(), timeout=0.5)
-    # Each stream's parameters are declared, read-only, as rclpy documents them.
-    names = set(h.node._parameters)
-    for topic in ('/pose', '/state_estimate', '/reference_trajectory', '/emergency_stop'):
-        assert f'qos_overrides.{topic}.subscription.reliability' in names
-    for topic in ('/effort_controller/commands', '/wheel_torque'):
-        assert f'qos_overrides.{topic}.publisher.history' in names
+    # Each stream's parameters are declared, read-only, as rclpy documents them (public API:
+    # has_parameter and describe_parameter, not the node's private table).
+    names = [f'qos_overrides.{topic}.subscription.reliability' for topic in
+             ('/pose', '/state_estimate', '/reference_trajectory', '/emergency_stop')]
+    names += [f'qos_overrides.{topic}.publisher.history' for topic in
+              ('/effort_controller/commands', '/wheel_torque')]
+    for name in names:
+        assert h.node.has_parameter(name), name
+        assert h.node.describe_parameter(name).read_only, name
 
 
 def test_the_torque_command_connects_to_an_effort_controller(harness):

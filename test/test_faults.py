@@ -13,16 +13,35 @@ timer ran), not assumed.
 import csv
 import math
 
+from ofc_nodes.controller import WATCHDOG_PERIOD
 from ofc_nodes.tools import bag_tools
 from ofc_nodes.tools.processes import allocate_domain_id
+from ofc_robot.parameters import default, is_shared_section
+from ofc_robot.scenario import load_document
 import pytest
 from test_loop import finish, start_loop
 
 RATE = '200'
-# The controller's defaults (config/paper_1.yaml does not change them).
-POSE_TIMEOUT = 0.1
-WATCHDOG_PERIOD = 0.02
-RESUME_RAMP = 0.5
+
+
+def controller_setting(name):
+    """Return what the loop's controller runs with: paper_1.yaml's value, else the schema's."""
+    _, document = load_document('paper_1')
+    # The controller's own sections before the shared ones, as rcl ranks them.
+    sections = sorted(document, key=lambda section: is_shared_section(section))
+    for section in sections:
+        if section.rsplit('/', 1)[-1] not in ('controller', '*', '**'):
+            continue
+        value = document[section].get('ros__parameters', {})
+        for part in name.split('.'):
+            value = value.get(part) if isinstance(value, dict) else None
+        if value is not None:
+            return value
+    return default(name, 'controller')
+
+
+POSE_TIMEOUT = controller_setting('pose_timeout')
+RESUME_RAMP = controller_setting('resume_ramp')
 
 
 def run_faulty(tmp_path, request, duration, *options, wall_limit=150):

@@ -18,7 +18,7 @@ from ofc_robot.reference import NearestBranch
 from ofc_robot.sampled import (advance_observer, held_torque, hold_correction, MIDPOINT_PASSES,
                                model_step, observer_state_from_estimate, predict_state,
                                PREDICTION_SUBSTEP, SAMPLING_SCHEMES, torque_pieces)
-from ofc_robot.scenario import load_scenario, parse_parameters, Scenario
+from ofc_robot.scenario import load_document, load_scenario, parse_parameters, Scenario
 from ofc_robot.simulation import simulate, simulate_continuous, simulate_sampled
 from ofc_robot.transform import q_entries
 import pytest
@@ -309,7 +309,20 @@ def test_scenario_files_set_the_scheme_and_the_latency():
     assert (scenario.pose_latency, scenario.pose_latency_jitter, scenario.latency_seed) == \
         (0.02, 0.005, 7)
     assert unused == []
-    assert Scenario().sampling_scheme == 'midpoint' and SAMPLING_SCHEMES == ('zoh', 'midpoint')
+    # Every scheme the schema lists is read from a file and run, and each is its own scheme:
+    # their torques differ (an alias, or a scheme the simulator ignores, would give the same).
+    torques = []
+    for scheme in SAMPLING_SCHEMES:
+        _, paper_1 = load_document('paper_1')
+        paper_1.setdefault('/**/controller', {'ros__parameters': {}})['ros__parameters'][
+            'sampling_scheme'] = scheme
+        parsed, _ = parse_parameters(paper_1)
+        assert parsed.sampling_scheme == scheme
+        run = simulate_sampled(parsed, 100.0, duration=0.3)
+        torques.append(run.columns['tau_1'])
+    for i, first in enumerate(torques):
+        for second in torques[i + 1:]:
+            assert np.abs(first - second).max() > 1e-6
     with pytest.raises(ValueError, match='sampling_scheme'):
         parse_parameters({'/**/controller': {'ros__parameters': {'sampling_scheme': 'x'}}})
 
