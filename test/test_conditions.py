@@ -285,9 +285,13 @@ def test_a_window_above_half_the_horizon_or_a_step_not_below_it_exits_2(
     captured = capsys.readouterr()
     assert re.search(message, captured.err) and captured.out == ''
     # The largest window allowed is half the horizon; a step just below the window runs.
-    assert main(['paper-1', '--window', '30', '--json']) == 0
-    assert main(['paper-1', '--step', '0.5', '--window', '0.6', '--json']) in (0, 1)
-    capsys.readouterr()
+    # paper-1 passes with either, and the window given is the one the excitation check used.
+    for flags, window in ((['--window', '30'], 30.0),
+                          (['--step', '0.5', '--window', '0.6'], 0.6)):
+        assert main(['paper-1', *flags, '--json']) == 0
+        [report] = json.loads(capsys.readouterr().out)
+        excitation = next(c for c in report['conditions'] if c['name'] == 'excitation')
+        assert excitation['values']['window [s]'] == window, excitation
 
 
 def test_torque_limit_of_a_document():
