@@ -29,6 +29,7 @@ from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.lockstep import (Compute, ControllerProtocol, Forget, NoReference, Reject,
                                 Resend, UsePose)
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_of_quaternion
+from ofc_nodes.node_checks import gain_conditions, preview_torque_condition
 from ofc_nodes.parameters import (joint_order, node_specs, observer_gains, pose_limits,
                                   require_choice, robot_parameters)
 from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, stream_qos,
@@ -40,7 +41,6 @@ from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
                               TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
-from ofc_robot.conditions import gain_conditions, preview_torque_condition
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import require_positive, RobotModel
 from ofc_robot.observer import PassiveObserver

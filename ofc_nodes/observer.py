@@ -31,6 +31,7 @@ from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_to_quaternion
+from ofc_nodes.node_checks import node_observer_conditions
 from ofc_nodes.parameters import (node_specs, observer_gains, pose_limits,
                                   require_choice, robot_parameters)
 from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
@@ -41,7 +42,6 @@ from ofc_nodes.topics import (ESTIMATE_TOPIC, JOINT_STATES_TOPIC, OBSERVER_STATE
                               OBSERVER_STATE_TOPIC, POSE_TOPIC, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.torque_input import AppliedTorque
 from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_float64_array
-from ofc_robot.conditions import node_horizon, observer_conditions
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.observer import PassiveObserver, velocity_estimate
 from ofc_robot.parameters import (CLOCK_MODES, INIT_MODES, OBSERVER_METHODS,
@@ -159,9 +159,8 @@ class ObserverNode(ManagedNode):
 
     def _report_conditions(self):
         observer = self.config.observer
-        self.diagnostics.report_conditions(observer_conditions(
-            observer.model, observer.gains,
-            node_horizon(self.get_parameter('scenario.duration').value)))
+        self.diagnostics.report_conditions(node_observer_conditions(
+            observer.model, observer.gains, self.get_parameter('scenario.duration').value))
 
     def _on_torque(self, data):
         self.diagnostics.arrived(self.torque_topic)

@@ -48,6 +48,7 @@ from nav_msgs.msg import Path
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.messages import all_finite, ns_to_stamp, yaw_of_quaternion, yaw_to_quaternion
+from ofc_nodes.node_checks import node_reference_conditions
 from ofc_nodes.parameters import node_specs, require_choice, robot_parameters
 from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, STOP_QOS,
                            stream_subscription_qos)
@@ -56,7 +57,6 @@ from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (GOAL_STATUS_TOPIC, GOAL_TOPIC, PATH_TOPIC, PLANNED_PATH_TOPIC,
                               POSE_TOPIC, REFERENCE_POSE_TOPIC, REFERENCE_TOPIC)
 from ofc_nodes.wire import decode_pose, WireError
-from ofc_robot.conditions import node_reference_conditions
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.parameters import CLOCK_MODES, START_MODES

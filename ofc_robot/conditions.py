@@ -6,8 +6,8 @@ PASS or FAIL and one line that says why. The reference conditions are evaluated 
 on a grid over the scenario's horizon ``[0, duration]``: a finite horizon cannot prove a bound
 or a limit for every ``t``, so they say what holds on it. docs/derivations.md, section 13,
 derives each condition. The pieces are separate functions because each node knows only some of
-the inputs (the controller its gains, the observer its gains, the reference node its profile);
-:func:`check_scenario` runs them all.
+the inputs (the controller its gains, the observer its gains, the reference node its profile):
+``ofc_nodes/node_checks.py`` picks each node's share; :func:`check_scenario` runs them all.
 """
 
 from dataclasses import dataclass
@@ -20,12 +20,9 @@ from ofc_robot.controller import k_of_t
 from ofc_robot.observer import PassiveObserver, q02_smallest_eigenvalue
 from ofc_robot.parameters import default
 
-# Grid step of the reference over the horizon [s]: ofc-check's default, and the nodes' coarser
-# one (the check must not hold up their start).
+# Grid step of the reference over the horizon [s]: ofc-check's default (the nodes check on a
+# coarser one, ofc_nodes/node_checks.py).
 CHECK_STEP = 0.01
-NODE_CHECK_STEP = 0.1
-# The horizon that the nodes check when the scenario runs forever (duration 0) [s].
-ENDLESS_HORIZON = 600.0
 # Length of the windows over which Assumption 1 is read, by default: this fraction of the
 # horizon (a given window may be up to half the horizon, so that there are two windows).
 WINDOW_FRACTION = 0.25
@@ -596,39 +593,6 @@ def torque_condition(model, grid, torque_limit):
         'errors needs more')
 
 
-def preview_torque_condition(model, times, samples, torque_limit):
-    """
-    Check the torque that a preview of the reference needs (the controller node's check).
-
-    Parameters
-    ----------
-    model : ofc_robot.model.RobotModel
-        The robot.
-    times : sequence of float
-        Reference time of each sample [s].
-    samples : sequence of ofc_robot.controller.ReferenceSample
-        The preview's points, at least one.
-    torque_limit : float
-        Per-wheel torque limit [N m].
-
-    Returns
-    -------
-    ConditionResult
-        ``torque`` over the preview.
-
-    """
-    columns = np.array([[getattr(s, name) for name in REFERENCE_SIGNALS] for s in samples],
-                       dtype=float).reshape(-1, len(REFERENCE_SIGNALS))
-    grid = ReferenceGrid(np.asarray(times, dtype=float), *columns.T,
-                         float(np.abs(columns[:, 0]).max()))
-    return torque_condition(model, grid, torque_limit)
-
-
-def gain_conditions(gains, v_d_max):
-    """Return what the controller node can check from its parameters alone."""
-    return [k_bound_condition(gains, v_d_max)]
-
-
 def observer_conditions(model, observer_gains, horizon):
     """Return the observer's conditions (13) and (15)."""
     return [q02_condition(model, observer_gains),
@@ -639,33 +603,6 @@ def reference_conditions(grid, window=None, bounded_by_definition=False):
     """Return the conditions on the reference alone (Assumption 1)."""
     return [bounded_reference_condition(grid, window, bounded_by_definition),
             excitation_condition(grid, window)]
-
-
-def node_reference_conditions(profile, duration):
-    """
-    Return :func:`reference_conditions` on the coarse grid of the nodes.
-
-    Parameters
-    ----------
-    profile : ofc_robot.reference.VelocityProfile
-        The reference.
-    duration : float
-        The scenario's duration [s]; 0 (run forever) checks ``ENDLESS_HORIZON``.
-
-    Returns
-    -------
-    list of ConditionResult
-        ``bounded_reference`` and ``excitation``.
-
-    """
-    return reference_conditions(sample_reference(profile, node_horizon(duration),
-                                                 NODE_CHECK_STEP),
-                                bounded_by_definition=profile.bounded_by_definition)
-
-
-def node_horizon(duration):
-    """Return the horizon that a node checks: the duration, or ``ENDLESS_HORIZON`` for 0 [s]."""
-    return duration or ENDLESS_HORIZON
 
 
 def check_scenario(scenario, torque_limit=default('torque_limit'), step=CHECK_STEP,
@@ -701,7 +638,7 @@ def check_scenario(scenario, torque_limit=default('torque_limit'), step=CHECK_ST
     v_d_max = max(profile.v_d_max, float(np.nanmax(np.abs(grid.v_d), initial=0.0)))
     model = scenario.make_model()
     gains = scenario.controller_gains
-    return (gain_conditions(gains, v_d_max) + [k_horizon_condition(gains, grid)]
+    return ([k_bound_condition(gains, v_d_max), k_horizon_condition(gains, grid)]
             + observer_conditions(model, scenario.observer_gains, scenario.duration)
             + reference_conditions(grid, window, profile.bounded_by_definition)
             + [theorem_gain_condition(gains, grid, window),
