@@ -8,6 +8,7 @@ library's sampled simulation at the same rate.
 """
 
 import argparse
+from dataclasses import dataclass
 import os
 import pathlib
 import signal
@@ -17,6 +18,7 @@ import time
 import numpy as np
 from ofc_nodes.tools.processes import (allocate_domain_id, DISCOVERY_RANGE_VARIABLE,
                                        DISCOVERY_RANGES, ProcessGroup, ros_environment)
+from ofc_nodes.tools.trajectory_rows import recomputed_columns
 from ofc_robot.report import write_outputs
 from ofc_robot.resources import resolve_config
 from ofc_robot.sampled_loop import newest_pose_stamps
@@ -316,6 +318,205 @@ def main(argv=None):
         return 130
 
 
+def planned_scenario(scenario, overrides):
+    """Return the scenario with the latency settings that the nodes are given (``--set``)."""
+    # With a computation delay the torque of the last period is stamped a period later; with
+    # pose latency its pose is older than it.
+    return scenario.with_changes(**{
+        field: overrides[node][name] for node, name, field in LATENCY_PARAMETERS
+        if name in overrides.get(node, {})})
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """
+    When a run is complete, and how long it may take.
+
+    Attributes
+    ----------
+    clock : str
+        ``lockstep`` or ``realtime``.
+    duration : float
+        Simulated duration [s].
+    final_ns : int
+        The last step's stamp, from the run's t = 0 [ns].
+    delay_ns : int
+        The controller's computation delay: one period, or 0 [ns].
+    final_pose_ns : int
+        Stamp of the newest pose that reaches the controller by the last step [ns].
+    timeout : float
+        Wall-time limit of the run [s].
+
+    """
+
+    clock: str
+    duration: float
+    final_ns: int
+    delay_ns: int
+    final_pose_ns: int
+    timeout: float
+
+    @classmethod
+    def of(cls, planned, clock, timeout):
+        """Return the plan of a run of ``planned`` (a Scenario with its latency settings)."""
+        final_ns = int(round(planned.duration * 1e9))
+        step_ns = period_ns(planned.rate_hz)
+        final_pose_ns = newest_pose_stamps(
+            range(0, final_ns + 1, step_ns), planned.pose_latency, planned.pose_latency_jitter,
+            planned.latency_seed)[-1]
+        return cls(clock, planned.duration, final_ns,
+                   step_ns if planned.computation_delay else 0, final_pose_ns, timeout)
+
+    def is_complete(self, recorder):
+        """Return whether the recorder has the torque of the last step."""
+        # Real time: the trajectory's t = 0 is the first pose (the zero torques sent while a
+        # node waits for the stop or the reference may come before it).
+        first, last = recorder.first_pose_ns, recorder.last_torque_ns
+        return last is not None and first is not None and last - (
+            self.delay_ns if self.clock == 'lockstep' else first) >= self.final_ns
+
+
+def restart_overrides(item, reference_start_ns):
+    """Return the parameters that a restarted node gets on top of its first command line."""
+    # A restarted observer starts from the first pose it sees; a restarted reference goes on
+    # with the same trajectory (the same t = 0). A respawned node gets the same command line.
+    if item['respawn']:
+        return {}
+    if item['node'] == 'observer':
+        return {'init_mode': 'first_pose'}
+    if item['node'] == 'reference' and reference_start_ns:
+        return {'start_mode': 'start_time', 'start_time': reference_start_ns / 1e9}
+    return {}
+
+
+class RunEvents:
+    """
+    The emergency stops and node restarts of a run, due at simulated times.
+
+    Parameters
+    ----------
+    stops : list of (float, float)
+        Start and length of each emergency stop (``--estop``) [s].
+    restarts : list of (str, float, float, bool)
+        Node, time [s], time down [s] (wall time) and whether it is killed and respawned
+        (``--respawn``) rather than interrupted and restarted (``--restart``).
+    stop_publisher : rclpy.publisher.Publisher
+        The latched ``std_msgs/Bool`` publisher of the emergency stop.
+
+    """
+
+    def __init__(self, stops, restarts, stop_publisher):
+        self.stops = sorted([(start, True) for start, _ in stops]
+                            + [(start + length, False) for start, length in stops])
+        self.restarts = sorted(restarts, key=lambda item: item[1])
+        self.stop_publisher = stop_publisher
+        self.restarted = []
+
+    def advance(self, sim_s, group, command, reference_start_ns):
+        """Press or release the stops due, stop the nodes due, restart those down long enough."""
+        from std_msgs.msg import Bool
+
+        while self.stops and sim_s >= self.stops[0][0]:
+            self.stop_publisher.publish(Bool(data=self.stops.pop(0)[1]))
+        while self.restarts and sim_s >= self.restarts[0][1]:
+            node, at, down, respawn = self.restarts.pop(0)
+            group[node].stop(timeout=5.0, signum=signal.SIGKILL if respawn else signal.SIGINT)
+            self.restarted.append({'node': node, 'stopped_at': sim_s, 'down': down,
+                                   'respawn': respawn, 'wall': time.monotonic() + down})
+        for item in self.restarted:
+            if 'restarted_at' not in item and time.monotonic() >= item['wall']:
+                group.start(f'{item["node"]}-restarted', command(
+                    item['node'], restart_overrides(item, reference_start_ns)))
+                item['restarted_at'] = sim_s
+
+    def stopped_nodes(self):
+        """Return the nodes stopped on purpose (not a failure when they are not running)."""
+        return {item['node'] for item in self.restarted}
+
+    def report(self):
+        """Return the restarts as summary.json lists them."""
+        return [{k: v for k, v in item.items() if k != 'wall'} for item in self.restarted]
+
+
+def sample_usage(group, usage, elapsed):
+    """Append ``(elapsed [s], rss [kB], cpu [s])`` of each running process to ``usage``."""
+    for process in group:
+        sample = process_usage(process.pid) if process.running else None
+        if sample is not None:
+            usage.setdefault(process.name, []).append((round(elapsed, 2),) + sample)
+
+
+def record_until_done(plan, recorder, readback, group, events, command, usage, say):
+    """
+    Record and drive the run's events until it is complete, a node died, or the timeout.
+
+    Returns
+    -------
+    str
+        ``complete``, ``timeout`` or why a node stopped the run.
+
+    """
+    started = time.monotonic()
+    last_report = last_check = last_usage = started
+    while time.monotonic() - started < plan.timeout:
+        recorder.poll(RECORDER_IDLE)
+        # A node serves its parameters before it has declared them all: ask once the loop
+        # runs (a torque needs a pose, an estimate and a reference first).
+        if not readback.done and recorder.first_torque_ns is not None:
+            readback.poll()
+        if plan.is_complete(recorder):
+            return 'complete'
+        # Simulated time from the plant's poses: torques stop when a node is down.
+        sim_s = recorder.elapsed_s(plan.clock == 'lockstep')
+        events.advance(sim_s, group, command, recorder.reference.start_ns)
+        now = time.monotonic()
+        if now - last_usage >= 5.0:
+            last_usage = now
+            sample_usage(group, usage, now - started)
+        if now - last_check >= 0.5:
+            last_check = now
+            stopped = events.stopped_nodes()
+            dead = [p.name for p in group if not p.running and p.name not in stopped]
+            if dead:
+                return f'node(s) {dead} exited early'
+        if now - last_report >= 2.0:
+            last_report = now
+            say(f'  t = {sim_s:7.2f} / {plan.duration:g} s   wall {now - started:6.1f} s   '
+                f'{len(recorder.torques) / (now - started):7.0f} steps/s')
+    return 'timeout'
+
+
+def drain(plan, recorder, status):
+    """Let the recorder take what the nodes sent before they stop."""
+    # The recorder may lag behind the loop (it deserializes and writes every message).
+    # In lockstep, before the nodes stop, it takes every stream up to the last stamp; in
+    # real time the streams never end, so it takes what is in flight. In real time a loaded
+    # recorder may be seconds behind on some streams: it takes them up to the stamp of the
+    # torque that completed the run, or what is in flight after 10 s (a best-effort stream
+    # may have lost that very stamp).
+    lockstep_done = status == 'complete' and plan.clock == 'lockstep'
+    realtime_done = status == 'complete' and plan.clock == 'realtime'
+    final_torque_ns = recorder.last_torque_ns
+    drain_until = time.monotonic() + (30.0 if lockstep_done else 10.0 if realtime_done else 0.5)
+    while time.monotonic() < drain_until:
+        recorder.poll(RECORDER_IDLE)
+        if lockstep_done and recorder.has_everything_at(
+                recorder.last_torque_ns - plan.delay_ns, plan.delay_ns, plan.final_pose_ns):
+            break
+        if realtime_done and recorder.has_everything_at(final_torque_ns) and \
+                recorder.reference.at(final_torque_ns) is not None:
+            break
+    recorder.poll(0.0)
+
+
+def read_back_parameters(readback, patience=10.0):
+    """Finish reading the nodes' parameters back, for at most ``patience`` [s]."""
+    readback_until = time.monotonic() + patience
+    while not readback.done and time.monotonic() < readback_until:
+        readback.poll()
+        time.sleep(RECORDER_IDLE)
+
+
 def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeout):
     """Start the nodes, record until the end of the scenario, and write the outputs."""
     # ROS is imported here, not at the top, on purpose: bad arguments are reported (exit 2)
@@ -335,16 +536,13 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     overrides = node_overrides(args.clock, rate, duration, args.executor)
     for node, values in args.settings.items():
         overrides.setdefault(node, {}).update(values)
-    # With a computation delay the torque of the last period is stamped a period later; with
-    # pose latency its pose is older than it.
-    planned = scenario.with_changes(**{
-        field: overrides[node][name] for node, name, field in LATENCY_PARAMETERS
-        if name in overrides.get(node, {})})
+    planned = planned_scenario(scenario, overrides)
     if planned.pose_latency >= duration:
         # simulate_sampled refuses it too: no pose would reach the controller in time.
         print(f'ofc-loop: error: pose_latency = {planned.pose_latency:g} s is not below the '
               f'duration, {duration:g} s', file=sys.stderr)
         return 2
+    plan = RunPlan.of(planned, args.clock, timeout)
     rclpy.init(args=[])
     recorder = Recorder(args.namespace, bag_path, tuple(DEFAULT_JOINTS), clock_mode=args.clock)
     parameter_node = rclpy.create_node('ofc_loop_parameters')
@@ -358,23 +556,13 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     stop_publisher = recorder.create_publisher(Bool, EMERGENCY_STOP_TOPIC, STOP_QOS)
     # The stop's state, latched: the nodes wait for it (emergency_stop.wait) before torque.
     stop_publisher.publish(Bool(data=False))
-    stop_events = sorted([(start, True) for start, _ in args.stops]
-                         + [(start + length, False) for start, length in args.stops])
-    restart_events = sorted(args.restarts, key=lambda item: item[1])
-    restarted = []
+    events = RunEvents(args.stops, args.restarts, stop_publisher)
 
     def command(node, extra=None):
         params = args.faults if node == 'fault_injector' else params_file
         values = dict(overrides.get(node, {}), **(extra or {}))
         return node_command(node, params, values, args.namespace, logs) + remaps.get(node, [])
-    final_ns = int(round(duration * 1e9))
-    step_ns = period_ns(rate)
-    delay_ns = step_ns if planned.computation_delay else 0
-    final_pose_ns = newest_pose_stamps(
-        range(0, final_ns + 1, step_ns), planned.pose_latency, planned.pose_latency_jitter,
-        planned.latency_seed)[-1]
     started = time.monotonic()
-    status = 'timeout'
     usage = {}
     say(f'ofc-loop: {scenario.name}, {args.clock} at {rate:g} Hz for {duration:g} s, '
         f'domain {domain_id}, namespace {args.namespace or "(none)"}')
@@ -382,88 +570,10 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         with ProcessGroup(log_dir=logs, env=env, wall_limit=timeout + 30.0) as group:
             for node in NODES + (('fault_injector',) if args.faults else ()):
                 group.start(node, command(node))
-            last_report = last_check = last_usage = started
-            while time.monotonic() - started < timeout:
-                recorder.poll(RECORDER_IDLE)
-                # A node serves its parameters before it has declared them all: ask once the
-                # loop runs (a torque needs a pose, an estimate and a reference first).
-                if not readback.done and recorder.first_torque_ns is not None:
-                    readback.poll()
-                # Real time: the trajectory's t = 0 is the first pose (the zero torques sent
-                # while a node waits for the stop or the reference may come before it).
-                first, last = recorder.first_pose_ns, recorder.last_torque_ns
-                if last is not None and first is not None and last - (
-                        delay_ns if args.clock == 'lockstep' else first) >= final_ns:
-                    status = 'complete'
-                    break
-                # Simulated time from the plant's poses: torques stop when a node is down.
-                sim_s = recorder.elapsed_s(args.clock == 'lockstep')
-                while stop_events and sim_s >= stop_events[0][0]:
-                    stop_publisher.publish(Bool(data=stop_events.pop(0)[1]))
-                while restart_events and sim_s >= restart_events[0][1]:
-                    node, at, down, respawn = restart_events.pop(0)
-                    group[node].stop(timeout=5.0,
-                                     signum=signal.SIGKILL if respawn else signal.SIGINT)
-                    restarted.append({'node': node, 'stopped_at': sim_s, 'down': down,
-                                      'respawn': respawn, 'wall': time.monotonic() + down})
-                for item in restarted:
-                    if 'restarted_at' not in item and time.monotonic() >= item['wall']:
-                        # A restarted observer starts from the first pose it sees; a restarted
-                        # reference goes on with the same trajectory (the same t = 0). A
-                        # respawned node gets the same command line.
-                        extra = {}
-                        if item['respawn']:
-                            pass
-                        elif item['node'] == 'observer':
-                            extra = {'init_mode': 'first_pose'}
-                        elif item['node'] == 'reference' and recorder.reference.start_ns:
-                            extra = {'start_mode': 'start_time',
-                                     'start_time': recorder.reference.start_ns / 1e9}
-                        group.start(f'{item["node"]}-restarted', command(item['node'], extra))
-                        item['restarted_at'] = sim_s
-                now = time.monotonic()
-                if now - last_usage >= 5.0:
-                    last_usage = now
-                    for process in group:
-                        sample = process_usage(process.pid) if process.running else None
-                        if sample is not None:
-                            usage.setdefault(process.name, []).append(
-                                (round(now - started, 2),) + sample)
-                if now - last_check >= 0.5:
-                    last_check = now
-                    stopped = {item['node'] for item in restarted}
-                    dead = [p.name for p in group if not p.running and p.name not in stopped]
-                    if dead:
-                        status = f'node(s) {dead} exited early'
-                        break
-                if now - last_report >= 2.0:
-                    last_report = now
-                    say(f'  t = {sim_s:7.2f} / {duration:g} s   wall {now - started:6.1f} s   '
-                        f'{len(recorder.torques) / (now - started):7.0f} steps/s')
-            # The recorder may lag behind the loop (it deserializes and writes every message).
-            # In lockstep, before the nodes stop, it takes every stream up to the last stamp;
-            # in real time the streams never end, so it takes what is in flight.
-            # In real time a loaded recorder may be seconds behind on some streams: it takes
-            # them up to the stamp of the torque that completed the run, or what is in flight
-            # after 10 s (a best-effort stream may have lost that very stamp).
-            lockstep_done = status == 'complete' and args.clock == 'lockstep'
-            realtime_done = status == 'complete' and args.clock == 'realtime'
-            final_torque_ns = recorder.last_torque_ns
-            drain_until = time.monotonic() + (
-                30.0 if lockstep_done else 10.0 if realtime_done else 0.5)
-            while time.monotonic() < drain_until:
-                recorder.poll(RECORDER_IDLE)
-                if lockstep_done and recorder.has_everything_at(
-                        recorder.last_torque_ns - delay_ns, delay_ns, final_pose_ns):
-                    break
-                if realtime_done and recorder.has_everything_at(final_torque_ns) and \
-                        recorder.reference.at(final_torque_ns) is not None:
-                    break
-            recorder.poll(0.0)
-            readback_until = time.monotonic() + 10.0
-            while not readback.done and time.monotonic() < readback_until:
-                readback.poll()
-                time.sleep(RECORDER_IDLE)
+            status = record_until_done(plan, recorder, readback, group, events, command,
+                                       usage, say)
+            drain(plan, recorder, status)
+            read_back_parameters(readback)
         exits = {p.name: 'killed' if p.killed else p.returncode for p in group}
     finally:
         recorder.close()
@@ -472,7 +582,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     start_ns = 0 if args.clock == 'lockstep' or recorder.first_pose_ns is None else \
         recorder.first_pose_ns
     scenario, parameters_source = ran_scenario(scenario, readback, say)
-    columns = recorder.columns(scenario, start_ns)
+    columns = recomputed_columns(recorder, scenario, start_ns)
     counts = dict(recorder.counts)
     recorder.destroy_node()
     parameter_node.destroy_node()
@@ -489,7 +599,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
              'non_finite_published': {t: n for t, n in recorder.non_finite.items()
                                       if not (args.faults and t.endswith('/pose'))},
              'diagnostics': recorder.diagnostics,
-             'restarts': [{k: v for k, v in item.items() if k != 'wall'} for item in restarted],
+             'restarts': events.report(),
              'emergency_stops': args.stops, 'faults': args.faults,
              'parameters_source': parameters_source,
              'resources': {'columns': ['wall_s', 'rss_kb', 'cpu_s'], **usage}}
@@ -497,7 +607,14 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         library = simulate_sampled(scenario, rate)
         extra['versus_library_sampled'] = compare(columns, library.columns)
     summary = write_outputs(result, out, extra)
-    say(f'ofc-loop: {status}: {columns["t"].size} steps in {wall:.1f} s '
+    report_run(summary, extra, columns['t'].size, wall, rate, [str(bag_path), str(logs)],
+               say)
+    return 0 if status == 'complete' else 1
+
+
+def report_run(summary, extra, steps, wall, rate, written, say):
+    """Say how the run went, how far it is from the library's run, and what it wrote."""
+    say(f'ofc-loop: {extra["status"]}: {steps} steps in {wall:.1f} s '
         f'({extra["steps_per_second"]:.0f} steps/s); final error norm '
         f'{summary["final"]["err_norm"]:.3g}')
     if 'versus_library_sampled' in extra:
@@ -505,9 +622,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         say(f'  versus ofc-sim --mode sampled --rate {rate:g}: largest difference '
             f'{comparison["max_abs_difference"]:.3g} over {comparison["rows_compared"]} of '
             f'{comparison["rows_library"]} rows')
-    for path in summary['files'] + [str(bag_path), str(logs)]:
+    for path in summary['files'] + written:
         say(f'  wrote {path}')
-    return 0 if status == 'complete' else 1
 
 
 if __name__ == '__main__':

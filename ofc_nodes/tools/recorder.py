@@ -3,7 +3,8 @@ Recorder of a loop's topics: an mcap bag, and the rows of trajectory.csv.
 
 Used by ``ofc-loop`` in its own process; it subscribes to every topic of one robot, writes
 each message into a ROS 2 bag (mcap, through the ``rosbags`` library) as it takes it, and keeps
-what trajectory.csv needs, matched by stamp. It is polled (:meth:`Recorder.poll`), not spun.
+what trajectory.csv needs, matched by stamp; ``ofc_nodes/tools/trajectory_rows.py`` recomputes
+the controller's signals from that. It is polled (:meth:`Recorder.poll`), not spun.
 
 The bag has one time base, that of the loop: in lockstep the simulated time (0 until the
 plant's first ``/clock``), in real time the wall clock. Each topic's connection records the QoS
@@ -29,11 +30,6 @@ from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH
                               TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_joints, decode_pose,
                             Estimate, header_stamp_ns, Joints, Pose)
-from ofc_robot.controller import ControlOutput
-from ofc_robot.observer import velocity_estimate
-from ofc_robot.sampled_loop import newest_pose_stamps, SampledLaw
-from ofc_robot.simulation import period_ns, trajectory_columns, trajectory_row
-from ofc_robot.transform import nearest_branch_offset, ReferenceYawTracker, unwrap_angle
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -341,98 +337,3 @@ class Recorder(Node):
         stamps = set(self.poses) & set(self.truth) & set(self.estimates) & set(
             self.observer_states) & set(self.torques)
         return sorted(s for s in stamps if self.reference.at(s) is not None)
-
-    def _reference_function(self, origin_ns, yaw):
-        """Return ``reference(t)`` at the law's time from the points, on the yaw's branch."""
-        tracker = ReferenceYawTracker()
-
-        def reference(t):
-            found = self.reference.at(origin_ns + round(t * 1e9))
-            if found is None:
-                raise ValueError(f'no reference point at t = {t:.9g} s')
-            return found[1]._replace(phi_d=tracker.follow(yaw(), found[1].phi_d))
-        return reference
-
-    def columns(self, scenario, start_ns=0):
-        """
-        Build the trajectory columns, as ``ofc-sim`` writes them.
-
-        The controller's internal signals are recomputed by its own :class:`SampledLaw`, on
-        the poses, estimates and torques recorded. In lockstep there is one row per period
-        of the plant, with the newest pose published by then (the plant's pose latency,
-        :func:`ofc_robot.sampled_loop.newest_pose_stamps`); in real time one row per pose,
-        computed at its stamp.
-
-        Parameters
-        ----------
-        scenario : Scenario
-            What the nodes ran: the robot, the gains, the scheme and the latency settings.
-        start_ns : int
-            Stamp of time zero [ns].
-
-        Returns
-        -------
-        dict of numpy.ndarray
-            The columns of ``TRAJECTORY_COLUMNS``.
-
-        """
-        model = scenario.make_model()
-        step_ns = period_ns(scenario.rate_hz)
-        delay_ns = step_ns if scenario.computation_delay else 0
-        law = SampledLaw(scenario.make_observer(), scenario.controller_gains,
-                         scenario.sampling_scheme, step_ns,
-                         scenario.latency_compensation, delay_ns)
-        rows = []
-        phi = {}  # continuous yaws: 'true', 'measured'
-        reference_yaw = ReferenceYawTracker()
-        law_reference = self._reference_function(start_ns, lambda: phi['measured'])
-        if self.simulated_time:
-            stamps = sorted(self.truth)
-            periods = list(zip(stamps, newest_pose_stamps(
-                stamps, scenario.pose_latency, scenario.pose_latency_jitter,
-                scenario.latency_seed)))
-        else:
-            periods = [(stamp, stamp) for stamp in self.complete_stamps()]
-        for stamp, pose_stamp in periods:
-            x, y, yaw, v, w = self.truth[stamp]
-            phi['true'] = yaw if 'true' not in phi else unwrap_angle(phi['true'], yaw)
-            found = self.reference.at(stamp)
-            tau = self.torques.get(stamp + delay_ns if self.simulated_time else stamp)
-            if found is None or (tau is None and pose_stamp is not None):
-                continue
-            t, sample = found
-            if pose_stamp is None:
-                tau = (0.0, 0.0)
-                # Before the first pose reaches the loop: zero torque, as simulate_sampled.
-                x_hat = scenario.initial_estimate
-                v_hat, w_hat = velocity_estimate(phi['true'], x_hat, model)[2:]
-                output = ControlOutput(*([0.0] * len(ControlOutput._fields)))
-                ref_yaw = phi['true']
-            else:
-                if not all(pose_stamp in stream for stream in (
-                        self.poses, self.estimates, self.observer_states)):
-                    continue
-                if pose_stamp != law.newest_stamp:
-                    mx, my, measured_yaw = self.poses[pose_stamp]
-                    phi['measured'] = measured_yaw if 'measured' not in phi else \
-                        unwrap_angle(phi['measured'], measured_yaw)
-                    law.use_pose(pose_stamp, (mx, my, phi['measured']),
-                                 self.observer_states[pose_stamp])
-                v_hat, w_hat = self.estimates[pose_stamp]
-                x_hat = self.observer_states[pose_stamp]
-                try:
-                    output = law.compute(stamp, start_ns, law_reference).output
-                except ValueError:
-                    continue
-                law.sent(stamp + delay_ns, tau)
-                ref_yaw = phi['measured']
-            # As the controller does (ofc_nodes.controller).
-            ref = sample._replace(phi_d=reference_yaw.follow(ref_yaw, sample.phi_d))
-            output = output._replace(tau_1=tau[0], tau_2=tau[1])
-            # The observer's yaw branch may differ from the truth's by whole turns.
-            x_hat = x_hat[:2] + (x_hat[2] + nearest_branch_offset(x_hat[2], phi['true']),) + \
-                tuple(x_hat[3:])
-            omega = model.body_to_wheel(v, w)
-            rows.append(trajectory_row((stamp - start_ns) / 1e9, (x, y, phi['true']) + omega,
-                                       x_hat, ref, output, v_hat, w_hat, model))
-        return trajectory_columns(rows) if rows else None
