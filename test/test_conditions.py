@@ -41,7 +41,7 @@ CONDITIONS = ('k_bound', 'k_horizon', 'q02_positive_definite', 'observer_decay',
 # The expected table: every shipped file passes every condition, with the case of Assumption 1
 # that holds at the end of its horizon.
 EXPECTED_CASE = {'circle.yaml': 'C3', 'expression.yaml': 'C3', 'figure_eight.yaml': 'C3',
-                 'goals.yaml': 'C1', 'path.yaml': 'C1',
+                 'goals.yaml': 'C1', 'identify.yaml': 'C3', 'path.yaml': 'C1',
                  'line.yaml': 'C3', 'paper_1.yaml': 'C1', 'paper_2.yaml': 'C2',
                  'parking.yaml': 'C1'}
 EXPECTED = {name: dict.fromkeys(CONDITIONS, 'PASS') for name in EXPECTED_CASE}
