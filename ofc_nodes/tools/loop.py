@@ -72,6 +72,9 @@ def build_parser():
                         help='kill NODE (SIGKILL, as a crash) when the loop reaches T seconds '
                         'and start it again DOWN seconds later with the same command line, as '
                         "a launch file's respawn does; may be repeated")
+    parser.add_argument('--respawn-signal', choices=('KILL', 'TERM', 'INT'), default='KILL',
+                        help='signal of --respawn (default KILL, a crash; TERM: `kill PID` or '
+                        'a supervisor; INT: Ctrl-C)')
     parser.add_argument('--estop', action='append', default=[], metavar='T+LENGTH',
                         help='press the emergency stop at T seconds for LENGTH seconds')
     parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
@@ -402,10 +405,13 @@ class RunEvents:
         (``--respawn``) rather than interrupted and restarted (``--restart``).
     stop_publisher : rclpy.publisher.Publisher
         The latched ``std_msgs/Bool`` publisher of the emergency stop.
+    respawn_signal : int
+        The signal that stops a node to be respawned (SIGKILL: a crash).
 
     """
 
-    def __init__(self, stops, restarts, stop_publisher):
+    def __init__(self, stops, restarts, stop_publisher, respawn_signal=signal.SIGKILL):
+        self.respawn_signal = respawn_signal
         self.stops = sorted([(start, True) for start, _ in stops]
                             + [(start + length, False) for start, length in stops])
         self.restarts = sorted(restarts, key=lambda item: item[1])
@@ -420,7 +426,8 @@ class RunEvents:
             self.stop_publisher.publish(Bool(data=self.stops.pop(0)[1]))
         while self.restarts and sim_s >= self.restarts[0][1]:
             node, at, down, respawn = self.restarts.pop(0)
-            group[node].stop(timeout=5.0, signum=signal.SIGKILL if respawn else signal.SIGINT)
+            group[node].stop(timeout=5.0,
+                             signum=self.respawn_signal if respawn else signal.SIGINT)
             self.restarted.append({'node': node, 'stopped_at': sim_s, 'down': down,
                                    'respawn': respawn, 'wall': time.monotonic() + down})
         for item in self.restarted:
@@ -556,7 +563,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     stop_publisher = recorder.create_publisher(Bool, EMERGENCY_STOP_TOPIC, STOP_QOS)
     # The stop's state, latched: the nodes wait for it (emergency_stop.wait) before torque.
     stop_publisher.publish(Bool(data=False))
-    events = RunEvents(args.stops, args.restarts, stop_publisher)
+    events = RunEvents(args.stops, args.restarts, stop_publisher,
+                       getattr(signal, f'SIG{args.respawn_signal}'))
 
     def command(node, extra=None):
         params = args.faults if node == 'fault_injector' else params_file
