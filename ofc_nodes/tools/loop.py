@@ -541,6 +541,9 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
     rate, duration = scenario.rate_hz, scenario.duration
     overrides = node_overrides(args.clock, rate, duration, args.executor)
+    # The reference's plan record (for a respawn) stays with the run, not in ~/.ros, so that
+    # one run's record never meets another's (--set reference.resume.file=... still wins).
+    overrides['reference']['resume.file'] = str(pathlib.Path(out) / 'reference_plan.json')
     for node, values in args.settings.items():
         overrides.setdefault(node, {}).update(values)
     planned = planned_scenario(scenario, overrides)
