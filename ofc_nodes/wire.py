@@ -60,11 +60,30 @@ TWIST = struct.Struct('<6d')
 TWO_UINT32 = struct.Struct('<II')
 STAMP = struct.Struct('<iI')
 TRANSFORM = POSE  # translation (3) and rotation quaternion (4)
+NS_PER_S = 1_000_000_000
 
 
 def _aligned(offset, size):
     """Return ``offset`` (from the start of the payload) rounded up to a field of ``size``."""
     return offset + (-(offset - ENCAPSULATION_SIZE)) % size
+
+
+def _count_at(data, offset):
+    """Return ``(count, offset after it)`` for the length of the sequence at ``offset``."""
+    offset = _aligned(offset, 4)
+    (count,) = UINT32.unpack_from(data, offset)
+    return count, offset + 4
+
+
+def _time_at(data, offset):
+    """Return ``(time [ns], offset after it)`` for the ``Time`` or ``Duration`` at ``offset``."""
+    sec, nanosec = STAMP.unpack_from(data, offset)
+    return sec * NS_PER_S + nanosec, offset + STAMP.size
+
+
+def _time_bytes(time_ns):
+    """Return the CDR bytes of a ``Time`` or ``Duration`` of ``time_ns`` [ns]."""
+    return STAMP.pack(*divmod(int(time_ns), NS_PER_S))
 
 
 def _string_at(data, offset):
@@ -79,9 +98,7 @@ def _string_at(data, offset):
 
 def _strings_at(data, offset):
     """Return ``(list of str, offset after)`` for the string sequence at ``offset``."""
-    offset = _aligned(offset, 4)
-    (count,) = UINT32.unpack_from(data, offset)
-    offset += 4
+    count, offset = _count_at(data, offset)
     texts = []
     for _ in range(count):
         text, offset = _string_at(data, offset)
@@ -91,16 +108,14 @@ def _strings_at(data, offset):
 
 def _header_at_start(data):
     """Return ``(stamp_ns, frame_id, offset after the header)``."""
-    sec, nanosec = STAMP.unpack_from(data, ENCAPSULATION_SIZE)
-    frame_id, end = _string_at(data, ENCAPSULATION_SIZE + STAMP.size)
-    return sec * 1_000_000_000 + nanosec, frame_id, end
+    stamp_ns, offset = _time_at(data, ENCAPSULATION_SIZE)
+    frame_id, end = _string_at(data, offset)
+    return stamp_ns, frame_id, end
 
 
 def _doubles_at(data, offset):
     """Return ``(list of float, offset after)`` for the double sequence at ``offset``."""
-    offset = _aligned(offset, 4)
-    (count,) = UINT32.unpack_from(data, offset)
-    offset += 4
+    count, offset = _count_at(data, offset)
     if not count:
         return [], offset
     offset = _aligned(offset, 8)
@@ -116,13 +131,12 @@ def _string_bytes(text, size):
 
 def _header_bytes(stamp_ns, frame_id):
     """Return the CDR bytes of a header, from the start of the payload."""
-    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-    return CDR_LITTLE_ENDIAN + STAMP.pack(sec, nanosec) + _string_bytes(frame_id, 8)
+    return CDR_LITTLE_ENDIAN + _time_bytes(stamp_ns) + _string_bytes(frame_id, 8)
 
 
 def _padded(payload, size):
     """Return ``payload`` padded so that a field of ``size`` bytes can follow."""
-    return payload + b'\x00' * ((-(len(payload) - ENCAPSULATION_SIZE)) % size)
+    return payload + bytes(_aligned(len(payload), size) - len(payload))
 
 
 def _decoded(data, message_type, decode, convert):
@@ -138,8 +152,9 @@ def _decoded(data, message_type, decode, convert):
         raise WireError(f'malformed {message_type.__name__}: {error}') from error
 
 
-def _stamp_of(header):
-    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+def _time_ns(time):
+    """Return a ``builtin_interfaces`` ``Time`` or ``Duration`` message in nanoseconds."""
+    return time.sec * NS_PER_S + time.nanosec
 
 
 def header_stamp_ns(data):
@@ -154,8 +169,7 @@ def header_stamp_ns(data):
     """
     if len(data) < ENCAPSULATION_SIZE + STAMP.size or data[:4] != CDR_LITTLE_ENDIAN:
         return None
-    sec, nanosec = STAMP.unpack_from(data, ENCAPSULATION_SIZE)
-    return sec * 1_000_000_000 + nanosec
+    return _time_at(data, ENCAPSULATION_SIZE)[0]
 
 
 def decode_pose(data):
@@ -184,7 +198,7 @@ def decode_pose(data):
 
     def convert(message):
         p, q = message.pose.position, message.pose.orientation
-        return Pose(_stamp_of(message.header), message.header.frame_id, p.x, p.y, p.z,
+        return Pose(_time_ns(message.header.stamp), message.header.frame_id, p.x, p.y, p.z,
                     q.x, q.y, q.z, q.w)
 
     return _decoded(data, PoseStamped, decode, convert)
@@ -226,7 +240,7 @@ def decode_estimate(data):
     def convert(message):
         p, q = message.pose.pose.position, message.pose.pose.orientation
         v, w = message.twist.twist.linear, message.twist.twist.angular
-        return Estimate(_stamp_of(message.header), message.header.frame_id,
+        return Estimate(_time_ns(message.header.stamp), message.header.frame_id,
                         message.child_frame_id, p.x, p.y, p.z, q.x, q.y, q.z, q.w,
                         v.x, v.y, v.z, w.x, w.y, w.z)
 
@@ -289,7 +303,7 @@ def decode_joints(data):
         return Joints(stamp, frame, names, position, velocity, effort)
 
     def convert(message):
-        return Joints(_stamp_of(message.header), message.header.frame_id, list(message.name),
+        return Joints(_time_ns(message.header.stamp), message.header.frame_id, list(message.name),
                       list(message.position), list(message.velocity), list(message.effort))
 
     return _decoded(data, JointState, decode, convert)
@@ -324,8 +338,7 @@ def decode_float64_array(data):
 
     """
     def decode(data):
-        (count,) = UINT32.unpack_from(data, ENCAPSULATION_SIZE)
-        offset = ENCAPSULATION_SIZE + 4
+        count, offset = _count_at(data, ENCAPSULATION_SIZE)
         for _ in range(count):
             _, offset = _string_at(data, offset)
             offset = _aligned(offset, 4) + TWO_UINT32.size  # size, stride
@@ -361,7 +374,7 @@ def encode_float64_array(values, dims=()):
 
 def encode_clock(stamp_ns):
     """Return the payload of a ``rosgraph_msgs/Clock`` at ``stamp_ns`` [ns]."""
-    return CDR_LITTLE_ENDIAN + STAMP.pack(*divmod(int(stamp_ns), 1_000_000_000))
+    return CDR_LITTLE_ENDIAN + _time_bytes(stamp_ns)
 
 
 def _with_doubles(payload, values):
@@ -374,9 +387,7 @@ def _with_doubles(payload, values):
 
 def _structs_at(data, offset, layout):
     """Return ``(list of tuples, offset after)`` for the sequence of structs at ``offset``."""
-    offset = _aligned(offset, 4)
-    (count,) = UINT32.unpack_from(data, offset)
-    offset += 4
+    count, offset = _count_at(data, offset)
     if not count:
         return [], offset
     offset = _aligned(offset, 8)
@@ -407,19 +418,14 @@ def decode_trajectory(data):
     def decode(data):
         stamp, frame, offset = _header_at_start(data)
         names, offset = _strings_at(data, offset)
-        offset = _aligned(offset, 4)
-        (count,) = UINT32.unpack_from(data, offset)
-        offset += 4
+        count, offset = _count_at(data, offset)
         points = []
         for _ in range(count):
             transforms, offset = _structs_at(data, offset, TRANSFORM)
             velocities, offset = _structs_at(data, offset, TWIST)
             accelerations, offset = _structs_at(data, offset, TWIST)
-            offset = _aligned(offset, 4)
-            sec, nanosec = STAMP.unpack_from(data, offset)
-            offset += STAMP.size
-            points.append(TrajectoryPoint(sec * 1_000_000_000 + nanosec, transforms,
-                                          velocities, accelerations))
+            time_ns, offset = _time_at(data, _aligned(offset, 4))
+            points.append(TrajectoryPoint(time_ns, transforms, velocities, accelerations))
         return Trajectory(stamp, frame, names, points)
 
     def convert(message):
@@ -428,12 +434,12 @@ def decode_trajectory(data):
                          if hasattr(part, axis))
 
         points = [TrajectoryPoint(
-            point.time_from_start.sec * 1_000_000_000 + point.time_from_start.nanosec,
+            _time_ns(point.time_from_start),
             [vectors(t.translation, t.rotation) for t in point.transforms],
             [vectors(v.linear, v.angular) for v in point.velocities],
             [vectors(a.linear, a.angular) for a in point.accelerations])
             for point in message.points]
-        return Trajectory(_stamp_of(message.header), message.header.frame_id,
+        return Trajectory(_time_ns(message.header.stamp), message.header.frame_id,
                           list(message.joint_names), points)
 
     return _decoded(data, MultiDOFJointTrajectory, decode, convert)
@@ -486,5 +492,5 @@ def encode_trajectory(stamp_ns, frame_id, joint_names, points):
                 pad(8)
                 add(b''.join(layout.pack(*item) for item in items))
         pad(4)
-        add(STAMP.pack(*divmod(int(point.time_ns), 1_000_000_000)))
+        add(_time_bytes(point.time_ns))
     return b''.join(parts)
