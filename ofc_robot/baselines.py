@@ -28,10 +28,11 @@ out any smooth time-invariant state feedback there). On the parking part of pape
 (``v_d = 0``) and on parking it stops short; docs/comparison.md shows it.
 """
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 import math
 
-from ofc_robot.controller import control_signals, ControlOutput, tracking_errors
+from ofc_robot.controller import (control_signals, ControlOutput, require_positive_fields,
+                                  tracking_errors)
 from ofc_robot.model import require_positive
 
 CONTROLLERS = ('paper', 'state-feedback', 'kanayama-pi')
@@ -67,9 +68,7 @@ class KanayamaGains:
 
     def __post_init__(self):
         """Check that every gain is finite and strictly positive."""
-        for item in fields(self):
-            object.__setattr__(self, item.name,
-                               require_positive(item.name, getattr(self, item.name)))
+        require_positive_fields(self)
 
     @classmethod
     def critically_damped(cls, natural_frequency, design_speed):
@@ -123,9 +122,7 @@ class WheelSpeedPI:
 
     def __post_init__(self):
         """Check that both are finite and strictly positive."""
-        for item in fields(self):
-            object.__setattr__(self, item.name,
-                               require_positive(item.name, getattr(self, item.name)))
+        require_positive_fields(self)
 
     def gains(self, model):
         """

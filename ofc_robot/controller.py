@@ -26,6 +26,26 @@ from ofc_robot.model import require_finite, require_positive
 from ofc_robot.parameters import default
 
 
+def require_positive_fields(instance):
+    """
+    Replace every field of a frozen dataclass by itself as a float, checked finite and > 0.
+
+    Parameters
+    ----------
+    instance : dataclass
+        The instance, from its ``__post_init__``.
+
+    Raises
+    ------
+    ValueError
+        Naming the first field that is not finite and strictly positive.
+
+    """
+    for item in fields(instance):
+        value = require_positive(item.name, getattr(instance, item.name))
+        object.__setattr__(instance, item.name, value)
+
+
 @dataclass(frozen=True)
 class ControllerGains:
     """
@@ -63,9 +83,7 @@ class ControllerGains:
 
     def __post_init__(self):
         """Check that every gain is finite and strictly positive, as Theorem 1 requires."""
-        for item in fields(self):
-            value = require_positive(item.name, getattr(self, item.name))
-            object.__setattr__(self, item.name, value)
+        require_positive_fields(self)
 
     def k_bound(self, v_d_max):
         """
