@@ -182,8 +182,9 @@ class PeerGate:
     def __init__(self, node, expected, timeout):
         self.node = node
         self.expected = [(p, n) for p, n in expected if n > 0]
-        self.deadline = Clock(clock_type=ClockType.STEADY_TIME).now().nanoseconds + int(
-            timeout * 1e9)
+        # The wait is bounded in steady time, whatever clock the node runs on.
+        self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self.deadline = self.steady_clock.now().nanoseconds + int(timeout * 1e9)
         self.open = not self.expected
 
     def ready(self):
@@ -195,7 +196,7 @@ class PeerGate:
         if not missing:
             self.open = True
             return True
-        if Clock(clock_type=ClockType.STEADY_TIME).now().nanoseconds > self.deadline:
+        if self.steady_clock.now().nanoseconds > self.deadline:
             self.node.get_logger().warn(f'starting without all subscribers: {missing} '
                                         '(topic, matched, expected)')
             self.open = True
@@ -227,4 +228,4 @@ class PeerGate:
             if not lockstep and self.ready():
                 timer.cancel()  # a cancelled timer is not woken for
 
-        timer = self.node.create_timer(period, tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        timer = self.node.create_timer(period, tick, clock=self.steady_clock)

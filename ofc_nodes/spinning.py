@@ -79,9 +79,7 @@ def spin_node(node_class, args=None):
             nodes.append(cls(args=args))
     except ConfigurationError as error:
         print(f'[{cls.__name__}] configuration error: {error}', file=sys.stderr)
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        destroy_nodes(nodes)
         return 2
     node = nodes[0]
     kind = node.get_parameter('executor').value if node.has_parameter('executor') else 'single'
@@ -137,11 +135,16 @@ def spin_nodes(nodes, kind, done=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        # Down in the reverse order of the start (ofc-robot: the controller first, with its
-        # zero torque), as a lifecycle manager brings nodes down.
-        for node in reversed(nodes):
-            if rclpy.ok() and hasattr(node, 'shut_down'):
-                node.shut_down()  # a managed node: safe outputs, then nothing
-            node.destroy_node()
-        rclpy.try_shutdown()
+        destroy_nodes(nodes)
     return 0
+
+
+def destroy_nodes(nodes):
+    """Bring the nodes down and destroy them, then shut rclpy's default context down."""
+    # Down in the reverse order of the start (ofc-robot: the controller first, with its
+    # zero torque), as a lifecycle manager brings nodes down.
+    for node in reversed(nodes):
+        if rclpy.ok() and hasattr(node, 'shut_down'):
+            node.shut_down()  # a managed node: safe outputs, then nothing
+        node.destroy_node()
+    rclpy.try_shutdown()
