@@ -5,6 +5,7 @@ import math
 from builtin_interfaces.msg import Time
 from ofc_nodes.safety import REPLACED
 from ofc_nodes.wire import WireError
+from ofc_robot.transform import yaw_of_quaternion
 
 
 def yaw_to_quaternion(yaw):
@@ -46,14 +47,6 @@ def quaternion_to_yaw(q):
 
     """
     return yaw_of_quaternion(q.x, q.y, q.z, q.w)
-
-
-def yaw_of_quaternion(x, y, z, w):
-    """Return the yaw [rad] in ``(-pi, pi]`` of the quaternion (x, y, z, w), as above."""
-    norm_sq = x * x + y * y + z * z + w * w
-    if not math.isfinite(norm_sq) or norm_sq < 1e-12:
-        raise ValueError(f'orientation quaternion ({x}, {y}, {z}, {w}) is not a rotation')
-    return math.atan2(2.0 * (w * z + x * y), norm_sq - 2.0 * (y * y + z * z))
 
 
 def accept_pose(pose, guard, diagnostics, clock_ns, frame_id):

@@ -29,6 +29,7 @@ from types import SimpleNamespace
 
 import numpy as np
 from ofc_robot.model import rk4_substeps, RobotModel, RobotParameters
+from ofc_robot.transform import yaw_of_quaternion
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
@@ -135,11 +136,6 @@ class Recording:
     source: dict = field(default_factory=dict)
 
 
-def yaw_of(q):
-    """Return the yaw [rad] of a quaternion message (REP 103: about z)."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
 def stamp_seconds(stamp):
     """Return a ``builtin_interfaces/Time`` in seconds."""
     return stamp.sec + stamp.nanosec * 1e-9
@@ -215,8 +211,9 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
                 pose = message.pose.pose if hasattr(message, 'child_frame_id') \
                     else message.pose
                 frames.add(message.header.frame_id)
+                q = pose.orientation
                 poses.append((stamp_seconds(message.header.stamp), pose.position.x,
-                              pose.position.y, yaw_of(pose.orientation)))
+                              pose.position.y, yaw_of_quaternion(q.x, q.y, q.z, q.w)))
             else:
                 torques.append((stamp_seconds(message.header.stamp),
                                 *_wheel_efforts(message, joints, torque_name)))

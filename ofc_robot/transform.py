@@ -171,6 +171,32 @@ def wrap_angle(angle):
     return math.pi if wrapped == -math.pi else wrapped
 
 
+def yaw_of_quaternion(x, y, z, w):
+    """
+    Return the yaw (REP 103: about z) of an orientation quaternion, which need not be unit.
+
+    Parameters
+    ----------
+    x, y, z, w : float
+        The quaternion.
+
+    Returns
+    -------
+    float
+        The yaw in ``(-pi, pi]`` [rad].
+
+    Raises
+    ------
+    ValueError
+        If the quaternion is not finite or has (nearly) zero norm.
+
+    """
+    norm_sq = x * x + y * y + z * z + w * w
+    if not math.isfinite(norm_sq) or norm_sq < 1e-12:
+        raise ValueError(f'orientation quaternion ({x}, {y}, {z}, {w}) is not a rotation')
+    return math.atan2(2.0 * (w * z + x * y), norm_sq - 2.0 * (y * y + z * z))
+
+
 def unwrap_angle(previous, wrapped):
     """
     Continue a continuous yaw from a new wrapped measurement.

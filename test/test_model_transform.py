@@ -9,7 +9,7 @@ import numpy as np
 from ofc_robot.model import plant_rhs, plant_step, RobotModel, RobotParameters
 from ofc_robot.transform import (d_eta, nearest_branch_offset, q_derivative, q_inverse,
                                  q_matrix, reference_yaw_branch, ReferenceYawTracker,
-                                 unwrap_angle, wrap_angle)
+                                 unwrap_angle, wrap_angle, yaw_of_quaternion)
 import pytest
 
 MODEL = RobotModel()
@@ -191,3 +191,19 @@ def test_the_library_imports_no_rclpy():
     count, ros = result.stdout.split(' ', 1)
     assert int(count) >= 12, result.stdout
     assert ros.strip() == '[]', result.stdout
+
+
+@pytest.mark.parametrize('yaw', [0.0, 0.7, -2.9, math.pi])
+@pytest.mark.parametrize('scale', [1.0, 0.2, 5.0])
+def test_yaw_of_quaternion_reads_any_nonzero_scale(yaw, scale):
+    # The nodes and ofc-identify read poses with this one function: a bag's quaternion
+    # need not be unit.
+    q = (0.0, 0.0, scale * math.sin(0.5 * yaw), scale * math.cos(0.5 * yaw))
+    np.testing.assert_allclose(yaw_of_quaternion(*q), wrap_angle(yaw), atol=1e-12)
+
+
+@pytest.mark.parametrize('q', [(0.0, 0.0, 0.0, 0.0), (0.0, 0.0, math.nan, 1.0),
+                               (0.0, 0.0, 0.0, math.inf)])
+def test_yaw_of_quaternion_refuses_what_is_not_a_rotation(q):
+    with pytest.raises(ValueError, match='not a rotation'):
+        yaw_of_quaternion(*q)
