@@ -176,15 +176,17 @@ def test_the_default_controller_is_the_paper_law_on_the_observer_estimates():
     assert np.abs(columns['v_hat'] - columns['v']).max() > 0.1, 'the estimates must differ'
 
 
-@pytest.mark.parametrize('controller', CONTROLLERS)
-def test_the_batch_runs_each_controller_as_simulate_sampled(controller):
+@pytest.mark.parametrize('controller, scheme', [
+    (name, scheme) for name in CONTROLLERS
+    for scheme in (('zoh', 'midpoint') if name == 'paper' else (None,))])
+def test_the_batch_runs_each_controller_as_simulate_sampled(controller, scheme):
     base = paper_1_before_the_impact(duration=3.0)
     other = base.with_changes(initial_pose=(-1.0, 1.0, 0.5), initial_wheel_speeds=(1.0, 0.0))
-    batch = simulate_batch([base, other], controller=controller)
+    batch = simulate_batch([base, other], controller=controller, scheme=scheme)
     for index, scenario in enumerate((base, other)):
-        # The batch runs the zoh scheme; a baseline takes no scheme (it does not apply).
-        scheme = {'scheme': 'zoh'} if controller == 'paper' else {}
-        expected = simulate_sampled(scenario, controller=controller, **scheme).columns
+        # The paper's law under both schemes; a baseline takes no scheme (it does not apply).
+        options = {'scheme': scheme} if scheme else {}
+        expected = simulate_sampled(scenario, controller=controller, **options).columns
         got = batch.run(index).columns
         for name in TRAJECTORY_COLUMNS:
             np.testing.assert_allclose(got[name], expected[name], rtol=1e-9, atol=1e-9,

@@ -198,14 +198,16 @@ def test_declaring_other_parameters_later_does_not_rebuild_the_configuration(har
 
 def test_the_reference_started_with_an_integer_start_time_runs(tmp_path, ros_domain):
     """The command of issue 9: it exited with code 2 and blamed the YAML file."""
+    # A whole number of seconds an hour ahead: t = 0 in the future, as in issue 9's command.
+    start_time = int(time.time()) + 3600
     process = ManagedProcess('reference', [
         sys.executable, '-m', 'ofc_nodes.reference', '--ros-args', '--params-file',
         str(PAPER_1), '-p', 'clock_mode:=realtime', '-p', 'start_mode:=start_time', '-p',
-        'start_time:=1797287416'],
+        f'start_time:={start_time}'],
         env=ros_environment(ros_domain), log_dir=tmp_path, wall_limit=120)
     process.start()
     try:
-        found = process.wait_for_output('t = 0 at 1797287416.000000 s', timeout=100,
+        found = process.wait_for_output(f't = 0 at {start_time}.000000 s', timeout=100,
                                         stream='both')
         assert found, process.log_text()
         assert process.running, process.log_text()
