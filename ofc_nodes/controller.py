@@ -38,6 +38,7 @@ from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.lockstep import (Compute, ControllerProtocol, Forget, NoReference, Reject,
                                 Resend, UsePose)
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_of_quaternion
+from ofc_nodes.node_checks import gain_conditions, preview_torque_condition
 from ofc_nodes.parameters import (joint_order, node_specs, observer_gains, pose_limits,
                                   require_choice, robot_parameters)
 from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, PeerGate,
@@ -49,7 +50,6 @@ from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
                               TORQUE_STAMPED_TOPIC, TRACKING_START_TOPIC)
 from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
-from ofc_robot.conditions import gain_conditions, preview_torque_condition
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import require_positive, RobotModel
 from ofc_robot.observer import PassiveObserver
@@ -65,6 +65,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 # Longest wait for the reliable readers to acknowledge the last zero torque [s].
 ZERO_TORQUE_ACK_WAIT = 0.2
+# Real time: how often the watchdog checks that the inputs are fresh [s] (steady clock).
+WATCHDOG_PERIOD = 0.02
 
 
 # How often the torque that the reference previews need is checked [s] (steady clock).
@@ -186,7 +188,8 @@ class ControllerNode(ManagedNode):
                                    DiagnosticStatus.WARN)
         self.stop = LatchedStop(self, self.config.stop_wait, self.diagnostics, self._on_stop)
         if self.config.clock_mode == 'realtime':
-            self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(WATCHDOG_PERIOD, self._watchdog,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.gate = PeerGate(self, [(self.torque_publisher,
                                      self.config.expected_torque_subscribers)],
                              self.config.discovery_timeout)

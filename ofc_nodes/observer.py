@@ -37,6 +37,7 @@ from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics, start_agreement
 from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_to_quaternion
+from ofc_nodes.node_checks import node_observer_conditions
 from ofc_nodes.parameters import (node_specs, observer_gains, pose_limits,
                                   require_choice, robot_parameters)
 from ofc_nodes.qos import (create_subscription, PeerGate, START_QOS, stream_qos,
@@ -48,7 +49,6 @@ from ofc_nodes.topics import (ESTIMATE_TOPIC, JOINT_STATES_TOPIC, OBSERVER_STATE
                               TRACKING_START_TOPIC)
 from ofc_nodes.torque_input import AppliedTorque
 from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_float64_array
-from ofc_robot.conditions import node_horizon, observer_conditions
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.observer import PassiveObserver, velocity_estimate
 from ofc_robot.parameters import (CLOCK_MODES, INIT_MODES, OBSERVER_METHODS,
@@ -174,9 +174,9 @@ class ObserverNode(ManagedNode):
 
     def _conditions(self, config):
         """Return the computation of a configuration's conditions (any thread may run it)."""
-        horizon = node_horizon(self.get_parameter('scenario.duration').value)
-        return lambda: observer_conditions(config.observer.model, config.observer.gains,
-                                           horizon)
+        duration = self.get_parameter('scenario.duration').value
+        return lambda: node_observer_conditions(config.observer.model, config.observer.gains,
+                                                duration)
 
     def _on_tracking_start(self, header):
         """Start again at the controller's start pose (or the first one after it)."""
