@@ -232,6 +232,7 @@ class ReferenceNode(ManagedNode):
                                                 self._apply_config)
         config = self.config
         self.start_ns = None  # t = 0 [ns on the node's clock]; None until started
+        self.announced_ns = None  # the controller's tracking_start [ns], once read
         self.sent_until_ns = None
         self.status_sent = None
         self.publisher = create_publisher(self, MultiDOFJointTrajectory, REFERENCE_TOPIC,
@@ -334,6 +335,8 @@ class ReferenceNode(ManagedNode):
             return int(round(config.start_time * 1e6)) * 1000
         if config.start_mode in ('controller', 'first_pose') and config.lockstep:
             return 0
+        if config.start_mode == 'controller' and self.announced_ns is not None:
+            return self.announced_ns // 1000 * 1000
         if config.start_mode == 'first_pose' and pose_stamp_ns is not None:
             return pose_stamp_ns // 1000 * 1000
         return None
@@ -341,7 +344,8 @@ class ReferenceNode(ManagedNode):
     def _start_as_configured(self, pose_stamp_ns=None, keep_record=False):
         start_ns = self._configured_start_ns(pose_stamp_ns)
         if start_ns is not None:
-            why = {'start_time': 'start_time', 'service': '~/start'}.get(
+            why = {'start_time': 'start_time', 'service': '~/start',
+                   'controller': "the controller's tracking_start"}.get(
                 self.config.start_mode, "the plant's first pose" if self.config.lockstep
                 else 'the first valid pose')
             self._start(start_ns, why, keep_record=keep_record)
@@ -359,9 +363,11 @@ class ReferenceNode(ManagedNode):
 
     def _on_tracking_start(self, header):
         """Start (start_mode controller) at the pose from which the controller can drive."""
+        if self.announced_ns is None:
+            self.announced_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+        # With a record to decide on, the first pose decides (and then starts from here).
         if self.start_ns is None and self.pending_record is None:
-            stamp_ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
-            self._start(stamp_ns // 1000 * 1000, "the controller's tracking_start")
+            self._start_as_configured()
 
     def _on_pose(self, data):
         """first_pose: start at the stamp of the first valid pose; recovery: watch the robot."""

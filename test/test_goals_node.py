@@ -291,7 +291,8 @@ def test_a_record_of_an_earlier_real_time_run_changes_nothing_when_the_robot_is_
     old_start_ns = (time.time_ns() - 100 * 10 ** 9) // 1000 * 1000
     record_file.write_text(json.dumps({**record, 'clock_mode': 'realtime',
                                        'start_ns': old_start_ns}))
-    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'resume.file': str(record_file)},
+    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_mode': 'first_pose',
+                                'resume.file': str(record_file)},
                 params_file=params_file)
     assert h.node.start_ns is None and h.node.pending_record is not None
     poses = h.publisher(PoseStamped, 'pose')
@@ -341,7 +342,8 @@ def test_recovery_in_real_time_is_planned_in_the_worker_not_in_the_pose_callback
         return original(*arguments)
 
     monkeypatch.setattr('ofc_nodes.reference.apply_request', spied)
-    h = harness(ReferenceNode, {'clock_mode': 'realtime'}, params_file=str(path))
+    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_mode': 'first_pose'},
+                params_file=str(path))
     poses = h.publisher(PoseStamped, 'pose')
     assert h.spin_until(lambda: poses.get_subscription_count() > 0)
     x, y, yaw = h.node.config.robot.pose(0.0)

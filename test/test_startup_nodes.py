@@ -57,14 +57,14 @@ def test_a_late_announcement_starts_at_the_newest_pose_and_says_how_late(harness
 def test_conditions_after_a_change_are_checked_off_the_executor_thread(harness, monkeypatch):
     h, base = observer_with_poses(harness, 1)
     release, threads = threading.Event(), []
-    checked = observer_module.observer_conditions
+    checked = observer_module.node_observer_conditions
 
     def held_check(*args):
         threads.append(threading.current_thread())
         release.wait(30.0)
         return checked(*args)
 
-    monkeypatch.setattr(observer_module, 'observer_conditions', held_check)
+    monkeypatch.setattr(observer_module, 'node_observer_conditions', held_check)
     key = 'condition observer_decay'
     h.node.diagnostics.values[key] = 'not checked again yet'
     assert h.node.set_parameters([Parameter('max_pose_jump', value=0.3)])[0].successful
