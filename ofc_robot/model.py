@@ -434,7 +434,7 @@ def substep_count(dt, max_substep):
     return max(1, math.ceil(dt / max_substep - 1e-9))
 
 
-def plant_step(t, x, u, dt, params, max_substep=1e-3):
+def plant_step(t, x, u, dt, params, max_substep=1e-3, disturbance=None):
     """
     Advance model (1) by ``dt`` under constant torque, with classical RK4 substeps.
 
@@ -452,6 +452,9 @@ def plant_step(t, x, u, dt, params, max_substep=1e-3):
         The robot.
     max_substep : float
         Largest RK4 substep [s].
+    disturbance : PlantDisturbance, optional
+        Slope and Coulomb friction (:mod:`ofc_robot.disturbance`) added to the torque; none
+        by default.
 
     Returns
     -------
@@ -460,7 +463,8 @@ def plant_step(t, x, u, dt, params, max_substep=1e-3):
 
     """
     count = substep_count(dt, max_substep)
-    s = rk4_substeps(params, tuple(map(float, x)), float(u[0]), float(u[1]), dt / count, count)
+    s = rk4_substeps(params, tuple(map(float, x)), float(u[0]), float(u[1]), dt / count, count,
+                     disturbance=disturbance)
     if not all(map(math.isfinite, s)):
         check_state('plant state', x, PLANT_STATE_NAMES)
         check_state('torque', u, ('tau_1', 'tau_2'))
@@ -469,7 +473,7 @@ def plant_step(t, x, u, dt, params, max_substep=1e-3):
     return s
 
 
-def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math):
+def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math, disturbance=None):
     """
     Advance model (1) by ``count`` classical RK4 substeps of ``h`` under a held torque.
 
@@ -487,6 +491,8 @@ def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math):
         Number of substeps.
     xp : module
         ``math`` or ``numpy``, as for :func:`plant_derivative`.
+    disturbance : PlantDisturbance, optional
+        Torque added at each stage from the stage's yaw and wheel speeds; none by default.
 
     Returns
     -------
@@ -496,7 +502,7 @@ def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math):
     """
     half_h, sixth_h = 0.5 * h, h / 6.0
     px, py, phi, w1, w2 = state
-    f = plant_derivative
+    f = plant_derivative if disturbance is None else disturbance_derivative(disturbance)
     for _ in range(count):
         x_1, y_1, p_1, a_1, b_1 = f(model, phi, w1, w2, tau_1, tau_2, xp)
         x_2, y_2, p_2, a_2, b_2 = f(model, phi + half_h * p_1, w1 + half_h * a_1,
@@ -511,6 +517,15 @@ def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math):
         w1 = w1 + sixth_h * (a_1 + 2.0 * a_2 + 2.0 * a_3 + a_4)
         w2 = w2 + sixth_h * (b_1 + 2.0 * b_2 + 2.0 * b_3 + b_4)
     return (px, py, phi, w1, w2)
+
+
+def disturbance_derivative(disturbance):
+    """Return :func:`plant_derivative` with the disturbance's torque added to the applied one."""
+    def derivative(model, phi, omega_1, omega_2, tau_1, tau_2, xp=math):
+        extra_1, extra_2 = disturbance.wheel_torques(model, phi, omega_1, omega_2, xp)
+        return plant_derivative(model, phi, omega_1, omega_2, tau_1 + extra_1, tau_2 + extra_2,
+                                xp)
+    return derivative
 
 
 PLANT_STATE_NAMES = ('x', 'y', 'phi', 'omega_1', 'omega_2')

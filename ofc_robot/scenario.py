@@ -10,7 +10,9 @@ dotted names (``robot: {r: 0.15}`` is ``robot.r``).
 
 from dataclasses import dataclass, field, fields, InitVar, replace
 
+from ofc_robot.adaptation import AdaptationSettings
 from ofc_robot.controller import ControllerGains
+from ofc_robot.disturbance import PlantDisturbance
 from ofc_robot.model import (checked_keys, require_finite, require_finite_vector,
                              require_positive, RobotModel, RobotParameters)
 from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
@@ -130,6 +132,15 @@ class Scenario:
     latency_compensation : bool
         The controller predicts the state from the pose's stamp to the time its torque acts
         (parameter ``controller.latency_compensation``).
+    plant_robot : RobotParameters or None
+        The simulated robot when it differs from ``robot``, which the observer and the
+        controller use (the ``plant_simulator`` section's ``robot.*``, over the shared ones).
+    disturbance : PlantDisturbance or None
+        Slope and Coulomb friction on the plant (``plant_simulator.disturbance.*``); None:
+        model (1) as is.
+    adaptation : AdaptationSettings
+        The adaptation extension of the observer and the controller
+        (``observer.adaptation.*`` and ``controller.adaptation.*``); off by default.
 
     """
 
@@ -153,6 +164,9 @@ class Scenario:
     latency_seed: int = 0
     computation_delay: bool = False
     latency_compensation: bool = True
+    plant_robot: RobotParameters = None
+    disturbance: PlantDisturbance = None
+    adaptation: AdaptationSettings = field(default_factory=AdaptationSettings)
     # False lets gains that break |k(t)| < 1 through, for ofc-check to report them.
     check_k_bound: InitVar[bool] = True
 
@@ -208,6 +222,10 @@ class Scenario:
         """Build the observer, checking (13)."""
         return PassiveObserver(self.make_model(), self.observer_gains)
 
+    def make_plant_model(self):
+        """Build the simulated robot's model: ``plant_robot``, else ``robot``."""
+        return RobotModel(self.robot if self.plant_robot is None else self.plant_robot)
+
     def with_changes(self, **changes):
         """Return a copy with some fields changed, validated again."""
         return replace(self, **changes)
@@ -231,9 +249,11 @@ _NODE_SECTIONS = ('/**', 'plant_simulator', 'observer', 'controller', 'reference
 USED_PARAMETERS = {
     '/**': ('robot', 'scenario', 'rate_hz'),
     'plant_simulator': ('initial_pose', 'initial_wheel_speeds', 'max_substep', 'events',
-                        'pose_latency', 'pose_latency_jitter', 'latency_seed'),
-    'observer': ('gains', 'initial_estimate', 'method'),
-    'controller': ('gains', 'sampling_scheme', 'computation_delay', 'latency_compensation'),
+                        'pose_latency', 'pose_latency_jitter', 'latency_seed', 'robot',
+                        'disturbance'),
+    'observer': ('gains', 'initial_estimate', 'method', 'adaptation'),
+    'controller': ('gains', 'sampling_scheme', 'computation_delay', 'latency_compensation',
+                   'adaptation'),
     'reference': ('profile', 'initial_pose'),
 }
 
@@ -401,7 +421,14 @@ def _scenario_from_sections(sections, check_k_bound=True):
         'controller_gains': ControllerGains(**checked_keys(
             ControllerGains, controller.get('gains'), 'controller.gains')),
         'events': _events(plant.get('events')),
+        'disturbance': PlantDisturbance.from_mapping(plant.get('disturbance')),
+        'adaptation': _adaptation(observer.get('adaptation'), controller.get('adaptation')),
     }
+    if plant.get('robot'):
+        shared_robot = dict(shared.get('robot') or {})
+        values['plant_robot'] = RobotParameters.from_mapping(
+            {**shared_robot, **checked_keys(RobotParameters, plant['robot'],
+                                            'plant_simulator.robot')})
     if 'profile' in reference:
         values['profile'] = dict(reference['profile'])
     pairs = (('name', meta, 'name'), ('duration', meta, 'duration'),
@@ -421,6 +448,14 @@ def _scenario_from_sections(sections, check_k_bound=True):
         if key in section:
             values[target] = section[key]
     return Scenario(**values, check_k_bound=check_k_bound)
+
+
+def _adaptation(observer_section, controller_section):
+    """Return the adaptation settings, which the observer and the controller must share."""
+    if observer_section and controller_section and observer_section != controller_section:
+        raise ValueError(f'observer.adaptation {observer_section!r} and controller.adaptation '
+                         f'{controller_section!r} differ: both nodes run the same extension')
+    return AdaptationSettings.from_mapping(observer_section or controller_section)
 
 
 def _events(spec):

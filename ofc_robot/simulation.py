@@ -23,9 +23,11 @@ import math
 import time
 
 import numpy as np
+from ofc_robot.adaptation import ESTIMATE_NAMES, make_extension
 from ofc_robot.baselines import make_baseline
 from ofc_robot.controller import control_law, ControlOutput, tracking_errors
-from ofc_robot.model import plant_derivative, plant_step, require_positive
+from ofc_robot.model import disturbance_derivative, plant_derivative, plant_step
+from ofc_robot.model import require_positive
 from ofc_robot.observer import observer_derivative, velocity_estimate
 from ofc_robot.reference import NearestBranch
 from ofc_robot.sampled import advance_observer, held_torque, torque_pieces
@@ -65,7 +67,7 @@ def ns_to_s(nanoseconds):
     return nanoseconds / 1e9
 
 
-def advance_plant(state, tau, start_ns, end_ns, model, events, max_substep):
+def advance_plant(state, tau, start_ns, end_ns, model, events, max_substep, disturbance=None):
     """
     Integrate the plant from ``start_ns`` to ``end_ns`` under a held torque, with events.
 
@@ -86,6 +88,8 @@ def advance_plant(state, tau, start_ns, end_ns, model, events, max_substep):
         Perturbations, sorted by time.
     max_substep : float
         Largest RK4 substep [s].
+    disturbance : PlantDisturbance, optional
+        Slope and Coulomb friction on the plant; none by default.
 
     Returns
     -------
@@ -99,12 +103,13 @@ def advance_plant(state, tau, start_ns, end_ns, model, events, max_substep):
         if start_ns < event_ns <= end_ns:
             if event_ns > position:  # two events at one instant need no step between them
                 state = plant_step(ns_to_s(position), state, tau,
-                                   ns_to_s(event_ns - position), model, max_substep)
+                                   ns_to_s(event_ns - position), model, max_substep,
+                                   disturbance)
             state = event.apply(state)
             position = event_ns
     if position < end_ns:
         state = plant_step(ns_to_s(position), state, tau, ns_to_s(end_ns - position), model,
-                           max_substep)
+                           max_substep, disturbance)
     return tuple(state)
 
 
@@ -135,6 +140,9 @@ class SimulationResult:
         Wall-clock time of the simulation [s].
     solver : dict or None
         Settings of the continuous mode's solver (``rtol``, ``atol``, ``output_step``).
+    estimates : dict of numpy.ndarray or None
+        With the adaptation extension on (sampled mode), ``theta_hat`` at each row: one
+        array per name of ``ofc_robot.adaptation.ESTIMATE_NAMES``.
 
     """
 
@@ -144,6 +152,7 @@ class SimulationResult:
     columns: dict
     wall_time: float
     solver: dict = None
+    estimates: dict = None
 
     def value_at(self, name, t):
         """
@@ -348,6 +357,11 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     steps = int(round(duration * 1e9 / step_ns))
     model = scenario.make_model()
     observer = scenario.make_observer()
+    plant_model = scenario.make_plant_model()
+    extension = make_extension(observer, scenario.adaptation)
+    theta = extension.initial_estimate() if extension else None
+    # Passed only when present: tests substitute advance_plant with the older signature.
+    disturbance = {} if scenario.disturbance is None else {'disturbance': scenario.disturbance}
     gains = scenario.controller_gains
     events = scenario.events
     plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds, events)
@@ -368,10 +382,14 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
         raise ValueError(f'controller {controller!r} computes its torque at t_k from the newest '
                          'pose: scheme and latency_compensation (--scheme, '
                          f'--no-latency-compensation) do not apply to it, got {given_text}')
+    if baseline is not None and extension is not None:
+        raise ValueError(f'controller {controller!r} has no adaptation extension: set '
+                         'adaptation.method to off')
     if baseline is not None and scenario.pose_latency_jitter > 0.0:
         raise ValueError(f'controller {controller!r} needs one new pose per period: no '
                          'pose_latency_jitter')
     rows = []
+    estimates = []  # theta_hat of each row, with the extension
     started = time.perf_counter()
     in_flight = []  # (arrival_ns, stamp_ns, eta) of the poses on their way
     poses = []  # the newest two (stamp_ns, eta) that the observer used
@@ -388,7 +406,9 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
         newest = max(arrived, key=lambda item: item[1], default=None)
         if newest is not None and (not poses or newest[1] > poses[-1][0]):
             pose = newest[1:]
-            if poses:
+            if poses and extension is not None:
+                x_hat, theta = extension.advance(x_hat, theta, poses[-1], pose, torques, method)
+            elif poses:
                 x_hat = advance_observer(x_hat, poses[-1], pose, torques, observer, method)
             poses = poses[-1:] + [pose]
             # The observer needs the torques from its newest stamp on, the one acting then
@@ -402,8 +422,12 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
         elif poses:
             acting_ns = t_ns + delay_ns
             start_ns = acting_ns if scenario.latency_compensation else poses[-1][0]
-            held = held_torque(start_ns, step_ns, poses, x_hat, torques, reference.sample,
-                               gains, observer, scenario.sampling_scheme)
+            if extension is not None:
+                held = extension.held_torque(theta, start_ns, step_ns, poses, x_hat, torques,
+                                             reference.sample, gains, scenario.sampling_scheme)
+            else:
+                held = held_torque(start_ns, step_ns, poses, x_hat, torques, reference.sample,
+                                   gains, observer, scenario.sampling_scheme)
             output = held.output
             torques.append((acting_ns, (output.tau_1, output.tau_2)))
             _, _, v_hat, w_hat = velocity_estimate(poses[-1][1][2], x_hat, model)
@@ -411,12 +435,29 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
             output = ControlOutput(*([0.0] * len(ControlOutput._fields)))
             v_hat, w_hat = velocity_estimate(plant[2], x_hat, model)[2:]
         rows.append(trajectory_row(t, plant, x_hat, ref, output, v_hat, w_hat, model))
+        if scenario.plant_robot is not None:
+            rows[-1] = true_velocities(rows[-1], plant, plant_model)
+        if extension is not None:
+            estimates.append(theta)
         if k < steps:
             applied = torque_pieces(torques, t_ns, t_ns + 1)[0][2]
-            plant = advance_plant(plant, applied, t_ns, t_ns + step_ns, model, events,
-                                  scenario.max_substep)
+            plant = advance_plant(plant, applied, t_ns, t_ns + step_ns, plant_model, events,
+                                  scenario.max_substep, **disturbance)
     return SimulationResult(scenario, 'sampled', rate_hz, trajectory_columns(rows),
-                            time.perf_counter() - started)
+                            time.perf_counter() - started,
+                            estimates=estimate_columns(estimates) if extension else None)
+
+
+def true_velocities(row, plant, plant_model):
+    """Return ``row`` with ``v`` and ``w`` of the simulated robot (under a mismatch)."""
+    index = TRAJECTORY_COLUMNS.index('v')
+    return row[:index] + plant_model.wheel_to_body(plant[3], plant[4]) + row[index + 2:]
+
+
+def estimate_columns(estimates):
+    """Turn the ``theta_hat`` of each row into named columns."""
+    data = np.array(estimates, dtype=float).reshape(-1, len(ESTIMATE_NAMES))
+    return {name: data[:, i] for i, name in enumerate(ESTIMATE_NAMES)}
 
 
 def closed_loop_rhs(t, z, u, params):
@@ -432,7 +473,8 @@ def closed_loop_rhs(t, z, u, params):
     u : None
         No external input (the reference is part of ``params``).
     params : tuple
-        ``(model, observer, gains, reference)``.
+        ``(model, observer, gains, reference)``, optionally followed by the simulated
+        robot's model and its :class:`ofc_robot.disturbance.PlantDisturbance` (or None).
 
     Returns
     -------
@@ -440,13 +482,16 @@ def closed_loop_rhs(t, z, u, params):
         The derivative.
 
     """
-    model, observer, gains, reference = params
+    model, observer, gains, reference = params[0:4]
+    # Optional: the simulated robot and its disturbance, when they differ from the model.
+    plant_model, disturbance = params[4:6] if len(params) > 4 else (model, None)
+    plant = plant_derivative if disturbance is None else disturbance_derivative(disturbance)
     eta = (z[0], z[1], z[2])
     x_hat = (z[5], z[6], z[7], z[8], z[9])
     _, _, v_hat, w_hat = velocity_estimate(z[2], x_hat, model)
     output = control_law(t, eta, v_hat, w_hat, reference.sample(t), gains, model)
     tau = (output.tau_1, output.tau_2)
-    return np.array(plant_derivative(model, z[2], z[3], z[4], tau[0], tau[1])
+    return np.array(plant(plant_model, z[2], z[3], z[4], tau[0], tau[1])
                     + observer_derivative(observer, x_hat, eta, tau))
 
 
@@ -475,6 +520,9 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
     output_step = require_positive('output_step', output_step)
     rtol = require_positive('rtol', rtol)
     atol = require_positive('atol', atol)
+    if scenario.adaptation.enabled:
+        raise ValueError('the adaptation extension runs in the sampled mode only: set '
+                         'adaptation.method to off for the continuous mode')
     model = scenario.make_model()
     observer = scenario.make_observer()
     gains = scenario.controller_gains
@@ -484,6 +532,8 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
                                  scenario.events)
     reference = NearestBranch(scenario.make_reference(), plant[2])
     params = (model, observer, gains, reference)
+    if scenario.plant_robot is not None or scenario.disturbance is not None:
+        params += (scenario.make_plant_model(), scenario.disturbance)
     z = np.array(plant + scenario.initial_estimate)
     cuts = sorted({e.time for e in scenario.events if 0.0 < e.time < duration})
     bounds = [0.0] + cuts + [duration]
