@@ -160,8 +160,7 @@ class AdaptiveExtension:
 
     def project(self, theta):
         """Return ``theta`` clipped to :meth:`AdaptationSettings.bounds`."""
-        return tuple(min(max(value, low), high)
-                     for value, (low, high) in zip(theta, self.settings.bounds()))
+        return project(theta, self.settings.bounds())
 
     def adapted_observer(self, theta):
         """Return the observer with the estimated damping ``theta[0:2]``."""
@@ -174,47 +173,9 @@ class AdaptiveExtension:
         """Return the torque schedule with the estimated bias added: what the observer sees."""
         return [(start, (tau[0] + theta[2], tau[1] + theta[3])) for start, tau in torques]
 
-    def rate(self, theta, x_hat, eta):
-        """
-        Return ``theta_hat_dot`` of the update law before the projection.
-
-        Parameters
-        ----------
-        theta : tuple of float
-            ``theta_hat`` (``ESTIMATE_NAMES``).
-        x_hat : sequence of float
-            Observer state at the time of ``eta``.
-        eta : sequence of float
-            Measured pose [m, m, rad], continuous yaw.
-
-        Returns
-        -------
-        tuple of float
-            The rate of each entry [per second].
-
-        """
-        observer = self.adapted_observer(theta)
-        model = observer.model
-        p = model.params
-        terms = pose_terms(observer, eta)
-        omega_1, omega_2 = wheel_estimate(*terms[5:9], x_hat)
-        e_x, e_y, e_phi = eta[0] - x_hat[0], eta[1] - x_hat[1], eta[2] - x_hat[2]
-        # J^T P01 eta~, then M^-1 of it: the innovation as a wheel acceleration.
-        planar = terms[13] * e_x + terms[14] * e_y
-        turning = observer.gains.p01[2] * e_phi / p.b
-        j_1, j_2 = 0.5 * p.r * (planar + turning), 0.5 * p.r * (planar - turning)
-        g_1 = model.n11 * j_1 + model.n12 * j_2
-        g_2 = model.n12 * j_1 + model.n11 * j_2
-        weight = 1.0 / (1.0 + (e_x * e_x + e_y * e_y + e_phi * e_phi)
-                        / self.settings.innovation_scale ** 2)
-        damping = self.settings.damping_rate if self.settings.method == 'regressor' else 0.0
-        bias = self.settings.bias_rate * weight
-        return (-damping * weight * omega_1 * g_1, -damping * weight * omega_2 * g_2,
-                bias * g_1, bias * g_2)
-
     def update(self, theta, x_hat, eta, dt):
         """Return ``theta_hat`` after one projected Euler step of ``dt`` [s]."""
-        rate = self.rate(theta, x_hat, eta)
+        rate = adaptation_rate(self.observer, self.settings, x_hat, eta)
         return self.project(tuple(value + dt * change for value, change in zip(theta, rate)))
 
     def advance(self, x_hat, theta, start, end, torques, method='rk4-foh', origin_ns=0):
@@ -276,6 +237,77 @@ class AdaptiveExtension:
         output = result.output._replace(tau_1=result.output.tau_1 - theta[2],
                                         tau_2=result.output.tau_2 - theta[3])
         return result._replace(output=output)
+
+
+def project(theta, bounds, xp=math):
+    """
+    Return ``theta`` clipped to its box: the projection of the update law.
+
+    Parameters
+    ----------
+    theta : sequence
+        ``theta_hat`` in ``ESTIMATE_NAMES`` order: floats, or arrays of one shape (one entry
+        per run).
+    bounds : sequence of (float, float)
+        ``(low, high)`` of each entry (:meth:`AdaptationSettings.bounds`).
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
+
+    Returns
+    -------
+    tuple
+        The clipped entries.
+
+    """
+    if xp is math:
+        return tuple(min(max(value, low), high) for value, (low, high) in zip(theta, bounds))
+    return tuple(xp.clip(value, low, high) for value, (low, high) in zip(theta, bounds))
+
+
+def adaptation_rate(observer, settings, x_hat, eta, xp=math):
+    """
+    Return ``theta_hat_dot`` of the update law before the projection.
+
+    ``Y(omega_hat)^T M^-1 J(eta)^T P01 eta~``, scaled by the gains and the normalisation
+    ``1 / (1 + |eta~|^2 / e0^2)``. Nothing here depends on ``theta_hat``: ``J``, ``Q`` and
+    ``M`` do not involve ``D``, so the nominal observer serves every estimate.
+
+    Parameters
+    ----------
+    observer : PassiveObserver
+        The paper's observer (nominal model and gains).
+    settings : AdaptationSettings
+        Method, gains and normalisation.
+    x_hat : sequence
+        Observer state at the time of ``eta``: floats, or arrays of one shape (n,) (one
+        entry per run, broadcasting).
+    eta : sequence
+        Measured pose [m, m, rad], continuous yaw, floats or arrays as ``x_hat``.
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays.
+
+    Returns
+    -------
+    tuple
+        The rate of each entry of ``ESTIMATE_NAMES`` [N m s / s, N m s / s, N m / s, N m / s].
+
+    """
+    model = observer.model
+    p = model.params
+    terms = pose_terms(observer, eta, xp)
+    omega_1, omega_2 = wheel_estimate(*terms[5:9], x_hat)
+    e_x, e_y, e_phi = eta[0] - x_hat[0], eta[1] - x_hat[1], eta[2] - x_hat[2]
+    # J^T P01 eta~, then M^-1 of it: the innovation as a wheel acceleration.
+    planar = terms[13] * e_x + terms[14] * e_y
+    turning = observer.gains.p01[2] * e_phi / p.b
+    j_1, j_2 = 0.5 * p.r * (planar + turning), 0.5 * p.r * (planar - turning)
+    g_1 = model.n11 * j_1 + model.n12 * j_2
+    g_2 = model.n12 * j_1 + model.n11 * j_2
+    weight = 1.0 / (1.0 + (e_x * e_x + e_y * e_y + e_phi * e_phi)
+                    / settings.innovation_scale ** 2)
+    damping = settings.damping_rate * weight if settings.method == 'regressor' else 0.0
+    bias = settings.bias_rate * weight
+    return (-damping * omega_1 * g_1, -damping * omega_2 * g_2, bias * g_1, bias * g_2)
 
 
 def make_extension(observer, settings):
