@@ -60,6 +60,7 @@ NOISE_STD = (1e-3, 1e-3, 1e-3)  # [m, m, rad]
 OTHER_SCENARIOS = ('circle', 'figure-eight')
 SLOPE = math.radians(5.0)
 COULOMB = 2.0  # [N m]
+PARTS = ('mismatch', 'scenarios', 'cases', 'noise')
 
 
 def build_parser():
@@ -73,6 +74,8 @@ def build_parser():
     parser.add_argument('--methods', default=','.join(ADAPTATION_METHODS),
                         help='adaptation methods, comma-separated (off: the paper\'s law)')
     parser.add_argument('--jobs', type=int, default=1, help='simulations at a time')
+    parser.add_argument('--parts', default=','.join(PARTS),
+                        help=f'parts to run, comma-separated, of {",".join(PARTS)}')
     parser.add_argument('--quick', action='store_true',
                         help='a smoke run: 10 study runs, 4 per scenario, 2 noise seeds')
     return parser
@@ -158,30 +161,42 @@ def main(argv=None):
                                                              'at': SUCCESS_TIME}}
     disturbances = {'slope 5 deg': PlantDisturbance(slope_angle=SLOPE),
                     'Coulomb 2 N m': PlantDisturbance(coulomb_torque=(COULOMB, COULOMB))}
+    parts = [item for item in args.parts.split(',') if item]
+    unknown = set(parts) - set(PARTS)
+    if unknown:
+        raise SystemExit(f'adaptation_bench: unknown parts {sorted(unknown)}; of {PARTS}')
     with multiprocessing.Pool(args.jobs) as pool:
         summary['mismatch'] = {}
-        for scenario_name in ('paper-1',) + OTHER_SCENARIOS:
+        names = (('paper-1',) if 'mismatch' in parts else ()) + (
+            OTHER_SCENARIOS if 'scenarios' in parts else ())
+        for scenario_name in names:
             runs = args.runs if scenario_name == 'paper-1' else args.scenario_runs
-            summary['mismatch'][scenario_name] = {
-                method: mismatch_case(pool, scenario_name, runs, method) for method in methods}
-            print(scenario_name, json.dumps(summary['mismatch'][scenario_name]), flush=True)
-        jobs = [('paper-1', method, None, NOMINAL_TIMES) for method in methods]
-        jobs += [('parking', method, None, (60.0, 120.0)) for method in methods]
-        jobs += [('paper-1', method, disturbance, (SUCCESS_TIME,))
-                 for disturbance in disturbances.values() for method in methods]
-        singles = pool.map(single_run, jobs)
-        count = len(methods)
-        summary['nominal'] = dict(zip(methods, singles[:count]))
-        summary['parking'] = dict(zip(methods, singles[count:2 * count]))
-        summary['disturbance'] = {
-            name: dict(zip(methods, singles[(2 + i) * count:(3 + i) * count]))
-            for i, name in enumerate(disturbances)}
-        summary['pose_noise'] = {'std': list(NOISE_STD), 'scenario': 'circle',
-                                 'seeds': args.noise_seeds}
-        for method in methods:
-            rms = pool.map(noise_run, [(seed, method) for seed in range(args.noise_seeds)])
-            summary['pose_noise'][method] = {'torque_step_rms_median': float(np.median(rms)),
-                                             'torque_step_rms_max': float(np.max(rms))}
+            summary['mismatch'][scenario_name] = {}
+            for method in methods:
+                case = mismatch_case(pool, scenario_name, runs, method)
+                summary['mismatch'][scenario_name][method] = case
+                print(f'{scenario_name} {method}: {json.dumps(case)}', file=sys.stderr,
+                      flush=True)
+        if 'cases' in parts:
+            jobs = [('paper-1', method, None, NOMINAL_TIMES) for method in methods]
+            jobs += [('parking', method, None, (60.0, 120.0)) for method in methods]
+            jobs += [('paper-1', method, disturbance, (SUCCESS_TIME,))
+                     for disturbance in disturbances.values() for method in methods]
+            singles = pool.map(single_run, jobs)
+            count = len(methods)
+            summary['nominal'] = dict(zip(methods, singles[:count]))
+            summary['parking'] = dict(zip(methods, singles[count:2 * count]))
+            summary['disturbance'] = {
+                name: dict(zip(methods, singles[(2 + i) * count:(3 + i) * count]))
+                for i, name in enumerate(disturbances)}
+        if 'noise' in parts:
+            summary['pose_noise'] = {'std': list(NOISE_STD), 'scenario': 'circle',
+                                     'seeds': args.noise_seeds}
+            for method in methods:
+                rms = pool.map(noise_run, [(seed, method) for seed in range(args.noise_seeds)])
+                summary['pose_noise'][method] = {
+                    'torque_step_rms_median': float(np.median(rms)),
+                    'torque_step_rms_max': float(np.max(rms))}
     (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
     print_tables(summary, methods)
     return 0
@@ -198,6 +213,12 @@ def print_tables(summary, methods):
         print(f"| {name} | {cases[methods[0]]['runs']} | " + ' | '.join(cells) + ' |')
     print('\n| case | ' + ' | '.join(methods) + ' |')
     print('|---|' + '---|' * len(methods))
+    if 'pose_noise' in summary:
+        cells = [f"{summary['pose_noise'][m]['torque_step_rms_median']:.3g}" for m in methods]
+        print('| circle, 1 mm noise, RMS change of tau_1 per period [N m] | '
+              + ' | '.join(cells) + ' |')
+    if 'nominal' not in summary:
+        return
     base = summary['nominal'][methods[0]]['error_at']
     for t in base:
         cells = []
@@ -205,9 +226,6 @@ def print_tables(summary, methods):
             value = summary['nominal'][m]['error_at'][t]
             cells.append(f'{value:.4g} ({100 * (value / base[t] - 1):+.2f} %)')
         print(f'| nominal paper-1, err_norm at {t} s | ' + ' | '.join(cells) + ' |')
-    cells = [f"{summary['pose_noise'][m]['torque_step_rms_median']:.3g}" for m in methods]
-    print('| circle, 1 mm noise, RMS change of tau_1 per period [N m] | '
-          + ' | '.join(cells) + ' |')
     for t in ('60', '120'):
         cells = [f"{summary['parking'][m]['error_at'][t]:.4g}" for m in methods]
         print(f'| parking, err_norm at {t} s | ' + ' | '.join(cells) + ' |')

@@ -3,7 +3,7 @@ Disturbance torques of the plant beyond model (1): a slope and Coulomb friction,
 
 Both enter (1) as an extra wheel torque, ``M omega_dot = tau + tau_dist(phi, omega) - C omega
 - D omega``, so the plant's integrator adds them to the applied torque (derivation in
-docs/derivations.md, section 15):
+docs/derivations.md, section 16):
 
 - **Slope**: the ground is a plane tilted by ``slope_angle`` [rad] that rises towards the
   odom-frame direction ``slope_direction`` [rad]. Gravity along the plane pulls the whole
@@ -18,7 +18,7 @@ docs/derivations.md, section 15):
 - **Coulomb friction** of each wheel: ``-coulomb_torque_j tanh(omega_j / coulomb_speed)``, a
   smooth sign (width ``coulomb_speed`` [rad/s]) that the fixed-step RK4 of the plant can
   integrate: its slope ``coulomb_torque / coulomb_speed`` must stay well below ``1 / (n11
-  h)`` for the substep ``h`` (40 N m s against 370 for the defaults, 2 N m and 1 ms).
+  h)`` for the substep ``h`` (40 N m s against 379 for the defaults, 2 N m and 1 ms).
 
 ROS parameters of the ``plant_simulator`` section: ``disturbance.slope_angle``,
 ``disturbance.slope_direction``, ``disturbance.coulomb_torque`` (two values, right and left
