@@ -24,14 +24,12 @@ Every run is ``simulate_sampled`` with the scheme that ships (``midpoint``, the 
 Prints Markdown tables and writes ``summary.json`` (with the machine) into ``--out``. Run from
 the repository root::
 
-    nice -n 10 timeout 3000 .venv/bin/python bench/adaptation_bench.py --runs 1000 \\
-        --out results/adaptation
+    nice -n 10 timeout 3000 .venv/bin/python bench/adaptation_bench.py --out results/adaptation
     nice -n 10 timeout 300 .venv/bin/python bench/adaptation_bench.py --quick --out results/q
 
 """
 
 import argparse
-from dataclasses import replace
 import json
 import math
 import multiprocessing
@@ -45,7 +43,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from machine_info import machine  # noqa: E402
+from machine_info import machine  # noqa: E402, I100
 from ofc_robot.adaptation import ADAPTATION_METHODS, AdaptationSettings  # noqa: E402
 from ofc_robot.disturbance import PlantDisturbance  # noqa: E402
 from ofc_robot.scenario import load_scenario  # noqa: E402
@@ -72,7 +70,7 @@ def build_parser():
                         help='runs of the circle and figure-eight studies')
     parser.add_argument('--noise-seeds', type=int, default=20, help='seeds of the noise case')
     parser.add_argument('--methods', default=','.join(ADAPTATION_METHODS),
-                        help='adaptation methods, comma-separated (off: the paper\'s law)')
+                        help="adaptation methods, comma-separated (off: the paper's law)")
     parser.add_argument('--jobs', type=int, default=1, help='simulations at a time')
     parser.add_argument('--parts', default=','.join(PARTS),
                         help=f'parts to run, comma-separated, of {",".join(PARTS)}')

@@ -14,6 +14,11 @@ For each pose whose estimate has arrived it publishes the wheel torques twice:
 
 The reference is taken at the pose's stamp: exactly when a point has that stamp, otherwise
 interpolated linearly between the two points around it.
+
+With the adaptation extension on (``adaptation.method``, equal to the observer's), it also
+subscribes to the observer's ``adaptation`` (``std_msgs/Float64MultiArray``,
+``ofc_robot.adaptation.REPORT_LABELS``) and runs the law on the estimates of the pose's
+stamp; when they have not come yet, on the newest before it (counted in /diagnostics).
 """
 
 from dataclasses import dataclass
@@ -28,9 +33,10 @@ from ofc_nodes.estop import LatchedStop, stop_wait_spec
 from ofc_nodes.lockstep import (Compute, ControllerProtocol, Forget, NoReference, Reject,
                                 Resend, UsePose)
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_of_quaternion
-from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
-                                  pose_limits, require_choice, robot_parameters, robot_specs,
-                                  shared_specs, torque_limit_spec)
+from ofc_nodes.parameters import (adaptation_settings, adaptation_specs, CLOCK_MODES, configure,
+                                  guard_specs, joint_specs, ParameterSpec, pose_limits,
+                                  require_choice, robot_parameters, robot_specs, shared_specs,
+                                  torque_limit_spec)
 from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, stream_qos,
                            stream_subscription_qos, StreamPublisher)
 from ofc_nodes.reference_buffer import ReferenceBuffer
@@ -38,9 +44,11 @@ from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, PoseLimits, TorqueShaper
 from ofc_nodes.sampled_loop import SampledLaw
 from ofc_nodes.spinning import spin_node
-from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
-                              TORQUE_STAMPED_TOPIC)
-from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
+from ofc_nodes.topics import (ADAPTATION_TOPIC, ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC,
+                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
+from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_pose,
+                            encode_float64_array, encode_joints)
+from ofc_robot.adaptation import EstimateHistory, make_extension, read_report
 from ofc_robot.conditions import gain_conditions, preview_torque_condition
 from ofc_robot.controller import ControllerGains, GAIN_RANGE
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
@@ -94,7 +102,7 @@ def controller_specs():
                       'for the prediction'),
         ParameterSpec('observer.gains.p02', [1.0, 1.0], "the observer node's gains.p02, for "
                       'the prediction'),
-    ] + guard_specs()
+    ] + guard_specs() + adaptation_specs()
 
 
 @dataclass(frozen=True)
@@ -120,6 +128,7 @@ class ControllerConfig:
     latency_compensation: bool
     computation_delay: bool
     step_ns: int
+    extension: object  # AdaptiveExtension, or None for the paper's law
 
 
 def build_config(values):
@@ -138,6 +147,7 @@ def build_config(values):
         name: require_finite_vector(f'observer.gains.{name}', values[f'observer.gains.{name}'],
                                     size)
         for name, size in (('k01', 3), ('p01', 3), ('p02', 2))})
+    observer = PassiveObserver(model, observer_gains)
     return ControllerConfig(
         model=model, gains=gains, v_d_max=v_d_max,
         joints=tuple(joints), torque_order=tuple(sides.index(j) for j in joints),
@@ -148,11 +158,12 @@ def build_config(values):
         pose_timeout=values['pose_timeout'], resume_ramp=values['resume_ramp'],
         odom_frame=values['odom_frame'], pose_limits=pose_limits(values),
         stop_wait=values['emergency_stop.wait'],
-        observer=PassiveObserver(model, observer_gains),
+        observer=observer,
         sampling_scheme=check_scheme(values['sampling_scheme']),
         latency_compensation=values['latency_compensation'],
         computation_delay=values['computation_delay'],
-        step_ns=period_ns(values['rate_hz']))
+        step_ns=period_ns(values['rate_hz']),
+        extension=make_extension(observer, adaptation_settings(values)))
 
 
 def sampled_law(config):
@@ -164,7 +175,7 @@ def sampled_law(config):
     if config.clock_mode == 'realtime' and config.pose_timeout > 0.0:
         limit = int(round(config.pose_timeout * 1e9)) + delay_ns
     return SampledLaw(config.observer, config.gains, config.sampling_scheme, config.step_ns,
-                      config.latency_compensation, delay_ns, limit)
+                      config.latency_compensation, delay_ns, limit, config.extension)
 
 
 class ControllerNode(Node):
@@ -188,11 +199,18 @@ class ControllerNode(Node):
         inputs = stream_subscription_qos(self.config.clock_mode)
         create_subscription(self, Odometry, ESTIMATE_TOPIC, self._on_estimate, inputs, raw=True)
         create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose, inputs, raw=True)
+        self.estimates = None  # the adaptation's theta_hat by stamp
+        if self.config.extension is not None:
+            self.estimates = EstimateHistory(self.config.extension.initial_estimate())
+            create_subscription(self, Float64MultiArray, ADAPTATION_TOPIC, self._on_adaptation,
+                                inputs, raw=True)
         self.guard = PoseGuard(self.config.pose_limits)
         self.shaper = TorqueShaper(self.config.torque_limit, self.config.resume_ramp)
         self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
                                                   'reference_trajectory'))
         self.diagnostics.report_conditions(gain_conditions(self.config.gains, self.config.v_d_max))
+        if self.estimates is not None:
+            self.diagnostics.values['adaptation estimates a period old'] = 0
         # When a pose or estimate with a new stamp last arrived (time.monotonic, as the
         # diagnostics' arrivals): what the watchdog calls fresh. A repeat does not count.
         self.fresh_since = {'pose': None, 'state_estimate': None}
@@ -222,7 +240,7 @@ class ControllerNode(Node):
         self.shaper.ramp_ns = int(config.resume_ramp * 1e9)
         law = sampled_law(config)
         law.poses, law.x_hat, law.torques = self.law.poses, self.law.x_hat, self.law.torques
-        law.capped = self.law.capped
+        law.capped, law.theta = self.law.capped, self.law.theta
         self.law = law
 
     def _on_stop(self, pressed):
@@ -304,6 +322,18 @@ class ControllerNode(Node):
         if self.protocol.add_estimate(stamp, estimate):
             self.fresh_since['state_estimate'] = self.diagnostics.last_arrival['state_estimate']
         self._compute_ready()
+
+    def _on_adaptation(self, data):
+        """Keep the observer's estimates of one pose (ofc_robot.adaptation.read_report)."""
+        values = decode_or_reject(decode_float64_array, data, self.diagnostics)
+        if values is None:
+            return
+        try:
+            stamp, theta = read_report(values, self.config.extension.settings)
+        except ValueError as error:
+            self.diagnostics.reject(f'{ADAPTATION_TOPIC}: {error}')
+            return
+        self.estimates.add(stamp, theta)
 
     def _on_pose(self, data):
         self.diagnostics.arrived('pose')
@@ -387,6 +417,10 @@ class ControllerNode(Node):
         eta_hat = (pose[0], pose[1], unwrap_angle(self.phi, pose[2]))
         self.law.use_pose(stamp, (x, y, self.phi), observer_state_from_estimate(
             eta_hat, v_hat, w_hat, self.phi, self.config.model))
+        if self.estimates is not None:
+            self.law.theta, exact = self.estimates.at(stamp)
+            if not exact:
+                self.diagnostics.values['adaptation estimates a period old'] += 1
 
     def _reference_at(self, t):
         """Return the reference at the law's time ``t`` [s], on the continuous yaw's branch."""

@@ -15,7 +15,11 @@ belong to:
   ``w_hat`` of (18), in ``base_frame``;
 - ``observer_state`` (``std_msgs/Float64MultiArray``): ``x_hat, y_hat, phi_hat`` (continuous
   yaw), ``X_hat_1, X_hat_2``, ``omega_hat_1, omega_hat_2`` (16) and the pose's stamp as
-  ``sec, nanosec`` (both exact in a double), with these labels in ``layout.dim[0].label``.
+  ``sec, nanosec`` (both exact in a double), with these labels in ``layout.dim[0].label``;
+- with the adaptation extension on (``adaptation.method``, docs/derivations.md section 15),
+  ``adaptation`` (``std_msgs/Float64MultiArray``, labelled the same way): the estimates
+  ``d11, d22, bias_1, bias_2``, their lower and upper bounds, and the pose's stamp, published
+  before the estimate of that pose; the estimates and bounds are also in /diagnostics.
 
 The yaw on the wire wraps at pi; the node unwraps it into a continuous yaw, since ``Q(eta)``
 is not 2 pi periodic. Between two poses the observer integrates the torque piece by piece, each
@@ -30,17 +34,20 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_to_quaternion
-from ofc_nodes.parameters import (CLOCK_MODES, configure, guard_specs, joint_specs, ParameterSpec,
-                                  pose_limits, require_choice, robot_parameters, robot_specs,
-                                  shared_specs, torque_limit_spec)
+from ofc_nodes.parameters import (adaptation_settings, adaptation_specs, CLOCK_MODES, configure,
+                                  guard_specs, joint_specs, ParameterSpec, pose_limits,
+                                  require_choice, robot_parameters, robot_specs, shared_specs,
+                                  torque_limit_spec)
 from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
                            StreamPublisher)
 from ofc_nodes.safety import PoseGuard, PoseLimits, saturate
 from ofc_nodes.spinning import spin_node
-from ofc_nodes.topics import (ESTIMATE_TOPIC, JOINT_STATES_TOPIC, OBSERVER_STATE_LABELS,
+from ofc_nodes.topics import (ADAPTATION_TOPIC, ESTIMATE_TOPIC, JOINT_STATES_TOPIC,
+                              OBSERVER_STATE_LABELS,
                               OBSERVER_STATE_TOPIC, POSE_TOPIC, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.torque_input import AppliedTorque
 from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_float64_array
+from ofc_robot.adaptation import ESTIMATE_NAMES, make_extension, REPORT_LABELS, report_values
 from ofc_robot.conditions import node_horizon, observer_conditions
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.observer import (OBSERVER_METHODS, observer_step, ObserverGains,
@@ -83,7 +90,7 @@ def observer_specs():
         ParameterSpec('torque_source', 'command', 'torque integrated, one of '
                       f"{tuple(TORQUE_SOURCES)}: the controller's command (wheel_torque) or "
                       'the effort measured by the robot (joint_states)', read_only=True),
-    ] + guard_specs()
+    ] + guard_specs() + adaptation_specs()
 
 
 @dataclass(frozen=True)
@@ -106,14 +113,16 @@ class ObserverConfig:
     torque_limit: float
     torque_source: str
     step_ns: int
+    extension: object  # AdaptiveExtension, or None for the paper's observer
 
 
 def build_config(values):
     """Build the observer configuration; raises ``ValueError`` naming the bad parameter."""
     gains = ObserverGains(k01=values['gains.k01'], p01=values['gains.p01'],
                           p02=values['gains.p02'])
+    observer = PassiveObserver(RobotModel(robot_parameters(values)), gains)
     return ObserverConfig(
-        observer=PassiveObserver(RobotModel(robot_parameters(values)), gains),
+        observer=observer,
         method=require_choice('method', values['method'], OBSERVER_METHODS),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         wait_for_torque=values['clock_mode'] == 'lockstep',
@@ -129,7 +138,8 @@ def build_config(values):
         torque_limit=require_positive('torque_limit', values['torque_limit']),
         torque_source=require_choice('torque_source', values['torque_source'],
                                      tuple(TORQUE_SOURCES)),
-        step_ns=period_ns(values['rate_hz']))
+        step_ns=period_ns(values['rate_hz']),
+        extension=make_extension(observer, adaptation_settings(values)))
 
 
 class ObserverNode(Node):
@@ -140,13 +150,22 @@ class ObserverNode(Node):
         self.config = configure(self, observer_specs(), build_config, self._apply_config, args)
         self.qos = stream_qos(self.config.clock_mode)
         self.estimate = None
+        extension = self.config.extension
+        # theta_hat of the adaptation extension (None without it), and the first pose's stamp.
+        self.theta = extension.initial_estimate() if extension is not None else None
+        self.origin_ns = None
         self.last_pose = None  # (stamp_ns, eta with continuous yaw)
-        self.before_last = (None, None)  # (last_pose, estimate) before the last pose
+        # (last_pose, estimate, theta) before the last pose
+        self.before_last = (None, None, self.theta)
         self.pending = []  # poses waiting for the torque of the previous period (lockstep)
         self.applied = AppliedTorque()
         self.estimate_publisher = StreamPublisher(self, Odometry, ESTIMATE_TOPIC, self.qos)
         self.state_publisher = StreamPublisher(self, Float64MultiArray, OBSERVER_STATE_TOPIC,
                                                self.qos)
+        self.adaptation_publisher = None
+        if extension is not None:
+            self.adaptation_publisher = StreamPublisher(self, Float64MultiArray,
+                                                        ADAPTATION_TOPIC, self.qos)
         # The torque subscription comes first: when both are ready it is taken first.
         self.torque_topic = TORQUE_SOURCES[self.config.torque_source]
         inputs = stream_subscription_qos(self.config.clock_mode)
@@ -163,8 +182,11 @@ class ObserverNode(Node):
                              self.config.discovery_timeout)
         self.create_timer(0.01, self._process_pending,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        if extension is not None:
+            self._report_estimates()
         self.get_logger().info(f'observer ready: method {self.config.method}, decay rate '
-                               f'{self.config.observer.decay_rate:.3g} 1/s')
+                               f'{self.config.observer.decay_rate:.3g} 1/s, adaptation '
+                               f'{extension.settings.method if extension else "off"}')
 
     def _clock_ns(self):
         return self.get_clock().now().nanoseconds
@@ -238,15 +260,15 @@ class ObserverNode(Node):
         if self.last_pose is not None and self.last_pose[0] >= stamp:
             # The guard only replaces poses newer than the one accepted before the outlier,
             # so one step back is enough.
-            self.last_pose, self.estimate = self.before_last
+            self.last_pose, self.estimate, self.theta = self.before_last
 
     def _process_pending(self):
         while self.pending and self.gate.ready():
             stamp, x, y, yaw = self.pending[0]
-            before = (self.last_pose, self.estimate)
+            before = (self.last_pose, self.estimate, self.theta)
             if self.last_pose is None:
                 eta = (x, y, yaw)
-                self._initialize(eta)
+                self._initialize(eta, stamp)
             else:
                 previous_stamp, previous_eta = self.last_pose
                 # Lockstep: every torque acting before this stamp starts a period before it or
@@ -260,6 +282,11 @@ class ObserverNode(Node):
                 if dt > self.config.max_gap:
                     self.diagnostics.reject(f'gap of {dt:.3f} s between poses: started again')
                     self.estimate = (eta[0], eta[1], eta[2], 0.0, 0.0)
+                elif self.config.extension is not None:
+                    schedule = list(zip(self.applied.starts, self.applied.torques))
+                    self.estimate, self.theta = self.config.extension.advance(
+                        self.estimate, self.theta, self.last_pose, (stamp, eta), schedule,
+                        self.config.method, self.origin_ns)
                 else:
                     self.estimate = self._integrate(previous_stamp, previous_eta, stamp, eta)
                 self.diagnostics.set_state('estimating')
@@ -284,7 +311,8 @@ class ObserverNode(Node):
                                      self.config.method)
         return estimate
 
-    def _initialize(self, eta):
+    def _initialize(self, eta, stamp):
+        self.origin_ns = stamp
         if self.config.init_mode == 'first_pose':
             self.estimate = (eta[0], eta[1], eta[2], 0.0, 0.0)
         else:
@@ -302,11 +330,26 @@ class ObserverNode(Node):
                                    (v_hat, 0.0, 0.0, 0.0, 0.0, w_hat))
         state = list(self.estimate) + [omega_1, omega_2] + [
             float(v) for v in divmod(stamp_ns, 1_000_000_000)]
-        self._send(estimate, state)
-        self.last_messages = (estimate, state)
+        report = None
+        if config.extension is not None:
+            report = encode_float64_array(
+                report_values(stamp_ns, self.theta, config.extension.settings),
+                [(','.join(REPORT_LABELS), len(REPORT_LABELS), len(REPORT_LABELS))])
+            self._report_estimates()
+        self._send(estimate, state, report)
+        self.last_messages = (estimate, state, report)
 
-    def _send(self, estimate, state):
-        """Publish an encoded estimate, and the state values if anyone listens."""
+    def _report_estimates(self):
+        """Put the adaptation's estimates and their bounds in /diagnostics."""
+        bounds = self.config.extension.settings.bounds()
+        for name, value, (low, high) in zip(ESTIMATE_NAMES, self.theta, bounds):
+            self.diagnostics.values[f'adaptation {name}'] = f'{value:.6g} in [{low:g}, {high:g}]'
+
+    def _send(self, estimate, state, report=None):
+        """Publish the adaptation's report, an encoded estimate, and the state if wanted."""
+        if report is not None:
+            # First: the controller pairs it with the estimate of the same stamp.
+            self.adaptation_publisher.publish(report)
         self.estimate_publisher.publish(estimate)
         if self.state_publisher.get_subscription_count():
             self.state_publisher.publish(encode_float64_array(

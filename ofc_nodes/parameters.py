@@ -12,7 +12,9 @@ import sys
 
 from ofc_nodes.rclpy_compat import parameter_overrides
 from ofc_nodes.safety import PoseLimits
+from ofc_robot.adaptation import ADAPTATION_METHODS, AdaptationSettings
 from ofc_robot.conditions import DEFAULT_TORQUE_LIMIT
+from ofc_robot.disturbance import PlantDisturbance
 from ofc_robot.model import RobotParameters
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -401,3 +403,59 @@ def torque_limit_spec():
     return ParameterSpec('torque_limit', DEFAULT_TORQUE_LIMIT, 'per-wheel torque limit: every '
                          'torque sent (controller), integrated (observer) or applied (plant) '
                          'is clipped to it', 'N m', 1e-6, 1e6)
+
+
+def adaptation_specs():
+    """Return the parameters of the adaptation extension (observer and controller, equal)."""
+    defaults = AdaptationSettings()
+    return [
+        ParameterSpec('adaptation.method', defaults.method, 'adaptation extension of the '
+                      f'observer and the law, one of {list(ADAPTATION_METHODS)}; off: the '
+                      "paper's law (docs/derivations.md, section 15); the observer and the "
+                      'controller must run the same', read_only=True),
+        ParameterSpec('adaptation.damping_rate', defaults.damping_rate, 'adaptation gain of '
+                      'd11 and d22', 'N m s^2 kg/rad', 0.0, 1e9, read_only=True),
+        ParameterSpec('adaptation.bias_rate', defaults.bias_rate, 'adaptation gain of the '
+                      'torque biases', 'N m kg/s', 0.0, 1e9, read_only=True),
+        ParameterSpec('adaptation.innovation_scale', defaults.innovation_scale, 'innovation '
+                      'above which the estimates adapt no faster', 'm', 1e-9, 1e6,
+                      read_only=True),
+        ParameterSpec('adaptation.damping_min', defaults.damping_min, 'lower bound of d11_hat '
+                      'and d22_hat, > 0', 'N m s', 1e-9, 1e6, read_only=True),
+        ParameterSpec('adaptation.damping_max', defaults.damping_max, 'upper bound of d11_hat '
+                      'and d22_hat', 'N m s', 1e-9, 1e6, read_only=True),
+        ParameterSpec('adaptation.bias_max', defaults.bias_max, 'bound of |bias_hat| per '
+                      'wheel', 'N m', 0.0, 1e6, read_only=True),
+        ParameterSpec('adaptation.start_delay', defaults.start_delay, 'time from the first '
+                      "pose before the estimates move (the observer's own transient)", 's',
+                      0.0, 1e6, read_only=True),
+    ]
+
+
+def adaptation_settings(values):
+    """Build :class:`AdaptationSettings` from declared values; ``ValueError`` names the key."""
+    return AdaptationSettings(**{spec.name.split('.', 1)[1]: values[spec.name]
+                                 for spec in adaptation_specs()})
+
+
+def disturbance_specs():
+    """Return the plant simulator's disturbance parameters (none by default)."""
+    defaults = PlantDisturbance()
+    return [
+        ParameterSpec('disturbance.slope_angle', defaults.slope_angle, 'tilt of the ground',
+                      'rad', 0.0, 1.5),
+        ParameterSpec('disturbance.slope_direction', defaults.slope_direction, 'odom-frame '
+                      'direction in which the ground rises', 'rad', -1e3, 1e3),
+        ParameterSpec('disturbance.coulomb_torque', list(defaults.coulomb_torque), 'Coulomb '
+                      'friction torque of the right and left wheel, >= 0', 'N m'),
+        ParameterSpec('disturbance.coulomb_speed', defaults.coulomb_speed, 'wheel speed over '
+                      "which the friction's smooth sign goes from -1 to 1", 'rad/s', 1e-6, 1e3),
+        ParameterSpec('disturbance.bias_torque', list(defaults.bias_torque), 'constant torque '
+                      'on the right and left wheel', 'N m'),
+    ]
+
+
+def plant_disturbance(values):
+    """Build the plant's :class:`PlantDisturbance` (None when it does not act)."""
+    return PlantDisturbance.from_mapping({spec.name.split('.', 1)[1]: values[spec.name]
+                                          for spec in disturbance_specs()})

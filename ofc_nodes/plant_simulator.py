@@ -40,9 +40,9 @@ import numpy as np
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.estop import LatchedStop, stop_wait_spec
 from ofc_nodes.messages import all_finite, decode_or_reject, quaternion_to_yaw, yaw_to_quaternion
-from ofc_nodes.parameters import (CLOCK_MODES, configure, joint_specs, ParameterSpec,
-                                  require_choice, robot_parameters, robot_specs, shared_specs,
-                                  torque_limit_spec)
+from ofc_nodes.parameters import (CLOCK_MODES, configure, disturbance_specs, joint_specs,
+                                  ParameterSpec, plant_disturbance, require_choice,
+                                  robot_parameters, robot_specs, shared_specs, torque_limit_spec)
 from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
                            StreamPublisher)
 from ofc_nodes.safety import saturate
@@ -209,7 +209,7 @@ def plant_specs():
                       'first period after it arrives, as an embedded loop does (lockstep '
                       "applies each torque from its stamp; set the controller's "
                       'computation_delay)'),
-    ]
+    ] + disturbance_specs()
 
 
 @dataclass(frozen=True)
@@ -244,6 +244,7 @@ class PlantConfig:
     pose_latency_jitter: float
     latency_seed: int
     computation_delay: bool
+    disturbance: object = None  # PlantDisturbance: slope, Coulomb friction; None: model (1)
 
     @property
     def delays_poses(self):
@@ -287,6 +288,7 @@ def build_config(values):
     speeds = require_finite_vector('initial_wheel_speeds', values['initial_wheel_speeds'], 2)
     return PlantConfig(
         model=RobotModel(robot_parameters(values)),
+        disturbance=plant_disturbance(values),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         step_ns=period_ns(values['rate_hz']),
         duration_ns=int(round(values['scenario.duration'] * 1e9)),
@@ -508,7 +510,7 @@ class PlantSimulator(Node):
         torque = self._applied(self._torque_acting(start_ns))
         self.torque = torque
         self.state = advance_plant(self.state, torque, start_ns, end_ns, config.model,
-                                   config.events, config.max_substep)
+                                   config.events, config.max_substep, config.disturbance)
         self.step += 1
         self._apply_pending_pose()
         if config.duration_ns and end_ns > config.duration_ns:
@@ -573,7 +575,7 @@ class PlantSimulator(Node):
         if now_ns > self.position_ns:
             self.state = advance_plant(self.state, self.torque, self.position_ns, now_ns,
                                        self.config.model, self.config.events,
-                                       self.config.max_substep)
+                                       self.config.max_substep, self.config.disturbance)
             self.position_ns = now_ns
         return now_ns
 

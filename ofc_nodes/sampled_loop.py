@@ -41,11 +41,14 @@ class SampledLaw:
         Longest prediction from a pose's stamp [ns]; unbounded by default. A pose older than
         that by the node's clock is predicted only that far (a clock offset must not turn
         into an open-loop prediction of any length).
+    extension : AdaptiveExtension, optional
+        The adaptation extension (:mod:`ofc_robot.adaptation`), None for the paper's law;
+        with it, the law runs on ``theta`` (set it with each pose).
 
     """
 
     def __init__(self, observer, gains, scheme, step_ns, compensation, delay_ns,
-                 horizon_limit_ns=None):
+                 horizon_limit_ns=None, extension=None):
         self.observer = observer
         self.gains = gains
         self.scheme = scheme
@@ -57,6 +60,8 @@ class SampledLaw:
         self.poses = []  # the newest two (stamp_ns, eta) used
         self.x_hat = None
         self.torques = []  # (start_ns, tau) of the torques sent that may still matter
+        self.extension = extension
+        self.theta = extension.initial_estimate() if extension is not None else None
 
     @property
     def newest_stamp(self):
@@ -116,6 +121,10 @@ class SampledLaw:
         start = self.start_time(self.newest_stamp, now_ns)
         if start < self.acting_time(now_ns) and self.compensation:
             self.capped += 1
+        if self.extension is not None:
+            return self.extension.held_torque(self.theta, start, self.step_ns, self.poses,
+                                              self.x_hat, self.torques, reference, self.gains,
+                                              self.scheme, time_origin_ns=origin_ns)
         return held_torque(start, self.step_ns, self.poses, self.x_hat, self.torques, reference,
                            self.gains, self.observer, self.scheme, time_origin_ns=origin_ns)
 

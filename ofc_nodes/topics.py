@@ -10,6 +10,8 @@ TORQUE_STAMPED_TOPIC = 'wheel_torque'
 JOINT_STATES_TOPIC = 'joint_states'
 ESTIMATE_TOPIC = 'state_estimate'
 OBSERVER_STATE_TOPIC = 'observer_state'
+# The adaptation extension's estimates and bounds (ofc_robot.adaptation.REPORT_LABELS).
+ADAPTATION_TOPIC = 'adaptation'
 REFERENCE_TOPIC = 'reference_trajectory'
 EMERGENCY_STOP_TOPIC = 'emergency_stop'
 

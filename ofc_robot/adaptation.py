@@ -321,3 +321,114 @@ def check_estimate(theta):
         if not math.isfinite(value):
             raise ValueError(f'adaptation estimate {name} is not finite ({value!r})')
     return tuple(theta)
+
+
+# -- the estimates on the wire (the observer node's ``adaptation`` topic) ---------------------
+# A std_msgs/Float64MultiArray: theta_hat, its lower and upper bounds, and the stamp of the pose
+# it belongs to.
+REPORT_LABELS = (ESTIMATE_NAMES + tuple(f'{name}_min' for name in ESTIMATE_NAMES)
+                 + tuple(f'{name}_max' for name in ESTIMATE_NAMES)
+                 + ('stamp_sec', 'stamp_nanosec'))
+
+
+def report_values(stamp_ns, theta, settings):
+    """
+    Return the values of one report: ``theta_hat``, its bounds and the stamp, as floats.
+
+    Parameters
+    ----------
+    stamp_ns : int
+        Stamp of the pose at which ``theta_hat`` holds [ns].
+    theta : sequence of float
+        ``theta_hat`` (``ESTIMATE_NAMES``).
+    settings : AdaptationSettings
+        Its bounds.
+
+    Returns
+    -------
+    list of float
+        In ``REPORT_LABELS`` order.
+
+    """
+    bounds = settings.bounds()
+    return ([float(value) for value in check_estimate(theta)]
+            + [float(low) for low, _ in bounds] + [float(high) for _, high in bounds]
+            + [float(value) for value in divmod(int(stamp_ns), 1_000_000_000)])
+
+
+def read_report(values, settings):
+    """
+    Return ``(stamp_ns, theta_hat)`` of a report, checked against the receiver's bounds.
+
+    Parameters
+    ----------
+    values : sequence of float
+        A report (:func:`report_values`).
+    settings : AdaptationSettings
+        The receiver's settings: the report's bounds must be its own (both nodes run one
+        extension).
+
+    Returns
+    -------
+    tuple
+        ``(stamp_ns, theta_hat)``.
+
+    Raises
+    ------
+    ValueError
+        A report of the wrong length, with a non-finite or out-of-bounds estimate, or with
+        other bounds than ``settings``.
+
+    """
+    values = list(values)
+    if len(values) != len(REPORT_LABELS):
+        raise ValueError(f'adaptation report of {len(values)} values, expected '
+                         f'{len(REPORT_LABELS)} ({",".join(REPORT_LABELS)})')
+    count = len(ESTIMATE_NAMES)
+    theta = check_estimate(values[:count])
+    bounds = tuple(zip(values[count:2 * count], values[2 * count:3 * count]))
+    if bounds != settings.bounds():
+        raise ValueError(f'adaptation report with bounds {bounds}, this node runs '
+                         f'{settings.bounds()}: adaptation.* differ between the nodes')
+    if project(theta, bounds) != theta:
+        raise ValueError(f'adaptation estimate {theta} outside its bounds {bounds}')
+    seconds, nanoseconds = values[-2:]
+    return int(seconds) * 1_000_000_000 + int(nanoseconds), theta
+
+
+class EstimateHistory:
+    """
+    The newest ``theta_hat`` by pose stamp, as the controller node receives them.
+
+    Parameters
+    ----------
+    initial : tuple of float
+        ``theta_hat`` before any report (:meth:`AdaptiveExtension.initial_estimate`).
+    size : int
+        Reports kept.
+
+    """
+
+    def __init__(self, initial, size=64):
+        self.initial = tuple(initial)
+        self.size = size
+        self.reports = []  # (stamp_ns, theta), sorted by stamp
+
+    def add(self, stamp_ns, theta):
+        """Keep one report (a repeated stamp replaces the one before)."""
+        self.reports = [item for item in self.reports if item[0] != stamp_ns]
+        self.reports.append((stamp_ns, tuple(theta)))
+        self.reports.sort()
+        del self.reports[:-self.size]
+
+    def at(self, stamp_ns):
+        """
+        Return ``(theta_hat, exact)`` for the pose at ``stamp_ns``.
+
+        ``theta_hat`` is the report of that stamp when it has come (``exact`` true), else the
+        newest one before it, else the initial estimate.
+        """
+        before = [item for item in self.reports if item[0] <= stamp_ns]
+        if not before:
+            return self.initial, False
+        return before[-1][1], before[-1][0] == stamp_ns

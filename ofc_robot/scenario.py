@@ -344,11 +344,15 @@ def scenario_from_node_values(values_by_node, source='the nodes'):
     ------
     ValueError
         If two nodes hold different values of a shared parameter (``robot.*``, ``rate_hz``,
-        ``scenario.*``), or if the values do not make a valid scenario.
+        ``scenario.*``), or if the values do not make a valid scenario. The plant
+        simulator's ``robot.*`` may differ from the observer's and the controller's: it is
+        the simulated robot (``Scenario.plant_robot``).
 
     """
     shared = {}
     document = {}
+    others_have_robot = any(name.startswith('robot.') for node, values in values_by_node.items()
+                            if node != 'plant_simulator' for name in values)
     for node, values in values_by_node.items():
         own = {}
         values = {name: value for name, value in values.items() if value is not None}
@@ -358,7 +362,9 @@ def scenario_from_node_values(values_by_node, source='the nodes'):
             values = {name: value for name, value in values.items()
                       if not name.startswith('profile.') or name[len('profile.'):] in wanted}
         for name, value in values.items():
-            if name.split('.')[0] in USED_PARAMETERS['/**']:
+            if node == 'plant_simulator' and name.startswith('robot.') and others_have_robot:
+                own[name] = value  # the simulated robot may differ from the model
+            elif name.split('.')[0] in USED_PARAMETERS['/**']:
                 if name in shared and shared[name][1] != value:
                     raise ValueError(f'{source}: {name} is {shared[name][1]!r} in '
                                      f'{shared[name][0]} but {value!r} in {node}')
@@ -426,9 +432,11 @@ def _scenario_from_sections(sections, check_k_bound=True):
     }
     if plant.get('robot'):
         shared_robot = dict(shared.get('robot') or {})
-        values['plant_robot'] = RobotParameters.from_mapping(
+        plant_robot = RobotParameters.from_mapping(
             {**shared_robot, **checked_keys(RobotParameters, plant['robot'],
                                             'plant_simulator.robot')})
+        if plant_robot != values['robot']:
+            values['plant_robot'] = plant_robot
     if 'profile' in reference:
         values['profile'] = dict(reference['profile'])
     pairs = (('name', meta, 'name'), ('duration', meta, 'duration'),

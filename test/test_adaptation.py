@@ -308,7 +308,7 @@ if __name__ == '__main__':
         sys.exit('usage: PYTHONPATH=. python test/test_adaptation.py --write')
     GOLDEN.write_text(json.dumps({
         'comment': f'simulate_sampled(load_scenario(NAME), duration={GOLDEN_DURATION}), every '
-                   f'{GOLDEN_EVERY}th row: the paper\'s law (test_adaptation.py)',
+                   f"{GOLDEN_EVERY}th row: the paper's law (test_adaptation.py)",
         'duration': GOLDEN_DURATION, 'every': GOLDEN_EVERY,
         'runs': {name: {key: [float(v) for v in values] for key, values in
                         golden_rows(name).items()} for name in ('paper-1', 'paper-2')}},

@@ -24,11 +24,13 @@ from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.sampled_loop import newest_pose_stamps, SampledLaw
 from ofc_nodes.tools.bag_tools import bag_qos
-from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
-                              OBSERVER_STATE_TOPIC, POSE_TOPIC, RAW_POSE_TOPIC, REFERENCE_TOPIC,
-                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
+from ofc_nodes.topics import (ADAPTATION_TOPIC, EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC,
+                              GROUND_TRUTH_TOPIC, OBSERVER_STATE_TOPIC, POSE_TOPIC,
+                              RAW_POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
+                              TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_joints, decode_pose,
                             Estimate, header_stamp_ns, Joints, Pose)
+from ofc_robot.adaptation import ESTIMATE_NAMES, make_extension
 from ofc_robot.controller import ControlOutput
 from ofc_robot.observer import velocity_estimate
 from ofc_robot.simulation import period_ns, trajectory_columns, trajectory_row
@@ -57,6 +59,7 @@ def recorded_topics(namespace, qos=STREAM_QOS):
             (prefix + GROUND_TRUTH_TOPIC, Odometry, qos),
             (prefix + ESTIMATE_TOPIC, Odometry, qos),
             (prefix + OBSERVER_STATE_TOPIC, Float64MultiArray, qos),
+            (prefix + ADAPTATION_TOPIC, Float64MultiArray, qos),
             (prefix + TORQUE_STAMPED_TOPIC, JointState, qos),
             (prefix + TORQUE_COMMAND_TOPIC, Float64MultiArray, qos),
             (prefix + REFERENCE_TOPIC, MultiDOFJointTrajectory, LOCKSTEP_LATCHED_QOS),
@@ -126,6 +129,7 @@ class Recorder(Node):
         self.poses = {}
         self.estimates = {}
         self.observer_states = {}
+        self.adaptation = {}  # theta_hat of the adaptation extension by stamp
         self.torques = {}
         self.reference = ReferenceBuffer()
         self.sim_time_ns = 0  # the newest simulated time seen (lockstep)
@@ -306,6 +310,9 @@ class Recorder(Node):
         if topic.endswith(OBSERVER_STATE_TOPIC):
             stamp = int(data[-2]) * 1_000_000_000 + int(data[-1])
             self.observer_states[stamp] = tuple(data[0:5])
+        elif topic.endswith(ADAPTATION_TOPIC):
+            stamp = int(data[-2]) * 1_000_000_000 + int(data[-1])
+            self.adaptation[stamp] = tuple(data[0:len(ESTIMATE_NAMES)])
 
     def _keep_joints(self, topic, joints):
         efforts = dict(zip(joints.name, joints.effort))
@@ -374,9 +381,10 @@ class Recorder(Node):
         model = scenario.make_model()
         step_ns = period_ns(scenario.rate_hz)
         delay_ns = step_ns if scenario.computation_delay else 0
-        law = SampledLaw(scenario.make_observer(), scenario.controller_gains,
-                         scenario.sampling_scheme, step_ns,
-                         scenario.latency_compensation, delay_ns)
+        observer = scenario.make_observer()
+        law = SampledLaw(observer, scenario.controller_gains, scenario.sampling_scheme, step_ns,
+                         scenario.latency_compensation, delay_ns,
+                         extension=make_extension(observer, scenario.adaptation))
         rows = []
         phi = {}  # continuous yaws: 'true', 'measured'
         reference_yaw = ReferenceYawTracker()
@@ -413,6 +421,9 @@ class Recorder(Node):
                         unwrap_angle(phi['measured'], measured_yaw)
                     law.use_pose(pose_stamp, (mx, my, phi['measured']),
                                  self.observer_states[pose_stamp])
+                    if law.extension is not None:
+                        # The observer's estimates of this pose, as the controller takes them.
+                        law.theta = self.adaptation.get(pose_stamp, law.theta)
                 v_hat, w_hat = self.estimates[pose_stamp]
                 x_hat = self.observer_states[pose_stamp]
                 try:
