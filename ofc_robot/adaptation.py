@@ -29,9 +29,11 @@ Discretisation: over each sample period the observer runs with ``theta_hat`` hel
 ``theta_hat`` takes one explicit Euler step on the innovation at the period's end and is
 clipped to the box (for a diagonal ``Gamma`` the exact projection of that step).
 
-ROS parameters (the observer's and the controller's ``adaptation.*``, equal in both):
-``method``, ``damping_rate``, ``bias_rate``, ``innovation_scale``, ``damping_min``,
-``damping_max``, ``bias_max`` and ``start_delay`` (fields of :class:`AdaptationSettings`).
+ROS parameters: ``adaptation.*`` of the ``/**`` section, one value that the observer and the
+controller both read (``method``, ``damping_rate``, ``bias_rate``, ``innovation_scale``,
+``damping_min``, ``damping_max``, ``bias_max`` and ``start_delay``, the fields of
+:class:`AdaptationSettings`); names, defaults, units and ranges in the schema
+(:mod:`ofc_robot.parameters`).
 """
 
 from dataclasses import dataclass, fields, replace
@@ -40,9 +42,9 @@ from typing import NamedTuple
 
 from ofc_robot.model import checked_keys, require_finite, require_positive, RobotModel
 from ofc_robot.observer import pose_terms, wheel_estimate
+from ofc_robot.parameters import ADAPTATION_METHODS, default
 from ofc_robot.sampled import advance_observer, DEFAULT_SAMPLING_SCHEME, held_torque
 
-ADAPTATION_METHODS = ('off', 'regressor', 'disturbance-observer')
 # Order of theta_hat.
 ESTIMATE_NAMES = ('d11', 'd22', 'bias_1', 'bias_2')
 
@@ -77,14 +79,14 @@ class AdaptationSettings:
 
     """
 
-    method: str = 'off'
-    damping_rate: float = 30.0
-    bias_rate: float = 2000.0
-    innovation_scale: float = 0.05
-    damping_min: float = 1.0
-    damping_max: float = 30.0
-    bias_max: float = 20.0
-    start_delay: float = 8.0
+    method: str = default('adaptation.method')
+    damping_rate: float = default('adaptation.damping_rate')
+    bias_rate: float = default('adaptation.bias_rate')
+    innovation_scale: float = default('adaptation.innovation_scale')
+    damping_min: float = default('adaptation.damping_min')
+    damping_max: float = default('adaptation.damping_max')
+    bias_max: float = default('adaptation.bias_max')
+    start_delay: float = default('adaptation.start_delay')
 
     def __post_init__(self):
         """Validate every field, naming the one that is wrong."""

@@ -22,7 +22,8 @@ docs/derivations.md, section 16):
 
 ROS parameters of the ``plant_simulator`` section: ``disturbance.slope_angle``,
 ``disturbance.slope_direction``, ``disturbance.coulomb_torque`` (two values, right and left
-wheel), ``disturbance.coulomb_speed`` and ``disturbance.bias_torque`` (two values).
+wheel), ``disturbance.coulomb_speed`` and ``disturbance.bias_torque`` (two values); their
+defaults, units and ranges are in the schema (:mod:`ofc_robot.parameters`).
 """
 
 from dataclasses import dataclass, fields
@@ -30,6 +31,7 @@ import math
 
 from ofc_robot.model import checked_keys, require_finite, require_finite_vector
 from ofc_robot.model import require_positive
+from ofc_robot.parameters import default
 
 # Standard gravity [m/s^2].
 GRAVITY = 9.80665
@@ -55,11 +57,11 @@ class PlantDisturbance:
 
     """
 
-    slope_angle: float = 0.0
-    slope_direction: float = 0.0
-    coulomb_torque: tuple = (0.0, 0.0)
-    coulomb_speed: float = 0.05
-    bias_torque: tuple = (0.0, 0.0)
+    slope_angle: float = default('disturbance.slope_angle')
+    slope_direction: float = default('disturbance.slope_direction')
+    coulomb_torque: tuple = tuple(default('disturbance.coulomb_torque'))
+    coulomb_speed: float = default('disturbance.coulomb_speed')
+    bias_torque: tuple = tuple(default('disturbance.bias_torque'))
 
     def __post_init__(self):
         """Validate every field, naming the one that is wrong."""
@@ -90,17 +92,21 @@ class PlantDisturbance:
 
         Returns
         -------
-        PlantDisturbance or None
-            The disturbance, or None if it does not act (so the plant runs model (1) as is).
+        PlantDisturbance
+            The disturbance (:attr:`active` false: the plant runs model (1) as it is).
 
         """
-        disturbance = cls(**checked_keys(cls, mapping, 'plant_simulator.disturbance'))
-        return disturbance if disturbance.active else None
+        return cls(**checked_keys(cls, mapping, 'plant_simulator.disturbance'))
 
     @property
     def active(self):
         """Whether any term is non-zero."""
         return self.slope_angle != 0.0 or any(self.coulomb_torque) or any(self.bias_torque)
+
+    @property
+    def acting(self):
+        """Return the disturbance if it acts, else None: what the plant's integrator takes."""
+        return self if self.active else None
 
     def as_dict(self):
         """Return the fields as plain data."""

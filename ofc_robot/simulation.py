@@ -361,7 +361,8 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     extension = make_extension(observer, scenario.adaptation)
     theta = extension.initial_estimate() if extension else None
     # Passed only when present: tests substitute advance_plant with the older signature.
-    disturbance = {} if scenario.disturbance is None else {'disturbance': scenario.disturbance}
+    acting = scenario.disturbance.acting
+    disturbance = {} if acting is None else {'disturbance': acting}
     gains = scenario.controller_gains
     events = scenario.events
     plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds, events)
@@ -532,8 +533,8 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
                                  scenario.events)
     reference = NearestBranch(scenario.make_reference(), plant[2])
     params = (model, observer, gains, reference)
-    if scenario.plant_robot is not None or scenario.disturbance is not None:
-        params += (scenario.make_plant_model(), scenario.disturbance)
+    if scenario.plant_robot is not None or scenario.disturbance.active:
+        params += (scenario.make_plant_model(), scenario.disturbance.acting)
     z = np.array(plant + scenario.initial_estimate)
     cuts = sorted({e.time for e in scenario.events if 0.0 < e.time < duration})
     bounds = [0.0] + cuts + [duration]

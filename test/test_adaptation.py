@@ -79,8 +79,8 @@ def test_the_extension_without_gains_is_the_paper_law_bit_for_bit(name):
     assert set(extended.estimates['bias_2']) == {0.0}
 
 
-def test_settings_are_checked_and_parsed_from_both_nodes_sections():
-    """Bad settings name the key; the observer and the controller must run the same one."""
+def test_settings_are_checked_and_set_once_for_both_nodes():
+    """Bad settings name the key; adaptation.* is one value, of the /** section only."""
     with pytest.raises(ValueError, match='adaptation.method'):
         AdaptationSettings(method='magic')
     with pytest.raises(ValueError, match='damping_min'):
@@ -94,16 +94,16 @@ def test_settings_are_checked_and_parsed_from_both_nodes_sections():
     assert make_extension(load_scenario('paper-1').make_observer(), AdaptationSettings()) is None
     document = yaml.safe_load((Path(__file__).resolve().parent.parent / 'config'
                                / 'paper_1.yaml').read_text())
-    section = {'method': 'regressor', 'bias_max': 5.0}
-    for node in ('observer', 'controller'):
-        document[f'/**/{node}']['ros__parameters']['adaptation'] = dict(section)
+    document['/**']['ros__parameters']['adaptation'] = {'method': 'regressor', 'bias_max': 5.0}
     scenario = scenario_from_parameters(document)
     assert scenario.adaptation == AdaptationSettings(method='regressor', bias_max=5.0)
-    document['/**/controller']['ros__parameters']['adaptation']['bias_max'] = 6.0
-    with pytest.raises(ValueError, match='differ'):
-        scenario_from_parameters(document)
-    document['/**/controller']['ros__parameters']['adaptation']['bias_mx'] = 6.0
+    document['/**']['ros__parameters']['adaptation']['bias_mx'] = 6.0
     with pytest.raises(ValueError, match='bias_mx'):
+        scenario_from_parameters(document)
+    del document['/**']['ros__parameters']['adaptation']
+    # In one node's section it could differ between the observer and the controller.
+    document['/**/controller']['ros__parameters']['adaptation'] = {'method': 'regressor'}
+    with pytest.raises(ValueError, match='/\\*\\* section only'):
         scenario_from_parameters(document)
 
 
@@ -236,8 +236,10 @@ def test_a_slope_is_compensated_by_the_bias_estimate():
 # -- the disturbance terms of the plant ----------------------------------------------------
 def test_no_disturbance_by_default_and_zero_terms_are_none():
     """Off by default: a section of zeros runs model (1) as it is."""
-    assert load_scenario('paper-1').disturbance is None
-    assert PlantDisturbance.from_mapping({'slope_angle': 0.0, 'coulomb_torque': [0, 0]}) is None
+    assert not load_scenario('paper-1').disturbance.active
+    assert load_scenario('paper-1').disturbance.acting is None
+    zeros = PlantDisturbance.from_mapping({'slope_angle': 0.0, 'coulomb_torque': [0, 0]})
+    assert zeros.acting is None and zeros == PlantDisturbance()
     with pytest.raises(ValueError, match='slope_angle'):
         PlantDisturbance(slope_angle=2.0)
     with pytest.raises(ValueError, match='coulomb_torque'):
