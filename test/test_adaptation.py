@@ -16,7 +16,8 @@ import sys
 
 import numpy as np
 from ofc_robot.adaptation import (adaptation_rate, AdaptationSettings, AdaptiveExtension,
-                                  ESTIMATE_NAMES, make_extension, project)
+                                  ESTIMATE_NAMES, EstimateHistory, make_extension, project,
+                                  read_report, REPORT_LABELS, report_values)
 from ofc_robot.disturbance import GRAVITY, PlantDisturbance
 from ofc_robot.model import plant_derivative, plant_step, RobotModel
 from ofc_robot.sampled import observer_state_from_estimate
@@ -231,6 +232,42 @@ def test_a_slope_is_compensated_by_the_bias_estimate():
         lumped = (estimates[f'bias_{j}'][-1] - (estimates[f'd{j}{j}'][-1] - 10.0)
                   * columns[f'omega_{j}'][-1])
         assert lumped == pytest.approx(pull, rel=0.25)
+
+
+# -- the estimates on the wire (observer node to controller node) -------------------------
+def test_a_report_carries_estimates_bounds_and_stamp_and_is_checked():
+    """What the observer publishes on ``adaptation``, and what the controller accepts."""
+    stamp = 12_345_678_901_234_567
+    values = report_values(stamp, (11.0, 9.0, 0.5, -0.5), ON)
+    assert len(values) == len(REPORT_LABELS) == 14
+    assert values[4:12] == [1.0, 1.0, -20.0, -20.0, 30.0, 30.0, 20.0, 20.0]
+    assert read_report(values, ON) == (stamp, (11.0, 9.0, 0.5, -0.5))
+    with pytest.raises(ValueError, match='14'):
+        read_report(values[:-1], ON)
+    with pytest.raises(ValueError, match='differ between the nodes'):
+        read_report(values, replace(ON, bias_max=5.0))
+    with pytest.raises(ValueError, match='outside its bounds'):
+        read_report([40.0] + values[1:], ON)
+    with pytest.raises(ValueError, match='not finite'):
+        read_report([math.nan] + values[1:], ON)
+    with pytest.raises(ValueError, match='not finite'):
+        report_values(stamp, (math.inf, 9.0, 0.0, 0.0), ON)
+
+
+def test_the_controller_takes_the_estimates_of_the_poses_stamp_or_the_newest_before():
+    """The report of the pose's stamp when it came; else the one before; else the initial."""
+    history = EstimateHistory((10.0, 10.0, 0.0, 0.0), size=3)
+    assert history.at(5) == ((10.0, 10.0, 0.0, 0.0), False)
+    history.add(10, (11.0, 10.0, 0.0, 0.0))
+    history.add(20, (12.0, 10.0, 0.0, 0.0))
+    assert history.at(20) == ((12.0, 10.0, 0.0, 0.0), True)
+    assert history.at(25) == ((12.0, 10.0, 0.0, 0.0), False)
+    assert history.at(15) == ((11.0, 10.0, 0.0, 0.0), False)
+    history.add(20, (13.0, 10.0, 0.0, 0.0))  # a repeat replaces
+    history.add(30, (14.0, 10.0, 0.0, 0.0))
+    history.add(40, (15.0, 10.0, 0.0, 0.0))
+    assert [stamp for stamp, _ in history.reports] == [20, 30, 40]
+    assert history.at(20) == ((13.0, 10.0, 0.0, 0.0), True)
 
 
 # -- the disturbance terms of the plant ----------------------------------------------------

@@ -275,9 +275,18 @@ def test_scenario_from_node_values_is_the_files(name):
 def test_scenario_from_node_values_rejects_disagreeing_robots():
     values = node_values('paper_1')
     values['observer']['robot.m_c'] = 31.0
-    with pytest.raises(ValueError, match='robot.m_c is 30.0 in plant_simulator but 31.0 in '
-                       'observer'):
+    with pytest.raises(ValueError, match=r'robot.m_c is 31.0 in observer but 30.0 in '
+                       'controller'):
         scenario_from_node_values(values)
+
+
+def test_scenario_from_node_values_takes_the_plant_simulators_robot_as_the_plant():
+    """The simulated robot may differ from the model (issue 18): it is the plant's."""
+    values = node_values('paper_1')
+    values['plant_simulator']['robot.d11'] = 12.0
+    scenario = scenario_from_node_values(values)
+    assert scenario.robot.d11 == 10.0 and scenario.plant_robot.d11 == 12.0
+    assert scenario_from_node_values(node_values('paper_1')).plant_robot is None
 
 
 def test_ofc_sim_solver_settings_and_error_integral(tmp_path):
