@@ -44,8 +44,9 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
 from machine_info import machine  # noqa: E402, I100
-from ofc_robot.adaptation import ADAPTATION_METHODS, AdaptationSettings  # noqa: E402
+from ofc_robot.adaptation import AdaptationSettings  # noqa: E402
 from ofc_robot.disturbance import PlantDisturbance  # noqa: E402
+from ofc_robot.parameters import ADAPTATION_METHODS  # noqa: E402
 from ofc_robot.scenario import load_scenario  # noqa: E402
 from ofc_robot.simulation import simulate_sampled  # noqa: E402
 from ofc_robot.study import batch_run, draw, load_study, run_seed  # noqa: E402

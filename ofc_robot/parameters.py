@@ -225,7 +225,7 @@ SCHEMA = (
     _adaptation('damping_max', 30.0, 'upper bound of d11_hat and d22_hat, >= damping_min',
                 'N m s', POSITIVE[0], 1e6),
     _adaptation('bias_max', 20.0, 'bound of |bias_hat| per wheel', 'N m', 0.0, 1e6),
-    _adaptation('start_delay', 8.0, "time from the first pose before the estimates move (the "
+    _adaptation('start_delay', 8.0, 'time from the first pose before the estimates move (the '
                 "observer's own transient is no parameter error)", 's', 0.0, 1e6),
     # Parameters of several nodes, each set in its own section.
     Entry('torque_limit', 200.0, 'per-wheel torque limit: every torque sent (controller), '
