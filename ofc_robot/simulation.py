@@ -30,7 +30,8 @@ from ofc_robot.model import disturbance_derivative, plant_derivative, plant_step
 from ofc_robot.model import require_positive
 from ofc_robot.observer import observer_derivative, velocity_estimate
 from ofc_robot.reference import NearestBranch
-from ofc_robot.sampled import advance_observer, held_torque, torque_pieces
+from ofc_robot.sampled import advance_observer, torque_at
+from ofc_robot.sampled_loop import PoseDelayLine, SampledLaw
 from ofc_robot.transform import q_entries
 from scipy.integrate import solve_ivp
 
@@ -113,12 +114,34 @@ def advance_plant(state, tau, start_ns, end_ns, model, events, max_substep, dist
     return tuple(state)
 
 
-def apply_initial_events(state, events):
-    """Apply the events scheduled at or before time zero."""
+def apply_events(state, events, when):
+    """
+    Return the plant state after the events for which ``when(event)`` holds, in their order.
+
+    Parameters
+    ----------
+    state : sequence of float
+        ``(x, y, phi, omega_1, omega_2)``.
+    events : sequence of PoseEvent
+        The perturbations, sorted by time.
+    when : callable
+        ``when(event) -> bool``: which of them apply now.
+
+    Returns
+    -------
+    tuple of float
+        The perturbed state.
+
+    """
     for event in events:
-        if event.time <= 0.0:
+        if when(event):
             state = event.apply(state)
     return tuple(state)
+
+
+def apply_initial_events(state, events):
+    """Apply the events scheduled at or before time zero."""
+    return apply_events(state, events, lambda event: event.time <= 0.0)
 
 
 @dataclass
@@ -359,7 +382,6 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     observer = scenario.make_observer()
     plant_model = scenario.make_plant_model()
     extension = make_extension(observer, scenario.adaptation)
-    theta = extension.initial_estimate() if extension else None
     # Passed only when present: tests substitute advance_plant with the older signature.
     acting = scenario.disturbance.acting
     disturbance = {} if acting is None else {'disturbance': acting}
@@ -368,7 +390,6 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     plant = apply_initial_events(scenario.initial_pose + scenario.initial_wheel_speeds, events)
     reference = NearestBranch(scenario.make_reference(), plant[2])
     x_hat = scenario.initial_estimate
-    rng = np.random.default_rng(scenario.latency_seed)
     latency_ns = int(round(scenario.pose_latency * 1e9))
     if steps > 0 and latency_ns >= steps * step_ns:
         raise ValueError(f'pose_latency ({scenario.pose_latency!r} s) must be below the '
@@ -392,46 +413,32 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     rows = []
     estimates = []  # theta_hat of each row, with the extension
     started = time.perf_counter()
-    in_flight = []  # (arrival_ns, stamp_ns, eta) of the poses on their way
-    poses = []  # the newest two (stamp_ns, eta) that the observer used
-    torques = []  # (start_ns, tau) of every torque sent that may still matter
+    delay_line = PoseDelayLine(scenario.latency_seed)
+    law = SampledLaw(observer, gains, scenario.sampling_scheme, step_ns,
+                     scenario.latency_compensation, delay_ns, extension=extension)
     for k in range(steps + 1):
         t_ns = k * step_ns
         t = ns_to_s(t_ns)
         eta = plant[0:3] if measure is None else tuple(measure(t, plant[0:3]))
-        jitter = rng.uniform(0.0, scenario.pose_latency_jitter) \
-            if scenario.pose_latency_jitter > 0.0 else 0.0
-        in_flight.append((t_ns + latency_ns + int(round(jitter * 1e9)), t_ns, tuple(eta)))
-        arrived = [item for item in in_flight if item[0] <= t_ns]
-        in_flight = [item for item in in_flight if item[0] > t_ns]
-        newest = max(arrived, key=lambda item: item[1], default=None)
-        if newest is not None and (not poses or newest[1] > poses[-1][0]):
-            pose = newest[1:]
-            if poses and extension is not None:
-                x_hat, theta = extension.advance(x_hat, theta, poses[-1], pose, torques, method)
-            elif poses:
-                x_hat = advance_observer(x_hat, poses[-1], pose, torques, observer, method)
-            poses = poses[-1:] + [pose]
-            # The observer needs the torques from its newest stamp on, the one acting then
-            # too; the midpoint scheme the two before (hold_correction).
-            while len(torques) > 3 and torques[3][0] <= pose[0]:
-                torques.pop(0)
+        delay_line.add(t_ns, eta, scenario.pose_latency, scenario.pose_latency_jitter)
+        delay_line.due(t_ns)
+        newest = delay_line.newest
+        if newest is not None and (law.newest_stamp is None or newest[0] > law.newest_stamp):
+            if law.poses and extension is not None:
+                x_hat, law.theta = extension.advance(x_hat, law.theta, law.poses[-1], newest,
+                                                     law.torques, method)
+            elif law.poses:
+                x_hat = advance_observer(x_hat, law.poses[-1], newest, law.torques, observer,
+                                         method)
+            law.use_pose(newest[0], newest[1], x_hat)
         ref = reference.sample(t)
-        if poses and baseline is not None:
-            output, v_hat, w_hat = baseline.step(t, poses[-1][1], plant, ref)
-            torques.append((t_ns + delay_ns, (output.tau_1, output.tau_2)))
-        elif poses:
-            acting_ns = t_ns + delay_ns
-            start_ns = acting_ns if scenario.latency_compensation else poses[-1][0]
-            if extension is not None:
-                held = extension.held_torque(theta, start_ns, step_ns, poses, x_hat, torques,
-                                             reference.sample, gains, scenario.sampling_scheme)
-            else:
-                held = held_torque(start_ns, step_ns, poses, x_hat, torques, reference.sample,
-                                   gains, observer, scenario.sampling_scheme)
-            output = held.output
-            torques.append((acting_ns, (output.tau_1, output.tau_2)))
-            _, _, v_hat, w_hat = velocity_estimate(poses[-1][1][2], x_hat, model)
+        if law.poses and baseline is not None:
+            output, v_hat, w_hat = baseline.step(t, law.poses[-1][1], plant, ref)
+            law.sent(law.acting_time(t_ns), (output.tau_1, output.tau_2))
+        elif law.poses:
+            output = law.compute(t_ns, 0, reference.sample).output
+            law.sent(law.acting_time(t_ns), (output.tau_1, output.tau_2))
+            _, _, v_hat, w_hat = velocity_estimate(law.poses[-1][1][2], x_hat, model)
         else:
             output = ControlOutput(*([0.0] * len(ControlOutput._fields)))
             v_hat, w_hat = velocity_estimate(plant[2], x_hat, model)[2:]
@@ -439,11 +446,10 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
         if scenario.plant_robot is not None:
             rows[-1] = true_velocities(rows[-1], plant, plant_model)
         if extension is not None:
-            estimates.append(theta)
+            estimates.append(law.theta)
         if k < steps:
-            applied = torque_pieces(torques, t_ns, t_ns + 1)[0][2]
-            plant = advance_plant(plant, applied, t_ns, t_ns + step_ns, plant_model, events,
-                                  scenario.max_substep, **disturbance)
+            plant = advance_plant(plant, torque_at(law.torques, t_ns), t_ns, t_ns + step_ns,
+                                  plant_model, events, scenario.max_substep, **disturbance)
     return SimulationResult(scenario, 'sampled', rate_hz, trajectory_columns(rows),
                             time.perf_counter() - started,
                             estimates=estimate_columns(estimates) if extension else None)
@@ -552,10 +558,8 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
                                f'{solution.message}')
         states[mask] = solution.y[:, :logged].T
         if not last:
-            plant = tuple(solution.y[0:5, -1])
-            for event in scenario.events:
-                if event.time == end:
-                    plant = event.apply(plant)
+            plant = apply_events(solution.y[0:5, -1], scenario.events,
+                                 lambda event: event.time == end)
             z = np.concatenate([plant, solution.y[5:10, -1]])
     wall = time.perf_counter() - started
     rows = []
