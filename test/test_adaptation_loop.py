@@ -5,7 +5,8 @@ Multi-process test of the adaptation extension (issue 18): the nodes against a r
 plant simulator's own ``robot`` section 20 % off the robot that the observer and the
 controller know (``d11`` +20 %, ``d22`` -20 %, ``m_c`` +20 %, ``I_c`` -20 %). With
 ``adaptation.method: regressor`` the loop converges; with the paper's law it misses. The
-verdicts come from the recorded stamps (the recorder's rows), never from the wall clock.
+verdicts come from the recorded stamps (the recorder's rows), never from the wall clock. In
+lockstep the same nodes take the library's steps (``simulate_sampled``) to round-off.
 """
 
 import json
@@ -38,13 +39,13 @@ def write_scenario(tmp_path, method):
     return path
 
 
-def run_realtime(tmp_path, request, method, wall_limit=240):
-    """Run ``ofc-loop`` in real time on the mismatched plant; return its summary and folder."""
+def run_loop(tmp_path, request, method, clock='realtime', duration=DURATION, wall_limit=240):
+    """Run ``ofc-loop`` on the mismatched plant; return its summary and output folder."""
     path = write_scenario(tmp_path, method)
     out = tmp_path / method
     domain_id = allocate_domain_id(f'{request.node.nodeid}-{method}')
     command = [sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', str(path),
-               '--clock', 'realtime', '--duration', str(DURATION), '--quiet', '--out',
+               '--clock', clock, '--duration', str(duration), '--quiet', '--out',
                str(out), '--domain-id', str(domain_id), '--timeout', str(wall_limit - 20)]
     process = ManagedProcess(method, command, env=ros_environment(domain_id),
                              log_dir=tmp_path / f'logs-{method}', wall_limit=wall_limit)
@@ -60,8 +61,8 @@ def test_the_extension_converges_on_a_robot_20_percent_off_where_the_law_misses(
         tmp_path, request):
     assert yaml.safe_load(resolve_config('paper-1').read_text())['/**']['ros__parameters'][
         'robot']['d11'] == 10.0
-    paper, _ = run_realtime(tmp_path, request, 'off')
-    adaptive, out = run_realtime(tmp_path, request, 'regressor')
+    paper, _ = run_loop(tmp_path, request, 'off')
+    adaptive, out = run_loop(tmp_path, request, 'regressor')
     for summary in (paper, adaptive):
         assert summary['status'] == 'complete'
         assert summary['all_finite']
@@ -85,3 +86,13 @@ def test_the_extension_converges_on_a_robot_20_percent_off_where_the_law_misses(
                 for status in array.status if status.name.endswith('observer')]
     keys = {value.key for status in statuses for value in status.values}
     assert {f'adaptation {name}' for name in ESTIMATE_NAMES} <= keys
+
+
+@pytest.mark.timeout(600)
+def test_lockstep_nodes_with_the_extension_are_the_library_run(tmp_path, request):
+    """In lockstep the nodes take the library's steps, estimates included (12 s: 4 adapting)."""
+    summary, _ = run_loop(tmp_path, request, 'regressor', clock='lockstep', duration=12.0)
+    comparison = summary['versus_library_sampled']
+    assert summary['status'] == 'complete'
+    assert comparison['rows_compared'] == comparison['rows_library'] == 1201
+    assert comparison['max_abs_difference'] < 1e-9, comparison['by_column']
