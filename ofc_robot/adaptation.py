@@ -25,6 +25,14 @@ Methods (``ADAPTATION_METHODS``):
   observer of one lumped torque disturbance per wheel, which absorbs the damping error as a
   speed-dependent bias.
 
+For a batch of runs (one entry per run, arrays of shape ``(n,)``): :func:`adaptation_rate`
+and :func:`project` take ``xp=numpy``; the observer (12) and the torque (22) take ``D_hat``
+through a model whose ``params.d11`` and ``params.d22`` are arrays
+(:func:`ofc_robot.observer.derivative_from_terms` and :func:`ofc_robot.controller.control_law`
+read only these of ``D``), with ``tau + beta_hat`` as the observer's torque and ``beta_hat``
+taken off the law's torque, as :meth:`AdaptiveExtension.advance` and
+:meth:`AdaptiveExtension.held_torque` do for one run.
+
 Discretisation: over each sample period the observer runs with ``theta_hat`` held, then
 ``theta_hat`` takes one explicit Euler step on the innovation at the period's end and is
 clipped to the box (for a diagonal ``Gamma`` the exact projection of that step).
