@@ -177,8 +177,8 @@ def main(argv=None):
                 print(f'{scenario_name} {method}: {json.dumps(case)}', file=sys.stderr,
                       flush=True)
         if 'cases' in parts:
-            jobs = [('paper-1', method, None, NOMINAL_TIMES) for method in methods]
-            jobs += [('parking', method, None, (60.0, 120.0)) for method in methods]
+            jobs = [('paper-1', method, PlantDisturbance(), NOMINAL_TIMES) for method in methods]
+            jobs += [('parking', method, PlantDisturbance(), (60.0, 120.0)) for method in methods]
             jobs += [('paper-1', method, disturbance, (SUCCESS_TIME,))
                      for disturbance in disturbances.values() for method in methods]
             singles = pool.map(single_run, jobs)

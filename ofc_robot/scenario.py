@@ -190,6 +190,13 @@ class Scenario:
             raise ValueError(f'observer_method must be one of {OBSERVER_METHODS}, '
                              f'got {self.observer_method!r}')
         check_scheme(self.sampling_scheme)
+        for name, kind, empty in (('plant_robot', RobotParameters, True),
+                                  ('disturbance', PlantDisturbance, False),
+                                  ('adaptation', AdaptationSettings, False)):
+            value = getattr(self, name)
+            if not isinstance(value, kind) and not (empty and value is None):
+                raise ValueError(f'{name} must be {kind.__name__}'
+                                 f"{' or None' if empty else ''}, got {value!r}")
         for name in ('pose_latency', 'pose_latency_jitter'):
             value = require_finite(name, getattr(self, name))
             if value < 0.0:

@@ -283,6 +283,10 @@ def test_no_disturbance_by_default_and_zero_terms_are_none():
         PlantDisturbance(coulomb_torque=(-1.0, 0.0))
     with pytest.raises(ValueError, match='unknown'):
         PlantDisturbance.from_mapping({'slope': 0.1})
+    with pytest.raises(ValueError, match='disturbance must be PlantDisturbance'):
+        load_scenario('paper-1').with_changes(disturbance=None)
+    with pytest.raises(ValueError, match='adaptation must be AdaptationSettings'):
+        load_scenario('paper-1').with_changes(adaptation='regressor')
 
 
 def test_slope_torques_are_the_power_of_gravity():
