@@ -98,6 +98,13 @@ class BatchRun:
         """Validate the run, naming the field that is wrong."""
         if not isinstance(self.scenario, Scenario):
             raise ValueError(f'scenario must be a Scenario, got {type(self.scenario).__name__}')
+        # Not in the batch simulator yet (issue 18, part 3): refused, never run without.
+        scenario = self.scenario
+        if scenario.adaptation.enabled or scenario.disturbance.active or \
+                scenario.plant_robot is not None:
+            raise ValueError('the batch simulator runs no adaptation extension, plant '
+                             'disturbance nor scenario plant_robot (use BatchRun.plant_robot); '
+                             'simulate_sampled does')
         if self.plant_robot is not None and not isinstance(self.plant_robot, RobotParameters):
             raise ValueError('plant_robot must be RobotParameters or None, got '
                              f'{type(self.plant_robot).__name__}')

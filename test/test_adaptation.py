@@ -18,6 +18,7 @@ import numpy as np
 from ofc_robot.adaptation import (adaptation_rate, AdaptationSettings, AdaptiveExtension,
                                   ESTIMATE_NAMES, EstimateHistory, make_extension, project,
                                   read_report, REPORT_LABELS, report_values)
+from ofc_robot.batch import BatchRun
 from ofc_robot.disturbance import GRAVITY, PlantDisturbance
 from ofc_robot.model import plant_derivative, plant_step, RobotModel
 from ofc_robot.sampled import observer_state_from_estimate
@@ -106,6 +107,16 @@ def test_settings_are_checked_and_set_once_for_both_nodes():
     document['/**/controller']['ros__parameters']['adaptation'] = {'method': 'regressor'}
     with pytest.raises(ValueError, match='/\\*\\* section only'):
         scenario_from_parameters(document)
+
+
+def test_the_batch_simulator_refuses_what_it_does_not_run():
+    """Until the batch runs them, a batch run with them is refused, not run without them."""
+    scenario = load_scenario('paper-1')
+    for changes in ({'adaptation': ON}, {'disturbance': PlantDisturbance(slope_angle=0.1)},
+                    {'plant_robot': replace(scenario.robot, d11=12.0)}):
+        with pytest.raises(ValueError, match='batch simulator runs no adaptation'):
+            BatchRun(scenario.with_changes(**changes))
+    BatchRun(scenario)
 
 
 def test_the_continuous_mode_refuses_the_extension():
