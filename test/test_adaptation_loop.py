@@ -23,25 +23,30 @@ DURATION = 18.0  # [s] of the reference's time
 PLANT_ROBOT = {'d11': 12.0, 'd22': 8.0, 'm_c': 36.0, 'I_c': 12.5}
 
 
-def write_scenario(tmp_path, method):
+def write_scenario(tmp_path, method, disturbance=None):
     """Write paper-1 with the plant 20 % off and the adaptation ``method``; return its path."""
     # Edited as text: a YAML dump would write the event field y bare, which ROS reads as true.
     text = resolve_config('paper-1').read_text()
-    sections = {'/**': {'adaptation': {'method': method}},
-                '/**/plant_simulator': {'robot': dict(PLANT_ROBOT)}}
+    plant = {'robot': dict(PLANT_ROBOT)}
+    if disturbance:
+        plant['disturbance'] = disturbance
+    sections = {'/**': {'adaptation': {'method': method}}, '/**/plant_simulator': plant}
     for section, values in sections.items():
         head = f'{section}:\n  ros__parameters:\n'
         assert text.count(head) == 1, section
-        text = text.replace(head, head + f'    {json.dumps(values)[1:-1]}\n')
+        lines = ''.join(f'    {json.dumps(key)}: {json.dumps(value)}\n'
+                        for key, value in values.items())
+        text = text.replace(head, head + lines)
     path = tmp_path / f'{method}.yaml'
     path.write_text(text)
     assert yaml.safe_load(text)['/**/plant_simulator']['ros__parameters']['robot'] == PLANT_ROBOT
     return path
 
 
-def run_loop(tmp_path, request, method, clock='realtime', duration=DURATION, wall_limit=240):
+def run_loop(tmp_path, request, method, clock='realtime', duration=DURATION, wall_limit=240,
+             disturbance=None):
     """Run ``ofc-loop`` on the mismatched plant; return its summary and output folder."""
-    path = write_scenario(tmp_path, method)
+    path = write_scenario(tmp_path, method, disturbance)
     out = tmp_path / method
     domain_id = allocate_domain_id(f'{request.node.nodeid}-{method}')
     command = [sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', str(path),
@@ -91,7 +96,9 @@ def test_the_extension_converges_on_a_robot_20_percent_off_where_the_law_misses(
 @pytest.mark.timeout(600)
 def test_lockstep_nodes_with_the_extension_are_the_library_run(tmp_path, request):
     """In lockstep the nodes take the library's steps, estimates included (12 s: 4 adapting)."""
-    summary, _ = run_loop(tmp_path, request, 'regressor', clock='lockstep', duration=12.0)
+    # The plant simulator's slope and Coulomb friction too: the library's plant has them.
+    summary, _ = run_loop(tmp_path, request, 'regressor', clock='lockstep', duration=12.0,
+                          disturbance={'slope_angle': 0.05, 'coulomb_torque': [1.0, 2.0]})
     comparison = summary['versus_library_sampled']
     assert summary['status'] == 'complete'
     assert comparison['rows_compared'] == comparison['rows_library'] == 1201
