@@ -159,9 +159,16 @@ class AdaptiveExtension:
     settings: AdaptationSettings
 
     def __post_init__(self):
-        """Refuse settings that switch the extension off: the caller runs the paper's law."""
+        """Refuse settings that switch it off, and a model outside the bounds."""
         if not self.settings.enabled:
             raise ValueError('AdaptiveExtension needs adaptation.method other than off')
+        p = self.observer.model.params
+        low, high = self.settings.damping_min, self.settings.damping_max
+        for name in ('d11', 'd22'):
+            if not low <= getattr(p, name) <= high:
+                raise ValueError(f'robot.{name} = {getattr(p, name)!r} is outside '
+                                 f'[adaptation.damping_min, adaptation.damping_max] = '
+                                 f'[{low!r}, {high!r}]: the model must lie within the bounds')
 
     def initial_estimate(self):
         """Return ``theta_hat(0)``: the model's damping and no bias, within the bounds."""

@@ -94,6 +94,9 @@ def test_settings_are_checked_and_set_once_for_both_nodes():
     with pytest.raises(ValueError, match='off'):
         AdaptiveExtension(load_scenario('paper-1').make_observer(), AdaptationSettings())
     assert make_extension(load_scenario('paper-1').make_observer(), AdaptationSettings()) is None
+    with pytest.raises(ValueError, match=r'robot.d11 = 10.0 is outside'):
+        make_extension(load_scenario('paper-1').make_observer(), replace(ON, damping_max=5.0,
+                                                                         damping_min=2.0))
     document = yaml.safe_load((Path(__file__).resolve().parent.parent / 'config'
                                / 'paper_1.yaml').read_text())
     document['/**']['ros__parameters']['adaptation'] = {'method': 'regressor', 'bias_max': 5.0}
