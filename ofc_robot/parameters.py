@@ -44,7 +44,7 @@ COMMAND_INPUTS = ('stamped', 'array')
 START_MODES = ('first_pose', 'start_time', 'service')
 ADAPTATION_METHODS = ('off', 'regressor', 'disturbance-observer')
 PROFILE_TYPES = ('tanh_stop', 'line', 'circle', 'spin', 'parking', 'figure_eight',
-                 'expression')
+                 'expression', 'goals')
 POSE_FIELDS = ('x', 'y', 'phi')
 EVENT_MODES = ('set', 'add')
 # A profile field that a type needs and has no default for (expression's formulas).
@@ -133,7 +133,8 @@ class Entry:
 
 
 def _robot(name, description, unit, low=0.0, default=None):
-    return Entry(f'robot.{name}', default, description, ROBOT_NODES, True, unit, low, 1e6,
+    # The reference reads the robot too: every plan passes its inverse dynamics (torque check).
+    return Entry(f'robot.{name}', default, description, NODES, True, unit, low, 1e6,
                  scenario=f'robot.{name}')
 
 
@@ -159,9 +160,19 @@ def _disturbance(name, default, description, unit='', low=None, high=None):
                  low=low, high=high, read_only=True, scenario=f'disturbance.{name}')
 
 
-def _profile(name, description, unit, low, high, per_type, kind=float):
-    return Entry(f'profile.{name}', NoDefault(kind), description, ('reference',), unit=unit,
-                 low=low, high=high, scenario='profile', per_type=per_type)
+def _planning(name, default, description, unit):
+    return Entry(f'planning.{name}', default, description, ('reference',), unit=unit,
+                 low=POSITIVE[0], high=1e6, scenario=f'planning.{name}')
+
+
+def _profile(name, description, unit, low, high, per_type, kind=float, array=False):
+    return Entry(f'profile.{name}', NoDefault(kind, array), description, ('reference',),
+                 unit=unit, low=low, high=high, scenario='profile', per_type=per_type)
+
+
+def _goals(name, description, unit='', low=None, high=None, array=False):
+    # A field of profile.type goals (ofc_robot.planning.GoalSchedule): the goals, or a path.
+    return _profile(name, description, unit, low, high, {'goals': OPTIONAL}, array=array)
 
 
 SCHEMA = (
@@ -389,8 +400,55 @@ SCHEMA = (
     _profile('v_d_max', 'expression: bound on |v_d| for the check of the gains (unset: the '
              'largest |v_d| on a grid of the formula)', 'm/s', 0.0, 1e3,
              {'expression': OPTIONAL}),
+    # profile.type goals (ofc_robot.planning): goals and a path, each applied at its time (the
+    # node takes more on goal_pose and path); the limits of every plan are planning.*.
+    _goals('goals.time', 'goals: time at which each scheduled goal is given (ofc-sim and the '
+           'node alike)', 's', array=True),
+    _goals('goals.x', 'goals: x of each scheduled goal', 'm', array=True),
+    _goals('goals.y', 'goals: y of each scheduled goal', 'm', array=True),
+    _goals('goals.yaw', 'goals: yaw of each scheduled goal', 'rad', array=True),
+    _goals('path.time', 'goals: time at which the scheduled path is given', 's', 0.0, 1e9),
+    _goals('path.x', 'goals: x of each point of the scheduled path', 'm', array=True),
+    _goals('path.y', 'goals: y of each point of the scheduled path', 'm', array=True),
+    _goals('path.yaw', "goals: heading at the scheduled path's last point (unset: along its "
+           'last chord)', 'rad', -1e6, 1e6),
     Entry('initial_pose', [0.0, 0.0, 0.0], 'pose of the virtual robot at t = 0',
           ('reference',), unit='m, m, rad', scenario='reference_pose'),
+    # reference: the limits of every plan to a goal or along a path (ofc_robot.planning).
+    _planning('max_speed', 0.5, 'largest |v_d| of a plan; lambda1 max_speed + lambda2 < 1',
+              'm/s'),
+    _planning('max_acceleration', 0.5, 'largest |v_d_dot| of a plan', 'm/s^2'),
+    _planning('max_jerk', 1.0, 'largest |v_d_ddot| of a plan', 'm/s^3'),
+    _planning('max_yaw_rate', 1.0, 'largest |w_d| of a plan', 'rad/s'),
+    _planning('max_lateral_acceleration', 0.3, 'largest |kappa| v_d^2 of a plan', 'm/s^2'),
+    _planning('max_yaw_acceleration', 1.0, 'largest |w_d_dot| of a turn on the spot, and of '
+              'kappa_s v_d^2 when driving', 'rad/s^2'),
+    _planning('max_yaw_jerk', 2.0, 'largest yaw jerk of a turn on the spot', 'rad/s^3'),
+    Entry('planning.allow_reverse', True, 'plans may drive backwards (v_d < 0) where that is '
+          'shorter', ('reference',), scenario='planning.allow_reverse'),
+    Entry('planning.allow_spin', True, 'plans may turn on the spot (v_d = 0) where that is '
+          'shorter', ('reference',), scenario='planning.allow_spin'),
+    _planning('max_goal_distance', 50.0, 'goals and path points further than this from the '
+              'reference are refused', 'm'),
+    _planning('path_tolerance', 0.04, 'a path is simplified, and its corners blended, within '
+              'this distance of it', 'm'),
+    _planning('torque_limit', 200.0, 'per-wheel torque that a plan may need on the nominal '
+              'model (the inverse dynamics of ofc-check); a plan that needs more is slowed '
+              'down until it does not (keep it below torque_limit: correcting errors needs '
+              'more)', 'N m'),
+    # reference: recovery at rest.
+    Entry('recovery.enabled', False, 'when the robot rests on its goal and is displaced beyond '
+          "a threshold, plan from the measured pose back to the goal; false: the paper's pure "
+          'regulation of the fixed pose', ('reference',), scenario='recovery.enabled'),
+    Entry('recovery.position_threshold', 0.05, 'displacement from the goal that starts a '
+          'recovery', ('reference',), unit='m', low=1e-6, high=1e3,
+          scenario='recovery.position_threshold'),
+    Entry('recovery.yaw_threshold', 0.0873, 'heading error (5 degrees) that starts a recovery',
+          ('reference',), unit='rad', low=1e-6, high=math.pi,
+          scenario='recovery.yaw_threshold'),
+    Entry('recovery.settle_time', 1.0, 'the plan must have rested on its goal this long before '
+          'a recovery (a robot still converging is not replanned)', ('reference',), unit='s',
+          low=0.0, high=1e3, scenario='recovery.settle_time'),
     Entry('horizon', 0.5, 'span of each published preview', ('reference',), unit='s',
           low=0.01, high=60.0),
     Entry('preview_step', 0.0, 'spacing of the preview points; 0: half the control period '
@@ -405,6 +463,19 @@ SCHEMA = (
     Entry('start_time', -1.0, 'start_mode start_time: clock time at which t = 0, to the '
           'microsecond (negative: unset)', ('reference',), unit='s', low=-1.0, high=1e10,
           read_only=True),
+    Entry('replan_lead', 1.0, 'real time: a goal, path or cancel takes effect this long after '
+          'it arrives, its plan computed meanwhile while the previews go on with the current '
+          'plan (a plan later than that still takes effect, late, with a WARN); in lockstep '
+          'it is planned at once and takes effect at the next preview point', ('reference',),
+          unit='s', low=0.0, high=60.0),
+    Entry('resume.enabled', True, 'a reference that died (kill -9, a crash) and is started '
+          'again resumes the plan it ran (t = 0 and the requests it had accepted, from its '
+          'record) if the first pose lies nearer that plan now than the start of a new one; '
+          'a clean exit (Ctrl-C, SIGINT, SIGTERM) deletes the record; false: always start '
+          'anew', ('reference',), read_only=True),
+    Entry('resume.file', '', 'record of the running plan (written at the start and at each '
+          'accepted request); empty: $ROS_HOME/ofc/NODE.ROS_DOMAIN_ID.json (ROS_HOME: '
+          '~/.ros when unset)', ('reference',), read_only=True),
 )
 
 

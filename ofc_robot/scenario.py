@@ -19,6 +19,8 @@ from ofc_robot.model import (checked_keys, require_finite, require_finite_vector
 from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
 from ofc_robot.parameters import (default, EVENT_MODES, NODES, one_value_names, POSE_FIELDS,
                                   scenario_entries, SHARED)
+from ofc_robot.planning import (GoalSchedule, PlannedReference, PlanningLimits,
+                                RecoverySettings, ScheduledProfile, ScheduledReference)
 from ofc_robot.reference import make_profile, PROFILE_FIELDS, VirtualRobot
 from ofc_robot.resources import resolve_config
 from ofc_robot.sampled import check_scheme
@@ -141,8 +143,14 @@ class Scenario:
         Slope and Coulomb friction on the plant (``plant_simulator.disturbance.*``); none
         acts by default (model (1) as it is).
     adaptation : AdaptationSettings
-        The adaptation extension of the observer and the controller
-        (``observer.adaptation.*`` and ``controller.adaptation.*``); off by default.
+        The adaptation extension of the observer and the controller (``adaptation.*`` of
+        the ``/**`` section, which both read); off by default.
+    planning : ofc_robot.planning.PlanningLimits
+        Limits of the plans of ``profile.type: goals`` and of recoveries (parameters
+        ``reference.planning.*``).
+    recovery : ofc_robot.planning.RecoverySettings
+        Recovery at rest (parameters ``reference.recovery.*``); enabled, the sampled loop
+        replans back to the goal (or to the resting reference) when the robot is displaced.
 
     """
 
@@ -169,6 +177,8 @@ class Scenario:
     plant_robot: RobotParameters = None
     disturbance: PlantDisturbance = field(default_factory=PlantDisturbance)
     adaptation: AdaptationSettings = field(default_factory=AdaptationSettings)
+    planning: PlanningLimits = field(default_factory=PlanningLimits)
+    recovery: RecoverySettings = field(default_factory=RecoverySettings)
     # False lets gains that break |k(t)| < 1 through, for ofc-check to report them.
     check_k_bound: InitVar[bool] = True
 
@@ -208,6 +218,10 @@ class Scenario:
         seed = self.latency_seed
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f'latency_seed must be an integer >= 0, got {seed!r}')
+        for name, kind in (('planning', PlanningLimits), ('recovery', RecoverySettings)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f'{name} must be a {kind.__name__}, got '
+                                 f'{getattr(self, name)!r}')
         events = tuple(sorted(self.events, key=lambda event: event.time))
         object.__setattr__(self, 'events', events)
         # Building the parts validates the profile and the gains together (|k(t)| < 1, (13)).
@@ -216,12 +230,15 @@ class Scenario:
             self.controller_gains.check_k_bound(profile.v_d_max)
 
     def make_profile(self):
-        """Build the reference profile."""
+        """Build the reference profile (of a planned reference for ``type: goals``)."""
+        if self.profile.get('type') == 'goals':
+            return ScheduledProfile(self.make_reference())
         return make_profile(dict(self.profile))
 
     def make_reference(self):
-        """Build the virtual robot."""
-        return VirtualRobot(self.make_profile(), self.reference_pose)
+        """Build the virtual robot (see :func:`make_reference`)."""
+        return make_reference(self.profile, self.reference_pose, self.planning,
+                              self.controller_gains, self.make_model(), self.recovery)
 
     def make_model(self):
         """Build the robot model."""
@@ -250,6 +267,43 @@ class Scenario:
                 value = [{f.name: getattr(e, f.name) for f in fields(e)} for e in value]
             data[item.name] = value
         return data
+
+
+def make_reference(profile, initial_pose, planning, gains, model, recovery):
+    """
+    Build the reference of a profile: what ``ofc-sim`` and the reference node both play.
+
+    Parameters
+    ----------
+    profile : dict
+        The profile's mapping, with its ``type`` (nested, as in YAML).
+    initial_pose : sequence of float
+        Pose of the virtual robot at ``t = 0`` [m, m, rad].
+    planning : ofc_robot.planning.PlanningLimits
+        Limits of every plan (goals, paths, recoveries).
+    gains : ofc_robot.controller.ControllerGains
+        The law's gains (a plan's ``k`` bound).
+    model : ofc_robot.model.RobotModel
+        The robot (a plan's torque check).
+    recovery : ofc_robot.planning.RecoverySettings
+        Recovery at rest.
+
+    Returns
+    -------
+    VirtualRobot or ofc_robot.planning.ScheduledReference
+        A :class:`ofc_robot.planning.ScheduledReference` for ``type: goals`` (its goals and
+        path each applied at its time), or for another profile with recovery enabled (the
+        profile is then played until the first recovery); a :class:`VirtualRobot` otherwise.
+
+    """
+    if profile.get('type') == 'goals':
+        schedule = GoalSchedule.from_profile(profile)
+        return schedule.timeline(initial_pose, planning, gains, model, recovery)
+    robot = VirtualRobot(make_profile(dict(profile)), initial_pose)
+    if not recovery.enabled:
+        return robot
+    return ScheduledReference(PlannedReference(initial_pose, planning, gains, model, recovery,
+                                               base=robot), [])
 
 
 _NODE_SECTIONS = (SHARED,) + NODES
@@ -377,12 +431,13 @@ def scenario_from_node_values(values_by_node, source='the nodes'):
                 shared.setdefault(name, (node, value))
             else:
                 own[name] = value
-        document[node] = {'ros__parameters': _nested(own)}
-    document['/**'] = {'ros__parameters': _nested({k: v for k, (_, v) in shared.items()})}
+        document[node] = {'ros__parameters': nested_parameters(own)}
+    shared_values = {name: value for name, (_, value) in shared.items()}
+    document['/**'] = {'ros__parameters': nested_parameters(shared_values)}
     return scenario_from_parameters(document, source)
 
 
-def _nested(dotted):
+def nested_parameters(dotted):
     """Turn ``{'robot.r': 0.15}`` into ``{'robot': {'r': 0.15}}``."""
     nested = {}
     for name, value in dotted.items():
@@ -443,6 +498,8 @@ def _scenario_from_sections(sections, check_k_bound=True):
         'events': _events(plant.get('events')),
         'disturbance': PlantDisturbance.from_mapping(plant.get('disturbance')),
         'adaptation': AdaptationSettings.from_mapping(shared.get('adaptation')),
+        'planning': PlanningLimits.from_mapping(reference.get('planning')),
+        'recovery': RecoverySettings.from_mapping(reference.get('recovery')),
     }
     if plant.get('robot'):
         shared_robot = dict(shared.get('robot') or {})

@@ -10,8 +10,12 @@ import json
 
 import numpy as np
 from ofc_robot import study as study_module
-from ofc_robot.study import (draw, load_study, PARAMETERS, Progress, replay, run_chunk,
-                             run_seed, run_study, settling_times, study_from_mapping)
+from ofc_robot.sampled import SAMPLING_SCHEMES
+from ofc_robot.scenario import load_scenario
+from ofc_robot.simulation import simulate_sampled
+from ofc_robot.study import (batch_run, draw, load_study, PARAMETERS, Progress, replay,
+                             run_chunk, run_seed, run_study, settling_times,
+                             study_from_mapping)
 from ofc_robot.study_cli import main
 import pytest
 import yaml
@@ -36,6 +40,32 @@ def study_file(tmp_path, **changes):
     return path
 
 
+def capture_study_figures(monkeypatch):
+    """
+    Record, for every study plot saved from now on, its lines' data and its bars' heights.
+
+    Returns
+    -------
+    dict
+        ``{file name: {'lines': [(x, y), ...], 'bars': total bar height}}``, filled as the
+        plots are saved (the last saved figure of each name).
+
+    """
+    captured = {}
+    save = study_module.reports.plotting.save_figure
+
+    def recording_save(figure, path):
+        axes = figure.axes[0]
+        captured[path.name] = {
+            'lines': [(list(line.get_xdata()), list(line.get_ydata()))
+                      for line in axes.get_lines()],
+            'bars': sum(patch.get_height() for patch in axes.patches)}
+        return save(figure, path)
+
+    monkeypatch.setattr(study_module.reports.plotting, 'save_figure', recording_save)
+    return captured
+
+
 def read_rows(path):
     """Return runs.csv as a list of dicts."""
     with open(path, newline='') as stream:
@@ -49,12 +79,57 @@ def without_execution(path):
     return summary
 
 
-def test_the_shipped_studies_load():
+def test_the_shipped_studies_load_as_their_files_say():
     study = load_study('paper-1-mismatch')
-    assert study.runs == 10000 and study.rate_hz == 100.0
+    document = yaml.safe_load((study_module.config_dir() / 'studies' /
+                               'paper_1_mismatch.yaml').read_text())
+    for name in ('runs', 'seed', 'rate_hz', 'chunk_size', 'times'):
+        assert getattr(study, name) == (tuple(document[name]) if name == 'times'
+                                        else document[name]), name
+    # No loop key in the file: the scenario's loop, which is the nodes' default scheme.
+    assert study.scenario.sampling_scheme == load_scenario('paper-1').sampling_scheme
     names = ('r', 'b', 'a', 'm_c', 'I_c', 'd11', 'd22')
     assert study.drawn() == [f'plant.{name}' for name in names]
     assert load_study('paper-1-noise-limits').distributions['torque_limit'].kind == 'uniform'
+
+
+MISMATCH_STUDIES = ('paper_1', 'circle', 'figure_eight', 'parking')
+
+
+@pytest.mark.parametrize('scenario', MISMATCH_STUDIES)
+def test_each_mismatch_study_draws_every_plant_parameter_within_20_percent(scenario):
+    study = load_study(study_module.config_dir() / 'studies' / f'{scenario}_mismatch.yaml')
+    assert study.scenario_source == scenario.replace('_', '-')
+    nominal = load_scenario(study.scenario_source)
+    # The scenario's own loop (the nodes' default) and rate, and its whole horizon.
+    assert study.scenario.sampling_scheme == nominal.sampling_scheme
+    assert (study.rate_hz, study.duration) == (nominal.rate_hz, nominal.duration)
+    assert study.drawn() == [f'plant.{name}' for name in ('r', 'b', 'a', 'm_c', 'I_c', 'd11',
+                                                          'd22')]
+    for name in study.drawn():
+        value = getattr(nominal.robot, name.split('.')[1])
+        np.testing.assert_allclose(study.distributions[name].support(value),
+                                   (0.8 * value, 1.2 * value), rtol=1e-12, err_msg=name)
+    assert study.success_error == 0.05 and study.settling_window[1] == study.success_time
+
+
+def test_the_latency_study_draws_the_default_study_s_plants_and_a_latency_each():
+    latency, default = load_study('paper-1-latency'), load_study('paper-1-mismatch')
+    assert latency.seed == default.seed
+    latencies = []
+    for index in range(20):
+        seed = run_seed(latency.seed, index)
+        values, seeds = draw(latency, seed)
+        expected, _ = draw(default, seed)
+        # The latency slots come after every earlier one: the plants are the default study's.
+        assert {name: values[name] for name in default.drawn()} == {
+            name: expected[name] for name in default.drawn()}
+        run = batch_run(latency, values, seeds)
+        assert run.scenario.pose_latency == values['pose_latency']
+        assert run.scenario.pose_latency_jitter == 0.005
+        assert run.scenario.latency_seed == seeds.latency
+        latencies.append(values['pose_latency'])
+    assert 0.0 <= min(latencies) and max(latencies) <= 0.03 and len(set(latencies)) == 20
 
 
 def test_the_shipped_studies_are_installed_where_load_study_looks(monkeypatch):
@@ -69,8 +144,10 @@ def test_the_shipped_studies_are_installed_where_load_study_looks(monkeypatch):
 
 
 @pytest.mark.timeout(300)
-def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(tmp_path, capsys):
+def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(
+        tmp_path, capsys, monkeypatch):
     path = study_file(tmp_path)
+    figures = capture_study_figures(monkeypatch)
     assert main([str(path), '--out', str(tmp_path / 'local')]) == 0
     progress = capsys.readouterr().err
     assert 'chunk 3/3, 12/12 runs' in progress and 'runs/s' in progress and 'ETA' in progress
@@ -85,9 +162,20 @@ def test_local_and_a_local_cluster_of_two_workers_give_the_same_files(tmp_path, 
     assert len({row['peak_torque'] for row in rows}) == 12
     # paper-1 asks for more than 100 N m at the start: limits drawn from 40-200 N m bind.
     assert any(float(row['saturated_fraction']) > 0.0 for row in rows)
-    assert 0.0 <= summary['success']['rate'] <= 1.0 and len(summary['worst']) == 10
-    for name in study_module.PLOT_FILES:
-        assert (tmp_path / 'local' / name).stat().st_size > 1000, name
+    successes = sum(row['success'] == 'True' for row in rows)
+    assert summary['success']['count'] == successes
+    assert summary['success']['rate'] == successes / 12 and len(summary['worst']) == 10
+    # The plots show the runs of runs.csv: every finite run's peak torque in the histogram,
+    # the successes and failures on the success map, and the envelope over the study's time.
+    finite = [row for row in rows if row['finite'] == 'True']
+    envelope, success_map, histogram = (figures[name] for name in study_module.PLOT_FILES)
+    assert histogram['bars'] == len(finite)
+    assert [len(x) for x, _ in success_map['lines']] == [successes, 12 - successes]
+    assert sorted(success_map['lines'][0][0]) == sorted(
+        float(row['plant.m_c']) for row in rows if row['success'] == 'True')
+    t, median = envelope['lines'][0]
+    assert t[-1] == pytest.approx(2.0, abs=0.02)
+    assert all(m > 0.0 for m in median)
 
 
 @pytest.mark.timeout(300)
@@ -199,32 +287,72 @@ def test_the_draws_follow_their_distributions():
     ({'seed': -1}, 'seed must be an integer >= 0'),
     ({'controller': 'kanayama'}, 'controller must be one of'),
     ({'scenario': 'no-such-scenario'}, 'scenario: no configuration file'),
+    ({'scenario': 'goals'}, 'scenario goals sets recovery.enabled, which a study does not model'),
+    ({'sampling_scheme': 'foh'}, 'bad.yaml: sampling_scheme must be one of'),
+    ({'computation_delay': 1}, 'computation_delay must be true or false'),
+    ({'distributions': {'pose_latency': {'uniform': [-0.01, 0.02]}}},
+     r'pose_latency: .* values must be >= 0.0'),
 ])
 def test_a_bad_study_file_is_refused_with_a_clear_message(changes, message):
     with pytest.raises(ValueError, match=message):
         study_from_mapping({**BASE, **changes}, 'bad.yaml')
 
 
-@pytest.mark.parametrize('section, line', [
-    ('/**/plant_simulator:', '    pose_latency: 0.02'),
-    ('/**/plant_simulator:', '    pose_latency_jitter: 0.01'),
-    ('/**/controller:', '    computation_delay: true')])
-def test_a_scenario_with_latency_is_refused_as_the_batch_refuses_it(tmp_path, section, line):
+@pytest.mark.parametrize('section, line, name, value', [
+    ('/**/plant_simulator:', '    pose_latency: 0.02', 'pose_latency', 0.02),
+    ('/**/controller:', '    computation_delay: true', 'computation_delay', True)])
+def test_a_scenario_with_latency_runs_with_it(tmp_path, section, line, name, value):
     text = (study_module.config_dir() / 'paper_1.yaml').read_text()
     head = f'{section}\n  ros__parameters:\n'
     assert head in text
     scenario = tmp_path / 'latency.yaml'
     scenario.write_text(text.replace(head, head + line + '\n'))
-    name = line.split(':')[0].strip()
-    with pytest.raises(ValueError, match=f'sets {name}, which a study does not model'):
-        study_from_mapping({**BASE, 'scenario': str(scenario)}, 'bad.yaml')
+    study = study_from_mapping({**BASE, 'scenario': str(scenario), 'runs': 2}, 'late.yaml')
+    assert getattr(study.scenario, name) == value
+    on_time = study_from_mapping({**BASE, 'runs': 2}, 'on_time.yaml')
+    late, early = run_chunk(study, range(2)), run_chunk(on_time, range(2))
+    assert np.abs(late['error_at'] - early['error_at']).max() > 1e-6
 
 
-def test_summary_records_the_zoh_scheme_that_the_batch_runs(tmp_path):
-    path = study_file(tmp_path, runs=2)
+def single_robot_errors(study, index):
+    """Return err_norm of run ``index`` by simulate_sampled (no mismatch, noise nor limit)."""
+    values, seeds = draw(study, run_seed(study.seed, index))
+    run = batch_run(study, values, seeds)
+    assert run.plant_robot is None and not run.noisy and run.torque_limit is None
+    columns = simulate_sampled(run.scenario, study.rate_hz, duration=study.duration).columns
+    return run.scenario, columns['err_norm']
+
+
+@pytest.mark.parametrize('scheme', [None, 'zoh', 'midpoint'])
+def test_a_study_runs_the_scheme_and_the_latencies_that_its_file_asks_for(tmp_path, scheme):
+    loop = {} if scheme is None else {'sampling_scheme': scheme}
+    path = study_file(tmp_path, runs=3, chunk_size=3, success_map=[], **loop, distributions={
+        'pose_latency': {'uniform': [0.0, 0.05]}, 'pose_latency_jitter': {'fixed': 0.02}})
+    study = load_study(path)
+    metrics = run_chunk(study, range(3))
+    latencies = set()
+    for index in range(3):
+        scenario, err_norm = single_robot_errors(study, index)
+        assert scenario.sampling_scheme == (scheme or load_scenario('paper-1').sampling_scheme)
+        assert scenario.pose_latency == metrics['pose_latency'][index]
+        latencies.add(scenario.pose_latency)
+        samples = [study.sample_index(t) for t in study.times]
+        np.testing.assert_allclose(metrics['error_at'][index], err_norm[samples], rtol=0.0,
+                                   atol=1e-9)
+    assert len(latencies) == 3, 'each run draws its own latency'
     assert main([str(path), '--out', str(tmp_path / 'out'), '--quiet']) == 0
     summary = json.loads((tmp_path / 'out' / 'summary.json').read_text())
-    assert summary['sampling_scheme'] == 'zoh'
+    assert summary['loop']['sampling_scheme'] == scenario.sampling_scheme
+    assert summary['loop']['computation_delay'] is False
+    assert set(summary['distributions']) == {'pose_latency', 'pose_latency_jitter'}
+    rows = read_rows(tmp_path / 'out' / 'runs.csv')
+    assert [float(row['pose_latency']) for row in rows] == list(metrics['pose_latency'])
+
+
+def test_midpoint_and_zoh_studies_differ():
+    tables = [run_chunk(study_from_mapping({**BASE, 'runs': 2, 'sampling_scheme': scheme}),
+                        range(2)) for scheme in SAMPLING_SCHEMES]
+    assert np.abs(tables[0]['error_at'] - tables[1]['error_at']).max() > 1e-6
 
 
 def test_the_cli_reports_a_bad_file_and_exits_2(tmp_path, capsys):
