@@ -30,11 +30,13 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.estop import LatchedStop
+from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.lockstep import (Compute, ControllerProtocol, Forget, NoReference, Reject,
                                 Resend, UsePose)
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_of_quaternion
-from ofc_nodes.parameters import (adaptation_settings, configure, joint_order, node_specs,
-                                  observer_gains, pose_limits, require_choice, robot_parameters)
+from ofc_nodes.node_checks import gain_conditions, preview_torque_condition
+from ofc_nodes.parameters import (adaptation_settings, joint_order, node_specs, observer_gains,
+                                  pose_limits, require_choice, robot_parameters)
 from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, stream_qos,
                            stream_subscription_qos, StreamPublisher)
 from ofc_nodes.reference_buffer import ReferenceBuffer
@@ -46,7 +48,6 @@ from ofc_nodes.topics import (ADAPTATION_TOPIC, ESTIMATE_TOPIC, POSE_TOPIC, REFE
 from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_pose,
                             encode_float64_array, encode_joints)
 from ofc_robot.adaptation import EstimateHistory, make_extension, read_report
-from ofc_robot.conditions import gain_conditions, preview_torque_condition
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import require_positive, RobotModel
 from ofc_robot.observer import PassiveObserver
@@ -56,10 +57,14 @@ from ofc_robot.sampled_loop import SampledLaw
 from ofc_robot.simulation import period_ns
 from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+# Longest wait for the reliable readers to acknowledge the last zero torque [s].
+ZERO_TORQUE_ACK_WAIT = 0.2
+# Real time: how often the watchdog checks that the inputs are fresh [s] (steady clock).
+WATCHDOG_PERIOD = 0.02
 
 
 # How often the torque that the reference previews need is checked [s] (steady clock).
@@ -136,22 +141,33 @@ def sampled_law(config):
                       config.latency_compensation, delay_ns, limit, config.extension)
 
 
-class ControllerNode(Node):
-    """The law (22)-(30) as a ROS node."""
+class ControllerNode(ManagedNode):
+    """The law (22)-(30) as a ROS node, managed (:mod:`ofc_nodes.lifecycle`)."""
 
     def __init__(self, args=None, **kwargs):
-        super().__init__('controller', **kwargs)
-        self.config = configure(self, controller_specs(), build_config, self._apply_config, args)
+        super().__init__('controller', args, **kwargs)
+
+    def configure_node(self):
+        """Validate the parameters; create the publishers and the diagnostics."""
+        self.config = self.configure_parameters(controller_specs(), build_config,
+                                                self._apply_config)
         self.qos = stream_qos(self.config.clock_mode)
+        self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
+                                                 self.qos)
+        self.torque_publisher = StreamPublisher(self, JointState, TORQUE_STAMPED_TOPIC, self.qos)
+        self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
+                                                  'reference_trajectory'))
+        self.diagnostics.report_conditions(gain_conditions(self.config.gains, self.config.v_d_max))
+        self.diagnostics.set_state('inactive: no torque')
+
+    def activate_node(self):
+        """Start a run from the next pose: the law's state, the subscriptions, the timers."""
         self.protocol = ControllerProtocol(self.config.clock_mode == 'lockstep')
         self.reference = ReferenceBuffer()
         self.phi = None
         self.reference_yaw = ReferenceYawTracker()
         self.law = sampled_law(self.config)
         self.warned_estimated = False
-        self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
-                                                 self.qos)
-        self.torque_publisher = StreamPublisher(self, JointState, TORQUE_STAMPED_TOPIC, self.qos)
         create_subscription(self, MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference,
                             latched_qos(self.config.clock_mode), raw=True)
         inputs = stream_subscription_qos(self.config.clock_mode)
@@ -164,9 +180,6 @@ class ControllerNode(Node):
                                 inputs, raw=True)
         self.guard = PoseGuard(self.config.pose_limits)
         self.shaper = TorqueShaper(self.config.torque_limit, self.config.resume_ramp)
-        self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
-                                                  'reference_trajectory'))
-        self.diagnostics.report_conditions(gain_conditions(self.config.gains, self.config.v_d_max))
         if self.estimates is not None:
             self.diagnostics.values['adaptation estimates a period old'] = 0
         # When a pose or estimate with a new stamp last arrived (time.monotonic, as the
@@ -179,7 +192,8 @@ class ControllerNode(Node):
                                    DiagnosticStatus.WARN)
         self.stop = LatchedStop(self, self.config.stop_wait, self.diagnostics, self._on_stop)
         if self.config.clock_mode == 'realtime':
-            self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(WATCHDOG_PERIOD, self._watchdog,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.gate = PeerGate(self, [(self.torque_publisher,
                                      self.config.expected_torque_subscribers)],
                              self.config.discovery_timeout)
@@ -192,12 +206,25 @@ class ControllerNode(Node):
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info('controller ready')
 
+    def stop_outputs(self, final=False):
+        """Send zero torque once, at once (deactivate, shutdown, a failed callback)."""
+        self.shaper.hold()
+        self._send(self._clock_ns(), (0.0, 0.0), remember=False)
+        self.diagnostics.set_state('inactive: zero torque sent')
+        if final:
+            # The publishers go next, and with them any resend: the robot's drivers (the
+            # reliable readers) must have it first.
+            for publisher in (self.torque_publisher, self.command_publisher):
+                publisher.wait_for_all_acked(ZERO_TORQUE_ACK_WAIT)
+
     def _clock_ns(self):
         return self.get_clock().now().nanoseconds
 
     def _apply_config(self, config):
         self.config = config
         self.diagnostics.report_conditions(gain_conditions(config.gains, config.v_d_max))
+        if not self.active:
+            return  # activate builds the rest from the configuration
         self.guard.configure(config.pose_limits)
         self.shaper.limit = config.torque_limit
         self.shaper.ramp_ns = int(config.resume_ramp * 1e9)

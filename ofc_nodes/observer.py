@@ -16,7 +16,7 @@ belong to:
 - ``observer_state`` (``std_msgs/Float64MultiArray``): ``x_hat, y_hat, phi_hat`` (continuous
   yaw), ``X_hat_1, X_hat_2``, ``omega_hat_1, omega_hat_2`` (16) and the pose's stamp as
   ``sec, nanosec`` (both exact in a double), with these labels in ``layout.dim[0].label``;
-- with the adaptation extension on (``adaptation.method``, docs/derivations.md section 15),
+- with the adaptation extension on (``adaptation.method``, docs/derivations.md section 16),
   ``adaptation`` (``std_msgs/Float64MultiArray``, labelled the same way): the estimates
   ``d11, d22, bias_1, bias_2``, their lower and upper bounds, and the pose's stamp, published
   before the estimate of that pose; the estimates and bounds are also in /diagnostics.
@@ -33,9 +33,11 @@ import sys
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_to_quaternion
-from ofc_nodes.parameters import (adaptation_settings, configure, node_specs, observer_gains,
-                                  pose_limits, require_choice, robot_parameters)
+from ofc_nodes.node_checks import node_observer_conditions
+from ofc_nodes.parameters import (adaptation_settings, node_specs, observer_gains, pose_limits,
+                                  require_choice, robot_parameters)
 from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
                            StreamPublisher)
 from ofc_nodes.safety import PoseGuard, PoseLimits, saturate
@@ -46,7 +48,6 @@ from ofc_nodes.topics import (ADAPTATION_TOPIC, ESTIMATE_TOPIC, JOINT_STATES_TOP
 from ofc_nodes.torque_input import AppliedTorque
 from ofc_nodes.wire import decode_joints, decode_pose, encode_estimate, encode_float64_array
 from ofc_robot.adaptation import ESTIMATE_NAMES, make_extension, REPORT_LABELS, report_values
-from ofc_robot.conditions import node_horizon, observer_conditions
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.observer import PassiveObserver, velocity_estimate
 from ofc_robot.parameters import (CLOCK_MODES, INIT_MODES, OBSERVER_METHODS,
@@ -54,7 +55,6 @@ from ofc_robot.parameters import (CLOCK_MODES, INIT_MODES, OBSERVER_METHODS,
 from ofc_robot.sampled import advance_observer
 from ofc_robot.simulation import period_ns
 from ofc_robot.transform import unwrap_angle
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -114,13 +114,34 @@ def build_config(values):
         extension=make_extension(observer, adaptation_settings(values)))
 
 
-class ObserverNode(Node):
-    """The observer (12) as a ROS node."""
+class ObserverNode(ManagedNode):
+    """The observer (12) as a ROS node, managed (:mod:`ofc_nodes.lifecycle`)."""
 
     def __init__(self, args=None, **kwargs):
-        super().__init__('observer', **kwargs)
-        self.config = configure(self, observer_specs(), build_config, self._apply_config, args)
+        self.activations = 0
+        super().__init__('observer', args, **kwargs)
+
+    def configure_node(self):
+        """Validate the parameters; create the publishers and the diagnostics."""
+        self.config = self.configure_parameters(observer_specs(), build_config,
+                                                self._apply_config)
         self.qos = stream_qos(self.config.clock_mode)
+        self.estimate_publisher = StreamPublisher(self, Odometry, ESTIMATE_TOPIC, self.qos)
+        self.state_publisher = StreamPublisher(self, Float64MultiArray, OBSERVER_STATE_TOPIC,
+                                               self.qos)
+        self.adaptation_publisher = None
+        if self.config.extension is not None:
+            self.adaptation_publisher = StreamPublisher(self, Float64MultiArray,
+                                                        ADAPTATION_TOPIC, self.qos)
+        self.torque_topic = TORQUE_SOURCES[self.config.torque_source]
+        self.diagnostics = NodeDiagnostics(self, ('pose', self.torque_topic))
+        self.diagnostics.values['clipped torques'] = 0
+        self._report_conditions()
+        self.diagnostics.set_state('inactive: no estimates')
+
+    def activate_node(self):
+        """Start from the next pose: a fresh estimate, the subscriptions, the timer."""
+        self.activations += 1
         self.estimate = None
         extension = self.config.extension
         # theta_hat of the adaptation extension (None without it), and the first pose's stamp.
@@ -131,24 +152,13 @@ class ObserverNode(Node):
         self.before_last = (None, None, self.theta)
         self.pending = []  # poses waiting for the torque of the previous period (lockstep)
         self.applied = AppliedTorque()
-        self.estimate_publisher = StreamPublisher(self, Odometry, ESTIMATE_TOPIC, self.qos)
-        self.state_publisher = StreamPublisher(self, Float64MultiArray, OBSERVER_STATE_TOPIC,
-                                               self.qos)
-        self.adaptation_publisher = None
-        if extension is not None:
-            self.adaptation_publisher = StreamPublisher(self, Float64MultiArray,
-                                                        ADAPTATION_TOPIC, self.qos)
         # The torque subscription comes first: when both are ready it is taken first.
-        self.torque_topic = TORQUE_SOURCES[self.config.torque_source]
         inputs = stream_subscription_qos(self.config.clock_mode)
         create_subscription(self, JointState, self.torque_topic, self._on_torque, inputs,
                             raw=True)
         create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose, inputs, raw=True)
         self.last_messages = None
         self.guard = PoseGuard(self.config.pose_limits)
-        self.diagnostics = NodeDiagnostics(self, ('pose', self.torque_topic))
-        self.diagnostics.values['clipped torques'] = 0
-        self._report_conditions()
         self.gate = PeerGate(self, list(zip((self.estimate_publisher, self.state_publisher),
                                             self.config.expected_subscribers)),
                              self.config.discovery_timeout)
@@ -165,13 +175,13 @@ class ObserverNode(Node):
     def _apply_config(self, config):
         self.config = config
         self._report_conditions()
-        self.guard.configure(config.pose_limits)
+        if self.active:
+            self.guard.configure(config.pose_limits)
 
     def _report_conditions(self):
         observer = self.config.observer
-        self.diagnostics.report_conditions(observer_conditions(
-            observer.model, observer.gains,
-            node_horizon(self.get_parameter('scenario.duration').value)))
+        self.diagnostics.report_conditions(node_observer_conditions(
+            observer.model, observer.gains, self.get_parameter('scenario.duration').value))
 
     def _on_torque(self, data):
         self.diagnostics.arrived(self.torque_topic)
@@ -270,7 +280,8 @@ class ObserverNode(Node):
 
     def _initialize(self, eta, stamp):
         self.origin_ns = stamp
-        if self.config.init_mode == 'first_pose':
+        # Activated again, the robot may be anywhere: initial_estimate was for the start.
+        if self.config.init_mode == 'first_pose' or self.activations > 1:
             self.estimate = (eta[0], eta[1], eta[2], 0.0, 0.0)
         else:
             self.estimate = self.config.initial_estimate

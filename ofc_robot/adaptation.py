@@ -12,7 +12,7 @@ in place of the model's ``D`` and with ``tau + beta_hat`` as its torque, and upd
 
 ``eta~ = eta - eta_hat`` the observer's innovation and ``Proj`` the box of physical bounds. The
 innovation is the only output error there is: ``M^-1 J^T P01 eta~`` is what
-``(Q M^-1)^T P02 K02 eta~`` reduces to with the gain (13) (docs/derivations.md, section 15).
+``(Q M^-1)^T P02 K02 eta~`` reduces to with the gain (13) (docs/derivations.md, section 16).
 The normalisation by ``e0`` keeps the large innovation of the observer's start-up from
 driving the estimates. The torque (22) then cancels the estimated terms: ``tau = M B tau_c -
 M N_c omega_hat w_hat + D_hat omega_hat - beta_hat``.

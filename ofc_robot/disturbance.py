@@ -3,7 +3,7 @@ Disturbance torques of the plant beyond model (1): a slope and Coulomb friction,
 
 Both enter (1) as an extra wheel torque, ``M omega_dot = tau + tau_dist(phi, omega) - C omega
 - D omega``, so the plant's integrator adds them to the applied torque (derivation in
-docs/derivations.md, section 16):
+docs/derivations.md, section 17):
 
 - **Slope**: the ground is a plane tilted by ``slope_angle`` [rad] that rises towards the
   odom-frame direction ``slope_direction`` [rad]. Gravity along the plane pulls the whole

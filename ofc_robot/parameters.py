@@ -194,6 +194,9 @@ SCHEMA = (
           'SingleThreadedExecutor', NODES, True, read_only=True, choices=EXECUTORS),
     Entry('discovery.timeout', 20.0, 'longest wait for the expected subscribers before the '
           'first message', NODES, True, 's', 0.0, 600.0, read_only=True),
+    Entry('autostart', True, 'configure and activate the node at start-up; false: it waits, '
+          'unconfigured, for a lifecycle manager (lifecycle_msgs ~/change_state)', NODES, True,
+          read_only=True),
     Entry('input_timeout', 3.0, 'an input with no message for this long is reported on '
           '/diagnostics and in the log, naming its topic and QoS: a WARN while it has never '
           'arrived (the robot still coming up), an ERROR once it arrived and stopped (0: '
@@ -221,7 +224,7 @@ SCHEMA = (
           'error), > 0', GUARD_NODES, True, read_only=True, one_value=True,
           scenario='observer_gains.p02'),
     # The adaptation extension of the observer and the controller (issue 18,
-    # ofc_robot/adaptation.py, docs/derivations.md section 15): one value, as the gains.
+    # ofc_robot/adaptation.py, docs/derivations.md section 16): one value, as the gains.
     _adaptation('method', 'off', "extension of the observer and the law: off is the paper's "
                 'law; regressor estimates d11, d22 and a torque bias per wheel; '
                 'disturbance-observer the biases alone', choices=ADAPTATION_METHODS),
@@ -320,7 +323,7 @@ SCHEMA = (
     Entry('computation_delay', False, 'real time: apply each torque from the first period '
           'after it arrives, as an embedded loop does (lockstep applies each torque from its '
           "stamp; set the controller's computation_delay)", ('plant_simulator',)),
-    # The plant's disturbance (ofc_robot/disturbance.py, docs/derivations.md section 16): none
+    # The plant's disturbance (ofc_robot/disturbance.py, docs/derivations.md section 17): none
     # by default.
     _disturbance('slope_angle', 0.0, 'tilt of the ground', 'rad', 0.0, 1.5),
     _disturbance('slope_direction', 0.0, 'odom-frame direction in which the ground rises',
@@ -468,11 +471,11 @@ SCHEMA = (
           'plan (a plan later than that still takes effect, late, with a WARN); in lockstep '
           'it is planned at once and takes effect at the next preview point', ('reference',),
           unit='s', low=0.0, high=60.0),
-    Entry('resume.enabled', True, 'a reference that died (kill -9, a crash) and is started '
-          'again resumes the plan it ran (t = 0 and the requests it had accepted, from its '
-          'record) if the first pose lies nearer that plan now than the start of a new one; '
-          'a clean exit (Ctrl-C, SIGINT, SIGTERM) deletes the record; false: always start '
-          'anew', ('reference',), read_only=True),
+    Entry('resume.enabled', True, 'a reference started again (after kill -9, a crash, '
+          'SIGTERM or Ctrl-C) resumes the plan it ran (t = 0 and the requests it had '
+          'accepted, from its record) if the first valid pose lies strictly nearer that plan '
+          'now, in x, y and yaw, than a new start; only ~/reset deletes the record; false: '
+          'always start anew', ('reference',), read_only=True),
     Entry('resume.file', '', 'record of the running plan (written at the start and at each '
           'accepted request); empty: $ROS_HOME/ofc/NODE.ROS_DOMAIN_ID.json (ROS_HOME: '
           '~/.ros when unset)', ('reference',), read_only=True),

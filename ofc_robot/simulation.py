@@ -27,13 +27,12 @@ from ofc_robot.adaptation import ESTIMATE_NAMES, make_extension
 from ofc_robot.baselines import make_baseline
 from ofc_robot.controller import control_law, ControlOutput, tracking_errors
 from ofc_robot.model import disturbance_derivative, plant_derivative, plant_step
-from ofc_robot.model import require_positive
+from ofc_robot.model import require_positive, RobotModel
 from ofc_robot.observer import observer_derivative, velocity_estimate
 from ofc_robot.reference import NearestBranch
 from ofc_robot.sampled import advance_observer, torque_at
 from ofc_robot.sampled_loop import PoseDelayLine, SampledLaw
 from ofc_robot.transform import q_entries
-from scipy.integrate import solve_ivp
 
 TRAJECTORY_COLUMNS = (
     't', 'x', 'y', 'phi', 'x_d', 'y_d', 'phi_d', 'x_e', 'y_e', 'phi_e', 'err_norm',
@@ -336,7 +335,7 @@ def check_pose_latency(pose_latency, steps, step_ns):
 def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None,
                      measure=None, scheme=None, pose_latency=None, pose_latency_jitter=None,
                      computation_delay=None, latency_compensation=None, latency_seed=None,
-                     controller='paper'):
+                     controller='paper', plant_robot=None):
     """
     Simulate the sampled loop: torque held over each period, as a ROS loop.
 
@@ -384,6 +383,9 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
         latency jitter. The observer runs in every case; for a baseline,
         ``v_hat`` and ``w_hat`` log the velocities that it used (true, or finite
         differences).
+    plant_robot : RobotParameters, optional
+        The robot that the plant integrates, when it differs from the scenario's robot that
+        the observer and the law use (a model mismatch); the scenario's by default.
 
     Returns
     -------
@@ -405,8 +407,9 @@ def simulate_sampled(scenario, rate_hz=None, observer_method=None, duration=None
     step_ns = period_ns(rate_hz)
     steps = int(round(duration * 1e9 / step_ns))
     model = scenario.make_model()
+    # The argument (the batch's equality tests), else the scenario's plant_simulator robot.
+    plant_model = scenario.make_plant_model() if plant_robot is None else RobotModel(plant_robot)
     observer = scenario.make_observer()
-    plant_model = scenario.make_plant_model()
     extension = make_extension(observer, scenario.adaptation)
     # Passed only when present: tests substitute advance_plant with the older signature.
     acting = scenario.disturbance.acting
@@ -549,6 +552,10 @@ def simulate_continuous(scenario, duration=None, output_step=0.01, rtol=1e-10, a
         One row every ``output_step``.
 
     """
+    # Imported here: scipy.integrate takes a second to import on a loaded machine, and every
+    # node imports this module (period_ns, advance_plant) without needing it.
+    from scipy.integrate import solve_ivp
+
     duration = scenario.duration if duration is None else duration
     output_step = require_positive('output_step', output_step)
     rtol = require_positive('rtol', rtol)

@@ -17,7 +17,7 @@ from ofc_nodes.tools.processes import allocate_domain_id, ManagedProcess, ros_en
 from ofc_nodes.tools.recorder import CLOCK_LEAD_LIMIT_NS
 from ofc_robot.plotting import PLOT_FILES
 from ofc_robot.resources import resolve_config
-from ofc_robot.simulation import TRAJECTORY_COLUMNS
+from ofc_robot.simulation import read_csv, TRAJECTORY_COLUMNS
 from plot_checks import check_png
 import pytest
 from rosbags.rosbag2 import Reader
@@ -84,7 +84,10 @@ def test_lockstep_loop_matches_the_library_sampled_run(tmp_path, request, scenar
     assert comparison['rows_compared'] == comparison['rows_library'] == rows
     assert comparison['max_abs_difference'] < 1e-9, comparison['by_column']
     assert summary['all_finite']
-    assert (out / 'trajectory.csv').stat().st_size > 0
+    # The file written, not only the rows compared in memory: every step, every column.
+    written = read_csv(out / 'trajectory.csv')
+    assert list(written)[:len(TRAJECTORY_COLUMNS)] == list(TRAJECTORY_COLUMNS)
+    assert written['t'].size == rows and written['t'][-1] == pytest.approx((rows - 1) / 100)
     for name in PLOT_FILES:
         check_png(out / name)
     with Reader(out / 'bag') as bag:
@@ -111,7 +114,11 @@ def test_realtime_loop_at_200_hz_converges(tmp_path, request):
     assert_one_time_base(out / 'bag', started_ns, time.time_ns())
     assert_latched_topics_are_offered_latched(out / 'bag')
     assert summary['status'] == 'complete'
-    assert summary['rows'] > 0.9 * 12 * 200
+    # The rows span the run, by their stamps. How many periods got a torque depends on the
+    # machine's load (a missed period has no row), so it is no pass criterion here;
+    # bench/loop_bench.py measures it.
+    assert summary['rows'] > 12 * 200 // 4
+    assert summary['duration'] > 12 - 0.05
     errors = summary['err_norm_at']
     assert errors['10'] < 0.1 * errors['1']
     assert summary['final']['err_norm'] < 0.1
