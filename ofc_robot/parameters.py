@@ -42,6 +42,7 @@ TORQUE_SOURCES = ('command', 'joint_states')
 SAMPLING_SCHEMES = ('zoh', 'midpoint')
 COMMAND_INPUTS = ('stamped', 'array')
 START_MODES = ('first_pose', 'start_time', 'service')
+ADAPTATION_METHODS = ('off', 'regressor', 'disturbance-observer')
 PROFILE_TYPES = ('tanh_stop', 'line', 'circle', 'spin', 'parking', 'figure_eight',
                  'expression', 'goals')
 POSE_FIELDS = ('x', 'y', 'phi')
@@ -148,6 +149,17 @@ def _expected(name, default, node, description):
                  high=100, read_only=True)
 
 
+def _adaptation(name, default, description, unit='', low=None, high=None, choices=()):
+    return Entry(f'adaptation.{name}', default, description, GUARD_NODES, True, unit, low, high,
+                 read_only=True, choices=choices, one_value=True,
+                 scenario=f'adaptation.{name}')
+
+
+def _disturbance(name, default, description, unit='', low=None, high=None):
+    return Entry(f'disturbance.{name}', default, description, ('plant_simulator',), unit=unit,
+                 low=low, high=high, read_only=True, scenario=f'disturbance.{name}')
+
+
 def _planning(name, default, description, unit):
     return Entry(f'planning.{name}', default, description, ('reference',), unit=unit,
                  low=POSITIVE[0], high=1e6, scenario=f'planning.{name}')
@@ -211,6 +223,24 @@ SCHEMA = (
     Entry('observer_gains.p02', [1.0, 1.0], 'diagonal of P02 (Lyapunov weight of the X '
           'error), > 0', GUARD_NODES, True, read_only=True, one_value=True,
           scenario='observer_gains.p02'),
+    # The adaptation extension of the observer and the controller (issue 18,
+    # ofc_robot/adaptation.py, docs/derivations.md section 16): one value, as the gains.
+    _adaptation('method', 'off', "extension of the observer and the law: off is the paper's "
+                'law; regressor estimates d11, d22 and a torque bias per wheel; '
+                'disturbance-observer the biases alone', choices=ADAPTATION_METHODS),
+    _adaptation('damping_rate', 30.0, 'adaptation gain of d11 and d22', 'N m s^2 kg/rad', 0.0,
+                1e9),
+    _adaptation('bias_rate', 2000.0, 'adaptation gain of the torque biases', 'N m kg/s', 0.0,
+                1e9),
+    _adaptation('innovation_scale', 0.05, 'pose innovation above which the estimates adapt '
+                'no faster, > 0', 'm', POSITIVE[0], 1e6),
+    _adaptation('damping_min', 1.0, 'lower bound of d11_hat and d22_hat, > 0', 'N m s',
+                POSITIVE[0], 1e6),
+    _adaptation('damping_max', 30.0, 'upper bound of d11_hat and d22_hat, >= damping_min',
+                'N m s', POSITIVE[0], 1e6),
+    _adaptation('bias_max', 20.0, 'bound of |bias_hat| per wheel', 'N m', 0.0, 1e6),
+    _adaptation('start_delay', 8.0, 'time from the first pose before the estimates move (the '
+                "observer's own transient is no parameter error)", 's', 0.0, 1e6),
     # Parameters of several nodes, each set in its own section.
     Entry('torque_limit', 200.0, 'per-wheel torque limit: every torque sent (controller), '
           'integrated (observer) or applied (plant) is clipped to it', ROBOT_NODES,
@@ -293,6 +323,17 @@ SCHEMA = (
     Entry('computation_delay', False, 'real time: apply each torque from the first period '
           'after it arrives, as an embedded loop does (lockstep applies each torque from its '
           "stamp; set the controller's computation_delay)", ('plant_simulator',)),
+    # The plant's disturbance (ofc_robot/disturbance.py, docs/derivations.md section 17): none
+    # by default.
+    _disturbance('slope_angle', 0.0, 'tilt of the ground', 'rad', 0.0, 1.5),
+    _disturbance('slope_direction', 0.0, 'odom-frame direction in which the ground rises',
+                 'rad', -1e3, 1e3),
+    _disturbance('coulomb_torque', [0.0, 0.0], 'Coulomb friction torque of the right and left '
+                 'wheel, >= 0', 'N m'),
+    _disturbance('coulomb_speed', 0.05, "wheel speed over which the friction's smooth sign "
+                 'goes from -1 to 1, > 0', 'rad/s', 1e-6, 1e3),
+    _disturbance('bias_torque', [0.0, 0.0], 'constant torque on the right and left wheel (a '
+                 "motor's offset)", 'N m'),
     # observer
     Entry('method', 'rk4-foh', 'discretization', ('observer',), choices=OBSERVER_METHODS,
           scenario='observer_method'),

@@ -24,12 +24,13 @@ from ofc_nodes.rclpy_compat import take_waiting
 from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.tools.bag_tools import bag_qos
-from ofc_nodes.topics import (EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC, GROUND_TRUTH_TOPIC,
-                              JOINT_STATES_TOPIC, OBSERVER_STATE_TOPIC, POSE_TOPIC,
-                              RAW_POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
+from ofc_nodes.topics import (ADAPTATION_TOPIC, EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC,
+                              GROUND_TRUTH_TOPIC, JOINT_STATES_TOPIC, OBSERVER_STATE_TOPIC,
+                              POSE_TOPIC, RAW_POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
                               TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_joints, decode_pose,
                             Estimate, header_stamp_ns, Joints, Pose)
+from ofc_robot.adaptation import ESTIMATE_NAMES
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -54,6 +55,7 @@ def recorded_topics(namespace, qos=STREAM_QOS):
             (prefix + GROUND_TRUTH_TOPIC, Odometry, qos),
             (prefix + ESTIMATE_TOPIC, Odometry, qos),
             (prefix + OBSERVER_STATE_TOPIC, Float64MultiArray, qos),
+            (prefix + ADAPTATION_TOPIC, Float64MultiArray, qos),
             (prefix + TORQUE_STAMPED_TOPIC, JointState, qos),
             (prefix + TORQUE_COMMAND_TOPIC, Float64MultiArray, qos),
             # The effort the real-time plant applied, stamped when it acted (ofc-identify).
@@ -125,6 +127,7 @@ class Recorder(Node):
         self.poses = {}
         self.estimates = {}
         self.observer_states = {}
+        self.adaptation = {}  # theta_hat of the adaptation extension by stamp
         self.torques = {}
         self.reference = ReferenceBuffer()
         self.sim_time_ns = 0  # the newest simulated time seen (lockstep)
@@ -305,6 +308,9 @@ class Recorder(Node):
         if topic.endswith(OBSERVER_STATE_TOPIC):
             stamp = int(data[-2]) * 1_000_000_000 + int(data[-1])
             self.observer_states[stamp] = tuple(data[0:5])
+        elif topic.endswith(ADAPTATION_TOPIC):
+            stamp = int(data[-2]) * 1_000_000_000 + int(data[-1])
+            self.adaptation[stamp] = tuple(data[0:len(ESTIMATE_NAMES)])
 
     def _keep_joints(self, topic, joints):
         if topic.endswith('/' + JOINT_STATES_TOPIC):

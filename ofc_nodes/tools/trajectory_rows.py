@@ -8,6 +8,7 @@ again here by the controller's own :class:`ofc_robot.sampled_loop.SampledLaw`, o
 recorded, and laid out as ``ofc-sim`` lays them out. No rclpy here.
 """
 
+from ofc_robot.adaptation import make_extension
 from ofc_robot.controller import ControlOutput
 from ofc_robot.observer import velocity_estimate
 from ofc_robot.sampled_loop import newest_pose_stamps, SampledLaw
@@ -69,9 +70,10 @@ def recomputed_columns(recording, scenario, start_ns=0):
     model = scenario.make_model()
     step_ns = period_ns(scenario.rate_hz)
     delay_ns = step_ns if scenario.computation_delay else 0
-    law = SampledLaw(scenario.make_observer(), scenario.controller_gains,
-                     scenario.sampling_scheme, step_ns,
-                     scenario.latency_compensation, delay_ns)
+    observer = scenario.make_observer()
+    law = SampledLaw(observer, scenario.controller_gains, scenario.sampling_scheme, step_ns,
+                     scenario.latency_compensation, delay_ns,
+                     extension=make_extension(observer, scenario.adaptation))
     rows = []
     phi = {}  # continuous yaws: 'true', 'measured'
     reference_yaw = ReferenceYawTracker()
@@ -108,6 +110,9 @@ def recomputed_columns(recording, scenario, start_ns=0):
                     unwrap_angle(phi['measured'], measured_yaw)
                 law.use_pose(pose_stamp, (mx, my, phi['measured']),
                              recording.observer_states[pose_stamp])
+                if law.extension is not None:
+                    # The observer's estimates of this pose, as the controller takes them.
+                    law.theta = recording.adaptation.get(pose_stamp, law.theta)
             v_hat, w_hat = recording.estimates[pose_stamp]
             x_hat = recording.observer_states[pose_stamp]
             try:
