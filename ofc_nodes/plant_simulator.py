@@ -40,7 +40,7 @@ from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.estop import LatchedStop
 from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.messages import all_finite, decode_or_reject, quaternion_to_yaw, yaw_to_quaternion
-from ofc_nodes.parameters import (joint_order, node_specs, require_choice,
+from ofc_nodes.parameters import (joint_order, node_specs, plant_disturbance, require_choice,
                                   robot_parameters)
 from ofc_nodes.qos import (create_subscription, PeerGate, stream_qos, stream_subscription_qos,
                            StreamPublisher)
@@ -184,6 +184,7 @@ class PlantConfig:
     pose_latency_jitter: float
     latency_seed: int
     computation_delay: bool
+    disturbance: object = None  # PlantDisturbance: slope, Coulomb friction; None: model (1)
 
     @property
     def delays_poses(self):
@@ -215,6 +216,7 @@ def build_config(values):
     speeds = require_finite_vector('initial_wheel_speeds', values['initial_wheel_speeds'], 2)
     return PlantConfig(
         model=RobotModel(robot_parameters(values)),
+        disturbance=plant_disturbance(values),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         step_ns=period_ns(values['rate_hz']),
         duration_ns=int(round(values['scenario.duration'] * 1e9)),
@@ -452,7 +454,7 @@ class PlantSimulator(ManagedNode):
         torque = self._applied(self._torque_acting(start_ns))
         self.torque = torque
         self.state = advance_plant(self.state, torque, start_ns, end_ns, config.model,
-                                   config.events, config.max_substep)
+                                   config.events, config.max_substep, config.disturbance)
         self.step += 1
         self._apply_pending_pose()
         if config.duration_ns and end_ns > config.duration_ns:
@@ -517,7 +519,7 @@ class PlantSimulator(ManagedNode):
         if now_ns > self.position_ns:
             self.state = advance_plant(self.state, self.torque, self.position_ns, now_ns,
                                        self.config.model, self.config.events,
-                                       self.config.max_substep)
+                                       self.config.max_substep, self.config.disturbance)
             self.position_ns = now_ns
         return now_ns
 

@@ -435,7 +435,7 @@ def substep_count(dt, max_substep):
     return max(1, math.ceil(dt / max_substep - 1e-9))
 
 
-def plant_step(t, x, u, dt, params, max_substep=1e-3):
+def plant_step(t, x, u, dt, params, max_substep=1e-3, disturbance=None):
     """
     Advance model (1) by ``dt`` under constant torque, with classical RK4 substeps.
 
@@ -453,6 +453,9 @@ def plant_step(t, x, u, dt, params, max_substep=1e-3):
         The robot.
     max_substep : float
         Largest RK4 substep [s].
+    disturbance : PlantDisturbance, optional
+        Slope and Coulomb friction (:mod:`ofc_robot.disturbance`) added to the torque; none
+        by default.
 
     Returns
     -------
@@ -461,7 +464,8 @@ def plant_step(t, x, u, dt, params, max_substep=1e-3):
 
     """
     count = substep_count(dt, max_substep)
-    s = rk4_substeps(params, tuple(map(float, x)), float(u[0]), float(u[1]), dt / count, count)
+    s = rk4_substeps(params, tuple(map(float, x)), float(u[0]), float(u[1]), dt / count, count,
+                     disturbance=disturbance)
     if not all(map(math.isfinite, s)):
         check_state('plant state', x, PLANT_STATE_NAMES)
         check_state('torque', u, ('tau_1', 'tau_2'))
@@ -470,7 +474,7 @@ def plant_step(t, x, u, dt, params, max_substep=1e-3):
     return s
 
 
-def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math):
+def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math, disturbance=None):
     """
     Advance model (1) by ``count`` classical RK4 substeps of ``h`` under a held torque.
 
@@ -488,6 +492,8 @@ def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math):
         Number of substeps.
     xp : module
         ``math`` or ``numpy``, as for :func:`plant_derivative`.
+    disturbance : PlantDisturbance, optional
+        Torque added at each stage from the stage's yaw and wheel speeds; none by default.
 
     Returns
     -------
@@ -495,8 +501,10 @@ def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math):
         The state after ``count h``.
 
     """
+    derivative = plant_derivative if disturbance is None else disturbance_derivative(disturbance)
+
     def rates(_, x):
-        return plant_derivative(model, x[2], x[3], x[4], tau_1, tau_2, xp)
+        return derivative(model, x[2], x[3], x[4], tau_1, tau_2, xp)
 
     state = tuple(state)
     for index in range(count):
@@ -539,6 +547,15 @@ def rk4_step(f, t, x, h):
     sixth_h = h / 6.0
     return tuple([s + sixth_h * (a + 2.0 * b + 2.0 * c + d)
                   for s, a, b, c, d in zip(x, k_1, k_2, k_3, k_4)])
+
+
+def disturbance_derivative(disturbance):
+    """Return :func:`plant_derivative` with the disturbance's torque added to the applied one."""
+    def derivative(model, phi, omega_1, omega_2, tau_1, tau_2, xp=math):
+        extra_1, extra_2 = disturbance.wheel_torques(model, phi, omega_1, omega_2, xp)
+        return plant_derivative(model, phi, omega_1, omega_2, tau_1 + extra_1, tau_2 + extra_2,
+                                xp)
+    return derivative
 
 
 PLANT_STATE_NAMES = ('x', 'y', 'phi', 'omega_1', 'omega_2')

@@ -7,6 +7,8 @@ that declares it, the node's value is compared with the scenario's field (or, fo
 nodes read, with the schema's default). Nothing here lists a default by hand.
 """
 
+from dataclasses import fields
+
 import numpy as np
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.observer import ObserverNode
@@ -14,6 +16,7 @@ from ofc_nodes.parameters import ConfigurationError
 from ofc_nodes.plant_simulator import PlantSimulator
 from ofc_nodes.reference import ReferenceNode
 from ofc_robot import parameters
+from ofc_robot.adaptation import AdaptationSettings
 from ofc_robot.reference import make_profile
 from ofc_robot.scenario import scenario_from_parameters
 import pytest
@@ -141,15 +144,25 @@ ONE_VALUE = [(entry, node) for entry in parameters.SCHEMA if entry.one_value
 
 
 def test_the_observer_gains_are_one_value_of_the_observer_and_the_controller():
+    names = [f'observer_gains.{name}' for name in ('k01', 'p01', 'p02')] + [
+        f'adaptation.{item.name}' for item in fields(AdaptationSettings)]
     assert {(entry.name, node) for entry, node in ONE_VALUE} == {
-        (f'observer_gains.{name}', node) for name in ('k01', 'p01', 'p02')
-        for node in ('observer', 'controller')}
+        (name, node) for name in names for node in ('observer', 'controller')}
     assert all(entry.read_only and entry.shared for entry, _ in ONE_VALUE)
+
+
+def own_value(entry):
+    """Return a valid value other than an entry's default."""
+    if isinstance(entry.default, list):
+        return [2.0] * len(entry.default)
+    if entry.choices:
+        return next(choice for choice in entry.choices if choice != entry.default)
+    return 2.0 * entry.default or 1.0
 
 
 @pytest.mark.parametrize('entry, node', ONE_VALUE, ids=[f'{e.name}-{n}' for e, n in ONE_VALUE])
 def test_a_one_value_parameter_set_for_one_node_is_refused(harness, tmp_path, entry, node):
-    value = [2.0] * len(entry.default)
+    value = own_value(entry)
     document = own_section(node, entry.name, value)
     with pytest.raises(ValueError, match=rf"{node}: \['{entry.name}'\] must be set in the /\*\*"):
         scenario_from_parameters(document)
