@@ -70,7 +70,7 @@ def test_conditions_after_a_change_are_checked_off_the_executor_thread(harness, 
     assert h.node.set_parameters([Parameter('max_pose_jump', value=0.3)])[0].successful
     # The check is held: the estimates go on meanwhile, and its result is not there yet.
     sent = []
-    h.node._send = lambda estimate, state: sent.append(state)
+    h.node._send = lambda *messages: sent.append(messages)
     for k in range(1, 4):
         h.node._on_pose(raw_pose(base + k * PERIOD_NS, -2.0, 2.0, -0.5))
     assert len(sent) == 3
