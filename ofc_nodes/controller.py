@@ -15,6 +15,15 @@ For each pose whose estimate has arrived it publishes the wheel torques twice:
 The reference is taken at the pose's stamp: exactly when a point has that stamp, otherwise
 interpolated linearly between the two points around it.
 
+The start (real time): the first pose from which the controller can drive (the latched stop
+read and released, its torque subscribers matched, the pose and its estimate there, and
+``expected_subscribers.tracking_start`` listeners matched, at most ``discovery.timeout``) is
+announced once, latched, on ``tracking_start`` (``std_msgs/Header``, stamped with that pose's
+stamp), unless a reference has already come. The reference (``start_mode: controller``) starts
+t = 0 there and the observer starts its estimate there, so that the first torque of the law is
+not late on the reference. Whatever the reference's ``start_mode``, ``/diagnostics`` warns,
+with both stamps, when its t = 0 lies more than a period before that pose.
+
 With the adaptation extension on (``adaptation.method``, equal to the observer's), it also
 subscribes to the observer's ``adaptation`` (``std_msgs/Float64MultiArray``,
 ``ofc_robot.adaptation.REPORT_LABELS``) and runs the law on the estimates of the pose's
@@ -28,7 +37,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.diagnostics import NodeDiagnostics, start_agreement
 from ofc_nodes.estop import LatchedStop
 from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.lockstep import (Compute, ControllerProtocol, Forget, NoReference, Reject,
@@ -37,14 +46,14 @@ from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_of
 from ofc_nodes.node_checks import gain_conditions, preview_torque_condition
 from ofc_nodes.parameters import (adaptation_settings, joint_order, node_specs, observer_gains,
                                   pose_limits, require_choice, robot_parameters)
-from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, stream_qos,
-                           stream_subscription_qos, StreamPublisher)
+from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, PeerGate,
+                           START_QOS, stream_qos, stream_subscription_qos, StreamPublisher)
 from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, PoseLimits, TorqueShaper
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ADAPTATION_TOPIC, ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC,
-                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
+                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC, TRACKING_START_TOPIC)
 from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_pose,
                             encode_float64_array, encode_joints)
 from ofc_robot.adaptation import EstimateHistory, make_extension, read_report
@@ -58,7 +67,7 @@ from ofc_robot.simulation import period_ns
 from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, Header
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 # Longest wait for the reliable readers to acknowledge the last zero torque [s].
@@ -87,6 +96,7 @@ class ControllerConfig:
     torque_order: tuple
     clock_mode: str
     expected_torque_subscribers: int
+    expected_start_subscribers: int
     discovery_timeout: float
     torque_limit: float
     pose_timeout: float
@@ -116,6 +126,7 @@ def build_config(values):
         joints=joints, torque_order=torque_order,
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         expected_torque_subscribers=int(values['expected_subscribers.wheel_torque']),
+        expected_start_subscribers=int(values['expected_subscribers.tracking_start']),
         discovery_timeout=values['discovery.timeout'],
         torque_limit=require_positive('torque_limit', values['torque_limit']),
         pose_timeout=values['pose_timeout'], resume_ramp=values['resume_ramp'],
@@ -155,6 +166,8 @@ class ControllerNode(ManagedNode):
         self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
                                                  self.qos)
         self.torque_publisher = StreamPublisher(self, JointState, TORQUE_STAMPED_TOPIC, self.qos)
+        self.start_publisher = create_publisher(self, Header, TRACKING_START_TOPIC, START_QOS)
+        self.drivable_ns = None  # stamp of the first pose the law could drive from [ns]
         self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
                                                   'reference_trajectory'))
         self.diagnostics.report_conditions(gain_conditions(self.config.gains, self.config.v_d_max))
@@ -197,6 +210,9 @@ class ControllerNode(ManagedNode):
         self.gate = PeerGate(self, [(self.torque_publisher,
                                      self.config.expected_torque_subscribers)],
                              self.config.discovery_timeout)
+        self.start_gate = PeerGate(self, [(self.start_publisher,
+                                           self.config.expected_start_subscribers)],
+                                   self.config.discovery_timeout)
         self.gate.poll(self._compute_ready, self.protocol.lockstep)
         # The torque each preview needs is checked off the hot path, every preview since the
         # last check in one go (a check costs about a preview's decoding again).
@@ -293,6 +309,7 @@ class ControllerNode(ManagedNode):
             if not self.previews_checked:
                 self._check_previews()  # the first at once: a reference too hard for the robot
         self.reference.add(start_ns, times, samples)
+        self._check_start()
         self._compute_ready()
 
     def _check_previews(self):
@@ -386,6 +403,7 @@ class ControllerNode(ManagedNode):
         """Carry out what the protocol asks (ofc_nodes.lockstep), in order."""
         for action in actions:
             if isinstance(action, UsePose):
+                self._drivable(action.stamp_ns)
                 self._use_pose(action.stamp_ns, action.pose, action.estimate)
             elif isinstance(action, Compute):
                 self._compute(action.stamp_ns, action.now_ns)
@@ -403,12 +421,42 @@ class ControllerNode(ManagedNode):
                 # and no ramp after it. Later (a reset, or the reference node late or down)
                 # it is a dropout like a stale pose.
                 if not action.started:
+                    self._drivable(action.stamp_ns)
                     self.diagnostics.set_state('waiting for the reference to start: zero torque')
                     self._send(action.stamp_ns, (0.0, 0.0), remember=False)
                 else:
                     self.diagnostics.set_state('no reference for the newest pose: zero torque',
                                                DiagnosticStatus.ERROR)
                     self._publish_safe()
+
+    def _drivable(self, stamp):
+        """Note a pose the law could drive from; the first one is the suite's start."""
+        if self.drivable_ns is not None or self.shaper.emergency_stop:
+            return
+        announce = self.config.clock_mode == 'realtime' and self.reference.start_ns is None
+        if announce and not self.start_gate.ready():
+            return  # a listener not matched yet would learn t = 0 late
+        self.drivable_ns = stamp
+        if announce:
+            header = Header(frame_id=self.config.odom_frame)
+            header.stamp.sec, header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            self.start_publisher.publish(header)
+            self.get_logger().info(f'tracking_start: ready to drive from the pose stamped '
+                                   f'{stamp / 1e9:.6f} s')
+        self._check_start()
+
+    def _check_start(self):
+        """Warn when the reference's t = 0 lies more than a period before that pose."""
+        start, drivable = self.reference.start_ns, self.drivable_ns
+        if start is None or drivable is None or self.config.clock_mode != 'realtime':
+            return  # lockstep: the plant waits for every node, the start cannot split
+        self.diagnostics.values['start: reference t = 0 [s]'] = f'{start / 1e9:.6f}'
+        self.diagnostics.values['start: first pose it could drive from [s]'] = \
+            f'{drivable / 1e9:.6f}'
+        # A reference that starts later only makes the controller wait: no problem.
+        self.diagnostics.flag('start', start_agreement(
+            'the first pose the controller could drive from', max(drivable, start), start,
+            self.config.step_ns))
 
     def _use_pose(self, stamp, measured, estimate):
         """Make this pose and estimate, stamped ``stamp``, the newest that the law uses."""
