@@ -21,7 +21,10 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = 'ofc'
 # The package's own modules, and the test helpers that tests import from each other.
-OWN_PACKAGES = {'ofc_robot', 'ofc_nodes'} | {p.stem for p in (REPO_ROOT / 'test').glob('*.py')}
+# The project's packages and the test folder's own modules and packages (test/programs).
+OWN_PACKAGES = ({'ofc_robot', 'ofc_nodes'}
+                | {p.stem for p in (REPO_ROOT / 'test').glob('*.py')}
+                | {p.parent.name for p in (REPO_ROOT / 'test').glob('*/__init__.py')})
 # Python modules whose rosdep key is not the module's name (ROS packages: module = package).
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
                'matplotlib': 'python3-matplotlib', 'sympy': 'python3-sympy',
