@@ -14,6 +14,20 @@ For each pose whose estimate has arrived it publishes the wheel torques twice:
 
 The reference is taken at the pose's stamp: exactly when a point has that stamp, otherwise
 interpolated linearly between the two points around it.
+
+The start (real time): the first pose from which the controller can drive (the latched stop
+read and released, its torque subscribers matched, the pose and its estimate there, and
+``expected_subscribers.tracking_start`` listeners matched, at most ``discovery.timeout``) is
+announced once, latched, on ``tracking_start`` (``std_msgs/Header``, stamped with that pose's
+stamp), unless a reference has already come. The reference (``start_mode: controller``) starts
+t = 0 there and the observer starts its estimate there, so that the first torque of the law is
+not late on the reference. Whatever the reference's ``start_mode``, ``/diagnostics`` warns,
+with both stamps, when its t = 0 lies more than a period before that pose.
+
+With the adaptation extension on (``adaptation.method``, equal to the observer's), it also
+subscribes to the observer's ``adaptation`` (``std_msgs/Float64MultiArray``,
+``ofc_robot.adaptation.REPORT_LABELS``) and runs the law on the estimates of the pose's
+stamp; when they have not come yet, on the newest before it (counted in /diagnostics).
 """
 
 from dataclasses import dataclass
@@ -23,24 +37,26 @@ import time
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.diagnostics import NodeDiagnostics
+from ofc_nodes.diagnostics import NodeDiagnostics, start_agreement
 from ofc_nodes.estop import LatchedStop
 from ofc_nodes.lifecycle import ManagedNode
 from ofc_nodes.lockstep import (Compute, ControllerProtocol, Forget, NoReference, Reject,
                                 Resend, UsePose)
 from ofc_nodes.messages import accept_pose, all_finite, decode_or_reject, yaw_of_quaternion
-from ofc_nodes.parameters import (joint_order, node_specs, observer_gains, pose_limits,
-                                  require_choice, robot_parameters)
-from ofc_nodes.qos import (create_subscription, latched_qos, PeerGate, stream_qos,
-                           stream_subscription_qos, StreamPublisher)
+from ofc_nodes.node_checks import gain_conditions, preview_torque_condition
+from ofc_nodes.parameters import (adaptation_settings, joint_order, node_specs, observer_gains,
+                                  pose_limits, require_choice, robot_parameters)
+from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, PeerGate,
+                           START_QOS, stream_qos, stream_subscription_qos, StreamPublisher)
 from ofc_nodes.reference_buffer import ReferenceBuffer
 from ofc_nodes.reference_message import from_payload
 from ofc_nodes.safety import PoseGuard, PoseLimits, TorqueShaper
 from ofc_nodes.spinning import spin_node
-from ofc_nodes.topics import (ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
-                              TORQUE_STAMPED_TOPIC)
-from ofc_nodes.wire import decode_estimate, decode_pose, encode_float64_array, encode_joints
-from ofc_robot.conditions import gain_conditions, preview_torque_condition
+from ofc_nodes.topics import (ADAPTATION_TOPIC, ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC,
+                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC, TRACKING_START_TOPIC)
+from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_pose,
+                            encode_float64_array, encode_joints)
+from ofc_robot.adaptation import EstimateHistory, make_extension, read_report
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import require_positive, RobotModel
 from ofc_robot.observer import PassiveObserver
@@ -51,11 +67,13 @@ from ofc_robot.simulation import period_ns
 from ofc_robot.transform import ReferenceYawTracker, unwrap_angle
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, Header
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 # Longest wait for the reliable readers to acknowledge the last zero torque [s].
 ZERO_TORQUE_ACK_WAIT = 0.2
+# Real time: how often the watchdog checks that the inputs are fresh [s] (steady clock).
+WATCHDOG_PERIOD = 0.02
 
 
 # How often the torque that the reference previews need is checked [s] (steady clock).
@@ -78,6 +96,7 @@ class ControllerConfig:
     torque_order: tuple
     clock_mode: str
     expected_torque_subscribers: int
+    expected_start_subscribers: int
     discovery_timeout: float
     torque_limit: float
     pose_timeout: float
@@ -90,6 +109,7 @@ class ControllerConfig:
     latency_compensation: bool
     computation_delay: bool
     step_ns: int
+    extension: object  # AdaptiveExtension, or None for the paper's law
 
 
 def build_config(values):
@@ -100,21 +120,24 @@ def build_config(values):
     gains.check_k_bound(v_d_max)
     joints, _, torque_order = joint_order(values)
     model = RobotModel(robot_parameters(values))
+    observer = PassiveObserver(model, observer_gains(values))
     return ControllerConfig(
         model=model, gains=gains, v_d_max=v_d_max,
         joints=joints, torque_order=torque_order,
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
         expected_torque_subscribers=int(values['expected_subscribers.wheel_torque']),
+        expected_start_subscribers=int(values['expected_subscribers.tracking_start']),
         discovery_timeout=values['discovery.timeout'],
         torque_limit=require_positive('torque_limit', values['torque_limit']),
         pose_timeout=values['pose_timeout'], resume_ramp=values['resume_ramp'],
         odom_frame=values['odom_frame'], pose_limits=pose_limits(values),
         stop_wait=values['emergency_stop.wait'],
-        observer=PassiveObserver(model, observer_gains(values)),
+        observer=observer,
         sampling_scheme=check_scheme(values['sampling_scheme']),
         latency_compensation=values['latency_compensation'],
         computation_delay=values['computation_delay'],
-        step_ns=period_ns(values['rate_hz']))
+        step_ns=period_ns(values['rate_hz']),
+        extension=make_extension(observer, adaptation_settings(values)))
 
 
 def sampled_law(config):
@@ -126,7 +149,7 @@ def sampled_law(config):
     if config.clock_mode == 'realtime' and config.pose_timeout > 0.0:
         limit = int(round(config.pose_timeout * 1e9)) + delay_ns
     return SampledLaw(config.observer, config.gains, config.sampling_scheme, config.step_ns,
-                      config.latency_compensation, delay_ns, limit)
+                      config.latency_compensation, delay_ns, limit, config.extension)
 
 
 class ControllerNode(ManagedNode):
@@ -143,6 +166,8 @@ class ControllerNode(ManagedNode):
         self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
                                                  self.qos)
         self.torque_publisher = StreamPublisher(self, JointState, TORQUE_STAMPED_TOPIC, self.qos)
+        self.start_publisher = create_publisher(self, Header, TRACKING_START_TOPIC, START_QOS)
+        self.drivable_ns = None  # stamp of the first pose the law could drive from [ns]
         self.diagnostics = NodeDiagnostics(self, ('pose', 'state_estimate',
                                                   'reference_trajectory'))
         self.diagnostics.report_conditions(gain_conditions(self.config.gains, self.config.v_d_max))
@@ -161,8 +186,15 @@ class ControllerNode(ManagedNode):
         inputs = stream_subscription_qos(self.config.clock_mode)
         create_subscription(self, Odometry, ESTIMATE_TOPIC, self._on_estimate, inputs, raw=True)
         create_subscription(self, PoseStamped, POSE_TOPIC, self._on_pose, inputs, raw=True)
+        self.estimates = None  # the adaptation's theta_hat by stamp
+        if self.config.extension is not None:
+            self.estimates = EstimateHistory(self.config.extension.initial_estimate())
+            create_subscription(self, Float64MultiArray, ADAPTATION_TOPIC, self._on_adaptation,
+                                inputs, raw=True)
         self.guard = PoseGuard(self.config.pose_limits)
         self.shaper = TorqueShaper(self.config.torque_limit, self.config.resume_ramp)
+        if self.estimates is not None:
+            self.diagnostics.values['adaptation estimates a period old'] = 0
         # When a pose or estimate with a new stamp last arrived (time.monotonic, as the
         # diagnostics' arrivals): what the watchdog calls fresh. A repeat does not count.
         self.fresh_since = {'pose': None, 'state_estimate': None}
@@ -173,10 +205,14 @@ class ControllerNode(ManagedNode):
                                    DiagnosticStatus.WARN)
         self.stop = LatchedStop(self, self.config.stop_wait, self.diagnostics, self._on_stop)
         if self.config.clock_mode == 'realtime':
-            self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(WATCHDOG_PERIOD, self._watchdog,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.gate = PeerGate(self, [(self.torque_publisher,
                                      self.config.expected_torque_subscribers)],
                              self.config.discovery_timeout)
+        self.start_gate = PeerGate(self, [(self.start_publisher,
+                                           self.config.expected_start_subscribers)],
+                                   self.config.discovery_timeout)
         self.gate.poll(self._compute_ready, self.protocol.lockstep)
         # The torque each preview needs is checked off the hot path, every preview since the
         # last check in one go (a check costs about a preview's decoding again).
@@ -210,7 +246,7 @@ class ControllerNode(ManagedNode):
         self.shaper.ramp_ns = int(config.resume_ramp * 1e9)
         law = sampled_law(config)
         law.poses, law.x_hat, law.torques = self.law.poses, self.law.x_hat, self.law.torques
-        law.capped = self.law.capped
+        law.capped, law.theta = self.law.capped, self.law.theta
         self.law = law
 
     def _on_stop(self, pressed):
@@ -273,6 +309,7 @@ class ControllerNode(ManagedNode):
             if not self.previews_checked:
                 self._check_previews()  # the first at once: a reference too hard for the robot
         self.reference.add(start_ns, times, samples)
+        self._check_start()
         self._compute_ready()
 
     def _check_previews(self):
@@ -304,6 +341,18 @@ class ControllerNode(ManagedNode):
         if self.protocol.add_estimate(stamp, estimate):
             self.fresh_since['state_estimate'] = self.diagnostics.last_arrival['state_estimate']
         self._compute_ready()
+
+    def _on_adaptation(self, data):
+        """Keep the observer's estimates of one pose (ofc_robot.adaptation.read_report)."""
+        values = decode_or_reject(decode_float64_array, data, self.diagnostics)
+        if values is None:
+            return
+        try:
+            stamp, theta = read_report(values, self.config.extension.settings)
+        except ValueError as error:
+            self.diagnostics.reject(f'{ADAPTATION_TOPIC}: {error}')
+            return
+        self.estimates.add(stamp, theta)
 
     def _on_pose(self, data):
         self.diagnostics.arrived('pose')
@@ -354,6 +403,7 @@ class ControllerNode(ManagedNode):
         """Carry out what the protocol asks (ofc_nodes.lockstep), in order."""
         for action in actions:
             if isinstance(action, UsePose):
+                self._drivable(action.stamp_ns)
                 self._use_pose(action.stamp_ns, action.pose, action.estimate)
             elif isinstance(action, Compute):
                 self._compute(action.stamp_ns, action.now_ns)
@@ -371,12 +421,42 @@ class ControllerNode(ManagedNode):
                 # and no ramp after it. Later (a reset, or the reference node late or down)
                 # it is a dropout like a stale pose.
                 if not action.started:
+                    self._drivable(action.stamp_ns)
                     self.diagnostics.set_state('waiting for the reference to start: zero torque')
                     self._send(action.stamp_ns, (0.0, 0.0), remember=False)
                 else:
                     self.diagnostics.set_state('no reference for the newest pose: zero torque',
                                                DiagnosticStatus.ERROR)
                     self._publish_safe()
+
+    def _drivable(self, stamp):
+        """Note a pose the law could drive from; the first one is the suite's start."""
+        if self.drivable_ns is not None or self.shaper.emergency_stop:
+            return
+        announce = self.config.clock_mode == 'realtime' and self.reference.start_ns is None
+        if announce and not self.start_gate.ready():
+            return  # a listener not matched yet would learn t = 0 late
+        self.drivable_ns = stamp
+        if announce:
+            header = Header(frame_id=self.config.odom_frame)
+            header.stamp.sec, header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            self.start_publisher.publish(header)
+            self.get_logger().info(f'tracking_start: ready to drive from the pose stamped '
+                                   f'{stamp / 1e9:.6f} s')
+        self._check_start()
+
+    def _check_start(self):
+        """Warn when the reference's t = 0 lies more than a period before that pose."""
+        start, drivable = self.reference.start_ns, self.drivable_ns
+        if start is None or drivable is None or self.config.clock_mode != 'realtime':
+            return  # lockstep: the plant waits for every node, the start cannot split
+        self.diagnostics.values['start: reference t = 0 [s]'] = f'{start / 1e9:.6f}'
+        self.diagnostics.values['start: first pose it could drive from [s]'] = \
+            f'{drivable / 1e9:.6f}'
+        # A reference that starts later only makes the controller wait: no problem.
+        self.diagnostics.flag('start', start_agreement(
+            'the first pose the controller could drive from', max(drivable, start), start,
+            self.config.step_ns))
 
     def _use_pose(self, stamp, measured, estimate):
         """Make this pose and estimate, stamped ``stamp``, the newest that the law uses."""
@@ -387,6 +467,10 @@ class ControllerNode(ManagedNode):
         eta_hat = (pose[0], pose[1], unwrap_angle(self.phi, pose[2]))
         self.law.use_pose(stamp, (x, y, self.phi), observer_state_from_estimate(
             eta_hat, v_hat, w_hat, self.phi, self.config.model))
+        if self.estimates is not None:
+            self.law.theta, exact = self.estimates.at(stamp)
+            if not exact:
+                self.diagnostics.values['adaptation estimates a period old'] += 1
 
     def _reference_at(self, t):
         """Return the reference at the law's time ``t`` [s], on the continuous yaw's branch."""

@@ -14,6 +14,8 @@ import sys
 
 from ofc_nodes.rclpy_compat import parameter_overrides
 from ofc_nodes.safety import PoseLimits
+from ofc_robot.adaptation import AdaptationSettings
+from ofc_robot.disturbance import PlantDisturbance
 from ofc_robot.model import RobotParameters
 from ofc_robot.observer import ObserverGains
 from ofc_robot.parameters import default, entries, is_shared_section, NoDefault, SCHEMA
@@ -396,6 +398,18 @@ def observer_gains(values):
     """Build the :class:`ObserverGains` of ``observer_gains.*`` (observer and controller)."""
     return ObserverGains(**{item.name: values[f'observer_gains.{item.name}']
                             for item in fields(ObserverGains)})
+
+
+def adaptation_settings(values):
+    """Build the :class:`AdaptationSettings` of ``adaptation.*`` (observer and controller)."""
+    return AdaptationSettings(**{item.name: values[f'adaptation.{item.name}']
+                                 for item in fields(AdaptationSettings)})
+
+
+def plant_disturbance(values):
+    """Build the plant's :class:`PlantDisturbance` of ``disturbance.*`` (None: none acts)."""
+    return PlantDisturbance.from_mapping({item.name: values[f'disturbance.{item.name}']
+                                          for item in fields(PlantDisturbance)}).acting
 
 
 def require_choice(name, value, choices):

@@ -43,7 +43,8 @@ INIT_MODES = ('given', 'first_pose')
 TORQUE_SOURCES = ('command', 'joint_states')
 SAMPLING_SCHEMES = ('zoh', 'midpoint')
 COMMAND_INPUTS = ('stamped', 'array')
-START_MODES = ('first_pose', 'start_time', 'service')
+START_MODES = ('controller', 'first_pose', 'start_time', 'service')
+ADAPTATION_METHODS = ('off', 'regressor', 'disturbance-observer')
 PROFILE_TYPES = ('tanh_stop', 'line', 'circle', 'spin', 'parking', 'figure_eight',
                  'expression', 'goals')
 POSE_FIELDS = ('x', 'y', 'phi')
@@ -150,6 +151,17 @@ def _expected(name, default, node, description):
                  high=100, read_only=True)
 
 
+def _adaptation(name, default, description, unit='', low=None, high=None, choices=()):
+    return Entry(f'adaptation.{name}', default, description, GUARD_NODES, True, unit, low, high,
+                 read_only=True, choices=choices, one_value=True,
+                 scenario=f'adaptation.{name}')
+
+
+def _disturbance(name, default, description, unit='', low=None, high=None):
+    return Entry(f'disturbance.{name}', default, description, ('plant_simulator',), unit=unit,
+                 low=low, high=high, read_only=True, scenario=f'disturbance.{name}')
+
+
 def _planning(name, default, description, unit):
     return Entry(f'planning.{name}', default, description, ('reference',), unit=unit,
                  low=POSITIVE[0], high=1e6, scenario=f'planning.{name}')
@@ -213,6 +225,24 @@ SCHEMA = (
     Entry('observer_gains.p02', [1.0, 1.0], 'diagonal of P02 (Lyapunov weight of the X '
           'error), > 0', GUARD_NODES, True, read_only=True, one_value=True,
           scenario='observer_gains.p02'),
+    # The adaptation extension of the observer and the controller (issue 18,
+    # ofc_robot/adaptation.py, docs/derivations.md section 16): one value, as the gains.
+    _adaptation('method', 'off', "extension of the observer and the law: off is the paper's "
+                'law; regressor estimates d11, d22 and a torque bias per wheel; '
+                'disturbance-observer the biases alone', choices=ADAPTATION_METHODS),
+    _adaptation('damping_rate', 30.0, 'adaptation gain of d11 and d22', 'N m s^2 kg/rad', 0.0,
+                1e9),
+    _adaptation('bias_rate', 2000.0, 'adaptation gain of the torque biases', 'N m kg/s', 0.0,
+                1e9),
+    _adaptation('innovation_scale', 0.05, 'pose innovation above which the estimates adapt '
+                'no faster, > 0', 'm', POSITIVE[0], 1e6),
+    _adaptation('damping_min', 1.0, 'lower bound of d11_hat and d22_hat, > 0', 'N m s',
+                POSITIVE[0], 1e6),
+    _adaptation('damping_max', 30.0, 'upper bound of d11_hat and d22_hat, >= damping_min',
+                'N m s', POSITIVE[0], 1e6),
+    _adaptation('bias_max', 20.0, 'bound of |bias_hat| per wheel', 'N m', 0.0, 1e6),
+    _adaptation('start_delay', 8.0, 'time from the first pose before the estimates move (the '
+                "observer's own transient is no parameter error)", 's', 0.0, 1e6),
     # Parameters of several nodes, each set in its own section.
     Entry('torque_limit', 200.0, 'per-wheel torque limit: every torque sent (controller), '
           'integrated (observer) or applied (plant) is clipped to it; the reference refuses '
@@ -295,6 +325,17 @@ SCHEMA = (
     Entry('computation_delay', False, 'real time: apply each torque from the first period '
           'after it arrives, as an embedded loop does (lockstep applies each torque from its '
           "stamp; set the controller's computation_delay)", ('plant_simulator',)),
+    # The plant's disturbance (ofc_robot/disturbance.py, docs/derivations.md section 17): none
+    # by default.
+    _disturbance('slope_angle', 0.0, 'tilt of the ground', 'rad', 0.0, 1.5),
+    _disturbance('slope_direction', 0.0, 'odom-frame direction in which the ground rises',
+                 'rad', -1e3, 1e3),
+    _disturbance('coulomb_torque', [0.0, 0.0], 'Coulomb friction torque of the right and left '
+                 'wheel, >= 0', 'N m'),
+    _disturbance('coulomb_speed', 0.05, "wheel speed over which the friction's smooth sign "
+                 'goes from -1 to 1, > 0', 'rad/s', 1e-6, 1e3),
+    _disturbance('bias_torque', [0.0, 0.0], 'constant torque on the right and left wheel (a '
+                 "motor's offset)", 'N m'),
     # observer
     Entry('method', 'rk4-foh', 'discretization', ('observer',), choices=OBSERVER_METHODS,
           scenario='observer_method'),
@@ -328,6 +369,9 @@ SCHEMA = (
           low=POSITIVE[0], high=1e3),
     _expected('wheel_torque', 0, 'controller', 'wheel_torque subscribers to wait for before '
               'the first torque'),
+    _expected('tracking_start', 2, 'controller', 'tracking_start subscribers (the reference '
+              'and the observer) to wait for, at most discovery.timeout, before announcing the '
+              'start (real time): a late subscriber learns t = 0 late'),
     Entry('pose_timeout', 0.1, 'real time: with no pose or estimate for this long, command '
           'zero torque until they return (0: never); also the longest latency compensation '
           "from a pose's stamp", ('controller',), unit='s', low=0.0, high=60.0),
@@ -429,8 +473,10 @@ SCHEMA = (
           low=0.0, high=10.0),
     Entry('publish_period', 0.1, 'time between previews in real time', ('reference',),
           unit='s', low=0.001, high=60.0),
-    Entry('start_mode', 'first_pose', 'time origin: t = 0 at the stamp of the first valid pose '
-          '(lockstep: 0), at start_time, or when ~/start is called', ('reference',),
+    Entry('start_mode', 'controller', 'time origin: t = 0 at the pose from which the controller '
+          'can drive (its tracking_start), at the stamp of the first valid pose, at '
+          'start_time, or when ~/start is called (lockstep: 0 for controller and first_pose)',
+          ('reference',),
           read_only=True, choices=START_MODES),
     Entry('start_time', -1.0, 'start_mode start_time: clock time at which t = 0, to the '
           'microsecond (negative: unset)', ('reference',), unit='s', low=-1.0, high=1e10,

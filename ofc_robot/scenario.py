@@ -11,7 +11,9 @@ comes from the parameter schema (:mod:`ofc_robot.parameters`).
 
 from dataclasses import dataclass, field, fields, InitVar, replace
 
+from ofc_robot.adaptation import AdaptationSettings
 from ofc_robot.controller import ControllerGains
+from ofc_robot.disturbance import PlantDisturbance
 from ofc_robot.model import (checked_keys, require_finite, require_finite_vector,
                              require_positive, RobotModel, RobotParameters)
 from ofc_robot.observer import OBSERVER_METHODS, ObserverGains, PassiveObserver
@@ -134,6 +136,15 @@ class Scenario:
     latency_compensation : bool
         The controller predicts the state from the pose's stamp to the time its torque acts
         (parameter ``controller.latency_compensation``).
+    plant_robot : RobotParameters or None
+        The simulated robot when it differs from ``robot``, which the observer and the
+        controller use (the ``plant_simulator`` section's ``robot.*``, over the shared ones).
+    disturbance : PlantDisturbance
+        Slope and Coulomb friction on the plant (``plant_simulator.disturbance.*``); none
+        acts by default (model (1) as it is).
+    adaptation : AdaptationSettings
+        The adaptation extension of the observer and the controller (``adaptation.*`` of
+        the ``/**`` section, which both read); off by default.
     planning : ofc_robot.planning.PlanningLimits
         Limits of the plans of ``profile.type: goals`` and of recoveries (parameters
         ``reference.planning.*``).
@@ -163,6 +174,9 @@ class Scenario:
     latency_seed: int = default('latency_seed')
     computation_delay: bool = default('computation_delay', 'controller')
     latency_compensation: bool = default('latency_compensation')
+    plant_robot: RobotParameters = None
+    disturbance: PlantDisturbance = field(default_factory=PlantDisturbance)
+    adaptation: AdaptationSettings = field(default_factory=AdaptationSettings)
     planning: PlanningLimits = field(default_factory=PlanningLimits)
     recovery: RecoverySettings = field(default_factory=RecoverySettings)
     # False lets gains that break |k(t)| < 1 through, for ofc-check to report them.
@@ -186,6 +200,13 @@ class Scenario:
             raise ValueError(f'observer_method must be one of {OBSERVER_METHODS}, '
                              f'got {self.observer_method!r}')
         check_scheme(self.sampling_scheme)
+        for name, kind, empty in (('plant_robot', RobotParameters, True),
+                                  ('disturbance', PlantDisturbance, False),
+                                  ('adaptation', AdaptationSettings, False)):
+            value = getattr(self, name)
+            if not isinstance(value, kind) and not (empty and value is None):
+                raise ValueError(f'{name} must be {kind.__name__}'
+                                 f"{' or None' if empty else ''}, got {value!r}")
         for name in ('pose_latency', 'pose_latency_jitter'):
             value = require_finite(name, getattr(self, name))
             if value < 0.0:
@@ -226,6 +247,10 @@ class Scenario:
     def make_observer(self):
         """Build the observer, checking (13)."""
         return PassiveObserver(self.make_model(), self.observer_gains)
+
+    def make_plant_model(self):
+        """Build the simulated robot's model: ``plant_robot``, else ``robot``."""
+        return RobotModel(self.robot if self.plant_robot is None else self.plant_robot)
 
     def with_changes(self, **changes):
         """Return a copy with some fields changed, validated again."""
@@ -288,6 +313,9 @@ _NODE_SECTIONS = (SHARED,) + NODES
 USED_PARAMETERS = {section: tuple(dict.fromkeys(entry.name.split('.')[0]
                                                 for entry in scenario_entries(section)))
                    for section in _NODE_SECTIONS}
+# The plant simulator's own robot.* (the simulated robot, Scenario.plant_robot), over the
+# shared robot that the observer and the controller use.
+USED_PARAMETERS['plant_simulator'] += ('robot',)
 
 
 def scenario_from_parameters(document, source='<mapping>'):
@@ -376,11 +404,15 @@ def scenario_from_node_values(values_by_node, source='the nodes'):
     ------
     ValueError
         If two nodes hold different values of a shared parameter (``robot.*``, ``rate_hz``,
-        ``scenario.*``), or if the values do not make a valid scenario.
+        ``scenario.*``), or if the values do not make a valid scenario. The plant
+        simulator's ``robot.*`` may differ from the observer's and the controller's: it is
+        the simulated robot (``Scenario.plant_robot``).
 
     """
     shared = {}
     document = {}
+    others_have_robot = any(name.startswith('robot.') for node, values in values_by_node.items()
+                            if node != 'plant_simulator' for name in values)
     for node, values in values_by_node.items():
         own = {}
         values = {name: value for name, value in values.items() if value is not None}
@@ -390,7 +422,9 @@ def scenario_from_node_values(values_by_node, source='the nodes'):
             values = {name: value for name, value in values.items()
                       if not name.startswith('profile.') or name[len('profile.'):] in wanted}
         for name, value in values.items():
-            if name.split('.')[0] in USED_PARAMETERS['/**']:
+            if node == 'plant_simulator' and name.startswith('robot.') and others_have_robot:
+                own[name] = value  # the simulated robot may differ from the model
+            elif name.split('.')[0] in USED_PARAMETERS['/**']:
                 if name in shared and shared[name][1] != value:
                     raise ValueError(f'{source}: {name} is {shared[name][1]!r} in '
                                      f'{shared[name][0]} but {value!r} in {node}')
@@ -462,9 +496,18 @@ def _scenario_from_sections(sections, check_k_bound=True):
         'controller_gains': ControllerGains(**checked_keys(
             ControllerGains, controller.get('gains'), 'controller.gains')),
         'events': _events(plant.get('events')),
+        'disturbance': PlantDisturbance.from_mapping(plant.get('disturbance')),
+        'adaptation': AdaptationSettings.from_mapping(shared.get('adaptation')),
         'planning': PlanningLimits.from_mapping(reference.get('planning')),
         'recovery': RecoverySettings.from_mapping(reference.get('recovery')),
     }
+    if plant.get('robot'):
+        shared_robot = dict(shared.get('robot') or {})
+        plant_robot = RobotParameters.from_mapping(
+            {**shared_robot, **checked_keys(RobotParameters, plant['robot'],
+                                            'plant_simulator.robot')})
+        if plant_robot != values['robot']:
+            values['plant_robot'] = plant_robot
     if 'profile' in reference:
         values['profile'] = dict(reference['profile'])
     # The plain fields: one parameter each.

@@ -21,7 +21,10 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = 'ofc'
 # The package's own modules, and the test helpers that tests import from each other.
-OWN_PACKAGES = {'ofc_robot', 'ofc_nodes'} | {p.stem for p in (REPO_ROOT / 'test').glob('*.py')}
+# The project's packages and the test folder's own modules and packages (test/programs).
+OWN_PACKAGES = ({'ofc_robot', 'ofc_nodes'}
+                | {p.stem for p in (REPO_ROOT / 'test').glob('*.py')}
+                | {p.parent.name for p in (REPO_ROOT / 'test').glob('*/__init__.py')})
 # Python modules whose rosdep key is not the module's name (ROS packages: module = package).
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
                'matplotlib': 'python3-matplotlib', 'sympy': 'python3-sympy',
@@ -219,6 +222,13 @@ def test_a_launch_file_names_only_what_exists(path, monkeypatch, ros_domain):
         # A composed executable's parameters and remappings reach each of its nodes.
         topics = set().union(*(node_topics(cls, REPO_ROOT / installed[files[0]], values)
                                for cls in node_classes(scripts[executable])))
+        if executable == 'reference':
+            # It reads the pose only with start_mode first_pose (or recovery): the remap is
+            # for those.
+            topics |= set().union(*(
+                node_topics(cls, REPO_ROOT / installed[files[0]],
+                            {**values, 'start_mode': 'first_pose'})
+                for cls in node_classes(scripts[executable])))
         for source_topic in remaps:
             assert '/' + source_topic in topics, \
                 f'{path.name}: {executable} has no topic {source_topic!r} to remap: {topics}'
