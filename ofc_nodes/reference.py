@@ -51,20 +51,23 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from ofc_nodes.diagnostics import NodeDiagnostics
 from ofc_nodes.lifecycle import ManagedNode
-from ofc_nodes.messages import all_finite, ns_to_stamp, yaw_of_quaternion, yaw_to_quaternion
+from ofc_nodes.messages import (accept_pose, decode_or_reject, ns_to_stamp, yaw_of_quaternion,
+                                yaw_to_quaternion)
 from ofc_nodes.node_checks import node_reference_conditions
-from ofc_nodes.parameters import node_specs, require_choice, robot_parameters
+from ofc_nodes.parameters import (node_specs, pose_limits, read_values, require_choice,
+                                  robot_parameters)
 from ofc_nodes.qos import (create_publisher, create_subscription, latched_qos, START_QOS,
                            STOP_QOS, stream_subscription_qos)
 from ofc_nodes.reference_message import to_payload
+from ofc_nodes.safety import PoseGuard, PoseLimits
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (GOAL_STATUS_TOPIC, GOAL_TOPIC, PATH_TOPIC, PLANNED_PATH_TOPIC,
                               POSE_TOPIC, REFERENCE_POSE_TOPIC, REFERENCE_TOPIC,
                               TRACKING_START_TOPIC)
-from ofc_nodes.wire import decode_pose, WireError
+from ofc_nodes.wire import decode_pose
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
-from ofc_robot.parameters import CLOCK_MODES, START_MODES
+from ofc_robot.parameters import CLOCK_MODES, INIT_MODES, START_MODES
 from ofc_robot.planning import PlanningLimits, RecoverySettings, ScheduledProfile
 from ofc_robot.reference import PROFILE_FIELDS, PROFILE_TYPES
 from ofc_robot.scenario import make_reference, nested_parameters
@@ -102,10 +105,13 @@ class ReferenceConfig:
     publish_period: float
     clock_mode: str
     start_mode: str
+    start_at_first_pose: bool
     start_time: float
     frame_id: str
     kind: str
     recovery: RecoverySettings
+    recovery_confirmations: int
+    pose_limits: PoseLimits
     resume: bool
     record_file: str
     replan_lead_ns: int
@@ -143,6 +149,10 @@ def build_config(values):
                                  for item in fields(PlanningLimits)})
     recovery = RecoverySettings(**{item.name: values[f'recovery.{item.name}']
                                    for item in fields(RecoverySettings)})
+    if planning.torque_limit >= values['torque_limit']:
+        raise ValueError(f'planning.torque_limit {planning.torque_limit:g} N m must be below '
+                         f'torque_limit {values["torque_limit"]:g} N m: a plan that needs all '
+                         'the torque leaves none to correct errors')
     robot_values = robot_parameters(values)
     # The law's gains are the controller's (its own section): the planner checks each plan's
     # k bound on the schema's defaults, and the controller its own v_d_max.
@@ -159,14 +169,24 @@ def build_config(values):
         raise ValueError(f'start_time {values["start_time"]:g} needs start_mode start_time, and '
                          f'start_mode start_time a start_time >= 0 (start_mode is '
                          f'{start_mode!r})')
+    start_at_first_pose = require_choice('initial_pose_mode', values['initial_pose_mode'],
+                                         INIT_MODES) == 'first_pose'
+    if start_at_first_pose and (start_mode != 'first_pose'
+                                or values['clock_mode'] == 'lockstep'):
+        raise ValueError('initial_pose_mode first_pose needs start_mode first_pose in real '
+                         f'time (start_mode is {start_mode!r}, clock_mode '
+                         f'{values["clock_mode"]!r})')
     return ReferenceConfig(
         robot=robot, reference_arguments=arguments, reference_key=reference_key,
         step_ns=step_ns, preview_ns=max(preview_ns, step_ns // 2),
         horizon_ns=max(horizon_ns, 2 * step_ns),
         publish_period=require_positive('publish_period', values['publish_period']),
         clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
-        start_mode=start_mode, start_time=values['start_time'], frame_id=values['odom_frame'],
-        kind=kind, recovery=recovery, resume=values['resume.enabled'],
+        start_mode=start_mode, start_at_first_pose=start_at_first_pose,
+        start_time=values['start_time'], frame_id=values['odom_frame'],
+        kind=kind, recovery=recovery,
+        recovery_confirmations=int(values['recovery.confirmations']),
+        pose_limits=pose_limits(values), resume=values['resume.enabled'],
         record_file=values['resume.file'],
         replan_lead_ns=int(round(values['replan_lead'] * 1e9)))
 
@@ -228,10 +248,10 @@ class ReferenceNode(ManagedNode):
 
     def configure_node(self):
         """Validate the parameters; create the publishers, the diagnostics, the planner."""
-        self.config = self.configure_parameters(reference_specs(), build_config,
+        self.start_ns = None  # t = 0 [ns on the node's clock]; None until started
+        self.config = self.configure_parameters(reference_specs(), self._build_config,
                                                 self._apply_config)
         config = self.config
-        self.start_ns = None  # t = 0 [ns on the node's clock]; None until started
         self.announced_ns = None  # the controller's tracking_start [ns], once read
         self.sent_until_ns = None
         self.status_sent = None
@@ -253,6 +273,8 @@ class ReferenceNode(ManagedNode):
                                                                  cancel_futures=True))
         self.pending = None  # (future, copy, t, kind, target) of the plan being computed
         self.requests = []  # the accepted requests, (t, kind, target), for the record
+        self.guard = PoseGuard(config.pose_limits)
+        self.displaced_poses = 0  # consecutive poses that call for a recovery
         self.record_path = self._record_path()
         # The record of a plan that ran before (a respawn, a restart): decided on at the
         # first valid pose (_resume), or at once if it is the new plan itself.
@@ -341,14 +363,23 @@ class ReferenceNode(ManagedNode):
             return pose_stamp_ns // 1000 * 1000
         return None
 
-    def _start_as_configured(self, pose_stamp_ns=None, keep_record=False):
+    def _start_as_configured(self, pose_stamp_ns=None, keep_record=False, pose=None):
         start_ns = self._configured_start_ns(pose_stamp_ns)
         if start_ns is not None:
+            if self.config.start_at_first_pose and pose is not None:
+                self._start_at(pose)
             why = {'start_time': 'start_time', 'service': '~/start',
                    'controller': "the controller's tracking_start"}.get(
                 self.config.start_mode, "the plant's first pose" if self.config.lockstep
                 else 'the first valid pose')
             self._start(start_ns, why, keep_record=keep_record)
+
+    def _start_at(self, pose):
+        """Make ``pose`` the virtual robot's pose at t = 0 (initial_pose_mode first_pose)."""
+        arguments = self.config.reference_arguments
+        arguments = (arguments[0], tuple(float(value) for value in pose)) + arguments[2:]
+        self.config = replace(self.config, robot=make_reference(*arguments),
+                              reference_arguments=arguments)
 
     def _start(self, start_ns, why, requests=(), keep_record=False):
         self.start_ns = start_ns
@@ -371,28 +402,28 @@ class ReferenceNode(ManagedNode):
 
     def _on_pose(self, data):
         """first_pose: start at the stamp of the first valid pose; recovery: watch the robot."""
-        try:
-            pose = decode_pose(data)
-            yaw = yaw_of_quaternion(pose.qx, pose.qy, pose.qz, pose.qw)
-            if pose.frame_id != self.config.frame_id:
-                raise ValueError(f'frame {pose.frame_id!r}, not {self.config.frame_id!r}')
-            if not all_finite((pose.x, pose.y, pose.z)):
-                raise ValueError('a non-finite position')
-            # In lockstep the plant's first pose is stamped 0; a robot's pose needs a stamp.
-            if pose.stamp_ns < 0 or (pose.stamp_ns == 0 and not self.config.lockstep):
-                raise ValueError('no stamp')
-        except (WireError, ValueError) as error:
-            self.get_logger().warn(f'pose not taken: {error}', throttle_duration_sec=1.0)
+        message = decode_or_reject(decode_pose, data, self.diagnostics)
+        if message is None:
+            return
+        # In lockstep the plant's first pose is stamped 0; a robot's pose needs a stamp.
+        if message.stamp_ns < 0 or (message.stamp_ns == 0 and not self.config.lockstep):
+            self.diagnostics.reject('pose without a stamp')
+            return
+        # The controller's and the observer's checks (jumps, yaw rate, stamps): an outlier
+        # neither starts the reference nor moves it.
+        pose = accept_pose(message, self.guard, self.diagnostics,
+                           lambda: self.get_clock().now().nanoseconds, self.config.frame_id)
+        if pose is None:
             return
         if self.pending_record is not None:
-            self._resume(pose.stamp_ns, (pose.x, pose.y, yaw))
+            self._resume(message.stamp_ns, pose)
             return
         if self.start_ns is None:
             if self.config.start_mode == 'first_pose':
-                self._start_as_configured(pose.stamp_ns)
+                self._start_as_configured(message.stamp_ns, pose=pose)
             return
         if self.config.recovery.enabled:
-            self._recover((pose.x, pose.y, yaw))
+            self._recover(pose)
 
     # -- the record of the running plan, for a restart ------------------------------------
 
@@ -441,6 +472,12 @@ class ReferenceNode(ManagedNode):
         time): a tie (the robot at the start of both) starts anew.
         """
         record, self.pending_record = self.pending_record, None
+        if self.config.start_at_first_pose:
+            # A new start holds where the robot is: no plan can lie nearer.
+            self.get_logger().info('the record not resumed: initial_pose_mode first_pose '
+                                   'starts anew at the robot')
+            self._start_as_configured(stamp_ns, pose=pose)
+            return
         start_ns, requests = record['start_ns'], record['requests']
         resumed = make_reference(*self.config.reference_arguments)
         try:
@@ -473,7 +510,7 @@ class ReferenceNode(ManagedNode):
         self.get_logger().info(f'the record not resumed: the robot is {distance_fresh:.3g} '
                                "from a new start, no farther than from the record's plan")
         if self.start_ns is None:
-            self._start_as_configured(stamp_ns)
+            self._start_as_configured(stamp_ns, pose=pose)
         else:
             self._write_record()
             self._publish_from_now()
@@ -541,6 +578,12 @@ class ReferenceNode(ManagedNode):
         self.start_ns = None
         self.sent_until_ns = None
         self.requests = []
+        # A fresh timeline, without the goals given before: the next start begins at the
+        # initial pose with no request, and a plan still being computed is dropped.
+        if self.pending is not None:
+            self.pending[0].cancel()
+            self.pending = None
+        self.config = replace(config, robot=make_reference(*config.reference_arguments))
         self.pending_record = None
         self.agree_until_ns = None
         self._remove_record()
@@ -548,6 +591,7 @@ class ReferenceNode(ManagedNode):
         response.message = 'reset: waiting for ' + (
             'the next valid pose' if config.start_mode == 'first_pose' else '~/start')
         self.get_logger().info(response.message)
+        self._publish_status(None, 'reset', response.message)
         return response
 
     # -- goals, paths, cancel and recovery (profile.type goals) ---------------------------
@@ -679,7 +723,14 @@ class ReferenceNode(ManagedNode):
         target = (pose[0], pose[1], yaw)
         # Only the test here, on every pose; the plan goes the way of a goal's (a worker
         # thread in real time), so that this callback never starves the executor.
-        if robot.recovery_goal(t, target) is not None:
+        if robot.recovery_goal(t, target) is None:
+            self.displaced_poses = 0
+            return
+        # Only a displacement that persists: one bad pose within the checks' bounds is not
+        # a push.
+        self.displaced_poses += 1
+        if self.displaced_poses >= self.config.recovery_confirmations:
+            self.displaced_poses = 0
             self._plan('recovery', t, target)
 
     def _outcome(self, kind, t, outcome, target):
@@ -766,11 +817,28 @@ class ReferenceNode(ManagedNode):
 
     # -- configuration and previews -------------------------------------------------------
 
+    def _build_config(self, values):
+        """Build the configuration; once started, refuse a change of the reference itself."""
+        config = build_config(values)
+        if getattr(self, 'start_ns', None) is not None and \
+                config.reference_key != self.config.reference_key:
+            # A new reference is a fresh timeline from its initial pose: the plan the robot
+            # follows and every goal it accepted would be lost, and the robot driven back.
+            current = read_values(self, reference_specs())
+            changed = sorted(name for name, value in values.items() if current[name] != value)
+            raise ValueError(f'{", ".join(changed)} cannot change while the reference runs '
+                             '(a new reference would drop the current plan and its goals and '
+                             'drive the robot back to its initial pose): call ~/reset first, '
+                             'or restart the node')
+        return config
+
     def _apply_config(self, config):
+        # The same reference (a change of horizon, publish_period, ...): keep the timeline
+        # with the goals it was given. Another is only accepted before the start.
         if config.reference_key == self.config.reference_key:
-            # The same reference: keep the timeline with the goals it was given.
             config = replace(config, robot=self.config.robot)
         self.config = config
+        self.guard.configure(config.pose_limits)
         # Off the executor's thread: the previews go on meanwhile.
         self.diagnostics.report_conditions_later(self._conditions(config))
         self.sent_until_ns = None

@@ -27,6 +27,8 @@ NODES = ('plant_simulator', 'observer', 'controller', 'reference')
 SHARED = '/**'
 ROBOT_NODES = ('plant_simulator', 'observer', 'controller')
 GUARD_NODES = ('observer', 'controller')
+# The nodes that check poses (ofc_nodes.safety.PoseGuard): the reference, for recovery.
+POSE_NODES = GUARD_NODES + ('reference',)
 # Theorem 1 takes every gain > 0. ROS parameter ranges are closed, so the range the controller
 # node declares is the closed range of the positive finite doubles, which is exactly what
 # ControllerGains accepts (0 is below the smallest subnormal, 5e-324).
@@ -243,8 +245,8 @@ SCHEMA = (
                 "observer's own transient is no parameter error)", 's', 0.0, 1e6),
     # Parameters of several nodes, each set in its own section.
     Entry('torque_limit', 200.0, 'per-wheel torque limit: every torque sent (controller), '
-          'integrated (observer) or applied (plant) is clipped to it', ROBOT_NODES,
-          unit='N m', low=1e-6, high=1e6),
+          'integrated (observer) or applied (plant) is clipped to it; the reference refuses '
+          'a planning.torque_limit at or above it', NODES, unit='N m', low=1e-6, high=1e6),
     Entry('joints', ['right_wheel_joint', 'left_wheel_joint'], 'joint names in the order of '
           'the torque array', ('plant_simulator', 'controller'), read_only=True),
     Entry('right_wheel_joint', 'right_wheel_joint', 'name of the right wheel joint',
@@ -257,12 +259,12 @@ SCHEMA = (
           ('plant_simulator', 'controller'), unit='s', low=0.0, high=600.0, read_only=True),
     Entry('max_pose_jump', 2.0, 'largest believable change of position between two poses; '
           'larger jumps are rejected until confirmations poses agree (0: no check)',
-          GUARD_NODES, unit='m', low=0.0, high=1e6),
+          POSE_NODES, unit='m', low=0.0, high=1e6),
     Entry('jump_confirmations', 3, 'poses that must agree before a jump, or older poses '
-          'before a future-stamped outlier is replaced, are believed', GUARD_NODES, low=0,
+          'before a future-stamped outlier is replaced, are believed', POSE_NODES, low=0,
           high=1000),
     Entry('max_future_stamp', 0.5, 'largest lead of a stamp over the node clock; poses '
-          'further in the future are rejected (0: no check)', GUARD_NODES, unit='s', low=0.0,
+          'further in the future are rejected (0: no check)', POSE_NODES, unit='s', low=0.0,
           high=1e6),
     # Default: the paper's robot at the default 200 N m limit turns at most at about 4 rad/s
     # (wheel speeds up to torque_limit / d = 20 rad/s, yaw rate r (w1 - w2) / 2b), and the
@@ -271,7 +273,7 @@ SCHEMA = (
     Entry('max_yaw_rate', 10.0, 'largest believable yaw rate between two poses (wrapped '
           'change of yaw over the time between their stamps; set it above the fastest turn '
           'of the robot); faster changes are rejected until jump_confirmations poses agree '
-          '(0: no check)', GUARD_NODES, unit='rad/s', low=0.0, high=1e6),
+          '(0: no check)', POSE_NODES, unit='rad/s', low=0.0, high=1e6),
     # plant_simulator
     Entry('initial_pose', [0.0, 0.0, 0.0], 'initial (x, y, yaw)', ('plant_simulator',),
           unit='m, m, rad', read_only=True, scenario='initial_pose'),
@@ -420,6 +422,10 @@ SCHEMA = (
            'last chord)', 'rad', -1e6, 1e6),
     Entry('initial_pose', [0.0, 0.0, 0.0], 'pose of the virtual robot at t = 0',
           ('reference',), unit='m, m, rad', scenario='reference_pose'),
+    Entry('initial_pose_mode', 'given', 'where the virtual robot starts: initial_pose, or the '
+          'first valid pose, which starts it (start_mode first_pose in real time): a robot '
+          'waiting for goals holds where it is', ('reference',), read_only=True,
+          choices=INIT_MODES),
     # reference: the limits of every plan to a goal or along a path (ofc_robot.planning).
     _planning('max_speed', 0.5, 'largest |v_d| of a plan; lambda1 max_speed + lambda2 < 1',
               'm/s'),
@@ -438,10 +444,10 @@ SCHEMA = (
               'reference are refused', 'm'),
     _planning('path_tolerance', 0.04, 'a path is simplified, and its corners blended, within '
               'this distance of it', 'm'),
-    _planning('torque_limit', 200.0, 'per-wheel torque that a plan may need on the nominal '
+    _planning('torque_limit', 160.0, 'per-wheel torque that a plan may need on the nominal '
               'model (the inverse dynamics of ofc-check); a plan that needs more is slowed '
-              'down until it does not (keep it below torque_limit: correcting errors needs '
-              'more)', 'N m'),
+              'down until it does not; below torque_limit (the reference refuses it at or '
+              'above): correcting errors needs the rest', 'N m'),
     # reference: recovery at rest.
     Entry('recovery.enabled', False, 'when the robot rests on its goal and is displaced beyond '
           "a threshold, plan from the measured pose back to the goal; false: the paper's pure "
@@ -452,6 +458,10 @@ SCHEMA = (
     Entry('recovery.yaw_threshold', 0.0873, 'heading error (5 degrees) that starts a recovery',
           ('reference',), unit='rad', low=1e-6, high=math.pi,
           scenario='recovery.yaw_threshold'),
+    Entry('recovery.confirmations', 5, 'consecutive poses, each passing the pose checks '
+          '(max_pose_jump, max_yaw_rate, ...), that must all lie beyond a threshold before a '
+          'recovery starts: one bad pose never moves the reference', ('reference',), low=1,
+          high=1000),
     Entry('recovery.settle_time', 1.0, 'the plan must have rested on its goal this long before '
           'a recovery (a robot still converging is not replanned)', ('reference',), unit='s',
           low=0.0, high=1e3, scenario='recovery.settle_time'),

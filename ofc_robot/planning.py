@@ -101,6 +101,16 @@ class Kinematics(NamedTuple):
     max_jerk: float
 
 
+def _from_mapping(cls, mapping, what):
+    """Build the dataclass ``cls`` from a mapping of some of its fields, naming unknown keys."""
+    mapping = dict(mapping or {})
+    known = {item.name for item in fields(cls)}
+    unknown = sorted(set(mapping) - known)
+    if unknown:
+        raise ValueError(f'unknown {what} {unknown}; allowed: {sorted(known)}')
+    return cls(**mapping)
+
+
 @dataclass(frozen=True)
 class PlanningLimits:
     """
@@ -168,12 +178,7 @@ class PlanningLimits:
     @classmethod
     def from_mapping(cls, mapping):
         """Build limits from a mapping of some of the fields (YAML), naming unknown keys."""
-        mapping = dict(mapping or {})
-        known = {item.name for item in fields(cls)}
-        unknown = sorted(set(mapping) - known)
-        if unknown:
-            raise ValueError(f'unknown planning limit(s) {unknown}; allowed: {sorted(known)}')
-        return cls(**mapping)
+        return _from_mapping(cls, mapping, 'planning limit(s)')
 
     def time_scaled(self, factor):
         """
@@ -256,12 +261,7 @@ class RecoverySettings:
     @classmethod
     def from_mapping(cls, mapping):
         """Build settings from a mapping of some of the fields (YAML), naming unknown keys."""
-        mapping = dict(mapping or {})
-        known = {item.name for item in fields(cls)}
-        unknown = sorted(set(mapping) - known)
-        if unknown:
-            raise ValueError(f'unknown recovery field(s) {unknown}; allowed: {sorted(known)}')
-        return cls(**mapping)
+        return _from_mapping(cls, mapping, 'recovery field(s)')
 
 
 class PlanOutcome(NamedTuple):
@@ -1760,6 +1760,10 @@ class PlannedReference:
                 points, goal = self._checked_path(target, sample)
         except ValueError as error:
             return self._refuse(f'{kind} refused: {error}')
+        if kind == 'path' and self._moving_direction(sample) < 0:
+            return self._refuse('path refused: the reference is driving backwards, and a path '
+                                'is driven forwards; send it again once it stops (or cancel '
+                                'first)')
         plan, reason, slowdown = None, '', 1.0
         for attempt in range(_SLOWDOWN_TRIES):
             limits = self.limits.time_scaled(slowdown) if slowdown < 1.0 else self.limits
@@ -1893,8 +1897,6 @@ class PlannedReference:
 
     def _plan_path(self, t, sample, bend, points, goal, limits):
         moving = self._moving_direction(sample)
-        if moving < 0:
-            return None
         start = (abs(sample.v_d), sample.v_d_dot if moving else 0.0,
                  sample.v_d_ddot if moving else 0.0)
         p0 = np.array([sample.x_d, sample.y_d])
@@ -1928,6 +1930,9 @@ class PlannedReference:
         end_of_drive = plan.breaks[drive_end]
         kinematics = limits.kinematics(plan.segments[index].direction == 0)
         duration = _phase_duration(speed, acceleration, jerk, 0.0, *kinematics)
+        if duration == 0.0:
+            # Already at rest (a plan's first instant): the stop is to hold here.
+            return _Plan([], sample.phi_d, _Timing.rest(), t, 0.0, here, 'cancel')
         if duration is None or distance + _phase_distance(
                 speed, acceleration, jerk, 0.0, duration) > end_of_drive + 1e-9:
             # The plan's own stop at the end of this drive, on the plan's own timing.
@@ -1957,7 +1962,9 @@ class PlannedReference:
         if not grid.finite:
             return f'the plan is not finite ({grid.error})'
         checks = [conditions.k_bound_condition(self.gains, float(np.abs(grid.v_d).max()))]
-        if duration > 0.0:
+        # A stop is never refused for the reference's conditions (Remark 2's excitation
+        # fails on a brief start that stops at once): standing still is always safe.
+        if duration > 0.0 and plan.kind != 'cancel':
             checks += conditions.reference_conditions(grid, bounded_by_definition=True)
         failed = [c for c in checks if not c.passed]
         if failed:

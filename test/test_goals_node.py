@@ -11,12 +11,15 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from ofc_nodes import reference as reference_module
 from ofc_nodes.messages import ns_to_stamp, yaw_to_quaternion
+from ofc_nodes.parameters import ConfigurationError
 from ofc_nodes.qos import LATCHED_QOS, STOP_QOS
 from ofc_nodes.reference import GOAL_QOS, ReferenceNode
 from ofc_nodes.reference_message import from_message
+from ofc_robot.resources import source_config_dir
 from ofc_robot.scenario import scenario_from_parameters
 import pytest
 from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
@@ -29,6 +32,7 @@ STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LOCKSTEP = {'clock_mode': 'lockstep', 'use_sim_time': 'true', 'horizon': 0.2}
+CONFIG = source_config_dir()
 GOALS = {'/**/reference': {'ros__parameters': {'profile': {'type': 'goals'}}}}
 
 
@@ -210,9 +214,27 @@ def test_recovery_replans_from_a_displaced_robot_at_rest(harness, tmp_path):
     # At rest on the goal for longer than settle_time, then pushed 0.3 m sideways.
     now = math.ceil(0.005 + robot.status(0.005).time_to_arrival + 1.5)
     set_time(h, now)
-    pushed = pose(0.5, 0.3, 0.0)
-    pushed.header.stamp = ns_to_stamp(now * 10 ** 9)
-    poses.publish(pushed)
+    stamps = [now * 10 ** 9]
+
+    def measured(x, y):
+        message = pose(x, y, 0.0)
+        stamps.append(stamps[-1] + 10 ** 6)
+        message.header.stamp = ns_to_stamp(stamps[-1])
+        poses.publish(message)
+
+    # One pose far off (beyond max_pose_jump) is rejected by the pose checks, and single
+    # poses off by 0.3 m between poses on the goal are not a push: no recovery.
+    measured(0.5, 0.0)
+    measured(0.5, 2.8)
+    for _ in range(3):
+        measured(0.5, 0.3)
+        measured(0.5, 0.0)
+    assert h.spin_until(lambda: h.node.diagnostics.rejected['pose jump'] == 1)
+    assert h.spin_until(lambda: h.node.guard.last[0] == stamps[-1])
+    assert [kind for _, kind, _ in h.node.requests] == ['goal']
+    # A displacement on recovery.confirmations poses in a row is.
+    for _ in range(h.node.config.recovery_confirmations):
+        measured(0.5, 0.3)
     assert h.spin_until(lambda: statuses(h) and statuses(h)[-1]['request'] == 'recovery'
                         and statuses(h)[-1]['state'] != 'planning')
     status = statuses(h)[-1]
@@ -261,6 +283,8 @@ def test_a_restarted_reference_resumes_only_a_plan_the_robot_is_on(
     assert max(newest_points(h)) <= 5_000_000
     poses = h.publisher(PoseStamped, 'pose')
     assert h.spin_until(lambda: poses.get_subscription_count() > 0)
+    h.clock = h.publisher(Clock, '/clock', GOAL_QOS)
+    set_time(h, 4.0)  # the plant's clock, at its pose's stamp (the pose checks see no future)
     robot = before.sample(4.0) if resumed else before.sample(0.0)
     message = pose(robot.x_d + 0.01, robot.y_d, robot.phi_d)
     message.header.stamp = ns_to_stamp(4_000_000_000)
@@ -353,9 +377,10 @@ def test_recovery_in_real_time_is_planned_in_the_worker_not_in_the_pose_callback
     poses.publish(at_rest)
     assert h.spin_until(lambda: h.node.start_ns is not None)
     assert not threads  # on the held pose: nothing to plan
-    pushed = pose(x, y + 0.3, yaw)
-    pushed.header.stamp = ns_to_stamp(now_ns + 1_000_000)
-    poses.publish(pushed)
+    for index in range(h.node.config.recovery_confirmations):
+        pushed = pose(x, y + 0.3, yaw)
+        pushed.header.stamp = ns_to_stamp(now_ns + (index + 1) * 1_000_000)
+        poses.publish(pushed)
     assert h.spin_until(lambda: h.node.pending is not None or h.node.requests)
     assert h.spin_until(lambda: h.node.requests, timeout=60.0)
     assert threads and all(thread is not threading.main_thread() for thread in threads)
@@ -365,6 +390,111 @@ def test_recovery_in_real_time_is_planned_in_the_worker_not_in_the_pose_callback
     # It takes effect replan_lead after the push, at rest on the measured pose.
     assert t >= 1.0
     assert h.node.config.robot.sample(t).y_d == pytest.approx(y + 0.3, abs=1e-9)
+
+
+def call(h, service):
+    """Call a Trigger service of the reference and return its response."""
+    client = h.probe.create_client(Trigger, f'reference/{service}')
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    assert h.spin_until(future.done)
+    return future.result()
+
+
+def test_a_change_of_the_reference_at_run_time_is_refused_and_keeps_the_goals(goals_node):
+    """A robot resting on its goal is never given a fresh reference at initial_pose."""
+    h = goals_node
+    send(h, h.goal, pose(3.0, 1.0, 0.0))
+    robot = h.node.config.robot
+    rest = math.ceil(robot.status(0.005).time_to_arrival) + 1.0
+    set_time(h, rest)
+    for name, value in [('planning.max_speed', 0.3), ('recovery.enabled', True),
+                        ('robot.m_c', 35.0), ('initial_pose', [1.0, 0.0, 0.0]),
+                        ('profile.type', 'parking')]:
+        (result,) = h.node.set_parameters([Parameter(name, value=value)])
+        assert not result.successful, name
+        assert f'{name} cannot change while the reference runs' in result.reason
+        assert h.node.config.robot is robot
+    # A change that leaves the reference as it is keeps its timeline with the goal.
+    assert h.node.set_parameters([Parameter('horizon', value=0.3)])[0].successful
+    assert h.node.config.robot is robot
+    assert robot.pose(rest) == pytest.approx((3.0, 1.0, 0.0), abs=1e-9)
+
+
+def test_the_planning_torque_limit_must_lie_below_the_torque_limit(harness, tmp_path):
+    path = tmp_path / 'goals.yaml'
+    path.write_text(yaml.safe_dump(GOALS))
+    h = harness(ReferenceNode, LOCKSTEP, params_file=str(path))
+    (result,) = h.node.set_parameters([Parameter('torque_limit', value=100.0)])
+    assert not result.successful
+    assert 'planning.torque_limit 160 N m must be below torque_limit 100 N m' in result.reason
+    assert h.node.set_parameters([Parameter('torque_limit', value=180.0)])[0].successful
+
+
+def test_reset_drops_the_goals_and_a_plan_being_computed(harness, tmp_path, monkeypatch):
+    """After ~/reset and ~/start: no old goal replays, new goals are taken, no crash."""
+    path = tmp_path / 'goals.yaml'
+    path.write_text(yaml.safe_dump(GOALS))
+    release = threading.Event()
+    original = reference_module.apply_request
+
+    def held(*arguments):
+        release.wait(10.0)
+        return original(*arguments)
+
+    monkeypatch.setattr('ofc_nodes.reference.apply_request', held)
+    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_mode': 'service',
+                                'replan_lead': 0.2}, params_file=str(path))
+    h.listen(String, 'goal_status', STATUS_QOS)
+    h.goal = h.publisher(PoseStamped, 'goal_pose', GOAL_QOS)
+    assert call(h, 'start').success
+    release.set()
+    send(h, h.goal, pose(3.0, 1.0, 0.0))
+    assert h.node.requests
+    # A second goal held in the planner thread while ~/reset comes.
+    release.clear()
+    assert h.spin_until(lambda: h.goal.get_subscription_count() > 0)
+    h.goal.publish(pose(1.0, -1.0, 0.0))
+    assert h.spin_until(lambda: h.node.pending is not None)
+    assert call(h, 'reset').success
+    release.set()
+    assert h.node.pending is None and not h.node.requests
+    h.spin_until(lambda: False, timeout=0.3)  # the planner's result comes, and is dropped
+    assert call(h, 'start').success
+    timeline = h.node.config.robot.timeline
+    assert not timeline.history and timeline.status(10.0).state == 'idle'
+    status = send(h, h.goal, pose(-1.0, 0.5, 0.0))
+    assert status['state'] == 'tracking', status
+    assert [kind for _, kind, _ in h.node.requests] == ['goal']
+
+
+def test_the_wait_for_goals_file_holds_the_robots_first_pose(harness):
+    """config/goals_wait.yaml: no scheduled goal, and t = 0 on the robot, not the odom origin."""
+    h = harness(ReferenceNode, params_file=str(CONFIG / 'goals_wait.yaml'))
+    assert h.node.config.start_at_first_pose and h.node.start_ns is None
+    poses = h.publisher(PoseStamped, 'pose')
+    assert h.spin_until(lambda: poses.get_subscription_count() > 0)
+    now_ns = h.node.get_clock().now().nanoseconds
+    first = pose(2.0, -1.0, 0.7)
+    first.header.stamp = ns_to_stamp(now_ns)
+    poses.publish(first)
+    assert h.spin_until(lambda: h.node.start_ns is not None)
+    robot = h.node.config.robot
+    for t in (0.0, 5.0, 60.0):
+        assert robot.pose(t) == pytest.approx((2.0, -1.0, 0.7), abs=1e-12)
+        assert robot.sample(t).v_d == 0.0
+    assert robot.status(60.0).state == 'idle' and not robot.timeline.history
+
+
+def test_initial_pose_mode_first_pose_needs_a_start_at_the_first_pose_in_real_time(
+        harness, tmp_path):
+    document = {'/**/reference': {'ros__parameters': {
+        'profile': {'type': 'goals'}, 'initial_pose_mode': 'first_pose'}}}
+    path = tmp_path / 'lockstep.yaml'
+    path.write_text(yaml.safe_dump(document))
+    with pytest.raises(ConfigurationError, match='initial_pose_mode first_pose needs '
+                       'start_mode first_pose in real time'):
+        harness(ReferenceNode, LOCKSTEP, params_file=str(path))
 
 
 def test_a_lifecycle_cleanup_keeps_the_record_and_a_new_activation_decides_on_it(
