@@ -8,7 +8,7 @@ from ofc_nodes.observer import ObserverNode
 from ofc_nodes.plant_simulator import PlantSimulator
 import pytest
 from rcl_interfaces.msg import Log
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from test_nodes import pose_message
 
 # A generous bound on spinning: the checks run once a second (steady clock).
@@ -23,7 +23,10 @@ def harness(ros_domain):
     def make(node_class, overrides=None):
         made.append(Harness(node_class, overrides, PAPER_1))
         made[-1].listen(DiagnosticArray, '/diagnostics', QoSProfile(depth=100))
-        made[-1].listen(Log, '/rosout', QoSProfile(depth=1000))
+        # Transient local, as rcl offers /rosout: a line logged before this subscription
+        # matched (a loaded machine, a short input_timeout) still arrives.
+        made[-1].listen(Log, '/rosout', QoSProfile(
+            depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         return made[-1]
 
     yield make
@@ -74,7 +77,8 @@ def test_a_node_whose_input_never_came_warns_naming_the_topic_and_qos(
     assert status is not None, [s.message for s in statuses(h)]
     assert status.level == DiagnosticStatus.WARN, status.message
     assert h.spin_until(lambda: logged(h, Log.WARN, f'no {input_name} on {topic}'),
-                        SPIN_LIMIT)
+                        SPIN_LIMIT), [(m.level, m.msg) for m in h.received['/rosout']
+                                      if m.name == h.node.get_name()]
     assert not logged(h, Log.ERROR, f'no {input_name} on {topic}')
 
 
