@@ -1,5 +1,7 @@
 """One node under test in its own context, with a probe node and a bounded executor."""
 
+import gc
+
 from ofc_nodes.qos import STREAM_QOS
 from ofc_robot.resources import resolve_config
 import rclpy
@@ -47,3 +49,8 @@ class Harness:
         self.node.destroy_node()
         self.probe.destroy_node()
         rclpy.try_shutdown(context=self.context)
+        # rclpy finalizes a node's rcl handle once nothing uses it, which may be at a later
+        # garbage collection; until then its /rosout publisher stays registered under the
+        # node's name, and its late removal takes the next same-named node's log lines with
+        # it (rcl_logging_rosout keys its publishers by logger name). Finalize it now.
+        gc.collect()
