@@ -461,7 +461,7 @@ SCHEMA = (
     Entry('recovery.confirmations', 5, 'consecutive poses, each passing the pose checks '
           '(max_pose_jump, max_yaw_rate, ...), that must all lie beyond a threshold before a '
           'recovery starts: one bad pose never moves the reference', ('reference',), low=1,
-          high=1000),
+          high=1000, scenario='recovery.confirmations'),
     Entry('recovery.settle_time', 1.0, 'the plan must have rested on its goal this long before '
           'a recovery (a robot still converging is not replanned)', ('reference',), unit='s',
           low=0.0, high=1e3, scenario='recovery.settle_time'),

@@ -240,6 +240,10 @@ class RecoverySettings:
     settle_time : float
         The reference must have rested on its goal this long first [s], so that a robot
         still converging at the end of a plan is not replanned again and again.
+    confirmations : int
+        Consecutive displaced poses the reference node needs before a recovery (its filter
+        of measured outliers, with the pose checks). :meth:`PlannedReference.observe` takes
+        the poses of a simulation, which have no outliers, and recovers at the first.
 
     """
 
@@ -247,6 +251,7 @@ class RecoverySettings:
     position_threshold: float = default('recovery.position_threshold')
     yaw_threshold: float = default('recovery.yaw_threshold')
     settle_time: float = default('recovery.settle_time')
+    confirmations: int = default('recovery.confirmations')
 
     def __post_init__(self):
         """Validate the thresholds (> 0) and the settle time (>= 0)."""
@@ -257,6 +262,10 @@ class RecoverySettings:
                                                             getattr(self, name)))
         object.__setattr__(self, 'settle_time',
                            _require_non_negative('recovery.settle_time', self.settle_time))
+        if isinstance(self.confirmations, bool) or not isinstance(self.confirmations, int) \
+                or self.confirmations < 1:
+            raise ValueError('recovery.confirmations must be a whole number >= 1, got '
+                             f'{self.confirmations!r}')
 
     @classmethod
     def from_mapping(cls, mapping):

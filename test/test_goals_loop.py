@@ -11,6 +11,7 @@ stopped cleanly with SIGTERM (``kill PID``), whose record outlives the exit.
 
 import csv
 import json
+import re
 import time
 
 from geometry_msgs.msg import PoseStamped
@@ -61,7 +62,13 @@ def test_a_respawned_reference_resumes_and_the_robot_never_reverses(
     respawn = summary['restarts'][0]
     assert respawn['node'] == 'reference' and respawn['respawn'] and 'restarted_at' in respawn
     log = (out / 'logs' / 'reference-restarted.stderr.log').read_text()
-    assert 'resumed the plan of the reference that ran before' in log, log
+    # Either it resumed its record, or (start_mode controller, the default) it took the
+    # controller's latched tracking_start again: the same t = 0, so the same plan. Never a
+    # t = 0 of its own.
+    first_start = re.search(r'started: t = 0 at (\S+) s',
+                            (out / 'logs' / 'reference.stderr.log').read_text()).group(1)
+    assert 'resumed the plan of the reference that ran before' in log or \
+        f'started: t = 0 at {first_start} s (the controller\'s tracking_start)' in log, log
     # paper-1 drives forward along x until it parks at 20 m: from the kill on, the robot
     # never moves back (a replay from t = 0 drove it from 8.2 m back to 5.6 m).
     xs = [x for t, x in column(out, 't', 'x') if t >= respawn['stopped_at'] - 1.0]

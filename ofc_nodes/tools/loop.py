@@ -372,11 +372,15 @@ class RunPlan:
 
     def is_complete(self, recorder):
         """Return whether the recorder has the torque of the last step."""
-        # Real time: the trajectory's t = 0 is the first pose (the zero torques sent while a
-        # node waits for the stop or the reference may come before it).
-        first, last = recorder.first_pose_ns, recorder.last_torque_ns
-        return last is not None and first is not None and last - (
-            self.delay_ns if self.clock == 'lockstep' else first) >= self.final_ns
+        # Real time: the trajectory's t = 0 is the reference's (the controller's
+        # tracking_start), else the first pose; the zero torques sent while a node waits for
+        # the stop or the reference may come before it.
+        last = recorder.last_torque_ns
+        if self.clock == 'lockstep':
+            return last is not None and last - self.delay_ns >= self.final_ns
+        first = recorder.reference.start_ns if recorder.reference.start_ns is not None else \
+            recorder.first_pose_ns
+        return last is not None and first is not None and last - first >= self.final_ns
 
 
 def restart_overrides(item, reference_start_ns):
