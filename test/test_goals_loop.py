@@ -68,7 +68,7 @@ def test_a_respawned_reference_resumes_and_the_robot_never_reverses(
     first_start = re.search(r'started: t = 0 at (\S+) s',
                             (out / 'logs' / 'reference.stderr.log').read_text()).group(1)
     assert 'resumed the plan of the reference that ran before' in log or \
-        f'started: t = 0 at {first_start} s (the controller\'s tracking_start)' in log, log
+        f"started: t = 0 at {first_start} s (the controller's tracking_start)" in log, log
     # paper-1 drives forward along x until it parks at 20 m: from the kill on, the robot
     # never moves back (a replay from t = 0 drove it from 8.2 m back to 5.6 m).
     xs = [x for t, x in column(out, 't', 'x') if t >= respawn['stopped_at'] - 1.0]
