@@ -5,6 +5,7 @@ Domain ids come from ``OFC_DOMAIN_ID_RANGE`` (``LOW-HIGH``; 140-232 when it is u
 suites on one machine, each given its own range, never share a domain.
 """
 
+import gc
 import os
 
 from node_harness import Harness, PAPER_1
@@ -44,3 +45,6 @@ def harness(ros_domain, tmp_path, monkeypatch):
     yield make
     for item in made:
         item.close()
+    # Drop the nodes and finalize them now (node_harness.Harness.close says why).
+    made.clear()
+    gc.collect()

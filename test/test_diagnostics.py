@@ -1,5 +1,7 @@
 """NodeDiagnostics: inputs that stop, clock-mode mismatches and clock offsets are ERRORs, named."""
 
+import gc
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from node_harness import Harness, PAPER_1
@@ -32,6 +34,9 @@ def harness(ros_domain):
     yield make
     for item in made:
         item.close()
+    # Drop the nodes and finalize them now (node_harness.Harness.close says why).
+    made.clear()
+    gc.collect()
 
 
 def statuses(h):

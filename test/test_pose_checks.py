@@ -105,7 +105,7 @@ def test_controller_in_lockstep_answers_a_repeat_with_the_same_torque(harness): 
 def test_observer_in_real_time_answers_no_repeat_and_counts_old_poses(harness):  # noqa: F811
     h = harness(ObserverNode, {'clock_mode': 'realtime', 'init_mode': 'first_pose'})
     sent = []
-    h.node._send = lambda estimate, state: sent.append(state[-2:])
+    h.node._send = lambda estimate, state, report=None: sent.append(state[-2:])
     base = clock_ns(h.node) - 1_000_000_000
     h.node._on_pose(raw_pose(base, -2.0, 2.0, -0.5))
     h.node._on_pose(raw_pose(base + PERIOD_NS, -2.0, 2.0, -0.5))
