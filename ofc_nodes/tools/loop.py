@@ -378,9 +378,14 @@ class RunPlan:
         last = recorder.last_torque_ns
         if self.clock == 'lockstep':
             return last is not None and last - self.delay_ns >= self.final_ns
-        first = recorder.reference.start_ns if recorder.reference.start_ns is not None else \
-            recorder.first_pose_ns
+        first = trajectory_origin_ns(recorder)
         return last is not None and first is not None and last - first >= self.final_ns
+
+
+def trajectory_origin_ns(recorder):
+    """Return a real-time run's t = 0 [ns]: the reference's, else the first pose (or None)."""
+    start_ns = recorder.reference.start_ns
+    return start_ns if start_ns is not None else recorder.first_pose_ns
 
 
 def restart_overrides(item, reference_start_ns):
@@ -596,8 +601,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     wall = time.monotonic() - started
     # Real time: t = 0 is the reference's (the controller's tracking_start by default, not the
     # robot's first pose); the first pose only when no preview came.
-    origin_ns = recorder.reference.start_ns if recorder.reference.start_ns is not None else \
-        recorder.first_pose_ns
+    origin_ns = trajectory_origin_ns(recorder)
     start_ns = 0 if args.clock == 'lockstep' or origin_ns is None else origin_ns
     scenario, parameters_source = ran_scenario(scenario, readback, say)
     columns = recomputed_columns(recorder, scenario, start_ns)
