@@ -9,8 +9,7 @@ from ofc_nodes.controller import ControllerNode
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.plant_simulator import PlantSimulator
 import pytest
-from rcl_interfaces.msg import Log
-from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.qos import QoSProfile
 from test_nodes import pose_message
 
 # A generous bound on spinning: the checks run once a second (steady clock).
@@ -18,17 +17,19 @@ SPIN_LIMIT = 120.0
 
 
 @pytest.fixture
-def harness(ros_domain):
+def harness(ros_domain, capfd):
     """Return a maker of in-process nodes under test (node_harness.Harness), closed after."""
     made = []
 
     def make(node_class, overrides=None):
         made.append(Harness(node_class, overrides, PAPER_1))
         made[-1].listen(DiagnosticArray, '/diagnostics', QoSProfile(depth=100))
-        # Transient local, as rcl offers /rosout: a line logged before this subscription
-        # matched (a loaded machine, a short input_timeout) still arrives.
-        made[-1].listen(Log, '/rosout', QoSProfile(
-            depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        # The node's log lines as its console prints them (rcutils writes them to stderr),
+        # not from /rosout: rcl_logging_rosout keys its publishers by logger name, and a
+        # same-named node of an earlier test that rclpy has not finalized yet keeps that
+        # name's publisher, in its own (shut down) context; the lines then never reach
+        # /rosout (seen once in CI, on a loaded machine).
+        made[-1].console = Console(capfd)
         return made[-1]
 
     yield make
@@ -53,10 +54,30 @@ def status_with(h, *parts):
     return found()
 
 
+class Console:
+    """The lines printed to stderr (captured by pytest's ``capfd``) since the node started."""
+
+    def __init__(self, capfd):
+        self.capfd = capfd
+        self.lines = []
+
+    def read(self):
+        """Return every line so far."""
+        self.lines += self.capfd.readouterr().err.splitlines()
+        return self.lines
+
+
+def node_lines(h, level=None):
+    """Return the node's console log lines (of ``level``, 'WARN' say, if given)."""
+    levels = ('DEBUG', 'INFO', 'WARN', 'ERROR', 'FATAL') if level is None else (level,)
+    prefixes = tuple(f'[{name}]' for name in levels)
+    name = f'[{h.node.get_name()}]: '
+    return [line for line in h.console.read() if line.startswith(prefixes) and name in line]
+
+
 def logged(h, level, *parts):
-    """Return whether the node logged a line of this level containing every part."""
-    return any(m.level == level and m.name == h.node.get_name()
-               and all(p in m.msg for p in parts) for m in h.received['/rosout'])
+    """Return whether the node logged a line of ``level`` ('WARN', say) with every part."""
+    return any(all(p in line for p in parts) for line in node_lines(h, level))
 
 
 @pytest.mark.parametrize('node_class, overrides, input_name, topic, qos', [
@@ -81,10 +102,9 @@ def test_a_node_whose_input_never_came_warns_naming_the_topic_and_qos(
     status = status_with(h, f'no {input_name} on {topic} ({qos})', 'since start, none yet')
     assert status is not None, [s.message for s in statuses(h)]
     assert status.level == DiagnosticStatus.WARN, status.message
-    assert h.spin_until(lambda: logged(h, Log.WARN, f'no {input_name} on {topic}'),
-                        SPIN_LIMIT), [(m.level, m.msg) for m in h.received['/rosout']
-                                      if m.name == h.node.get_name()]
-    assert not logged(h, Log.ERROR, f'no {input_name} on {topic}')
+    assert h.spin_until(lambda: logged(h, 'WARN', f'no {input_name} on {topic}'),
+                        SPIN_LIMIT), node_lines(h)
+    assert not logged(h, 'ERROR', f'no {input_name} on {topic}'), node_lines(h)
 
 
 def test_an_input_that_stops_is_an_error_after_the_timeout(harness):
@@ -110,7 +130,8 @@ def test_use_sim_time_without_a_clock_publisher_is_an_error(harness):
     status = status_with(h, 'nothing publishes /clock')
     assert status is not None, [s.message for s in statuses(h)]
     assert status.level == DiagnosticStatus.ERROR
-    assert h.spin_until(lambda: logged(h, Log.ERROR, 'nothing publishes /clock'), SPIN_LIMIT)
+    assert h.spin_until(lambda: logged(h, 'ERROR', 'nothing publishes /clock'),
+                        SPIN_LIMIT), node_lines(h)
 
 
 def test_lockstep_without_use_sim_time_is_an_error(harness):
