@@ -35,7 +35,7 @@ demo: venv
 		'continuous/: library). Compare loop/summary.json "versus_library_sampled".'
 
 test: venv
-	$(VPY) -m pytest -q test --timeout=$(TEST_TIMEOUT)
+	$(VPY) -m pytest -q test --timeout=$(TEST_TIMEOUT) --durations=15
 
 clean:
 	rm -rf results build install log .pytest_cache *.egg-info

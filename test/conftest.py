@@ -20,6 +20,19 @@ os.environ.update({k: v for k, v in ros_environment(0).items()
                    if k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'FASTRTPS_DEFAULT_PROFILES_FILE')})
 
 
+@pytest.fixture(autouse=True)
+def own_ros_home(tmp_path, monkeypatch):
+    """
+    Give every test its own ROS_HOME, which the nodes it starts inherit.
+
+    The reference's record of its plan ($ROS_HOME/ofc, named by domain id) outlives a clean
+    exit: another test's, or an earlier suite's on the same domain id, must not meet this
+    one's (a reference that finds a record waits for the first pose to decide whether it
+    resumes it, and announces its t = 0 only then).
+    """
+    monkeypatch.setenv('ROS_HOME', str(tmp_path / 'ros_home'))
+
+
 @pytest.fixture
 def ros_domain(request, monkeypatch):
     """Give the test its own ROS domain id (in the environment) and return it."""
@@ -31,11 +44,8 @@ def ros_domain(request, monkeypatch):
 
 
 @pytest.fixture
-def harness(ros_domain, tmp_path, monkeypatch):
+def harness(ros_domain):
     """Return a maker of in-process nodes under test (node_harness.Harness), closed after."""
-    # Its own ROS_HOME too: the reference's record of its plan ($ROS_HOME/ofc) outlives a
-    # clean exit, and one test's must not meet another's.
-    monkeypatch.setenv('ROS_HOME', str(tmp_path / 'ros_home'))
     made = []
 
     def make(node_class, overrides=None, params_file=PAPER_1):
