@@ -23,24 +23,35 @@ sample (their newest pose is of another age, their first torque came later), the
 them into groups that take the same steps, so that each run still takes its own
 simulate_sampled steps.
 
+The adaptation extension (``adaptation.method`` ``regressor`` or ``disturbance-observer``)
+runs as :class:`~ofc_robot.adaptation.AdaptiveExtension` does for one run: ``theta_hat`` of
+every run in an array of shape ``(4, n)``, updated by
+:func:`~ofc_robot.adaptation.adaptation_rate` and :func:`~ofc_robot.adaptation.project` with
+``xp=numpy``, the observer, the prediction and the law on the estimated damping and on the
+torques plus the estimated bias, the bias taken off the torque sent. The plant's slope and
+Coulomb friction (``disturbance``) enter its RK4 substeps as in ``simulate_sampled``. With
+both off the batch takes the steps it took without them.
+
 It refuses what it does not model (:func:`unsupported_settings`): ``recovery.enabled``.
 
 The runs may differ in anything that does not change the time grid: initial pose, wheel
 speeds and estimate, robot parameters, observer and controller gains, reference profile and
 reference pose, events, pose latency, its jitter and seed; they must share the control rate,
 the duration, the observer method, ``max_substep``, the sampling scheme,
-``computation_delay`` and ``latency_compensation``. A :class:`BatchRun` adds what a scenario
-cannot say: a plant whose parameters differ from the ones that the observer and the controller
-use (model mismatch), Gaussian noise on the measured pose with its own seed, and a per-wheel
-torque limit.
+``computation_delay``, ``latency_compensation``, ``adaptation`` and ``disturbance``. A
+:class:`BatchRun` adds what a scenario cannot say: a plant whose parameters differ from the
+ones that the observer and the controller use (model mismatch), Gaussian noise on the measured
+pose with its own seed, and a per-wheel torque limit.
 """
 
+import copy
 from dataclasses import dataclass, field, fields
 import math
 import time
 from types import SimpleNamespace
 
 import numpy as np
+from ofc_robot.adaptation import adaptation_rate, ESTIMATE_NAMES, make_extension, project
 from ofc_robot.baselines import make_baseline
 from ofc_robot.controller import (control_signals, ControllerGains, ControlOutput,
                                   ReferenceSample, tracking_errors)
@@ -61,6 +72,9 @@ from ofc_robot.simulation import (apply_initial_events, check_pose_latency, ns_t
 NON_FINITE_POLICIES = ('raise', 'flag')
 # Scenario fields that change what every sample does: the runs of a batch share them.
 SHARED_LOOP_FIELDS = ('sampling_scheme', 'computation_delay', 'latency_compensation')
+# Scenario fields of the plant and of the law that the runs of a batch share: the adaptation
+# extension (off, or one law for every run) and the plant's disturbance.
+SHARED_MODEL_FIELDS = ('adaptation', 'disturbance')
 # first_start of a run that has sent no torque yet (a period later than any).
 NO_TORQUE = np.iinfo(np.int64).max // 4
 PLANT_COLUMNS = ('x', 'y', 'phi', 'omega_1', 'omega_2')
@@ -110,13 +124,10 @@ class BatchRun:
         """Validate the run, naming the field that is wrong."""
         if not isinstance(self.scenario, Scenario):
             raise ValueError(f'scenario must be a Scenario, got {type(self.scenario).__name__}')
-        # Not in the batch simulator yet (issue 18, part 3): refused, never run without.
-        scenario = self.scenario
-        if scenario.adaptation.enabled or scenario.disturbance.active or \
-                scenario.plant_robot is not None:
-            raise ValueError('the batch simulator runs no adaptation extension, plant '
-                             'disturbance nor scenario plant_robot (use BatchRun.plant_robot); '
-                             'simulate_sampled does')
+        # The plant of a run is BatchRun.plant_robot: one way to say it, never two.
+        if self.scenario.plant_robot is not None:
+            raise ValueError('the batch simulator takes the simulated robot from '
+                             'BatchRun.plant_robot, not from the scenario\'s plant_robot')
         if self.plant_robot is not None and not isinstance(self.plant_robot, RobotParameters):
             raise ValueError('plant_robot must be RobotParameters or None, got '
                              f'{type(self.plant_robot).__name__}')
@@ -163,7 +174,8 @@ class BatchResult:
     t : numpy.ndarray
         Sample times [s], shape ``(n_steps + 1,)``, shared by every run.
     columns : dict of numpy.ndarray
-        The recorded columns of ``TRAJECTORY_COLUMNS`` (``t`` excepted), each of shape
+        The recorded columns of ``TRAJECTORY_COLUMNS`` (``t`` excepted), and of
+        ``ofc_robot.adaptation.ESTIMATE_NAMES`` if asked for, each of shape
         ``(n_runs, n_steps + 1)``; row ``i`` is run ``i``. They are transposed views of
         time-major arrays: ``np.ascontiguousarray`` makes a row contiguous.
     wall_time : float
@@ -202,9 +214,12 @@ class BatchResult:
 
         """
         columns = {'t': self.t}
-        columns.update({name: values[index] for name, values in self.columns.items()})
+        columns.update({name: values[index] for name, values in self.columns.items()
+                        if name not in ESTIMATE_NAMES})
+        estimates = {name: self.columns[name][index] for name in ESTIMATE_NAMES
+                     if name in self.columns}
         return SimulationResult(self.runs[index].scenario, 'sampled', self.rate_hz, columns,
-                                self.wall_time)
+                                self.wall_time, estimates=estimates or None)
 
 
 def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
@@ -228,16 +243,18 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
     duration : float, optional
         Simulated time [s]; the runs' by default.
     record : sequence of str
-        Columns to keep, among ``TRAJECTORY_COLUMNS`` (``t`` is always kept); all of them by
-        default. Each costs ``8 n_runs (n_steps + 1)`` bytes; only those asked for are
+        Columns to keep, among ``TRAJECTORY_COLUMNS`` (``t`` is always kept), and with the
+        extension on ``ofc_robot.adaptation.ESTIMATE_NAMES`` (``theta_hat`` at each row, as
+        ``SimulationResult.estimates``); every trajectory column by default. Each costs ``8 n_runs (n_steps + 1)`` bytes; only those asked for are
         computed.
     on_non_finite : str
         ``raise`` (the default): raise ``ValueError`` naming the run, the field and the time as
-        soon as a run's plant state, measured pose, estimate or torque is not finite (NaN never
-        propagates silently). ``flag``: report the run in ``BatchResult.failures`` instead, set
-        its columns to NaN from that sample on, and let it go on with its non-finite state,
-        estimate or torque replaced by zeros (so that it costs no more than the others); the
-        other runs are not affected.
+        soon as a run's plant state, measured pose, estimate, adaptation estimate
+        ``theta_hat`` or torque is not finite (NaN never propagates silently). ``flag``: report
+        the run in ``BatchResult.failures`` instead, set its columns to NaN from that sample
+        on, and let it go on with its non-finite state, estimate or torque replaced by zeros
+        and its ``theta_hat`` by the initial one (so that it costs no more than the others);
+        the other runs are not affected.
     controller : str
         ``paper`` (the default), ``state-feedback`` or ``kanayama-pi``: the law of every run,
         as ``controller`` of :func:`simulate_sampled`. A baseline computes its torque at
@@ -280,6 +297,11 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
     scheme = check_scheme(_shared(scenarios, 'sampling_scheme', scheme))
     loop_settings = [_shared(scenarios, name, None, overridable=False)
                      for name in SHARED_LOOP_FIELDS[1:]]
+    for name in SHARED_MODEL_FIELDS:
+        _shared(scenarios, name, None, overridable=False)
+    if controller != 'paper' and scenarios[0].adaptation.enabled:
+        raise ValueError(f'controller {controller!r} has no adaptation extension: set '
+                         'adaptation.method to off')
     if controller != 'paper':
         for index, scenario in enumerate(scenarios):
             late = [name for name in ('pose_latency', 'pose_latency_jitter', 'computation_delay')
@@ -296,16 +318,17 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
     if method not in OBSERVER_METHODS:
         raise ValueError(f'observer_method must be one of {OBSERVER_METHODS}, got {method!r}')
     record = tuple(record)
-    unknown = sorted(set(record) - set(TRAJECTORY_COLUMNS))
+    allowed = TRAJECTORY_COLUMNS + (ESTIMATE_NAMES if scenarios[0].adaptation.enabled else ())
+    unknown = sorted(set(record) - set(allowed))
     if unknown:
-        raise ValueError(f'record: unknown column(s) {unknown}; allowed: '
-                         f'{list(TRAJECTORY_COLUMNS)}')
+        raise ValueError(f'record: unknown column(s) {unknown}; allowed: {list(allowed)} '
+                         '(the estimates with adaptation.method other than off)')
     step_ns = period_ns(rate_hz)
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
         raise ValueError(f'duration must be a finite positive number, got {duration!r}')
     steps = int(round(duration * 1e9 / step_ns))
     loop = _BatchLoop(runs, step_ns, steps, method, max_substep,
-                      [name for name in TRAJECTORY_COLUMNS if name in record and name != 't'],
+                      [name for name in allowed if name in record and name != 't'],
                       on_non_finite == 'raise', scheme, *loop_settings)
     loop.baseline = make_baseline(controller, loop.model, loop.gains, ns_to_s(step_ns), np)
     started = time.perf_counter()
@@ -366,8 +389,9 @@ def _subset(value, index):
 class _ModelArrays:
     """The attributes of :class:`RobotModel` that the equations read, one entry per run."""
 
-    PARAMS = ('r', 'b', 'd11', 'd22')
-    DERIVED = ('n11', 'n12', 'm11', 'm12', 'c', 'delta', 'q_rate')
+    # m_c, a and m: the slope's torque (PlantDisturbance.wheel_torques).
+    PARAMS = ('r', 'b', 'd11', 'd22', 'm_c', 'a')
+    DERIVED = ('n11', 'n12', 'm11', 'm12', 'c', 'delta', 'q_rate', 'm')
     wheel_to_body = RobotModel.wheel_to_body
     body_to_wheel = RobotModel.body_to_wheel
 
@@ -384,6 +408,14 @@ class _ModelArrays:
                                           for name, value in vars(self.params).items()})
         for name in self.DERIVED:
             setattr(other, name, _subset(getattr(self, name), index))
+        return other
+
+    def with_damping(self, d11, d22):
+        """Return these parameters with ``D = diag(d11, d22)``: the adapted model."""
+        other = object.__new__(_ModelArrays)
+        other.params = SimpleNamespace(**{**vars(self.params), 'd11': d11, 'd22': d22})
+        for name in self.DERIVED:
+            setattr(other, name, getattr(self, name))
         return other
 
 
@@ -504,6 +536,8 @@ def _groups(rows, *keys):
 class _Part:
     """The model, gains, observer and reference of some runs of a batch (all for ``None``)."""
 
+    bias = None  # the estimated torque bias of these runs; None: the paper's law
+
     def __init__(self, loop, rows):
         self.rows = rows
         self.loop = loop
@@ -515,6 +549,14 @@ class _Part:
             self.gains = _gains_subset(loop.gains, rows)
             self.observer = SimpleNamespace(model=self.model,
                                             gains=_gains_subset(loop.observer.gains, rows))
+
+    def adapted(self, theta):
+        """Return these runs on the estimates ``theta`` (ESTIMATE_NAMES, rows of these runs)."""
+        other = copy.copy(self)
+        other.model = self.model.with_damping(theta[0], theta[1])
+        other.observer = SimpleNamespace(model=other.model, gains=self.observer.gains)
+        other.bias = (theta[2], theta[3])
+        return other
 
     def reference(self, t):
         """Return the reference of these runs at ``t`` [s]."""
@@ -633,6 +675,9 @@ class _BatchLoop:
                                                     s.events) for s in scenarios]).T.copy()
         self.reference = _ReferenceBank(scenarios, [float(yaw) for yaw in self.plant[2]])
         self.x_hat = np.array([s.initial_estimate for s in scenarios]).T.copy()
+        self._set_adaptation(scenarios, cache)
+        # The plant's slope and Coulomb friction (None: model (1) as it is).
+        self.disturbance = scenarios[0].disturbance.acting
         self._set_events(scenarios)
         self._set_noise()
         self._set_torque_limits()
@@ -667,6 +712,24 @@ class _BatchLoop:
                 group = by_step.setdefault(step, {}).setdefault(key, [])
                 group.append((run_index, [event for _, event in events]))
         self.events = by_step
+
+    def _set_adaptation(self, scenarios, observers):
+        """Prepare ``theta_hat`` of every run (shape (4, n)), or None when the extension is off."""
+        settings = scenarios[0].adaptation
+        self.adaptation = settings if settings.enabled else None
+        self.theta = None
+        if self.adaptation is None:
+            return
+        self.bounds = settings.bounds()
+        initial = []
+        for index, scenario in enumerate(scenarios):
+            observer = observers[(scenario.robot, scenario.observer_gains)]
+            try:
+                initial.append(make_extension(observer, settings).initial_estimate())
+            except ValueError as error:
+                raise ValueError(f'run {index} ({scenario.name}): {error}') from None
+        self.initial_theta = np.array(initial).T.copy()
+        self.theta = self.initial_theta.copy()
 
     def _set_noise(self):
         """Prepare the per-run generators of the measurement noise."""
@@ -731,16 +794,23 @@ class _BatchLoop:
             lead = np.clip(self.first_start[moved] - self.used[moved], 0, gap)
             for (gap_periods, lead_periods), rows in _groups(moved, gap, lead):
                 self._advance_observer(rows, int(gap_periods), int(lead_periods),
-                                       newest_eta[:, rows])
+                                       newest_eta[:, rows], newest[rows])
         self.used_eta[:, fresh] = newest_eta[:, fresh]
         self.used[fresh] = newest[fresh]
 
-    def _advance_observer(self, rows, gap, lead, end_eta):
-        """advance_observer of the runs ``rows``: from their pose in use to ``end_eta``."""
-        part = self._part(rows)
+    def _advance_observer(self, rows, gap, lead, end_eta, end_period):
+        """
+        advance_observer of the runs ``rows``: from their pose in use to ``end_eta``.
+
+        With the extension, as AdaptiveExtension.advance: the observer on the estimated
+        damping and the torques plus the estimated bias, then ``theta_hat``'s update at the
+        new pose (of period ``end_period``).
+        """
+        nominal = self._part(rows)
+        part = self._adapted(nominal, rows)
         start_eta = self.used_eta[:, rows]
         span_ns = gap * self.step_ns
-        pieces = self._pieces(rows, self.used[rows], gap, lead)
+        pieces = self._pieces(rows, self.used[rows], gap, lead, part.bias)
 
         def terms_at(offset_ns):
             if offset_ns in (0, span_ns):
@@ -758,14 +828,40 @@ class _BatchLoop:
                             (end_ns - begin_ns) / 1e9, self.method, np)
             begin_terms = end_terms
         self.x_hat[:, rows] = np.array(x_hat)
+        if self.theta is not None:
+            self._adapt(nominal, rows, x_hat, tuple(end_eta), span_ns, end_period)
 
-    def _pieces(self, rows, first_period, periods, lead):
+    def _adapt(self, nominal, rows, x_hat, eta, span_ns, end_period):
+        """AdaptiveExtension.update of the runs ``rows`` at their new pose, after the delay."""
+        theta = self.theta[:, rows]
+        rate = adaptation_rate(nominal.observer, self.adaptation, x_hat, eta, np)
+        dt = span_ns / 1e9
+        updated = project(tuple(value + dt * change for value, change in zip(theta, rate)),
+                          self.bounds, np)
+        # The estimates stay until start_delay after the first pose (stamp 0).
+        waiting = end_period * self.step_ns < self.adaptation.start_delay * 1e9
+        self.theta[:, rows] = np.where(waiting, theta, np.array(updated))
+
+    def _adapted(self, part, rows):
+        """
+        Return ``part`` on the estimates of the runs ``rows``, with their bias as ``bias``.
+
+        AdaptiveExtension.adapted_observer's model (``D`` the estimated damping) for the
+        observer, the prediction and the law; ``bias`` is what AdaptiveExtension.shifted adds
+        to every torque sent, ``None`` (and ``part`` as it is) when the extension is off.
+        """
+        if self.theta is None:
+            return part
+        return part.adapted(self.theta if part.rows is None else self.theta[:, rows])
+
+    def _pieces(self, rows, first_period, periods, lead, bias=None):
         """
         Return the torque pieces of ``periods`` periods from ``first_period``, as torque_pieces.
 
         The first ``lead`` periods come before the run's first torque: one piece of zero
         torque, as torque_pieces makes it; then one piece per period, of the torque sent for
-        it. Times are relative to the start [ns].
+        it, plus ``bias`` if given (AdaptiveExtension.shifted). Times are relative to the
+        start [ns].
         """
         step_ns = self.step_ns
         pieces = []
@@ -773,9 +869,8 @@ class _BatchLoop:
             zero = np.zeros(len(rows))
             pieces.append((0, lead * step_ns, (zero, zero)))
         for offset in range(lead, periods):
-            tau = self.history[(first_period + offset - self.delay_periods) % len(self.history),
-                               :, rows]
-            pieces.append((offset * step_ns, (offset + 1) * step_ns, (tau[:, 0], tau[:, 1])))
+            pieces.append((offset * step_ns, (offset + 1) * step_ns,
+                           self._sent(rows, first_period + offset, bias)))
         return pieces
 
     # -- the controller ------------------------------------------------------------------
@@ -807,13 +902,18 @@ class _BatchLoop:
         return ControlOutput(*columns), v_hat, w_hat
 
     def _held_torque(self, rows, stamp, horizon, lead, known):
-        """held_torque of the runs ``rows``, whose newest pose is at period ``stamp``."""
-        part = self._part(rows)
+        """
+        held_torque of the runs ``rows``, whose newest pose is at period ``stamp``.
+
+        With the extension, as AdaptiveExtension.held_torque: on the adapted model and the
+        torques sent plus the estimated bias; the bias is taken off the torque to send.
+        """
+        part = self._adapted(self._part(rows), rows)
         step_ns = self.step_ns
         start = stamp + horizon
         pose = tuple(self.used_eta[:, rows]), tuple(self.x_hat[:, rows])
         # As held_torque: the prediction to the start of the hold, once for every pass.
-        at_start = self._predict(part, pose, self._pieces(rows, stamp, horizon, lead))
+        at_start = self._predict(part, pose, self._pieces(rows, stamp, horizon, lead, part.bias))
 
         def law(time_ns, predicted):
             eta, x_hat = predicted
@@ -823,8 +923,8 @@ class _BatchLoop:
                                    part.model, np)
 
         if self.scheme == 'zoh':
-            return law(start * step_ns, at_start)
-        sent = [((start - back) * step_ns, self._sent(rows, start - back))
+            return self._unbiased(law(start * step_ns, at_start), part.bias)
+        sent = [((start - back) * step_ns, self._sent(rows, start - back, part.bias))
                 for back in range(known, 0, -1)]
         if sent:
             previous = guess = sent[-1][1]
@@ -838,7 +938,14 @@ class _BatchLoop:
             result = law(start * step_ns + step_ns // 2, predicted)
             guess = (result.tau_1, result.tau_2)
         tau = hold_correction(guess, sent, start * step_ns, step_ns, part.model)
-        return result._replace(tau_1=tau[0], tau_2=tau[1])
+        return self._unbiased(result._replace(tau_1=tau[0], tau_2=tau[1]), part.bias)
+
+    @staticmethod
+    def _unbiased(output, bias):
+        """Return the law's ``output`` with the estimated ``bias`` taken off its torque."""
+        if bias is None:
+            return output
+        return output._replace(tau_1=output.tau_1 - bias[0], tau_2=output.tau_2 - bias[1])
 
     @staticmethod
     def _predict(part, predicted, pieces):
@@ -851,10 +958,16 @@ class _BatchLoop:
                 eta, x_hat = model_step(part.observer, eta, x_hat, tau, duration / count, np)
         return eta, x_hat
 
-    def _sent(self, rows, period):
-        """Return the torque sent for ``period`` (acting from it) by the runs ``rows``."""
+    def _sent(self, rows, period, bias=None):
+        """
+        Return the torque sent for ``period`` (acting from it) by the runs ``rows``.
+
+        Plus ``bias`` if given: the torque that the adapted observer sees.
+        """
         tau = self.history[(period - self.delay_periods) % len(self.history), :, rows]
-        return (tau[:, 0], tau[:, 1])
+        if bias is None:
+            return (tau[:, 0], tau[:, 1])
+        return (tau[:, 0] + bias[0], tau[:, 1] + bias[1])
 
     def _send(self, k, tau):
         """Send the torques of sample ``k``: saturated, as the controller node sends them."""
@@ -876,7 +989,7 @@ class _BatchLoop:
         """Vectorized plant_step: ``dt`` in equal RK4 substeps of at most ``max_substep``."""
         count = substep_count(dt, self.max_substep)
         return np.array(rk4_substeps(model, tuple(state), tau[0], tau[1], dt / count, count,
-                                     np))
+                                     np, self.disturbance))
 
     def _advance_plant(self, state, tau, k):
         """Vectorized advance_plant from sample ``k`` to ``k + 1``, with the events."""
@@ -910,17 +1023,24 @@ class _BatchLoop:
     def _check_torque(self, k, t, tau, eta):
         """Raise or flag the runs whose torque (so estimate or measurement) is not finite."""
         finite = np.isfinite(tau[0] + tau[1])
+        estimates = self.theta if self.theta is not None else np.zeros((0, self.n))
+        finite &= np.isfinite(estimates).all(axis=0)
         if finite.all():
             return
         bad = np.flatnonzero(~finite)
         named = ([(f'measured {n}', eta[i]) for i, n in enumerate(POSE_FIELDS)]
                  + [(f'observer state {n}', self.x_hat[i])
                     for i, n in enumerate(OBSERVER_STATE_NAMES)]
+                 + [(f'adaptation estimate {n}', values)
+                    for n, values in zip(ESTIMATE_NAMES, estimates)]
                  + [('torque tau_1', tau[0]), ('torque tau_2', tau[1])])
         self._fail(bad, k, t, named, 'tau_1 + tau_2 overflows')
-        # A flagged run goes on from zero estimate and torque, so that it stays cheap.
+        # A flagged run goes on from zero estimate and torque, so that it stays cheap, and
+        # from the initial theta_hat.
         self.x_hat[:, bad] = 0.0
         tau[:, bad] = 0.0
+        if self.theta is not None:
+            self.theta[:, bad] = self.initial_theta[:, bad]
 
     def _check_plant(self, k, t):
         """Raise or flag the runs whose plant state is not finite at sample ``k``."""
@@ -960,6 +1080,8 @@ class _BatchLoop:
         row = dict(zip(PLANT_COLUMNS, plant))
         row.update(zip(OBSERVER_STATE_NAMES, self.x_hat))
         row.update(output._asdict())
+        if self.theta is not None:
+            row.update(zip(ESTIMATE_NAMES, self.theta))
         row.update({'t': t, 'x_d': ref.x_d, 'y_d': ref.y_d, 'phi_d': ref.phi_d, 'v_hat': v_hat,
                     'w_hat': w_hat})
         # As trajectory_row: the errors of the true pose, the plant's true body velocities.

@@ -112,14 +112,13 @@ def test_settings_are_checked_and_set_once_for_both_nodes():
         scenario_from_parameters(document)
 
 
-def test_the_batch_simulator_refuses_what_it_does_not_run():
-    """Until the batch runs them, a batch run with them is refused, not run without them."""
+def test_the_batch_takes_its_plant_from_the_batch_run_only():
+    """The batch runs both (test_batch_adaptation.py); its plant is BatchRun.plant_robot."""
     scenario = load_scenario('paper-1')
-    for changes in ({'adaptation': ON}, {'disturbance': PlantDisturbance(slope_angle=0.1)},
-                    {'plant_robot': replace(scenario.robot, d11=12.0)}):
-        with pytest.raises(ValueError, match='batch simulator runs no adaptation'):
-            BatchRun(scenario.with_changes(**changes))
-    BatchRun(scenario)
+    with pytest.raises(ValueError, match='BatchRun.plant_robot'):
+        BatchRun(scenario.with_changes(plant_robot=replace(scenario.robot, d11=12.0)))
+    for changes in ({'adaptation': ON}, {'disturbance': PlantDisturbance(slope_angle=0.1)}):
+        BatchRun(scenario.with_changes(**changes))
 
 
 def test_the_continuous_mode_refuses_the_extension():
