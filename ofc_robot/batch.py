@@ -127,7 +127,7 @@ class BatchRun:
         # The plant of a run is BatchRun.plant_robot: one way to say it, never two.
         if self.scenario.plant_robot is not None:
             raise ValueError('the batch simulator takes the simulated robot from '
-                             'BatchRun.plant_robot, not from the scenario\'s plant_robot')
+                             "BatchRun.plant_robot, not from the scenario's plant_robot")
         if self.plant_robot is not None and not isinstance(self.plant_robot, RobotParameters):
             raise ValueError('plant_robot must be RobotParameters or None, got '
                              f'{type(self.plant_robot).__name__}')
@@ -183,6 +183,10 @@ class BatchResult:
     failures : dict
         Run index to message, for the runs that became non-finite (only with
         ``on_non_finite='flag'``); their columns are NaN from the failing sample on.
+    final_estimates : dict of numpy.ndarray
+        With the extension on, ``theta_hat`` of every run at the end, one array of shape
+        ``(n_runs,)`` per name of ``ofc_robot.adaptation.ESTIMATE_NAMES`` (NaN for a flagged
+        run); empty with it off.
 
     """
 
@@ -193,6 +197,7 @@ class BatchResult:
     columns: dict
     wall_time: float
     failures: dict = field(default_factory=dict)
+    final_estimates: dict = field(default_factory=dict)
 
     def __len__(self):
         """Return the number of runs."""
@@ -245,8 +250,8 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
     record : sequence of str
         Columns to keep, among ``TRAJECTORY_COLUMNS`` (``t`` is always kept), and with the
         extension on ``ofc_robot.adaptation.ESTIMATE_NAMES`` (``theta_hat`` at each row, as
-        ``SimulationResult.estimates``); every trajectory column by default. Each costs ``8 n_runs (n_steps + 1)`` bytes; only those asked for are
-        computed.
+        ``SimulationResult.estimates``); every trajectory column by default. Each costs
+        ``8 n_runs (n_steps + 1)`` bytes; only those asked for are computed.
     on_non_finite : str
         ``raise`` (the default): raise ``ValueError`` naming the run, the field and the time as
         soon as a run's plant state, measured pose, estimate, adaptation estimate
@@ -337,10 +342,13 @@ def simulate_batch(runs, rate_hz=None, observer_method=None, duration=None,
     wall = time.perf_counter() - started
     times = np.array([ns_to_s(k * step_ns) for k in range(steps + 1)])
     columns = {name: buffer.T for name, buffer in loop.buffers.items()}
+    final = {} if loop.theta is None else dict(zip(ESTIMATE_NAMES, loop.theta.copy()))
     for index, first in loop.first_bad.items():
         for values in columns.values():
             values[index, first:] = math.nan
-    return BatchResult(runs, rate_hz, method, times, columns, wall, dict(loop.failures))
+        for values in final.values():
+            values[index] = math.nan
+    return BatchResult(runs, rate_hz, method, times, columns, wall, dict(loop.failures), final)
 
 
 def unsupported_settings(scenario):

@@ -13,8 +13,10 @@ from dataclasses import dataclass, field, fields
 import math
 import pathlib
 
+from ofc_robot.adaptation import AdaptationSettings
 from ofc_robot.baselines import CONTROLLERS
 from ofc_robot.batch import unsupported_settings
+from ofc_robot.disturbance import PlantDisturbance
 from ofc_robot.model import require_finite, RobotParameters
 from ofc_robot.observer import OBSERVER_STATE_NAMES
 from ofc_robot.resources import config_dir, resolve_config
@@ -53,6 +55,8 @@ STUDY_KEYS = ('name', 'scenario', 'runs', 'seed', 'rate_hz', 'duration', 'chunk_
               'controller', 'times', 'success', 'settling', 'success_map', 'worst',
               'envelope_points', 'distributions') + LOOP_KEYS
 SUCCESS_KEYS = ('error_below', 'at')
+# The scenario section as a mapping: the scenario file, and what a study sets over it.
+SCENARIO_KEYS = ('file', 'adaptation', 'disturbance')
 SETTLING_KEYS = ('threshold', 'start', 'end')
 
 
@@ -140,7 +144,7 @@ class Study:
         The nominal scenario (what the observer and the controller know), with the study
         file's ``sampling_scheme``, ``computation_delay`` and ``latency_compensation``.
     scenario_source : str
-        The scenario as the file names it.
+        The scenario file as the study file names it (``scenario`` or ``scenario.file``).
     runs : int
         Number of runs.
     seed : int
@@ -277,11 +281,7 @@ def study_from_mapping(document, source='<mapping>'):
     _known(source, '', document, STUDY_KEYS)
     if 'scenario' not in document:
         raise ValueError(f'{source}: scenario is required (a name in config/ or a path)')
-    scenario_source = str(document['scenario'])
-    try:
-        scenario = load_scenario(scenario_source)
-    except (ValueError, FileNotFoundError) as error:
-        raise ValueError(f'{source}: scenario: {error}') from None
+    scenario_source, scenario = _scenario(source, document['scenario'])
     unsupported = unsupported_settings(scenario)
     if unsupported:
         raise ValueError(f'{source}: scenario {scenario_source} sets {", ".join(unsupported)}, '
@@ -334,6 +334,44 @@ def study_from_mapping(document, source='<mapping>'):
     if not isinstance(study.success_map, tuple):
         raise ValueError(f'{source}: success_map must be a list of two parameter names')
     return study.with_changes()
+
+
+def _scenario(source, section):
+    """
+    Load the ``scenario`` section: a name or path, or a mapping of it and its overrides.
+
+    The mapping ``{file: NAME_OR_PATH, adaptation: {...}, disturbance: {...}}`` sets some of
+    the adaptation extension's settings (``adaptation.*`` of the ``/**`` section) and of the
+    plant's disturbance (``plant_simulator``'s ``disturbance.*``) over the scenario file's,
+    checked as the nodes check them. Returns ``(scenario file as given, Scenario)``.
+    """
+    changes = {}
+    if isinstance(section, dict):
+        _known(source, 'scenario.', section, SCENARIO_KEYS)
+        if 'file' not in section:
+            raise ValueError(f'{source}: scenario.file is required (a name in config/ or a '
+                             'path)')
+        changes = {name: section[name] for name in ('adaptation', 'disturbance')
+                   if name in section}
+        section = section['file']
+    scenario_source = str(section)
+    try:
+        scenario = load_scenario(scenario_source)
+    except (ValueError, FileNotFoundError) as error:
+        raise ValueError(f'{source}: scenario: {error}') from None
+    overrides = {}
+    for name, kind in (('adaptation', AdaptationSettings), ('disturbance', PlantDisturbance)):
+        if name not in changes:
+            continue
+        if not isinstance(changes[name], dict):
+            raise ValueError(f'{source}: scenario.{name} must be a mapping of '
+                             f'{list(getattr(scenario, name).as_dict())}')
+        try:
+            overrides[name] = kind.from_mapping({**getattr(scenario, name).as_dict(),
+                                                 **changes[name]})
+        except (TypeError, ValueError) as error:
+            raise ValueError(f'{source}: scenario.{name}: {error}') from None
+    return scenario_source, scenario.with_changes(**overrides)
 
 
 def _distributions(source, document, scenario):

@@ -121,7 +121,8 @@ def run_chunk(study, indices, seeds=None):
     dict
         Arrays with one entry per run: ``index``, ``seed``, the drawn parameters, ``finite``,
         ``success``, ``error_at`` (runs x times), the ``METRICS``, ``envelope`` (runs x
-        envelope times) and ``failure`` (messages, '' for none).
+        envelope times), ``failure`` (messages, '' for none) and, with the adaptation
+        extension, ``ESTIMATE_METRICS`` (``theta_hat`` at the end).
 
     """
     indices = list(indices)

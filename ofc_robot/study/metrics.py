@@ -3,10 +3,13 @@
 import math
 
 import numpy as np
+from ofc_robot.adaptation import ESTIMATE_NAMES
 
 RECORDED = ('err_norm', 'tau_1', 'tau_2')
 METRICS = ('success_error', 'final_error', 'settling_time', 'peak_torque', 'saturated_fraction',
            'torque_effort')
+# With the adaptation extension: theta_hat of each run at the end (NaN for a failed run).
+ESTIMATE_METRICS = tuple(f'estimated_{name}' for name in ESTIMATE_NAMES)
 
 
 def envelope_indices(study):
@@ -23,8 +26,10 @@ def run_metrics(study, batch, runs):
     err = batch.columns['err_norm']
     tau_1, tau_2 = batch.columns['tau_1'], batch.columns['tau_2']
     t = batch.t
+    # A run that the batch flagged (its state, estimates or theta_hat went non-finite) fails.
+    flagged = np.isin(np.arange(len(runs)), list(batch.failures))
     finite = np.isfinite(err).all(axis=1) & np.isfinite(tau_1).all(axis=1) & \
-        np.isfinite(tau_2).all(axis=1)
+        np.isfinite(tau_2).all(axis=1) & ~flagged
     final = err[:, -1]
     judged = err[:, study.sample_index(study.success_time)]
     with np.errstate(invalid='ignore'):
@@ -37,7 +42,8 @@ def run_metrics(study, batch, runs):
         dt = t[1] - t[0]
         effort = ((tau_1[:, :-1] ** 2 + tau_2[:, :-1] ** 2) * dt).sum(axis=1)
     time_index = np.array([study.sample_index(time) for time in study.times])
-    return {'finite': finite, 'success': success, 'error_at': err[:, time_index],
+    estimates = {f'estimated_{name}': values for name, values in batch.final_estimates.items()}
+    return {**estimates, 'finite': finite, 'success': success, 'error_at': err[:, time_index],
             'success_error': judged, 'final_error': final,
             'settling_time': settling_times(study, t, err),
             'peak_torque': peak, 'saturated_fraction': saturated, 'torque_effort': effort,

@@ -8,7 +8,7 @@ import numpy as np
 from ofc_robot import plotting
 from ofc_robot.report import json_ready
 from ofc_robot.simulation import period_ns
-from ofc_robot.study.metrics import envelope_indices, METRICS
+from ofc_robot.study.metrics import envelope_indices, ESTIMATE_METRICS, METRICS
 
 PLOT_FILES = ('envelope.png', 'success_map.png', 'torque_histogram.png')
 PERCENTILES = (5, 50, 95)
@@ -19,9 +19,15 @@ LOOP_RECORD = ('sampling_scheme', 'computation_delay', 'latency_compensation', '
 
 
 def csv_columns(study):
-    """Return the columns of runs.csv."""
+    """Return the columns of runs.csv (theta_hat at the end with the extension on)."""
     return (['index', 'seed'] + study.drawn() + ['finite', 'success']
-            + [f'err_at_{t:g}' for t in study.times] + list(METRICS) + ['failure'])
+            + [f'err_at_{t:g}' for t in study.times] + list(METRICS)
+            + list(estimate_metrics(study)) + ['failure'])
+
+
+def estimate_metrics(study):
+    """Return the names of the final estimates that the study's runs have (none when off)."""
+    return ESTIMATE_METRICS if study.scenario.adaptation.enabled else ()
 
 
 def csv_rows(study, table):
@@ -31,7 +37,7 @@ def csv_rows(study, table):
         values += [repr(float(table[name][row])) for name in study.drawn()]
         values += [str(bool(table['finite'][row])), str(bool(table['success'][row]))]
         values += [repr(float(v)) for v in table['error_at'][row]]
-        values += [repr(float(table[name][row])) for name in METRICS]
+        values += [repr(float(table[name][row])) for name in METRICS + estimate_metrics(study)]
         values.append(table['failure'][row].replace(',', ';'))
         yield values
 
@@ -71,6 +77,10 @@ def summarize(result, executor='local'):
         'peak_torque': _stats(table['peak_torque'][finite]),
         'saturated_fraction': _stats(table['saturated_fraction'][finite]),
         'torque_effort': _stats(table['torque_effort'][finite]),
+        'adaptation': study.scenario.adaptation.as_dict(),
+        'disturbance': study.scenario.disturbance.as_dict(),
+        'estimates_at_end': {name: _stats(table[name][finite])
+                             for name in estimate_metrics(study)},
         'worst': [_worst_entry(study, table, i) for i in worst_order[:study.worst]],
         'execution': {'executor': executor, 'wall_time_s': result.wall_time,
                       'runs_per_second': study.runs / result.wall_time},
