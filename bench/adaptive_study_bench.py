@@ -14,13 +14,11 @@ the plots) into ``--out/<study>/``.
 Prints a Markdown table (runs, success, non-finite, err_norm at the success time, the runs
 that succeed with the extension and not without, and the reverse, wall time) and writes it
 with the machine and the command into ``--out/comparison.json``. Run from the repository
-root::
+root (``OUT`` a folder; the second runs the other pairs of issue 18)::
 
-    nice -n 10 timeout 3600 .venv/bin/python bench/adaptive_study_bench.py --runs 10000 \\
-        --out results/adaptive_studies
-    nice -n 10 timeout 3600 .venv/bin/python bench/adaptive_study_bench.py --runs 200 \\
-        --pairs circle_mismatch,figure_eight_mismatch,parking_mismatch,paper_1_slope,\\
-    paper_1_coulomb --out results/adaptive_studies_other
+    nice -n 10 .venv/bin/python bench/adaptive_study_bench.py --runs 10000 --out OUT
+    PAIRS=circle_mismatch,figure_eight_mismatch,parking_mismatch,paper_1_slope,paper_1_coulomb
+    nice -n 10 .venv/bin/python bench/adaptive_study_bench.py --runs 200 --pairs $PAIRS --out OUT
 
 """
 
