@@ -102,6 +102,7 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
+    host = machine()  # the load before the runs
     started = time.perf_counter()
     for name in args.pairs.split(','):
         adaptive = run_one(f'{name}_adaptive', args.runs, args.chunk_size, out, args.quiet)
@@ -110,7 +111,7 @@ def main(argv=None):
     text = markdown(rows)
     print(text)
     (out / 'comparison.json').write_text(json.dumps(
-        {'machine': machine(), 'command': sys.argv, 'wall_time_s': time.perf_counter() - started,
+        {'machine': host, 'command': sys.argv, 'wall_time_s': time.perf_counter() - started,
          'rows': rows, 'markdown': text}, indent=2) + '\n')
     return 0
 

@@ -1031,8 +1031,9 @@ class _BatchLoop:
     def _check_torque(self, k, t, tau, eta):
         """Raise or flag the runs whose torque (so estimate or measurement) is not finite."""
         finite = np.isfinite(tau[0] + tau[1])
-        estimates = self.theta if self.theta is not None else np.zeros((0, self.n))
-        finite &= np.isfinite(estimates).all(axis=0)
+        estimates = () if self.theta is None else self.theta
+        if self.theta is not None:
+            finite &= np.isfinite(self.theta).all(axis=0)
         if finite.all():
             return
         bad = np.flatnonzero(~finite)
