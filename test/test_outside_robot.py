@@ -175,13 +175,20 @@ def run_robot(argv):
         log['stamp'].append(now_ns)
         log['state'].append(state.tolist())
 
-    # The robot starts when the three nodes listen (and the controller commands), as the
-    # library's run starts them together: poses before that would let the observer converge
-    # before t = 0, which is a different (better) run than the one compared with.
+    # The robot starts when the three nodes are up, as the library's run starts them
+    # together: poses before that would let the observer converge before t = 0, which is a
+    # different (better) run than the one compared with. The observer and the controller
+    # take the pose; the reference takes it only for a recovery or a first_pose start (it
+    # starts on the controller's tracking_start here), so it is known up by its previews.
     give_up = time.monotonic() + 120.0
-    while time.monotonic() < give_up and not (publisher.get_subscription_count() >= 3
-                                              and subscription.get_publisher_count() >= 1):
+    while time.monotonic() < give_up and not (
+            publisher.get_subscription_count() >= 2 and subscription.get_publisher_count() >= 1
+            and node.count_publishers('reference_trajectory') >= 1):
         rclpy.spin_once(node, timeout_sec=0.05)
+    if time.monotonic() >= give_up:
+        print('the observer, controller and reference did not all come up in 120 s',
+              file=sys.stderr)
+        return 1
     matched_at = time.monotonic()
     while time.monotonic() < matched_at + 1.0:  # the readers' side of discovery
         rclpy.spin_once(node, timeout_sec=0.05)
