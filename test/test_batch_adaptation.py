@@ -129,17 +129,22 @@ def test_a_non_finite_adaptive_run_raises_or_is_flagged():
             np.testing.assert_array_equal(batch.columns[name][index], good.columns[name][0])
 
 
-def test_a_non_finite_estimate_is_named(monkeypatch):
-    """A NaN in theta_hat alone (the torque may stay finite) is caught and named."""
+def nan_in_the_estimate_rate(monkeypatch, estimate):
+    """Make the batch's rate of ``ESTIMATE_NAMES[estimate]`` NaN for run 1 of three."""
     from ofc_robot import batch as batch_module
     original = batch_module.adaptation_rate
 
     def broken(observer, settings, x_hat, eta, xp):
         rate = list(original(observer, settings, x_hat, eta, xp))
-        rate[3] = rate[3] * np.array([1.0, math.nan, 1.0])
+        rate[estimate] = rate[estimate] * np.array([1.0, math.nan, 1.0])
         return tuple(rate)
 
     monkeypatch.setattr(batch_module, 'adaptation_rate', broken)
+
+
+def test_a_non_finite_estimate_is_named(monkeypatch):
+    """A NaN in theta_hat alone (the torque may stay finite) is caught and named."""
+    nan_in_the_estimate_rate(monkeypatch, ESTIMATE_NAMES.index('bias_2'))
     scenario = adaptive(duration=0.7)
     with pytest.raises(ValueError, match=r'run 1 .*adaptation estimate bias_2 is not finite'):
         simulate_batch([scenario] * 3, rate_hz=RATE_HZ)

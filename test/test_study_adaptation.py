@@ -11,12 +11,12 @@ import json
 import math
 
 import numpy as np
-from ofc_robot import batch as batch_module
 from ofc_robot.adaptation import ESTIMATE_NAMES
 from ofc_robot.resources import resolve_config
 from ofc_robot.study import load_study, run_chunk, study_from_mapping
 from ofc_robot.study_cli import main
 import pytest
+from test_batch_adaptation import nan_in_the_estimate_rate
 import yaml
 
 SMALL = {
@@ -128,14 +128,7 @@ def test_the_cli_writes_the_estimates_and_the_settings(tmp_path):
 
 
 def test_a_run_whose_estimate_goes_non_finite_is_a_failure(monkeypatch):
-    original = batch_module.adaptation_rate
-
-    def broken(observer, settings, x_hat, eta, xp):
-        rate = list(original(observer, settings, x_hat, eta, xp))
-        rate[0] = rate[0] * np.array([1.0, math.nan, 1.0])
-        return tuple(rate)
-
-    monkeypatch.setattr(batch_module, 'adaptation_rate', broken)
+    nan_in_the_estimate_rate(monkeypatch, ESTIMATE_NAMES.index('d11'))
     metrics = run_chunk(study_from_mapping({**SMALL, 'scenario': ADAPTIVE}), range(3))
     assert list(metrics['finite']) == [True, False, True]
     assert not metrics['success'][1]
