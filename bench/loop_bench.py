@@ -16,7 +16,10 @@ Layouts (``--layouts``, several are measured side by side, interleaved):
 - ``compose``: all four in one process (``ofc-compose``).
 
 Each configuration runs ``--repeats`` times and the median is quoted. With ``--base REV`` the
-tree of ``REV`` (``git archive``) runs too, interleaved, for the ratios of this tree to it.
+tree of ``REV`` (``git archive``) runs too, interleaved, for the ratios of this tree to it;
+its nodes get this tree's per-node overrides (``node_overrides``), so ``REV`` must accept them:
+2026aa1 (the state issue 19 measured) and later do, an older tree refuses an override it does
+not declare (``expected_subscribers.clock``) and the run stops with the plant's error.
 With ``--ring`` each repeat also runs the bare ring of ``bench/ring.py`` (three rclpy
 processes, EventsExecutor driven by ``spin_once``, the nodes' executor) at the same rates,
 interleaved with the loop runs, and the ratios are taken against it. The load average is
@@ -62,22 +65,25 @@ ROBOT_NODES = ('reference', 'observer', 'controller')  # ofc-robot's
 
 def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO_ROOT):
     """Start the nodes of one layout of ``tree`` in ``group``; return the plant's process."""
+    # In ``tree``'s folder: ``python -m`` puts the working folder first on sys.path, before
+    # PYTHONPATH, so from anywhere else a node would import that folder's ofc_nodes.
+    cwd = str(tree)
     params = Path(tree) / 'config' / resolve_config(scenario).name
     per_node = node_overrides(clock, rate, duration, recorded=False)
     if layout == 'compose':
         return group.start('composed', [
             sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', str(params),
-            '--clock', clock, '--rate', str(rate), '--duration', str(duration)])
+            '--clock', clock, '--rate', str(rate), '--duration', str(duration)], cwd=cwd)
     hosted = ROBOT_NODES if layout == 'robot' else ()
     for node in NODES:
         if node not in hosted:
-            group.start(node, node_command(node, params, per_node[node], '', logs))
+            group.start(node, node_command(node, params, per_node[node], '', logs), cwd=cwd)
     if hosted:
         # Each node's overrides file (its own section) after the scenario, as ofc-loop's.
         files = [node_command(node, params, per_node[node], '', logs)[-1] for node in hosted]
         group.start('robot_nodes', [sys.executable, '-m', 'ofc_nodes.robot', '--ros-args',
                                     '--params-file', str(params)]
-                    + [item for path in files for item in ('--params-file', path)])
+                    + [item for path in files for item in ('--params-file', path)], cwd=cwd)
     return group['plant_simulator']
 
 
@@ -96,6 +102,10 @@ def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT):
                     process.log_text()[-1500:] for process in group))
             if clock == 'realtime':
                 time.sleep(duration)
+                # The plant first, while the nodes still answer: its timing line would count
+                # the periods after a node stops as missed (ofc-robot starts, and so stops,
+                # after it).
+                plant.stop()
         text = Path(logs, f'{plant.name}.stderr.log').read_text()
     clean_shared_memory()
     load = {'load_before': load_before, 'load_after': os.getloadavg()[0]}
