@@ -10,10 +10,15 @@ torque not newer than the newest one applied, or computed from a pose older than
 (:func:`ofc_nodes.torque_input.stale_command`). With ``command_input: array`` the real-time
 plant takes ``effort_controller/commands`` (``std_msgs/Float64MultiArray`` in the order of the
 ``joints`` parameter) instead, as ros2_control's effort group controller does: unstamped, every
-command that arrives is applied. In real time it also publishes, at each period and while it
-has a subscriber, ``joint_states`` (``sensor_msgs/JointState``, ``effort`` only) with the
-torque it applies at the pose's stamp, as ros2_control's joint_state_broadcaster does for a
-robot with effort state interfaces.
+command that arrives is applied. In real time it also publishes, while it has a subscriber,
+``joint_states`` (``sensor_msgs/JointState``, ``effort`` only) with the torque it applies:
+at each period, stamped with the pose (as ros2_control's joint_state_broadcaster does for a
+robot with effort state interfaces), and at each change of the applied torque (a command
+applied, a zero of the emergency stop or of the command watchdog), stamped when it is
+applied, as a drive that reports the commands it applies. Both are samples of the same
+piecewise-constant torque, each holding from its stamp: the period's samples keep the
+broadcaster's rate for whoever expects it, the changes say when a torque started to act,
+which a tick sample reports up to a period late (``ofc-identify`` needs it, docs/robustness.md).
 
 Clock modes:
 
@@ -322,6 +327,7 @@ class PlantSimulator(ManagedNode):
         else:
             self.start_ns = self.get_clock().now().nanoseconds
             self.position_ns = 0
+            self.effort_sent_ns = None  # stamp of the newest joint_states published
             self.create_timer(config.step_ns / 1e9, self._realtime_tick)
             self.create_timer(0.02, self._command_watchdog,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -355,7 +361,7 @@ class PlantSimulator(ManagedNode):
         self.emergency_stop = pressed
         if self.emergency_stop:
             if self.config.clock_mode == 'realtime':
-                self._advance_realtime_to_now()
+                self._apply_realtime((0.0, 0.0))
             self.torque = (0.0, 0.0)
             self.diagnostics.set_state('emergency stop: zero torque applied',
                                        DiagnosticStatus.ERROR)
@@ -378,8 +384,7 @@ class PlantSimulator(ManagedNode):
         if not timeout or self.last_command is None or self.emergency_stop:
             return
         if time.monotonic() - self.last_command > timeout and self.torque != (0.0, 0.0):
-            self._advance_realtime_to_now()
-            self.torque = (0.0, 0.0)
+            self._apply_realtime((0.0, 0.0))
             self.diagnostics.set_state(f'no effort command for {timeout:g} s: zero torque',
                                        DiagnosticStatus.ERROR)
 
@@ -508,8 +513,7 @@ class PlantSimulator(ManagedNode):
         if self.config.computation_delay:
             self.held_command = tuple(torque)
         else:
-            self._advance_realtime_to_now()
-            self.torque = self._applied(torque)
+            self._apply_realtime(self._applied(torque))
         if not self.emergency_stop:
             self.diagnostics.set_state('running')
 
@@ -523,18 +527,32 @@ class PlantSimulator(ManagedNode):
             self.position_ns = now_ns
         return now_ns
 
+    def _apply_realtime(self, torque):
+        """Real time: the plant moves on to now under the old torque, then applies ``torque``."""
+        self._advance_realtime_to_now()
+        self.torque = tuple(torque)
+        self._publish_effort()
+
+    def _publish_effort(self):
+        """Real time: publish the applied torque on ``joint_states``, stamped now (the plant's)."""
+        stamp_ns = self.start_ns + self.position_ns
+        if stamp_ns != self.effort_sent_ns and \
+                self.joint_state_publisher.get_subscription_count():
+            self.joint_state_publisher.publish(encode_joints(stamp_ns, self.config.joint_names,
+                                                             self.torque))
+            self.effort_sent_ns = stamp_ns
+
     def _realtime_tick(self):
         self._advance_realtime_to_now()
         if self.held_command is not None:
-            self.torque = self._applied(self.held_command)
+            self._apply_realtime(self._applied(self.held_command))
             self.held_command = None
         self._apply_pending_pose()
         stamp_ns = self.start_ns + self.position_ns
         self.timing.pose_published(stamp_ns)
         self._publish_measurement(stamp_ns)
-        if self.joint_state_publisher.get_subscription_count():
-            self.joint_state_publisher.publish(encode_joints(stamp_ns, self.config.joint_names,
-                                                             self.torque))
+        # The period's sample (once: a torque applied at this tick was published with it).
+        self._publish_effort()
 
     def destroy_node(self):
         """Log the loop timing before the node goes."""

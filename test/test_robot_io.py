@@ -240,6 +240,45 @@ def test_realtime_plant_can_take_the_unstamped_array(harness):  # noqa: F811
     assert h.spin_until(lambda: h.node.torque == (12.0, -3.0))
 
 
+def stamp_ns(message):
+    return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+
+
+def test_realtime_plant_reports_each_applied_torque_stamped_when_applied(harness):  # noqa: F811
+    """#18: joint_states has the effort at each change, not only at the next period's tick."""
+    # No command watchdog: its zero would be a change too.
+    h = harness(PlantSimulator, {'clock_mode': 'realtime', 'emergency_stop.wait': 0.0,
+                                 'command_timeout': 0.0})
+    torques = h.probe.create_publisher(JointState, 'wheel_torque', 10)
+    h.listen(JointState, 'joint_states')
+    h.listen(PoseStamped, 'pose')
+    efforts, poses = h.received['joint_states'], h.received['pose']
+    assert h.spin_until(lambda: torques.get_subscription_count() > 0 and len(efforts) > 3
+                        and len(poses) > 3)
+    # The periodic samples, at the poses' stamps: zero before any command.
+    assert {stamp_ns(m) for m in efforts} >= {stamp_ns(m) for m in poses[1:3]}
+    assert all(tuple(m.effort) == (0.0, 0.0) for m in efforts)
+    sent_ns = h.node.get_clock().now().nanoseconds
+    fresh = (30.0, -10.0)
+    torques.publish(stamped_torque(sent_ns - 10 * MS, fresh))
+
+    def changed():
+        return next((stamp_ns(m) for m in efforts if tuple(m.effort) == fresh), None)
+
+    # Until the period's sample after the change is in too.
+    assert h.spin_until(lambda: changed() is not None and any(
+        stamp_ns(m) > changed() for m in efforts))
+    change_ns = changed()
+    pose_stamps = {stamp_ns(m) for m in poses}
+    # Stamped when the plant applied it: after it was sent, between two periods' samples,
+    # not at a pose's stamp (the old report came at the next tick, with its stamp).
+    assert change_ns >= sent_ns
+    assert change_ns not in pose_stamps
+    after = [m for m in efforts if stamp_ns(m) > change_ns]
+    assert [tuple(m.effort) for m in after] == [fresh] * len(after)
+    assert h.spin_until(lambda: stamp_ns(after[0]) in {stamp_ns(m) for m in poses})
+
+
 class FakeClock:
 
     def __init__(self):
