@@ -40,6 +40,12 @@ UNITS = {'m11': 'kg m^2', 'm12': 'kg m^2', 'c': 'kg m^2', 'd11': 'N m s', 'd22':
 HELD_PARAMETERS = ('m_w', 'I_w', 'I_m')
 SOLVED_PARAMETERS = ('m_c', 'a', 'I_c')
 DEFAULT_JOINTS = ('right_wheel_joint', 'left_wheel_joint')
+# How a bag's torques are timed: by the header stamp, by the bag's log (receive) time, or by
+# what the data are (:func:`torque_timing`).
+TORQUE_TIMES = ('auto', 'stamp', 'receive')
+# The largest lag of the poses' log times behind their stamps for which the log times count
+# as the stamps' clock (the robot's host): a pose latency, not a clock offset.
+SAME_CLOCK_LAG = 1.0
 REFUSAL_REASONS = ('too_short', 'torque_missing', 'stamps', 'frames', 'noise', 'excitation',
                    'physical')
 # A pose interval more than this many times the median one is a gap in the record.
@@ -149,7 +155,51 @@ def _topic(namespace, name):
     return f'/{prefix}/{name}' if prefix else f'/{name}'
 
 
-def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DEFAULT_JOINTS):
+def torque_timing(torque_topic, torque_time, pose_lags):
+    """
+    Choose how the torques of a bag are timed, and say why.
+
+    A robot's ``joint_states`` effort is stamped when it was measured or applied: its stamp is
+    its time. A command (``wheel_torque``) carries the stamp of the pose it was computed from,
+    and a robot applies it when it arrives, a latency later: a bag recorded on the robot's host
+    has that arrival as its log time. So ``auto`` takes the stamp for a topic named
+    ``joint_states`` and the log time for any other, if the poses' log times are on their
+    stamps' clock (each at most ``SAME_CLOCK_LAG`` after its stamp, none before); else the stamp.
+
+    Parameters
+    ----------
+    torque_topic : str
+        The torque topic's full name.
+    torque_time : str
+        One of ``TORQUE_TIMES``.
+    pose_lags : numpy.ndarray
+        The poses' log times minus their stamps [s].
+
+    Returns
+    -------
+    tuple of str
+        ``('stamp' or 'receive', reason)``.
+
+    """
+    if torque_time not in TORQUE_TIMES:
+        raise ValueError(f'torque_time must be one of {TORQUE_TIMES}, got {torque_time!r}')
+    if torque_time != 'auto':
+        return torque_time, 'chosen'
+    if torque_topic.rsplit('/', 1)[-1] == 'joint_states':
+        return 'stamp', 'auto: the robot\'s effort, stamped when it was measured or applied'
+    lags = np.asarray(pose_lags, dtype=float)
+    if lags.size and 0.0 <= lags.min() and lags.max() <= SAME_CLOCK_LAG:
+        return 'receive', ('auto: a command, stamped with the pose it came from, acts on '
+                           'arrival; the log times are on the stamps\' clock (poses logged '
+                           f'{lags.min():.3g} to {lags.max():.3g} s after their stamps)')
+    return 'stamp', ('auto: a command, but the log times are not on the stamps\' clock '
+                     '(poses logged ' + (f'{lags.min():.3g} to {lags.max():.3g} s' if lags.size
+                                         else 'never') +
+                     f' after their stamps, not within [0, {SAME_CLOCK_LAG:g}] s): the stamps')
+
+
+def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DEFAULT_JOINTS,
+             torque_time='auto'):
     """
     Read poses and wheel torques from a ROS 2 bag (mcap or sqlite3), with ``rosbags``.
 
@@ -168,11 +218,16 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
         The robot's namespace.
     joints : tuple of str
         Names of the right and left wheel joints.
+    torque_time : str
+        How the torques are timed: ``stamp`` (the header stamp), ``receive`` (the bag's log
+        time: when the recorder received it, right for commands in a bag recorded on the
+        robot's host) or ``auto`` (:func:`torque_timing`).
 
     Returns
     -------
     Recording
-        The poses (by header stamp) and torques (by header stamp).
+        The poses (by header stamp) and torques (by the time chosen); ``source`` says which
+        time and why, and the lag of the torques' log times behind their stamps.
 
     """
     from rosbags.rosbag2 import Reader
@@ -203,25 +258,36 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
                               (torque_name, ('sensor_msgs/msg/JointState',))):
             if types[name] not in allowed:
                 raise ValueError(f'{path}: {name} is {types[name]}, expected one of {allowed}')
-        poses, frames, torques = [], set(), []
+        poses, frames, torques, pose_lags, torque_logs = [], set(), [], [], []
         wanted = [c for c in bag.connections if c.topic in (pose_name, torque_name)]
-        for connection, _, raw in bag.messages(connections=wanted):
+        for connection, log_ns, raw in bag.messages(connections=wanted):
             message = typestore.deserialize_cdr(raw, connection.msgtype)
+            stamp = stamp_seconds(message.header.stamp)
             if connection.topic == pose_name:
                 pose = message.pose.pose if hasattr(message, 'child_frame_id') \
                     else message.pose
                 frames.add(message.header.frame_id)
                 q = pose.orientation
-                poses.append((stamp_seconds(message.header.stamp), pose.position.x,
-                              pose.position.y, yaw_of_quaternion(q.x, q.y, q.z, q.w)))
+                poses.append((stamp, pose.position.x, pose.position.y,
+                              yaw_of_quaternion(q.x, q.y, q.z, q.w)))
+                pose_lags.append(log_ns * 1e-9 - stamp)
             else:
-                torques.append((stamp_seconds(message.header.stamp),
-                                *_wheel_efforts(message, joints, torque_name)))
+                torques.append((stamp, *_wheel_efforts(message, joints, torque_name)))
+                torque_logs.append(log_ns * 1e-9)
     if len(frames) > 1:
         raise IdentificationError('frames', f'{path}: the poses on {pose_name} are in several '
                                   f'frames {sorted(frames)}')
+    timing, reason = torque_timing(torque_name, torque_time, pose_lags)
+    torques = np.array(torques, dtype=float)
+    receive_lags = np.array(torque_logs) - torques[:, 0]
+    if timing == 'receive':
+        torques[:, 0] = torque_logs
     source = {'file': str(path), 'pose_topic': pose_name, 'torque_topic': torque_name,
-              'frame': frames.pop(), 'joints': list(joints)}
+              'frame': frames.pop(), 'joints': list(joints), 'torque_time': timing,
+              'torque_time_reason': reason,
+              'torque_log_lag_s': {'median': float(np.median(receive_lags)),
+                                   'min': float(receive_lags.min()),
+                                   'max': float(receive_lags.max())}}
     return recording_from_samples(poses, torques, source)
 
 
@@ -266,8 +332,9 @@ def read_trajectory_csv(path):
     t = np.atleast_1d(columns['t'])
     poses = list(zip(t, columns['x'], columns['y'], columns['phi']))
     torques = list(zip(t, columns['tau_1'], columns['tau_2']))
-    return recording_from_samples(poses, torques, {'file': str(path), 'pose_topic': 'x, y, phi',
-                                                   'torque_topic': 'tau_1, tau_2'})
+    return recording_from_samples(poses, torques, {
+        'file': str(path), 'pose_topic': 'x, y, phi', 'torque_topic': 'tau_1, tau_2',
+        'torque_time': 'stamp', 'torque_time_reason': 'the row\'s t, when the torque acts'})
 
 
 def recording_from_samples(poses, torques, source):

@@ -18,7 +18,7 @@ import numpy as np
 from ofc_robot.identify import (DEFAULT_JOINTS, HELD_PARAMETERS, IdentificationError,
                                 IdentificationOptions, identify, MODEL_CONSTANTS, model_constants,
                                 read_bag, read_trajectory_csv, relative_scale,
-                                SOLVED_PARAMETERS, UNITS)
+                                SOLVED_PARAMETERS, TORQUE_TIMES, UNITS)
 from ofc_robot.model import RobotParameters
 from ofc_robot.scenario import load_document
 import yaml
@@ -49,6 +49,13 @@ def build_parser():
     parser.add_argument('--torque-topic', default=None,
                         help='sensor_msgs/JointState topic with the wheel torques in effort '
                         '(default: joint_states, the measured effort, else wheel_torque)')
+    parser.add_argument('--torque-time', choices=TORQUE_TIMES, default='auto',
+                        help='time of each torque of a bag: its header stamp, or the bag\'s '
+                        'log (receive) time, right for commands (wheel_torque, stamped with '
+                        'the pose they came from) in a bag recorded on the robot\'s host; '
+                        'auto (default): the stamp for joint_states, the log time for a '
+                        'command if the log times are on the stamps\' clock; what was used is '
+                        'in identification.json, data[].torque_time')
     parser.add_argument('--joints', nargs=2, default=list(DEFAULT_JOINTS),
                         metavar=('RIGHT', 'LEFT'), help='wheel joint names')
     defaults = IdentificationOptions()
@@ -72,7 +79,7 @@ def read_input(path, args):
     if path.is_dir() or path.suffix in ('.mcap', '.db3'):
         folder = path if path.is_dir() else path.parent
         return read_bag(folder, args.pose_topic, args.torque_topic, args.namespace,
-                        tuple(args.joints))
+                        tuple(args.joints), args.torque_time)
     if path.suffix == '.csv':
         return read_trajectory_csv(path)
     raise ValueError(f'{path}: neither a bag folder nor a .csv file')
@@ -113,7 +120,12 @@ def yaml_text(document, result):
 
 
 def summary(result, inputs, options):
-    """Return the content of ``identification.json``."""
+    """
+    Return the content of ``identification.json``.
+
+    ``torque_time`` lists how the torques were timed (``stamp`` or ``receive``); each entry
+    of ``data`` says it for its file, with the reason.
+    """
     scale = relative_scale(result.theta)
     derived = result.derived()
     return {
@@ -149,6 +161,7 @@ def summary(result, inputs, options):
                 **result.optimizer},
         'data': result.data,
         'inputs': [str(p) for p in inputs],
+        'torque_time': sorted({d['torque_time'] for d in result.data}),
         'options': {'segment': options.segment, 'min_duration': options.min_duration,
                     'max_pose_noise': list(options.max_pose_noise),
                     'max_relative_error': options.max_relative_error,

@@ -99,13 +99,20 @@ def joint_message(t, names, efforts):
         effort=np.array(efforts, dtype=float))
 
 
-def write_bag(path, topics, storage=StoragePlugin.MCAP):
-    """Write ``{topic: (type name, [message, ...])}`` to a bag, logged at the header stamps."""
+def write_bag(path, topics, storage=StoragePlugin.MCAP, log_times=None):
+    """
+    Write ``{topic: (type name, [message, ...])}`` to a bag.
+
+    Each message is logged at its header stamp, or at ``log_times[topic][i]`` [s] if given.
+    """
+    log_times = log_times or {}
     with Writer(path, version=9, storage_plugin=storage) as writer:
         for topic, (type_name, messages) in topics.items():
             connection = writer.add_connection(topic, type_name, typestore=TYPESTORE)
-            for message in messages:
+            for i, message in enumerate(messages):
                 time_ns = message.header.stamp.sec * 10 ** 9 + message.header.stamp.nanosec
+                if topic in log_times:
+                    time_ns = int(round(log_times[topic][i] * 1e9))
                 writer.write(connection, time_ns,
                              TYPESTORE.serialize_cdr(message, type_name))
     return path
@@ -184,6 +191,9 @@ def test_the_command_line_writes_a_parameter_file_that_the_nodes_and_ofc_sim_tak
     # The rest of the given file is kept: paper-1's reference, now with the identified robot.
     assert scenario.name == load_scenario('paper_1').name
     assert summary['data'][0]['torque_topic'] == '/wheel_torque'
+    # A command in a bag whose log times are its stamps' clock: timed by them, and said so.
+    assert summary['torque_time'] == ['receive']
+    assert summary['data'][0]['torque_time_reason'].startswith('auto: a command')
     assert summary['data'][0]['pose_samples'] == len(poses)
     assert all(summary['estimates'][n]['standard_error'] > 0.0 for n in MODEL_CONSTANTS)
     assert (out / 'identification.png').stat().st_size > 10_000
@@ -328,3 +338,121 @@ def test_a_gap_in_the_poses_cuts_the_record_instead_of_voiding_it(run):
     assert pieces[1].t[0] == pytest.approx(7.2)
     # Each piece keeps every torque: the one acting when its first pose was taken is known.
     assert all(len(piece.torque_t) == len(torques) for piece in pieces)
+
+
+def changes_inside_periods(run, seed=4):
+    """
+    Return a record whose torque changes between the pose samples, as in a real-time loop.
+
+    The run's torques act each from a random 20 to 80 % of a period after its pose's tick (a
+    command that arrives inside the period), on ``PLANT`` open loop from the run's start; the
+    poses are sampled at the ticks with noise.
+
+    Returns
+    -------
+    tuple
+        ``(poses, changes, ticks)``: the noisy ``(t, x, y, phi)``, the torques at the times
+        they started to act, and the torques sampled at the ticks, as a drive's periodic
+        report has them (the one acting at each tick, from it to the next).
+
+    """
+    from ofc_robot.simulation import advance_plant
+
+    rng = np.random.default_rng(seed)
+    t = np.asarray(run['t'])
+    h = float(t[1] - t[0])
+    tau = np.column_stack([run['tau_1'], run['tau_2']])
+    change_t = t + rng.uniform(0.2, 0.8, t.size) * h
+    model = RobotModel(PLANT)
+    state = (run['x'][0], run['y'][0], run['phi'][0], run['omega_1'][0], run['omega_2'][0])
+    acting = np.zeros(2)
+    true_poses = []
+    for k in range(t.size):
+        true_poses.append(state[0:3])
+        if k + 1 == t.size:
+            break
+        # Tick k to the change, under the torque acting; then to tick k + 1 under tau_k.
+        middle = int(round(change_t[k] * 1e9))
+        state = advance_plant(state, acting, int(round(t[k] * 1e9)), middle, model, (), 1e-3)
+        acting = tau[k]
+        state = advance_plant(state, acting, middle, int(round(t[k + 1] * 1e9)), model, (),
+                              1e-3)
+    poses = np.array(true_poses) + np.random.default_rng(seed + 1).normal(
+        0.0, NOISE, (t.size, 3))
+    changes = np.column_stack([change_t, tau])
+    ticks = np.column_stack([t, np.vstack([np.zeros((1, 2)), tau[:-1]])])
+    return np.column_stack([t, poses]), changes, ticks
+
+
+@pytest.fixture(scope='module')
+def changing(run):
+    """Return :func:`changes_inside_periods` of ``run``."""
+    return changes_inside_periods(run)
+
+
+def test_torque_changes_between_samples_fit_only_at_the_times_they_act(changing):
+    """#18: a real-time record: the change times fit, the periodic samples' times do not."""
+    poses, changes, ticks = changing
+    at_changes = identify([recording_from_samples(poses, changes, {'file': 'changes'})])
+    assert np.all(np.abs(relative_errors(at_changes.theta, PLANT)) < 0.015), \
+        relative_errors(at_changes.theta, PLANT)
+    assert np.all(np.abs(at_changes.theta - model_constants(PLANT))
+                  < 3.0 * at_changes.standard_errors)
+    # The same torques reported at the ticks, each from its tick to the next, when it acted
+    # from inside the period before: the inertias come out 14 and 30 % low, m11 36 standard
+    # errors off, while the residuals look almost like noise. (At the default refusal limit
+    # of 1 % the weakest direction, at 1.05 %, is refused: the limit is raised here to see
+    # the estimate.)
+    at_ticks = identify([recording_from_samples(poses, ticks, {'file': 'ticks'})],
+                        options=IdentificationOptions(max_relative_error=0.05))
+    true = model_constants(PLANT)
+    sums = [np.array([v[0] + v[1], v[0] - v[1]]) for v in (at_ticks.theta, true)]
+    inertia_errors = (sums[0] - sums[1]) / sums[1]
+    assert np.all(inertia_errors < -0.05), inertia_errors
+    assert at_ticks.theta[0] - true[0] < -10.0 * at_ticks.standard_errors[0]
+    assert at_ticks.residual_variance < 1.2
+
+
+def test_a_command_in_a_bag_is_timed_by_its_receive_time_when_that_is_its_clock(
+        tmp_path, changing):
+    """#18: wheel_torque carries its pose's stamp; the bag's log time is when it arrived."""
+    poses, changes, ticks = changing
+    latency = 0.02
+    # A real-time bag on the robot's host: the poses logged a latency after their stamps,
+    # each command stamped with its pose and logged when it arrived.
+    topics = {'/pose': ('geometry_msgs/msg/PoseStamped', [pose_message(*p) for p in poses]),
+              '/wheel_torque': ('sensor_msgs/msg/JointState', [
+                  joint_message(t, ('right_wheel_joint', 'left_wheel_joint'), (a, b))
+                  for t, (_, a, b) in zip(ticks[:, 0], changes)])}
+    bag = write_bag(tmp_path / 'bag', topics, log_times={
+        '/pose': poses[:, 0] + latency, '/wheel_torque': changes[:, 0]})
+    received = read_bag(bag)
+    assert received.source['torque_time'] == 'receive'
+    assert 'auto: a command' in received.source['torque_time_reason']
+    assert_allclose(received.torque_t, changes[:, 0], atol=1e-9)
+    assert_allclose(received.torque, changes[:, 1:], rtol=0, atol=0)
+    lag = received.source['torque_log_lag_s']
+    assert 0.2 * 0.02 - 1e-9 <= lag['min'] <= lag['median'] <= lag['max'] <= 0.8 * 0.02 + 1e-9
+    # By the stamp if asked: the pose's times.
+    stamped = read_bag(bag, torque_time='stamp')
+    assert (stamped.source['torque_time'], stamped.source['torque_time_reason']) == \
+        ('stamp', 'chosen')
+    assert_allclose(stamped.torque_t, ticks[:, 0], atol=1e-9)
+    # Log times on another clock than the stamps (a bag written later, or on another host):
+    # the stamps, and the reason.
+    other = write_bag(tmp_path / 'other', topics, log_times={
+        '/pose': poses[:, 0] + 1.7e9, '/wheel_torque': changes[:, 0] + 1.7e9})
+    elsewhere = read_bag(other)
+    assert elsewhere.source['torque_time'] == 'stamp'
+    assert 'not on the stamps' in elsewhere.source['torque_time_reason']
+    # A robot's joint_states effort is stamped when it acted: its stamp, whatever the log.
+    effort = write_bag(tmp_path / 'effort', {
+        '/pose': topics['/pose'],
+        '/joint_states': ('sensor_msgs/msg/JointState', topics['/wheel_torque'][1])},
+        log_times={'/pose': poses[:, 0] + latency, '/joint_states': changes[:, 0]})
+    measured = read_bag(effort)
+    assert (measured.source['torque_topic'], measured.source['torque_time']) == \
+        ('/joint_states', 'stamp')
+    assert_allclose(measured.torque_t, ticks[:, 0], atol=1e-9)
+    with pytest.raises(ValueError, match='torque_time'):
+        read_bag(bag, torque_time='arrival')
