@@ -11,7 +11,7 @@ and ``test/test_rclpy_compat.py`` fails loudly with the name of what changed:
 - the error that rcl raises when a publish fails (a full KEEP_ALL writer): rclpy raises
   ``rclpy._rclpy_pybind11.RCLError`` and exports it only through ``rclpy.impl``;
 - taking every message that waits in a subscription without an executor (the recorder's
-  polling): ``Subscription.handle.take_message``.
+  polling), with the time the middleware received it: ``Subscription.handle.take_message``.
 """
 
 from rclpy.impl.implementation_singleton import rclpy_implementation
@@ -56,7 +56,7 @@ def rcl_error_type():
         raise _missing('rclpy_implementation.RCLError', error) from None
 
 
-def take_waiting(subscription):
+def take_waiting(subscription, received=False):
     """
     Yield every message waiting in a subscription, without an executor.
 
@@ -64,6 +64,9 @@ def take_waiting(subscription):
     ----------
     subscription : rclpy.subscription.Subscription
         The subscription (raw or not: the items are what its callback would get).
+    received : bool
+        Yield ``(message, received_ns)``: with the time the middleware received it [ns, the
+        system clock], from its message info (``None`` if the middleware does not give one).
 
     Yields
     ------
@@ -79,5 +82,12 @@ def take_waiting(subscription):
     with handle:
         taken = take(subscription.msg_type, subscription.raw)
         while taken is not None:
-            yield taken[0]
+            if not received:
+                yield taken[0]
+            else:
+                try:
+                    stamp = taken[1]['received_timestamp']
+                except (TypeError, KeyError, IndexError) as error:
+                    raise _missing('the received_timestamp of take_message', error) from None
+                yield taken[0], stamp or None
             taken = take(subscription.msg_type, subscription.raw)

@@ -65,6 +65,19 @@ def test_take_waiting_takes_every_waiting_message_in_order_without_spinning(cont
             time.sleep(0.01)
         assert taken == sent
         assert list(take_waiting(subscription)) == []
+        # With the time the middleware received each one: the system clock, between the
+        # publication and the take (the recorder's log time in real time).
+        before = time.time_ns()
+        publisher.publish(sent[0])
+        received = []
+        for _ in range(3000):
+            received += list(take_waiting(subscription, received=True))
+            if received:
+                break
+            time.sleep(0.01)
+        after = time.time_ns()
+        assert [message for message, _ in received] == [sent[0]]
+        assert before <= received[0][1] <= after, (before, received, after)
     finally:
         node.destroy_node()
 

@@ -7,7 +7,8 @@ what trajectory.csv needs, matched by stamp; ``ofc_nodes/tools/trajectory_rows.p
 the controller's signals from that. It is polled (:meth:`Recorder.poll`), not spun.
 
 The bag has one time base, that of the loop: in lockstep the simulated time (0 until the
-plant's first ``/clock``), in real time the wall clock. Each topic's connection records the QoS
+plant's first ``/clock``), in real time the wall clock when the middleware received the message
+(so a log time does not depend on how often the recorder is polled). Each topic's connection records the QoS
 that its publishers offer, as ``ros2 bag record`` does.
 """
 
@@ -165,7 +166,7 @@ class Recorder(Node):
                 offered_qos_profiles=offered)
         return connection
 
-    def log_time_ns(self, own_stamp_ns):
+    def log_time_ns(self, own_stamp_ns, received_ns=None):
         """
         Return the bag time of a message taken now.
 
@@ -173,11 +174,13 @@ class Recorder(Node):
         ----------
         own_stamp_ns : int or None
             The message's header stamp, or None if it has none.
+        received_ns : int or None
+            When the middleware received it (system clock) [ns], None if not known.
 
         Returns
         -------
         int
-            In real time, the wall clock. In lockstep, the message's own stamp if it has a
+            In real time, when it was received (the wall clock now if not known). In lockstep, the message's own stamp if it has a
             plausible one (not beyond the newest simulated time by more than
             ``CLOCK_LEAD_LIMIT_NS``: a node on the wall clock or an injected fault must not
             move the timeline), else the newest simulated time (0 before the loop starts).
@@ -186,18 +189,18 @@ class Recorder(Node):
 
         """
         if not self.simulated_time:
-            return self.get_clock().now().nanoseconds
+            return received_ns if received_ns is not None else self.get_clock().now().nanoseconds
         base = self.sim_time_ns
         if own_stamp_ns is not None and 0 <= own_stamp_ns <= base + CLOCK_LEAD_LIMIT_NS:
             return own_stamp_ns
         return base
 
     def _callback(self, topic, message_type):
-        def callback(raw):
+        def callback(raw, received_ns=None):
             # Writing and decoding are batched in _process_pending: a lockstep loop waits
             # for its slowest reader, so taking must be quick.
             self.counts[topic] += 1
-            self.pending.append((topic, message_type, raw))
+            self.pending.append((topic, message_type, raw, received_ns))
 
         return callback
 
@@ -219,8 +222,8 @@ class Recorder(Node):
         """
         taken = 0
         for subscription in self.subscriptions_by_topic.values():
-            for message in take_waiting(subscription):
-                subscription.callback(message)
+            for message, received_ns in take_waiting(subscription, received=True):
+                subscription.callback(message, received_ns)
                 taken += 1
         if not taken and idle > 0.0:
             time.sleep(idle)
@@ -233,13 +236,14 @@ class Recorder(Node):
             # /clock alone lags: it comes every lockstep.clock_period, and under load its
             # reader was seen a second behind the poses. The plant's true state is stamped
             # every step.
-            plant_times = [header_stamp_ns(raw) for topic, message_type, raw in pending
+            plant_times = [header_stamp_ns(raw) for topic, message_type, raw, _ in pending
                            if message_type is Clock or topic.endswith(GROUND_TRUTH_TOPIC)]
             self.sim_time_ns = max([self.sim_time_ns] +
                                    [t for t in plant_times if t is not None])
-        for topic, message_type, raw in pending:
+        for topic, message_type, raw, received_ns in pending:
             own = header_stamp_ns(raw) if message_type in TIMED_TYPES else None
-            self.writer.write(self._connection(topic, message_type), self.log_time_ns(own), raw)
+            self.writer.write(self._connection(topic, message_type),
+                              self.log_time_ns(own, received_ns), raw)
             self._keep(topic, message_type, raw)
 
     def _keep(self, topic, message_type, raw):
