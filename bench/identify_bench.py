@@ -17,7 +17,12 @@ Run from the repository root::
     .venv/bin/python bench/identify_bench.py --plants 20 --json identify_bench.json
 
 With ``--clock realtime --pose-latency 0.02`` the loop runs in real time with 20 ms of pose
-latency.
+latency. Then each bag is also fitted two other ways, side by side (``variants``): with only
+the plant's periodic ``joint_states`` samples (the effort at each tick, without the samples
+at each change: what a ros2_control broadcaster reports), and with ``wheel_torque`` timed by
+the bag's receive (log) time (``--torque-time receive``). ``receive_time_error`` compares each
+command's receive time in the bag with the time the plant applied it (its ``joint_states``
+sample at that change, matched by the torque's values).
 """
 
 import argparse
@@ -38,7 +43,7 @@ from machine_info import machine  # noqa: E402
 import numpy as np  # noqa: E402
 from ofc_nodes.tools.processes import allocate_domain_id  # noqa: E402
 from ofc_robot.identify import (IdentificationError, identify, MODEL_CONSTANTS,  # noqa: E402
-                                model_constants, read_bag)
+                                model_constants, read_bag, Recording)
 from ofc_robot.model import RobotParameters  # noqa: E402
 from ofc_robot.scenario import load_scenario  # noqa: E402
 from ofc_robot.simulation import simulate_sampled  # noqa: E402
@@ -105,25 +110,78 @@ def relative_errors(found, true):
             for name, get in quantities.items()}
 
 
-def analyse(index, plant, bag):
-    """Identify one plant from its bag and run paper-1 with the identified model."""
+def fit(recording, true):
+    """Identify one recording; return the result and its row entries (or the refusal)."""
     try:
-        result = identify([read_bag(bag)], RobotParameters())
+        result = identify([recording], RobotParameters())
     except IdentificationError as error:
-        return {'plant': index, 'refused': str(error)}
-    true = model_constants(plant)
-    paper_1 = load_scenario('paper-1')
-    return {
-        'plant': index,
-        'true': dict(zip(MODEL_CONSTANTS, map(float, true))),
+        return None, {'refused': str(error)}
+    return result, {
         'identified': dict(zip(MODEL_CONSTANTS, map(float, result.theta))),
         'standard_error': dict(zip(MODEL_CONSTANTS, map(float, result.standard_errors))),
         'relative_error': relative_errors(result.theta, true),
+        'torque_topic': result.data[0]['torque_topic'],
+        'torque_time': result.data[0]['torque_time'],
+    }
+
+
+def tick_samples_only(recording):
+    """Return ``recording`` with only the torque samples at pose stamps (the periodic ones)."""
+    ticks = np.isin(recording.torque_t, recording.t)
+    return Recording(recording.t, recording.pose, recording.torque_t[ticks],
+                     recording.torque[ticks], dict(recording.source, torque='tick samples'))
+
+
+def receive_time_error(commands, applied):
+    """
+    Return how far each command's receive time is from when the plant applied it [s].
+
+    ``commands`` is ``wheel_torque`` by receive time, ``applied`` the plant's ``joint_states``;
+    a command is matched to the change sample (not at a pose stamp) of the same two values
+    nearest in time. Zero torques (the watchdogs' too) are left out: they are not unique.
+    """
+    changes = {}
+    for t, torque in zip(applied.torque_t, applied.torque):
+        if t not in applied.t and any(torque):
+            changes.setdefault(tuple(torque), []).append(t)
+    errors = []
+    for t, torque in zip(commands.torque_t, commands.torque):
+        if any(torque) and tuple(torque) in changes:
+            errors.append(t - min(changes[tuple(torque)], key=lambda c: abs(c - t)))
+    errors = np.array(errors)
+    nonzero = int(sum(any(torque) for torque in commands.torque))
+    if not errors.size:
+        return {'matched': 0, 'commands': nonzero}
+    return {'matched': int(errors.size), 'commands': nonzero,
+            'median_ms': float(np.median(errors) * 1e3),
+            'p05_ms': float(np.percentile(errors, 5) * 1e3),
+            'p95_ms': float(np.percentile(errors, 95) * 1e3),
+            'min_ms': float(errors.min() * 1e3), 'max_ms': float(errors.max() * 1e3)}
+
+
+def analyse(index, plant, bag, clock):
+    """Identify one plant from its bag and run paper-1 with the identified model."""
+    true = model_constants(plant)
+    measured = read_bag(bag)
+    result, entries = fit(measured, true)
+    if result is None:
+        return {'plant': index, **entries}
+    paper_1 = load_scenario('paper-1')
+    row = {
+        'plant': index,
+        'true': dict(zip(MODEL_CONSTANTS, map(float, true))),
+        **entries,
         'err_norm_29_9_identified': success(paper_1.with_changes(robot=result.physical), plant),
         'err_norm_29_9_nominal': success(paper_1, plant),
         'noise': list(result.noise),
-        'torque_topic': result.data[0]['torque_topic'],
     }
+    if clock == 'realtime':
+        commands = read_bag(bag, torque_topic='wheel_torque', torque_time='receive')
+        row['variants'] = {
+            'joint_states, tick samples only': fit(tick_samples_only(measured), true)[1],
+            'wheel_torque by receive time': fit(commands, true)[1]}
+        row['receive_time_error'] = receive_time_error(commands, measured)
+    return row
 
 
 def summarize(rows):
@@ -135,6 +193,16 @@ def summarize(rows):
     """
     names = list(rows[0]['relative_error']) if rows else []
     within = {name: 0.05 if name == 'd11 - d22' else 0.02 for name in names}
+    variants = {}
+    for name in (rows[0].get('variants', {}) if rows else {}):
+        fitted = [r['variants'][name] for r in rows if 'refused' not in r['variants'][name]]
+        variants[name] = {
+            'refused': len(rows) - len(fitted),
+            'worst_relative_error': {q: max(abs(f['relative_error'][q]) for f in fitted)
+                                     for q in names} if fitted else {},
+            'plants_within_bounds': sum(all(abs(f['relative_error'][q]) <= within[q]
+                                            for q in names) for f in fitted)}
+    receive = [r['receive_time_error'] for r in rows if 'receive_time_error' in r]
     return {
         'worst_relative_error': {name: max(abs(r['relative_error'][name]) for r in rows)
                                  for name in names},
@@ -147,6 +215,14 @@ def summarize(rows):
             for name in MODEL_CONSTANTS} if rows else {},
         'success_identified': sum(r['err_norm_29_9_identified'] < SUCCESS_ERR for r in rows),
         'success_nominal': sum(r['err_norm_29_9_nominal'] < SUCCESS_ERR for r in rows),
+        **({'variants': variants} if variants else {}),
+        **({'receive_time_error_ms': {
+            'median_of_medians': float(np.median([e['median_ms'] for e in receive])),
+            'p05_lowest': min(e['p05_ms'] for e in receive),
+            'p95_highest': max(e['p95_ms'] for e in receive),
+            'min': min(e['min_ms'] for e in receive), 'max': max(e['max_ms'] for e in receive),
+            'matched': sum(e['matched'] for e in receive),
+            'commands': sum(e['commands'] for e in receive)}} if receive else {}),
     }
 
 
@@ -184,7 +260,7 @@ def main(argv=None):
                 print(f'plant {index:2d}: the loop failed: {error}', flush=True)
                 failed.append({'plant': index, 'loop_failed': str(error)})
                 continue
-            futures.append(pool.submit(analyse, index, plant, out / 'bag'))
+            futures.append(pool.submit(analyse, index, plant, out / 'bag', args.clock))
         for future in futures:
             row = future.result()
             if 'refused' in row:
@@ -197,6 +273,10 @@ def main(argv=None):
                 f'{name} {100 * value:+.3f}%' for name, value in errors.items())
                 + f" | err_norm(29.9) identified {row['err_norm_29_9_identified']:.4f}"
                 f" nominal {row['err_norm_29_9_nominal']:.4f}", flush=True)
+            for name, variant in row.get('variants', {}).items():
+                print(f'          {name}: ' + (variant.get('refused') or ' '.join(
+                    f'{q} {100 * v:+.3f}%' for q, v in variant['relative_error'].items())),
+                    flush=True)
     summary = {
         'machine': machine_lines, 'wall_time_s': time.monotonic() - started,
         'plants': len(plants), 'loop_failed': failed, 'refused': refused,
