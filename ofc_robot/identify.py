@@ -186,13 +186,13 @@ def torque_timing(torque_topic, torque_time, pose_lags):
     if torque_time != 'auto':
         return torque_time, 'chosen'
     if torque_topic.rsplit('/', 1)[-1] == 'joint_states':
-        return 'stamp', 'auto: the robot\'s effort, stamped when it was measured or applied'
+        return 'stamp', "auto: the robot's effort, stamped when it was measured or applied"
     lags = np.asarray(pose_lags, dtype=float)
     if lags.size and 0.0 <= lags.min() and lags.max() <= SAME_CLOCK_LAG:
         return 'receive', ('auto: a command, stamped with the pose it came from, acts on '
-                           'arrival; the log times are on the stamps\' clock (poses logged '
+                           "arrival; the log times are on the stamps' clock (poses logged "
                            f'{lags.min():.3g} to {lags.max():.3g} s after their stamps)')
-    return 'stamp', ('auto: a command, but the log times are not on the stamps\' clock '
+    return 'stamp', ("auto: a command, but the log times are not on the stamps' clock "
                      '(poses logged ' + (f'{lags.min():.3g} to {lags.max():.3g} s' if lags.size
                                          else 'never') +
                      f' after their stamps, not within [0, {SAME_CLOCK_LAG:g}] s): the stamps')
@@ -334,7 +334,7 @@ def read_trajectory_csv(path):
     torques = list(zip(t, columns['tau_1'], columns['tau_2']))
     return recording_from_samples(poses, torques, {
         'file': str(path), 'pose_topic': 'x, y, phi', 'torque_topic': 'tau_1, tau_2',
-        'torque_time': 'stamp', 'torque_time_reason': 'the row\'s t, when the torque acts'})
+        'torque_time': 'stamp', 'torque_time_reason': "the row's t, when the torque acts"})
 
 
 def recording_from_samples(poses, torques, source):

@@ -50,11 +50,11 @@ def build_parser():
                         help='sensor_msgs/JointState topic with the wheel torques in effort '
                         '(default: joint_states, the measured effort, else wheel_torque)')
     parser.add_argument('--torque-time', choices=TORQUE_TIMES, default='auto',
-                        help='time of each torque of a bag: its header stamp, or the bag\'s '
+                        help="time of each torque of a bag: its header stamp, or the bag's "
                         'log (receive) time, right for commands (wheel_torque, stamped with '
-                        'the pose they came from) in a bag recorded on the robot\'s host; '
+                        "the pose they came from) in a bag recorded on the robot's host; "
                         'auto (default): the stamp for joint_states, the log time for a '
-                        'command if the log times are on the stamps\' clock; what was used is '
+                        "command if the log times are on the stamps' clock; what was used is "
                         'in identification.json, data[].torque_time')
     parser.add_argument('--joints', nargs=2, default=list(DEFAULT_JOINTS),
                         metavar=('RIGHT', 'LEFT'), help='wheel joint names')

@@ -7,9 +7,9 @@ what trajectory.csv needs, matched by stamp; ``ofc_nodes/tools/trajectory_rows.p
 the controller's signals from that. It is polled (:meth:`Recorder.poll`), not spun.
 
 The bag has one time base, that of the loop: in lockstep the simulated time (0 until the
-plant's first ``/clock``), in real time the wall clock when the middleware received the message
-(so a log time does not depend on how often the recorder is polled). Each topic's connection records the QoS
-that its publishers offer, as ``ros2 bag record`` does.
+plant's first ``/clock``), in real time the wall clock when the middleware received each
+message (so a log time does not depend on how often the recorder is polled). Each topic's
+connection records the QoS that its publishers offer, as ``ros2 bag record`` does.
 """
 
 from collections import namedtuple
@@ -180,10 +180,10 @@ class Recorder(Node):
         Returns
         -------
         int
-            In real time, when it was received (the wall clock now if not known). In lockstep, the message's own stamp if it has a
-            plausible one (not beyond the newest simulated time by more than
-            ``CLOCK_LEAD_LIMIT_NS``: a node on the wall clock or an injected fault must not
-            move the timeline), else the newest simulated time (0 before the loop starts).
+            In real time, when it was received (the wall clock now if not known). In
+            lockstep, the message's own stamp if it has a plausible one (not beyond the
+            newest simulated time by more than ``CLOCK_LEAD_LIMIT_NS``: a node on the wall
+            clock or an injected fault must not move the timeline), else the newest simulated time (0 before the loop starts).
             The simulated time is what the plant says: its ``/clock`` and its true state's
             stamps, the newest of a batch, which is written once it is taken.
 
