@@ -46,6 +46,10 @@ TORQUE_TIMES = ('auto', 'stamp', 'receive')
 # The largest lag of the poses' log times behind their stamps for which the log times count
 # as the stamps' clock (the robot's host): a pose latency, not a clock offset.
 SAME_CLOCK_LAG = 1.0
+# ros2_control's effort group controller's input: unstamped, the joints in its own order.
+ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
+# The torque topics looked for, in this order, when none is given.
+TORQUE_TOPICS = ('joint_states', 'wheel_torque', 'effort_controller/commands')
 REFUSAL_REASONS = ('too_short', 'torque_missing', 'stamps', 'frames', 'noise', 'excitation',
                    'physical')
 # A pose interval more than this many times the median one is a gap in the record.
@@ -155,7 +159,7 @@ def _topic(namespace, name):
     return f'/{prefix}/{name}' if prefix else f'/{name}'
 
 
-def torque_timing(torque_topic, torque_time, pose_lags):
+def torque_timing(torque_topic, torque_time, pose_lags, stamped=True):
     """
     Choose how the torques of a bag are timed, and say why.
 
@@ -165,6 +169,8 @@ def torque_timing(torque_topic, torque_time, pose_lags):
     has that arrival as its log time. So ``auto`` takes the stamp for a topic named
     ``joint_states`` and the log time for any other, if the poses' log times are on their
     stamps' clock (each at most ``SAME_CLOCK_LAG`` after its stamp, none before); else the stamp.
+    Unstamped effort commands (``Float64MultiArray``) have only the log time: refused
+    (``stamps``) if it is not on the poses' clock.
 
     Parameters
     ----------
@@ -174,6 +180,8 @@ def torque_timing(torque_topic, torque_time, pose_lags):
         One of ``TORQUE_TIMES``.
     pose_lags : numpy.ndarray
         The poses' log times minus their stamps [s].
+    stamped : bool
+        Whether the torque messages carry a stamp.
 
     Returns
     -------
@@ -183,23 +191,29 @@ def torque_timing(torque_topic, torque_time, pose_lags):
     """
     if torque_time not in TORQUE_TIMES:
         raise ValueError(f'torque_time must be one of {TORQUE_TIMES}, got {torque_time!r}')
+    if not stamped and torque_time == 'stamp':
+        raise ValueError(f'{torque_topic} has no stamp: time it by the log time (receive)')
     if torque_time != 'auto':
         return torque_time, 'chosen'
-    if torque_topic.rsplit('/', 1)[-1] == 'joint_states':
+    if stamped and torque_topic.rsplit('/', 1)[-1] == 'joint_states':
         return 'stamp', "auto: the robot's effort, stamped when it was measured or applied"
     lags = np.asarray(pose_lags, dtype=float)
+    logged = (f'poses logged {lags.min():.3g} to {lags.max():.3g} s after their stamps'
+              if lags.size else 'no pose')
     if lags.size and 0.0 <= lags.min() and lags.max() <= SAME_CLOCK_LAG:
-        return 'receive', ('auto: a command, stamped with the pose it came from, acts on '
-                           "arrival; the log times are on the stamps' clock (poses logged "
-                           f'{lags.min():.3g} to {lags.max():.3g} s after their stamps)')
+        what = 'stamped with the pose it came from' if stamped else 'unstamped'
+        return 'receive', (f'auto: a command, {what}, acts on arrival; the log times are on '
+                           f"the stamps' clock ({logged})")
+    if not stamped:
+        raise IdentificationError('stamps', f'{torque_topic} has no stamp and the log times '
+                                  f"are not on the poses' clock ({logged}, not within "
+                                  f'[0, {SAME_CLOCK_LAG:g}] s)')
     return 'stamp', ("auto: a command, but the log times are not on the stamps' clock "
-                     '(poses logged ' + (f'{lags.min():.3g} to {lags.max():.3g} s' if lags.size
-                                         else 'never') +
-                     f' after their stamps, not within [0, {SAME_CLOCK_LAG:g}] s): the stamps')
+                     f'({logged}, not within [0, {SAME_CLOCK_LAG:g}] s): the stamps')
 
 
 def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DEFAULT_JOINTS,
-             torque_time='auto'):
+             torque_time='auto', command_joints=None):
     """
     Read poses and wheel torques from a ROS 2 bag (mcap or sqlite3), with ``rosbags``.
 
@@ -212,8 +226,9 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
         taken under ``namespace``.
     torque_topic : str, optional
         ``sensor_msgs/JointState`` topic with the torques in ``effort``: the controller's
-        command (``wheel_torque``) or the robot's measured effort (``joint_states``). By
-        default ``joint_states``, else ``wheel_torque``, whichever has messages.
+        command (``wheel_torque``) or the robot's measured effort (``joint_states``); or
+        ``std_msgs/Float64MultiArray`` effort commands (``effort_controller/commands``). By
+        default the first of ``TORQUE_TOPICS`` with messages.
     namespace : str
         The robot's namespace.
     joints : tuple of str
@@ -222,6 +237,9 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
         How the torques are timed: ``stamp`` (the header stamp), ``receive`` (the bag's log
         time: when the recorder received it, right for commands in a bag recorded on the
         robot's host) or ``auto`` (:func:`torque_timing`).
+    command_joints : tuple of str, optional
+        The joints in the order of a ``Float64MultiArray``'s values (ros2_control's
+        ``joints``); ``joints`` by default.
 
     Returns
     -------
@@ -242,7 +260,7 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
             # The measured effort first: it is what acted, stamped when it acted; the command
             # wheel_torque is stamped with the pose it came from and acts, in real time, from
             # its arrival at the robot (a latency later).
-            candidates = [_topic(namespace, n) for n in ('joint_states', 'wheel_torque')]
+            candidates = [_topic(namespace, n) for n in TORQUE_TOPICS]
             present = [n for n in candidates if counts.get(n, 0) > 0]
             torque_name = present[0] if present else candidates[0]
         else:
@@ -255,13 +273,19 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
                                       f'topic {torque_name} (topics: {sorted(types)})')
         for name, allowed in ((pose_name, ('geometry_msgs/msg/PoseStamped',
                                            'nav_msgs/msg/Odometry')),
-                              (torque_name, ('sensor_msgs/msg/JointState',))):
+                              (torque_name, ('sensor_msgs/msg/JointState', ARRAY_TYPE))):
             if types[name] not in allowed:
                 raise ValueError(f'{path}: {name} is {types[name]}, expected one of {allowed}')
+        stamped = types[torque_name] != ARRAY_TYPE
+        order = _array_order(joints, command_joints) if not stamped else None
         poses, frames, torques, pose_lags, torque_logs = [], set(), [], [], []
         wanted = [c for c in bag.connections if c.topic in (pose_name, torque_name)]
         for connection, log_ns, raw in bag.messages(connections=wanted):
             message = typestore.deserialize_cdr(raw, connection.msgtype)
+            if connection.topic == torque_name and not stamped:
+                torques.append((log_ns * 1e-9, *_array_efforts(message, order, torque_name)))
+                torque_logs.append(log_ns * 1e-9)
+                continue
             stamp = stamp_seconds(message.header.stamp)
             if connection.topic == pose_name:
                 pose = message.pose.pose if hasattr(message, 'child_frame_id') \
@@ -277,7 +301,7 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
     if len(frames) > 1:
         raise IdentificationError('frames', f'{path}: the poses on {pose_name} are in several '
                                   f'frames {sorted(frames)}')
-    timing, reason = torque_timing(torque_name, torque_time, pose_lags)
+    timing, reason = torque_timing(torque_name, torque_time, pose_lags, stamped)
     torques = np.array(torques, dtype=float)
     receive_lags = np.array(torque_logs) - torques[:, 0]
     if timing == 'receive':
@@ -287,8 +311,28 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
               'torque_time_reason': reason,
               'torque_log_lag_s': {'median': float(np.median(receive_lags)),
                                    'min': float(receive_lags.min()),
-                                   'max': float(receive_lags.max())}}
+                                   'max': float(receive_lags.max())} if stamped else None}
+    if not stamped:
+        source['command_joints'] = list(joints if command_joints is None else command_joints)
     return recording_from_samples(poses, torques, source)
+
+
+def _array_order(joints, command_joints):
+    """Return where the right and left wheels' values are in an effort command array."""
+    command_joints = tuple(joints if command_joints is None else command_joints)
+    if sorted(command_joints) != sorted(joints) or len(set(command_joints)) != 2:
+        raise ValueError(f'command_joints {list(command_joints)} must list the wheel joints '
+                         f'{list(joints)} once each')
+    return tuple(command_joints.index(joint) for joint in joints)
+
+
+def _array_efforts(message, order, topic):
+    """Return the (right, left) efforts of an effort command array, or refuse."""
+    data = list(message.data)
+    if len(data) != 2:
+        raise IdentificationError('torque_missing', f'a message on {topic} has {len(data)} '
+                                  "values, not the two wheels' efforts")
+    return tuple(float(data[i]) for i in order)
 
 
 def _wheel_efforts(message, joints, topic):

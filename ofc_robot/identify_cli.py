@@ -47,8 +47,10 @@ def build_parser():
                         help='geometry_msgs/PoseStamped or nav_msgs/Odometry topic (default: '
                         'pose)')
     parser.add_argument('--torque-topic', default=None,
-                        help='sensor_msgs/JointState topic with the wheel torques in effort '
-                        '(default: joint_states, the measured effort, else wheel_torque)')
+                        help='sensor_msgs/JointState topic with the wheel torques in effort, '
+                        'or std_msgs/Float64MultiArray effort commands (default: '
+                        'joint_states, the measured effort, else wheel_torque, else '
+                        'effort_controller/commands)')
     parser.add_argument('--torque-time', choices=TORQUE_TIMES, default='auto',
                         help="time of each torque of a bag: its header stamp, or the bag's "
                         'log (receive) time, right for commands (wheel_torque, stamped with '
@@ -58,6 +60,10 @@ def build_parser():
                         'in identification.json, data[].torque_time')
     parser.add_argument('--joints', nargs=2, default=list(DEFAULT_JOINTS),
                         metavar=('RIGHT', 'LEFT'), help='wheel joint names')
+    parser.add_argument('--command-joints', nargs=2, default=None, metavar=('FIRST', 'SECOND'),
+                        help='for a std_msgs/Float64MultiArray torque topic (effort commands, '
+                        'unstamped, timed by the log time): the joints in the order of its '
+                        'values (default: the --joints order, right then left)')
     defaults = IdentificationOptions()
     parser.add_argument('--segment', type=float, default=defaults.segment,
                         help='shooting segment [s]')
@@ -79,7 +85,8 @@ def read_input(path, args):
     if path.is_dir() or path.suffix in ('.mcap', '.db3'):
         folder = path if path.is_dir() else path.parent
         return read_bag(folder, args.pose_topic, args.torque_topic, args.namespace,
-                        tuple(args.joints), args.torque_time)
+                        tuple(args.joints), args.torque_time,
+                        None if args.command_joints is None else tuple(args.command_joints))
     if path.suffix == '.csv':
         return read_trajectory_csv(path)
     raise ValueError(f'{path}: neither a bag folder nor a .csv file')

@@ -110,9 +110,10 @@ def write_bag(path, topics, storage=StoragePlugin.MCAP, log_times=None):
         for topic, (type_name, messages) in topics.items():
             connection = writer.add_connection(topic, type_name, typestore=TYPESTORE)
             for i, message in enumerate(messages):
-                time_ns = message.header.stamp.sec * 10 ** 9 + message.header.stamp.nanosec
                 if topic in log_times:
                     time_ns = int(round(log_times[topic][i] * 1e9))
+                else:
+                    time_ns = message.header.stamp.sec * 10 ** 9 + message.header.stamp.nanosec
                 writer.write(connection, time_ns,
                              TYPESTORE.serialize_cdr(message, type_name))
     return path
@@ -456,3 +457,27 @@ def test_a_command_in_a_bag_is_timed_by_its_receive_time_when_that_is_its_clock(
     assert_allclose(measured.torque_t, ticks[:, 0], atol=1e-9)
     with pytest.raises(ValueError, match='torque_time'):
         read_bag(bag, torque_time='arrival')
+
+
+def test_unstamped_effort_commands_are_timed_by_their_receive_time(tmp_path, changing):
+    """#18: ros2_control's effort_controller/commands: no stamp, the joints in its order."""
+    poses, changes, _ = changing
+    array = TYPESTORE.types['std_msgs/msg/Float64MultiArray']
+    layout = TYPESTORE.types['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0)
+    commands = [array(layout=layout, data=np.array([b, a])) for _, a, b in changes]
+    write_bag(tmp_path / 'bag', {
+        '/pose': ('geometry_msgs/msg/PoseStamped', [pose_message(*p) for p in poses]),
+        '/effort_controller/commands': ('std_msgs/msg/Float64MultiArray', commands)},
+        log_times={'/pose': poses[:, 0] + 0.02, '/effort_controller/commands': changes[:, 0]})
+    # The values come left, right: the controller's joints in that order.
+    left_first = ('left_wheel_joint', 'right_wheel_joint')
+    recording = read_bag(tmp_path / 'bag', command_joints=left_first)
+    assert recording.source['torque_topic'] == '/effort_controller/commands'
+    assert recording.source['torque_time'] == 'receive'
+    assert recording.source['command_joints'] == list(left_first)
+    assert_allclose(recording.torque_t, changes[:, 0], atol=1e-9)
+    assert_allclose(recording.torque, changes[:, 1:], rtol=0, atol=0)
+    with pytest.raises(ValueError, match='no stamp'):
+        read_bag(tmp_path / 'bag', torque_time='stamp')
+    with pytest.raises(ValueError, match='command_joints'):
+        read_bag(tmp_path / 'bag', command_joints=('left_wheel_joint', 'caster'))

@@ -183,9 +183,10 @@ class Recorder(Node):
             In real time, when it was received (the wall clock now if not known). In
             lockstep, the message's own stamp if it has a plausible one (not beyond the
             newest simulated time by more than ``CLOCK_LEAD_LIMIT_NS``: a node on the wall
-            clock or an injected fault must not move the timeline), else the newest simulated time (0 before the loop starts).
-            The simulated time is what the plant says: its ``/clock`` and its true state's
-            stamps, the newest of a batch, which is written once it is taken.
+            clock or an injected fault must not move the timeline), else the newest
+            simulated time (0 before the loop starts). The simulated time is what the plant
+            says: its ``/clock`` and its true state's stamps, the newest of a batch, which is
+            written once it is taken.
 
         """
         if not self.simulated_time:
