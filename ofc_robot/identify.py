@@ -159,7 +159,7 @@ def _topic(namespace, name):
     return f'/{prefix}/{name}' if prefix else f'/{name}'
 
 
-def torque_timing(torque_topic, torque_time, pose_lags, stamped=True):
+def torque_timing(torque_topic, torque_time, pose_lags, stamped=True, torque_lags=()):
     """
     Choose how the torques of a bag are timed, and say why.
 
@@ -169,8 +169,10 @@ def torque_timing(torque_topic, torque_time, pose_lags, stamped=True):
     has that arrival as its log time. So ``auto`` takes the stamp for a topic named
     ``joint_states`` and the log time for any other, if the poses' log times are on their
     stamps' clock (each at most ``SAME_CLOCK_LAG`` after its stamp, none before); else the stamp.
-    Unstamped effort commands (``Float64MultiArray``) have only the log time: refused
-    (``stamps``) if it is not on the poses' clock.
+    A command logged at its stamps (within 1 us: a bag in simulated time, as ``ofc-loop``
+    writes in lockstep, where a torque acts from its stamp) keeps them. Unstamped effort
+    commands (``Float64MultiArray``) have only the log time: refused (``stamps``) if it is
+    not on the poses' clock.
 
     Parameters
     ----------
@@ -182,6 +184,8 @@ def torque_timing(torque_topic, torque_time, pose_lags, stamped=True):
         The poses' log times minus their stamps [s].
     stamped : bool
         Whether the torque messages carry a stamp.
+    torque_lags : numpy.ndarray
+        The torques' log times minus their stamps [s].
 
     Returns
     -------
@@ -197,6 +201,8 @@ def torque_timing(torque_topic, torque_time, pose_lags, stamped=True):
         return torque_time, 'chosen'
     if stamped and torque_topic.rsplit('/', 1)[-1] == 'joint_states':
         return 'stamp', "auto: the robot's effort, stamped when it was measured or applied"
+    if stamped and len(torque_lags) and np.all(np.abs(torque_lags) <= 1e-6):
+        return 'stamp', 'auto: a command logged at its stamps (simulated time): the stamps'
     lags = np.asarray(pose_lags, dtype=float)
     logged = (f'poses logged {lags.min():.3g} to {lags.max():.3g} s after their stamps'
               if lags.size else 'no pose')
@@ -301,9 +307,9 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
     if len(frames) > 1:
         raise IdentificationError('frames', f'{path}: the poses on {pose_name} are in several '
                                   f'frames {sorted(frames)}')
-    timing, reason = torque_timing(torque_name, torque_time, pose_lags, stamped)
     torques = np.array(torques, dtype=float)
     receive_lags = np.array(torque_logs) - torques[:, 0]
+    timing, reason = torque_timing(torque_name, torque_time, pose_lags, stamped, receive_lags)
     if timing == 'receive':
         torques[:, 0] = torque_logs
     source = {'file': str(path), 'pose_topic': pose_name, 'torque_topic': torque_name,

@@ -192,9 +192,9 @@ def test_the_command_line_writes_a_parameter_file_that_the_nodes_and_ofc_sim_tak
     # The rest of the given file is kept: paper-1's reference, now with the identified robot.
     assert scenario.name == load_scenario('paper_1').name
     assert summary['data'][0]['torque_topic'] == '/wheel_torque'
-    # A command in a bag whose log times are its stamps' clock: timed by them, and said so.
-    assert summary['torque_time'] == ['receive']
-    assert summary['data'][0]['torque_time_reason'].startswith('auto: a command')
+    # A command logged at its stamps (as ofc-loop in lockstep): timed by them, and said so.
+    assert summary['torque_time'] == ['stamp']
+    assert summary['data'][0]['torque_time_reason'].startswith('auto: a command logged at')
     assert summary['data'][0]['pose_samples'] == len(poses)
     assert all(summary['estimates'][n]['standard_error'] > 0.0 for n in MODEL_CONSTANTS)
     assert (out / 'identification.png').stat().st_size > 10_000
