@@ -22,7 +22,9 @@ the plant's periodic ``joint_states`` samples (the effort at each tick, without 
 at each change: what a ros2_control broadcaster reports), and with ``wheel_torque`` timed by
 the bag's receive (log) time (``--torque-time receive``). ``receive_time_error`` compares each
 command's receive time in the bag with the time the plant applied it (its ``joint_states``
-sample at that change, matched by the torque's values).
+sample at that change, matched by the torque's values). A variant that the default limits
+refuse is fitted again with a relative standard error limit of 5 % to see its estimate
+(``refused_at_default``).
 """
 
 import argparse
@@ -42,8 +44,9 @@ if str(REPO_ROOT) not in sys.path:
 from machine_info import machine  # noqa: E402
 import numpy as np  # noqa: E402
 from ofc_nodes.tools.processes import allocate_domain_id  # noqa: E402
-from ofc_robot.identify import (IdentificationError, identify, MODEL_CONSTANTS,  # noqa: E402
-                                model_constants, read_bag, Recording)
+from ofc_robot.identify import (IdentificationError, IdentificationOptions,  # noqa: E402
+                                identify, MODEL_CONSTANTS, model_constants, read_bag,
+                                Recording)
 from ofc_robot.model import RobotParameters  # noqa: E402
 from ofc_robot.scenario import load_scenario  # noqa: E402
 from ofc_robot.simulation import simulate_sampled  # noqa: E402
@@ -51,6 +54,8 @@ from ofc_robot.simulation import simulate_sampled  # noqa: E402
 DRAWN = ('m_c', 'm_w', 'I_c', 'I_w', 'I_m', 'a', 'd11', 'd22')
 SUCCESS_TIME = 29.9
 SUCCESS_ERR = 0.05
+# The refusal limit for a variant that the default one refuses, to see its estimate anyway.
+RELAXED = IdentificationOptions(max_relative_error=0.05)
 
 
 def draw_plants(count, spread, seed):
@@ -110,10 +115,10 @@ def relative_errors(found, true):
             for name, get in quantities.items()}
 
 
-def fit(recording, true):
+def fit(recording, true, options=None):
     """Identify one recording; return the result and its row entries (or the refusal)."""
     try:
-        result = identify([recording], RobotParameters())
+        result = identify([recording], RobotParameters(), options)
     except IdentificationError as error:
         return None, {'refused': str(error)}
     return result, {
@@ -123,6 +128,20 @@ def fit(recording, true):
         'torque_topic': result.data[0]['torque_topic'],
         'torque_time': result.data[0]['torque_time'],
     }
+
+
+def variant(recording, true):
+    """
+    Fit a variant; if the default limits refuse it, again with ``RELAXED`` to see its estimate.
+
+    A record with the torques' times wrong fits worse, and its standard errors grow: the
+    weakest direction can pass the default 1 % limit of refusal.
+    """
+    _, entries = fit(recording, true)
+    if 'refused' in entries:
+        _, relaxed = fit(recording, true, RELAXED)
+        entries = dict(relaxed, refused_at_default=entries['refused'])
+    return entries
 
 
 def tick_samples_only(recording):
@@ -178,8 +197,8 @@ def analyse(index, plant, bag, clock):
     if clock == 'realtime':
         commands = read_bag(bag, torque_topic='wheel_torque', torque_time='receive')
         row['variants'] = {
-            'joint_states, tick samples only': fit(tick_samples_only(measured), true)[1],
-            'wheel_torque by receive time': fit(commands, true)[1]}
+            'joint_states, tick samples only': variant(tick_samples_only(measured), true),
+            'wheel_torque by receive time': variant(commands, true)}
         row['receive_time_error'] = receive_time_error(commands, measured)
     return row
 
@@ -198,6 +217,8 @@ def summarize(rows):
         fitted = [r['variants'][name] for r in rows if 'refused' not in r['variants'][name]]
         variants[name] = {
             'refused': len(rows) - len(fitted),
+            'refused_at_default_limit': sum('refused_at_default' in r['variants'][name]
+                                            for r in rows),
             'worst_relative_error': {q: max(abs(f['relative_error'][q]) for f in fitted)
                                      for q in names} if fitted else {},
             'plants_within_bounds': sum(all(abs(f['relative_error'][q]) <= within[q]
