@@ -418,12 +418,14 @@ def recording_from_samples(poses, torques, source):
     # A message published again (the plant repeats its pose while it waits for a torque) is
     # the same sample; one stamp with two different values is not.
     poses, torques = _without_repeats(poses), _without_repeats(torques)
-    for name, stamps in (('pose', poses[:, 0]), ('torque', torques[:, 0])):
-        repeated = np.flatnonzero(np.diff(stamps) <= 0.0)
-        if repeated.size:
-            raise IdentificationError('stamps', f'{where}: {repeated.size} {name} stamp(s) '
-                                      f'with different values, first at '
-                                      f'{float(stamps[repeated[0]])!r} s')
+    # A torque holds from its stamp to the next one: of two at one stamp (as a float, 0.24 us
+    # apart or less at today's epoch), the one before held for no time; the later one acts.
+    torques = torques[np.append(np.diff(torques[:, 0]) > 0.0, True)]
+    repeated = np.flatnonzero(np.diff(poses[:, 0]) <= 0.0)
+    if repeated.size:
+        raise IdentificationError('stamps', f'{where}: {repeated.size} pose stamp(s) with '
+                                  f'different values, first at '
+                                  f'{float(poses[repeated[0], 0])!r} s')
     inside = poses[:, 0] >= torques[0, 0] - 1e-9
     if poses.shape[0] and not inside.any() or poses.shape[0] and \
             torques[-1, 0] < poses[0, 0] - 1.0:

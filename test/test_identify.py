@@ -241,6 +241,12 @@ def test_held_torques_are_the_mean_over_each_pose_interval():
                           np.array([-0.05, 0.05, 0.1, 0.15]),
                           np.array([[1.0, 0.0], [3.0, 0.0], [5.0, 1.0], [7.0, 2.0]]), {})
     assert_allclose(held_torques(recording), [[2.0, 0.0], [6.0, 1.5]])
+    # Two torques at one stamp (a change and a sample within a float's resolution): the
+    # later one acts, the earlier held for no time.
+    kept = recording_from_samples([(0.0, 0, 0, 0), (0.1, 0, 0, 0)],
+                                  [(0.0, 1.0, 0.0), (0.05, 2.0, 0.0), (0.05, 3.0, 0.0)], {})
+    assert_allclose(kept.torque_t, [0.0, 0.05])
+    assert_allclose(kept.torque, [[1.0, 0.0], [3.0, 0.0]])
 
 
 def straight_line(duration=12.0, speed=2.0):
