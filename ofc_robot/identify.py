@@ -159,6 +159,11 @@ def _topic(namespace, name):
     return f'/{prefix}/{name}' if prefix else f'/{name}'
 
 
+def is_effort_report(torque_topic):
+    """Whether a torque topic is the robot's report of the effort it applies (joint_states)."""
+    return torque_topic.rsplit('/', 1)[-1] == 'joint_states'
+
+
 def torque_timing(torque_topic, torque_time, pose_lags, stamped=True, torque_lags=()):
     """
     Choose how the torques of a bag are timed, and say why.
@@ -199,7 +204,7 @@ def torque_timing(torque_topic, torque_time, pose_lags, stamped=True, torque_lag
         raise ValueError(f'{torque_topic} has no stamp: time it by the log time (receive)')
     if torque_time != 'auto':
         return torque_time, 'chosen'
-    if stamped and torque_topic.rsplit('/', 1)[-1] == 'joint_states':
+    if stamped and is_effort_report(torque_topic):
         return 'stamp', "auto: the robot's effort, stamped when it was measured or applied"
     if stamped and len(torque_lags) and np.all(np.abs(torque_lags) <= 1e-6):
         return 'stamp', 'auto: a command logged at its stamps (simulated time): the stamps'
@@ -315,6 +320,8 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
     source = {'file': str(path), 'pose_topic': pose_name, 'torque_topic': torque_name,
               'frame': frames.pop(), 'joints': list(joints), 'torque_time': timing,
               'torque_time_reason': reason,
+              'same_stamp': ('first' if timing == 'stamp' and not is_effort_report(torque_name)
+                             else 'last'),
               'torque_log_lag_s': {'median': float(np.median(receive_lags)),
                                    'min': float(receive_lags.min()),
                                    'max': float(receive_lags.max())} if stamped else None}
@@ -398,7 +405,9 @@ def recording_from_samples(poses, torques, source):
     torques : sequence of (t, tau_1, tau_2)
         Torque samples [s, N m, N m].
     source : dict
-        Description of the data, kept in the result.
+        Description of the data, kept in the result. Its ``same_stamp`` says which of two
+        torques at one stamp acts: ``'last'`` (default: an effort report) or ``'first'`` (a
+        command timed by its stamp: the robot drops a repeated stamp).
 
     Returns
     -------
@@ -418,9 +427,15 @@ def recording_from_samples(poses, torques, source):
     # A message published again (the plant repeats its pose while it waits for a torque) is
     # the same sample; one stamp with two different values is not.
     poses, torques = _without_repeats(poses), _without_repeats(torques)
-    # A torque holds from its stamp to the next one: of two at one stamp (as a float, 0.24 us
-    # apart or less at today's epoch), the one before held for no time; the later one acts.
-    torques = torques[np.append(np.diff(torques[:, 0]) > 0.0, True)]
+    # A torque holds from its stamp to the next one. Of two at one stamp (as a float, 0.24 us
+    # apart or less at today's epoch): an effort report's earlier one held for no time, the
+    # later one acts; of two commands stamped with one pose, the robot applies the first and
+    # drops the second (the plant's repeated-stamp rule, ofc_nodes/torque_input.py).
+    distinct = np.diff(torques[:, 0]) > 0.0
+    if source.get('same_stamp', 'last') == 'first':
+        torques = torques[np.concatenate([[True], distinct])]
+    else:
+        torques = torques[np.append(distinct, True)]
     repeated = np.flatnonzero(np.diff(poses[:, 0]) <= 0.0)
     if repeated.size:
         raise IdentificationError('stamps', f'{where}: {repeated.size} pose stamp(s) with '

@@ -195,6 +195,7 @@ def test_the_command_line_writes_a_parameter_file_that_the_nodes_and_ofc_sim_tak
     # A command logged at its stamps (as ofc-loop in lockstep): timed by them, and said so.
     assert summary['torque_time'] == ['stamp']
     assert summary['data'][0]['torque_time_reason'].startswith('auto: a command logged at')
+    assert summary['data'][0]['same_stamp'] == 'first'
     assert summary['data'][0]['pose_samples'] == len(poses)
     assert all(summary['estimates'][n]['standard_error'] > 0.0 for n in MODEL_CONSTANTS)
     assert (out / 'identification.png').stat().st_size > 10_000
@@ -247,6 +248,11 @@ def test_held_torques_are_the_mean_over_each_pose_interval():
                                   [(0.0, 1.0, 0.0), (0.05, 2.0, 0.0), (0.05, 3.0, 0.0)], {})
     assert_allclose(kept.torque_t, [0.0, 0.05])
     assert_allclose(kept.torque, [[1.0, 0.0], [3.0, 0.0]])
+    # Two commands stamped with one pose: the robot applied the first and dropped the second.
+    first = recording_from_samples([(0.0, 0, 0, 0), (0.1, 0, 0, 0)],
+                                   [(0.0, 1.0, 0.0), (0.05, 2.0, 0.0), (0.05, 3.0, 0.0)],
+                                   {'same_stamp': 'first'})
+    assert_allclose(first.torque, [[1.0, 0.0], [2.0, 0.0]])
 
 
 def straight_line(duration=12.0, speed=2.0):
