@@ -215,15 +215,19 @@ def summarize(rows):
     variants = {}
     for name in (rows[0].get('variants', {}) if rows else {}):
         fitted = [r['variants'][name] for r in rows if 'refused' not in r['variants'][name]]
+        # One refused at ofc-identify's default limit and fitted again at 5 % shows its
+        # estimate in the worst errors, but is not within bounds: ofc-identify would give no
+        # estimate (exit 2).
+        accepted = [f for f in fitted if 'refused_at_default' not in f]
         variants[name] = {
             'refused': len(rows) - len(fitted),
-            'refused_at_default_limit': sum('refused_at_default' in r['variants'][name]
-                                            for r in rows),
+            'refused_at_default_limit': len(fitted) - len(accepted),
             'worst_relative_error': {q: max(abs(f['relative_error'][q]) for f in fitted)
                                      for q in names} if fitted else {},
             'plants_within_bounds': sum(all(abs(f['relative_error'][q]) <= within[q]
-                                            for q in names) for f in fitted)}
-    receive = [r['receive_time_error'] for r in rows if 'receive_time_error' in r]
+                                            for q in names) for f in accepted)}
+    receive = [r['receive_time_error'] for r in rows
+               if r.get('receive_time_error', {}).get('matched')]
     return {
         'worst_relative_error': {name: max(abs(r['relative_error'][name]) for r in rows)
                                  for name in names},

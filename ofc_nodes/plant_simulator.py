@@ -7,7 +7,7 @@ controller's stamped wheel torques ``wheel_torque`` (``sensor_msgs/JointState``)
 says which step a torque belongs to (lockstep), and in real time which commands are stale: a
 torque not newer than the newest one applied, or computed from a pose older than
 ``command_timeout`` (held back by a link and released late), is dropped and counted
-(:func:`ofc_nodes.torque_input.stale_command`). With ``command_input: array`` the real-time
+(:func:`ofc_robot.sampled_loop.stale_command`). With ``command_input: array`` the real-time
 plant takes ``effort_controller/commands`` (``std_msgs/Float64MultiArray`` in the order of the
 ``joints`` parameter) instead, as ros2_control's effort group controller does: unstamped, every
 command that arrives is applied. In real time it also publishes, while it has a subscriber,
@@ -53,13 +53,12 @@ from ofc_nodes.safety import saturate
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (GROUND_TRUTH_TOPIC, JOINT_STATES_TOPIC, POSE_TOPIC,
                               TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
-from ofc_nodes.torque_input import stale_command
 from ofc_nodes.wire import (decode_float64_array, decode_joints, encode_clock, encode_estimate,
                             encode_joints, encode_pose)
 from ofc_robot.model import require_finite_vector, require_positive, RobotModel
 from ofc_robot.parameters import CLOCK_MODES, COMMAND_INPUTS
 from ofc_robot.sampled import torque_at
-from ofc_robot.sampled_loop import PoseDelayLine
+from ofc_robot.sampled_loop import PoseDelayLine, stale_command
 from ofc_robot.scenario import EVENT_COLUMNS, events_from_columns
 from ofc_robot.simulation import advance_plant, apply_initial_events, period_ns
 from ofc_robot.transform import unwrap_angle
@@ -327,7 +326,7 @@ class PlantSimulator(ManagedNode):
         else:
             self.start_ns = self.get_clock().now().nanoseconds
             self.position_ns = 0
-            self.effort_sent_ns = None  # stamp of the newest joint_states published
+            self.effort_sent = None  # (stamp, torque) of the newest joint_states published
             self.create_timer(config.step_ns / 1e9, self._realtime_tick)
             self.create_timer(0.02, self._command_watchdog,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -535,12 +534,13 @@ class PlantSimulator(ManagedNode):
 
     def _publish_effort(self):
         """Real time: publish the applied torque on ``joint_states``, stamped now (the plant's)."""
-        stamp_ns = self.start_ns + self.position_ns
-        if stamp_ns != self.effort_sent_ns and \
-                self.joint_state_publisher.get_subscription_count():
-            self.joint_state_publisher.publish(encode_joints(stamp_ns, self.config.joint_names,
+        # Once per stamp and torque: a tick right after a change has both already. A change
+        # at the stamp of the sample before it (no time passed) goes out too: the later acts.
+        sample = (self.start_ns + self.position_ns, self.torque)
+        if sample != self.effort_sent and self.joint_state_publisher.get_subscription_count():
+            self.joint_state_publisher.publish(encode_joints(sample[0], self.config.joint_names,
                                                              self.torque))
-            self.effort_sent_ns = stamp_ns
+            self.effort_sent = sample
 
     def _realtime_tick(self):
         self._advance_realtime_to_now()

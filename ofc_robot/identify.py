@@ -29,6 +29,7 @@ from types import SimpleNamespace
 
 import numpy as np
 from ofc_robot.model import rk4_substeps, RobotModel, RobotParameters
+from ofc_robot.sampled_loop import stale_command
 from ofc_robot.transform import yaw_of_quaternion
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
@@ -288,7 +289,12 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
             if types[name] not in allowed:
                 raise ValueError(f'{path}: {name} is {types[name]}, expected one of {allowed}')
         stamped = types[torque_name] != ARRAY_TYPE
+        if stamped and command_joints is not None:
+            raise ValueError(f'command_joints is for an unstamped effort array; {torque_name} '
+                             f'is {types[torque_name]}: its joints are named')
         order = _array_order(joints, command_joints) if not stamped else None
+        # Stamped commands go through the robot's rule of which it applies (applied_commands).
+        commands = stamped and not is_effort_report(torque_name)
         poses, frames, torques, pose_lags, torque_logs = [], set(), [], [], []
         wanted = [c for c in bag.connections if c.topic in (pose_name, torque_name)]
         for connection, log_ns, raw in bag.messages(connections=wanted):
@@ -307,8 +313,14 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
                               yaw_of_quaternion(q.x, q.y, q.z, q.w)))
                 pose_lags.append(log_ns * 1e-9 - stamp)
             else:
-                torques.append((stamp, *_wheel_efforts(message, joints, torque_name)))
-                torque_logs.append(log_ns * 1e-9)
+                stamp_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+                torques.append((stamp_ns, log_ns, *_wheel_efforts(message, joints, torque_name)))
+    dropped = 0
+    if commands:
+        torques, dropped = applied_commands(torques)
+    if stamped:
+        torque_logs = [log_ns * 1e-9 for _, log_ns, *_ in torques]
+        torques = [(stamp_ns * 1e-9, *efforts) for stamp_ns, _, *efforts in torques]
     if len(frames) > 1:
         raise IdentificationError('frames', f'{path}: the poses on {pose_name} are in several '
                                   f'frames {sorted(frames)}')
@@ -320,14 +332,43 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
     source = {'file': str(path), 'pose_topic': pose_name, 'torque_topic': torque_name,
               'frame': frames.pop(), 'joints': list(joints), 'torque_time': timing,
               'torque_time_reason': reason,
-              'same_stamp': ('first' if timing == 'stamp' and not is_effort_report(torque_name)
-                             else 'last'),
+              'commands_dropped': dropped,
               'torque_log_lag_s': {'median': float(np.median(receive_lags)),
                                    'min': float(receive_lags.min()),
                                    'max': float(receive_lags.max())} if stamped else None}
     if not stamped:
         source['command_joints'] = list(joints if command_joints is None else command_joints)
     return recording_from_samples(poses, torques, source)
+
+
+def applied_commands(commands):
+    """
+    Return the stamped torque commands that the robot applied, and how many it dropped.
+
+    The rule is the plant's (:func:`ofc_robot.sampled_loop.stale_command`): a non-zero command
+    not newer than the newest non-zero one applied (a repeat, or out of order) is dropped; a
+    zero is always applied. Its age limit is left out: the robot's ``command_timeout`` is not
+    in a bag.
+
+    Parameters
+    ----------
+    commands : list of (int, int, float, float)
+        ``(stamp_ns, log_ns, tau_1, tau_2)`` in the order received (the bag's) [ns, ns, N m].
+
+    Returns
+    -------
+    tuple
+        ``(applied, dropped)``: the commands applied, in that order, and the number dropped.
+
+    """
+    applied, newest_ns = [], None
+    for command in commands:
+        stamp_ns, log_ns, *torque = command
+        if stale_command(stamp_ns, torque, newest_ns, log_ns, 0) is None:
+            applied.append(command)
+            if any(value != 0.0 for value in torque):
+                newest_ns = stamp_ns
+    return applied, len(commands) - len(applied)
 
 
 def _array_order(joints, command_joints):
@@ -405,9 +446,7 @@ def recording_from_samples(poses, torques, source):
     torques : sequence of (t, tau_1, tau_2)
         Torque samples [s, N m, N m].
     source : dict
-        Description of the data, kept in the result. Its ``same_stamp`` says which of two
-        torques at one stamp acts: ``'last'`` (default: an effort report) or ``'first'`` (a
-        command timed by its stamp: the robot drops a repeated stamp).
+        Description of the data, kept in the result.
 
     Returns
     -------
@@ -427,15 +466,10 @@ def recording_from_samples(poses, torques, source):
     # A message published again (the plant repeats its pose while it waits for a torque) is
     # the same sample; one stamp with two different values is not.
     poses, torques = _without_repeats(poses), _without_repeats(torques)
-    # A torque holds from its stamp to the next one. Of two at one stamp (as a float, 0.24 us
-    # apart or less at today's epoch): an effort report's earlier one held for no time, the
-    # later one acts; of two commands stamped with one pose, the robot applies the first and
-    # drops the second (the plant's repeated-stamp rule, ofc_nodes/torque_input.py).
-    distinct = np.diff(torques[:, 0]) > 0.0
-    if source.get('same_stamp', 'last') == 'first':
-        torques = torques[np.concatenate([[True], distinct])]
-    else:
-        torques = torques[np.append(distinct, True)]
+    # A torque holds from its stamp to the next one: of two at one stamp (as a float, 0.24 us
+    # apart or less at today's epoch), the one before held for no time; the later one acts.
+    # (Commands the robot dropped are gone already: read_bag's applied_commands.)
+    torques = torques[np.append(np.diff(torques[:, 0]) > 0.0, True)]
     repeated = np.flatnonzero(np.diff(poses[:, 0]) <= 0.0)
     if repeated.size:
         raise IdentificationError('stamps', f'{where}: {repeated.size} pose stamp(s) with '

@@ -9,8 +9,9 @@ needs between two control periods (the two newest poses used, continuous yaw; th
 state at the newest one; the torques sent, each with the time at which it starts to act, pruned
 to those that may still matter) and the rule of when the held torque starts. Stamps are
 absolute [ns]; the law's time is the reference's, ``(stamp - reference start) / 1e9``
-(``simulate_sampled``'s reference starts at 0). No ROS here: test/test_sampled_loop.py tests
-the classes.
+(``simulate_sampled``'s reference starts at 0). :func:`stale_command` is the robot's rule for
+which stamped commands it applies (the plant simulator's, and ``ofc-identify``'s reading of a
+bag of commands). No ROS here: test/test_sampled_loop.py tests the classes.
 """
 
 import bisect
@@ -237,3 +238,42 @@ def newest_pose_stamps(period_stamps, latency, jitter, seed):
         line.due(stamp)
         newest.append(line.newest[0] if line.newest else None)
     return newest
+
+
+def stale_command(stamp_ns, torque, newest_applied_ns, clock_ns, max_age_ns):
+    """
+    Return why a stamped torque command must not be applied, or ``None`` to apply it.
+
+    A computed torque carries the stamp of the pose it was computed from: the robot's clock.
+    One that is not newer than the newest one applied (a repeat, or released out of order), or
+    computed from a pose older than ``max_age_ns`` (held back by a link and released late), is
+    stale. A zero torque is always applied and does not count as the newest: zero is always
+    safe, and the zeros of the controller's watchdog and emergency stop are stamped with the
+    controller's clock, which need not be the robot's.
+
+    Parameters
+    ----------
+    stamp_ns : int
+        Stamp of the command [ns].
+    torque : sequence of float
+        The command [N m].
+    newest_applied_ns : int or None
+        Stamp of the newest non-zero command applied [ns], ``None`` before the first.
+    clock_ns : int
+        The robot's clock [ns].
+    max_age_ns : int
+        Largest age of the pose a command was computed from [ns] (0: no limit).
+
+    Returns
+    -------
+    str or None
+        The reason to drop it, or ``None``.
+
+    """
+    if all(value == 0.0 for value in torque):
+        return None
+    if newest_applied_ns is not None and stamp_ns <= newest_applied_ns:
+        return 'torque not newer than the newest applied: dropped'
+    if max_age_ns and clock_ns - stamp_ns > max_age_ns:
+        return 'torque computed from a pose older than command_timeout: dropped'
+    return None

@@ -13,10 +13,11 @@ import numpy as np
 from numpy.testing import assert_allclose
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.observer import ObserverNode
-from ofc_robot.identify import (held_torques, IdentificationError, IdentificationOptions,
-                                identify, MODEL_CONSTANTS, model_constants,
-                                physical_parameters, read_bag, read_trajectory_csv,
-                                Recording, recording_from_samples, split_at_gaps)
+from ofc_robot.identify import (applied_commands, held_torques, IdentificationError,
+                                IdentificationOptions, identify, MODEL_CONSTANTS,
+                                model_constants, physical_parameters, read_bag,
+                                read_trajectory_csv, Recording, recording_from_samples,
+                                split_at_gaps)
 from ofc_robot.identify_cli import main
 from ofc_robot.model import RobotModel, RobotParameters
 from ofc_robot.scenario import load_scenario
@@ -195,7 +196,7 @@ def test_the_command_line_writes_a_parameter_file_that_the_nodes_and_ofc_sim_tak
     # A command logged at its stamps (as ofc-loop in lockstep): timed by them, and said so.
     assert summary['torque_time'] == ['stamp']
     assert summary['data'][0]['torque_time_reason'].startswith('auto: a command logged at')
-    assert summary['data'][0]['same_stamp'] == 'first'
+    assert summary['data'][0]['commands_dropped'] == 0
     assert summary['data'][0]['pose_samples'] == len(poses)
     assert all(summary['estimates'][n]['standard_error'] > 0.0 for n in MODEL_CONSTANTS)
     assert (out / 'identification.png').stat().st_size > 10_000
@@ -248,11 +249,17 @@ def test_held_torques_are_the_mean_over_each_pose_interval():
                                   [(0.0, 1.0, 0.0), (0.05, 2.0, 0.0), (0.05, 3.0, 0.0)], {})
     assert_allclose(kept.torque_t, [0.0, 0.05])
     assert_allclose(kept.torque, [[1.0, 0.0], [3.0, 0.0]])
-    # Two commands stamped with one pose: the robot applied the first and dropped the second.
-    first = recording_from_samples([(0.0, 0, 0, 0), (0.1, 0, 0, 0)],
-                                   [(0.0, 1.0, 0.0), (0.05, 2.0, 0.0), (0.05, 3.0, 0.0)],
-                                   {'same_stamp': 'first'})
-    assert_allclose(first.torque, [[1.0, 0.0], [2.0, 0.0]])
+
+
+def test_a_bag_of_commands_keeps_those_the_robot_applied():
+    """The plant's rule: a repeated or older non-zero stamp is dropped, a zero always acts."""
+    received = [(10, 11, 1.0, 0.0), (20, 21, 2.0, 0.0), (20, 22, 3.0, 0.0),  # a repeat
+                (15, 23, 4.0, 0.0),  # released out of order
+                (20, 24, 0.0, 0.0),  # a zero (watchdog, e-stop): applied, not the newest
+                (20, 25, 5.0, 0.0), (30, 26, 6.0, 0.0)]
+    applied, dropped = applied_commands(received)
+    assert applied == [received[i] for i in (0, 1, 4, 6)]
+    assert dropped == 3
 
 
 def straight_line(duration=12.0, speed=2.0):
@@ -469,6 +476,23 @@ def test_a_command_in_a_bag_is_timed_by_its_receive_time_when_that_is_its_clock(
     assert_allclose(measured.torque_t, ticks[:, 0], atol=1e-9)
     with pytest.raises(ValueError, match='torque_time'):
         read_bag(bag, torque_time='arrival')
+    assert received.source['commands_dropped'] == 0
+    with pytest.raises(ValueError, match='command_joints'):
+        read_bag(bag, command_joints=('left_wheel_joint', 'right_wheel_joint'))
+    # A second command with the stamp of the sixth, logged after it: the robot dropped it,
+    # so the record keeps the sixth's value.
+    names = ('right_wheel_joint', 'left_wheel_joint')
+    repeat = joint_message(ticks[5, 0], names, (99.0, -99.0))
+    log_repeat = 0.5 * (changes[5, 0] + changes[6, 0])
+    repeated = write_bag(tmp_path / 'repeated', {
+        '/pose': topics['/pose'], '/wheel_torque': ('sensor_msgs/msg/JointState', [
+            *topics['/wheel_torque'][1][:6], repeat, *topics['/wheel_torque'][1][6:]])},
+        log_times={'/pose': poses[:, 0] + latency, '/wheel_torque': np.insert(
+            changes[:, 0], 6, log_repeat)})
+    kept = read_bag(repeated)
+    assert kept.source['commands_dropped'] == 1
+    assert_allclose(kept.torque_t, changes[:, 0], atol=1e-9)
+    assert_allclose(kept.torque, changes[:, 1:], rtol=0, atol=0)
 
 
 def test_unstamped_effort_commands_are_timed_by_their_receive_time(tmp_path, changing):

@@ -11,9 +11,10 @@ from ofc_nodes.observer import ObserverNode
 from ofc_nodes.plant_simulator import LoopTiming, PlantSimulator
 from ofc_nodes.tools.loop import build_parser
 from ofc_nodes.tools.processes import DISCOVERY_RANGE_VARIABLE, ros_environment
-from ofc_nodes.torque_input import AppliedTorque, stale_command
+from ofc_nodes.torque_input import AppliedTorque
 from ofc_robot.observer import observer_step, velocity_estimate
 from ofc_robot.sampled import torque_pieces
+from ofc_robot.sampled_loop import stale_command
 from ofc_robot.scenario import load_scenario
 import pytest
 from sensor_msgs.msg import JointState

@@ -8,7 +8,8 @@ the controller's signals from that. It is polled (:meth:`Recorder.poll`), not sp
 
 The bag has one time base, that of the loop: in lockstep the simulated time (0 until the
 plant's first ``/clock``), in real time the wall clock when the middleware received each
-message (so a log time does not depend on how often the recorder is polled). Each topic's
+message (so a log time does not depend on how often the recorder is polled; Fast DDS gives
+that time, and a message without it is logged when it is written). Each topic's
 connection records the QoS that its publishers offer, as ``ros2 bag record`` does.
 """
 
