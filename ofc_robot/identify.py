@@ -152,6 +152,11 @@ def stamp_seconds(stamp):
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def _ns_seconds(stamp_ns):
+    """Return a stamp [ns] in seconds as :func:`stamp_seconds` has it, to the bit."""
+    return stamp_ns // 1_000_000_000 + (stamp_ns % 1_000_000_000) * 1e-9
+
+
 def _topic(namespace, name):
     """Return ``name`` under ``namespace`` (an absolute name stays as it is)."""
     if name.startswith('/'):
@@ -295,32 +300,33 @@ def read_bag(path, pose_topic='pose', torque_topic=None, namespace='', joints=DE
         order = _array_order(joints, command_joints) if not stamped else None
         # Stamped commands go through the robot's rule of which it applies (applied_commands).
         commands = stamped and not is_effort_report(torque_name)
-        poses, frames, torques, pose_lags, torque_logs = [], set(), [], [], []
+        # Torques as (stamp_ns, log_ns, tau_1, tau_2); an unstamped array's stamp is its log.
+        poses, frames, torques, pose_lags = [], set(), [], []
         wanted = [c for c in bag.connections if c.topic in (pose_name, torque_name)]
         for connection, log_ns, raw in bag.messages(connections=wanted):
             message = typestore.deserialize_cdr(raw, connection.msgtype)
-            if connection.topic == torque_name and not stamped:
-                torques.append((log_ns * 1e-9, *_array_efforts(message, order, torque_name)))
-                torque_logs.append(log_ns * 1e-9)
+            if connection.topic == torque_name:
+                if stamped:
+                    torques.append((message.header.stamp.sec * 1_000_000_000
+                                    + message.header.stamp.nanosec, log_ns,
+                                    *_wheel_efforts(message, joints, torque_name)))
+                else:
+                    torques.append((log_ns, log_ns,
+                                    *_array_efforts(message, order, torque_name)))
                 continue
             stamp = stamp_seconds(message.header.stamp)
-            if connection.topic == pose_name:
-                pose = message.pose.pose if hasattr(message, 'child_frame_id') \
-                    else message.pose
-                frames.add(message.header.frame_id)
-                q = pose.orientation
-                poses.append((stamp, pose.position.x, pose.position.y,
-                              yaw_of_quaternion(q.x, q.y, q.z, q.w)))
-                pose_lags.append(log_ns * 1e-9 - stamp)
-            else:
-                stamp_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
-                torques.append((stamp_ns, log_ns, *_wheel_efforts(message, joints, torque_name)))
+            pose = message.pose.pose if hasattr(message, 'child_frame_id') else message.pose
+            frames.add(message.header.frame_id)
+            q = pose.orientation
+            poses.append((stamp, pose.position.x, pose.position.y,
+                          yaw_of_quaternion(q.x, q.y, q.z, q.w)))
+            pose_lags.append(log_ns * 1e-9 - stamp)
     dropped = 0
     if commands:
         torques, dropped = applied_commands(torques)
-    if stamped:
-        torque_logs = [log_ns * 1e-9 for _, log_ns, *_ in torques]
-        torques = [(stamp_ns * 1e-9, *efforts) for stamp_ns, _, *efforts in torques]
+    torque_logs = [log_ns * 1e-9 for _, log_ns, *_ in torques]
+    # The seconds of the poses' stamps: a torque at a pose's stamp has that pose's time.
+    torques = [(_ns_seconds(stamp_ns), *efforts) for stamp_ns, _, *efforts in torques]
     if len(frames) > 1:
         raise IdentificationError('frames', f'{path}: the poses on {pose_name} are in several '
                                   f'frames {sorted(frames)}')

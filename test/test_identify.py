@@ -474,6 +474,18 @@ def test_a_command_in_a_bag_is_timed_by_its_receive_time_when_that_is_its_clock(
     assert (measured.source['torque_topic'], measured.source['torque_time']) == \
         ('/joint_states', 'stamp')
     assert_allclose(measured.torque_t, ticks[:, 0], atol=1e-9)
+    # A torque stamped with a pose's stamp has that pose's time, to the bit (the periodic
+    # samples are told apart from the changes by it), here and at today's epoch.
+    assert np.isin(measured.t, measured.torque_t).all()
+    epoch = 1.766e9
+    today = write_bag(tmp_path / 'today', {
+        '/pose': ('geometry_msgs/msg/PoseStamped', [pose_message(t + epoch, *p)
+                                                    for t, *p in poses]),
+        '/joint_states': ('sensor_msgs/msg/JointState', [
+            joint_message(t + epoch, ('right_wheel_joint', 'left_wheel_joint'), (a, b))
+            for t, (_, a, b) in zip(ticks[:, 0], changes)])})
+    at_epoch = read_bag(today)
+    assert np.isin(at_epoch.t, at_epoch.torque_t).all()
     with pytest.raises(ValueError, match='torque_time'):
         read_bag(bag, torque_time='arrival')
     assert received.source['commands_dropped'] == 0
