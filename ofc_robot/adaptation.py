@@ -25,9 +25,10 @@ Methods (``ADAPTATION_METHODS``):
   observer of one lumped torque disturbance per wheel, which absorbs the damping error as a
   speed-dependent bias.
 
-For a batch of runs (one entry per run, arrays of shape ``(n,)``): :func:`adaptation_rate`
-and :func:`project` take ``xp=numpy``; the observer (12) and the torque (22) take ``D_hat``
-through a model whose ``params.d11`` and ``params.d22`` are arrays
+For a batch of runs (one entry per run, arrays of shape ``(n,)``): :func:`updated_estimate`
+(with :func:`adaptation_rate` and :func:`project`) takes ``xp=numpy``; the observer (12)
+and the torque (22) take ``D_hat`` through a model whose ``params.d11`` and ``params.d22`` are
+arrays
 (:func:`ofc_robot.observer.derivative_from_terms` and :func:`ofc_robot.controller.control_law`
 read only these of ``D``), with ``tau + beta_hat`` as the observer's torque and ``beta_hat``
 taken off the law's torque, as :meth:`AdaptiveExtension.advance` and
@@ -192,8 +193,7 @@ class AdaptiveExtension:
 
     def update(self, theta, x_hat, eta, dt):
         """Return ``theta_hat`` after one projected Euler step of ``dt`` [s]."""
-        rate = adaptation_rate(self.observer, self.settings, x_hat, eta)
-        return self.project(tuple(value + dt * change for value, change in zip(theta, rate)))
+        return updated_estimate(self.observer, self.settings, theta, x_hat, eta, dt)
 
     def advance(self, x_hat, theta, start, end, torques, method='rk4-foh', origin_ns=0):
         """
@@ -279,6 +279,39 @@ def project(theta, bounds, xp=math):
     if xp is math:
         return tuple(min(max(value, low), high) for value, (low, high) in zip(theta, bounds))
     return tuple(xp.clip(value, low, high) for value, (low, high) in zip(theta, bounds))
+
+
+def updated_estimate(observer, settings, theta, x_hat, eta, dt, xp=math):
+    """
+    Return ``theta_hat`` after one projected Euler step of the update law.
+
+    The step of :meth:`AdaptiveExtension.update` and of the batch simulator: ``theta + dt
+    theta_dot`` (:func:`adaptation_rate`), clipped to the bounds (:func:`project`).
+
+    Parameters
+    ----------
+    observer : PassiveObserver
+        The paper's observer (nominal model and gains).
+    settings : AdaptationSettings
+        The gains and bounds.
+    theta : sequence
+        ``theta_hat`` before the step, in ``ESTIMATE_NAMES`` order (floats, or arrays).
+    x_hat, eta : sequence
+        Observer state and measured pose at the end of the step.
+    dt : float
+        The step [s].
+    xp : module
+        ``math`` for floats, ``numpy`` for arrays (one entry per run).
+
+    Returns
+    -------
+    tuple
+        ``theta_hat`` after the step.
+
+    """
+    rate = adaptation_rate(observer, settings, x_hat, eta, xp)
+    return project(tuple(value + dt * change for value, change in zip(theta, rate)),
+                   settings.bounds(), xp)
 
 
 def adaptation_rate(observer, settings, x_hat, eta, xp=math):

@@ -25,10 +25,10 @@ simulate_sampled steps.
 
 The adaptation extension (``adaptation.method`` ``regressor`` or ``disturbance-observer``)
 runs as :class:`~ofc_robot.adaptation.AdaptiveExtension` does for one run: ``theta_hat`` of
-every run in an array of shape ``(4, n)``, updated by
-:func:`~ofc_robot.adaptation.adaptation_rate` and :func:`~ofc_robot.adaptation.project` with
-``xp=numpy``, the observer, the prediction and the law on the estimated damping and on the
-torques plus the estimated bias, the bias taken off the torque sent. The plant's slope and
+every run in an array of shape ``(4, n)``, updated by the extension's own step
+(:func:`~ofc_robot.adaptation.updated_estimate`, ``xp=numpy``), the observer, the prediction
+and the law on the estimated damping and on the torques plus the estimated bias, the bias
+taken off the torque sent. The plant's slope and
 Coulomb friction (``disturbance``) enter its RK4 substeps as in ``simulate_sampled``. With
 both off the batch takes the steps it took without them.
 
@@ -51,7 +51,7 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
-from ofc_robot.adaptation import adaptation_rate, ESTIMATE_NAMES, make_extension, project
+from ofc_robot.adaptation import ESTIMATE_NAMES, make_extension, updated_estimate
 from ofc_robot.baselines import make_baseline
 from ofc_robot.controller import (control_signals, ControllerGains, ControlOutput,
                                   ReferenceSample, tracking_errors)
@@ -728,7 +728,6 @@ class _BatchLoop:
         self.theta = None
         if self.adaptation is None:
             return
-        self.bounds = settings.bounds()
         initial = []
         for index, scenario in enumerate(scenarios):
             observer = observers[(scenario.robot, scenario.observer_gains)]
@@ -842,10 +841,8 @@ class _BatchLoop:
     def _adapt(self, nominal, rows, x_hat, eta, span_ns, end_period):
         """AdaptiveExtension.update of the runs ``rows`` at their new pose, after the delay."""
         theta = self.theta[:, rows]
-        rate = adaptation_rate(nominal.observer, self.adaptation, x_hat, eta, np)
-        dt = span_ns / 1e9
-        updated = project(tuple(value + dt * change for value, change in zip(theta, rate)),
-                          self.bounds, np)
+        updated = updated_estimate(nominal.observer, self.adaptation, theta, x_hat, eta,
+                                   span_ns / 1e9, np)
         # The estimates stay until start_delay after the first pose (stamp 0).
         waiting = end_period * self.step_ns < self.adaptation.start_delay * 1e9
         self.theta[:, rows] = np.where(waiting, theta, np.array(updated))

@@ -131,15 +131,16 @@ def test_a_non_finite_adaptive_run_raises_or_is_flagged():
 
 def nan_in_the_estimate_rate(monkeypatch, estimate):
     """Make the batch's rate of ``ESTIMATE_NAMES[estimate]`` NaN for run 1 of three."""
-    from ofc_robot import batch as batch_module
-    original = batch_module.adaptation_rate
+    # The batch steps theta_hat with the extension's updated_estimate, which reads the rate.
+    from ofc_robot import adaptation as adaptation_module
+    original = adaptation_module.adaptation_rate
 
     def broken(observer, settings, x_hat, eta, xp):
         rate = list(original(observer, settings, x_hat, eta, xp))
         rate[estimate] = rate[estimate] * np.array([1.0, math.nan, 1.0])
         return tuple(rate)
 
-    monkeypatch.setattr(batch_module, 'adaptation_rate', broken)
+    monkeypatch.setattr(adaptation_module, 'adaptation_rate', broken)
 
 
 def test_a_non_finite_estimate_is_named(monkeypatch):
