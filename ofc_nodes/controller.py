@@ -156,6 +156,7 @@ class ControllerNode(ManagedNode):
     """The law (22)-(30) as a ROS node, managed (:mod:`ofc_nodes.lifecycle`)."""
 
     def __init__(self, args=None, **kwargs):
+        self.activations = 0
         super().__init__('controller', args, **kwargs)
 
     def configure_node(self):
@@ -193,6 +194,9 @@ class ControllerNode(ManagedNode):
                                 inputs, raw=True)
         self.guard = PoseGuard(self.config.pose_limits)
         self.shaper = TorqueShaper(self.config.torque_limit, self.config.resume_ramp)
+        self.activations += 1
+        if self.activations > 1:
+            self.shaper.resume_next()  # zero torque since the deactivation: no full first torque
         if self.estimates is not None:
             self.diagnostics.values['adaptation estimates a period old'] = 0
         # When a pose or estimate with a new stamp last arrived (time.monotonic, as the
@@ -289,7 +293,7 @@ class ControllerNode(ManagedNode):
     def _on_reference(self, data):
         self.diagnostics.arrived('reference_trajectory')
         try:
-            start_ns, times, samples, estimated = from_payload(data)
+            start_ns, times, samples, estimated = from_payload(data, self.config.odom_frame)
             if not all(all_finite(sample) for sample in samples):
                 raise ValueError('non-finite value in a reference point')
         except ValueError as error:
@@ -332,12 +336,15 @@ class ControllerNode(ManagedNode):
         if self.protocol.repeats_estimate(stamp):
             self._answer_again(stamp, pose=False)
             return
-        estimate = ((message.x, message.y,
-                     yaw_of_quaternion(message.qx, message.qy, message.qz, message.qw)),
-                    message.vx, message.wz)
-        if not all_finite(estimate[0] + estimate[1:]):
+        if not all_finite((message.x, message.y, message.vx, message.wz)):
             self.diagnostics.reject('non-finite estimate')
             return
+        try:
+            yaw = yaw_of_quaternion(message.qx, message.qy, message.qz, message.qw)
+        except ValueError as error:  # a NaN or zero quaternion: rejected as a bad pose is
+            self.diagnostics.reject(f'estimate: {error}')
+            return
+        estimate = ((message.x, message.y, yaw), message.vx, message.wz)
         if self.protocol.add_estimate(stamp, estimate):
             self.fresh_since['state_estimate'] = self.diagnostics.last_arrival['state_estimate']
         self._compute_ready()
@@ -396,6 +403,8 @@ class ControllerNode(ManagedNode):
             return
         if self.protocol.lockstep and not (self.stop.known or self.stop.poll()):
             return  # in real time the shaper zeroes the torque until the stop is known
+        if not self.protocol.has_pairs():
+            return  # nothing to compute: no clock reading (one per input otherwise)
         self._run(self.protocol.ready(self._clock_ns(), self._simulated(),
                                       self._reference_covers))
 
@@ -454,9 +463,13 @@ class ControllerNode(ManagedNode):
         self.diagnostics.values['start: first pose it could drive from [s]'] = \
             f'{drivable / 1e9:.6f}'
         # A reference that starts later only makes the controller wait: no problem.
-        self.diagnostics.flag('start', start_agreement(
-            'the first pose the controller could drive from', max(drivable, start), start,
-            self.config.step_ns))
+        problem = start_agreement('the first pose the controller could drive from',
+                                  max(drivable, start), start, self.config.step_ns)
+        self.diagnostics.flag('start', problem)
+        if problem is not None and not self.shaper.driven:
+            # The reference ran on before this controller could drive (a restart joining a
+            # running reference): its first torque is a resume, faded in.
+            self.shaper.resume_next()
 
     def _use_pose(self, stamp, measured, estimate):
         """Make this pose and estimate, stamped ``stamp``, the newest that the law uses."""

@@ -148,6 +148,10 @@ class ControllerProtocol:
         """Keep a pose accepted by the pose guard until its estimate arrives."""
         self.poses[stamp_ns] = pose
 
+    def has_pairs(self):
+        """Return whether a pose and an estimate of one stamp wait: else :meth:`ready` is []."""
+        return not self.poses.keys().isdisjoint(self.estimates)
+
     def remember(self, answer):
         """Note the messages sent for the newest pose used: what a resend gets."""
         self.answer = answer

@@ -310,13 +310,18 @@ class ObserverNode(ManagedNode):
 
     def _initialize(self, eta, stamp):
         self.origin_ns = stamp
-        # Activated again, the robot may be anywhere: initial_estimate was for the start.
-        if self.config.init_mode == 'first_pose' or self.activations > 1:
+        # Activated again, or started (restarted) long after the tracking did, the robot may be
+        # anywhere: initial_estimate was for the start.
+        joined = self.start_ns is not None and stamp - self.start_ns > self.config.max_gap * 1e9
+        if self.config.init_mode == 'first_pose' or self.activations > 1 or joined:
             self.estimate = (eta[0], eta[1], eta[2], 0.0, 0.0)
         else:
             self.estimate = self.config.initial_estimate
+        why = (f' (tracking started {(stamp - self.start_ns) / 1e9:.3f} s before, more than '
+               'max_gap: a restart, so from the pose)' if joined and
+               self.config.init_mode != 'first_pose' else '')
         self.get_logger().info(f'initialized at the pose stamped {stamp / 1e9:.6f} s, {eta}: '
-                               f'estimate {self.estimate}')
+                               f'estimate {self.estimate}{why}')
         self.diagnostics.values['start: estimate started at [s]'] = f'{stamp / 1e9:.6f}'
         if self.start_ns is not None:
             self.restart_at = None

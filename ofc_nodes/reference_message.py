@@ -68,7 +68,7 @@ def to_message(start_ns, times_ns, samples, frame_id):
                                MultiDOFJointTrajectory)
 
 
-def from_payload(data):
+def from_payload(data, frame_id=None):
     """
     Decode a serialized reference message.
 
@@ -76,6 +76,9 @@ def from_payload(data):
     ----------
     data : bytes
         The ``trajectory_msgs/MultiDOFJointTrajectory``, serialized.
+    frame_id : str, optional
+        The fixed frame the points must be in (the controller's ``odom_frame``); any frame
+        if not given.
 
     Returns
     -------
@@ -86,11 +89,14 @@ def from_payload(data):
     Raises
     ------
     ValueError
-        If the payload is not a trajectory, a point has no pose or velocity, a quaternion is
-        not a rotation, or the times do not increase.
+        If the payload is not a trajectory, it is in another frame than ``frame_id``, a point
+        has no pose or velocity, a quaternion is not a rotation, or the times do not increase.
 
     """
     trajectory = decode_trajectory(data)
+    if frame_id is not None and trajectory.frame_id != frame_id:
+        # As a pose in another frame: a path planned in map is not one in odom (REP 105).
+        raise ValueError(f'frame_id {trajectory.frame_id!r}, not odom_frame {frame_id!r}')
     times, poses, twists, accelerations, jerks = [], [], [], [], []
     for index, point in enumerate(trajectory.points):
         if not point.transforms or not point.velocities:

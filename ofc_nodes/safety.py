@@ -263,6 +263,13 @@ class TorqueShaper:
         self.held = self.driven
         self.ramp_start_ns = None
 
+    def resume_next(self):
+        """Make the next torque a resume, faded in, though the law has not driven here yet."""
+        # A re-activation, or a controller that joins a reference already running (restarted):
+        # the robot stood or coasted while the reference went on, and the error has grown.
+        self.driven = True
+        self.hold()
+
     def press(self):
         """Note the emergency stop seen pressed: its release ramps in, even before a torque."""
         self.emergency_stop = True

@@ -375,8 +375,9 @@ SCHEMA = (
     Entry('pose_timeout', 0.1, 'real time: with no pose or estimate for this long, command '
           'zero torque until they return (0: never); also the longest latency compensation '
           "from a pose's stamp", ('controller',), unit='s', low=0.0, high=60.0),
-    Entry('resume_ramp', 0.5, 'after a dropout or an emergency stop, fade the torque back in '
-          'over this time', ('controller',), unit='s', low=0.0, high=60.0),
+    Entry('resume_ramp', 0.5, 'after a dropout, an emergency stop or a re-activation, and for a '
+          "first pose more than a period after the reference's t = 0 (a restart), fade the "
+          'torque in over this time', ('controller',), unit='s', low=0.0, high=60.0),
     Entry('sampling_scheme', 'midpoint', 'sampled-data scheme: midpoint evaluates the law at '
           'the middle of the hold on the predicted state (second order in the period), zoh '
           'where the torque starts to act (ofc_robot.sampled)', ('controller',),

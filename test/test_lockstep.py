@@ -49,6 +49,19 @@ def test_a_pose_and_its_estimate_make_one_torque_in_stamp_order():
     assert protocol.ready(0, False, always) == []  # once only
 
 
+def test_pairs_wait_only_once_a_pose_and_its_estimate_are_in():
+    protocol = ControllerProtocol(lockstep=True)
+    assert not protocol.has_pairs()
+    protocol.add_pose(PERIOD, pose(1))
+    protocol.add_estimate(2 * PERIOD, estimate(2))
+    assert not protocol.has_pairs()
+    assert protocol.ready(0, False, always) == []
+    protocol.add_estimate(PERIOD, estimate(1))
+    assert protocol.has_pairs()
+    assert any(isinstance(action, Compute) for action in protocol.ready(0, False, always))
+    assert not protocol.has_pairs()  # used, and forgotten
+
+
 def test_an_out_of_order_estimate_pairs_with_its_pose():
     protocol = ControllerProtocol(lockstep=True)
     protocol.add_pose(0, pose(0))

@@ -10,16 +10,20 @@ import math
 import time
 
 from nav_msgs.msg import Odometry
+import numpy as np
 from ofc_nodes.controller import ControllerNode
 from ofc_nodes.messages import ns_to_stamp
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.qos import REALTIME_QOS
 from ofc_nodes.reference_message import to_message
+from ofc_nodes.wire import decode_joints
 from ofc_robot.scenario import load_scenario
 import pytest
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 from test_nodes import pose_message
 
 PERIOD_NS = 5_000_000  # 200 Hz
@@ -46,8 +50,10 @@ def clock_ns(node):
 
 def realtime_controller(harness, overrides=None, start_ns=None):  # noqa: F811
     """Return a real-time controller with a reference of 10 s from ``start_ns``."""
+    # Without the fade-in of a controller that joins a running reference (the reference's
+    # t = 0 is seconds before the first pose here): these tests check the torques of poses.
     h = harness(ControllerNode, {'clock_mode': 'realtime', 'emergency_stop.wait': 0.0,
-                                 **(overrides or {})})
+                                 'resume_ramp': 0.0, **(overrides or {})})
     if start_ns is None:  # 5 s before the node's clock
         start_ns = clock_ns(h.node) - 5_000_000_000
     robot = SCENARIO.make_reference()
@@ -55,6 +61,23 @@ def realtime_controller(harness, overrides=None, start_ns=None):  # noqa: F811
     h.node._on_reference(serialize_message(to_message(
         start_ns, times, [robot.sample(t / 1e9) for t in times], 'odom')))
     return h
+
+
+def send_reference(node, frame='odom', count=50):
+    """Hand the controller ``count`` points of paper-1's reference from t = 0, in ``frame``."""
+    robot = SCENARIO.make_reference()
+    times = [i * 10_000_000 for i in range(count)]
+    node._on_reference(serialize_message(to_message(
+        0, times, [robot.sample(t / 1e9) for t in times], frame)))
+
+
+def lockstep_controller(harness, overrides=None):  # noqa: F811
+    """Return a lockstep controller and the list that its torques (JointState CDR) go to."""
+    h = harness(ControllerNode, {'clock_mode': 'lockstep', 'emergency_stop.wait': 0.0,
+                                 **(overrides or {})})
+    sent = []
+    h.node._publish_torque = lambda command, stamped: sent.append(stamped)
+    return h, sent
 
 
 def feed(node, stamp_ns, x, y, yaw, estimate=True):
@@ -88,13 +111,8 @@ def test_controller_in_real_time_ignores_repeated_poses_and_goes_to_zero(harness
 
 
 def test_controller_in_lockstep_answers_a_repeat_with_the_same_torque(harness):  # noqa: F811
-    h = harness(ControllerNode, {'clock_mode': 'lockstep', 'emergency_stop.wait': 0.0})
-    robot = SCENARIO.make_reference()
-    times = [i * 10_000_000 for i in range(50)]
-    h.node._on_reference(serialize_message(to_message(
-        0, times, [robot.sample(t / 1e9) for t in times], 'odom')))
-    sent = []
-    h.node._publish_torque = lambda command, stamped: sent.append(stamped)
+    h, sent = lockstep_controller(harness)
+    send_reference(h.node)
     feed(h.node, 100_000_000, -2.0, 2.0, -0.5)
     assert len(sent) == 1
     h.node._on_pose(raw_pose(100_000_000, -2.0, 2.0, -0.5))
@@ -218,3 +236,101 @@ def test_a_future_stamped_outlier_does_not_lock_out_the_sensor(harness, node_cla
     assert node.guard.limits.confirmations == confirmations
     assert rejected['pose older than the last one'] == confirmations
     assert rejected['replaced a pose stamped ahead of the poses after it'] == 1
+
+
+@pytest.mark.parametrize('quaternion', [(0.0, 0.0, 0.0, 0.0), (0.0, 0.0, math.nan, 1.0)])
+def test_an_estimate_with_no_rotation_is_rejected_and_the_loop_goes_on(harness,  # noqa: F811
+                                                                       quaternion):
+    # Not a traceback that takes the controller through error processing: counted, as a pose.
+    h, sent = lockstep_controller(harness)
+    send_reference(h.node)
+    message = Odometry()
+    message.header.stamp = ns_to_stamp(100_000_000)
+    message.header.frame_id = 'odom'
+    (message.pose.pose.orientation.x, message.pose.pose.orientation.y,
+     message.pose.pose.orientation.z, message.pose.pose.orientation.w) = quaternion
+    h.node._on_pose(raw_pose(100_000_000, -2.0, 2.0, -0.5))
+    h.node._on_estimate(serialize_message(message))
+    assert not sent
+    assert sum(count for reason, count in h.node.diagnostics.rejected.items()
+               if reason.startswith('estimate: orientation quaternion')) == 1
+    h.node._on_estimate(raw_estimate(100_000_000))  # the next good one is used
+    assert len(sent) == 1
+
+
+def test_a_reference_in_another_frame_is_rejected_and_drives_nothing(harness):  # noqa: F811
+    h, sent = lockstep_controller(harness)
+    send_reference(h.node, 'map')
+    feed(h.node, 100_000_000, -2.0, 2.0, -0.5)
+    assert not sent  # lockstep waits for a reference in odom
+    assert h.node.diagnostics.rejected == {"reference: frame_id 'map', not odom_frame 'odom'": 1}
+    send_reference(h.node)
+    assert len(sent) == 1
+
+
+def test_a_controller_joining_a_running_reference_fades_its_first_torque_in(
+        harness):  # noqa: F811
+    # A restarted controller: the reference's t = 0 was 5 s before its first pose, the robot
+    # stood or coasted meanwhile. The first torque is a resume over resume_ramp (60 s here,
+    # so that no stall of this test can end it), not whole.
+    def torques(ramp, start_ns=None):
+        h = realtime_controller(harness, {'resume_ramp': ramp}, start_ns)
+        sent = []
+        h.node._publish_torque = lambda command, stamped: sent.append(
+            decode_joints(stamped).effort)
+        for k in range(3):
+            feed(h.node, stamp + k * PERIOD_NS, -2.0, 2.0, -0.5)
+        return h, sent
+
+    stamp = time.time_ns()
+    h, faded = torques(60.0, stamp - 5_000_000_000)
+    _, whole = torques(0.0, stamp - 5_000_000_000)
+    assert len(faded) == len(whole) == 3
+    assert all(value == 0.0 for value in faded[0])
+    assert 0.0 < abs(faded[2][0]) < 0.01 * abs(whole[2][0])
+    assert h.node.diagnostics.conditions['start'][1].startswith('start: the first pose')
+
+
+def test_a_re_activated_controller_fades_its_first_torque_in(harness):  # noqa: F811
+    # Deactivated, it sent zero torque; the reference's time went on. Activated again, the
+    # first torque is a resume, as after a stop: 0, 1/10 and 2/10 of the law's over a ramp of
+    # ten periods. The law as printed (zoh, no compensation) keeps no memory of the torques
+    # sent, so a controller activated once gives the law's torques to compare with.
+    settings = {'resume_ramp': 0.05, 'sampling_scheme': 'zoh', 'latency_compensation': False}
+
+    def run(h, sent, first_k):
+        send_reference(h.node, count=100)
+        del sent[:]
+        for k in range(first_k, first_k + 3):
+            feed(h.node, k * PERIOD_NS, -2.0, 2.0, -0.5)
+        return [decode_joints(stamped).effort for stamped in sent]
+
+    h, sent = lockstep_controller(harness, settings)
+    assert all(run(h, sent, 10)[0])  # the first start: the law's torque, whole
+    assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    assert h.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    again = run(h, sent, 40)
+    law = run(*lockstep_controller(harness, settings), 40)
+    for factor, faded, whole in zip((0.0, 0.1, 0.2), again, law):
+        np.testing.assert_allclose(faded, [factor * value for value in whole], rtol=1e-12,
+                                   atol=1e-12)
+    assert all(law[0])
+    assert h.node.activations == 2
+
+
+@pytest.mark.parametrize('lead_s, from_pose', [(0.0, False), (0.2, False), (3.0, True)])
+def test_an_observer_started_long_after_the_tracking_starts_from_the_pose(harness,  # noqa: F811
+                                                                          lead_s, from_pose):
+    # A restarted observer learns the tracking's t = 0 (latched tracking_start) seconds before
+    # its first pose: initial_estimate was for that start, the robot is elsewhere by now.
+    h = harness(ObserverNode, {'clock_mode': 'realtime'})  # paper-1's initial_estimate
+    h.node._send = lambda estimate, state, report=None: None
+    stamp = clock_ns(h.node) - 100_000_000
+    start = Header(frame_id='odom', stamp=ns_to_stamp(stamp - int(lead_s * 1e9)))
+    h.node._on_tracking_start(start)
+    h.node._on_pose(raw_pose(stamp, -2.0, 2.0, -0.5))
+    assert h.node.last_pose is not None
+    expected = (-2.0, 2.0, h.node.last_pose[1][2], 0.0, 0.0) if from_pose else \
+        tuple(h.node.config.initial_estimate)
+    assert expected[:2] != (-2.0, 2.0) or from_pose
+    assert h.node.estimate == pytest.approx(expected, abs=1e-12)

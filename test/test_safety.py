@@ -311,3 +311,13 @@ def test_without_a_ramp_the_torque_returns_at_once():
     shaper = TorqueShaper(limit=10.0, ramp=0.0)
     shaper.hold()
     assert shaper.shape((4.0, -4.0), 0) == (4.0, -4.0)
+
+
+def test_resume_next_fades_in_the_first_torque_of_all():
+    # A re-activated controller, or one that joins a running reference: its first torque is
+    # a resume, though this shaper has not driven yet.
+    shaper = TorqueShaper(limit=100.0, ramp=0.5)
+    shaper.resume_next()
+    assert shaper.shape((50.0, -50.0), SECOND) == (0.0, 0.0)
+    assert shaper.shape((50.0, -50.0), SECOND + SECOND // 4) == (25.0, -25.0)
+    assert shaper.shape((50.0, -50.0), 2 * SECOND) == (50.0, -50.0)
