@@ -60,6 +60,11 @@ TWIST = struct.Struct('<6d')
 TWO_UINT32 = struct.Struct('<II')
 STAMP = struct.Struct('<iI')
 TRANSFORM = POSE  # translation (3) and rotation quaternion (4)
+# A trajectory point with two transforms, two velocities and two accelerations, starting at an
+# offset that is a multiple of 8, as every point of the reference (ofc_nodes.reference_message)
+# is from the second one on: one struct for the whole point, padding included, instead of
+# three sequences and a time (a preview holds a hundred points in lockstep).
+REFERENCE_POINT = struct.Struct('<I4x14dI4x12dI4x12diI')
 NS_PER_S = 1_000_000_000
 
 
@@ -421,6 +426,14 @@ def decode_trajectory(data):
         count, offset = _count_at(data, offset)
         points = []
         for _ in range(count):
+            if not (offset - ENCAPSULATION_SIZE) % 8 and \
+                    len(data) - offset >= REFERENCE_POINT.size:
+                v = REFERENCE_POINT.unpack_from(data, offset)
+                if v[0] == v[15] == v[28] == 2:
+                    points.append(TrajectoryPoint(v[41] * NS_PER_S + v[42], [v[1:8], v[8:15]],
+                                                  [v[16:22], v[22:28]], [v[29:35], v[35:41]]))
+                    offset += REFERENCE_POINT.size
+                    continue
             transforms, offset = _structs_at(data, offset, TRANSFORM)
             velocities, offset = _structs_at(data, offset, TWIST)
             accelerations, offset = _structs_at(data, offset, TWIST)
@@ -443,6 +456,16 @@ def decode_trajectory(data):
                           list(message.joint_names), points)
 
     return _decoded(data, MultiDOFJointTrajectory, decode, convert)
+
+
+def _reference_layout(point):
+    """Return whether a point has two 7-value transforms and two 6-value twists of each kind."""
+    transforms, velocities, accelerations = (point.transforms, point.velocities,
+                                             point.accelerations)
+    return (len(transforms) == len(velocities) == len(accelerations) == 2
+            and len(transforms[0]) == len(transforms[1]) == 7
+            and len(velocities[0]) == len(velocities[1]) == len(accelerations[0])
+            == len(accelerations[1]) == 6)
 
 
 def encode_trajectory(stamp_ns, frame_id, joint_names, points):
@@ -484,6 +507,12 @@ def encode_trajectory(stamp_ns, frame_id, joint_names, points):
     pad(4)
     add(UINT32.pack(len(points)))
     for point in points:
+        if not size % 8 and _reference_layout(point):
+            (t_0, t_1), (v_0, v_1), (a_0, a_1) = (point.transforms, point.velocities,
+                                                  point.accelerations)
+            add(REFERENCE_POINT.pack(2, *t_0, *t_1, 2, *v_0, *v_1, 2, *a_0, *a_1,
+                                     *divmod(int(point.time_ns), NS_PER_S)))
+            continue
         for items, layout in ((point.transforms, TRANSFORM), (point.velocities, TWIST),
                               (point.accelerations, TWIST)):
             pad(4)

@@ -1,6 +1,7 @@
 """The CDR codecs of ofc_nodes.wire against rclpy's own serializer, both ways."""
 
 import random
+import struct
 
 from geometry_msgs.msg import PoseStamped, Transform, Twist
 from nav_msgs.msg import Odometry
@@ -108,18 +109,38 @@ def test_clock(rng):
         assert deserialize_message(wire.encode_clock(stamp), Clock) == message
 
 
-def test_trajectory_both_ways(rng):
+def random_counts(rng):
+    """Return how many transforms, velocities and accelerations a random point has."""
+    return rng.randint(0, 2), rng.randint(0, 2), rng.randint(0, 2)
+
+
+def reference_counts(rng):
+    """Return the counts of a reference point (ofc_nodes.reference_message): two of each."""
+    return 2, 2, 2
+
+
+def mostly_reference_counts(rng):
+    """Return a reference point's counts, and now and then another point's."""
+    return (2, 2, 2) if rng.random() < 0.7 else random_counts(rng)
+
+
+@pytest.mark.parametrize('counts, most_points', [
+    (random_counts, 4), (reference_counts, 12), (mostly_reference_counts, 12)])
+def test_trajectory_both_ways(rng, counts, most_points):
+    # The reference's layout has a one-struct path each way (REFERENCE_POINT), taken when a
+    # point starts at a multiple of 8: the frame's length moves the first point about.
     for _ in range(CASES // 4):
         message = MultiDOFJointTrajectory()
         message.header.frame_id = random_text(rng)
         stamp = random_stamp(rng, message.header.stamp)
         message.joint_names = [random_text(rng) for _ in range(rng.randint(0, 2))]
         points = []
-        for _ in range(rng.randint(0, 4)):
+        for _ in range(rng.randint(0, most_points)):
             point = MultiDOFJointTrajectoryPoint()
-            transforms = [tuple(values(rng, 7)) for _ in range(rng.randint(0, 2))]
-            velocities = [tuple(values(rng, 6)) for _ in range(rng.randint(0, 2))]
-            accelerations = [tuple(values(rng, 6)) for _ in range(rng.randint(0, 2))]
+            count_t, count_v, count_a = counts(rng)
+            transforms = [tuple(values(rng, 7)) for _ in range(count_t)]
+            velocities = [tuple(values(rng, 6)) for _ in range(count_v)]
+            accelerations = [tuple(values(rng, 6)) for _ in range(count_a)]
             filled = _filled(point.transforms, Transform, len(transforms))
             for numbers, item in zip(transforms, filled):
                 (item.translation.x, item.translation.y, item.translation.z, item.rotation.x,
@@ -138,6 +159,16 @@ def test_trajectory_both_ways(rng):
         encoded = wire.encode_trajectory(stamp, message.header.frame_id,
                                          list(message.joint_names), points)
         assert deserialize_message(encoded, MultiDOFJointTrajectory) == message
+
+
+def test_a_reference_point_with_a_wrong_length_is_refused():
+    # Two transforms of 6 and 8 values add up to the one struct's 14: packed as one, they
+    # would shift every later number; the general path refuses them as rclpy would.
+    point = wire.TrajectoryPoint(0, [(0.0,) * 6, (0.0,) * 8], [(0.0,) * 6] * 2,
+                                 [(0.0,) * 6] * 2)
+    for frame in ('', 'odom', 'od'):
+        with pytest.raises(struct.error):
+            wire.encode_trajectory(0, frame, ['a', 'b'], [point, point])
 
 
 def _filled(sequence, item_type, count):
