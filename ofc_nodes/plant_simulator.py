@@ -268,6 +268,7 @@ class PlantSimulator(ManagedNode):
         config = self.config
         self.state = config.initial_state
         self.step = 0
+        self.position_ns = 0  # real time: the plant's own time [ns], paused while inactive
         self.finished = False
         self.rng = np.random.default_rng(config.noise_seed)
         self.delay_line = PoseDelayLine(config.latency_seed)
@@ -324,8 +325,9 @@ class PlantSimulator(ManagedNode):
                                  config.discovery_timeout)
             self.create_timer(0.01, self._lockstep_watchdog, clock=steady)
         else:
-            self.start_ns = self.get_clock().now().nanoseconds
-            self.position_ns = 0
+            # Activated again, the plant goes on from its own time as from its state: a
+            # scheduled event (an impact at t_m) does not come again.
+            self.start_ns = self.get_clock().now().nanoseconds - self.position_ns
             self.effort_sent = None  # (stamp, torque) of the newest joint_states published
             self.create_timer(config.step_ns / 1e9, self._realtime_tick)
             self.create_timer(0.02, self._command_watchdog,

@@ -289,10 +289,11 @@ class ReferenceNode(ManagedNode):
         self.sent_until_ns = None
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        if config.planned:
-            create_subscription(self, PoseStamped, GOAL_TOPIC, self._on_goal, GOAL_QOS)
-            create_subscription(self, Path, PATH_TOPIC, self._on_path, GOAL_QOS)
-            self.create_service(Trigger, '~/cancel', self._on_cancel)
+        # With any profile: a goal sent to a reference that cannot plan is refused with the
+        # reason (log, /diagnostics), not lost on a topic nobody reads.
+        create_subscription(self, PoseStamped, GOAL_TOPIC, self._on_goal, GOAL_QOS)
+        create_subscription(self, Path, PATH_TOPIC, self._on_path, GOAL_QOS)
+        self.create_service(Trigger, '~/cancel', self._on_cancel)
         if config.lockstep and not self.get_parameter('use_sim_time').value:
             self.get_logger().warn('lockstep without use_sim_time: the previews follow the '
                                    'wall clock, not the plant')
@@ -621,11 +622,15 @@ class ReferenceNode(ManagedNode):
             return
         if points:
             orientation = message.poses[-1].pose.orientation
+            quaternion = (orientation.x, orientation.y, orientation.z, orientation.w)
+            if not all(map(math.isfinite, quaternion)):
+                self._refused('path', f"path refused: the last pose's orientation {quaternion} "
+                                      'is not finite')
+                return
             try:
                 # The heading to end on; a planner that leaves the orientations out (all zero)
                 # ends along the path's last chord.
-                points[-1] += (yaw_of_quaternion(orientation.x, orientation.y, orientation.z,
-                                                 orientation.w),)
+                points[-1] += (yaw_of_quaternion(*quaternion),)
             except ValueError:
                 pass
         self._request('path', points)
@@ -634,7 +639,11 @@ class ReferenceNode(ManagedNode):
         outcome = self._request('cancel', None)
         # In real time the stop is being planned: goal_status says when it takes effect.
         response.success = outcome is not None and (outcome is PLANNING or outcome.accepted)
-        response.message = self.status_sent['reason'] if self.status_sent else ''
+        if outcome is None or not self.status_sent:
+            response.message = self.diagnostics.values.get('last refusal', '') if \
+                outcome is None else ''
+        else:
+            response.message = self.status_sent['reason']
         return response
 
     def _check_frame(self, what, frame_id):
@@ -660,9 +669,16 @@ class ReferenceNode(ManagedNode):
                                 f'(start_mode {self.config.start_mode})')
             return None
         if self.pending is not None:
-            self._refused(kind, f'{kind} refused: a {self.pending[3]} is being planned; send '
-                                'it again once goal_status says what became of it')
-            return None
+            if kind != 'cancel':
+                self._refused(kind, f'{kind} refused: a {self.pending[3]} is being planned; '
+                                    'send it again once goal_status says what became of it')
+                return None
+            # A cancel must not wait for the plan it cancels: that plan is dropped (computed
+            # on a copy, it never took effect) and the current one is stopped.
+            dropped = self.pending[3]
+            self.pending[0].cancel()  # if still queued; a plan being computed is ignored
+            self.pending = None
+            self.get_logger().info(f'cancel: the {dropped} being planned is dropped')
         return self._plan(kind, self._switch_time(self._lead_ns()), target)
 
     def _lead_ns(self):

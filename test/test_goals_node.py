@@ -180,6 +180,8 @@ def test_cancel_stops_smoothly_where_the_reference_is(goals_node):
     (lambda: path_message([(1.0, 0.0, 0.0)]), 'at least two points'),
     (lambda: path_message([(0.5, 0.0, 0.0), (1.0, 0.0, 0.0), (1.0, 0.0, 0.0)]),
      'repeats a point'),
+    # Not the all-zero orientation of a planner that leaves them out: a NaN is refused.
+    (lambda: path_message([(0.5, 0.0, 0.0), (1.0, 0.0, math.nan)]), 'is not finite'),
 ])
 def test_a_bad_goal_is_refused_with_its_reason_and_the_plan_goes_on(
         goals_node, message, reason):
@@ -248,10 +250,61 @@ def test_recovery_replans_from_a_displaced_robot_at_rest(harness, tmp_path):
 
 
 def test_a_goal_to_a_profile_that_is_not_goals_is_refused(harness):
+    # Refused with the reason, not lost on a topic that nobody reads.
     h = harness(ReferenceNode, LOCKSTEP)
     assert not h.node.config.planned
-    assert h.node._request('goal', (1.0, 0.0, 0.0)) is None
-    assert 'profile.type is tanh_stop, not goals' in h.node.diagnostics.values['last refusal']
+    goal = h.publisher(PoseStamped, 'goal_pose', GOAL_QOS)
+    assert h.spin_until(lambda: goal.get_subscription_count() > 0)
+    goal.publish(pose(1.0, 0.0, 0.0))
+    assert h.spin_until(lambda: 'last refusal' in h.node.diagnostics.values)
+    reason = h.node.diagnostics.values['last refusal']
+    assert reason == 'goal refused: profile.type is tanh_stop, not goals'
+    response = call(h, 'cancel')
+    assert not response.success
+    assert response.message == 'cancel refused: profile.type is tanh_stop, not goals'
+
+
+def held_real_time_goals(harness, tmp_path, monkeypatch):
+    """
+    Return a started real-time goals reference whose planner waits for an event, and it.
+
+    The event is set: plans go through until a test clears it.
+    """
+    path = tmp_path / 'goals.yaml'
+    path.write_text(yaml.safe_dump(GOALS))
+    release = threading.Event()
+    release.set()
+    original = reference_module.apply_request
+
+    def held(*arguments):
+        release.wait(10.0)
+        return original(*arguments)
+
+    monkeypatch.setattr('ofc_nodes.reference.apply_request', held)
+    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_mode': 'service',
+                                'replan_lead': 0.2}, params_file=str(path))
+    h.listen(String, 'goal_status', STATUS_QOS)
+    h.goal = h.publisher(PoseStamped, 'goal_pose', GOAL_QOS)
+    assert call(h, 'start').success
+    return h, release
+
+
+def test_a_cancel_while_a_goal_is_planned_drops_it_and_stops(harness, tmp_path, monkeypatch):
+    # Real time: the goal is planned in the worker thread (held here). A cancel then is not
+    # refused: the goal never takes effect, the stop does.
+    h, release = held_real_time_goals(harness, tmp_path, monkeypatch)
+    send(h, h.goal, pose(3.0, 1.0, 0.0))
+    first_goal = h.node.config.robot.status(0.0).goal
+    release.clear()
+    h.goal.publish(pose(-1.0, -1.0, 0.0))
+    assert h.spin_until(lambda: h.node.pending is not None)
+    response = call(h, 'cancel')
+    assert response.success, response.message
+    release.set()
+    assert h.spin_until(lambda: h.node.pending is None and len(h.node.requests) == 2)
+    assert [kind for _, kind, _ in h.node.requests] == ['goal', 'cancel']
+    assert h.node.config.robot.status(0.0).goal == first_goal
+    assert not any(s['request'] == 'goal' and s['state'] == 'failed' for s in statuses(h))
 
 
 def stopped_record(harness, tmp_path):
@@ -433,22 +486,7 @@ def test_the_planning_torque_limit_must_lie_below_the_torque_limit(harness, tmp_
 
 def test_reset_drops_the_goals_and_a_plan_being_computed(harness, tmp_path, monkeypatch):
     """After ~/reset and ~/start: no old goal replays, new goals are taken, no crash."""
-    path = tmp_path / 'goals.yaml'
-    path.write_text(yaml.safe_dump(GOALS))
-    release = threading.Event()
-    original = reference_module.apply_request
-
-    def held(*arguments):
-        release.wait(10.0)
-        return original(*arguments)
-
-    monkeypatch.setattr('ofc_nodes.reference.apply_request', held)
-    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_mode': 'service',
-                                'replan_lead': 0.2}, params_file=str(path))
-    h.listen(String, 'goal_status', STATUS_QOS)
-    h.goal = h.publisher(PoseStamped, 'goal_pose', GOAL_QOS)
-    assert call(h, 'start').success
-    release.set()
+    h, release = held_real_time_goals(harness, tmp_path, monkeypatch)
     send(h, h.goal, pose(3.0, 1.0, 0.0))
     assert h.node.requests
     # A second goal held in the planner thread while ~/reset comes.

@@ -278,3 +278,16 @@ def test_ofc_robot_refuses_a_parameter_that_one_of_its_nodes_does_not_know(ros_d
         env=ros_environment(ros_domain))
     assert result.returncode == 2, result.stderr
     assert "configuration error: unknown parameter(s) ['horizon']" in result.stderr
+
+
+def test_a_restarted_reference_that_starts_at_the_first_pose_keeps_its_start_mode():
+    # goals_wait: initial_pose_mode first_pose needs start_mode first_pose, so pinning the
+    # restart's t = 0 with start_time made the restarted reference exit with a configuration
+    # error; it resumes its plan from its record instead.
+    from ofc_nodes.tools.loop import restart_overrides
+    item = {'node': 'reference', 'respawn': False}
+    assert restart_overrides(item, 5_000_000_000, {'initial_pose_mode': 'first_pose'}) == {}
+    pinned = {'start_mode': 'start_time', 'start_time': 5.0}
+    assert restart_overrides(item, 5_000_000_000, {'initial_pose_mode': 'given'}) == pinned
+    assert restart_overrides(item, 5_000_000_000) == pinned  # not read back yet
+    assert restart_overrides({'node': 'reference', 'respawn': True}, 5_000_000_000) == {}

@@ -346,3 +346,18 @@ def test_realtime_loop_converges_on_the_measured_effort(tmp_path, request):
     assert errors['10'] < 0.1 * errors['1']
     assert summary['final']['err_norm'] < 0.1
     assert summary['all_finite']
+
+
+def test_a_re_activated_realtime_plant_goes_on_from_its_own_time(harness):  # noqa: F811
+    # Paused while inactive, it goes on from its time as from its state: an event scheduled
+    # at a plant time (paper-1's impact at t_m) must not come a second time.
+    from rclpy.lifecycle import TransitionCallbackReturn
+    h = harness(PlantSimulator, {'clock_mode': 'realtime', 'emergency_stop.wait': 0.0})
+    assert h.spin_until(lambda: h.node.position_ns > 50 * MS)
+    assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    paused = h.node.position_ns
+    assert h.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    assert h.node.position_ns == paused  # not 0: that would replay every event from t = 0
+    # Its stamps stay on the clock: the plant's time moves on from there.
+    assert h.node.start_ns + paused <= h.node.get_clock().now().nanoseconds
+    assert h.spin_until(lambda: h.node.position_ns > paused)

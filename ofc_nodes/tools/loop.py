@@ -388,8 +388,12 @@ def trajectory_origin_ns(recorder):
     return start_ns if start_ns is not None else recorder.first_pose_ns
 
 
-def restart_overrides(item, reference_start_ns):
-    """Return the parameters that a restarted node gets on top of its first command line."""
+def restart_overrides(item, reference_start_ns, reference_values=None):
+    """
+    Return the parameters that a restarted node gets on top of its first command line.
+
+    ``reference_values`` are the reference's parameters as it ran (read back), if known.
+    """
     # A restarted observer starts from the first pose it sees; a restarted reference goes on
     # with the same trajectory (the same t = 0). A respawned node gets the same command line.
     if item['respawn']:
@@ -397,6 +401,10 @@ def restart_overrides(item, reference_start_ns):
     if item['node'] == 'observer':
         return {'init_mode': 'first_pose'}
     if item['node'] == 'reference' and reference_start_ns:
+        if (reference_values or {}).get('initial_pose_mode') == 'first_pose':
+            # It starts where the robot stands, at its first pose (which start_time would
+            # not allow), and resumes its plan from its record (resume.enabled).
+            return {}
         return {'start_mode': 'start_time', 'start_time': reference_start_ns / 1e9}
     return {}
 
@@ -427,8 +435,12 @@ class RunEvents:
         self.stop_publisher = stop_publisher
         self.restarted = []
 
-    def advance(self, sim_s, group, command, reference_start_ns):
-        """Press or release the stops due, stop the nodes due, restart those down long enough."""
+    def advance(self, sim_s, group, command, reference_start_ns, reference_values=None):
+        """
+        Press or release the stops due, stop the nodes due, restart those down long enough.
+
+        ``reference_values``: the reference's parameters as read back, for its restart.
+        """
         from std_msgs.msg import Bool
 
         while self.stops and sim_s >= self.stops[0][0]:
@@ -442,7 +454,8 @@ class RunEvents:
         for item in self.restarted:
             if 'restarted_at' not in item and time.monotonic() >= item['wall']:
                 group.start(f'{item["node"]}-restarted', command(
-                    item['node'], restart_overrides(item, reference_start_ns)))
+                    item['node'], restart_overrides(item, reference_start_ns,
+                                                    reference_values)))
                 item['restarted_at'] = sim_s
 
     def stopped_nodes(self):
@@ -484,7 +497,8 @@ def record_until_done(plan, recorder, readback, group, events, command, usage, s
             return 'complete'
         # Simulated time from the plant's poses: torques stop when a node is down.
         sim_s = recorder.elapsed_s(plan.clock == 'lockstep')
-        events.advance(sim_s, group, command, recorder.reference.start_ns)
+        events.advance(sim_s, group, command, recorder.reference.start_ns,
+                       readback.values.get('reference'))
         now = time.monotonic()
         if now - last_usage >= 5.0:
             last_usage = now
