@@ -291,3 +291,19 @@ def test_a_restarted_reference_that_starts_at_the_first_pose_keeps_its_start_mod
     assert restart_overrides(item, 5_000_000_000, {'initial_pose_mode': 'given'}) == pinned
     assert restart_overrides(item, 5_000_000_000) == pinned  # not read back yet
     assert restart_overrides({'node': 'reference', 'respawn': True}, 5_000_000_000) == {}
+
+
+def test_ofc_loop_records_the_torques_by_the_controllers_own_joint_names(tmp_path):
+    # With wheel joints renamed, the recorder looked the torques up by the default names and
+    # ofc-loop ended in a KeyError.
+    from ofc_nodes.tools.loop import recorded_joints
+    assert recorded_joints(PAPER_1, {}) == ('right_wheel_joint', 'left_wheel_joint')
+    document = yaml.safe_load(PAPER_1.read_text())
+    document['/**']['ros__parameters'].update(
+        joints=['wheel_l', 'wheel_r'], right_wheel_joint='wheel_r', left_wheel_joint='wheel_l')
+    document['/**/controller'] = {'ros__parameters': {'right_wheel_joint': 'wheel_r'}}
+    path = tmp_path / 'renamed.yaml'
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    assert recorded_joints(path, {}) == ('wheel_r', 'wheel_l')
+    swapped = {'controller': {'right_wheel_joint': 'wheel_l', 'left_wheel_joint': 'wheel_r'}}
+    assert recorded_joints(path, swapped) == ('wheel_l', 'wheel_r')

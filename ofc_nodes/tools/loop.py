@@ -189,6 +189,31 @@ def process_usage(pid):
         return None
 
 
+def recorded_joints(params_file, settings):
+    """
+    Return the right and left wheel joints that the controller names in its torques.
+
+    From the parameter file's ``/**`` and controller sections (the later a section, the more
+    it counts, as rcl applies them), then ``--set controller.NAME=...`` (``settings``, as
+    :func:`parse_settings` returns them), then the schema's defaults: the recorder takes each
+    wheel's torque by its joint's name.
+    """
+    from ofc_nodes.parameters import joint_order
+    from ofc_robot.parameters import default
+    from ofc_robot.scenario import load_document
+
+    names = ('joints', 'right_wheel_joint', 'left_wheel_joint')
+    values = {name: default(name) for name in names}
+    _, document = load_document(params_file)
+    for key, body in (document or {}).items():
+        if key == '/**' or str(key).rsplit('/', 1)[-1] == 'controller':
+            parameters = (body or {}).get('ros__parameters') or {}
+            values.update({name: parameters[name] for name in names if name in parameters})
+    values.update({name: value for name, value in settings.get('controller', {}).items()
+                   if name in names})
+    return joint_order(values)[1]
+
+
 def parse_timed(text, option):
     """Parse ``A+B`` (two times in seconds) of --restart and --estop."""
     try:
@@ -555,7 +580,6 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     import rclpy
 
     from ofc_nodes.tools.node_parameters import ParameterReadback
-    from ofc_nodes.parameters import DEFAULT_JOINTS
     from ofc_nodes.qos import STOP_QOS
     from ofc_nodes.tools.recorder import Recorder
     from ofc_nodes.topics import EMERGENCY_STOP_TOPIC, RAW_POSE_TOPIC
@@ -577,7 +601,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         return 2
     plan = RunPlan.of(planned, args.clock, timeout)
     rclpy.init(args=[])
-    recorder = Recorder(args.namespace, bag_path, tuple(DEFAULT_JOINTS), clock_mode=args.clock)
+    recorder = Recorder(args.namespace, bag_path, recorded_joints(params_file, args.settings),
+                        clock_mode=args.clock)
     parameter_node = rclpy.create_node('ofc_loop_parameters')
     readback = ParameterReadback(parameter_node, {
         node: '/' + '/'.join(part for part in (args.namespace.strip('/'), node) if part)
