@@ -11,8 +11,10 @@
     ros2 launch ofc robot.launch.xml namespace:=robot1 pose_topic:=/mocap/robot1/pose
 -->
 <launch>
-  <arg name="params_file" default="$(find-pkg-share ofc)/config/paper_1.yaml"
-       description="ROS 2 parameter file: robot geometry and inertia, gains, reference"/>
+  <!-- No default: a real robot must not drive a simulation scenario (paper-1's path at
+       1 m/s from the odom origin) because a file was left out. -->
+  <arg name="params_file"
+       description="ROS 2 parameter file of your robot (required): geometry and inertia, gains, reference"/>
   <arg name="namespace" default="" description="namespace of the robot, e.g. robot1"/>
   <arg name="pose_topic" default="pose" description="where the robot publishes its pose"/>
   <arg name="effort_topic" default="effort_controller/commands"

@@ -341,8 +341,9 @@ class ControllerNode(ManagedNode):
             return
         try:
             yaw = yaw_of_quaternion(message.qx, message.qy, message.qz, message.qw)
-        except ValueError as error:  # a NaN or zero quaternion: rejected as a bad pose is
-            self.diagnostics.reject(f'estimate: {error}')
+        except ValueError:  # a NaN or zero quaternion: rejected as a bad pose is
+            # One reason for all: a count per distinct quaternion would grow without bound.
+            self.diagnostics.reject('estimate: orientation quaternion is not a rotation')
             return
         estimate = ((message.x, message.y, yaw), message.vx, message.wz)
         if self.protocol.add_estimate(stamp, estimate):
@@ -463,12 +464,15 @@ class ControllerNode(ManagedNode):
         self.diagnostics.values['start: first pose it could drive from [s]'] = \
             f'{drivable / 1e9:.6f}'
         # A reference that starts later only makes the controller wait: no problem.
-        problem = start_agreement('the first pose the controller could drive from',
-                                  max(drivable, start), start, self.config.step_ns)
-        self.diagnostics.flag('start', problem)
-        if problem is not None and not self.shaper.driven:
-            # The reference ran on before this controller could drive (a restart joining a
-            # running reference): its first torque is a resume, faded in.
+        self.diagnostics.flag('start', start_agreement(
+            'the first pose the controller could drive from', max(drivable, start), start,
+            self.config.step_ns))
+        joined = self.config.pose_timeout and drivable - start > self.config.pose_timeout * 1e9
+        if joined and not self.shaper.driven:
+            # The reference ran on, longer than a dropout lasts, before this controller could
+            # drive (a restart joining a running reference, or a reference that started
+            # without waiting for it): the first torque is a resume, faded in. A start of a
+            # few periods' lag (start_mode first_pose) is not.
             self.shaper.resume_next()
 
     def _use_pose(self, stamp, measured, estimate):

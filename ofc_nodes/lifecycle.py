@@ -145,15 +145,15 @@ class ManagedNode(LifecycleNode):
         Raises
         ------
         ConfigurationError
-            If configure fails, with its reason.
-        RuntimeError
-            If activate fails.
+            If configure or activate fails, with the reason.
 
         """
         if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
             raise ConfigurationError(self.failure)
         if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-            raise RuntimeError(f'{self.get_name()}: activate failed: {self.failure}')
+            # Often a parameter too (a qos_overrides value): exit 2 with the reason, as for
+            # configure, not a traceback that leaves the process's other nodes up.
+            raise ConfigurationError(f'activate failed: {self.failure}')
 
     # -- the transitions -------------------------------------------------------------------
     def on_configure(self, state):
@@ -230,13 +230,16 @@ class ManagedNode(LifecycleNode):
             result = TransitionCallbackReturn.FAILURE
             self.failure = str(error)
             self.get_logger().error(f'{label} failed: {error}')
-        except Exception:  # noqa: B902 a transition that raises goes to error processing
+        except Exception as error:  # noqa: B902 a transition that raises goes to error processing
             result = TransitionCallbackReturn.ERROR
-            self.failure = traceback.format_exc()
-            self.get_logger().error(f'{label} failed:\n{self.failure}')
+            self.failure = f'{type(error).__name__}: {error}'
+            self.get_logger().error(f'{label} failed:\n{traceback.format_exc()}')
         else:
             result = TransitionCallbackReturn.SUCCESS
-            self.failure = None
+            if label != 'error':
+                # Error processing that succeeded keeps the reason that led to it: start()
+                # reports it (it said "None").
+                self.failure = None
         if result != TransitionCallbackReturn.SUCCESS and undo is not None:
             undo()
         self.durations[label] = time.perf_counter() - began

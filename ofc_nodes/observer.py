@@ -99,6 +99,14 @@ class ObserverConfig:
 def build_config(values):
     """Build the observer configuration; raises ``ValueError`` naming the bad parameter."""
     observer = PassiveObserver(RobotModel(robot_parameters(values)), observer_gains(values))
+    if values['clock_mode'] == 'lockstep' and values['torque_source'] == 'joint_states':
+        # The lockstep observer waits for each period's torque: it would wait forever.
+        raise ValueError('torque_source joint_states needs clock_mode realtime: in lockstep the '
+                         'plant publishes no joint_states (take the command, wheel_torque)')
+    if values['max_gap'] * values['rate_hz'] <= 1.0:
+        raise ValueError(f'max_gap = {values["max_gap"]:g} s must be longer than a period '
+                         f'(1 / rate_hz = {1.0 / values["rate_hz"]:g} s): every pose would '
+                         'start the estimate again')
     return ObserverConfig(
         observer=observer,
         method=require_choice('method', values['method'], OBSERVER_METHODS),

@@ -291,8 +291,8 @@ SCHEMA = (
           ('plant_simulator',), read_only=True, choices=EVENT_MODES, scenario='events'),
     Entry('pose_noise_std', [0.0, 0.0, 0.0], 'standard deviation of the Gaussian noise added '
           'to the measured (x, y, yaw)', ('plant_simulator',), unit='m, m, rad'),
-    Entry('noise_seed', 0, 'seed of the measurement noise', ('plant_simulator',),
-          read_only=True),
+    Entry('noise_seed', 0, 'seed of the measurement noise', ('plant_simulator',), low=0,
+          high=2 ** 31 - 1, read_only=True),
     _expected('pose', 2, 'plant_simulator', 'pose subscribers to wait for before the first '
               'step (lockstep)'),
     _expected('ground_truth', 0, 'plant_simulator', 'ground-truth subscribers to wait for '
@@ -376,8 +376,8 @@ SCHEMA = (
           'zero torque until they return (0: never); also the longest latency compensation '
           "from a pose's stamp", ('controller',), unit='s', low=0.0, high=60.0),
     Entry('resume_ramp', 0.5, 'after a dropout, an emergency stop or a re-activation, and for a '
-          "first pose more than a period after the reference's t = 0 (a restart), fade the "
-          'torque in over this time', ('controller',), unit='s', low=0.0, high=60.0),
+          "first pose more than pose_timeout after the reference's t = 0 (a restart), fade "
+          'the torque in over this time', ('controller',), unit='s', low=0.0, high=60.0),
     Entry('sampling_scheme', 'midpoint', 'sampled-data scheme: midpoint evaluates the law at '
           'the middle of the hold on the predicted state (second order in the period), zoh '
           'where the torque starts to act (ofc_robot.sampled)', ('controller',),

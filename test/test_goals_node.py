@@ -294,7 +294,6 @@ def test_a_cancel_while_a_goal_is_planned_drops_it_and_stops(harness, tmp_path, 
     # refused: the goal never takes effect, the stop does.
     h, release = held_real_time_goals(harness, tmp_path, monkeypatch)
     send(h, h.goal, pose(3.0, 1.0, 0.0))
-    first_goal = h.node.config.robot.status(0.0).goal
     release.clear()
     h.goal.publish(pose(-1.0, -1.0, 0.0))
     assert h.spin_until(lambda: h.node.pending is not None)
@@ -303,7 +302,12 @@ def test_a_cancel_while_a_goal_is_planned_drops_it_and_stops(harness, tmp_path, 
     release.set()
     assert h.spin_until(lambda: h.node.pending is None and len(h.node.requests) == 2)
     assert [kind for _, kind, _ in h.node.requests] == ['goal', 'cancel']
-    assert h.node.config.robot.status(0.0).goal == first_goal
+    # The dropped goal is no plan's, at any time: the first goal's plan, then its stop.
+    assert all(s['goal'] is None or s['goal'][:2] != pytest.approx([-1.0, -1.0])
+               for s in statuses(h))
+    robot = h.node.config.robot
+    assert all(robot.status(t).goal is None or robot.status(t).goal[:2] !=
+               pytest.approx((-1.0, -1.0)) for t in (0.5, 2.0, 5.0, 20.0))
     assert not any(s['request'] == 'goal' and s['state'] == 'failed' for s in statuses(h))
 
 

@@ -225,3 +225,28 @@ def test_every_node_is_managed_and_releases_what_it_made(ros_domain, node_class)
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def test_a_configure_that_raises_keeps_its_reason_through_error_processing(
+        ros_domain, monkeypatch):
+    # Not a ConfigurationError (a bug, or a library that refuses a value): the transition goes
+    # to error processing, whose success cleared the reason, and start() said "None".
+    from ofc_nodes import plant_simulator
+    from ofc_nodes.parameters import ConfigurationError
+
+    def refuse(seed):
+        raise RuntimeError(f'no delay line for seed {seed}')
+    monkeypatch.setattr(plant_simulator, 'PoseDelayLine', refuse)
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    args = ['--ros-args', '--params-file', PAPER_1, '-p', 'autostart:=false']
+    node = PlantSimulator(args=args, context=context, cli_args=args)
+    try:
+        with pytest.raises(ConfigurationError,
+                           match='RuntimeError: no delay line for seed 0'):
+            node.start()
+        assert not node.configured
+        assert node.failure == 'RuntimeError: no delay line for seed 0'
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -124,11 +124,16 @@ class LaunchFile:
 
     SUBSTITUTION = re.compile(r'\$\(([a-z-]+) ([^)]*)\)')
 
+    # What the user gives for an argument without a default (params_file of a real robot).
+    GIVEN = {'params_file': f'$(find-pkg-share {PACKAGE})/config/paper_1.yaml'}
+
     def __init__(self, path):
         self.path = path
         self.root = ElementTree.parse(path).getroot()
         assert self.root.tag == 'launch', path
         self.args = {a.get('name'): a.get('default') for a in self.root.iter('arg')}
+        self.required = [name for name, default in self.args.items() if default is None]
+        self.args.update({name: self.GIVEN[name] for name in self.required})
 
     def resolve(self, text):
         """Resolve ``$(var NAME)`` to the default and ``$(find-pkg-share ofc)`` to the share."""
@@ -199,6 +204,12 @@ def test_there_is_a_launch_file_for_an_outside_robot_and_one_for_the_simulated_l
     assert started['robot_composed.launch.xml'] == ['ofc-robot']
     composed = LaunchFile(REPO_ROOT / 'launch' / 'robot_composed.launch.xml')
     assert all(node.get('name') is None for node in composed.root.iter('node'))
+    # A real robot's launch needs its own parameter file: none drives paper-1 by default.
+    # The composed one takes the same arguments as the three processes.
+    robot = LaunchFile(REPO_ROOT / 'launch' / 'robot.launch.xml')
+    assert robot.required == composed.required == ['params_file']
+    assert set(robot.args) == set(composed.args)
+    assert LaunchFile(REPO_ROOT / 'launch' / 'simulation.launch.xml').required == []
     for path in LAUNCH_FILES:
         for _, _, values, _ in LaunchFile(path).nodes():
             # Said explicitly, whatever the default: these files run on the wall clock.

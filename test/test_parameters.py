@@ -7,7 +7,7 @@ import time
 from ofc_nodes.controller import controller_specs, ControllerNode
 from ofc_nodes.observer import observer_specs, ObserverNode
 from ofc_nodes.parameters import ConfigurationError
-from ofc_nodes.plant_simulator import plant_specs
+from ofc_nodes.plant_simulator import plant_specs, PlantSimulator
 from ofc_nodes.reference import reference_specs, ReferenceNode
 from ofc_nodes.tools.loop import node_command, parse_settings
 from ofc_nodes.tools.processes import ManagedProcess, ros_environment
@@ -283,7 +283,7 @@ def test_ofc_robot_refuses_a_parameter_that_one_of_its_nodes_does_not_know(ros_d
 def test_a_restarted_reference_that_starts_at_the_first_pose_keeps_its_start_mode():
     # goals_wait: initial_pose_mode first_pose needs start_mode first_pose, so pinning the
     # restart's t = 0 with start_time made the restarted reference exit with a configuration
-    # error; it resumes its plan from its record instead.
+    # error; it starts anew at its first pose instead, as such a reference always does.
     from ofc_nodes.tools.loop import restart_overrides
     item = {'node': 'reference', 'respawn': False}
     assert restart_overrides(item, 5_000_000_000, {'initial_pose_mode': 'first_pose'}) == {}
@@ -307,3 +307,30 @@ def test_ofc_loop_records_the_torques_by_the_controllers_own_joint_names(tmp_pat
     assert recorded_joints(path, {}) == ('wheel_r', 'wheel_l')
     swapped = {'controller': {'right_wheel_joint': 'wheel_l', 'left_wheel_joint': 'wheel_r'}}
     assert recorded_joints(path, swapped) == ('wheel_l', 'wheel_r')
+    # A section for another robot's controller applies to this one no more than rcl does.
+    document['/robot2/controller'] = {'ros__parameters': {'right_wheel_joint': 'wheel_l',
+                                                          'left_wheel_joint': 'wheel_r'}}
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    assert recorded_joints(path, {}) == ('wheel_r', 'wheel_l')
+    assert recorded_joints(path, {}, 'robot2') == ('wheel_l', 'wheel_r')
+    with pytest.raises(ValueError, match='must list right_wheel_joint and left_wheel_joint'):
+        recorded_joints(path, {'controller': {'right_wheel_joint': 'other'}})
+
+
+@pytest.mark.parametrize('overrides, reason', [
+    ({'clock_mode': 'lockstep', 'torque_source': 'joint_states'},
+     'torque_source joint_states needs clock_mode realtime'),
+    ({'clock_mode': 'realtime', 'max_gap': 0.004}, 'must be longer than a period'),
+])
+def test_the_observer_refuses_a_loop_that_could_not_run(harness, overrides, reason):
+    # Lockstep waited forever for a torque that no plant publishes; a max_gap within one
+    # period started the estimate again at every pose.
+    with pytest.raises(ConfigurationError, match=reason):
+        harness(ObserverNode, overrides)
+
+
+def test_the_realtime_plant_refuses_a_pose_latency_that_would_drop_every_torque(harness):
+    with pytest.raises(ConfigurationError, match='must be below command_timeout'):
+        harness(PlantSimulator, {'clock_mode': 'realtime', 'pose_latency': 0.15,
+                                 'pose_latency_jitter': 0.06})
+    harness(PlantSimulator, {'clock_mode': 'realtime', 'pose_latency': 0.15})  # below: runs

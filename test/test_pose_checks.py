@@ -252,8 +252,8 @@ def test_an_estimate_with_no_rotation_is_rejected_and_the_loop_goes_on(harness, 
     h.node._on_pose(raw_pose(100_000_000, -2.0, 2.0, -0.5))
     h.node._on_estimate(serialize_message(message))
     assert not sent
-    assert sum(count for reason, count in h.node.diagnostics.rejected.items()
-               if reason.startswith('estimate: orientation quaternion')) == 1
+    assert h.node.diagnostics.rejected == {
+        'estimate: orientation quaternion is not a rotation': 1}
     h.node._on_estimate(raw_estimate(100_000_000))  # the next good one is used
     assert len(sent) == 1
 
@@ -289,6 +289,10 @@ def test_a_controller_joining_a_running_reference_fades_its_first_torque_in(
     assert all(value == 0.0 for value in faded[0])
     assert 0.0 < abs(faded[2][0]) < 0.01 * abs(whole[2][0])
     assert h.node.diagnostics.conditions['start'][1].startswith('start: the first pose')
+    # A normal start of a few periods' lag (start_mode first_pose: the reference's t = 0 at
+    # its own first pose) is no resume: the law's torque goes out whole from the first.
+    _, near = torques(60.0, stamp - 3 * PERIOD_NS)
+    assert all(value != 0.0 for value in near[0])
 
 
 def test_a_re_activated_controller_fades_its_first_torque_in(harness):  # noqa: F811

@@ -2,25 +2,19 @@
 
 import contextlib
 import csv
-import importlib.util
 import io
 import json
 import math
-from pathlib import Path
 
+from bench_script import load
 import numpy as np
 from plot_checks import check_drawn
 import pytest
 
-SCRIPT = Path(__file__).resolve().parent.parent / 'bench' / 'sampled_study.py'
-
 
 def load_study():
     """Import bench/sampled_study.py as a module."""
-    spec = importlib.util.spec_from_file_location('sampled_study', SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load('sampled_study')
 
 
 @pytest.fixture(scope='module')

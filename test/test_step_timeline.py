@@ -1,15 +1,11 @@
 """bench/step_timeline.py: the methods it times exist, and its analysis of a step's events."""
 
 import importlib
-from pathlib import Path
-import sys
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-if str(REPO_ROOT) not in sys.path:
-    sys.path.insert(0, str(REPO_ROOT))
+from bench_script import load
+from numpy.testing import assert_allclose
 
-from bench import step_timeline  # noqa: E402
-from numpy.testing import assert_allclose  # noqa: E402
+step_timeline = load('step_timeline')
 
 
 def test_every_timed_method_exists():

@@ -189,14 +189,15 @@ def process_usage(pid):
         return None
 
 
-def recorded_joints(params_file, settings):
+def recorded_joints(params_file, settings, namespace=''):
     """
     Return the right and left wheel joints that the controller names in its torques.
 
-    From the parameter file's ``/**`` and controller sections (the later a section, the more
-    it counts, as rcl applies them), then ``--set controller.NAME=...`` (``settings``, as
-    :func:`parse_settings` returns them), then the schema's defaults: the recorder takes each
-    wheel's torque by its joint's name.
+    From the parameter file's sections that rcl applies to the controller in ``namespace``
+    (``/**``, ``/**/controller`` and its fully qualified name; the later a section, the more
+    it counts), then ``--set controller.NAME=...`` (``settings``, as :func:`parse_settings`
+    returns them), then the schema's defaults: the recorder takes each wheel's torque by its
+    joint's name. Raises ``ValueError`` if ``joints`` does not list the two.
     """
     from ofc_nodes.parameters import joint_order
     from ofc_robot.parameters import default
@@ -205,8 +206,10 @@ def recorded_joints(params_file, settings):
     names = ('joints', 'right_wheel_joint', 'left_wheel_joint')
     values = {name: default(name) for name in names}
     _, document = load_document(params_file)
+    name = '/'.join(part for part in ('', namespace.strip('/'), 'controller') if part)
+    applied = {'/**', '/**/controller', '/' + name, name}
     for key, body in (document or {}).items():
-        if key == '/**' or str(key).rsplit('/', 1)[-1] == 'controller':
+        if str(key) in applied:
             parameters = (body or {}).get('ros__parameters') or {}
             values.update({name: parameters[name] for name in names if name in parameters})
     values.update({name: value for name, value in settings.get('controller', {}).items()
@@ -313,6 +316,7 @@ def main(argv=None):
                                      + (option == '--respawn',))
         args.stops = [parse_timed(text, '--estop') for text in args.estop]
         args.faults = str(resolve_config(args.faults)) if args.faults else None
+        args.joints = recorded_joints(params_file, args.settings, args.namespace)
     except (ValueError, FileNotFoundError) as error:
         print(f'ofc-loop: error: {error}', file=sys.stderr)
         return 2
@@ -427,8 +431,8 @@ def restart_overrides(item, reference_start_ns, reference_values=None):
         return {'init_mode': 'first_pose'}
     if item['node'] == 'reference' and reference_start_ns:
         if (reference_values or {}).get('initial_pose_mode') == 'first_pose':
-            # It starts where the robot stands, at its first pose (which start_time would
-            # not allow), and resumes its plan from its record (resume.enabled).
+            # It starts anew where the robot stands, at its first pose, as such a reference
+            # always does (docs/interfaces.md); start_time would not allow that start.
             return {}
         return {'start_mode': 'start_time', 'start_time': reference_start_ns / 1e9}
     return {}
@@ -601,8 +605,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         return 2
     plan = RunPlan.of(planned, args.clock, timeout)
     rclpy.init(args=[])
-    recorder = Recorder(args.namespace, bag_path, recorded_joints(params_file, args.settings),
-                        clock_mode=args.clock)
+    recorder = Recorder(args.namespace, bag_path, args.joints, clock_mode=args.clock)
     parameter_node = rclpy.create_node('ofc_loop_parameters')
     readback = ParameterReadback(parameter_node, {
         node: '/' + '/'.join(part for part in (args.namespace.strip('/'), node) if part)
