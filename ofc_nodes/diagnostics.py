@@ -85,6 +85,11 @@ def start_agreement(what, stamp_ns, start_ns, period_ns):
         'start)'))
 
 
+# Distinct rejection reasons counted apart, at most; the rest under OTHER_REASONS.
+MAX_REJECTION_REASONS = 32
+OTHER_REASONS = f'other reasons (past the first {MAX_REJECTION_REASONS})'
+
+
 class NodeDiagnostics:
     """
     Publish a node's health on ``/diagnostics``: input rates and ages, rejections, state.
@@ -149,13 +154,20 @@ class NodeDiagnostics:
 
     def reject(self, reason):
         """Count a rejected message, and log it (at most once a second)."""
-        self.rejected[reason] += 1
+        if reason not in self.rejected and len(self.rejected) >= MAX_REJECTION_REASONS:
+            # A reason that carries the input's values (a gap's length, a frame) is a new key
+            # each time: past the bound they share one count, and the log still says which.
+            self.rejected[OTHER_REASONS] += 1
+        else:
+            self.rejected[reason] += 1
         # Throttled here, not by rclpy: its logger finds its caller's frame on every call,
         # throttled or not (~250 us), which let a flood of junk starve the good input.
         now = time.monotonic()
         if now >= self.next_reject_log:
             self.next_reject_log = now + 1.0
-            self.node.get_logger().warn(f'rejected: {reason} ({self.rejected[reason]} so far)')
+            count = self.rejected[reason] if reason in self.rejected else \
+                self.rejected[OTHER_REASONS]
+            self.node.get_logger().warn(f'rejected: {reason} ({count} so far)')
 
     def report_conditions(self, results):
         """

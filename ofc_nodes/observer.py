@@ -301,6 +301,9 @@ class ObserverNode(ManagedNode):
                 if dt > self.config.max_gap:
                     self.diagnostics.reject(f'gap of {dt:.3f} s between poses: started again')
                     self.estimate = (eta[0], eta[1], eta[2], 0.0, 0.0)
+                    # A start from the pose, as init_mode first_pose: the adaptation's
+                    # start_delay skips this transient too.
+                    self.origin_ns = stamp
                 elif self.config.extension is not None:
                     self.estimate, self.theta = self.config.extension.advance(
                         self.estimate, self.theta, self.last_pose, (stamp, eta),

@@ -189,3 +189,20 @@ def test_a_qos_override_that_nothing_takes_is_a_warning(harness):
     status = status_with(h, f"QoS override(s) ['{name}']", 'ignored')
     assert status is not None, [s.message for s in statuses(h)]
     assert h.node.diagnostics.check()['qos overrides'][0] == DiagnosticStatus.WARN
+
+
+def test_rejection_reasons_are_counted_apart_up_to_a_bound(harness):
+    # A reason that carries the input's values is a new key each time (a gap's length): past
+    # the bound they share one count, so a stream of them cannot grow the node's memory or
+    # its /diagnostics without end.
+    from ofc_nodes.diagnostics import MAX_REJECTION_REASONS, OTHER_REASONS
+    h = harness(ObserverNode, {'clock_mode': 'realtime'})
+    rejected = h.node.diagnostics.rejected
+    rejected.clear()
+    for k in range(MAX_REJECTION_REASONS + 8):
+        h.node.diagnostics.reject(f'gap of {k:.3f} s between poses: started again')
+    h.node.diagnostics.reject('gap of 0.000 s between poses: started again')  # known: its own
+    assert len(rejected) == MAX_REJECTION_REASONS + 1
+    assert rejected[OTHER_REASONS] == 8
+    assert rejected['gap of 0.000 s between poses: started again'] == 2
+    assert sum(rejected.values()) == MAX_REJECTION_REASONS + 9

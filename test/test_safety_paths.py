@@ -42,6 +42,8 @@ def test_the_observer_starts_again_from_the_pose_after_a_gap_longer_than_max_gap
     assert (restarted.pose.pose.position.x, restarted.pose.pose.position.y) == gap_pose[:2]
     assert restarted.twist.twist.linear.x == 0.0 and restarted.twist.twist.angular.z == 0.0
     assert h.node.diagnostics.rejected['gap of 1.000 s between poses: started again'] == 1
+    # As a start from the pose: the adaptation's start_delay counts from this one.
+    assert h.node.origin_ns == start + 1_010_000_000
 
 
 def test_the_realtime_plant_applies_zero_torque_after_command_timeout(harness):
