@@ -8,6 +8,8 @@ median of ``--repeat`` repeats):
 * ``rclpy.serialization.deserialize_message`` of a ``PoseStamped``, an ``Odometry`` and a
   ``JointState`` as the loop sends them, and building an ``Odometry`` message object;
 * the same with ``ofc_nodes.wire`` (``decode_*`` and ``encode_*``);
+* a reference preview of ``PREVIEW_POINTS`` points (``MultiDOFJointTrajectory``) both ways,
+  and with its samples (``from_payload``, ``to_payload``);
 * one full garbage collection (``gc.collect()``) after importing what a node imports (rclpy,
   numpy, scipy, sympy) and building a node, with and without ``gc.freeze()``.
 
@@ -36,6 +38,8 @@ import sympy  # noqa: F401 imported for its objects: a node that takes formulas 
 
 STAMP_NS = 12_340_000_000
 JOINTS = ['right_wheel_joint', 'left_wheel_joint']
+# A lockstep preview: horizon 0.5 s at half a 100 Hz period, and two points more.
+PREVIEW_POINTS = 102
 
 
 def per_call_us(function, repeat):
@@ -54,6 +58,16 @@ def messages():
                                     (0.4, 0.0, 0.0, 0.0, 0.0, -0.1))
     joints = wire.encode_joints(STAMP_NS, JOINTS, [3.0, -1.0])
     return bytes(pose), bytes(odometry), bytes(joints)
+
+
+def preview(count=PREVIEW_POINTS):
+    """Return a reference preview as the lockstep reference sends it: times, samples, payload."""
+    from ofc_nodes.reference_message import to_payload
+    from ofc_robot.controller import ReferenceSample
+    samples = [ReferenceSample(0.01 * i, 0.2, 0.3, 1.0, 0.5, 0.1, 0.01, 0.02)
+               for i in range(count)]
+    times = [i * 5_000_000 for i in range(count)]
+    return times, samples, bytes(to_payload(STAMP_NS, times, samples, 'odom'))
 
 
 def build_odometry():
@@ -95,6 +109,10 @@ def main(argv=None):
     rclpy.init()
     node = rclpy.create_node('message_costs')
     pose, odometry, joints = messages()
+    from ofc_nodes.reference_message import from_payload, to_payload
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+    times, samples, trajectory = preview()
+    points = wire.decode_trajectory(trajectory).points
     timed = {
         ('PoseStamped', 'rclpy'): lambda: deserialize_message(pose, PoseStamped),
         ('PoseStamped', 'decode'): lambda: wire.decode_pose(pose),
@@ -109,6 +127,13 @@ def main(argv=None):
         ('JointState', 'decode'): lambda: wire.decode_joints(joints),
         ('JointState', 'encode'): lambda: wire.encode_joints(STAMP_NS, JOINTS, [3.0, -1.0]),
         ('Odometry', 'build'): build_odometry,
+        ('MultiDOFJointTrajectory', 'rclpy'): lambda: deserialize_message(
+            trajectory, MultiDOFJointTrajectory),
+        ('MultiDOFJointTrajectory', 'decode'): lambda: wire.decode_trajectory(trajectory),
+        ('MultiDOFJointTrajectory', 'encode'): lambda: wire.encode_trajectory(
+            STAMP_NS, 'odom', ['virtual_robot', 'virtual_robot_rate'], points),
+        ('preview', 'from_payload'): lambda: from_payload(trajectory),
+        ('preview', 'to_payload'): lambda: to_payload(STAMP_NS, times, samples, 'odom'),
     }
     # Medians over runs of the medians over repeats: a shared machine's load comes in spikes.
     runs = [{key: per_call_us(function, args.repeat) for key, function in timed.items()}
@@ -125,12 +150,16 @@ def main(argv=None):
     print()
     print('| message | rclpy deserialize_message [us] | wire decode [us] | wire encode [us] |')
     print('|---|---:|---:|---:|')
-    for name in ('PoseStamped', 'Odometry', 'JointState'):
+    for name in ('PoseStamped', 'Odometry', 'JointState', 'MultiDOFJointTrajectory'):
         print(f'| {name} | {cost[(name, "rclpy")]:.1f} | {cost[(name, "decode")]:.1f} | '
               f'{cost[(name, "encode")]:.1f} |')
     print()
     print(f'Building and serializing an Odometry with rclpy: {cost[("Odometry", "build")]:.1f} '
           'us.')
+    print(f'MultiDOFJointTrajectory: a reference preview of {PREVIEW_POINTS} points; with the '
+          f'samples (ofc_nodes.reference_message): from_payload '
+          f'{cost[("preview", "from_payload")]:.1f} us, to_payload '
+          f'{cost[("preview", "to_payload")]:.1f} us.')
     print(f'Full garbage collection with {objects} objects: {plain:.1f} ms; after gc.freeze(): '
           f'{frozen:.2f} ms.')
     print(f'Medians of {args.runs} runs of {args.repeat} repeats each.')
