@@ -60,7 +60,7 @@ from ofc_robot.adaptation import EstimateHistory, make_extension, read_report
 from ofc_robot.controller import ControllerGains
 from ofc_robot.model import require_positive, RobotModel
 from ofc_robot.observer import PassiveObserver
-from ofc_robot.parameters import CLOCK_MODES
+from ofc_robot.parameters import CLOCK_MODES, default
 from ofc_robot.sampled import check_scheme, observer_state_from_estimate
 from ofc_robot.sampled_loop import SampledLaw
 from ofc_robot.simulation import period_ns
@@ -467,8 +467,9 @@ class ControllerNode(ManagedNode):
         self.diagnostics.flag('start', start_agreement(
             'the first pose the controller could drive from', max(drivable, start), start,
             self.config.step_ns))
-        joined = self.config.pose_timeout and drivable - start > self.config.pose_timeout * 1e9
-        if joined and not self.shaper.driven:
+        # pose_timeout 0 turns the watchdog off, not this: then the schema's default.
+        lag = self.config.pose_timeout or default('pose_timeout')
+        if drivable - start > lag * 1e9 and not self.shaper.driven:
             # The reference ran on, longer than a dropout lasts, before this controller could
             # drive (a restart joining a running reference, or a reference that started
             # without waiting for it): the first torque is a resume, faded in. A start of a

@@ -162,8 +162,8 @@ class ObserverNode(ManagedNode):
         self.theta = extension.initial_estimate() if extension is not None else None
         self.origin_ns = None
         self.last_pose = None  # (stamp_ns, eta with continuous yaw)
-        # (last_pose, estimate, theta) before the last pose
-        self.before_last = (None, None, self.theta)
+        # (last_pose, estimate, theta, origin_ns) before the last pose
+        self.before_last = (None, None, self.theta, None)
         self.pending = []  # poses waiting for the torque of the previous period (lockstep)
         self.applied = AppliedTorque()
         self.start_ns = None  # the controller's tracking_start [ns], once announced
@@ -277,12 +277,12 @@ class ObserverNode(ManagedNode):
         if self.last_pose is not None and self.last_pose[0] >= stamp:
             # The guard only replaces poses newer than the one accepted before the outlier,
             # so one step back is enough.
-            self.last_pose, self.estimate, self.theta = self.before_last
+            self.last_pose, self.estimate, self.theta, self.origin_ns = self.before_last
 
     def _process_pending(self):
         while self.pending and self.gate.ready():
             stamp, x, y, yaw = self.pending[0]
-            before = (self.last_pose, self.estimate, self.theta)
+            before = (self.last_pose, self.estimate, self.theta, self.origin_ns)
             restart = self.restart_at is not None and stamp >= self.restart_at
             if self.last_pose is None or restart:
                 eta = (x, y, yaw if self.last_pose is None else

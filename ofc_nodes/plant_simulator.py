@@ -218,15 +218,15 @@ def build_config(values):
         raise ValueError(f'pose_noise_std must be >= 0, got {list(noise)}')
     pose = require_finite_vector('initial_pose', values['initial_pose'], 3)
     speeds = require_finite_vector('initial_wheel_speeds', values['initial_wheel_speeds'], 2)
-    latency = values['pose_latency'] + values['pose_latency_jitter']
-    if values['clock_mode'] == 'realtime' and values['command_timeout'] and \
-            latency >= values['command_timeout']:
-        # Every torque comes from a pose at least that old: the stale-command rule would drop
-        # each one, and the robot would stand under zero torque with only a counter saying so.
-        raise ValueError(f'pose_latency + pose_latency_jitter = {latency:g} s must be below '
-                         f'command_timeout = {values["command_timeout"]:g} s in real time: '
-                         'every torque would be computed from a pose older than that, and '
-                         'dropped')
+    if values['clock_mode'] == 'realtime' and values['command_input'] == 'stamped' and \
+            values['command_timeout'] and values['pose_latency'] >= values['command_timeout']:
+        # Every stamped torque comes from a pose at least that old: the stale-command rule
+        # would drop each one, and the robot would stand under zero torque with only a counter
+        # saying so. (The unstamped array input has no such rule.)
+        raise ValueError(f'pose_latency = {values["pose_latency"]:g} s must be below '
+                         f'command_timeout = {values["command_timeout"]:g} s in real time with '
+                         'command_input stamped: every torque would be computed from a pose '
+                         'older than that, and dropped')
     return PlantConfig(
         model=RobotModel(robot_parameters(values)),
         disturbance=plant_disturbance(values),

@@ -313,6 +313,13 @@ def test_ofc_loop_records_the_torques_by_the_controllers_own_joint_names(tmp_pat
     path.write_text(yaml.safe_dump(document, sort_keys=False))
     assert recorded_joints(path, {}) == ('wheel_r', 'wheel_l')
     assert recorded_joints(path, {}, 'robot2') == ('wheel_l', 'wheel_r')
+    # One name for '*' (any robot's controller, not the one without a namespace), any for '**'.
+    del document['/robot2/controller']
+    document['/*/controller'] = {'ros__parameters': {'right_wheel_joint': 'wheel_l',
+                                                     'left_wheel_joint': 'wheel_r'}}
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    assert recorded_joints(path, {}, 'robot3') == ('wheel_l', 'wheel_r')
+    assert recorded_joints(path, {}) == ('wheel_r', 'wheel_l')
     with pytest.raises(ValueError, match='must list right_wheel_joint and left_wheel_joint'):
         recorded_joints(path, {'controller': {'right_wheel_joint': 'other'}})
 
@@ -331,6 +338,9 @@ def test_the_observer_refuses_a_loop_that_could_not_run(harness, overrides, reas
 
 def test_the_realtime_plant_refuses_a_pose_latency_that_would_drop_every_torque(harness):
     with pytest.raises(ConfigurationError, match='must be below command_timeout'):
-        harness(PlantSimulator, {'clock_mode': 'realtime', 'pose_latency': 0.15,
-                                 'pose_latency_jitter': 0.06})
-    harness(PlantSimulator, {'clock_mode': 'realtime', 'pose_latency': 0.15})  # below: runs
+        harness(PlantSimulator, {'clock_mode': 'realtime', 'pose_latency': 0.2})
+    # Jitter past it drops some torques, not all; the array input drops none: both run.
+    harness(PlantSimulator, {'clock_mode': 'realtime', 'pose_latency': 0.15,
+                             'pose_latency_jitter': 0.06})
+    harness(PlantSimulator, {'clock_mode': 'realtime', 'pose_latency': 0.25,
+                             'command_input': 'array'})

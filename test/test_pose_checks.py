@@ -232,6 +232,9 @@ def test_a_future_stamped_outlier_does_not_lock_out_the_sensor(harness, node_cla
         assert node.last_pose == clean.last_pose
         assert node.last_pose[0] == real[-1][0]
         assert node.estimate == clean.estimate
+        # The outlier came more than max_gap after the pose before it: its restart is undone
+        # too, the adaptation's start_delay with it.
+        assert node.origin_ns == clean.origin_ns
     rejected = node.diagnostics.rejected
     assert node.guard.limits.confirmations == confirmations
     assert rejected['pose older than the last one'] == confirmations
@@ -273,8 +276,8 @@ def test_a_controller_joining_a_running_reference_fades_its_first_torque_in(
     # A restarted controller: the reference's t = 0 was 5 s before its first pose, the robot
     # stood or coasted meanwhile. The first torque is a resume over resume_ramp (60 s here,
     # so that no stall of this test can end it), not whole.
-    def torques(ramp, start_ns=None):
-        h = realtime_controller(harness, {'resume_ramp': ramp}, start_ns)
+    def torques(ramp, start_ns=None, **overrides):
+        h = realtime_controller(harness, {'resume_ramp': ramp, **overrides}, start_ns)
         sent = []
         h.node._publish_torque = lambda command, stamped: sent.append(
             decode_joints(stamped).effort)
@@ -293,6 +296,9 @@ def test_a_controller_joining_a_running_reference_fades_its_first_torque_in(
     # its own first pose) is no resume: the law's torque goes out whole from the first.
     _, near = torques(60.0, stamp - 3 * PERIOD_NS)
     assert all(value != 0.0 for value in near[0])
+    # pose_timeout 0 turns the watchdog off, not this fade-in (then after the default 0.1 s).
+    _, unwatched = torques(60.0, stamp - 5_000_000_000, pose_timeout=0.0)
+    assert all(value == 0.0 for value in unwatched[0])
 
 
 def test_a_re_activated_controller_fades_its_first_torque_in(harness):  # noqa: F811

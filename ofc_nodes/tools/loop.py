@@ -11,6 +11,7 @@ import argparse
 from dataclasses import dataclass
 import os
 import pathlib
+import re
 import signal
 import sys
 import time
@@ -189,6 +190,21 @@ def process_usage(pid):
         return None
 
 
+def _section_applies(key, node_name):
+    """
+    Return whether rcl applies a parameter file's section ``key`` to ``node_name``.
+
+    ``node_name`` is fully qualified (``/robot1/controller``); in ``key``, ``*`` stands for
+    one name and ``**`` for any number of them, and a key without its leading ``/`` is
+    taken from the root, as rcl does.
+    """
+    pattern = ''
+    for token in key.lstrip('/').split('/'):
+        pattern += '(/[^/]+)*' if token == '**' else '/[^/]+' if token == '*' else \
+            '/' + re.escape(token)
+    return re.fullmatch(pattern, node_name) is not None
+
+
 def recorded_joints(params_file, settings, namespace=''):
     """
     Return the right and left wheel joints that the controller names in its torques.
@@ -206,10 +222,9 @@ def recorded_joints(params_file, settings, namespace=''):
     names = ('joints', 'right_wheel_joint', 'left_wheel_joint')
     values = {name: default(name) for name in names}
     _, document = load_document(params_file)
-    name = '/'.join(part for part in ('', namespace.strip('/'), 'controller') if part)
-    applied = {'/**', '/**/controller', '/' + name, name}
+    name = '/' + '/'.join(part for part in (namespace.strip('/'), 'controller') if part)
     for key, body in (document or {}).items():
-        if str(key) in applied:
+        if _section_applies(str(key), name):
             parameters = (body or {}).get('ros__parameters') or {}
             values.update({name: parameters[name] for name in names if name in parameters})
     values.update({name: value for name, value in settings.get('controller', {}).items()
