@@ -31,10 +31,13 @@ from machine_info import machine
 from nav_msgs.msg import Odometry
 from ofc_nodes import wire
 from ofc_nodes.messages import ns_to_stamp
+from ofc_nodes.reference_message import from_payload, to_payload
+from ofc_robot.controller import ReferenceSample
 import rclpy
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 import sympy  # noqa: F401 imported for its objects: a node that takes formulas has them
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 STAMP_NS = 12_340_000_000
 JOINTS = ['right_wheel_joint', 'left_wheel_joint']
@@ -62,8 +65,6 @@ def messages():
 
 def preview(count=PREVIEW_POINTS):
     """Return a reference preview as the lockstep reference sends it: times, samples, payload."""
-    from ofc_nodes.reference_message import to_payload
-    from ofc_robot.controller import ReferenceSample
     samples = [ReferenceSample(0.01 * i, 0.2, 0.3, 1.0, 0.5, 0.1, 0.01, 0.02)
                for i in range(count)]
     times = [i * 5_000_000 for i in range(count)]
@@ -109,8 +110,6 @@ def main(argv=None):
     rclpy.init()
     node = rclpy.create_node('message_costs')
     pose, odometry, joints = messages()
-    from ofc_nodes.reference_message import from_payload, to_payload
-    from trajectory_msgs.msg import MultiDOFJointTrajectory
     times, samples, trajectory = preview()
     points = wire.decode_trajectory(trajectory).points
     timed = {

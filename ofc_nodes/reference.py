@@ -639,11 +639,10 @@ class ReferenceNode(ManagedNode):
         outcome = self._request('cancel', None)
         # In real time the stop is being planned: goal_status says when it takes effect.
         response.success = outcome is not None and (outcome is PLANNING or outcome.accepted)
-        if outcome is None or not self.status_sent:
-            response.message = self.diagnostics.values.get('last refusal', '') if \
-                outcome is None else ''
+        if outcome is None:
+            response.message = self.diagnostics.values.get('last refusal', '')
         else:
-            response.message = self.status_sent['reason']
+            response.message = self.status_sent['reason'] if self.status_sent else ''
         return response
 
     def _check_frame(self, what, frame_id):

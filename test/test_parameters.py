@@ -9,7 +9,8 @@ from ofc_nodes.observer import observer_specs, ObserverNode
 from ofc_nodes.parameters import ConfigurationError
 from ofc_nodes.plant_simulator import plant_specs, PlantSimulator
 from ofc_nodes.reference import reference_specs, ReferenceNode
-from ofc_nodes.tools.loop import node_command, parse_settings
+from ofc_nodes.tools.loop import (node_command, parse_settings, recorded_joints,
+                                  restart_overrides)
 from ofc_nodes.tools.processes import ManagedProcess, ros_environment
 from ofc_robot.resources import resolve_config
 import pytest
@@ -284,7 +285,6 @@ def test_a_restarted_reference_that_starts_at_the_first_pose_keeps_its_start_mod
     # goals_wait: initial_pose_mode first_pose needs start_mode first_pose, so pinning the
     # restart's t = 0 with start_time made the restarted reference exit with a configuration
     # error; it starts anew at its first pose instead, as such a reference always does.
-    from ofc_nodes.tools.loop import restart_overrides
     item = {'node': 'reference', 'respawn': False}
     assert restart_overrides(item, 5_000_000_000, {'initial_pose_mode': 'first_pose'}) == {}
     pinned = {'start_mode': 'start_time', 'start_time': 5.0}
@@ -296,7 +296,6 @@ def test_a_restarted_reference_that_starts_at_the_first_pose_keeps_its_start_mod
 def test_ofc_loop_records_the_torques_by_the_controllers_own_joint_names(tmp_path):
     # With wheel joints renamed, the recorder looked the torques up by the default names and
     # ofc-loop ended in a KeyError.
-    from ofc_nodes.tools.loop import recorded_joints
     assert recorded_joints(PAPER_1, {}) == ('right_wheel_joint', 'left_wheel_joint')
     document = yaml.safe_load(PAPER_1.read_text())
     document['/**']['ros__parameters'].update(

@@ -17,6 +17,7 @@ from ofc_robot.sampled import torque_pieces
 from ofc_robot.sampled_loop import stale_command
 from ofc_robot.scenario import load_scenario
 import pytest
+from rclpy.lifecycle import TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from test_loop import run_loop
@@ -351,7 +352,6 @@ def test_realtime_loop_converges_on_the_measured_effort(tmp_path, request):
 def test_a_re_activated_realtime_plant_goes_on_from_its_own_time(harness):  # noqa: F811
     # Paused while inactive, it goes on from its time as from its state: an event scheduled
     # at a plant time (paper-1's impact at t_m) must not come a second time.
-    from rclpy.lifecycle import TransitionCallbackReturn
     h = harness(PlantSimulator, {'clock_mode': 'realtime', 'emergency_stop.wait': 0.0})
     assert h.spin_until(lambda: h.node.position_ns > 50 * MS)
     assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
