@@ -278,8 +278,15 @@ class ControllerNode(ManagedNode):
         stale = [name for name, since in self.fresh_since.items()
                  if since is None or now - since > timeout]
         if stale:
+            # A pose source whose clock went back (restarted) sends poses older than the one
+            # taken last, until its stamps pass it: say so, with what starts it again. (No
+            # count in the text: each new text is logged.)
+            behind = (' (the poses arrive stamped before the newest taken: did the pose '
+                      "source's clock go back? deactivate and activate the observer and the "
+                      'controller to start again)'
+                      if 'pose' in stale and self.guard.older_streak else '')
             self.diagnostics.set_state(f'no fresh {" or ".join(stale)} for {timeout:g} s: '
-                                       'zero torque', DiagnosticStatus.ERROR)
+                                       f'zero torque{behind}', DiagnosticStatus.ERROR)
             self._publish_safe()
         elif self.shaper.held:
             self.diagnostics.set_state('inputs fresh again: resuming')

@@ -24,7 +24,10 @@ belong to:
 The yaw on the wire wraps at pi; the node unwraps it into a continuous yaw, since ``Q(eta)``
 is not 2 pi periodic. Between two poses the observer integrates the torque piece by piece, each
 from its stamp: in lockstep it waits for the torques acting before the pose (stamped a period
-before it or earlier), in real time it uses the torques received so far.
+before it or earlier), in real time it uses the torques received so far. A torque input whose
+messages are all refused (joint names that do not match, efforts missing, NaN) gives no
+estimates: after ``max_gap`` with none taken, or at once if none was ever taken, the
+observer drops each pose (counted) and reports ERROR until a torque is taken again.
 
 The start: the observer estimates from the first pose it gets, and starts again (from
 ``init_mode``) at the pose that the controller announces latched on ``tracking_start``
@@ -35,7 +38,9 @@ started again from is more than a period away from that stamp (it came after the
 
 from dataclasses import dataclass
 import sys
+import time
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from ofc_nodes.diagnostics import NodeDiagnostics, start_agreement
@@ -66,6 +71,8 @@ from std_msgs.msg import Float64MultiArray, Header
 
 # torque_source -> the topic it is read from.
 TORQUE_SOURCES = dict(zip(SOURCES, (TORQUE_STAMPED_TOPIC, JOINT_STATES_TOPIC)))
+# Counted for each pose that gets no estimate while the torque input is refused.
+POSE_WITHOUT_TORQUE = 'pose without a usable torque: no estimate'
 
 
 def observer_specs():
@@ -168,6 +175,10 @@ class ObserverNode(ManagedNode):
         self.applied = AppliedTorque()
         self.start_ns = None  # the controller's tracking_start [ns], once announced
         self.restart_at = None  # start again at the first pose stamped at or after this [ns]
+        # Why the newest torque message was refused (None: taken), and when one was last taken
+        # (time.monotonic_ns(), None: never), see _torque_unusable.
+        self.torque_refused = None
+        self.torque_accepted_ns = None
         # The torque subscription comes first: when both are ready it is taken first.
         inputs = stream_subscription_qos(self.config.clock_mode)
         create_subscription(self, JointState, self.torque_topic, self._on_torque, inputs,
@@ -223,17 +234,22 @@ class ObserverNode(ManagedNode):
         self.diagnostics.arrived(self.torque_topic)
         message = decode_or_reject(decode_joints, data, self.diagnostics)
         if message is None:
+            self.torque_refused = 'a torque message that does not decode'
             return
         try:
             efforts = dict(zip(message.name, message.effort))
             torque = tuple(float(efforts[j]) for j in self.config.joints)
         except KeyError:
-            self.diagnostics.reject(f'{self.torque_topic} without the effort of joints '
-                                    f'{list(self.config.joints)}')
+            self.torque_refused = (f'{self.torque_topic} without the effort of joints '
+                                   f'{list(self.config.joints)}')
+            self.diagnostics.reject(self.torque_refused)
             return
         if not all_finite(torque):
-            self.diagnostics.reject('non-finite torque')
+            self.torque_refused = 'non-finite torque'
+            self.diagnostics.reject(self.torque_refused)
             return
+        self.torque_refused = None
+        self.torque_accepted_ns = time.monotonic_ns()
         clipped = saturate(torque, self.config.torque_limit)
         if clipped != torque:
             # The robot cannot apply more: integrating it would throw the estimate far off.
@@ -282,6 +298,10 @@ class ObserverNode(ManagedNode):
     def _process_pending(self):
         while self.pending and self.gate.ready():
             stamp, x, y, yaw = self.pending[0]
+            if self.torque_refused is not None and self._torque_unusable():
+                self.pending.pop(0)
+                self.diagnostics.reject(POSE_WITHOUT_TORQUE)
+                continue
             before = (self.last_pose, self.estimate, self.theta, self.origin_ns)
             restart = self.restart_at is not None and stamp >= self.restart_at
             if self.last_pose is None or restart:
@@ -318,6 +338,23 @@ class ObserverNode(ManagedNode):
             self.before_last = before
             self.last_pose = (stamp, eta)
             self._publish(stamp, eta)
+
+    def _torque_unusable(self):
+        """
+        Return whether the torques refused since the last one taken leave no estimate.
+
+        Integrated without the torque, the estimate drifts and the controller drives on it:
+        with joint names that do not match, or efforts missing, every message is refused.
+        One refused message among good ones is held over (the torque before it goes on); a
+        torque input with none taken for ``max_gap``, or none ever while messages come, stops
+        the estimates, so the controller's watchdog holds zero torque, until one is taken.
+        """
+        taken = self.torque_accepted_ns
+        if taken is not None and time.monotonic_ns() - taken <= self.config.max_gap * 1e9:
+            return False
+        self.diagnostics.set_state(f'no estimates: every {self.torque_topic} message refused '
+                                   f'({self.torque_refused})', DiagnosticStatus.ERROR)
+        return True
 
     def _initialize(self, eta, stamp):
         self.origin_ns = stamp

@@ -126,6 +126,7 @@ class PoseGuard:
         self.replaced = None  # stamp of the pose that the last accepted one replaced
         self.jump_run = []  # newer poses that jumped, agreeing with each other
         self.older_run = []  # older poses, agreeing with each other
+        self.older_streak = 0  # poses rejected as OLDER in a row, the newest last
         self.rejected = Counter()
 
     def configure(self, limits):
@@ -163,6 +164,8 @@ class PoseGuard:
         reason = self._reason((stamp_ns, x, y, yaw), clock_ns)
         if reason is not None:
             self.rejected[reason] += 1
+        # Only poses older than the newest since it: the pose source's clock may have gone back.
+        self.older_streak = self.older_streak + 1 if reason == OLDER else 0
         return reason
 
     def _reason(self, pose, clock_ns):
@@ -290,17 +293,25 @@ class TorqueShaper:
         Returns
         -------
         tuple of float
-            Zero during an emergency stop; after a stop, the torque faded in over ``ramp``;
-            always saturated.
+            Zero during an emergency stop, and for a torque that is not finite (the next one
+            is then a resume); after a stop, the torque faded in over ``ramp`` (from the
+            clock's reading if it steps back); always saturated.
 
         """
         if self.emergency_stop:
+            self.hold()
+            return (0.0, 0.0)
+        if not all(map(math.isfinite, torque)):
+            # Clipping would make NaN the negative limit: a torque that is not a number is none.
             self.hold()
             return (0.0, 0.0)
         if self.held:
             self.held = False
             self.ramp_start_ns = now_ns
         if self.ramp_start_ns is not None:
+            if now_ns < self.ramp_start_ns:
+                # The clock stepped back: a negative share would reverse the torque.
+                self.ramp_start_ns = now_ns
             elapsed = now_ns - self.ramp_start_ns
             if elapsed < self.ramp_ns:
                 torque = tuple(elapsed / self.ramp_ns * t for t in torque)

@@ -110,6 +110,23 @@ def test_controller_in_real_time_ignores_repeated_poses_and_goes_to_zero(harness
     assert h.node.diagnostics.state[0].startswith('no fresh pose')
 
 
+def test_controller_says_when_the_poses_arrive_stamped_before_the_newest(harness):  # noqa: F811
+    # The pose source restarted its clock: its poses are older than the newest taken until
+    # their stamps pass it. Zero torque, and a state that says why and what starts it again.
+    h = realtime_controller(harness)
+    stamp = clock_ns(h.node)
+    feed(h.node, stamp, -2.0, 2.0, -0.5)
+    back = stamp - 2_000_000_000
+    for index in range(2000):
+        feed(h.node, back + index * PERIOD_NS, -2.0, 2.0, -0.5)
+        h.executor.spin_once(timeout_sec=PERIOD_NS / 1e9)
+        if h.node.diagnostics.state[0].startswith('no fresh pose'):
+            break
+    text = h.node.diagnostics.state[0]
+    assert text.startswith('no fresh pose') and 'go back?' in text, text
+    assert h.node.diagnostics.rejected['pose older than the last one'] >= 1
+
+
 def test_controller_in_lockstep_answers_a_repeat_with_the_same_torque(harness):  # noqa: F811
     h, sent = lockstep_controller(harness)
     send_reference(h.node)

@@ -4,10 +4,10 @@ The robot's inputs and outputs: the torque the observer integrates, the plant's 
 In-process tests in the style of ``test_nodes.py`` (one node, a probe, a bounded executor).
 """
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from ofc_nodes.observer import ObserverNode
+from ofc_nodes.observer import ObserverNode, POSE_WITHOUT_TORQUE
 from ofc_nodes.plant_simulator import LoopTiming, PlantSimulator
 from ofc_nodes.tools.loop import build_parser
 from ofc_nodes.tools.processes import DISCOVERY_RANGE_VARIABLE, ros_environment
@@ -361,3 +361,33 @@ def test_a_re_activated_realtime_plant_goes_on_from_its_own_time(harness):  # no
     # Its stamps stay on the clock: the plant's time moves on from there.
     assert h.node.start_ns + paused <= h.node.get_clock().now().nanoseconds
     assert h.spin_until(lambda: h.node.position_ns > paused)
+
+
+def test_observer_gives_no_estimate_while_every_torque_is_refused(harness):  # noqa: F811
+    """Joint names that do not match: no estimate on zero torque, for the controller to use."""
+    h = harness(ObserverNode, {'clock_mode': 'realtime', 'torque_source': 'joint_states',
+                               'max_gap': 0.05})
+    h.listen(Odometry, 'state_estimate')
+    poses = h.probe.create_publisher(PoseStamped, 'pose', 10)
+    torques = h.probe.create_publisher(JointState, 'joint_states', 10)
+    estimates = h.received['state_estimate']
+    base = h.node.get_clock().now().nanoseconds - 500 * MS
+    assert h.spin_until(lambda: poses.get_subscription_count() > 0
+                        and torques.get_subscription_count() > 0)
+    poses.publish(pose_message(base, *ETA_0))
+    # Before any torque the robot is not driven: the estimate of the first pose goes out.
+    assert h.spin_until(lambda: len(estimates) == 1)
+    renamed = joint_states((20.0, -5.0))
+    renamed.name = ['wheel_l', 'wheel_r']
+    torques.publish(renamed)
+    assert h.spin_until(lambda: h.node.diagnostics.counts['joint_states'] == 1)
+    poses.publish(pose_message(base + 10 * MS, *ETA_1))
+    assert h.spin_until(lambda: h.node.diagnostics.rejected[POSE_WITHOUT_TORQUE] == 1)
+    text, level = h.node.diagnostics.state
+    assert level == DiagnosticStatus.ERROR and 'refused' in text
+    # A torque taken again: estimates again, from the next pose.
+    torques.publish(joint_states((20.0, -5.0)))
+    assert h.spin_until(lambda: h.node.diagnostics.counts['joint_states'] == 2)
+    poses.publish(pose_message(base + 20 * MS, *ETA_1))
+    assert h.spin_until(lambda: len(estimates) == 2)
+    assert h.node.diagnostics.state == ('estimating', DiagnosticStatus.OK)

@@ -321,3 +321,25 @@ def test_resume_next_fades_in_the_first_torque_of_all():
     assert shaper.shape((50.0, -50.0), SECOND) == (0.0, 0.0)
     assert shaper.shape((50.0, -50.0), SECOND + SECOND // 4) == (25.0, -25.0)
     assert shaper.shape((50.0, -50.0), 2 * SECOND) == (50.0, -50.0)
+
+
+def test_a_torque_that_is_not_finite_goes_out_as_zero_and_the_next_fades_in():
+    # Clipped, NaN would have become the negative limit.
+    shaper = TorqueShaper(limit=100.0, ramp=0.5)
+    assert shaper.shape((50.0, -50.0), 0) == (50.0, -50.0)
+    assert shaper.shape((math.nan, 10.0), SECOND) == (0.0, 0.0)
+    assert shaper.shape((50.0, -math.inf), SECOND + 1) == (0.0, 0.0)
+    start = 2 * SECOND
+    assert shaper.shape((50.0, -50.0), start) == (0.0, 0.0)
+    assert shaper.shape((50.0, -50.0), start + SECOND // 4) == (25.0, -25.0)
+
+
+def test_a_clock_that_steps_back_during_a_fade_in_never_reverses_the_torque():
+    shaper = TorqueShaper(limit=100.0, ramp=0.5)
+    shaper.resume_next()
+    start = 10 * SECOND
+    assert shaper.shape((50.0, -50.0), start) == (0.0, 0.0)
+    # Back by a second: the fade-in starts again from this reading, not at -2 times the torque.
+    assert shaper.shape((50.0, -50.0), start - SECOND) == (0.0, 0.0)
+    assert shaper.shape((50.0, -50.0), start - SECOND + SECOND // 4) == (25.0, -25.0)
+    assert shaper.shape((50.0, -50.0), start - SECOND // 2) == (50.0, -50.0)
