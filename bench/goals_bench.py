@@ -14,7 +14,7 @@ midpoint scheme, the nominal plant), one at a time:
   and the torque's largest change in one period at the switch against the run's largest;
 * how long a request takes to plan (wall clock);
 * arrival under +-20 % plant mismatch, planned goals against the paper's regulation
-  (``simulate_batch``, the zoh scheme).
+  (``simulate_batch``, the scenarios' midpoint scheme).
 
 Run from the repository root::
 
@@ -208,8 +208,8 @@ def mismatch_table(draws, seed=2004):
 
     For each start pose, ``draws`` plants with ``m_c, I_c, d11, d22, a, r, b`` each uniform
     within +-20 % of the nominal values that the observer and the controller keep (as
-    config/studies/paper_1_mismatch.yaml), through ``simulate_batch`` (the zoh scheme: the
-    batch has no midpoint scheme yet). Planned: the goal sent at t = 0 from the start. Regulated:
+    config/studies/paper_1_mismatch.yaml), through ``simulate_batch`` (the scenarios'
+    scheme, the default midpoint). Planned: the goal sent at t = 0 from the start. Regulated:
     the paper's parking profile, the reference resting on the goal from t = 0. Success:
     ``err_norm < 0.01`` at the plan's duration + 5 s, for both.
     """
@@ -236,7 +236,7 @@ def mismatch_table(draws, seed=2004):
             medians.append(float(np.median(final)))
         planned, regulated = planned + counts[0], regulated + counts[1]
         rows.append((label, duration, *counts, *medians))
-    print(f'### Arrival under +-20 % plant mismatch ({draws} plants per start, zoh scheme)\n')
+    print(f'### Arrival under +-20 % plant mismatch ({draws} plants per start, midpoint scheme)\n')
     print('| start | judged at [s] | planned: err_norm < 0.01 | median err_norm | '
           'regulation: err_norm < 0.01 | median err_norm |')
     print('|---|---|---|---|---|---|')
