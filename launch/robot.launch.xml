@@ -8,7 +8,8 @@
   wall clock: clock_mode realtime, no /clock.
 
     ros2 launch ofc robot.launch.xml params_file:=/path/to/my_robot.yaml
-    ros2 launch ofc robot.launch.xml namespace:=robot1 pose_topic:=/mocap/robot1/pose
+    ros2 launch ofc robot.launch.xml params_file:=/path/to/my_robot.yaml namespace:=robot1 \
+        pose_topic:=/mocap/robot1/pose
 -->
 <launch>
   <!-- No default: a real robot must not drive a simulation scenario (paper-1's path at

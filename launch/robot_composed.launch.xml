@@ -7,7 +7,8 @@
   node has no name attribute: a name would rename all three).
 
     ros2 launch ofc robot_composed.launch.xml params_file:=/path/to/my_robot.yaml
-    ros2 launch ofc robot_composed.launch.xml namespace:=robot1 pose_topic:=/mocap/robot1/pose
+    ros2 launch ofc robot_composed.launch.xml params_file:=/path/to/my_robot.yaml namespace:=robot1 \
+        pose_topic:=/mocap/robot1/pose
 -->
 <launch>
   <!-- No default: a real robot must not drive a simulation scenario (paper-1's path at
