@@ -425,7 +425,12 @@ class ControllerNode(ManagedNode):
             elif isinstance(action, Compute):
                 self._compute(action.stamp_ns, action.now_ns)
             elif isinstance(action, Resend):
-                self._publish_torque(*action.answer)
+                if self.shaper.emergency_stop:
+                    # The torque remembered went out before the stop was pressed: the stop
+                    # answers, and the plant's next period starts from zero torque.
+                    self._send(self.protocol.last_stamp, (0.0, 0.0))
+                else:
+                    self._publish_torque(*action.answer)
             elif isinstance(action, Forget):
                 self.reference.forget_before(action.stamp_ns)
             elif isinstance(action, Reject):

@@ -345,6 +345,18 @@ def test_a_re_activated_controller_fades_its_first_torque_in(harness):  # noqa: 
     assert h.node.activations == 2
 
 
+def test_in_lockstep_a_resend_after_the_stop_is_pressed_is_zero(harness):  # noqa: F811
+    h, sent = lockstep_controller(harness)
+    send_reference(h.node)
+    feed(h.node, 100_000_000, -2.0, 2.0, -0.5)
+    assert any(decode_joints(sent[0]).effort)
+    h.node._on_stop(True)
+    h.node._on_pose(raw_pose(100_000_000, -2.0, 2.0, -0.5))
+    assert len(sent) == 2
+    resent = decode_joints(sent[1])
+    assert resent.stamp_ns == 100_000_000 and tuple(resent.effort) == (0.0, 0.0)
+
+
 @pytest.mark.parametrize('lead_s, from_pose', [(0.0, False), (0.2, False), (3.0, True)])
 def test_an_observer_started_long_after_the_tracking_starts_from_the_pose(harness,  # noqa: F811
                                                                           lead_s, from_pose):
