@@ -70,6 +70,8 @@ _VIA_SCALES = (0.3, 0.6, 1.0, 1.6)
 _BLEND_SCALES = (1.0, 1.5)
 # Run-on distances of a replan from a moving reference, in its braking distance.
 _LEAD_SCALES = (1.0, 2.0)
+# Fraction of the limits a phase from a moving start is held to on the grid of its check.
+_START_MARGIN = 0.99
 
 STATES = ('idle', 'tracking', 'arrived', 'cancelled')
 
@@ -587,31 +589,97 @@ def _phase_feasible(coefficients, duration, speed_cap, acceleration, jerk):
             and np.abs(a).max() <= acceleration and np.abs(j).max() <= jerk)
 
 
-def _start_limits(v0, a0, j0, speed_cap, acceleration, jerk):
+def _start_limits(v0, a0, j0, speed_cap, acceleration, jerk, margin=_START_MARGIN):
     """
     Return the limits ``(speed_cap, acceleration, jerk)`` a phase from a moving state is held to.
 
-    99 % of the limits, so that the peaks between the grid points of :func:`_phase_feasible`
-    stay within them; the start may already be at or above a limit (a plan slowed down
+    ``margin`` of the limits (99 % for the grid of :func:`_phase_feasible`, so that the peaks
+    between its points stay within them; 1 for :func:`_phase_within`, which checks the
+    peaks themselves); the start may already be at or above a limit (a plan slowed down
     mid-motion), and a start still accelerating overshoots its speed before it can slow down:
     both are allowed.
     """
-    acceleration = max(acceleration * 0.99, abs(a0) * (1.0 + 1e-9))
-    jerk = max(jerk * 0.99, abs(j0) * (1.0 + 1e-9))
+    acceleration = max(acceleration * margin, abs(a0) * (1.0 + 1e-9))
+    jerk = max(jerk * margin, abs(j0) * (1.0 + 1e-9))
     return max(speed_cap, v0 + max(a0, 0.0) ** 2 / jerk), acceleration, jerk
 
 
-def _shortest(feasible):
+def _phase_within(coefficients, duration, speed_cap, acceleration, jerk):
+    """
+    Check a velocity phase as :func:`_phase_feasible` does, at its peaks rather than on a grid.
+
+    The peaks of the speed, acceleration and jerk are at the ends or where the next
+    derivative vanishes: at the real parts of its roots, clipped to the phase (any extra point
+    is a value the phase takes, so it can only make the check stricter), and on the grid of
+    :func:`_phase_feasible` as well. The roots are found in ``u = tau / duration``, where the
+    coefficients are all of the size of the speed: in ``tau`` a short phase's highest ones
+    nearly cancel, and the roots came out wrong by more than the phase lasts.
+    """
+    scaled = np.asarray(coefficients, dtype=float) * duration ** np.arange(6)
+    derivatives = [scaled]
+    for _ in range(3):
+        derivatives.append(np.polynomial.polynomial.polyder(derivatives[-1]))
+    grid = np.linspace(0.0, 1.0, 257)
+
+    def peak(order):
+        # A leading coefficient at rounding level (a phase nearly of a lower degree) is
+        # dropped: its huge spurious root cost the eigenvalue solver the digits of the others.
+        slope = derivatives[order + 1]
+        slope = np.polynomial.polynomial.polytrim(slope, 1e-9 * np.abs(slope).max())
+        roots = np.polynomial.polynomial.polyroots(slope)
+        values = np.polynomial.polynomial.polyval(
+            np.concatenate((grid, np.clip(roots.real, 0.0, 1.0))), derivatives[order])
+        return values / duration ** order
+
+    v = peak(0)
+    return (v.min() >= -1e-12 and v.max() <= speed_cap and np.abs(peak(1)).max()
+            <= acceleration and np.abs(peak(2)).max() <= jerk)
+
+
+def _shortest_from_start(v0, a0, j0, end_speed, speed_cap, acceleration, jerk):
+    """
+    Return the shortest duration of a phase from a moving start within the limits [s], or None.
+
+    The phase runs from ``(v0, a0, j0)`` to ``(end_speed(T), 0, 0)`` in ``T``
+    (:func:`_velocity_phase`), ``end_speed(T) >= 0``. It is searched (:func:`_shortest`)
+    under 99 % of the limits on a grid first; if none passes, under the limits themselves
+    checked at the phase's peaks. A start near peak acceleration whose jerk still raises it
+    (the middle of a speedup at the acceleration limit) must overshoot its own acceleration a
+    little before it can come down: under 99 % and held to its own acceleration, no phase
+    passed, and a cancel there ran on to the goal. The durations that pass are then a narrow
+    window (2.54-3.02 s for a stop from 0.23 m/s at 0.498 m/s^2), which the coarse grid of
+    the first search steps over, so the second searches a finer one.
+    """
+    for margin, check, growth in ((_START_MARGIN, _phase_feasible, 1.25),
+                                  (1.0, _phase_within, 1.02)):
+        bounds = _start_limits(v0, a0, j0, speed_cap, acceleration, jerk, margin)
+        duration = _shortest(_start_phase_test(v0, a0, j0, end_speed, check, bounds), growth)
+        if duration is not None:
+            return duration
+    return None
+
+
+def _start_phase_test(v0, a0, j0, end_speed, check, bounds):
+    """Return the test of a duration for :func:`_shortest_from_start` under ``bounds``."""
+    def feasible(duration):
+        v1 = end_speed(duration)
+        return v1 >= 0.0 and check(_velocity_phase(v0, a0, j0, v1, duration), duration,
+                                   *bounds)
+    return feasible
+
+
+def _shortest(feasible, growth=1.25):
     """
     Return the shortest duration that ``feasible`` accepts [s], or None (none below 1e4 s).
 
-    Searched on a geometric grid from 1 ms, refined by bisection.
+    Searched on a geometric grid from 1 ms, each point ``growth`` times the one before,
+    refined by bisection.
     """
     duration, previous = 1e-3, None
     while duration < 1e4:
         if feasible(duration):
             break
-        previous, duration = duration, duration * 1.25
+        previous, duration = duration, duration * growth
     else:
         return None
     if previous is None:
@@ -631,13 +699,11 @@ def _phase_duration(v0, a0, j0, v1, speed_cap, acceleration, jerk):
     Return the shortest duration of a velocity phase within the limits [s], or None.
 
     From rest-like ends (``a0 = j0 = 0``) in closed form; otherwise searched
-    (:func:`_shortest`) under :func:`_start_limits`.
+    (:func:`_shortest_from_start`).
     """
     if a0 == 0.0 and j0 == 0.0:
         return _rest_duration(abs(v1 - v0), acceleration, jerk)
-    cap, acceleration, jerk = _start_limits(v0, a0, j0, speed_cap, acceleration, jerk)
-    return _shortest(lambda duration: _phase_feasible(
-        _velocity_phase(v0, a0, j0, v1, duration), duration, cap, acceleration, jerk))
+    return _shortest_from_start(v0, a0, j0, lambda _: v1, speed_cap, acceleration, jerk)
 
 
 def _settling_phase(v0, a0, j0, limits):
@@ -650,18 +716,11 @@ def _settling_phase(v0, a0, j0, limits):
     goes on from its end by closed-form phases. If the speed would fall below zero first, the
     phase stops instead (end speed 0). None if not even that is within the limits.
     """
-    cap, acceleration, jerk = _start_limits(v0, a0, j0, limits.max_speed,
-                                            limits.max_acceleration, limits.max_jerk)
-
     def end_speed(duration):
         return v0 + 0.5 * a0 * duration + j0 * duration * duration / 12.0
 
-    def feasible(duration):
-        v1 = end_speed(duration)
-        return v1 >= 0.0 and _phase_feasible(_velocity_phase(v0, a0, j0, v1, duration),
-                                             duration, cap, acceleration, jerk)
-
-    duration = _shortest(feasible)
+    duration = _shortest_from_start(v0, a0, j0, end_speed, limits.max_speed,
+                                    limits.max_acceleration, limits.max_jerk)
     if duration is not None:
         return duration, end_speed(duration)
     duration = _phase_duration(v0, a0, j0, 0.0, limits.max_speed, limits.max_acceleration,

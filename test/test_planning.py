@@ -452,3 +452,40 @@ def test_a_path_sent_while_reversing_is_refused_for_that_reason():
     outcome = reference.follow(2.0, [(0.0, 0.0), (1.0, 0.0)])
     assert not outcome.accepted
     assert 'driving backwards' in outcome.reason, outcome.reason
+
+
+def assert_within_limits(c, limits=LIMITS):
+    """Assert the columns of dense samples keep every limit (slack 1e-6)."""
+    slack = 1.0 + 1e-6
+    for name, limit in (('v', limits.max_speed), ('a', limits.max_acceleration),
+                        ('j', limits.max_jerk), ('w', limits.max_yaw_rate)):
+        assert np.abs(c[name]).max() <= limit * slack, name
+    assert np.abs(c['w'] * c['v']).max() <= limits.max_lateral_acceleration * slack
+
+
+@pytest.mark.parametrize('when', [0.855, 0.9, 0.93, 1.2])
+def test_a_cancel_near_peak_acceleration_brakes_at_once(when):
+    # The start accelerating at 0.99 of the limit or more, its jerk still raising it: a phase
+    # held to the start's own acceleration was never feasible, and the cancel fell back on
+    # the plan's own stop 10 m on, after 21 s.
+    reference = timeline()
+    reference.goal(0.0, (10.0, 0.0, 0.0))
+    outcome = reference.cancel(when)
+    assert outcome.accepted, outcome
+    assert outcome.duration < 3.0, outcome.reason
+    assert reference.status(when).goal[0] < 1.5
+    _, rows = dense(reference, when, when + outcome.duration + 0.5)
+    c = columns(rows)
+    assert_within_limits(c)
+    assert c['v'].min() >= -1e-9
+    assert_allclose(rows[-1, 3:], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize('when', [0.9, 20.9])
+def test_a_goal_near_peak_acceleration_or_deceleration_is_planned(when):
+    reference = timeline()
+    reference.goal(0.0, (10.0, 0.0, 0.0))
+    outcome = reference.goal(when, (6.0, 1.0, 0.0))
+    assert outcome.accepted, outcome.reason
+    _, rows = dense(reference, when, when + outcome.duration + 0.5, step=0.005)
+    assert_within_limits(columns(rows))
