@@ -1338,8 +1338,9 @@ def _corner_blend(corner, heading_in, heading_out, cut, polyline, tolerance):
 
     Returns
     -------
-    _Segment
-        The blend.
+    _Segment or None
+        The blend; None if none is valid (a turn nearly back along the incoming leg: its
+        ends meet, and the septic between them has a cusp at every size).
 
     """
     unit_in = np.array([math.cos(heading_in), math.sin(heading_in)])
@@ -1354,14 +1355,21 @@ def _corner_blend(corner, heading_in, heading_out, cut, polyline, tolerance):
         if blends:
             return min(blends, key=lambda blend: blend.max_curvature)
         distance *= 0.8
-    return blends[0] if blends else _Segment(
-        corner - distance * unit_in, corner + distance * unit_out, heading_in, heading_out,
-        0.0, 0.0, distance, distance, 1)
+    return None
 
 
-def _path_chain(kept, start, end_heading, polyline, tolerance):
+class _Unplannable(ValueError):
+    """A request that no candidate can serve, for a reason more telling than no timing."""
+
+
+def _path_chain(kept, start, end_heading, polyline, limits, stop_at=()):
     """
     Return the forward chain that follows a simplified path: straight legs, blended corners.
+
+    A corner that no blend within the tolerance can take (a turn nearly back along the
+    incoming leg, :func:`_corner_blend`), or one in ``stop_at``, is a stop and a turn on the
+    spot: the reference drives straight into it, stops, turns onto the next leg, and drives
+    on from rest.
 
     Parameters
     ----------
@@ -1373,24 +1381,47 @@ def _path_chain(kept, start, end_heading, polyline, tolerance):
     end_heading : float
         Heading on the last point [rad]; a join turns onto it when the last leg differs.
     polyline : numpy.ndarray
-        The path as given, which blends stay within ``tolerance`` of [m].
-    tolerance : float
-        Largest distance of a blend to the polyline [m].
+        The path as given, which blends stay within ``path_tolerance`` of [m].
+    limits : PlanningLimits
+        For ``path_tolerance`` (the largest distance of a blend to the polyline [m]) and
+        ``allow_spin``.
+    stop_at : collection of int, optional
+        Indices in ``kept`` of the corners to stop and turn at on the spot.
 
     Returns
     -------
     list of _Segment
         The chain.
 
+    Raises
+    ------
+    _Unplannable
+        If a corner cannot be blended and ``allow_spin`` is false.
+
     """
     headings = [math.atan2(*(kept[i + 1] - kept[i])[::-1]) for i in range(len(kept) - 1)]
     legs = [float(np.hypot(*(kept[i + 1] - kept[i]))) for i in range(len(kept) - 1)]
     heading, bend = start
+    tolerance = limits.path_tolerance
     # Each leg gives at most half its length to the corner, or join, at either of its ends.
-    blends = {k: _corner_blend(kept[k], headings[k - 1], headings[k],
-                               0.5 * min(legs[k - 1], legs[k]), polyline, tolerance)
-              for k in range(1, len(kept) - 1)
-              if abs(_wrap(headings[k] - headings[k - 1])) > 1e-9}
+    blends, spins = {}, {}
+    for k in range(1, len(kept) - 1):
+        turn = _wrap(headings[k] - headings[k - 1])
+        if abs(turn) <= 1e-9:
+            continue
+        blend = None if k in stop_at else _corner_blend(
+            kept[k], headings[k - 1], headings[k], 0.5 * min(legs[k - 1], legs[k]), polyline,
+            tolerance)
+        if blend is not None:
+            blends[k] = blend
+        elif not limits.allow_spin:
+            raise _Unplannable(
+                f'the path turns back by {math.degrees(abs(turn)):.0f} degrees at '
+                f'({kept[k][0]:.4g}, {kept[k][1]:.4g}), too sharp a corner to blend within '
+                f'path_tolerance = {tolerance:g} m; it needs a turn on the spot there, and '
+                'allow_spin is false')
+        else:
+            spins[k] = turn
     chain = []
     position = kept[0]
     if abs(_wrap(headings[0] - heading)) > 1e-9 or max(map(abs, bend)) > 1e-12:
@@ -1412,6 +1443,9 @@ def _path_chain(kept, start, end_heading, polyline, tolerance):
         if blend is not None:
             chain.append(blend)
             position = blend.end
+        elif index + 1 in spins:
+            chain.append(_Spin(end, leg_heading, spins[index + 1]))
+            position = end
         elif turn_at_end:
             chain.append(_hermite(position, leg_heading, _STRAIGHT, end, end_heading, 1, 0.8))
     return chain
@@ -1451,8 +1485,7 @@ def _path_candidates(kept, yaw, bend, end_yaw, polyline, limits, at_rest):
         The chains.
 
     """
-    tolerance = limits.path_tolerance
-    candidates = [_path_chain(kept, (yaw, bend), end_yaw, polyline, tolerance)]
+    candidates = [_path_chain(kept, (yaw, bend), end_yaw, polyline, limits)]
     if not limits.allow_spin:
         return candidates
     steps = np.diff(kept, axis=0)
@@ -1466,10 +1499,10 @@ def _path_candidates(kept, yaw, bend, end_yaw, polyline, limits, at_rest):
         # the first leg, then each corner's.
         last = heading + _wrap(headings[0] - heading) + sum(
             _wrap(b - a) for a, b in zip(headings[:-1], headings[1:]))
-        chain = _path_chain(kept, (heading, start_bend), last, polyline, tolerance)
+        chain = _path_chain(kept, (heading, start_bend), last, polyline, limits)
         if prefix:
             candidates.append(prefix + _path_chain(kept, (heading, start_bend), end_yaw,
-                                                   polyline, tolerance))
+                                                   polyline, limits))
         candidates.append(prefix + chain + [_Spin(kept[-1], last,
                                                   _wrap(end_yaw - last))])
     return candidates
@@ -1835,12 +1868,15 @@ class PlannedReference:
         plan, reason, slowdown = None, '', 1.0
         for attempt in range(_SLOWDOWN_TRIES):
             limits = self.limits.time_scaled(slowdown) if slowdown < 1.0 else self.limits
-            if kind in ('goal', 'recovery'):
-                plan = self._plan_goal(plan_time, sample, bend, goal, limits, kind)
-            elif kind == 'path':
-                plan = self._plan_path(plan_time, sample, bend, points, goal, limits)
-            else:
-                plan = self._plan_stop(t, limits)
+            try:
+                if kind in ('goal', 'recovery'):
+                    plan = self._plan_goal(plan_time, sample, bend, goal, limits, kind)
+                elif kind == 'path':
+                    plan = self._plan_path(plan_time, sample, bend, points, goal, limits)
+                else:
+                    plan = self._plan_stop(t, limits)
+            except _Unplannable as error:
+                return self._refuse(f'{kind} refused: {error}')
             if plan is None:
                 return self._refuse(f'{kind} refused: no plan within the limits from the '
                                     'current state (too fast to stop before the target?)')

@@ -489,3 +489,22 @@ def test_a_goal_near_peak_acceleration_or_deceleration_is_planned(when):
     assert outcome.accepted, outcome.reason
     _, rows = dense(reference, when, when + outcome.duration + 0.5, step=0.005)
     assert_within_limits(columns(rows))
+
+
+def test_a_u_turn_in_a_path_is_a_stop_and_turn_on_the_spot():
+    path = [(1.0, 0.0), (1.0, 1.0), (1.0, 0.0), (2.0, 0.0)]
+    reference = timeline()
+    outcome = reference.follow(0.0, path)
+    assert outcome.accepted, outcome.reason
+    t, rows = dense(reference, 0.0, outcome.duration, 0.01)
+    c = columns(rows)
+    positions = np.column_stack([c['x'], c['y']])
+    assert np.hypot(*(positions - (1.0, 1.0)).T).min() <= LIMITS.path_tolerance
+    assert cross_track(np.array([(0.0, 0.0)] + path), positions).max() <= 0.05
+    assert_within_limits(c)
+    assert_allclose(reference.sample(outcome.duration)[:3], (2.0, 0.0, 0.0), atol=1e-9)
+    # Without turns on the spot it is refused, and the reason says why.
+    no_spin = timeline(limits=replace(LIMITS, allow_spin=False))
+    refused = no_spin.follow(0.0, path)
+    assert not refused.accepted
+    assert 'turns back' in refused.reason and 'allow_spin' in refused.reason, refused.reason
