@@ -1271,21 +1271,20 @@ def _spin_candidates(start, yaw, goal, goal_yaw, directions):
 
 
 def _rdp(points, tolerance):
-    """Return the indices kept by Ramer-Douglas-Peucker simplification of a polyline."""
+    """
+    Return the indices kept by Ramer-Douglas-Peucker simplification of a polyline.
+
+    The distance of a point is to the chord as a segment, not to its line: a leg out and back
+    along the line (out to ``(2, 0)`` and back to ``(1, 0.02)`` from the origin) lies on the
+    line, and measured to it the far end was dropped and never driven to.
+    """
     keep = {0, len(points) - 1}
     stack = [(0, len(points) - 1)]
     while stack:
         first, last = stack.pop()
         if last <= first + 1:
             continue
-        a, b = points[first], points[last]
-        chord = b - a
-        norm = math.hypot(*chord)
-        inner = points[first + 1:last] - a
-        if norm == 0.0:
-            distances = np.hypot(inner[:, 0], inner[:, 1])
-        else:
-            distances = np.abs(chord[0] * inner[:, 1] - chord[1] * inner[:, 0]) / norm
+        distances = cross_track(points[[first, last]], points[first + 1:last])
         worst = int(np.argmax(distances))
         if distances[worst] > tolerance:
             middle = first + 1 + worst

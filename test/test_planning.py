@@ -491,6 +491,21 @@ def test_a_goal_near_peak_acceleration_or_deceleration_is_planned(when):
     assert_within_limits(columns(rows))
 
 
+def test_path_simplification_keeps_an_out_and_back_leg():
+    # Ramer-Douglas-Peucker measured to the infinite line: (2, 0) lay on the line from the
+    # start to (1, 0.02), and the plan drove 1 m and turned, never reaching it.
+    path = [(0.5, 0.0), (2.0, 0.0), (2.0, 0.02), (1.0, 0.02)]
+    reference = timeline()
+    outcome = reference.follow(0.0, path)
+    assert outcome.accepted, outcome.reason
+    t, rows = dense(reference, 0.0, outcome.duration, 0.01)
+    c = columns(rows)
+    assert c['x'].max() >= 2.0 - LIMITS.path_tolerance
+    polyline = np.array([(0.0, 0.0)] + path)
+    assert cross_track(polyline, np.column_stack([c['x'], c['y']])).max() <= 0.05
+    assert_within_limits(c)
+
+
 def test_a_u_turn_in_a_path_is_a_stop_and_turn_on_the_spot():
     path = [(1.0, 0.0), (1.0, 1.0), (1.0, 0.0), (2.0, 0.0)]
     reference = timeline()
