@@ -1460,6 +1460,9 @@ def _path_candidates(kept, yaw, bend, end_yaw, polyline, limits, at_rest):
     1170 s to drive and 42 s to check. With ``allow_spin`` the candidates also turn on the
     spot onto the first leg (from rest only: a moving reference cannot spin) and onto the
     final yaw, as a goal's spin-straight-spin does; the fastest one that passes is kept.
+    From a moving reference they also brake to a stop at the first corner and turn on the
+    spot there: a corner too near to slow down for to its blend's speed cap (0.47 m to
+    stop from 0.5 m/s) may still be far enough to stop at.
 
     Parameters
     ----------
@@ -1489,6 +1492,11 @@ def _path_candidates(kept, yaw, bend, end_yaw, polyline, limits, at_rest):
         return candidates
     steps = np.diff(kept, axis=0)
     headings = np.arctan2(steps[:, 1], steps[:, 0])
+    corners = [k for k in range(1, len(kept) - 1)
+               if abs(_wrap(headings[k] - headings[k - 1])) > 1e-9]
+    if not at_rest and corners:
+        candidates.append(_path_chain(kept, (yaw, bend), end_yaw, polyline, limits,
+                                      stop_at={corners[0]}))
     starts = [([], yaw, bend)]
     if at_rest:
         turn = _wrap(headings[0] - yaw)
@@ -1980,7 +1988,16 @@ class PlannedReference:
         return self._best(t, candidates, yaw0, start, limits, goal, kind)
 
     def _best(self, t, candidates, heading, start, limits, goal, kind):
-        best = None
+        """
+        Return the fastest candidate chain that can be timed within its caps, or None.
+
+        Raises
+        ------
+        _Unplannable
+            If every chain that could be timed runs above a segment's cap.
+
+        """
+        best, over_caps = None, False
         for chain in candidates:
             chain = [segment for segment in chain if segment.length > 1e-9]
             if not _valid_chain(chain):
@@ -1989,11 +2006,19 @@ class PlannedReference:
             if timing is None:
                 continue
             # A chain driven above a segment's cap (a moving start that cannot slow down
-            # before a tight turn) comes after every chain that is not.
-            key = (_exceeds_caps(chain, timing, limits), timing.duration)
-            if best is None or key < best[0]:
-                best = (key, chain, timing)
+            # before a tight turn) breaks max_yaw_rate or max_lateral_acceleration: it was
+            # ranked last and then accepted when nothing else could be timed.
+            if _exceeds_caps(chain, timing, limits):
+                over_caps = True
+                continue
+            if best is None or timing.duration < best[0]:
+                best = (timing.duration, chain, timing)
         if best is None:
+            if over_caps:
+                raise _Unplannable(
+                    'the reference moves too fast to slow down for the first turn within '
+                    'max_yaw_rate and max_lateral_acceleration (and to stop before it); send '
+                    'it again once slower, or cancel first')
             return None
         _, chain, timing = best
         return _Plan(chain, heading, timing, t, 0.0, goal, kind)
