@@ -31,6 +31,7 @@ state at that time, and is a pure function of the calls made.
 
 import bisect
 from dataclasses import dataclass, fields, replace
+import functools
 import math
 from typing import NamedTuple
 
@@ -706,6 +707,9 @@ def _phase_duration(v0, a0, j0, v1, speed_cap, acceleration, jerk):
     return _shortest_from_start(v0, a0, j0, lambda _: v1, speed_cap, acceleration, jerk)
 
 
+# Every candidate chain of a request settles from the same start: searched once (the search
+# under the limits themselves takes some 0.1 s, times the 100 or so candidates of a goal).
+@functools.lru_cache(maxsize=64)
 def _settling_phase(v0, a0, j0, limits):
     """
     Return ``(duration, end speed)`` of the phase that brings a moving start to a rest-like one.
