@@ -1993,7 +1993,7 @@ class PlannedReference:
 
     def _best(self, t, candidates, heading, start, limits, goal, kind):
         """
-        Return the fastest candidate chain that can be timed within its caps, or None.
+        Return the plan of the fastest chain that can be timed within its caps, or None.
 
         Raises
         ------
