@@ -31,6 +31,7 @@ state at that time, and is a pure function of the calls made.
 
 import bisect
 from dataclasses import dataclass, fields, replace
+import functools
 import math
 from typing import NamedTuple
 
@@ -70,6 +71,8 @@ _VIA_SCALES = (0.3, 0.6, 1.0, 1.6)
 _BLEND_SCALES = (1.0, 1.5)
 # Run-on distances of a replan from a moving reference, in its braking distance.
 _LEAD_SCALES = (1.0, 2.0)
+# Fraction of the limits a phase from a moving start is held to on the grid of its check.
+_START_MARGIN = 0.99
 
 STATES = ('idle', 'tracking', 'arrived', 'cancelled')
 
@@ -587,31 +590,97 @@ def _phase_feasible(coefficients, duration, speed_cap, acceleration, jerk):
             and np.abs(a).max() <= acceleration and np.abs(j).max() <= jerk)
 
 
-def _start_limits(v0, a0, j0, speed_cap, acceleration, jerk):
+def _start_limits(v0, a0, j0, speed_cap, acceleration, jerk, margin=_START_MARGIN):
     """
     Return the limits ``(speed_cap, acceleration, jerk)`` a phase from a moving state is held to.
 
-    99 % of the limits, so that the peaks between the grid points of :func:`_phase_feasible`
-    stay within them; the start may already be at or above a limit (a plan slowed down
+    ``margin`` of the limits (99 % for the grid of :func:`_phase_feasible`, so that the peaks
+    between its points stay within them; 1 for :func:`_phase_within`, which checks the
+    peaks themselves); the start may already be at or above a limit (a plan slowed down
     mid-motion), and a start still accelerating overshoots its speed before it can slow down:
     both are allowed.
     """
-    acceleration = max(acceleration * 0.99, abs(a0) * (1.0 + 1e-9))
-    jerk = max(jerk * 0.99, abs(j0) * (1.0 + 1e-9))
+    acceleration = max(acceleration * margin, abs(a0) * (1.0 + 1e-9))
+    jerk = max(jerk * margin, abs(j0) * (1.0 + 1e-9))
     return max(speed_cap, v0 + max(a0, 0.0) ** 2 / jerk), acceleration, jerk
 
 
-def _shortest(feasible):
+def _phase_within(coefficients, duration, speed_cap, acceleration, jerk):
+    """
+    Check a velocity phase as :func:`_phase_feasible` does, at its peaks rather than on a grid.
+
+    The peaks of the speed, acceleration and jerk are at the ends or where the next
+    derivative vanishes: at the real parts of its roots, clipped to the phase (any extra point
+    is a value the phase takes, so it can only make the check stricter), and on the grid of
+    :func:`_phase_feasible` as well. The roots are found in ``u = tau / duration``, where the
+    coefficients are all of the size of the speed: in ``tau`` a short phase's highest ones
+    nearly cancel, and the roots came out wrong by more than the phase lasts.
+    """
+    scaled = np.asarray(coefficients, dtype=float) * duration ** np.arange(6)
+    derivatives = [scaled]
+    for _ in range(3):
+        derivatives.append(np.polynomial.polynomial.polyder(derivatives[-1]))
+    grid = np.linspace(0.0, 1.0, 257)
+
+    def peak(order):
+        # A leading coefficient at rounding level (a phase nearly of a lower degree) is
+        # dropped: its huge spurious root cost the eigenvalue solver the digits of the others.
+        slope = derivatives[order + 1]
+        slope = np.polynomial.polynomial.polytrim(slope, 1e-9 * np.abs(slope).max())
+        roots = np.polynomial.polynomial.polyroots(slope)
+        values = np.polynomial.polynomial.polyval(
+            np.concatenate((grid, np.clip(roots.real, 0.0, 1.0))), derivatives[order])
+        return values / duration ** order
+
+    v = peak(0)
+    return (v.min() >= -1e-12 and v.max() <= speed_cap and np.abs(peak(1)).max()
+            <= acceleration and np.abs(peak(2)).max() <= jerk)
+
+
+def _shortest_from_start(v0, a0, j0, end_speed, speed_cap, acceleration, jerk):
+    """
+    Return the shortest duration of a phase from a moving start within the limits [s], or None.
+
+    The phase runs from ``(v0, a0, j0)`` to ``(end_speed(T), 0, 0)`` in ``T``
+    (:func:`_velocity_phase`), ``end_speed(T) >= 0``. It is searched (:func:`_shortest`)
+    under 99 % of the limits on a grid first; if none passes, under the limits themselves
+    checked at the phase's peaks. A start near peak acceleration whose jerk still raises it
+    (the middle of a speedup at the acceleration limit) must overshoot its own acceleration a
+    little before it can come down: under 99 % and held to its own acceleration, no phase
+    passed, and a cancel there ran on to the goal. The durations that pass are then a narrow
+    window (2.54-3.02 s for a stop from 0.23 m/s at 0.498 m/s^2), which the coarse grid of
+    the first search steps over, so the second searches a finer one.
+    """
+    for margin, check, growth in ((_START_MARGIN, _phase_feasible, 1.25),
+                                  (1.0, _phase_within, 1.02)):
+        bounds = _start_limits(v0, a0, j0, speed_cap, acceleration, jerk, margin)
+        duration = _shortest(_start_phase_test(v0, a0, j0, end_speed, check, bounds), growth)
+        if duration is not None:
+            return duration
+    return None
+
+
+def _start_phase_test(v0, a0, j0, end_speed, check, bounds):
+    """Return the test of a duration for :func:`_shortest_from_start` under ``bounds``."""
+    def feasible(duration):
+        v1 = end_speed(duration)
+        return v1 >= 0.0 and check(_velocity_phase(v0, a0, j0, v1, duration), duration,
+                                   *bounds)
+    return feasible
+
+
+def _shortest(feasible, growth=1.25):
     """
     Return the shortest duration that ``feasible`` accepts [s], or None (none below 1e4 s).
 
-    Searched on a geometric grid from 1 ms, refined by bisection.
+    Searched on a geometric grid from 1 ms, each point ``growth`` times the one before,
+    refined by bisection.
     """
     duration, previous = 1e-3, None
     while duration < 1e4:
         if feasible(duration):
             break
-        previous, duration = duration, duration * 1.25
+        previous, duration = duration, duration * growth
     else:
         return None
     if previous is None:
@@ -631,15 +700,16 @@ def _phase_duration(v0, a0, j0, v1, speed_cap, acceleration, jerk):
     Return the shortest duration of a velocity phase within the limits [s], or None.
 
     From rest-like ends (``a0 = j0 = 0``) in closed form; otherwise searched
-    (:func:`_shortest`) under :func:`_start_limits`.
+    (:func:`_shortest_from_start`).
     """
     if a0 == 0.0 and j0 == 0.0:
         return _rest_duration(abs(v1 - v0), acceleration, jerk)
-    cap, acceleration, jerk = _start_limits(v0, a0, j0, speed_cap, acceleration, jerk)
-    return _shortest(lambda duration: _phase_feasible(
-        _velocity_phase(v0, a0, j0, v1, duration), duration, cap, acceleration, jerk))
+    return _shortest_from_start(v0, a0, j0, lambda _: v1, speed_cap, acceleration, jerk)
 
 
+# Every candidate chain of a request settles from the same start: searched once (the search
+# under the limits themselves takes some 0.1 s, times the 100 or so candidates of a goal).
+@functools.lru_cache(maxsize=64)
 def _settling_phase(v0, a0, j0, limits):
     """
     Return ``(duration, end speed)`` of the phase that brings a moving start to a rest-like one.
@@ -650,18 +720,11 @@ def _settling_phase(v0, a0, j0, limits):
     goes on from its end by closed-form phases. If the speed would fall below zero first, the
     phase stops instead (end speed 0). None if not even that is within the limits.
     """
-    cap, acceleration, jerk = _start_limits(v0, a0, j0, limits.max_speed,
-                                            limits.max_acceleration, limits.max_jerk)
-
     def end_speed(duration):
         return v0 + 0.5 * a0 * duration + j0 * duration * duration / 12.0
 
-    def feasible(duration):
-        v1 = end_speed(duration)
-        return v1 >= 0.0 and _phase_feasible(_velocity_phase(v0, a0, j0, v1, duration),
-                                             duration, cap, acceleration, jerk)
-
-    duration = _shortest(feasible)
+    duration = _shortest_from_start(v0, a0, j0, end_speed, limits.max_speed,
+                                    limits.max_acceleration, limits.max_jerk)
     if duration is not None:
         return duration, end_speed(duration)
     duration = _phase_duration(v0, a0, j0, 0.0, limits.max_speed, limits.max_acceleration,
@@ -1212,21 +1275,20 @@ def _spin_candidates(start, yaw, goal, goal_yaw, directions):
 
 
 def _rdp(points, tolerance):
-    """Return the indices kept by Ramer-Douglas-Peucker simplification of a polyline."""
+    """
+    Return the indices kept by Ramer-Douglas-Peucker simplification of a polyline.
+
+    The distance of a point is to the chord as a segment, not to its line: a leg out and back
+    along the line (out to ``(2, 0)`` and back to ``(1, 0.02)`` from the origin) lies on the
+    line, and measured to it the far end was dropped and never driven to.
+    """
     keep = {0, len(points) - 1}
     stack = [(0, len(points) - 1)]
     while stack:
         first, last = stack.pop()
         if last <= first + 1:
             continue
-        a, b = points[first], points[last]
-        chord = b - a
-        norm = math.hypot(*chord)
-        inner = points[first + 1:last] - a
-        if norm == 0.0:
-            distances = np.hypot(inner[:, 0], inner[:, 1])
-        else:
-            distances = np.abs(chord[0] * inner[:, 1] - chord[1] * inner[:, 0]) / norm
+        distances = cross_track(points[[first, last]], points[first + 1:last])
         worst = int(np.argmax(distances))
         if distances[worst] > tolerance:
             middle = first + 1 + worst
@@ -1279,8 +1341,9 @@ def _corner_blend(corner, heading_in, heading_out, cut, polyline, tolerance):
 
     Returns
     -------
-    _Segment
-        The blend.
+    _Segment or None
+        The blend; None if none is valid (a turn nearly back along the incoming leg: its
+        ends meet, and the septic between them has a cusp at every size).
 
     """
     unit_in = np.array([math.cos(heading_in), math.sin(heading_in)])
@@ -1295,14 +1358,21 @@ def _corner_blend(corner, heading_in, heading_out, cut, polyline, tolerance):
         if blends:
             return min(blends, key=lambda blend: blend.max_curvature)
         distance *= 0.8
-    return blends[0] if blends else _Segment(
-        corner - distance * unit_in, corner + distance * unit_out, heading_in, heading_out,
-        0.0, 0.0, distance, distance, 1)
+    return None
 
 
-def _path_chain(kept, start, end_heading, polyline, tolerance):
+class _Unplannable(ValueError):
+    """A request that no candidate can serve, for a reason more telling than no timing."""
+
+
+def _path_chain(kept, start, end_heading, polyline, limits, stop_at=()):
     """
     Return the forward chain that follows a simplified path: straight legs, blended corners.
+
+    A corner that no blend within the tolerance can take (a turn nearly back along the
+    incoming leg, :func:`_corner_blend`), or one in ``stop_at``, is a stop and a turn on the
+    spot: the reference drives straight into it, stops, turns onto the next leg, and drives
+    on from rest.
 
     Parameters
     ----------
@@ -1314,24 +1384,47 @@ def _path_chain(kept, start, end_heading, polyline, tolerance):
     end_heading : float
         Heading on the last point [rad]; a join turns onto it when the last leg differs.
     polyline : numpy.ndarray
-        The path as given, which blends stay within ``tolerance`` of [m].
-    tolerance : float
-        Largest distance of a blend to the polyline [m].
+        The path as given, which blends stay within ``path_tolerance`` of [m].
+    limits : PlanningLimits
+        For ``path_tolerance`` (the largest distance of a blend to the polyline [m]) and
+        ``allow_spin``.
+    stop_at : collection of int, optional
+        Indices in ``kept`` of the corners to stop and turn at on the spot.
 
     Returns
     -------
     list of _Segment
         The chain.
 
+    Raises
+    ------
+    _Unplannable
+        If a corner cannot be blended and ``allow_spin`` is false.
+
     """
     headings = [math.atan2(*(kept[i + 1] - kept[i])[::-1]) for i in range(len(kept) - 1)]
     legs = [float(np.hypot(*(kept[i + 1] - kept[i]))) for i in range(len(kept) - 1)]
     heading, bend = start
+    tolerance = limits.path_tolerance
     # Each leg gives at most half its length to the corner, or join, at either of its ends.
-    blends = {k: _corner_blend(kept[k], headings[k - 1], headings[k],
-                               0.5 * min(legs[k - 1], legs[k]), polyline, tolerance)
-              for k in range(1, len(kept) - 1)
-              if abs(_wrap(headings[k] - headings[k - 1])) > 1e-9}
+    blends, spins = {}, {}
+    for k in range(1, len(kept) - 1):
+        turn = _wrap(headings[k] - headings[k - 1])
+        if abs(turn) <= 1e-9:
+            continue
+        blend = None if k in stop_at else _corner_blend(
+            kept[k], headings[k - 1], headings[k], 0.5 * min(legs[k - 1], legs[k]), polyline,
+            tolerance)
+        if blend is not None:
+            blends[k] = blend
+        elif not limits.allow_spin:
+            raise _Unplannable(
+                f'the path turns back by {math.degrees(abs(turn)):.0f} degrees at '
+                f'({kept[k][0]:.4g}, {kept[k][1]:.4g}), too sharp a corner to blend within '
+                f'path_tolerance = {tolerance:g} m; it needs a turn on the spot there, and '
+                'allow_spin is false')
+        else:
+            spins[k] = turn
     chain = []
     position = kept[0]
     if abs(_wrap(headings[0] - heading)) > 1e-9 or max(map(abs, bend)) > 1e-12:
@@ -1353,6 +1446,9 @@ def _path_chain(kept, start, end_heading, polyline, tolerance):
         if blend is not None:
             chain.append(blend)
             position = blend.end
+        elif index + 1 in spins:
+            chain.append(_Spin(end, leg_heading, spins[index + 1]))
+            position = end
         elif turn_at_end:
             chain.append(_hermite(position, leg_heading, _STRAIGHT, end, end_heading, 1, 0.8))
     return chain
@@ -1368,6 +1464,9 @@ def _path_candidates(kept, yaw, bend, end_yaw, polyline, limits, at_rest):
     1170 s to drive and 42 s to check. With ``allow_spin`` the candidates also turn on the
     spot onto the first leg (from rest only: a moving reference cannot spin) and onto the
     final yaw, as a goal's spin-straight-spin does; the fastest one that passes is kept.
+    From a moving reference they also brake to a stop at the first corner and turn on the
+    spot there: a corner too near to slow down for to its blend's speed cap (0.47 m to
+    stop from 0.5 m/s) may still be far enough to stop at.
 
     Parameters
     ----------
@@ -1392,12 +1491,16 @@ def _path_candidates(kept, yaw, bend, end_yaw, polyline, limits, at_rest):
         The chains.
 
     """
-    tolerance = limits.path_tolerance
-    candidates = [_path_chain(kept, (yaw, bend), end_yaw, polyline, tolerance)]
+    candidates = [_path_chain(kept, (yaw, bend), end_yaw, polyline, limits)]
     if not limits.allow_spin:
         return candidates
     steps = np.diff(kept, axis=0)
     headings = np.arctan2(steps[:, 1], steps[:, 0])
+    corners = [k for k in range(1, len(kept) - 1)
+               if abs(_wrap(headings[k] - headings[k - 1])) > 1e-9]
+    if not at_rest and corners:
+        candidates.append(_path_chain(kept, (yaw, bend), end_yaw, polyline, limits,
+                                      stop_at={corners[0]}))
     starts = [([], yaw, bend)]
     if at_rest:
         turn = _wrap(headings[0] - yaw)
@@ -1407,10 +1510,10 @@ def _path_candidates(kept, yaw, bend, end_yaw, polyline, limits, at_rest):
         # the first leg, then each corner's.
         last = heading + _wrap(headings[0] - heading) + sum(
             _wrap(b - a) for a, b in zip(headings[:-1], headings[1:]))
-        chain = _path_chain(kept, (heading, start_bend), last, polyline, tolerance)
+        chain = _path_chain(kept, (heading, start_bend), last, polyline, limits)
         if prefix:
             candidates.append(prefix + _path_chain(kept, (heading, start_bend), end_yaw,
-                                                   polyline, tolerance))
+                                                   polyline, limits))
         candidates.append(prefix + chain + [_Spin(kept[-1], last,
                                                   _wrap(end_yaw - last))])
     return candidates
@@ -1776,12 +1879,15 @@ class PlannedReference:
         plan, reason, slowdown = None, '', 1.0
         for attempt in range(_SLOWDOWN_TRIES):
             limits = self.limits.time_scaled(slowdown) if slowdown < 1.0 else self.limits
-            if kind in ('goal', 'recovery'):
-                plan = self._plan_goal(plan_time, sample, bend, goal, limits, kind)
-            elif kind == 'path':
-                plan = self._plan_path(plan_time, sample, bend, points, goal, limits)
-            else:
-                plan = self._plan_stop(t, limits)
+            try:
+                if kind in ('goal', 'recovery'):
+                    plan = self._plan_goal(plan_time, sample, bend, goal, limits, kind)
+                elif kind == 'path':
+                    plan = self._plan_path(plan_time, sample, bend, points, goal, limits)
+                else:
+                    plan = self._plan_stop(t, limits)
+            except _Unplannable as error:
+                return self._refuse(f'{kind} refused: {error}')
             if plan is None:
                 return self._refuse(f'{kind} refused: no plan within the limits from the '
                                     'current state (too fast to stop before the target?)')
@@ -1886,7 +1992,16 @@ class PlannedReference:
         return self._best(t, candidates, yaw0, start, limits, goal, kind)
 
     def _best(self, t, candidates, heading, start, limits, goal, kind):
-        best = None
+        """
+        Return the plan of the fastest chain that can be timed within its caps, or None.
+
+        Raises
+        ------
+        _Unplannable
+            If every chain that could be timed runs above a segment's cap.
+
+        """
+        best, over_caps = None, False
         for chain in candidates:
             chain = [segment for segment in chain if segment.length > 1e-9]
             if not _valid_chain(chain):
@@ -1895,11 +2010,19 @@ class PlannedReference:
             if timing is None:
                 continue
             # A chain driven above a segment's cap (a moving start that cannot slow down
-            # before a tight turn) comes after every chain that is not.
-            key = (_exceeds_caps(chain, timing, limits), timing.duration)
-            if best is None or key < best[0]:
-                best = (key, chain, timing)
+            # before a tight turn) breaks max_yaw_rate or max_lateral_acceleration: it was
+            # ranked last and then accepted when nothing else could be timed.
+            if _exceeds_caps(chain, timing, limits):
+                over_caps = True
+                continue
+            if best is None or timing.duration < best[0]:
+                best = (timing.duration, chain, timing)
         if best is None:
+            if over_caps:
+                raise _Unplannable(
+                    'the reference moves too fast to slow down for the first turn within '
+                    'max_yaw_rate and max_lateral_acceleration (and to stop before it); send '
+                    'it again once slower, or cancel first')
             return None
         _, chain, timing = best
         return _Plan(chain, heading, timing, t, 0.0, goal, kind)
