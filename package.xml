@@ -29,6 +29,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-sympy</exec_depend>
+  <!-- Compiles the plant's and the predictor's flat loops (ofc_robot/compiled.py); without
+       it they run as Python, slower. -->
+  <exec_depend>python3-numba</exec_depend>
   <!-- ofc-loop writes its bags with the rosbags library (pip). -->
   <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- ofc-study runs its chunks on a Dask cluster with dask[distributed] (pip). -->

@@ -163,6 +163,7 @@ class ControllerNode(ManagedNode):
         """Validate the parameters; create the publishers and the diagnostics."""
         self.config = self.configure_parameters(controller_specs(), build_config,
                                                 self._apply_config)
+        self.prepare_compiled()
         self.qos = stream_qos(self.config.clock_mode)
         self.command_publisher = StreamPublisher(self, Float64MultiArray, TORQUE_COMMAND_TOPIC,
                                                  self.qos)

@@ -30,6 +30,8 @@ import time
 import traceback
 
 from ofc_nodes.parameters import ConfigurationError, configure, declare, shared_specs
+from ofc_robot.compiled import ENABLE_VARIABLE as COMPILE_VARIABLE
+from ofc_robot.compiled import prepare as prepare_compiled_loops
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 # Read at construction, before any configure: whether to start, and how the process spins.
@@ -104,6 +106,19 @@ class ManagedNode(LifecycleNode):
         """
 
     # -- helpers for the nodes -------------------------------------------------------------
+    def prepare_compiled(self):
+        """
+        Compile the library's flat hot loops now, not in the first period (``ofc_robot.compiled``).
+
+        Called in ``configure_node`` by the nodes that run them every period (the plant, the
+        controller): in real time a first compilation (a second or two; then numba's cache,
+        about half a second) would delay the first torque or pose by as much.
+        """
+        started = time.monotonic()
+        how = ('compiled by numba' if prepare_compiled_loops() else
+               f'as Python (numba not installed, or {COMPILE_VARIABLE}=0)')
+        self.get_logger().info(f'hot loops {how}, ready in {time.monotonic() - started:.2f} s')
+
     def configure_parameters(self, specs, build, apply):
         """
         Declare the parameters (the first time), and build the configuration from them.

@@ -273,6 +273,7 @@ class PlantSimulator(ManagedNode):
     def configure_node(self):
         """Validate the parameters; the initial state, the publishers and the diagnostics."""
         self.config = self.configure_parameters(plant_specs(), build_config, self._apply_config)
+        self.prepare_compiled()
         self.qos = stream_qos(self.config.clock_mode)
         config = self.config
         self.state = config.initial_state

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, fields
 import math
 
 import numpy as np
+from ofc_robot.compiled import flat_function
 from ofc_robot.parameters import default
 
 
@@ -412,6 +413,10 @@ def plant_derivative(model, phi, omega_1, omega_2, tau_1, tau_2, xp=math):
             model.n11 * f_1 + model.n12 * f_2, model.n12 * f_1 + model.n11 * f_2)
 
 
+# The library's own, for rk4_substeps to tell it from a replacement.
+_PLANT_DERIVATIVE = plant_derivative
+
+
 def substep_count(dt, max_substep):
     """
     Return how many equal substeps of at most ``max_substep`` cover ``dt``.
@@ -501,6 +506,11 @@ def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math, disturbance=None
         The state after ``count h``.
 
     """
+    if xp is math and disturbance is None and plant_derivative is _PLANT_DERIVATIVE:
+        # Floats, the loop's case: the same steps written out (compiled if they can be), equal
+        # bit for bit. A plant_derivative replaced at run time (a test's patch, an extension)
+        # is followed through the generic step instead.
+        return plant_substeps(plant_constants(model), *state, tau_1, tau_2, h, count)
     derivative = plant_derivative if disturbance is None else disturbance_derivative(disturbance)
 
     def rates(_, x):
@@ -512,11 +522,93 @@ def rk4_substeps(model, state, tau_1, tau_2, h, count, xp=math, disturbance=None
     return state
 
 
+def plant_constants(model):
+    """
+    Return the constants of :func:`plant_substeps` for ``model``, in the order it takes them.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The robot.
+
+    Returns
+    -------
+    tuple of float
+        ``(half_r, b, c, d11, d22, n11, n12)``.
+
+    """
+    p = model.params
+    return (0.5 * p.r, float(p.b), float(model.c), float(p.d11), float(p.d22),
+            float(model.n11), float(model.n12))
+
+
+@flat_function(((0.05, 0.25, 1.0, 5.0, 5.0, 1.0, 0.1), 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0,
+                1e-3, 1))
+def plant_substeps(constants, x, y, phi, omega_1, omega_2, tau_1, tau_2, h, count):
+    """
+    :func:`rk4_substeps` on floats without a disturbance, as one flat function.
+
+    :func:`plant_derivative` (with ``RobotModel.wheel_to_body``) in each stage of
+    :func:`rk4_step`, written out: the same floating-point operations in the same order, so
+    the results are the same bit for bit (test/test_compiled.py compares them), and numba
+    can compile it (:mod:`ofc_robot.compiled`). The plant runs it for every period: as
+    Python, ten substeps cost about 40 us through the generic step, most of it in calls.
+
+    Parameters
+    ----------
+    constants : tuple of float
+        :func:`plant_constants` of the robot.
+    x, y, phi, omega_1, omega_2 : float
+        The state [m, m, rad, rad/s, rad/s].
+    tau_1, tau_2 : float
+        Wheel torques held over the substeps [N m].
+    h : float
+        Substep [s].
+    count : int
+        Number of substeps.
+
+    Returns
+    -------
+    tuple of float
+        The state after ``count h``.
+
+    """
+    half_r, b, c, d11, d22, n11, n12 = constants
+
+    def rates(phi, omega_1, omega_2):
+        v = half_r * (omega_1 + omega_2)
+        phi_dot = half_r * (omega_1 - omega_2) / b
+        coriolis = c * phi_dot
+        f_1 = tau_1 - coriolis * omega_2 - d11 * omega_1
+        f_2 = tau_2 + coriolis * omega_1 - d22 * omega_2
+        return (math.cos(phi) * v, math.sin(phi) * v, phi_dot, n11 * f_1 + n12 * f_2,
+                n12 * f_1 + n11 * f_2)
+
+    half_h = 0.5 * h
+    sixth_h = h / 6.0
+    for _ in range(count):
+        # The position does not enter the rates: only its stages' sum is needed.
+        a_0, a_1, a_2, a_3, a_4 = rates(phi, omega_1, omega_2)
+        b_0, b_1, b_2, b_3, b_4 = rates(phi + half_h * a_2, omega_1 + half_h * a_3,
+                                        omega_2 + half_h * a_4)
+        c_0, c_1, c_2, c_3, c_4 = rates(phi + half_h * b_2, omega_1 + half_h * b_3,
+                                        omega_2 + half_h * b_4)
+        d_0, d_1, d_2, d_3, d_4 = rates(phi + h * c_2, omega_1 + h * c_3, omega_2 + h * c_4)
+        x = x + sixth_h * (a_0 + 2.0 * b_0 + 2.0 * c_0 + d_0)
+        y = y + sixth_h * (a_1 + 2.0 * b_1 + 2.0 * c_1 + d_1)
+        phi = phi + sixth_h * (a_2 + 2.0 * b_2 + 2.0 * c_2 + d_2)
+        omega_1 = omega_1 + sixth_h * (a_3 + 2.0 * b_3 + 2.0 * c_3 + d_3)
+        omega_2 = omega_2 + sixth_h * (a_4 + 2.0 * b_4 + 2.0 * c_4 + d_4)
+    return (x, y, phi, omega_1, omega_2)
+
+
 def rk4_step(f, t, x, h):
     """
     Take one classical Runge-Kutta (RK4) step of ``dx/dt = f(t, x)``.
 
-    The one RK4 of the library: the plant, the observer and the virtual robot step with it.
+    The one RK4 of the library: the plant, the observer and the virtual robot step with it;
+    the plant's floats (:func:`plant_substeps`) and the predictor of the midpoint torque
+    (``ofc_robot.sampled._model_step``) are it written out, equal to it bit for bit.
     Written here rather than taken from SciPy, whose integrators are adaptive: the sampled loop
     needs fixed steps, the same in ``ofc-sim`` and in the nodes.
 

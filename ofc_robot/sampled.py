@@ -36,6 +36,7 @@ from functools import partial
 import math
 from typing import NamedTuple
 
+from ofc_robot.compiled import flat_function
 from ofc_robot.controller import control_law, ControlOutput
 from ofc_robot.model import check_state, PLANT_STATE_NAMES, require_positive, substep_count
 from ofc_robot.observer import OBSERVER_STATE_NAMES, observer_step, velocity_estimate
@@ -356,80 +357,102 @@ def predictor_constants(observer):
              p.d11, p.d22) + tuple(gains.k01) + tuple(gains.p01) + tuple(gains.p02))
 
 
+def _flat_model_step(cos, sin):
+    """Return the flat predictor step on ``cos`` and ``sin``: ``math``'s or ``numpy``'s."""
+    def flat_model_step(constants, eta, x_hat, tau, dt):
+        """
+        :func:`model_step` as one flat function of :func:`predictor_constants`.
+
+        It is the RK4 step of :func:`ofc_robot.observer.pose_terms`,
+        :func:`ofc_robot.observer.derivative_from_terms` and ``RobotModel.wheel_to_body``
+        written out, the same floating-point operations in the same order, so its results are
+        the same bit for bit (test/test_sampled.py compares it with those functions): CPython
+        spends most of the generic step on calls, tuples and attribute look-ups (four stages
+        per step, four steps per midpoint torque at 500 Hz with compensation). Each stage
+        computes, at the pose ``(x, y, phi)`` and the estimate ``(xh, yh, ph, X_1, X_2)``:
+        the entries of ``Q^-1`` and ``Q`` (10), the factors of ``K02`` (13),
+        ``omega_hat = Q^-1 X_hat`` (16), ``(v_hat, w_hat)`` (18), the pose rate
+        ``(cos phi v_hat, sin phi v_hat, w_hat)`` and the observer's right-hand side (12).
+        """
+        (q_rate, n11, n12, delta, inv_det, det, half_r, b, d11, d22, k_x, k_y, k_p, p_x, p_y,
+         p_p, p02_1, p02_2) = constants
+        tau_1, tau_2 = tau
+        x0, y0, p0 = eta
+        xh0, yh0, ph0, big0_1, big0_2 = x_hat
+
+        def rates(x, y, phi, xh, yh, ph, big_1, big_2):
+            angle = q_rate * phi
+            cos_a = cos(angle)
+            sin_a = sin(angle)
+            qq11 = n11 * cos_a
+            qq12 = delta * sin_a - n12 * cos_a
+            qq21 = n11 * sin_a
+            qq22 = -n12 * sin_a - delta * cos_a
+            i11, i12 = qq22 * inv_det, -qq12 * inv_det
+            i21, i22 = -qq21 * inv_det, qq11 * inv_det
+            q11, q12, q21, q22 = i22 * det, -i12 * det, -i21 * det, i11 * det
+            cos_p, sin_p = cos(phi), sin(phi)
+            u_1 = half_r * (i11 + i21)
+            u_2 = half_r * (i12 + i22)
+            s_1 = half_r * (i11 - i21) / b
+            s_2 = half_r * (i12 - i22) / b
+            omega_1 = i11 * big_1 + i12 * big_2
+            omega_2 = i21 * big_1 + i22 * big_2
+            v_hat = half_r * (omega_1 + omega_2)
+            w_hat = half_r * (omega_1 - omega_2) / b
+            e_x, e_y, e_phi = x - xh, y - yh, phi - ph
+            f_1 = tau_1 - d11 * omega_1
+            f_2 = tau_2 - d22 * omega_2
+            g_1 = n11 * f_1 + n12 * f_2
+            g_2 = n12 * f_1 + n11 * f_2
+            planar = cos_p * p_x * e_x + sin_p * p_y * e_y
+            heading = p_p * e_phi
+            # The pose moves as the estimate says: cos phi v_hat is both rates' first term.
+            v_x, v_y = cos_p * v_hat, sin_p * v_hat
+            return (v_x, v_y, w_hat, v_x + k_x * e_x, v_y + k_y * e_y, w_hat + k_p * e_phi,
+                    q11 * g_1 + q12 * g_2 + (u_1 * planar + s_1 * heading) / p02_1,
+                    q21 * g_1 + q22 * g_2 + (u_2 * planar + s_2 * heading) / p02_2)
+
+        a_0, a_1, a_2, a_3, a_4, a_5, a_6, a_7 = rates(x0, y0, p0, xh0, yh0, ph0, big0_1, big0_2)
+        h = 0.5 * dt
+        b_0, b_1, b_2, b_3, b_4, b_5, b_6, b_7 = rates(
+            x0 + h * a_0, y0 + h * a_1, p0 + h * a_2, xh0 + h * a_3, yh0 + h * a_4,
+            ph0 + h * a_5, big0_1 + h * a_6, big0_2 + h * a_7)
+        c_0, c_1, c_2, c_3, c_4, c_5, c_6, c_7 = rates(
+            x0 + h * b_0, y0 + h * b_1, p0 + h * b_2, xh0 + h * b_3, yh0 + h * b_4,
+            ph0 + h * b_5, big0_1 + h * b_6, big0_2 + h * b_7)
+        d_0, d_1, d_2, d_3, d_4, d_5, d_6, d_7 = rates(
+            x0 + dt * c_0, y0 + dt * c_1, p0 + dt * c_2, xh0 + dt * c_3, yh0 + dt * c_4,
+            ph0 + dt * c_5, big0_1 + dt * c_6, big0_2 + dt * c_7)
+        h = dt / 6.0
+        return ((x0 + h * (a_0 + 2.0 * b_0 + 2.0 * c_0 + d_0),
+                 y0 + h * (a_1 + 2.0 * b_1 + 2.0 * c_1 + d_1),
+                 p0 + h * (a_2 + 2.0 * b_2 + 2.0 * c_2 + d_2)),
+                (xh0 + h * (a_3 + 2.0 * b_3 + 2.0 * c_3 + d_3),
+                 yh0 + h * (a_4 + 2.0 * b_4 + 2.0 * c_4 + d_4),
+                 ph0 + h * (a_5 + 2.0 * b_5 + 2.0 * c_5 + d_5),
+                 big0_1 + h * (a_6 + 2.0 * b_6 + 2.0 * c_6 + d_6),
+                 big0_2 + h * (a_7 + 2.0 * b_7 + 2.0 * c_7 + d_7)))
+
+    return flat_model_step
+
+
+# On floats, the loop's case, compiled if it can be (ofc_robot.compiled); arguments as the
+# predictor passes them: the constants, the pose, the estimate, the torque, the step.
+_model_step_floats = flat_function(((1.0,) * 18, (0.0, 0.0, 0.0), (0.0,) * 5, (0.0, 0.0),
+                                    1e-3))(_flat_model_step(math.cos, math.sin))
+
+
 def _model_step(constants, eta, x_hat, tau, dt, xp=math):
     """
     :func:`model_step` as one flat function of :func:`predictor_constants`.
 
-    It is the RK4 step of :func:`ofc_robot.observer.pose_terms`,
-    :func:`ofc_robot.observer.derivative_from_terms` and ``RobotModel.wheel_to_body`` written
-    out, the same floating-point operations in the same order, so its results are the same bit
-    for bit (test/test_sampled.py compares it with those functions): CPython spends most of
-    the generic step on calls, tuples and attribute look-ups (four stages per step, four steps
-    per midpoint torque at 500 Hz with compensation). Each stage computes, at the pose
-    ``(x, y, phi)`` and the estimate ``(xh, yh, ph, X_1, X_2)``: the entries of ``Q^-1`` and
-    ``Q`` (10), the factors of ``K02`` (13), ``omega_hat = Q^-1 X_hat`` (16),
-    ``(v_hat, w_hat)`` (18), the pose rate ``(cos phi v_hat, sin phi v_hat, w_hat)`` and the
-    observer's right-hand side (12).
+    On floats (``xp`` is ``math``) the function of :data:`_model_step_floats`, compiled
+    by numba if it can be, else the same function on ``numpy``'s ``cos`` and ``sin``.
     """
-    (q_rate, n11, n12, delta, inv_det, det, half_r, b, d11, d22, k_x, k_y, k_p, p_x, p_y,
-     p_p, p02_1, p02_2) = constants
-    cos, sin = xp.cos, xp.sin
-    tau_1, tau_2 = tau
-    x0, y0, p0 = eta
-    xh0, yh0, ph0, big0_1, big0_2 = x_hat
-
-    def rates(x, y, phi, xh, yh, ph, big_1, big_2):
-        angle = q_rate * phi
-        cos_a = cos(angle)
-        sin_a = sin(angle)
-        qq11 = n11 * cos_a
-        qq12 = delta * sin_a - n12 * cos_a
-        qq21 = n11 * sin_a
-        qq22 = -n12 * sin_a - delta * cos_a
-        i11, i12, i21, i22 = qq22 * inv_det, -qq12 * inv_det, -qq21 * inv_det, qq11 * inv_det
-        q11, q12, q21, q22 = i22 * det, -i12 * det, -i21 * det, i11 * det
-        cos_p, sin_p = cos(phi), sin(phi)
-        u_1 = half_r * (i11 + i21)
-        u_2 = half_r * (i12 + i22)
-        s_1 = half_r * (i11 - i21) / b
-        s_2 = half_r * (i12 - i22) / b
-        omega_1 = i11 * big_1 + i12 * big_2
-        omega_2 = i21 * big_1 + i22 * big_2
-        v_hat = half_r * (omega_1 + omega_2)
-        w_hat = half_r * (omega_1 - omega_2) / b
-        e_x, e_y, e_phi = x - xh, y - yh, phi - ph
-        f_1 = tau_1 - d11 * omega_1
-        f_2 = tau_2 - d22 * omega_2
-        g_1 = n11 * f_1 + n12 * f_2
-        g_2 = n12 * f_1 + n11 * f_2
-        planar = cos_p * p_x * e_x + sin_p * p_y * e_y
-        heading = p_p * e_phi
-        # The pose moves as the estimate says: cos phi v_hat is both rates' first term.
-        v_x, v_y = cos_p * v_hat, sin_p * v_hat
-        return (v_x, v_y, w_hat, v_x + k_x * e_x, v_y + k_y * e_y, w_hat + k_p * e_phi,
-                q11 * g_1 + q12 * g_2 + (u_1 * planar + s_1 * heading) / p02_1,
-                q21 * g_1 + q22 * g_2 + (u_2 * planar + s_2 * heading) / p02_2)
-
-    a_0, a_1, a_2, a_3, a_4, a_5, a_6, a_7 = rates(x0, y0, p0, xh0, yh0, ph0, big0_1, big0_2)
-    h = 0.5 * dt
-    b_0, b_1, b_2, b_3, b_4, b_5, b_6, b_7 = rates(
-        x0 + h * a_0, y0 + h * a_1, p0 + h * a_2, xh0 + h * a_3, yh0 + h * a_4,
-        ph0 + h * a_5, big0_1 + h * a_6, big0_2 + h * a_7)
-    c_0, c_1, c_2, c_3, c_4, c_5, c_6, c_7 = rates(
-        x0 + h * b_0, y0 + h * b_1, p0 + h * b_2, xh0 + h * b_3, yh0 + h * b_4,
-        ph0 + h * b_5, big0_1 + h * b_6, big0_2 + h * b_7)
-    d_0, d_1, d_2, d_3, d_4, d_5, d_6, d_7 = rates(
-        x0 + dt * c_0, y0 + dt * c_1, p0 + dt * c_2, xh0 + dt * c_3, yh0 + dt * c_4,
-        ph0 + dt * c_5, big0_1 + dt * c_6, big0_2 + dt * c_7)
-    h = dt / 6.0
-    return ((x0 + h * (a_0 + 2.0 * b_0 + 2.0 * c_0 + d_0),
-             y0 + h * (a_1 + 2.0 * b_1 + 2.0 * c_1 + d_1),
-             p0 + h * (a_2 + 2.0 * b_2 + 2.0 * c_2 + d_2)),
-            (xh0 + h * (a_3 + 2.0 * b_3 + 2.0 * c_3 + d_3),
-             yh0 + h * (a_4 + 2.0 * b_4 + 2.0 * c_4 + d_4),
-             ph0 + h * (a_5 + 2.0 * b_5 + 2.0 * c_5 + d_5),
-             big0_1 + h * (a_6 + 2.0 * b_6 + 2.0 * c_6 + d_6),
-             big0_2 + h * (a_7 + 2.0 * b_7 + 2.0 * c_7 + d_7)))
+    if xp is math:
+        return _model_step_floats(constants, tuple(eta), tuple(x_hat), tuple(tau), dt)
+    return _flat_model_step(xp.cos, xp.sin)(constants, eta, x_hat, tau, dt)
 
 
 def held_torque(start_ns, step_ns, poses, x_hat, torques, reference, gains, observer,

@@ -29,7 +29,7 @@ OWN_PACKAGES = ({'ofc_robot', 'ofc_nodes'}
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
                'matplotlib': 'python3-matplotlib', 'sympy': 'python3-sympy',
                'rosbags': 'python3-rosbags-pip', 'pytest': 'python3-pytest',
-               'dask': 'python3-dask-distributed-pip',
+               'dask': 'python3-dask-distributed-pip', 'numba': 'python3-numba',
                'setuptools': 'python3-setuptools'}
 LAUNCH_FILES = sorted((REPO_ROOT / 'launch').glob('*.launch.xml'))
 

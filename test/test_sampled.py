@@ -5,14 +5,15 @@ The deviations are measured against simulate_continuous, the design the sampled 
 stay close to (issue 10, docs/derivations.md section 14).
 """
 
+from dataclasses import replace
 import json
 import math
 
 import numpy as np
 from ofc_robot import cli
 from ofc_robot.controller import control_law
-from ofc_robot.model import plant_step, rk4_step, substep_count
-from ofc_robot.observer import (derivative_from_terms, observer_step, pose_terms,
+from ofc_robot.model import plant_step, rk4_step, RobotModel, substep_count
+from ofc_robot.observer import (derivative_from_terms, observer_step, PassiveObserver, pose_terms,
                                 velocity_estimate, wheel_estimate)
 from ofc_robot.reference import NearestBranch
 from ofc_robot.sampled import (advance_observer, held_torque, hold_correction, MIDPOINT_PASSES,
@@ -424,9 +425,18 @@ def test_the_fast_predictor_step_is_the_observers_functions():
         np.testing.assert_allclose(got[1], expected[1], rtol=1e-12, atol=1e-12)
 
 
-def test_the_flat_predictor_step_is_the_one_rk4_bit_for_bit():
+def uneven_observer():
+    """paper-2's observer on a robot whose wheels differ (d22 = 1.7 d11): no two alike."""
+    scenario = load_scenario('paper-2')
+    params = scenario.make_model().params
+    return PassiveObserver(RobotModel(replace(params, d22=1.7 * params.d11)),
+                           scenario.observer_gains)
+
+
+@pytest.mark.parametrize('uneven', [False, True])
+def test_the_flat_predictor_step_is_the_one_rk4_bit_for_bit(uneven):
     """model_step is rk4_step over the observer's functions, unrolled for the hot path."""
-    observer = load_scenario('paper-2').make_observer()
+    observer = uneven_observer() if uneven else load_scenario('paper-2').make_observer()
 
     def rates(_, state, tau):
         terms = pose_terms(observer, state[0:3])
