@@ -54,7 +54,7 @@ from ofc_nodes.safety import PoseGuard, PoseLimits, TorqueShaper
 from ofc_nodes.spinning import spin_node
 from ofc_nodes.topics import (ADAPTATION_TOPIC, ESTIMATE_TOPIC, POSE_TOPIC, REFERENCE_TOPIC,
                               TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC, TRACKING_START_TOPIC)
-from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_pose,
+from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_joints, decode_pose,
                             encode_float64_array, encode_joints)
 from ofc_robot.adaptation import EstimateHistory, make_extension, read_report
 from ofc_robot.controller import ControllerGains
@@ -428,8 +428,9 @@ class ControllerNode(ManagedNode):
             elif isinstance(action, Resend):
                 if self.shaper.emergency_stop:
                     # The torque remembered went out before the stop was pressed: the stop
-                    # answers, and the plant's next period starts from zero torque.
-                    self._send(self.protocol.last_stamp, (0.0, 0.0))
+                    # answers, with that torque's stamp (a period after its pose's with
+                    # computation_delay), which the plant waits for.
+                    self._send(decode_joints(action.answer[1]).stamp_ns, (0.0, 0.0))
                 else:
                     self._publish_torque(*action.answer)
             elif isinstance(action, Forget):

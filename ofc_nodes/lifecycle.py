@@ -31,6 +31,7 @@ import traceback
 
 from ofc_nodes.parameters import ConfigurationError, configure, declare, shared_specs
 from ofc_robot.compiled import ENABLE_VARIABLE as COMPILE_VARIABLE
+from ofc_robot.compiled import fallbacks as compile_fallbacks
 from ofc_robot.compiled import prepare as prepare_compiled_loops
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
@@ -115,8 +116,12 @@ class ManagedNode(LifecycleNode):
         about half a second) would delay the first torque or pose by as much.
         """
         started = time.monotonic()
-        how = ('compiled by numba' if prepare_compiled_loops() else
-               f'as Python (numba not installed, or {COMPILE_VARIABLE}=0)')
+        if prepare_compiled_loops():
+            how = 'compiled by numba'
+        elif compile_fallbacks():
+            how = f'as Python: numba failed ({compile_fallbacks()})'
+        else:
+            how = f'as Python (numba not installed, or {COMPILE_VARIABLE}=0)'
         self.get_logger().info(f'hot loops {how}, ready in {time.monotonic() - started:.2f} s')
 
     def configure_parameters(self, specs, build, apply):

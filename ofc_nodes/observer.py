@@ -38,7 +38,6 @@ started again from is more than a period away from that stamp (it came after the
 
 from dataclasses import dataclass
 import sys
-import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
@@ -175,8 +174,8 @@ class ObserverNode(ManagedNode):
         self.applied = AppliedTorque()
         self.start_ns = None  # the controller's tracking_start [ns], once announced
         self.restart_at = None  # start again at the first pose stamped at or after this [ns]
-        # Why the newest torque message was refused (None: taken), and when one was last taken
-        # (time.monotonic_ns(), None: never), see _torque_unusable.
+        # Why the newest torque message was refused (None: taken), and the stamp of the last
+        # one taken (None: never), see _torque_unusable.
         self.torque_refused = None
         self.torque_accepted_ns = None
         # The torque subscription comes first: when both are ready it is taken first.
@@ -249,7 +248,7 @@ class ObserverNode(ManagedNode):
             self.diagnostics.reject(self.torque_refused)
             return
         self.torque_refused = None
-        self.torque_accepted_ns = time.monotonic_ns()
+        self.torque_accepted_ns = message.stamp_ns
         clipped = saturate(torque, self.config.torque_limit)
         if clipped != torque:
             # The robot cannot apply more: integrating it would throw the estimate far off.
@@ -298,7 +297,7 @@ class ObserverNode(ManagedNode):
     def _process_pending(self):
         while self.pending and self.gate.ready():
             stamp, x, y, yaw = self.pending[0]
-            if self.torque_refused is not None and self._torque_unusable():
+            if self.torque_refused is not None and self._torque_unusable(stamp):
                 self.pending.pop(0)
                 self.diagnostics.reject(POSE_WITHOUT_TORQUE)
                 continue
@@ -339,18 +338,20 @@ class ObserverNode(ManagedNode):
             self.last_pose = (stamp, eta)
             self._publish(stamp, eta)
 
-    def _torque_unusable(self):
+    def _torque_unusable(self, stamp_ns):
         """
         Return whether the torques refused since the last one taken leave no estimate.
 
         Integrated without the torque, the estimate drifts and the controller drives on it:
         with joint names that do not match, or efforts missing, every message is refused.
         One refused message among good ones is held over (the torque before it goes on); a
-        torque input with none taken for ``max_gap``, or none ever while messages come, stops
-        the estimates, so the controller's watchdog holds zero torque, until one is taken.
+        torque input with none taken stamped within ``max_gap`` before the pose (stamped
+        ``stamp_ns``: the stamps' time, simulated in lockstep), or none ever while messages
+        come, stops the estimates, so the controller's watchdog holds zero torque, until one
+        is taken.
         """
         taken = self.torque_accepted_ns
-        if taken is not None and time.monotonic_ns() - taken <= self.config.max_gap * 1e9:
+        if taken is not None and stamp_ns - taken <= self.config.max_gap * 1e9:
             return False
         self.diagnostics.set_state(f'no estimates: every {self.torque_topic} message refused '
                                    f'({self.torque_refused})', DiagnosticStatus.ERROR)

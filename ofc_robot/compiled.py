@@ -7,16 +7,18 @@ Two functions run in every period of the loop, on floats: the plant's RK4 subste
 by ``numba.njit`` (no ``fastmath``: IEEE operations in the order written, no contraction
 into fused multiply-adds, and ``cos``/``sin`` from the C library, as ``math``'s), so the
 compiled function gives the same numbers bit for bit as the Python one (test/test_compiled.py).
-In the lockstep loop the two cost about 40 and 6 us a call as Python and 1 us compiled
-(BENCHMARKS.md, "Compiled hot loops").
+As Python the plant's period costs about 50 us through the generic RK4 (18 us written
+out) and the predictor's step 6 us; compiled, 1.5 and 1 us (``bench/compiled_bench.py``,
+BENCHMARKS.md, "Compiled hot loops").
 
 numba is a dependency (requirements.txt), chosen over generated C or Cython because it
 compiles the Python source that stays the reference, with nothing to build at install time.
 Without numba, or with ``OFC_NUMBA=0`` in the environment, the same functions run as Python.
 A function compiles on its first call (a fraction of a second; numba caches the machine code
-in ``__pycache__``, or in the user's cache folder where that is read-only) or in
-:func:`prepare`, which the plant and the controller nodes call when they are configured, so
-that no period of a real-time loop waits for the compiler.
+in ``__pycache__``, or in the user's cache folder where that is read-only, and with neither
+compiles anew in each process) or in :func:`prepare`, which the plant and the controller
+nodes call when they are configured, so that no period of a real-time loop waits for the
+compiler; if numba fails there, the function runs as Python (:func:`fallbacks` says why).
 """
 
 import os
@@ -53,6 +55,8 @@ class FlatFunction:
         self.python = function
         self.example = example
         self.target = None
+        # Why it runs as Python though numba is there (set by prepare), or None.
+        self.fallback = None
         self.__doc__ = function.__doc__
 
     @property
@@ -70,7 +74,12 @@ class FlatFunction:
     def _select(self):
         if numba_enabled():
             import numba
-            self.target = numba.njit(cache=True)(self.python)
+            try:
+                self.target = numba.njit(cache=True)(self.python)
+            except RuntimeError:
+                # No folder to cache in (a read-only install, no writable home): compiled
+                # anew in each process.
+                self.target = numba.njit(self.python)
         else:
             self.target = self.python
         return self.target
@@ -112,5 +121,15 @@ def prepare():
     import ofc_robot.model  # noqa: F401
     import ofc_robot.sampled  # noqa: F401
     for flat in _FLAT_FUNCTIONS:
-        flat(*flat.example)
+        try:
+            flat(*flat.example)
+        except Exception as error:  # noqa: B902 any failure of numba's: run the Python
+            # The example is valid input, so this is numba failing to compile it: the same
+            # function as Python gives the same results, slower, rather than no node.
+            flat.target, flat.fallback = flat.python, f'{type(error).__name__}: {error}'
     return all(flat.compiled for flat in _FLAT_FUNCTIONS)
+
+
+def fallbacks():
+    """Return ``{function name: why it runs as Python}`` for those that numba failed on."""
+    return {flat.python.__name__: flat.fallback for flat in _FLAT_FUNCTIONS if flat.fallback}

@@ -2012,7 +2012,9 @@ class PlannedReference:
             # A chain driven above a segment's cap (a moving start that cannot slow down
             # before a tight turn) breaks max_yaw_rate or max_lateral_acceleration: it was
             # ranked last and then accepted when nothing else could be timed.
-            if _exceeds_caps(chain, timing, limits):
+            # Against the robot's own limits: a retry slowed for the torque check (``limits``
+            # scaled) starts at the reference's speed, above the scaled caps but within these.
+            if _exceeds_caps(chain, timing, self.limits):
                 over_caps = True
                 continue
             if best is None or timing.duration < best[0]:

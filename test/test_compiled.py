@@ -92,3 +92,44 @@ def test_without_numba_the_same_functions_run_as_python():
     expected = rk4_substeps(RobotModel(), (0.0, 0.0, 0.0, 1.0, 2.0), 3.0, -1.0, 1e-3, 10)
     assert result.stdout.strip() == repr(expected)
     assert all(math.isfinite(v) for v in expected)
+
+
+def run_with_numba_patched(patch):
+    """Run prepare() in a fresh interpreter after ``patch`` (code) changed numba.njit."""
+    code = ('import numba\n' + patch + '\n'
+            'from ofc_robot import compiled, model\n'
+            'print(compiled.prepare(), sorted(compiled.fallbacks()),\n'
+            '      model.plant_substeps.compiled)\n'
+            'print(model.rk4_substeps(model.RobotModel(), (0.0, 0.0, 0.0, 1.0, 2.0), 3.0, '
+            '-1.0, 1e-3, 10))\n')
+    env = {key: value for key, value in os.environ.items() if key != compiled.ENABLE_VARIABLE}
+    result = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    return result.stdout.splitlines()
+
+
+def test_with_no_folder_to_cache_in_the_loops_still_compile():
+    # numba.njit(cache=True) raises when it finds no writable folder (a read-only install).
+    lines = run_with_numba_patched(
+        'real = numba.njit\n'
+        'def njit(*args, **kwargs):\n'
+        '    if kwargs.get("cache"):\n'
+        '        raise RuntimeError("cannot cache function: no locator available")\n'
+        '    return real(*args, **kwargs)\n'
+        'numba.njit = njit')
+    assert lines[0] == 'True [] True'
+    assert lines[1] == repr(rk4_substeps(RobotModel(), (0.0, 0.0, 0.0, 1.0, 2.0), 3.0, -1.0,
+                                         1e-3, 10))
+
+
+def test_a_numba_that_fails_to_compile_leaves_the_python_running():
+    lines = run_with_numba_patched(
+        'def njit(*args, **kwargs):\n'
+        '    def compiled(*call_args):\n'
+        '        raise numba.core.errors.TypingError("cannot type this")\n'
+        '    return lambda function: compiled\n'
+        'numba.njit = njit')
+    assert lines[0] == "False ['flat_model_step', 'plant_substeps'] False"
+    assert lines[1] == repr(rk4_substeps(RobotModel(), (0.0, 0.0, 0.0, 1.0, 2.0), 3.0, -1.0,
+                                         1e-3, 10))

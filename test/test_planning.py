@@ -523,3 +523,16 @@ def test_a_u_turn_in_a_path_is_a_stop_and_turn_on_the_spot():
     refused = no_spin.follow(0.0, path)
     assert not refused.accepted
     assert 'turns back' in refused.reason and 'allow_spin' in refused.reason, refused.reason
+
+
+def test_a_goal_slowed_for_the_torque_check_from_a_moving_reference_is_still_planned():
+    # The retry's scaled limits put the cruising start above their caps, not above the robot's.
+    reference = timeline(torque_limit=40.0)
+    assert reference.goal(0.0, (10.0, 0.0, 0.0)).accepted
+    outcome = reference.goal(8.0, (6.0, 2.0, 1.5))
+    assert outcome.accepted and outcome.slowdown < 1.0, outcome.reason
+    _, rows = dense(reference, 8.0, 8.0 + outcome.duration + 0.5)
+    c = columns(rows)
+    slack = 1.02 + 1e-6  # the caps' own check allows 2 %
+    assert np.abs(c['w']).max() <= LIMITS.max_yaw_rate * slack
+    assert np.abs(c['w'] * c['v']).max() <= LIMITS.max_lateral_acceleration * slack

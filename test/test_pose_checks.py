@@ -345,16 +345,21 @@ def test_a_re_activated_controller_fades_its_first_torque_in(harness):  # noqa: 
     assert h.node.activations == 2
 
 
-def test_in_lockstep_a_resend_after_the_stop_is_pressed_is_zero(harness):  # noqa: F811
-    h, sent = lockstep_controller(harness)
+@pytest.mark.parametrize('delay', [False, True])
+def test_in_lockstep_a_resend_after_the_stop_is_pressed_is_zero(harness, delay):  # noqa: F811
+    # With computation_delay the torque is stamped a period after its pose: the zero that
+    # answers the resend must carry the stamp the plant waits for, the torque's.
+    h, sent = lockstep_controller(harness, {'computation_delay': delay})
     send_reference(h.node)
     feed(h.node, 100_000_000, -2.0, 2.0, -0.5)
-    assert any(decode_joints(sent[0]).effort)
+    first = decode_joints(sent[0])
+    assert any(first.effort)
     h.node._on_stop(True)
     h.node._on_pose(raw_pose(100_000_000, -2.0, 2.0, -0.5))
     assert len(sent) == 2
     resent = decode_joints(sent[1])
-    assert resent.stamp_ns == 100_000_000 and tuple(resent.effort) == (0.0, 0.0)
+    assert resent.stamp_ns == first.stamp_ns and tuple(resent.effort) == (0.0, 0.0)
+    assert (first.stamp_ns > 100_000_000) == delay
 
 
 @pytest.mark.parametrize('lead_s, from_pose', [(0.0, False), (0.2, False), (3.0, True)])
