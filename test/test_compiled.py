@@ -94,6 +94,11 @@ def test_without_numba_the_same_functions_run_as_python():
     assert all(math.isfinite(v) for v in expected)
 
 
+def python_period():
+    """Return the period that the patched interpreters print, computed here."""
+    return rk4_substeps(RobotModel(), (0.0, 0.0, 0.0, 1.0, 2.0), 3.0, -1.0, 1e-3, 10)
+
+
 def run_with_numba_patched(patch):
     """Run prepare() in a fresh interpreter after ``patch`` (code) changed numba.njit."""
     code = ('import numba\n' + patch + '\n'
@@ -119,8 +124,7 @@ def test_with_no_folder_to_cache_in_the_loops_still_compile():
         '    return real(*args, **kwargs)\n'
         'numba.njit = njit')
     assert lines[0] == 'True [] True'
-    assert lines[1] == repr(rk4_substeps(RobotModel(), (0.0, 0.0, 0.0, 1.0, 2.0), 3.0, -1.0,
-                                         1e-3, 10))
+    assert lines[1] == repr(python_period())
 
 
 def test_a_numba_that_fails_to_compile_leaves_the_python_running():
@@ -131,5 +135,4 @@ def test_a_numba_that_fails_to_compile_leaves_the_python_running():
         '    return lambda function: compiled\n'
         'numba.njit = njit')
     assert lines[0] == "False ['flat_model_step', 'plant_substeps'] False"
-    assert lines[1] == repr(rk4_substeps(RobotModel(), (0.0, 0.0, 0.0, 1.0, 2.0), 3.0, -1.0,
-                                         1e-3, 10))
+    assert lines[1] == repr(python_period())
