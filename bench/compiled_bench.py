@@ -24,9 +24,8 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import timeit
 
-from machine_info import machine
+from machine_info import machine, per_call_us
 from ofc_robot import compiled
 from ofc_robot.model import plant_constants, plant_derivative, plant_substeps, rk4_step
 from ofc_robot.sampled import _model_step_floats, held_torque, predictor_constants
@@ -34,14 +33,6 @@ from ofc_robot.scenario import load_scenario
 
 PREPARE_CODE = ('import time; started = time.perf_counter(); from ofc_robot import compiled; '
                 'ok = compiled.prepare(); print(ok, time.perf_counter() - started)')
-
-
-def per_call_us(function, repeat):
-    """Return the median time of one call [us] over ``repeat`` timeit repeats."""
-    timer = timeit.Timer(function)
-    number, _ = timer.autorange()
-    number = max(1, int(number * 0.2 / max(timer.timeit(number), 1e-9)))
-    return statistics.median(timer.repeat(repeat, number)) / number * 1e6
 
 
 def generic_period(model, state, tau):

@@ -1,10 +1,12 @@
-"""The machine and software a benchmark ran on, for BENCHMARKS.md."""
+"""The machine and software a benchmark ran on, for BENCHMARKS.md, and the timing they share."""
 
 import datetime
 import os
 from pathlib import Path
 import platform
+import statistics
 import subprocess
+import timeit
 
 import numpy as np
 
@@ -35,3 +37,11 @@ def export_revision(revision, directory):
     archive = subprocess.run(['git', 'archive', revision], cwd=root, check=True,
                              capture_output=True).stdout
     subprocess.run(['tar', '-x', '-C', str(directory)], input=archive, check=True)
+
+
+def per_call_us(function, repeat):
+    """Return the median time of one call [us] over ``repeat`` timeit repeats of about 0.2 s."""
+    timer = timeit.Timer(function)
+    number, _ = timer.autorange()
+    number = max(1, int(number * 0.2 / max(timer.timeit(number), 1e-9)))
+    return statistics.median(timer.repeat(repeat, number)) / number * 1e6

@@ -24,10 +24,9 @@ import gc
 import statistics
 import sys
 import time
-import timeit
 
 from geometry_msgs.msg import PoseStamped
-from machine_info import machine
+from machine_info import machine, per_call_us
 from nav_msgs.msg import Odometry
 from ofc_nodes import wire
 from ofc_nodes.messages import ns_to_stamp
@@ -43,14 +42,6 @@ STAMP_NS = 12_340_000_000
 JOINTS = ['right_wheel_joint', 'left_wheel_joint']
 # A lockstep preview: horizon 0.5 s at half a 100 Hz period, and two points more.
 PREVIEW_POINTS = 102
-
-
-def per_call_us(function, repeat):
-    """Return the median time of one call [us] over ``repeat`` timeit repeats."""
-    timer = timeit.Timer(function)
-    number, _ = timer.autorange()
-    number = max(1, int(number * 0.2 / max(timer.timeit(number), 1e-9)))
-    return statistics.median(timer.repeat(repeat, number)) / number * 1e6
 
 
 def messages():

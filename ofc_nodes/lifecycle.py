@@ -116,10 +116,11 @@ class ManagedNode(LifecycleNode):
         about half a second) would delay the first torque or pose by as much.
         """
         started = time.monotonic()
-        if prepare_compiled_loops():
+        failed = None if prepare_compiled_loops() else compile_fallbacks()
+        if failed is None:
             how = 'compiled by numba'
-        elif compile_fallbacks():
-            how = f'as Python: numba failed ({compile_fallbacks()})'
+        elif failed:
+            how = f'as Python: numba failed ({failed})'
         else:
             how = f'as Python (numba not installed, or {COMPILE_VARIABLE}=0)'
         self.get_logger().info(f'hot loops {how}, ready in {time.monotonic() - started:.2f} s')

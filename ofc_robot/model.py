@@ -552,7 +552,8 @@ def plant_substeps(constants, x, y, phi, omega_1, omega_2, tau_1, tau_2, h, coun
     :func:`rk4_step`, written out: the same floating-point operations in the same order, so
     the results are the same bit for bit (test/test_compiled.py compares them), and numba
     can compile it (:mod:`ofc_robot.compiled`). The plant runs it for every period: as
-    Python, ten substeps cost about 40 us through the generic step, most of it in calls.
+    Python, ten substeps cost about 50 us through the generic step, most of it in calls
+    (``bench/compiled_bench.py``).
 
     Parameters
     ----------

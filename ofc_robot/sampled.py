@@ -32,7 +32,7 @@ ROS parameters (the nodes declare them; ``ofc-sim`` reads them from the same YAM
 ``plant_simulator.latency_seed`` (int).
 """
 
-from functools import partial
+from functools import lru_cache, partial
 import math
 from typing import NamedTuple
 
@@ -357,6 +357,8 @@ def predictor_constants(observer):
              p.d11, p.d22) + tuple(gains.k01) + tuple(gains.p01) + tuple(gains.p02))
 
 
+# One closure per pair of functions: numpy's is asked for at every step of the batch.
+@lru_cache(maxsize=4)
 def _flat_model_step(cos, sin):
     """Return the flat predictor step on ``cos`` and ``sin``: ``math``'s or ``numpy``'s."""
     def flat_model_step(constants, eta, x_hat, tau, dt):

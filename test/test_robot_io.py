@@ -45,8 +45,8 @@ ETA_0 = (-2.0, 2.0, -0.5)
 ETA_1 = (-1.99, 2.01, -0.49)
 
 
-def run_observer(h, torque_topic, torques):
-    """Publish pose 0, the torques (stamp offset [ns], message), pose 1; return estimate 1."""
+def start_observer(h, torque_topic):
+    """Publish pose 0 and take its estimate; return the publishers, the estimates, its stamp."""
     h.listen(Odometry, 'state_estimate')
     poses = h.probe.create_publisher(PoseStamped, 'pose', 10)
     torque_publisher = h.probe.create_publisher(JointState, torque_topic, 10)
@@ -56,6 +56,12 @@ def run_observer(h, torque_topic, torques):
                         and torque_publisher.get_subscription_count() > 0)
     poses.publish(pose_message(base, *ETA_0))
     assert h.spin_until(lambda: len(estimates) == 1)
+    return poses, torque_publisher, estimates, base
+
+
+def run_observer(h, torque_topic, torques):
+    """Publish pose 0, the torques (stamp offset [ns], message), pose 1; return estimate 1."""
+    poses, torque_publisher, estimates, base = start_observer(h, torque_topic)
     for offset, message in torques:
         message.header.stamp.sec, message.header.stamp.nanosec = divmod(base + offset,
                                                                         1_000_000_000)
@@ -367,16 +373,8 @@ def test_observer_gives_no_estimate_while_every_torque_is_refused(harness):  # n
     """Joint names that do not match: no estimate on zero torque, for the controller to use."""
     h = harness(ObserverNode, {'clock_mode': 'realtime', 'torque_source': 'joint_states',
                                'max_gap': 0.05})
-    h.listen(Odometry, 'state_estimate')
-    poses = h.probe.create_publisher(PoseStamped, 'pose', 10)
-    torques = h.probe.create_publisher(JointState, 'joint_states', 10)
-    estimates = h.received['state_estimate']
-    base = h.node.get_clock().now().nanoseconds - 500 * MS
-    assert h.spin_until(lambda: poses.get_subscription_count() > 0
-                        and torques.get_subscription_count() > 0)
-    poses.publish(pose_message(base, *ETA_0))
     # Before any torque the robot is not driven: the estimate of the first pose goes out.
-    assert h.spin_until(lambda: len(estimates) == 1)
+    poses, torques, estimates, base = start_observer(h, 'joint_states')
     renamed = joint_states((20.0, -5.0))
     renamed.name = ['wheel_l', 'wheel_r']
     torques.publish(renamed)
