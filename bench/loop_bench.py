@@ -63,17 +63,19 @@ LAYOUTS = ('processes', 'robot', 'compose')
 ROBOT_NODES = ('reference', 'observer', 'controller')  # ofc-robot's
 
 
-def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO_ROOT):
+def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO_ROOT,
+                 priority=0):
     """Start the nodes of one layout of ``tree`` in ``group``; return the plant's process."""
     # In ``tree``'s folder: ``python -m`` puts the working folder first on sys.path, before
     # PYTHONPATH, so from anywhere else a node would import that folder's ofc_nodes.
     cwd = str(tree)
     params = Path(tree) / 'config' / resolve_config(scenario).name
-    per_node = node_overrides(clock, rate, duration, recorded=False)
+    per_node = node_overrides(clock, rate, duration, recorded=False, realtime_priority=priority)
     if layout == 'compose':
         return group.start('composed', [
             sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', str(params),
-            '--clock', clock, '--rate', str(rate), '--duration', str(duration)], cwd=cwd)
+            '--clock', clock, '--rate', str(rate), '--duration', str(duration)]
+            + (['--realtime-priority', str(priority)] if priority else []), cwd=cwd)
     hosted = ROBOT_NODES if layout == 'robot' else ()
     for node in NODES:
         if node not in hosted:
@@ -87,14 +89,15 @@ def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO
     return group['plant_simulator']
 
 
-def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT):
+def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, priority=0):
     """Run one layout of ``tree`` once; return the plant's timing line, parsed, and the load."""
     # The nodes import ofc_nodes and ofc_robot from ``tree``.
     env = dict(ros_environment(allocate_domain_id(f'loop-bench-{seed}')), PYTHONPATH=str(tree))
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as logs:
         with ProcessGroup(log_dir=logs, env=env, wall_limit=duration * 20 + 120) as group:
-            plant = start_layout(group, layout, scenario, clock, rate, duration, logs, tree)
+            plant = start_layout(group, layout, scenario, clock, rate, duration, logs, tree,
+                                 priority)
             # Real time: the plant runs from its start until it is stopped, then reports.
             awaited = 'steps/s' if clock == 'lockstep' else 'state: running'
             if not plant.wait_for_output(awaited, timeout=duration * 20 + 60, stream='stderr'):
@@ -125,9 +128,10 @@ def median_of(runs):
     return {key: statistics.median(run[key] for run in runs) for key in runs[0]}
 
 
-def ring_once(rates, seed):
+def ring_once(rates, seed, priority=0):
     """Run the bare ring once with the nodes' executor; return its summary by phase."""
-    args = ring.parse_args(['--round-trips', '1000', '--rates', *[str(r) for r in rates]])
+    args = ring.parse_args(['--round-trips', '1000', '--realtime-priority', str(priority),
+                            '--rates', *[str(r) for r in rates]])
     with tempfile.TemporaryDirectory() as logs:
         result = ring.ring_run(args, 'events_once', signal.SIGINT,
                                allocate_domain_id(f'loop-bench-ring-{seed}'), logs)
@@ -186,6 +190,9 @@ def main(argv=None):
                         help='git revision whose tree runs too, side by side (e.g. main)')
     parser.add_argument('--quick', action='store_true',
                         help='one repeat, 1000 steps, 8 s real-time runs')
+    parser.add_argument('--realtime-priority', type=int, default=0, metavar='N',
+                        help="the nodes' realtime_priority and the ring's: SCHED_FIFO at N "
+                        '(default 0: the default scheduler)')
     parser.add_argument('--json', default=None)
     args = parser.parse_args(argv)
     if args.quick:
@@ -201,7 +208,7 @@ def main(argv=None):
         for index in range(args.repeats):
             if args.ring:
                 seed += 1
-                ring_runs.append(ring_once(args.rates, seed))
+                ring_runs.append(ring_once(args.rates, seed, args.realtime_priority))
             # Alternate the order of the trees and layouts from repeat to repeat.
             runs = [(name, layout) for name in trees for layout in args.layouts
                     # ofc-robot is new: a base before it has no robot layout.
@@ -211,12 +218,12 @@ def main(argv=None):
                     seed += 1
                     loop_runs.setdefault((name, layout, 'lockstep'), []).append(run_once(
                         layout, args.lockstep_scenario, 'lockstep', lockstep_rate,
-                        args.steps / lockstep_rate, seed, trees[name]))
+                        args.steps / lockstep_rate, seed, trees[name], args.realtime_priority))
                 for rate in args.rates:
                     seed += 1
                     loop_runs.setdefault((name, layout, f'realtime_{rate:g}'), []).append(
                         run_once(layout, args.realtime_scenario, 'realtime', rate,
-                                 args.seconds, seed, trees[name]))
+                                 args.seconds, seed, trees[name], args.realtime_priority))
                 print(f'repeat {index} {name} {layout} done', file=sys.stderr)
     results = {'loop': {key: median_of(runs) for key, runs in loop_runs.items()},
                'ratio': {}}

@@ -276,6 +276,10 @@ def node_main(args):
         keep.append(discovery_role(node, args.role))
     elif args.role == 'probe':
         return probe_role(node, args)
+    if args.realtime_priority:
+        # As the nodes' realtime_priority: every thread, before the first message.
+        from ofc_nodes.realtime import set_fifo_priority
+        set_fifo_priority(args.realtime_priority)
     print('READY', flush=True)
     spin_until_shutdown(node, args.executor, args.spin_once_timeout,
                         args.tolerant_shutdown)
@@ -334,9 +338,11 @@ def probe_role(node, args):
 def node_command(role, args, executor, extra=()):
     """Return the command line starting this script in `role`."""
     tolerant = ['--tolerant-shutdown'] if args.tolerant_shutdown else []
+    priority = (['--realtime-priority', str(args.realtime_priority)]
+                if args.realtime_priority else [])
     return [sys.executable, str(Path(__file__).resolve()), '--role', role,
             '--executor', executor, '--spin-once-timeout', str(args.spin_once_timeout),
-            *tolerant, *extra]
+            *tolerant, *priority, *extra]
 
 
 def cpu_snapshot(mine=()):
@@ -640,6 +646,9 @@ def parse_args(argv=None):
     parser.add_argument('--tolerant-shutdown', action='store_true',
                         help='nodes treat an exception raised after their context was shut '
                              'down (e.g. publish during SIGTERM) as a clean stop')
+    parser.add_argument('--realtime-priority', type=int, default=0, metavar='N',
+                        help="SCHED_FIFO at N for every node process's threads, as the "
+                        "nodes' realtime_priority (default 0: the default scheduler)")
     parser.add_argument('--log-dir', help='where node logs go (default: a temp dir)')
     parser.add_argument('--discovery-pairs', type=int, metavar='N',
                         help='instead: measure time-to-match of N fresh pairs, with and '

@@ -36,7 +36,8 @@ from ofc_robot.compiled import prepare as prepare_compiled_loops
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 # Read at construction, before any configure: whether to start, and how the process spins.
-AT_CONSTRUCTION = [spec for spec in shared_specs() if spec.name in ('autostart', 'executor')]
+AT_CONSTRUCTION = [spec for spec in shared_specs()
+                   if spec.name in ('autostart', 'executor', 'realtime_priority')]
 CONFIGURE, ACTIVATE = 'configure', 'activate'
 
 

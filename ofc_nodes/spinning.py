@@ -16,6 +16,7 @@ import threading
 import traceback
 
 from ofc_nodes.parameters import ConfigurationError, params_files
+from ofc_nodes.realtime import set_fifo_priority
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
@@ -114,6 +115,7 @@ def spin_nodes(nodes, kind, done=None):
             executor = SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)
+        use_realtime_priority(nodes)
         # What start-up allocated (rclpy, numpy, sympy, the nodes) lives as long as the
         # process: out of the collector's sight, a full collection no longer walks it.
         gc.freeze()
@@ -137,6 +139,41 @@ def spin_nodes(nodes, kind, done=None):
     finally:
         destroy_nodes(nodes)
     return 0
+
+
+def use_realtime_priority(nodes):
+    """
+    Run the process under SCHED_FIFO if a node's ``realtime_priority`` asks (the highest).
+
+    Parameters
+    ----------
+    nodes : list of rclpy.node.Node
+        The process's nodes; those without the parameter ask nothing.
+
+    Returns
+    -------
+    int
+        The priority the process runs at: 0 if none was asked or the system refused it (the
+        first node's log then warns, with the reason and the fix).
+
+    """
+    asked = max((node.get_parameter('realtime_priority').value for node in nodes
+                 if node.has_parameter('realtime_priority')), default=0)
+    if asked <= 0:
+        return 0
+    logger = nodes[0].get_logger()
+    try:
+        count = set_fifo_priority(asked)
+    except OSError as error:
+        # A warning, not an error: the loop runs, with the default scheduler's latency.
+        logger.warn(f'realtime_priority {asked}: not allowed here ({error}); running on the '
+                    'default scheduler. It needs CAP_SYS_NICE, or an rtprio limit of at least '
+                    f'{asked} for this user (/etc/security/limits.conf: "USER - rtprio '
+                    f'{asked}"), as ros2_control\'s real-time set-up')
+        return 0
+    logger.info(f'real-time scheduling: SCHED_FIFO priority {asked} for the {count} threads '
+                'of this process')
+    return asked
 
 
 def destroy_nodes(nodes):

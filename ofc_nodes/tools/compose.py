@@ -46,14 +46,18 @@ def build_parser():
                         help='the nodes of each robot that this process hosts (default: all '
                              'four); e.g. observer controller, with the plant and the '
                              'reference in processes of their own')
+    parser.add_argument('--realtime-priority', type=int, choices=range(100), default=0,
+                        metavar='N', help="every node's realtime_priority: SCHED_FIFO at N "
+                        '(1-99) for this process (default 0: the default scheduler)')
     return parser
 
 
-def node_arguments(params_file, namespace, clock, rate, duration):
+def node_arguments(params_file, namespace, clock, rate, duration, realtime_priority=0):
     """Return the ``--ros-args`` of one node of one robot, and the overrides of each node."""
     arguments = ['--ros-args', '--params-file', str(params_file), '-r', f'__ns:=/{namespace}',
                  '-r', f'/clock:=/{namespace}/clock']
-    return arguments, node_overrides(clock, rate, duration, recorded=False)
+    return arguments, node_overrides(clock, rate, duration, recorded=False,
+                                     realtime_priority=realtime_priority)
 
 
 def node_settings(args):
@@ -78,7 +82,7 @@ def node_settings(args):
     settings = []
     for index in range(args.first, args.first + args.robots):
         base, overrides = node_arguments(params_file, f'robot{index}', args.clock, rate,
-                                         duration)
+                                         duration, args.realtime_priority)
         settings.extend((name, base, overrides[name]) for name in NODE_CLASSES
                         if name in args.nodes)
     return settings

@@ -63,6 +63,9 @@ def build_parser():
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
                         help="executor of the nodes (default: events, rclpy's experimental "
                         'EventsExecutor, about three times faster)')
+    parser.add_argument('--realtime-priority', type=int, default=0, metavar='N',
+                        help="every node's realtime_priority: SCHED_FIFO at N (1-99) for their "
+                        'processes, as ros2_control does (default 0: the default scheduler)')
     parser.add_argument('--faults', default=None,
                         help='parameter file of a fault injector put between the plant and '
                         'the other nodes (see ofc_nodes/tools/fault_injector.py)')
@@ -132,7 +135,8 @@ def node_command(node, params_file, overrides, namespace, overrides_dir):
     return command
 
 
-def node_overrides(clock, rate, duration, executor='events', recorded=True):
+def node_overrides(clock, rate, duration, executor='events', recorded=True,
+                   realtime_priority=0):
     """
     Return the command-line parameters of each node for one run.
 
@@ -148,6 +152,8 @@ def node_overrides(clock, rate, duration, executor='events', recorded=True):
         ``events`` or ``single``.
     recorded : bool
         Whether a recorder (ofc-loop's) subscribes too: each node then waits for it as well.
+    realtime_priority : int
+        Every node's ``realtime_priority`` (SCHED_FIFO); 0 leaves the parameter unset.
 
     Returns
     -------
@@ -157,6 +163,8 @@ def node_overrides(clock, rate, duration, executor='events', recorded=True):
     """
     shared = {'clock_mode': clock, 'rate_hz': float(rate), 'scenario.duration': float(duration),
               'executor': executor}
+    if realtime_priority:
+        shared['realtime_priority'] = int(realtime_priority)
     lockstep = clock == 'lockstep'
     sim_time = {'use_sim_time': lockstep}
     extra = 1 if recorded else 0
@@ -330,6 +338,9 @@ def main(argv=None):
                 args.restarts.append((node,) + parse_timed(timing, option)
                                      + (option == '--respawn',))
         args.stops = [parse_timed(text, '--estop') for text in args.estop]
+        if not 0 <= args.realtime_priority <= 99:
+            raise ValueError(f'--realtime-priority must be from 0 to 99, got '
+                             f'{args.realtime_priority}')
         args.faults = str(resolve_config(args.faults)) if args.faults else None
         args.joints = recorded_joints(params_file, args.settings, args.namespace)
     except (ValueError, FileNotFoundError) as error:
@@ -606,7 +617,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
 
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
     rate, duration = scenario.rate_hz, scenario.duration
-    overrides = node_overrides(args.clock, rate, duration, args.executor)
+    overrides = node_overrides(args.clock, rate, duration, args.executor,
+                               realtime_priority=args.realtime_priority)
     # The reference's plan record (for a respawn) stays with the run, not in ~/.ros, so that
     # one run's record never meets another's (--set reference.resume.file=... still wins).
     overrides['reference']['resume.file'] = str(pathlib.Path(out) / 'reference_plan.json')

@@ -1,0 +1,206 @@
+"""
+``realtime_priority``: SCHED_FIFO for every thread of a node's process, or a warning.
+
+The library function (:func:`ofc_nodes.realtime.set_fifo_priority`) on fakes: its checks, and
+all or none when the system refuses. Then in fresh processes, so that the test process keeps
+its own scheduler: the function on a process with two threads, and a node started as
+``ros2 run`` starts it with ``-p realtime_priority:=1``, whose threads the test reads from the
+outside. Where the system refuses SCHED_FIFO (no ``CAP_SYS_NICE``), the node must say so as a
+warning and every thread must keep the default scheduler.
+"""
+
+import os
+import subprocess
+import sys
+import time
+from types import SimpleNamespace
+
+from ofc_nodes import realtime
+from ofc_nodes.realtime import set_fifo_priority
+from ofc_nodes.spinning import use_realtime_priority
+from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup, ros_environment
+from ofc_robot.resources import resolve_config
+import pytest
+
+PAPER_1 = str(resolve_config('paper_1'))
+# Bounds on the waits [s]: generous, only reached when broken.
+PATIENCE = 60.0
+
+
+@pytest.mark.parametrize('priority', [0, 100, -1, 1.5, True, '20'])
+def test_a_priority_outside_1_to_99_is_refused_by_name(priority):
+    with pytest.raises(ValueError, match='SCHED_FIFO priority must be an integer from 1 to 99'):
+        set_fifo_priority(priority)
+
+
+class FakeScheduler:
+    """``os``'s scheduler calls on made-up thread ids; the call ``refuse_at`` raises EPERM."""
+
+    def __init__(self, refuse_at=None, ended=()):
+        self.policies = {11: (os.SCHED_OTHER, 0), 12: (os.SCHED_BATCH, 0), 13: (os.SCHED_OTHER, 0)}
+        self.refuse_at, self.ended, self.calls = refuse_at, set(ended), 0
+
+    def getscheduler(self, tid):
+        return self.policies[tid][0]
+
+    def getparam(self, tid):
+        return os.sched_param(self.policies[tid][1])
+
+    def setscheduler(self, tid, policy, param):
+        if tid in self.ended:
+            raise ProcessLookupError(tid)
+        self.calls += 1
+        if self.calls == self.refuse_at:
+            raise PermissionError(1, 'Operation not permitted')
+        self.policies[tid] = (policy, param.sched_priority)
+
+
+@pytest.fixture
+def fake_threads(monkeypatch, tmp_path):
+    def install(scheduler):
+        for tid in scheduler.policies:
+            (tmp_path / str(tid)).mkdir()
+        monkeypatch.setattr(os, 'sched_getscheduler', scheduler.getscheduler)
+        monkeypatch.setattr(os, 'sched_getparam', scheduler.getparam)
+        monkeypatch.setattr(os, 'sched_setscheduler', scheduler.setscheduler)
+        return str(tmp_path)
+    return install
+
+
+def test_every_thread_gets_the_priority(fake_threads):
+    scheduler = FakeScheduler()
+    assert set_fifo_priority(7, fake_threads(scheduler)) == 3
+    assert scheduler.policies == {tid: (os.SCHED_FIFO, 7) for tid in (11, 12, 13)}
+
+
+def test_a_thread_that_ended_meanwhile_is_passed_over(fake_threads):
+    scheduler = FakeScheduler(ended={12})
+    assert set_fifo_priority(7, fake_threads(scheduler)) == 2
+    assert scheduler.policies[11] == scheduler.policies[13] == (os.SCHED_FIFO, 7)
+
+
+def test_a_refusal_leaves_every_thread_as_it_was(fake_threads):
+    scheduler = FakeScheduler(refuse_at=3)
+    before = dict(scheduler.policies)
+    with pytest.raises(PermissionError):
+        set_fifo_priority(7, fake_threads(scheduler))
+    assert scheduler.policies == before
+
+
+def fake_node(priority=None):
+    warnings, infos = [], []
+    logger = SimpleNamespace(warn=warnings.append, info=infos.append)
+    return SimpleNamespace(
+        has_parameter=lambda name: priority is not None and name == 'realtime_priority',
+        get_parameter=lambda name: SimpleNamespace(value=priority),
+        get_logger=lambda: logger, warnings=warnings, infos=infos)
+
+
+def test_the_process_runs_at_the_highest_priority_its_nodes_ask(monkeypatch):
+    asked = []
+    monkeypatch.setattr('ofc_nodes.spinning.set_fifo_priority',
+                        lambda priority: asked.append(priority) or 5)
+    nodes = [fake_node(10), fake_node(), fake_node(30), fake_node(0)]
+    assert use_realtime_priority(nodes) == 30
+    assert asked == [30]
+    assert nodes[0].infos == ['real-time scheduling: SCHED_FIFO priority 30 for the 5 threads '
+                              'of this process']
+    assert use_realtime_priority([fake_node(0), fake_node()]) == 0
+    assert asked == [30]
+
+
+def test_a_refused_priority_is_a_warning_with_the_fix(monkeypatch):
+    def refuse(priority):
+        raise PermissionError(1, 'Operation not permitted')
+    monkeypatch.setattr('ofc_nodes.spinning.set_fifo_priority', refuse)
+    node = fake_node(20)
+    assert use_realtime_priority([node]) == 0
+    assert node.infos == []
+    (warning,) = node.warnings
+    assert warning.startswith('realtime_priority 20: not allowed here ([Errno 1] Operation not '
+                              'permitted); running on the default scheduler.')
+    assert 'CAP_SYS_NICE' in warning and '"USER - rtprio 20"' in warning
+
+
+THREADS_PROGRAM = """
+import os, sys, threading
+from ofc_nodes.realtime import fifo_priority, set_fifo_priority
+stop = threading.Event()
+worker = threading.Thread(target=stop.wait)
+worker.start()
+tids = sorted(int(name) for name in os.listdir('/proc/self/task'))
+try:
+    outcome = set_fifo_priority(1)
+except PermissionError:
+    outcome = 'refused'
+later = threading.Thread(target=lambda: print('later', fifo_priority()))
+later.start()
+later.join()
+print(len(tids), outcome, [fifo_priority(tid) for tid in tids])
+stop.set()
+worker.join()
+"""
+
+
+def test_in_a_process_every_thread_or_none_is_real_time():
+    result = subprocess.run([sys.executable, '-c', THREADS_PROGRAM], capture_output=True,
+                            text=True, timeout=PATIENCE, check=True)
+    later, summary = result.stdout.splitlines()
+    count, outcome, priorities = summary.split(' ', 2)
+    assert int(count) >= 2
+    if outcome == 'refused':
+        assert priorities == str([0] * int(count)) and later == 'later 0'
+    else:
+        # Every thread, the one started before too; a thread started after inherits it.
+        assert outcome == count and priorities == str([1] * int(count)) and later == 'later 1'
+
+
+def thread_priorities(pid):
+    priorities = []
+    for name in os.listdir(f'/proc/{pid}/task'):
+        try:
+            priorities.append(realtime.fifo_priority(int(name)))
+        except ProcessLookupError:
+            pass
+    return priorities
+
+
+GRANTED = 'real-time scheduling: SCHED_FIFO priority 1 for the'
+REFUSED = 'realtime_priority 1: not allowed here'
+
+
+def test_a_node_started_with_realtime_priority_runs_under_sched_fifo(tmp_path, request):
+    env = ros_environment(allocate_domain_id(request.node.nodeid))
+    with ProcessGroup(log_dir=tmp_path, env=env, wall_limit=300) as group:
+        node = group.start('observer', [
+            sys.executable, '-m', 'ofc_nodes.observer', '--ros-args', '--params-file', PAPER_1,
+            '-p', 'clock_mode:=realtime', '-p', 'realtime_priority:=1'])
+        deadline = time.monotonic() + PATIENCE
+        while node.running and time.monotonic() < deadline and not any(
+                line in node.log_text('stderr') for line in (GRANTED, REFUSED)):
+            time.sleep(0.05)
+        log = node.log_text('stderr')
+        granted, refused = GRANTED in log, REFUSED in log
+        assert granted != refused, log[-2000:]
+        if refused:
+            assert '[WARN] [' in log.split(REFUSED)[0].splitlines()[-1]
+        priorities = thread_priorities(node.pid)
+        # rclpy's and Fast DDS's threads as well as the executor's.
+        assert len(priorities) >= 2
+        assert priorities == [1 if granted else 0] * len(priorities)
+        assert node.stop(timeout=PATIENCE) == 0
+        assert 'Traceback' not in node.log_text('stderr')
+
+
+def test_ofc_loop_asks_every_node_for_the_priority_or_refuses_it_early(capsys, tmp_path):
+    from ofc_nodes.tools.loop import main, node_overrides, NODES
+    asked = node_overrides('realtime', 500.0, 0.0, realtime_priority=20)
+    assert all(asked[node]['realtime_priority'] == 20 for node in NODES)
+    # Unset by default: a node's own parameter file decides.
+    assert not any('realtime_priority' in values
+                   for values in node_overrides('realtime', 500.0, 0.0).values())
+    assert main(['--scenario', 'paper-1', '--out', str(tmp_path), '--realtime-priority',
+                 '100']) == 2
+    assert 'ofc-loop: error: --realtime-priority must be from 0 to 99, got 100' in (
+        capsys.readouterr().err)
+    assert not any(tmp_path.iterdir())
