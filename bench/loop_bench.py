@@ -70,23 +70,39 @@ def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO
     # PYTHONPATH, so from anywhere else a node would import that folder's ofc_nodes.
     cwd = str(tree)
     params = Path(tree) / 'config' / resolve_config(scenario).name
-    per_node = node_overrides(clock, rate, duration, recorded=False, realtime_priority=priority)
+    # A tree from before the realtime_priority parameter runs under chrt: the same policy
+    # for every thread of its processes.
+    own = (Path(tree) / 'ofc_nodes' / 'realtime.py').exists()
+    chrt = ['chrt', '--fifo', str(priority)] if priority and not own else []
+    per_node = node_overrides(clock, rate, duration, recorded=False,
+                              realtime_priority=priority if priority and own else None)
     if layout == 'compose':
-        return group.start('composed', [
+        return group.start('composed', chrt + [
             sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', str(params),
             '--clock', clock, '--rate', str(rate), '--duration', str(duration)]
-            + (['--realtime-priority', str(priority)] if priority else []), cwd=cwd)
+            + (['--realtime-priority', str(priority)] if priority and own else []), cwd=cwd)
     hosted = ROBOT_NODES if layout == 'robot' else ()
     for node in NODES:
         if node not in hosted:
-            group.start(node, node_command(node, params, per_node[node], '', logs), cwd=cwd)
+            group.start(node, chrt + node_command(node, params, per_node[node], '', logs),
+                        cwd=cwd)
     if hosted:
         # Each node's overrides file (its own section) after the scenario, as ofc-loop's.
         files = [node_command(node, params, per_node[node], '', logs)[-1] for node in hosted]
-        group.start('robot_nodes', [sys.executable, '-m', 'ofc_nodes.robot', '--ros-args',
-                                    '--params-file', str(params)]
+        group.start('robot_nodes', chrt + [sys.executable, '-m', 'ofc_nodes.robot',
+                                           '--ros-args', '--params-file', str(params)]
                     + [item for path in files for item in ('--params-file', path)], cwd=cwd)
     return group['plant_simulator']
+
+
+def check_priority(group, priority):
+    """Raise unless every node process of ``group`` logged SCHED_FIFO at ``priority``."""
+    granted = f'SCHED_FIFO priority {priority} for the'
+    for process in group:
+        # chrt itself fails, with its message, where the system refuses.
+        if granted not in process.log_text('stderr') and process.command[0] != 'chrt':
+            raise RuntimeError(f'{process.name}: no {granted!r} in its log, so not real time:\n'
+                               + process.log_text('stderr')[-1500:])
 
 
 def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, priority=0):
@@ -103,6 +119,8 @@ def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, prio
             if not plant.wait_for_output(awaited, timeout=duration * 20 + 60, stream='stderr'):
                 raise RuntimeError(f'{layout} {clock}: no {awaited!r}:\n' + '\n'.join(
                     process.log_text()[-1500:] for process in group))
+            if priority:
+                check_priority(group, priority)
             if clock == 'realtime':
                 time.sleep(duration)
                 # The plant first, while the nodes still answer: its timing line would count

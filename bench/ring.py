@@ -277,9 +277,15 @@ def node_main(args):
     elif args.role == 'probe':
         return probe_role(node, args)
     if args.realtime_priority:
-        # As the nodes' realtime_priority: every thread, before the first message.
+        # As the nodes' realtime_priority: every thread, before the first message. Refused,
+        # the run stops: its numbers would pass for real-time ones.
         from ofc_nodes.realtime import set_fifo_priority
-        set_fifo_priority(args.realtime_priority)
+        try:
+            set_fifo_priority(args.realtime_priority)
+        except OSError as error:
+            print(f'ring: --realtime-priority {args.realtime_priority} refused: {error}',
+                  file=sys.stderr, flush=True)
+            return 2
     print('READY', flush=True)
     spin_until_shutdown(node, args.executor, args.spin_once_timeout,
                         args.tolerant_shutdown)
@@ -665,7 +671,10 @@ def parse_args(argv=None):
                         help=argparse.SUPPRESS)
     parser.add_argument('--probe-call', choices=('executor', 'rclpy'), default='executor',
                         help=argparse.SUPPRESS)
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if not 0 <= args.realtime_priority <= 99:
+        parser.error(f'--realtime-priority must be from 0 to 99, got {args.realtime_priority}')
+    return args
 
 
 def main(argv=None):

@@ -1,21 +1,23 @@
 """
 Real-time scheduling of a node process: SCHED_FIFO for its threads, as ros2_control does it.
 
-ros2_control's ``ros2_control_node`` runs its update loop at ``SCHED_FIFO`` priority
-(``thread_priority``, 50 by default) where the system allows it, and warns where it does
-not. The ``realtime_priority`` parameter does the same for the suite's processes
-(:func:`ofc_nodes.spinning.spin_nodes` calls :func:`set_fifo_priority` before it spins): every
-thread of the process gets the policy, the executor's and the middleware's (Fast DDS receives
-in threads of its own), because a message waiting for an ordinary thread is late however
-high the executor's priority. Under ``SCHED_FIFO`` a woken thread runs before every ordinary
-one, and one of equal priority waits until the running one blocks: a publisher is not
-preempted by the reader it has just woken (``bench/loop_bench.py --realtime-priority``).
+ros2_control's ``ros2_control_node`` runs its update loop's thread at ``SCHED_FIFO``
+priority (``thread_priority``, 50 by default) where the system allows it, and warns where it
+does not. The ``realtime_priority`` parameter does the same for the suite's processes
+(:func:`ofc_nodes.spinning.spin_nodes` calls :func:`set_fifo_priority` before it spins), with
+one difference, on purpose: every thread of the process gets the policy, the executor's and
+the middleware's (Fast DDS receives in threads of its own), because in rclpy the loop is the
+executor's callbacks on messages that those threads take in, and a message waiting for an
+ordinary thread is late however high the executor's priority. Under ``SCHED_FIFO`` a woken
+thread runs before every ordinary one, and one of equal priority waits until the running one
+blocks (BENCHMARKS.md, "Real-time priority", measures what it changes).
 
 No rclpy here. Linux only; it needs ``CAP_SYS_NICE`` or an ``rtprio`` limit for the user
 (``/etc/security/limits.conf``), as ros2_control's real-time set-up does.
 """
 
 import os
+import platform
 
 # The threads of this process, one folder per thread id (Linux).
 TASK_FOLDER = '/proc/self/task'
@@ -51,26 +53,32 @@ def set_fifo_priority(priority, task_folder=TASK_FOLDER):
     if isinstance(priority, bool) or not isinstance(priority, int) or not 1 <= priority <= 99:
         raise ValueError(f'SCHED_FIFO priority must be an integer from 1 to 99, got {priority!r}')
     if not hasattr(os, 'sched_setscheduler') or not os.path.isdir(task_folder):
-        raise OSError(f'no SCHED_FIFO on this system ({os.uname().sysname})')
-    done = []
+        raise OSError(f'no SCHED_FIFO on this system ({platform.system()})')
+    done = {}
     try:
-        for name in sorted(os.listdir(task_folder), key=int):
-            thread_id = int(name)
-            try:
-                before = (os.sched_getscheduler(thread_id), os.sched_getparam(thread_id))
-                os.sched_setscheduler(thread_id, os.SCHED_FIFO, os.sched_param(priority))
-            except ProcessLookupError:
-                continue  # a thread that ended meanwhile
-            done.append((thread_id, before))
+        # Again until a pass finds no new thread: one started during a pass, by a thread
+        # not yet set, would keep the ordinary policy.
+        while True:
+            new = [int(name) for name in os.listdir(task_folder) if int(name) not in done]
+            if not new:
+                break
+            for thread_id in sorted(new):
+                try:
+                    before = (os.sched_getscheduler(thread_id), os.sched_getparam(thread_id))
+                    os.sched_setscheduler(thread_id, os.SCHED_FIFO, os.sched_param(priority))
+                except ProcessLookupError:
+                    before = None  # a thread that ended meanwhile
+                done[thread_id] = before
     except OSError:
         # All or none: a process half real time would wait on its ordinary threads.
-        for thread_id, (policy, param) in done:
+        for thread_id, before in done.items():
             try:
-                os.sched_setscheduler(thread_id, policy, param)
+                if before is not None:
+                    os.sched_setscheduler(thread_id, *before)
             except ProcessLookupError:
                 pass
         raise
-    return len(done)
+    return sum(before is not None for before in done.values())
 
 
 def fifo_priority(thread_id=0):

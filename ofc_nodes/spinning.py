@@ -166,10 +166,12 @@ def use_realtime_priority(nodes):
         count = set_fifo_priority(asked)
     except OSError as error:
         # A warning, not an error: the loop runs, with the default scheduler's latency.
+        fix = (' It needs CAP_SYS_NICE, or an rtprio limit of at least '
+               f'{asked} for this user (/etc/security/limits.conf: "USER - rtprio '
+               f'{asked}"), as ros2_control\'s real-time set-up' if sys.platform == 'linux'
+               else '')
         logger.warn(f'realtime_priority {asked}: not allowed here ({error}); running on the '
-                    'default scheduler. It needs CAP_SYS_NICE, or an rtprio limit of at least '
-                    f'{asked} for this user (/etc/security/limits.conf: "USER - rtprio '
-                    f'{asked}"), as ros2_control\'s real-time set-up')
+                    f'default scheduler.{fix}')
         return 0
     logger.info(f'real-time scheduling: SCHED_FIFO priority {asked} for the {count} threads '
                 'of this process')

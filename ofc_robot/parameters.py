@@ -200,10 +200,10 @@ SCHEMA = (
           'unconfigured, for a lifecycle manager (lifecycle_msgs ~/change_state)', NODES, True,
           read_only=True),
     Entry('realtime_priority', 0, 'SCHED_FIFO priority (1-99) of every thread of the '
-          "node's process, as ros2_control's thread_priority; in one process the highest "
-          'asked; 0: the default scheduler. Linux; without CAP_SYS_NICE or an rtprio limit '
-          'the node warns and runs on the default scheduler', NODES, True, '', 0, 99,
-          read_only=True),
+          "node's process, the middleware's too (ros2_control's thread_priority sets its loop's "
+          'thread only); in one process the highest asked; 0: the ordinary scheduler. Linux; '
+          'without CAP_SYS_NICE or an rtprio limit the node warns and runs on the ordinary '
+          'scheduler', NODES, True, '', 0, 99, read_only=True),
     Entry('input_timeout', 3.0, 'an input with no message for this long is reported on '
           '/diagnostics and in the log, naming its topic and QoS: a WARN while it has never '
           'arrived (the robot still coming up), an ERROR once it arrived and stopped (0: '

@@ -79,6 +79,22 @@ def test_a_thread_that_ended_meanwhile_is_passed_over(fake_threads):
     assert scheduler.policies[11] == scheduler.policies[13] == (os.SCHED_FIFO, 7)
 
 
+def test_a_thread_started_meanwhile_gets_the_priority_too(fake_threads, monkeypatch):
+    scheduler = FakeScheduler()
+    folder = fake_threads(scheduler)
+    setscheduler = scheduler.setscheduler
+
+    def start_a_thread_at_the_first(tid, policy, param):
+        if 14 not in scheduler.policies:
+            # Thread 11, still ordinary, starts thread 14 before it is set.
+            scheduler.policies[14] = (os.SCHED_OTHER, 0)
+            os.mkdir(os.path.join(folder, '14'))
+        setscheduler(tid, policy, param)
+    monkeypatch.setattr(os, 'sched_setscheduler', start_a_thread_at_the_first)
+    assert set_fifo_priority(7, folder) == 4
+    assert scheduler.policies == {tid: (os.SCHED_FIFO, 7) for tid in (11, 12, 13, 14)}
+
+
 def test_a_refusal_leaves_every_thread_as_it_was(fake_threads):
     scheduler = FakeScheduler(refuse_at=3)
     before = dict(scheduler.policies)
@@ -193,14 +209,20 @@ def test_a_node_started_with_realtime_priority_runs_under_sched_fifo(tmp_path, r
 
 
 def test_ofc_loop_asks_every_node_for_the_priority_or_refuses_it_early(capsys, tmp_path):
-    from ofc_nodes.tools.loop import main, node_overrides, NODES
+    from ofc_nodes.tools.compose import main as compose_main
+    from ofc_nodes.tools.loop import main as loop_main, node_overrides, NODES
     asked = node_overrides('realtime', 500.0, 0.0, realtime_priority=20)
     assert all(asked[node]['realtime_priority'] == 20 for node in NODES)
     # Unset by default: a node's own parameter file decides.
     assert not any('realtime_priority' in values
                    for values in node_overrides('realtime', 500.0, 0.0).values())
-    assert main(['--scenario', 'paper-1', '--out', str(tmp_path), '--realtime-priority',
-                 '100']) == 2
-    assert 'ofc-loop: error: --realtime-priority must be from 0 to 99, got 100' in (
-        capsys.readouterr().err)
+    assert node_overrides('realtime', 500.0, 0.0, realtime_priority=0)['observer'][
+        'realtime_priority'] == 0
+    for tool, main, extra in (('ofc-loop', loop_main, ['--out', str(tmp_path)]),
+                              ('ofc-compose', compose_main, [])):
+        with pytest.raises(SystemExit) as exit_info:
+            main(['--scenario', 'paper-1', *extra, '--realtime-priority', '100'])
+        assert exit_info.value.code == 2
+        assert (f'{tool}: error: argument --realtime-priority: must be an integer from 0 to '
+                "99, got '100'") in capsys.readouterr().err
     assert not any(tmp_path.iterdir())

@@ -17,7 +17,7 @@ from ofc_nodes.parameters import ConfigurationError
 from ofc_nodes.plant_simulator import PlantSimulator
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.spinning import init, spin_nodes
-from ofc_nodes.tools.loop import node_overrides
+from ofc_nodes.tools.loop import node_overrides, priority_argument
 from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario
 import rclpy
@@ -46,13 +46,15 @@ def build_parser():
                         help='the nodes of each robot that this process hosts (default: all '
                              'four); e.g. observer controller, with the plant and the '
                              'reference in processes of their own')
-    parser.add_argument('--realtime-priority', type=int, choices=range(100), default=0,
-                        metavar='N', help="every node's realtime_priority: SCHED_FIFO at N "
-                        '(1-99) for this process (default 0: the default scheduler)')
+    parser.add_argument('--realtime-priority', type=priority_argument, default=None,
+                        metavar='N',
+                        help="every node's realtime_priority: SCHED_FIFO at N (1-99) for this "
+                        'process, 0 the ordinary scheduler (default: as the parameter file '
+                        'says, 0 if it does not)')
     return parser
 
 
-def node_arguments(params_file, namespace, clock, rate, duration, realtime_priority=0):
+def node_arguments(params_file, namespace, clock, rate, duration, realtime_priority=None):
     """Return the ``--ros-args`` of one node of one robot, and the overrides of each node."""
     arguments = ['--ros-args', '--params-file', str(params_file), '-r', f'__ns:=/{namespace}',
                  '-r', f'/clock:=/{namespace}/clock']

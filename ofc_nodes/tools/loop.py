@@ -43,6 +43,17 @@ LATENCY_PARAMETERS = (('plant_simulator', 'pose_latency', 'pose_latency'),
 COMPARED_COLUMNS = tuple(name for name in TRAJECTORY_COLUMNS if name != 't')
 
 
+def priority_argument(text):
+    """Return ``--realtime-priority``'s value, an integer from 0 to 99 (argparse ``type``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f'must be an integer from 0 to 99, got {text!r}')
+    return value
+
+
 def build_parser():
     """Return the argument parser of ``ofc-loop``."""
     parser = argparse.ArgumentParser(
@@ -63,9 +74,10 @@ def build_parser():
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
                         help="executor of the nodes (default: events, rclpy's experimental "
                         'EventsExecutor, about three times faster)')
-    parser.add_argument('--realtime-priority', type=int, default=0, metavar='N',
-                        help="every node's realtime_priority: SCHED_FIFO at N (1-99) for their "
-                        'processes, as ros2_control does (default 0: the default scheduler)')
+    parser.add_argument('--realtime-priority', type=priority_argument, default=None, metavar='N',
+                        help="the four nodes' realtime_priority: SCHED_FIFO at N (1-99) for "
+                        'their processes, 0 the ordinary scheduler (default: as the parameter '
+                        'file says, 0 if it does not)')
     parser.add_argument('--faults', default=None,
                         help='parameter file of a fault injector put between the plant and '
                         'the other nodes (see ofc_nodes/tools/fault_injector.py)')
@@ -136,7 +148,7 @@ def node_command(node, params_file, overrides, namespace, overrides_dir):
 
 
 def node_overrides(clock, rate, duration, executor='events', recorded=True,
-                   realtime_priority=0):
+                   realtime_priority=None):
     """
     Return the command-line parameters of each node for one run.
 
@@ -152,8 +164,9 @@ def node_overrides(clock, rate, duration, executor='events', recorded=True,
         ``events`` or ``single``.
     recorded : bool
         Whether a recorder (ofc-loop's) subscribes too: each node then waits for it as well.
-    realtime_priority : int
-        Every node's ``realtime_priority`` (SCHED_FIFO); 0 leaves the parameter unset.
+    realtime_priority : int, optional
+        Every node's ``realtime_priority`` (SCHED_FIFO, 0: none); None leaves it to the
+        parameter files.
 
     Returns
     -------
@@ -163,7 +176,7 @@ def node_overrides(clock, rate, duration, executor='events', recorded=True,
     """
     shared = {'clock_mode': clock, 'rate_hz': float(rate), 'scenario.duration': float(duration),
               'executor': executor}
-    if realtime_priority:
+    if realtime_priority is not None:
         shared['realtime_priority'] = int(realtime_priority)
     lockstep = clock == 'lockstep'
     sim_time = {'use_sim_time': lockstep}
@@ -338,9 +351,6 @@ def main(argv=None):
                 args.restarts.append((node,) + parse_timed(timing, option)
                                      + (option == '--respawn',))
         args.stops = [parse_timed(text, '--estop') for text in args.estop]
-        if not 0 <= args.realtime_priority <= 99:
-            raise ValueError(f'--realtime-priority must be from 0 to 99, got '
-                             f'{args.realtime_priority}')
         args.faults = str(resolve_config(args.faults)) if args.faults else None
         args.joints = recorded_joints(params_file, args.settings, args.namespace)
     except (ValueError, FileNotFoundError) as error:
