@@ -23,13 +23,18 @@ not declare (``expected_subscribers.clock``) and the run stops with the plant's 
 With ``--ring`` each repeat also runs the bare ring of ``bench/ring.py`` (three rclpy
 processes, EventsExecutor driven by ``spin_once``, the nodes' executor) at the same rates,
 interleaved with the loop runs, and the ratios are taken against it. The load average is
-recorded before and after each run. Run from the repository root (``--quick``: one repeat of
-short runs, about 5 minutes per tree)::
+recorded before and after each run. ``--realtime-priority 0 50`` runs every configuration
+(and the ring) twice, interleaved: on the ordinary scheduler and under SCHED_FIFO at 50 (the
+nodes' ``realtime_priority``; a run whose log does not show it granted stops the benchmark).
+Run from the repository root (``--quick``: one repeat of short runs, about 5 minutes per
+tree)::
 
     timeout 3600 .venv/bin/python bench/loop_bench.py --ring --base main \
         --layouts processes robot --rates 500 1000 --json loop.json
     timeout 900 .venv/bin/python bench/loop_bench.py --quick --ring --layouts processes robot \
         --rates 500 1000
+    timeout 2400 .venv/bin/python bench/loop_bench.py --ring --layouts processes robot \
+        --rates 500 1000 --seconds 10 --realtime-priority 0 50
 """
 
 import argparse
@@ -182,11 +187,12 @@ def markdown(results, args):
                         f'{args.realtime_scenario} | {value["poses"]:.0f} | '
                         f'{value["p50_us"]:.0f} | {value["p99_us"]:.0f} | '
                         f'{value["missed_percent"]:.2f} | {value["late_percent"]:.2f} | {load} |')
-    for name, value in results.get('ring', {}).items():
-        rate = (f'{value["steps_per_s"]:.0f} round trips/s' if name == 'lockstep' else '-')
-        rows.append(f'| - | bare ring | {name.replace("_", " ")} | {rate} | '
-                    f'{value["p50_us"]:.0f} | {value["p99_us"]:.0f} | '
-                    f'{value.get("missed_percent", float("nan")):.2f} | - | - |')
+    for ring_label, phases in results.get('ring', {}).items():
+        for name, value in phases.items():
+            rate = (f'{value["steps_per_s"]:.0f} round trips/s' if name == 'lockstep' else '-')
+            rows.append(f'| - | {ring_label} | {name.replace("_", " ")} | {rate} | '
+                        f'{value["p50_us"]:.0f} | {value["p99_us"]:.0f} | '
+                        f'{value.get("missed_percent", float("nan")):.2f} | - | - |')
     for key, value in results.get('ratio', {}).items():
         rows.append(f'| ratio | {key} | | {value:.2f} | | | | | |')
     return '\n'.join(rows)
@@ -208,54 +214,66 @@ def main(argv=None):
                         help='git revision whose tree runs too, side by side (e.g. main)')
     parser.add_argument('--quick', action='store_true',
                         help='one repeat, 1000 steps, 8 s real-time runs')
-    parser.add_argument('--realtime-priority', type=int, default=0, metavar='N',
+    parser.add_argument('--realtime-priority', type=int, nargs='+', default=[0], metavar='N',
                         help="the nodes' realtime_priority and the ring's: SCHED_FIFO at N "
-                        '(default 0: the default scheduler)')
+                        '(0: the ordinary scheduler, the default); several values run side by '
+                        'side, interleaved, each against its own ring')
     parser.add_argument('--json', default=None)
     args = parser.parse_args(argv)
     if args.quick:
         args.repeats, args.steps, args.seconds = 1, 1000, 8.0
     lockstep_rate = load_scenario(args.lockstep_scenario).rate_hz
-    loop_runs, ring_runs = {}, []
+    priorities = args.realtime_priority
+    loop_runs, ring_runs = {}, {priority: [] for priority in priorities}
     seed = 0
+
+    def label(name, priority):
+        return name if len(priorities) == 1 else f'{name}, priority {priority}'
     with tempfile.TemporaryDirectory() as base_dir:
         trees = {'this tree': REPO_ROOT}
         if args.base:
             export_revision(args.base, base_dir)
             trees = {f'base {args.base}': Path(base_dir), **trees}
         for index in range(args.repeats):
+            order = priorities if index % 2 == 0 else priorities[::-1]
             if args.ring:
-                seed += 1
-                ring_runs.append(ring_once(args.rates, seed, args.realtime_priority))
-            # Alternate the order of the trees and layouts from repeat to repeat.
-            runs = [(name, layout) for name in trees for layout in args.layouts
+                for priority in order:
+                    seed += 1
+                    ring_runs[priority].append(ring_once(args.rates, seed, priority))
+            # Alternate the order of the trees, layouts and priorities from repeat to repeat.
+            runs = [(name, layout, priority) for name in trees for layout in args.layouts
+                    for priority in priorities
                     # ofc-robot is new: a base before it has no robot layout.
                     if layout != 'robot' or (trees[name] / 'ofc_nodes' / 'robot.py').exists()]
-            for name, layout in runs if index % 2 == 0 else reversed(runs):
+            for name, layout, priority in runs if index % 2 == 0 else reversed(runs):
+                variant = label(name, priority)
                 if not args.no_lockstep:
                     seed += 1
-                    loop_runs.setdefault((name, layout, 'lockstep'), []).append(run_once(
+                    loop_runs.setdefault((variant, layout, 'lockstep'), []).append(run_once(
                         layout, args.lockstep_scenario, 'lockstep', lockstep_rate,
-                        args.steps / lockstep_rate, seed, trees[name], args.realtime_priority))
+                        args.steps / lockstep_rate, seed, trees[name], priority))
                 for rate in args.rates:
                     seed += 1
-                    loop_runs.setdefault((name, layout, f'realtime_{rate:g}'), []).append(
+                    loop_runs.setdefault((variant, layout, f'realtime_{rate:g}'), []).append(
                         run_once(layout, args.realtime_scenario, 'realtime', rate,
-                                 args.seconds, seed, trees[name], args.realtime_priority))
-                print(f'repeat {index} {name} {layout} done', file=sys.stderr)
+                                 args.seconds, seed, trees[name], priority))
+                print(f'repeat {index} {variant} {layout} done', file=sys.stderr)
     results = {'loop': {key: median_of(runs) for key, runs in loop_runs.items()},
                'ratio': {}}
-    for (tree, layout, name), value in results['loop'].items():
-        base = results['loop'].get((next(iter(trees)), layout, name))
-        if tree == 'this tree' and args.base and base is not None:
-            key = 'steps_per_s' if name == 'lockstep' else 'p99_us'
-            results['ratio'][f'{layout}: {name} {key}, this tree / base'] = (
-                value[key] / base[key])
-    if ring_runs:
-        results['ring'] = {name: median_of([run[name] for run in ring_runs])
-                           for name in ring_runs[0]}
-        ring_median = results['ring']
+    for priority in priorities:
         for (tree, layout, name), value in results['loop'].items():
+            base = results['loop'].get((label(next(iter(trees)), priority), layout, name))
+            if tree == label('this tree', priority) and args.base and base is not None:
+                key = 'steps_per_s' if name == 'lockstep' else 'p99_us'
+                results['ratio'][f'{layout}: {name} {key}, {tree} / base'] = (
+                    value[key] / base[key])
+    if args.ring:
+        results['ring'] = {label('bare ring', priority): {
+            name: median_of([run[name] for run in ring_runs[priority]])
+            for name in ring_runs[priority][0]} for priority in priorities}
+        for (tree, layout, name), value in results['loop'].items():
+            priority = next(p for p in priorities if tree in (label(t, p) for t in trees))
+            ring_median = results['ring'][label('bare ring', priority)]
             if name == 'lockstep':
                 results['ratio'][f'{tree}, {layout}: lockstep steps/s / ring round trips/s'] = (
                     value['steps_per_s'] / ring_median['lockstep']['steps_per_s'])
