@@ -25,7 +25,8 @@ processes, EventsExecutor driven by ``spin_once``, the nodes' executor) at the s
 interleaved with the loop runs, and the ratios are taken against it. The load average is
 recorded before and after each run. ``--realtime-priority 0 50`` runs every configuration
 (and the ring) twice, interleaved: on the ordinary scheduler and under SCHED_FIFO at 50 (the
-nodes' ``realtime_priority``; a run whose log does not show it granted stops the benchmark).
+nodes' ``realtime_priority``; a run whose log does not show it granted stops the benchmark);
+``50/60`` gives the plant 60 and the other nodes 50 (the ring runs at 50).
 Run from the repository root (``--quick``: one repeat of short runs, about 5 minutes per
 tree)::
 
@@ -69,7 +70,7 @@ ROBOT_NODES = ('reference', 'observer', 'controller')  # ofc-robot's
 
 
 def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO_ROOT,
-                 priority=0):
+                 priority=0, plant_priority=None):
     """Start the nodes of one layout of ``tree`` in ``group``; return the plant's process."""
     # In ``tree``'s folder: ``python -m`` puts the working folder first on sys.path, before
     # PYTHONPATH, so from anywhere else a node would import that folder's ofc_nodes.
@@ -78,39 +79,50 @@ def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO
     # A tree from before the realtime_priority parameter runs under chrt: the same policy
     # for every thread of its processes.
     own = (Path(tree) / 'ofc_nodes' / 'realtime.py').exists()
-    chrt = ['chrt', '--fifo', str(priority)] if priority and not own else []
+    plant_priority = priority if plant_priority is None else plant_priority
+
+    def chrt(level):
+        return ['chrt', '--fifo', str(level)] if level and not own else []
     per_node = node_overrides(clock, rate, duration, recorded=False,
                               realtime_priority=priority if priority and own else None)
+    if plant_priority and own:
+        per_node['plant_simulator']['realtime_priority'] = plant_priority
     if layout == 'compose':
-        return group.start('composed', chrt + [
+        # One process: the highest priority asked, as ofc_nodes.spinning gives it.
+        top = max(priority, plant_priority)
+        return group.start('composed', chrt(top) + [
             sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', str(params),
             '--clock', clock, '--rate', str(rate), '--duration', str(duration)]
-            + (['--realtime-priority', str(priority)] if priority and own else []), cwd=cwd)
+            + (['--realtime-priority', str(top)] if top and own else []), cwd=cwd)
     hosted = ROBOT_NODES if layout == 'robot' else ()
     for node in NODES:
         if node not in hosted:
-            group.start(node, chrt + node_command(node, params, per_node[node], '', logs),
-                        cwd=cwd)
+            level = plant_priority if node == 'plant_simulator' else priority
+            command = node_command(node, params, per_node[node], '', logs)
+            group.start(node, chrt(level) + command, cwd=cwd)
     if hosted:
         # Each node's overrides file (its own section) after the scenario, as ofc-loop's.
         files = [node_command(node, params, per_node[node], '', logs)[-1] for node in hosted]
-        group.start('robot_nodes', chrt + [sys.executable, '-m', 'ofc_nodes.robot',
-                                           '--ros-args', '--params-file', str(params)]
-                    + [item for path in files for item in ('--params-file', path)], cwd=cwd)
+        command = [sys.executable, '-m', 'ofc_nodes.robot', '--ros-args', '--params-file',
+                   str(params)] + [item for path in files for item in ('--params-file', path)]
+        group.start('robot_nodes', chrt(priority) + command, cwd=cwd)
     return group['plant_simulator']
 
 
-def check_priority(group, priority):
-    """Raise unless every node process of ``group`` logged SCHED_FIFO at ``priority``."""
-    granted = f'SCHED_FIFO priority {priority} for the'
+def check_priority(group, priority, plant_priority=None):
+    """Raise unless every node process of ``group`` logged SCHED_FIFO (``plant_priority`` too)."""
     for process in group:
+        level = plant_priority if process.name == 'plant_simulator' and plant_priority else (
+            max(priority, plant_priority or 0) if process.name == 'composed' else priority)
+        granted = f'SCHED_FIFO priority {level} for the'
         # chrt itself fails, with its message, where the system refuses.
-        if granted not in process.log_text('stderr') and process.command[0] != 'chrt':
+        if level and granted not in process.log_text('stderr') and process.command[0] != 'chrt':
             raise RuntimeError(f'{process.name}: no {granted!r} in its log, so not real time:\n'
                                + process.log_text('stderr')[-1500:])
 
 
-def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, priority=0):
+def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, priority=0,
+             plant_priority=None):
     """Run one layout of ``tree`` once; return the plant's timing line, parsed, and the load."""
     # The nodes import ofc_nodes and ofc_robot from ``tree``.
     env = dict(ros_environment(allocate_domain_id(f'loop-bench-{seed}')), PYTHONPATH=str(tree))
@@ -118,14 +130,14 @@ def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, prio
     with tempfile.TemporaryDirectory() as logs:
         with ProcessGroup(log_dir=logs, env=env, wall_limit=duration * 20 + 120) as group:
             plant = start_layout(group, layout, scenario, clock, rate, duration, logs, tree,
-                                 priority)
+                                 priority, plant_priority)
             # Real time: the plant runs from its start until it is stopped, then reports.
             awaited = 'steps/s' if clock == 'lockstep' else 'state: running'
             if not plant.wait_for_output(awaited, timeout=duration * 20 + 60, stream='stderr'):
                 raise RuntimeError(f'{layout} {clock}: no {awaited!r}:\n' + '\n'.join(
                     process.log_text()[-1500:] for process in group))
-            if priority:
-                check_priority(group, priority)
+            if priority or plant_priority:
+                check_priority(group, priority, plant_priority)
             if clock == 'realtime':
                 time.sleep(duration)
                 # The plant first, while the nodes still answer: its timing line would count
@@ -144,6 +156,15 @@ def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, prio
         raise RuntimeError(f'no timing line in the plant log:\n{text[-2000:]}')
     return {'poses': int(match[1]), 'p50_us': float(match[2]), 'p99_us': float(match[3]),
             'missed_percent': float(match[5]), 'late_percent': float(match[7]), **load}
+
+
+def priority_setting(text):
+    """Return ``N`` or ``N/P`` (nodes, plant; SCHED_FIFO priorities 0-99) checked (argparse)."""
+    parts = text.split('/')
+    if not 1 <= len(parts) <= 2 or not all(
+            part.isdigit() and 0 <= int(part) <= 99 for part in parts):
+        raise argparse.ArgumentTypeError(f'N or N/P with priorities from 0 to 99, got {text!r}')
+    return text
 
 
 def median_of(runs):
@@ -214,10 +235,12 @@ def main(argv=None):
                         help='git revision whose tree runs too, side by side (e.g. main)')
     parser.add_argument('--quick', action='store_true',
                         help='one repeat, 1000 steps, 8 s real-time runs')
-    parser.add_argument('--realtime-priority', type=int, nargs='+', default=[0], metavar='N',
+    parser.add_argument('--realtime-priority', type=priority_setting, nargs='+', default=['0'],
+                        metavar='N[/P]',
                         help="the nodes' realtime_priority and the ring's: SCHED_FIFO at N "
-                        '(0: the ordinary scheduler, the default); several values run side by '
-                        'side, interleaved, each against its own ring')
+                        '(0: the ordinary scheduler, the default), the plant at P if given; '
+                        'several values run side by side, interleaved, each against its own '
+                        'ring (at N)')
     parser.add_argument('--json', default=None)
     args = parser.parse_args(argv)
     if args.quick:
@@ -225,6 +248,10 @@ def main(argv=None):
     lockstep_rate = load_scenario(args.lockstep_scenario).rate_hz
     priorities = args.realtime_priority
     loop_runs, ring_runs = {}, {priority: [] for priority in priorities}
+
+    def levels(setting):
+        nodes, _, plant = setting.partition('/')
+        return int(nodes), int(plant) if plant else None
     seed = 0
 
     def label(name, priority):
@@ -239,7 +266,8 @@ def main(argv=None):
             if args.ring:
                 for priority in order:
                     seed += 1
-                    ring_runs[priority].append(ring_once(args.rates, seed, priority))
+                    ring_runs[priority].append(ring_once(args.rates, seed,
+                                                         levels(priority)[0]))
             # Alternate the order of the trees, layouts and priorities from repeat to repeat.
             runs = [(name, layout, priority) for name in trees for layout in args.layouts
                     for priority in priorities
@@ -251,12 +279,12 @@ def main(argv=None):
                     seed += 1
                     loop_runs.setdefault((variant, layout, 'lockstep'), []).append(run_once(
                         layout, args.lockstep_scenario, 'lockstep', lockstep_rate,
-                        args.steps / lockstep_rate, seed, trees[name], priority))
+                        args.steps / lockstep_rate, seed, trees[name], *levels(priority)))
                 for rate in args.rates:
                     seed += 1
                     loop_runs.setdefault((variant, layout, f'realtime_{rate:g}'), []).append(
                         run_once(layout, args.realtime_scenario, 'realtime', rate,
-                                 args.seconds, seed, trees[name], priority))
+                                 args.seconds, seed, trees[name], *levels(priority)))
                 print(f'repeat {index} {variant} {layout} done', file=sys.stderr)
     results = {'loop': {key: median_of(runs) for key, runs in loop_runs.items()},
                'ratio': {}}
