@@ -28,7 +28,8 @@ import tempfile
 from machine_info import machine, per_call_us
 from ofc_robot import compiled
 from ofc_robot.model import plant_constants, plant_derivative, plant_substeps, rk4_step
-from ofc_robot.sampled import _model_step_floats, held_torque, predictor_constants
+from ofc_robot.sampled import _model_step_floats, advance_observer, held_torque
+from ofc_robot.sampled import predictor_constants
 from ofc_robot.scenario import load_scenario
 
 PREPARE_CODE = ('import time; started = time.perf_counter(); from ofc_robot import compiled; '
@@ -82,7 +83,8 @@ def main(argv=None):
     model = scenario.make_plant_model()
     constants = plant_constants(model)
     state, tau = (0.1, 0.2, 0.3, 1.5, -0.7), (12.0, -7.0)
-    predictor = predictor_constants(scenario.make_observer())
+    observer = scenario.make_observer()
+    predictor = predictor_constants(observer)
     eta, x_hat = (0.1, 0.2, 0.3), (0.1, 0.21, 0.29, 0.5, 0.4)
     held = held_torque_call(scenario)
     timed = {
@@ -95,6 +97,9 @@ def main(argv=None):
             predictor, eta, x_hat, tau, 1e-3),
         'predictor step compiled': lambda: _model_step_floats(predictor, eta, x_hat, tau, 1e-3),
         'held_torque, predictor compiled': held,
+        # Not compiled: the observer node's step between two poses (rk4-foh, one torque).
+        'observer step between two poses (advance_observer, Python)': lambda: advance_observer(
+            x_hat, (0, eta), (10_000_000, (0.11, 0.21, 0.31)), [(0, tau)], observer),
     }
 
     def held_as_python():
