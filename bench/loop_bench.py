@@ -83,9 +83,10 @@ def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO
 
     def chrt(level):
         return ['chrt', '--fifo', str(level)] if level and not own else []
+    # Given, 0 too: a parameter file's realtime_priority does not decide a variant.
     per_node = node_overrides(clock, rate, duration, recorded=False,
-                              realtime_priority=priority if priority and own else None)
-    if plant_priority and own:
+                              realtime_priority=priority if own else None)
+    if own:
         per_node['plant_simulator']['realtime_priority'] = plant_priority
     if layout == 'compose':
         # One process: the highest priority asked, as ofc_nodes.spinning gives it.
@@ -93,7 +94,7 @@ def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO
         return group.start('composed', chrt(top) + [
             sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', str(params),
             '--clock', clock, '--rate', str(rate), '--duration', str(duration)]
-            + (['--realtime-priority', str(top)] if top and own else []), cwd=cwd)
+            + (['--realtime-priority', str(top)] if own else []), cwd=cwd)
     hosted = ROBOT_NODES if layout == 'robot' else ()
     for node in NODES:
         if node not in hosted:
@@ -112,8 +113,12 @@ def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO
 def check_priority(group, priority, plant_priority=None):
     """Raise unless every node process of ``group`` logged SCHED_FIFO (``plant_priority`` too)."""
     for process in group:
-        level = plant_priority if process.name == 'plant_simulator' and plant_priority else (
-            max(priority, plant_priority or 0) if process.name == 'composed' else priority)
+        if process.name == 'plant_simulator' and plant_priority is not None:
+            level = plant_priority
+        elif process.name == 'composed':
+            level = max(priority, plant_priority or 0)  # one process: the highest
+        else:
+            level = priority
         granted = f'SCHED_FIFO priority {level} for the'
         # chrt itself fails, with its message, where the system refuses.
         if level and granted not in process.log_text('stderr') and process.command[0] != 'chrt':

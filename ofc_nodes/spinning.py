@@ -168,7 +168,7 @@ def use_realtime_priority(nodes):
         # A warning, not an error: the loop runs, with the default scheduler's latency.
         fix = (' It needs CAP_SYS_NICE, or an rtprio limit of at least '
                f'{asked} for this user (/etc/security/limits.conf: "USER - rtprio '
-               f'{asked}"), as ros2_control\'s real-time set-up' if sys.platform == 'linux'
+               f'{asked}"), as ros2_control\'s real-time set-up needs' if sys.platform == 'linux'
                else '')
         logger.warn(f'realtime_priority {asked}: not allowed here ({error}); running on the '
                     f'default scheduler.{fix}')
