@@ -180,6 +180,16 @@ def test_allocate_domain_id(monkeypatch):
         allocate_domain_id('x', 10, 9)
 
 
+def test_ofc_loop_names_a_bad_domain_id_range_without_a_traceback(monkeypatch, tmp_path,
+                                                                   capsys):
+    from ofc_nodes.tools.loop import main
+    monkeypatch.setenv('OFC_DOMAIN_ID_RANGE', '240-250')
+    assert main(['--scenario', 'paper-1', '--out', str(tmp_path / 'run')]) == 2
+    assert capsys.readouterr().err == ("ofc-loop: error: OFC_DOMAIN_ID_RANGE='240-250': "
+                                       'expected LOW-HIGH within 0-232\n')
+    assert not (tmp_path / 'run').exists()
+
+
 def test_processes_module_does_not_import_rclpy():
     code = 'import sys, ofc_nodes.tools.processes; sys.exit("rclpy" in sys.modules)'
     result = subprocess.run(python(code), cwd=REPO_ROOT, timeout=30, check=False)

@@ -359,9 +359,10 @@ def main(argv=None):
     rate = args.rate or scenario.rate_hz
     duration = args.duration or scenario.duration
     scenario = scenario.with_changes(rate_hz=rate, duration=duration)
-    domain_id = args.domain_id if args.domain_id is not None else allocate_domain_id(
-        str(out))
     try:
+        # OFC_DOMAIN_ID_RANGE, if set, must be a valid range: an error, not a traceback.
+        domain_id = args.domain_id if args.domain_id is not None else allocate_domain_id(
+            str(out))
         env = ros_environment(domain_id, discovery=args.discovery_range)
     except ValueError as error:
         print(f'ofc-loop: error: {error}', file=sys.stderr)
