@@ -180,8 +180,8 @@ def test_allocate_domain_id(monkeypatch):
         allocate_domain_id('x', 10, 9)
 
 
-def test_ofc_loop_names_a_bad_domain_id_range_without_a_traceback(monkeypatch, tmp_path,
-                                                                   capsys):
+def test_ofc_loop_names_a_bad_domain_id_range_without_a_traceback(monkeypatch, capsys,
+                                                                  tmp_path):
     from ofc_nodes.tools.loop import main
     monkeypatch.setenv('OFC_DOMAIN_ID_RANGE', '240-250')
     assert main(['--scenario', 'paper-1', '--out', str(tmp_path / 'run')]) == 2

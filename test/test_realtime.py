@@ -9,6 +9,7 @@ outside. Where the system refuses SCHED_FIFO (no ``CAP_SYS_NICE``), the node mus
 warning and every thread must keep the default scheduler.
 """
 
+import json
 import os
 import subprocess
 import sys
@@ -226,3 +227,27 @@ def test_ofc_loop_asks_every_node_for_the_priority_or_refuses_it_early(capsys, t
         assert (f'{tool}: error: argument --realtime-priority: must be an integer from 0 to '
                 "99, got '100'") in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
+
+
+def test_ofc_loop_with_a_priority_runs_its_nodes_and_recorder_at_it_and_matches_the_library(
+        tmp_path, request):
+    from ofc_nodes.tools.processes import ManagedProcess
+    out = tmp_path / 'run'
+    domain_id = allocate_domain_id(request.node.nodeid)
+    loop = ManagedProcess('ofc_loop', [
+        sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', 'paper-1', '--duration',
+        '3', '--realtime-priority', '1', '--out', str(out), '--domain-id', str(domain_id),
+        '--quiet'], env=ros_environment(domain_id), log_dir=tmp_path, wall_limit=280)
+    loop.start()
+    assert loop.wait(300) == 0, loop.log_text()[-3000:]
+    logs = {path.name: path.read_text() for path in (out / 'logs').glob('*.stderr.log')}
+    granted = {name: GRANTED in text for name, text in logs.items()}
+    refused = {name: REFUSED in text for name, text in logs.items()}
+    assert len(logs) == 4
+    # Every node process logs one of the two; all the same on one machine.
+    assert all(granted.values()) != all(refused.values()), logs
+    recorder_refused = 'not allowed for the recorder' in loop.log_text('stderr')
+    assert recorder_refused == all(refused.values())
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['recorder_realtime_priority'] == (0 if recorder_refused else 1)
+    assert summary['versus_library_sampled']['max_abs_difference'] < 1e-9

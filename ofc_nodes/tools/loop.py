@@ -76,8 +76,8 @@ def build_parser():
                         'EventsExecutor, about three times faster)')
     parser.add_argument('--realtime-priority', type=priority_argument, default=None, metavar='N',
                         help="the four nodes' realtime_priority: SCHED_FIFO at N (1-99) for "
-                        'their processes, 0 the ordinary scheduler (default: as the parameter '
-                        'file says, 0 if it does not)')
+                        'their processes and the recorder, 0 the ordinary scheduler (default: '
+                        'as the parameter file says, 0 if it does not)')
     parser.add_argument('--faults', default=None,
                         help='parameter file of a fault injector put between the plant and '
                         'the other nodes (see ofc_nodes/tools/fault_injector.py)')
@@ -622,6 +622,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
 
     from ofc_nodes.tools.node_parameters import ParameterReadback
     from ofc_nodes.qos import STOP_QOS
+    from ofc_nodes.realtime import fifo_priority, set_fifo_priority
     from ofc_nodes.tools.recorder import Recorder
     from ofc_nodes.topics import EMERGENCY_STOP_TOPIC, RAW_POSE_TOPIC
     from std_msgs.msg import Bool
@@ -644,6 +645,15 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     plan = RunPlan.of(planned, args.clock, timeout)
     rclpy.init(args=[])
     recorder = Recorder(args.namespace, bag_path, args.joints, clock_mode=args.clock)
+    if args.realtime_priority:
+        # The recorder too: the nodes wait for it (an expected subscriber), and on a loaded
+        # machine an ordinary recorder behind real-time nodes stalled the loop for seconds.
+        try:
+            set_fifo_priority(args.realtime_priority)
+        except OSError as error:
+            print(f'ofc-loop: warning: --realtime-priority {args.realtime_priority}: not '
+                  f'allowed for the recorder ({error}); the nodes say whether they have it',
+                  file=sys.stderr)
     parameter_node = rclpy.create_node('ofc_loop_parameters')
     readback = ParameterReadback(parameter_node, {
         node: '/' + '/'.join(part for part in (args.namespace.strip('/'), node) if part)
@@ -704,6 +714,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
              'restarts': events.report(),
              'emergency_stops': args.stops, 'faults': args.faults,
              'parameters_source': parameters_source,
+             # The recorder's SCHED_FIFO priority, 0 if none (each node's is in its log).
+             'recorder_realtime_priority': fifo_priority(),
              'resources': {'columns': ['wall_s', 'rss_kb', 'cpu_s'], **usage}}
     if args.clock == 'lockstep':
         library = simulate_sampled(scenario, rate)
