@@ -23,11 +23,12 @@ import platform
 TASK_FOLDER = '/proc/self/task'
 
 
-def set_fifo_priority(priority, task_folder=TASK_FOLDER):
+def set_fifo_priority(priority, task_folder=TASK_FOLDER, reset_on_fork=False):
     """
     Put every thread of this process under ``SCHED_FIFO`` at ``priority``.
 
-    Threads started later inherit the policy from the thread that starts them.
+    Threads started later inherit the policy from the thread that starts them, and so do
+    child processes unless ``reset_on_fork``.
 
     Parameters
     ----------
@@ -35,6 +36,9 @@ def set_fifo_priority(priority, task_folder=TASK_FOLDER):
         The ``SCHED_FIFO`` priority, 1 (lowest) to 99.
     task_folder : str
         Where the process's thread ids are listed (``/proc/self/task``).
+    reset_on_fork : bool
+        Whether threads and processes started from now on begin on the ordinary scheduler
+        (``SCHED_RESET_ON_FORK``): for a tool whose children choose their own priority.
 
     Returns
     -------
@@ -54,6 +58,7 @@ def set_fifo_priority(priority, task_folder=TASK_FOLDER):
         raise ValueError(f'SCHED_FIFO priority must be an integer from 1 to 99, got {priority!r}')
     if not hasattr(os, 'sched_setscheduler') or not os.path.isdir(task_folder):
         raise OSError(f'no SCHED_FIFO on this system ({platform.system()})')
+    policy = os.SCHED_FIFO | (os.SCHED_RESET_ON_FORK if reset_on_fork else 0)
     done = {}
     try:
         # Again until a pass finds no new thread: one started during a pass, by a thread
@@ -65,7 +70,7 @@ def set_fifo_priority(priority, task_folder=TASK_FOLDER):
             for thread_id in sorted(new):
                 try:
                     before = (os.sched_getscheduler(thread_id), os.sched_getparam(thread_id))
-                    os.sched_setscheduler(thread_id, os.SCHED_FIFO, os.sched_param(priority))
+                    os.sched_setscheduler(thread_id, policy, os.sched_param(priority))
                 except ProcessLookupError:
                     before = None  # a thread that ended meanwhile
                 done[thread_id] = before
@@ -83,6 +88,8 @@ def set_fifo_priority(priority, task_folder=TASK_FOLDER):
 
 def fifo_priority(thread_id=0):
     """Return the ``SCHED_FIFO`` priority of a thread (this one by default); 0 if not FIFO."""
-    if os.sched_getscheduler(thread_id) != os.SCHED_FIFO:
+    # Without the reset-on-fork flag, which Linux returns with the policy.
+    policy = os.sched_getscheduler(thread_id) & ~getattr(os, 'SCHED_RESET_ON_FORK', 0)
+    if policy != os.SCHED_FIFO:
         return 0
     return os.sched_getparam(thread_id).sched_priority

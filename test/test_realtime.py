@@ -172,6 +172,27 @@ def test_in_a_process_every_thread_or_none_is_real_time():
         assert outcome == count and priorities == str([1] * int(count)) and later == 'later 1'
 
 
+RESET_PROGRAM = """
+import subprocess, sys
+from ofc_nodes.realtime import fifo_priority, set_fifo_priority
+try:
+    set_fifo_priority(2, reset_on_fork=True)
+except PermissionError:
+    print('refused')
+    sys.exit()
+child = subprocess.run([sys.executable, '-c', 'from ofc_nodes.realtime import fifo_priority; '
+                        'print(fifo_priority())'], capture_output=True, text=True, check=True)
+print(fifo_priority(), child.stdout.strip())
+"""
+
+
+def test_with_reset_on_fork_a_child_process_starts_on_the_ordinary_scheduler():
+    result = subprocess.run([sys.executable, '-c', RESET_PROGRAM], capture_output=True,
+                            text=True, timeout=PATIENCE, check=True)
+    # Refused (no CAP_SYS_NICE): nothing to see; else the parent is FIFO 2, its child not.
+    assert result.stdout.strip() in ('refused', '2 0'), result.stdout
+
+
 def thread_priorities(pid):
     priorities = []
     for name in os.listdir(f'/proc/{pid}/task'):

@@ -648,8 +648,9 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     if args.realtime_priority:
         # The recorder too: the nodes wait for it (an expected subscriber), and on a loaded
         # machine an ordinary recorder behind real-time nodes stalled the loop for seconds.
+        # Its children start ordinary: each node takes its own realtime_priority (--set).
         try:
-            set_fifo_priority(args.realtime_priority)
+            set_fifo_priority(args.realtime_priority, reset_on_fork=True)
         except OSError as error:
             print(f'ofc-loop: warning: --realtime-priority {args.realtime_priority}: not '
                   f'allowed for the recorder ({error}); the nodes say whether they have it',
