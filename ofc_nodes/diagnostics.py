@@ -318,7 +318,12 @@ class NodeDiagnostics:
         sim_time = self._parameter('use_sim_time', False)
         if sim_time and now - self.started > CLOCK_GRACE:
             clock = self._subscription('/clock')
-            if clock is not None and clock.get_publisher_count() == 0:
+            duration = self._parameter('scenario.duration', 0.0)
+            # The plant leaves when its run has reached scenario.duration: the clock standing
+            # there with no publisher is the run's normal end, not a fault.
+            finished = duration > 0.0 and \
+                self.node.get_clock().now().nanoseconds >= round(duration * 1e9)
+            if clock is not None and clock.get_publisher_count() == 0 and not finished:
                 problems['clock'] = (DiagnosticStatus.ERROR, (
                     f'use_sim_time is true but nothing publishes {clock.topic_name}: '
                     'lockstep needs the plant simulator; with a robot, use clock_mode '

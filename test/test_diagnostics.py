@@ -1,15 +1,19 @@
 """NodeDiagnostics: inputs that stop, clock-mode mismatches and clock offsets are ERRORs, named."""
 
 import gc
+import time
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from node_harness import Harness, PAPER_1
 from ofc_nodes.controller import ControllerNode
+from ofc_nodes.diagnostics import CLOCK_GRACE
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.plant_simulator import PlantSimulator
 import pytest
 from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
 from test_nodes import pose_message
 
 # A generous bound on spinning: the checks run once a second (steady clock).
@@ -132,6 +136,30 @@ def test_use_sim_time_without_a_clock_publisher_is_an_error(harness):
     assert status.level == DiagnosticStatus.ERROR
     assert h.spin_until(lambda: logged(h, 'ERROR', 'nothing publishes /clock'),
                         SPIN_LIMIT), node_lines(h)
+
+
+@pytest.mark.parametrize('last_clock, error', [(2.0, False), (1.5, True)],
+                         ids=['run-finished', 'clock-lost-mid-run'])
+def test_a_clock_publisher_gone_is_an_error_unless_the_run_reached_its_duration(
+        harness, last_clock, error):
+    # The plant exits once its lockstep run has reached scenario.duration (2 s here).
+    h = harness(ControllerNode, {'clock_mode': 'lockstep', 'use_sim_time': 'true',
+                                 'scenario.duration': 2.0})
+    clock = h.publisher(Clock, '/clock', QoSProfile(depth=10))
+    assert h.spin_until(lambda: clock.get_subscription_count() > 0, SPIN_LIMIT)
+    clock.publish(Clock(clock=Time(sec=int(last_clock), nanosec=int(last_clock % 1 * 1e9))))
+    assert h.spin_until(lambda: h.node.get_clock().now().nanoseconds == last_clock * 1e9,
+                        SPIN_LIMIT)
+    h.probe.destroy_publisher(clock)
+    assert h.spin_until(lambda: h.node.diagnostics._subscription('/clock')
+                        .get_publisher_count() == 0, SPIN_LIMIT)
+    # As the diagnostics timer asks, once the start's grace is over.
+    problems = h.node.diagnostics._clock_problems(time.monotonic() + CLOCK_GRACE)
+    if error:
+        assert problems['clock'][0] == DiagnosticStatus.ERROR
+        assert 'nothing publishes /clock' in problems['clock'][1]
+    else:
+        assert 'clock' not in problems, problems
 
 
 def test_lockstep_without_use_sim_time_is_an_error(harness):
