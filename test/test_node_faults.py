@@ -76,7 +76,10 @@ def test_the_reference_node_publishes_diagnostics(harness):  # noqa: F811
         {kv.key: kv.value for kv in diagnostics_of(h, '/reference').values}.get(
             'previews sent', 0)) > 0, 30.0)
     status = diagnostics_of(h, '/reference')
-    assert status.message == 'publishing previews'
+    # On a loaded machine the node may add its own overload note (diagnostics late, seen
+    # beside two busy loops): nothing else.
+    state, _, overload = status.message.partition('; overloaded: ')
+    assert state == 'publishing previews' and ';' not in overload, status.message
 
 
 @pytest.mark.parametrize('node_class', [ControllerNode, ReferenceNode])
