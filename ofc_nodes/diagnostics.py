@@ -320,9 +320,10 @@ class NodeDiagnostics:
             clock = self._subscription('/clock')
             duration = self._parameter('scenario.duration', 0.0)
             # The plant leaves when its run has reached scenario.duration: the clock standing
-            # there with no publisher is the run's normal end, not a fault.
+            # exactly there with no publisher is the run's normal end, not a fault (another
+            # clock, a simulator's or a bag's, that stops elsewhere still is).
             finished = duration > 0.0 and \
-                self.node.get_clock().now().nanoseconds >= round(duration * 1e9)
+                self.node.get_clock().now().nanoseconds == round(duration * 1e9)
             if clock is not None and clock.get_publisher_count() == 0 and not finished:
                 problems['clock'] = (DiagnosticStatus.ERROR, (
                     f'use_sim_time is true but nothing publishes {clock.topic_name}: '

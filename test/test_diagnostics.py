@@ -138,8 +138,8 @@ def test_use_sim_time_without_a_clock_publisher_is_an_error(harness):
                         SPIN_LIMIT), node_lines(h)
 
 
-@pytest.mark.parametrize('last_clock, error', [(2.0, False), (1.5, True)],
-                         ids=['run-finished', 'clock-lost-mid-run'])
+@pytest.mark.parametrize('last_clock, error', [(2.0, False), (1.5, True), (2.5, True)],
+                         ids=['run-finished', 'clock-lost-mid-run', 'another-clock'])
 def test_a_clock_publisher_gone_is_an_error_unless_the_run_reached_its_duration(
         harness, last_clock, error):
     # The plant exits once its lockstep run has reached scenario.duration (2 s here).
