@@ -322,13 +322,17 @@ class NodeDiagnostics:
             # The plant leaves when its run has reached scenario.duration: the clock standing
             # exactly there with no publisher is the run's normal end, not a fault (another
             # clock, a simulator's or a bag's, that stops elsewhere still is).
-            finished = duration > 0.0 and \
-                self.node.get_clock().now().nanoseconds == round(duration * 1e9)
+            sim_now = self.node.get_clock().now().nanoseconds
+            finished = duration > 0.0 and sim_now == round(duration * 1e9)
             if clock is not None and clock.get_publisher_count() == 0 and not finished:
-                problems['clock'] = (DiagnosticStatus.ERROR, (
-                    f'use_sim_time is true but nothing publishes {clock.topic_name}: '
-                    'lockstep needs the plant simulator; with a robot, use clock_mode '
-                    'realtime and use_sim_time false'))
+                # As for an input: none yet is a loop still coming up (a plant that compiles
+                # its hot loops at its first start), a WARN; a clock that came (simulated
+                # time past 0) and went is an ERROR.
+                came = sim_now > 0
+                problems['clock'] = (DiagnosticStatus.ERROR if came else DiagnosticStatus.WARN, (
+                    f'use_sim_time is true but nothing publishes {clock.topic_name}'
+                    f'{"" if came else " (none yet)"}: lockstep needs the plant simulator; '
+                    'with a robot, use clock_mode realtime and use_sim_time false'))
         publishes_clock = any(p.topic_name == self.node.resolve_topic_name('/clock')
                               for p in self.node.publishers)
         if self._parameter('clock_mode', None) == 'lockstep' and not sim_time and \

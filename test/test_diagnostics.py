@@ -129,13 +129,16 @@ def test_an_input_timeout_of_zero_reports_no_silence(harness):
     assert not any('no effort_commands' in s.message for s in statuses(h))
 
 
-def test_use_sim_time_without_a_clock_publisher_is_an_error(harness):
+def test_use_sim_time_without_a_clock_publisher_yet_is_a_warning(harness):
+    # The plant may start seconds after the others (numba compiling at a first start): the
+    # loop is still coming up, as for an input that has not come yet.
     h = harness(ControllerNode, {'clock_mode': 'lockstep', 'use_sim_time': 'true'})
-    status = status_with(h, 'nothing publishes /clock')
+    status = status_with(h, 'nothing publishes /clock (none yet)')
     assert status is not None, [s.message for s in statuses(h)]
-    assert status.level == DiagnosticStatus.ERROR
-    assert h.spin_until(lambda: logged(h, 'ERROR', 'nothing publishes /clock'),
+    assert status.level == DiagnosticStatus.WARN
+    assert h.spin_until(lambda: logged(h, 'WARN', 'nothing publishes /clock (none yet)'),
                         SPIN_LIMIT), node_lines(h)
+    assert not logged(h, 'ERROR', 'nothing publishes /clock'), node_lines(h)
 
 
 @pytest.mark.parametrize('last_clock, error', [(2.0, False), (1.5, True), (2.5, True)],
@@ -157,7 +160,8 @@ def test_a_clock_publisher_gone_is_an_error_unless_the_run_reached_its_duration(
     problems = h.node.diagnostics._clock_problems(time.monotonic() + CLOCK_GRACE)
     if error:
         assert problems['clock'][0] == DiagnosticStatus.ERROR
-        assert 'nothing publishes /clock' in problems['clock'][1]
+        assert problems['clock'][1].startswith('use_sim_time is true but nothing publishes '
+                                               '/clock: ')
     else:
         assert 'clock' not in problems, problems
 
