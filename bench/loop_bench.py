@@ -79,46 +79,49 @@ def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO
     # A tree from before the realtime_priority parameter runs under chrt: the same policy
     # for every thread of its processes.
     own = (Path(tree) / 'ofc_nodes' / 'realtime.py').exists()
-    plant_priority = priority if plant_priority is None else plant_priority
 
-    def chrt(level):
+    def chrt(name):
+        level = process_priority(name, priority, plant_priority)
         return ['chrt', '--fifo', str(level)] if level and not own else []
     # Given, 0 too: a parameter file's realtime_priority does not decide a variant.
     per_node = node_overrides(clock, rate, duration, recorded=False,
                               realtime_priority=priority if own else None)
     if own:
-        per_node['plant_simulator']['realtime_priority'] = plant_priority
+        per_node['plant_simulator']['realtime_priority'] = process_priority(
+            'plant_simulator', priority, plant_priority)
     if layout == 'compose':
-        # One process: the highest priority asked, as ofc_nodes.spinning gives it.
-        top = max(priority, plant_priority)
-        return group.start('composed', chrt(top) + [
+        top = process_priority('composed', priority, plant_priority)
+        return group.start('composed', chrt('composed') + [
             sys.executable, '-m', 'ofc_nodes.tools.compose', '--scenario', str(params),
             '--clock', clock, '--rate', str(rate), '--duration', str(duration)]
             + (['--realtime-priority', str(top)] if own else []), cwd=cwd)
     hosted = ROBOT_NODES if layout == 'robot' else ()
     for node in NODES:
         if node not in hosted:
-            level = plant_priority if node == 'plant_simulator' else priority
             command = node_command(node, params, per_node[node], '', logs)
-            group.start(node, chrt(level) + command, cwd=cwd)
+            group.start(node, chrt(node) + command, cwd=cwd)
     if hosted:
         # Each node's overrides file (its own section) after the scenario, as ofc-loop's.
         files = [node_command(node, params, per_node[node], '', logs)[-1] for node in hosted]
         command = [sys.executable, '-m', 'ofc_nodes.robot', '--ros-args', '--params-file',
                    str(params)] + [item for path in files for item in ('--params-file', path)]
-        group.start('robot_nodes', chrt(priority) + command, cwd=cwd)
+        group.start('robot_nodes', chrt('robot_nodes') + command, cwd=cwd)
     return group['plant_simulator']
+
+
+def process_priority(name, priority, plant_priority=None):
+    """Return the SCHED_FIFO priority of the layout's process ``name`` (0: none)."""
+    plant = priority if plant_priority is None else plant_priority
+    if name == 'plant_simulator':
+        return plant
+    # One process of every node: the highest asked, as ofc_nodes.spinning gives it.
+    return max(priority, plant) if name == 'composed' else priority
 
 
 def check_priority(group, priority, plant_priority=None):
     """Raise unless every node process of ``group`` logged SCHED_FIFO (``plant_priority`` too)."""
     for process in group:
-        if process.name == 'plant_simulator' and plant_priority is not None:
-            level = plant_priority
-        elif process.name == 'composed':
-            level = max(priority, plant_priority or 0)  # one process: the highest
-        else:
-            level = priority
+        level = process_priority(process.name, priority, plant_priority)
         granted = f'SCHED_FIFO priority {level} for the'
         # chrt itself fails, with its message, where the system refuses.
         if level and granted not in process.log_text('stderr') and process.command[0] != 'chrt':

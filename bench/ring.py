@@ -36,6 +36,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
+from ofc_nodes.realtime import priority_argument, set_fifo_priority  # noqa: E402
 from ofc_nodes.tools.processes import clean_shared_memory  # noqa: E402
 from ofc_nodes.tools.processes import ProcessGroup  # noqa: E402
 from ofc_nodes.tools.processes import ros_environment  # noqa: E402
@@ -279,7 +280,6 @@ def node_main(args):
     if args.realtime_priority:
         # As the nodes' realtime_priority: every thread, before the first message. Refused,
         # the run stops: its numbers would pass for real-time ones.
-        from ofc_nodes.realtime import set_fifo_priority
         try:
             set_fifo_priority(args.realtime_priority)
         except OSError as error:
@@ -652,7 +652,7 @@ def parse_args(argv=None):
     parser.add_argument('--tolerant-shutdown', action='store_true',
                         help='nodes treat an exception raised after their context was shut '
                              'down (e.g. publish during SIGTERM) as a clean stop')
-    parser.add_argument('--realtime-priority', type=int, default=0, metavar='N',
+    parser.add_argument('--realtime-priority', type=priority_argument, default=0, metavar='N',
                         help="SCHED_FIFO at N for every node process's threads, as the "
                         "nodes' realtime_priority (default 0: the default scheduler)")
     parser.add_argument('--log-dir', help='where node logs go (default: a temp dir)')
@@ -671,10 +671,7 @@ def parse_args(argv=None):
                         help=argparse.SUPPRESS)
     parser.add_argument('--probe-call', choices=('executor', 'rclpy'), default='executor',
                         help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    if not 0 <= args.realtime_priority <= 99:
-        parser.error(f'--realtime-priority must be from 0 to 99, got {args.realtime_priority}')
-    return args
+    return parser.parse_args(argv)
 
 
 def main(argv=None):

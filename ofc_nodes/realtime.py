@@ -16,6 +16,7 @@ No rclpy here. Linux only; it needs ``CAP_SYS_NICE`` or an ``rtprio`` limit for 
 (``/etc/security/limits.conf``), as ros2_control's real-time set-up does.
 """
 
+import argparse
 import os
 import platform
 
@@ -84,6 +85,17 @@ def set_fifo_priority(priority, task_folder=TASK_FOLDER, reset_on_fork=False):
                 pass
         raise
     return sum(before is not None for before in done.values())
+
+
+def priority_argument(text):
+    """Return a command line's SCHED_FIFO priority, 0 (none) to 99 (an argparse ``type``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f'must be an integer from 0 to 99, got {text!r}')
+    return value
 
 
 def fifo_priority(thread_id=0):

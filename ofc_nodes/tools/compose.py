@@ -15,9 +15,10 @@ from ofc_nodes.controller import ControllerNode
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.parameters import ConfigurationError
 from ofc_nodes.plant_simulator import PlantSimulator
+from ofc_nodes.realtime import priority_argument
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.spinning import init, spin_nodes
-from ofc_nodes.tools.loop import node_overrides, priority_argument
+from ofc_nodes.tools.loop import node_overrides
 from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario
 import rclpy

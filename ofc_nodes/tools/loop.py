@@ -17,6 +17,7 @@ import sys
 import time
 
 import numpy as np
+from ofc_nodes.realtime import priority_argument
 from ofc_nodes.tools.processes import (allocate_domain_id, DISCOVERY_RANGE_VARIABLE,
                                        DISCOVERY_RANGES, ProcessGroup, ros_environment)
 from ofc_nodes.tools.trajectory_rows import recomputed_columns
@@ -41,17 +42,6 @@ LATENCY_PARAMETERS = (('plant_simulator', 'pose_latency', 'pose_latency'),
                       ('controller', 'computation_delay', 'computation_delay'))
 # Every logged column; the rows are matched by t.
 COMPARED_COLUMNS = tuple(name for name in TRAJECTORY_COLUMNS if name != 't')
-
-
-def priority_argument(text):
-    """Return ``--realtime-priority``'s value, an integer from 0 to 99 (argparse ``type``)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = None
-    if value is None or not 0 <= value <= 99:
-        raise argparse.ArgumentTypeError(f'must be an integer from 0 to 99, got {text!r}')
-    return value
 
 
 def build_parser():
