@@ -15,7 +15,9 @@ starts):
   ERROR above it (two hosts without clock synchronisation, or lockstep stamps in a real-time
   node);
 - a WARN for each of rclpy's QoS overrides (``qos_overrides.<topic>...``) given to the node
-  that no publisher or subscription of the node declared: it changes nothing.
+  that no publisher or subscription of the node declared: it changes nothing;
+- a WARN when the executor's thread runs below the ``realtime_priority`` asked (the system
+  refused it; ``real-time priority (SCHED_FIFO)`` is the one it runs at).
 
 The paper's conditions that a node checks after a run-time change are computed on a worker
 thread (:meth:`NodeDiagnostics.report_conditions_later`): a check takes tens of milliseconds,
@@ -31,6 +33,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from ofc_nodes.qos import create_publisher
+from ofc_nodes.realtime import fifo_priority
 from ofc_nodes.rclpy_compat import parameter_overrides
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile
@@ -49,6 +52,8 @@ DEFAULT_INPUT_TIMEOUT = 3.0
 CLOCK_GRACE = 1.5
 # How often the executor's thread looks for conditions computed on the worker thread [s].
 FINISHED_POLL = 0.01
+# The value with the executor thread's SCHED_FIFO priority (0: the default scheduler).
+SCHEDULING_KEY = 'real-time priority (SCHED_FIFO)'
 
 
 def qos_text(qos):
@@ -304,6 +309,7 @@ class NodeDiagnostics:
                     f'({qos_text(subscription.qos_profile)}) for {silent:.1f} s {since}, '
                     f'{subscription.get_publisher_count()} publisher(s) matched'))
         problems.update(self._clock_problems(now))
+        problems.update(self._scheduling_problems())
         problems.update(self.conditions)
         unused = sorted(name for name in parameter_overrides(self.node)
                         if name.startswith('qos_overrides.') and not self.node.has_parameter(name))
@@ -353,6 +359,19 @@ class NodeDiagnostics:
                     f'{limit:g} s): unsynchronised hosts, or a clock_mode / use_sim_time '
                     'mismatch'))
         return problems
+
+    def _scheduling_problems(self):
+        """Report the executor thread's SCHED_FIFO priority; a WARN if below the one asked."""
+        # This thread's: the executor's, which runs this timer and every callback.
+        running = fifo_priority()
+        self.values[SCHEDULING_KEY] = str(running)
+        asked = self._parameter('realtime_priority', 0)
+        if running >= asked:
+            return {}  # in one process of several nodes (ofc-robot) the highest asked
+        return {'scheduling': (DiagnosticStatus.WARN, (
+            f'realtime_priority {asked} asked, but the executor runs at SCHED_FIFO priority '
+            f'{running} (0: the default scheduler): the log at the start says why and how to '
+            'allow it'))}
 
     def _log_problems(self, problems):
         for key, (level, text) in problems.items():

@@ -100,6 +100,8 @@ def priority_argument(text):
 
 def fifo_priority(thread_id=0):
     """Return the ``SCHED_FIFO`` priority of a thread (this one by default); 0 if not FIFO."""
+    if not hasattr(os, 'sched_getscheduler'):
+        return 0  # no such scheduling (macOS, Windows): set_fifo_priority refuses there
     # Without the reset-on-fork flag, which Linux returns with the policy.
     policy = os.sched_getscheduler(thread_id) & ~getattr(os, 'SCHED_RESET_ON_FORK', 0)
     if policy != os.SCHED_FIFO:

@@ -8,7 +8,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from node_harness import Harness, PAPER_1
 from ofc_nodes.controller import ControllerNode
-from ofc_nodes.diagnostics import CLOCK_GRACE
+from ofc_nodes.diagnostics import CLOCK_GRACE, SCHEDULING_KEY
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.plant_simulator import PlantSimulator
 import pytest
@@ -238,3 +238,26 @@ def test_rejection_reasons_are_counted_apart_up_to_a_bound(harness):
     assert rejected[OTHER_REASONS] == 8
     assert rejected['gap of 0.000 s between poses: started again'] == 2
     assert sum(rejected.values()) == MAX_REJECTION_REASONS + 9
+
+
+@pytest.mark.parametrize('asked, running, warned', [
+    (7, 0, True), (7, 7, False), (7, 9, False), (0, 0, False)],
+    ids=['refused', 'granted', 'higher-in-one-process', 'none-asked'])
+def test_the_executor_threads_priority_is_reported_and_one_below_the_asked_warns(
+        harness, monkeypatch, asked, running, warned):
+    import ofc_nodes.diagnostics
+    monkeypatch.setattr(ofc_nodes.diagnostics, 'fifo_priority', lambda: running)
+    h = harness(ControllerNode, {'clock_mode': 'realtime', 'input_timeout': 0.0,
+                                 'realtime_priority': asked})
+    assert h.spin_until(lambda: len(statuses(h)) >= 1, SPIN_LIMIT)
+    values = {v.key: v.value for v in statuses(h)[-1].values}
+    assert values[SCHEDULING_KEY] == str(running)
+    problem = h.node.diagnostics.check().get('scheduling')
+    if warned:
+        assert problem == (DiagnosticStatus.WARN, (
+            'realtime_priority 7 asked, but the executor runs at SCHED_FIFO priority 0 (0: the '
+            'default scheduler): the log at the start says why and how to allow it'))
+        assert status_with(h, 'realtime_priority 7 asked') is not None
+    else:
+        assert problem is None
+

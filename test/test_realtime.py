@@ -226,6 +226,16 @@ def test_a_node_started_with_realtime_priority_runs_under_sched_fifo(tmp_path, r
         # rclpy's and Fast DDS's threads as well as the executor's.
         assert len(priorities) >= 2
         assert priorities == [1 if granted else 0] * len(priorities)
+        # Its diagnostics check the executor thread's priority: a WARN when refused. Those
+        # that name the pose it never got (input_timeout) show the checks ran.
+        deadline = time.monotonic() + PATIENCE
+        while node.running and time.monotonic() < deadline and \
+                'no pose on' not in node.log_text('stderr'):
+            time.sleep(0.05)
+        log = node.log_text('stderr')
+        assert 'no pose on' in log, log[-2000:]
+        assert ('realtime_priority 1 asked, but the executor runs at SCHED_FIFO priority 0'
+                in log) == refused, log[-2000:]
         assert node.stop(timeout=PATIENCE) == 0
         assert 'Traceback' not in node.log_text('stderr')
 
