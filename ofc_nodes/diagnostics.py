@@ -33,8 +33,8 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from ofc_nodes.qos import create_publisher
-from ofc_nodes.realtime import fifo_priority
 from ofc_nodes.rclpy_compat import parameter_overrides
+from ofc_nodes.realtime import fifo_priority
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile
 

@@ -260,4 +260,3 @@ def test_the_executor_threads_priority_is_reported_and_one_below_the_asked_warns
         assert status_with(h, 'realtime_priority 7 asked') is not None
     else:
         assert problem is None
-
