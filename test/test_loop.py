@@ -93,6 +93,14 @@ def test_lockstep_loop_matches_the_library_sampled_run(tmp_path, request, scenar
     with Reader(out / 'bag') as bag:
         counts = {c.topic: c.msgcount for c in bag.connections}
     assert counts['/reference_trajectory'] > 0
+    # Not the unstamped copy of wheel_torque: subscribed, it was a second publish per step.
+    assert '/effort_controller/commands' not in counts and \
+        '/effort_controller/commands' not in summary['messages']
+    # The loop's own pace: every torque, over less than the whole run's wall time.
+    pace = summary['loop_pace']
+    assert 0.0 < pace['seconds'] < rows / summary['steps_per_second']
+    assert pace['torques_per_second'] == pytest.approx(
+        (summary['messages']['/wheel_torque'] - 1) / pace['seconds'])
     # Every step once; a stall longer than lockstep.resend_period (a loaded machine) makes the
     # plant send its pose again, and the controller its torque: the same stamps again.
     final_ns = (rows - 1) * 10_000_000
@@ -123,6 +131,8 @@ def test_realtime_loop_at_200_hz_converges(tmp_path, request):
     assert errors['10'] < 0.1 * errors['1']
     assert summary['final']['err_norm'] < 0.1
     assert summary['all_finite']
+    # In real time a robot's effort controller may take the array: it is in the bag.
+    assert summary['messages']['/effort_controller/commands'] > 0
 
 
 def test_two_robots_in_two_namespaces_do_not_talk_to_each_other(tmp_path, request):

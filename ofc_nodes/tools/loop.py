@@ -687,6 +687,7 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     scenario, parameters_source = ran_scenario(scenario, readback, say)
     columns = recomputed_columns(recorder, scenario, start_ns)
     counts = dict(recorder.counts)
+    pace = recorder.torque_pace()
     recorder.destroy_node()
     parameter_node.destroy_node()
     rclpy.try_shutdown()
@@ -698,6 +699,9 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     extra = {'status': status, 'clock': args.clock, 'namespace': args.namespace,
              'domain_id': domain_id, 'bag': str(bag_path), 'logs': str(logs),
              'messages': counts, 'steps_per_second': columns['t'].size / wall,
+             # The loop alone, without the processes' start and the recording's end.
+             'loop_pace': None if pace is None else {'torques_per_second': pace[0],
+                                                     'seconds': pace[1]},
              'node_exit_codes': exits,
              'non_finite_published': {t: n for t, n in recorder.non_finite.items()
                                       if not (args.faults and t.endswith('/pose'))},
@@ -719,8 +723,11 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
 
 def report_run(summary, extra, steps, wall, rate, written, say):
     """Say how the run went, how far it is from the library's run, and what it wrote."""
-    say(f'ofc-loop: {extra["status"]}: {steps} steps in {wall:.1f} s '
-        f'({extra["steps_per_second"]:.0f} steps/s); final error norm '
+    pace = extra['loop_pace']
+    loop = '' if pace is None else (f'; the loop itself {pace["torques_per_second"]:.0f} '
+                                    f'steps/s over its {pace["seconds"]:.1f} s')
+    say(f'ofc-loop: {extra["status"]}: {steps} steps in {wall:.1f} s with start-up and '
+        f'recording ({extra["steps_per_second"]:.0f} steps/s{loop}); final error norm '
         f'{summary["final"]["err_norm"]:.3g}')
     if 'versus_library_sampled' in extra:
         comparison = extra['versus_library_sampled']

@@ -49,9 +49,29 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 CLOCK_LEAD_LIMIT_NS = 3600 * 1_000_000_000
 
 
-def recorded_topics(namespace, qos=STREAM_QOS):
-    """Return ``(topic, type, qos)`` of everything a loop publishes, under ``namespace``."""
-    prefix = f'/{namespace.strip("/")}/' if namespace.strip('/') else '/'
+def topic_prefix(namespace):
+    """Return ``/NS/`` for the robot's ``namespace``, ``/`` for none."""
+    return f'/{namespace.strip("/")}/' if namespace.strip('/') else '/'
+
+
+def recorded_topics(namespace, qos=STREAM_QOS, clock_mode='realtime'):
+    """
+    Return ``(topic, type, qos)`` of everything a loop publishes, under ``namespace``.
+
+    In lockstep, all but ``effort_controller/commands``: the controller publishes it only
+    while something subscribes, the lockstep plant takes ``wheel_torque``, which carries the
+    same torques with their stamp, and the recorder's subscription alone made the controller
+    publish a second message per step, ahead of the next pose (BENCHMARKS.md, "The user's
+    job, recorded").
+    """
+    prefix = topic_prefix(namespace)
+    topics = _every_topic(prefix, qos)
+    if clock_mode == 'lockstep':
+        return [item for item in topics if item[0] != prefix + TORQUE_COMMAND_TOPIC]
+    return topics
+
+
+def _every_topic(prefix, qos):
     return [(prefix + POSE_TOPIC, PoseStamped, qos),
             (prefix + RAW_POSE_TOPIC, PoseStamped, qos),
             (prefix + GROUND_TRUTH_TOPIC, Odometry, qos),
@@ -138,6 +158,9 @@ class Recorder(Node):
         self.first_truth_ns = None
         self.last_truth_ns = None
         self.last_torque_ns = None
+        # When the first and the newest torque arrived, and how many (the loop's pace).
+        self.torque_arrivals = (None, None, 0)
+        self.torque_topic = topic_prefix(namespace) + TORQUE_STAMPED_TOPIC
         self.counts = {}
         self.non_finite = {}
         self.undecodable = {}
@@ -149,7 +172,7 @@ class Recorder(Node):
         self.subscriptions_by_topic = {}
         # A connection is added at the topic's first message, when its publishers are known.
         self.connections = {}
-        for topic, message_type, topic_qos in recorded_topics(namespace, qos):
+        for topic, message_type, topic_qos in recorded_topics(namespace, qos, clock_mode):
             self.counts[topic] = 0
             self.subscriptions_by_topic[topic] = self.create_subscription(
                 message_type, topic, self._callback(topic, message_type), topic_qos, raw=True)
@@ -203,6 +226,11 @@ class Recorder(Node):
             # for its slowest reader, so taking must be quick.
             self.counts[topic] += 1
             self.pending.append((topic, message_type, raw, received_ns))
+            if topic == self.torque_topic:
+                # The middleware's reception time (the system clock), else now.
+                at = received_ns if received_ns is not None else time.time_ns()
+                first, _, count = self.torque_arrivals
+                self.torque_arrivals = (at if first is None else first, at, count + 1)
 
         return callback
 
@@ -327,6 +355,25 @@ class Recorder(Node):
         if self.first_torque_ns is None:
             self.first_torque_ns = stamp
         self.last_torque_ns = max(stamp, self.last_torque_ns or stamp)
+
+    def torque_pace(self):
+        """
+        Return the loop's own pace: torques per second from its first torque to its newest.
+
+        Returns
+        -------
+        tuple of float or None
+            ``(torques per second, seconds)`` between the middleware's reception times of
+            the first and the newest ``wheel_torque``; ``None`` before two have arrived. The
+            processes' start and the recording's end are not in it, as a bare ring's round
+            trips per second leave its start out.
+
+        """
+        first, last, count = self.torque_arrivals
+        if count < 2 or last <= first:
+            return None
+        seconds = (last - first) / 1e9
+        return (count - 1) / seconds, seconds
 
     def _keep_reference(self, topic, reference):
         self.reference.add(reference.start_ns, reference.times, reference.samples)
