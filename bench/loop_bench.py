@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 r"""
-Benchmark of the loop, without a recorder: lockstep rate and real-time timing, per layout.
+The loop per layout, without a recorder (but ``ofc-loop``): lockstep rate, real-time timing.
 
 - lockstep: ``--lockstep-scenario`` (paper-2, the user's main job) for ``--steps`` periods at
   the scenario's rate; the plant reports steps per second.
@@ -13,7 +13,11 @@ Layouts (``--layouts``, several are measured side by side, interleaved):
 - ``processes``: the four nodes in four processes, as ``ofc-loop`` starts them;
 - ``robot``: the plant in one process, the reference, observer and controller in another
   (``ofc-robot``, the composed bring-up a user picks for a fast loop);
-- ``compose``: all four in one process (``ofc-compose``).
+- ``compose``: all four in one process (``ofc-compose``);
+- ``ofc-loop``: lockstep only, the user's job as the README runs it: ``ofc-loop --scenario
+  SCENARIO`` of the tree, its whole duration (``--steps`` does not apply), recorder and all.
+  The figure is the plant's (the loop from its first step to its last); the whole run's,
+  start-up and recording included, is given beside it.
 
 Each configuration runs ``--repeats`` times and the median is quoted. With ``--base REV`` the
 tree of ``REV`` (``git archive``) runs too, interleaved, for the ratios of this tree to it;
@@ -45,6 +49,7 @@ from pathlib import Path
 import re
 import signal
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -65,7 +70,7 @@ LOCKSTEP_PATTERN = re.compile(r'(\d+) steps in ([\d.]+) s wall, ([\d.]+) steps/s
 REALTIME_PATTERN = re.compile(
     r'realtime timing: (\d+) poses, latency p50 ([\d.]+) us p99 ([\d.]+) us, missed (\d+) '
     r'\(([\d.]+) %\) periods without a new torque, late (\d+) \(([\d.]+) %\)')
-LAYOUTS = ('processes', 'robot', 'compose')
+LAYOUTS = ('processes', 'robot', 'compose', 'ofc-loop')
 ROBOT_NODES = ('reference', 'observer', 'controller')  # ofc-robot's
 
 
@@ -129,9 +134,50 @@ def check_priority(group, priority, plant_priority=None):
                                + process.log_text('stderr')[-1500:])
 
 
+def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
+    """
+    Run ``ofc-loop --scenario SCENARIO`` of ``tree`` as a user does, recorder and all.
+
+    Returns the plant's lockstep line, parsed (the loop from its first step to its last), the
+    whole run's steps per second (``whole_steps_per_s``: the processes' start and the
+    recording's end included, ofc-loop's own figure) and the load.
+    """
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)  # a fresh interpreter boots rclpy again
+    load_before = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as out:
+        subprocess.run([sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', scenario,
+                        '--out', out, '--quiet', '--domain-id',
+                        str(allocate_domain_id(f'loop-bench-{seed}'))]
+                       + (['--realtime-priority', str(priority)] if priority else []),
+                       cwd=str(tree), env=env, check=True, timeout=900,
+                       stdout=subprocess.DEVNULL)
+        summary = json.loads(Path(out, 'summary.json').read_text())
+        text = Path(out, 'logs', 'plant_simulator.stderr.log').read_text()
+        if priority:
+            check_logs(Path(out, 'logs'), priority)
+    match = LOCKSTEP_PATTERN.search(text)
+    return {'steps': int(match[1]), 'wall_s': float(match[2]), 'steps_per_s': float(match[3]),
+            'whole_steps_per_s': summary['steps_per_second'], 'load_before': load_before,
+            'load_after': os.getloadavg()[0]}
+
+
+def check_logs(folder, priority):
+    """Raise unless every node's log in ``folder`` says SCHED_FIFO at ``priority``."""
+    granted = f'SCHED_FIFO priority {priority} for the'
+    for node in NODES:
+        text = Path(folder, f'{node}.stderr.log').read_text()
+        if granted not in text:
+            raise RuntimeError(f'{node}: no {granted!r} in its log:\n{text[-1500:]}')
+
+
 def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, priority=0,
              plant_priority=None):
     """Run one layout of ``tree`` once; return the plant's timing line, parsed, and the load."""
+    if layout == 'ofc-loop':
+        if clock != 'lockstep' or plant_priority is not None:
+            raise ValueError('the ofc-loop layout runs lockstep, one priority for all')
+        return run_ofc_loop(scenario, seed, tree, priority)
     # The nodes import ofc_nodes and ofc_robot from ``tree``.
     env = dict(ros_environment(allocate_domain_id(f'loop-bench-{seed}')), PYTHONPATH=str(tree))
     load_before = os.getloadavg()[0]
@@ -209,8 +255,10 @@ def markdown(results, args):
     for (tree, layout, name), value in results['loop'].items():
         load = f'{value["load_before"]:.1f}-{value["load_after"]:.1f}'
         if name == 'lockstep':
+            whole = f' (whole run {value["whole_steps_per_s"]:.0f})' \
+                if 'whole_steps_per_s' in value else ''
             rows.append(f'| {tree} | {layout} | lockstep {args.lockstep_scenario} | '
-                        f'{value["steps_per_s"]:.0f} steps/s | - | - | - | - | {load} |')
+                        f'{value["steps_per_s"]:.0f} steps/s{whole} | - | - | - | - | {load} |')
         else:
             rows.append(f'| {tree} | {layout} | {name.replace("_", " ")} Hz '
                         f'{args.realtime_scenario} | {value["poses"]:.0f} | '
@@ -288,7 +336,7 @@ def main(argv=None):
                     loop_runs.setdefault((variant, layout, 'lockstep'), []).append(run_once(
                         layout, args.lockstep_scenario, 'lockstep', lockstep_rate,
                         args.steps / lockstep_rate, seed, trees[name], *levels(priority)))
-                for rate in args.rates:
+                for rate in args.rates if layout != 'ofc-loop' else ():
                     seed += 1
                     loop_runs.setdefault((variant, layout, f'realtime_{rate:g}'), []).append(
                         run_once(layout, args.realtime_scenario, 'realtime', rate,
