@@ -40,7 +40,6 @@ from ofc_robot import conditions
 from ofc_robot.controller import ReferenceSample
 from ofc_robot.model import require_finite, require_finite_vector, require_positive
 from ofc_robot.parameters import default
-from scipy.interpolate import PPoly
 
 # Peak of h' and h'' of the quintic smoothstep h(u) = 10 u^3 - 15 u^4 + 6 u^5: a rest-to-rest
 # velocity change dv over T has peak acceleration 1.875 dv / T and peak jerk 10/sqrt(3) dv / T^2.
@@ -751,6 +750,9 @@ class _Timing:
         if self.duration <= 0.0:
             self.total = 0.0
             return
+        # Imported here: scipy.interpolate takes 0.6 s to import, and every node imports
+        # this module through ofc_robot.scenario, while only the reference plans.
+        from scipy.interpolate import PPoly
         coefficients = np.array([piece[::-1] for piece in pieces]).T
         speed = PPoly(coefficients, np.asarray(breaks, dtype=float), extrapolate=False)
         self.distance = speed.antiderivative()
