@@ -16,8 +16,10 @@ Layouts (``--layouts``, several are measured side by side, interleaved):
 - ``compose``: all four in one process (``ofc-compose``);
 - ``ofc-loop``: lockstep only, the user's job as the README runs it: ``ofc-loop --scenario
   SCENARIO`` of the tree, its whole duration (``--steps`` does not apply), recorder and all.
-  The figure is the plant's (the loop from its first step to its last); the whole run's,
-  start-up and recording included, is given beside it.
+  The figure is the plant's (the loop from its first step to its last); beside it the whole
+  run's (start-up and recording included, ofc-loop's own figure), the wall time outside the
+  loop, and the CPU time of ofc-loop and its nodes (every process, their middleware's threads
+  too: the children's rusage).
 
 Each configuration runs ``--repeats`` times and the median is quoted. With ``--base REV`` the
 tree of ``REV`` (``git archive``) runs too, interleaved, for the ratios of this tree to it;
@@ -47,6 +49,7 @@ import json
 import os
 from pathlib import Path
 import re
+import resource
 import signal
 import statistics
 import subprocess
@@ -145,6 +148,8 @@ def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
     env = dict(os.environ, PYTHONPATH=str(tree))
     env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)  # a fresh interpreter boots rclpy again
     load_before = os.getloadavg()[0]
+    # ofc-loop waits for its node processes: their CPU time is in its children's.
+    cpu_before = resource.getrusage(resource.RUSAGE_CHILDREN)
     with tempfile.TemporaryDirectory() as out:
         subprocess.run([sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', scenario,
                         '--out', out, '--quiet', '--domain-id',
@@ -152,14 +157,20 @@ def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
                        + (['--realtime-priority', str(priority)] if priority else []),
                        cwd=str(tree), env=env, check=True, timeout=900,
                        stdout=subprocess.DEVNULL)
+        cpu_after = resource.getrusage(resource.RUSAGE_CHILDREN)
         summary = json.loads(Path(out, 'summary.json').read_text())
         text = Path(out, 'logs', 'plant_simulator.stderr.log').read_text()
         if priority:
             check_logs(Path(out, 'logs'), priority)
     match = LOCKSTEP_PATTERN.search(text)
-    return {'steps': int(match[1]), 'wall_s': float(match[2]), 'steps_per_s': float(match[3]),
-            'whole_steps_per_s': summary['steps_per_second'], 'load_before': load_before,
-            'load_after': os.getloadavg()[0]}
+    steps, loop_wall = int(match[1]), float(match[2])
+    return {'steps': steps, 'wall_s': loop_wall, 'steps_per_s': float(match[3]),
+            'whole_steps_per_s': summary['steps_per_second'],
+            # Start-up and the recording's end: the run's wall time outside the loop.
+            'outside_loop_s': summary['rows'] / summary['steps_per_second'] - loop_wall,
+            'cpu_s': sum(getattr(cpu_after, name) - getattr(cpu_before, name)
+                         for name in ('ru_utime', 'ru_stime')),
+            'load_before': load_before, 'load_after': os.getloadavg()[0]}
 
 
 def check_logs(folder, priority):
@@ -255,8 +266,9 @@ def markdown(results, args):
     for (tree, layout, name), value in results['loop'].items():
         load = f'{value["load_before"]:.1f}-{value["load_after"]:.1f}'
         if name == 'lockstep':
-            whole = f' (whole run {value["whole_steps_per_s"]:.0f})' \
-                if 'whole_steps_per_s' in value else ''
+            whole = (f' (whole run {value["whole_steps_per_s"]:.0f}; '
+                     f'{value["outside_loop_s"]:.1f} s outside the loop, CPU '
+                     f'{value["cpu_s"]:.1f} s)') if 'whole_steps_per_s' in value else ''
             rows.append(f'| {tree} | {layout} | lockstep {args.lockstep_scenario} | '
                         f'{value["steps_per_s"]:.0f} steps/s{whole} | - | - | - | - | {load} |')
         else:
