@@ -74,6 +74,9 @@ from ofc_robot.scenario import make_reference, nested_parameters
 from ofc_robot.simulation import period_ns
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+# Loaded at the start, not by a first goal's plan (ofc_robot.planning imports it there, so
+# that the other nodes need not): 0.6 s that would hold up the previews.
+import scipy.interpolate  # noqa: F401
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory

@@ -259,15 +259,17 @@ def test_the_recorder_does_not_import_the_controller_node():
     assert 'ofc_nodes.controller' not in modules
 
 
-@pytest.mark.parametrize('module', ['controller', 'observer', 'plant_simulator', 'reference'])
-def test_a_node_module_does_not_import_scipy_interpolate(module):
-    # 0.6 s of every node's start (ofc_robot.planning's splines, which only a plan needs).
+@pytest.mark.parametrize('module, loaded', [
+    ('controller', False), ('observer', False), ('plant_simulator', False), ('reference', True)])
+def test_only_the_reference_node_loads_scipy_interpolate(module, loaded):
+    # 0.6 s of a node's start (ofc_robot.planning's splines): the reference plans, and loads
+    # them at its start rather than at its first goal; the others need not.
     code = (f'import sys\nimport ofc_nodes.{module}\n'
             'print("scipy.interpolate" in sys.modules, "ofc_robot.planning" in sys.modules)\n')
     result = ManagedProcess(f'import-{module}', [sys.executable, '-c', code],
                             env=ros_environment(0), wall_limit=120.0).start()
     assert result.wait(120.0) == 0, result.log_text()
-    assert result.log_text().split()[-2:] == ['False', 'True'], result.log_text()
+    assert result.log_text().split()[-2:] == [str(loaded), 'True'], result.log_text()
 
 
 def test_unknown_parameter_stops_the_node_and_names_the_file(harness, tmp_path):
