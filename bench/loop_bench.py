@@ -17,9 +17,10 @@ Layouts (``--layouts``, several are measured side by side, interleaved):
 - ``ofc-loop``: lockstep only, the user's job as the README runs it: ``ofc-loop --scenario
   SCENARIO`` of the tree, its whole duration (``--steps`` does not apply), recorder and all.
   The figure is the plant's (the loop from its first step to its last); beside it the whole
-  run's (start-up and recording included, ofc-loop's own figure), the wall time outside the
-  loop, and the CPU time of ofc-loop and its nodes (every process, their middleware's threads
-  too: the children's rusage).
+  run's (start-up and recording included, ofc-loop's own figure), and, from ofc-loop's start
+  to its exit (the comparison with the library and the plots included), the wall time outside
+  the loop and the CPU time of ofc-loop and its nodes (every process, their middleware's
+  threads too: the children's rusage).
 
 Each configuration runs ``--repeats`` times and the median is quoted. With ``--base REV`` the
 tree of ``REV`` (``git archive``) runs too, interleaved, for the ratios of this tree to it;
@@ -150,6 +151,7 @@ def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
     load_before = os.getloadavg()[0]
     # ofc-loop waits for its node processes: their CPU time is in its children's.
     cpu_before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    started = time.monotonic()
     with tempfile.TemporaryDirectory() as out:
         subprocess.run([sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', scenario,
                         '--out', out, '--quiet', '--domain-id',
@@ -157,6 +159,8 @@ def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
                        + (['--realtime-priority', str(priority)] if priority else []),
                        cwd=str(tree), env=env, check=True, timeout=900,
                        stdout=subprocess.DEVNULL)
+        # What the user waits for: ofc-loop from its start to its exit, plots included.
+        job_wall = time.monotonic() - started
         cpu_after = resource.getrusage(resource.RUSAGE_CHILDREN)
         summary = json.loads(Path(out, 'summary.json').read_text())
         text = Path(out, 'logs', 'plant_simulator.stderr.log').read_text()
@@ -166,8 +170,9 @@ def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
     steps, loop_wall = int(match[1]), float(match[2])
     return {'steps': steps, 'wall_s': loop_wall, 'steps_per_s': float(match[3]),
             'whole_steps_per_s': summary['steps_per_second'],
-            # Start-up and the recording's end: the run's wall time outside the loop.
-            'outside_loop_s': summary['rows'] / summary['steps_per_second'] - loop_wall,
+            # Start-up, the recording's end, the comparison and the plots: the job's wall
+            # time outside the loop, over the same span as the CPU time.
+            'outside_loop_s': job_wall - loop_wall,
             'cpu_s': sum(getattr(cpu_after, name) - getattr(cpu_before, name)
                          for name in ('ru_utime', 'ru_stime')),
             'load_before': load_before, 'load_after': os.getloadavg()[0]}
@@ -311,6 +316,8 @@ def main(argv=None):
                         'ring (at N)')
     parser.add_argument('--json', default=None)
     args = parser.parse_args(argv)
+    if args.no_lockstep and 'ofc-loop' in args.layouts:
+        parser.error('the ofc-loop layout runs lockstep only: drop it or --no-lockstep')
     if args.quick:
         args.repeats, args.steps, args.seconds = 1, 1000, 8.0
     lockstep_rate = load_scenario(args.lockstep_scenario).rate_hz

@@ -290,7 +290,8 @@ class NodeDiagnostics:
 
         Also updates the ``clock - pose stamp`` value.
         """
-        problems = {}
+        # First: logged before an input's silence that the same check finds.
+        problems = self._scheduling_problems()
         now = time.monotonic()
         timeout = self._parameter('input_timeout', DEFAULT_INPUT_TIMEOUT)
         for name, topic in self.watched.items():
@@ -309,7 +310,6 @@ class NodeDiagnostics:
                     f'({qos_text(subscription.qos_profile)}) for {silent:.1f} s {since}, '
                     f'{subscription.get_publisher_count()} publisher(s) matched'))
         problems.update(self._clock_problems(now))
-        problems.update(self._scheduling_problems())
         problems.update(self.conditions)
         unused = sorted(name for name in parameter_overrides(self.node)
                         if name.startswith('qos_overrides.') and not self.node.has_parameter(name))
@@ -370,8 +370,8 @@ class NodeDiagnostics:
             return {}  # in one process of several nodes (ofc-robot) the highest asked
         return {'scheduling': (DiagnosticStatus.WARN, (
             f'realtime_priority {asked} asked, but the executor runs at SCHED_FIFO priority '
-            f'{running} (0: the default scheduler): the log at the start says why and how to '
-            'allow it'))}
+            f'{running} (0: the default scheduler): the log at the start says why (on Linux, '
+            'and how to allow it)'))}
 
     def _log_problems(self, problems):
         for key, (level, text) in problems.items():

@@ -74,9 +74,6 @@ from ofc_robot.scenario import make_reference, nested_parameters
 from ofc_robot.simulation import period_ns
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-# Loaded at the start, not by a first goal's plan (ofc_robot.planning imports it there, so
-# that the other nodes need not): 0.6 s that would hold up the previews.
-import scipy.interpolate  # noqa: F401
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -236,6 +233,18 @@ def apply_request(reference, t, kind, target):
     return timeline.cancel(t)
 
 
+def load_planner(config):
+    """
+    Load the splines of a plan's timing now if the reference plans (``type: goals``).
+
+    ``ofc_robot.planning`` imports ``scipy.interpolate`` only when it times a plan, so that
+    the nodes that never plan start 0.6 s sooner; a reference that takes goals loads it when
+    configured, not at its first goal, which it would hold up (and its previews) as long.
+    """
+    if config.planned:
+        import scipy.interpolate  # noqa: F401
+
+
 class ReferenceNode(ManagedNode):
     """
     The virtual robot (2) as a ROS node, managed (:mod:`ofc_nodes.lifecycle`).
@@ -255,6 +264,7 @@ class ReferenceNode(ManagedNode):
         self.config = self.configure_parameters(reference_specs(), self._build_config,
                                                 self._apply_config)
         config = self.config
+        load_planner(config)
         self.announced_ns = None  # the controller's tracking_start [ns], once read
         self.sent_until_ns = None
         self.status_sent = None
@@ -856,6 +866,7 @@ class ReferenceNode(ManagedNode):
         if config.reference_key == self.config.reference_key:
             config = replace(config, robot=self.config.robot)
         self.config = config
+        load_planner(config)
         self.guard.configure(config.pose_limits)
         # Off the executor's thread: the previews go on meanwhile.
         self.diagnostics.report_conditions_later(self._conditions(config))

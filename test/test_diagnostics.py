@@ -256,7 +256,8 @@ def test_the_executor_threads_priority_is_reported_and_one_below_the_asked_warns
     if warned:
         assert problem == (DiagnosticStatus.WARN, (
             'realtime_priority 7 asked, but the executor runs at SCHED_FIFO priority 0 (0: the '
-            'default scheduler): the log at the start says why and how to allow it'))
+            'default scheduler): the log at the start says why (on Linux, and how to allow '
+            'it)'))
         assert status_with(h, 'realtime_priority 7 asked') is not None
     else:
         assert problem is None

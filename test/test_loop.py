@@ -96,11 +96,14 @@ def test_lockstep_loop_matches_the_library_sampled_run(tmp_path, request, scenar
     # Not the unstamped copy of wheel_torque: subscribed, it was a second publish per step.
     assert '/effort_controller/commands' not in counts and \
         '/effort_controller/commands' not in summary['messages']
-    # The loop's own pace: every torque, over less than the whole run's wall time.
+    # The loop's own pace, as the plant saw it (from its first step to its last), over less
+    # than the whole run's wall time.
     pace = summary['loop_pace']
-    assert 0.0 < pace['seconds'] < rows / summary['steps_per_second']
-    assert pace['torques_per_second'] == pytest.approx(
-        (summary['messages']['/wheel_torque'] - 1) / pace['seconds'])
+    plant = re.search(r'(\d+) steps in ([\d.]+) s wall, ([\d.]+) steps/s',
+                      (out / 'logs' / 'plant_simulator.stderr.log').read_text())
+    assert int(plant[1]) == rows, plant[0]
+    assert pace['seconds'] == pytest.approx(float(plant[2]), rel=0.05, abs=0.05), plant[0]
+    assert pace['seconds'] < rows / summary['steps_per_second']
     # Every step once; a stall longer than lockstep.resend_period (a loaded machine) makes the
     # plant send its pose again, and the controller its torque: the same stamps again.
     final_ns = (rows - 1) * 10_000_000

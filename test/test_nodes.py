@@ -16,10 +16,11 @@ from ofc_nodes.qos import LATCHED_QOS, STREAM_QOS
 from ofc_nodes.reference import ReferenceNode
 from ofc_nodes.reference_message import from_message, to_message
 from ofc_nodes.tools.discovery import wait_for_peers
-from ofc_nodes.tools.processes import ManagedProcess, ros_environment
+from ofc_nodes.tools.processes import allocate_domain_id, ManagedProcess, ros_environment
 from ofc_nodes.tools.recorder import Recorder
 from ofc_robot.controller import control_law, ControllerGains
 from ofc_robot.observer import observer_step, velocity_estimate
+from ofc_robot.resources import resolve_config
 from ofc_robot.sampled import held_torque, observer_state_from_estimate
 from ofc_robot.scenario import load_scenario, scenario_from_parameters
 from ofc_robot.simulation import advance_plant
@@ -259,17 +260,42 @@ def test_the_recorder_does_not_import_the_controller_node():
     assert 'ofc_nodes.controller' not in modules
 
 
-@pytest.mark.parametrize('module, loaded', [
-    ('controller', False), ('observer', False), ('plant_simulator', False), ('reference', True)])
-def test_only_the_reference_node_loads_scipy_interpolate(module, loaded):
-    # 0.6 s of a node's start (ofc_robot.planning's splines): the reference plans, and loads
-    # them at its start rather than at its first goal; the others need not.
+@pytest.mark.parametrize('module', ['controller', 'observer', 'plant_simulator', 'reference'])
+def test_no_node_module_loads_scipy_interpolate(module):
+    # 0.6 s of a node's start (ofc_robot.planning's splines, which only a plan needs).
     code = (f'import sys\nimport ofc_nodes.{module}\n'
             'print("scipy.interpolate" in sys.modules, "ofc_robot.planning" in sys.modules)\n')
     result = ManagedProcess(f'import-{module}', [sys.executable, '-c', code],
                             env=ros_environment(0), wall_limit=120.0).start()
     assert result.wait(120.0) == 0, result.log_text()
-    assert result.log_text().split()[-2:] == [str(loaded), 'True'], result.log_text()
+    assert result.log_text().split()[-2:] == ['False', 'True'], result.log_text()
+
+
+CONFIGURED_REFERENCE = """
+import sys
+import rclpy
+from ofc_nodes.reference import ReferenceNode
+rclpy.init(args=['--ros-args', '--params-file', sys.argv[1]])
+node = ReferenceNode()
+print('configured', node.config.kind, 'scipy.interpolate' in sys.modules)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+@pytest.mark.parametrize('scenario, loaded', [
+    ('goals_wait', True), ('goals', True), ('paper_2', False)])
+def test_a_reference_that_takes_goals_loads_the_splines_when_configured(
+        scenario, loaded, request):
+    # Not at its first goal, which would wait 0.6 s for them, and its previews with it.
+    path = str(resolve_config(scenario))
+    result = ManagedProcess(f'configure-{scenario}', [
+        sys.executable, '-c', CONFIGURED_REFERENCE, path],
+        env=ros_environment(allocate_domain_id(request.node.nodeid)), wall_limit=120.0).start()
+    assert result.wait(120.0) == 0, result.log_text()
+    line = next(line for line in result.log_text().splitlines()
+                if line.startswith('configured '))
+    assert line.split()[-1] == str(loaded), result.log_text()
 
 
 def test_unknown_parameter_stops_the_node_and_names_the_file(harness, tmp_path):

@@ -226,8 +226,9 @@ def test_a_node_started_with_realtime_priority_runs_under_sched_fifo(tmp_path, r
         # rclpy's and Fast DDS's threads as well as the executor's.
         assert len(priorities) >= 2
         assert priorities == [1 if granted else 0] * len(priorities)
-        # Its diagnostics check the executor thread's priority: a WARN when refused. Those
-        # that name the pose it never got (input_timeout) show the checks ran.
+        # Its diagnostics check the executor thread's priority: a WARN when refused, logged
+        # before the one that names the pose it never got (input_timeout), which shows that
+        # the checks ran.
         deadline = time.monotonic() + PATIENCE
         while node.running and time.monotonic() < deadline and \
                 'no pose on' not in node.log_text('stderr'):

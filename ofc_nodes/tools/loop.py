@@ -687,7 +687,9 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     scenario, parameters_source = ran_scenario(scenario, readback, say)
     columns = recomputed_columns(recorder, scenario, start_ns)
     counts = dict(recorder.counts)
-    pace = recorder.torque_pace()
+    # Lockstep only: in real time the pace is the rate, and the controller's watchdog sends
+    # zero torques before the start and after the plant has gone.
+    pace = recorder.torque_pace() if args.clock == 'lockstep' else None
     recorder.destroy_node()
     parameter_node.destroy_node()
     rclpy.try_shutdown()

@@ -54,7 +54,7 @@ def topic_prefix(namespace):
     return f'/{namespace.strip("/")}/' if namespace.strip('/') else '/'
 
 
-def recorded_topics(namespace, qos=STREAM_QOS, clock_mode='realtime'):
+def recorded_topics(namespace, qos=STREAM_QOS, clock_mode='lockstep'):
     """
     Return ``(topic, type, qos)`` of everything a loop publishes, under ``namespace``.
 
