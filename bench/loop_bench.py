@@ -127,15 +127,21 @@ def process_priority(name, priority, plant_priority=None):
     return max(priority, plant) if name == 'composed' else priority
 
 
+def require_granted(name, log, level):
+    """Raise unless a node process's ``log`` says it runs under SCHED_FIFO at ``level``."""
+    granted = f'SCHED_FIFO priority {level} for the'
+    if granted not in log:
+        raise RuntimeError(f'{name}: no {granted!r} in its log, so not real time:\n'
+                           + log[-1500:])
+
+
 def check_priority(group, priority, plant_priority=None):
     """Raise unless every node process of ``group`` logged SCHED_FIFO (``plant_priority`` too)."""
     for process in group:
         level = process_priority(process.name, priority, plant_priority)
-        granted = f'SCHED_FIFO priority {level} for the'
         # chrt itself fails, with its message, where the system refuses.
-        if level and granted not in process.log_text('stderr') and process.command[0] != 'chrt':
-            raise RuntimeError(f'{process.name}: no {granted!r} in its log, so not real time:\n'
-                               + process.log_text('stderr')[-1500:])
+        if level and process.command[0] != 'chrt':
+            require_granted(process.name, process.log_text('stderr'), level)
 
 
 def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
@@ -164,8 +170,8 @@ def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
         cpu_after = resource.getrusage(resource.RUSAGE_CHILDREN)
         summary = json.loads(Path(out, 'summary.json').read_text())
         text = Path(out, 'logs', 'plant_simulator.stderr.log').read_text()
-        if priority:
-            check_logs(Path(out, 'logs'), priority)
+        for node in NODES if priority else ():
+            require_granted(node, Path(out, 'logs', f'{node}.stderr.log').read_text(), priority)
     match = LOCKSTEP_PATTERN.search(text)
     steps, loop_wall = int(match[1]), float(match[2])
     return {'steps': steps, 'wall_s': loop_wall, 'steps_per_s': float(match[3]),
@@ -176,15 +182,6 @@ def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
             'cpu_s': sum(getattr(cpu_after, name) - getattr(cpu_before, name)
                          for name in ('ru_utime', 'ru_stime')),
             'load_before': load_before, 'load_after': os.getloadavg()[0]}
-
-
-def check_logs(folder, priority):
-    """Raise unless every node's log in ``folder`` says SCHED_FIFO at ``priority``."""
-    granted = f'SCHED_FIFO priority {priority} for the'
-    for node in NODES:
-        text = Path(folder, f'{node}.stderr.log').read_text()
-        if granted not in text:
-            raise RuntimeError(f'{node}: no {granted!r} in its log:\n{text[-1500:]}')
 
 
 def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, priority=0,

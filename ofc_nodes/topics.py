@@ -26,3 +26,8 @@ PATH_TOPIC = 'path'
 GOAL_STATUS_TOPIC = 'goal_status'
 PLANNED_PATH_TOPIC = 'planned_path'
 REFERENCE_POSE_TOPIC = 'reference_pose'
+
+
+def topic_prefix(namespace):
+    """Return ``/NS/`` for a robot's ``namespace``, ``/`` for none: its topics' prefix."""
+    return f'/{namespace.strip("/")}/' if namespace.strip('/') else '/'

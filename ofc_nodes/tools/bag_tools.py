@@ -6,6 +6,7 @@ stamps, from 0), the wall clock in real time. Each topic carries the QoS its pub
 offered, as ``ros2 bag record`` writes it, so that a replay keeps the latched topics latched.
 """
 
+from ofc_nodes.topics import POSE_TOPIC, RAW_POSE_TOPIC, topic_prefix, TORQUE_STAMPED_TOPIC
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
                                 QosTime)
 from rosbags.rosbag2 import Reader
@@ -88,15 +89,14 @@ def seconds(stamp):
 
 def torques(bag_path, namespace=''):
     """Return sorted ``(stamp [s], first effort, second effort)`` of ``wheel_torque``."""
-    prefix = f'/{namespace.strip("/")}' if namespace.strip('/') else ''
     return sorted((seconds(m.header.stamp), *m.effort)
-                  for m in read_topic(bag_path, f'{prefix}/wheel_torque'))
+                  for m in read_topic(bag_path, topic_prefix(namespace) + TORQUE_STAMPED_TOPIC))
 
 
 def first_pose_stamp(bag_path, namespace=''):
     """Return the stamp [s] of the first pose the plant published."""
-    prefix = f'/{namespace.strip("/")}' if namespace.strip('/') else ''
-    for topic in (f'{prefix}/pose_raw', f'{prefix}/pose'):
+    prefix = topic_prefix(namespace)
+    for topic in (prefix + RAW_POSE_TOPIC, prefix + POSE_TOPIC):
         poses = read_topic(bag_path, topic)
         if poses:
             return min(seconds(m.header.stamp) for m in poses)

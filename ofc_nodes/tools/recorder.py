@@ -28,8 +28,8 @@ from ofc_nodes.reference_message import from_payload
 from ofc_nodes.tools.bag_tools import bag_qos
 from ofc_nodes.topics import (ADAPTATION_TOPIC, EMERGENCY_STOP_TOPIC, ESTIMATE_TOPIC,
                               GROUND_TRUTH_TOPIC, JOINT_STATES_TOPIC, OBSERVER_STATE_TOPIC,
-                              POSE_TOPIC, RAW_POSE_TOPIC, REFERENCE_TOPIC, TORQUE_COMMAND_TOPIC,
-                              TORQUE_STAMPED_TOPIC)
+                              POSE_TOPIC, RAW_POSE_TOPIC, REFERENCE_TOPIC, topic_prefix,
+                              TORQUE_COMMAND_TOPIC, TORQUE_STAMPED_TOPIC)
 from ofc_nodes.wire import (decode_estimate, decode_float64_array, decode_joints, decode_pose,
                             Estimate, header_stamp_ns, Joints, Pose)
 from ofc_robot.adaptation import ESTIMATE_NAMES
@@ -47,11 +47,6 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 # run seconds of backlog ahead of the /clock and ground truth already taken (1.01 s was seen);
 # a wall-clock stamp in a lockstep run is decades ahead. An hour tells the two apart.
 CLOCK_LEAD_LIMIT_NS = 3600 * 1_000_000_000
-
-
-def topic_prefix(namespace):
-    """Return ``/NS/`` for the robot's ``namespace``, ``/`` for none."""
-    return f'/{namespace.strip("/")}/' if namespace.strip('/') else '/'
 
 
 def recorded_topics(namespace, qos=STREAM_QOS, clock_mode='lockstep'):
@@ -158,8 +153,8 @@ class Recorder(Node):
         self.first_truth_ns = None
         self.last_truth_ns = None
         self.last_torque_ns = None
-        # When the first and the newest torque arrived, and how many (the loop's pace).
-        self.torque_arrivals = (None, None, 0)
+        # When the first and the newest torque arrived (the loop's pace).
+        self.torque_arrivals = (None, None)
         self.torque_topic = topic_prefix(namespace) + TORQUE_STAMPED_TOPIC
         self.counts = {}
         self.non_finite = {}
@@ -229,8 +224,7 @@ class Recorder(Node):
             if topic == self.torque_topic:
                 # The middleware's reception time (the system clock), else now.
                 at = received_ns if received_ns is not None else time.time_ns()
-                first, _, count = self.torque_arrivals
-                self.torque_arrivals = (at if first is None else first, at, count + 1)
+                self.torque_arrivals = (self.torque_arrivals[0] or at, at)
 
         return callback
 
@@ -369,7 +363,7 @@ class Recorder(Node):
             trips per second leave its start out.
 
         """
-        first, last, count = self.torque_arrivals
+        (first, last), count = self.torque_arrivals, self.counts[self.torque_topic]
         if count < 2 or last <= first:
             return None
         seconds = (last - first) / 1e9
