@@ -8,6 +8,11 @@ VPY := $(VENV)/bin/python
 PIP := $(VPY) -m pip --disable-pip-version-check --require-virtualenv --timeout 60 --retries 5
 STAMP := $(VENV)/.stamp
 TEST_TIMEOUT ?= 600
+# Test files run on this many pytest-xdist workers at once, each file whole in one worker (its
+# module fixtures run once) and each worker in its own part of OFC_DOMAIN_ID_RANGE
+# (test/conftest.py). Most multi-process tests wait on their nodes more than they compute, so
+# two workers on two cores take less time; TEST_JOBS=0 runs the tests one after another.
+TEST_JOBS ?= 2
 
 .PHONY: venv demo test clean distclean
 
@@ -35,7 +40,8 @@ demo: venv
 		'continuous/: library). Compare loop/summary.json "versus_library_sampled".'
 
 test: venv
-	$(VPY) -m pytest -q test --timeout=$(TEST_TIMEOUT) --durations=15
+	$(VPY) -m pytest -q test -n $(TEST_JOBS) --dist loadfile --timeout=$(TEST_TIMEOUT) \
+		--durations=15
 
 clean:
 	rm -rf results build install log .pytest_cache *.egg-info

@@ -2,17 +2,26 @@
 Test set-up: DDS stays on this host, and every test that uses ROS gets its own domain.
 
 Domain ids come from ``OFC_DOMAIN_ID_RANGE`` (``LOW-HIGH``; 140-232 when it is unset), so two
-suites on one machine, each given its own range, never share a domain.
+suites on one machine, each given its own range, never share a domain. Under ``pytest -n N``
+(pytest-xdist, as ``make test`` runs) each worker takes its own part of that range, so two
+tests running at once never share one either.
 """
 
 import gc
 import os
 
 from node_harness import Harness, PAPER_1
-from ofc_nodes.tools.processes import allocate_domain_id, DOMAIN_ID_RANGE_VARIABLE, ros_environment
+from ofc_nodes.tools.processes import (allocate_domain_id, DOMAIN_ID_RANGE_VARIABLE,
+                                       ros_environment, share_of_domain_range)
 import pytest
 
 os.environ.setdefault(DOMAIN_ID_RANGE_VARIABLE, '140-232')
+# The whole suite's range (test_processes checks this worker's part of it).
+SUITE_RANGE_VARIABLE = 'OFC_TEST_SUITE_DOMAIN_ID_RANGE'
+os.environ.setdefault(SUITE_RANGE_VARIABLE, os.environ[DOMAIN_ID_RANGE_VARIABLE])
+if 'PYTEST_XDIST_WORKER' in os.environ:  # 'gw0', 'gw1', ...: set by pytest-xdist
+    os.environ[DOMAIN_ID_RANGE_VARIABLE] = share_of_domain_range(
+        int(os.environ['PYTEST_XDIST_WORKER'][2:]), int(os.environ['PYTEST_XDIST_WORKER_COUNT']))
 
 # Set once for the whole session: Fast DDS reads its profile when the first participant of
 # the process is made.

@@ -5,6 +5,7 @@ The test process itself never imports rclpy: every ROS participant runs in a chi
 with ManagedProcess, on a domain id of its own and with discovery limited to localhost.
 """
 
+import os
 from pathlib import Path
 import signal
 import subprocess
@@ -12,7 +13,7 @@ import sys
 import time
 import xml.etree.ElementTree as ElementTree
 
-from ofc_nodes.tools.processes import allocate_domain_id
+from ofc_nodes.tools.processes import allocate_domain_id, share_of_domain_range
 from ofc_nodes.tools.processes import BOOTSTRAP_GUARD
 from ofc_nodes.tools.processes import DISCOVERY_RANGE_VARIABLE
 from ofc_nodes.tools.processes import ManagedProcess
@@ -178,6 +179,43 @@ def test_allocate_domain_id(monkeypatch):
             allocate_domain_id('anything')
     with pytest.raises(ValueError):
         allocate_domain_id('x', 10, 9)
+
+
+@pytest.mark.parametrize('configured, count', [('140-232', 2), ('140-232', 3), ('7-7', 1),
+                                               ('200-232', 4), ('10-12', 3)])
+def test_the_parts_of_a_domain_range_are_disjoint_and_cover_it(monkeypatch, configured, count):
+    monkeypatch.setenv('OFC_DOMAIN_ID_RANGE', configured)
+    low, high = map(int, configured.split('-'))
+    parts = [tuple(map(int, share_of_domain_range(index, count).split('-')))
+             for index in range(count)]
+    ids = [i for first, last in parts for i in range(first, last + 1)]
+    assert ids == list(range(low, high + 1))  # each id once, in order: disjoint and whole
+    sizes = [last - first + 1 for first, last in parts]
+    assert max(sizes) - min(sizes) <= 1
+    # Every test of a worker gets an id of its part.
+    monkeypatch.setenv('OFC_DOMAIN_ID_RANGE', share_of_domain_range(count - 1, count))
+    assert parts[-1][0] <= allocate_domain_id('test_x') <= parts[-1][1]
+
+
+def test_this_test_worker_runs_in_its_own_part_of_the_suite_domain_range(monkeypatch):
+    # conftest.py: under pytest -n N each worker takes one part; alone, the suite's whole range.
+    here = os.environ['OFC_DOMAIN_ID_RANGE']
+    worker = os.environ.get('PYTEST_XDIST_WORKER')
+    monkeypatch.setenv('OFC_DOMAIN_ID_RANGE', os.environ['OFC_TEST_SUITE_DOMAIN_ID_RANGE'])
+    if worker is None:
+        assert here == os.environ['OFC_TEST_SUITE_DOMAIN_ID_RANGE']
+    else:
+        assert here == share_of_domain_range(int(worker[2:]),
+                                             int(os.environ['PYTEST_XDIST_WORKER_COUNT']))
+
+
+def test_a_domain_range_too_small_for_its_parts_is_refused(monkeypatch):
+    monkeypatch.setenv('OFC_DOMAIN_ID_RANGE', '200-201')
+    with pytest.raises(ValueError, match='200-201 has 2 ids, fewer than the 3 parts'):
+        share_of_domain_range(0, 3)
+    for index in (-1, 2):
+        with pytest.raises(ValueError, match='expected 0 to 1'):
+            share_of_domain_range(index, 2)
 
 
 def test_ofc_loop_names_a_bad_domain_id_range_without_a_traceback(monkeypatch, capsys,

@@ -216,21 +216,27 @@ def test_the_suite_starts_together_and_tracks_as_the_library(tmp_path, request, 
         domain_id = allocate_domain_id(f'{request.node.nodeid}-{attempt}')
         folder = tmp_path / str(attempt)
         folder.mkdir()
-        results, first_torque_ms = start_and_compare(folder, domain_id, order, stop_publisher)
+        results, first_torque_ms, observer_lag_ms = start_and_compare(
+            folder, domain_id, order, stop_publisher)
         reports.append(f'(t, error, library) {results}; first torque {first_torque_ms:.0f} ms '
-                       'after t = 0')
-        if first_torque_ms <= PROMPT_MS:
+                       f'after t = 0; the observer started {observer_lag_ms:.0f} ms after it')
+        if first_torque_ms <= PROMPT_MS and observer_lag_ms == 0:
             break
     else:
-        pytest.fail('no run had its first torque within 50 ms of t = 0 (a starved machine, or '
-                    'a start that leaves the robot behind its reference):\n'
-                    + '\n'.join(reports))
+        pytest.fail('no run had its first torque within 50 ms of t = 0 and its observer started '
+                    'at t = 0 (a starved machine, or a start that leaves the robot behind its '
+                    'reference):\n' + '\n'.join(reports))
     assert all(abs(error / expected - 1.0) < TOLERANCE for _, error, expected in results), \
         '\n'.join(reports)
 
 
 def start_and_compare(tmp_path, ros_domain, order, stop_publisher):
-    """Run the loop once; check the one start; return the errors and the first torque."""
+    """
+    Run the loop once and check its one start.
+
+    Returns the tracking errors, when the law's first torque came after t = 0 [ms] and when
+    the pose that the observer started again from was stamped after t = 0 [ms].
+    """
     with running_loop(tmp_path, ros_domain, order, stop_publisher) as loop:
         loop.run_until(CHECK_TIMES[-1] + 0.05)
         loop.spin_until(lambda: len(loop.messages('observer')) >= 1 and
@@ -244,11 +250,22 @@ def start_and_compare(tmp_path, ros_domain, order, stop_publisher):
         assert len(loop.starts) == 1, loop.starts
         start = loop.starts[0]
         assert set(loop.reference_starts) == {start // 1000 * 1000}
+        # The observer starts again at that pose, or, when the announcement reached it only
+        # after a later pose (a starved machine: seen with two test workers on two cores), at
+        # the newest, warning with both stamps beyond a period. Such a run is not prompt.
         observer_values = loop.diagnostics['/observer'][-1][1]
-        assert observer_values['start: estimate started at [s]'] == f'{start / 1e9:.6f}'
-        for node in ('observer', 'controller'):
-            assert not [m for m in loop.messages(node) if 'start:' in m], loop.messages(node)
-    return results, first_torque_ms
+        observer_started = observer_values['start: estimate started at [s]']
+        observer_lag_ms = round((float(observer_started) * 1e9 - start) / 1e6, 3)
+        assert observer_lag_ms >= 0, (observer_started, start)
+        if observer_started == f'{start / 1e9:.6f}':
+            observer_lag_ms = 0.0
+            for node in ('observer', 'controller'):
+                assert not [m for m in loop.messages(node) if 'start:' in m], loop.messages(node)
+        elif observer_lag_ms > PERIOD_NS / 1e6:
+            assert [m for m in loop.messages('observer')
+                    if f"start: the observer's estimate at {observer_started} s" in m
+                    and f'({start / 1e9:.6f} s)' in m], loop.messages('observer')
+    return results, first_torque_ms, observer_lag_ms
 
 
 def test_a_reference_that_starts_before_the_controller_can_drive_is_reported(tmp_path,

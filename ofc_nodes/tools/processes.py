@@ -235,6 +235,45 @@ def allocate_domain_id(seed, low=None, high=None):
     return low + digest % (high - low + 1)
 
 
+def share_of_domain_range(index, count):
+    """
+    Return one of ``count`` disjoint parts of the configured domain id range.
+
+    Tests that run side by side (``pytest -n``, one worker each) must not meet in a domain:
+    :func:`allocate_domain_id` maps tests to ids that may collide, which is harmless only one
+    after another. Giving each worker its own part keeps two running tests apart.
+
+    Parameters
+    ----------
+    index : int
+        Which part, 0 to ``count - 1`` (the worker's number).
+    count : int
+        How many parts (workers).
+
+    Returns
+    -------
+    str
+        ``'LOW-HIGH'``, for ``OFC_DOMAIN_ID_RANGE``: the range of ``OFC_DOMAIN_ID_RANGE`` (else
+        ``DEFAULT_DOMAIN_ID_RANGE``) cut into ``count`` parts as equal as they can be.
+
+    Raises
+    ------
+    ValueError
+        If ``index`` is not in 0 to ``count - 1``, or the range has fewer ids than ``count``.
+
+    """
+    low, high = _configured_range()
+    size = high - low + 1
+    if not 0 <= index < count:
+        raise ValueError(f'part {index} of {count}: expected 0 to {count - 1}')
+    if size < count:
+        raise ValueError(f'domain id range {low}-{high} has {size} ids, fewer than the '
+                         f'{count} parts asked; give {DOMAIN_ID_RANGE_VARIABLE} a wider one')
+    first = low + index * size // count
+    last = low + (index + 1) * size // count - 1
+    return f'{first}-{last}'
+
+
 def clean_shared_memory(timeout=10.0):
     """
     Remove Fast DDS shared-memory files left in /dev/shm by killed participants.
