@@ -33,7 +33,9 @@ interleaved with the loop runs, and the ratios are taken against it. The load av
 recorded before and after each run. ``--realtime-priority 0 50`` runs every configuration
 (and the ring) twice, interleaved: on the ordinary scheduler and under SCHED_FIFO at 50 (the
 nodes' ``realtime_priority``; a run whose log does not show it granted stops the benchmark);
-``50/60`` gives the plant 60 and the other nodes 50 (the ring runs at 50).
+``50/60`` gives the plant 60 and the other nodes 50 (the ring runs at 50). A ``+lock`` suffix
+(``0 0+lock``) also sets every node's ``lock_memory`` (``processes`` and ``robot`` only; a run
+whose nodes do not log their memory locked stops the benchmark).
 Run from the repository root (``--quick``: one repeat of short runs, about 5 minutes per
 tree)::
 
@@ -75,11 +77,14 @@ REALTIME_PATTERN = re.compile(
     r'realtime timing: (\d+) poses, latency p50 ([\d.]+) us p99 ([\d.]+) us, missed (\d+) '
     r'\(([\d.]+) %\) periods without a new torque, late (\d+) \(([\d.]+) %\)')
 LAYOUTS = ('processes', 'robot', 'compose', 'ofc-loop')
+# The variant suffix that locks the nodes' memory, and what their log says then.
+LOCK_SUFFIX = '+lock'
+MEMORY_LOCKED = 'memory locked (mlockall MCL_CURRENT | MCL_FUTURE)'
 ROBOT_NODES = ('reference', 'observer', 'controller')  # ofc-robot's
 
 
 def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO_ROOT,
-                 priority=0, plant_priority=None):
+                 priority=0, plant_priority=None, lock=False):
     """Start the nodes of one layout of ``tree`` in ``group``; return the plant's process."""
     # In ``tree``'s folder: ``python -m`` puts the working folder first on sys.path, before
     # PYTHONPATH, so from anywhere else a node would import that folder's ofc_nodes.
@@ -98,6 +103,11 @@ def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO
     if own:
         per_node['plant_simulator']['realtime_priority'] = process_priority(
             'plant_simulator', priority, plant_priority)
+    if lock:
+        if layout not in ('processes', 'robot'):
+            raise ValueError(f'+lock is for the processes and robot layouts, not {layout}')
+        for overrides in per_node.values():
+            overrides['lock_memory'] = True
     if layout == 'compose':
         top = process_priority('composed', priority, plant_priority)
         return group.start('composed', chrt('composed') + [
@@ -135,13 +145,20 @@ def require_granted(name, log, level):
                            + log[-1500:])
 
 
-def check_priority(group, priority, plant_priority=None):
-    """Raise unless every node process of ``group`` logged SCHED_FIFO (``plant_priority`` too)."""
+def check_priority(group, priority, plant_priority=None, lock=False):
+    """
+    Raise unless every node process of ``group`` logged SCHED_FIFO (``plant_priority`` too).
+
+    With ``lock``, also unless each logged its memory locked.
+    """
     for process in group:
         level = process_priority(process.name, priority, plant_priority)
         # chrt itself fails, with its message, where the system refuses.
         if level and process.command[0] != 'chrt':
             require_granted(process.name, process.log_text('stderr'), level)
+        if lock and MEMORY_LOCKED not in process.log_text('stderr'):
+            raise RuntimeError(f'{process.name}: no {MEMORY_LOCKED!r} in its log:\n'
+                               + process.log_text('stderr')[-1500:])
 
 
 def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
@@ -185,11 +202,12 @@ def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
 
 
 def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, priority=0,
-             plant_priority=None):
+             plant_priority=None, lock=False):
     """Run one layout of ``tree`` once; return the plant's timing line, parsed, and the load."""
     if layout == 'ofc-loop':
-        if clock != 'lockstep' or plant_priority is not None:
-            raise ValueError('the ofc-loop layout runs lockstep, one priority for all')
+        if clock != 'lockstep' or plant_priority is not None or lock:
+            raise ValueError('the ofc-loop layout runs lockstep, one priority for all, '
+                             'unlocked')
         return run_ofc_loop(scenario, seed, tree, priority)
     # The nodes import ofc_nodes and ofc_robot from ``tree``.
     env = dict(ros_environment(allocate_domain_id(f'loop-bench-{seed}')), PYTHONPATH=str(tree))
@@ -197,14 +215,14 @@ def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, prio
     with tempfile.TemporaryDirectory() as logs:
         with ProcessGroup(log_dir=logs, env=env, wall_limit=duration * 20 + 120) as group:
             plant = start_layout(group, layout, scenario, clock, rate, duration, logs, tree,
-                                 priority, plant_priority)
+                                 priority, plant_priority, lock)
             # Real time: the plant runs from its start until it is stopped, then reports.
             awaited = 'steps/s' if clock == 'lockstep' else 'state: running'
             if not plant.wait_for_output(awaited, timeout=duration * 20 + 60, stream='stderr'):
                 raise RuntimeError(f'{layout} {clock}: no {awaited!r}:\n' + '\n'.join(
                     process.log_text()[-1500:] for process in group))
-            if priority or plant_priority:
-                check_priority(group, priority, plant_priority)
+            if priority or plant_priority or lock:
+                check_priority(group, priority, plant_priority, lock)
             if clock == 'realtime':
                 time.sleep(duration)
                 # The plant first, while the nodes still answer: its timing line would count
@@ -226,11 +244,16 @@ def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, prio
 
 
 def priority_setting(text):
-    """Return ``N`` or ``N/P`` (nodes, plant; SCHED_FIFO priorities 0-99) checked (argparse)."""
-    parts = text.split('/')
+    """
+    Return ``N`` or ``N/P`` (nodes, plant; SCHED_FIFO priorities 0-99) checked (argparse).
+
+    Either may end in ``+lock`` (every node's ``lock_memory``).
+    """
+    parts = text.removesuffix(LOCK_SUFFIX).split('/')
     if not 1 <= len(parts) <= 2 or not all(
             part.isdigit() and 0 <= int(part) <= 99 for part in parts):
-        raise argparse.ArgumentTypeError(f'N or N/P with priorities from 0 to 99, got {text!r}')
+        raise argparse.ArgumentTypeError(f'N or N/P with priorities from 0 to 99, each maybe '
+                                         f'with {LOCK_SUFFIX}, got {text!r}')
     return text
 
 
@@ -322,8 +345,8 @@ def main(argv=None):
     loop_runs, ring_runs = {}, {priority: [] for priority in priorities}
 
     def levels(setting):
-        nodes, _, plant = setting.partition('/')
-        return int(nodes), int(plant) if plant else None
+        nodes, _, plant = setting.removesuffix(LOCK_SUFFIX).partition('/')
+        return int(nodes), int(plant) if plant else None, setting.endswith(LOCK_SUFFIX)
     seed = 0
 
     def label(name, priority):

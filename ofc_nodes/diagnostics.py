@@ -17,7 +17,8 @@ starts):
 - a WARN for each of rclpy's QoS overrides (``qos_overrides.<topic>...``) given to the node
   that no publisher or subscription of the node declared: it changes nothing;
 - a WARN when the executor's thread runs below the ``realtime_priority`` asked (the system
-  refused it; ``real-time priority (SCHED_FIFO)`` is the one it runs at).
+  refused it; ``real-time priority (SCHED_FIFO)`` is the one it runs at), and one when
+  ``lock_memory`` asked and no memory of the process is locked (``memory locked [MiB]``).
 
 The paper's conditions that a node checks after a run-time change are computed on a worker
 thread (:meth:`NodeDiagnostics.report_conditions_later`): a check takes tens of milliseconds,
@@ -34,7 +35,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from ofc_nodes.qos import create_publisher
 from ofc_nodes.rclpy_compat import parameter_overrides
-from ofc_nodes.realtime import fifo_priority
+from ofc_nodes.realtime import fifo_priority, locked_kib
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile
 
@@ -54,6 +55,8 @@ CLOCK_GRACE = 1.5
 FINISHED_POLL = 0.01
 # The value with the executor thread's SCHED_FIFO priority (0: the default scheduler).
 SCHEDULING_KEY = 'real-time priority (SCHED_FIFO)'
+# The value with the process's locked memory (VmLck, 0: not locked).
+LOCKED_MEMORY_KEY = 'memory locked [MiB]'
 
 
 def qos_text(qos):
@@ -291,7 +294,7 @@ class NodeDiagnostics:
         Also updates the ``clock - pose stamp`` value.
         """
         # First: logged before an input's silence that the same check finds.
-        problems = self._scheduling_problems()
+        problems = {**self._scheduling_problems(), **self._memory_lock_problems()}
         now = time.monotonic()
         timeout = self._parameter('input_timeout', DEFAULT_INPUT_TIMEOUT)
         for name, topic in self.watched.items():
@@ -372,6 +375,16 @@ class NodeDiagnostics:
             f'realtime_priority {asked} asked, but the executor runs at SCHED_FIFO priority '
             f'{running} (0: the default scheduler): the log at the start says why (on Linux, '
             'and how to allow it)'))}
+
+    def _memory_lock_problems(self):
+        """Report the process's locked memory; a WARN if ``lock_memory`` asked and none is."""
+        locked = locked_kib()
+        self.values[LOCKED_MEMORY_KEY] = f'{locked / 1024:.0f}'
+        if locked or not self._parameter('lock_memory', False):
+            return {}
+        return {'memory lock': (DiagnosticStatus.WARN, (
+            'lock_memory asked, but no memory of this process is locked: the log at the start '
+            'says why (on Linux, and how to allow it)'))}
 
     def _log_problems(self, problems):
         for key, (level, text) in problems.items():

@@ -37,7 +37,8 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 # Read at construction, before any configure: whether to start, and how the process spins.
 AT_CONSTRUCTION = [spec for spec in shared_specs()
-                   if spec.name in ('autostart', 'executor', 'realtime_priority')]
+                   if spec.name in ('autostart', 'executor', 'realtime_priority',
+                                    'lock_memory')]
 CONFIGURE, ACTIVATE = 'configure', 'activate'
 
 

@@ -12,16 +12,27 @@ ordinary thread is late however high the executor's priority. Under ``SCHED_FIFO
 thread runs before every ordinary one, and one of equal priority waits until the running one
 blocks (BENCHMARKS.md, "Real-time priority", measures what it changes).
 
-No rclpy here. Linux only; it needs ``CAP_SYS_NICE`` or an ``rtprio`` limit for the user
-(``/etc/security/limits.conf``), as ros2_control's real-time set-up does.
+Memory locking (:func:`lock_memory`, the ``lock_memory`` parameter) is ros2_control's
+``lock_memory`` as well: ``mlockall(MCL_CURRENT | MCL_FUTURE)``, so that no page of the process
+is paged out or first touched, with a page fault, in the loop.
+
+No rclpy here. Linux only; the priority needs ``CAP_SYS_NICE`` or an ``rtprio`` limit for the
+user (``/etc/security/limits.conf``), the lock ``CAP_IPC_LOCK`` or ``memlock unlimited``, as
+ros2_control's real-time set-up does.
 """
 
 import argparse
+import ctypes
 import os
 import platform
+import resource
 
 # The threads of this process, one folder per thread id (Linux).
 TASK_FOLDER = '/proc/self/task'
+STATUS_FILE = '/proc/self/status'
+# mlockall(2) flags (Linux) and the capability that lifts RLIMIT_MEMLOCK (capability.h).
+MCL_CURRENT, MCL_FUTURE = 1, 2
+CAP_IPC_LOCK = 14
 
 
 def set_fifo_priority(priority, task_folder=TASK_FOLDER, reset_on_fork=False):
@@ -107,3 +118,59 @@ def fifo_priority(thread_id=0):
     if policy != os.SCHED_FIFO:
         return 0
     return os.sched_getparam(thread_id).sched_priority
+
+
+def _status_field(name, status_file=STATUS_FILE):
+    """Return a field of /proc/self/status (``VmLck``, ``CapEff``) as text, None if absent."""
+    try:
+        with open(status_file) as status:
+            for line in status:
+                key, _, value = line.partition(':')
+                if key == name:
+                    return value.strip()
+    except OSError:
+        pass
+    return None
+
+
+def locked_kib(status_file=STATUS_FILE):
+    """Return how much of this process's memory is locked (``VmLck``) [KiB]; 0 if unknown."""
+    value = _status_field('VmLck', status_file)
+    return int(value.split()[0]) if value else 0
+
+
+def lock_memory(status_file=STATUS_FILE):
+    """
+    Lock every page of this process in memory, now and from now on, as ros2_control does.
+
+    ``mlockall(MCL_CURRENT | MCL_FUTURE)``: what is mapped now is read in and stays, and so
+    does what is mapped later, when it is mapped.
+
+    Returns
+    -------
+    int
+        The memory locked [KiB] (``VmLck``).
+
+    Raises
+    ------
+    OSError
+        If the system has no ``mlockall``, refuses it, or the lock would make a later
+        allocation fail: without ``CAP_IPC_LOCK`` the locked memory may not grow past
+        ``RLIMIT_MEMLOCK``, and with ``MCL_FUTURE`` an allocation past it fails (a Python
+        ``MemoryError`` in the loop, long after the start). So a limit other than unlimited
+        is refused before locking anything.
+
+    """
+    if platform.system() != 'Linux':
+        raise OSError(f'no mlockall here ({platform.system()})')
+    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    capabilities = _status_field('CapEff', status_file)
+    allowed = capabilities is not None and (int(capabilities, 16) >> CAP_IPC_LOCK) & 1
+    if soft != resource.RLIM_INFINITY and not allowed:
+        raise OSError(f'RLIMIT_MEMLOCK is {soft // 1024} KiB and the process has no '
+                      'CAP_IPC_LOCK: locked, it could not allocate past that limit')
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        error = ctypes.get_errno()
+        raise OSError(error, f'mlockall: {os.strerror(error)}')
+    return locked_kib(status_file)

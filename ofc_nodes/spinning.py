@@ -16,7 +16,7 @@ import threading
 import traceback
 
 from ofc_nodes.parameters import ConfigurationError, params_files
-from ofc_nodes.realtime import set_fifo_priority
+from ofc_nodes.realtime import lock_memory, set_fifo_priority
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
@@ -115,6 +115,8 @@ def spin_nodes(nodes, kind, done=None):
             executor = SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)
+        # Locked first: reading every page in is work that must not run at SCHED_FIFO.
+        use_memory_lock(nodes)
         use_realtime_priority(nodes)
         # What start-up allocated (rclpy, numpy, sympy, the nodes) lives as long as the
         # process: out of the collector's sight, a full collection no longer walks it.
@@ -176,6 +178,40 @@ def use_realtime_priority(nodes):
     logger.info(f'real-time scheduling: SCHED_FIFO priority {asked} for the {count} threads '
                 'of this process')
     return asked
+
+
+def use_memory_lock(nodes):
+    """
+    Lock the process's memory if a node's ``lock_memory`` asks (any of them).
+
+    Parameters
+    ----------
+    nodes : list of rclpy.node.Node
+        The process's nodes; those without the parameter ask nothing.
+
+    Returns
+    -------
+    bool
+        Whether the memory is locked: False if none asked or the system refused it (the first
+        node's log then warns, with the reason and the fix).
+
+    """
+    if not any(node.has_parameter('lock_memory') and node.get_parameter('lock_memory').value
+               for node in nodes):
+        return False
+    logger = nodes[0].get_logger()
+    try:
+        locked = lock_memory()
+    except OSError as error:
+        # A warning, not an error, as for the priority: the loop runs, pages may fault.
+        fix = (' It needs CAP_IPC_LOCK, or memlock unlimited for this user '
+               '(/etc/security/limits.conf: "USER - memlock unlimited"), as ros2_control\'s '
+               'real-time set-up needs' if sys.platform == 'linux' else '')
+        logger.warn(f'lock_memory: not allowed here ({error}); running unlocked.{fix}')
+        return False
+    logger.info(f'memory locked (mlockall MCL_CURRENT | MCL_FUTURE): {locked / 1024:.0f} MiB '
+                'of this process')
+    return True
 
 
 def destroy_nodes(nodes):

@@ -204,6 +204,11 @@ SCHEMA = (
           'thread only); in one process the highest asked; 0: the ordinary scheduler. Linux; '
           'without CAP_SYS_NICE or an rtprio limit the node warns and runs on the ordinary '
           'scheduler', NODES, True, '', 0, 99, read_only=True),
+    Entry('lock_memory', False, "lock every page of the node's process in memory (mlockall "
+          "MCL_CURRENT | MCL_FUTURE, as ros2_control's lock_memory), so that none is paged out "
+          'or first touched in the loop; in one process, if any node asks. Linux; without '
+          'CAP_IPC_LOCK or memlock unlimited the node warns and runs unlocked', NODES, True,
+          read_only=True),
     Entry('input_timeout', 3.0, 'an input with no message for this long is reported on '
           '/diagnostics and in the log, naming its topic and QoS: a WARN while it has never '
           'arrived (the robot still coming up), an ERROR once it arrived and stopped (0: '

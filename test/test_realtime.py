@@ -1,6 +1,9 @@
 """
 ``realtime_priority``: SCHED_FIFO for every thread of a node's process, or a warning.
 
+``lock_memory`` (at the end): mlockall, or a warning, before anything is locked where a later
+allocation could fail.
+
 The library function (:func:`ofc_nodes.realtime.set_fifo_priority`) on fakes: its checks, and
 all or none when the system refuses. Then in fresh processes, so that the test process keeps
 its own scheduler: the function on a process with two threads, and a node started as
@@ -11,14 +14,15 @@ warning and every thread must keep the default scheduler.
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
 from types import SimpleNamespace
 
 from ofc_nodes import realtime
-from ofc_nodes.realtime import set_fifo_priority
-from ofc_nodes.spinning import use_realtime_priority
+from ofc_nodes.realtime import lock_memory, locked_kib, set_fifo_priority
+from ofc_nodes.spinning import use_memory_lock, use_realtime_priority
 from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup, ros_environment
 from ofc_robot.resources import resolve_config
 import pytest
@@ -104,12 +108,15 @@ def test_a_refusal_leaves_every_thread_as_it_was(fake_threads):
     assert scheduler.policies == before
 
 
-def fake_node(priority=None):
+def fake_node(priority=None, lock=None):
+    """Return a node with ``realtime_priority`` and ``lock_memory`` where given (not None)."""
     warnings, infos = [], []
     logger = SimpleNamespace(warn=warnings.append, info=infos.append)
+    given = (('realtime_priority', priority), ('lock_memory', lock))
+    parameters = {name: value for name, value in given if value is not None}
     return SimpleNamespace(
-        has_parameter=lambda name: priority is not None and name == 'realtime_priority',
-        get_parameter=lambda name: SimpleNamespace(value=priority),
+        has_parameter=lambda name: name in parameters,
+        get_parameter=lambda name: SimpleNamespace(value=parameters[name]),
         get_logger=lambda: logger, warnings=warnings, infos=infos)
 
 
@@ -283,3 +290,139 @@ def test_ofc_loop_with_a_priority_runs_its_nodes_and_recorder_at_it_and_matches_
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['recorder_realtime_priority'] == (0 if recorder_refused else 1)
     assert summary['versus_library_sampled']['max_abs_difference'] < 1e-9
+
+
+def status_file(tmp_path, capabilities, locked_kib_value=0):
+    path = tmp_path / 'status'
+    path.write_text(f'Name:\tpython\nVmLck:\t    {locked_kib_value} kB\nCapEff:\t{capabilities}\n')
+    return str(path)
+
+
+class FakeLibc:
+
+    def __init__(self, result):
+        self.result, self.calls = result, []
+
+    def mlockall(self, flags):
+        self.calls.append(flags)
+        return self.result
+
+
+@pytest.fixture
+def fake_libc(monkeypatch):
+    libc = FakeLibc(0)
+    monkeypatch.setattr(realtime.ctypes, 'CDLL', lambda name, use_errno: libc)
+    return libc
+
+
+# CapEff of root (every capability) and of a process without CAP_IPC_LOCK (bit 14).
+ALL_CAPABILITIES = '000001ffffffffff'
+WITHOUT_IPC_LOCK = f'{0x1ffffffffff & ~(1 << 14):016x}'
+
+
+def test_a_memory_lock_that_could_fail_a_later_allocation_is_refused_unlocked(
+        tmp_path, monkeypatch, fake_libc):
+    monkeypatch.setattr(realtime.resource, 'getrlimit', lambda which: (8192 * 1024, 8192 * 1024))
+    with pytest.raises(OSError, match='RLIMIT_MEMLOCK is 8192 KiB and the process has no '
+                                      'CAP_IPC_LOCK'):
+        lock_memory(status_file(tmp_path, WITHOUT_IPC_LOCK))
+    assert fake_libc.calls == []  # nothing locked
+
+
+@pytest.mark.parametrize('limit, capabilities', [
+    (8192 * 1024, ALL_CAPABILITIES), (realtime.resource.RLIM_INFINITY, WITHOUT_IPC_LOCK)])
+def test_memory_is_locked_now_and_from_now_on_where_allowed(tmp_path, monkeypatch, fake_libc,
+                                                            limit, capabilities):
+    monkeypatch.setattr(realtime.resource, 'getrlimit', lambda which: (limit, limit))
+    assert lock_memory(status_file(tmp_path, capabilities, 204800)) == 204800
+    assert fake_libc.calls == [realtime.MCL_CURRENT | realtime.MCL_FUTURE] == [3]
+
+
+def test_a_refused_mlockall_raises_with_its_reason(tmp_path, monkeypatch, fake_libc):
+    fake_libc.result = -1
+    monkeypatch.setattr(realtime.ctypes, 'get_errno', lambda: 12)
+    with pytest.raises(OSError, match='mlockall: Cannot allocate memory'):
+        lock_memory(status_file(tmp_path, ALL_CAPABILITIES))
+
+
+def test_the_locked_memory_is_read_from_the_status(tmp_path):
+    assert locked_kib(status_file(tmp_path, ALL_CAPABILITIES, 1536)) == 1536
+    assert locked_kib(str(tmp_path / 'missing')) == 0
+
+
+def test_the_memory_is_locked_if_any_node_of_the_process_asks(monkeypatch):
+    calls = []
+    monkeypatch.setattr('ofc_nodes.spinning.lock_memory', lambda: calls.append(1) or 300 * 1024)
+    nodes = [fake_node(lock=False), fake_node(), fake_node(lock=True)]
+    assert use_memory_lock(nodes) is True
+    assert calls == [1]
+    assert nodes[0].infos == ['memory locked (mlockall MCL_CURRENT | MCL_FUTURE): 300 MiB of '
+                              'this process']
+    assert use_memory_lock([fake_node(lock=False), fake_node()]) is False
+    assert calls == [1]
+
+
+def test_a_refused_memory_lock_is_a_warning_with_the_fix(monkeypatch):
+    def refuse():
+        raise OSError('RLIMIT_MEMLOCK is 64 KiB and the process has no CAP_IPC_LOCK: locked, '
+                      'it could not allocate past that limit')
+    monkeypatch.setattr('ofc_nodes.spinning.lock_memory', refuse)
+    node = fake_node(lock=True)
+    assert use_memory_lock([node]) is False
+    assert node.infos == []
+    (warning,) = node.warnings
+    assert warning.startswith('lock_memory: not allowed here (RLIMIT_MEMLOCK is 64 KiB')
+    assert warning.endswith('running unlocked. It needs CAP_IPC_LOCK, or memlock unlimited for '
+                            'this user (/etc/security/limits.conf: "USER - memlock unlimited"), '
+                            "as ros2_control's real-time set-up needs")
+
+
+def locked_of(pid):
+    return locked_kib(f'/proc/{pid}/status')
+
+
+LOCKED = 'memory locked (mlockall MCL_CURRENT | MCL_FUTURE):'
+LOCK_REFUSED = 'lock_memory: not allowed here'
+
+
+@pytest.mark.parametrize('allowed', [True, False], ids=['allowed', 'refused'])
+def test_a_node_started_with_lock_memory_locks_its_process_or_warns(tmp_path, request, allowed):
+    # Refused: no CAP_IPC_LOCK (dropped from the bounding set, which a root process needs for
+    # it) and a 64 KiB RLIMIT_MEMLOCK. Allowed: as the test runs (CI runs as root).
+    for tool in ('setpriv', 'prlimit'):
+        assert shutil.which(tool), f'{tool} (util-linux) is needed for this test'
+    prefix = [] if allowed else (['setpriv', '--bounding-set', '-ipc_lock'] * (os.geteuid() == 0)
+                                 + ['prlimit', '--memlock=65536', '--'])
+    if allowed:
+        assert os.geteuid() == 0 or realtime.resource.getrlimit(
+            realtime.resource.RLIMIT_MEMLOCK)[0] == realtime.resource.RLIM_INFINITY, \
+            'run as root, or with memlock unlimited, to test the lock granted'
+    env = ros_environment(allocate_domain_id(request.node.nodeid))
+    with ProcessGroup(log_dir=tmp_path, env=env, wall_limit=300) as group:
+        node = group.start('observer', prefix + [
+            sys.executable, '-m', 'ofc_nodes.observer', '--ros-args', '--params-file', PAPER_1,
+            '-p', 'clock_mode:=realtime', '-p', 'lock_memory:=true'])
+        deadline = time.monotonic() + PATIENCE
+        while node.running and time.monotonic() < deadline and not any(
+                line in node.log_text('stderr') for line in (LOCKED, LOCK_REFUSED)):
+            time.sleep(0.05)
+        log = node.log_text('stderr')
+        assert (LOCKED in log, LOCK_REFUSED in log) == (allowed, not allowed), log[-2000:]
+        if allowed:
+            # The whole process: far more than the libraries' code that a fault reads in.
+            assert locked_of(node.pid) > 50 * 1024
+        else:
+            assert '[WARN] [' in log.split(LOCK_REFUSED)[0].splitlines()[-1]
+            assert 'RLIMIT_MEMLOCK is 64 KiB' in log and locked_of(node.pid) == 0
+        # Its diagnostics: a WARN while asked and not locked, logged before the one that names
+        # the pose it never got (input_timeout), which shows that the checks ran.
+        deadline = time.monotonic() + PATIENCE
+        while node.running and time.monotonic() < deadline and \
+                'no pose on' not in node.log_text('stderr'):
+            time.sleep(0.05)
+        log = node.log_text('stderr')
+        assert 'no pose on' in log, log[-2000:]
+        assert ('lock_memory asked, but no memory of this process is locked' in log) == \
+            (not allowed), log[-2000:]
+        assert node.stop(timeout=PATIENCE) == 0
+        assert 'Traceback' not in node.log_text('stderr')
