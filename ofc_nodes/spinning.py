@@ -182,19 +182,10 @@ def use_realtime_priority(nodes):
 
 def use_memory_lock(nodes):
     """
-    Lock the process's memory if a node's ``lock_memory`` asks (any of them).
+    Lock the process's memory if one of ``nodes`` asks (``lock_memory``), else nothing.
 
-    Parameters
-    ----------
-    nodes : list of rclpy.node.Node
-        The process's nodes; those without the parameter ask nothing.
-
-    Returns
-    -------
-    bool
-        Whether the memory is locked: False if none asked or the system refused it (the first
-        node's log then warns, with the reason and the fix).
-
+    As :func:`use_realtime_priority`, a refusal is a warning in the first node's log, with
+    the reason and the fix. Returns whether the memory is locked.
     """
     if not any(node.has_parameter('lock_memory') and node.get_parameter('lock_memory').value
                for node in nodes):

@@ -214,17 +214,27 @@ GRANTED = 'real-time scheduling: SCHED_FIFO priority 1 for the'
 REFUSED = 'realtime_priority 1: not allowed here'
 
 
+def start_observer(group, setting, prefix=()):
+    """Start an observer as ``ros2 run`` does, in real time with ``-p setting``."""
+    return group.start('observer', [*prefix, sys.executable, '-m', 'ofc_nodes.observer',
+                                    '--ros-args', '--params-file', PAPER_1,
+                                    '-p', 'clock_mode:=realtime', '-p', setting])
+
+
+def log_once_it_says(node, *texts):
+    """Return the node's log once it has one of ``texts`` (or it exited, or PATIENCE)."""
+    deadline = time.monotonic() + PATIENCE
+    while node.running and time.monotonic() < deadline and not any(
+            text in node.log_text('stderr') for text in texts):
+        time.sleep(0.05)
+    return node.log_text('stderr')
+
+
 def test_a_node_started_with_realtime_priority_runs_under_sched_fifo(tmp_path, request):
     env = ros_environment(allocate_domain_id(request.node.nodeid))
     with ProcessGroup(log_dir=tmp_path, env=env, wall_limit=300) as group:
-        node = group.start('observer', [
-            sys.executable, '-m', 'ofc_nodes.observer', '--ros-args', '--params-file', PAPER_1,
-            '-p', 'clock_mode:=realtime', '-p', 'realtime_priority:=1'])
-        deadline = time.monotonic() + PATIENCE
-        while node.running and time.monotonic() < deadline and not any(
-                line in node.log_text('stderr') for line in (GRANTED, REFUSED)):
-            time.sleep(0.05)
-        log = node.log_text('stderr')
+        node = start_observer(group, 'realtime_priority:=1')
+        log = log_once_it_says(node, GRANTED, REFUSED)
         granted, refused = GRANTED in log, REFUSED in log
         assert granted != refused, log[-2000:]
         if refused:
@@ -236,11 +246,7 @@ def test_a_node_started_with_realtime_priority_runs_under_sched_fifo(tmp_path, r
         # Its diagnostics check the executor thread's priority: a WARN when refused, logged
         # before the one that names the pose it never got (input_timeout), which shows that
         # the checks ran.
-        deadline = time.monotonic() + PATIENCE
-        while node.running and time.monotonic() < deadline and \
-                'no pose on' not in node.log_text('stderr'):
-            time.sleep(0.05)
-        log = node.log_text('stderr')
+        log = log_once_it_says(node, 'no pose on')
         assert 'no pose on' in log, log[-2000:]
         assert ('realtime_priority 1 asked, but the executor runs at SCHED_FIFO priority 0'
                 in log) == refused, log[-2000:]
@@ -399,14 +405,8 @@ def test_a_node_started_with_lock_memory_locks_its_process_or_warns(tmp_path, re
             'run as root, or with memlock unlimited, to test the lock granted'
     env = ros_environment(allocate_domain_id(request.node.nodeid))
     with ProcessGroup(log_dir=tmp_path, env=env, wall_limit=300) as group:
-        node = group.start('observer', prefix + [
-            sys.executable, '-m', 'ofc_nodes.observer', '--ros-args', '--params-file', PAPER_1,
-            '-p', 'clock_mode:=realtime', '-p', 'lock_memory:=true'])
-        deadline = time.monotonic() + PATIENCE
-        while node.running and time.monotonic() < deadline and not any(
-                line in node.log_text('stderr') for line in (LOCKED, LOCK_REFUSED)):
-            time.sleep(0.05)
-        log = node.log_text('stderr')
+        node = start_observer(group, 'lock_memory:=true', prefix)
+        log = log_once_it_says(node, LOCKED, LOCK_REFUSED)
         assert (LOCKED in log, LOCK_REFUSED in log) == (allowed, not allowed), log[-2000:]
         if allowed:
             # The whole process: far more than the libraries' code that a fault reads in.
@@ -416,11 +416,7 @@ def test_a_node_started_with_lock_memory_locks_its_process_or_warns(tmp_path, re
             assert 'RLIMIT_MEMLOCK is 64 KiB' in log and locked_of(node.pid) == 0
         # Its diagnostics: a WARN while asked and not locked, logged before the one that names
         # the pose it never got (input_timeout), which shows that the checks ran.
-        deadline = time.monotonic() + PATIENCE
-        while node.running and time.monotonic() < deadline and \
-                'no pose on' not in node.log_text('stderr'):
-            time.sleep(0.05)
-        log = node.log_text('stderr')
+        log = log_once_it_says(node, 'no pose on')
         assert 'no pose on' in log, log[-2000:]
         assert ('lock_memory asked, but no memory of this process is locked' in log) == \
             (not allowed), log[-2000:]
