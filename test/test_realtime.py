@@ -264,6 +264,11 @@ def test_ofc_loop_asks_every_node_for_the_priority_or_refuses_it_early(capsys, t
                    for values in node_overrides('realtime', 500.0, 0.0).values())
     assert node_overrides('realtime', 500.0, 0.0, realtime_priority=0)['observer'][
         'realtime_priority'] == 0
+    # --lock-memory, the same way.
+    locked = node_overrides('realtime', 500.0, 0.0, lock_memory=True)
+    assert all(locked[node]['lock_memory'] is True for node in NODES)
+    assert not any('lock_memory' in values
+                   for values in node_overrides('realtime', 500.0, 0.0).values())
     for tool, main, extra in (('ofc-loop', loop_main, ['--out', str(tmp_path)]),
                               ('ofc-compose', compose_main, [])):
         with pytest.raises(SystemExit) as exit_info:
@@ -422,3 +427,36 @@ def test_a_node_started_with_lock_memory_locks_its_process_or_warns(tmp_path, re
             (not allowed), log[-2000:]
         assert node.stop(timeout=PATIENCE) == 0
         assert 'Traceback' not in node.log_text('stderr')
+
+
+@pytest.mark.parametrize('tool', ['ofc-loop', 'ofc-compose'])
+def test_lock_memory_on_the_command_line_asks_every_node(tool):
+    from ofc_nodes.tools.compose import build_parser as compose_parser, node_settings
+    from ofc_nodes.tools.loop import build_parser as loop_parser
+    parser = loop_parser() if tool == 'ofc-loop' else compose_parser()
+    extra = ['--out', 'x'] if tool == 'ofc-loop' else []
+    assert parser.parse_args(['--scenario', 'paper-1', *extra, '--lock-memory']).lock_memory
+    assert parser.parse_args(['--scenario', 'paper-1', *extra]).lock_memory is None
+    if tool == 'ofc-compose':
+        settings = node_settings(parser.parse_args(['--scenario', 'paper-1', '--lock-memory']))
+        assert len(settings) == 4 and all(values['lock_memory'] for *_, values in settings)
+
+
+def test_ofc_loop_with_lock_memory_locks_every_node_and_matches_the_library(tmp_path, request):
+    from ofc_nodes.tools.processes import ManagedProcess
+    assert os.geteuid() == 0 or realtime.resource.getrlimit(
+        realtime.resource.RLIMIT_MEMLOCK)[0] == realtime.resource.RLIM_INFINITY, \
+        'run as root, or with memlock unlimited, to test the lock granted'
+    out = tmp_path / 'run'
+    domain_id = allocate_domain_id(request.node.nodeid)
+    loop = ManagedProcess('ofc_loop', [
+        sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', 'paper-1', '--duration',
+        '3', '--lock-memory', '--out', str(out), '--domain-id', str(domain_id), '--quiet'],
+        env=ros_environment(domain_id), log_dir=tmp_path, wall_limit=280)
+    loop.start()
+    assert loop.wait(300) == 0, loop.log_text()[-3000:]
+    logs = {path.name: path.read_text() for path in (out / 'logs').glob('*.stderr.log')}
+    assert len(logs) == 4
+    assert all(LOCKED in text for text in logs.values()), logs
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['versus_library_sampled']['max_abs_difference'] < 1e-9

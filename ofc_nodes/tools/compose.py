@@ -52,15 +52,21 @@ def build_parser():
                         help="every node's realtime_priority: SCHED_FIFO at N (1-99) for this "
                         'process, 0 the ordinary scheduler (default: as the parameter file '
                         'says, 0 if it does not)')
+    parser.add_argument('--lock-memory', action='store_const', const=True, default=None,
+                        help="every node's lock_memory: this process locks its memory "
+                        '(mlockall; default: as the parameter file says, unlocked if it does '
+                        'not)')
     return parser
 
 
-def node_arguments(params_file, namespace, clock, rate, duration, realtime_priority=None):
+def node_arguments(params_file, namespace, clock, rate, duration, realtime_priority=None,
+                   lock_memory=None):
     """Return the ``--ros-args`` of one node of one robot, and the overrides of each node."""
     arguments = ['--ros-args', '--params-file', str(params_file), '-r', f'__ns:=/{namespace}',
                  '-r', f'/clock:=/{namespace}/clock']
     return arguments, node_overrides(clock, rate, duration, recorded=False,
-                                     realtime_priority=realtime_priority)
+                                     realtime_priority=realtime_priority,
+                                     lock_memory=lock_memory)
 
 
 def node_settings(args):
@@ -85,7 +91,7 @@ def node_settings(args):
     settings = []
     for index in range(args.first, args.first + args.robots):
         base, overrides = node_arguments(params_file, f'robot{index}', args.clock, rate,
-                                         duration, args.realtime_priority)
+                                         duration, args.realtime_priority, args.lock_memory)
         settings.extend((name, base, overrides[name]) for name in NODE_CLASSES
                         if name in args.nodes)
     return settings

@@ -68,6 +68,10 @@ def build_parser():
                         help="the four nodes' realtime_priority: SCHED_FIFO at N (1-99) for "
                         'their processes and the recorder, 0 the ordinary scheduler (default: '
                         'as the parameter file says, 0 if it does not)')
+    parser.add_argument('--lock-memory', action='store_const', const=True, default=None,
+                        help="the four nodes' lock_memory: each node process locks its memory "
+                        '(mlockall; default: as the parameter file says, unlocked if it does '
+                        'not)')
     parser.add_argument('--faults', default=None,
                         help='parameter file of a fault injector put between the plant and '
                         'the other nodes (see ofc_nodes/tools/fault_injector.py)')
@@ -138,7 +142,7 @@ def node_command(node, params_file, overrides, namespace, overrides_dir):
 
 
 def node_overrides(clock, rate, duration, executor='events', recorded=True,
-                   realtime_priority=None):
+                   realtime_priority=None, lock_memory=None):
     """
     Return the command-line parameters of each node for one run.
 
@@ -157,6 +161,8 @@ def node_overrides(clock, rate, duration, executor='events', recorded=True,
     realtime_priority : int, optional
         Every node's ``realtime_priority`` (SCHED_FIFO, 0: none); None leaves it to the
         parameter files.
+    lock_memory : bool, optional
+        Every node's ``lock_memory``; None leaves it to the parameter files.
 
     Returns
     -------
@@ -168,6 +174,8 @@ def node_overrides(clock, rate, duration, executor='events', recorded=True,
               'executor': executor}
     if realtime_priority is not None:
         shared['realtime_priority'] = int(realtime_priority)
+    if lock_memory is not None:
+        shared['lock_memory'] = bool(lock_memory)
     lockstep = clock == 'lockstep'
     sim_time = {'use_sim_time': lockstep}
     extra = 1 if recorded else 0
@@ -620,7 +628,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
     rate, duration = scenario.rate_hz, scenario.duration
     overrides = node_overrides(args.clock, rate, duration, args.executor,
-                               realtime_priority=args.realtime_priority)
+                               realtime_priority=args.realtime_priority,
+                               lock_memory=args.lock_memory)
     # The reference's plan record (for a respawn) stays with the run, not in ~/.ros, so that
     # one run's record never meets another's (--set reference.resume.file=... still wins).
     overrides['reference']['resume.file'] = str(pathlib.Path(out) / 'reference_plan.json')
