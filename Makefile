@@ -11,7 +11,8 @@ TEST_TIMEOUT ?= 600
 # Test files run on this many pytest-xdist workers at once, each file whole in one worker (its
 # module fixtures run once) and each worker in its own part of OFC_DOMAIN_ID_RANGE
 # (test/conftest.py). Most multi-process tests wait on their nodes more than they compute, so
-# two workers on two cores take less time; TEST_JOBS=0 runs the tests one after another.
+# two workers on two cores take less time (README.md gives both); TEST_JOBS=0 runs the tests
+# one after another.
 TEST_JOBS ?= 2
 
 .PHONY: venv demo test clean distclean

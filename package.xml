@@ -45,6 +45,7 @@
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-pytest-xdist</test_depend>
   <!-- test_packaging.py reads setup.py's arguments through setuptools. -->
   <test_depend>python3-setuptools</test_depend>
 

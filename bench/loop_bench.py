@@ -247,7 +247,8 @@ def priority_setting(text):
     """
     Return ``N`` or ``N/P`` (nodes, plant; SCHED_FIFO priorities 0-99) checked (argparse).
 
-    Either may end in ``+lock`` (every node's ``lock_memory``).
+    Either may be followed by ``+lock`` (every node's ``lock_memory``): ``N+lock``,
+    ``N/P+lock``.
     """
     parts = text.removesuffix(LOCK_SUFFIX).split('/')
     if not 1 <= len(parts) <= 2 or not all(
@@ -338,6 +339,10 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.no_lockstep and 'ofc-loop' in args.layouts:
         parser.error('the ofc-loop layout runs lockstep only: drop it or --no-lockstep')
+    unlockable = set(args.layouts) - {'processes', 'robot'}
+    if unlockable and any(p.endswith(LOCK_SUFFIX) for p in args.realtime_priority):
+        parser.error(f'{LOCK_SUFFIX} is for the processes and robot layouts, not '
+                     f'{", ".join(sorted(unlockable))}')
     if args.quick:
         args.repeats, args.steps, args.seconds = 1, 1000, 8.0
     lockstep_rate = load_scenario(args.lockstep_scenario).rate_hz

@@ -284,6 +284,9 @@ class ReferenceNode(ManagedNode):
         self.planner = self.own(ThreadPoolExecutor(max_workers=1, thread_name_prefix='planner'),
                                 lambda planner: planner.shutdown(wait=False,
                                                                  cancel_futures=True))
+        # Its thread starts now, not at the first goal: under lock_memory a thread started
+        # later maps and reads in its whole stack (8 MiB) then, on the executor's thread.
+        self.planner.submit(int)
         self.pending = None  # (future, copy, t, kind, target) of the plan being computed
         self.requests = []  # the accepted requests, (t, kind, target), for the record
         self.guard = PoseGuard(config.pose_limits)

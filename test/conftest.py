@@ -9,19 +9,23 @@ tests running at once never share one either.
 
 import gc
 import os
+from pathlib import Path
+import tempfile
 
 from node_harness import Harness, PAPER_1
-from ofc_nodes.tools.processes import (allocate_domain_id, DOMAIN_ID_RANGE_VARIABLE,
-                                       ros_environment, share_of_domain_range)
+from ofc_nodes.tools.processes import (allocate_domain_id, claim_share_of_domain_range,
+                                       DOMAIN_ID_RANGE_VARIABLE, ros_environment)
 import pytest
 
 os.environ.setdefault(DOMAIN_ID_RANGE_VARIABLE, '140-232')
 # The whole suite's range (test_processes checks this worker's part of it).
 SUITE_RANGE_VARIABLE = 'OFC_TEST_SUITE_DOMAIN_ID_RANGE'
 os.environ.setdefault(SUITE_RANGE_VARIABLE, os.environ[DOMAIN_ID_RANGE_VARIABLE])
-if 'PYTEST_XDIST_WORKER' in os.environ:  # 'gw0', 'gw1', ...: set by pytest-xdist
-    os.environ[DOMAIN_ID_RANGE_VARIABLE] = share_of_domain_range(
-        int(os.environ['PYTEST_XDIST_WORKER'][2:]), int(os.environ['PYTEST_XDIST_WORKER_COUNT']))
+if 'PYTEST_XDIST_WORKER' in os.environ:  # set by pytest-xdist in each worker
+    # Held for the worker's life; a worker started to replace a dead one takes its part.
+    os.environ[DOMAIN_ID_RANGE_VARIABLE], HELD_PART = claim_share_of_domain_range(
+        int(os.environ['PYTEST_XDIST_WORKER_COUNT']),
+        Path(tempfile.gettempdir()) / f'ofc-test-domains-{os.environ["PYTEST_XDIST_TESTRUNUID"]}')
 
 # Set once for the whole session: Fast DDS reads its profile when the first participant of
 # the process is made.

@@ -552,3 +552,15 @@ def test_a_lifecycle_cleanup_keeps_the_record_and_a_new_activation_decides_on_it
     assert h.node.start_ns == 0 and h.node.pending_record is not None
     assert [(t, kind, tuple(target)) for t, kind, target in h.node.pending_record['requests']] \
         == [(0.005, 'goal', (3.0, 1.0, 0.0))]
+
+
+def test_the_planner_thread_starts_at_configure_not_at_the_first_goal(harness, tmp_path):
+    # Under lock_memory a thread started later reads its whole stack in when it starts: at the
+    # first goal, on the executor's thread.
+    path = tmp_path / 'goals.yaml'
+    path.write_text(yaml.safe_dump(GOALS))
+    before = {thread.ident for thread in threading.enumerate()}
+    h = harness(ReferenceNode, LOCKSTEP, params_file=str(path))
+    assert h.node.planner is not None  # configured, and no goal was sent
+    started = [thread.name for thread in threading.enumerate() if thread.ident not in before]
+    assert any(name.startswith('planner') for name in started), started

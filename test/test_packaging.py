@@ -103,6 +103,12 @@ def test_pytest_timeout_is_a_test_dependency():
     assert 'python3-pytest-timeout' in package_dependencies()['test_depend']
 
 
+def test_pytest_xdist_is_a_test_dependency():
+    # make test runs the suite on pytest-xdist's workers.
+    assert re.search(r'pytest .* -n \$\(TEST_JOBS\)', (REPO_ROOT / 'Makefile').read_text())
+    assert 'python3-pytest-xdist' in package_dependencies()['test_depend']
+
+
 def test_the_launch_files_dependencies_are_declared():
     assert LAUNCH_FILES, 'no launch/*.launch.xml'
     assert {'launch', 'launch_ros', 'launch_xml'} <= package_dependencies()['exec_depend']

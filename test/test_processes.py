@@ -10,10 +10,11 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import xml.etree.ElementTree as ElementTree
 
-from ofc_nodes.tools.processes import allocate_domain_id, share_of_domain_range
+from ofc_nodes.tools.processes import allocate_domain_id, claim_share_of_domain_range
 from ofc_nodes.tools.processes import BOOTSTRAP_GUARD
 from ofc_nodes.tools.processes import DISCOVERY_RANGE_VARIABLE
 from ofc_nodes.tools.processes import ManagedProcess
@@ -21,6 +22,7 @@ from ofc_nodes.tools.processes import NETWORK_PROFILE_FILE_NAME
 from ofc_nodes.tools.processes import ProcessGroup
 from ofc_nodes.tools.processes import profile_path
 from ofc_nodes.tools.processes import ros_environment
+from ofc_nodes.tools.processes import share_of_domain_range
 import pytest
 
 pytestmark = pytest.mark.timeout(60)
@@ -198,15 +200,56 @@ def test_the_parts_of_a_domain_range_are_disjoint_and_cover_it(monkeypatch, conf
 
 
 def test_this_test_worker_runs_in_its_own_part_of_the_suite_domain_range(monkeypatch):
-    # conftest.py: under pytest -n N each worker takes one part; alone, the suite's whole range.
+    # conftest.py: under pytest -n N each worker claims one part and holds it; alone, the
+    # suite's whole range.
+    import fcntl
     here = os.environ['OFC_DOMAIN_ID_RANGE']
-    worker = os.environ.get('PYTEST_XDIST_WORKER')
-    monkeypatch.setenv('OFC_DOMAIN_ID_RANGE', os.environ['OFC_TEST_SUITE_DOMAIN_ID_RANGE'])
-    if worker is None:
-        assert here == os.environ['OFC_TEST_SUITE_DOMAIN_ID_RANGE']
-    else:
-        assert here == share_of_domain_range(int(worker[2:]),
-                                             int(os.environ['PYTEST_XDIST_WORKER_COUNT']))
+    suite = os.environ['OFC_TEST_SUITE_DOMAIN_ID_RANGE']
+    if 'PYTEST_XDIST_WORKER' not in os.environ:
+        assert here == suite
+        return
+    count = int(os.environ['PYTEST_XDIST_WORKER_COUNT'])
+    monkeypatch.setenv('OFC_DOMAIN_ID_RANGE', suite)
+    index = [share_of_domain_range(i, count) for i in range(count)].index(here)
+    folder = Path(tempfile.gettempdir()) / (
+        f'ofc-test-domains-{os.environ["PYTEST_XDIST_TESTRUNUID"]}')
+    with open(folder / f'part-{index}-of-{count}', 'w') as other:
+        with pytest.raises(BlockingIOError):  # held, by this worker
+            fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+HOLD_PROGRAM = """
+import sys, time
+from pathlib import Path
+from ofc_nodes.tools.processes import claim_share_of_domain_range
+part, held = claim_share_of_domain_range(2, Path(sys.argv[1]))
+print(part, flush=True)
+time.sleep(60)
+"""
+
+
+def test_a_part_of_the_domain_range_is_held_until_its_holder_dies(monkeypatch, tmp_path):
+    monkeypatch.setenv('OFC_DOMAIN_ID_RANGE', '200-209')
+    holder = subprocess.Popen([sys.executable, '-c', HOLD_PROGRAM, str(tmp_path)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == '200-204'
+        part, held = claim_share_of_domain_range(2, tmp_path)
+        assert part == '205-209'
+        with pytest.raises(RuntimeError, match='all 2 parts of the domain id range are held'):
+            claim_share_of_domain_range(2, tmp_path)
+        held.close()
+        # A worker that replaces a dead one takes the part it held.
+        holder.kill()
+        holder.wait(timeout=30)
+        first, held = claim_share_of_domain_range(2, tmp_path)
+        second, other = claim_share_of_domain_range(2, tmp_path)
+        assert (first, second) == ('200-204', '205-209')
+        held.close()
+        other.close()
+    finally:
+        holder.kill()
+        holder.wait(timeout=30)
 
 
 def test_a_domain_range_too_small_for_its_parts_is_refused(monkeypatch):

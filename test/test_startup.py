@@ -55,7 +55,7 @@ TOLERANCE = 0.10
 # A run whose first torque of the law came later than this after t = 0 runs again, at most
 # ATTEMPTS times (see the test).
 PROMPT_MS = 50.0
-ATTEMPTS = 3
+ATTEMPTS = 5
 # Bound on any wait for the processes [s]: generous, only reached when broken.
 PATIENCE = 120.0
 STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,

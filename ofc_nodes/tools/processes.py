@@ -274,6 +274,47 @@ def share_of_domain_range(index, count):
     return f'{first}-{last}'
 
 
+def claim_share_of_domain_range(count, folder):
+    """
+    Claim the first part of :func:`share_of_domain_range` that no other living process holds.
+
+    For tests that run side by side in worker processes: a worker that replaces one that died
+    (pytest-xdist starts it with a new number) takes the part that the dead one held, not a
+    living worker's. Each part is held by an exclusive ``flock`` on a file of its own in
+    ``folder``, which the system releases when the holder dies.
+
+    Parameters
+    ----------
+    count : int
+        How many parts (workers at once).
+    folder : pathlib.Path
+        Where the lock files are, one folder for all the workers of one run.
+
+    Returns
+    -------
+    tuple
+        ``('LOW-HIGH', held)``: the part, and the open file that holds it (keep it open for
+        as long as the part is used).
+
+    Raises
+    ------
+    RuntimeError
+        If every part is held.
+
+    """
+    import fcntl  # Linux and macOS: the test suites' systems
+    folder.mkdir(parents=True, exist_ok=True)
+    for index in range(count):
+        held = open(folder / f'part-{index}-of-{count}', 'w')
+        try:
+            fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            held.close()
+            continue
+        return share_of_domain_range(index, count), held
+    raise RuntimeError(f'all {count} parts of the domain id range are held (in {folder})')
+
+
 def clean_shared_memory(timeout=10.0):
     """
     Remove Fast DDS shared-memory files left in /dev/shm by killed participants.
