@@ -10,7 +10,6 @@ tests running at once never share one either.
 import gc
 import os
 from pathlib import Path
-import tempfile
 
 from node_harness import Harness, PAPER_1
 from ofc_nodes.tools.processes import (allocate_domain_id, claim_share_of_domain_range,
@@ -21,16 +20,27 @@ os.environ.setdefault(DOMAIN_ID_RANGE_VARIABLE, '140-232')
 # The whole suite's range (test_processes checks this worker's part of it).
 SUITE_RANGE_VARIABLE = 'OFC_TEST_SUITE_DOMAIN_ID_RANGE'
 os.environ.setdefault(SUITE_RANGE_VARIABLE, os.environ[DOMAIN_ID_RANGE_VARIABLE])
-if 'PYTEST_XDIST_WORKER' in os.environ:  # set by pytest-xdist in each worker
-    # Held for the worker's life; a worker started to replace a dead one takes its part.
-    os.environ[DOMAIN_ID_RANGE_VARIABLE], HELD_PART = claim_share_of_domain_range(
-        int(os.environ['PYTEST_XDIST_WORKER_COUNT']),
-        Path(tempfile.gettempdir()) / f'ofc-test-domains-{os.environ["PYTEST_XDIST_TESTRUNUID"]}')
+# Where the workers of one run hold their parts (test_processes checks this worker's).
+PARTS_FOLDER_VARIABLE = 'OFC_TEST_DOMAIN_PARTS'
+HELD_PART = []
 
 # Set once for the whole session: Fast DDS reads its profile when the first participant of
 # the process is made.
 os.environ.update({k: v for k, v in ros_environment(0).items()
                    if k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'FASTRTPS_DEFAULT_PROFILES_FILE')})
+
+
+def pytest_configure(config):
+    """In a pytest-xdist worker, claim a part of the domain id range for the worker's life."""
+    if 'PYTEST_XDIST_WORKER' not in os.environ:
+        return
+    # The run's temporary folder (pytest's basetemp, whose popen-gwN this worker's is): pytest
+    # removes it with the older runs'. A worker that replaces a dead one takes its part.
+    folder = Path(config.option.basetemp).parent / 'domain-parts'
+    os.environ[PARTS_FOLDER_VARIABLE] = str(folder)
+    os.environ[DOMAIN_ID_RANGE_VARIABLE], held = claim_share_of_domain_range(
+        int(os.environ['PYTEST_XDIST_WORKER_COUNT']), folder)
+    HELD_PART.append(held)
 
 
 @pytest.fixture(autouse=True)

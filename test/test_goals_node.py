@@ -559,8 +559,8 @@ def test_the_planner_thread_starts_at_configure_not_at_the_first_goal(harness, t
     # first goal, on the executor's thread.
     path = tmp_path / 'goals.yaml'
     path.write_text(yaml.safe_dump(GOALS))
-    before = {thread.ident for thread in threading.enumerate()}
+    before = set(threading.enumerate())  # the threads themselves: an ended one's id is reused
     h = harness(ReferenceNode, LOCKSTEP, params_file=str(path))
     assert h.node.planner is not None  # configured, and no goal was sent
-    started = [thread.name for thread in threading.enumerate() if thread.ident not in before]
+    started = [thread.name for thread in threading.enumerate() if thread not in before]
     assert any(name.startswith('planner') for name in started), started

@@ -10,7 +10,6 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 import xml.etree.ElementTree as ElementTree
 
@@ -211,8 +210,7 @@ def test_this_test_worker_runs_in_its_own_part_of_the_suite_domain_range(monkeyp
     count = int(os.environ['PYTEST_XDIST_WORKER_COUNT'])
     monkeypatch.setenv('OFC_DOMAIN_ID_RANGE', suite)
     index = [share_of_domain_range(i, count) for i in range(count)].index(here)
-    folder = Path(tempfile.gettempdir()) / (
-        f'ofc-test-domains-{os.environ["PYTEST_XDIST_TESTRUNUID"]}')
+    folder = Path(os.environ['OFC_TEST_DOMAIN_PARTS'])
     with open(folder / f'part-{index}-of-{count}', 'w') as other:
         with pytest.raises(BlockingIOError):  # held, by this worker
             fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)

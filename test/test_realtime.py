@@ -407,14 +407,17 @@ def memory_lock_allowed():
 def test_a_node_started_with_lock_memory_locks_its_process_or_warns(
         tmp_path, request, restricted):
     # Refused: no CAP_IPC_LOCK (dropped from the bounding set, which a root process needs for
-    # it) and a 64 KiB RLIMIT_MEMLOCK. As run: locked where the system allows it (CI runs as
-    # root, with CAP_IPC_LOCK), else refused the same way.
+    # it) and a 64 KiB RLIMIT_MEMLOCK. As run: locked, where the system allows it (CI runs as
+    # root, with CAP_IPC_LOCK); skipped, saying so, where it does not.
     for tool in ('setpriv', 'prlimit'):
         assert shutil.which(tool), f'{tool} (util-linux) is needed for this test'
+    if not restricted and not memory_lock_allowed():
+        pytest.skip('this system does not allow a memory lock (no CAP_IPC_LOCK, memlock '
+                    'limited): run as root, or with memlock unlimited, to test it granted')
     prefix = [] if not restricted else (
         ['setpriv', '--bounding-set', '-ipc_lock'] * (os.geteuid() == 0)
         + ['prlimit', '--memlock=65536', '--'])
-    allowed = not restricted and memory_lock_allowed()
+    allowed = not restricted
     env = ros_environment(allocate_domain_id(request.node.nodeid))
     with ProcessGroup(log_dir=tmp_path, env=env, wall_limit=300) as group:
         node = start_observer(group, 'lock_memory:=true', prefix)
@@ -425,8 +428,7 @@ def test_a_node_started_with_lock_memory_locks_its_process_or_warns(
             assert locked_of(node.pid) > 50 * 1024
         else:
             assert '[WARN] [' in log.split(LOCK_REFUSED)[0].splitlines()[-1]
-            assert locked_of(node.pid) == 0
-            assert 'RLIMIT_MEMLOCK is 64 KiB' in log or not restricted, log[-2000:]
+            assert 'RLIMIT_MEMLOCK is 64 KiB' in log and locked_of(node.pid) == 0
         # Its diagnostics: a WARN while asked and not locked, logged before the one that names
         # the pose it never got (input_timeout), which shows that the checks ran.
         log = log_once_it_says(node, 'no pose on')
