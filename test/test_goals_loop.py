@@ -78,6 +78,15 @@ def test_a_respawned_reference_resumes_and_the_robot_never_reverses(
     assert max(abs(v) for _, a, b in bag_tools.torques(out / 'bag') for v in (a, b)) <= limit
 
 
+# A real-time run in which the loop stalled for longer than this (the trajectory's rows, one a
+# period, that far apart) was starved by the machine: the reference moved on while the robot
+# held its torque, and the law, slow to remove a lateral error, leaves about 1 cm of what such a
+# stall causes (250 ms, seen beside two busy loops and a second test worker). Such a run goes
+# again, at most STARVED_ATTEMPTS times; the first that did not stall must end on the goal.
+STALL_LIMIT = 0.05  # [s]
+STARVED_ATTEMPTS = 3
+
+
 def test_goals_from_a_user_script_drive_the_real_time_loop_to_rest(tmp_path, request):
     """A goal as RViz sends it (its QoS, a system-time stamp), then a path, to four nodes."""
     document = load_document('goals')[1]
@@ -85,7 +94,26 @@ def test_goals_from_a_user_script_drive_the_real_time_loop_to_rest(tmp_path, req
     reference['profile'] = {'type': 'goals'}  # no schedule: only what the script sends
     path = tmp_path / 'user_goals.yaml'
     path.write_text(yaml.safe_dump(document))
-    domain_id = allocate_domain_id(request.node.nodeid)
+    reports = []
+    for attempt in range(STARVED_ATTEMPTS):
+        folder = tmp_path / str(attempt)
+        folder.mkdir()
+        out = drive_goal_and_path(folder, allocate_domain_id(f'{request.node.nodeid}-{attempt}'),
+                                  path)
+        times = [t for t, in column(out, 't')]
+        stall = max(b - a for a, b in zip(times, times[1:]))
+        x, y, err = column(out, 'x', 'y', 'err_norm')[-1]
+        reports.append(f'attempt {attempt}: longest stall {stall:.3f} s, end at ({x:.4f}, '
+                       f'{y:.4f}), error {err:.4f} m')
+        if stall <= STALL_LIMIT:
+            break
+    else:
+        pytest.fail('every run stalled (a starved machine):\n' + '\n'.join(reports))
+    assert (x, y) == pytest.approx((2.0, 1.0), abs=0.01) and err < 0.01, reports
+
+
+def drive_goal_and_path(tmp_path, domain_id, path):
+    """Run the real-time loop of ``path``, send a goal and then a path; return its folder."""
     process, out = start_loop(tmp_path, 'user', domain_id, '--scenario', str(path), '--clock',
                               'realtime', '--duration', '18', '--quiet', wall_limit=300)
     context = rclpy.Context()
@@ -139,5 +167,4 @@ def test_goals_from_a_user_script_drive_the_real_time_loop_to_rest(tmp_path, req
         rclpy.try_shutdown(context=context)
     summary = finish(process, out, 300)
     assert summary['status'] == 'complete'
-    x, y, err = column(out, 'x', 'y', 'err_norm')[-1]
-    assert (x, y) == pytest.approx((2.0, 1.0), abs=0.01) and err < 0.01
+    return out
