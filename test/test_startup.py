@@ -16,6 +16,7 @@ delays only set the order of the starts.
 """
 
 from contextlib import contextmanager
+from decimal import Decimal
 import math
 import sys
 import time
@@ -255,13 +256,16 @@ def start_and_compare(tmp_path, ros_domain, order, stop_publisher):
         # the newest, warning with both stamps beyond a period. Such a run is not prompt.
         observer_values = loop.diagnostics['/observer'][-1][1]
         observer_started = observer_values['start: estimate started at [s]']
-        observer_lag_ms = round((float(observer_started) * 1e9 - start) / 1e6, 3)
-        assert observer_lag_ms >= 0, (observer_started, start)
         if observer_started == f'{start / 1e9:.6f}':
             observer_lag_ms = 0.0
             for node in ('observer', 'controller'):
                 assert not [m for m in loop.messages(node) if 'start:' in m], loop.messages(node)
-        elif observer_lag_ms > PERIOD_NS / 1e6:
+            return results, first_torque_ms, observer_lag_ms
+        # The value has the diagnostic's resolution, 1 us. Decimal keeps it; a float of 1.8e9 s
+        # does not (its 0.2 us step and the rounding made the start pose itself 1 us early).
+        observer_lag_ms = float((Decimal(observer_started) * 10**9 - start) / 10**6)
+        assert observer_lag_ms > 0, (observer_started, start)
+        if observer_lag_ms > PERIOD_NS / 1e6:
             assert [m for m in loop.messages('observer')
                     if f"start: the observer's estimate at {observer_started} s" in m
                     and f'({start / 1e9:.6f} s)' in m], loop.messages('observer')
