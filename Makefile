@@ -10,10 +10,11 @@ STAMP := $(VENV)/.stamp
 TEST_TIMEOUT ?= 600
 # Test files run on this many pytest-xdist workers at once, each file whole in one worker (its
 # module fixtures run once) and each worker in its own part of OFC_DOMAIN_ID_RANGE
-# (test/conftest.py). Most multi-process tests wait on their nodes more than they compute, so
-# two workers on two cores take less time (README.md gives both); TEST_JOBS=0 runs the tests
-# one after another.
-TEST_JOBS ?= 2
+# (test/conftest.py). 0, the default, runs the tests one after another. TEST_JOBS=2 takes
+# about two thirds of the time on two cores, but beside two busy loops it starved real-time
+# loop tests in two runs of five (a restarted node 8 s to start, a goal 1 cm short after a
+# 250 ms stall), where one after another they passed (README.md gives both times).
+TEST_JOBS ?= 0
 
 .PHONY: venv demo test clean distclean
 

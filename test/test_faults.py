@@ -12,6 +12,7 @@ timer ran), not assumed.
 
 import csv
 import math
+import re
 
 from ofc_nodes.controller import WATCHDOG_PERIOD
 from ofc_nodes.tools import bag_tools
@@ -44,8 +45,9 @@ POSE_TIMEOUT = controller_setting('pose_timeout')
 RESUME_RAMP = controller_setting('resume_ramp')
 
 
-def run_faulty(tmp_path, request, duration, *options, wall_limit=150):
-    domain_id = allocate_domain_id(request.node.nodeid)
+def run_faulty(tmp_path, request, duration, *options, wall_limit=150, attempt=0):
+    domain_id = allocate_domain_id(f'{request.node.nodeid}-{attempt}' if attempt else
+                                   request.node.nodeid)
     process, out = start_loop(tmp_path, 'run', domain_id, '--scenario', 'paper-1', '--clock',
                               'realtime', '--rate', RATE, '--duration', str(duration),
                               '--quiet', *options, wall_limit=wall_limit)
@@ -173,9 +175,38 @@ def test_torque_limit_is_honoured_by_every_torque(tmp_path, request):
     assert summary['final']['err_norm'] < 0.1
 
 
+def active_after_start(out, node):
+    """Return when the restarted ``node`` became active, from the run's first pose [s]."""
+    log = (out / 'logs' / f'{node}-restarted.stderr.log').read_text()
+    found = re.search(r'\[INFO\] \[(\d+\.\d+)\] \[[^]]*\]: activate: transition_success', log)
+    assert found, log
+    return float(found.group(1)) - start_stamp(out)
+
+
+# A restarted node must have this long left in the run [s] to show that it recovers. On a
+# starved machine starting its process took 8 s instead of 2, leaving 2 s of a 16 s run: such a
+# run goes again, at most STARVED_ATTEMPTS times.
+RECOVERY_WINDOW = 6.0
+RESTART_RUN = 16.0
+STARVED_ATTEMPTS = 3
+
+
 @pytest.mark.parametrize('node', ['observer', 'controller', 'reference'])
 def test_a_node_killed_and_restarted_mid_run_recovers(tmp_path, request, node):
-    summary, out = run_faulty(tmp_path, request, 16, '--restart', f'{node}@4+1')
+    reports = []
+    for attempt in range(STARVED_ATTEMPTS):
+        folder = tmp_path / str(attempt)
+        folder.mkdir()
+        summary, out = run_faulty(folder, request, RESTART_RUN, '--restart', f'{node}@4+1',
+                                  attempt=attempt)
+        active = active_after_start(out, node)
+        reports.append(f'attempt {attempt}: the restarted {node} active {active:.2f} s after '
+                       'the first pose')
+        if active <= RESTART_RUN - RECOVERY_WINDOW:
+            break
+    else:
+        pytest.fail('every restart was too slow to leave time to recover (a starved machine):\n'
+                    + '\n'.join(reports))
     restart = summary['restarts'][0]
     assert restart['node'] == node and 'restarted_at' in restart
     assert all(math.isfinite(v) for v in summary['err_norm_at'].values())
