@@ -3,8 +3,8 @@ Test set-up: DDS stays on this host, and every test that uses ROS gets its own d
 
 Domain ids come from ``OFC_DOMAIN_ID_RANGE`` (``LOW-HIGH``; 140-232 when it is unset), so two
 suites on one machine, each given its own range, never share a domain. Under ``pytest -n N``
-(pytest-xdist, as ``make test TEST_JOBS=N`` runs) each worker takes its own part of that range, so two
-tests running at once never share one either.
+(pytest-xdist, as ``make test TEST_JOBS=N`` runs) each worker takes its own part of that
+range, so two tests running at once never share one either.
 """
 
 import gc
