@@ -104,7 +104,7 @@ def test_pytest_timeout_is_a_test_dependency():
 
 
 def test_pytest_xdist_is_a_test_dependency():
-    # make test runs the suite on pytest-xdist's workers.
+    # make test passes TEST_JOBS to pytest-xdist (0, one test after another, unless set).
     assert re.search(r'pytest .* -n \$\(TEST_JOBS\)', (REPO_ROOT / 'Makefile').read_text())
     assert 'python3-pytest-xdist' in package_dependencies()['test_depend']
 
