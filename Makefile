@@ -11,7 +11,7 @@ TEST_TIMEOUT ?= 600
 # Test files run on this many pytest-xdist workers at once, each file whole in one worker (its
 # module fixtures run once) and each worker in its own part of OFC_DOMAIN_ID_RANGE
 # (test/conftest.py). 0, the default, runs the tests one after another. TEST_JOBS=2 takes
-# about two thirds of the time on two cores, but beside two busy loops it starved real-time
+# about 60 % of the time on two cores, but beside two busy loops it starved real-time
 # loop tests in two runs of five (a restarted node 8 s to start, a goal 1 cm short after a
 # 250 ms stall), where one after another they passed (README.md gives both times).
 TEST_JOBS ?= 0

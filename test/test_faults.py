@@ -176,11 +176,14 @@ def test_torque_limit_is_honoured_by_every_torque(tmp_path, request):
 
 
 def active_after_start(out, node):
-    """Return when the restarted ``node`` became active, from the run's first pose [s]."""
+    """
+    Return when the restarted ``node`` became active, from the run's first pose [s].
+
+    Infinite when it never did before the run ended (a start slower still).
+    """
     log = (out / 'logs' / f'{node}-restarted.stderr.log').read_text()
     found = re.search(r'\[INFO\] \[(\d+\.\d+)\] \[[^]]*\]: activate: transition_success', log)
-    assert found, log
-    return float(found.group(1)) - start_stamp(out)
+    return float(found.group(1)) - start_stamp(out) if found else math.inf
 
 
 # A restarted node must have this long left in the run [s] to show that it recovers. On a

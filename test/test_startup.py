@@ -261,9 +261,12 @@ def start_and_compare(tmp_path, ros_domain, order, stop_publisher):
             for node in ('observer', 'controller'):
                 assert not [m for m in loop.messages(node) if 'start:' in m], loop.messages(node)
             return results, first_torque_ms, observer_lag_ms
-        # The value has the diagnostic's resolution, 1 us. Decimal keeps it; a float of 1.8e9 s
-        # does not (its 0.2 us step and the rounding made the start pose itself 1 us early).
-        observer_lag_ms = float((Decimal(observer_started) * 10**9 - start) / 10**6)
+        # The value has the diagnostic's resolution, 1 us, and the observer warns on exact
+        # nanoseconds: the lag is the pose's own stamp's when this node saw that pose (its
+        # subscription is best effort), else the value's to within 1 us.
+        started = [ns for ns, _ in loop.poses if f'{ns / 1e9:.6f}' == observer_started]
+        observer_lag_ms = ((started[0] - start) / 1e6 if started else
+                           float((Decimal(observer_started) * 10**9 - start) / 10**6))
         assert observer_lag_ms > 0, (observer_started, start)
         if observer_lag_ms > PERIOD_NS / 1e6:
             assert [m for m in loop.messages('observer')
