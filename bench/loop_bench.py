@@ -79,6 +79,7 @@ REALTIME_PATTERN = re.compile(
 LAYOUTS = ('processes', 'robot', 'compose', 'ofc-loop')
 # The variant suffix that locks the nodes' memory, and what their log says then.
 LOCK_SUFFIX = '+lock'
+LOCKABLE_LAYOUTS = ('processes', 'robot')
 MEMORY_LOCKED = 'memory locked (mlockall MCL_CURRENT | MCL_FUTURE)'
 ROBOT_NODES = ('reference', 'observer', 'controller')  # ofc-robot's
 
@@ -104,7 +105,7 @@ def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO
         per_node['plant_simulator']['realtime_priority'] = process_priority(
             'plant_simulator', priority, plant_priority)
     if lock:
-        if layout not in ('processes', 'robot'):
+        if layout not in LOCKABLE_LAYOUTS:
             raise ValueError(f'+lock is for the processes and robot layouts, not {layout}')
         for overrides in per_node.values():
             overrides['lock_memory'] = True
@@ -339,7 +340,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.no_lockstep and 'ofc-loop' in args.layouts:
         parser.error('the ofc-loop layout runs lockstep only: drop it or --no-lockstep')
-    unlockable = set(args.layouts) - {'processes', 'robot'}
+    unlockable = set(args.layouts) - set(LOCKABLE_LAYOUTS)
     if unlockable and any(p.endswith(LOCK_SUFFIX) for p in args.realtime_priority):
         parser.error(f'{LOCK_SUFFIX} is for the processes and robot layouts, not '
                      f'{", ".join(sorted(unlockable))}')

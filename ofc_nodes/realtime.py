@@ -139,6 +139,18 @@ def locked_kib(status_file=STATUS_FILE):
     return int(value.split()[0]) if value else 0
 
 
+def memory_lock_allowed(status_file=STATUS_FILE):
+    """
+    Return whether this process may lock all its memory for good: no later allocation fails.
+
+    That is with ``CAP_IPC_LOCK`` (``CapEff``), or with ``RLIMIT_MEMLOCK`` unlimited.
+    """
+    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    capabilities = _status_field('CapEff', status_file)
+    return soft == resource.RLIM_INFINITY or bool(
+        capabilities is not None and (int(capabilities, 16) >> CAP_IPC_LOCK) & 1)
+
+
 def lock_memory(status_file=STATUS_FILE):
     """
     Lock every page of this process in memory, now and from now on, as ros2_control does.
@@ -163,10 +175,8 @@ def lock_memory(status_file=STATUS_FILE):
     """
     if platform.system() != 'Linux':
         raise OSError(f'no mlockall here ({platform.system()})')
-    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
-    capabilities = _status_field('CapEff', status_file)
-    allowed = capabilities is not None and (int(capabilities, 16) >> CAP_IPC_LOCK) & 1
-    if soft != resource.RLIM_INFINITY and not allowed:
+    if not memory_lock_allowed(status_file):
+        soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
         raise OSError(f'RLIMIT_MEMLOCK is {soft // 1024} KiB and the process has no '
                       'CAP_IPC_LOCK: locked, it could not allocate past that limit')
     libc = ctypes.CDLL(None, use_errno=True)

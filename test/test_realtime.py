@@ -21,7 +21,8 @@ import time
 from types import SimpleNamespace
 
 from ofc_nodes import realtime
-from ofc_nodes.realtime import lock_memory, locked_kib, set_fifo_priority
+from ofc_nodes.realtime import (lock_memory, locked_kib, memory_lock_allowed,
+                                set_fifo_priority)
 from ofc_nodes.spinning import use_memory_lock, use_realtime_priority
 from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup, ros_environment
 from ofc_robot.resources import resolve_config
@@ -394,13 +395,6 @@ def locked_of(pid):
 
 LOCKED = 'memory locked (mlockall MCL_CURRENT | MCL_FUTURE):'
 LOCK_REFUSED = 'lock_memory: not allowed here'
-
-
-def memory_lock_allowed():
-    """Return whether a process started as this one may lock its memory (lock_memory's rule)."""
-    capabilities = int(realtime._status_field('CapEff') or '0', 16)
-    return bool((capabilities >> realtime.CAP_IPC_LOCK) & 1) or realtime.resource.getrlimit(
-        realtime.resource.RLIMIT_MEMLOCK)[0] == realtime.resource.RLIM_INFINITY
 
 
 @pytest.mark.parametrize('restricted', [False, True], ids=['as-run', 'refused'])
