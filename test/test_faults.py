@@ -20,6 +20,7 @@ from ofc_nodes.tools.processes import allocate_domain_id
 from ofc_robot.parameters import default, is_shared_section
 from ofc_robot.scenario import load_document
 import pytest
+from starved_runs import first_unstarved_run
 from test_loop import finish, start_loop
 
 RATE = '200'
@@ -45,9 +46,9 @@ POSE_TIMEOUT = controller_setting('pose_timeout')
 RESUME_RAMP = controller_setting('resume_ramp')
 
 
-def run_faulty(tmp_path, request, duration, *options, wall_limit=150, attempt=0):
-    domain_id = allocate_domain_id(f'{request.node.nodeid}-{attempt}' if attempt else
-                                   request.node.nodeid)
+def run_faulty(tmp_path, request, duration, *options, wall_limit=150, domain_id=None):
+    if domain_id is None:
+        domain_id = allocate_domain_id(request.node.nodeid)
     process, out = start_loop(tmp_path, 'run', domain_id, '--scenario', 'paper-1', '--clock',
                               'realtime', '--rate', RATE, '--duration', str(duration),
                               '--quiet', *options, wall_limit=wall_limit)
@@ -196,20 +197,17 @@ STARVED_ATTEMPTS = 3
 
 @pytest.mark.parametrize('node', ['observer', 'controller', 'reference'])
 def test_a_node_killed_and_restarted_mid_run_recovers(tmp_path, request, node):
-    reports = []
-    for attempt in range(STARVED_ATTEMPTS):
-        folder = tmp_path / str(attempt)
-        folder.mkdir()
+
+    def run(folder, domain_id):
         summary, out = run_faulty(folder, request, RESTART_RUN, '--restart', f'{node}@4+1',
-                                  attempt=attempt)
+                                  domain_id=domain_id)
         active = active_after_start(out, node)
-        reports.append(f'attempt {attempt}: the restarted {node} active {active:.2f} s after '
-                       'the first pose')
-        if active <= RESTART_RUN - RECOVERY_WINDOW:
-            break
-    else:
-        pytest.fail('every restart was too slow to leave time to recover (a starved machine):\n'
-                    + '\n'.join(reports))
+        return (summary, out), active > RESTART_RUN - RECOVERY_WINDOW, (
+            f'the restarted {node} active {active:.2f} s after the first pose')
+
+    (summary, out), _ = first_unstarved_run(
+        tmp_path, request, STARVED_ATTEMPTS, run,
+        'every restart was too slow to leave time to recover (a starved machine)')
     restart = summary['restarts'][0]
     assert restart['node'] == node and 'restarted_at' in restart
     assert all(math.isfinite(v) for v in summary['err_norm_at'].values())

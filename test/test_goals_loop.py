@@ -19,13 +19,13 @@ from nav_msgs.msg import Path
 from ofc_nodes.messages import yaw_to_quaternion
 from ofc_nodes.reference import GOAL_QOS
 from ofc_nodes.tools import bag_tools
-from ofc_nodes.tools.processes import allocate_domain_id
 from ofc_robot.parameters import default
 from ofc_robot.scenario import load_document
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from starved_runs import first_unstarved_run
 from std_msgs.msg import String
 from test_loop import finish, run_loop, start_loop
 import yaml
@@ -94,21 +94,17 @@ def test_goals_from_a_user_script_drive_the_real_time_loop_to_rest(tmp_path, req
     reference['profile'] = {'type': 'goals'}  # no schedule: only what the script sends
     path = tmp_path / 'user_goals.yaml'
     path.write_text(yaml.safe_dump(document))
-    reports = []
-    for attempt in range(STARVED_ATTEMPTS):
-        folder = tmp_path / str(attempt)
-        folder.mkdir()
-        out = drive_goal_and_path(folder, allocate_domain_id(f'{request.node.nodeid}-{attempt}'),
-                                  path)
+
+    def run(folder, domain_id):
+        out = drive_goal_and_path(folder, domain_id, path)
         times = [t for t, in column(out, 't')]
         stall = max(b - a for a, b in zip(times, times[1:]))
         x, y, err = column(out, 'x', 'y', 'err_norm')[-1]
-        reports.append(f'attempt {attempt}: longest stall {stall:.3f} s, end at ({x:.4f}, '
-                       f'{y:.4f}), error {err:.4f} m')
-        if stall <= STALL_LIMIT:
-            break
-    else:
-        pytest.fail('every run stalled (a starved machine):\n' + '\n'.join(reports))
+        return (x, y, err), stall > STALL_LIMIT, (
+            f'longest stall {stall:.3f} s, end at ({x:.4f}, {y:.4f}), error {err:.4f} m')
+
+    (x, y, err), reports = first_unstarved_run(tmp_path, request, STARVED_ATTEMPTS, run,
+                                               'every run stalled (a starved machine)')
     assert (x, y) == pytest.approx((2.0, 1.0), abs=0.01) and err < 0.01, reports
 
 

@@ -27,7 +27,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from ofc_nodes.qos import LATCHED_QOS, START_QOS, STOP_QOS
 from ofc_nodes.reference_message import from_message
-from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup, ros_environment
+from ofc_nodes.tools.processes import ProcessGroup, ros_environment
 from ofc_robot.reference import NearestBranch
 from ofc_robot.resources import resolve_config
 from ofc_robot.scenario import load_scenario
@@ -39,6 +39,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from starved_runs import first_unstarved_run
 from std_msgs.msg import Bool, Header
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -212,21 +213,18 @@ def test_the_suite_starts_together_and_tracks_as_the_library(tmp_path, request, 
     # On a starved machine a node may be descheduled for 200 ms between t = 0 and the first
     # torque (the two hops, see TOLERANCE): that run is not the start compared with, so it
     # runs again, at most ATTEMPTS times; the first prompt run must meet TOLERANCE.
-    reports = []
-    for attempt in range(ATTEMPTS):
-        domain_id = allocate_domain_id(f'{request.node.nodeid}-{attempt}')
-        folder = tmp_path / str(attempt)
-        folder.mkdir()
+
+    def run(folder, domain_id):
         results, first_torque_ms, observer_lag_ms = start_and_compare(
             folder, domain_id, order, stop_publisher)
-        reports.append(f'(t, error, library) {results}; first torque {first_torque_ms:.0f} ms '
-                       f'after t = 0; the observer started {observer_lag_ms:.0f} ms after it')
-        if first_torque_ms <= PROMPT_MS and observer_lag_ms == 0:
-            break
-    else:
-        pytest.fail('no run had its first torque within 50 ms of t = 0 and its observer started '
-                    'at t = 0 (a starved machine, or a start that leaves the robot behind its '
-                    'reference):\n' + '\n'.join(reports))
+        return results, not (first_torque_ms <= PROMPT_MS and observer_lag_ms == 0), (
+            f'(t, error, library) {results}; first torque {first_torque_ms:.0f} ms after t = 0; '
+            f'the observer started {observer_lag_ms:.0f} ms after it')
+
+    results, reports = first_unstarved_run(
+        tmp_path, request, ATTEMPTS, run,
+        'no run had its first torque within 50 ms of t = 0 and its observer started at t = 0 '
+        '(a starved machine, or a start that leaves the robot behind its reference)')
     assert all(abs(error / expected - 1.0) < TOLERANCE for _, error, expected in results), \
         '\n'.join(reports)
 
