@@ -21,6 +21,8 @@ Layouts (``--layouts``, several are measured side by side, interleaved):
   to its exit (the comparison with the library and the plots included), the wall time outside
   the loop and the CPU time of ofc-loop and its nodes (every process, their middleware's
   threads too: the children's rusage).
+- ``ofc-loop-robot``: the same with ``ofc-loop --layout robot``, the plant beside
+  ``ofc-robot`` (the reference, observer and controller in one process).
 
 Each configuration runs ``--repeats`` times and the median is quoted. With ``--base REV`` the
 tree of ``REV`` (``git archive``) runs too, interleaved, for the ratios of this tree to it;
@@ -66,7 +68,8 @@ if str(REPO_ROOT) not in sys.path:
 
 from bench import ring  # noqa: E402
 from bench.machine_info import export_revision, machine  # noqa: E402
-from ofc_nodes.tools.loop import node_command, node_overrides, NODES  # noqa: E402
+from ofc_nodes.tools.loop import (node_command, node_overrides, NODES,  # noqa: E402
+                                  robot_command, ROBOT_NODES)
 from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup  # noqa: E402
 from ofc_nodes.tools.processes import clean_shared_memory, ros_environment  # noqa: E402
 from ofc_robot.resources import resolve_config  # noqa: E402
@@ -76,12 +79,13 @@ LOCKSTEP_PATTERN = re.compile(r'(\d+) steps in ([\d.]+) s wall, ([\d.]+) steps/s
 REALTIME_PATTERN = re.compile(
     r'realtime timing: (\d+) poses, latency p50 ([\d.]+) us p99 ([\d.]+) us, missed (\d+) '
     r'\(([\d.]+) %\) periods without a new torque, late (\d+) \(([\d.]+) %\)')
-LAYOUTS = ('processes', 'robot', 'compose', 'ofc-loop')
+# ofc-loop's own --layout of each of the user's-job layouts.
+OFC_LOOP_LAYOUTS = {'ofc-loop': 'processes', 'ofc-loop-robot': 'robot'}
+LAYOUTS = ('processes', 'robot', 'compose') + tuple(OFC_LOOP_LAYOUTS)
 # The variant suffix that locks the nodes' memory, and what their log says then.
 LOCK_SUFFIX = '+lock'
 LOCKABLE_LAYOUTS = ('processes', 'robot')
 MEMORY_LOCKED = 'memory locked (mlockall MCL_CURRENT | MCL_FUTURE)'
-ROBOT_NODES = ('reference', 'observer', 'controller')  # ofc-robot's
 
 
 def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO_ROOT,
@@ -121,12 +125,19 @@ def start_layout(group, layout, scenario, clock, rate, duration, logs, tree=REPO
             command = node_command(node, params, per_node[node], '', logs)
             group.start(node, chrt(node) + command, cwd=cwd)
     if hosted:
-        # Each node's overrides file (its own section) after the scenario, as ofc-loop's.
-        files = [node_command(node, params, per_node[node], '', logs)[-1] for node in hosted]
-        command = [sys.executable, '-m', 'ofc_nodes.robot', '--ros-args', '--params-file',
-                   str(params)] + [item for path in files for item in ('--params-file', path)]
-        group.start('robot_nodes', chrt('robot_nodes') + command, cwd=cwd)
+        # ofc-loop --layout robot's command, each node's overrides after the scenario.
+        group.start('robot_nodes', chrt('robot_nodes') + robot_command(params, per_node, '',
+                                                                       logs), cwd=cwd)
     return group['plant_simulator']
+
+
+def has_layout(tree, layout):
+    """Return whether ``tree`` (a base revision's, maybe older) has ``layout``."""
+    if layout == 'robot':
+        return (tree / 'ofc_nodes' / 'robot.py').exists()  # ofc-robot came with issue 19
+    if layout == 'ofc-loop-robot':
+        return "'--layout'" in (tree / 'ofc_nodes' / 'tools' / 'loop.py').read_text()
+    return True
 
 
 def process_priority(name, priority, plant_priority=None):
@@ -162,9 +173,11 @@ def check_priority(group, priority, plant_priority=None, lock=False):
                                + process.log_text('stderr')[-1500:])
 
 
-def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
+def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0, layout='processes'):
     """
-    Run ``ofc-loop --scenario SCENARIO`` of ``tree`` as a user does, recorder and all.
+    Run ``ofc-loop --scenario SCENARIO --layout LAYOUT`` of ``tree`` as a user does.
+
+    The recorder and all: the user's job.
 
     Returns the plant's lockstep line, parsed (the loop from its first step to its last), the
     whole run's steps per second (``whole_steps_per_s``: the processes' start and the
@@ -180,7 +193,8 @@ def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
         subprocess.run([sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', scenario,
                         '--out', out, '--quiet', '--domain-id',
                         str(allocate_domain_id(f'loop-bench-{seed}'))]
-                       + (['--realtime-priority', str(priority)] if priority else []),
+                       + (['--realtime-priority', str(priority)] if priority else [])
+                       + (['--layout', layout] if layout != 'processes' else []),
                        cwd=str(tree), env=env, check=True, timeout=900,
                        stdout=subprocess.DEVNULL)
         # What the user waits for: ofc-loop from its start to its exit, plots included.
@@ -189,7 +203,9 @@ def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
         summary = json.loads(Path(out, 'summary.json').read_text())
         text = Path(out, 'logs', 'plant_simulator.stderr.log').read_text()
         for node in NODES if priority else ():
-            require_granted(node, Path(out, 'logs', f'{node}.stderr.log').read_text(), priority)
+            process = 'robot' if layout == 'robot' and node in ROBOT_NODES else node
+            require_granted(node, Path(out, 'logs', f'{process}.stderr.log').read_text(),
+                            priority)
     match = LOCKSTEP_PATTERN.search(text)
     steps, loop_wall = int(match[1]), float(match[2])
     return {'steps': steps, 'wall_s': loop_wall, 'steps_per_s': float(match[3]),
@@ -205,11 +221,11 @@ def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0):
 def run_once(layout, scenario, clock, rate, duration, seed, tree=REPO_ROOT, priority=0,
              plant_priority=None, lock=False):
     """Run one layout of ``tree`` once; return the plant's timing line, parsed, and the load."""
-    if layout == 'ofc-loop':
+    if layout in OFC_LOOP_LAYOUTS:
         if clock != 'lockstep' or plant_priority is not None or lock:
-            raise ValueError('the ofc-loop layout runs lockstep, one priority for all, '
+            raise ValueError(f'the {layout} layout runs lockstep, one priority for all, '
                              'unlocked')
-        return run_ofc_loop(scenario, seed, tree, priority)
+        return run_ofc_loop(scenario, seed, tree, priority, OFC_LOOP_LAYOUTS[layout])
     # The nodes import ofc_nodes and ofc_robot from ``tree``.
     env = dict(ros_environment(allocate_domain_id(f'loop-bench-{seed}')), PYTHONPATH=str(tree))
     load_before = os.getloadavg()[0]
@@ -338,8 +354,8 @@ def main(argv=None):
                         'ring (at N)')
     parser.add_argument('--json', default=None)
     args = parser.parse_args(argv)
-    if args.no_lockstep and 'ofc-loop' in args.layouts:
-        parser.error('the ofc-loop layout runs lockstep only: drop it or --no-lockstep')
+    if args.no_lockstep and set(OFC_LOOP_LAYOUTS) & set(args.layouts):
+        parser.error('the ofc-loop layouts run lockstep only: drop them or --no-lockstep')
     unlockable = set(args.layouts) - set(LOCKABLE_LAYOUTS)
     if unlockable and any(p.endswith(LOCK_SUFFIX) for p in args.realtime_priority):
         parser.error(f'{LOCK_SUFFIX} is for the processes and robot layouts, not '
@@ -372,8 +388,7 @@ def main(argv=None):
             # Alternate the order of the trees, layouts and priorities from repeat to repeat.
             runs = [(name, layout, priority) for name in trees for layout in args.layouts
                     for priority in priorities
-                    # ofc-robot is new: a base before it has no robot layout.
-                    if layout != 'robot' or (trees[name] / 'ofc_nodes' / 'robot.py').exists()]
+                    if has_layout(trees[name], layout)]
             for name, layout, priority in runs if index % 2 == 0 else reversed(runs):
                 variant = label(name, priority)
                 if not args.no_lockstep:
@@ -381,7 +396,7 @@ def main(argv=None):
                     loop_runs.setdefault((variant, layout, 'lockstep'), []).append(run_once(
                         layout, args.lockstep_scenario, 'lockstep', lockstep_rate,
                         args.steps / lockstep_rate, seed, trees[name], *levels(priority)))
-                for rate in args.rates if layout != 'ofc-loop' else ():
+                for rate in args.rates if layout not in OFC_LOOP_LAYOUTS else ():
                     seed += 1
                     loop_runs.setdefault((variant, layout, f'realtime_{rate:g}'), []).append(
                         run_once(layout, args.realtime_scenario, 'realtime', rate,

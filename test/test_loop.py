@@ -13,6 +13,7 @@ import sys
 import time
 
 from ofc_nodes.tools import bag_tools
+from ofc_nodes.tools.loop import main as loop_main, ROBOT_NODES
 from ofc_nodes.tools.processes import allocate_domain_id, ManagedProcess, ros_environment
 from ofc_nodes.tools.recorder import CLOCK_LEAD_LIMIT_NS
 from ofc_robot.plotting import PLOT_FILES
@@ -202,3 +203,42 @@ def test_loop_compares_with_the_parameters_the_nodes_ran_with(tmp_path, request)
     assert comparison['rows_compared'] == comparison['rows_library'] == 201
     assert set(comparison['by_column']) == set(TRAJECTORY_COLUMNS) - {'t'}
     assert comparison['max_abs_difference'] < 1e-9, comparison['by_column']
+
+
+def test_the_robot_layout_runs_the_three_nodes_in_ofc_robot_as_the_library(tmp_path, request):
+    """``--layout robot``: the plant beside ``ofc-robot``, with a namespace and an override."""
+    summary, out = run_loop(tmp_path, request, 'robot', '--scenario', 'paper-2', '--layout',
+                            'robot', '--namespace', 'r1', '--duration', '3', '--set',
+                            'controller.gains.lambda2=0.25', '--quiet', wall_limit=300)
+    assert summary['layout'] == 'robot'
+    # Two processes, each ended as it should, and their logs.
+    assert summary['node_exit_codes'] == {'robot': 0, 'plant_simulator': 0}
+    assert {p.name for p in (out / 'logs').glob('*.stderr.log')} == {
+        'robot.stderr.log', 'plant_simulator.stderr.log'}
+    # The override reached the hosted controller (read back from the node).
+    assert summary['parameters_source'] == 'nodes'
+    assert summary['parameters']['controller_gains']['lambda2'] == 0.25
+    comparison = summary['versus_library_sampled']
+    assert comparison['rows_compared'] == comparison['rows_library'] == 301
+    assert comparison['max_abs_difference'] < 1e-9, comparison['by_column']
+    with Reader(out / 'bag') as bag:
+        topics = {c.topic for c in bag.connections}
+    assert {'/r1/pose', '/r1/wheel_torque', '/r1/state_estimate'} <= topics
+
+
+def test_ofc_robot_hosts_the_nodes_that_the_robot_layout_says():
+    from ofc_nodes.robot import NODE_CLASSES
+    assert tuple(c.__module__ for c in NODE_CLASSES) == tuple(
+        f'ofc_nodes.{node}' for node in ROBOT_NODES)
+
+
+@pytest.mark.parametrize('option', ['--restart', '--respawn'])
+@pytest.mark.parametrize('node', ROBOT_NODES)
+def test_a_hosted_node_cannot_be_restarted_alone_in_the_robot_layout(
+        tmp_path, capsys, option, node):
+    # Short and bounded: were the check gone, the run would start.
+    code = loop_main(['--scenario', 'paper-1', '--layout', 'robot', option, f'{node}@0.5+0.2',
+                      '--duration', '1', '--timeout', '60', '--out', str(tmp_path / 'out')])
+    assert code == 2
+    assert f'with --layout robot, {node} shares' in capsys.readouterr().err
+    assert not (tmp_path / 'out').exists()

@@ -2,6 +2,7 @@
 ``ofc-loop``: run a scenario through the real four-node loop and write what ``ofc-sim`` writes.
 
 It starts the plant simulator, observer, controller and reference nodes as four processes
+(or, with ``--layout robot``, the plant beside ``ofc-robot``, which hosts the other three)
 talking over DDS (localhost only, on their own domain), records every topic into an mcap bag,
 and at the end writes trajectory.csv, summary.json and the plots, with the distance to the
 library's sampled simulation at the same rate.
@@ -33,6 +34,9 @@ import yaml
 NODES = ('reference', 'controller', 'observer', 'plant_simulator')
 # Nodes whose modules are tools (ofc_nodes.tools), not the four nodes of the loop.
 TOOL_NODES = ('fault_injector',)
+# The nodes that ofc-robot hosts in one process (--layout robot), the plant in its own.
+ROBOT_NODES = ('reference', 'observer', 'controller')
+LAYOUTS = ('processes', 'robot')
 # How long the recorder sleeps when it found no message waiting [s].
 RECORDER_IDLE = 0.005
 # (node, parameter, Scenario field) of the latency settings, which --set may change.
@@ -61,6 +65,11 @@ def build_parser():
                         help='ROS domain id (default: derived from the output folder)')
     parser.add_argument('--timeout', type=float, default=None,
                         help='wall-clock limit of the run [s] (default: from the duration)')
+    parser.add_argument('--layout', choices=LAYOUTS, default='processes',
+                        help='processes (default): the four nodes in four processes, as '
+                        '`ros2 run` starts each; robot: the plant in one process, and the '
+                        'reference, observer and controller in one (ofc-robot, the composed '
+                        'bring-up for a fast loop)')
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
                         help="executor of the nodes (default: events, rclpy's experimental "
                         'EventsExecutor, about three times faster)')
@@ -127,18 +136,42 @@ def node_command(node, params_file, overrides, namespace, overrides_dir):
 
     """
     module = f'ofc_nodes.tools.{node}' if node in TOOL_NODES else f'ofc_nodes.{node}'
-    command = [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file)]
+    return [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file)] \
+        + overrides_arguments(node, overrides, namespace, overrides_dir) \
+        + namespace_arguments(namespace)
+
+
+def robot_command(params_file, overrides, namespace, overrides_dir):
+    """
+    Return the command line of ``ofc-robot``: the nodes of ``ROBOT_NODES`` in one process.
+
+    Each node's overrides file, with its own section, comes after the scenario's, as each
+    gets it from :func:`node_command`; ``overrides`` maps a node's name to its overrides.
+    """
+    command = [sys.executable, '-m', 'ofc_nodes.robot', '--ros-args', '--params-file',
+               str(params_file)]
+    for node in ROBOT_NODES:
+        command += overrides_arguments(node, overrides.get(node), namespace, overrides_dir)
+    return command + namespace_arguments(namespace)
+
+
+def overrides_arguments(node, overrides, namespace, overrides_dir):
+    """Write a node's overrides file (see :func:`node_command`); return its arguments."""
+    if not overrides:
+        return []
     ns = namespace.strip('/')
-    if overrides:
-        stem = f'{ns.replace("/", "_")}_{node}' if ns else node
-        path = pathlib.Path(overrides_dir) / f'{stem}.overrides.yaml'
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fully_qualified = f'/{ns}/{node}' if ns else f'/{node}'
-        path.write_text(yaml.safe_dump({fully_qualified: {'ros__parameters': dict(overrides)}}))
-        command += ['--params-file', str(path)]
-    if ns:
-        command += ['-r', f'__ns:=/{ns}', '-r', f'/clock:=/{ns}/clock']
-    return command
+    stem = f'{ns.replace("/", "_")}_{node}' if ns else node
+    path = pathlib.Path(overrides_dir) / f'{stem}.overrides.yaml'
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fully_qualified = f'/{ns}/{node}' if ns else f'/{node}'
+    path.write_text(yaml.safe_dump({fully_qualified: {'ros__parameters': dict(overrides)}}))
+    return ['--params-file', str(path)]
+
+
+def namespace_arguments(namespace):
+    """Return the remappings that put a process's nodes, and its /clock, under a namespace."""
+    ns = namespace.strip('/')
+    return ['-r', f'__ns:=/{ns}', '-r', f'/clock:=/{ns}/clock'] if ns else []
 
 
 def node_overrides(clock, rate, duration, executor='events', recorded=True,
@@ -346,6 +379,11 @@ def main(argv=None):
                 node, _, timing = text.partition('@')
                 if node not in NODES:
                     raise ValueError(f'{option}: unknown node {node!r}; one of {list(NODES)}')
+                if args.layout == 'robot' and node in ROBOT_NODES:
+                    # One node of a process cannot stop alone; the plant is on its own.
+                    raise ValueError(f"{option}: with --layout robot, {node} shares ofc-robot's "
+                                     'process with the other nodes but the plant; run it with '
+                                     '--layout processes to stop it alone')
                 args.restarts.append((node,) + parse_timed(timing, option)
                                      + (option == '--respawn',))
         args.stops = [parse_timed(text, '--estop') for text in args.estop]
@@ -675,11 +713,18 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     started = time.monotonic()
     usage = {}
     say(f'ofc-loop: {scenario.name}, {args.clock} at {rate:g} Hz for {duration:g} s, '
-        f'domain {domain_id}, namespace {args.namespace or "(none)"}')
+        f'domain {domain_id}, namespace {args.namespace or "(none)"}'
+        + (', the reference, observer and controller in ofc-robot'
+           if args.layout == 'robot' else ''))
     try:
         with ProcessGroup(log_dir=logs, env=env, wall_limit=timeout + 30.0) as group:
+            hosted = ROBOT_NODES if args.layout == 'robot' else ()
+            if hosted:
+                group.start('robot', robot_command(params_file, overrides, args.namespace,
+                                                   logs))
             for node in NODES + (('fault_injector',) if args.faults else ()):
-                group.start(node, command(node))
+                if node not in hosted:
+                    group.start(node, command(node))
             status = record_until_done(plan, recorder, readback, group, events, command,
                                        usage, say)
             drain(plan, recorder, status)
@@ -707,7 +752,8 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
               file=sys.stderr)
         return 1
     result = SimulationResult(scenario, f'ros-{args.clock}', rate, columns, wall)
-    extra = {'status': status, 'clock': args.clock, 'namespace': args.namespace,
+    extra = {'status': status, 'clock': args.clock, 'layout': args.layout,
+             'namespace': args.namespace,
              'domain_id': domain_id, 'bag': str(bag_path), 'logs': str(logs),
              'messages': counts, 'steps_per_second': columns['t'].size / wall,
              # The loop alone, without the processes' start and the recording's end.
