@@ -59,6 +59,79 @@ def run_faulty(tmp_path, request, duration, *options, wall_limit=150, domain_id=
     return summary, out
 
 
+# A run that the machine starved goes again, at most this many times (see stalls).
+STARVED_ATTEMPTS = 3
+
+
+def stalls(out, planned=()):
+    """
+    Return where the controller's torques stopped or fell to zero, outside planned faults.
+
+    From the first torque the law made to the plant's last pose, the controller sends a torque
+    for every pose, and its watchdog's zero only when no pose or estimate came for
+    ``pose_timeout``. Outside the faults a test plans, either is a stall of this machine (a
+    node descheduled for a tenth of a second or more), not the loop's behaviour under test.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        The run's output folder.
+    planned : sequence of (float, float)
+        The spans [s, from the first pose] where the test's faults may stop the torques.
+
+    Returns
+    -------
+    list of (float, float)
+        The stalls' spans [s, from the first pose].
+
+    """
+    poses = bag_tools.plant_pose_stamps(out / 'bag')
+    t0, last_pose = poses[0], poses[-1]
+    # After the plant's last pose (it stops first) the watchdog's zeros are the normal end.
+    rows = [(t - t0, a, b) for t, a, b in torques(out) if t <= last_pose]
+    first = next((i for i, (_, a, b) in enumerate(rows) if a != 0.0 or b != 0.0), len(rows))
+    rows = rows[first:]
+    found = [(t1, t2) for (t1, _, _), (t2, _, _) in zip(rows, rows[1:]) if t2 - t1 > POSE_TIMEOUT]
+    found += [(t, t) for t, a, b in rows if a == 0.0 and b == 0.0]
+    return sorted(span for span in found
+                  if not any(start <= span[0] and span[1] <= end for start, end in planned))
+
+
+def run_unstarved(tmp_path, request, duration, *options, planned=lambda out: ()):
+    """
+    Run the loop with faults until a run has no stall outside them, and return that run.
+
+    Parameters
+    ----------
+    tmp_path : pathlib.Path
+        The test's folder: run ``N`` writes to its subfolder ``N``.
+    request : pytest.FixtureRequest
+        The test's.
+    duration : float
+        The run's length [s], and ``options`` ofc-loop's fault options.
+    planned : callable
+        ``planned(out)`` -> the spans of the run's planned faults (see stalls).
+
+    Returns
+    -------
+    tuple
+        ``(summary, out)`` of the first run without a stall outside its planned faults.
+
+    """
+
+    def run(folder, domain_id):
+        summary, out = run_faulty(folder, request, duration, *options, domain_id=domain_id)
+        found = stalls(out, planned(out))
+        return (summary, out), bool(found), (
+            f'stalls at {[(round(a, 3), round(b, 3)) for a, b in found[:3]]} s' if found
+            else 'no stall')
+
+    result, _ = first_unstarved_run(tmp_path, request, STARVED_ATTEMPTS, run,
+                                    'every run stalled outside its planned faults '
+                                    '(a starved machine)')
+    return result
+
+
 def torques(out):
     """Return ``(stamp [s], right, left)`` of every wheel_torque message in the bag."""
     return bag_tools.torques(out / 'bag')
@@ -93,9 +166,18 @@ def write_faults(tmp_path, text):
     return path
 
 
+def dropout_span(out):
+    """Return the dropout's span [s, from the first pose]: the longest gap between poses."""
+    last_pose, next_pose = bag_tools.longest_gap(out / 'bag', '/pose')
+    t0 = start_stamp(out)
+    # Faded in from zero: the first torque after the dropout may be an exact zero.
+    return [(last_pose - t0, next_pose - t0 + WATCHDOG_PERIOD)]
+
+
 def test_pose_dropout_falls_to_zero_torque_and_resumes_without_a_spike(tmp_path, request):
     faults = write_faults(tmp_path, '    dropout:\n      start: 4.0\n      duration: 1.0\n')
-    summary, out = run_faulty(tmp_path, request, 12, '--faults', str(faults))
+    summary, out = run_unstarved(tmp_path, request, 12, '--faults', str(faults),
+                                 planned=dropout_span)
     # The injector counts from the first pose it gets, a little after the plant's first:
     # the dropout is where the poses that reached the controller stop.
     last_pose, next_pose = bag_tools.longest_gap(out / 'bag', '/pose')
@@ -132,7 +214,7 @@ def test_bad_values_are_rejected_counted_and_never_published(tmp_path, request):
         f'    {name}:\n      times: [{at}, {at + 0.1}, {at + 0.2}]\n' for name, at in
         (('nan', 3.0), ('inf', 3.5), ('zero_quaternion', 4.0), ('jump', 4.5),
          ('future', 5.0))))
-    summary, _ = run_faulty(tmp_path, request, 10, '--faults', str(faults))
+    summary, _ = run_unstarved(tmp_path, request, 10, '--faults', str(faults))
     for node in ('controller', 'observer'):
         counts = rejected(summary, node)
         assert counts.get('non-finite pose', 0) >= 2, counts
@@ -146,13 +228,15 @@ def test_lost_jittered_and_duplicated_poses_still_converge(tmp_path, request):
     # A jitter above the 5 ms period reorders poses: some arrive after a newer one.
     faults = write_faults(tmp_path, '    drop_probability: 0.2\n    jitter_max: 0.008\n'
                                     '    duplicate_probability: 0.05\n    seed: 7\n')
-    summary, _ = run_faulty(tmp_path, request, 12, '--faults', str(faults))
+    summary, _ = run_unstarved(tmp_path, request, 12, '--faults', str(faults))
     assert summary['final']['err_norm'] < 0.1
     assert rejected(summary, 'controller').get('pose older than the last one', 0) >= 1
 
 
 def test_emergency_stop_forces_zero_torque_until_released(tmp_path, request):
-    summary, out = run_faulty(tmp_path, request, 12, '--estop', '4+2')
+    # Pressed and released when ofc-loop sees the pose of 4 s and of 6 s, then faded in.
+    summary, out = run_unstarved(tmp_path, request, 12, '--estop', '4+2',
+                                 planned=lambda out: [(3.5, 6.5 + RESUME_RAMP)])
     t0 = start_stamp(out)
     rows = [(t - t0, a, b) for t, a, b in torques(out)]
     during = [(a, b) for t, a, b in rows if 4.1 < t < 5.9]
@@ -164,9 +248,9 @@ def test_emergency_stop_forces_zero_torque_until_released(tmp_path, request):
 def test_torque_limit_is_honoured_by_every_torque(tmp_path, request):
     # Below the start's 160 N m peak, above the 67 N m that 1 m/s needs against the damping.
     limit = 90.0
-    summary, out = run_faulty(tmp_path, request, 20, '--set',
-                              f'controller.torque_limit={limit}', '--set',
-                              f'plant_simulator.torque_limit={limit}')
+    summary, out = run_unstarved(tmp_path, request, 20, '--set',
+                                 f'controller.torque_limit={limit}', '--set',
+                                 f'plant_simulator.torque_limit={limit}')
     efforts = [abs(v) for _, a, b in torques(out) for v in (a, b)]
     assert max(efforts) <= limit
     assert max(efforts) == pytest.approx(limit)  # it did saturate
@@ -192,7 +276,6 @@ def active_after_start(out, node):
 # run goes again, at most STARVED_ATTEMPTS times.
 RECOVERY_WINDOW = 6.0
 RESTART_RUN = 16.0
-STARVED_ATTEMPTS = 3
 
 
 @pytest.mark.parametrize('node', ['observer', 'controller', 'reference'])

@@ -93,14 +93,20 @@ def torques(bag_path, namespace=''):
                   for m in read_topic(bag_path, topic_prefix(namespace) + TORQUE_STAMPED_TOPIC))
 
 
-def first_pose_stamp(bag_path, namespace=''):
-    """Return the stamp [s] of the first pose the plant published."""
+def plant_pose_stamps(bag_path, namespace=''):
+    """Return the sorted stamps [s] of the poses the plant published."""
     prefix = topic_prefix(namespace)
+    # With a fault injector the plant's poses are the raw ones; without, it publishes the pose.
     for topic in (prefix + RAW_POSE_TOPIC, prefix + POSE_TOPIC):
         poses = read_topic(bag_path, topic)
         if poses:
-            return min(seconds(m.header.stamp) for m in poses)
+            return sorted(seconds(m.header.stamp) for m in poses)
     raise ValueError(f'no pose in {bag_path}')
+
+
+def first_pose_stamp(bag_path, namespace=''):
+    """Return the stamp [s] of the first pose the plant published."""
+    return plant_pose_stamps(bag_path, namespace)[0]
 
 
 def longest_gap(bag_path, topic):
