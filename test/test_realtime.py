@@ -211,8 +211,17 @@ def thread_priorities(pid):
     return priorities
 
 
-GRANTED = 'real-time scheduling: SCHED_FIFO priority 1 for the'
-REFUSED = 'realtime_priority 1: not allowed here'
+def granted_says(priority):
+    """Return how a node's log begins to say it runs at a SCHED_FIFO ``priority``."""
+    return f'real-time scheduling: SCHED_FIFO priority {priority} for the'
+
+
+def refused_says(priority):
+    """Return how a node's log begins to say that ``priority`` is not allowed."""
+    return f'realtime_priority {priority}: not allowed here'
+
+
+GRANTED, REFUSED = granted_says(1), refused_says(1)
 
 
 def start_observer(group, setting, prefix=()):
@@ -280,28 +289,34 @@ def test_ofc_loop_asks_every_node_for_the_priority_or_refuses_it_early(capsys, t
     assert not any(tmp_path.iterdir())
 
 
-def test_ofc_loop_with_a_priority_runs_its_nodes_and_recorder_at_it_and_matches_the_library(
+def test_ofc_loop_with_a_priority_runs_its_nodes_at_it_and_its_recorder_below_them(
         tmp_path, request):
     from ofc_nodes.tools.processes import ManagedProcess
     out = tmp_path / 'run'
     domain_id = allocate_domain_id(request.node.nodeid)
     loop = ManagedProcess('ofc_loop', [
         sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', 'paper-1', '--duration',
-        '3', '--realtime-priority', '1', '--out', str(out), '--domain-id', str(domain_id),
+        '3', '--realtime-priority', '2', '--out', str(out), '--domain-id', str(domain_id),
         '--quiet'], env=ros_environment(domain_id), log_dir=tmp_path, wall_limit=280)
     loop.start()
     assert loop.wait(300) == 0, loop.log_text()[-3000:]
     logs = {path.name: path.read_text() for path in (out / 'logs').glob('*.stderr.log')}
-    granted = {name: GRANTED in text for name, text in logs.items()}
-    refused = {name: REFUSED in text for name, text in logs.items()}
+    granted = {name: granted_says(2) in text for name, text in logs.items()}
+    refused = {name: refused_says(2) in text for name, text in logs.items()}
     assert len(logs) == 4
     # Every node process logs one of the two; all the same on one machine.
     assert all(granted.values()) != all(refused.values()), logs
     recorder_refused = 'not allowed for the recorder' in loop.log_text('stderr')
     assert recorder_refused == all(refused.values())
     summary = json.loads((out / 'summary.json').read_text())
+    # One below the nodes.
     assert summary['recorder_realtime_priority'] == (0 if recorder_refused else 1)
     assert summary['versus_library_sampled']['max_abs_difference'] < 1e-9
+
+
+def test_the_recorder_runs_one_below_the_nodes_and_never_ordinary():
+    from ofc_nodes.tools.loop import recorder_priority
+    assert [recorder_priority(n) for n in (1, 2, 50, 99)] == [1, 1, 49, 98]
 
 
 def status_file(tmp_path, capabilities, locked_kib_value=0):

@@ -75,8 +75,9 @@ def build_parser():
                         'EventsExecutor, about three times faster)')
     parser.add_argument('--realtime-priority', type=priority_argument, default=None, metavar='N',
                         help="the four nodes' realtime_priority: SCHED_FIFO at N (1-99) for "
-                        'their processes and the recorder, 0 the ordinary scheduler (default: '
-                        'as the parameter file says, 0 if it does not)')
+                        'their processes, and N - 1 (at least 1) for the recorder; 0 the '
+                        'ordinary scheduler (default: as the parameter file says, 0 if it '
+                        'does not)')
     parser.add_argument('--lock-memory', action='store_const', const=True, default=None,
                         help="the four nodes' lock_memory: each node process locks its memory "
                         '(mlockall; default: as the parameter file says, unlocked if it does '
@@ -423,6 +424,20 @@ def main(argv=None):
         return 130
 
 
+def recorder_priority(nodes_priority):
+    """
+    Return the recorder's SCHED_FIFO priority beside nodes at ``nodes_priority`` (1-99).
+
+    One below the nodes', and at least 1. Real-time too: on a loaded machine an ordinary
+    recorder behind real-time nodes stalled the loop for seconds (the nodes wait for it, an
+    expected subscriber, and its reader's queue). Below them: a node woken by the loop's
+    next message preempts the recorder instead of waiting for it to block, as it must at
+    one SCHED_FIFO priority. That made the recorded lockstep job 1.13-1.37 times as fast
+    (BENCHMARKS.md, "The recorded job with the composed bring-up").
+    """
+    return max(1, nodes_priority - 1)
+
+
 def planned_scenario(scenario, overrides):
     """Return the scenario with the latency settings that the nodes are given (``--set``)."""
     # With a computation delay the torque of the last period is stamped a period later; with
@@ -683,11 +698,9 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     rclpy.init(args=[])
     recorder = Recorder(args.namespace, bag_path, args.joints, clock_mode=args.clock)
     if args.realtime_priority:
-        # The recorder too: the nodes wait for it (an expected subscriber), and on a loaded
-        # machine an ordinary recorder behind real-time nodes stalled the loop for seconds.
         # Its children start ordinary: each node takes its own realtime_priority (--set).
         try:
-            set_fifo_priority(args.realtime_priority, reset_on_fork=True)
+            set_fifo_priority(recorder_priority(args.realtime_priority), reset_on_fork=True)
         except OSError as error:
             print(f'ofc-loop: warning: --realtime-priority {args.realtime_priority}: not '
                   f'allowed for the recorder ({error}); the nodes say whether they have it',
