@@ -432,7 +432,7 @@ def recorder_priority(nodes_priority):
     recorder behind real-time nodes stalled the loop for seconds (the nodes wait for it, an
     expected subscriber, and its reader's queue). Below them: a node woken by the loop's
     next message preempts the recorder instead of waiting for it to block, as it must at
-    one SCHED_FIFO priority. That made the recorded lockstep job 1.13-1.37 times as fast
+    one SCHED_FIFO priority. That made the recorded lockstep job 1.05-1.37 times as fast
     (BENCHMARKS.md, "The recorded job with the composed bring-up").
     """
     return max(1, nodes_priority - 1)
