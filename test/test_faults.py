@@ -13,6 +13,7 @@ timer ran), not assumed.
 import csv
 import math
 import re
+import sys
 
 from ofc_nodes.controller import WATCHDOG_PERIOD
 from ofc_nodes.tools import bag_tools
@@ -95,6 +96,26 @@ def stalls(out, planned=()):
     found += [(t, t) for t, a, b in rows if a == 0.0 and b == 0.0]
     return sorted(span for span in found
                   if not any(start <= span[0] and span[1] <= end for start, end in planned))
+
+
+def test_a_stall_is_a_gap_or_a_zero_torque_outside_the_planned_faults(monkeypatch, tmp_path):
+    # Poses from 100 s to 110 s; a torque every 5 ms, zero before the first law torque (the
+    # start), none for 0.2 s at 3 s, zero at 5 s and from 6 s to 7 s (a planned fault), and
+    # zero after the last pose (the end).
+    t0 = 100.0
+    monkeypatch.setattr(bag_tools, 'plant_pose_stamps', lambda bag: [t0, t0 + 10.0])
+
+    def effort(t):
+        zero = t < 0.5 or 6.0 <= t <= 7.0 or abs(t - 5.0) < 1e-6
+        return 0.0 if zero else 1.0
+
+    times = [k * 0.005 for k in range(2001)]
+    rows = [(t0 + t, effort(t), -effort(t)) for t in times if not 3.0 + 1e-6 < t < 3.2 - 1e-6]
+    rows.append((t0 + 10.5, 0.0, 0.0))
+    monkeypatch.setattr(sys.modules[__name__], 'torques', lambda out: rows)
+    found = stalls(tmp_path, planned=[(5.99, 7.01)])
+    assert [t for span in found for t in span] == pytest.approx([3.0, 3.2, 5.0, 5.0])
+    assert len(stalls(tmp_path)) == 2 + len([t for t in times if 6.0 <= t <= 7.0])
 
 
 def run_unstarved(tmp_path, request, duration, *options, planned=lambda out: ()):

@@ -307,7 +307,9 @@ def test_ofc_loop_with_a_priority_runs_its_nodes_at_it_and_its_recorder_below_th
     # Every node process logs one of the two; all the same on one machine.
     assert all(granted.values()) != all(refused.values()), logs
     recorder_refused = 'not allowed for the recorder' in loop.log_text('stderr')
-    assert recorder_refused == all(refused.values())
+    # The recorder asks for less than the nodes: refused, so are they. (Where the limit is
+    # exactly 1, the nodes are refused and the recorder is not.)
+    assert not recorder_refused or all(refused.values())
     summary = json.loads((out / 'summary.json').read_text())
     # One below the nodes.
     assert summary['recorder_realtime_priority'] == (0 if recorder_refused else 1)

@@ -87,11 +87,13 @@ def build_parser():
                         'the other nodes (see ofc_nodes/tools/fault_injector.py)')
     parser.add_argument('--restart', action='append', default=[], metavar='NODE@T+DOWN',
                         help='stop NODE when the loop reaches T seconds and start it again '
-                        'DOWN seconds (wall clock) later; may be repeated')
+                        'DOWN seconds (wall clock) later; may be repeated (with --layout '
+                        'robot, the plant only)')
     parser.add_argument('--respawn', action='append', default=[], metavar='NODE@T+DOWN',
                         help='kill NODE (SIGKILL, as a crash) when the loop reaches T seconds '
                         'and start it again DOWN seconds later with the same command line, as '
-                        "a launch file's respawn does; may be repeated")
+                        "a launch file's respawn does; may be repeated (with --layout robot, "
+                        'the plant only)')
     parser.add_argument('--respawn-signal', choices=('KILL', 'TERM', 'INT'), default='KILL',
                         help='signal of --respawn (default KILL, a crash; TERM: `kill PID` or '
                         'a supervisor; INT: Ctrl-C)')
@@ -383,7 +385,7 @@ def main(argv=None):
                 if args.layout == 'robot' and node in ROBOT_NODES:
                     # One node of a process cannot stop alone; the plant is on its own.
                     raise ValueError(f"{option}: with --layout robot, {node} shares ofc-robot's "
-                                     'process with the other nodes but the plant; run it with '
+                                     'process with the other two hosted nodes; run it with '
                                      '--layout processes to stop it alone')
                 args.restarts.append((node,) + parse_timed(timing, option)
                                      + (option == '--respawn',))
@@ -702,9 +704,9 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
         try:
             set_fifo_priority(recorder_priority(args.realtime_priority), reset_on_fork=True)
         except OSError as error:
-            print(f'ofc-loop: warning: --realtime-priority {args.realtime_priority}: not '
-                  f'allowed for the recorder ({error}); the nodes say whether they have it',
-                  file=sys.stderr)
+            print(f'ofc-loop: warning: --realtime-priority {args.realtime_priority}: '
+                  f'{recorder_priority(args.realtime_priority)} not allowed for the recorder '
+                  f'({error}); the nodes say whether they have theirs', file=sys.stderr)
     parameter_node = rclpy.create_node('ofc_loop_parameters')
     readback = ParameterReadback(parameter_node, {
         node: '/' + '/'.join(part for part in (args.namespace.strip('/'), node) if part)
