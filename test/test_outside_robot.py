@@ -53,11 +53,12 @@ import numpy as np
 import pytest
 
 if __name__ != '__main__':
-    from ofc_nodes.tools.processes import allocate_domain_id, ProcessGroup, ros_environment
+    from ofc_nodes.tools.processes import ProcessGroup, ros_environment
     from ofc_robot.reference import NearestBranch
     from ofc_robot.resources import resolve_config
     from ofc_robot.scenario import load_scenario
     from ofc_robot.simulation import simulate_sampled
+    from starved_runs import first_unstarved_run
 
 RATE_HZ = 100.0
 CHECK_TIMES = (1.0, 2.0, 5.0, 10.0)
@@ -303,7 +304,8 @@ def drive_once(folder, domain_id, reliability, composed=False):
     """
     Run the robot and the three nodes once; return what is compared and a report.
 
-    ``composed``: the three nodes in one process, as ``ofc-robot`` starts them.
+    ``folder`` exists already (first_unstarved_run makes it). ``composed``: the three nodes in
+    one process, as ``ofc-robot`` starts them.
 
     Returns
     -------
@@ -313,7 +315,6 @@ def drive_once(folder, domain_id, reliability, composed=False):
 
     """
     params_file = str(resolve_config('paper_1'))
-    folder.mkdir()
     log_file = folder / 'robot.npz'
     with ProcessGroup(log_dir=folder, env=ros_environment(domain_id), wall_limit=240) as group:
         # No emergency stop here: the controller need not wait for one (emergency_stop.wait).
@@ -377,17 +378,15 @@ def drive_once(folder, domain_id, reliability, composed=False):
 def test_an_outside_robot_is_driven_as_the_library_predicts(tmp_path, request, reliability,
                                                             composed):
     """Each way to start the nodes: one process each, or ofc-robot's one process."""
-    reports = []
-    for attempt in range(ATTEMPTS):
-        domain_id = allocate_domain_id(f'{request.node.nodeid}-{attempt}')
-        results, dropouts, report = drive_once(tmp_path / str(attempt), domain_id, reliability,
-                                               composed)
-        reports.append(report)
-        if not dropouts:
-            break
-    else:
-        pytest.fail('every run had watchdog dropouts (the machine starved the loop), none '
-                    'compares with the library:\n' + '\n'.join(reports))
+
+    def run(folder, domain_id):
+        results, dropouts, report = drive_once(folder, domain_id, reliability, composed)
+        return results, bool(dropouts), report
+
+    results, reports = first_unstarved_run(
+        tmp_path, request, ATTEMPTS, run,
+        'every run had watchdog dropouts (the machine starved the loop), none compares with '
+        'the library')
     assert all(abs(r[3]) < TOLERANCE for r in results), '\n'.join(reports)
 
 
