@@ -291,25 +291,46 @@ def test_a_reference_that_starts_before_the_controller_can_drive_is_reported(tmp
     assert f"{lag:.3f} s after the reference's t = 0" in warning, warning
 
 
-def test_a_parameter_change_does_not_interrupt_the_estimates(tmp_path, ros_domain):
-    with running_loop(tmp_path, ros_domain, ROBOT_FIRST, True) as loop:
-        loop.run_until(1.0)
-        changed_at = loop.poses[-1][0]
-        for node in ('observer', 'controller'):
-            result = loop.set_parameter(node, 'max_pose_jump', 0.3)
-            assert result.successful, result.reason
-        loop.run_until(2.0)
-        tracking = next(i for i, torque in enumerate(loop.torques) if any(torque))
-        zero_torques = sum(1 for torque in loop.torques[tracking:] if not any(torque))
-        estimates = np.array(loop.estimates)
-        around = estimates[(estimates > changed_at - 500_000_000) &
-                           (estimates < changed_at + 500_000_000)]
-        largest_gap = int(np.diff(around).max())
-        watchdog = [m for m in loop.messages('controller') if 'no fresh' in m]
-    print(f'largest gap between estimates {largest_gap / 1e6:.1f} ms, {zero_torques} zero '
-          'torques after tracking began')
-    assert largest_gap <= 2 * PERIOD_NS, f'estimates {largest_gap / 1e6:.1f} ms apart'
-    assert zero_torques == 0 and not watchdog, (zero_torques, watchdog)
+def test_a_parameter_change_does_not_interrupt_the_estimates(tmp_path, request):
+    # A run in which the machine starved the plant is not the one this is about: its own
+    # poses then skip periods, so the estimates and torques after them do too, wherever the
+    # change was. Such a run goes again (largest_period_gap below).
+
+    def run(folder, domain_id):
+        with running_loop(folder, domain_id, ROBOT_FIRST, True) as loop:
+            loop.run_until(1.0)
+            changed_at = loop.poses[-1][0]
+            for node in ('observer', 'controller'):
+                result = loop.set_parameter(node, 'max_pose_jump', 0.3)
+                assert result.successful, result.reason
+            loop.run_until(2.0)
+            tracking = next(i for i, torque in enumerate(loop.torques) if any(torque))
+            zero_torques = sum(1 for torque in loop.torques[tracking:] if not any(torque))
+            estimates = np.array(loop.estimates)
+            around = estimates[(estimates > changed_at - 500_000_000) &
+                               (estimates < changed_at + 500_000_000)]
+            largest_gap = largest_period_gap(around)
+            # The plant's poses from the first estimate on: the span the two checks cover.
+            poses = np.array([stamp for stamp, _ in loop.poses])
+            plant_gap = largest_period_gap(poses[poses >= estimates[0]])
+            watchdog = [m for m in loop.messages('controller') if 'no fresh' in m]
+        report = (f'largest gap between estimates {largest_gap / 1e6:.1f} ms, {zero_torques} '
+                  f'zero torques after tracking began, watchdog {watchdog}; largest gap between '
+                  f"the plant's poses {plant_gap / 1e6:.1f} ms")
+        print(report)
+        return (largest_gap, zero_torques, watchdog), plant_gap > 2 * PERIOD_NS, report
+
+    (largest_gap, zero_torques, watchdog), reports = first_unstarved_run(
+        tmp_path, request, ATTEMPTS, run,
+        "in every run the plant's own poses skipped periods (a starved machine)")
+    assert largest_gap <= 2 * PERIOD_NS, (f'estimates {largest_gap / 1e6:.1f} ms apart',
+                                          reports)
+    assert zero_torques == 0 and not watchdog, (zero_torques, watchdog, reports)
+
+
+def largest_period_gap(stamps):
+    """Return the largest time between two consecutive stamps [ns] (fewer than two: error)."""
+    return int(np.diff(stamps).max())
 
 
 def test_a_restarted_reference_goes_on_from_the_same_start(tmp_path, ros_domain):
