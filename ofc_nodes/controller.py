@@ -22,7 +22,7 @@ announced once, latched, on ``tracking_start`` (``std_msgs/Header``, stamped wit
 stamp), unless a reference has already come. The reference (``start_mode: controller``) starts
 t = 0 there and the observer starts its estimate there, so that the first torque of the law is
 not late on the reference. Whatever the reference's ``start_mode``, ``/diagnostics`` warns,
-with both stamps, when its t = 0 lies more than a period before that pose.
+with both stamps, when its t = 0 lies more than a period (or 10 ms) before that pose.
 
 With the adaptation extension on (``adaptation.method``, equal to the observer's), it also
 subscribes to the observer's ``adaptation`` (``std_msgs/Float64MultiArray``,
@@ -470,7 +470,7 @@ class ControllerNode(ManagedNode):
         self._check_start()
 
     def _check_start(self):
-        """Warn when the reference's t = 0 lies more than a period before that pose."""
+        """Warn when the reference's t = 0 lies more than a period (or 10 ms) before that pose."""
         start, drivable = self.reference.start_ns, self.drivable_ns
         if start is None or drivable is None or self.config.clock_mode != 'realtime':
             return  # lockstep: the plant waits for every node, the start cannot split

@@ -64,6 +64,13 @@ def qos_text(qos):
     return f'{qos.reliability.name.lower()}, {qos.durability.name.lower()}'
 
 
+# A start within this of the suite's t = 0 is one start at any rate [ns]. The announcement of
+# t = 0 is one hop of the middleware: at 1 kHz it reached the observer after the next pose
+# (the estimate started 1.8 ms after t = 0 in one run of ofc-loop --rate 1000), so a tolerance
+# of one 1 ms period warned on a normal start. 10 ms is the period of the paper's 100 Hz loop.
+START_TOLERANCE_NS = 10_000_000
+
+
 def start_agreement(what, stamp_ns, start_ns, period_ns):
     """
     Return the problem when a node's start misses the suite's t = 0 by more than a period.
@@ -75,7 +82,7 @@ def start_agreement(what, stamp_ns, start_ns, period_ns):
     stamp_ns, start_ns : int
         That start and the reference's t = 0 [ns].
     period_ns : int
-        The control period [ns]: the tolerance.
+        The control period [ns]: the tolerance, or ``START_TOLERANCE_NS`` if that is longer.
 
     Returns
     -------
@@ -84,7 +91,7 @@ def start_agreement(what, stamp_ns, start_ns, period_ns):
 
     """
     lag = stamp_ns - start_ns
-    if abs(lag) <= period_ns:
+    if abs(lag) <= max(period_ns, START_TOLERANCE_NS):
         return None
     return (DiagnosticStatus.WARN, (
         f'start: {what} at {stamp_ns / 1e9:.6f} s, {abs(lag) / 1e9:.3f} s '

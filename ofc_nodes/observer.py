@@ -33,7 +33,8 @@ The start: the observer estimates from the first pose it gets, and starts again 
 ``init_mode``) at the pose that the controller announces latched on ``tracking_start``
 (``std_msgs/Header``), the reference's t = 0, as the library starts the observer at t = 0.
 The first announcement holds. ``/diagnostics`` warns, with both stamps, when the pose it
-started again from is more than a period away from that stamp (it came after the pose).
+started again from is more than a period (or 10 ms) away from that stamp (it came after the
+pose).
 """
 
 from dataclasses import dataclass

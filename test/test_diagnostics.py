@@ -8,7 +8,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from node_harness import Harness, PAPER_1
 from ofc_nodes.controller import ControllerNode
-from ofc_nodes.diagnostics import CLOCK_GRACE, SCHEDULING_KEY
+from ofc_nodes.diagnostics import CLOCK_GRACE, SCHEDULING_KEY, start_agreement
 from ofc_nodes.observer import ObserverNode
 from ofc_nodes.plant_simulator import PlantSimulator
 import pytest
@@ -82,6 +82,25 @@ def node_lines(h, level=None):
 def logged(h, level, *parts):
     """Return whether the node logged a line of ``level`` ('WARN', say) with every part."""
     return any(all(p in line for p in parts) for line in node_lines(h, level))
+
+
+@pytest.mark.parametrize('period_ms, lag_ms, warns', [
+    (1.0, 1.8, False),   # 1 kHz: the announcement's own hop, a normal start
+    (1.0, 10.0, False),
+    (1.0, 10.5, True),
+    (10.0, -10.0, False),
+    (10.0, 10.5, True),
+    (10.0, -10.5, True),  # the reference's t = 0 after the node's start
+    (50.0, 40.0, False),  # 20 Hz: a period is the tolerance
+    (50.0, 50.5, True)])
+def test_a_start_warns_beyond_a_period_or_10_ms_whichever_is_longer(period_ms, lag_ms, warns):
+    start = 1_000_000_000_000
+    found = start_agreement("the observer's estimate", start + int(lag_ms * 1e6), start,
+                            int(period_ms * 1e6))
+    assert (found is not None) == warns, found
+    if warns:
+        assert found[0] == DiagnosticStatus.WARN
+        assert f'{abs(lag_ms) / 1e3:.3f} s {"after" if lag_ms > 0 else "before"}' in found[1]
 
 
 @pytest.mark.parametrize('node_class, overrides, input_name, topic, qos', [
