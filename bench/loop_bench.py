@@ -173,11 +173,13 @@ def check_priority(group, priority, plant_priority=None, lock=False):
                                + process.log_text('stderr')[-1500:])
 
 
-def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0, layout='processes'):
+def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0, layout='processes',
+                 launcher=('-m', 'ofc_nodes.tools.loop')):
     """
     Run ``ofc-loop --scenario SCENARIO --layout LAYOUT`` of ``tree`` as a user does.
 
-    The recorder and all: the user's job.
+    The recorder and all: the user's job. ``launcher`` is what follows the interpreter on the
+    command line, before ofc-loop's arguments (``bench/recorder_variants.py`` gives its own).
 
     Returns the plant's lockstep line, parsed (the loop from its first step to its last), the
     whole run's steps per second (``whole_steps_per_s``: the processes' start and the
@@ -190,7 +192,7 @@ def run_ofc_loop(scenario, seed, tree=REPO_ROOT, priority=0, layout='processes')
     cpu_before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.monotonic()
     with tempfile.TemporaryDirectory() as out:
-        subprocess.run([sys.executable, '-m', 'ofc_nodes.tools.loop', '--scenario', scenario,
+        subprocess.run([sys.executable, *launcher, '--scenario', scenario,
                         '--out', out, '--quiet', '--domain-id',
                         str(allocate_domain_id(f'loop-bench-{seed}'))]
                        + (['--realtime-priority', str(priority)] if priority else [])

@@ -60,7 +60,7 @@ def run_faulty(tmp_path, request, duration, *options, wall_limit=150, domain_id=
     return summary, out
 
 
-# A run that the machine starved goes again, at most this many times (see stalls).
+# A run that the machine starved goes again: at most this many runs in all (see stalls).
 STARVED_ATTEMPTS = 3
 
 
@@ -294,7 +294,7 @@ def active_after_start(out, node):
 
 # A restarted node must have this long left in the run [s] to show that it recovers. On a
 # starved machine starting its process took 8 s instead of 2, leaving 2 s of a 16 s run: such a
-# run goes again, at most STARVED_ATTEMPTS times.
+# run goes again, at most STARVED_ATTEMPTS runs in all.
 RECOVERY_WINDOW = 6.0
 RESTART_RUN = 16.0
 
