@@ -12,11 +12,13 @@ order turning each repeat:
 - ``batches``: the recorder takes what waits once every 5 ms, however much, instead of again
   as soon as something was taken (fewer wake-ups of its Python, the same deliveries);
 - ``nice``: ofc-loop's own process (the recorder and its middleware's threads) at nice 10,
-  its node processes at 0 (it gives way to the nodes when they compete for a core).
+  its node processes at 0 (it gives way to the nodes when they compete for a core). Setting
+  them back to 0 needs CAP_SYS_NICE (root here): without it the variant stops at once.
 
 The variants are applied here, in the ofc-loop process this script starts as its own
 ``--as-ofc-loop VARIANT``: ofc-loop's code is not changed. That process prints its own CPU
-time and context switches when it exits (the recorder's, its nodes are other processes).
+time and context switches when it exits: the recorder's, with ofc-loop's start-up, comparison
+and plots (its nodes are other processes).
 From the repository root::
 
     timeout 1200 .venv/bin/python bench/recorder_variants.py --repeats 5
@@ -58,6 +60,10 @@ def batched_poll(period):
 
 def niced_process():
     """Lower this process to nice ``NICE``; the processes it starts go back to nice 0."""
+    soft, _ = resource.getrlimit(resource.RLIMIT_NICE)
+    if os.geteuid() != 0 and soft < 20:
+        # A child may not go back to nice 0 without CAP_SYS_NICE or RLIMIT_NICE 20.
+        sys.exit('recorder_variants: the nice variant needs root (or RLIMIT_NICE 20)')
     os.nice(NICE)
     start = subprocess.Popen.__init__
 
@@ -76,7 +82,7 @@ def niced_process():
 
 
 def report_own_usage(variant):
-    """Print this process's CPU time and context switches (the recorder's, not the nodes')."""
+    """Print this process's CPU time and context switches (not its nodes', other processes)."""
     usage = resource.getrusage(resource.RUSAGE_SELF)
     print(f"{variant}: ofc-loop's own process (the recorder and its middleware's threads): "
           f'CPU {usage.ru_utime:.2f} s user, {usage.ru_stime:.2f} s system, '
@@ -86,9 +92,6 @@ def report_own_usage(variant):
 
 def run_as_ofc_loop(variant, arguments):
     """Apply ``variant`` in this process, then run ofc-loop with ``arguments``."""
-    # The venv's rclpy starts this interpreter again on its first import, with the command
-    # line of then: import it before anything is applied or sys.argv changes.
-    import rclpy  # noqa: F401
     atexit.register(report_own_usage, variant)
     if variant == 'batches':
         from ofc_nodes.tools.recorder import Recorder

@@ -73,7 +73,7 @@ START_TOLERANCE_NS = 10_000_000
 
 def start_agreement(what, stamp_ns, start_ns, period_ns):
     """
-    Return the problem when a node's start misses the suite's t = 0 by more than a period.
+    Return the problem when a node's start misses the suite's t = 0 by more than its tolerance.
 
     Parameters
     ----------

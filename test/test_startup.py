@@ -25,6 +25,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import numpy as np
+from ofc_nodes.diagnostics import START_TOLERANCE_NS
 from ofc_nodes.qos import LATCHED_QOS, START_QOS, STOP_QOS
 from ofc_nodes.reference_message import from_message
 from ofc_nodes.tools.processes import ProcessGroup, ros_environment
@@ -266,7 +267,7 @@ def start_and_compare(tmp_path, ros_domain, order, stop_publisher):
         observer_lag_ms = ((started[0] - start) / 1e6 if started else
                            float((Decimal(observer_started) * 10**9 - start) / 10**6))
         assert observer_lag_ms > 0, (observer_started, start)
-        if observer_lag_ms > PERIOD_NS / 1e6:
+        if observer_lag_ms > max(PERIOD_NS, START_TOLERANCE_NS) / 1e6:
             assert [m for m in loop.messages('observer')
                     if f"start: the observer's estimate at {observer_started} s" in m
                     and f'({start / 1e9:.6f} s)' in m], loop.messages('observer')
@@ -306,13 +307,16 @@ def test_a_parameter_change_does_not_interrupt_the_estimates(tmp_path, request):
             loop.run_until(2.0)
             tracking = next(i for i, torque in enumerate(loop.torques) if any(torque))
             zero_torques = sum(1 for torque in loop.torques[tracking:] if not any(torque))
+            # The gaps within 0.5 s of the change, its ends included: estimates that stop
+            # there leave a gap as long as the rest of the window.
+            window = (changed_at - 500_000_000, changed_at + 500_000_000)
             estimates = np.array(loop.estimates)
-            around = estimates[(estimates > changed_at - 500_000_000) &
-                               (estimates < changed_at + 500_000_000)]
-            largest_gap = largest_period_gap(around)
-            # The plant's poses from the first estimate on: the span the two checks cover.
+            around = estimates[(estimates > window[0]) & (estimates < window[1])]
+            largest_gap = largest_period_gap(np.concatenate(([window[0]], around, [window[1]])))
+            # The plant's poses over the span of the two checks: from the law's first torque
+            # or the window's start, whichever is first, on.
             poses = np.array([stamp for stamp, _ in loop.poses])
-            plant_gap = largest_period_gap(poses[poses >= estimates[0]])
+            plant_gap = largest_period_gap(poses[poses >= min(loop.first_torque_ns, window[0])])
             watchdog = [m for m in loop.messages('controller') if 'no fresh' in m]
         report = (f'largest gap between estimates {largest_gap / 1e6:.1f} ms, {zero_torques} '
                   f'zero torques after tracking began, watchdog {watchdog}; largest gap between '
@@ -329,7 +333,7 @@ def test_a_parameter_change_does_not_interrupt_the_estimates(tmp_path, request):
 
 
 def largest_period_gap(stamps):
-    """Return the largest time between two consecutive stamps [ns] (fewer than two: error)."""
+    """Return the largest time between two consecutive stamps [ns], at least two of them."""
     return int(np.diff(stamps).max())
 
 
