@@ -21,7 +21,7 @@ time and context switches when it exits: the recorder's, with ofc-loop's start-u
 and plots (its nodes are other processes).
 From the repository root::
 
-    timeout 1200 .venv/bin/python bench/recorder_variants.py --repeats 5
+    timeout 1500 .venv/bin/python bench/recorder_variants.py --repeats 5
 """
 
 import argparse
