@@ -40,15 +40,16 @@ BATCH_PERIOD = 0.005  # [s], the recorder's idle sleep as shipped
 NICE = 10
 
 
-def batched_poll(period):
-    """Return a ``Recorder.poll`` that takes a batch every ``period``, however much waits."""
-    from ofc_nodes.rclpy_compat import take_waiting
+def batched_poll(poll_once, period):
+    """
+    Return a ``Recorder.poll`` that takes a batch every ``period``, however much waits.
+
+    ``poll_once`` is the recorder's own ``poll``: with an idle time of 0 it takes and writes
+    what waits, and never sleeps.
+    """
 
     def poll(self, idle):
-        for subscription in self.subscriptions_by_topic.values():
-            for message, received_ns in take_waiting(subscription, received=True):
-                subscription.callback(message, received_ns)
-        self._process_pending()
+        poll_once(self, 0.0)
         if idle > 0.0:
             now = time.monotonic()
             due = getattr(self, '_bench_due', now) + period
@@ -95,7 +96,7 @@ def run_as_ofc_loop(variant, arguments):
     atexit.register(report_own_usage, variant)
     if variant == 'batches':
         from ofc_nodes.tools.recorder import Recorder
-        Recorder.poll = batched_poll(BATCH_PERIOD)
+        Recorder.poll = batched_poll(Recorder.poll, BATCH_PERIOD)
     elif variant == 'nice':
         niced_process()
     sys.argv = ['ofc-loop', *arguments]

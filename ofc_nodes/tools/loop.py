@@ -701,12 +701,13 @@ def run(args, scenario, params_file, env, domain_id, out, logs, bag_path, timeou
     recorder = Recorder(args.namespace, bag_path, args.joints, clock_mode=args.clock)
     if args.realtime_priority:
         # Its children start ordinary: each node takes its own realtime_priority (--set).
+        own_priority = recorder_priority(args.realtime_priority)
         try:
-            set_fifo_priority(recorder_priority(args.realtime_priority), reset_on_fork=True)
+            set_fifo_priority(own_priority, reset_on_fork=True)
         except OSError as error:
             print(f'ofc-loop: warning: --realtime-priority {args.realtime_priority}: '
-                  f'{recorder_priority(args.realtime_priority)} not allowed for the recorder '
-                  f'({error}); the nodes say whether they have theirs', file=sys.stderr)
+                  f'{own_priority} not allowed for the recorder ({error}); the nodes say '
+                  'whether they have theirs', file=sys.stderr)
     parameter_node = rclpy.create_node('ofc_loop_parameters')
     readback = ParameterReadback(parameter_node, {
         node: '/' + '/'.join(part for part in (args.namespace.strip('/'), node) if part)
