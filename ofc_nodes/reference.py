@@ -287,6 +287,13 @@ class ReferenceNode(ManagedNode):
         # Its thread starts now, not at the first goal: under lock_memory a thread started
         # later maps and reads in its whole stack (8 MiB) then, on the executor's thread.
         self.planner.submit(int)
+        # A cancel has a thread of its own: it must not queue behind the plan it drops, which
+        # a thread cannot stop and which may take seconds (a long path). A stop is analytic
+        # (4-11 ms), but the composed bring-up's controller shares this executor.
+        self.stopper = self.own(ThreadPoolExecutor(max_workers=1, thread_name_prefix='stopper'),
+                                lambda stopper: stopper.shutdown(wait=False,
+                                                                 cancel_futures=True))
+        self.stopper.submit(int)
         self.pending = None  # (future, copy, t, kind, target) of the plan being computed
         self.requests = []  # the accepted requests, (t, kind, target), for the record
         self.guard = PoseGuard(config.pose_limits)
@@ -562,11 +569,13 @@ class ReferenceNode(ManagedNode):
         """
         Stop; the record stays (a SIGTERM or Ctrl-C is as likely followed by a start again).
 
-        Only ``~/reset`` deletes it; a later start resumes it only if the robot is on it.
+        Only ``~/reset`` deletes it (with ``start_mode`` ``service``, or ``first_pose`` in real
+        time); a later start resumes it only if the robot is on it.
         """
         if self.configured:
             self._end_run()
             self.planner.shutdown(wait=False, cancel_futures=True)
+            self.stopper.shutdown(wait=False, cancel_futures=True)
         return super().destroy_node()
 
     def _on_start(self, request, response):
@@ -691,7 +700,9 @@ class ReferenceNode(ManagedNode):
             # A cancel must not wait for the plan it cancels: that plan is dropped (computed
             # on a copy, it never took effect) and the current one is stopped.
             dropped = self.pending[3]
-            self.pending[0].cancel()  # if still queued; a plan being computed is ignored
+            # If still queued; a plan being computed goes on in the planner's thread and is
+            # ignored (the stop is planned in the stopper's).
+            self.pending[0].cancel()
             self.pending = None
             self.get_logger().info(f'cancel: the {dropped} being planned is dropped')
         return self._plan(kind, self._switch_time(self._lead_ns()), target)
@@ -710,7 +721,8 @@ class ReferenceNode(ManagedNode):
         if self._lead_ns():
             # Planned on a copy: the previews go on from the reference itself, up to t.
             reference = copy.deepcopy(self.config.robot)
-            future = self.planner.submit(apply_request, reference, t, kind, target)
+            worker = self.stopper if kind == 'cancel' else self.planner
+            future = worker.submit(apply_request, reference, t, kind, target)
             self.pending = (future, reference, t, kind, target)
             return PLANNING
         outcome = apply_request(self.config.robot, t, kind, target)

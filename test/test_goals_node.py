@@ -264,11 +264,12 @@ def test_a_goal_to_a_profile_that_is_not_goals_is_refused(harness):
     assert response.message == 'cancel refused: profile.type is tanh_stop, not goals'
 
 
-def held_real_time_goals(harness, tmp_path, monkeypatch):
+def held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=None, patience=10.0):
     """
     Return a started real-time goals reference whose planner waits for an event, and it.
 
-    The event is set: plans go through until a test clears it.
+    The event is set: plans go through until a test clears it. Only the requests of
+    ``held_kinds`` (all by default) wait, each for at most ``patience`` seconds.
     """
     path = tmp_path / 'goals.yaml'
     path.write_text(yaml.safe_dump(GOALS))
@@ -276,9 +277,10 @@ def held_real_time_goals(harness, tmp_path, monkeypatch):
     release.set()
     original = reference_module.apply_request
 
-    def held(*arguments):
-        release.wait(10.0)
-        return original(*arguments)
+    def held(reference, t, kind, target):
+        if held_kinds is None or kind in held_kinds:
+            release.wait(patience)
+        return original(reference, t, kind, target)
 
     monkeypatch.setattr('ofc_nodes.reference.apply_request', held)
     h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_mode': 'service',
@@ -309,6 +311,26 @@ def test_a_cancel_while_a_goal_is_planned_drops_it_and_stops(harness, tmp_path, 
     assert all(robot.status(t).goal is None or robot.status(t).goal[:2] !=
                pytest.approx((-1.0, -1.0)) for t in (0.5, 2.0, 5.0, 20.0))
     assert not any(s['request'] == 'goal' and s['state'] == 'failed' for s in statuses(h))
+
+
+def test_a_cancel_does_not_wait_for_the_plan_it_drops(harness, tmp_path, monkeypatch):
+    # The dropped goal goes on being computed in the planner's thread (held here, as a long
+    # path is): the stop is planned beside it and takes effect while it still computes.
+    h, release = held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=('goal',),
+                                      patience=120.0)
+    try:
+        send(h, h.goal, pose(3.0, 1.0, 0.0))
+        release.clear()
+        h.goal.publish(pose(-1.0, -1.0, 0.0))
+        assert h.spin_until(lambda: h.node.pending is not None)
+        assert call(h, 'cancel').success
+        assert h.spin_until(lambda: statuses(h)[-1]['request'] == 'cancel'
+                            and statuses(h)[-1]['state'] != 'planning')
+        assert not release.is_set()  # the dropped goal's plan is still being computed
+        assert h.node.pending is None
+        assert [kind for _, kind, _ in h.node.requests] == ['goal', 'cancel']
+    finally:
+        release.set()
 
 
 def stopped_record(harness, tmp_path):
