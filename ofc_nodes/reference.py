@@ -288,8 +288,8 @@ class ReferenceNode(ManagedNode):
         # later maps and reads in its whole stack (8 MiB) then, on the executor's thread.
         self.planner.submit(int)
         # A cancel has a thread of its own: it must not queue behind the plan it drops, which
-        # a thread cannot stop and which may take seconds (a long path). A stop is analytic
-        # (4-11 ms), but the composed bring-up's controller shares this executor.
+        # a thread cannot stop and which may take seconds (a long path). A stop takes
+        # milliseconds, but not on the executor: the composed bring-up's controller shares it.
         self.stopper = self.own(ThreadPoolExecutor(max_workers=1, thread_name_prefix='stopper'),
                                 lambda stopper: stopper.shutdown(wait=False,
                                                                  cancel_futures=True))
