@@ -163,7 +163,26 @@ def build_config(values):
                                 str(robot_values)], sort_keys=True, default=list)
     step_ns = period_ns(values['rate_hz'])
     horizon_ns = int(round(require_positive('horizon', values['horizon']) * 1e9))
-    preview_ns = int(round(values['preview_step'] * 1e9)) or step_ns // 2
+    preview_ns = max(int(round(values['preview_step'] * 1e9)) or step_ns // 2, step_ns // 2)
+    horizon_ns = max(horizon_ns, 2 * step_ns)
+    publish_period = require_positive('publish_period', values['publish_period'])
+    clock_mode = require_choice('clock_mode', values['clock_mode'], CLOCK_MODES)
+    # In real time each preview reaches half a horizon and two points past now
+    # (_publish_from_now), and the next comes publish_period later.
+    ahead_ns = horizon_ns // 2 + 2 * preview_ns
+    if clock_mode == 'realtime' and ahead_ns <= publish_period * 1e9:
+        raise ValueError(f'horizon {values["horizon"]:g} s: each preview reaches only '
+                         f'{ahead_ns / 1e9:g} s past now (half the horizon and two points), not '
+                         f'past the next one, publish_period {publish_period:g} s later; the '
+                         'controller would run out of points every period. Give horizon more '
+                         f'than {2 * (publish_period - 2 * preview_ns / 1e9):g} s, or a shorter '
+                         'publish_period')
+    if clock_mode == 'realtime' and (kind == 'goals' or recovery.enabled) and \
+            values['replan_lead'] == 0.0:
+        raise ValueError('replan_lead 0 in real time would plan each goal, path, cancel and '
+                         "recovery on the executor's thread (0.2-0.6 s, docs/planning.md) and "
+                         'then replace points the controller has already used: give it more '
+                         'than a plan takes (1 s by default)')
     start_mode = require_choice('start_mode', values['start_mode'], START_MODES)
     if (start_mode == 'start_time') != (values['start_time'] >= 0.0):
         raise ValueError(f'start_time {values["start_time"]:g} needs start_mode start_time, and '
@@ -178,10 +197,8 @@ def build_config(values):
                          f'{values["clock_mode"]!r})')
     return ReferenceConfig(
         robot=robot, reference_arguments=arguments, reference_key=reference_key,
-        step_ns=step_ns, preview_ns=max(preview_ns, step_ns // 2),
-        horizon_ns=max(horizon_ns, 2 * step_ns),
-        publish_period=require_positive('publish_period', values['publish_period']),
-        clock_mode=require_choice('clock_mode', values['clock_mode'], CLOCK_MODES),
+        step_ns=step_ns, preview_ns=preview_ns, horizon_ns=horizon_ns,
+        publish_period=publish_period, clock_mode=clock_mode,
         start_mode=start_mode, start_at_first_pose=start_at_first_pose,
         start_time=values['start_time'], frame_id=values['odom_frame'],
         kind=kind, recovery=recovery,
@@ -193,6 +210,12 @@ def build_config(values):
 
 # What _request returns while a request is planned in the background (real time).
 PLANNING = object()
+
+
+def _is_set(value):
+    """Return whether a parameter read by ``read_values`` is set (an unset array is empty)."""
+    return value is not None and not (hasattr(value, '__len__') and not isinstance(value, str)
+                                      and len(value) == 0)
 
 
 def _pose_distance(pose, sample):
@@ -261,6 +284,7 @@ class ReferenceNode(ManagedNode):
     def configure_node(self):
         """Validate the parameters; create the publishers, the diagnostics, the planner."""
         self.start_ns = None  # t = 0 [ns on the node's clock]; None until started
+        self.config = None  # every set parameter is checked, not only the changed ones
         self.config = self.configure_parameters(reference_specs(), self._build_config,
                                                 self._apply_config)
         config = self.config
@@ -326,7 +350,8 @@ class ReferenceNode(ManagedNode):
             self.create_timer(0.005, self._lockstep_tick,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         else:
-            self.create_timer(config.publish_period, self._publish_from_now)
+            self.preview_timer = self.create_timer(config.publish_period,
+                                                   self._publish_from_now)
         if (config.planned or config.recovery.enabled) and not config.lockstep:
             self.create_timer(0.05, self._take_plan,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -863,6 +888,18 @@ class ReferenceNode(ManagedNode):
     def _build_config(self, values):
         """Build the configuration; once started, refuse a change of the reference itself."""
         config = build_config(values)
+        # A field of another profile type would be ignored without a word: refused, as ofc-sim
+        # refuses the same file. At run time only a field being set is (a change of
+        # profile.type leaves the old type's fields set, unused).
+        current = read_values(self, reference_specs()) if self.config is not None else None
+        stray = sorted(
+            name for name, value in values.items()
+            if name.startswith('profile.') and name != 'profile.type' and _is_set(value)
+            and name[len('profile.'):] not in PROFILE_FIELDS[config.kind]
+            and (current is None or current[name] != value))
+        if stray:
+            raise ValueError(f'{", ".join(stray)}: not a field of profile.type {config.kind} '
+                             f'(its fields: {", ".join(PROFILE_FIELDS[config.kind]) or "none"})')
         if getattr(self, 'start_ns', None) is not None and \
                 config.reference_key != self.config.reference_key:
             # A new reference is a fresh timeline from its initial pose: the plan the robot
@@ -887,6 +924,9 @@ class ReferenceNode(ManagedNode):
         self.diagnostics.report_conditions_later(self._conditions(config))
         self.sent_until_ns = None
         if self.active:
+            if not config.lockstep:
+                # rclpy's public setter: the new period counts from the timer's next call.
+                self.preview_timer.timer_period_ns = int(round(config.publish_period * 1e9))
             self._publish_from_now()
 
     def _report_conditions(self):

@@ -343,3 +343,59 @@ def test_the_realtime_plant_refuses_a_pose_latency_that_would_drop_every_torque(
                              'pose_latency_jitter': 0.06})
     harness(PlantSimulator, {'clock_mode': 'realtime', 'pose_latency': 0.25,
                              'command_input': 'array'})
+
+
+@pytest.mark.parametrize('overrides, reason', [
+    # Each preview reaches 0.05 + 0.01 s past now, and the next comes 0.1 s later.
+    ({'horizon': 0.1}, r'horizon 0\.1 s: each preview reaches only 0\.06 s past now'),
+    ({'horizon': 0.5, 'publish_period': 0.3}, r'publish_period 0\.3 s later'),
+    ({'profile': {'type': 'goals'}, 'replan_lead': 0.0}, r'replan_lead 0 in real time'),
+    ({'profile': {'type': 'tanh_stop', 'radius': 2.0}},
+     r'profile\.radius: not a field of profile\.type tanh_stop \(its fields: speed, t_s\)'),
+])
+def test_the_reference_refuses_what_would_starve_or_mislead_the_controller(harness, tmp_path,
+                                                                           overrides, reason):
+    # A horizon that ends before the next preview left the controller without points for
+    # part of every period; replan_lead 0 planned on the executor and replaced used points; a
+    # field of another profile type was ignored without a word (ofc-sim refuses it).
+    with pytest.raises(ConfigurationError, match=reason):
+        harness(ReferenceNode, {'clock_mode': 'realtime'},
+                params_file=reference_file(tmp_path, overrides))
+
+
+def reference_file(tmp_path, values):
+    """Write a parameter file of the reference's ``values`` and return its path."""
+    path = tmp_path / 'reference.yaml'
+    path.write_text(yaml.safe_dump({'/**/reference': {'ros__parameters': values}}))
+    return str(path)
+
+
+def test_the_reference_takes_those_where_they_do_no_harm(harness, tmp_path):
+    # Lockstep publishes by the simulated clock and plans at once: horizon and replan_lead
+    # as above run there; the smallest real-time horizon that reaches the next preview does.
+    harness(ReferenceNode, {'clock_mode': 'lockstep', 'use_sim_time': 'true'},
+            params_file=reference_file(tmp_path, {'profile': {'type': 'goals'}, 'horizon': 0.1,
+                                                  'replan_lead': 0.0}))
+    harness(ReferenceNode, {'clock_mode': 'realtime', 'horizon': 0.19})
+
+
+def test_a_stray_profile_field_is_refused_at_run_time_and_a_type_change_is_not(harness,
+                                                                               tmp_path):
+    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_mode': 'service'},
+                params_file=reference_file(tmp_path, {'profile': {'type': 'circle',
+                                                                  'radius': 2.0}}))
+    (result,) = h.node.set_parameters([Parameter('profile.t_s', value=5.0)])
+    assert not result.successful
+    assert 'profile.t_s: not a field of profile.type circle' in result.reason
+    # Before the start the type may change; the circle's radius stays set, unused.
+    (result,) = h.node.set_parameters([Parameter('profile.type', value='line')])
+    assert result.successful, result.reason
+    assert h.node.config.kind == 'line'
+
+
+def test_a_new_publish_period_sets_the_preview_timer(harness):
+    h = harness(ReferenceNode, {'clock_mode': 'realtime'})
+    assert h.node.preview_timer.timer_period_ns == 100_000_000
+    (result,) = h.node.set_parameters([Parameter('publish_period', value=0.05)])
+    assert result.successful, result.reason
+    assert h.node.preview_timer.timer_period_ns == 50_000_000
