@@ -134,8 +134,10 @@ class Entry:
         return f'{text} [{self.unit}]' if self.unit else text
 
 
-def _robot(name, description, unit, low=0.0, default=None):
+def _robot(name, description, unit, low=POSITIVE[0], default=None):
     # The reference reads the robot too: every plan passes its inverse dynamics (torque check).
+    # The low bound is the one of RobotParameters: > 0 (lengths, masses, inertias, damping)
+    # unless the entry gives its own (a: any; I_m: >= 0).
     return Entry(f'robot.{name}', default, description, NODES, True, unit, low, 1e6,
                  scenario=f'robot.{name}')
 
@@ -221,7 +223,7 @@ SCHEMA = (
     _robot('m_w', 'mass of one wheel with its motor', 'kg', default=1.0),
     _robot('I_c', 'body inertia about the vertical axis', 'kg m^2', default=15.625),
     _robot('I_w', 'wheel inertia about its axle', 'kg m^2', default=0.005),
-    _robot('I_m', 'wheel inertia about a diameter', 'kg m^2', default=0.0025),
+    _robot('I_m', 'wheel inertia about a diameter', 'kg m^2', low=0.0, default=0.0025),
     _robot('d11', 'damping of the right wheel', 'N m s', default=10.0),
     _robot('d22', 'damping of the left wheel', 'N m s', default=10.0),
     # The observer's gains, Section V values: the observer runs (12) with them and the

@@ -8,6 +8,7 @@ nodes read, with the schema's default). Nothing here lists a default by hand.
 """
 
 from dataclasses import fields
+import math
 
 import numpy as np
 from ofc_nodes.controller import ControllerNode
@@ -17,6 +18,7 @@ from ofc_nodes.plant_simulator import PlantSimulator
 from ofc_nodes.reference import ReferenceNode
 from ofc_robot import parameters
 from ofc_robot.adaptation import AdaptationSettings
+from ofc_robot.model import RobotParameters
 from ofc_robot.reference import make_profile
 from ofc_robot.scenario import scenario_from_parameters
 import pytest
@@ -200,3 +202,27 @@ def test_a_change_outside_the_schema_range_is_refused_with_the_reason(harness, t
         assert f'{entry.name} out of range' in result.reason, (entry.name, result.reason)
         assert h.node.get_parameter(entry.name).value == entry.default
     assert h.node.config is before
+
+
+ROBOT = [item.name for item in fields(RobotParameters)]
+
+
+def accepted(name, value):
+    """Return whether RobotParameters takes ``value`` for its field ``name``."""
+    try:
+        RobotParameters(**{name: value})
+    except ValueError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize('name', ROBOT)
+def test_the_robot_ranges_are_those_that_robot_parameters_accepts(name):
+    # A value the descriptor lets through must not stop the node later, and the other way round.
+    entry = parameters.entry(f'robot.{name}')
+    assert accepted(name, entry.high)
+    if entry.low is None:
+        assert accepted(name, -entry.high)
+    else:
+        assert accepted(name, entry.low)
+        assert not accepted(name, math.nextafter(entry.low, -math.inf))
