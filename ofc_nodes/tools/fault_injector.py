@@ -27,20 +27,27 @@ FAULTS = ('nan', 'inf', 'zero_quaternion', 'jump', 'future')
 
 
 def injector_specs():
-    """Return the parameters of the fault injector."""
+    """
+    Return the parameters of the fault injector.
+
+    Each is read once, at start-up (``FaultInjector.__init__``), so each is read-only: a
+    change at run time is refused with the reason instead of being taken and not used.
+    """
     return [
         ParameterSpec('drop_probability', 0.0, 'probability of dropping each pose', '1', 0.0,
-                      1.0),
+                      1.0, read_only=True),
         ParameterSpec('duplicate_probability', 0.0, 'probability of sending a pose twice',
-                      '1', 0.0, 1.0),
+                      '1', 0.0, 1.0, read_only=True),
         ParameterSpec('jitter_max', 0.0, 'each pose is delayed by a uniform time up to this',
-                      's', 0.0, 10.0),
+                      's', 0.0, 10.0, read_only=True),
         ParameterSpec('dropout.start', -1.0, 'start of a dropout (negative: none)', 's',
-                      -1.0, 1e6),
-        ParameterSpec('dropout.duration', 0.0, 'length of the dropout', 's', 0.0, 1e6),
-        ParameterSpec('seed', 0, 'seed of the random faults'),
+                      -1.0, 1e6, read_only=True),
+        ParameterSpec('dropout.duration', 0.0, 'length of the dropout', 's', 0.0, 1e6,
+                      read_only=True),
+        ParameterSpec('seed', 0, 'seed of the random faults', read_only=True),
     ] + [ParameterSpec(f'{fault}.times', Parameter.Type.DOUBLE_ARRAY, f'times at which the '
-                       f'next pose carries the fault {fault}', 's') for fault in FAULTS]
+                       f'next pose carries the fault {fault}', 's', read_only=True)
+         for fault in FAULTS]
 
 
 @dataclass(frozen=True)
