@@ -502,8 +502,12 @@ SCHEMA = (
     Entry('resume.enabled', True, 'a reference started again (after kill -9, a crash, '
           'SIGTERM or Ctrl-C) resumes the plan it ran (t = 0 and the requests it had '
           'accepted, from its record) if the first valid pose lies strictly nearer that plan '
-          'now, in x, y and yaw, than a new start; only ~/reset deletes the record; false: '
-          'always start anew', ('reference',), read_only=True),
+          'now, in x, y and yaw, than a new start; every exit keeps the record, and ~/reset '
+          'deletes it only where it resets (start_mode service, and first_pose in real '
+          'time); with start_mode controller or start_time, and first_pose in lockstep, '
+          '~/reset answers nothing to reset and keeps it: delete resume.file, or set this '
+          'false; false: always start anew (the record is neither read nor written)',
+          ('reference',), read_only=True),
     Entry('resume.file', '', 'record of the running plan (written at the start and at each '
           'accepted request); empty: $ROS_HOME/ofc/NODE.ROS_DOMAIN_ID.json (ROS_HOME: '
           '~/.ros when unset)', ('reference',), read_only=True),

@@ -408,6 +408,24 @@ def test_reset_deletes_the_record(harness, tmp_path):
         assert record.exists() == exists
 
 
+@pytest.mark.parametrize('overrides', [
+    {'clock_mode': 'realtime', 'start_mode': 'controller'},
+    {'clock_mode': 'realtime', 'start_mode': 'start_time', 'start_time': 1797287416.0},
+    {**LOCKSTEP, 'start_mode': 'first_pose'}], ids=['controller', 'start_time', 'lockstep'])
+def test_a_reset_with_a_fixed_time_origin_keeps_the_record(harness, tmp_path, overrides):
+    # As docs/interfaces.md says: there, only deleting the file or resume.enabled false helps.
+    record = tmp_path / 'record.json'
+    record.write_text('{}')
+    h = harness(ReferenceNode, {**overrides, 'resume.file': str(record)})
+    reset = h.probe.create_client(Trigger, 'reference/reset')
+    assert reset.wait_for_service(timeout_sec=5.0)
+    future = reset.call_async(Trigger.Request())
+    assert h.spin_until(future.done)
+    assert not future.result().success
+    assert 'nothing to reset' in future.result().message
+    assert record.exists()
+
+
 def test_recovery_in_real_time_is_planned_in_the_worker_not_in_the_pose_callback(
         harness, tmp_path, monkeypatch):
     """The pose callback only tests; the plan is computed in the planner thread, as a goal's."""
