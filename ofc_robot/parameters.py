@@ -404,7 +404,8 @@ SCHEMA = (
           'plant_simulator parameter of the same name too)', ('controller',),
           scenario='computation_delay'),
     # reference: the profile (2); each field's default depends on the type (per_type).
-    Entry('profile.type', 'parking', 'profile', ('reference',), choices=PROFILE_TYPES,
+    Entry('profile.type', 'parking', 'profile (a profile.* field that this type does not '
+          'take is refused, as ofc-sim refuses it)', ('reference',), choices=PROFILE_TYPES,
           scenario='profile'),
     _profile('speed', 'speed (tanh_stop: half the initial speed)', 'm/s', -100.0, 100.0,
              {'tanh_stop': 0.5, 'line': 0.5, 'circle': 0.5, 'figure_eight': 0.3}),
@@ -478,7 +479,9 @@ SCHEMA = (
     Entry('recovery.settle_time', 1.0, 'the plan must have rested on its goal this long before '
           'a recovery (a robot still converging is not replanned)', ('reference',), unit='s',
           low=0.0, high=1e3, scenario='recovery.settle_time'),
-    Entry('horizon', 0.5, 'span of each published preview', ('reference',), unit='s',
+    Entry('horizon', 0.5, 'span of each published preview, from half of it back; in real time '
+          'half of it plus two preview points must exceed publish_period, so that each '
+          'preview reaches past the next', ('reference',), unit='s',
           low=0.01, high=60.0),
     Entry('preview_step', 0.0, 'spacing of the preview points; 0: half the control period '
           '(lockstep needs it: the controller then finds exactly each period and the middle '
@@ -497,7 +500,8 @@ SCHEMA = (
     Entry('replan_lead', 1.0, 'real time: a goal, path or cancel takes effect this long after '
           'it arrives, its plan computed meanwhile while the previews go on with the current '
           'plan (a plan later than that still takes effect, late, with a WARN); in lockstep '
-          'it is planned at once and takes effect at the next preview point', ('reference',),
+          'it is planned at once and takes effect at the next preview point; 0 is refused in '
+          'real time with profile.type goals or recovery', ('reference',),
           unit='s', low=0.0, high=60.0),
     Entry('resume.enabled', True, 'a reference started again (after kill -9, a crash, '
           'SIGTERM or Ctrl-C) resumes the plan it ran (t = 0 and the requests it had '
