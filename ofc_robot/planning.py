@@ -1892,7 +1892,7 @@ class PlannedReference:
                 return self._refuse(f'{kind} refused: {error}')
             if plan is None:
                 return self._refuse(f'{kind} refused: no plan within the limits from the '
-                                    'current state (too fast to stop before the target?)')
+                                    f'current state ({self._no_plan_hint(sample)})')
             plan.slowdown = slowdown
             reason = self._check_plan(plan)
             if reason is None:
@@ -1954,6 +1954,17 @@ class PlannedReference:
         return points, goal
 
     # -- planners -------------------------------------------------------------------------
+
+    def _no_plan_hint(self, sample):
+        """Return the likely reason why no chain of segments reaches a target from ``sample``."""
+        if self._moving_direction(sample):
+            return 'too fast to stop before the target?'
+        if not self.limits.allow_spin:
+            # From rest the candidates include turns on the spot only with allow_spin.
+            return ('from rest, the target needs a turn on the spot or a turn tighter than '
+                    'max_yaw_rate and max_lateral_acceleration allow, and planning.allow_spin is '
+                    'false')
+        return 'from rest'
 
     def _moving_direction(self, sample):
         if abs(sample.v_d) > _REST_SPEED:

@@ -536,3 +536,12 @@ def test_a_goal_slowed_for_the_torque_check_from_a_moving_reference_is_still_pla
     slack = 1.02 + 1e-6  # the caps' own check allows 2 %
     assert np.abs(c['w']).max() <= LIMITS.max_yaw_rate * slack
     assert np.abs(c['w'] * c['v']).max() <= LIMITS.max_lateral_acceleration * slack
+
+
+def test_a_goal_out_of_reach_from_rest_without_turns_on_the_spot_says_why():
+    # At rest the reason was "too fast to stop before the target?".
+    no_spin = timeline(limits=replace(LIMITS, allow_spin=False))
+    refused = no_spin.goal(0.0, (0.0, 0.0, math.pi))
+    assert not refused.accepted
+    assert 'from rest' in refused.reason and 'allow_spin is false' in refused.reason
+    assert 'too fast' not in refused.reason, refused.reason
