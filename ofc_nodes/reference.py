@@ -855,16 +855,22 @@ class ReferenceNode(ManagedNode):
         values['time to arrival [s]'] = f"{record['time_to_arrival']:.3f}"
 
     def _follow_status(self, t):
-        """Publish goal_status when the plan's state changes (tracking to arrived)."""
+        """
+        Publish goal_status when the plan's state changes (tracking to arrived).
+
+        Until then a ``planning`` stays while its request is computed, and a ``failed`` with
+        its reason, so that the latched status says what became of the last request.
+        """
         if not self.config.planned:
             return
-        state = self.config.robot.status(t).state
-        if self.status_sent is None or self.status_sent['plan_state'] != state or \
-                self.status_sent['state'] in ('planning', 'failed'):
-            self._publish_status(None, None, f'plan {state}')
+        status = self.config.robot.status(t)
+        sent = self.status_sent
+        if sent is not None and sent['plan_state'] == status.state:
+            self.diagnostics.values['time to arrival [s]'] = f'{status.time_to_arrival:.3f}'
+        elif sent is not None and self.pending is not None:
+            self._publish_status('planning', sent['request'], sent['reason'])
         else:
-            remaining = self.config.robot.status(t).time_to_arrival
-            self.diagnostics.values['time to arrival [s]'] = f'{remaining:.3f}'
+            self._publish_status(None, None, f'plan {status.state}')
 
     def _publish_planned_path(self, t):
         message = Path()

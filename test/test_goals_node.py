@@ -264,6 +264,23 @@ def test_a_goal_to_a_profile_that_is_not_goals_is_refused(harness):
     assert response.message == 'cancel refused: profile.type is tanh_stop, not goals'
 
 
+def test_a_refusal_stays_on_the_latched_status_until_the_plan_changes_state(goals_node):
+    # It stayed one preview: the next one put the plan's state back, with no request, and a
+    # late subscriber (the topic keeps one message) never saw the refusal.
+    h = goals_node
+    send(h, h.goal, pose(2.0, 1.0, 0.5))
+    set_time(h, 1.0)
+    assert send(h, h.goal, pose(80.0, 0.0, 0.0))['state'] == 'failed'
+    for seconds in (1.5, 2.0, 2.5):
+        previews = len(h.received['reference_trajectory'])
+        set_time(h, seconds)
+        # The status follows the plan in the callback that publishes a preview.
+        assert h.spin_until(lambda: len(h.received['reference_trajectory']) > previews)
+        assert h.node.config.robot.status(seconds).state == 'tracking'
+        assert h.node.status_sent['state'] == 'failed'
+        assert 'max_goal_distance' in h.node.status_sent['reason']
+
+
 def held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=None, patience=10.0):
     """
     Return a started real-time goals reference whose planner waits for an event, and it.
@@ -311,6 +328,27 @@ def test_a_cancel_while_a_goal_is_planned_drops_it_and_stops(harness, tmp_path, 
     assert all(robot.status(t).goal is None or robot.status(t).goal[:2] !=
                pytest.approx((-1.0, -1.0)) for t in (0.5, 2.0, 5.0, 20.0))
     assert not any(s['request'] == 'goal' and s['state'] == 'failed' for s in statuses(h))
+
+
+def test_planning_stays_on_the_status_while_the_request_is_computed(harness, tmp_path,
+                                                                   monkeypatch):
+    # The next preview put the running plan's "tracking" back while the goal was computed.
+    h, release = held_real_time_goals(harness, tmp_path, monkeypatch, patience=120.0)
+    try:
+        send(h, h.goal, pose(3.0, 1.0, 0.0))
+        release.clear()
+        h.goal.publish(pose(-1.0, -1.0, 0.0))
+        assert h.spin_until(lambda: h.node.pending is not None)
+        sent = h.node.diagnostics.values['previews sent']
+        # Three previews (publish_period 0.1 s) while the plan is held.
+        assert h.spin_until(lambda: h.node.diagnostics.values['previews sent'] >= sent + 3)
+        assert h.node.pending is not None
+        assert h.node.status_sent['state'] == 'planning'
+        assert h.node.status_sent['request'] == 'goal'
+    finally:
+        release.set()
+    assert h.spin_until(lambda: h.node.pending is None)
+    assert h.node.status_sent['state'] == 'tracking'
 
 
 def test_a_cancel_does_not_wait_for_the_plan_it_drops(harness, tmp_path, monkeypatch):
