@@ -1276,6 +1276,51 @@ def _spin_candidates(start, yaw, goal, goal_yaw, directions):
     return chains
 
 
+def _joining_point(points, start, tolerance):
+    """
+    Return the index of a path's first point to drive to from ``start``, where the plan joins.
+
+    A planner's path starts at the robot. In real time the plan starts ``replan_lead`` ahead
+    along the current motion, so that start lies on the path's first stretch, not at its first
+    point, and at rest the robot may stand a little behind or beside the reference. Driven
+    from its first point, such a path went back first: refused while moving (a path is driven
+    forwards), at rest two turns on the spot. So where ``start`` lies within ``tolerance`` of
+    the path's leading stretch (edges starting within twice its distance to the first point,
+    plus ``tolerance``, along the path: a path that comes back near its start later is not cut
+    short), the plan joins on the nearest such edge; either way, the points within
+    ``tolerance`` of ``start`` that follow are dropped too (all but the last).
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        ``(n, 2)`` vertices of the path, n >= 2, no repeated point [m].
+    start : numpy.ndarray
+        ``(2,)`` where the plan starts [m].
+    tolerance : float
+        ``path_tolerance`` [m].
+
+    Returns
+    -------
+    int
+        The index of the first point kept, below n.
+
+    """
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+    reach = 2.0 * float(np.hypot(*(points[0] - start))) + tolerance
+    first = 0
+    best = tolerance
+    for edge in range(len(points) - 1):
+        if along[edge] > reach:
+            break
+        distance = float(cross_track(points[edge:edge + 2], start[None])[0])
+        if distance <= best:
+            # The later of two edges as near (their shared vertex): it is passed already.
+            first, best = edge + 1, distance
+    while first < len(points) - 1 and np.hypot(*(points[first] - start)) <= tolerance:
+        first += 1
+    return first
+
+
 def _rdp(points, tolerance):
     """
     Return the indices kept by Ramer-Douglas-Peucker simplification of a polyline.
@@ -2047,11 +2092,7 @@ class PlannedReference:
         start = (abs(sample.v_d), sample.v_d_dot if moving else 0.0,
                  sample.v_d_ddot if moving else 0.0)
         p0 = np.array([sample.x_d, sample.y_d])
-        # Drop the path's leading points within a tolerance of the reference (a planner's path
-        # starts at the robot), then simplify the rest.
-        near = np.hypot(*(points - p0).T) <= limits.path_tolerance
-        first = int(np.argmin(near)) if not near.all() else len(points) - 1
-        polyline = np.vstack([p0, points[first:]])
+        polyline = np.vstack([p0, points[_joining_point(points, p0, limits.path_tolerance):]])
         kept = polyline[_rdp(polyline, limits.path_tolerance)]
         return self._best(t, _path_candidates(kept, sample.phi_d, bend, goal[2], polyline,
                                               limits, at_rest=not moving),

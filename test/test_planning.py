@@ -545,3 +545,51 @@ def test_a_goal_out_of_reach_from_rest_without_turns_on_the_spot_says_why():
     assert not refused.accepted
     assert 'from rest' in refused.reason and 'allow_spin is false' in refused.reason
     assert 'too fast' not in refused.reason, refused.reason
+
+
+@pytest.mark.parametrize('behind', [0.06, 0.5])
+def test_a_path_from_behind_a_moving_reference_is_joined_where_the_plan_starts(behind):
+    # A planner's path starts at the robot, in real time replan_lead behind the switch: driven
+    # from its first point it went back, and a path is driven forwards, so it was refused.
+    def follow(back):
+        reference = timeline()
+        reference.goal(0.0, (6.0, 0.0, 0.0))
+        x = reference.sample(3.0).x_d
+        path = [(x - back, 0.0), (x + 2.0, 0.0), (x + 2.0, 1.5)]
+        return reference, path, reference.follow(3.0, path)
+
+    reference, path, outcome = follow(behind)
+    assert outcome.accepted, outcome.reason
+    assert_allclose(outcome.duration, follow(0.0)[2].duration, rtol=1e-12)
+    _, rows = dense(reference, 3.0, 3.0 + outcome.duration + 0.5, step=0.01)
+    c = columns(rows)
+    assert c['v'].min() >= -1e-9  # never backwards
+    assert cross_track(path, rows[:, :2]).max() <= LIMITS.path_tolerance + 1e-6
+
+
+@pytest.mark.parametrize('behind', [0.03, 0.06, 0.3])
+def test_a_path_from_a_little_behind_the_reference_at_rest_is_driven_forwards(behind):
+    # From 6 cm behind it turned around, drove back and turned again: 17.3 s instead of 5.9.
+    reference = timeline()
+    outcome = reference.follow(0.0, [(-behind, 0.0), (2.0, 0.0)])
+    assert outcome.accepted, outcome.reason
+    _, rows = dense(reference, 0.0, outcome.duration + 0.5, step=0.01)
+    c = columns(rows)
+    assert c['v'].min() >= -1e-9 and np.abs(c['w']).max() <= 1e-9
+    assert_allclose(outcome.duration, timeline().follow(0.0, [(0.0, 0.0), (2.0, 0.0)]).duration,
+                    rtol=1e-12)
+
+
+def test_a_path_that_comes_back_near_its_start_is_not_cut_short():
+    # Only its leading stretch is searched for the join: the last leg ends 5 mm from the
+    # reference, nearer than the first (2 cm beside it), and the whole loop is driven.
+    reference = timeline()
+    path = [(-0.5, 0.02), (2.0, 0.02), (2.0, 2.0), (0.0, 2.0), (0.0, 0.005)]
+    outcome = reference.follow(0.0, path)
+    assert outcome.accepted, outcome.reason
+    _, rows = dense(reference, 0.0, outcome.duration + 0.5, step=0.01)
+    # Out to x = 2 and up to y = 2, the corners blended within path_tolerance of the path.
+    assert rows[:, 0].max() >= 2.0 - LIMITS.path_tolerance
+    assert rows[:, 1].max() >= 2.0 - LIMITS.path_tolerance
+    assert cross_track(path, rows[:, :2]).max() <= LIMITS.path_tolerance + 1e-6
+    assert_allclose(rows[-1, :2], (0.0, 0.005), atol=1e-9)
