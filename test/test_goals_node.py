@@ -330,8 +330,8 @@ def test_a_cancel_while_a_goal_is_planned_drops_it_and_stops(harness, tmp_path, 
     assert not any(s['request'] == 'goal' and s['state'] == 'failed' for s in statuses(h))
 
 
-def test_planning_stays_on_the_status_while_the_request_is_computed(harness, tmp_path,
-                                                                   monkeypatch):
+def test_planning_stays_on_the_status_while_the_request_is_computed(
+        harness, tmp_path, monkeypatch):
     # The next preview put the running plan's "tracking" back while the goal was computed.
     h, release = held_real_time_goals(harness, tmp_path, monkeypatch, patience=120.0)
     try:
