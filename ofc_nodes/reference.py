@@ -305,19 +305,9 @@ class ReferenceNode(ManagedNode):
         self._report_conditions()
         # Real time: goals, paths and cancels are planned on a copy of the reference in this
         # thread, while the executor's thread goes on publishing the current plan.
-        self.planner = self.own(ThreadPoolExecutor(max_workers=1, thread_name_prefix='planner'),
-                                lambda planner: planner.shutdown(wait=False,
-                                                                 cancel_futures=True))
-        # Its thread starts now, not at the first goal: under lock_memory a thread started
-        # later maps and reads in its whole stack (8 MiB) then, on the executor's thread.
-        self.planner.submit(int)
-        # A cancel has a thread of its own: it must not queue behind the plan it drops, which
-        # a thread cannot stop and which may take seconds (a long path). A stop takes
-        # milliseconds, but not on the executor: the composed bring-up's controller shares it.
-        self.stopper = self.own(ThreadPoolExecutor(max_workers=1, thread_name_prefix='stopper'),
-                                lambda stopper: stopper.shutdown(wait=False,
-                                                                 cancel_futures=True))
-        self.stopper.submit(int)
+        self.planner = self._start_planner()
+        # Whichever planner runs then (_drop_pending replaces it).
+        self.own(self, lambda node: node.planner.shutdown(wait=False, cancel_futures=True))
         self.pending = None  # (future, copy, t, kind, target) of the plan being computed
         self.requests = []  # the accepted requests, (t, kind, target), for the record
         self.guard = PoseGuard(config.pose_limits)
@@ -600,7 +590,6 @@ class ReferenceNode(ManagedNode):
         if self.configured:
             self._end_run()
             self.planner.shutdown(wait=False, cancel_futures=True)
-            self.stopper.shutdown(wait=False, cancel_futures=True)
         return super().destroy_node()
 
     def _on_start(self, request, response):
@@ -632,8 +621,7 @@ class ReferenceNode(ManagedNode):
         # A fresh timeline, without the goals given before: the next start begins at the
         # initial pose with no request, and a plan still being computed is dropped.
         if self.pending is not None:
-            self.pending[0].cancel()
-            self.pending = None
+            self._drop_pending()
         self.config = replace(config, robot=make_reference(*config.reference_arguments))
         self.pending_record = None
         self.agree_until_ns = None
@@ -725,12 +713,32 @@ class ReferenceNode(ManagedNode):
             # A cancel must not wait for the plan it cancels: that plan is dropped (computed
             # on a copy, it never took effect) and the current one is stopped.
             dropped = self.pending[3]
-            # If still queued; a plan being computed goes on in the planner's thread and is
-            # ignored (the stop is planned in the stopper's).
-            self.pending[0].cancel()
-            self.pending = None
+            self._drop_pending()
             self.get_logger().info(f'cancel: the {dropped} being planned is dropped')
         return self._plan(kind, self._switch_time(self._lead_ns()), target)
+
+    def _start_planner(self):
+        """Return a planner: one worker thread, for goals, paths and recoveries."""
+        planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix='planner')
+        # Its thread starts now, not at the first goal: under lock_memory a thread started
+        # later maps and reads in its whole stack (8 MiB) then, on the executor's thread.
+        planner.submit(int)
+        return planner
+
+    def _drop_pending(self):
+        """
+        Drop the plan being computed (it is on a copy: it never took effect).
+
+        A queued one is cancelled. One being computed goes on, since a thread cannot be
+        stopped, and is ignored; the planner is replaced, so that the cancel's stop and the
+        next goal or path are not queued behind it (a long path takes seconds) and do not take
+        effect late, with the previews stopped at their switch meanwhile. The old planner's
+        thread ends after it.
+        """
+        future, self.pending = self.pending[0], None
+        if not future.cancel():
+            self.planner.shutdown(wait=False)
+            self.planner = self._start_planner()
 
     def _lead_ns(self):
         """Return how long after now a request takes effect [ns]: 0 in lockstep."""
@@ -746,8 +754,7 @@ class ReferenceNode(ManagedNode):
         if self._lead_ns():
             # Planned on a copy: the previews go on from the reference itself, up to t.
             reference = copy.deepcopy(self.config.robot)
-            worker = self.stopper if kind == 'cancel' else self.planner
-            future = worker.submit(apply_request, reference, t, kind, target)
+            future = self.planner.submit(apply_request, reference, t, kind, target)
             self.pending = (future, reference, t, kind, target)
             return PLANNING
         outcome = apply_request(self.config.robot, t, kind, target)

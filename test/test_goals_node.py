@@ -286,16 +286,19 @@ def held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=None, patien
     Return a started real-time goals reference whose planner waits for an event, and it.
 
     The event is set: plans go through until a test clears it. Only the requests of
-    ``held_kinds`` (all by default) wait, each for at most ``patience`` seconds.
+    ``held_kinds`` (all by default) wait, each for at most ``patience`` seconds; the
+    harness's ``holding`` event is set once one waits (its plan is being computed).
     """
     path = tmp_path / 'goals.yaml'
     path.write_text(yaml.safe_dump(GOALS))
     release = threading.Event()
     release.set()
+    holding = threading.Event()
     original = reference_module.apply_request
 
     def held(reference, t, kind, target):
-        if held_kinds is None or kind in held_kinds:
+        if (held_kinds is None or kind in held_kinds) and not release.is_set():
+            holding.set()
             release.wait(patience)
         return original(reference, t, kind, target)
 
@@ -304,6 +307,7 @@ def held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=None, patien
                                 'replan_lead': 0.2}, params_file=str(path))
     h.listen(String, 'goal_status', STATUS_QOS)
     h.goal = h.publisher(PoseStamped, 'goal_pose', GOAL_QOS)
+    h.holding = holding
     assert call(h, 'start').success
     return h, release
 
@@ -360,13 +364,41 @@ def test_a_cancel_does_not_wait_for_the_plan_it_drops(harness, tmp_path, monkeyp
         send(h, h.goal, pose(3.0, 1.0, 0.0))
         release.clear()
         h.goal.publish(pose(-1.0, -1.0, 0.0))
-        assert h.spin_until(lambda: h.node.pending is not None)
+        # Being computed, not only queued (a queued plan is cancelled outright).
+        assert h.spin_until(h.holding.is_set)
         assert call(h, 'cancel').success
         assert h.spin_until(lambda: statuses(h)[-1]['request'] == 'cancel'
                             and statuses(h)[-1]['state'] != 'planning')
         assert not release.is_set()  # the dropped goal's plan is still being computed
         assert h.node.pending is None
         assert [kind for _, kind, _ in h.node.requests] == ['goal', 'cancel']
+    finally:
+        release.set()
+
+
+def test_a_goal_after_a_cancel_is_not_queued_behind_the_dropped_plan(harness, tmp_path,
+                                                                     monkeypatch):
+    # The dropped plan goes on in its thread (held here, as a long path is); the next goal
+    # has a planner of its own. Queued behind it, it took effect late, after the previews had
+    # stopped at its switch.
+    original = reference_module.apply_request
+    h, release = held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=('goal',),
+                                      patience=120.0)
+    try:
+        send(h, h.goal, pose(3.0, 1.0, 0.0))
+        release.clear()
+        h.goal.publish(pose(-1.0, -1.0, 0.0))
+        # Being computed, not only queued (a queued plan is cancelled outright).
+        assert h.spin_until(h.holding.is_set)
+        assert call(h, 'cancel').success
+        assert h.spin_until(lambda: h.node.pending is None and len(h.node.requests) == 2)
+        # The next goal is planned as usual (not held), wherever it runs.
+        monkeypatch.setattr('ofc_nodes.reference.apply_request', original)
+        h.goal.publish(pose(2.0, -1.0, 0.0))
+        assert h.spin_until(lambda: len(h.node.requests) == 3)
+        assert not release.is_set()  # the dropped goal's plan is still being computed
+        assert [kind for _, kind, _ in h.node.requests] == ['goal', 'cancel', 'goal']
+        assert h.node.requests[-1][2][:2] == pytest.approx((2.0, -1.0))
     finally:
         release.set()
 
