@@ -167,18 +167,20 @@ def build_config(values):
     horizon_ns = max(horizon_ns, 2 * step_ns)
     publish_period = require_positive('publish_period', values['publish_period'])
     clock_mode = require_choice('clock_mode', values['clock_mode'], CLOCK_MODES)
-    # In real time each preview reaches half a horizon and two points past now
-    # (_publish_from_now), and the next comes publish_period later.
-    ahead_ns = horizon_ns // 2 + 2 * preview_ns
+    # In real time a preview's points run from the grid point at or before now - horizon / 2
+    # for horizon // preview_step + 2 points (_publish_from_now): past now by as little as
+    # horizon // preview_step points less half the horizon. The next comes publish_period on.
+    ahead_ns = horizon_ns // preview_ns * preview_ns - horizon_ns // 2
     if clock_mode == 'realtime' and ahead_ns <= publish_period * 1e9:
-        raise ValueError(f'horizon {values["horizon"]:g} s: each preview reaches only '
-                         f'{ahead_ns / 1e9:g} s past now (half the horizon and two points), not '
-                         f'past the next one, publish_period {publish_period:g} s later; the '
-                         'controller would run out of points every period. Give horizon more '
-                         f'than {2 * (publish_period - 2 * preview_ns / 1e9):g} s, or a shorter '
-                         'publish_period')
+        raise ValueError(f'horizon {values["horizon"]:g} s: a preview reaches as little as '
+                         f'{ahead_ns / 1e9:g} s past now (half the horizon, less a preview '
+                         f'point), not past the next one, publish_period {publish_period:g} s '
+                         'later; the controller would run out of points every period. Give '
+                         f'horizon more than {2 * (publish_period + preview_ns / 1e9):g} s, or '
+                         'a shorter publish_period')
+    replan_lead_ns = int(round(values['replan_lead'] * 1e9))
     if clock_mode == 'realtime' and (kind == 'goals' or recovery.enabled) and \
-            values['replan_lead'] == 0.0:
+            replan_lead_ns == 0:
         raise ValueError('replan_lead 0 in real time would plan each goal, path, cancel and '
                          "recovery on the executor's thread (0.2-0.6 s, docs/planning.md) and "
                          'then replace points the controller has already used: give it more '
@@ -205,7 +207,7 @@ def build_config(values):
         recovery_confirmations=int(values['recovery.confirmations']),
         pose_limits=pose_limits(values), resume=values['resume.enabled'],
         record_file=values['resume.file'],
-        replan_lead_ns=int(round(values['replan_lead'] * 1e9)))
+        replan_lead_ns=replan_lead_ns)
 
 
 # What _request returns while a request is planned in the background (real time).
@@ -284,7 +286,10 @@ class ReferenceNode(ManagedNode):
     def configure_node(self):
         """Validate the parameters; create the publishers, the diagnostics, the planner."""
         self.start_ns = None  # t = 0 [ns on the node's clock]; None until started
-        self.config = None  # every set parameter is checked, not only the changed ones
+        if not hasattr(self, 'config'):
+            # The first configuration checks every set parameter, later ones only the changed:
+            # a change of profile.type at run time leaves the old type's fields set.
+            self.config = None
         self.config = self.configure_parameters(reference_specs(), self._build_config,
                                                 self._apply_config)
         config = self.config
@@ -308,6 +313,8 @@ class ReferenceNode(ManagedNode):
         self.planner = self._start_planner()
         # Whichever planner runs then (_drop_pending replaces it).
         self.own(self, lambda node: node.planner.shutdown(wait=False, cancel_futures=True))
+        self.abandoned = None  # the dropped plan that an old planner's thread still computes
+        self.queued_behind = None  # a dropped plan that the planner's own thread computes
         self.pending = None  # (future, copy, t, kind, target) of the plan being computed
         self.requests = []  # the accepted requests, (t, kind, target), for the record
         self.guard = PoseGuard(config.pose_limits)
@@ -736,9 +743,20 @@ class ReferenceNode(ManagedNode):
         thread ends after it.
         """
         future, self.pending = self.pending[0], None
-        if not future.cancel():
-            self.planner.shutdown(wait=False)
-            self.planner = self._start_planner()
+        if future.cancel() or future.done():
+            return  # queued, or computed and not yet taken: the planner is free
+        if self.abandoned is not None and not self.abandoned.done():
+            # At most one abandoned thread computes beside the planner (a path-and-cancel
+            # loop would pile them up, each holding the interpreter lock in turn): the next
+            # request waits for this one, late at worst, with the WARN that says so.
+            self.get_logger().warn('a second plan is dropped while the first still computes: '
+                                   'the next request waits for it')
+            self.queued_behind = future
+            return
+        self.abandoned = future
+        self.planner.shutdown(wait=False)
+        # On the executor's thread, under lock_memory a new stack read in (once per drop).
+        self.planner = self._start_planner()
 
     def _lead_ns(self):
         """Return how long after now a request takes effect [ns]: 0 in lockstep."""
@@ -756,6 +774,8 @@ class ReferenceNode(ManagedNode):
             reference = copy.deepcopy(self.config.robot)
             future = self.planner.submit(apply_request, reference, t, kind, target)
             self.pending = (future, reference, t, kind, target)
+            self.pending_behind = self.queued_behind is not None and \
+                not self.queued_behind.done()
             return PLANNING
         outcome = apply_request(self.config.robot, t, kind, target)
         self._outcome(kind, t, outcome, target)
@@ -773,15 +793,18 @@ class ReferenceNode(ManagedNode):
             self._publish_from_now()
             return
         if outcome is None:
-            # A recovery found unneeded on the copy (it was, on the same state, when sent).
+            # A recovery found unneeded on the copy (it was, on the same state, when sent);
+            # its "planning" on goal_status is over.
+            self._publish_status(None, kind, f'{kind} not needed')
             self._publish_from_now()
             return
         if outcome.accepted:
             late = (self.get_clock().now().nanoseconds - self.start_ns) / 1e9 - t
             if late > 0.0:
+                cause = ('it waited for a dropped plan' if self.pending_behind else
+                         'replan_lead too short for this machine?')
                 self.get_logger().warn(f'the {kind} was planned {late:.3f} s after it was due '
-                                       '(replan_lead too short for this machine?): the '
-                                       'controller ran out of points meanwhile')
+                                       f'({cause}): the controller ran out of points meanwhile')
             self.config = replace(self.config, robot=reference)
         self._outcome(kind, t, outcome, target)
         if not outcome.accepted:

@@ -480,7 +480,7 @@ SCHEMA = (
           'a recovery (a robot still converging is not replanned)', ('reference',), unit='s',
           low=0.0, high=1e3, scenario='recovery.settle_time'),
     Entry('horizon', 0.5, 'span of each published preview, from half of it back; in real time '
-          'half of it plus two preview points must exceed publish_period, so that each '
+          'half of it less one preview point must exceed publish_period, so that each '
           'preview reaches past the next', ('reference',), unit='s',
           low=0.01, high=60.0),
     Entry('preview_step', 0.0, 'spacing of the preview points; 0: half the control period '

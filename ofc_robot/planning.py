@@ -1276,7 +1276,7 @@ def _spin_candidates(start, yaw, goal, goal_yaw, directions):
     return chains
 
 
-def _joining_point(points, start, tolerance):
+def _joining_point(points, start, heading, tolerance):
     """
     Return the index of a path's first point to drive to from ``start``, where the plan joins.
 
@@ -1284,11 +1284,13 @@ def _joining_point(points, start, tolerance):
     along the current motion, so that start lies on the path's first stretch, not at its first
     point, and at rest the robot may stand a little behind or beside the reference. Driven
     from its first point, such a path went back first: refused while moving (a path is driven
-    forwards), at rest two turns on the spot. So where ``start`` lies within ``tolerance`` of
-    the path's leading stretch (edges starting within twice its distance to the first point,
-    plus ``tolerance``, along the path: a path that comes back near its start later is not cut
-    short), the plan joins on the nearest such edge; either way, the points within
-    ``tolerance`` of ``start`` that follow are dropped too (all but the last).
+    forwards), at rest two turns on the spot. So a path whose first point lies behind
+    ``start`` (against ``heading``) is joined on the nearest edge of its leading stretch that
+    runs along ``heading`` and passes within ``tolerance`` of ``start``: the edges that start
+    within twice the first point's distance, plus ``tolerance``, along the path, so that a
+    path that comes back near its start later is not cut short. Otherwise it is driven from
+    its first point. Either way, the points within ``tolerance`` of ``start`` that follow are
+    dropped too (all but the last).
 
     Parameters
     ----------
@@ -1296,6 +1298,8 @@ def _joining_point(points, start, tolerance):
         ``(n, 2)`` vertices of the path, n >= 2, no repeated point [m].
     start : numpy.ndarray
         ``(2,)`` where the plan starts [m].
+    heading : float
+        The reference's yaw there [rad].
     tolerance : float
         ``path_tolerance`` [m].
 
@@ -1305,17 +1309,20 @@ def _joining_point(points, start, tolerance):
         The index of the first point kept, below n.
 
     """
-    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
-    reach = 2.0 * float(np.hypot(*(points[0] - start))) + tolerance
+    direction = np.array([math.cos(heading), math.sin(heading)])
     first = 0
-    best = tolerance
-    for edge in range(len(points) - 1):
-        if along[edge] > reach:
-            break
-        distance = float(cross_track(points[edge:edge + 2], start[None])[0])
-        if distance <= best:
-            # The later of two edges as near (their shared vertex): it is passed already.
-            first, best = edge + 1, distance
+    if float(np.dot(points[0] - start, direction)) < 0.0:
+        along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+        reach = 2.0 * float(np.hypot(*(points[0] - start))) + tolerance
+        best = tolerance
+        for edge in range(len(points) - 1):
+            if along[edge] > reach:
+                break
+            distance = float(cross_track(points[edge:edge + 2], start[None])[0])
+            runs_along = float(np.dot(points[edge + 1] - points[edge], direction)) > 0.0
+            if runs_along and distance <= best:
+                # The later of two edges as near (their shared vertex): it is passed already.
+                first, best = edge + 1, distance
     while first < len(points) - 1 and np.hypot(*(points[first] - start)) <= tolerance:
         first += 1
     return first
@@ -2009,7 +2016,7 @@ class PlannedReference:
             return ('from rest, the target needs a turn on the spot or a turn tighter than '
                     'max_yaw_rate and max_lateral_acceleration allow, and planning.allow_spin is '
                     'false')
-        return 'from rest'
+        return 'from rest: no chain of segments onto it could be timed within the limits'
 
     def _moving_direction(self, sample):
         if abs(sample.v_d) > _REST_SPEED:
@@ -2092,7 +2099,8 @@ class PlannedReference:
         start = (abs(sample.v_d), sample.v_d_dot if moving else 0.0,
                  sample.v_d_ddot if moving else 0.0)
         p0 = np.array([sample.x_d, sample.y_d])
-        polyline = np.vstack([p0, points[_joining_point(points, p0, limits.path_tolerance):]])
+        first = _joining_point(points, p0, sample.phi_d, limits.path_tolerance)
+        polyline = np.vstack([p0, points[first:]])
         kept = polyline[_rdp(polyline, limits.path_tolerance)]
         return self._best(t, _path_candidates(kept, sample.phi_d, bend, goal[2], polyline,
                                               limits, at_rest=not moving),

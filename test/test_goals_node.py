@@ -294,10 +294,12 @@ def held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=None, patien
     release = threading.Event()
     release.set()
     holding = threading.Event()
+    held_plans = []  # the targets of the plans that waited, in order
     original = reference_module.apply_request
 
     def held(reference, t, kind, target):
         if (held_kinds is None or kind in held_kinds) and not release.is_set():
+            held_plans.append(target)
             holding.set()
             release.wait(patience)
         return original(reference, t, kind, target)
@@ -307,7 +309,7 @@ def held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=None, patien
                                 'replan_lead': 0.2}, params_file=str(path))
     h.listen(String, 'goal_status', STATUS_QOS)
     h.goal = h.publisher(PoseStamped, 'goal_pose', GOAL_QOS)
-    h.holding = holding
+    h.holding, h.held_plans = holding, held_plans
     assert call(h, 'start').success
     return h, release
 
@@ -401,6 +403,48 @@ def test_a_goal_after_a_cancel_is_not_queued_behind_the_dropped_plan(harness, tm
         assert h.node.requests[-1][2][:2] == pytest.approx((2.0, -1.0))
     finally:
         release.set()
+
+
+def planner_threads(before):
+    """Return the planner threads alive that were not in ``before``."""
+    return [thread for thread in threading.enumerate()
+            if thread.name.startswith('planner') and thread not in before]
+
+
+def test_at_most_one_dropped_plan_computes_beside_the_planner(harness, tmp_path, monkeypatch):
+    # A path-and-cancel loop started a thread per cancel, each computing a dropped plan.
+    before = set(threading.enumerate())  # other tests' threads may not have ended yet
+    h, release = held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=('goal',),
+                                      patience=120.0)
+    try:
+        send(h, h.goal, pose(3.0, 1.0, 0.0))
+        release.clear()
+        h.goal.publish(pose(-1.0, -1.0, 0.0))
+        assert h.spin_until(lambda: len(h.held_plans) == 1)
+        assert call(h, 'cancel').success
+        assert h.spin_until(lambda: h.node.pending is None and len(h.node.requests) == 2)
+        h.goal.publish(pose(2.0, -1.0, 0.0))  # held too, in the new planner
+        assert h.spin_until(lambda: len(h.held_plans) == 2)
+        assert len(planner_threads(before)) == 2
+        assert call(h, 'cancel').success  # the second drop: no third thread
+        assert h.spin_until(lambda: h.node.pending is not None)
+        assert len(planner_threads(before)) == 2
+        assert h.node.pending[3] == 'cancel'  # waits for the planner's own dropped plan
+    finally:
+        release.set()
+    assert h.spin_until(lambda: h.node.pending is None and len(h.node.requests) == 3)
+    assert [kind for _, kind, _ in h.node.requests] == ['goal', 'cancel', 'cancel']
+
+
+def test_a_recovery_found_unneeded_in_the_worker_ends_its_planning_status(
+        harness, tmp_path, monkeypatch):
+    h, _ = held_real_time_goals(harness, tmp_path, monkeypatch)
+    monkeypatch.setattr('ofc_nodes.reference.apply_request', lambda *arguments: None)
+    h.node._plan('recovery', h.node._switch_time(h.node._lead_ns()), (0.0, 0.0, 0.0))
+    assert h.node.status_sent['state'] == 'planning'
+    assert h.spin_until(lambda: h.node.pending is None)
+    assert h.node.status_sent['state'] == 'idle'
+    assert h.node.status_sent['reason'] == 'recovery not needed'
 
 
 def stopped_record(harness, tmp_path):

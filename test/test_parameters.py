@@ -17,6 +17,7 @@ import pytest
 from rcl_interfaces.srv import GetParameters
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter, parameter_value_to_python
 import yaml
 
@@ -346,10 +347,16 @@ def test_the_realtime_plant_refuses_a_pose_latency_that_would_drop_every_torque(
 
 
 @pytest.mark.parametrize('overrides, reason', [
-    # Each preview reaches 0.05 + 0.01 s past now, and the next comes 0.1 s later.
-    ({'horizon': 0.1}, r'horizon 0\.1 s: each preview reaches only 0\.06 s past now'),
+    # A preview reaches as little as 0.1 - 0.05 s past now, and the next comes 0.1 s later.
+    ({'horizon': 0.1}, r'horizon 0\.1 s: a preview reaches as little as 0\.05 s past now'),
+    # 0.1 s exactly: the next preview comes when the last point is due.
+    ({'horizon': 0.2}, r'as little as 0\.1 s past now'),
+    # 38 points of 5 ms: 0.19 - 0.095 s.
+    ({'horizon': 0.19}, r'as little as 0\.095 s past now'),
+    ({'horizon': 0.13, 'preview_step': 0.02}, r'as little as 0\.055 s past now'),
     ({'horizon': 0.5, 'publish_period': 0.3}, r'publish_period 0\.3 s later'),
     ({'profile': {'type': 'goals'}, 'replan_lead': 0.0}, r'replan_lead 0 in real time'),
+    ({'profile': {'type': 'goals'}, 'replan_lead': 1e-10}, r'replan_lead 0 in real time'),
     ({'profile': {'type': 'tanh_stop', 'radius': 2.0}},
      r'profile\.radius: not a field of profile\.type tanh_stop \(its fields: speed, t_s\)'),
 ])
@@ -372,11 +379,13 @@ def reference_file(tmp_path, values):
 
 def test_the_reference_takes_those_where_they_do_no_harm(harness, tmp_path):
     # Lockstep publishes by the simulated clock and plans at once: horizon and replan_lead
-    # as above run there; the smallest real-time horizon that reaches the next preview does.
+    # as above run there; in real time the shortest horizons that reach past the next
+    # preview do (41 points of 5 ms: 0.205 - 0.1025 s; ofc-loop's 0.3 s of 20 ms points).
     harness(ReferenceNode, {'clock_mode': 'lockstep', 'use_sim_time': 'true'},
             params_file=reference_file(tmp_path, {'profile': {'type': 'goals'}, 'horizon': 0.1,
                                                   'replan_lead': 0.0}))
-    harness(ReferenceNode, {'clock_mode': 'realtime', 'horizon': 0.19})
+    harness(ReferenceNode, {'clock_mode': 'realtime', 'horizon': 0.205})
+    harness(ReferenceNode, {'clock_mode': 'realtime', 'horizon': 0.3, 'preview_step': 0.02})
 
 
 def test_a_stray_profile_field_is_refused_at_run_time_and_a_type_change_is_not(harness,
@@ -390,6 +399,20 @@ def test_a_stray_profile_field_is_refused_at_run_time_and_a_type_change_is_not(h
     # Before the start the type may change; the circle's radius stays set, unused.
     (result,) = h.node.set_parameters([Parameter('profile.type', value='line')])
     assert result.successful, result.reason
+    assert h.node.config.kind == 'line'
+
+
+def test_a_profile_type_changed_at_run_time_configures_again(harness, tmp_path):
+    # The circle's radius stays set after the change to line: a configure after a cleanup
+    # refused it as a stray field.
+    h = harness(ReferenceNode, {'clock_mode': 'realtime', 'start_mode': 'service'},
+                params_file=reference_file(tmp_path, {'profile': {'type': 'circle',
+                                                                  'radius': 2.0}}))
+    (result,) = h.node.set_parameters([Parameter('profile.type', value='line')])
+    assert result.successful, result.reason
+    assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    assert h.node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+    assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
     assert h.node.config.kind == 'line'
 
 

@@ -593,3 +593,19 @@ def test_a_path_that_comes_back_near_its_start_is_not_cut_short():
     assert rows[:, 1].max() >= 2.0 - LIMITS.path_tolerance
     assert cross_track(path, rows[:, :2]).max() <= LIMITS.path_tolerance + 1e-6
     assert_allclose(rows[-1, :2], (0.0, 0.005), atol=1e-9)
+
+
+@pytest.mark.parametrize('path', [
+    [(3.0, 0.0), (0.0, 0.0), (0.0, 3.0)],  # starts ahead, comes back through the reference
+    [(3.0, 0.0), (-3.0, 0.0), (-3.0, 2.0)],
+    [(-0.5, 0.0), (-2.0, 0.0), (-2.0, 1.0)],  # starts behind, runs away from the heading
+])
+def test_a_path_that_does_not_run_on_from_behind_the_reference_is_driven_from_its_start(path):
+    # Only a path from behind the reference, along its heading, is joined on its way: these
+    # are driven as given, their first leg included.
+    reference = timeline()
+    outcome = reference.follow(0.0, path)
+    assert outcome.accepted, outcome.reason
+    _, rows = dense(reference, 0.0, outcome.duration + 0.5, step=0.01)
+    assert np.hypot(rows[:, 0] - path[0][0], rows[:, 1] - path[0][1]).min() <= \
+        LIMITS.path_tolerance
