@@ -287,20 +287,18 @@ def held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=None, patien
 
     The event is set: plans go through until a test clears it. Only the requests of
     ``held_kinds`` (all by default) wait, each for at most ``patience`` seconds; the
-    harness's ``holding`` event is set once one waits (its plan is being computed).
+    harness's ``held_plans`` lists their targets as they begin to wait.
     """
     path = tmp_path / 'goals.yaml'
     path.write_text(yaml.safe_dump(GOALS))
     release = threading.Event()
     release.set()
-    holding = threading.Event()
     held_plans = []  # the targets of the plans that waited, in order
     original = reference_module.apply_request
 
     def held(reference, t, kind, target):
         if (held_kinds is None or kind in held_kinds) and not release.is_set():
             held_plans.append(target)
-            holding.set()
             release.wait(patience)
         return original(reference, t, kind, target)
 
@@ -309,7 +307,7 @@ def held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=None, patien
                                 'replan_lead': 0.2}, params_file=str(path))
     h.listen(String, 'goal_status', STATUS_QOS)
     h.goal = h.publisher(PoseStamped, 'goal_pose', GOAL_QOS)
-    h.holding, h.held_plans = holding, held_plans
+    h.held_plans = held_plans
     assert call(h, 'start').success
     return h, release
 
@@ -357,17 +355,28 @@ def test_planning_stays_on_the_status_while_the_request_is_computed(
     assert h.node.status_sent['state'] == 'tracking'
 
 
+def hold_a_second_goal(h, release):
+    """Send a goal, then a second one, held while it is being computed (not only queued)."""
+    send(h, h.goal, pose(3.0, 1.0, 0.0))
+    release.clear()
+    h.goal.publish(pose(-1.0, -1.0, 0.0))
+    # A plan still queued when it is dropped is cancelled outright.
+    assert h.spin_until(lambda: len(h.held_plans) == 1)
+
+
+def cancel_while_held(h):
+    """Cancel while the second goal is held; return once the stop has taken its place."""
+    assert call(h, 'cancel').success
+    assert h.spin_until(lambda: h.node.pending is None and len(h.node.requests) == 2)
+
+
 def test_a_cancel_does_not_wait_for_the_plan_it_drops(harness, tmp_path, monkeypatch):
     # The dropped goal goes on being computed in the planner's thread (held here, as a long
     # path is): the stop is planned beside it and takes effect while it still computes.
     h, release = held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=('goal',),
                                       patience=120.0)
     try:
-        send(h, h.goal, pose(3.0, 1.0, 0.0))
-        release.clear()
-        h.goal.publish(pose(-1.0, -1.0, 0.0))
-        # Being computed, not only queued (a queued plan is cancelled outright).
-        assert h.spin_until(h.holding.is_set)
+        hold_a_second_goal(h, release)
         assert call(h, 'cancel').success
         assert h.spin_until(lambda: statuses(h)[-1]['request'] == 'cancel'
                             and statuses(h)[-1]['state'] != 'planning')
@@ -387,13 +396,8 @@ def test_a_goal_after_a_cancel_is_not_queued_behind_the_dropped_plan(harness, tm
     h, release = held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=('goal',),
                                       patience=120.0)
     try:
-        send(h, h.goal, pose(3.0, 1.0, 0.0))
-        release.clear()
-        h.goal.publish(pose(-1.0, -1.0, 0.0))
-        # Being computed, not only queued (a queued plan is cancelled outright).
-        assert h.spin_until(h.holding.is_set)
-        assert call(h, 'cancel').success
-        assert h.spin_until(lambda: h.node.pending is None and len(h.node.requests) == 2)
+        hold_a_second_goal(h, release)
+        cancel_while_held(h)
         # The next goal is planned as usual (not held), wherever it runs.
         monkeypatch.setattr('ofc_nodes.reference.apply_request', original)
         h.goal.publish(pose(2.0, -1.0, 0.0))
@@ -417,12 +421,8 @@ def test_at_most_one_dropped_plan_computes_beside_the_planner(harness, tmp_path,
     h, release = held_real_time_goals(harness, tmp_path, monkeypatch, held_kinds=('goal',),
                                       patience=120.0)
     try:
-        send(h, h.goal, pose(3.0, 1.0, 0.0))
-        release.clear()
-        h.goal.publish(pose(-1.0, -1.0, 0.0))
-        assert h.spin_until(lambda: len(h.held_plans) == 1)
-        assert call(h, 'cancel').success
-        assert h.spin_until(lambda: h.node.pending is None and len(h.node.requests) == 2)
+        hold_a_second_goal(h, release)
+        cancel_while_held(h)
         h.goal.publish(pose(2.0, -1.0, 0.0))  # held too, in the new planner
         assert h.spin_until(lambda: len(h.held_plans) == 2)
         assert len(planner_threads(before)) == 2
