@@ -315,6 +315,7 @@ class ReferenceNode(ManagedNode):
         self.own(self, lambda node: node.planner.shutdown(wait=False, cancel_futures=True))
         self.abandoned = None  # the dropped plan that an old planner's thread still computes
         self.queued_behind = None  # a dropped plan that the planner's own thread computes
+        self.pending_behind = False  # whether the plan being computed was queued behind it
         self.pending = None  # (future, copy, t, kind, target) of the plan being computed
         self.requests = []  # the accepted requests, (t, kind, target), for the record
         self.guard = PoseGuard(config.pose_limits)
@@ -924,15 +925,17 @@ class ReferenceNode(ManagedNode):
     def _build_config(self, values):
         """Build the configuration; once started, refuse a change of the reference itself."""
         config = build_config(values)
+        # What this change sets: every parameter at the first configuration.
+        current = read_values(self, reference_specs()) if self.config is not None else {}
+        changed = sorted(name for name, value in values.items()
+                         if name not in current or current[name] != value)
         # A field of another profile type would be ignored without a word: refused, as ofc-sim
         # refuses the same file. At run time only a field being set is (a change of
         # profile.type leaves the old type's fields set, unused).
-        current = read_values(self, reference_specs()) if self.config is not None else None
-        stray = sorted(
-            name for name, value in values.items()
-            if name.startswith('profile.') and name != 'profile.type' and _is_set(value)
-            and name[len('profile.'):] not in PROFILE_FIELDS[config.kind]
-            and (current is None or current[name] != value))
+        stray = [name for name in changed
+                 if name.startswith('profile.') and name != 'profile.type'
+                 and _is_set(values[name])
+                 and name[len('profile.'):] not in PROFILE_FIELDS[config.kind]]
         if stray:
             raise ValueError(f'{", ".join(stray)}: not a field of profile.type {config.kind} '
                              f'(its fields: {", ".join(PROFILE_FIELDS[config.kind]) or "none"})')
@@ -940,8 +943,6 @@ class ReferenceNode(ManagedNode):
                 config.reference_key != self.config.reference_key:
             # A new reference is a fresh timeline from its initial pose: the plan the robot
             # follows and every goal it accepted would be lost, and the robot driven back.
-            current = read_values(self, reference_specs())
-            changed = sorted(name for name, value in values.items() if current[name] != value)
             raise ValueError(f'{", ".join(changed)} cannot change while the reference runs '
                              '(a new reference would drop the current plan and its goals and '
                              'drive the robot back to its initial pose): call ~/reset first, '
